@@ -1,0 +1,58 @@
+"""The control barrier function of eq. (16) and its discrete condition, eq. (19).
+
+For a robot at position p (x, y) and an obstacle centre c with keep-out
+radius r = r_obs + r_s:
+
+    h(p, c, r) = ||p - c||^2 - r^2      (> 0 outside the circle, < 0 inside)
+
+The discrete CBF condition between steps k and k+1 (eq. 19, with the obstacle
+taken where it is at each of those steps) is
+
+    h(p_{k+1}, c_{k+1}, r) - h(p_k, c_k, r) + gamma h(p_k, c_k, r) >= 0.
+
+Every function broadcasts over leading axes, so the controller, the fallback,
+the verification suite and the run metrics all use these same lines.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def keep_out_barrier(p: np.ndarray, c: np.ndarray, r: np.ndarray | float) -> np.ndarray:
+    """h(p, c, r) [m^2]. p, c: (..., 2) [m]; r: (...) [m] -> (...)."""
+    d = np.asarray(p, dtype=float) - np.asarray(c, dtype=float)
+    return np.sum(d * d, axis=-1) - np.square(r)
+
+
+def keep_out_barrier_gradient(p: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """dh/dp = 2 (p - c) [m], shape (..., 2); dh/dc is its negative."""
+    return 2.0 * (np.asarray(p, dtype=float) - np.asarray(c, dtype=float))
+
+
+def dcbf_residual(h_now: np.ndarray, h_next: np.ndarray, gamma: float) -> np.ndarray:
+    """h_{k+1} - (1 - gamma) h_k; the condition (19) holds where this is >= 0."""
+    return np.asarray(h_next) - (1.0 - gamma) * np.asarray(h_now)
+
+
+def dcbf_quadratic_form(gamma: float) -> tuple[np.ndarray, np.ndarray]:
+    """The DCBF residual as 0.5 y' Q y + b' y, for the MPC's QuadraticConstraint.
+
+    With y = [p_k, p_{k+1}, c_k, c_{k+1}, r^2] (shape (9,)), this equals
+    ``dcbf_residual(keep_out_barrier(p_k, c_k, r), keep_out_barrier(p_{k+1}, c_{k+1}, r), gamma)``.
+    Returns Q (9, 9) and b (9,).
+    """
+    decay = 1.0 - gamma
+    distance_form = np.block([[np.eye(2), -np.eye(2)], [-np.eye(2), np.eye(2)]])  # ||a - c||^2 on [a, c]
+    Q = np.zeros((9, 9))
+    now, nxt = [0, 1, 4, 5], [2, 3, 6, 7]
+    Q[np.ix_(nxt, nxt)] = 2.0 * distance_form
+    Q[np.ix_(now, now)] = -2.0 * decay * distance_form
+    b = np.zeros(9)
+    b[8] = decay - 1.0
+    return Q, b
+
+
+def clearance(p: np.ndarray, c: np.ndarray, r: np.ndarray | float) -> np.ndarray:
+    """Signed distance [m] from p to the keep-out circle: ||p - c|| - r."""
+    return np.linalg.norm(np.asarray(p, dtype=float) - np.asarray(c, dtype=float), axis=-1) - np.asarray(r)

@@ -1,0 +1,88 @@
+"""The one-step safety check every command passes, and the safe fallback.
+
+No command leaves the controller unchecked: the command u for pose z is
+propagated one step with the plant model and must satisfy the discrete CBF
+condition (19) against every obstacle, taken where it is now and where it is
+predicted one step later. When the MPC's command fails (or the solver does),
+candidates are tried in order: the shifted previous plan, braking, then a grid
+over the input box, nearest the reference input first. If none passes, the
+candidate with the largest worst-case DCBF margin is sent and flagged unsafe.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+
+from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+from drake_mpccbf.dynamics import saturate, unicycle_step
+from drake_mpccbf.obstacles import ObstacleList
+from drake_mpccbf.scenario import RobotLimits
+
+DCBF_TOLERANCE = 1e-6  # [m^2]; absorbs the solver's constraint tolerance
+_GRID_V = 5  # fallback grid size along v
+_GRID_OMEGA = 9  # fallback grid size along omega
+
+
+def dcbf_margins(
+    z: np.ndarray,
+    commands: np.ndarray,
+    obstacles: ObstacleList,
+    keep_out_radii: np.ndarray,
+    t: float,
+    dt: float,
+    gamma: float,
+) -> np.ndarray:
+    """DCBF residual of each command (C, 2) at pose z (3,) against each obstacle -> (C, M) [m^2]."""
+    centres = obstacles.predicted_centres(np.array([t, t + dt]))  # (2, M, 2)
+    h_now = keep_out_barrier(z[:2], centres[0], keep_out_radii)  # (M,)
+    z_next = unicycle_step(np.broadcast_to(z, (len(commands), 3)), commands, dt)  # (C, 3)
+    h_next = keep_out_barrier(z_next[:, None, :2], centres[1][None], keep_out_radii)  # (C, M)
+    return dcbf_residual(h_now[None], h_next, gamma)
+
+
+def worst_margin(margins: np.ndarray) -> np.ndarray:
+    """Worst case over obstacles of (C, M) margins -> (C,); +inf with no obstacle."""
+    return margins.min(axis=1, initial=np.inf)
+
+
+@dc.dataclass(frozen=True)
+class FallbackChoice:
+    """The command chosen when the MPC's own command cannot be sent."""
+
+    command: np.ndarray  # (2,) [m/s, rad/s]
+    source: str  # "shifted_plan", "brake", "grid" or "least_unsafe"
+    margin: float  # worst DCBF residual of the command [m^2]
+
+
+def choose_fallback(
+    z: np.ndarray,
+    shifted_plan: np.ndarray | None,
+    reference_input: np.ndarray,
+    obstacles: ObstacleList,
+    keep_out_radii: np.ndarray,
+    t: float,
+    dt: float,
+    gamma: float,
+    limits: RobotLimits,
+) -> FallbackChoice:
+    """The first safe command among the candidates (see module docstring)."""
+    named = [("brake", np.zeros(2))]
+    if shifted_plan is not None:
+        named.insert(0, ("shifted_plan", saturate(shifted_plan, limits.v_max, limits.omega_max)))
+    v, omega = np.meshgrid(
+        np.linspace(-limits.v_max, limits.v_max, _GRID_V), np.linspace(-limits.omega_max, limits.omega_max, _GRID_OMEGA)
+    )
+    grid = np.column_stack([v.ravel(), omega.ravel()])
+    scale = np.array([limits.v_max, limits.omega_max])
+    grid = grid[np.argsort(np.linalg.norm((grid - reference_input) / scale, axis=1), kind="stable")]
+    commands = np.vstack([u for _, u in named] + [grid])
+    sources = [name for name, _ in named] + ["grid"] * len(grid)
+    margins = worst_margin(dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma))
+    safe = np.flatnonzero(margins >= -DCBF_TOLERANCE)
+    if len(safe):
+        i = int(safe[0])
+        return FallbackChoice(commands[i], sources[i], float(margins[i]))
+    i = int(np.argmax(margins))
+    return FallbackChoice(commands[i], "least_unsafe", float(margins[i]))

@@ -1,0 +1,62 @@
+"""The obstacle list that flows on the ``obstacles_W`` ports.
+
+Ground truth (``ObstacleField``) and the LiDAR estimator produce the same
+``ObstacleList``, so the controller does not know which one it is fed.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+
+
+@dc.dataclass(frozen=True)
+class Obstacle:
+    """A circular obstacle in the world frame W, moving at constant velocity.
+
+    Attributes:
+      p_WO: centre at the list's stamp, shape (2,) [m].
+      radius: r_obs, the radius of a circle enclosing the obstacle [m].
+      v_WO: velocity, shape (2,) [m/s]; zero for a static obstacle.
+      position_covariance: covariance of p_WO, shape (2, 2) [m^2]; zero for truth.
+      track_id: a stable identifier (index in the scenario, or the tracker's id).
+    """
+
+    p_WO: np.ndarray
+    radius: float
+    v_WO: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+    position_covariance: np.ndarray = dc.field(default_factory=lambda: np.zeros((2, 2)))
+    track_id: int = -1
+
+    def position_std(self) -> float:
+        """The largest standard deviation of the centre estimate [m]."""
+        return float(np.sqrt(max(np.linalg.eigvalsh(self.position_covariance).max(), 0.0)))
+
+
+@dc.dataclass(frozen=True)
+class ObstacleList:
+    """Obstacles observed at time ``stamp`` [s]."""
+
+    stamp: float = 0.0
+    obstacles: tuple[Obstacle, ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.obstacles)
+
+    def centres(self) -> np.ndarray:
+        """Centres at the stamp, shape (M, 2) [m]."""
+        return np.array([o.p_WO for o in self.obstacles], dtype=float).reshape(-1, 2)
+
+    def radii(self) -> np.ndarray:
+        """Radii r_obs, shape (M,) [m]."""
+        return np.array([o.radius for o in self.obstacles], dtype=float)
+
+    def velocities(self) -> np.ndarray:
+        """Velocities, shape (M, 2) [m/s]."""
+        return np.array([o.v_WO for o in self.obstacles], dtype=float).reshape(-1, 2)
+
+    def predicted_centres(self, times: np.ndarray) -> np.ndarray:
+        """Constant-velocity prediction at absolute times (K,) [s] -> (K, M, 2) [m]."""
+        lead = np.asarray(times, dtype=float)[:, None, None] - self.stamp
+        return self.centres()[None] + lead * self.velocities()[None]

@@ -1,0 +1,317 @@
+"""Scenario configuration: dataclasses loaded with ``yaml_load_typed``.
+
+A scenario holds every parameter of one run: robot limits, controller and
+planner tuning, workspace, obstacles, start and goal. Shipped scenarios live in
+``drake_mpccbf/scenarios/<name>.yaml``; ``load_scenario`` takes a shipped name
+or a path, applies ``dotted.key=value`` overrides, checks the YAML against the
+schema (unknown keys and wrong types are errors that name the key) and then
+checks the values (``validate_scenario``).
+"""
+
+import dataclasses as dc  # no "from __future__ import annotations": yaml_load_typed reads field types
+import math
+import typing
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import yaml
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be run; the message names the offending key."""
+
+
+@dc.dataclass
+class RobotLimits:
+    """Actuator limits of the differential-drive robot (TurtleBot3 Burger)."""
+
+    v_max: float = 0.22  # |v| bound [m/s]
+    omega_max: float = 2.84  # |omega| bound [rad/s]
+
+
+@dc.dataclass
+class Pose:
+    """A planar pose in the world frame W."""
+
+    x: float = 0.0  # [m]
+    y: float = 0.0  # [m]
+    theta: float = 0.0  # heading [rad]
+
+    def as_array(self) -> np.ndarray:
+        """The pose as ``[x, y, theta]``, shape (3,)."""
+        return np.array([self.x, self.y, self.theta])
+
+
+@dc.dataclass
+class Workspace:
+    """The operational set Z of eq. (23): a box on the robot position [m]."""
+
+    x_min: float = -1.0
+    x_max: float = 4.0
+    y_min: float = -1.0
+    y_max: float = 4.0
+
+
+@dc.dataclass
+class ObstacleConfig:
+    """A circular obstacle moving at constant velocity (zero for static)."""
+
+    position: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])  # at t=0 [m]
+    radius: float = 0.15  # r_obs [m]
+    velocity: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])  # [m/s]
+
+
+@dc.dataclass
+class ControllerConfig:
+    """MPC-CBF tuning, eq. (20)-(26).
+
+    Weights are the diagonals of Q (on [x, y, theta] error), R (on the
+    deviation of [v, omega] from the planner's reference input) and the
+    terminal weight P (on the error at step N).
+    """
+
+    dt: float = 0.1  # sample period [s]
+    horizon: int = 8  # N
+    state_weights: list[float] = dc.field(default_factory=lambda: [10.0, 10.0, 1.0])
+    input_weights: list[float] = dc.field(default_factory=lambda: [1.0, 0.05])
+    terminal_weights: list[float] = dc.field(default_factory=lambda: [50.0, 50.0, 5.0])
+    gamma: float = 0.2  # DCBF decay rate, 0 < gamma <= 1
+    safety_margin: float = 0.3  # r_s added to every obstacle radius [m]
+    max_obstacles: int = 8  # CBF rows reserved per step; the program is built once
+    solver: str = "ipopt"
+    max_solve_time_s: float = 0.5  # wall-clock cap per solve [s]
+
+
+@dc.dataclass
+class PlannerConfig:
+    """Gains of the reference planner's go-to-pose law (see planning.py)."""
+
+    k_rho: float = 0.5  # distance gain [1/s]
+    k_alpha: float = 1.5  # bearing gain [1/s]
+    k_beta: float = 1.0  # final-heading gain [-]
+    guard_margin: float = 0.15  # guard circle = keep-out circle + this [m]
+    guard_distance: float = 0.6  # avoidance starts this far outside the guard circle [m]
+
+
+@dc.dataclass
+class Scenario:
+    """Everything one closed-loop run needs."""
+
+    description: str = ""
+    robot: RobotLimits = dc.field(default_factory=RobotLimits)
+    controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
+    planner: PlannerConfig = dc.field(default_factory=PlannerConfig)
+    workspace: Workspace = dc.field(default_factory=Workspace)
+    obstacles: list[ObstacleConfig] = dc.field(default_factory=list)
+    start: Pose = dc.field(default_factory=Pose)
+    goal: Pose = dc.field(default_factory=Pose)
+    goal_tolerance: float = 0.15  # ||z - z_f|| that counts as reached [m, rad]
+    time_limit_s: float = 60.0  # simulated time after which the run stops [s]
+
+
+SUPPORTED_SOLVERS = ("ipopt",)
+_SCENARIO_PACKAGE = "drake_mpccbf.scenarios"
+
+
+def shipped_scenarios() -> list[str]:
+    """Names of the scenarios shipped with the package, sorted."""
+    folder = resources.files(_SCENARIO_PACKAGE)
+    return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+def scenario_text(name_or_path: str) -> str:
+    """The YAML text of a shipped scenario name or of a file path."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        if not path.is_file():
+            raise ScenarioError(f"scenario file not found: {name_or_path}")
+        return path.read_text()
+    if name_or_path not in shipped_scenarios():
+        known = ", ".join(shipped_scenarios())
+        raise ScenarioError(f"unknown scenario '{name_or_path}'; shipped scenarios: {known}")
+    return resources.files(_SCENARIO_PACKAGE).joinpath(f"{name_or_path}.yaml").read_text()
+
+
+def load_scenario(name_or_path: str, overrides: typing.Sequence[str] = ()) -> Scenario:
+    """Load, override and validate a scenario.
+
+    Args:
+      name_or_path: a shipped scenario name (see ``shipped_scenarios``) or a YAML path.
+      overrides: ``"dotted.key=value"`` strings; the value is parsed as YAML,
+        list entries are addressed by index (``obstacles.0.radius=0.2``).
+    """
+    return parse_scenario(scenario_text(name_or_path), overrides)
+
+
+def parse_scenario(text: str, overrides: typing.Sequence[str] = ()) -> Scenario:
+    """Parse YAML text into a validated ``Scenario`` (see ``load_scenario``)."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ScenarioError(f"scenario is not valid YAML: {error}") from error
+    data = {} if data is None else data
+    for override in overrides:
+        _apply_override(data, override)
+    _check_schema(data, Scenario, "")
+    scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(data))
+    validate_scenario(scenario)
+    return scenario
+
+
+def dump_scenario(scenario: Scenario) -> str:
+    """The full YAML of a scenario, every key written out."""
+    return yaml_dump_typed(scenario)
+
+
+def _apply_override(data: dict, override: str) -> None:
+    key, sep, value_text = override.partition("=")
+    if not sep or not key:
+        raise ScenarioError(f"override '{override}' is not of the form dotted.key=value")
+    value = yaml.safe_load(value_text)
+    parts = key.split(".")
+    node: typing.Any = data
+    schema: typing.Any = Scenario
+    for depth, part in enumerate(parts):
+        path = ".".join(parts[: depth + 1])
+        last = depth == len(parts) - 1
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise ScenarioError(f"override key '{path}': index out of range (length {len(node)})")
+            index = int(part)
+            if last:
+                node[index] = value
+            else:
+                node = node[index]
+            schema = _list_item_type(schema)
+            continue
+        if not isinstance(node, dict):
+            raise ScenarioError(f"override key '{path}': '{'.'.join(parts[:depth])}' is not a mapping")
+        fields = _fields(schema) if schema is not None else {}
+        if part not in fields:
+            raise ScenarioError(f"override key '{path}' is unknown; known keys there: {', '.join(fields)}")
+        schema = fields[part]
+        if last:
+            node[part] = value
+        else:
+            if part not in node:
+                node[part] = [] if typing.get_origin(schema) is list else {}
+            node = node[part]
+
+
+def _fields(schema: type) -> dict[str, typing.Any]:
+    if not dc.is_dataclass(schema):
+        return {}
+    hints = typing.get_type_hints(schema)
+    return {f.name: hints[f.name] for f in dc.fields(schema)}
+
+
+def _list_item_type(schema: typing.Any) -> typing.Any:
+    args = typing.get_args(schema)
+    return args[0] if args else None
+
+
+def _type_name(schema: typing.Any) -> str:
+    return getattr(schema, "__name__", str(schema))
+
+
+def _check_schema(value: typing.Any, schema: typing.Any, path: str) -> None:
+    """Raise ScenarioError naming ``path`` where ``value`` does not fit ``schema``."""
+    where = path or "<scenario>"
+    if dc.is_dataclass(schema):
+        if not isinstance(value, dict):
+            raise ScenarioError(f"'{where}' must be a mapping of {schema.__name__} keys, got {value!r}")
+        fields = _fields(schema)
+        for key, item in value.items():
+            child = f"{path}.{key}" if path else str(key)
+            if key not in fields:
+                raise ScenarioError(f"unknown key '{child}'; known keys there: {', '.join(fields)}")
+            _check_schema(item, fields[key], child)
+        return
+    if typing.get_origin(schema) is list:
+        if not isinstance(value, list):
+            raise ScenarioError(f"'{where}' must be a list, got {value!r}")
+        for index, item in enumerate(value):
+            _check_schema(item, _list_item_type(schema), f"{path}.{index}")
+        return
+    ok = {
+        float: isinstance(value, (int, float)) and not isinstance(value, bool),
+        int: isinstance(value, int) and not isinstance(value, bool),
+        str: isinstance(value, str),
+        bool: isinstance(value, bool),
+    }.get(schema, True)
+    if not ok:
+        raise ScenarioError(f"'{where}' must be of type {_type_name(schema)}, got {value!r}")
+
+
+def _require(condition: bool, key: str, message: str) -> None:
+    if not condition:
+        raise ScenarioError(f"'{key}' {message}")
+
+
+def validate_scenario(scenario: Scenario) -> None:
+    """Check the values of a scenario; raise ScenarioError naming the key."""
+    s = scenario
+    _require(s.robot.v_max > 0, "robot.v_max", f"must be > 0, got {s.robot.v_max}")
+    _require(s.robot.omega_max > 0, "robot.omega_max", f"must be > 0, got {s.robot.omega_max}")
+    c = s.controller
+    _require(c.dt > 0, "controller.dt", f"must be > 0, got {c.dt}")
+    _require(c.horizon >= 1, "controller.horizon", f"(N) must be >= 1, got {c.horizon}")
+    _require(0 < c.gamma <= 1, "controller.gamma", f"must be in (0, 1], got {c.gamma}")
+    _require(c.safety_margin >= 0, "controller.safety_margin", f"must be >= 0, got {c.safety_margin}")
+    _require(c.max_obstacles >= 1, "controller.max_obstacles", f"must be >= 1, got {c.max_obstacles}")
+    _require(c.max_solve_time_s > 0, "controller.max_solve_time_s", f"must be > 0, got {c.max_solve_time_s}")
+    _require(
+        c.solver in SUPPORTED_SOLVERS,
+        "controller.solver",
+        f"must be one of {', '.join(SUPPORTED_SOLVERS)}, got '{c.solver}'",
+    )
+    for key, weights, size in (
+        ("controller.state_weights", c.state_weights, 3),
+        ("controller.input_weights", c.input_weights, 2),
+        ("controller.terminal_weights", c.terminal_weights, 3),
+    ):
+        _require(len(weights) == size, key, f"must have {size} entries, got {len(weights)}")
+        _require(all(w >= 0 for w in weights), key, f"entries must be >= 0, got {weights}")
+    _require(min(c.input_weights) > 0, "controller.input_weights", "entries must be > 0 (R positive definite)")
+    for key in ("k_rho", "k_alpha", "k_beta", "guard_distance"):
+        gain = getattr(s.planner, key)
+        _require(gain > 0, f"planner.{key}", f"must be > 0, got {gain}")
+    _require(s.planner.guard_margin >= 0, "planner.guard_margin", f"must be >= 0, got {s.planner.guard_margin}")
+    w = s.workspace
+    _require(w.x_min < w.x_max, "workspace.x_max", f"must be > workspace.x_min ({w.x_min}), got {w.x_max}")
+    _require(w.y_min < w.y_max, "workspace.y_max", f"must be > workspace.y_min ({w.y_min}), got {w.y_max}")
+    _require(
+        len(s.obstacles) <= c.max_obstacles,
+        "obstacles",
+        f"has more than controller.max_obstacles ({c.max_obstacles}) entries",
+    )
+    for i, o in enumerate(s.obstacles):
+        _require(len(o.position) == 2, f"obstacles.{i}.position", f"must be [x, y], got {o.position}")
+        _require(len(o.velocity) == 2, f"obstacles.{i}.velocity", f"must be [vx, vy], got {o.velocity}")
+        _require(o.radius >= 0, f"obstacles.{i}.radius", f"must be >= 0, got {o.radius}")
+    for key, pose in (("start", s.start), ("goal", s.goal)):
+        _require(
+            w.x_min <= pose.x <= w.x_max and w.y_min <= pose.y <= w.y_max,
+            key,
+            f"({pose.x}, {pose.y}) lies outside the workspace",
+        )
+    for i, o in enumerate(s.obstacles):
+        keep_out = o.radius + c.safety_margin
+        start_gap = math.dist((s.start.x, s.start.y), o.position)
+        _require(
+            start_gap > keep_out,
+            "start",
+            f"lies inside the keep-out circle of obstacles.{i} (distance {start_gap:.3f} m <= {keep_out:.3f} m)",
+        )
+        if not any(o.velocity):
+            goal_gap = math.dist((s.goal.x, s.goal.y), o.position)
+            _require(
+                goal_gap > keep_out,
+                "goal",
+                f"lies inside the keep-out circle of static obstacles.{i} "
+                f"(distance {goal_gap:.3f} m <= {keep_out:.3f} m)",
+            )
+    _require(s.goal_tolerance > 0, "goal_tolerance", f"must be > 0, got {s.goal_tolerance}")
+    _require(s.time_limit_s > 0, "time_limit_s", f"must be > 0, got {s.time_limit_s}")

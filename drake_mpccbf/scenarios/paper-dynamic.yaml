@@ -1,0 +1,36 @@
+# Paper Sec. 3.4: obstacle from (3, 3) at 0.1 m/s heading -3pi/4, head-on toward the robot.
+# Every parameter is written out; see README.md "Writing a scenario" for the meaning of each key.
+description: "Paper Sec. 3.4: obstacle from (3, 3) at 0.1 m/s heading -3pi/4, head-on toward the robot."
+robot:                      # TurtleBot3 Burger (paper Table 1)
+  v_max: 0.22               # [m/s]
+  omega_max: 2.84           # [rad/s]
+controller:
+  dt: 0.1                   # [s] (paper)
+  horizon: 8                # N (paper)
+  # The paper gives no weights. Q weights position error 10x heading error so the
+  # robot tracks the planner's path first; R weighs the deviation from the
+  # planner's reference input (omega lightly, so the MPC may steer hard to avoid);
+  # P = 5 Q makes the terminal state dominate the stage costs.
+  state_weights: [10.0, 10.0, 1.0]        # Q diagonal, on [x, y, theta] error
+  input_weights: [1.0, 0.05]              # R diagonal, on [v, omega] - reference input
+  terminal_weights: [50.0, 50.0, 5.0]     # P diagonal, on the error at step N
+  gamma: 0.2                # DCBF decay: h may shrink by at most 20 % per step
+  safety_margin: 0.3        # r_s [m] (paper: "safety radius 0.3"); keep-out = r_obs + r_s
+  max_obstacles: 1          # DCBF rows reserved per step (the nearest obstacles are kept)
+  solver: ipopt
+  max_solve_time_s: 0.5     # [s] IPOPT's max_cpu_time; a slower solve falls back
+planner:
+  k_rho: 0.5                # [1/s]
+  k_alpha: 1.5              # [1/s]
+  k_beta: 1.0
+  guard_margin: 0.15        # [m] beyond the keep-out circle
+  guard_distance: 0.6       # [m]
+workspace: {x_min: -1.0, x_max: 4.0, y_min: -1.0, y_max: 4.0}   # [m]
+obstacles:
+  - position: [3.0, 3.0]
+    radius: 0.15
+    velocity: [-0.07071067811865475, -0.07071067811865475]  # 0.1 m/s at heading -3pi/4
+start: {x: 0.0, y: 0.0, theta: 0.0}
+goal: {x: 3.0, y: 3.0, theta: 0.0}
+goal_tolerance: 0.15        # ||z - z_f|| (paper, Algorithm 1)
+time_limit_s: 60.0          # [s]

@@ -1,0 +1,143 @@
+"""Run a scenario's closed loop with Drake's Simulator and write its run folder.
+
+Recording: a Simulator monitor samples the diagram after every step. With
+only periodic events at dt, steps end exactly at the samples t_k, before
+that instant's updates, so the monitor sees the pose z_k and the
+diagnostics of t_{k-1}; commands are matched to samples by the diagnostics'
+own time stamps. The run stops when ||z_k - z_f|| < goal_tolerance (heading
+error wrapped), as in Algorithm 1, or at the time limit; the last sample's
+command is zero (the robot stops there).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import json
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import EventStatus
+
+from drake_mpccbf.diagram import build_closed_loop
+from drake_mpccbf.dynamics import pose_error
+from drake_mpccbf.mpc_cbf import keep_out_radii
+from drake_mpccbf.scenario import Scenario, dump_scenario
+from drake_mpccbf.verification.run_metrics import barrier_history, clearance_history, percentiles_ms
+
+
+@dc.dataclass
+class RunResult:
+    """A finished run: its logged signals (see ``signals``) and its summary."""
+
+    scenario: Scenario
+    signals: dict[str, np.ndarray]
+    summary: dict
+
+
+def simulate(scenario: Scenario, name: str = "", progress: bool = False) -> RunResult:
+    """Simulate ``scenario`` until the goal is reached or the time limit."""
+    loop = build_closed_loop(scenario)
+    simulator = Simulator(loop.diagram)
+    root = simulator.get_mutable_context()
+    contexts = {system: system.GetMyContextFromRoot(root) for system in (loop.robot, loop.obstacles, loop.controller)}
+    goal = scenario.goal.as_array()
+    samples: list[tuple[float, np.ndarray, object]] = []
+    diagnostics: dict[int, object] = {}
+    dt = scenario.controller.dt
+    reported = [0.0]
+
+    def monitor(context):
+        t = context.get_time()
+        pose = loop.robot.GetOutputPort("pose").Eval(contexts[loop.robot]).copy()
+        obstacles = loop.obstacles.GetOutputPort("obstacles_W").Eval(contexts[loop.obstacles])
+        samples.append((t, pose, obstacles))
+        latest = loop.controller.GetOutputPort("diagnostics").Eval(contexts[loop.controller])
+        if latest.mode != "idle":
+            diagnostics[round(latest.time / dt)] = latest
+        if progress and t - reported[0] >= 5.0:
+            reported[0] = t
+            print(f"  t = {t:5.1f} s  distance to goal {np.linalg.norm(pose_error(pose, goal)):.3f}", flush=True)
+        if np.linalg.norm(pose_error(pose, goal)) < scenario.goal_tolerance:
+            return EventStatus.ReachedTermination(loop.diagram, "goal reached")
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(monitor)
+    simulator.Initialize()
+    simulator.AdvanceTo(scenario.time_limit_s)
+    signals = _signals(scenario, samples, diagnostics)
+    return RunResult(scenario, signals, _summary(scenario, name, signals))
+
+
+def _signals(scenario: Scenario, samples, diagnostics) -> dict[str, np.ndarray]:
+    dt = scenario.controller.dt
+    N = scenario.controller.horizon
+    # Keep one record per sample instant (the monitor may run twice at t=0).
+    by_index = {round(t / dt): (t, pose, obstacles) for t, pose, obstacles in samples}
+    indices = sorted(by_index)
+    K, M = len(indices), len(scenario.obstacles)
+    signals = {
+        "t": np.array([by_index[i][0] for i in indices]),
+        "pose": np.array([by_index[i][1] for i in indices]).reshape(K, 3),
+        "command": np.zeros((K, 2)),
+        "obstacles_true": np.zeros((K, M, 3)),
+        "fallback": np.zeros(K, dtype=bool),
+        "solve_time_s": np.full(K, np.nan),
+        "dcbf_margin": np.full(K, np.nan),
+        "predicted_states": np.full((K, N + 1, 3), np.nan),
+    }
+    for row, i in enumerate(indices):
+        obstacles = by_index[i][2]
+        signals["obstacles_true"][row, :, :2] = obstacles.centres()
+        signals["obstacles_true"][row, :, 2] = keep_out_radii(obstacles, scenario.controller.safety_margin)
+        d = diagnostics.get(i)
+        if d is None or row == K - 1:
+            continue
+        signals["command"][row] = d.command
+        signals["fallback"][row] = d.is_fallback
+        signals["solve_time_s"][row] = d.solve_time_s
+        signals["dcbf_margin"][row] = d.dcbf_margin
+        if d.predicted_states.shape == (N + 1, 3):
+            signals["predicted_states"][row] = d.predicted_states
+    signals["h_true"] = barrier_history(signals["pose"], signals["obstacles_true"])
+    return signals
+
+
+def _summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -> dict:
+    t, pose, command = signals["t"], signals["pose"], signals["command"]
+    error = pose_error(pose[-1], scenario.goal.as_array())
+    reached = bool(np.linalg.norm(error) < scenario.goal_tolerance)
+    h = signals["h_true"]
+    gaps = clearance_history(pose, signals["obstacles_true"])
+    return {
+        "scenario": name,
+        "reached": reached,
+        "time_to_goal_s": float(t[-1]) if reached else None,
+        "final_error": {"x": float(abs(error[0])), "y": float(abs(error[1])), "theta": float(abs(error[2]))},
+        "final_error_norm": float(np.linalg.norm(error)),
+        "goal_tolerance": scenario.goal_tolerance,
+        "min_h": float(h.min()) if h.size else None,
+        "min_clearance_m": float(gaps.min()) if gaps.size else None,
+        "fallback_steps": int(signals["fallback"].sum()),
+        "steps": int(len(t) - 1),
+        "max_abs_v": float(np.abs(command[:, 0]).max()),
+        "max_abs_omega": float(np.abs(command[:, 1]).max()),
+        "min_dcbf_margin": float(np.nanmin(signals["dcbf_margin"])) if len(t) > 1 else None,
+        "solve_time_ms": percentiles_ms(signals["solve_time_s"]),
+        "solver": scenario.controller.solver,
+        "horizon": scenario.controller.horizon,
+    }
+
+
+def write_run_folder(result: RunResult, out_dir: Path | str, figures: bool = True) -> Path:
+    """Write summary.json, signals.npz, scenario.yaml and the PNG figures to out_dir."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
+    np.savez_compressed(out / "signals.npz", **result.signals)
+    (out / "scenario.yaml").write_text(dump_scenario(result.scenario))
+    if figures:
+        from drake_mpccbf.plots import save_run_figures
+
+        save_run_figures(result, out)
+    return out

@@ -1,0 +1,62 @@
+"""The MPC-CBF controller as a periodic discrete system."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
+
+from drake_mpccbf.obstacles import ObstacleList
+from drake_mpccbf.planning import ReferenceTrajectory
+from drake_mpccbf.policy import ControllerDiagnostics, MpcCbfPolicy
+from drake_mpccbf.scenario import Scenario
+
+
+class MpcCbfController(LeafSystem):
+    """Eq. (20)-(26) solved every dt; every command is checked (see fallback.py).
+
+    Input ports:
+      pose: [x, y, theta], shape (3,) [m, m, rad].
+      reference: ``ReferenceTrajectory`` from the planner.
+      obstacles_W: ``ObstacleList``, true or estimated.
+    Output ports:
+      command: [v, omega], shape (2,) [m/s, rad/s], held between samples.
+      diagnostics: ``ControllerDiagnostics`` of the latest sample.
+
+    The solve runs in a periodic *unrestricted* update at dt. Drake applies
+    unrestricted updates before discrete ones at the same instant, so the
+    robot's update at t_k already applies the command computed from z_k: a
+    zero-order hold without an extra sample of delay, as in Algorithm 1.
+
+    The policy object keeps the solver's warm start between samples; it is
+    a cache of the last solution, not state that changes the closed loop's
+    outcome beyond the solver's tolerance.
+    """
+
+    def __init__(self, scenario: Scenario):
+        super().__init__()
+        self.policy = MpcCbfPolicy(scenario)
+        dt = scenario.controller.dt
+        self._pose_port = self.DeclareVectorInputPort("pose", 3)
+        empty = ReferenceTrajectory(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 2)))
+        self._reference_port = self.DeclareAbstractInputPort("reference", AbstractValue.Make(empty))
+        self._obstacles_port = self.DeclareAbstractInputPort("obstacles_W", AbstractValue.Make(ObstacleList()))
+        self._command_index = self.DeclareDiscreteState(BasicVector(np.zeros(2)))
+        self._diagnostics_index = self.DeclareAbstractState(AbstractValue.Make(ControllerDiagnostics()))
+        self.DeclareStateOutputPort("command", self._command_index)
+        self.DeclareStateOutputPort("diagnostics", self._diagnostics_index)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(dt, 0.0, self.UpdateCommand)
+        self.DeclareInitializationUnrestrictedUpdateEvent(self.ResetPolicy)
+
+    def ResetPolicy(self, context: Context, state: State) -> None:
+        self.policy.reset()
+
+    def UpdateCommand(self, context: Context, state: State) -> None:
+        diagnostics = self.policy.step(
+            context.get_time(),
+            self._pose_port.Eval(context),
+            self._reference_port.Eval(context),
+            self._obstacles_port.Eval(context),
+        )
+        state.get_mutable_discrete_state(self._command_index).set_value(diagnostics.command)
+        state.get_mutable_abstract_state(self._diagnostics_index).set_value(diagnostics)

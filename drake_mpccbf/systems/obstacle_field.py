@@ -1,0 +1,48 @@
+"""The true obstacles of a scenario."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import Context, LeafSystem
+
+from drake_mpccbf.obstacles import Obstacle, ObstacleList
+from drake_mpccbf.scenario import ObstacleConfig
+
+
+def true_obstacles(configs: list[ObstacleConfig], t: float) -> ObstacleList:
+    """The scenario's obstacles at time t [s], moving at constant velocity."""
+    return ObstacleList(
+        stamp=t,
+        obstacles=tuple(
+            Obstacle(
+                p_WO=np.asarray(o.position, dtype=float) + t * np.asarray(o.velocity, dtype=float),
+                radius=o.radius,
+                v_WO=np.asarray(o.velocity, dtype=float),
+                track_id=i,
+            )
+            for i, o in enumerate(configs)
+        ),
+    )
+
+
+class ObstacleField(LeafSystem):
+    """Ground-truth obstacles, static or moving at constant velocity.
+
+    Output ports:
+      obstacles_W: ``ObstacleList`` stamped with the context time; centres
+        [m], radii r_obs [m], velocities [m/s], zero covariance.
+    """
+
+    def __init__(self, configs: list[ObstacleConfig]):
+        super().__init__()
+        self._configs = list(configs)
+        self.DeclareAbstractOutputPort(
+            "obstacles_W",
+            lambda: AbstractValue.Make(ObstacleList()),
+            self.CalcObstacles,
+            prerequisites_of_calc={self.time_ticket()},
+        )
+
+    def CalcObstacles(self, context: Context, output: AbstractValue) -> None:
+        output.set_value(true_obstacles(self._configs, context.get_time()))

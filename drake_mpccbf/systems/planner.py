@@ -1,0 +1,52 @@
+"""The reference planner as a system (the law itself is in planning.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import Context, LeafSystem
+
+from drake_mpccbf.mpc_cbf import keep_out_radii
+from drake_mpccbf.obstacles import ObstacleList
+from drake_mpccbf.planning import ReferenceTrajectory, plan_reference
+from drake_mpccbf.scenario import Scenario
+
+
+class ReferencePlanner(LeafSystem):
+    """A time-indexed reference motion from the current pose toward the goal.
+
+    Input ports:
+      pose: [x, y, theta], shape (3,) [m, m, rad].
+      obstacles_W: ``ObstacleList`` (true or estimated).
+    Output ports:
+      reference: ``ReferenceTrajectory`` over the controller's horizon,
+        times t + k dt for k = 0..N.
+
+    Stateless: the output is a function of the pose, the obstacles and the
+    time, evaluated when the controller samples it.
+    """
+
+    def __init__(self, scenario: Scenario):
+        super().__init__()
+        self._scenario = scenario
+        self._pose_port = self.DeclareVectorInputPort("pose", 3)
+        self._obstacles_port = self.DeclareAbstractInputPort("obstacles_W", AbstractValue.Make(ObstacleList()))
+        empty = ReferenceTrajectory(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 2)))
+        self.DeclareAbstractOutputPort("reference", lambda: AbstractValue.Make(empty), self.CalcReference)
+
+    def CalcReference(self, context: Context, output: AbstractValue) -> None:
+        s = self._scenario
+        obstacles = self._obstacles_port.Eval(context)
+        output.set_value(
+            plan_reference(
+                self._pose_port.Eval(context),
+                s.goal.as_array(),
+                context.get_time(),
+                s.controller.dt,
+                s.controller.horizon,
+                s.planner,
+                s.robot,
+                obstacles,
+                keep_out_radii(obstacles, s.controller.safety_margin),
+            )
+        )

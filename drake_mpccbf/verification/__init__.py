@@ -1,0 +1,1 @@
+"""Safety checks: run metrics against ground truth (more in later issues)."""
