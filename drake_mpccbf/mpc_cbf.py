@@ -100,7 +100,8 @@ class MpcCbfProblem:
         upper = np.tile([workspace.x_max, workspace.y_max], N)
         prog.AddBoundingBoxConstraint(lower, upper, Z[1:, :2].ravel())
 
-        residual = Z[1:] - unicycle_step(Z[:-1], U, controller.dt)
+        with np.errstate(invalid="ignore"):  # numpy's FP checks misfire on symbolic object arrays
+            residual = Z[1:] - unicycle_step(Z[:-1], U, controller.dt)
         for row in residual[:, :2].ravel():
             prog.AddConstraint(row, 0.0, 0.0)
         prog.AddLinearEqualityConstraint(residual[:, 2], np.zeros(N))

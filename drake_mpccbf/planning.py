@@ -88,7 +88,7 @@ def guidance_flow(p: np.ndarray, goal_xy: np.ndarray, centres: np.ndarray, guard
     if norm < _AT_GOAL_M:
         return np.zeros(2)
     flow = flow / norm
-    for centre, radius in zip(centres, guard_radii):
+    for centre, radius in zip(centres, guard_radii, strict=True):
         offset = p - centre
         distance = max(np.linalg.norm(offset), 1e-9)
         normal = offset / distance
@@ -110,7 +110,7 @@ def _avoidance_weight(
     """0 far from every obstacle ahead, 1 on a guard circle ahead."""
     to_goal = np.asarray(goal_xy, dtype=float) - p
     weight = 0.0
-    for centre, radius in zip(centres, guard_radii):
+    for centre, radius in zip(centres, guard_radii, strict=True):
         offset = centre - p
         ahead = offset @ to_goal > 0.0 and np.linalg.norm(offset) < np.linalg.norm(to_goal) + radius
         if ahead:
@@ -148,14 +148,16 @@ def plan_reference(
     horizon: int,
     gains: PlannerConfig,
     limits: RobotLimits,
-    obstacles: ObstacleList = ObstacleList(),
-    keep_out_radii: np.ndarray = np.zeros(0),
+    obstacles: ObstacleList | None = None,
+    keep_out_radii: np.ndarray | None = None,
 ) -> ReferenceTrajectory:
     """Roll the planner out for ``horizon`` steps of dt from pose z0 at time t0.
 
     ``keep_out_radii`` (M,) [m] are the controller's keep-out radii of
     ``obstacles``; the planner's guard circles add ``gains.guard_margin``.
     """
+    obstacles = ObstacleList() if obstacles is None else obstacles
+    keep_out_radii = np.zeros(len(obstacles)) if keep_out_radii is None else keep_out_radii
     times = t0 + dt * np.arange(horizon + 1)
     centres = obstacles.predicted_centres(times)
     guard_radii = np.asarray(keep_out_radii, dtype=float) + gains.guard_margin

@@ -21,7 +21,7 @@ class DifferentialDriveRobot(LeafSystem):
     at t_k applies the command held at t_k, so z_{k+1} = step(z_k, u_k).
     """
 
-    def __init__(self, limits: RobotLimits, dt: float, initial_pose: np.ndarray = np.zeros(3)):
+    def __init__(self, limits: RobotLimits, dt: float, initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)):
         super().__init__()
         self._limits = limits
         self._dt = dt

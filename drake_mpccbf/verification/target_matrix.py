@@ -1,0 +1,85 @@
+"""The closed-loop target matrix of the paper scenarios.
+
+Runs each paper scenario from several start headings and horizons at a goal
+tolerance, without retuning, and checks the targets: reached within the time
+limit, h >= 0 at every sample, inputs within the limits, and every final error
+component below the paper's simulation errors.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.simulation import simulate
+
+PAPER_SIMULATION_ERRORS = {"x": 0.0824, "y": 0.0698, "theta": 0.0883}  # [m, m, rad], paper abstract
+LIMIT_SLACK = 1e-9  # absolute slack on the input limits (floating point)
+
+
+@dc.dataclass(frozen=True)
+class TargetCase:
+    """One run of the matrix."""
+
+    scenario: str
+    heading: float = 0.0  # start heading [rad]
+    horizon: int = 8
+    goal_tolerance: float = 0.05
+    time_limit_s: float = 60.0
+
+    def overrides(self) -> list[str]:
+        return [
+            f"start.theta={self.heading!r}",
+            f"controller.horizon={self.horizon}",
+            f"goal_tolerance={self.goal_tolerance}",
+            f"time_limit_s={self.time_limit_s}",
+        ]
+
+
+def target_failures(summary: dict, scenario_name: str, v_max: float, omega_max: float, tight: bool) -> list[str]:
+    """The targets a run's summary misses (empty when all are met)."""
+    failures = []
+    if not summary["reached"]:
+        failures.append(f"goal not reached (final error norm {summary['final_error_norm']:.3f})")
+    if summary["min_h"] is not None and summary["min_h"] < 0:
+        failures.append(f"min_h = {summary['min_h']:.3g} < 0")
+    if summary["max_abs_v"] > v_max + LIMIT_SLACK or summary["max_abs_omega"] > omega_max + LIMIT_SLACK:
+        failures.append("input limits exceeded")
+    if scenario_name == "paper-static" and summary["fallback_steps"]:
+        failures.append(f"{summary['fallback_steps']} fallback steps in the static scenario")
+    if tight:
+        for key, bound in PAPER_SIMULATION_ERRORS.items():
+            if summary["final_error"][key] >= bound:
+                failures.append(f"final error {key} = {summary['final_error'][key]:.4f} >= paper's {bound}")
+    return failures
+
+
+def run_case(case: TargetCase) -> dict:
+    """Simulate one case; its summary plus ``failures``."""
+    scenario = load_scenario(case.scenario, case.overrides())
+    summary = simulate(scenario, name=case.scenario).summary
+    summary["case"] = dc.asdict(case)
+    summary["failures"] = target_failures(
+        summary, case.scenario, scenario.robot.v_max, scenario.robot.omega_max, case.goal_tolerance <= 0.05
+    )
+    return summary
+
+
+def default_matrix() -> list[TargetCase]:
+    """Both paper scenarios x 8 headings over [-pi, pi) x N in {8, 20}, tolerance 0.05."""
+    headings = -np.pi + 2 * np.pi * np.arange(8) / 8
+    return [
+        TargetCase(name, float(heading), horizon)
+        for name in ("paper-static", "paper-dynamic")
+        for horizon in (8, 20)
+        for heading in headings
+    ]
+
+
+def run_matrix(cases: list[TargetCase], workers: int = 2) -> list[dict]:
+    """Run cases in parallel processes, in order."""
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(run_case, cases))

@@ -1,0 +1,67 @@
+"""Closed-loop targets on the paper scenarios (the full matrix is marked slow)."""
+
+import numpy as np
+import pytest
+
+from drake_mpccbf.verification.target_matrix import TargetCase, default_matrix, run_case, target_failures
+
+PAPER = ["paper-static", "paper-dynamic"]
+
+
+@pytest.mark.parametrize("name", PAPER)
+def test_paper_scenario_reaches_goal_safely(run_scenario, name):
+    result = run_scenario(name)
+    s = result.summary
+    assert target_failures(s, name, 0.22, 2.84, tight=False) == []
+    assert s["reached"] and s["final_error_norm"] < 0.15
+    assert s["min_h"] >= 0 and np.all(result.signals["h_true"] >= 0)
+    assert np.all(np.abs(result.signals["command"]) <= [0.22, 2.84])
+    if name == "paper-static":
+        assert s["fallback_steps"] == 0
+
+
+def test_moving_obstacle_is_avoided_at_close_range(run_scenario):
+    # The head-on obstacle really forces an avoidance: the keep-out circle is approached.
+    s = run_scenario("paper-dynamic").summary
+    assert 0 <= s["min_clearance_m"] < 0.1
+
+
+@pytest.mark.parametrize("name", PAPER)
+def test_tight_tolerance_beats_paper_errors(run_scenario, name):
+    s = run_scenario(name, "goal_tolerance=0.05").summary
+    assert target_failures(s, name, 0.22, 2.84, tight=True) == []
+    assert s["time_to_goal_s"] <= 60.0
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        TargetCase("paper-static", heading=np.pi / 2),
+        TargetCase("paper-dynamic", heading=-np.pi),
+        TargetCase("paper-static", horizon=20),
+        TargetCase("paper-dynamic", horizon=20, heading=-np.pi / 2),
+    ],
+    ids=lambda c: f"{c.scenario}-N{c.horizon}-theta{c.heading:+.2f}",
+)
+def test_tuning_is_robust_sample(case):
+    assert run_case(case)["failures"] == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", default_matrix(), ids=lambda c: f"{c.scenario}-N{c.horizon}-theta{c.heading:+.2f}")
+def test_tuning_is_robust_full_matrix(case):
+    assert run_case(case)["failures"] == []
+
+
+def test_target_check_catches_misses():
+    summary = {
+        "reached": False,
+        "final_error_norm": 0.3,
+        "min_h": -0.01,
+        "max_abs_v": 0.3,
+        "max_abs_omega": 1.0,
+        "fallback_steps": 2,
+        "final_error": {"x": 0.1, "y": 0.0, "theta": 0.0},
+    }
+    failures = target_failures(summary, "paper-static", 0.22, 2.84, tight=True)
+    assert len(failures) == 5

@@ -1,0 +1,65 @@
+import numpy as np
+
+from drake_mpccbf.fallback import choose_fallback, dcbf_margins, worst_margin
+from drake_mpccbf.mpc_cbf import MpcSolution
+from drake_mpccbf.obstacles import Obstacle, ObstacleList
+from drake_mpccbf.planning import plan_reference
+from drake_mpccbf.policy import MpcCbfPolicy
+from drake_mpccbf.scenario import RobotLimits, load_scenario
+
+LIMITS = RobotLimits()
+
+
+def test_brake_is_the_fallback_in_front_of_a_static_obstacle():
+    z = np.array([0.0, 0.0, 0.0])
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.5, 0.0]), 0.0),))
+    choice = choose_fallback(z, None, np.array([0.22, 0.0]), obstacles, np.array([0.46]), 0.0, 0.1, 0.2, LIMITS)
+    # Driving on would violate the DCBF; braking keeps h constant.
+    assert worst_margin(dcbf_margins(z, np.array([[0.22, 0.0]]), obstacles, np.array([0.46]), 0.0, 0.1, 0.2))[0] < 0
+    assert choice.source == "brake" and choice.margin >= 0
+    np.testing.assert_allclose(choice.command, [0.0, 0.0])
+
+
+def test_fallback_flees_a_charging_obstacle_when_braking_is_unsafe():
+    z = np.array([0.0, 0.0, 0.0])
+    # Obstacle ahead, charging at 0.2 m/s, right at the keep-out boundary.
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.46, 0.0]), 0.0, np.array([-0.2, 0.0])),))
+    radii = np.array([0.45])
+    brake = worst_margin(dcbf_margins(z, np.zeros((1, 2)), obstacles, radii, 0.0, 0.1, 0.2))[0]
+    assert brake < 0
+    choice = choose_fallback(z, None, np.zeros(2), obstacles, radii, 0.0, 0.1, 0.2, LIMITS)
+    assert choice.source == "grid" and choice.margin >= 0 and choice.command[0] < 0  # reverses
+
+
+def test_least_unsafe_is_flagged_when_nothing_is_safe():
+    z = np.array([0.0, 0.0, 0.0])
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.3, 0.0]), 0.0, np.array([-2.0, 0.0])),))
+    choice = choose_fallback(z, None, np.zeros(2), obstacles, np.array([0.45]), 0.0, 0.1, 0.2, LIMITS)
+    assert choice.source == "least_unsafe" and choice.margin < 0
+
+
+def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
+    scenario = load_scenario("paper-static")
+    policy = MpcCbfPolicy(scenario)
+    z = np.array([1.0, 1.0, np.pi / 4])  # 0.56 m from the obstacle centre, heading at it
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15),))
+    reference = plan_reference(z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot)
+
+    def failing_solve(z0, reference, obstacles):
+        return MpcSolution(
+            False,
+            "kInfeasibleConstraints",
+            np.zeros((9, 3)),
+            np.tile([0.22, 0.0], (8, 1)),
+            np.nan,
+            1e-3,
+            np.zeros(1, int),
+        )
+
+    policy.problem.solve = failing_solve
+    diagnostics = policy.step(0.0, z, reference, obstacles)
+    assert diagnostics.mode == "fallback" and diagnostics.is_fallback
+    assert "kInfeasibleConstraints" in diagnostics.fallback_reason
+    assert diagnostics.dcbf_margin >= 0
+    radii = obstacles.radii() + scenario.controller.safety_margin
+    assert worst_margin(dcbf_margins(z, diagnostics.command[None], obstacles, radii, 0.0, 0.1, 0.2))[0] >= 0

@@ -1,0 +1,70 @@
+import numpy as np
+import pytest
+
+from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+from drake_mpccbf.dynamics import unicycle_step
+from drake_mpccbf.mpc_cbf import MpcCbfProblem
+from drake_mpccbf.obstacles import Obstacle, ObstacleList
+from drake_mpccbf.planning import plan_reference
+from drake_mpccbf.scenario import load_scenario
+
+
+@pytest.fixture
+def scenario():
+    return load_scenario("paper-dynamic", ["controller.max_obstacles=2"])
+
+
+def _solve(problem, scenario, z, obstacles, t=0.0):
+    reference = plan_reference(
+        z, scenario.goal.as_array(), t, 0.1, scenario.controller.horizon, scenario.planner, scenario.robot
+    )
+    return problem.solve(z, reference, obstacles), reference
+
+
+def test_solution_satisfies_dynamics_bounds_and_dcbf_with_moving_obstacles(scenario):
+    problem = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace)
+    z = np.array([0.8, 0.8, np.pi / 4])
+    # One obstacle charging head-on, one static beside the path.
+    obstacles = ObstacleList(
+        1.0, (Obstacle(np.array([1.6, 1.6]), 0.15, np.array([-0.1, -0.1])), Obstacle(np.array([0.9, 1.6]), 0.1))
+    )
+    solution, reference = _solve(problem, scenario, z, obstacles, t=1.0)
+    assert solution.success, solution.status
+    Z, U = solution.states, solution.inputs
+    np.testing.assert_allclose(Z[0], z, atol=1e-9)
+    np.testing.assert_allclose(Z[1:], unicycle_step(Z[:-1], U, 0.1), atol=1e-6)
+    assert np.all(np.abs(U[:, 0]) <= 0.22 + 1e-6) and np.all(np.abs(U[:, 1]) <= 2.84 + 1e-6)
+    centres = obstacles.predicted_centres(reference.times)  # (N + 1, 2, 2)
+    radii = obstacles.radii() + scenario.controller.safety_margin
+    h = keep_out_barrier(Z[:, None, :2], centres, radii)
+    assert np.all(dcbf_residual(h[:-1], h[1:], scenario.controller.gamma) >= -1e-6)
+    # The obstacle's motion matters: with it frozen, the same rows would not be the ones enforced.
+    frozen = keep_out_barrier(Z[:, None, :2], centres[:1], radii)
+    assert not np.allclose(frozen, h)
+
+
+def test_unconstrained_solution_tracks_the_reference(scenario):
+    problem = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace)
+    solution, reference = _solve(problem, scenario, np.zeros(3), ObstacleList())
+    assert solution.success
+    np.testing.assert_allclose(solution.inputs, reference.inputs, atol=1e-3)
+    assert solution.cost == pytest.approx(0.0, abs=1e-4)
+
+
+def test_program_is_built_once(scenario):
+    problem = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace)
+    prog = problem._prog
+    counts = (prog.num_vars(), len(prog.GetAllConstraints()), len(prog.GetAllCosts()))
+    z = np.zeros(3)
+    for k in range(5):
+        obstacles = ObstacleList(0.1 * k, (Obstacle(np.array([1.5, 1.5]), 0.15),))
+        solution, _ = _solve(problem, scenario, z, obstacles, t=0.1 * k)
+        z = unicycle_step(z, solution.inputs[0], 0.1)
+    assert (prog.num_vars(), len(prog.GetAllConstraints()), len(prog.GetAllCosts())) == counts
+
+
+def test_only_the_nearest_obstacles_fill_the_slots(scenario):
+    problem = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace)
+    far, near, mid = (Obstacle(np.array(p), 0.1) for p in ([3.5, 3.5], [0.8, 0.0], [0.0, 1.5]))
+    solution, _ = _solve(problem, scenario, np.zeros(3), ObstacleList(0.0, (far, near, mid)))
+    assert solution.obstacle_slots.tolist() == [1, 2]

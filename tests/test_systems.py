@@ -1,0 +1,86 @@
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from drake_mpccbf.obstacles import Obstacle, ObstacleList
+from drake_mpccbf.planning import ReferenceTrajectory, plan_reference
+from drake_mpccbf.policy import ControllerDiagnostics
+from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.systems import DifferentialDriveRobot, MpcCbfController, ObstacleField, ReferencePlanner
+
+
+@pytest.fixture
+def scenario():
+    return load_scenario("paper-static")
+
+
+def test_robot_ports_and_saturated_update(scenario):
+    robot = DifferentialDriveRobot(scenario.robot, 0.1, (1.0, 2.0, 0.0))
+    assert robot.GetInputPort("command").size() == 2 and robot.GetOutputPort("pose").size() == 3
+    context = robot.CreateDefaultContext()
+    np.testing.assert_allclose(robot.GetOutputPort("pose").Eval(context), [1.0, 2.0, 0.0])
+    robot.GetInputPort("command").FixValue(context, [1.0, 10.0])  # beyond both limits
+    simulator = Simulator(robot, context)
+    simulator.AdvanceTo(0.05)  # the update at t=0 has run
+    np.testing.assert_allclose(robot.GetOutputPort("pose").Eval(context), [1.022, 2.0, 0.284])
+
+
+def test_robot_wraps_heading(scenario):
+    robot = DifferentialDriveRobot(scenario.robot, 0.1, (0.0, 0.0, 3.1))
+    context = robot.CreateDefaultContext()
+    robot.GetInputPort("command").FixValue(context, [0.0, 2.0])
+    Simulator(robot, context).AdvanceTo(0.05)
+    assert robot.GetOutputPort("pose").Eval(context)[2] == pytest.approx(3.3 - 2 * np.pi)
+
+
+def test_obstacle_field_moves_at_constant_velocity():
+    scenario = load_scenario("paper-dynamic")
+    field = ObstacleField(scenario.obstacles)
+    context = field.CreateDefaultContext()
+    context.SetTime(10.0)
+    obstacles = field.GetOutputPort("obstacles_W").Eval(context)
+    assert isinstance(obstacles, ObstacleList) and obstacles.stamp == 10.0
+    np.testing.assert_allclose(obstacles.centres(), [[3.0 - 0.7071067811865475, 3.0 - 0.7071067811865475]])
+    assert obstacles.radii().tolist() == [0.15]
+
+
+def test_planner_reference_is_time_indexed_and_feasible(scenario):
+    planner = ReferencePlanner(scenario)
+    context = planner.CreateDefaultContext()
+    context.SetTime(2.0)
+    planner.GetInputPort("pose").FixValue(context, [0.0, 0.0, 0.0])
+    planner.GetInputPort("obstacles_W").FixValue(context, ObstacleList())
+    reference = planner.GetOutputPort("reference").Eval(context)
+    assert isinstance(reference, ReferenceTrajectory)
+    N = scenario.controller.horizon
+    np.testing.assert_allclose(reference.times, 2.0 + 0.1 * np.arange(N + 1))
+    assert reference.states.shape == (N + 1, 3) and reference.inputs.shape == (N, 2)
+    assert np.all(np.abs(reference.inputs[:, 0]) <= 0.22 + 1e-12)
+    assert np.all(np.abs(reference.inputs[:, 1]) <= 2.84 + 1e-12)
+    # It moves toward the goal (3, 3).
+    assert np.linalg.norm(reference.states[-1, :2] - [3, 3]) < np.linalg.norm([3, 3])
+
+
+def test_controller_ports_and_first_command(scenario):
+    controller = MpcCbfController(scenario)
+    context = controller.CreateDefaultContext()
+    z = np.array([0.0, 0.0, 0.0])
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15),))
+    reference = plan_reference(z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot)
+    controller.GetInputPort("pose").FixValue(context, z)
+    controller.GetInputPort("reference").FixValue(context, reference)
+    controller.GetInputPort("obstacles_W").FixValue(context, obstacles)
+    idle = controller.GetOutputPort("diagnostics").Eval(context)
+    assert isinstance(idle, ControllerDiagnostics) and idle.mode == "idle"
+    np.testing.assert_allclose(controller.GetOutputPort("command").Eval(context), [0.0, 0.0])
+    simulator = Simulator(controller, context)
+    simulator.AdvanceTo(0.05)
+    diagnostics = controller.GetOutputPort("diagnostics").Eval(context)
+    command = controller.GetOutputPort("command").Eval(context)
+    assert diagnostics.mode == "mpc" and diagnostics.solver_status == "kSolutionFound"
+    assert diagnostics.time == 0.0 and diagnostics.solve_time_s > 0
+    assert diagnostics.predicted_states.shape == (9, 3)
+    np.testing.assert_allclose(diagnostics.h, [1.5**2 * 2 - 0.45**2])
+    np.testing.assert_allclose(command, diagnostics.command)
+    # Far from the obstacle the MPC tracks the reference input.
+    np.testing.assert_allclose(command, reference.inputs[0], atol=1e-3)
