@@ -63,9 +63,11 @@ class MpcSolution:
     obstacle_slots: np.ndarray
 
 
-def keep_out_radii(obstacles: ObstacleList, safety_margin: float) -> np.ndarray:
-    """Keep-out radius r_obs + r_s of every obstacle, shape (M,) [m]."""
-    return obstacles.radii() + safety_margin
+def shifted_plan(states: np.ndarray, inputs: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """A plan (N + 1, 3), (N, 2) advanced one step: the last input is repeated."""
+    inputs = np.vstack([inputs[1:], inputs[-1:]])
+    states = np.vstack([states[1:], unicycle_step(states[-1], inputs[-1], dt)])
+    return states, inputs
 
 
 class MpcCbfProblem:
@@ -136,22 +138,26 @@ class MpcCbfProblem:
             "max_cpu_time": controller.max_solve_time_s,
         }.items():
             self._options.SetOption(self._solver.solver_id(), name, value)
-        self._previous: MpcSolution | None = None
 
     @property
     def horizon(self) -> int:
         """N, the number of steps predicted."""
         return self._N
 
-    def reset(self) -> None:
-        """Forget the warm start."""
-        self._previous = None
-
-    def solve(self, z0: np.ndarray, reference: ReferenceTrajectory, obstacles: ObstacleList) -> MpcSolution:
+    def solve(
+        self,
+        z0: np.ndarray,
+        reference: ReferenceTrajectory,
+        obstacles: ObstacleList,
+        warm_start: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> MpcSolution:
         """Solve from pose z0 (3,) toward ``reference`` around ``obstacles``.
 
         The reference's times give the prediction instants t + k dt; moving
         obstacles are predicted at those instants (constant velocity).
+        ``warm_start`` is an initial guess (states (N + 1, 3), inputs (N, 2)),
+        typically ``shifted_plan`` of the previous solution; without it the
+        reference is the guess.
         """
         z0 = np.asarray(z0, dtype=float)
         self._initial_state.evaluator().set_bounds(z0, z0)
@@ -166,7 +172,7 @@ class MpcCbfProblem:
 
         slots = self._set_obstacles(z0, reference.times, obstacles)
 
-        guess = self._warm_start(z0, target, reference.inputs)
+        guess = self._initial_guess(z0, warm_start or (target, reference.inputs))
         start = time.perf_counter()
         result = self._solver.Solve(self._prog, guess, self._options)
         elapsed = time.perf_counter() - start
@@ -180,12 +186,11 @@ class MpcCbfProblem:
             solve_time_s=elapsed,
             obstacle_slots=slots,
         )
-        self._previous = solution if solution.success else None
         return solution
 
     def _set_obstacles(self, z0: np.ndarray, times: np.ndarray, obstacles: ObstacleList) -> np.ndarray:
         """Pin the parameters to the nearest ``max_obstacles`` obstacles."""
-        radii = keep_out_radii(obstacles, self.config.safety_margin)
+        radii = obstacles.keep_out_radii(self.config.safety_margin)
         gaps = np.linalg.norm(obstacles.centres() - z0[:2], axis=1) - radii
         slots = np.argsort(gaps, kind="stable")[: self._M]
         centres = np.broadcast_to(z0[:2] + self._dummy_offset, (self._N + 1, self._M, 2)).copy()
@@ -197,13 +202,8 @@ class MpcCbfProblem:
         self._parameters = np.concatenate([centres.ravel(), radii_squared])
         return slots
 
-    def _warm_start(self, z0: np.ndarray, target: np.ndarray, reference_inputs: np.ndarray) -> np.ndarray:
-        previous = self._previous
-        if previous is None:
-            states, inputs = target.copy(), np.array(reference_inputs, dtype=float)
-        else:
-            inputs = np.vstack([previous.inputs[1:], previous.inputs[-1:]])
-            states = np.vstack([previous.states[1:], unicycle_step(previous.states[-1], inputs[-1], self.config.dt)])
+    def _initial_guess(self, z0: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        states, inputs = np.array(plan[0], dtype=float), np.asarray(plan[1], dtype=float)
         states[0] = z0
         guess = np.empty(len(self._guess_order))
         guess[self._guess_order] = np.concatenate([states.ravel(), inputs.ravel(), self._parameters])

@@ -52,6 +52,10 @@ class ObstacleList:
         """Radii r_obs, shape (M,) [m]."""
         return np.array([o.radius for o in self.obstacles], dtype=float)
 
+    def keep_out_radii(self, safety_margin: float) -> np.ndarray:
+        """Keep-out radius r_obs + r_s of every obstacle, shape (M,) [m]."""
+        return self.radii() + safety_margin
+
     def velocities(self) -> np.ndarray:
         """Velocities, shape (M, 2) [m/s]."""
         return np.array([o.v_WO for o in self.obstacles], dtype=float).reshape(-1, 2)

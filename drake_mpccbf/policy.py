@@ -15,7 +15,7 @@ import numpy as np
 from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.dynamics import saturate
 from drake_mpccbf.fallback import DCBF_TOLERANCE, choose_fallback, dcbf_margins, worst_margin
-from drake_mpccbf.mpc_cbf import MpcCbfProblem, keep_out_radii
+from drake_mpccbf.mpc_cbf import MpcCbfProblem, shifted_plan
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.planning import ReferenceTrajectory
 from drake_mpccbf.scenario import Scenario
@@ -34,6 +34,8 @@ class ControllerDiagnostics:
       solve_time_s: wall-clock time of the solve [s].
       cost: optimal MPC cost (NaN when the solve failed).
       predicted_states: the MPC's predicted poses, shape (N + 1, 3).
+      planned_inputs: the inputs still planned from this sample on, shape (N', 2):
+        the MPC's plan, or what is left of the last MPC plan after a fallback.
       h: barrier value per obstacle seen, at ``pose``, shape (M,) [m^2].
       dcbf_margin: worst DCBF residual of the command sent [m^2] (>= 0 is safe).
       fallback_source: which fallback was sent ("" when mode is "mpc").
@@ -48,6 +50,7 @@ class ControllerDiagnostics:
     solve_time_s: float = float("nan")
     cost: float = float("nan")
     predicted_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
+    planned_inputs: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 2)))
     h: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
     dcbf_margin: float = float("inf")
     fallback_source: str = ""
@@ -59,34 +62,42 @@ class ControllerDiagnostics:
 
 
 class MpcCbfPolicy:
-    """Solve, check, fall back: the controller's decision at one sample."""
+    """Solve, check, fall back: the controller's decision at one sample.
+
+    The policy keeps no state between samples: what carries over (the plan
+    used as warm start and as the shifted-plan fallback) is in the previous
+    ``ControllerDiagnostics``, which the controller system keeps in its
+    context.
+    """
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
         self.problem = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace)
-        self._last_plan: np.ndarray | None = None  # inputs (N, 2) of the last sent MPC plan
-
-    def reset(self) -> None:
-        """Forget warm starts and the previous plan."""
-        self.problem.reset()
-        self._last_plan = None
 
     def step(
-        self, t: float, z: np.ndarray, reference: ReferenceTrajectory, obstacles: ObstacleList
+        self,
+        t: float,
+        z: np.ndarray,
+        reference: ReferenceTrajectory,
+        obstacles: ObstacleList,
+        previous: ControllerDiagnostics | None = None,
     ) -> ControllerDiagnostics:
-        """The checked command for pose z (3,) at time t [s]."""
+        """The checked command for pose z (3,) at time t [s], given the previous sample's decision."""
         config, limits = self.scenario.controller, self.scenario.robot
-        radii = keep_out_radii(obstacles, config.safety_margin)
+        radii = obstacles.keep_out_radii(config.safety_margin)
         z = np.asarray(z, dtype=float)
-        solution = self.problem.solve(z, reference, obstacles)
-        h = keep_out_barrier(z[:2], obstacles.centres(), radii)
+        N = config.horizon
+        warm_start = None
+        if previous is not None and previous.mode == "mpc" and previous.planned_inputs.shape == (N, 2):
+            warm_start = shifted_plan(previous.predicted_states, previous.planned_inputs, config.dt)
+        solution = self.problem.solve(z, reference, obstacles, warm_start)
         common = dict(
             time=t,
             pose=z,
             solver_status=solution.status,
             solve_time_s=solution.solve_time_s,
             predicted_states=solution.states,
-            h=h,
+            h=keep_out_barrier(z[:2], obstacles.centres(), radii),
         )
         if solution.success:
             command = saturate(solution.inputs[0], limits.v_max, limits.omega_max)
@@ -94,21 +105,24 @@ class MpcCbfPolicy:
                 worst_margin(dcbf_margins(z, command[None], obstacles, radii, t, config.dt, config.gamma))[0]
             )
             if margin >= -DCBF_TOLERANCE:
-                self._last_plan = solution.inputs
                 return ControllerDiagnostics(
-                    command=command, mode="mpc", cost=solution.cost, dcbf_margin=margin, **common
-                )
+                    command=command, mode="mpc", cost=solution.cost, dcbf_margin=margin,
+                    planned_inputs=solution.inputs, **common,
+                )  # fmt: skip
             reason = f"MPC command fails the DCBF check (margin {margin:.3g})"
         else:
             reason = f"solver returned {solution.status}"
-        shifted = None if self._last_plan is None or len(self._last_plan) < 2 else self._last_plan[1]
-        choice = choose_fallback(z, shifted, reference.inputs[0], obstacles, radii, t, config.dt, config.gamma, limits)
-        self._last_plan = None if self._last_plan is None else self._last_plan[1:]
+        remaining = np.zeros((0, 2)) if previous is None else previous.planned_inputs[1:]
+        choice = choose_fallback(
+            z, remaining[0] if len(remaining) else None, reference.inputs[0], obstacles, radii, t, config.dt,
+            config.gamma, limits,
+        )  # fmt: skip
         return ControllerDiagnostics(
             command=choice.command,
             mode="fallback",
             dcbf_margin=choice.margin,
             fallback_source=choice.source,
             fallback_reason=reason,
+            planned_inputs=remaining,
             **common,
         )

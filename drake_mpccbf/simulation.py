@@ -21,7 +21,6 @@ from pydrake.systems.framework import EventStatus
 
 from drake_mpccbf.diagram import build_closed_loop
 from drake_mpccbf.dynamics import pose_error
-from drake_mpccbf.mpc_cbf import keep_out_radii
 from drake_mpccbf.scenario import Scenario, dump_scenario
 from drake_mpccbf.verification.run_metrics import barrier_history, clearance_history, percentiles_ms
 
@@ -89,7 +88,7 @@ def _signals(scenario: Scenario, samples, diagnostics) -> dict[str, np.ndarray]:
     for row, i in enumerate(indices):
         obstacles = by_index[i][2]
         signals["obstacles_true"][row, :, :2] = obstacles.centres()
-        signals["obstacles_true"][row, :, 2] = keep_out_radii(obstacles, scenario.controller.safety_margin)
+        signals["obstacles_true"][row, :, 2] = obstacles.keep_out_radii(scenario.controller.safety_margin)
         d = diagnostics.get(i)
         if d is None or row == K - 1:
             continue

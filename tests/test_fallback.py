@@ -45,7 +45,7 @@ def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15),))
     reference = plan_reference(z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot)
 
-    def failing_solve(z0, reference, obstacles):
+    def failing_solve(z0, reference, obstacles, warm_start=None):
         return MpcSolution(
             False,
             "kInfeasibleConstraints",
@@ -63,3 +63,23 @@ def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
     assert diagnostics.dcbf_margin >= 0
     radii = obstacles.radii() + scenario.controller.safety_margin
     assert worst_margin(dcbf_margins(z, diagnostics.command[None], obstacles, radii, 0.0, 0.1, 0.2))[0] >= 0
+
+
+def test_fallback_prefers_the_shifted_previous_plan_and_keeps_shifting_it():
+    scenario = load_scenario("paper-static")
+    policy = MpcCbfPolicy(scenario)
+    z = np.array([0.0, 0.0, 0.0])
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15),))
+    reference = plan_reference(z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot)
+    first = policy.step(0.0, z, reference, obstacles)
+    assert first.mode == "mpc" and first.planned_inputs.shape == (8, 2)
+
+    policy.problem.solve = lambda *args, **kwargs: MpcSolution(
+        False, "kIterationLimit", np.zeros((9, 3)), np.zeros((8, 2)), np.nan, 1e-3, np.zeros(1, int)
+    )
+    second = policy.step(0.1, z, reference, obstacles, previous=first)
+    assert second.fallback_source == "shifted_plan"
+    np.testing.assert_allclose(second.command, first.planned_inputs[1])
+    third = policy.step(0.2, z, reference, obstacles, previous=second)
+    np.testing.assert_allclose(third.command, first.planned_inputs[2])
+    assert third.planned_inputs.shape == (6, 2)

@@ -28,9 +28,8 @@ class MpcCbfController(LeafSystem):
     robot's update at t_k already applies the command computed from z_k: a
     zero-order hold without an extra sample of delay, as in Algorithm 1.
 
-    The policy object keeps the solver's warm start between samples; it is
-    a cache of the last solution, not state that changes the closed loop's
-    outcome beyond the solver's tolerance.
+    Everything that carries over between samples (the plan used as warm
+    start and as fallback) is in the diagnostics state, in the context.
     """
 
     def __init__(self, scenario: Scenario):
@@ -46,10 +45,6 @@ class MpcCbfController(LeafSystem):
         self.DeclareStateOutputPort("command", self._command_index)
         self.DeclareStateOutputPort("diagnostics", self._diagnostics_index)
         self.DeclarePeriodicUnrestrictedUpdateEvent(dt, 0.0, self.UpdateCommand)
-        self.DeclareInitializationUnrestrictedUpdateEvent(self.ResetPolicy)
-
-    def ResetPolicy(self, context: Context, state: State) -> None:
-        self.policy.reset()
 
     def UpdateCommand(self, context: Context, state: State) -> None:
         diagnostics = self.policy.step(
@@ -57,6 +52,7 @@ class MpcCbfController(LeafSystem):
             self._pose_port.Eval(context),
             self._reference_port.Eval(context),
             self._obstacles_port.Eval(context),
+            context.get_abstract_state(self._diagnostics_index).get_value(),
         )
         state.get_mutable_discrete_state(self._command_index).set_value(diagnostics.command)
         state.get_mutable_abstract_state(self._diagnostics_index).set_value(diagnostics)
