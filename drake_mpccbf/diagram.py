@@ -7,7 +7,14 @@ import dataclasses as dc
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from drake_mpccbf.scenario import Scenario
-from drake_mpccbf.systems import DifferentialDriveRobot, MpcCbfController, ObstacleField, ReferencePlanner
+from drake_mpccbf.systems import (
+    DifferentialDriveRobot,
+    Lidar2d,
+    LidarObstacleEstimator,
+    MpcCbfController,
+    ObstacleField,
+    ReferencePlanner,
+)
 
 
 @dc.dataclass
@@ -19,10 +26,16 @@ class ClosedLoop:
     obstacles: ObstacleField
     planner: ReferencePlanner
     controller: MpcCbfController
+    lidar: Lidar2d | None = None  # None with oracle perception
+    estimator: LidarObstacleEstimator | None = None
 
 
 def build_closed_loop(scenario: Scenario) -> ClosedLoop:
-    """ObstacleField -> (planner, controller); robot pose -> (planner, controller) -> robot."""
+    """The closed loop of DESIGN part 1.
+
+    With ``perception: lidar``: ObstacleField -> Lidar2d -> LidarObstacleEstimator -> (planner,
+    controller); with ``oracle`` the true obstacles feed the planner and the controller directly.
+    """
     builder = DiagramBuilder()
     robot = builder.AddNamedSystem(
         "robot", DifferentialDriveRobot(scenario.robot, scenario.controller.dt, scenario.start.as_array())
@@ -32,10 +45,22 @@ def build_closed_loop(scenario: Scenario) -> ClosedLoop:
     controller = builder.AddNamedSystem("controller", MpcCbfController(scenario))
     builder.Connect(robot.GetOutputPort("pose"), planner.GetInputPort("pose"))
     builder.Connect(robot.GetOutputPort("pose"), controller.GetInputPort("pose"))
-    builder.Connect(obstacles.GetOutputPort("obstacles_W"), planner.GetInputPort("obstacles_W"))
-    builder.Connect(obstacles.GetOutputPort("obstacles_W"), controller.GetInputPort("obstacles_W"))
+    lidar = estimator = None
+    seen = obstacles.GetOutputPort("obstacles_W")
+    if scenario.perception == "lidar":
+        lidar = builder.AddNamedSystem("lidar", Lidar2d(scenario.lidar, scenario.walls))
+        estimator = builder.AddNamedSystem(
+            "estimator", LidarObstacleEstimator(scenario.estimator, min(scenario.controller.dt, scenario.lidar.period))
+        )
+        builder.Connect(robot.GetOutputPort("pose"), lidar.GetInputPort("pose"))
+        builder.Connect(obstacles.GetOutputPort("obstacles_W"), lidar.GetInputPort("obstacles_W"))
+        builder.Connect(lidar.GetOutputPort("scan"), estimator.GetInputPort("scan"))
+        builder.Connect(robot.GetOutputPort("pose"), estimator.GetInputPort("pose"))
+        seen = estimator.GetOutputPort("obstacles_W")
+    builder.Connect(seen, planner.GetInputPort("obstacles_W"))
+    builder.Connect(seen, controller.GetInputPort("obstacles_W"))
     builder.Connect(planner.GetOutputPort("reference"), controller.GetInputPort("reference"))
     builder.Connect(controller.GetOutputPort("command"), robot.GetInputPort("command"))
     diagram = builder.Build()
     diagram.set_name("mpc_cbf_closed_loop")
-    return ClosedLoop(diagram, robot, obstacles, planner, controller)
+    return ClosedLoop(diagram, robot, obstacles, planner, controller, lidar, estimator)

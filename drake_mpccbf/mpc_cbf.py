@@ -63,6 +63,11 @@ class MpcSolution:
     obstacle_slots: np.ndarray
 
 
+def keep_out_radii(obstacles: ObstacleList, config: ControllerConfig) -> np.ndarray:
+    """The controller's keep-out radii r_obs + r_s + k sigma, shape (M,) [m]."""
+    return obstacles.keep_out_radii(config.safety_margin, config.uncertainty_sigmas)
+
+
 def shifted_plan(states: np.ndarray, inputs: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """A plan (N + 1, 3), (N, 2) advanced one step: the last input is repeated."""
     inputs = np.vstack([inputs[1:], inputs[-1:]])
@@ -190,7 +195,7 @@ class MpcCbfProblem:
 
     def _set_obstacles(self, z0: np.ndarray, times: np.ndarray, obstacles: ObstacleList) -> np.ndarray:
         """Pin the parameters to the nearest ``max_obstacles`` obstacles."""
-        radii = obstacles.keep_out_radii(self.config.safety_margin)
+        radii = keep_out_radii(obstacles, self.config)
         gaps = np.linalg.norm(obstacles.centres() - z0[:2], axis=1) - radii
         slots = np.argsort(gaps, kind="stable")[: self._M]
         centres = np.broadcast_to(z0[:2] + self._dummy_offset, (self._N + 1, self._M, 2)).copy()

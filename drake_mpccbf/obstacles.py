@@ -10,6 +10,8 @@ import dataclasses as dc
 
 import numpy as np
 
+from drake_mpccbf.scenario import ObstacleConfig
+
 
 @dc.dataclass(frozen=True)
 class Obstacle:
@@ -52,9 +54,14 @@ class ObstacleList:
         """Radii r_obs, shape (M,) [m]."""
         return np.array([o.radius for o in self.obstacles], dtype=float)
 
-    def keep_out_radii(self, safety_margin: float) -> np.ndarray:
-        """Keep-out radius r_obs + r_s of every obstacle, shape (M,) [m]."""
-        return self.radii() + safety_margin
+    def keep_out_radii(self, safety_margin: float, uncertainty_sigmas: float = 0.0) -> np.ndarray:
+        """Keep-out radius r_obs + r_s + k sigma of every obstacle, shape (M,) [m].
+
+        sigma is the largest standard deviation of the centre estimate (zero for
+        ground truth), k = ``uncertainty_sigmas``: the robust margin.
+        """
+        sigma = np.array([o.position_std() for o in self.obstacles], dtype=float)
+        return self.radii() + safety_margin + uncertainty_sigmas * sigma
 
     def velocities(self) -> np.ndarray:
         """Velocities, shape (M, 2) [m/s]."""
@@ -64,3 +71,19 @@ class ObstacleList:
         """Constant-velocity prediction at absolute times (K,) [s] -> (K, M, 2) [m]."""
         lead = np.asarray(times, dtype=float)[:, None, None] - self.stamp
         return self.centres()[None] + lead * self.velocities()[None]
+
+
+def true_obstacles(configs: list[ObstacleConfig], t: float) -> ObstacleList:
+    """A scenario's obstacles at time t [s], moving at constant velocity; ids are list indices."""
+    return ObstacleList(
+        stamp=t,
+        obstacles=tuple(
+            Obstacle(
+                p_WO=np.asarray(o.position, dtype=float) + t * np.asarray(o.velocity, dtype=float),
+                radius=o.radius,
+                v_WO=np.asarray(o.velocity, dtype=float),
+                track_id=i,
+            )
+            for i, o in enumerate(configs)
+        ),
+    )

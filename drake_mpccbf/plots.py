@@ -16,13 +16,15 @@ _SNAPSHOTS = 5  # instants at which moving obstacles and the robot are drawn
 
 
 def save_run_figures(result, out_dir: Path) -> list[Path]:
-    """trajectory.png, errors.png, inputs.png and barrier.png in out_dir."""
+    """trajectory.png, errors.png, inputs.png, barrier.png (and estimator.png with LiDAR) in out_dir."""
     paths = [
         _trajectory(result, out_dir / "trajectory.png"),
         _errors(result, out_dir / "errors.png"),
         _inputs(result, out_dir / "inputs.png"),
         _barrier(result, out_dir / "barrier.png"),
     ]
+    if "estimates" in result.signals:
+        paths.append(_estimates(result, out_dir / "estimator.png"))
     plt.close("all")
     return paths
 
@@ -113,6 +115,42 @@ def _barrier(result, path: Path) -> Path:
     ax.grid(alpha=0.3)
     if sig["h_true"].shape[1]:
         ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def _estimates(result, path: Path) -> Path:
+    """Published tracks against the true obstacles: x, y, radius and speed over time."""
+    from drake_mpccbf.obstacles import true_obstacles
+
+    s, sig = result.scenario, result.signals
+    stamps, estimates = sig["estimate_stamp"], sig["estimates"]
+    truth = [true_obstacles(s.obstacles, float(t)) for t in stamps]
+    fig, axes = plt.subplots(4, 1, figsize=(6.4, 7.2), sharex=True)
+    labels = ["x [m]", "y [m]", "radius [m]", "speed [m/s]"]
+    for j in range(len(s.obstacles)):
+        centres = np.array([frame.centres()[j] for frame in truth]).reshape(-1, 2)
+        speed = np.full(len(stamps), np.linalg.norm(s.obstacles[j].velocity))
+        for ax, values in zip(
+            axes, [centres[:, 0], centres[:, 1], np.full(len(stamps), s.obstacles[j].radius), speed], strict=True
+        ):
+            ax.plot(stamps, values, "-", color="k", lw=1, alpha=0.6, label="truth" if j == 0 else None)
+    flat = estimates.reshape(-1, estimates.shape[-1])
+    times = np.repeat(stamps, estimates.shape[1])
+    values = [flat[:, 0], flat[:, 1], flat[:, 2], np.linalg.norm(flat[:, 3:5], axis=1)]
+    for ax, value, label in zip(axes, values, labels, strict=True):
+        ax.plot(times, value, ".", ms=2, color="tab:orange", label="estimates" if label == "x [m]" else None)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, loc="upper right")
+    e = result.summary.get("estimator", {})
+    axes[0].set_title(
+        f"LiDAR estimates vs truth: position RMSE {e.get('position_rmse_m') or float('nan'):.3f} m, "
+        f"velocity RMSE {e.get('velocity_rmse_mps') or float('nan'):.3f} m/s",
+        fontsize=9,
+    )
+    axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     return path

@@ -15,7 +15,7 @@ import numpy as np
 from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.dynamics import saturate
 from drake_mpccbf.fallback import DCBF_TOLERANCE, choose_fallback, dcbf_margins, worst_margin
-from drake_mpccbf.mpc_cbf import MpcCbfProblem, shifted_plan
+from drake_mpccbf.mpc_cbf import MpcCbfProblem, keep_out_radii, shifted_plan
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.planning import ReferenceTrajectory
 from drake_mpccbf.scenario import Scenario
@@ -84,7 +84,7 @@ class MpcCbfPolicy:
     ) -> ControllerDiagnostics:
         """The checked command for pose z (3,) at time t [s], given the previous sample's decision."""
         config, limits = self.scenario.controller, self.scenario.robot
-        radii = obstacles.keep_out_radii(config.safety_margin)
+        radii = keep_out_radii(obstacles, config)
         z = np.asarray(z, dtype=float)
         N = config.horizon
         warm_start = None

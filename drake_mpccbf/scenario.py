@@ -64,6 +64,44 @@ class ObstacleConfig:
 
 
 @dc.dataclass
+class WallConfig:
+    """A wall the LiDAR sees: a polyline through ``points`` (closed: a polygon)."""
+
+    points: list[list[float]] = dc.field(default_factory=list)  # [[x, y], ...] [m]
+    closed: bool = False
+
+
+@dc.dataclass
+class LidarConfig:
+    """A 2-D LiDAR like the LDS-02, at the robot's centre."""
+
+    beams: int = 360  # beams per full turn
+    range_min: float = 0.16  # closer returns read NaN, as on the LDS-02 [m]
+    range_max: float = 8.0  # [m]
+    period: float = 0.2  # scan period [s] (LDS-02: about 5 Hz)
+    noise_std: float = 0.01  # Gaussian range noise [m]
+    vary_beam_count: bool = True  # draw the beam count per sweep, as the real sensor does
+    beam_count_spread: int = 10  # beams per sweep in [beams - spread, beams]
+    dropout_probability: float = 0.0  # chance a beam with a hit reads NaN anyway
+    seed: int = 0
+
+
+@dc.dataclass
+class EstimatorConfig:
+    """Clustering, circle fitting and tracking of the LiDAR obstacle estimator."""
+
+    cluster_gap: float = 0.1  # [m] a larger jump between neighbouring points splits clusters
+    min_points: int = 4  # smaller clusters are dropped
+    max_radius: float = 0.6  # [m] larger fitted circles (walls) are dropped
+    max_fit_rms: float = 0.03  # [m] worse circle fits are dropped
+    gate: float = 0.4  # [m] association distance between a track and a detection
+    confirm_hits: int = 3  # detections before a track is published
+    max_misses: int = 4  # missed scans (while visible) before a track is deleted
+    acceleration_std: float = 0.05  # [m/s^2] process noise of the constant-velocity filter
+    measurement_std: float = 0.01  # [m] floor on a detection's centre standard deviation
+
+
+@dc.dataclass
 class ControllerConfig:
     """MPC-CBF tuning, eq. (20)-(26).
 
@@ -79,6 +117,7 @@ class ControllerConfig:
     terminal_weights: list[float] = dc.field(default_factory=lambda: [50.0, 50.0, 5.0])
     gamma: float = 0.2  # DCBF decay rate, 0 < gamma <= 1
     safety_margin: float = 0.3  # r_s added to every obstacle radius [m]
+    uncertainty_sigmas: float = 3.0  # keep-out grows by this many std of an estimate's centre
     max_obstacles: int = 8  # CBF rows reserved per step; the program is built once
     solver: str = "ipopt"
     max_solve_time_s: float = 0.5  # wall-clock cap per solve [s]
@@ -105,6 +144,10 @@ class Scenario:
     planner: PlannerConfig = dc.field(default_factory=PlannerConfig)
     workspace: Workspace = dc.field(default_factory=Workspace)
     obstacles: list[ObstacleConfig] = dc.field(default_factory=list)
+    walls: list[WallConfig] = dc.field(default_factory=list)
+    perception: str = "lidar"  # "lidar" (LiDAR -> estimator) or "oracle" (true obstacles)
+    lidar: LidarConfig = dc.field(default_factory=LidarConfig)
+    estimator: EstimatorConfig = dc.field(default_factory=EstimatorConfig)
     start: Pose = dc.field(default_factory=Pose)
     goal: Pose = dc.field(default_factory=Pose)
     goal_tolerance: float = 0.15  # ||z - z_f|| that counts as reached [m, rad]
@@ -112,6 +155,7 @@ class Scenario:
 
 
 SUPPORTED_SOLVERS = ("ipopt",)
+PERCEPTION_MODES = ("lidar", "oracle")
 _SCENARIO_PACKAGE = "drake_mpccbf.scenarios"
 
 
@@ -313,5 +357,27 @@ def validate_scenario(scenario: Scenario) -> None:
                 f"lies inside the keep-out circle of static obstacles.{i} "
                 f"(distance {goal_gap:.3f} m <= {keep_out:.3f} m)",
             )
+    _require(
+        s.perception in PERCEPTION_MODES,
+        "perception",
+        f"must be one of {', '.join(PERCEPTION_MODES)}, got '{s.perception}'",
+    )
+    _require(c.uncertainty_sigmas >= 0, "controller.uncertainty_sigmas", f"must be >= 0, got {c.uncertainty_sigmas}")
+    li = s.lidar
+    _require(li.beams >= 8, "lidar.beams", f"must be >= 8, got {li.beams}")
+    _require(0 <= li.range_min < li.range_max, "lidar.range_max", f"must be > lidar.range_min >= 0, got {li.range_max}")
+    _require(li.period > 0, "lidar.period", f"must be > 0, got {li.period}")
+    _require(li.noise_std >= 0, "lidar.noise_std", f"must be >= 0, got {li.noise_std}")
+    _require(0 <= li.beam_count_spread < li.beams, "lidar.beam_count_spread", "must be in [0, lidar.beams)")
+    _require(0 <= li.dropout_probability < 1, "lidar.dropout_probability", "must be in [0, 1)")
+    e = s.estimator
+    for key in ("cluster_gap", "max_radius", "max_fit_rms", "gate", "acceleration_std", "measurement_std"):
+        _require(getattr(e, key) > 0, f"estimator.{key}", f"must be > 0, got {getattr(e, key)}")
+    for key in ("min_points", "confirm_hits", "max_misses"):
+        _require(getattr(e, key) >= 1, f"estimator.{key}", f"must be >= 1, got {getattr(e, key)}")
+    _require(e.min_points >= 3, "estimator.min_points", f"must be >= 3 to fit a circle, got {e.min_points}")
+    for i, wall in enumerate(s.walls):
+        _require(len(wall.points) >= 2, f"walls.{i}.points", "needs at least 2 points")
+        _require(all(len(p) == 2 for p in wall.points), f"walls.{i}.points", "entries must be [x, y]")
     _require(s.goal_tolerance > 0, "goal_tolerance", f"must be > 0, got {s.goal_tolerance}")
     _require(s.time_limit_s > 0, "time_limit_s", f"must be > 0, got {s.time_limit_s}")

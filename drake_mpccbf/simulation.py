@@ -22,7 +22,13 @@ from pydrake.systems.framework import EventStatus
 from drake_mpccbf.diagram import build_closed_loop
 from drake_mpccbf.dynamics import pose_error
 from drake_mpccbf.scenario import Scenario, dump_scenario
-from drake_mpccbf.verification.run_metrics import barrier_history, clearance_history, percentiles_ms
+from drake_mpccbf.verification.run_metrics import (
+    ESTIMATE_FIELDS,
+    barrier_history,
+    clearance_history,
+    estimator_accuracy,
+    percentiles_ms,
+)
 
 
 @dc.dataclass
@@ -43,6 +49,11 @@ def simulate(scenario: Scenario, name: str = "", progress: bool = False) -> RunR
     goal = scenario.goal.as_array()
     samples: list[tuple[float, np.ndarray, object]] = []
     diagnostics: dict[int, object] = {}
+    scans: dict[float, object] = {}
+    estimates: dict[float, tuple[object, object]] = {}
+    if loop.lidar is not None:
+        contexts[loop.lidar] = loop.lidar.GetMyContextFromRoot(root)
+        contexts[loop.estimator] = loop.estimator.GetMyContextFromRoot(root)
     dt = scenario.controller.dt
     reported = [0.0]
 
@@ -54,6 +65,14 @@ def simulate(scenario: Scenario, name: str = "", progress: bool = False) -> RunR
         latest = loop.controller.GetOutputPort("diagnostics").Eval(contexts[loop.controller])
         if latest.mode != "idle":
             diagnostics[round(latest.time / dt)] = latest
+        if loop.lidar is not None:
+            scan = loop.lidar.GetOutputPort("scan").Eval(contexts[loop.lidar])
+            if np.isfinite(scan.stamp):
+                scans[scan.stamp] = scan
+            report = loop.estimator.GetOutputPort("diagnostics").Eval(contexts[loop.estimator])
+            if np.isfinite(report.scan_stamp):
+                estimate = loop.estimator.GetOutputPort("obstacles_W").Eval(contexts[loop.estimator])
+                estimates[report.scan_stamp] = (estimate, report)
         if progress and t - reported[0] >= 5.0:
             reported[0] = t
             print(f"  t = {t:5.1f} s  distance to goal {np.linalg.norm(pose_error(pose, goal)):.3f}", flush=True)
@@ -65,7 +84,38 @@ def simulate(scenario: Scenario, name: str = "", progress: bool = False) -> RunR
     simulator.Initialize()
     simulator.AdvanceTo(scenario.time_limit_s)
     signals = _signals(scenario, samples, diagnostics)
+    signals.update(_perception_signals(scans, estimates))
     return RunResult(scenario, signals, _summary(scenario, name, signals))
+
+
+def _perception_signals(scans: dict, estimates: dict) -> dict[str, np.ndarray]:
+    """Scans (S, B_max) NaN-padded and estimates (E, T_max, 6) NaN-padded; empty without LiDAR."""
+    if not scans:
+        return {}
+    scan_list = [scans[k] for k in sorted(scans)]
+    width = max(len(scan.ranges) for scan in scan_list)
+    ranges = np.full((len(scan_list), width), np.nan)
+    for i, scan in enumerate(scan_list):
+        ranges[i, : len(scan.ranges)] = scan.ranges
+    frames = [estimates[k] for k in sorted(estimates)]
+    tracks = max([len(estimate) for estimate, _ in frames] + [1])
+    table = np.full((len(frames), tracks, len(ESTIMATE_FIELDS)), np.nan)
+    ids = np.full((len(frames), tracks), -1, dtype=int)
+    for i, (estimate, _) in enumerate(frames):
+        for j, o in enumerate(estimate.obstacles):
+            table[i, j] = [*o.p_WO, o.radius, *o.v_WO, o.position_std()]
+            ids[i, j] = o.track_id
+    return {
+        "scan_stamp": np.array([scan.stamp for scan in scan_list]),
+        "scan_ranges": ranges,
+        "scan_beams": np.array([len(scan.ranges) for scan in scan_list]),
+        "scan_angle_min": np.array([scan.angle_min for scan in scan_list]),
+        "scan_angle_increment": np.array([scan.angle_increment for scan in scan_list]),
+        "estimate_stamp": np.array([estimate.stamp for estimate, _ in frames]),
+        "estimates": table,
+        "estimate_ids": ids,
+        "estimator_time_s": np.array([report.processing_time_s for _, report in frames]),
+    }
 
 
 def _signals(scenario: Scenario, samples, diagnostics) -> dict[str, np.ndarray]:
@@ -108,8 +158,9 @@ def _summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -> d
     reached = bool(np.linalg.norm(error) < scenario.goal_tolerance)
     h = signals["h_true"]
     gaps = clearance_history(pose, signals["obstacles_true"])
-    return {
+    summary = {
         "scenario": name,
+        "perception": scenario.perception,
         "reached": reached,
         "time_to_goal_s": float(t[-1]) if reached else None,
         "final_error": {"x": float(abs(error[0])), "y": float(abs(error[1])), "theta": float(abs(error[2]))},
@@ -126,6 +177,12 @@ def _summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -> d
         "solver": scenario.controller.solver,
         "horizon": scenario.controller.horizon,
     }
+    if "estimates" in signals:
+        accuracy = estimator_accuracy(signals["estimate_stamp"], signals["estimates"], scenario.obstacles)
+        timing = percentiles_ms(signals["estimator_time_s"])
+        accuracy["time_per_scan_ms"] = {"median": timing["median"], "p95": timing["p95"]}
+        summary["estimator"] = accuracy
+    return summary
 
 
 def write_run_folder(result: RunResult, out_dir: Path | str, figures: bool = True) -> Path:

@@ -16,7 +16,8 @@ controller:
   terminal_weights: [50.0, 50.0, 5.0]     # P diagonal, on the error at step N
   gamma: 0.2                # DCBF decay: h may shrink by at most 20 % per step
   safety_margin: 0.3        # r_s [m] (paper: "safety radius 0.3"); keep-out = r_obs + r_s
-  max_obstacles: 1          # DCBF rows reserved per step (the nearest obstacles are kept)
+  uncertainty_sigmas: 3.0   # robust margin: keep-out grows by 3 std of an estimate's centre
+  max_obstacles: 3          # DCBF rows reserved per step (the nearest obstacles are kept)
   solver: ipopt
   max_solve_time_s: 0.5     # [s] IPOPT's max_cpu_time; a slower solve falls back
 planner:
@@ -30,6 +31,28 @@ obstacles:
   - position: [3.0, 3.0]
     radius: 0.15
     velocity: [-0.07071067811865475, -0.07071067811865475]  # 0.1 m/s at heading -3pi/4
+walls: []                   # polylines the LiDAR sees: [{points: [[x, y], ...], closed: false}]
+perception: lidar           # lidar: LiDAR -> estimator -> controller; oracle: true obstacles
+lidar:                      # LDS-02-like
+  beams: 360
+  range_min: 0.16           # [m]; closer surfaces read NaN
+  range_max: 8.0            # [m]
+  period: 0.2               # [s]
+  noise_std: 0.01           # [m]
+  vary_beam_count: true
+  beam_count_spread: 10     # beams per sweep in [350, 360]
+  dropout_probability: 0.0
+  seed: 0
+estimator:
+  cluster_gap: 0.1          # [m]
+  min_points: 4
+  max_radius: 0.6           # [m]
+  max_fit_rms: 0.03         # [m]
+  gate: 0.4                 # [m]
+  confirm_hits: 3
+  max_misses: 4
+  acceleration_std: 0.05    # [m/s^2]
+  measurement_std: 0.01     # [m]
 start: {x: 0.0, y: 0.0, theta: 0.0}
 goal: {x: 3.0, y: 3.0, theta: 0.0}
 goal_tolerance: 0.15        # ||z - z_f|| (paper, Algorithm 1)

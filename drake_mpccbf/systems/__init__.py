@@ -1,8 +1,17 @@
 """Drake LeafSystems of the closed loop."""
 
 from drake_mpccbf.systems.controller import MpcCbfController
+from drake_mpccbf.systems.estimator import LidarObstacleEstimator
+from drake_mpccbf.systems.lidar import Lidar2d
 from drake_mpccbf.systems.obstacle_field import ObstacleField
 from drake_mpccbf.systems.planner import ReferencePlanner
 from drake_mpccbf.systems.robot import DifferentialDriveRobot
 
-__all__ = ["DifferentialDriveRobot", "MpcCbfController", "ObstacleField", "ReferencePlanner"]
+__all__ = [
+    "DifferentialDriveRobot",
+    "Lidar2d",
+    "LidarObstacleEstimator",
+    "MpcCbfController",
+    "ObstacleField",
+    "ReferencePlanner",
+]

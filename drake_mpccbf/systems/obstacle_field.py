@@ -2,28 +2,11 @@
 
 from __future__ import annotations
 
-import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem
 
-from drake_mpccbf.obstacles import Obstacle, ObstacleList
+from drake_mpccbf.obstacles import ObstacleList, true_obstacles
 from drake_mpccbf.scenario import ObstacleConfig
-
-
-def true_obstacles(configs: list[ObstacleConfig], t: float) -> ObstacleList:
-    """The scenario's obstacles at time t [s], moving at constant velocity."""
-    return ObstacleList(
-        stamp=t,
-        obstacles=tuple(
-            Obstacle(
-                p_WO=np.asarray(o.position, dtype=float) + t * np.asarray(o.velocity, dtype=float),
-                radius=o.radius,
-                v_WO=np.asarray(o.velocity, dtype=float),
-                track_id=i,
-            )
-            for i, o in enumerate(configs)
-        ),
-    )
 
 
 class ObstacleField(LeafSystem):

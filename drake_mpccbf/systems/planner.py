@@ -6,6 +6,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem
 
+from drake_mpccbf.mpc_cbf import keep_out_radii
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.planning import ReferenceTrajectory, plan_reference
 from drake_mpccbf.scenario import Scenario
@@ -46,6 +47,6 @@ class ReferencePlanner(LeafSystem):
                 s.planner,
                 s.robot,
                 obstacles,
-                obstacles.keep_out_radii(s.controller.safety_margin),
+                keep_out_radii(obstacles, s.controller),
             )
         )

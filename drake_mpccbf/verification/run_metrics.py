@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from drake_mpccbf.barriers import clearance, keep_out_barrier
+from drake_mpccbf.obstacles import true_obstacles
+from drake_mpccbf.scenario import ObstacleConfig
 
 
 def barrier_history(pose: np.ndarray, obstacles_true: np.ndarray) -> np.ndarray:
@@ -24,3 +26,64 @@ def percentiles_ms(seconds: np.ndarray) -> dict[str, float]:
     if ms.size == 0:
         return {"median": float("nan"), "p95": float("nan"), "max": float("nan")}
     return {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)), "max": float(ms.max())}
+
+
+ESTIMATE_FIELDS = ("x", "y", "radius", "vx", "vy", "position_std")  # last axis of the ``estimates`` signal
+
+
+def estimator_accuracy(
+    stamps: np.ndarray,
+    estimates: np.ndarray,
+    configs: list[ObstacleConfig],
+    settle_s: float = 1.0,
+    gate_m: float = 0.5,
+) -> dict:
+    """Estimates (E, T, 6) at stamps (E,) against the true obstacles.
+
+    Each true obstacle is matched, per scan, to the nearest published track
+    within ``gate_m``; errors count from ``settle_s`` after its first match.
+    Returns RMS errors, the detection rate after the first match, and the
+    number of published track-scans matched to no true obstacle.
+    """
+    position, radius, velocity = [], [], []
+    first_match = np.full(len(configs), np.nan)
+    expected = np.zeros(len(configs))
+    matched = np.zeros(len(configs))
+    false_tracks = 0
+    for stamp, frame in zip(stamps, estimates, strict=True):
+        tracks = frame[np.isfinite(frame[:, 0])]
+        truth = true_obstacles(configs, float(stamp))
+        used = np.zeros(len(tracks), dtype=bool)
+        for j, obstacle in enumerate(truth.obstacles):
+            if len(tracks) == 0:
+                distance = np.zeros(0)
+            else:
+                distance = np.linalg.norm(tracks[:, :2] - obstacle.p_WO, axis=1)
+            if np.isfinite(first_match[j]):
+                expected[j] += 1
+            if distance.size == 0 or distance.min() > gate_m:
+                continue
+            best = int(np.argmin(distance))
+            used[best] = True
+            if np.isnan(first_match[j]):
+                first_match[j] = stamp
+                expected[j] += 1
+            matched[j] += 1
+            if stamp - first_match[j] >= settle_s:
+                position.append(distance[best])
+                radius.append(tracks[best, 2] - obstacle.radius)
+                velocity.append(np.linalg.norm(tracks[best, 3:5] - obstacle.v_WO))
+        false_tracks += int((~used).sum())
+
+    def rms(values):
+        return float(np.sqrt(np.mean(np.square(values)))) if values else None
+
+    return {
+        "position_rmse_m": rms(position),
+        "radius_error_m": rms(radius),
+        "velocity_rmse_mps": rms(velocity),
+        "samples": len(position),
+        "detection_rate": float(matched.sum() / expected.sum()) if expected.sum() else None,
+        "false_track_scans": false_tracks,
+        "first_detection_s": [None if np.isnan(t) else float(t) for t in first_match],
+    }

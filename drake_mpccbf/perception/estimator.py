@@ -1,0 +1,255 @@
+"""LiDAR obstacle estimation: clusters -> circles -> constant-velocity tracks.
+
+1. Points: valid beams (finite, inside [range_min, range_max]) to world points
+   with the robot pose at the scan's stamp.
+2. Clusters: neighbouring points in beam order (wrapping at 2 pi) closer than
+   max(cluster_gap, 2.5 r dphi) belong together; the second term keeps a far
+   object's sparser points together.
+3. Circles: an algebraic (Kasa) fit refined by Gauss-Newton on the geometric
+   residual ||p - c|| - r; clusters too small, too large (walls) or fitted
+   badly are dropped.
+4. Tracks: detections are matched to predicted tracks (Hungarian assignment
+   within a gate); each track runs a constant-velocity Kalman filter on its
+   centre and a point-weighted mean of its radius. Once a track's radius is
+   settled, its centre measurement is re-fitted with that radius fixed, which
+   is far better conditioned on the short arcs a LiDAR sees. A track is
+   published after ``confirm_hits`` detections and deleted after
+   ``max_misses`` scans in which it should have been seen but was not
+   (occluded tracks coast).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from drake_mpccbf.obstacles import Obstacle, ObstacleList
+from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.scenario import EstimatorConfig
+
+_FAR_GAP_FACTOR = 2.5  # beams: neighbouring points of one far surface are this many beam spacings apart at most
+_GAUSS_NEWTON_STEPS = 8
+_SETTLED_RADIUS_POINTS = 30  # points accumulated before the radius is held fixed in centre fits
+_INITIAL_VELOCITY_STD = 0.5  # [m/s]
+_COAST_LIMIT_S = 3.0  # an occluded track is dropped after this long without a detection [s]
+
+
+@dc.dataclass(frozen=True)
+class Detection:
+    """A circle fitted to one cluster: centre (2,) [m], radius [m], fit RMS [m], its points (P, 2)."""
+
+    centre: np.ndarray
+    radius: float
+    rms: float
+    points: np.ndarray
+
+
+def scan_points(scan: LaserScan, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World points (P, 2), their beam indices (P,) and ranges (P,) of the valid beams."""
+    ranges = np.asarray(scan.ranges, dtype=float)
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(ranges) & (ranges >= scan.range_min) & (ranges <= scan.range_max)
+    index = np.flatnonzero(valid)
+    angles = pose[2] + scan.angle_min + scan.angle_increment * index
+    r = ranges[index]
+    points = np.asarray(pose[:2], dtype=float) + r[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])
+    return points, index, r
+
+
+def cluster_points(points: np.ndarray, ranges: np.ndarray, angle_increment: float, gap: float) -> list[np.ndarray]:
+    """Indices into ``points`` of each cluster, for points in beam order (wrapping)."""
+    count = len(points)
+    if count == 0:
+        return []
+    threshold = np.maximum(gap, _FAR_GAP_FACTOR * ranges * angle_increment)
+    step = np.linalg.norm(np.diff(points, axis=0, append=points[:1]), axis=1)  # i -> i+1, last -> first
+    breaks = step > np.maximum(threshold, np.roll(threshold, -1))
+    if not breaks.any():
+        return [np.arange(count)]
+    first = int(np.flatnonzero(breaks)[0]) + 1  # start after a break so wrap-around joins the ends
+    order = np.roll(np.arange(count), -first)
+    clusters, current = [], []
+    for i in order:
+        current.append(i)
+        if breaks[i]:
+            clusters.append(np.array(current))
+            current = []
+    if current:
+        clusters.append(np.array(current))
+    return clusters
+
+
+def fit_circle(points: np.ndarray, radius: float | None = None) -> tuple[np.ndarray, float, float]:
+    """Least-squares circle through points (P, 2): centre (2,), radius, RMS residual [m].
+
+    With ``radius`` given, only the centre is fitted.
+    """
+    x, y = points[:, 0], points[:, 1]
+    A = np.column_stack([2 * x, 2 * y, np.ones(len(points))])
+    a, b, c = np.linalg.lstsq(A, x * x + y * y, rcond=None)[0]
+    centre = np.array([a, b])
+    r = float(np.sqrt(max(c + a * a + b * b, 1e-12))) if radius is None else radius
+    for _ in range(_GAUSS_NEWTON_STEPS):
+        offset = points - centre
+        distance = np.maximum(np.linalg.norm(offset, axis=1), 1e-12)
+        residual = distance - r
+        J = -offset / distance[:, None]  # d residual / d centre
+        if radius is None:
+            J = np.column_stack([J, -np.ones(len(points))])
+        step = np.linalg.lstsq(J, -residual, rcond=None)[0]
+        centre = centre + step[:2]
+        if radius is None:
+            r = float(abs(r + step[2]))
+        if np.linalg.norm(step) < 1e-9:
+            break
+    residual = np.linalg.norm(points - centre, axis=1) - r
+    return centre, r, float(np.sqrt(np.mean(residual**2)))
+
+
+def detect_circles(scan: LaserScan, pose: np.ndarray, config: EstimatorConfig) -> list[Detection]:
+    """The circles in one scan, seen from pose (3,)."""
+    points, _, ranges = scan_points(scan, pose)
+    detections = []
+    for cluster in cluster_points(points, ranges, scan.angle_increment, config.cluster_gap):
+        if len(cluster) < config.min_points:
+            continue
+        centre, radius, rms = fit_circle(points[cluster])
+        # The centre lies behind the visible arc, seen from the sensor.
+        behind = np.linalg.norm(centre - pose[:2]) > np.linalg.norm(points[cluster].mean(axis=0) - pose[:2])
+        if radius <= config.max_radius and rms <= config.max_fit_rms and behind:
+            detections.append(Detection(centre, radius, rms, points[cluster]))
+    return detections
+
+
+@dc.dataclass
+class Track:
+    """One tracked obstacle: CV Kalman state [x, y, vx, vy] (4,) and covariance (4, 4)."""
+
+    track_id: int
+    state: np.ndarray
+    covariance: np.ndarray
+    stamp: float
+    radius_sum: float = 0.0  # sum of point-weighted radius fits [m]
+    radius_points: int = 0
+    hits: int = 0
+    misses: int = 0
+    born: float = 0.0
+    last_detected: float = 0.0
+
+    @property
+    def radius(self) -> float:
+        return self.radius_sum / max(self.radius_points, 1)
+
+    def predict(self, stamp: float, acceleration_std: float) -> None:
+        dt = stamp - self.stamp
+        if dt <= 0:
+            return
+        F = np.eye(4)
+        F[0, 2] = F[1, 3] = dt
+        q = acceleration_std**2
+        block = np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]]) * q
+        Q = np.kron(block, np.eye(2))
+        self.state = F @ self.state
+        self.covariance = F @ self.covariance @ F.T + Q
+        self.stamp = stamp
+
+    def correct(self, centre: np.ndarray, std: float) -> None:
+        H = np.hstack([np.eye(2), np.zeros((2, 2))])
+        S = H @ self.covariance @ H.T + std**2 * np.eye(2)
+        K = self.covariance @ H.T @ np.linalg.inv(S)
+        self.state = self.state + K @ (centre - H @ self.state)
+        self.covariance = (np.eye(4) - K @ H) @ self.covariance
+
+
+class ObstacleTracker:
+    """Scan-by-scan estimator state and update (the system wraps one of these per context)."""
+
+    def __init__(self, config: EstimatorConfig):
+        self.config = config
+        self.tracks: list[Track] = []
+        self._next_id = 0
+
+    def update(self, scan: LaserScan, pose: np.ndarray) -> ObstacleList:
+        """Fold one scan in; the confirmed tracks at the scan's stamp."""
+        config = self.config
+        pose = np.asarray(pose, dtype=float)
+        for track in self.tracks:
+            track.predict(scan.stamp, config.acceleration_std)
+        detections = detect_circles(scan, pose, config)
+        matched_tracks, matched_detections = self._associate(detections)
+        for t, d in zip(matched_tracks, matched_detections, strict=True):
+            self._update_track(self.tracks[t], detections[d], scan.stamp)
+        for t, track in enumerate(self.tracks):
+            if t not in matched_tracks and self._should_see(track, scan, pose):
+                track.misses += 1
+        for d, detection in enumerate(detections):
+            if d not in matched_detections:
+                self._start_track(detection, scan.stamp)
+        self.tracks = [track for track in self.tracks if self._alive(track, scan.stamp)]
+        return self.published(scan.stamp)
+
+    def published(self, stamp: float) -> ObstacleList:
+        """Confirmed tracks as an ObstacleList at ``stamp``."""
+        return ObstacleList(
+            stamp=stamp,
+            obstacles=tuple(
+                Obstacle(
+                    p_WO=track.state[:2].copy(),
+                    radius=track.radius,
+                    v_WO=track.state[2:].copy(),
+                    position_covariance=track.covariance[:2, :2].copy(),
+                    track_id=track.track_id,
+                )
+                for track in self.tracks
+                if track.hits >= self.config.confirm_hits
+            ),
+        )
+
+    def _associate(self, detections: list[Detection]) -> tuple[list[int], list[int]]:
+        if not self.tracks or not detections:
+            return [], []
+        predicted = np.array([track.state[:2] for track in self.tracks])
+        centres = np.array([d.centre for d in detections])
+        cost = np.linalg.norm(predicted[:, None] - centres[None], axis=-1)
+        rows, cols = linear_sum_assignment(cost)
+        keep = cost[rows, cols] <= self.config.gate
+        return rows[keep].tolist(), cols[keep].tolist()
+
+    def _update_track(self, track: Track, detection: Detection, stamp: float) -> None:
+        centre, rms = detection.centre, detection.rms
+        if track.radius_points >= _SETTLED_RADIUS_POINTS:
+            centre, _, rms = fit_circle(detection.points, radius=track.radius)
+        track.radius_sum += detection.radius * len(detection.points)
+        track.radius_points += len(detection.points)
+        track.correct(centre, max(self.config.measurement_std, rms))
+        track.hits += 1
+        track.misses = 0
+        track.last_detected = stamp
+
+    def _start_track(self, detection: Detection, stamp: float) -> None:
+        std = max(self.config.measurement_std, detection.rms)
+        covariance = np.diag([std**2, std**2, _INITIAL_VELOCITY_STD**2, _INITIAL_VELOCITY_STD**2])
+        track = Track(self._next_id, np.r_[detection.centre, 0.0, 0.0], covariance, stamp, born=stamp)
+        track.radius_sum = detection.radius * len(detection.points)
+        track.radius_points = len(detection.points)
+        track.hits, track.last_detected = 1, stamp
+        self.tracks.append(track)
+        self._next_id += 1
+
+    def _should_see(self, track: Track, scan: LaserScan, pose: np.ndarray) -> bool:
+        """Whether the scan would have seen the track: in range and not hidden behind a nearer return."""
+        offset = track.state[:2] - pose[:2]
+        distance = np.linalg.norm(offset) - track.radius
+        if distance > scan.range_max or distance < scan.range_min or len(scan.ranges) == 0:
+            return distance <= scan.range_max and len(scan.ranges) > 0
+        bearing = (np.arctan2(offset[1], offset[0]) - pose[2] - scan.angle_min) % (2 * np.pi)
+        beam = int(round(bearing / scan.angle_increment)) % len(scan.ranges)
+        measured = scan.ranges[beam]
+        return not (np.isfinite(measured) and measured < distance - self.config.gate)
+
+    def _alive(self, track: Track, stamp: float) -> bool:
+        if track.hits < self.config.confirm_hits:
+            return track.misses < 2 and stamp - track.last_detected < _COAST_LIMIT_S
+        return track.misses < self.config.max_misses and stamp - track.last_detected < _COAST_LIMIT_S

@@ -1,0 +1,64 @@
+# Crowded: 6 static obstacles and 2 moving ones whose paths cross the robot's path.
+# Every parameter is written out; see README.md "Writing a scenario" for the meaning of each key.
+description: "Crowded: 6 static obstacles and 2 moving ones whose paths cross the robot's path."
+robot:                      # TurtleBot3 Burger (paper Table 1)
+  v_max: 0.22               # [m/s]
+  omega_max: 2.84           # [rad/s]
+controller:
+  dt: 0.1                   # [s] (paper)
+  horizon: 8                # N (paper)
+  # The paper gives no weights. Q weights position error 10x heading error so the
+  # robot tracks the planner's path first; R weighs the deviation from the
+  # planner's reference input (omega lightly, so the MPC may steer hard to avoid);
+  # P = 5 Q makes the terminal state dominate the stage costs.
+  state_weights: [10.0, 10.0, 1.0]        # Q diagonal, on [x, y, theta] error
+  input_weights: [1.0, 0.05]              # R diagonal, on [v, omega] - reference input
+  terminal_weights: [50.0, 50.0, 5.0]     # P diagonal, on the error at step N
+  gamma: 0.2                # DCBF decay: h may shrink by at most 20 % per step
+  safety_margin: 0.3        # r_s [m] (paper: "safety radius 0.3"); keep-out = r_obs + r_s
+  uncertainty_sigmas: 3.0   # robust margin: keep-out grows by 3 std of an estimate's centre
+  max_obstacles: 8          # DCBF rows reserved per step (the nearest obstacles are kept)
+  solver: ipopt
+  max_solve_time_s: 0.5     # [s] IPOPT's max_cpu_time; a slower solve falls back
+planner:
+  k_rho: 0.5                # [1/s]
+  k_alpha: 1.5              # [1/s]
+  k_beta: 1.0
+  guard_margin: 0.15        # [m] beyond the keep-out circle
+  guard_distance: 0.6       # [m]
+workspace: {x_min: -1.0, x_max: 5.0, y_min: -1.0, y_max: 5.0}   # [m]
+obstacles:
+  - {position: [1.2, 0.9], radius: 0.15, velocity: [0.0, 0.0]}
+  - {position: [0.6, 2.2], radius: 0.2, velocity: [0.0, 0.0]}
+  - {position: [2.3, 2.0], radius: 0.2, velocity: [0.0, 0.0]}
+  - {position: [2.8, 0.7], radius: 0.15, velocity: [0.0, 0.0]}
+  - {position: [1.9, 3.4], radius: 0.15, velocity: [0.0, 0.0]}
+  - {position: [3.4, 3.0], radius: 0.15, velocity: [0.0, 0.0]}
+  - {position: [-0.5, 1.6], radius: 0.15, velocity: [0.1, 0.0]}     # crosses the path left to right
+  - {position: [4.2, 4.8], radius: 0.15, velocity: [-0.01, -0.08]}  # comes down the right side, head-on
+walls: []                   # polylines the LiDAR sees: [{points: [[x, y], ...], closed: false}]
+perception: lidar           # lidar: LiDAR -> estimator -> controller; oracle: true obstacles
+lidar:                      # LDS-02-like
+  beams: 360
+  range_min: 0.16           # [m]; closer surfaces read NaN
+  range_max: 8.0            # [m]
+  period: 0.2               # [s]
+  noise_std: 0.01           # [m]
+  vary_beam_count: true
+  beam_count_spread: 10     # beams per sweep in [350, 360]
+  dropout_probability: 0.0
+  seed: 0
+estimator:
+  cluster_gap: 0.1          # [m]
+  min_points: 4
+  max_radius: 0.6           # [m]
+  max_fit_rms: 0.03         # [m]
+  gate: 0.4                 # [m]
+  confirm_hits: 3
+  max_misses: 4
+  acceleration_std: 0.05    # [m/s^2]
+  measurement_std: 0.01     # [m]
+start: {x: 0.0, y: 0.0, theta: 0.0}
+goal: {x: 4.0, y: 4.0, theta: 0.0}
+goal_tolerance: 0.15        # ||z - z_f|| (paper, Algorithm 1)
+time_limit_s: 90.0          # [s]
