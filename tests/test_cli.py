@@ -23,13 +23,15 @@ def test_simulate_writes_the_run_folder(tmp_path, capsys):
     assert set(summary["final_error"]) == {"x", "y", "theta"}
     assert set(summary["solve_time_ms"]) == {"median", "p95", "max"}
     assert summary["reached"] and summary["min_h"] >= 0
+    for key in ("position_rmse_m", "radius_error_m", "velocity_rmse_mps", "time_per_scan_ms"):
+        assert key in summary["estimator"]
     signals = np.load(out / "signals.npz")
     K = len(signals["t"])
     assert signals["pose"].shape == (K, 3) and signals["command"].shape == (K, 2)
     assert signals["obstacles_true"].shape == (K, 1, 3)
     np.testing.assert_allclose(signals["obstacles_true"][:, 0], np.tile([1.5, 1.5, 0.45], (K, 1)))
     np.testing.assert_allclose(np.diff(signals["t"]), 0.1, atol=1e-9)
-    for figure in ("trajectory.png", "errors.png", "inputs.png", "barrier.png"):
+    for figure in ("trajectory.png", "errors.png", "inputs.png", "barrier.png", "estimator.png"):
         assert (out / figure).read_bytes()[:4] == b"\x89PNG"
     assert yaml.safe_load((out / "scenario.yaml").read_text())["controller"]["horizon"] == 8
     assert "run folder" in capsys.readouterr().out

@@ -8,9 +8,10 @@ from drake_mpccbf.verification.target_matrix import TargetCase, default_matrix, 
 PAPER = ["paper-static", "paper-dynamic"]
 
 
+@pytest.mark.parametrize("perception", ["lidar", "oracle"])
 @pytest.mark.parametrize("name", PAPER)
-def test_paper_scenario_reaches_goal_safely(run_scenario, name):
-    result = run_scenario(name)
+def test_paper_scenario_reaches_goal_safely(run_scenario, name, perception):
+    result = run_scenario(name, f"perception={perception}")
     s = result.summary
     assert target_failures(s, name, 0.22, 2.84, tight=False) == []
     assert s["reached"] and s["final_error_norm"] < 0.15
@@ -22,7 +23,7 @@ def test_paper_scenario_reaches_goal_safely(run_scenario, name):
 
 def test_moving_obstacle_is_avoided_at_close_range(run_scenario):
     # The head-on obstacle really forces an avoidance: the keep-out circle is approached.
-    s = run_scenario("paper-dynamic").summary
+    s = run_scenario("paper-dynamic", "perception=oracle").summary
     assert 0 <= s["min_clearance_m"] < 0.1
 
 
