@@ -30,7 +30,7 @@ from drake_mpccbf.perception.scan import LaserScan
 from drake_mpccbf.scenario import EstimatorConfig
 
 _FAR_GAP_FACTOR = 2.5  # beams: neighbouring points of one far surface are this many beam spacings apart at most
-_GAUSS_NEWTON_STEPS = 8
+_GAUSS_NEWTON_STEPS = 4  # from the algebraic fit, a few steps reach micrometres
 _SETTLED_RADIUS_POINTS = 30  # points accumulated before the radius is held fixed in centre fits
 _INITIAL_VELOCITY_STD = 0.5  # [m/s]
 _COAST_LIMIT_S = 3.0  # an occluded track is dropped after this long without a detection [s]
@@ -84,27 +84,29 @@ def cluster_points(points: np.ndarray, ranges: np.ndarray, angle_increment: floa
 def fit_circle(points: np.ndarray, radius: float | None = None) -> tuple[np.ndarray, float, float]:
     """Least-squares circle through points (P, 2): centre (2,), radius, RMS residual [m].
 
-    With ``radius`` given, only the centre is fitted.
+    With ``radius`` given, only the centre is fitted. The problems are 3x3 or
+    2x2, so each step solves its normal equations directly.
     """
     x, y = points[:, 0], points[:, 1]
     A = np.column_stack([2 * x, 2 * y, np.ones(len(points))])
-    a, b, c = np.linalg.lstsq(A, x * x + y * y, rcond=None)[0]
+    a, b, c = np.linalg.solve(A.T @ A + 1e-12 * np.eye(3), A.T @ (x * x + y * y))
     centre = np.array([a, b])
     r = float(np.sqrt(max(c + a * a + b * b, 1e-12))) if radius is None else radius
     for _ in range(_GAUSS_NEWTON_STEPS):
         offset = points - centre
-        distance = np.maximum(np.linalg.norm(offset, axis=1), 1e-12)
+        distance = np.maximum(np.sqrt(np.einsum("ij,ij->i", offset, offset)), 1e-12)
         residual = distance - r
         J = -offset / distance[:, None]  # d residual / d centre
         if radius is None:
             J = np.column_stack([J, -np.ones(len(points))])
-        step = np.linalg.lstsq(J, -residual, rcond=None)[0]
+        step = np.linalg.solve(J.T @ J + 1e-12 * np.eye(J.shape[1]), -J.T @ residual)
         centre = centre + step[:2]
         if radius is None:
             r = float(abs(r + step[2]))
-        if np.linalg.norm(step) < 1e-9:
+        if step @ step < 1e-12:
             break
-    residual = np.linalg.norm(points - centre, axis=1) - r
+    offset = points - centre
+    residual = np.sqrt(np.einsum("ij,ij->i", offset, offset)) - r
     return centre, r, float(np.sqrt(np.mean(residual**2)))
 
 

@@ -1,0 +1,60 @@
+"""Safety and estimator accuracy with perception, with and without the robust margin.
+
+    python benchmarks/perception.py [--workers 2]
+
+Runs each scenario at LiDAR noise 0.01 and 0.03 m, with uncertainty_sigmas 0 (no robust
+margin) and 3 (the default), and with oracle perception, and prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+
+from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.simulation import simulate
+
+SCENARIOS = ("paper-static", "paper-dynamic", "crowded")
+
+
+def run(case: tuple[str, tuple[str, ...]]) -> tuple[str, tuple[str, ...], dict]:
+    name, overrides = case
+    return name, overrides, simulate(load_scenario(name, overrides), name=name).summary
+
+
+def cases() -> list[tuple[str, tuple[str, ...]]]:
+    out = []
+    for name in SCENARIOS:
+        out.append((name, ("perception=oracle",)))
+        for noise in (0.01, 0.03):
+            for sigmas in (0.0, 3.0):
+                out.append((name, (f"lidar.noise_std={noise}", f"controller.uncertainty_sigmas={sigmas}")))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    with ProcessPoolExecutor(args.workers) as pool:
+        results = list(pool.map(run, cases()))
+    print("| scenario | settings | reached | t_goal [s] | min h [m^2] | min clearance [m] | fallbacks | "
+          "pos RMSE [m] | radius err [m] | vel RMSE [m/s] | scan median/p95 [ms] |")  # fmt: skip
+    print("|" + "---|" * 11)
+    for name, overrides, s in results:
+        e = s.get("estimator")
+
+        def f(key, e=e):
+            return "-" if not e or e[key] is None else f"{e[key]:.4f}"
+
+        timing = "-" if not e else f"{e['time_per_scan_ms']['median']:.2f}/{e['time_per_scan_ms']['p95']:.2f}"
+        t_goal = s["time_to_goal_s"] or float("nan")
+        print(
+            f"| {name} | {', '.join(overrides)} | {s['reached']} | {t_goal:.1f} | {s['min_h']:.4f} | "
+            f"{s['min_clearance_m']:.4f} | {s['fallback_steps']} | {f('position_rmse_m')} | {f('radius_error_m')} | "
+            f"{f('velocity_rmse_mps')} | {timing} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
