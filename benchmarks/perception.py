@@ -9,6 +9,7 @@ margin) and 3 (the default), and with oracle perception, and prints a Markdown t
 from __future__ import annotations
 
 import argparse
+import sys
 from concurrent.futures import ProcessPoolExecutor
 
 from drake_mpccbf.scenario import load_scenario
@@ -36,8 +37,12 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
+    todo = cases()
+    results = []
     with ProcessPoolExecutor(args.workers) as pool:
-        results = list(pool.map(run, cases()))
+        for i, result in enumerate(pool.map(run, todo), start=1):
+            results.append(result)
+            print(f"[{i}/{len(todo)}] {result[0]} {', '.join(result[1])}", file=sys.stderr, flush=True)
     print("| scenario | settings | reached | t_goal [s] | min h [m^2] | min clearance [m] | fallbacks | "
           "pos RMSE [m] | radius err [m] | vel RMSE [m/s] | scan median/p95 [ms] |")  # fmt: skip
     print("|" + "---|" * 11)

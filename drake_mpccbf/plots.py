@@ -29,6 +29,12 @@ def save_run_figures(result, out_dir: Path) -> list[Path]:
     return paths
 
 
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    return path
+
+
 def _trajectory(result, path: Path) -> Path:
     s, sig = result.scenario, result.signals
     pose, obstacles, t = sig["pose"], sig["obstacles_true"], sig["t"]
@@ -62,9 +68,7 @@ def _trajectory(result, path: Path) -> Path:
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    return path
+    return _save(fig, path)
 
 
 def _errors(result, path: Path) -> Path:
@@ -77,9 +81,7 @@ def _errors(result, path: Path) -> Path:
     ax.set(xlabel="t [s]", ylabel="error to goal", title="Pose error")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    return path
+    return _save(fig, path)
 
 
 def _inputs(result, path: Path) -> Path:
@@ -100,9 +102,7 @@ def _inputs(result, path: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[0].set_title("Control inputs (limits dashed)")
     axes[1].set_xlabel("t [s]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    return path
+    return _save(fig, path)
 
 
 def _barrier(result, path: Path) -> Path:
@@ -115,9 +115,7 @@ def _barrier(result, path: Path) -> Path:
     ax.grid(alpha=0.3)
     if sig["h_true"].shape[1]:
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    return path
+    return _save(fig, path)
 
 
 def _estimates(result, path: Path) -> Path:
@@ -151,6 +149,4 @@ def _estimates(result, path: Path) -> Path:
         fontsize=9,
     )
     axes[-1].set_xlabel("t [s]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    return path
+    return _save(fig, path)

@@ -16,7 +16,7 @@ def test_paper_scenarios_are_shipped():
     assert {"paper-static", "paper-dynamic"} <= set(shipped_scenarios())
 
 
-@pytest.mark.parametrize("name", ["paper-static", "paper-dynamic"])
+@pytest.mark.parametrize("name", ["paper-static", "paper-dynamic", "crowded"])
 def test_shipped_files_hold_every_parameter(name):
     written = yaml.safe_load(scenario_text(name))
     full = yaml.safe_load(dump_scenario(Scenario()))
@@ -29,7 +29,7 @@ def test_shipped_files_hold_every_parameter(name):
                 out |= keys(v, prefix + k + ".")
         return out
 
-    assert keys(full) - {"obstacles"} <= keys(written)
+    assert keys(full) - {"obstacles", "walls"} <= keys(written)
     for obstacle in written["obstacles"]:
         assert set(obstacle) == {"position", "radius", "velocity"}
 

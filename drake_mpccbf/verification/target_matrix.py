@@ -9,6 +9,7 @@ component below the paper's simulation errors.
 from __future__ import annotations
 
 import dataclasses as dc
+import sys
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -79,7 +80,18 @@ def default_matrix() -> list[TargetCase]:
     ]
 
 
-def run_matrix(cases: list[TargetCase], workers: int = 2) -> list[dict]:
-    """Run cases in parallel processes, in order."""
+def run_matrix(cases: list[TargetCase], workers: int = 2, progress: bool = True) -> list[dict]:
+    """Run cases in parallel processes; results in case order, a progress line per case on stderr."""
+    results = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(run_case, cases))
+        for i, result in enumerate(pool.map(run_case, cases), start=1):
+            results.append(result)
+            if progress:
+                c = result["case"]
+                verdict = "ok" if not result["failures"] else "; ".join(result["failures"])
+                print(
+                    f"[{i}/{len(cases)}] {c['scenario']} N={c['horizon']} theta0={c['heading']:+.2f}: {verdict}",
+                    file=sys.stderr,
+                    flush=True,
+                )
+    return results
