@@ -25,6 +25,12 @@ _GRID_V = 5  # fallback grid size along v
 _GRID_OMEGA = 9  # fallback grid size along omega
 
 
+def lookahead_point(z: np.ndarray, lookahead: float) -> np.ndarray:
+    """p + l [cos th, sin th] for poses (..., 3) -> (..., 2) [m]; the robot centre for l = 0."""
+    z = np.asarray(z, dtype=float)
+    return z[..., :2] + lookahead * np.stack([np.cos(z[..., 2]), np.sin(z[..., 2])], axis=-1)
+
+
 def dcbf_margins(
     z: np.ndarray,
     commands: np.ndarray,
@@ -33,12 +39,18 @@ def dcbf_margins(
     t: float,
     dt: float,
     gamma: float,
+    lookahead: float = 0.0,
 ) -> np.ndarray:
-    """DCBF residual of each command (C, 2) at pose z (3,) against each obstacle -> (C, M) [m^2]."""
+    """DCBF residual of each command (C, 2) at pose z (3,) against each obstacle -> (C, M) [m^2].
+
+    With ``lookahead`` l > 0 the barrier is taken at the look-ahead point with
+    radius r + l (the CBF-QP baseline's barrier; it implies h >= 0 at the centre).
+    """
     centres = obstacles.predicted_centres(np.array([t, t + dt]))  # (2, M, 2)
-    h_now = keep_out_barrier(z[:2], centres[0], keep_out_radii)  # (M,)
+    radii = keep_out_radii + lookahead
+    h_now = keep_out_barrier(lookahead_point(z, lookahead), centres[0], radii)  # (M,)
     z_next = unicycle_step(np.broadcast_to(z, (len(commands), 3)), commands, dt)  # (C, 3)
-    h_next = keep_out_barrier(z_next[:, None, :2], centres[1][None], keep_out_radii)  # (C, M)
+    h_next = keep_out_barrier(lookahead_point(z_next, lookahead)[:, None], centres[1][None], radii)  # (C, M)
     return dcbf_residual(h_now[None], h_next, gamma)
 
 
@@ -66,6 +78,7 @@ def choose_fallback(
     dt: float,
     gamma: float,
     limits: RobotLimits,
+    lookahead: float = 0.0,
 ) -> FallbackChoice:
     """The first safe command among the candidates (see module docstring)."""
     named = [("brake", np.zeros(2))]
@@ -79,7 +92,7 @@ def choose_fallback(
     grid = grid[np.argsort(np.linalg.norm((grid - reference_input) / scale, axis=1), kind="stable")]
     commands = np.vstack([u for _, u in named] + [grid])
     sources = [name for name, _ in named] + ["grid"] * len(grid)
-    margins = worst_margin(dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma))
+    margins = worst_margin(dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead))
     safe = np.flatnonzero(margins >= -DCBF_TOLERANCE)
     if len(safe):
         i = int(safe[0])

@@ -1,9 +1,9 @@
-"""One MPC-CBF control step, independent of Drake systems.
+"""One control step, independent of Drake systems.
 
-``MpcCbfPolicy.step`` solves the MPC-CBF problem, checks the first input with
-the one-step DCBF test and, when that fails, sends a checked fallback. The
-``MpcCbfController`` system, the verification suite and the benchmarks all
-call this same step.
+``SafePolicy.step`` asks a controller for a command (the MPC-CBF's first
+input, or the CBF-QP baseline's), checks it with the one-step DCBF test and,
+when that fails, sends a checked fallback. The controller systems, the
+verification suite and the benchmarks all call this same step.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import dataclasses as dc
 import numpy as np
 
 from drake_mpccbf.barriers import keep_out_barrier
+from drake_mpccbf.cbf_qp import CbfQpProblem
 from drake_mpccbf.dynamics import saturate
 from drake_mpccbf.fallback import DCBF_TOLERANCE, choose_fallback, dcbf_margins, worst_margin
 from drake_mpccbf.mpc_cbf import MpcCbfProblem, keep_out_radii, shifted_plan
@@ -29,7 +30,8 @@ class ControllerDiagnostics:
       time: sample time t_k [s]; NaN before the first sample.
       pose: the pose the decision was made for, shape (3,).
       command: the command sent, [v, omega] (2,) [m/s, rad/s].
-      mode: "mpc" (the MPC's first input), "fallback", or "idle" (no sample yet).
+      mode: "mpc" (the MPC's first input), "qp" (the CBF-QP baseline's command),
+        "fallback", or "idle" (no sample yet).
       solver_status: the solver's result code.
       solve_time_s: wall-clock time of the solve [s].
       cost: optimal MPC cost (NaN when the solve failed).
@@ -61,18 +63,42 @@ class ControllerDiagnostics:
         return self.mode == "fallback"
 
 
-class MpcCbfPolicy:
-    """Solve, check, fall back: the controller's decision at one sample.
+@dc.dataclass(frozen=True)
+class Proposal:
+    """What a controller proposes before the safety check; ``command`` is None when its solve failed."""
 
-    The policy keeps no state between samples: what carries over (the plan
-    used as warm start and as the shifted-plan fallback) is in the previous
-    ``ControllerDiagnostics``, which the controller system keeps in its
-    context.
+    command: np.ndarray | None
+    solver_status: str
+    solve_time_s: float
+    cost: float = float("nan")
+    predicted_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
+    planned_inputs: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 2)))
+
+
+class SafePolicy:
+    """Propose, check, fall back. Subclasses implement ``propose``.
+
+    A policy keeps no state between samples: what carries over (the plan used
+    as warm start and as the shifted-plan fallback) is in the previous
+    ``ControllerDiagnostics``, which the controller system keeps in its context.
     """
+
+    mode = "proposal"  # the diagnostics' mode when the proposal is sent
+    lookahead = 0.0  # where the barrier of the safety check is taken (see fallback.dcbf_margins)
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
-        self.problem = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace)
+
+    def propose(
+        self,
+        t: float,
+        z: np.ndarray,
+        reference: ReferenceTrajectory,
+        obstacles: ObstacleList,
+        radii: np.ndarray,
+        previous: ControllerDiagnostics | None,
+    ) -> Proposal:
+        raise NotImplementedError
 
     def step(
         self,
@@ -86,36 +112,31 @@ class MpcCbfPolicy:
         config, limits = self.scenario.controller, self.scenario.robot
         radii = keep_out_radii(obstacles, config)
         z = np.asarray(z, dtype=float)
-        N = config.horizon
-        warm_start = None
-        if previous is not None and previous.mode == "mpc" and previous.planned_inputs.shape == (N, 2):
-            warm_start = shifted_plan(previous.predicted_states, previous.planned_inputs, config.dt)
-        solution = self.problem.solve(z, reference, obstacles, warm_start)
+        proposal = self.propose(t, z, reference, obstacles, radii, previous)
         common = dict(
             time=t,
             pose=z,
-            solver_status=solution.status,
-            solve_time_s=solution.solve_time_s,
-            predicted_states=solution.states,
+            solver_status=proposal.solver_status,
+            solve_time_s=proposal.solve_time_s,
+            predicted_states=proposal.predicted_states,
             h=keep_out_barrier(z[:2], obstacles.centres(), radii),
         )
-        if solution.success:
-            command = saturate(solution.inputs[0], limits.v_max, limits.omega_max)
-            margin = float(
-                worst_margin(dcbf_margins(z, command[None], obstacles, radii, t, config.dt, config.gamma))[0]
-            )
+        if proposal.command is not None:
+            command = saturate(proposal.command, limits.v_max, limits.omega_max)
+            margins = dcbf_margins(z, command[None], obstacles, radii, t, config.dt, config.gamma, self.lookahead)
+            margin = float(worst_margin(margins)[0])
             if margin >= -DCBF_TOLERANCE:
                 return ControllerDiagnostics(
-                    command=command, mode="mpc", cost=solution.cost, dcbf_margin=margin,
-                    planned_inputs=solution.inputs, **common,
+                    command=command, mode=self.mode, cost=proposal.cost, dcbf_margin=margin,
+                    planned_inputs=proposal.planned_inputs, **common,
                 )  # fmt: skip
-            reason = f"MPC command fails the DCBF check (margin {margin:.3g})"
+            reason = f"proposed command fails the DCBF check (margin {margin:.3g})"
         else:
-            reason = f"solver returned {solution.status}"
+            reason = f"solver returned {proposal.solver_status}"
         remaining = np.zeros((0, 2)) if previous is None else previous.planned_inputs[1:]
         choice = choose_fallback(
             z, remaining[0] if len(remaining) else None, reference.inputs[0], obstacles, radii, t, config.dt,
-            config.gamma, limits,
+            config.gamma, limits, self.lookahead,
         )  # fmt: skip
         return ControllerDiagnostics(
             command=choice.command,
@@ -126,3 +147,52 @@ class MpcCbfPolicy:
             planned_inputs=remaining,
             **common,
         )
+
+
+class MpcCbfPolicy(SafePolicy):
+    """The MPC-CBF of eq. (20)-(26), warm-started from the previous plan."""
+
+    mode = "mpc"
+
+    def __init__(self, scenario: Scenario):
+        super().__init__(scenario)
+        self.problem = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace)
+
+    def propose(self, t, z, reference, obstacles, radii, previous) -> Proposal:
+        config = self.scenario.controller
+        warm_start = None
+        if previous is not None and previous.mode == "mpc" and previous.planned_inputs.shape == (config.horizon, 2):
+            warm_start = shifted_plan(previous.predicted_states, previous.planned_inputs, config.dt)
+        solution = self.problem.solve(z, reference, obstacles, warm_start)
+        return Proposal(
+            command=solution.inputs[0] if solution.success else None,
+            solver_status=solution.status,
+            solve_time_s=solution.solve_time_s,
+            cost=solution.cost if solution.success else float("nan"),
+            predicted_states=solution.states,
+            planned_inputs=solution.inputs,
+        )
+
+
+class CbfQpPolicy(SafePolicy):
+    """The OSQP CBF-QP baseline (cbf_qp.py) filtering the planner's first reference input."""
+
+    mode = "qp"
+
+    def __init__(self, scenario: Scenario):
+        super().__init__(scenario)
+        self.problem = CbfQpProblem(scenario.controller, scenario.robot)
+        self.lookahead = scenario.controller.cbf_qp.lookahead
+
+    def propose(self, t, z, reference, obstacles, radii, previous) -> Proposal:
+        solution = self.problem.solve(z, reference.inputs[0], obstacles, radii, t)
+        return Proposal(
+            command=solution.command if solution.success else None,
+            solver_status=solution.status,
+            solve_time_s=solution.solve_time_s,
+        )
+
+
+def make_policy(scenario: Scenario) -> SafePolicy:
+    """The policy that ``controller.kind`` names."""
+    return {"mpc_cbf": MpcCbfPolicy, "cbf_qp": CbfQpPolicy}[scenario.controller.kind](scenario)

@@ -102,6 +102,14 @@ class EstimatorConfig:
 
 
 @dc.dataclass
+class CbfQpConfig:
+    """The CBF-QP baseline: min (u - u_nom)' W (u - u_nom) s.t. the linearised look-ahead DCBF."""
+
+    lookahead: float = 0.1  # l: the barrier is taken at p + l [cos th, sin th], radius + l [m]
+    weights: list[float] = dc.field(default_factory=lambda: [1.0, 0.02])  # W diagonal on [v, omega]
+
+
+@dc.dataclass
 class ControllerConfig:
     """MPC-CBF tuning, eq. (20)-(26).
 
@@ -121,6 +129,8 @@ class ControllerConfig:
     max_obstacles: int = 8  # CBF rows reserved per step; the program is built once
     solver: str = "ipopt"
     max_solve_time_s: float = 0.5  # wall-clock cap per solve [s]
+    kind: str = "mpc_cbf"  # "mpc_cbf", or "cbf_qp" for the OSQP CBF-QP baseline
+    cbf_qp: CbfQpConfig = dc.field(default_factory=CbfQpConfig)
 
 
 @dc.dataclass
@@ -156,6 +166,7 @@ class Scenario:
 
 SUPPORTED_SOLVERS = ("ipopt",)
 PERCEPTION_MODES = ("lidar", "oracle")
+CONTROLLER_KINDS = ("mpc_cbf", "cbf_qp")
 _SCENARIO_PACKAGE = "drake_mpccbf.scenarios"
 
 
@@ -310,6 +321,15 @@ def validate_scenario(scenario: Scenario) -> None:
         c.solver in SUPPORTED_SOLVERS,
         "controller.solver",
         f"must be one of {', '.join(SUPPORTED_SOLVERS)}, got '{c.solver}'",
+    )
+    _require(
+        c.kind in CONTROLLER_KINDS, "controller.kind", f"must be one of {', '.join(CONTROLLER_KINDS)}, got '{c.kind}'"
+    )
+    _require(c.cbf_qp.lookahead >= 0, "controller.cbf_qp.lookahead", f"must be >= 0, got {c.cbf_qp.lookahead}")
+    _require(
+        len(c.cbf_qp.weights) == 2 and min(c.cbf_qp.weights) > 0,
+        "controller.cbf_qp.weights",
+        f"must be 2 entries > 0, got {c.cbf_qp.weights}",
     )
     for key, weights, size in (
         ("controller.state_weights", c.state_weights, 3),

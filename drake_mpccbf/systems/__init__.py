@@ -1,6 +1,6 @@
 """Drake LeafSystems of the closed loop."""
 
-from drake_mpccbf.systems.controller import MpcCbfController
+from drake_mpccbf.systems.controller import MpcCbfController, SafetyController
 from drake_mpccbf.systems.estimator import LidarObstacleEstimator
 from drake_mpccbf.systems.lidar import Lidar2d
 from drake_mpccbf.systems.obstacle_field import ObstacleField
@@ -14,4 +14,5 @@ __all__ = [
     "MpcCbfController",
     "ObstacleField",
     "ReferencePlanner",
+    "SafetyController",
 ]

@@ -8,12 +8,15 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.planning import ReferenceTrajectory
-from drake_mpccbf.policy import ControllerDiagnostics, MpcCbfPolicy
+from drake_mpccbf.policy import ControllerDiagnostics, make_policy
 from drake_mpccbf.scenario import Scenario
 
 
-class MpcCbfController(LeafSystem):
-    """Eq. (20)-(26) solved every dt; every command is checked (see fallback.py).
+class SafetyController(LeafSystem):
+    """A policy (policy.py) run every dt; every command is checked (see fallback.py).
+
+    ``controller.kind`` picks the policy: the MPC-CBF of eq. (20)-(26) or the
+    CBF-QP baseline; both have these ports.
 
     Input ports:
       pose: [x, y, theta], shape (3,) [m, m, rad].
@@ -34,7 +37,7 @@ class MpcCbfController(LeafSystem):
 
     def __init__(self, scenario: Scenario):
         super().__init__()
-        self.policy = MpcCbfPolicy(scenario)
+        self.policy = make_policy(scenario)
         dt = scenario.controller.dt
         self._pose_port = self.DeclareVectorInputPort("pose", 3)
         empty = ReferenceTrajectory(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 2)))
@@ -56,3 +59,6 @@ class MpcCbfController(LeafSystem):
         )
         state.get_mutable_discrete_state(self._command_index).set_value(diagnostics.command)
         state.get_mutable_abstract_state(self._diagnostics_index).set_value(diagnostics)
+
+
+MpcCbfController = SafetyController  # the name the design uses; kind "cbf_qp" makes it the baseline

@@ -1,0 +1,113 @@
+"""The CBF-QP baseline: a one-step safety filter, solved with OSQP.
+
+    min_u  (u - u_nom)' W (u - u_nom)
+    s.t.   h_l(z, c_{k+1}) + dt grad h_l(z, c_{k+1})' J_l(z) u >= (1 - gamma) h_l(z, c_k)   per obstacle
+           |v| <= v_max, |omega| <= omega_max
+
+h_l is the barrier of ``barriers.py`` taken at the look-ahead point
+p_l = p + l [cos th, sin th] with the keep-out radius grown by l, so h_l >= 0
+implies h >= 0 at the centre. At the centre (l = 0) dh/dz f(z) u contains v
+only, and the filter can brake but never steer (it deadlocks head-on); with
+l > 0 the Jacobian J_l = [[cos th, -l sin th], [sin th, l cos th]] of p_l
+brings omega in. The constraint is the discrete CBF (19) with h_l(z_{k+1})
+linearised in u about z_k, the obstacle taken at t + dt. u_nom is the
+planner's first reference input, the same reference the MPC tracks, so the
+two controllers differ only in how they keep safe.
+
+The OSQP problem is set up once with a fixed sparsity pattern; each step
+updates q, the values of A and the bounds. Unused obstacle rows get l = -inf.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import time
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from drake_mpccbf.barriers import keep_out_barrier, keep_out_barrier_gradient
+from drake_mpccbf.fallback import lookahead_point
+from drake_mpccbf.obstacles import ObstacleList
+from drake_mpccbf.scenario import ControllerConfig, RobotLimits
+
+
+@dc.dataclass(frozen=True)
+class QpSolution:
+    """One solve: success, OSQP's status text, the command (2,), the solve time [s]."""
+
+    success: bool
+    status: str
+    command: np.ndarray
+    solve_time_s: float
+
+
+def linearised_dcbf_rows(
+    z: np.ndarray,
+    centres_now: np.ndarray,
+    centres_next: np.ndarray,
+    keep_out_radii: np.ndarray,
+    dt: float,
+    gamma: float,
+    lookahead: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The rows A u >= b of the linearised look-ahead DCBF: A (M, 2), b (M,)."""
+    p = lookahead_point(z, lookahead)
+    radii = keep_out_radii + lookahead
+    theta = z[2]
+    J = np.array([[np.cos(theta), -lookahead * np.sin(theta)], [np.sin(theta), lookahead * np.cos(theta)]])
+    A = dt * keep_out_barrier_gradient(p, centres_next) @ J
+    b = (1.0 - gamma) * keep_out_barrier(p, centres_now, radii) - keep_out_barrier(p, centres_next, radii)
+    return A, b
+
+
+class CbfQpProblem:
+    """The QP above for up to ``max_obstacles`` obstacles, set up once."""
+
+    def __init__(self, controller: ControllerConfig, limits: RobotLimits):
+        self.config = controller
+        self.limits = limits
+        M = controller.max_obstacles
+        self._M = M
+        self._W = np.asarray(controller.cbf_qp.weights, dtype=float)
+        # A = [DCBF rows (M, 2); I (2, 2)] in CSC with every entry stored, so the
+        # pattern never changes when values do.
+        rows = np.r_[np.arange(M), M, np.arange(M), M + 1]
+        indptr = np.array([0, M + 1, 2 * M + 2])
+        self._A_data = np.r_[np.zeros(M), 1.0, np.zeros(M), 1.0]
+        A = sp.csc_matrix((self._A_data.copy(), rows, indptr), shape=(M + 2, 2))
+        P = sp.csc_matrix(2.0 * np.diag(self._W))
+        self._u_max = np.array([limits.v_max, limits.omega_max])
+        self._lower = np.r_[np.full(M, -np.inf), -self._u_max]
+        self._upper = np.r_[np.full(M, np.inf), self._u_max]
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            P, np.zeros(2), A, self._lower, self._upper,
+            verbose=False, eps_abs=1e-7, eps_rel=1e-7, polish=True, warm_starting=True,
+        )  # fmt: skip
+
+    def solve(
+        self, z: np.ndarray, u_nominal: np.ndarray, obstacles: ObstacleList, keep_out_radii: np.ndarray, t: float
+    ) -> QpSolution:
+        """The filtered command at pose z (3,) and time t [s] for the nominal input (2,)."""
+        c = self.config
+        M = self._M
+        nearest = np.argsort(np.linalg.norm(obstacles.centres() - z[:2], axis=1) - keep_out_radii, kind="stable")[:M]
+        centres = obstacles.predicted_centres(np.array([t, t + c.dt]))[:, nearest]
+        A_rows, b = linearised_dcbf_rows(
+            z, centres[0], centres[1], keep_out_radii[nearest], c.dt, c.gamma, c.cbf_qp.lookahead
+        )
+        data = self._A_data.copy()
+        data[: len(nearest)] = A_rows[:, 0]
+        data[M + 1 : M + 1 + len(nearest)] = A_rows[:, 1]
+        lower = self._lower.copy()
+        lower[: len(nearest)] = b
+        start = time.perf_counter()
+        self._solver.update(q=-2.0 * self._W * u_nominal, Ax=data, l=lower, u=self._upper)
+        result = self._solver.solve(raise_error=False)  # a failed QP is handled by the fallback
+        elapsed = time.perf_counter() - start
+        status = str(result.info.status)
+        success = status.startswith("solved") and "inaccurate" not in status
+        command = np.clip(result.x, -self._u_max, self._u_max) if success else np.full(2, np.nan)
+        return QpSolution(success, status, command, elapsed)

@@ -1,0 +1,85 @@
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from drake_mpccbf.cbf_qp import CbfQpProblem, linearised_dcbf_rows
+from drake_mpccbf.fallback import dcbf_margins, lookahead_point
+from drake_mpccbf.obstacles import Obstacle, ObstacleList
+from drake_mpccbf.policy import CbfQpPolicy
+from drake_mpccbf.scenario import load_scenario
+
+
+@pytest.fixture
+def scenario():
+    return load_scenario("paper-dynamic", ["controller.kind=cbf_qp"])
+
+
+def cvxpy_reference(z, u_nom, obstacles, radii, t, scenario):
+    c = scenario.controller
+    centres = obstacles.predicted_centres(np.array([t, t + c.dt]))
+    A, b = linearised_dcbf_rows(z, centres[0], centres[1], radii, c.dt, c.gamma, c.cbf_qp.lookahead)
+    u = cp.Variable(2)
+    W = np.diag(c.cbf_qp.weights)
+    limits = np.array([scenario.robot.v_max, scenario.robot.omega_max])
+    problem = cp.Problem(cp.Minimize(cp.quad_form(u - u_nom, W)), [A @ u >= b, cp.abs(u) <= limits])
+    problem.solve(solver=cp.CLARABEL)
+    return u.value, problem.status
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_osqp_solution_matches_cvxpy(scenario, seed):
+    rng = np.random.default_rng(seed)
+    problem = CbfQpProblem(scenario.controller, scenario.robot)
+    z = np.array([0.0, 0.0, rng.uniform(-np.pi, np.pi)])
+    obstacles = ObstacleList(
+        0.0,
+        tuple(
+            Obstacle(rng.uniform(0.6, 1.2) * np.array([np.cos(a), np.sin(a)]), 0.15, rng.normal(0, 0.1, 2))
+            for a in rng.uniform(-np.pi, np.pi, 2)
+        ),
+    )
+    radii = obstacles.keep_out_radii(0.3)
+    u_nom = np.array([0.22, rng.uniform(-1, 1)])
+    solution = problem.solve(z, u_nom, obstacles, radii, 0.0)
+    expected, status = cvxpy_reference(z, u_nom, obstacles, radii, 0.0, scenario)
+    assert status == "optimal" and solution.success
+    np.testing.assert_allclose(solution.command, expected, atol=1e-4)
+
+
+def test_lookahead_lets_the_filter_steer(scenario):
+    # Head-on: at the centre (l = 0) omega does not enter the constraint, with l > 0 it does.
+    z = np.array([0.0, 0.0, 0.0])
+    centres = np.array([[1.0, 0.0]])
+    A0, _ = linearised_dcbf_rows(z, centres, centres, np.array([0.45]), 0.1, 0.2, 0.0)
+    A1, _ = linearised_dcbf_rows(z + [0, 0.01, 0], centres, centres, np.array([0.45]), 0.1, 0.2, 0.1)
+    assert A0[0, 1] == 0.0 and A1[0, 1] != 0.0
+
+
+def test_lookahead_barrier_implies_centre_safety():
+    rng = np.random.default_rng(0)
+    z = np.column_stack([rng.uniform(-1, 1, (500, 2)), rng.uniform(-np.pi, np.pi, 500)])
+    lookahead, r = 0.1, 0.45
+    h_l = np.sum((lookahead_point(z, lookahead) - 0.0) ** 2, axis=1) - (r + lookahead) ** 2
+    h = np.sum(z[:, :2] ** 2, axis=1) - r**2
+    assert np.all(h[h_l >= 0] >= 0)
+
+
+def test_baseline_command_is_checked_with_its_own_barrier(scenario):
+    policy = CbfQpPolicy(scenario)
+    z = np.array([1.0, 1.0, np.pi / 4])
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([1.6, 1.6]), 0.15, np.array([-0.07, -0.07])),))
+    from drake_mpccbf.planning import plan_reference
+
+    reference = plan_reference(z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot)
+    d = policy.step(0.0, z, reference, obstacles)
+    assert d.mode in ("qp", "fallback")
+    radii = obstacles.keep_out_radii(0.3, 3.0)
+    margin = dcbf_margins(z, d.command[None], obstacles, radii, 0.0, 0.1, 0.2, lookahead=0.1).min()
+    assert margin >= -1e-6
+
+
+@pytest.mark.parametrize("name", ["paper-static", "paper-dynamic"])
+def test_baseline_closed_loop(run_scenario, name):
+    s = run_scenario(name, "controller.kind=cbf_qp").summary
+    assert s["reached"] and s["min_h"] >= 0
+    assert s["solve_time_ms"]["median"] < 5.0
