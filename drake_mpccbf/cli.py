@@ -23,6 +23,42 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0 if s["reached"] and (s["min_h"] is None or s["min_h"] >= 0) else 1
 
 
+def _verify(args: argparse.Namespace) -> int:
+    from drake_mpccbf.verification.invariance import verify_configuration, write_invariance_report
+
+    configurations = []
+    for name in args.scenario or ["paper-static", "paper-dynamic"]:
+        configurations.append(
+            verify_configuration(
+                name, args.set, args.samples, args.rollouts, args.rollout_s, args.seed, args.workers,
+                progress=not args.quiet, stability_samples=args.stability_samples,
+            )
+        )  # fmt: skip
+        c = configurations[-1]
+        print(
+            f"{name}: {c['samples']} samples, {c['feasible']} feasible, {c['fallbacks']} fallbacks, "
+            f"{c['violations']} violations ({c['violations_when_feasible']} when feasible), "
+            f"95% upper bound {c['violation_upper_bound_95']:.2e}; closed loop: {c['closed_loop']['rollouts']} "
+            f"rollouts, {c['closed_loop']['violations']} violations",
+            flush=True,
+        )
+    out = write_invariance_report(configurations, args.out)
+    print(f"report: {out / 'invariance.json'}")
+    print(f"replay a counterexample: drake-mpccbf replay {out / 'counterexamples.json'} --index 0")
+    return 0 if all(c["violations_when_feasible"] == 0 for c in configurations) else 1
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from drake_mpccbf.verification.invariance import replay
+
+    counterexample = json.loads(open(args.counterexamples).read())[args.index]
+    result = replay(counterexample)
+    print(
+        json.dumps({"saved": counterexample, "replayed": {**result.__dict__, "violation": result.violation}}, indent=2)
+    )
+    return 0
+
+
 def _scenarios(args: argparse.Namespace) -> int:
     for name in shipped_scenarios():
         print(f"{name:24s} {load_scenario(name).description}")
@@ -48,6 +84,24 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     run.set_defaults(func=_simulate)
+
+    verify = commands.add_parser("verify", help="sample-check forward invariance; writes invariance.json")
+    verify.add_argument("--scenario", action="append", help="obstacle configurations (default: both paper scenarios)")
+    verify.add_argument("--out", required=True, help="output folder")
+    verify.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    verify.add_argument("--samples", type=int, default=10_000, help="one-step samples per configuration")
+    verify.add_argument("--rollouts", type=int, default=200, help="closed-loop rollouts per configuration")
+    verify.add_argument("--rollout-s", type=float, default=10.0, help="duration of each rollout [s]")
+    verify.add_argument("--stability-samples", type=int, default=1000, help="samples of the cost-decrease check")
+    verify.add_argument("--seed", type=int, default=0)
+    verify.add_argument("--workers", type=int, default=2)
+    verify.add_argument("--quiet", action="store_true")
+    verify.set_defaults(func=_verify)
+
+    again = commands.add_parser("replay", help="re-run the one-step check of a saved counterexample")
+    again.add_argument("counterexamples", help="a counterexamples.json written by verify")
+    again.add_argument("--index", type=int, default=0)
+    again.set_defaults(func=_replay)
 
     listing = commands.add_parser("scenarios", help="list the shipped scenarios")
     listing.set_defaults(func=_scenarios)

@@ -1,0 +1,303 @@
+"""Sample-checked forward invariance of the safe set.
+
+What this checks: for states z sampled in the safe set S = {h_j(z) >= 0 for
+every obstacle j} (uniform over the workspace, and concentrated within
+``boundary_width`` of the keep-out circles, every heading), one controller
+step followed by one step of the true plant (eq. 1) gives
+
+    h_j(z_{k+1}) >= (1 - gamma) h_j(z_k)  and  h_j(z_{k+1}) >= 0   for every j,
+
+with the obstacles where they truly are at t and t + dt. Closed-loop
+rollouts from sampled starts check h >= 0 at every sample of a whole run.
+
+What it proves: an exact (Clopper-Pearson) upper bound, at 95 % confidence,
+on the probability that a state drawn from the *sampling distribution*
+violates the one-step condition. With zero violations in n samples the bound
+is about 3 / n.
+
+What it does not prove: invariance for every state (it is not a
+reachability or SOS certificate); anything about states or obstacle
+configurations outside the distribution sampled; safety between samples
+(the plant is the discrete model); robustness to model mismatch. The check
+runs with the true obstacles (the controller's one-step guarantee); the
+estimator's error enters only in closed-loop rollouts with perception.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import json
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import beta
+
+from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+from drake_mpccbf.dynamics import unicycle_step
+from drake_mpccbf.mpc_cbf import keep_out_radii
+from drake_mpccbf.obstacles import true_obstacles
+from drake_mpccbf.planning import plan_reference
+from drake_mpccbf.policy import make_policy
+from drake_mpccbf.scenario import Scenario, dump_scenario, load_scenario, parse_scenario
+
+TOLERANCE = 1e-6  # [m^2] on the one-step condition (solver tolerance)
+COUNTEREXAMPLES_KEPT = 10
+
+
+def clopper_pearson_upper(violations: int, samples: int, confidence: float = 0.95) -> float:
+    """One-sided exact upper confidence bound on a binomial probability."""
+    if samples <= 0:
+        raise ValueError("samples must be > 0")
+    if violations >= samples:
+        return 1.0
+    return float(beta.ppf(confidence, violations + 1, samples - violations))
+
+
+def sample_safe_states(
+    rng: np.random.Generator,
+    count: int,
+    scenario: Scenario,
+    boundary_fraction: float = 0.5,
+    boundary_width: float = 0.3,
+) -> tuple[np.ndarray, np.ndarray]:
+    """States (count, 3) in the safe set at t = 0 and a flag (count,) for the near-boundary ones.
+
+    A ``boundary_fraction`` of the samples lies within ``boundary_width`` [m] of a
+    keep-out circle (obstacle chosen uniformly, clearance uniform in [0, width],
+    direction uniform); the rest is uniform over the workspace. Headings are
+    uniform on [-pi, pi). Samples outside the workspace or inside any keep-out
+    circle are redrawn.
+    """
+    obstacles = true_obstacles(scenario.obstacles, 0.0)
+    radii = keep_out_radii(obstacles, scenario.controller)
+    w = scenario.workspace
+    near_count = int(round(boundary_fraction * count)) if len(obstacles) else 0
+    states, near = [], []
+    while len(states) < count:
+        batch = 2 * (count - len(states)) + 16
+        want_near = len(states) < near_count
+        if want_near:
+            j = rng.integers(len(obstacles), size=batch)
+            angle = rng.uniform(-np.pi, np.pi, batch)
+            distance = radii[j] + rng.uniform(0.0, boundary_width, batch)
+            xy = obstacles.centres()[j] + distance[:, None] * np.column_stack([np.cos(angle), np.sin(angle)])
+        else:
+            xy = np.column_stack([rng.uniform(w.x_min, w.x_max, batch), rng.uniform(w.y_min, w.y_max, batch)])
+        inside = (xy[:, 0] >= w.x_min) & (xy[:, 0] <= w.x_max) & (xy[:, 1] >= w.y_min) & (xy[:, 1] <= w.y_max)
+        if len(obstacles):
+            inside &= np.all(keep_out_barrier(xy[:, None], obstacles.centres()[None], radii) > 0, axis=1)
+        xy = xy[inside][: (near_count if want_near else count) - len(states)]
+        states.extend(np.column_stack([xy, rng.uniform(-np.pi, np.pi, len(xy))]))
+        near.extend([want_near] * len(xy))
+    return np.array(states), np.array(near)
+
+
+@dc.dataclass(frozen=True)
+class OneStepResult:
+    """The one-step check of one sampled state."""
+
+    state: list[float]
+    mode: str
+    margin: float  # min over obstacles of h(z1) - (1 - gamma) h(z0) [m^2]
+    h_next: float  # min over obstacles of h(z1) [m^2]
+
+    @property
+    def violation(self) -> bool:
+        return self.margin < -TOLERANCE or self.h_next < 0.0
+
+
+def check_one_step(scenario: Scenario, states: np.ndarray) -> list[OneStepResult]:
+    """One controller step and one true plant step from each state (t = 0, true obstacles)."""
+    policy = make_policy(scenario)
+    c = scenario.controller
+    obstacles = true_obstacles(scenario.obstacles, 0.0)
+    centres = obstacles.predicted_centres(np.array([0.0, c.dt]))
+    radii = keep_out_radii(obstacles, c)
+    results = []
+    for z in states:
+        reference = plan_reference(
+            z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
+        )
+        decision = policy.step(0.0, z, reference, obstacles)
+        z1 = unicycle_step(z, decision.command, c.dt)
+        h0 = keep_out_barrier(z[:2], centres[0], radii)
+        h1 = keep_out_barrier(z1[:2], centres[1], radii)
+        results.append(
+            OneStepResult(
+                state=[float(v) for v in z],
+                mode=decision.mode,
+                margin=float(np.min(dcbf_residual(h0, h1, c.gamma), initial=np.inf)),
+                h_next=float(np.min(h1, initial=np.inf)),
+            )
+        )
+    return results
+
+
+def check_cost_decrease(scenario: Scenario, states: np.ndarray) -> dict:
+    """Away from obstacles: does the MPC's optimal cost decrease along the closed loop?
+
+    For each state z, solve at z, apply the command to the plant, solve at z+,
+    and count J*(z+) <= J*(z) + TOLERANCE. This MPC's cost measures tracking of
+    the planner's reference, which is re-planned from each pose, so it is
+    near zero wherever no constraint binds; the goal-based candidate
+    V(z) = ||z - z_f||^2_Q is reported beside it, since its decrease is what
+    convergence to the goal needs (the heading error wrapped).
+    """
+    from drake_mpccbf.dynamics import pose_error
+
+    clear = dc.replace(scenario, obstacles=[], perception="oracle")
+    policy = make_policy(clear)
+    c = clear.controller
+    goal = clear.goal.as_array()
+    Q = np.asarray(c.state_weights)
+    obstacles = true_obstacles([], 0.0)
+
+    def decide(t: float, pose: np.ndarray):
+        reference = plan_reference(pose, goal, t, c.dt, c.horizon, clear.planner, clear.robot, obstacles)
+        return policy.step(t, pose, reference, obstacles)
+
+    cost_ok = value_ok = 0
+    for z in states:
+        first = decide(0.0, z)
+        z1 = unicycle_step(z, first.command, c.dt)
+        second = decide(c.dt, z1)
+        cost_ok += bool(second.cost <= first.cost + TOLERANCE)
+        e0, e1 = pose_error(z, goal), pose_error(z1, goal)
+        value_ok += bool(e1 @ (Q * e1) <= e0 @ (Q * e0) + TOLERANCE)
+    n = len(states)
+    return {"samples": n, "cost_decrease_fraction": cost_ok / n, "goal_distance_decrease_fraction": value_ok / n}
+
+
+def rollout_min_h(scenario: Scenario, start: np.ndarray, duration_s: float) -> dict:
+    """A closed-loop run of the Diagram from ``start`` for ``duration_s``: its min h and fallbacks."""
+    from drake_mpccbf.simulation import simulate
+
+    run = dc.replace(
+        scenario,
+        start=dc.replace(scenario.start, x=float(start[0]), y=float(start[1]), theta=float(start[2])),
+        time_limit_s=duration_s,
+    )
+    summary = simulate(run).summary
+    return {"start": [float(v) for v in start], "min_h": summary["min_h"], "fallback_steps": summary["fallback_steps"]}
+
+
+def _one_step_chunk(args: tuple[str, np.ndarray]) -> list[OneStepResult]:
+    text, states = args
+    return check_one_step(parse_scenario(text), states)
+
+
+def _cost_chunk(args: tuple[str, np.ndarray]) -> dict:
+    text, states = args
+    return check_cost_decrease(parse_scenario(text), states)
+
+
+def _rollout_chunk(args: tuple[str, np.ndarray, float]) -> list[dict]:
+    text, starts, duration = args
+    scenario = parse_scenario(text)
+    return [rollout_min_h(scenario, start, duration) for start in starts]
+
+
+def verify_configuration(
+    name: str,
+    overrides: list[str],
+    samples: int,
+    rollouts: int,
+    rollout_s: float,
+    seed: int,
+    workers: int,
+    progress: bool = True,
+    stability_samples: int = 0,
+) -> dict:
+    """The one-step and closed-loop checks of one scenario (obstacle configuration)."""
+    scenario = load_scenario(name, overrides)
+    text = dump_scenario(scenario)
+    rng = np.random.default_rng(seed)
+    states, near = sample_safe_states(rng, samples, scenario)
+    starts, _ = sample_safe_states(rng, rollouts, scenario)
+    chunks = max(1, min(64, samples // 50))
+    one_step: list[OneStepResult] = []
+    closed: list[dict] = []
+    with ProcessPoolExecutor(workers) as pool:
+        jobs = [(text, part) for part in np.array_split(states, chunks)]
+        for part in _progress(pool.map(_one_step_chunk, jobs), len(jobs), f"{name}: one-step", progress):
+            one_step.extend(part)
+        stability = None
+        if stability_samples:
+            w = scenario.workspace
+            clear_states = np.column_stack(
+                [
+                    rng.uniform(w.x_min, w.x_max, stability_samples),
+                    rng.uniform(w.y_min, w.y_max, stability_samples),
+                    rng.uniform(-np.pi, np.pi, stability_samples),
+                ]
+            )
+            jobs = [(text, part) for part in np.array_split(clear_states, 2 * workers)]
+            parts = list(_progress(pool.map(_cost_chunk, jobs), len(jobs), f"{name}: cost decrease", progress))
+            n = sum(p["samples"] for p in parts)
+            stability = {
+                "samples": n,
+                "cost_decrease_fraction": sum(p["cost_decrease_fraction"] * p["samples"] for p in parts) / n,
+                "goal_distance_decrease_fraction": sum(
+                    p["goal_distance_decrease_fraction"] * p["samples"] for p in parts
+                )
+                / n,
+            }
+        if rollouts:
+            jobs = [(text, part, rollout_s) for part in np.array_split(starts, min(rollouts, 4 * workers))]
+            for part in _progress(pool.map(_rollout_chunk, jobs), len(jobs), f"{name}: rollouts", progress):
+                closed.extend(part)
+    feasible = [r for r in one_step if r.mode != "fallback"]
+    violations = sum(r.violation for r in one_step)
+    closed_violations = sum(r["min_h"] is not None and r["min_h"] < 0 for r in closed)
+    worst = sorted(one_step, key=lambda r: r.margin)[:COUNTEREXAMPLES_KEPT]
+    return {
+        "scenario": name,
+        "overrides": overrides,
+        "seed": seed,
+        "samples": len(one_step),
+        "near_boundary_samples": int(near.sum()),
+        "feasible": len(feasible),
+        "fallbacks": len(one_step) - len(feasible),
+        "violations": int(violations),
+        "violations_when_feasible": int(sum(r.violation for r in feasible)),
+        "violation_upper_bound_95": clopper_pearson_upper(int(violations), len(one_step)),
+        "min_margin": float(min(r.margin for r in one_step)),
+        "closed_loop": {
+            "rollouts": len(closed),
+            "duration_s": rollout_s,
+            "violations": int(closed_violations),
+            "violation_upper_bound_95": clopper_pearson_upper(int(closed_violations), len(closed)) if closed else None,
+            "min_h": min((r["min_h"] for r in closed if r["min_h"] is not None), default=None),
+            "fallback_steps": int(sum(r["fallback_steps"] for r in closed)),
+        },
+        "stability": stability,
+        "worst": [dc.asdict(r) | {"violation": r.violation} for r in worst],
+    }
+
+
+def _progress(iterable, total: int, label: str, enabled: bool):
+    if not enabled:
+        return iterable
+    from tqdm import tqdm
+
+    return tqdm(iterable, total=total, desc=label, unit="chunk")
+
+
+def write_invariance_report(configurations: list[dict], out_dir: Path | str) -> Path:
+    """invariance.json and counterexamples.json (each worst case replayable) in out_dir."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    report = {c["scenario"]: {k: v for k, v in c.items() if k != "worst"} for c in configurations}
+    (out / "invariance.json").write_text(json.dumps(report, indent=2) + "\n")
+    counterexamples = [
+        {"scenario": c["scenario"], "overrides": c["overrides"], **w} for c in configurations for w in c["worst"]
+    ]
+    (out / "counterexamples.json").write_text(json.dumps(counterexamples, indent=2) + "\n")
+    return out
+
+
+def replay(counterexample: dict) -> OneStepResult:
+    """Re-run the one-step check of a saved counterexample."""
+    scenario = load_scenario(counterexample["scenario"], counterexample["overrides"])
+    return check_one_step(scenario, np.array([counterexample["state"]]))[0]
