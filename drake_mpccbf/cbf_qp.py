@@ -84,7 +84,7 @@ class CbfQpProblem:
         self._solver = osqp.OSQP()
         self._solver.setup(
             P, np.zeros(2), A, self._lower, self._upper,
-            verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=True, warm_starting=True,
+            verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=False, warm_starting=True,
         )  # fmt: skip
 
     def solve(

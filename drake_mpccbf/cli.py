@@ -59,6 +59,25 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compare(args: argparse.Namespace) -> int:
+    from drake_mpccbf.verification.campaign import campaign_specs, run_campaign, write_comparison
+
+    families = args.family or _all_families()
+    specs = campaign_specs(args.scenarios_per_family, families, args.perception, seed=args.seed)
+    print(f"{len(specs)} runs ({len(specs) // 2} scenarios x 2 controllers) on "
+          f"{args.scheduler or f'{args.workers} local processes'}", flush=True)  # fmt: skip
+    rows = run_campaign(specs, args.workers, args.scheduler, progress=not args.quiet)
+    out = write_comparison(rows, args.out)
+    print((out / "comparison.md").read_text())
+    return 0
+
+
+def _all_families() -> list[str]:
+    from drake_mpccbf.verification.campaign import FAMILIES
+
+    return list(FAMILIES)
+
+
 def _scenarios(args: argparse.Namespace) -> int:
     for name in shipped_scenarios():
         print(f"{name:24s} {load_scenario(name).description}")
@@ -97,6 +116,19 @@ def main(argv: list[str] | None = None) -> int:
     verify.add_argument("--workers", type=int, default=2)
     verify.add_argument("--quiet", action="store_true")
     verify.set_defaults(func=_verify)
+
+    compare = commands.add_parser("compare", help="MPC-CBF vs CBF-QP on random scenario families")
+    compare.add_argument("--out", required=True, help="output folder (comparison.csv, comparison.md, figures)")
+    compare.add_argument("--scenarios-per-family", type=int, default=125, help="per family and perception mode")
+    compare.add_argument("--family", action="append", help="static, crossing, head_on, fast (default: all)")
+    compare.add_argument(
+        "--perception", nargs="+", default=["oracle", "lidar"], choices=["oracle", "lidar"], help="perception modes"
+    )
+    compare.add_argument("--seed", type=int, default=0)
+    compare.add_argument("--workers", type=int, default=2, help="local processes")
+    compare.add_argument("--scheduler", help="a Dask scheduler address (tcp://host:port); runs there instead")
+    compare.add_argument("--quiet", action="store_true")
+    compare.set_defaults(func=_compare)
 
     again = commands.add_parser("replay", help="re-run the one-step check of a saved counterexample")
     again.add_argument("counterexamples", help="a counterexamples.json written by verify")

@@ -1,0 +1,303 @@
+"""Comparison campaigns: the MPC-CBF and the CBF-QP baseline on seeded random scenario families.
+
+Each run is named by a ``RunSpec`` (family, index, perception, controller) and
+depends on nothing else: its scenario is drawn from a generator seeded by
+(seed, family, index), its LiDAR noise by the index. So a campaign gives the
+same rows on one process, on many, or on a Dask cluster.
+
+Families (start (0, 0, random heading), goal (2.5, 0, 0), robot speed 0.22 m/s):
+
+- ``static``: 2-4 static obstacles between start and goal;
+- ``crossing``: 1-2 obstacles at 0.05-0.15 m/s crossing the path near where
+  and when the robot gets there;
+- ``head_on``: one obstacle from beyond the goal, toward the start, 0.05-0.15 m/s;
+- ``fast``: 1-2 crossing obstacles at 0.25-0.4 m/s, faster than the robot.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses as dc
+import math
+from collections.abc import Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+from drake_mpccbf.fallback import DCBF_TOLERANCE
+from drake_mpccbf.scenario import ObstacleConfig, Pose, Scenario, ScenarioError, load_scenario, validate_scenario
+
+FAMILIES = ("static", "crossing", "head_on", "fast")
+CONTROLLERS = ("mpc_cbf", "cbf_qp")
+FOOTPRINT_RADIUS_M = 0.105  # TurtleBot3 Burger: half the diagonal of its 138 x 178 mm footprint
+GOAL = (2.5, 0.0, 0.0)
+DEADLOCK_WINDOW_S = 5.0  # a run that ends unreached having moved less than DEADLOCK_MOVE_M in this window
+DEADLOCK_MOVE_M = 0.05
+TIMING_COLUMNS = ("solve_time_median_ms", "solve_time_p95_ms")  # wall-clock: differ between runs
+
+
+@dc.dataclass(frozen=True)
+class RunSpec:
+    """One run of a campaign."""
+
+    family: str
+    index: int
+    perception: str  # "lidar" or "oracle"
+    controller: str  # "mpc_cbf" or "cbf_qp"
+    seed: int = 0
+
+
+def campaign_scenario(family: str, index: int, perception: str, seed: int = 0) -> Scenario:
+    """The scenario of (family, index), the same for every controller and perception mode."""
+    if family not in FAMILIES:
+        raise ValueError(f"unknown family '{family}'; families: {', '.join(FAMILIES)}")
+    rng = np.random.default_rng([seed, FAMILIES.index(family), index])
+    base = load_scenario("paper-static")
+    for _ in range(1000):
+        obstacles = _draw_obstacles(family, rng)
+        scenario = dc.replace(
+            base,
+            description=f"campaign {family} #{index}",
+            obstacles=obstacles,
+            start=Pose(0.0, 0.0, float(rng.uniform(-np.pi, np.pi))),
+            goal=Pose(*GOAL),
+            workspace=dc.replace(base.workspace, x_min=-1.5, x_max=4.0, y_min=-2.5, y_max=2.5),
+            controller=dc.replace(base.controller, max_obstacles=len(obstacles) + 2),
+            perception=perception,
+            lidar=dc.replace(base.lidar, seed=index),
+            time_limit_s=40.0,
+        )
+        try:
+            validate_scenario(scenario)
+            return scenario
+        except ScenarioError:
+            continue  # start or goal inside a keep-out circle: draw again
+    raise RuntimeError(f"could not draw a valid {family} scenario")
+
+
+def _draw_obstacles(family: str, rng: np.random.Generator) -> list[ObstacleConfig]:
+    speed_of_robot = 0.22
+    if family == "static":
+        return [
+            ObstacleConfig([float(rng.uniform(0.6, 1.9)), float(rng.uniform(-0.6, 0.6))], float(rng.uniform(0.1, 0.2)))
+            for _ in range(int(rng.integers(2, 5)))
+        ]
+    if family == "head_on":
+        speed, angle = rng.uniform(0.05, 0.15), np.pi + rng.uniform(-0.15, 0.15)
+        position = [float(GOAL[0] + rng.uniform(0.0, 0.5)), float(rng.uniform(-0.15, 0.15))]
+        return [ObstacleConfig(position, float(rng.uniform(0.1, 0.2)), _velocity(speed, angle))]
+    low, high = (0.05, 0.15) if family == "crossing" else (0.25, 0.4)
+    obstacles = []
+    for _ in range(int(rng.integers(1, 3))):
+        crossing_x = rng.uniform(0.8, 1.8)
+        crossing_t = crossing_x / speed_of_robot + rng.uniform(-2.0, 2.0)
+        angle = rng.choice([-1.0, 1.0]) * np.pi / 2 + rng.uniform(-0.3, 0.3)
+        velocity = _velocity(rng.uniform(low, high), angle)
+        start = np.array([crossing_x, 0.0]) - crossing_t * np.asarray(velocity)
+        obstacles.append(ObstacleConfig([float(v) for v in start], float(rng.uniform(0.1, 0.2)), velocity))
+    return obstacles
+
+
+def _velocity(speed: float, angle: float) -> list[float]:
+    return [float(speed * math.cos(angle)), float(speed * math.sin(angle))]
+
+
+def campaign_specs(
+    scenarios_per_family: int,
+    families: Iterable[str] = FAMILIES,
+    perceptions: Iterable[str] = ("oracle", "lidar"),
+    controllers: Iterable[str] = CONTROLLERS,
+    seed: int = 0,
+) -> list[RunSpec]:
+    """Every run of a campaign, in a fixed order."""
+    return [
+        RunSpec(family, index, perception, controller, seed)
+        for family in families
+        for perception in perceptions
+        for index in range(scenarios_per_family)
+        for controller in controllers
+    ]
+
+
+def run_spec(spec: RunSpec) -> dict:
+    """Simulate one run; its row of comparison.csv."""
+    from drake_mpccbf.simulation import simulate
+
+    scenario = campaign_scenario(spec.family, spec.index, spec.perception, spec.seed)
+    scenario = dc.replace(scenario, controller=dc.replace(scenario.controller, kind=spec.controller))
+    result = simulate(scenario, name=f"{spec.family}-{spec.index}")
+    s, signals = result.summary, result.signals
+    pose, command, t = signals["pose"], signals["command"], signals["t"]
+    centres, keep_out = signals["obstacles_true"][..., :2], signals["obstacles_true"][..., 2]
+    radii = np.array([o.radius for o in scenario.obstacles])
+    surface_gap = np.linalg.norm(pose[:, None, :2] - centres, axis=-1) - radii[None]
+    dt = scenario.controller.dt
+    recent = pose[t >= t[-1] - DEADLOCK_WINDOW_S, :2]
+    moved = float(np.linalg.norm(recent[-1] - recent[0])) if len(recent) else 0.0
+    limits = np.array([scenario.robot.v_max, scenario.robot.omega_max])
+    return {
+        **dc.asdict(spec),
+        "obstacles": len(scenario.obstacles),
+        "max_obstacle_speed": float(max(np.linalg.norm(o.velocity) for o in scenario.obstacles)),
+        "reached": s["reached"],
+        "success": bool(s["reached"] and s["min_h"] >= -DCBF_TOLERANCE),
+        "violation": bool(s["min_h"] < -DCBF_TOLERANCE),
+        "collision": bool(surface_gap.min() < FOOTPRINT_RADIUS_M),
+        "timeout": not s["reached"],
+        "deadlock": bool(not s["reached"] and moved < DEADLOCK_MOVE_M),
+        "min_h": s["min_h"],
+        "min_clearance_m": s["min_clearance_m"],
+        "time_to_goal_s": s["time_to_goal_s"],
+        "path_length_m": float(np.sum(np.linalg.norm(np.diff(pose[:, :2], axis=0), axis=1))),
+        "control_effort": float(np.sum((command / limits) ** 2) * dt),  # integral of normalised ||u||^2 [s]
+        "fallback_steps": s["fallback_steps"],
+        "steps": s["steps"],
+        "solve_time_median_ms": s["solve_time_ms"]["median"],
+        "solve_time_p95_ms": s["solve_time_ms"]["p95"],
+        "keep_out_min_m": float(keep_out.min()),
+    }
+
+
+def run_campaign(
+    specs: list[RunSpec], workers: int = 2, scheduler: str | None = None, progress: bool = True
+) -> list[dict]:
+    """Run every spec on local processes, or on the Dask scheduler at ``scheduler``; rows in spec order."""
+    rows: dict[int, dict] = {}
+    bar = _bar(len(specs), progress)
+    if scheduler is None:
+        with ProcessPoolExecutor(workers) as pool:
+            futures = {pool.submit(run_spec, spec): i for i, spec in enumerate(specs)}
+            for future in as_completed(futures):
+                rows[futures[future]] = future.result()
+                bar.update()
+    else:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+
+        with Client(scheduler) as client:
+            futures = client.map(run_spec, specs, pure=False)
+            index = {future.key: i for i, future in enumerate(futures)}
+            for future in dask_completed(futures):
+                rows[index[future.key]] = future.result()
+                bar.update()
+    bar.close()
+    return [rows[i] for i in range(len(specs))]
+
+
+def _bar(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="campaign", unit="run", disable=not enabled)
+
+
+def aggregate(rows: list[dict]) -> list[dict]:
+    """Per controller, family and perception: rates, medians and totals."""
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault((row["family"], row["perception"], row["controller"]), []).append(row)
+    table = []
+    for (family, perception, controller), group in sorted(groups.items()):
+
+        def rate(key, group=group):
+            return float(np.mean([r[key] for r in group]))
+
+        def median(key, group=group):
+            values = [r[key] for r in group if r[key] is not None]
+            return float(np.median(values)) if values else float("nan")
+
+        table.append(
+            {
+                "family": family,
+                "perception": perception,
+                "controller": controller,
+                "runs": len(group),
+                "success_rate": rate("success"),
+                "collision_rate": rate("collision"),
+                "violation_rate": rate("violation"),
+                "timeout_rate": rate("timeout"),
+                "deadlock_rate": rate("deadlock"),
+                "min_clearance_m": float(min(r["min_clearance_m"] for r in group)),
+                "median_clearance_m": median("min_clearance_m"),
+                "median_time_to_goal_s": median("time_to_goal_s"),
+                "median_path_length_m": median("path_length_m"),
+                "median_control_effort": median("control_effort"),
+                "fallback_steps": int(sum(r["fallback_steps"] for r in group)),
+                "median_step_ms": median("solve_time_median_ms"),
+            }
+        )
+    return table
+
+
+def write_comparison(rows: list[dict], out_dir: Path | str, figures: bool = True) -> Path:
+    """comparison.csv (every run), comparison.md (the aggregate table) and figures in out_dir."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "comparison.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    table = aggregate(rows)
+    columns = list(table[0])
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    for entry in table:
+        cells = [f"{v:.3f}" if isinstance(v, float) else str(v) for v in entry.values()]
+        lines.append("| " + " | ".join(cells) + " |")
+    (out / "comparison.md").write_text(
+        f"# MPC-CBF vs CBF-QP: {len(rows)} runs\n\n"
+        f"success: reached with h >= -{DCBF_TOLERANCE:g} m^2 (the solver tolerance) throughout; "
+        f"collision: the robot's footprint (radius {FOOTPRINT_RADIUS_M} m) touched an obstacle; "
+        "violation: the keep-out circle was entered; "
+        "deadlock: not reached and moved < 5 cm in the last 5 s. Clearance: to the keep-out circle [m]. "
+        "Step time: per-step controller solve [ms].\n\n" + "\n".join(lines) + "\n"
+    )
+    if figures:
+        _figures(rows, out)
+    return out
+
+
+def _figures(rows: list[dict], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    bins = np.array([0.0, 0.075, 0.125, 0.2, 0.3, 0.45])
+    for controller in CONTROLLERS:
+        speeds = np.array([r["max_obstacle_speed"] for r in rows if r["controller"] == controller])
+        success = np.array([r["success"] for r in rows if r["controller"] == controller], dtype=float)
+        which = np.digitize(speeds, bins) - 1
+        centres, rates = [], []
+        for b in range(len(bins) - 1):
+            if np.any(which == b):
+                centres.append(0.5 * (bins[b] + bins[b + 1]))
+                rates.append(success[which == b].mean())
+        ax.plot(centres, rates, "o-", label=controller)
+    ax.axvline(0.22, ls="--", color="k", lw=0.8, label="robot top speed")
+    ax.set(
+        xlabel="fastest obstacle speed [m/s]",
+        ylabel="success rate",
+        ylim=(-0.05, 1.05),
+        title="Success vs obstacle speed",
+    )
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "success_vs_speed.png", dpi=120)
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    labels, data = [], []
+    for family in FAMILIES:
+        for controller in CONTROLLERS:
+            values = [r["min_clearance_m"] for r in rows if r["family"] == family and r["controller"] == controller]
+            if values:
+                labels.append(f"{family}\n{controller}")
+                data.append(values)
+    ax.boxplot(data, tick_labels=labels)
+    ax.axhline(0.0, color="r", ls="--", lw=0.8)
+    ax.set(ylabel="min clearance to keep-out [m]", title="Clearance per run")
+    ax.tick_params(axis="x", labelsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "clearance.png", dpi=120)
+    plt.close("all")

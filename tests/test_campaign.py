@@ -1,0 +1,74 @@
+import numpy as np
+import pytest
+
+from drake_mpccbf.cli import main
+from drake_mpccbf.verification.campaign import (
+    FAMILIES,
+    TIMING_COLUMNS,
+    aggregate,
+    campaign_scenario,
+    campaign_specs,
+    run_campaign,
+)
+
+
+def test_families_are_seeded_and_shaped():
+    for family in FAMILIES:
+        a, b = campaign_scenario(family, 3, "oracle"), campaign_scenario(family, 3, "lidar")
+        assert a.obstacles == b.obstacles and a.start == b.start  # same scenario for both perception modes
+        assert campaign_scenario(family, 4, "oracle").obstacles != a.obstacles
+    speeds = {
+        f: [np.linalg.norm(o.velocity) for i in range(20) for o in campaign_scenario(f, i, "oracle").obstacles]
+        for f in FAMILIES
+    }
+    assert max(speeds["static"]) == 0.0
+    assert 0.05 <= min(speeds["crossing"]) and max(speeds["crossing"]) <= 0.15
+    assert min(speeds["fast"]) > 0.22  # faster than the robot
+    with pytest.raises(ValueError, match="unknown family 'sideways'"):
+        campaign_scenario("sideways", 0, "oracle")
+
+
+def _without_timing(rows):
+    return [{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in rows]
+
+
+@pytest.fixture(scope="module")
+def small_campaign():
+    specs = campaign_specs(1, families=("crossing", "fast"), perceptions=("oracle",))
+    return specs, run_campaign(specs, workers=1, progress=False)
+
+
+def test_results_do_not_depend_on_the_number_of_workers(small_campaign):
+    specs, serial = small_campaign
+    parallel = run_campaign(specs, workers=2, progress=False)
+    assert _without_timing(parallel) == _without_timing(serial)
+
+
+def test_same_results_on_a_dask_local_cluster(small_campaign):
+    from distributed import LocalCluster
+
+    specs, serial = small_campaign
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        on_dask = run_campaign(specs, scheduler=cluster.scheduler_address, progress=False)
+    assert _without_timing(on_dask) == _without_timing(serial)
+
+
+def test_aggregate_rates(small_campaign):
+    _, rows = small_campaign
+    table = aggregate(rows)
+    assert {(t["family"], t["controller"]) for t in table} == {
+        (f, c) for f in ("crossing", "fast") for c in ("mpc_cbf", "cbf_qp")
+    }
+    for entry in table:
+        assert entry["runs"] == 1 and 0.0 <= entry["success_rate"] <= 1.0
+
+
+def test_compare_cli_writes_tables_and_figures(tmp_path, capsys):
+    args = ["compare", "--out", str(tmp_path), "--scenarios-per-family", "1", "--family", "head_on"]
+    assert main(args + ["--perception", "oracle", "--workers", "1", "--quiet"]) == 0
+    assert (tmp_path / "comparison.csv").read_text().count("\n") == 3  # header + 2 controllers
+    assert "| head_on | oracle | mpc_cbf | 1 |" in (tmp_path / "comparison.md").read_text()
+    for figure in ("success_vs_speed.png", "clearance.png"):
+        assert (tmp_path / figure).read_bytes()[:4] == b"\x89PNG"
