@@ -23,6 +23,8 @@ class Obstacle:
       v_WO: velocity, shape (2,) [m/s]; zero for a static obstacle.
       position_covariance: covariance of p_WO, shape (2, 2) [m^2]; zero for truth.
       track_id: a stable identifier (index in the scenario, or the tracker's id).
+      confirmed: False for a track the estimator has not confirmed yet; the
+        controller avoids it all the same.
     """
 
     p_WO: np.ndarray
@@ -30,6 +32,7 @@ class Obstacle:
     v_WO: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
     position_covariance: np.ndarray = dc.field(default_factory=lambda: np.zeros((2, 2)))
     track_id: int = -1
+    confirmed: bool = True
 
     def position_std(self) -> float:
         """The largest standard deviation of the centre estimate [m]."""
@@ -38,13 +41,18 @@ class Obstacle:
 
 @dc.dataclass(frozen=True)
 class ObstacleList:
-    """Obstacles observed at time ``stamp`` [s]."""
+    """Obstacles observed at time ``stamp`` [s]; a NaN stamp means nothing has been observed yet."""
 
     stamp: float = 0.0
     obstacles: tuple[Obstacle, ...] = ()
 
     def __len__(self) -> int:
         return len(self.obstacles)
+
+    @property
+    def observed(self) -> bool:
+        """False until a sensor has looked (then the obstacles are unknown, not absent)."""
+        return bool(np.isfinite(self.stamp))
 
     def centres(self) -> np.ndarray:
         """Centres at the stamp, shape (M, 2) [m]."""

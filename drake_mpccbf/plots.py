@@ -136,9 +136,11 @@ def _estimates(result, path: Path) -> Path:
             ax.plot(stamps, values, "-", color="k", lw=1, alpha=0.6, label="truth" if j == 0 else None)
     flat = estimates.reshape(-1, estimates.shape[-1])
     times = np.repeat(stamps, estimates.shape[1])
+    confirmed = flat[:, 6] > 0.5
+    flat, times = flat[confirmed], times[confirmed]
     values = [flat[:, 0], flat[:, 1], flat[:, 2], np.linalg.norm(flat[:, 3:5], axis=1)]
     for ax, value, label in zip(axes, values, labels, strict=True):
-        ax.plot(times, value, ".", ms=2, color="tab:orange", label="estimates" if label == "x [m]" else None)
+        ax.plot(times, value, ".", ms=2, color="tab:orange", label="confirmed tracks" if label == "x [m]" else None)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="upper right")

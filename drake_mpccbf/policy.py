@@ -31,7 +31,8 @@ class ControllerDiagnostics:
       pose: the pose the decision was made for, shape (3,).
       command: the command sent, [v, omega] (2,) [m/s, rad/s].
       mode: "mpc" (the MPC's first input), "qp" (the CBF-QP baseline's command),
-        "fallback", or "idle" (no sample yet).
+        "fallback", "waiting" (standing still: no obstacle estimate yet), or
+        "idle" (no sample yet).
       solver_status: the solver's result code.
       solve_time_s: wall-clock time of the solve [s].
       cost: optimal MPC cost (NaN when the solve failed).
@@ -110,8 +111,10 @@ class SafePolicy:
     ) -> ControllerDiagnostics:
         """The checked command for pose z (3,) at time t [s], given the previous sample's decision."""
         config, limits = self.scenario.controller, self.scenario.robot
-        radii = keep_out_radii(obstacles, config)
         z = np.asarray(z, dtype=float)
+        if not obstacles.observed:
+            return ControllerDiagnostics(time=t, pose=z, command=np.zeros(2), mode="waiting")
+        radii = keep_out_radii(obstacles, config)
         proposal = self.propose(t, z, reference, obstacles, radii, previous)
         common = dict(
             time=t,

@@ -89,7 +89,7 @@ def simulate(scenario: Scenario, name: str = "", progress: bool = False) -> RunR
 
 
 def _perception_signals(scans: dict, estimates: dict) -> dict[str, np.ndarray]:
-    """Scans (S, B_max) NaN-padded and estimates (E, T_max, 6) NaN-padded; empty without LiDAR."""
+    """Scans (S, B_max) NaN-padded and estimates (E, T_max, 7) NaN-padded; empty without LiDAR."""
     if not scans:
         return {}
     scan_list = [scans[k] for k in sorted(scans)]
@@ -103,7 +103,7 @@ def _perception_signals(scans: dict, estimates: dict) -> dict[str, np.ndarray]:
     ids = np.full((len(frames), tracks), -1, dtype=int)
     for i, (estimate, _) in enumerate(frames):
         for j, o in enumerate(estimate.obstacles):
-            table[i, j] = [*o.p_WO, o.radius, *o.v_WO, o.position_std()]
+            table[i, j] = [*o.p_WO, o.radius, *o.v_WO, o.position_std(), float(o.confirmed)]
             ids[i, j] = o.track_id
     return {
         "scan_stamp": np.array([scan.stamp for scan in scan_list]),

@@ -83,8 +83,9 @@ def test_cluster_across_the_wrap_around():
 def test_track_birth_after_confirm_hits_and_death_after_misses():
     tracker = ObstacleTracker(EstimatorConfig(confirm_hits=3, max_misses=4))
     obstacle = circles((2.0, 0.0, 0.2))
-    published = [len(tracker.update(scan_of(obstacle, stamp=0.2 * k), np.zeros(3))) for k in range(4)]
-    assert published == [0, 0, 1, 1]  # born with hysteresis
+    published = [tracker.update(scan_of(obstacle, stamp=0.2 * k), np.zeros(3)) for k in range(4)]
+    assert [len(p) for p in published] == [1, 1, 1, 1]  # tentative tracks are published (and avoided)
+    assert [p.obstacles[0].confirmed for p in published] == [False, False, True, True]  # confirmed with hysteresis
     empty = ObstacleList()
     published = [len(tracker.update(scan_of(empty, stamp=0.8 + 0.2 * k), np.zeros(3))) for k in range(5)]
     assert published == [1, 1, 1, 0, 0]  # coasts through 3 misses, dies at the 4th

@@ -37,7 +37,7 @@ def test_run_folder_keeps_scans_and_estimates(run_scenario):
     assert signals["scan_ranges"].shape[0] == S and S > 100
     assert np.all((signals["scan_beams"] >= 350) & (signals["scan_beams"] <= 360))
     np.testing.assert_allclose(np.diff(signals["scan_stamp"]), 0.2, atol=1e-9)
-    assert signals["estimates"].shape[0] == len(signals["estimate_stamp"]) and signals["estimates"].shape[2] == 6
+    assert signals["estimates"].shape[0] == len(signals["estimate_stamp"]) and signals["estimates"].shape[2] == 7
 
 
 def test_crowded_scenario_completes_with_perception(run_scenario):
@@ -66,3 +66,18 @@ def _polyline_crosses_segment(path: np.ndarray, a: np.ndarray, b: np.ndarray) ->
         if side(path[i], path[i + 1], a) * side(path[i], path[i + 1], b) < 0:
             return True
     return False
+
+
+@pytest.mark.parametrize("heading", [0.0, 0.6])
+def test_no_blind_start_next_to_an_obstacle(heading):
+    # Regression: the robot used to drive until the estimator confirmed the track (about 0.6 s)
+    # and entered the keep-out circle when it started within a few cm of it, facing the obstacle.
+    from drake_mpccbf.simulation import simulate
+
+    scenario = load_scenario(
+        "paper-static", ["start.x=1.03", "start.y=1.5", f"start.theta={heading}", "time_limit_s=3"]
+    )
+    result = simulate(scenario)
+    assert result.signals["h_true"][0, 0] < 0.03  # starts 2 cm outside the keep-out circle
+    assert result.summary["min_h"] >= 0
+    np.testing.assert_allclose(result.signals["command"][0], [0.0, 0.0])  # waits for the first estimate

@@ -13,9 +13,12 @@
    centre and a point-weighted mean of its radius. Once a track's radius is
    settled, its centre measurement is re-fitted with that radius fixed, which
    is far better conditioned on the short arcs a LiDAR sees. A track is
-   published after ``confirm_hits`` detections and deleted after
+   confirmed after ``confirm_hits`` detections and deleted after
    ``max_misses`` scans in which it should have been seen but was not
-   (occluded tracks coast).
+   (occluded tracks coast); a tentative track dies at its second miss.
+   Tentative tracks are published too, flagged unconfirmed: the controller
+   avoids them (waiting for confirmation would leave the robot blind to a
+   new obstacle for ``confirm_hits`` scans), the accuracy figures skip them.
 """
 
 from __future__ import annotations
@@ -174,7 +177,7 @@ class ObstacleTracker:
         self._next_id = 0
 
     def update(self, scan: LaserScan, pose: np.ndarray) -> ObstacleList:
-        """Fold one scan in; the confirmed tracks at the scan's stamp."""
+        """Fold one scan in; the tracks at the scan's stamp."""
         config = self.config
         pose = np.asarray(pose, dtype=float)
         for track in self.tracks:
@@ -193,7 +196,7 @@ class ObstacleTracker:
         return self.published(scan.stamp)
 
     def published(self, stamp: float) -> ObstacleList:
-        """Confirmed tracks as an ObstacleList at ``stamp``."""
+        """Every track, confirmed or tentative, as an ObstacleList at ``stamp``."""
         return ObstacleList(
             stamp=stamp,
             obstacles=tuple(
@@ -203,9 +206,9 @@ class ObstacleTracker:
                     v_WO=track.state[2:].copy(),
                     position_covariance=track.covariance[:2, :2].copy(),
                     track_id=track.track_id,
+                    confirmed=track.hits >= self.config.confirm_hits,
                 )
                 for track in self.tracks
-                if track.hits >= self.config.confirm_hits
             ),
         )
 

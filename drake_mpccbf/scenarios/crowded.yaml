@@ -20,6 +20,10 @@ controller:
   max_obstacles: 8          # DCBF rows reserved per step (the nearest obstacles are kept)
   solver: ipopt
   max_solve_time_s: 0.5     # [s] IPOPT's max_cpu_time; a slower solve falls back
+  kind: mpc_cbf             # mpc_cbf, or cbf_qp: the OSQP CBF-QP baseline (same planner, same checks)
+  cbf_qp:
+    lookahead: 0.1          # [m] the baseline's barrier point ahead of the robot centre
+    weights: [1.0, 0.02]    # W diagonal on [v, omega] - nominal (steering is cheap)
 planner:
   k_rho: 0.5                # [1/s]
   k_alpha: 1.5              # [1/s]

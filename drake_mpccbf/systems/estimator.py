@@ -59,9 +59,10 @@ class LidarObstacleEstimator(LeafSystem):
       scan: ``LaserScan`` (simulated or from the robot).
       pose: robot pose [x, y, theta], shape (3,) [m, m, rad].
     Output ports:
-      obstacles_W: ``ObstacleList`` of confirmed tracks, stamped with their
-        scan's time (consumers predict forward with the estimated velocity);
-        each carries its centre covariance.
+      obstacles_W: ``ObstacleList`` of the tracks (tentative ones flagged),
+        stamped with their scan's time (consumers predict forward with the
+        estimated velocity), each with its centre covariance; the stamp is
+        NaN until the first scan has been processed.
       diagnostics: ``EstimatorDiagnostics``.
 
     Runs every ``period`` (the pose sample period, at most the scan period):
@@ -78,7 +79,8 @@ class LidarObstacleEstimator(LeafSystem):
         self._scan_port = self.DeclareAbstractInputPort("scan", AbstractValue.Make(LaserScan(stamp=float("nan"))))
         self._pose_port = self.DeclareVectorInputPort("pose", 3)
         self._tracker_index = self.DeclareAbstractState(AbstractValue.Make(ObstacleTracker(config)))
-        self._estimates_index = self.DeclareAbstractState(AbstractValue.Make(ObstacleList()))
+        # A NaN stamp until the first scan: "not observed yet", which the controller waits out.
+        self._estimates_index = self.DeclareAbstractState(AbstractValue.Make(ObstacleList(stamp=float("nan"))))
         self._diagnostics_index = self.DeclareAbstractState(AbstractValue.Make(EstimatorDiagnostics()))
         self._history_index = self.DeclareAbstractState(AbstractValue.Make(PoseHistory()))
         self.DeclareStateOutputPort("obstacles_W", self._estimates_index)

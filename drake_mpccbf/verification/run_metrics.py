@@ -28,7 +28,7 @@ def percentiles_ms(seconds: np.ndarray) -> dict[str, float]:
     return {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)), "max": float(ms.max())}
 
 
-ESTIMATE_FIELDS = ("x", "y", "radius", "vx", "vy", "position_std")  # last axis of the ``estimates`` signal
+ESTIMATE_FIELDS = ("x", "y", "radius", "vx", "vy", "position_std", "confirmed")  # last axis of ``estimates``
 
 
 def estimator_accuracy(
@@ -38,12 +38,12 @@ def estimator_accuracy(
     settle_s: float = 1.0,
     gate_m: float = 0.5,
 ) -> dict:
-    """Estimates (E, T, 6) at stamps (E,) against the true obstacles.
+    """Estimates (E, T, 7) at stamps (E,) against the true obstacles.
 
-    Each true obstacle is matched, per scan, to the nearest published track
+    Each true obstacle is matched, per scan, to the nearest confirmed track
     within ``gate_m``; errors count from ``settle_s`` after its first match.
     Returns RMS errors, the detection rate after the first match, and the
-    number of published track-scans matched to no true obstacle.
+    number of confirmed track-scans matched to no true obstacle.
     """
     position, radius, velocity = [], [], []
     first_match = np.full(len(configs), np.nan)
@@ -51,7 +51,7 @@ def estimator_accuracy(
     matched = np.zeros(len(configs))
     false_tracks = 0
     for stamp, frame in zip(stamps, estimates, strict=True):
-        tracks = frame[np.isfinite(frame[:, 0])]
+        tracks = frame[np.isfinite(frame[:, 0]) & (frame[:, 6] > 0.5)]
         truth = true_obstacles(configs, float(stamp))
         used = np.zeros(len(tracks), dtype=bool)
         for j, obstacle in enumerate(truth.obstacles):
