@@ -11,9 +11,10 @@ from drake_mpccbf.systems import (
     DifferentialDriveRobot,
     Lidar2d,
     LidarObstacleEstimator,
-    MpcCbfController,
     ObstacleField,
     ReferencePlanner,
+    SafetyController,
+    make_controller,
 )
 
 
@@ -25,7 +26,7 @@ class ClosedLoop:
     robot: DifferentialDriveRobot
     obstacles: ObstacleField
     planner: ReferencePlanner
-    controller: MpcCbfController
+    controller: SafetyController  # MpcCbfController or CbfQpController
     lidar: Lidar2d | None = None  # None with oracle perception
     estimator: LidarObstacleEstimator | None = None
 
@@ -42,7 +43,7 @@ def build_closed_loop(scenario: Scenario) -> ClosedLoop:
     )
     obstacles = builder.AddNamedSystem("obstacle_field", ObstacleField(scenario.obstacles))
     planner = builder.AddNamedSystem("planner", ReferencePlanner(scenario))
-    controller = builder.AddNamedSystem("controller", MpcCbfController(scenario))
+    controller = builder.AddNamedSystem("controller", make_controller(scenario))
     builder.Connect(robot.GetOutputPort("pose"), planner.GetInputPort("pose"))
     builder.Connect(robot.GetOutputPort("pose"), controller.GetInputPort("pose"))
     lidar = estimator = None

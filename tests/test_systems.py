@@ -84,3 +84,17 @@ def test_controller_ports_and_first_command(scenario):
     np.testing.assert_allclose(command, diagnostics.command)
     # Far from the obstacle the MPC tracks the reference input.
     np.testing.assert_allclose(command, reference.inputs[0], atol=1e-3)
+
+
+def test_baseline_controller_has_the_same_ports(scenario):
+    from drake_mpccbf.systems import CbfQpController, make_controller
+
+    def ports(system):
+        inputs = [system.get_input_port(i).get_name() for i in range(system.num_input_ports())]
+        outputs = [system.get_output_port(i).get_name() for i in range(system.num_output_ports())]
+        return inputs, outputs
+
+    baseline = make_controller(load_scenario("paper-static", ["controller.kind=cbf_qp"]))
+    assert isinstance(baseline, CbfQpController)
+    assert ports(baseline) == ports(MpcCbfController(scenario))
+    assert isinstance(make_controller(scenario), MpcCbfController)

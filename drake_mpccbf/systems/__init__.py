@@ -1,6 +1,6 @@
 """Drake LeafSystems of the closed loop."""
 
-from drake_mpccbf.systems.controller import MpcCbfController, SafetyController
+from drake_mpccbf.systems.controller import CbfQpController, MpcCbfController, SafetyController, make_controller
 from drake_mpccbf.systems.estimator import LidarObstacleEstimator
 from drake_mpccbf.systems.lidar import Lidar2d
 from drake_mpccbf.systems.obstacle_field import ObstacleField
@@ -8,6 +8,7 @@ from drake_mpccbf.systems.planner import ReferencePlanner
 from drake_mpccbf.systems.robot import DifferentialDriveRobot
 
 __all__ = [
+    "CbfQpController",
     "DifferentialDriveRobot",
     "Lidar2d",
     "LidarObstacleEstimator",
@@ -15,4 +16,5 @@ __all__ = [
     "ObstacleField",
     "ReferencePlanner",
     "SafetyController",
+    "make_controller",
 ]

@@ -8,15 +8,12 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.planning import ReferenceTrajectory
-from drake_mpccbf.policy import ControllerDiagnostics, make_policy
+from drake_mpccbf.policy import CbfQpPolicy, ControllerDiagnostics, MpcCbfPolicy, SafePolicy
 from drake_mpccbf.scenario import Scenario
 
 
 class SafetyController(LeafSystem):
     """A policy (policy.py) run every dt; every command is checked (see fallback.py).
-
-    ``controller.kind`` picks the policy: the MPC-CBF of eq. (20)-(26) or the
-    CBF-QP baseline; both have these ports.
 
     Input ports:
       pose: [x, y, theta], shape (3,) [m, m, rad].
@@ -35,9 +32,9 @@ class SafetyController(LeafSystem):
     start and as fallback) is in the diagnostics state, in the context.
     """
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario, policy: SafePolicy):
         super().__init__()
-        self.policy = make_policy(scenario)
+        self.policy = policy
         dt = scenario.controller.dt
         self._pose_port = self.DeclareVectorInputPort("pose", 3)
         empty = ReferenceTrajectory(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 2)))
@@ -61,4 +58,20 @@ class SafetyController(LeafSystem):
         state.get_mutable_abstract_state(self._diagnostics_index).set_value(diagnostics)
 
 
-MpcCbfController = SafetyController  # the name the design uses; kind "cbf_qp" makes it the baseline
+class MpcCbfController(SafetyController):
+    """The MPC-CBF of eq. (20)-(26), with the ports of ``SafetyController``."""
+
+    def __init__(self, scenario: Scenario):
+        super().__init__(scenario, MpcCbfPolicy(scenario))
+
+
+class CbfQpController(SafetyController):
+    """The OSQP CBF-QP baseline (cbf_qp.py), with the same ports as ``MpcCbfController``."""
+
+    def __init__(self, scenario: Scenario):
+        super().__init__(scenario, CbfQpPolicy(scenario))
+
+
+def make_controller(scenario: Scenario) -> SafetyController:
+    """The controller system that ``controller.kind`` names."""
+    return {"mpc_cbf": MpcCbfController, "cbf_qp": CbfQpController}[scenario.controller.kind](scenario)
