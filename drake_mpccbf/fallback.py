@@ -6,7 +6,10 @@ condition (19) against every obstacle, taken where it is now and where it is
 predicted one step later. When the MPC's command fails (or the solver does),
 candidates are tried in order: the shifted previous plan, braking, then a grid
 over the input box, nearest the reference input first. If none passes, the
-candidate with the largest worst-case DCBF margin is sent and flagged unsafe.
+candidate with the smallest total DCBF violation (summed over obstacles) is
+sent and flagged unsafe: maximising only the worst margin would let one
+obstacle that cannot be satisfied (a spurious track around the robot, say)
+push the robot into another.
 """
 
 from __future__ import annotations
@@ -92,10 +95,12 @@ def choose_fallback(
     grid = grid[np.argsort(np.linalg.norm((grid - reference_input) / scale, axis=1), kind="stable")]
     commands = np.vstack([u for _, u in named] + [grid])
     sources = [name for name, _ in named] + ["grid"] * len(grid)
-    margins = worst_margin(dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead))
+    per_obstacle = dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead)
+    margins = worst_margin(per_obstacle)
     safe = np.flatnonzero(margins >= -DCBF_TOLERANCE)
     if len(safe):
         i = int(safe[0])
         return FallbackChoice(commands[i], sources[i], float(margins[i]))
-    i = int(np.argmax(margins))
+    violation = np.sum(np.maximum(-per_obstacle, 0.0), axis=1)
+    i = int(np.argmin(violation))
     return FallbackChoice(commands[i], "least_unsafe", float(margins[i]))

@@ -83,3 +83,17 @@ def test_fallback_prefers_the_shifted_previous_plan_and_keeps_shifting_it():
     third = policy.step(0.2, z, reference, obstacles, previous=second)
     np.testing.assert_allclose(third.command, first.planned_inputs[2])
     assert third.planned_inputs.shape == (6, 2)
+
+
+def test_least_unsafe_does_not_trade_one_obstacle_for_another():
+    # Regression: a spurious track engulfing the robot cannot be satisfied; the fallback used to
+    # maximise the worst margin and drove away from it, straight into the real obstacle ahead.
+    z = np.array([0.0, 0.0, 0.0])
+    ghost = Obstacle(np.array([-0.05, -0.35]), 0.37)  # the robot is inside its keep-out circle
+    real = Obstacle(np.array([0.47, 0.0]), 0.0)  # just ahead, at the keep-out boundary
+    obstacles = ObstacleList(0.0, (ghost, real))
+    radii = np.array([0.67, 0.45])
+    choice = choose_fallback(z, None, np.array([0.22, 0.0]), obstacles, radii, 0.0, 0.1, 0.2, LIMITS)
+    assert choice.source == "least_unsafe"
+    per_obstacle = dcbf_margins(z, choice.command[None], obstacles, radii, 0.0, 0.1, 0.2)[0]
+    assert per_obstacle[1] >= 0  # the real obstacle's condition still holds
