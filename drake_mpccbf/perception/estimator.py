@@ -140,7 +140,6 @@ class Track:
     radius_points: int = 0
     hits: int = 0
     misses: int = 0
-    born: float = 0.0
     last_detected: float = 0.0
 
     @property
@@ -236,10 +235,16 @@ class ObstacleTracker:
     def _start_track(self, detection: Detection, stamp: float) -> None:
         std = max(self.config.measurement_std, detection.rms)
         covariance = np.diag([std**2, std**2, _INITIAL_VELOCITY_STD**2, _INITIAL_VELOCITY_STD**2])
-        track = Track(self._next_id, np.r_[detection.centre, 0.0, 0.0], covariance, stamp, born=stamp)
-        track.radius_sum = detection.radius * len(detection.points)
-        track.radius_points = len(detection.points)
-        track.hits, track.last_detected = 1, stamp
+        track = Track(
+            self._next_id,
+            np.r_[detection.centre, 0.0, 0.0],
+            covariance,
+            stamp,
+            radius_sum=detection.radius * len(detection.points),
+            radius_points=len(detection.points),
+            hits=1,
+            last_detected=stamp,
+        )
         self.tracks.append(track)
         self._next_id += 1
 

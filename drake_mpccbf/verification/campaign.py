@@ -129,7 +129,7 @@ def run_spec(spec: RunSpec) -> dict:
     result = simulate(scenario, name=f"{spec.family}-{spec.index}")
     s, signals = result.summary, result.signals
     pose, command, t = signals["pose"], signals["command"], signals["t"]
-    centres, keep_out = signals["obstacles_true"][..., :2], signals["obstacles_true"][..., 2]
+    centres = signals["obstacles_true"][..., :2]
     radii = np.array([o.radius for o in scenario.obstacles])
     surface_gap = np.linalg.norm(pose[:, None, :2] - centres, axis=-1) - radii[None]
     dt = scenario.controller.dt
@@ -155,7 +155,6 @@ def run_spec(spec: RunSpec) -> dict:
         "steps": s["steps"],
         "solve_time_median_ms": s["solve_time_ms"]["median"],
         "solve_time_p95_ms": s["solve_time_ms"]["p95"],
-        "keep_out_min_m": float(keep_out.min()),
     }
 
 
