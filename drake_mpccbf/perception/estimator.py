@@ -87,30 +87,57 @@ def cluster_points(points: np.ndarray, ranges: np.ndarray, angle_increment: floa
 def fit_circle(points: np.ndarray, radius: float | None = None) -> tuple[np.ndarray, float, float]:
     """Least-squares circle through points (P, 2): centre (2,), radius, RMS residual [m].
 
-    With ``radius`` given, only the centre is fitted. The problems are 3x3 or
-    2x2, so each step solves its normal equations directly.
+    An algebraic (Kasa) fit, then Gauss-Newton on ||p - c|| - r. With ``radius``
+    given, only the centre is fitted. The normal equations are 3x3 or 2x2 and
+    are formed from sums directly: these fits run for every cluster of every
+    scan, and per-call overhead of general solvers would dominate.
     """
     x, y = points[:, 0], points[:, 1]
-    A = np.column_stack([2 * x, 2 * y, np.ones(len(points))])
-    a, b, c = np.linalg.solve(A.T @ A + 1e-12 * np.eye(3), A.T @ (x * x + y * y))
+    A = np.empty((len(points), 3))
+    A[:, 0], A[:, 1], A[:, 2] = 2 * x, 2 * y, 1.0
+    a, b, c = _solve_symmetric(A.T @ A, A.T @ (x * x + y * y))
     centre = np.array([a, b])
     r = float(np.sqrt(max(c + a * a + b * b, 1e-12))) if radius is None else radius
     for _ in range(_GAUSS_NEWTON_STEPS):
         offset = points - centre
         distance = np.maximum(np.sqrt(np.einsum("ij,ij->i", offset, offset)), 1e-12)
         residual = distance - r
-        J = -offset / distance[:, None]  # d residual / d centre
+        unit = offset / distance[:, None]  # -(d residual / d centre)
         if radius is None:
-            J = np.column_stack([J, -np.ones(len(points))])
-        step = np.linalg.solve(J.T @ J + 1e-12 * np.eye(J.shape[1]), -J.T @ residual)
-        centre = centre + step[:2]
-        if radius is None:
+            J = np.empty((len(points), 3))
+            J[:, :2], J[:, 2] = unit, 1.0  # d residual / d(centre, r), negated
+            step = _solve_symmetric(J.T @ J, J.T @ residual)
+            centre = centre + step[:2]
             r = float(abs(r + step[2]))
+        else:
+            step = _solve_symmetric(unit.T @ unit, unit.T @ residual)
+            centre = centre + step
         if step @ step < 1e-12:
             break
     offset = points - centre
     residual = np.sqrt(np.einsum("ij,ij->i", offset, offset)) - r
     return centre, r, float(np.sqrt(np.mean(residual**2)))
+
+
+def _solve_symmetric(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """M x = v for a symmetric 2x2 or 3x3 M (Cramer's rule), regularised against singular arcs."""
+    if len(v) == 2:
+        det = M[0, 0] * M[1, 1] - M[0, 1] ** 2 + 1e-12
+        return np.array([M[1, 1] * v[0] - M[0, 1] * v[1], M[0, 0] * v[1] - M[0, 1] * v[0]]) / det
+    cof = np.array(
+        [
+            [
+                M[1, 1] * M[2, 2] - M[1, 2] ** 2,
+                M[0, 2] * M[1, 2] - M[0, 1] * M[2, 2],
+                M[0, 1] * M[1, 2] - M[0, 2] * M[1, 1],
+            ],
+            [0.0, M[0, 0] * M[2, 2] - M[0, 2] ** 2, M[0, 1] * M[0, 2] - M[0, 0] * M[1, 2]],
+            [0.0, 0.0, M[0, 0] * M[1, 1] - M[0, 1] ** 2],
+        ]
+    )
+    cof[1, 0], cof[2, 0], cof[2, 1] = cof[0, 1], cof[0, 2], cof[1, 2]
+    det = M[0, 0] * cof[0, 0] + M[0, 1] * cof[0, 1] + M[0, 2] * cof[0, 2]
+    return cof @ v / (det + np.copysign(1e-12, det))
 
 
 def detect_circles(scan: LaserScan, pose: np.ndarray, config: EstimatorConfig) -> list[Detection]:
