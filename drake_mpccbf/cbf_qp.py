@@ -93,7 +93,7 @@ class CbfQpProblem:
         """The filtered command at pose z (3,) and time t [s] for the nominal input (2,)."""
         c = self.config
         M = self._M
-        nearest = np.argsort(np.linalg.norm(obstacles.centres() - z[:2], axis=1) - keep_out_radii, kind="stable")[:M]
+        nearest = obstacles.nearest(z, keep_out_radii, M)
         centres = obstacles.predicted_centres(np.array([t, t + c.dt]))[:, nearest]
         A_rows, b = linearised_dcbf_rows(
             z, centres[0], centres[1], keep_out_radii[nearest], c.dt, c.gamma, c.cbf_qp.lookahead

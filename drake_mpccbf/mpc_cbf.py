@@ -196,8 +196,7 @@ class MpcCbfProblem:
     def _set_obstacles(self, z0: np.ndarray, times: np.ndarray, obstacles: ObstacleList) -> np.ndarray:
         """Pin the parameters to the nearest ``max_obstacles`` obstacles."""
         radii = keep_out_radii(obstacles, self.config)
-        gaps = np.linalg.norm(obstacles.centres() - z0[:2], axis=1) - radii
-        slots = np.argsort(gaps, kind="stable")[: self._M]
+        slots = obstacles.nearest(z0, radii, self._M)
         centres = np.broadcast_to(z0[:2] + self._dummy_offset, (self._N + 1, self._M, 2)).copy()
         centres[:, : len(slots)] = obstacles.predicted_centres(times)[:, slots]
         radii_squared = np.zeros(self._M)

@@ -71,6 +71,11 @@ class ObstacleList:
         sigma = np.array([o.position_std() for o in self.obstacles], dtype=float)
         return self.radii() + safety_margin + uncertainty_sigmas * sigma
 
+    def nearest(self, point: np.ndarray, keep_out_radii: np.ndarray, count: int) -> np.ndarray:
+        """Indices of the ``count`` obstacles whose keep-out circles are nearest to point (2,), nearest first."""
+        gaps = np.linalg.norm(self.centres() - np.asarray(point)[:2], axis=1) - keep_out_radii
+        return np.argsort(gaps, kind="stable")[:count]
+
     def velocities(self) -> np.ndarray:
         """Velocities, shape (M, 2) [m/s]."""
         return np.array([o.v_WO for o in self.obstacles], dtype=float).reshape(-1, 2)

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_mpccbf.barriers import clearance
 from drake_mpccbf.fallback import DCBF_TOLERANCE
 from drake_mpccbf.scenario import ObstacleConfig, Pose, Scenario, ScenarioError, load_scenario, validate_scenario
 
@@ -131,7 +132,7 @@ def run_spec(spec: RunSpec) -> dict:
     pose, command, t = signals["pose"], signals["command"], signals["t"]
     centres = signals["obstacles_true"][..., :2]
     radii = np.array([o.radius for o in scenario.obstacles])
-    surface_gap = np.linalg.norm(pose[:, None, :2] - centres, axis=-1) - radii[None]
+    surface_gap = clearance(pose[:, None, :2], centres, radii[None])  # robot centre to obstacle surface [m]
     dt = scenario.controller.dt
     recent = pose[t >= t[-1] - DEADLOCK_WINDOW_S, :2]
     moved = float(np.linalg.norm(recent[-1] - recent[0])) if len(recent) else 0.0
