@@ -6,6 +6,7 @@ import dataclasses as dc
 
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
+from drake_mpccbf.policy import SafePolicy
 from drake_mpccbf.scenario import Scenario
 from drake_mpccbf.systems import (
     DifferentialDriveRobot,
@@ -31,11 +32,12 @@ class ClosedLoop:
     estimator: LidarObstacleEstimator | None = None
 
 
-def build_closed_loop(scenario: Scenario) -> ClosedLoop:
+def build_closed_loop(scenario: Scenario, policy: SafePolicy | None = None) -> ClosedLoop:
     """The closed loop of DESIGN part 1.
 
     With ``perception: lidar``: ObstacleField -> Lidar2d -> LidarObstacleEstimator -> (planner,
     controller); with ``oracle`` the true obstacles feed the planner and the controller directly.
+    ``policy`` replaces the controller's own (``policy.make_policy``), e.g. to benchmark another solver.
     """
     builder = DiagramBuilder()
     robot = builder.AddNamedSystem(
@@ -43,7 +45,7 @@ def build_closed_loop(scenario: Scenario) -> ClosedLoop:
     )
     obstacles = builder.AddNamedSystem("obstacle_field", ObstacleField(scenario.obstacles))
     planner = builder.AddNamedSystem("planner", ReferencePlanner(scenario))
-    controller = builder.AddNamedSystem("controller", make_controller(scenario))
+    controller = builder.AddNamedSystem("controller", make_controller(scenario, policy))
     builder.Connect(robot.GetOutputPort("pose"), planner.GetInputPort("pose"))
     builder.Connect(robot.GetOutputPort("pose"), controller.GetInputPort("pose"))
     lidar = estimator = None

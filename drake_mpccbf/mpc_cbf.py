@@ -16,8 +16,9 @@ The dynamics (eq. 21) are symbolic expressions built by
 with the constant coefficients of ``barriers.dcbf_quadratic_form``. Both are
 evaluated in C++, with no Python callback in the solver loop.
 
-Unused obstacle slots hold a dummy obstacle far beyond the horizon's reach,
-for which the DCBF row cannot bind.
+Obstacle slots are reserved up to ``max_obstacles``; the rows of a slot
+with no obstacle that can bind this step (``dcbf_can_bind``) are taken out
+of the program (and put back when needed), so the solver never sees them.
 
 Terminal set (eq. 25): a hard terminal set around a goal several metres away
 is infeasible with N = 8 (0.18 m of reach), so Z_f is the workspace and the
@@ -31,13 +32,27 @@ import dataclasses as dc
 import time
 
 import numpy as np
-from pydrake.solvers import IpoptSolver, MathematicalProgram, QuadraticConstraint, SolverOptions
+from pydrake.solvers import IpoptSolver, MathematicalProgram, QuadraticConstraint, SnoptSolver, SolverOptions
 
 from drake_mpccbf.barriers import dcbf_quadratic_form
 from drake_mpccbf.dynamics import unicycle_step, wrap_angle
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.planning import ReferenceTrajectory
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
+
+# IPOPT stops at the first iterate that is feasible to 1e-8 with complementarity 1e-7 and an optimality
+# (dual) error of 1e-3: the plan is as safe as a tight solve, and the closed loop the same (tests/test_solver_modes.py).
+IPOPT_SETTINGS = {
+    "print_level": 0,
+    "sb": "yes",
+    "tol": 1e-5,
+    "acceptable_tol": 1e-3,
+    "acceptable_iter": 1,
+    "acceptable_constr_viol_tol": 1e-8,
+    "acceptable_compl_inf_tol": 1e-7,
+    "acceptable_dual_inf_tol": 1e-3,
+    "max_iter": 300,
+}
 
 
 @dc.dataclass(frozen=True)
@@ -75,18 +90,103 @@ def shifted_plan(states: np.ndarray, inputs: np.ndarray, dt: float) -> tuple[np.
     return states, inputs
 
 
+@dc.dataclass(frozen=True)
+class MpcStepData:
+    """What one solve is asked, the same for every solver mode.
+
+    Attributes:
+      z0: measured pose, shape (3,).
+      target_states: the planner's poses for z_0..z_N, heading unwrapped next to z0's, shape (N + 1, 3).
+      target_inputs: the planner's inputs for u_0..u_{N-1}, shape (N, 2).
+      centres: predicted centres of the K constrained obstacles at t + k dt, shape (N + 1, K, 2) [m].
+      radii_squared: their squared keep-out radii, shape (K,) [m^2].
+      slots: their indices in the obstacle list, nearest first, shape (K,).
+    """
+
+    z0: np.ndarray
+    target_states: np.ndarray
+    target_inputs: np.ndarray
+    centres: np.ndarray
+    radii_squared: np.ndarray
+    slots: np.ndarray
+
+    @property
+    def target(self) -> np.ndarray:
+        """[target_states, target_inputs] flattened row-major, shape (5N + 3,)."""
+        return np.concatenate([self.target_states.ravel(), self.target_inputs.ravel()])
+
+
+def mpc_step_data(
+    z0: np.ndarray,
+    reference: ReferenceTrajectory,
+    obstacles: ObstacleList,
+    config: ControllerConfig,
+    limits: RobotLimits,
+) -> MpcStepData:
+    """The targets and the obstacles one solve constrains.
+
+    The nearest ``max_obstacles`` obstacles are kept; with
+    ``drop_inactive_obstacles``, those whose DCBF rows cannot bind anywhere
+    within the horizon's reach (see ``dcbf_can_bind``) are left out too:
+    the optimum is the same with or without them.
+    """
+    z0 = np.asarray(z0, dtype=float)
+    target = np.array(reference.states, dtype=float)
+    target[:, 2] += z0[2] + wrap_angle(target[0, 2] - z0[2]) - target[0, 2]
+    radii = keep_out_radii(obstacles, config)
+    slots = obstacles.nearest(z0, radii, config.max_obstacles)
+    centres = obstacles.predicted_centres(reference.times)[:, slots]
+    if config.drop_inactive_obstacles and len(slots):
+        speeds = np.linalg.norm(obstacles.velocities()[slots], axis=1)
+        binding = dcbf_can_bind(z0[:2], centres, radii[slots], speeds, config.dt, limits.v_max, config.gamma)
+        slots, centres = slots[binding], centres[:, binding]
+    return MpcStepData(
+        z0=z0,
+        target_states=target,
+        target_inputs=np.asarray(reference.inputs, dtype=float),
+        centres=centres,
+        radii_squared=radii[slots] ** 2,
+        slots=slots,
+    )
+
+
+def dcbf_can_bind(
+    p0: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    speeds: np.ndarray,
+    dt: float,
+    v_max: float,
+    gamma: float,
+) -> np.ndarray:
+    """Whether an obstacle's DCBF rows can be active somewhere in the horizon, shape (K,).
+
+    p0 (2,) is the robot's position, centres (N + 1, K, 2) the predicted
+    centres, radii (K,) the keep-out radii, speeds (K,) the obstacles' speeds.
+    After k steps the robot is within k dt v_max of p0, so its distance to
+    centre k is at least d_k = |c_k - p0| - k dt v_max. One step changes the
+    distance by at most delta = dt (v_max + speed), so h by at most
+    2 d delta + delta^2, and row k binds only where gamma h_k reaches that:
+    gamma (d^2 - r^2) <= 2 d delta + 3 delta^2 (with margin) for some
+    d >= d_k. The difference of the two sides is a parabola in d with its
+    vertex at delta / gamma, so checking d = max(d_k, delta / gamma) decides.
+    """
+    steps = np.arange(centres.shape[0])[:, None]
+    distance = np.linalg.norm(centres - np.asarray(p0)[None, None], axis=-1) - steps * dt * v_max
+    delta = dt * (v_max + np.asarray(speeds))[None]
+    d = np.maximum(distance, delta / gamma)
+    slack = gamma * (d**2 - np.asarray(radii)[None] ** 2) - 2.0 * d * delta - 3.0 * delta**2
+    return np.any(slack <= 0.0, axis=0)
+
+
 class MpcCbfProblem:
-    """Eq. (20)-(26), built once, updated and solved each control step."""
+    """Eq. (20)-(26), built once, updated and solved each control step with IPOPT or SNOPT."""
 
     def __init__(self, controller: ControllerConfig, limits: RobotLimits, workspace: Workspace):
         self.config = controller
         self.limits = limits
         N, M = controller.horizon, controller.max_obstacles
         self._N, self._M = N, M
-        # A dummy obstacle this far away cannot make a DCBF row bind, since the
-        # predicted positions stay within `reach` of z_0.
-        reach = (N + 1) * controller.dt * limits.v_max + 1.0
-        self._dummy_offset = np.array([8.0 * reach / controller.gamma, 0.0])
 
         prog = MathematicalProgram()
         Z = prog.NewContinuousVariables(N + 1, 3, "z")
@@ -113,11 +213,18 @@ class MpcCbfProblem:
             prog.AddConstraint(row, 0.0, 0.0)
         prog.AddLinearEqualityConstraint(residual[:, 2], np.zeros(N))
 
+        # The DCBF rows of each obstacle slot; a slot without an obstacle is taken out of the program.
         Q, b = dcbf_quadratic_form(controller.gamma)
-        for k in range(N):
-            for j in range(M):
+        self._slot_rows = []
+        for j in range(M):
+            rows = []
+            for k in range(N):
                 y = np.concatenate([Z[k, :2], Z[k + 1, :2], C[k, j], C[k + 1, j], [rho[j]]])
-                prog.AddQuadraticConstraint(Q, b, 0.0, np.inf, y, QuadraticConstraint.HessianType.kIndefinite)
+                rows.append(
+                    prog.AddQuadraticConstraint(Q, b, 0.0, np.inf, y, QuadraticConstraint.HessianType.kIndefinite)
+                )
+            self._slot_rows.append(rows)
+        self._slots_in_program = M
 
         weights = np.concatenate(
             [
@@ -132,17 +239,7 @@ class MpcCbfProblem:
         )
 
         self._prog = prog
-        self._solver = IpoptSolver()
-        self._options = SolverOptions()
-        for name, value in {
-            "print_level": 0,
-            "sb": "yes",
-            "tol": 1e-6,
-            "acceptable_tol": 1e-4,
-            "max_iter": 300,
-            "max_cpu_time": controller.max_solve_time_s,
-        }.items():
-            self._options.SetOption(self._solver.solver_id(), name, value)
+        self._solver, self._options = _nlp_solver(controller)
 
     @property
     def horizon(self) -> int:
@@ -164,51 +261,75 @@ class MpcCbfProblem:
         typically ``shifted_plan`` of the previous solution; without it the
         reference is the guess.
         """
-        z0 = np.asarray(z0, dtype=float)
-        self._initial_state.evaluator().set_bounds(z0, z0)
-
-        target = np.array(reference.states, dtype=float)
-        target[:, 2] += z0[2] + wrap_angle(target[0, 2] - z0[2]) - target[0, 2]
-        x_ref = np.concatenate([target.ravel(), np.asarray(reference.inputs, dtype=float).ravel()])
-        w = self._weights
+        data = mpc_step_data(z0, reference, obstacles, self.config, self.limits)
+        self._initial_state.evaluator().set_bounds(data.z0, data.z0)
+        x_ref, w = data.target, self._weights
         self._cost.evaluator().UpdateCoefficients(
             2 * np.diag(w), -2 * w * x_ref, float(np.sum(w * x_ref * x_ref)), is_convex=True
         )
+        parameters = self._set_obstacles(data)
 
-        slots = self._set_obstacles(z0, reference.times, obstacles)
-
-        guess = self._initial_guess(z0, warm_start or (target, reference.inputs))
+        plan = warm_start or (data.target_states, data.target_inputs)
+        guess = _scatter_guess(self._guess_order, data.z0, plan, parameters)
         start = time.perf_counter()
         result = self._solver.Solve(self._prog, guess, self._options)
         elapsed = time.perf_counter() - start
 
-        solution = MpcSolution(
+        return MpcSolution(
             success=result.is_success(),
             status=result.get_solution_result().name,
             states=result.GetSolution(self._Z),
             inputs=result.GetSolution(self._U),
             cost=float(result.get_optimal_cost()),
             solve_time_s=elapsed,
-            obstacle_slots=slots,
+            obstacle_slots=data.slots,
         )
-        return solution
 
-    def _set_obstacles(self, z0: np.ndarray, times: np.ndarray, obstacles: ObstacleList) -> np.ndarray:
-        """Pin the parameters to the nearest ``max_obstacles`` obstacles."""
-        radii = keep_out_radii(obstacles, self.config)
-        slots = obstacles.nearest(z0, radii, self._M)
-        centres = np.broadcast_to(z0[:2] + self._dummy_offset, (self._N + 1, self._M, 2)).copy()
-        centres[:, : len(slots)] = obstacles.predicted_centres(times)[:, slots]
+    def _set_obstacles(self, data: MpcStepData) -> np.ndarray:
+        """Pin the first K slots' parameters to the step's obstacles and keep only their rows; [C, rho] (flat)."""
+        K = len(data.slots)
+        while self._slots_in_program > K:
+            self._slots_in_program -= 1
+            for row in self._slot_rows[self._slots_in_program]:
+                self._prog.RemoveConstraint(row)
+        while self._slots_in_program < K:
+            for row in self._slot_rows[self._slots_in_program]:
+                self._prog.AddConstraint(row)
+            self._slots_in_program += 1
+        centres = np.zeros((self._N + 1, self._M, 2))
+        centres[:, :K] = data.centres
         radii_squared = np.zeros(self._M)
-        radii_squared[: len(slots)] = radii[slots] ** 2
+        radii_squared[:K] = data.radii_squared
         self._centres.evaluator().set_bounds(centres.ravel(), centres.ravel())
         self._radii_squared.evaluator().set_bounds(radii_squared, radii_squared)
-        self._parameters = np.concatenate([centres.ravel(), radii_squared])
-        return slots
+        return np.concatenate([centres.ravel(), radii_squared])
 
-    def _initial_guess(self, z0: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-        states, inputs = np.array(plan[0], dtype=float), np.asarray(plan[1], dtype=float)
-        states[0] = z0
-        guess = np.empty(len(self._guess_order))
-        guess[self._guess_order] = np.concatenate([states.ravel(), inputs.ravel(), self._parameters])
-        return guess
+
+def _scatter_guess(
+    order: np.ndarray, z0: np.ndarray, plan: tuple[np.ndarray, np.ndarray], parameters: np.ndarray
+) -> np.ndarray:
+    """The program's initial guess from a plan (states (N + 1, 3), inputs (N, 2)) starting at z0."""
+    states, inputs = np.array(plan[0], dtype=float), np.asarray(plan[1], dtype=float)
+    states[0] = z0
+    guess = np.empty(len(order))
+    guess[order] = np.concatenate([states.ravel(), inputs.ravel(), parameters])
+    return guess
+
+
+def _nlp_solver(config: ControllerConfig) -> tuple[IpoptSolver | SnoptSolver, SolverOptions]:
+    """IPOPT (the default) or SNOPT, with the options of docs/performance.md."""
+    options = SolverOptions()
+    if config.solver == "snopt":
+        solver = SnoptSolver()
+        settings = {
+            "Major optimality tolerance": 1e-6,
+            "Major feasibility tolerance": 1e-8,
+            "Major iterations limit": 300,
+            "Time limit": config.max_solve_time_s,
+        }
+    else:
+        solver = IpoptSolver()
+        settings = dict(IPOPT_SETTINGS, max_cpu_time=config.max_solve_time_s, spral_scaling="none")
+    for name, value in settings.items():
+        options.SetOption(solver.solver_id(), name, value)
+    return solver, options

@@ -9,6 +9,7 @@ verification suite and the benchmarks all call this same step.
 from __future__ import annotations
 
 import dataclasses as dc
+import typing
 
 import numpy as np
 
@@ -16,10 +17,11 @@ from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.cbf_qp import CbfQpProblem
 from drake_mpccbf.dynamics import saturate
 from drake_mpccbf.fallback import DCBF_TOLERANCE, choose_fallback, dcbf_margins, worst_margin
-from drake_mpccbf.mpc_cbf import MpcCbfProblem, keep_out_radii, shifted_plan
+from drake_mpccbf.mpc_cbf import MpcCbfProblem, MpcSolution, keep_out_radii, shifted_plan
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.planning import ReferenceTrajectory
 from drake_mpccbf.scenario import Scenario
+from drake_mpccbf.sqp import MpcCbfSqpProblem
 
 
 @dc.dataclass(frozen=True)
@@ -152,14 +154,37 @@ class SafePolicy:
         )
 
 
+class MpcProblem(typing.Protocol):
+    """What ``MpcCbfPolicy`` needs of a solver of eq. (20)-(26) (``MpcCbfProblem``, ``MpcCbfSqpProblem``)."""
+
+    @property
+    def horizon(self) -> int: ...
+
+    def solve(
+        self,
+        z0: np.ndarray,
+        reference: ReferenceTrajectory,
+        obstacles: ObstacleList,
+        warm_start: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> MpcSolution: ...
+
+
+def make_mpc_problem(scenario: Scenario) -> MpcProblem:
+    """The MPC-CBF solver that ``controller.solver`` names: ipopt or snopt (one NLP), or sqp."""
+    config = scenario.controller
+    if config.solver == "sqp":
+        return MpcCbfSqpProblem(config, scenario.robot, scenario.workspace)
+    return MpcCbfProblem(config, scenario.robot, scenario.workspace)
+
+
 class MpcCbfPolicy(SafePolicy):
     """The MPC-CBF of eq. (20)-(26), warm-started from the previous plan."""
 
     mode = "mpc"
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario, problem: MpcProblem | None = None):
         super().__init__(scenario)
-        self.problem = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace)
+        self.problem = problem or make_mpc_problem(scenario)
 
     def propose(self, t, z, reference, obstacles, radii, previous) -> Proposal:
         config = self.scenario.controller
@@ -197,5 +222,5 @@ class CbfQpPolicy(SafePolicy):
 
 
 def make_policy(scenario: Scenario) -> SafePolicy:
-    """The policy that ``controller.kind`` names."""
+    """The policy that ``controller.kind`` names (and, for mpc_cbf, ``controller.solver``)."""
     return {"mpc_cbf": MpcCbfPolicy, "cbf_qp": CbfQpPolicy}[scenario.controller.kind](scenario)

@@ -102,6 +102,17 @@ class EstimatorConfig:
 
 
 @dc.dataclass
+class SqpConfig:
+    """The ``sqp`` solver mode: sequential QPs on the exact Hessian made convex (sqp.py)."""
+
+    iterations: int = 1  # QP iterations per warm-started step (1 = real-time iteration)
+    cold_iterations: int = 20  # the most iterations without a warm start; stops when the step is < tolerance
+    tolerance: float = 1e-6  # max |step| of a converged cold start [m, rad, m/s, rad/s]
+    qp_solver: str = "osqp"  # osqp or clarabel, through MathematicalProgram
+    hessian_floor: float = 1e-6  # eigenvalues of the Lagrangian's Hessian blocks are raised to this
+
+
+@dc.dataclass
 class CbfQpConfig:
     """The CBF-QP baseline: min (u - u_nom)' W (u - u_nom) s.t. the linearised look-ahead DCBF."""
 
@@ -127,7 +138,9 @@ class ControllerConfig:
     safety_margin: float = 0.3  # r_s added to every obstacle radius [m]
     uncertainty_sigmas: float = 3.0  # keep-out grows by this many std of an estimate's centre
     max_obstacles: int = 8  # CBF rows reserved per step; the program is built once
-    solver: str = "ipopt"
+    drop_inactive_obstacles: bool = True  # leave out obstacles whose DCBF rows cannot bind (mpc_cbf.dcbf_can_bind)
+    solver: str = "ipopt"  # ipopt (default), snopt (same program), or sqp (see SqpConfig)
+    sqp: SqpConfig = dc.field(default_factory=SqpConfig)
     max_solve_time_s: float = 0.5  # wall-clock cap per solve [s]
     kind: str = "mpc_cbf"  # "mpc_cbf", or "cbf_qp" for the OSQP CBF-QP baseline
     cbf_qp: CbfQpConfig = dc.field(default_factory=CbfQpConfig)
@@ -164,7 +177,8 @@ class Scenario:
     time_limit_s: float = 60.0  # simulated time after which the run stops [s]
 
 
-SUPPORTED_SOLVERS = ("ipopt",)
+SUPPORTED_SOLVERS = ("ipopt", "snopt", "sqp")
+QP_SOLVERS = ("osqp", "clarabel")
 PERCEPTION_MODES = ("lidar", "oracle")
 CONTROLLER_KINDS = ("mpc_cbf", "cbf_qp")
 _SCENARIO_PACKAGE = "drake_mpccbf.scenarios"
@@ -321,6 +335,19 @@ def validate_scenario(scenario: Scenario) -> None:
         c.solver in SUPPORTED_SOLVERS,
         "controller.solver",
         f"must be one of {', '.join(SUPPORTED_SOLVERS)}, got '{c.solver}'",
+    )
+    _require(c.sqp.iterations >= 1, "controller.sqp.iterations", f"must be >= 1, got {c.sqp.iterations}")
+    _require(
+        c.sqp.cold_iterations >= c.sqp.iterations,
+        "controller.sqp.cold_iterations",
+        f"must be >= controller.sqp.iterations ({c.sqp.iterations}), got {c.sqp.cold_iterations}",
+    )
+    _require(c.sqp.tolerance > 0, "controller.sqp.tolerance", f"must be > 0, got {c.sqp.tolerance}")
+    _require(c.sqp.hessian_floor > 0, "controller.sqp.hessian_floor", f"must be > 0, got {c.sqp.hessian_floor}")
+    _require(
+        c.sqp.qp_solver in QP_SOLVERS,
+        "controller.sqp.qp_solver",
+        f"must be one of {', '.join(QP_SOLVERS)}, got '{c.sqp.qp_solver}'",
     )
     _require(
         c.kind in CONTROLLER_KINDS, "controller.kind", f"must be one of {', '.join(CONTROLLER_KINDS)}, got '{c.kind}'"

@@ -21,6 +21,7 @@ from pydrake.systems.framework import EventStatus
 
 from drake_mpccbf.diagram import build_closed_loop
 from drake_mpccbf.dynamics import pose_error
+from drake_mpccbf.policy import SafePolicy
 from drake_mpccbf.scenario import Scenario, dump_scenario
 from drake_mpccbf.verification.run_metrics import (
     ESTIMATE_FIELDS,
@@ -40,9 +41,9 @@ class RunResult:
     summary: dict
 
 
-def simulate(scenario: Scenario, name: str = "", progress: bool = False) -> RunResult:
-    """Simulate ``scenario`` until the goal is reached or the time limit."""
-    loop = build_closed_loop(scenario)
+def simulate(scenario: Scenario, name: str = "", progress: bool = False, policy: SafePolicy | None = None) -> RunResult:
+    """Simulate ``scenario`` until the goal is reached or the time limit (``policy``: see build_closed_loop)."""
+    loop = build_closed_loop(scenario, policy)
     simulator = Simulator(loop.diagram)
     root = simulator.get_mutable_context()
     contexts = {system: system.GetMyContextFromRoot(root) for system in (loop.robot, loop.obstacles, loop.controller)}

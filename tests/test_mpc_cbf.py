@@ -1,3 +1,5 @@
+import dataclasses as dc
+
 import numpy as np
 import pytest
 
@@ -60,11 +62,19 @@ def test_program_is_built_once(scenario):
         obstacles = ObstacleList(0.1 * k, (Obstacle(np.array([1.5, 1.5]), 0.15),))
         solution, _ = _solve(problem, scenario, z, obstacles, t=0.1 * k)
         z = unicycle_step(z, solution.inputs[0], 0.1)
-    assert (prog.num_vars(), len(prog.GetAllConstraints()), len(prog.GetAllCosts())) == counts
+        # The one obstacle keeps one slot's N rows; the empty slot's rows are out of the program, not rebuilt.
+        empty_slots = scenario.controller.max_obstacles - len(solution.obstacle_slots)
+        expected = (counts[0], counts[1] - empty_slots * scenario.controller.horizon, counts[2])
+        assert (prog.num_vars(), len(prog.GetAllConstraints()), len(prog.GetAllCosts())) == expected
 
 
 def test_only_the_nearest_obstacles_fill_the_slots(scenario):
-    problem = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace)
+    keep_all = dc.replace(scenario.controller, drop_inactive_obstacles=False)
+    problem = MpcCbfProblem(keep_all, scenario.robot, scenario.workspace)
     far, near, mid = (Obstacle(np.array(p), 0.1) for p in ([3.5, 3.5], [0.8, 0.0], [0.0, 1.5]))
-    solution, _ = _solve(problem, scenario, np.zeros(3), ObstacleList(0.0, (far, near, mid)))
+    obstacles = ObstacleList(0.0, (far, near, mid))
+    solution, _ = _solve(problem, scenario, np.zeros(3), obstacles)
     assert solution.obstacle_slots.tolist() == [1, 2]
+    # With dropping (the default) none is constrained: N = 8 steps reach 0.18 m, the nearest keep-out is 0.4 m off.
+    dropping = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace)
+    assert _solve(dropping, scenario, np.zeros(3), obstacles)[0].obstacle_slots.tolist() == []

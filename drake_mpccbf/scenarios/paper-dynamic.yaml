@@ -18,7 +18,14 @@ controller:
   safety_margin: 0.3        # r_s [m] (paper: "safety radius 0.3"); keep-out = r_obs + r_s
   uncertainty_sigmas: 3.0   # robust margin: keep-out grows by 3 std of an estimate's centre
   max_obstacles: 3          # DCBF rows reserved per step (the nearest obstacles are kept)
-  solver: ipopt
+  drop_inactive_obstacles: true  # leave out obstacles whose DCBF rows cannot bind within the horizon
+  solver: ipopt             # ipopt (default), snopt, or sqp (docs/performance.md)
+  sqp:                      # used when solver: sqp
+    iterations: 1           # QPs per warm-started step (1: real-time iteration)
+    cold_iterations: 20     # the most QPs without a previous plan
+    tolerance: 1.0e-6       # a cold start stops when no variable moves more than this
+    qp_solver: osqp         # osqp or clarabel, through MathematicalProgram
+    hessian_floor: 1.0e-6   # eigenvalue floor of the convexified Lagrangian Hessian blocks
   max_solve_time_s: 0.5     # [s] IPOPT's max_cpu_time; a slower solve falls back
   kind: mpc_cbf             # mpc_cbf, or cbf_qp: the OSQP CBF-QP baseline (same planner, same checks)
   cbf_qp:

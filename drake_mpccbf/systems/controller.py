@@ -72,6 +72,8 @@ class CbfQpController(SafetyController):
         super().__init__(scenario, CbfQpPolicy(scenario))
 
 
-def make_controller(scenario: Scenario) -> SafetyController:
-    """The controller system that ``controller.kind`` names."""
+def make_controller(scenario: Scenario, policy: SafePolicy | None = None) -> SafetyController:
+    """The controller system that ``controller.kind`` names, or one running ``policy``."""
+    if policy is not None:
+        return SafetyController(scenario, policy)
     return {"mpc_cbf": MpcCbfController, "cbf_qp": CbfQpController}[scenario.controller.kind](scenario)

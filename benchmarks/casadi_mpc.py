@@ -1,0 +1,306 @@
+"""CasADi implementations of the same MPC-CBF problem, the speed benchmark's peers.
+
+Each class has the interface of ``drake_mpccbf.mpc_cbf.MpcCbfProblem``
+(``horizon``, ``solve(z0, reference, obstacles, warm_start) -> MpcSolution``),
+so ``MpcCbfPolicy`` runs it in the very same closed loop, with the same
+planner, safety check and fallback. The problem is eq. (20)-(26) exactly as
+mpc_cbf.py poses it: the targets and obstacles come from
+``mpc_step_data`` (with ``drop_inactive_obstacles`` off, as a CasADi user
+would write it: every one of the M obstacles is a parameter with its N
+DCBF rows), the DCBF rows are ``barriers.dcbf_quadratic_form`` and the
+dynamics are the transcription below of ``dynamics.unicycle_step``
+(tests/test_casadi_peers.py checks both against the package's functions).
+
+- ``OptiIpopt``: Opti + IPOPT, multiple shooting, shifted primal warm start
+  (what the paper's code looks like).
+- ``NlpsolIpopt``: an SX ``nlpsol`` built once with parameters, IPOPT,
+  primal and dual warm start.
+- ``Fatrop``: the same SX NLP, solved by fatrop with structure detection.
+- ``RtiHpipm``: one SQP iteration per step (real-time iteration),
+  ``sqpmethod`` with the exact Hessian made convex, on hpipm.
+
+casadi is a benchmark-only dependency: ``pip install -e '.[bench]'``.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import time
+
+import casadi as ca
+import numpy as np
+
+from drake_mpccbf.barriers import dcbf_quadratic_form
+from drake_mpccbf.mpc_cbf import IPOPT_SETTINGS, MpcSolution, mpc_step_data
+from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
+
+IPOPT_OPTIONS = IPOPT_SETTINGS  # the same termination as the package (spral_scaling: Drake's SPRAL only)
+
+
+def unicycle_step_casadi(z: ca.SX, u: ca.SX, dt: float) -> ca.SX:
+    """``dynamics.unicycle_step`` on CasADi column vectors z (3), u (2)."""
+    return z + dt * ca.vertcat(u[0] * ca.cos(z[2]), u[0] * ca.sin(z[2]), u[1])
+
+
+def dcbf_row_casadi(Q: np.ndarray, b: np.ndarray, y: ca.SX) -> ca.SX:
+    """``0.5 y' Q y + b' y`` with Q, b of ``barriers.dcbf_quadratic_form``: the DCBF residual."""
+    return 0.5 * ca.mtimes([y.T, ca.DM(Q), y]) + ca.mtimes(ca.DM(b).T, y)
+
+
+class _CasadiMpc:
+    """The symbolic problem over stage-ordered variables [z_0, u_0, z_1, u_1, ..., z_N]."""
+
+    name = ""
+    gap_form = "f_minus_next"  # hpipm wants [A B -I] in the gap rows, fatrop x_{k+1} - F(x_k, u_k)
+
+    def __init__(self, controller: ControllerConfig, limits: RobotLimits, workspace: Workspace):
+        self.config = dc.replace(controller, drop_inactive_obstacles=False)
+        self.limits = limits
+        N, M, dt = controller.horizon, controller.max_obstacles, controller.dt
+        self._N, self._M = N, M
+        reach = (N + 1) * dt * limits.v_max + 1.0
+        self._dummy_offset = np.array([8.0 * reach / controller.gamma, 0.0])
+        z = [ca.SX.sym(f"z{k}", 3) for k in range(N + 1)]
+        u = [ca.SX.sym(f"u{k}", 2) for k in range(N)]
+        target = ca.SX.sym("target", 5 * N + 3)  # [states (N + 1, 3), inputs (N, 2)] row-major
+        centres = ca.SX.sym("c", 2 * (N + 1) * M)  # (N + 1, M, 2) row-major
+        rho = ca.SX.sym("rho", M)
+        self.parameters = ca.vertcat(target, centres, rho)
+        weights = np.concatenate(
+            [np.tile(controller.state_weights, N), controller.terminal_weights, np.tile(controller.input_weights, N)]
+        )
+        decisions = ca.vertcat(*z, *u)
+        error = decisions - target
+        self.cost = ca.sum1(ca.DM(weights) * error * error)
+
+        Q, b = dcbf_quadratic_form(controller.gamma)
+        c = ca.reshape(centres, 2, (N + 1) * M)  # column (k M + j) is centre j at step k
+
+        def centre(k, j):
+            return c[:, k * M + j]
+
+        # Stage-wise, as hpipm and fatrop need: variables [z_0, u_0, z_1, ...], rows [gap_0, dcbf_0, gap_1, ...].
+        # The DCBF row k is written on (z_k, u_k) with p_{k+1} = f(z_k, u_k): the same rows on the feasible set.
+        variables, lbx, ubx, g, lbg, ubg = [], [], [], [], [], []
+        u_max = np.array([limits.v_max, limits.omega_max])
+        box_low, box_high = np.array([workspace.x_min, workspace.y_min]), np.array([workspace.x_max, workspace.y_max])
+        for k in range(N + 1):
+            variables.append(z[k])
+            lbx += [*box_low, -np.inf] if k else [0.0] * 3  # z_0 is pinned to the measured pose each solve
+            ubx += [*box_high, np.inf] if k else [0.0] * 3
+            if k == N:
+                break
+            variables.append(u[k])
+            lbx += list(-u_max)
+            ubx += list(u_max)
+            z_next = unicycle_step_casadi(z[k], u[k], dt)
+            g += [z[k + 1] - z_next] if self.gap_form == "next_minus_f" else [z_next - z[k + 1]]
+            lbg += [0.0] * 3
+            ubg += [0.0] * 3
+            for j in range(M):
+                y = ca.vertcat(z[k][:2], z_next[:2], centre(k, j), centre(k + 1, j), rho[j])
+                g += [dcbf_row_casadi(Q, b, y)]
+                lbg += [0.0]
+                ubg += [np.inf]
+        self.x = ca.vertcat(*variables)
+        self.g = ca.vertcat(*g)
+        self.bounds = dict(lbx=np.array(lbx), ubx=np.array(ubx), lbg=np.array(lbg), ubg=np.array(ubg))
+        self.equality = [bool(lo == hi) for lo, hi in zip(lbg, ubg, strict=True)]
+        self.stages = {"N": N, "nx": [3] * (N + 1), "nu": [2] * N + [0], "ng": [M] * N + [0]}
+        # Positions in x of z_k and u_k.
+        stride = 5
+        self._z_index = np.array([[k * stride + i for i in range(3)] for k in range(N + 1)])
+        self._u_index = np.array([[k * stride + 3 + i for i in range(2)] for k in range(N)])
+
+    @property
+    def horizon(self) -> int:
+        return self._N
+
+    def _parameter_vector(self, z0, reference, obstacles) -> tuple[np.ndarray, np.ndarray]:
+        data = mpc_step_data(z0, reference, obstacles, self.config, self.limits)
+        K = len(data.slots)
+        centres = np.broadcast_to(data.z0[:2] + self._dummy_offset, (self._N + 1, self._M, 2)).copy()
+        centres[:, :K] = data.centres
+        rho = np.zeros(self._M)
+        rho[:K] = data.radii_squared
+        return np.concatenate([data.target, centres.ravel(), rho]), data
+
+    def _stage_vector(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        x = np.empty(self.x.shape[0])
+        x[self._z_index] = states
+        x[self._u_index] = inputs
+        return x
+
+    def _solution(self, x, success, status, elapsed, data, cost) -> MpcSolution:
+        x = np.asarray(x, dtype=float).ravel()
+        return MpcSolution(
+            success=success,
+            status=status,
+            states=x[self._z_index],
+            inputs=x[self._u_index],
+            cost=float(cost),
+            solve_time_s=elapsed,
+            obstacle_slots=data.slots,
+        )
+
+    def _guess(self, data, warm_start):
+        states, inputs = warm_start or (data.target_states, data.target_inputs)
+        states = np.array(states, dtype=float)
+        states[0] = data.z0
+        return states, np.asarray(inputs, dtype=float)
+
+
+class NlpsolIpopt(_CasadiMpc):
+    """SX nlpsol built once with parameters; IPOPT (MUMPS, exact Hessian); primal and dual warm start."""
+
+    name = "casadi nlpsol + IPOPT"
+    plugin = "ipopt"
+
+    def __init__(self, controller, limits, workspace):
+        super().__init__(controller, limits, workspace)
+        nlp = {"x": self.x, "p": self.parameters, "f": self.cost, "g": self.g}
+        self._solver = ca.nlpsol("mpc", self.plugin, nlp, self._options(controller))
+        self._duals = None
+
+    def _options(self, controller):
+        return {"print_time": False, "ipopt": dict(IPOPT_OPTIONS, max_cpu_time=controller.max_solve_time_s)}
+
+    def solve(self, z0, reference, obstacles, warm_start=None) -> MpcSolution:
+        p, data = self._parameter_vector(z0, reference, obstacles)
+        x0 = self._stage_vector(*self._guess(data, warm_start))
+        duals = {} if self._duals is None or warm_start is None else self._duals
+        bounds = dict(self.bounds, lbx=self.bounds["lbx"].copy(), ubx=self.bounds["ubx"].copy())
+        bounds["lbx"][:3] = bounds["ubx"][:3] = data.z0
+        start = time.perf_counter()
+        result = self._solver(x0=x0, p=p, **bounds, **duals)
+        elapsed = time.perf_counter() - start
+        stats = self._solver.stats()
+        self._duals = {"lam_x0": result["lam_x"], "lam_g0": result["lam_g"]}
+        return self._solution(result["x"], stats["success"], stats["return_status"], elapsed, data, result["f"])
+
+
+class Fatrop(NlpsolIpopt):
+    """The same SX NLP on fatrop (structure-exploiting interior point), stages detected automatically."""
+
+    name = "casadi fatrop"
+    plugin = "fatrop"
+    gap_form = "next_minus_f"
+
+    def _options(self, controller):
+        return {
+            "print_time": False,
+            "structure_detection": "auto",
+            "equality": self.equality,
+            "expand": True,
+            "fatrop": {"print_level": 0, "tol": 1e-6, "max_iter": 300},
+        }
+
+
+class RtiHpipm(NlpsolIpopt):
+    """One SQP iteration per step (real-time iteration): exact Hessian made convex, QPs on hpipm."""
+
+    name = "casadi RTI (sqpmethod + hpipm)"
+    plugin = "sqpmethod"
+
+    def __init__(self, controller, limits, workspace):
+        self._cold = True
+        super().__init__(controller, limits, workspace)
+
+    def _options(self, controller):
+        return {
+            "print_time": False,
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "hessian_approximation": "exact",
+            "convexify_strategy": "eigen-clip",
+            "max_iter": 1,
+            "error_on_fail": False,
+            "qpsol": "hpipm",
+            "qpsol_options": dict(self.stages, print_time=False),
+        }
+
+    def solve(self, z0, reference, obstacles, warm_start=None) -> MpcSolution:
+        solution = super().solve(z0, reference, obstacles, warm_start)
+        # One iteration ends at max_iter: success means the QP solved.
+        ok = solution.status in ("Maximum_Iterations_Exceeded", "Solve_Succeeded")
+        return dc.replace(solution, success=ok)
+
+
+class OptiIpopt(_CasadiMpc):
+    """Opti + IPOPT, multiple shooting, shifted primal warm start: the paper's kind of code."""
+
+    name = "casadi Opti + IPOPT"
+
+    def __init__(self, controller, limits, workspace):
+        self.config = dc.replace(controller, drop_inactive_obstacles=False)
+        self.limits = limits
+        N, M, dt = controller.horizon, controller.max_obstacles, controller.dt
+        self._N, self._M = N, M
+        reach = (N + 1) * dt * limits.v_max + 1.0
+        self._dummy_offset = np.array([8.0 * reach / controller.gamma, 0.0])
+        opti = ca.Opti()
+        Z, U = opti.variable(3, N + 1), opti.variable(2, N)
+        self._p_z0, self._p_states, self._p_inputs = opti.parameter(3), opti.parameter(3, N + 1), opti.parameter(2, N)
+        self._p_centres = [opti.parameter(2, N + 1) for _ in range(M)]
+        self._p_rho = opti.parameter(M)
+        Qw, Rw, Pw = (
+            ca.DM(w) for w in (controller.state_weights, controller.input_weights, controller.terminal_weights)
+        )
+        cost = 0
+        for k in range(N):
+            cost += ca.sumsqr(ca.sqrt(Qw) * (Z[:, k] - self._p_states[:, k]))
+            cost += ca.sumsqr(ca.sqrt(Rw) * (U[:, k] - self._p_inputs[:, k]))
+        cost += ca.sumsqr(ca.sqrt(Pw) * (Z[:, N] - self._p_states[:, N]))
+        opti.minimize(cost)
+        opti.subject_to(Z[:, 0] == self._p_z0)
+        Q, b = dcbf_quadratic_form(controller.gamma)
+        for k in range(N):
+            opti.subject_to(Z[:, k + 1] == unicycle_step_casadi(Z[:, k], U[:, k], dt))
+            for j, c in enumerate(self._p_centres):
+                y = ca.vertcat(Z[:2, k], Z[:2, k + 1], c[:, k], c[:, k + 1], self._p_rho[j])
+                opti.subject_to(dcbf_row_casadi(Q, b, y) >= 0)
+        opti.subject_to(opti.bounded(-limits.v_max, U[0, :], limits.v_max))
+        opti.subject_to(opti.bounded(-limits.omega_max, U[1, :], limits.omega_max))
+        opti.subject_to(opti.bounded(workspace.x_min, Z[0, 1:], workspace.x_max))
+        opti.subject_to(opti.bounded(workspace.y_min, Z[1, 1:], workspace.y_max))
+        opti.solver("ipopt", {"print_time": False}, dict(IPOPT_OPTIONS, max_cpu_time=controller.max_solve_time_s))
+        self._opti, self._Z, self._U = opti, Z, U
+
+    def solve(self, z0, reference, obstacles, warm_start=None) -> MpcSolution:
+        data = mpc_step_data(z0, reference, obstacles, self.config, self.limits)
+        opti, K = self._opti, len(data.slots)
+        start = time.perf_counter()
+        opti.set_value(self._p_z0, data.z0)
+        opti.set_value(self._p_states, data.target_states.T)
+        opti.set_value(self._p_inputs, data.target_inputs.T)
+        for j, parameter in enumerate(self._p_centres):
+            centre = (
+                data.centres[:, j] if j < K else np.broadcast_to(data.z0[:2] + self._dummy_offset, (self._N + 1, 2))
+            )
+            opti.set_value(parameter, centre.T)
+        rho = np.zeros(self._M)
+        rho[:K] = data.radii_squared
+        opti.set_value(self._p_rho, rho)
+        states, inputs = self._guess(data, warm_start)
+        opti.set_initial(self._Z, states.T)
+        opti.set_initial(self._U, inputs.T)
+        try:
+            solution = opti.solve()
+            success, value = True, solution.value
+        except RuntimeError:
+            success, value = False, opti.debug.value
+        elapsed = time.perf_counter() - start
+        status = opti.stats()["return_status"]
+        return MpcSolution(
+            success=success,
+            status=status,
+            states=np.asarray(value(self._Z)).T,
+            inputs=np.asarray(value(self._U)).reshape(2, -1).T,
+            cost=float(value(opti.f)),
+            solve_time_s=elapsed,
+            obstacle_slots=data.slots,
+        )
+
+
+PEERS = {"opti_ipopt": OptiIpopt, "nlpsol_ipopt": NlpsolIpopt, "fatrop": Fatrop, "rti_hpipm": RtiHpipm}

@@ -1,0 +1,178 @@
+"""Every solver mode (ipopt, snopt, sqp) gives the same closed-loop outcome, and dropping obstacles changes nothing."""
+
+import dataclasses as dc
+
+import numpy as np
+import pytest
+
+from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+from drake_mpccbf.dynamics import unicycle_step
+from drake_mpccbf.fallback import DCBF_TOLERANCE
+from drake_mpccbf.mpc_cbf import MpcCbfProblem, dcbf_can_bind, keep_out_radii
+from drake_mpccbf.obstacles import Obstacle, ObstacleList
+from drake_mpccbf.planning import plan_reference
+from drake_mpccbf.policy import make_mpc_problem
+from drake_mpccbf.scenario import ScenarioError, load_scenario, validate_scenario
+from drake_mpccbf.simulation import simulate
+from drake_mpccbf.sqp import MpcCbfSqpProblem, _raise_eigenvalues
+from drake_mpccbf.verification.solver_sweep import sweep_obstacles, sweep_scenario
+from drake_mpccbf.verification.target_matrix import target_failures
+
+MODES = ("ipopt", "snopt", "sqp")
+
+
+def _with_solver(scenario, solver):
+    return dc.replace(scenario, controller=dc.replace(scenario.controller, solver=solver))
+
+
+def _true_dcbf_residuals(result):
+    """DCBF residual of every step of the run against the true obstacles (keep-out r_obs + r_s), (K - 1, M)."""
+    s = result.scenario
+    centres = result.signals["obstacles_true"][..., :2]
+    radii = np.array([o.radius for o in s.obstacles]) + s.controller.safety_margin
+    h = keep_out_barrier(result.signals["pose"][:, None, :2], centres, radii[None])
+    return dcbf_residual(h[:-1], h[1:], s.controller.gamma)
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("name", ["paper-static", "paper-dynamic"])
+def test_every_mode_meets_the_paper_targets_with_lidar(name, mode):
+    scenario = load_scenario(name, ["goal_tolerance=0.05", f"controller.solver={mode}"])
+    summary = simulate(scenario).summary
+    assert target_failures(summary, name, scenario.robot.v_max, scenario.robot.omega_max, tight=True) == []
+    assert summary["fallback_steps"] == 0
+    assert summary["min_dcbf_margin"] >= -DCBF_TOLERANCE
+
+
+@pytest.mark.parametrize("horizon,count", [(8, 1), (20, 5), (8, 20)])
+def test_every_mode_gives_the_same_outcome_on_the_sweep(horizon, count):
+    outcomes = {}
+    for mode in MODES:
+        result = simulate(sweep_scenario(horizon, count, mode))
+        s = result.summary
+        assert s["reached"] and s["min_h"] >= 0 and s["fallback_steps"] == 0, (mode, s)
+        assert np.min(_true_dcbf_residuals(result)) >= -DCBF_TOLERANCE, mode
+        outcomes[mode] = s
+    times = [s["time_to_goal_s"] for s in outcomes.values()]
+    assert max(times) - min(times) <= 0.5, outcomes  # [s]
+    for s in outcomes.values():
+        assert s["final_error_norm"] < s["goal_tolerance"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("horizon", [8, 20, 50])
+@pytest.mark.parametrize("count", [1, 5, 20])
+def test_every_mode_is_safe_on_the_whole_sweep(horizon, count):
+    for mode in MODES:
+        result = simulate(sweep_scenario(horizon, count, mode))
+        s = result.summary
+        assert s["reached"] and s["min_h"] >= 0 and s["fallback_steps"] == 0, (mode, s)
+        assert np.min(_true_dcbf_residuals(result)) >= -DCBF_TOLERANCE, mode
+
+
+def _step(scenario, z, obstacles, t=0.0):
+    radii = keep_out_radii(obstacles, scenario.controller)
+    c = scenario.controller
+    return plan_reference(z, scenario.goal.as_array(), t, c.dt, c.horizon, scenario.planner, scenario.robot,
+                          obstacles, radii)  # fmt: skip
+
+
+def test_cold_sqp_converges_to_the_ipopt_solution():
+    scenario = load_scenario("paper-dynamic", ["controller.max_obstacles=2"])
+    z = np.array([0.8, 0.8, np.pi / 4])
+    obstacles = ObstacleList(
+        1.0, (Obstacle(np.array([1.3, 1.3]), 0.15, np.array([-0.1, -0.1])), Obstacle(np.array([0.9, 1.4]), 0.1))
+    )
+    reference = _step(scenario, z, obstacles, t=1.0)
+    nlp = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace).solve(z, reference, obstacles)
+    sqp = MpcCbfSqpProblem(scenario.controller, scenario.robot, scenario.workspace).solve(z, reference, obstacles)
+    assert nlp.success and sqp.success
+    assert len(sqp.obstacle_slots) == 2  # both constrain this step
+    np.testing.assert_allclose(sqp.inputs, nlp.inputs, atol=5e-3)  # IPOPT stops at dual error 1e-3
+    np.testing.assert_allclose(sqp.states, nlp.states, atol=1e-3)
+    assert sqp.cost == pytest.approx(nlp.cost, rel=1e-3, abs=1e-6)
+
+
+def test_sqp_first_input_satisfies_the_exact_dcbf():
+    """The linearised first row is conservative: the first input meets eq. (19) exactly, even after one QP."""
+    scenario = load_scenario("paper-static", ["controller.solver=sqp", "controller.sqp.cold_iterations=1"])
+    problem = make_mpc_problem(scenario)
+    assert isinstance(problem, MpcCbfSqpProblem)
+    obstacle = Obstacle(np.array([0.5, 0.02]), 0.15)
+    obstacles = ObstacleList(0.0, (obstacle,))
+    z = np.array([0.0, 0.0, 0.0])
+    solution = problem.solve(z, _step(scenario, z, obstacles), obstacles)
+    r = 0.15 + scenario.controller.safety_margin
+    z1 = unicycle_step(z, solution.inputs[0], scenario.controller.dt)
+    h0, h1 = keep_out_barrier(z[:2], obstacle.p_WO, r), keep_out_barrier(z1[:2], obstacle.p_WO, r)
+    assert dcbf_residual(h0, h1, scenario.controller.gamma) >= -1e-9
+    straight = keep_out_barrier(unicycle_step(z, [0.22, 0.0], 0.1)[:2], obstacle.p_WO, r)
+    assert dcbf_residual(h0, straight, scenario.controller.gamma) < -1e-3  # full speed ahead would violate it
+
+
+def test_raised_eigenvalues_are_at_least_the_floor_and_keep_convex_blocks():
+    rng = np.random.default_rng(1)
+    blocks = rng.normal(size=(50, 2, 2))
+    blocks = blocks + blocks.transpose(0, 2, 1)
+    raised = _raise_eigenvalues(blocks, 1e-3)
+    assert np.all(np.linalg.eigvalsh(raised) >= 1e-3 - 1e-12)
+    convex = np.einsum("kij,klj->kil", blocks, blocks) + np.eye(2)
+    np.testing.assert_allclose(_raise_eigenvalues(convex, 1e-3), convex, atol=1e-9)
+
+
+def test_dcbf_cannot_bind_where_the_check_says_so():
+    """Brute force: random reachable plans never make a dropped obstacle's DCBF row active or violated."""
+    rng = np.random.default_rng(0)
+    dt, v_max, gamma, N = 0.1, 0.22, 0.2, 20
+    p0 = np.zeros(2)
+    for _ in range(200):
+        centre = rng.uniform(-2.0, 2.0, size=2)
+        radius, velocity = rng.uniform(0.3, 0.6), rng.uniform(-0.3, 0.3, size=2)
+        centres = centre + np.arange(N + 1)[:, None] * dt * velocity  # (N + 1, 2)
+        speed = np.linalg.norm(velocity)
+        if np.linalg.norm(centre - p0) <= radius:
+            continue
+        if dcbf_can_bind(p0, centres[:, None], np.array([radius]), np.array([speed]), dt, v_max, gamma)[0]:
+            continue
+        for _ in range(20):  # plans at full speed toward the obstacle, and random ones
+            headings = rng.uniform(-np.pi, np.pi, size=N)
+            steps = dt * v_max * rng.uniform(0.0, 1.0, size=(N, 1)) * np.stack([np.cos(headings), np.sin(headings)], 1)
+            p = np.vstack([p0, p0 + np.cumsum(steps, axis=0)])
+            h = keep_out_barrier(p, centres, radius)
+            assert np.all(dcbf_residual(h[:-1], h[1:], gamma) > 0)
+        toward = (centres - p0) / np.linalg.norm(centres - p0, axis=1, keepdims=True)
+        p = np.vstack([p0, p0 + np.cumsum(dt * v_max * toward[:-1], axis=0)])
+        h = keep_out_barrier(p, centres, radius)
+        assert np.all(dcbf_residual(h[:-1], h[1:], gamma) > 0)
+
+
+def test_a_nearby_obstacle_can_bind():
+    centres = np.tile([[0.45, 0.0]], (9, 1))[:, None]
+    assert dcbf_can_bind(np.zeros(2), centres, np.array([0.4]), np.array([0.0]), 0.1, 0.22, 0.2)[0]
+
+
+@pytest.mark.parametrize("mode", ["ipopt", "sqp"])
+def test_dropping_inactive_obstacles_leaves_the_solution_unchanged(mode):
+    base = sweep_scenario(20, 20, mode)
+    z = np.array([1.2, 0.3, 0.3])
+    obstacles = ObstacleList(0.0, tuple(Obstacle(np.asarray(o.position), o.radius) for o in sweep_obstacles(20)))
+    reference = _step(base, z, obstacles)
+    kept = make_mpc_problem(base).solve(z, reference, obstacles)
+    every = dc.replace(base, controller=dc.replace(base.controller, drop_inactive_obstacles=False))
+    full = make_mpc_problem(every).solve(z, reference, obstacles)
+    assert kept.success and full.success
+    assert 1 <= len(kept.obstacle_slots) < 20 == len(full.obstacle_slots)
+    np.testing.assert_allclose(kept.inputs, full.inputs, atol=1e-4)
+
+
+def test_bad_solver_settings_are_named():
+    scenario = load_scenario("paper-static")
+    for key, value, message in [
+        ("solver", "cplex", "controller.solver"),
+        ("sqp", dc.replace(scenario.controller.sqp, qp_solver="gurobi"), "controller.sqp.qp_solver"),
+        ("sqp", dc.replace(scenario.controller.sqp, iterations=0), "controller.sqp.iterations"),
+        ("sqp", dc.replace(scenario.controller.sqp, cold_iterations=0, iterations=1), "controller.sqp.cold_iterations"),
+    ]:
+        bad = dc.replace(scenario, controller=dc.replace(scenario.controller, **{key: value}))
+        with pytest.raises(ScenarioError, match=message.replace(".", r"\.")):
+            validate_scenario(bad)
