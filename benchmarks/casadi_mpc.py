@@ -31,7 +31,7 @@ import casadi as ca
 import numpy as np
 
 from drake_mpccbf.barriers import dcbf_quadratic_form
-from drake_mpccbf.mpc_cbf import IPOPT_SETTINGS, MpcSolution, mpc_step_data
+from drake_mpccbf.mpc_cbf import IPOPT_SETTINGS, MpcSolution, MpcStepData, mpc_step_data
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
 
 IPOPT_OPTIONS = IPOPT_SETTINGS  # the same termination as the package (spral_scaling: Drake's SPRAL only)
@@ -47,19 +47,48 @@ def dcbf_row_casadi(Q: np.ndarray, b: np.ndarray, y: ca.SX) -> ca.SX:
     return 0.5 * ca.mtimes([y.T, ca.DM(Q), y]) + ca.mtimes(ca.DM(b).T, y)
 
 
-class _CasadiMpc:
-    """The symbolic problem over stage-ordered variables [z_0, u_0, z_1, u_1, ..., z_N]."""
+class _CasadiPeer:
+    """What every peer shares: all M obstacle slots filled each step, unused ones with a far dummy obstacle."""
 
     name = ""
+
+    def __init__(self, controller: ControllerConfig, limits: RobotLimits):
+        self.config = dc.replace(controller, drop_inactive_obstacles=False)
+        self.limits = limits
+        self._N, self._M = controller.horizon, controller.max_obstacles
+        # A dummy this far away cannot make a DCBF row bind: the horizon stays within `reach` of z_0.
+        reach = (self._N + 1) * controller.dt * limits.v_max + 1.0
+        self._dummy_offset = np.array([8.0 * reach / controller.gamma, 0.0])
+
+    @property
+    def horizon(self) -> int:
+        return self._N
+
+    def _step(self, z0, reference, obstacles) -> tuple[MpcStepData, np.ndarray, np.ndarray]:
+        """The step's data, its centres padded to (N + 1, M, 2) [m] and squared radii to (M,) [m^2]."""
+        data = mpc_step_data(z0, reference, obstacles, self.config, self.limits)
+        K = len(data.slots)
+        centres = np.broadcast_to(data.z0[:2] + self._dummy_offset, (self._N + 1, self._M, 2)).copy()
+        centres[:, :K] = data.centres
+        rho = np.zeros(self._M)
+        rho[:K] = data.radii_squared
+        return data, centres, rho
+
+    def _guess(self, data, warm_start):
+        states, inputs = warm_start or (data.target_states, data.target_inputs)
+        states = np.array(states, dtype=float)
+        states[0] = data.z0
+        return states, np.asarray(inputs, dtype=float)
+
+
+class _CasadiMpc(_CasadiPeer):
+    """The symbolic problem over stage-ordered variables [z_0, u_0, z_1, u_1, ..., z_N]."""
+
     gap_form = "f_minus_next"  # hpipm wants [A B -I] in the gap rows, fatrop x_{k+1} - F(x_k, u_k)
 
     def __init__(self, controller: ControllerConfig, limits: RobotLimits, workspace: Workspace):
-        self.config = dc.replace(controller, drop_inactive_obstacles=False)
-        self.limits = limits
-        N, M, dt = controller.horizon, controller.max_obstacles, controller.dt
-        self._N, self._M = N, M
-        reach = (N + 1) * dt * limits.v_max + 1.0
-        self._dummy_offset = np.array([8.0 * reach / controller.gamma, 0.0])
+        super().__init__(controller, limits)
+        N, M, dt = self._N, self._M, controller.dt
         z = [ca.SX.sym(f"z{k}", 3) for k in range(N + 1)]
         u = [ca.SX.sym(f"u{k}", 2) for k in range(N)]
         target = ca.SX.sym("target", 5 * N + 3)  # [states (N + 1, 3), inputs (N, 2)] row-major
@@ -112,17 +141,8 @@ class _CasadiMpc:
         self._z_index = np.array([[k * stride + i for i in range(3)] for k in range(N + 1)])
         self._u_index = np.array([[k * stride + 3 + i for i in range(2)] for k in range(N)])
 
-    @property
-    def horizon(self) -> int:
-        return self._N
-
-    def _parameter_vector(self, z0, reference, obstacles) -> tuple[np.ndarray, np.ndarray]:
-        data = mpc_step_data(z0, reference, obstacles, self.config, self.limits)
-        K = len(data.slots)
-        centres = np.broadcast_to(data.z0[:2] + self._dummy_offset, (self._N + 1, self._M, 2)).copy()
-        centres[:, :K] = data.centres
-        rho = np.zeros(self._M)
-        rho[:K] = data.radii_squared
+    def _parameter_vector(self, z0, reference, obstacles) -> tuple[np.ndarray, MpcStepData]:
+        data, centres, rho = self._step(z0, reference, obstacles)
         return np.concatenate([data.target, centres.ravel(), rho]), data
 
     def _stage_vector(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
@@ -142,12 +162,6 @@ class _CasadiMpc:
             solve_time_s=elapsed,
             obstacle_slots=data.slots,
         )
-
-    def _guess(self, data, warm_start):
-        states, inputs = warm_start or (data.target_states, data.target_inputs)
-        states = np.array(states, dtype=float)
-        states[0] = data.z0
-        return states, np.asarray(inputs, dtype=float)
 
 
 class NlpsolIpopt(_CasadiMpc):
@@ -227,18 +241,14 @@ class RtiHpipm(NlpsolIpopt):
         return dc.replace(solution, success=ok)
 
 
-class OptiIpopt(_CasadiMpc):
+class OptiIpopt(_CasadiPeer):
     """Opti + IPOPT, multiple shooting, shifted primal warm start: the paper's kind of code."""
 
     name = "casadi Opti + IPOPT"
 
     def __init__(self, controller, limits, workspace):
-        self.config = dc.replace(controller, drop_inactive_obstacles=False)
-        self.limits = limits
-        N, M, dt = controller.horizon, controller.max_obstacles, controller.dt
-        self._N, self._M = N, M
-        reach = (N + 1) * dt * limits.v_max + 1.0
-        self._dummy_offset = np.array([8.0 * reach / controller.gamma, 0.0])
+        super().__init__(controller, limits)
+        N, M, dt = self._N, self._M, controller.dt
         opti = ca.Opti()
         Z, U = opti.variable(3, N + 1), opti.variable(2, N)
         self._p_z0, self._p_states, self._p_inputs = opti.parameter(3), opti.parameter(3, N + 1), opti.parameter(2, N)
@@ -268,19 +278,14 @@ class OptiIpopt(_CasadiMpc):
         self._opti, self._Z, self._U = opti, Z, U
 
     def solve(self, z0, reference, obstacles, warm_start=None) -> MpcSolution:
-        data = mpc_step_data(z0, reference, obstacles, self.config, self.limits)
-        opti, K = self._opti, len(data.slots)
+        data, centres, rho = self._step(z0, reference, obstacles)
+        opti = self._opti
         start = time.perf_counter()
         opti.set_value(self._p_z0, data.z0)
         opti.set_value(self._p_states, data.target_states.T)
         opti.set_value(self._p_inputs, data.target_inputs.T)
         for j, parameter in enumerate(self._p_centres):
-            centre = (
-                data.centres[:, j] if j < K else np.broadcast_to(data.z0[:2] + self._dummy_offset, (self._N + 1, 2))
-            )
-            opti.set_value(parameter, centre.T)
-        rho = np.zeros(self._M)
-        rho[:K] = data.radii_squared
+            opti.set_value(parameter, centres[:, j].T)
         opti.set_value(self._p_rho, rho)
         states, inputs = self._guess(data, warm_start)
         opti.set_initial(self._Z, states.T)

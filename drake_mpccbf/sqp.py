@@ -53,7 +53,7 @@ class MpcCbfSqpProblem:
         Z = prog.NewContinuousVariables(N + 1, 3, "z")
         U = prog.NewContinuousVariables(N, 2, "u")
         x = np.concatenate([Z.ravel(), U.ravel()])
-        self._x, self._Z, self._U = x, Z, U
+        self._Z, self._U = Z, U
         self._initial_state = prog.AddBoundingBoxConstraint(np.zeros(3), np.zeros(3), Z[0])
         u_max = np.tile([limits.v_max, limits.omega_max], N)
         prog.AddBoundingBoxConstraint(-u_max, u_max, U.ravel())
@@ -79,7 +79,11 @@ class MpcCbfSqpProblem:
         self._weights = np.concatenate(
             [np.tile(controller.state_weights, N), controller.terminal_weights, np.tile(controller.input_weights, N)]
         )
-        self._cost = prog.AddQuadraticCost(np.diag(2 * self._weights), np.zeros(self._n), x, is_convex=True)
+        self._cost_hessian = np.diag(2.0 * self._weights)
+        self._cost = prog.AddQuadraticCost(self._cost_hessian, np.zeros(self._n), x, is_convex=True)
+        # Where the constraints' curvature enters the Hessian: (theta_k, v_k) pairs, and x_k, y_k.
+        self._theta_v = np.stack([3 * np.arange(N) + 2, [self._u(k, 0) for k in range(N)]], axis=1)  # (N, 2)
+        self._x_index, self._y_index = 3 * np.arange(N + 1), 3 * np.arange(N + 1) + 1
         self._prog = prog
         self._solver, self._options = _qp_solver(controller.sqp.qp_solver)
         self._carry: tuple[np.ndarray, np.ndarray, dict] | None = None  # shifted plan, dynamics duals, DCBF duals
@@ -93,7 +97,7 @@ class MpcCbfSqpProblem:
         return 3 * (self._N + 1) + 2 * k + i
 
     def _dynamics_pattern(self) -> tuple[np.ndarray, np.ndarray]:
-        """Rows and columns of the dynamics Jacobian's entries, in the order ``_dynamics_values`` fills them."""
+        """Rows and columns of the dynamics Jacobian's entries, in the order ``_linearise`` fills them."""
         N, rows, cols = self._N, [], []
         for k in range(N):
             z, z_next = 3 * k, 3 * (k + 1)
@@ -142,10 +146,7 @@ class MpcCbfSqpProblem:
                 break
         elapsed = time.perf_counter() - start
 
-        error = states - data.target_states
-        cost = float(
-            np.sum(self._weights * np.concatenate([error.ravel(), (inputs - data.target_inputs).ravel()]) ** 2)
-        )
+        cost = float(np.sum(self._weights * (np.concatenate([states.ravel(), inputs.ravel()]) - data.target) ** 2))
         if success:
             duals_by_id = dict(zip(ids, _shift(mu.T).T, strict=True))
             self._carry = (*shifted_plan(states, inputs, self.config.dt), _shift(nu), duals_by_id)
@@ -196,7 +197,7 @@ class MpcCbfSqpProblem:
         self._dynamics.evaluator().UpdateCoefficients(self._dynamics_jacobian.with_values(values), offset.ravel())
 
         p = states[:, :2]
-        hessian = np.diag(2.0 * self._weights)
+        hessian = self._cost_hessian.copy()
         position_curvature = np.zeros(N + 1)
         for j in range(len(data.slots)):
             c = data.centres[:, j]
@@ -221,18 +222,16 @@ class MpcCbfSqpProblem:
         block[:, 0, 0] = -dt * v * (nu[:, 0] * cos + nu[:, 1] * sin)
         block[:, 0, 1] = block[:, 1, 0] = -dt * (nu[:, 0] * sin - nu[:, 1] * cos)
         block[:, 1, 1] = 0.0
-        theta_index = 3 * np.arange(N) + 2
-        v_index = np.array([self._u(k, 0) for k in range(N)])
-        pair = np.stack([theta_index, v_index], axis=1)  # (N, 2)
-        block += hessian[pair[:, :, None], pair[:, None, :]]
-        hessian[pair[:, :, None], pair[:, None, :]] = _raise_eigenvalues(block, self.config.sqp.hessian_floor)
-        x_index = 3 * np.arange(N + 1)
-        for offset_index in (0, 1):
-            idx = x_index + offset_index
-            hessian[idx, idx] = np.maximum(hessian[idx, idx] + position_curvature, self.config.sqp.hessian_floor)
+        rows, cols = self._theta_v[:, :, None], self._theta_v[:, None, :]
+        block += hessian[rows, cols]
+        hessian[rows, cols] = _raise_eigenvalues(block, self.config.sqp.hessian_floor)
+        for index in (self._x_index, self._y_index):
+            hessian[index, index] = np.maximum(
+                hessian[index, index] + position_curvature, self.config.sqp.hessian_floor
+            )
 
         x_bar = np.concatenate([states.ravel(), inputs.ravel()])
-        curvature = hessian - np.diag(2.0 * self._weights)
+        curvature = hessian - self._cost_hessian
         linear = -2.0 * self._weights * data.target - curvature @ x_bar
         self._cost.evaluator().UpdateCoefficients(hessian, linear, 0.0, is_convex=True)
 
