@@ -22,10 +22,26 @@ blends in pure pursuit along a guidance flow: the straight-to-goal direction
 modulated around every obstacle (Khansari-Zadeh and Billard, Auton. Robots
 2012): its normal component toward an obstacle is scaled by 1 - 1/G and its
 tangential one by 1 + 1/G, with G = distance / guard radius, so the flow
-slides around the circle; head-on, it circulates counter-clockwise. The blend
+slides around the circle. Near head-on (the goal within ``_HEAD_ON`` of
+straight behind the obstacle) the side is the one of the point
+``_SIDE_LOOKAHEAD_M`` ahead of the robot, where it will be in a moment: this
+gives the choice hysteresis. Without it, a robot meeting an oncoming obstacle
+has its reference flip sides each step as the geometry crosses the symmetric
+line, and it backs away in front of the obstacle instead of passing it. The blend
 weight rises from 0 at ``guard_distance`` outside the guard circle to 1 on
 it, so the reference is continuous. Moving obstacles are taken where they are
-predicted at each reference instant.
+predicted where the robot would meet them: at each reference instant, an
+obstacle's centre is predicted a further lead time ahead, the time to close
+the gap to its guard circle at the robot's top speed plus the obstacle's
+approach speed (capped at ``meeting_lead_max_s``). Without the lead, an
+oncoming obstacle is avoided where it is, too late to pass it.
+
+The flow heads for the goal only where the way there is free of static guard
+circles; otherwise for the first waypoint of the shortest route around them
+(routing.py), computed once per plan from the point ``_SIDE_LOOKAHEAD_M``
+ahead of the robot (from the robot itself, the route flips between two
+near-equal ways step after step, and the robot spins where they part). Among overlapping
+circles the local flow alone has saddles where the robot stalls.
 """
 
 from __future__ import annotations
@@ -36,10 +52,13 @@ import numpy as np
 
 from drake_mpccbf.dynamics import unicycle_step, wrap_angle
 from drake_mpccbf.obstacles import ObstacleList
+from drake_mpccbf.routing import first_waypoint
 from drake_mpccbf.scenario import PlannerConfig, RobotLimits
 
 _AT_GOAL_M = 1e-4  # below this distance only the heading is corrected
-_HEAD_ON = 0.05  # |tangential| / |flow| below which the flow is made to circulate
+_STATIC_SPEED = 0.01  # [m/s] obstacles slower than this are routed around (routing.py)
+_HEAD_ON = 0.35  # |tangential| / |flow| (about sin 20 deg) below which the side is chosen from ahead
+_SIDE_LOOKAHEAD_M = 0.2  # [m] ahead of the robot along its heading
 
 
 @dc.dataclass(frozen=True)
@@ -81,8 +100,13 @@ def _scale_into_limits(u: np.ndarray, limits: RobotLimits) -> np.ndarray:
     return u * scale
 
 
-def guidance_flow(p: np.ndarray, goal_xy: np.ndarray, centres: np.ndarray, guard_radii: np.ndarray) -> np.ndarray:
-    """Unit direction (2,) from p (2,) toward goal_xy, modulated around circles (M, 2), (M,) [m]."""
+def guidance_flow(
+    p: np.ndarray, goal_xy: np.ndarray, centres: np.ndarray, guard_radii: np.ndarray, heading: float | None = None
+) -> np.ndarray:
+    """Unit direction (2,) from p (2,) toward goal_xy, modulated around circles (M, 2), (M,) [m].
+
+    ``heading`` [rad] places the point whose side of a near head-on obstacle is taken (none: the robot's own).
+    """
     flow = np.asarray(goal_xy, dtype=float) - p
     norm = np.linalg.norm(flow)
     if norm < _AT_GOAL_M:
@@ -98,10 +122,19 @@ def guidance_flow(p: np.ndarray, goal_xy: np.ndarray, centres: np.ndarray, guard
             continue  # moving away: no modulation (no "tail" behind the obstacle)
         inverse_ratio = min(radius / distance, 1.0)  # 1/G, saturated on and inside the guard circle
         if abs(along_tangent) < _HEAD_ON:
-            along_tangent = _HEAD_ON
+            side = np.sign(along_tangent)
+            if heading is not None:
+                side = _side_of(p + _SIDE_LOOKAHEAD_M * np.array([np.cos(heading), np.sin(heading)]), goal_xy, centre)
+            along_tangent = (side if side != 0.0 else 1.0) * max(abs(along_tangent), 0.05)  # exact head-on: CCW
         flow = (1.0 - inverse_ratio) * along_normal * normal + (1.0 + inverse_ratio) * along_tangent * tangent
         flow = flow / max(np.linalg.norm(flow), 1e-12)
     return flow
+
+
+def _side_of(point: np.ndarray, goal_xy: np.ndarray, centre: np.ndarray) -> float:
+    """+1 where the way from point (2,) to goal_xy passes centre (2,) counter-clockwise, -1 clockwise, 0 on it."""
+    offset, to_goal = point - centre, np.asarray(goal_xy, dtype=float) - point
+    return float(np.sign(offset[0] * to_goal[1] - offset[1] * to_goal[0]))
 
 
 def _avoidance_weight(
@@ -126,18 +159,44 @@ def reference_command(
     guard_radii: np.ndarray,
     gains: PlannerConfig,
     limits: RobotLimits,
+    waypoint: np.ndarray | None = None,
 ) -> np.ndarray:
-    """The planner's command [v, omega] (2,) at pose z (3,), obstacles at (M, 2) with guard radii (M,)."""
+    """The planner's command [v, omega] (2,) at pose z (3,), obstacles at (M, 2) with guard radii (M,).
+
+    Near obstacles the guidance flow heads for ``waypoint`` (2,) [m] (routing.py; default: the goal).
+    """
     u_goal = go_to_pose_command(z, goal, gains, limits)
     weight = _avoidance_weight(z[:2], goal[:2], centres, guard_radii, gains.guard_distance)
     if weight == 0.0:
         return u_goal
-    flow = guidance_flow(z[:2], goal[:2], centres, guard_radii)
+    target = goal[:2] if waypoint is None else waypoint
+    flow = guidance_flow(z[:2], target, centres, guard_radii, heading=z[2])
     heading_error = wrap_angle(np.arctan2(flow[1], flow[0]) - z[2])
     u_flow = _scale_into_limits(
         np.array([limits.v_max * max(np.cos(heading_error), 0.0), gains.k_alpha * heading_error]), limits
     )
     return _scale_into_limits((1.0 - weight) * u_goal + weight * u_flow, limits)
+
+
+def meeting_centres(
+    p: np.ndarray,
+    centres: np.ndarray,
+    velocities: np.ndarray,
+    guard_radii: np.ndarray,
+    robot_speed: float,
+    max_lead_s: float,
+) -> np.ndarray:
+    """Obstacle centres (M, 2) [m] predicted to when a robot at p (2,) could reach their guard circles.
+
+    The lead is gap / (robot_speed + approach speed), in [0, max_lead_s] [s];
+    velocities (M, 2) [m/s], guard_radii (M,) [m]. Static obstacles stay put.
+    """
+    offsets = centres - p
+    distances = np.maximum(np.linalg.norm(offsets, axis=1), 1e-9)
+    approach = np.maximum(-np.sum(velocities * offsets, axis=1) / distances, 0.0)
+    gaps = np.maximum(distances - guard_radii, 0.0)
+    lead = np.minimum(gaps / (robot_speed + approach), max_lead_s)
+    return centres + lead[:, None] * velocities
 
 
 def plan_reference(
@@ -160,11 +219,18 @@ def plan_reference(
     keep_out_radii = np.zeros(len(obstacles)) if keep_out_radii is None else keep_out_radii
     times = t0 + dt * np.arange(horizon + 1)
     centres = obstacles.predicted_centres(times)
+    velocities = obstacles.velocities()
     guard_radii = np.asarray(keep_out_radii, dtype=float) + gains.guard_margin
     states = np.empty((horizon + 1, 3))
     inputs = np.empty((horizon, 2))
     states[0] = z0
+    static = np.linalg.norm(velocities, axis=1) < _STATIC_SPEED
+    ahead = z0[:2] + _SIDE_LOOKAHEAD_M * np.array([np.cos(z0[2]), np.sin(z0[2])])  # hysteresis, as for the side
+    waypoint = first_waypoint(ahead, goal[:2], centres[0][static], guard_radii[static])
     for k in range(horizon):
-        inputs[k] = reference_command(states[k], goal, centres[k], guard_radii, gains, limits)
+        meeting = meeting_centres(
+            states[k, :2], centres[k], velocities, guard_radii, limits.v_max, gains.meeting_lead_max_s
+        )
+        inputs[k] = reference_command(states[k], goal, meeting, guard_radii, gains, limits, waypoint)
         states[k + 1] = unicycle_step(states[k], inputs[k], dt)
     return ReferenceTrajectory(times=times, states=states, inputs=inputs)

@@ -4,6 +4,7 @@ import pytest
 from drake_mpccbf.cli import main
 from drake_mpccbf.verification.campaign import (
     FAMILIES,
+    MIN_BODY_GAP_M,
     TIMING_COLUMNS,
     aggregate,
     campaign_scenario,
@@ -24,6 +25,13 @@ def test_families_are_seeded_and_shaped():
     assert max(speeds["static"]) == 0.0
     assert 0.05 <= min(speeds["crossing"]) and max(speeds["crossing"]) <= 0.15
     assert min(speeds["fast"]) > 0.22  # faster than the robot
+    for family in FAMILIES:  # solid bodies the LiDAR can separate: no two obstacles start touching
+        for i in range(20):
+            obstacles = campaign_scenario(family, i, "oracle").obstacles
+            for j, a in enumerate(obstacles):
+                for b in obstacles[j + 1 :]:
+                    gap = np.linalg.norm(np.subtract(a.position, b.position)) - a.radius - b.radius
+                    assert gap >= MIN_BODY_GAP_M
     with pytest.raises(ValueError, match="unknown family 'sideways'"):
         campaign_scenario("sideways", 0, "oracle")
 

@@ -5,7 +5,9 @@ depends on nothing else: its scenario is drawn from a generator seeded by
 (seed, family, index), its LiDAR noise by the index. So a campaign gives the
 same rows on one process, on many, or on a Dask cluster.
 
-Families (start (0, 0, random heading), goal (2.5, 0, 0), robot speed 0.22 m/s):
+Families (start (0, 0, random heading), goal (2.5, 0, 0), robot speed 0.22 m/s;
+obstacles start at least ``MIN_BODY_GAP_M`` apart, surface to surface: overlapping
+discs are no solid bodies, and the LiDAR sees touching ones as one blob):
 
 - ``static``: 2-4 static obstacles between start and goal;
 - ``crossing``: 1-2 obstacles at 0.05-0.15 m/s crossing the path near where
@@ -35,6 +37,7 @@ FOOTPRINT_RADIUS_M = 0.105  # TurtleBot3 Burger: half the diagonal of its 138 x 
 GOAL = (2.5, 0.0, 0.0)
 DEADLOCK_WINDOW_S = 5.0  # a run that ends unreached having moved less than DEADLOCK_MOVE_M in this window
 DEADLOCK_MOVE_M = 0.05
+MIN_BODY_GAP_M = 0.1  # obstacles start this far apart, surface to surface: solid bodies, which the LiDAR can separate
 TIMING_COLUMNS = ("solve_time_median_ms", "solve_time_p95_ms")  # wall-clock: differ between runs
 
 
@@ -57,6 +60,8 @@ def campaign_scenario(family: str, index: int, perception: str, seed: int = 0) -
     base = load_scenario("paper-static")
     for _ in range(1000):
         obstacles = _draw_obstacles(family, rng)
+        if _min_body_gap(obstacles) < MIN_BODY_GAP_M:
+            continue
         scenario = dc.replace(
             base,
             description=f"campaign {family} #{index}",
@@ -98,6 +103,14 @@ def _draw_obstacles(family: str, rng: np.random.Generator) -> list[ObstacleConfi
         start = np.array([crossing_x, 0.0]) - crossing_t * np.asarray(velocity)
         obstacles.append(ObstacleConfig([float(v) for v in start], float(rng.uniform(0.1, 0.2)), velocity))
     return obstacles
+
+
+def _min_body_gap(obstacles: list[ObstacleConfig]) -> float:
+    """The smallest surface-to-surface distance [m] between obstacles at t = 0 (inf for one)."""
+    centres = np.array([o.position for o in obstacles], dtype=float)
+    radii = np.array([o.radius for o in obstacles])
+    gaps = clearance(centres[:, None], centres[None], radii[:, None] + radii[None])
+    return float(np.min(gaps[np.triu_indices(len(obstacles), 1)], initial=np.inf))
 
 
 def _velocity(speed: float, angle: float) -> list[float]:

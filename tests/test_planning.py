@@ -1,0 +1,39 @@
+import numpy as np
+import pytest
+
+from drake_mpccbf.planning import guidance_flow, meeting_centres
+from drake_mpccbf.verification.campaign import RunSpec, run_spec
+
+GOAL = np.array([3.0, 0.0])
+CENTRE = np.array([[1.0, 0.0]])
+GUARD = np.array([0.5])
+
+
+@pytest.mark.parametrize("offset_y, heading", [(-0.02, 0.3), (0.02, -0.3), (0.0, 0.3), (0.0, -0.3)])
+def test_head_on_side_follows_the_heading_not_the_side_of_the_line(offset_y, heading):
+    flow = guidance_flow(np.array([0.0, offset_y]), GOAL, CENTRE, GUARD, heading=heading)
+    assert np.sign(flow[1]) == np.sign(heading)
+    assert np.linalg.norm(flow) == pytest.approx(1.0)
+
+
+def test_off_line_obstacle_is_passed_on_the_near_side_whatever_the_heading():
+    flow = guidance_flow(np.array([0.0, 0.4]), GOAL, CENTRE, GUARD, heading=-0.3)
+    assert flow[1] > 0.0
+
+
+def test_meeting_centres_lead_an_oncoming_obstacle_and_leave_static_ones():
+    centres = np.array([[2.0, 0.0], [2.0, 1.0], [40.0, 0.0]])
+    velocities = np.array([[-0.1, 0.0], [0.0, 0.0], [-0.1, 0.0]])
+    guard = np.full(3, 0.5)
+    met = meeting_centres(np.zeros(2), centres, velocities, guard, robot_speed=0.2, max_lead_s=10.0)
+    lead = (2.0 - 0.5) / (0.2 + 0.1)  # gap / closing speed [s]
+    np.testing.assert_allclose(met[0], [2.0 - 0.1 * lead, 0.0])
+    np.testing.assert_allclose(met[1], centres[1])
+    np.testing.assert_allclose(met[2], [40.0 - 0.1 * 10.0, 0.0])  # capped lead
+
+
+def test_oncoming_obstacle_is_passed_not_backed_away_from():
+    # Before the heading hysteresis and the meeting lead, the robot backed away in front of this obstacle
+    # until the time limit (campaign head_on #7).
+    row = run_spec(RunSpec("head_on", 7, "oracle", "mpc_cbf"))
+    assert row["success"] and row["fallback_steps"] == 0

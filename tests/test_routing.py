@@ -1,0 +1,35 @@
+import numpy as np
+
+from drake_mpccbf.routing import _segments_miss, first_waypoint
+from drake_mpccbf.verification.campaign import RunSpec, run_spec
+
+
+def test_free_way_goes_straight_to_the_goal():
+    np.testing.assert_array_equal(first_waypoint([0, 0], [3, 0], [[1.5, 1.0]], [0.5]), [3, 0])
+
+
+def test_closed_gap_is_routed_around_not_through():
+    centres, radii = np.array([[1.5, 0.3], [1.5, -0.4]]), np.array([0.5, 0.5])  # overlapping: no gap between
+    waypoint = first_waypoint([0, 0], [3, 0], centres, radii)
+    assert waypoint[1] > 0.3 or waypoint[1] < -0.4  # beyond a centre: around the outside, not toward the gap
+    assert np.all(np.linalg.norm(centres - waypoint, axis=1) >= radii)
+    assert np.all(_segments_miss(np.zeros((1, 2)), waypoint[None], centres, radii))
+
+
+def test_shorter_side_is_taken():
+    waypoint = first_waypoint([0, 0], [3, 0], [[1.5, -0.2]], [0.5])
+    assert waypoint[1] > 0.0
+
+
+def test_enclosed_goal_falls_back_to_the_goal():
+    ring = 1.0 * np.stack(
+        [np.cos(np.linspace(0, 2 * np.pi, 12, endpoint=False)), np.sin(np.linspace(0, 2 * np.pi, 12, endpoint=False))],
+        axis=1,
+    )
+    goal = np.array([3.0, 0.0])
+    np.testing.assert_array_equal(first_waypoint([0, 0], goal, goal + ring, np.full(12, 0.4)), goal)
+
+
+def test_obstacle_cluster_is_passed_not_stalled_at():
+    # Before the route, the robot stalled at the saddle of the guidance flow among these circles (static #0).
+    assert run_spec(RunSpec("static", 0, "oracle", "mpc_cbf"))["success"]
