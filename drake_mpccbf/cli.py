@@ -15,7 +15,13 @@ def _simulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.set)
     name = args.scenario
     print(f"simulating {name} (N = {scenario.controller.horizon}, solver {scenario.controller.solver}) ...", flush=True)
-    result = simulate(scenario, name=name, progress=not args.quiet)
+    meshcat = None
+    if args.meshcat:
+        from pydrake.geometry import Meshcat, MeshcatParams
+
+        meshcat = Meshcat(MeshcatParams(host="localhost", port=args.meshcat_port))
+        print(f"live view: open {meshcat.web_url()} (the run is paced to wall-clock time)", flush=True)
+    result = simulate(scenario, name=name, progress=not args.quiet, meshcat=meshcat)
     out = write_run_folder(result, args.out, figures=not args.no_figures)
     s = result.summary
     print(json.dumps(s, indent=2))
@@ -100,7 +106,13 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. controller.horizon=20"
     )
-    run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    run.add_argument(
+        "--no-figures", action="store_true", help="skip the figures, animation, replay and report (data only)"
+    )
+    run.add_argument("--meshcat", action="store_true", help="draw the run live in Meshcat on localhost, in real time")
+    run.add_argument(
+        "--meshcat-port", type=int, default=None, help="Meshcat's port (default: the first free from 7000)"
+    )
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     run.set_defaults(func=_simulate)
 

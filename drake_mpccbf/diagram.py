@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 
+from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from drake_mpccbf.policy import SafePolicy
@@ -12,6 +13,7 @@ from drake_mpccbf.systems import (
     DifferentialDriveRobot,
     Lidar2d,
     LidarObstacleEstimator,
+    MeshcatLiveView,
     ObstacleField,
     ReferencePlanner,
     SafetyController,
@@ -32,12 +34,15 @@ class ClosedLoop:
     estimator: LidarObstacleEstimator | None = None
 
 
-def build_closed_loop(scenario: Scenario, policy: SafePolicy | None = None) -> ClosedLoop:
+def build_closed_loop(
+    scenario: Scenario, policy: SafePolicy | None = None, meshcat: Meshcat | None = None
+) -> ClosedLoop:
     """The closed loop of DESIGN part 1.
 
     With ``perception: lidar``: ObstacleField -> Lidar2d -> LidarObstacleEstimator -> (planner,
     controller); with ``oracle`` the true obstacles feed the planner and the controller directly.
     ``policy`` replaces the controller's own (``policy.make_policy``), e.g. to benchmark another solver.
+    ``meshcat`` adds a ``MeshcatLiveView`` drawing the loop there.
     """
     builder = DiagramBuilder()
     robot = builder.AddNamedSystem(
@@ -64,6 +69,14 @@ def build_closed_loop(scenario: Scenario, policy: SafePolicy | None = None) -> C
     builder.Connect(seen, controller.GetInputPort("obstacles_W"))
     builder.Connect(planner.GetOutputPort("reference"), controller.GetInputPort("reference"))
     builder.Connect(controller.GetOutputPort("command"), robot.GetInputPort("command"))
+    if meshcat is not None:
+        view = builder.AddNamedSystem("meshcat_view", MeshcatLiveView(scenario, meshcat))
+        builder.Connect(robot.GetOutputPort("pose"), view.GetInputPort("pose"))
+        builder.Connect(obstacles.GetOutputPort("obstacles_W"), view.GetInputPort("obstacles_true"))
+        builder.Connect(controller.GetOutputPort("diagnostics"), view.GetInputPort("diagnostics"))
+        if lidar is not None:
+            builder.Connect(lidar.GetOutputPort("scan"), view.GetInputPort("scan"))
+            builder.Connect(seen, view.GetInputPort("obstacles_seen"))
     diagram = builder.Build()
     diagram.set_name("mpc_cbf_closed_loop")
     return ClosedLoop(diagram, robot, obstacles, planner, controller, lidar, estimator)

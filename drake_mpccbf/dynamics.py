@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+FOOTPRINT_RADIUS_M = 0.105  # TurtleBot3 Burger: half the diagonal of its 138 x 178 mm footprint
+
 
 def unicycle_step(z: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
     """One step of eq. (1). z: (..., 3), u: (..., 2) -> (..., 3).

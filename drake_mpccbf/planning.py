@@ -56,9 +56,10 @@ from drake_mpccbf.routing import first_waypoint
 from drake_mpccbf.scenario import PlannerConfig, RobotLimits
 
 _AT_GOAL_M = 1e-4  # below this distance only the heading is corrected
-_STATIC_SPEED = 0.01  # [m/s] obstacles slower than this are routed around (routing.py)
+_STATIC_SPEED = 0.03  # [m/s] obstacles slower than this are routed around (routing.py); above LiDAR velocity noise
 _HEAD_ON = 0.35  # |tangential| / |flow| (about sin 20 deg) below which the side is chosen from ahead
 _SIDE_LOOKAHEAD_M = 0.2  # [m] ahead of the robot along its heading
+_GUARD_GROWTH_MAX_M = 0.3  # [m] cap on the guard's growth: a fast obstacle's huge guard circle only diverts the robot
 
 
 @dc.dataclass(frozen=True)
@@ -213,14 +214,19 @@ def plan_reference(
     """Roll the planner out for ``horizon`` steps of dt from pose z0 at time t0.
 
     ``keep_out_radii`` (M,) [m] are the controller's keep-out radii of
-    ``obstacles``; the planner's guard circles add ``gains.guard_margin``.
+    ``obstacles``; the planner's guard circles add ``gains.guard_margin`` and,
+    for a moving obstacle, the distance it covers in ``gains.guard_growth_s``.
     """
     obstacles = ObstacleList() if obstacles is None else obstacles
     keep_out_radii = np.zeros(len(obstacles)) if keep_out_radii is None else keep_out_radii
     times = t0 + dt * np.arange(horizon + 1)
     centres = obstacles.predicted_centres(times)
     velocities = obstacles.velocities()
-    guard_radii = np.asarray(keep_out_radii, dtype=float) + gains.guard_margin
+    guard_radii = (
+        np.asarray(keep_out_radii, dtype=float)
+        + gains.guard_margin
+        + np.minimum(gains.guard_growth_s * np.linalg.norm(velocities, axis=1), _GUARD_GROWTH_MAX_M)
+    )
     states = np.empty((horizon + 1, 3))
     inputs = np.empty((horizon, 2))
     states[0] = z0

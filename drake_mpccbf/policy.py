@@ -39,6 +39,7 @@ class ControllerDiagnostics:
       solve_time_s: wall-clock time of the solve [s].
       cost: optimal MPC cost (NaN when the solve failed).
       predicted_states: the MPC's predicted poses, shape (N + 1, 3).
+      reference_states: the planner's reference poses it tracked, shape (N + 1, 3).
       planned_inputs: the inputs still planned from this sample on, shape (N', 2):
         the MPC's plan, or what is left of the last MPC plan after a fallback.
       h: barrier value per obstacle seen, at ``pose``, shape (M,) [m^2].
@@ -55,6 +56,7 @@ class ControllerDiagnostics:
     solve_time_s: float = float("nan")
     cost: float = float("nan")
     predicted_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
+    reference_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
     planned_inputs: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 2)))
     h: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
     dcbf_margin: float = float("inf")
@@ -75,6 +77,7 @@ class Proposal:
     solve_time_s: float
     cost: float = float("nan")
     predicted_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
+    reference_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
     planned_inputs: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 2)))
 
 
@@ -124,6 +127,7 @@ class SafePolicy:
             solver_status=proposal.solver_status,
             solve_time_s=proposal.solve_time_s,
             predicted_states=proposal.predicted_states,
+            reference_states=reference.states,
             h=keep_out_barrier(z[:2], obstacles.centres(), radii),
         )
         if proposal.command is not None:
@@ -192,6 +196,11 @@ class MpcCbfPolicy(SafePolicy):
         if previous is not None and previous.mode == "mpc" and previous.planned_inputs.shape == (config.horizon, 2):
             warm_start = shifted_plan(previous.predicted_states, previous.planned_inputs, config.dt)
         solution = self.problem.solve(z, reference, obstacles, warm_start)
+        if not solution.success and warm_start is not None:
+            # A local solver can call the NLP infeasible from the shifted plan, a guess that has become poor
+            # (the obstacle estimates moved); start once more from the reference.
+            retry = self.problem.solve(z, reference, obstacles, None)
+            solution = dc.replace(retry, solve_time_s=solution.solve_time_s + retry.solve_time_s)
         return Proposal(
             command=solution.inputs[0] if solution.success else None,
             solver_status=solution.status,

@@ -155,6 +155,7 @@ class PlannerConfig:
     k_beta: float = 1.0  # final-heading gain [-]
     guard_margin: float = 0.15  # guard circle = keep-out circle + this [m]
     guard_distance: float = 0.6  # avoidance starts this far outside the guard circle [m]
+    guard_growth_s: float = 2.0  # a moving obstacle's guard circle grows by what it covers in this [s] (<= 0.3 m)
     meeting_lead_max_s: float = (
         3.0  # a moving obstacle is avoided where the robot would meet it, at most this ahead [s]
     )
@@ -373,8 +374,9 @@ def validate_scenario(scenario: Scenario) -> None:
         gain = getattr(s.planner, key)
         _require(gain > 0, f"planner.{key}", f"must be > 0, got {gain}")
     _require(s.planner.guard_margin >= 0, "planner.guard_margin", f"must be >= 0, got {s.planner.guard_margin}")
-    lead = s.planner.meeting_lead_max_s
-    _require(lead >= 0, "planner.meeting_lead_max_s", f"must be >= 0, got {lead}")
+    for key in ("guard_growth_s", "meeting_lead_max_s"):
+        value = getattr(s.planner, key)
+        _require(value >= 0, f"planner.{key}", f"must be >= 0, got {value}")
     w = s.workspace
     _require(w.x_min < w.x_max, "workspace.x_max", f"must be > workspace.x_min ({w.x_min}), got {w.x_max}")
     _require(w.y_min < w.y_max, "workspace.y_max", f"must be > workspace.y_min ({w.y_min}), got {w.y_max}")

@@ -16,6 +16,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
@@ -41,10 +42,21 @@ class RunResult:
     summary: dict
 
 
-def simulate(scenario: Scenario, name: str = "", progress: bool = False, policy: SafePolicy | None = None) -> RunResult:
-    """Simulate ``scenario`` until the goal is reached or the time limit (``policy``: see build_closed_loop)."""
-    loop = build_closed_loop(scenario, policy)
+def simulate(
+    scenario: Scenario,
+    name: str = "",
+    progress: bool = False,
+    policy: SafePolicy | None = None,
+    meshcat: Meshcat | None = None,
+) -> RunResult:
+    """Simulate ``scenario`` until the goal is reached or the time limit.
+
+    ``policy``: see build_closed_loop. ``meshcat``: draw the loop there live, paced to wall-clock time.
+    """
+    loop = build_closed_loop(scenario, policy, meshcat)
     simulator = Simulator(loop.diagram)
+    if meshcat is not None:
+        simulator.set_target_realtime_rate(1.0)
     root = simulator.get_mutable_context()
     contexts = {system: system.GetMyContextFromRoot(root) for system in (loop.robot, loop.obstacles, loop.controller)}
     goal = scenario.goal.as_array()
@@ -135,6 +147,7 @@ def _signals(scenario: Scenario, samples, diagnostics) -> dict[str, np.ndarray]:
         "solve_time_s": np.full(K, np.nan),
         "dcbf_margin": np.full(K, np.nan),
         "predicted_states": np.full((K, N + 1, 3), np.nan),
+        "reference_states": np.full((K, N + 1, 3), np.nan),
     }
     for row, i in enumerate(indices):
         obstacles = by_index[i][2]
@@ -149,6 +162,8 @@ def _signals(scenario: Scenario, samples, diagnostics) -> dict[str, np.ndarray]:
         signals["dcbf_margin"][row] = d.dcbf_margin
         if d.predicted_states.shape == (N + 1, 3):
             signals["predicted_states"][row] = d.predicted_states
+        if d.reference_states.shape == (N + 1, 3):
+            signals["reference_states"][row] = d.reference_states
     signals["h_true"] = barrier_history(signals["pose"], signals["obstacles_true"])
     return signals
 
@@ -187,7 +202,8 @@ def _summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -> d
 
 
 def write_run_folder(result: RunResult, out_dir: Path | str, figures: bool = True) -> Path:
-    """Write summary.json, signals.npz, scenario.yaml and the PNG figures to out_dir."""
+    """Write summary.json, signals.npz, scenario.yaml and, with ``figures``, the PNG figures,
+    animation.gif, replay.html (Meshcat, offline) and report.html to out_dir."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
@@ -195,6 +211,12 @@ def write_run_folder(result: RunResult, out_dir: Path | str, figures: bool = Tru
     (out / "scenario.yaml").write_text(dump_scenario(result.scenario))
     if figures:
         from drake_mpccbf.plots import save_run_figures
+        from drake_mpccbf.visualization.animation import write_animation
+        from drake_mpccbf.visualization.replay import write_replay
+        from drake_mpccbf.visualization.report import write_run_report
 
         save_run_figures(result, out)
+        write_animation(result, out / "animation.gif")
+        write_replay(result, out / "replay.html")
+        write_run_report(result.summary, out)
     return out

@@ -80,3 +80,5 @@ def test_compare_cli_writes_tables_and_figures(tmp_path, capsys):
     assert "| head_on | oracle | mpc_cbf | 1 |" in (tmp_path / "comparison.md").read_text()
     for figure in ("success_vs_speed.png", "clearance.png"):
         assert (tmp_path / figure).read_bytes()[:4] == b"\x89PNG"
+    report = (tmp_path / "report.html").read_text()
+    assert "<td>head_on</td>" in report and "src='clearance.png'" in report

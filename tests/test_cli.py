@@ -34,7 +34,19 @@ def test_simulate_writes_the_run_folder(tmp_path, capsys):
     for figure in ("trajectory.png", "errors.png", "inputs.png", "barrier.png", "estimator.png"):
         assert (out / figure).read_bytes()[:4] == b"\x89PNG"
     assert yaml.safe_load((out / "scenario.yaml").read_text())["controller"]["horizon"] == 8
+    assert (out / "animation.gif").read_bytes()[:6] == b"GIF89a"
+    assert "MeshCat" in (out / "replay.html").read_text()
+    report = (out / "report.html").read_text()
+    assert "reached the goal" in report and "replay.html" in report and "animation.gif" in report
+    assert all(f"src='{figure}'" in report for figure in ("trajectory.png", "barrier.png"))
     assert "run folder" in capsys.readouterr().out
+
+
+def test_simulate_without_figures_writes_data_only(tmp_path):
+    out = tmp_path / "run"
+    args = ["simulate", "--scenario", "paper-static", "--out", str(out), "--quiet", "--no-figures"]
+    assert main(args + ["--set", "time_limit_s=3"]) == 1  # not reached in 3 s
+    assert sorted(p.name for p in out.iterdir()) == ["scenario.yaml", "signals.npz", "summary.json"]
 
 
 def test_scenarios_and_show_scenario(capsys):

@@ -22,9 +22,12 @@ def test_paper_scenario_reaches_goal_safely(run_scenario, name, perception):
 
 
 def test_moving_obstacle_is_avoided_at_close_range(run_scenario):
-    # The head-on obstacle really forces an avoidance: the keep-out circle is approached.
-    s = run_scenario("paper-dynamic", "perception=oracle").summary
-    assert 0 <= s["min_clearance_m"] < 0.1
+    # The head-on obstacle really forces an avoidance: the robot leaves the straight line to the goal (y = x),
+    # which crosses the obstacle's path, and passes within 0.3 m of the keep-out circle.
+    result = run_scenario("paper-dynamic", "perception=oracle")
+    assert 0 <= result.summary["min_clearance_m"] < 0.3
+    pose = result.signals["pose"]
+    assert np.max(np.abs(pose[:, 1] - pose[:, 0])) / np.sqrt(2) > 0.3  # [m] off the line
 
 
 @pytest.mark.parametrize("name", PAPER)

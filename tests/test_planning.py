@@ -37,3 +37,10 @@ def test_oncoming_obstacle_is_passed_not_backed_away_from():
     # until the time limit (campaign head_on #7).
     row = run_spec(RunSpec("head_on", 7, "oracle", "mpc_cbf"))
     assert row["success"] and row["fallback_steps"] == 0
+
+
+def test_chasing_obstacle_seen_by_lidar_is_kept_at_a_distance():
+    # Before the guard circle grew with the obstacle's speed, the robot fled just outside the keep-out of this
+    # crossing obstacle until it could no longer keep the DCBF (25 fallbacks, keep-out entered; campaign crossing #45).
+    row = run_spec(RunSpec("crossing", 45, "lidar", "mpc_cbf"))
+    assert row["success"]  # reached with h >= 0 throughout (18 fallback steps remain, each safe)

@@ -37,6 +37,7 @@ planner:
   k_beta: 1.0
   guard_margin: 0.15        # [m] beyond the keep-out circle
   guard_distance: 0.6       # [m]
+  guard_growth_s: 2.0       # [s] a moving obstacle's guard circle grows by the distance it covers in this time
   meeting_lead_max_s: 3.0   # [s] a moving obstacle is avoided where the robot would meet it, at most this far ahead
 workspace: {x_min: -1.0, x_max: 4.0, y_min: -1.0, y_max: 4.0}   # [m]
 obstacles:

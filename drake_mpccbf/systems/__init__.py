@@ -3,6 +3,7 @@
 from drake_mpccbf.systems.controller import CbfQpController, MpcCbfController, SafetyController, make_controller
 from drake_mpccbf.systems.estimator import LidarObstacleEstimator
 from drake_mpccbf.systems.lidar import Lidar2d
+from drake_mpccbf.systems.meshcat_view import MeshcatLiveView
 from drake_mpccbf.systems.obstacle_field import ObstacleField
 from drake_mpccbf.systems.planner import ReferencePlanner
 from drake_mpccbf.systems.robot import DifferentialDriveRobot
@@ -12,6 +13,7 @@ __all__ = [
     "DifferentialDriveRobot",
     "Lidar2d",
     "LidarObstacleEstimator",
+    "MeshcatLiveView",
     "MpcCbfController",
     "ObstacleField",
     "ReferencePlanner",

@@ -28,12 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from drake_mpccbf.barriers import clearance
+from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M
 from drake_mpccbf.fallback import DCBF_TOLERANCE
 from drake_mpccbf.scenario import ObstacleConfig, Pose, Scenario, ScenarioError, load_scenario, validate_scenario
 
 FAMILIES = ("static", "crossing", "head_on", "fast")
 CONTROLLERS = ("mpc_cbf", "cbf_qp")
-FOOTPRINT_RADIUS_M = 0.105  # TurtleBot3 Burger: half the diagonal of its 138 x 178 mm footprint
 GOAL = (2.5, 0.0, 0.0)
 DEADLOCK_WINDOW_S = 5.0  # a run that ends unreached having moved less than DEADLOCK_MOVE_M in this window
 DEADLOCK_MOVE_M = 0.05
@@ -243,7 +243,7 @@ def aggregate(rows: list[dict]) -> list[dict]:
 
 
 def write_comparison(rows: list[dict], out_dir: Path | str, figures: bool = True) -> Path:
-    """comparison.csv (every run), comparison.md (the aggregate table) and figures in out_dir."""
+    """comparison.csv (every run), comparison.md (the aggregate table), figures and report.html in out_dir."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "comparison.csv", "w", newline="") as f:
@@ -265,7 +265,10 @@ def write_comparison(rows: list[dict], out_dir: Path | str, figures: bool = True
         "Step time: per-step controller solve [ms].\n\n" + "\n".join(lines) + "\n"
     )
     if figures:
+        from drake_mpccbf.visualization.report import write_campaign_report
+
         _figures(rows, out)
+        write_campaign_report(table, len(rows), out)
     return out
 
 

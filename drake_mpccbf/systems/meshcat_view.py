@@ -1,0 +1,61 @@
+"""The live Meshcat view of the closed loop (the scene itself is in visualization/scene.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import Meshcat
+from pydrake.systems.framework import Context, EventStatus, LeafSystem
+
+from drake_mpccbf.obstacles import ObstacleList
+from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.policy import ControllerDiagnostics
+from drake_mpccbf.scenario import Scenario
+from drake_mpccbf.visualization.scene import LiveSink, Scene, SceneFrame, lidar_points, top_view
+
+
+class MeshcatLiveView(LeafSystem):
+    """Draws the robot, obstacles, prediction, reference, LiDAR points and estimates on ``meshcat``.
+
+    Input ports:
+      pose: [x, y, theta] (3,) [m, m, rad].
+      obstacles_true: ``ObstacleList``, the ground truth.
+      diagnostics: ``ControllerDiagnostics`` (prediction and reference).
+      scan: ``LaserScan`` and obstacles_seen: ``ObstacleList`` (the estimates), with LiDAR only.
+
+    A periodic publish at the controller's dt; no state, no outputs.
+    """
+
+    def __init__(self, scenario: Scenario, meshcat: Meshcat):
+        super().__init__()
+        self._lidar = scenario.perception == "lidar"
+        self._scene = Scene(meshcat, scenario, lidar=self._lidar)
+        self._sink = LiveSink(meshcat)
+        self._last_scan = float("nan")
+        top_view(meshcat, scenario)
+        self._pose = self.DeclareVectorInputPort("pose", 3)
+        self._truth = self.DeclareAbstractInputPort("obstacles_true", AbstractValue.Make(ObstacleList()))
+        self._diagnostics = self.DeclareAbstractInputPort("diagnostics", AbstractValue.Make(ControllerDiagnostics()))
+        if self._lidar:
+            self._scan = self.DeclareAbstractInputPort("scan", AbstractValue.Make(LaserScan()))
+            self._seen = self.DeclareAbstractInputPort("obstacles_seen", AbstractValue.Make(ObstacleList()))
+        self.DeclarePeriodicPublishEvent(scenario.controller.dt, 0.0, self._draw)
+
+    def _draw(self, context: Context) -> EventStatus:
+        pose = self._pose.Eval(context)
+        diagnostics = self._diagnostics.Eval(context)
+        frame = SceneFrame(
+            pose=pose,
+            obstacle_centres=self._truth.Eval(context).centres(),
+            predicted_states=diagnostics.predicted_states,
+            reference_states=diagnostics.reference_states,
+        )
+        if self._lidar:
+            scan = self._scan.Eval(context)
+            if np.isfinite(scan.stamp) and scan.stamp != self._last_scan:
+                self._last_scan = scan.stamp
+                frame.lidar_points = lidar_points(scan, pose)
+            seen = self._seen.Eval(context)
+            frame.estimates = np.column_stack([seen.centres(), seen.radii()]) if len(seen) else np.zeros((0, 3))
+        self._scene.place(frame, self._sink)
+        return EventStatus.Succeeded()

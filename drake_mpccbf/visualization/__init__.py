@@ -1,0 +1,1 @@
+"""Seeing a run: the Meshcat scene (live and replayed), the GIF animation and the run report."""

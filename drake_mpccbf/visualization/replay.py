@@ -1,0 +1,58 @@
+"""The offline replay of a run: a self-contained HTML page of Meshcat's scene, animated."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Meshcat, MeshcatAnimation
+
+from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.visualization.scene import AnimationSink, Scene, SceneFrame, lidar_points, top_view
+
+
+def replay_frames(result) -> list[SceneFrame]:
+    """One ``SceneFrame`` per sample of a ``RunResult`` (LiDAR points only on the sample of a new scan)."""
+    s, dt = result.signals, result.scenario.controller.dt
+    t = s["t"]
+    frames = [
+        SceneFrame(
+            pose=s["pose"][k],
+            obstacle_centres=s["obstacles_true"][k, :, :2],
+            predicted_states=s["predicted_states"][k],
+            reference_states=s["reference_states"][k],
+        )
+        for k in range(len(t))
+    ]
+    if "scan_stamp" not in s:
+        return frames
+    sample_of = np.clip(np.round(s["scan_stamp"] / dt).astype(int), 0, len(t) - 1)
+    for i, k in enumerate(sample_of):
+        scan = LaserScan(
+            stamp=float(s["scan_stamp"][i]),
+            angle_min=float(s["scan_angle_min"][i]),
+            angle_increment=float(s["scan_angle_increment"][i]),
+            ranges=s["scan_ranges"][i, : s["scan_beams"][i]],
+        )
+        frames[k].lidar_points = lidar_points(scan, s["pose"][k])
+    latest = np.searchsorted(s["estimate_stamp"], t + 1e-9, side="right") - 1
+    for k, e in enumerate(latest):
+        if e >= 0:
+            frames[k].estimates = s["estimates"][e, :, :3]
+    return frames
+
+
+def write_replay(result, path: Path | str) -> Path:
+    """Write the replay of a ``RunResult`` to ``path`` (HTML; opens offline, plays at real time)."""
+    scenario = result.scenario
+    meshcat = Meshcat()  # a local server only to assemble the page; nothing connects to it
+    scene = Scene(meshcat, scenario, lidar="scan_stamp" in result.signals)
+    top_view(meshcat, scenario)
+    animation = MeshcatAnimation(1.0 / scenario.controller.dt)
+    animation.set_autoplay(True)
+    for k, frame in enumerate(replay_frames(result)):
+        scene.place(frame, AnimationSink(animation, k))
+    meshcat.SetAnimation(animation)
+    path = Path(path)
+    path.write_text(meshcat.StaticHtml())
+    return path
