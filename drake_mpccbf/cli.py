@@ -23,6 +23,10 @@ def _simulate(args: argparse.Namespace) -> int:
         print(f"live view: open {meshcat.web_url()} (the run is paced to wall-clock time)", flush=True)
     result = simulate(scenario, name=name, progress=not args.quiet, meshcat=meshcat)
     out = write_run_folder(result, args.out, figures=not args.no_figures)
+    if args.bag:
+        from drake_mpccbf.hardware.bag import write_run_bag
+
+        write_run_bag(result, out / "run.mcap")
     s = result.summary
     print(json.dumps(s, indent=2))
     print(f"run folder: {out}")
@@ -52,6 +56,50 @@ def _verify(args: argparse.Namespace) -> int:
     print(f"report: {out / 'invariance.json'}")
     print(f"replay a counterexample: drake-mpccbf replay {out / 'counterexamples.json'} --index 0")
     return 0 if all(c["violations_when_feasible"] == 0 for c in configurations) else 1
+
+
+def _dds_config(args: argparse.Namespace) -> str | None:
+    from drake_mpccbf.hardware.dds import loopback_config, network_config
+
+    if args.interface == "lo" and not args.peer:
+        return loopback_config()
+    if args.interface:
+        return network_config(args.interface, args.peer)
+    return None  # CYCLONEDDS_URI, or Cyclone's default
+
+
+def _emulator(args: argparse.Namespace) -> int:
+    from drake_mpccbf.hardware.dds import Ros2Participant
+    from drake_mpccbf.hardware.emulator import TurtleBot3Emulator
+
+    scenario = load_scenario(args.scenario, args.set)
+    participant = Ros2Participant(_dds_config(args))
+    robot = TurtleBot3Emulator(scenario, participant, args.jazzy, args.drop_scans, args.nan_odometry_after)
+    kind = "TwistStamped (Jazzy)" if args.jazzy else "Twist (Humble)"
+    print(f"TurtleBot3 emulator on ROS_DOMAIN_ID {participant.domain_id}: /cmd_vel {kind}, /odom, /scan", flush=True)
+    robot.run(args.duration)
+    report = robot.report()
+    if args.report:
+        open(args.report, "w").write(json.dumps(report, indent=2) + "\n")
+    print(f"emulator stopped: {report['commands_received']} commands received, last {report['last_command']}")
+    return 0
+
+
+def _hil(args: argparse.Namespace) -> int:
+    from drake_mpccbf.hardware.hil import HilError, HilOptions, run_hil
+
+    scenario = load_scenario(args.scenario, args.set)
+    options = HilOptions(stamped=args.jazzy, dds_config=_dds_config(args), discovery_timeout_s=args.discovery_timeout)
+    try:
+        s = run_hil(scenario, args.out, options)
+    except HilError as error:
+        print(f"drake-mpccbf hil: {error}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt as stop:
+        print(f"drake-mpccbf hil: {stop}", file=sys.stderr)
+        return 130
+    print(json.dumps(s, indent=2))
+    return 0 if s["reached"] and (s["min_h_static"] is None or s["min_h_static"] >= 0) else 1
 
 
 def _replay(args: argparse.Namespace) -> int:
@@ -109,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument(
         "--no-figures", action="store_true", help="skip the figures, animation, replay and report (data only)"
     )
+    run.add_argument("--bag", action="store_true", help="also write run.mcap, a ROS 2 bag on the simulated clock")
     run.add_argument("--meshcat", action="store_true", help="draw the run live in Meshcat on localhost, in real time")
     run.add_argument(
         "--meshcat-port", type=int, default=None, help="Meshcat's port (default: the first free from 7000)"
@@ -154,6 +203,27 @@ def main(argv: list[str] | None = None) -> int:
     show.add_argument("scenario", help="a shipped scenario name or a YAML path")
     show.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     show.set_defaults(func=_show_scenario)
+
+    def robot_link(command: argparse.ArgumentParser) -> None:
+        command.add_argument("--scenario", required=True, help="a shipped scenario name or a YAML path")
+        command.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+        command.add_argument("--jazzy", action="store_true", help="/cmd_vel is TwistStamped (ROS 2 Jazzy)")
+        command.add_argument("--interface", help="network interface for DDS (lo: loopback only); default: Cyclone's")
+        command.add_argument("--peer", action="append", default=[], help="unicast DDS peer address (repeatable)")
+
+    hil = commands.add_parser("hil", help="run the controller against a TurtleBot3 (real or emulated) over ROS 2")
+    robot_link(hil)
+    hil.add_argument("--out", required=True, help="run folder (run.mcap, summary.json)")
+    hil.add_argument("--discovery-timeout", type=float, default=15.0, help="[s] to wait for the robot")
+    hil.set_defaults(func=_hil)
+
+    emulator = commands.add_parser("turtlebot3-emulator", help="a TurtleBot3 Burger on ROS 2 DDS, for HIL runs")
+    robot_link(emulator)
+    emulator.add_argument("--duration", type=float, default=float("inf"), help="[s] (default: until SIGTERM)")
+    emulator.add_argument("--drop-scans", type=float, default=0.0, help="probability that a sweep is not sent")
+    emulator.add_argument("--nan-odometry-after", type=float, default=float("inf"), help="[s] then /odom is NaN")
+    emulator.add_argument("--report", help="write what the robot received to this JSON file at exit")
+    emulator.set_defaults(func=_emulator)
 
     args = parser.parse_args(argv)
     try:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses as dc
 
 from pydrake.geometry import Meshcat
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 
 from drake_mpccbf.policy import SafePolicy
 from drake_mpccbf.scenario import Scenario
@@ -34,6 +34,38 @@ class ClosedLoop:
     estimator: LidarObstacleEstimator | None = None
 
 
+def add_autonomy(
+    builder: DiagramBuilder,
+    scenario: Scenario,
+    pose: OutputPort,
+    scan: OutputPort | None,
+    true_obstacles: OutputPort | None,
+    policy: SafePolicy | None = None,
+) -> tuple[ReferencePlanner, SafetyController, LidarObstacleEstimator | None, OutputPort]:
+    """Add what runs on the robot's computer: the estimator (given a ``scan``), the planner and the controller.
+
+    Without a scan, ``true_obstacles`` feed the planner and the controller (oracle perception). Returns the
+    planner, the controller, the estimator (or None) and the obstacle port they read.
+    """
+    planner = builder.AddNamedSystem("planner", ReferencePlanner(scenario))
+    controller = builder.AddNamedSystem("controller", make_controller(scenario, policy))
+    builder.Connect(pose, planner.GetInputPort("pose"))
+    builder.Connect(pose, controller.GetInputPort("pose"))
+    estimator = None
+    seen = true_obstacles
+    if scan is not None:
+        estimator = builder.AddNamedSystem(
+            "estimator", LidarObstacleEstimator(scenario.estimator, min(scenario.controller.dt, scenario.lidar.period))
+        )
+        builder.Connect(scan, estimator.GetInputPort("scan"))
+        builder.Connect(pose, estimator.GetInputPort("pose"))
+        seen = estimator.GetOutputPort("obstacles_W")
+    builder.Connect(seen, planner.GetInputPort("obstacles_W"))
+    builder.Connect(seen, controller.GetInputPort("obstacles_W"))
+    builder.Connect(planner.GetOutputPort("reference"), controller.GetInputPort("reference"))
+    return planner, controller, estimator, seen
+
+
 def build_closed_loop(
     scenario: Scenario, policy: SafePolicy | None = None, meshcat: Meshcat | None = None
 ) -> ClosedLoop:
@@ -49,25 +81,15 @@ def build_closed_loop(
         "robot", DifferentialDriveRobot(scenario.robot, scenario.controller.dt, scenario.start.as_array())
     )
     obstacles = builder.AddNamedSystem("obstacle_field", ObstacleField(scenario.obstacles))
-    planner = builder.AddNamedSystem("planner", ReferencePlanner(scenario))
-    controller = builder.AddNamedSystem("controller", make_controller(scenario, policy))
-    builder.Connect(robot.GetOutputPort("pose"), planner.GetInputPort("pose"))
-    builder.Connect(robot.GetOutputPort("pose"), controller.GetInputPort("pose"))
-    lidar = estimator = None
-    seen = obstacles.GetOutputPort("obstacles_W")
+    lidar = None
     if scenario.perception == "lidar":
         lidar = builder.AddNamedSystem("lidar", Lidar2d(scenario.lidar, scenario.walls))
-        estimator = builder.AddNamedSystem(
-            "estimator", LidarObstacleEstimator(scenario.estimator, min(scenario.controller.dt, scenario.lidar.period))
-        )
         builder.Connect(robot.GetOutputPort("pose"), lidar.GetInputPort("pose"))
         builder.Connect(obstacles.GetOutputPort("obstacles_W"), lidar.GetInputPort("obstacles_W"))
-        builder.Connect(lidar.GetOutputPort("scan"), estimator.GetInputPort("scan"))
-        builder.Connect(robot.GetOutputPort("pose"), estimator.GetInputPort("pose"))
-        seen = estimator.GetOutputPort("obstacles_W")
-    builder.Connect(seen, planner.GetInputPort("obstacles_W"))
-    builder.Connect(seen, controller.GetInputPort("obstacles_W"))
-    builder.Connect(planner.GetOutputPort("reference"), controller.GetInputPort("reference"))
+    scan = None if lidar is None else lidar.GetOutputPort("scan")
+    planner, controller, estimator, seen = add_autonomy(
+        builder, scenario, robot.GetOutputPort("pose"), scan, obstacles.GetOutputPort("obstacles_W"), policy
+    )
     builder.Connect(controller.GetOutputPort("command"), robot.GetInputPort("command"))
     if meshcat is not None:
         view = builder.AddNamedSystem("meshcat_view", MeshcatLiveView(scenario, meshcat))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 FOOTPRINT_RADIUS_M = 0.105  # TurtleBot3 Burger: half the diagonal of its 138 x 178 mm footprint
+COMMAND_RESOLUTION = 0.01  # [m/s], [rad/s]: the TurtleBot3 truncates commands to this
 
 
 def unicycle_step(z: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:

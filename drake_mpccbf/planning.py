@@ -50,12 +50,13 @@ import dataclasses as dc
 
 import numpy as np
 
-from drake_mpccbf.dynamics import unicycle_step, wrap_angle
+from drake_mpccbf.dynamics import COMMAND_RESOLUTION, unicycle_step, wrap_angle
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.routing import first_waypoint
 from drake_mpccbf.scenario import PlannerConfig, RobotLimits
 
-_AT_GOAL_M = 1e-4  # below this distance only the heading is corrected
+# Only the heading is corrected once the law's speed k_rho e drops under what the robot resolves: below it,
+# the TurtleBot3 truncates v to zero and the robot would stall short of the goal, heading off.
 _STATIC_SPEED = 0.03  # [m/s] obstacles slower than this are routed around (routing.py); above LiDAR velocity noise
 _HEAD_ON = 0.35  # |tangential| / |flow| (about sin 20 deg) below which the side is chosen from ahead
 _SIDE_LOOKAHEAD_M = 0.2  # [m] ahead of the robot along its heading
@@ -82,7 +83,7 @@ def go_to_pose_command(z: np.ndarray, goal: np.ndarray, gains: PlannerConfig, li
     """The go-to-pose law at pose z (3,) toward goal (3,) -> [v, omega] (2,)."""
     dx, dy = goal[0] - z[0], goal[1] - z[1]
     distance = np.hypot(dx, dy)
-    if distance < _AT_GOAL_M:
+    if gains.k_rho * distance < COMMAND_RESOLUTION:
         u = np.array([0.0, -gains.k_alpha * wrap_angle(z[2] - goal[2])])
     else:
         bearing = np.arctan2(dy, dx)
@@ -110,7 +111,7 @@ def guidance_flow(
     """
     flow = np.asarray(goal_xy, dtype=float) - p
     norm = np.linalg.norm(flow)
-    if norm < _AT_GOAL_M:
+    if norm < 1e-9:
         return np.zeros(2)
     flow = flow / norm
     for centre, radius in zip(centres, guard_radii, strict=True):

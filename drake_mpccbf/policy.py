@@ -196,11 +196,6 @@ class MpcCbfPolicy(SafePolicy):
         if previous is not None and previous.mode == "mpc" and previous.planned_inputs.shape == (config.horizon, 2):
             warm_start = shifted_plan(previous.predicted_states, previous.planned_inputs, config.dt)
         solution = self.problem.solve(z, reference, obstacles, warm_start)
-        if not solution.success and warm_start is not None:
-            # A local solver can call the NLP infeasible from the shifted plan, a guess that has become poor
-            # (the obstacle estimates moved); start once more from the reference.
-            retry = self.problem.solve(z, reference, obstacles, None)
-            solution = dc.replace(retry, solve_time_s=solution.solve_time_s + retry.solve_time_s)
         return Proposal(
             command=solution.inputs[0] if solution.success else None,
             solver_status=solution.status,

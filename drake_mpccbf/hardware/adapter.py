@@ -1,0 +1,161 @@
+"""The hardware adapter: a LeafSystem with the simulated robot's and LiDAR's ports, speaking to a TurtleBot3.
+
+Ports (as ``DifferentialDriveRobot`` and ``Lidar2d``):
+  command (input): [v, omega] (2,) [m/s, rad/s], sent on ``/cmd_vel`` at every controller sample.
+  diagnostics (input, optional): ``ControllerDiagnostics``; a fallback sample is sent as zero.
+  pose (output): [x, y, theta] (3,) from ``/odom``, yaw from the quaternion.
+  scan (output): ``LaserScan`` from ``/scan``, stamped with the Diagram time it arrived at.
+
+Safety: commands are clipped and truncated to 0.01 as the robot does. A watchdog thread, independent of the
+Diagram, sends zero whenever odometry or scans are older than ``stale_after_s`` (0.5 s) or the Diagram has
+sent nothing for that long (a stalled loop); ``stop()`` sends zero (call it on Ctrl-C, SIGTERM and exit).
+Malformed or NaN odometry is dropped (and counted): the pose goes stale, so the watchdog stops the robot.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, Context, EventStatus, LeafSystem
+
+from drake_mpccbf.hardware import ros2_messages as msg
+from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant
+from drake_mpccbf.hardware.wire import pose_of, quantise_command, scan_of, twist_message
+from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.policy import ControllerDiagnostics
+from drake_mpccbf.scenario import Scenario
+
+STALE_AFTER_S = 0.5
+
+
+class TurtleBot3Adapter(LeafSystem):
+    """The robot and LiDAR of the Diagram, on a real or emulated TurtleBot3 (see module docstring)."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        participant: Ros2Participant,
+        stamped: bool = False,
+        stale_after_s: float = STALE_AFTER_S,
+        recorder=None,
+    ):
+        super().__init__()
+        self._scenario, self._stamped, self._stale_after = scenario, stamped, stale_after_s
+        self._recorder = recorder  # bag.BagRecorder or None
+        self.odometry, self.scans = Latest(), Latest()
+        self.rejected_odometry = 0
+        self._writer = participant.writer("/cmd_vel", msg.TwistStamped if stamped else msg.Twist, RELIABLE)
+        participant.reader("/odom", msg.Odometry, RELIABLE, self._on_odometry)
+        participant.reader("/scan", msg.LaserScan, SENSOR_DATA, self._on_scan)
+        self._send_lock = threading.Lock()
+        self._last_send = time.monotonic()
+        self.zero_reasons: dict[str, int] = {}
+        self.sent: list[tuple[float, np.ndarray, str]] = []  # (monotonic time, command, reason: "" or why zero)
+        self._stop = threading.Event()
+        self._epoch = time.monotonic()
+        self._last_scan_stamp = float("nan")
+
+        self._command_port = self.DeclareVectorInputPort("command", 2)
+        self._diagnostics_port = self.DeclareAbstractInputPort(
+            "diagnostics", AbstractValue.Make(ControllerDiagnostics())
+        )
+        self.DeclareVectorOutputPort("pose", 3, self._calc_pose)
+        self.DeclareAbstractOutputPort(
+            "scan", lambda: AbstractValue.Make(LaserScan(stamp=float("nan"))), self._calc_scan
+        )
+        self.DeclarePeriodicPublishEvent(scenario.controller.dt, 0.0, self._send)
+        self._watchdog = threading.Thread(target=self._watch, name="turtlebot3-watchdog", daemon=True)
+        self._watchdog.start()
+
+    def command_subscribers(self) -> list[int]:
+        """Handles of the /cmd_vel readers matched so far (discovery)."""
+        return list(self._writer.get_matched_subscriptions())
+
+    # Receiving (Cyclone's threads).
+    def _on_odometry(self, message: msg.Odometry) -> None:
+        if self._recorder:
+            self._recorder.write("/odom", message)
+        if pose_of(message) is None:
+            self.rejected_odometry += 1
+            return
+        self.odometry.put(message)
+
+    def _on_scan(self, message: msg.LaserScan) -> None:
+        if self._recorder:
+            self._recorder.write("/scan", message)
+        self.scans.put(message)
+
+    # Outputs.
+    def _calc_pose(self, context: Context, output: BasicVector) -> None:
+        message, _ = self.odometry.get()
+        output.SetFromVector(self._scenario.start.as_array() if message is None else pose_of(message))
+
+    def _calc_scan(self, context: Context, output: AbstractValue) -> None:
+        message, age = self.scans.get()
+        if message is None:
+            output.set_value(LaserScan(stamp=float("nan")))
+            return
+        # Stamp on the Diagram's clock: when it arrived, to the controller's period.
+        stamp = round((context.get_time() - age) / self._scenario.controller.dt) * self._scenario.controller.dt
+        lidar = self._scenario.lidar
+        output.set_value(scan_of(message, max(stamp, 0.0), lidar.range_min, lidar.range_max))
+
+    # Sending.
+    def stale(self) -> str:
+        """Why the data is stale ("" when it is fresh)."""
+        for name, latest in (("odometry", self.odometry), ("scan", self.scans)):
+            sample, age = latest.get()
+            if sample is None:
+                return f"no {name} yet"
+            if age > self._stale_after:
+                return f"{name} is {age:.2f} s old"
+        return ""
+
+    def send(self, u: np.ndarray, reason: str = "") -> np.ndarray:
+        """Publish [v, omega] (clipped, truncated); zero when ``reason`` says why."""
+        command = np.zeros(2) if reason else quantise_command(u, self._scenario.robot)
+        t = time.monotonic()
+        message = twist_message(command, self._stamped, t - self._epoch)
+        with self._send_lock:
+            self._writer.write(message)
+            self._last_send = t
+            self.sent.append((t, command, reason))
+            if reason:
+                key = reason.split(" is ")[0]
+                self.zero_reasons[key] = self.zero_reasons.get(key, 0) + 1
+        if self._recorder:
+            self._recorder.write("/cmd_vel", message)
+        return command
+
+    def _send(self, context: Context) -> EventStatus:
+        if self._stop.is_set():
+            return EventStatus.Succeeded()
+        reason = self.stale()
+        if not reason and self._diagnostics_port.HasValue(context):
+            diagnostics = self._diagnostics_port.Eval(context)
+            if diagnostics.mode == "fallback":
+                reason = "controller fell back"
+            elif diagnostics.mode in ("idle", "waiting"):
+                reason = f"controller {diagnostics.mode}"
+        self.send(self._command_port.Eval(context), reason)
+        return EventStatus.Succeeded()
+
+    def _watch(self) -> None:
+        while not self._stop.wait(0.05):
+            with self._send_lock:
+                quiet = time.monotonic() - self._last_send
+            reason = self.stale()
+            if reason and quiet > 0.1:
+                self.send(np.zeros(2), reason)
+            elif quiet > self._stale_after:
+                self.send(np.zeros(2), f"control loop silent for {quiet:.2f} s")
+
+    def stop(self) -> None:
+        """Stop the watchdog and send zero (idempotent)."""
+        if not self._stop.is_set():
+            self._stop.set()
+            self._watchdog.join(timeout=1.0)
+            self.send(np.zeros(2), "stopped")

@@ -1,0 +1,97 @@
+"""ROS 2 bags (MCAP, ``ros2`` profile, CDR) written without ROS: ``ros2 bag`` and Foxglove open them."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+
+from mcap_ros2.writer import Writer
+
+from drake_mpccbf.hardware.ros2_messages import msg_definition
+
+TOPICS = {
+    "/cmd_vel": "geometry_msgs/msg/Twist",
+    "/odom": "nav_msgs/msg/Odometry",
+    "/scan": "sensor_msgs/msg/LaserScan",
+    "/drake_mpccbf/diagnostics": "std_msgs/msg/String",  # one JSON object per controller sample
+}
+
+
+class BagRecorder:
+    """Writes messages of ``TOPICS`` to ``path`` as they come (thread-safe); ``close()`` finishes the file.
+
+    ``stamped``: /cmd_vel carries geometry_msgs/msg/TwistStamped (Jazzy).
+    """
+
+    def __init__(self, path: Path | str, stamped: bool = False):
+        self.path = Path(path)
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file)
+        self._lock = threading.Lock()
+        topics = dict(TOPICS, **({"/cmd_vel": "geometry_msgs/msg/TwistStamped"} if stamped else {}))
+        self._schemas = {topic: self._writer.register_msgdef(t, msg_definition(t)) for topic, t in topics.items()}
+        self.counts = dict.fromkeys(topics, 0)
+        self._closed = False
+
+    def write(self, topic: str, message, log_time_s: float | None = None) -> None:
+        """Record ``message``, logged now (or at ``log_time_s`` [s], e.g. simulated time)."""
+        log_time = time.time_ns() if log_time_s is None else int(round(log_time_s * 1e9))
+        with self._lock:
+            if self._closed:
+                return
+            self._writer.write_message(topic, self._schemas[topic], message, log_time=log_time)
+            self.counts[topic] += 1
+
+    def close(self) -> None:
+        with self._lock:
+            if not self._closed:
+                self._closed = True
+                self._writer.finish()
+                self._file.close()
+
+
+def write_run_bag(result, path: Path | str) -> Path:
+    """The bag of a simulated run (``RunResult``), on the simulation's clock: /cmd_vel, /odom at every
+    controller sample, /scan per sweep (with the LiDAR); what a HIL run would have recorded."""
+    from drake_mpccbf.hardware import ros2_messages as msg
+    from drake_mpccbf.hardware.wire import odometry_message, scan_message, twist_message
+    from drake_mpccbf.perception.scan import LaserScan
+
+    s = result.signals
+    recorder = BagRecorder(path)
+    try:
+        for k, t in enumerate(s["t"]):
+            recorder.write("/odom", odometry_message(s["pose"][k], s["command"][k], t), t)
+            recorder.write("/cmd_vel", twist_message(s["command"][k], False, t), t)
+            record = {"time": float(t), "fallback": bool(s["fallback"][k]), "dcbf_margin": float(s["dcbf_margin"][k])}
+            recorder.write("/drake_mpccbf/diagnostics", msg.String(json.dumps(record)), t)
+        for i, t in enumerate(s.get("scan_stamp", [])):
+            scan = LaserScan(
+                stamp=float(t),
+                angle_min=float(s["scan_angle_min"][i]),
+                angle_increment=float(s["scan_angle_increment"][i]),
+                ranges=s["scan_ranges"][i, : s["scan_beams"][i]],
+                range_min=result.scenario.lidar.range_min,
+                range_max=result.scenario.lidar.range_max,
+                scan_time=result.scenario.lidar.period,
+            )
+            recorder.write("/scan", scan_message(scan, float(t)), float(t))
+    finally:
+        recorder.close()
+    return Path(path)
+
+
+def read_bag(path: Path | str) -> dict[str, list[tuple[float, object]]]:
+    """Every message of a ROS 2 MCAP bag, decoded: {topic: [(log time [s], message), ...]}."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    topics: dict[str, list] = {}
+    with open(path, "rb") as f:
+        for _, channel, message, decoded in make_reader(
+            f, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages():
+            topics.setdefault(channel.topic, []).append((message.log_time * 1e-9, decoded))
+    return topics

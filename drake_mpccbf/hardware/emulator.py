@@ -1,0 +1,102 @@
+"""A TurtleBot3 Burger on the wire: what ``drake-mpccbf turtlebot3-emulator`` runs, as a separate process.
+
+It subscribes to ``/cmd_vel`` (Twist, or TwistStamped in Jazzy mode), truncates each command to 0.01 as the
+robot does, follows it with a first-order velocity lag, and integrates the unicycle at 100 Hz of wall-clock
+time. Like the robot, it keeps driving with the last command it received: stopping is the sender's job. It
+publishes ``/odom`` at 20 Hz and ``/scan`` at about 5 Hz, shaped like the LDS-02 (NaN bins, a varying beam
+count), cast against the scenario's obstacles (moving with wall-clock time from the emulator's
+start) and walls, with the TurtleBot3's QoS. It also answers the HIL's pings (``/drake_mpccbf/ping``) so the
+transport round trip can be measured; a real robot does not.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import numpy as np
+
+from drake_mpccbf.dynamics import unicycle_step
+from drake_mpccbf.hardware import ros2_messages as msg
+from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant
+from drake_mpccbf.hardware.hil import PING_TOPIC, PONG_TOPIC
+from drake_mpccbf.hardware.wire import command_of, odometry_message, quantise_command, scan_message
+from drake_mpccbf.obstacles import true_obstacles
+from drake_mpccbf.perception.lidar import simulate_scan
+from drake_mpccbf.perception.raycast import wall_segments
+from drake_mpccbf.scenario import Scenario
+
+STEP_S = 0.01  # integration step [s]
+ODOM_PERIOD_S = 0.05  # 20 Hz
+VELOCITY_LAG_S = 0.1  # first-order lag of the wheel speeds [s]
+
+
+class TurtleBot3Emulator:
+    """The emulated robot of ``scenario`` on ``participant``; ``run()`` until the duration or a signal."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        participant: Ros2Participant,
+        stamped: bool = False,
+        scan_drop: float = 0.0,
+        nan_odometry_after_s: float = float("inf"),
+    ):
+        """``scan_drop``: probability that a sweep is not sent; ``nan_odometry_after_s``: from then on /odom
+        carries NaN (fault injection)."""
+        self.scenario, self.scan_drop, self.nan_odometry_after_s = scenario, scan_drop, nan_odometry_after_s
+        self.pose = scenario.start.as_array()
+        self.velocity = np.zeros(2)
+        self.command = Latest()
+        participant.reader("/cmd_vel", msg.TwistStamped if stamped else msg.Twist, RELIABLE, self.command.put)
+        self._odom = participant.writer("/odom", msg.Odometry, RELIABLE)
+        self._scan = participant.writer("/scan", msg.LaserScan, SENSOR_DATA)
+        pong = participant.writer(PONG_TOPIC, msg.String, RELIABLE)
+        participant.reader(PING_TOPIC, msg.String, RELIABLE, pong.write)  # answer the HIL's pings at once
+        self._walls = wall_segments(scenario.walls)
+        self._rng = np.random.default_rng(scenario.lidar.seed)
+        self.received: list[tuple[float, np.ndarray]] = []  # (wall time since start [s], command)
+        self._stop = False
+
+    def stop(self, *_) -> None:
+        self._stop = True
+
+    def run(self, duration_s: float = float("inf")) -> None:
+        """Step in wall-clock time; SIGTERM/SIGINT end the loop (main thread only)."""
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self.stop)
+        start = time.monotonic()
+        next_odom = next_scan = 0.0
+        seen = 0
+        step = 0
+        while not self._stop:
+            t = step * STEP_S
+            if t > duration_s:
+                break
+            sample, _ = self.command.get()
+            if self.command.count != seen and sample is not None:
+                seen = self.command.count
+                self.received.append((time.monotonic() - start, command_of(sample)))
+            target = np.zeros(2) if sample is None else quantise_command(command_of(sample), self.scenario.robot)
+            self.velocity += (target - self.velocity) * (1.0 - np.exp(-STEP_S / VELOCITY_LAG_S))
+            self.pose = unicycle_step(self.pose, self.velocity, STEP_S)
+            if t >= next_odom:
+                next_odom += ODOM_PERIOD_S
+                pose = self.pose if t < self.nan_odometry_after_s else np.full(3, np.nan)
+                self._odom.write(odometry_message(pose, self.velocity, t))
+            if t >= next_scan:
+                next_scan += self.scenario.lidar.period
+                if self._rng.random() >= self.scan_drop:
+                    obstacles = true_obstacles(self.scenario.obstacles, t)
+                    scan = simulate_scan(self.pose, obstacles, *self._walls, self.scenario.lidar, t)
+                    self._scan.write(scan_message(scan, t))
+            step += 1
+            time.sleep(max(0.0, start + step * STEP_S - time.monotonic()))
+
+    def report(self) -> dict:
+        """What the robot saw: commands received, the last one, its final pose."""
+        return {
+            "commands_received": len(self.received),
+            "last_command": [float(v) for v in self.received[-1][1]] if self.received else None,
+            "final_pose": [float(v) for v in self.pose],
+        }

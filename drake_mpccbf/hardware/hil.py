@@ -1,0 +1,202 @@
+"""Hardware in the loop: the controller Diagram against a TurtleBot3 (real or emulated) over ROS 2 DDS.
+
+``run_hil`` waits for the robot (discovery of /cmd_vel's subscriber, then the first /odom and /scan), saying
+what it waits for and timing out with a message; runs the Diagram (adapter in place of the simulated robot
+and LiDAR) paced to wall-clock time; stops at the goal, at the time limit, when the robot is lost (data
+stale for ``lost_after_s``) or on SIGTERM/SIGINT; and always sends zero velocity last. Its run folder holds
+``run.mcap`` (/cmd_vel, /odom, /scan and the controller's diagnostics) and ``summary.json`` (outcome,
+control-loop timing jitter, transport round trip where the robot answers pings: the emulator does).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import json
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, EventStatus
+
+from drake_mpccbf.barriers import keep_out_barrier
+from drake_mpccbf.diagram import add_autonomy
+from drake_mpccbf.dynamics import pose_error
+from drake_mpccbf.hardware import ros2_messages as msg
+from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
+from drake_mpccbf.hardware.bag import BagRecorder
+from drake_mpccbf.hardware.dds import RELIABLE, Ros2Participant
+from drake_mpccbf.obstacles import true_obstacles
+from drake_mpccbf.scenario import Scenario
+
+PING_TOPIC, PONG_TOPIC = "/drake_mpccbf/ping", "/drake_mpccbf/pong"
+
+
+class HilError(RuntimeError):
+    """A HIL run could not start or lost the robot; the message says why."""
+
+
+@dc.dataclass
+class HilOptions:
+    """How to reach the robot. ``stamped``: Jazzy's TwistStamped on /cmd_vel (Humble: Twist)."""
+
+    stamped: bool = False
+    dds_config: str | None = None  # Cyclone XML; None: CYCLONEDDS_URI / Cyclone's default
+    discovery_timeout_s: float = 15.0
+    first_data_timeout_s: float = 10.0
+    lost_after_s: float = 2.0
+
+
+def _wait(condition, timeout_s: float, what: str, hint: str = "") -> None:
+    print(f"waiting for {what} ...", flush=True)
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise HilError(f"timed out after {timeout_s:.0f} s waiting for {what}" + (f"; {hint}" if hint else ""))
+        time.sleep(0.02)
+
+
+def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None = None) -> dict:
+    """Run ``scenario``'s controller against the robot; write the run folder; return the summary."""
+    options = options or HilOptions()
+    if scenario.perception != "lidar":
+        raise HilError("hil needs perception: lidar (the robot has no oracle)")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    participant = Ros2Participant(options.dds_config)
+    recorder = BagRecorder(out / "run.mcap", stamped=options.stamped)
+    adapter = TurtleBot3Adapter(scenario, participant, options.stamped, recorder=recorder)
+    pongs: list[float] = []
+    ping = participant.writer(PING_TOPIC, msg.String, RELIABLE)
+    participant.reader(PONG_TOPIC, msg.String, RELIABLE, lambda m: pongs.append(time.monotonic() - float(m.data)))
+    interrupted: list[int] = []
+
+    def on_signal(number, _frame):
+        interrupted.append(number)
+        adapter.send(np.zeros(2), f"signal {signal.Signals(number).name}")
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    summary: dict = {"scenario": scenario.description, "domain_id": participant.domain_id, "stamped": options.stamped}
+    try:
+        cmd_type = "geometry_msgs/msg/TwistStamped" if options.stamped else "geometry_msgs/msg/Twist"
+        _wait(
+            lambda: bool(adapter.command_subscribers()) or interrupted,
+            options.discovery_timeout_s,
+            f"a subscriber of /cmd_vel ({cmd_type}) on ROS_DOMAIN_ID {participant.domain_id} (discovery)",
+            "is the robot on, on this domain and network? A Humble robot takes Twist, a Jazzy one TwistStamped "
+            "(--jazzy); a type mismatch never matches",
+        )
+        _wait(lambda: adapter.odometry.count > 0 or interrupted, options.first_data_timeout_s, "the first /odom")
+        _wait(lambda: adapter.scans.count > 0 or interrupted, options.first_data_timeout_s, "the first /scan")
+        summary.update(_run_loop(scenario, adapter, recorder, ping, options, interrupted))
+    finally:
+        adapter.stop()
+        recorder.close()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    summary["round_trip_ms"] = _percentiles_ms(pongs)
+    summary["odometry_rejected"] = adapter.rejected_odometry
+    summary["zero_commands"] = adapter.zero_reasons
+    summary["bag"] = {"path": str(out / "run.mcap"), "messages": recorder.counts}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if interrupted:
+        raise KeyboardInterrupt(f"stopped by {signal.Signals(interrupted[0]).name}; zero velocity sent")
+    if summary.get("lost"):
+        raise HilError(summary["lost"] + "; zero velocity sent")
+    return summary
+
+
+def _run_loop(scenario, adapter, recorder, ping, options, interrupted) -> dict:
+    builder = DiagramBuilder()
+    builder.AddNamedSystem("turtlebot3", adapter)
+    _, controller, _, _ = add_autonomy(
+        builder, scenario, adapter.GetOutputPort("pose"), adapter.GetOutputPort("scan"), None
+    )
+    builder.Connect(controller.GetOutputPort("command"), adapter.GetInputPort("command"))
+    builder.Connect(controller.GetOutputPort("diagnostics"), adapter.GetInputPort("diagnostics"))
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.set_target_realtime_rate(1.0)
+    root = simulator.get_mutable_context()
+    adapter_context = adapter.GetMyContextFromRoot(root)
+    controller_context = controller.GetMyContextFromRoot(root)
+    goal, dt = scenario.goal.as_array(), scenario.controller.dt
+    poses, sample_wall, fallbacks, outcome = [], [], [0], {}
+    last_logged = [float("nan")]
+
+    def monitor(context):
+        if interrupted:
+            return EventStatus.ReachedTermination(diagram, "signal")
+        t = context.get_time()
+        pose = adapter.GetOutputPort("pose").Eval(adapter_context).copy()
+        d = controller.GetOutputPort("diagnostics").Eval(controller_context)
+        if d.time == d.time and d.time != last_logged[0]:  # a new controller sample
+            last_logged[0] = d.time
+            sample_wall.append(time.monotonic())
+            poses.append((t, *pose))
+            fallbacks[0] += d.is_fallback
+            recorder.write("/drake_mpccbf/diagnostics", msg.String(json.dumps(_diagnostics_record(d))))
+            if len(sample_wall) % round(1.0 / dt) == 0:
+                ping.write(msg.String(repr(time.monotonic())))
+        for name, latest in (("odometry", adapter.odometry), ("scan", adapter.scans)):
+            if latest.get()[1] > options.lost_after_s:
+                outcome["lost"] = f"robot lost: no valid {name} for {latest.get()[1]:.1f} s"
+                return EventStatus.ReachedTermination(diagram, outcome["lost"])
+        if np.linalg.norm(pose_error(pose, goal)) < scenario.goal_tolerance:
+            outcome["reached"] = True
+            return EventStatus.ReachedTermination(diagram, "goal reached")
+        return EventStatus.Succeeded()
+
+    simulator.set_monitor(monitor)
+    print(f"running {scenario.description} against the robot, paced to wall-clock time", flush=True)
+    simulator.Initialize()
+    simulator.AdvanceTo(scenario.time_limit_s)
+    trace = np.array(poses).reshape(-1, 4)
+    intervals = np.diff(sample_wall)
+    return {
+        "reached": bool(outcome.get("reached", False)),
+        "lost": outcome.get("lost", ""),
+        "time_s": float(trace[-1, 0]) if len(trace) else 0.0,
+        "final_pose": [float(v) for v in trace[-1, 1:]] if len(trace) else None,
+        "min_h_static": _min_h(scenario, trace),
+        "fallback_steps": int(fallbacks[0]),
+        "loop_interval_ms": _percentiles_ms(intervals),
+        "loop_jitter_ms": _percentiles_ms(np.abs(intervals - dt)),
+    }
+
+
+def _diagnostics_record(d) -> dict:
+    return {
+        "time": d.time, "mode": d.mode, "command": [float(v) for v in d.command], "solver_status": d.solver_status,
+        "solve_time_ms": 1e3 * d.solve_time_s, "dcbf_margin": d.dcbf_margin, "fallback_reason": d.fallback_reason,
+    }  # fmt: skip
+
+
+def _min_h(scenario: Scenario, trace: np.ndarray) -> float | None:
+    """min h over the run against the scenario's obstacles, moved on the Diagram's clock (emulator: the truth)."""
+    if not len(trace) or not scenario.obstacles:
+        return None
+    values = []
+    for t, x, y, _ in trace:
+        obstacles = true_obstacles(scenario.obstacles, t)
+        values.append(
+            np.min(
+                keep_out_barrier(
+                    np.array([x, y]), obstacles.centres(), obstacles.keep_out_radii(scenario.controller.safety_margin)
+                )
+            )
+        )
+    return float(np.min(values))
+
+
+def _percentiles_ms(seconds) -> dict:
+    values = 1e3 * np.asarray(seconds, dtype=float)
+    if not len(values):
+        return {"samples": 0}
+    return {
+        "samples": int(len(values)),
+        "median": float(np.median(values)),
+        "p99": float(np.percentile(values, 99)),
+        "max": float(values.max()),
+    }

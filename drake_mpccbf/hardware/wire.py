@@ -1,0 +1,97 @@
+"""Conversions between the package's values and the TurtleBot3's ROS 2 messages."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from drake_mpccbf.dynamics import COMMAND_RESOLUTION
+from drake_mpccbf.hardware import ros2_messages as msg
+from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.scenario import RobotLimits
+
+
+def quantise_command(u: np.ndarray, limits: RobotLimits) -> np.ndarray:
+    """[v, omega] (2,) clipped to the limits and truncated toward zero to 0.01, as the robot does."""
+    u = np.nan_to_num(np.asarray(u, dtype=float), nan=0.0)
+    clipped = np.clip(u, [-limits.v_max, -limits.omega_max], [limits.v_max, limits.omega_max])
+    return np.trunc(np.round(clipped / COMMAND_RESOLUTION, 9)) * COMMAND_RESOLUTION
+
+
+def twist_message(u: np.ndarray, stamped: bool, t: float, frame_id: str = "base_link"):
+    """A geometry_msgs/Twist (Humble) or TwistStamped (Jazzy) of [v, omega]."""
+    twist = msg.Twist(linear=msg.Vector3(float(u[0]), 0.0, 0.0), angular=msg.Vector3(0.0, 0.0, float(u[1])))
+    if stamped:
+        return msg.TwistStamped(header=msg.Header(stamp=msg.stamp(t), frame_id=frame_id), twist=twist)
+    return twist
+
+
+def command_of(message) -> np.ndarray:
+    """[v, omega] (2,) of a Twist or TwistStamped."""
+    twist = message.twist if isinstance(message, msg.TwistStamped) else message
+    return np.array([twist.linear.x, twist.angular.z])
+
+
+def yaw_of(q: msg.Quaternion) -> float:
+    """Yaw [rad] of a quaternion (z-y-x convention; normalised first)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def odometry_message(pose: np.ndarray, u: np.ndarray, t: float) -> msg.Odometry:
+    """nav_msgs/Odometry: pose [x, y, theta] in odom, body velocity [v, omega], frames odom -> base_footprint."""
+    half = 0.5 * float(pose[2])
+    return msg.Odometry(
+        header=msg.Header(stamp=msg.stamp(t), frame_id="odom"),
+        child_frame_id="base_footprint",
+        pose=msg.PoseWithCovariance(
+            pose=msg.Pose(
+                position=msg.Point(float(pose[0]), float(pose[1]), 0.0),
+                orientation=msg.Quaternion(0.0, 0.0, math.sin(half), math.cos(half)),
+            )
+        ),
+        twist=msg.TwistWithCovariance(
+            twist=msg.Twist(linear=msg.Vector3(float(u[0]), 0.0, 0.0), angular=msg.Vector3(0.0, 0.0, float(u[1])))
+        ),
+    )
+
+
+def pose_of(odometry: msg.Odometry) -> np.ndarray | None:
+    """[x, y, theta] (3,) of an Odometry message; None when it is malformed (non-finite, or not a rotation)."""
+    p, q = odometry.pose.pose.position, odometry.pose.pose.orientation
+    values = np.array([p.x, p.y, q.x, q.y, q.z, q.w])
+    if not np.all(np.isfinite(values)) or abs(np.linalg.norm(values[2:]) - 1.0) > 1e-3:
+        return None
+    return np.array([p.x, p.y, yaw_of(q)])
+
+
+def scan_message(scan: LaserScan, t: float) -> msg.LaserScan:
+    """sensor_msgs/LaserScan in frame base_scan (NaN bins kept, as the LDS-02 sends them)."""
+    return msg.LaserScan(
+        header=msg.Header(stamp=msg.stamp(t), frame_id="base_scan"),
+        angle_min=float(scan.angle_min),
+        angle_max=float(scan.angle_max),
+        angle_increment=float(scan.angle_increment),
+        time_increment=0.0,
+        scan_time=float(scan.scan_time),
+        range_min=float(scan.range_min),
+        range_max=float(scan.range_max),
+        ranges=[float(r) for r in scan.ranges],
+        intensities=[],
+    )
+
+
+def scan_of(message: msg.LaserScan, stamp: float, range_min: float, range_max: float) -> LaserScan:
+    """The package's LaserScan, stamped ``stamp`` [s] on the Diagram's clock.
+
+    The message's own range_min/range_max are placeholders on the LDS-02; the real limits are passed in.
+    """
+    return LaserScan(
+        stamp=stamp,
+        angle_min=float(message.angle_min),
+        angle_increment=float(message.angle_increment),
+        ranges=np.asarray(message.ranges, dtype=float),
+        range_min=range_min,
+        range_max=range_max,
+        scan_time=float(message.scan_time),
+    )

@@ -1,0 +1,92 @@
+"""The TurtleBot3 wire conversions, QoS and domain set-up (no network)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from drake_mpccbf.hardware import ros2_messages as msg
+from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, domain_id, network_config
+from drake_mpccbf.hardware.wire import (
+    odometry_message,
+    pose_of,
+    quantise_command,
+    scan_message,
+    scan_of,
+    twist_message,
+    yaw_of,
+)
+from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.scenario import RobotLimits
+
+
+def test_commands_are_clipped_then_truncated_toward_zero_like_the_robot():
+    limits = RobotLimits(v_max=0.22, omega_max=2.84)
+    np.testing.assert_allclose(quantise_command([0.0199, -0.0199], limits), [0.01, -0.01])
+    np.testing.assert_allclose(quantise_command([0.5, -9.0], limits), [0.22, -2.84])
+    np.testing.assert_allclose(quantise_command([0.009, 0.03], limits), [0.0, 0.03])  # 0.03 not 0.02 (float)
+    np.testing.assert_allclose(quantise_command([np.nan, 0.1], limits), [0.0, 0.1])
+
+
+def test_yaw_survives_the_odometry_round_trip_and_bad_poses_are_rejected():
+    for yaw in np.linspace(-3.1, 3.1, 13):
+        message = msg.Odometry.deserialize(odometry_message(np.array([1.0, -2.0, yaw]), [0.1, 0.2], 3.5).serialize())
+        np.testing.assert_allclose(pose_of(message), [1.0, -2.0, yaw], atol=1e-12)
+    assert yaw_of(msg.Quaternion(0.0, 0.0, math.sin(0.25), math.cos(0.25))) == pytest.approx(0.5)
+    nan = odometry_message(np.array([np.nan, 0.0, 0.0]), [0, 0], 0.0)
+    assert pose_of(nan) is None
+    not_a_rotation = odometry_message(np.zeros(3), [0, 0], 0.0)
+    not_a_rotation.pose.pose.orientation.w = 2.0
+    assert pose_of(not_a_rotation) is None
+
+
+def test_twist_types_follow_the_distribution():
+    assert isinstance(twist_message([0.1, 0.2], stamped=False, t=1.0), msg.Twist)
+    stamped = twist_message([0.1, 0.2], stamped=True, t=1.25)
+    assert isinstance(stamped, msg.TwistStamped) and msg.seconds(stamped.header.stamp) == pytest.approx(1.25)
+    assert msg.Twist.__idl_typename__ == "geometry_msgs::msg::dds_::Twist_"
+    assert msg.TwistStamped.__idl_typename__ == "geometry_msgs::msg::dds_::TwistStamped_"
+
+
+def test_scan_keeps_nan_bins_and_takes_the_real_range_limits():
+    scan = LaserScan(stamp=2.0, angle_min=0.0, angle_increment=2 * np.pi / 4, ranges=np.array([1.0, np.nan, 0.5, 7.0]))
+    message = msg.LaserScan.deserialize(scan_message(scan, 2.0).serialize())
+    back = scan_of(message, stamp=2.0, range_min=0.16, range_max=8.0)
+    np.testing.assert_allclose(back.ranges, scan.ranges, rtol=1e-6)
+    assert (back.range_min, back.range_max) == (0.16, 8.0) and back.angle_increment == pytest.approx(np.pi / 2)
+
+
+def test_qos_matches_the_turtlebot3():
+    from cyclonedds.qos import Policy
+
+    assert Policy.Reliability.BestEffort in SENSOR_DATA and Policy.History.KeepLast(5) in SENSOR_DATA
+    assert any(isinstance(p, Policy.Reliability.Reliable) for p in RELIABLE) and Policy.History.KeepLast(10) in RELIABLE
+
+
+def test_domain_id_is_read_from_ros_domain_id(monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", "30")
+    assert domain_id() == 30
+    monkeypatch.setenv("ROS_DOMAIN_ID", "300")
+    with pytest.raises(ValueError, match="ROS_DOMAIN_ID must be an integer in 0..232"):
+        domain_id()
+
+
+def test_network_config_names_the_interface_and_peers():
+    xml = network_config("wlan0", ["192.168.1.20"])
+    assert '<NetworkInterface name="wlan0"/>' in xml and '<Peer address="192.168.1.20"/>' in xml
+    assert "<AllowMulticast>false</AllowMulticast>" in xml
+
+
+def test_simulate_records_a_ros2_bag_on_the_simulated_clock(tmp_path):
+    from drake_mpccbf.cli import main
+    from drake_mpccbf.hardware.bag import read_bag
+
+    out = tmp_path / "run"
+    args = ["simulate", "--scenario", "paper-static", "--out", str(out), "--quiet", "--no-figures", "--bag"]
+    main(args + ["--set", "time_limit_s=3"])
+    signals = np.load(out / "signals.npz")
+    topics = read_bag(out / "run.mcap")
+    assert len(topics["/odom"]) == len(topics["/cmd_vel"]) == len(signals["t"])
+    assert len(topics["/scan"]) == len(signals["scan_stamp"])
+    t, odom = topics["/odom"][-1]
+    assert t == pytest.approx(signals["t"][-1]) and odom.pose.pose.position.x == pytest.approx(signals["pose"][-1, 0])

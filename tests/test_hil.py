@@ -1,0 +1,128 @@
+"""Hardware in the loop over real DDS: the emulator and the controller as two processes on loopback, inside a
+private network namespace (DESIGN part 4: nothing can leave it). Each test runs a shell script there."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import drake_mpccbf.hardware
+from drake_mpccbf.hardware.bag import read_bag
+
+LOOPBACK = Path(drake_mpccbf.hardware.__file__).with_name("cyclonedds-loopback.xml")
+CLI = [sys.executable, "-m", "drake_mpccbf.cli"]
+
+
+def _netns_available() -> bool:
+    if not shutil.which("unshare"):
+        return False
+    return subprocess.run(["unshare", "-n", "true"], capture_output=True).returncode == 0
+
+
+pytestmark = pytest.mark.skipif(
+    not _netns_available(), reason="needs `unshare -n` (root) for a private network namespace"
+)
+
+
+def run_in_netns(tmp_path: Path, emulator_args: str, hil_args: str, between: str = "wait $HIL") -> dict:
+    """Start the emulator, then the HIL run, in one private network namespace; return exit codes and logs."""
+    cli = " ".join(CLI)
+    script = tmp_path / "run.sh"
+    script.write_text(
+        f"""ip link set lo up
+export CYCLONEDDS_URI=file://{LOOPBACK}
+{cli} turtlebot3-emulator --report {tmp_path}/emulator.json {emulator_args} > {tmp_path}/emulator.log 2>&1 &
+EMU=$!
+{cli} hil --out {tmp_path}/run {hil_args} > {tmp_path}/hil.log 2> {tmp_path}/hil.err &
+HIL=$!
+{between}
+wait $HIL; echo $? > {tmp_path}/hil.code
+kill -TERM $EMU 2>/dev/null; wait $EMU; echo $? > {tmp_path}/emulator.code
+"""
+    )
+    subprocess.run(["unshare", "-n", "sh", str(script)], timeout=150, check=True)
+    out = {"hil_code": int((tmp_path / "hil.code").read_text()), "hil_err": (tmp_path / "hil.err").read_text()}
+    report = tmp_path / "emulator.json"
+    out["emulator"] = json.loads(report.read_text()) if report.exists() else None
+    summary = tmp_path / "run" / "summary.json"
+    out["summary"] = json.loads(summary.read_text()) if summary.exists() else None
+    return out
+
+
+def test_paper_static_scenario_over_dds_reaches_the_goal_safely_and_is_bagged(tmp_path):
+    result = run_in_netns(tmp_path, "--scenario paper-static", "--scenario paper-static")
+    s = result["summary"]
+    assert result["hil_code"] == 0, result["hil_err"]
+    assert s["reached"] and s["min_h_static"] > 0 and s["fallback_steps"] == 0
+    assert s["round_trip_ms"]["samples"] > 5 and s["round_trip_ms"]["median"] < 20
+    assert s["loop_interval_ms"]["median"] == pytest.approx(100, abs=5)
+    assert result["emulator"]["last_command"] == [0.0, 0.0]  # stopped at the goal
+    bag = read_bag(tmp_path / "run" / "run.mcap")
+    assert {k: len(v) for k, v in bag.items()} == s["bag"]["messages"]
+    assert len(bag["/odom"]) > 15 * s["time_s"] and len(bag["/scan"]) > 4 * s["time_s"]  # 20 Hz, 5 Hz
+    _, odom = bag["/odom"][-1]
+    assert odom.header.frame_id == "odom" and odom.child_frame_id == "base_footprint"
+    _, scan = bag["/scan"][len(bag["/scan"]) // 2]
+    assert scan.header.frame_id == "base_scan" and 350 <= len(scan.ranges) <= 360
+    assert np.isnan(np.asarray(scan.ranges)).any()  # LDS-02: no return reads NaN
+    _, cmd = bag["/cmd_vel"][len(bag["/cmd_vel"]) // 2]
+    assert abs(cmd.linear.x) <= 0.22 and abs(round(cmd.linear.x * 100) - cmd.linear.x * 100) < 1e-6  # 0.01 steps
+    modes = {json.loads(d.data)["mode"] for _, d in bag["/drake_mpccbf/diagnostics"]}
+    assert "mpc" in modes
+
+
+def test_emulator_killed_mid_run_zero_is_sent_and_the_run_ends_with_a_message(tmp_path):
+    between = "sleep 8; kill -KILL $EMU"
+    result = run_in_netns(tmp_path, "--scenario paper-static", "--scenario paper-static", between)
+    assert result["hil_code"] == 3 and "robot lost" in result["hil_err"]
+    bag = read_bag(tmp_path / "run" / "run.mcap")
+    stale_at = min(bag["/odom"][-1][0], bag["/scan"][-1][0]) + 0.5  # the first stream to go stale
+    before = [m for t, m in bag["/cmd_vel"] if t < stale_at - 0.05]
+    assert any(m.linear.x != 0.0 for m in before)  # it was driving
+    zeros = [t for t, m in bag["/cmd_vel"] if t >= stale_at - 0.05 and m.linear.x == 0.0 and m.angular.z == 0.0]
+    assert zeros and zeros[0] - stale_at <= 0.5  # zero no later than 0.5 s after the data went stale
+
+
+def test_controller_sigterm_leaves_the_robot_with_a_zero_twist(tmp_path):
+    between = "sleep 8; kill -TERM $HIL"
+    result = run_in_netns(tmp_path, "--scenario paper-static", "--scenario paper-static", between)
+    assert result["hil_code"] == 130 and "SIGTERM" in result["hil_err"]
+    assert result["emulator"]["commands_received"] > 10
+    assert result["emulator"]["last_command"] == [0.0, 0.0]
+
+
+def test_twenty_percent_of_scans_dropped_still_reaches_the_goal_safely(tmp_path):
+    result = run_in_netns(tmp_path, "--scenario paper-static --drop-scans 0.2", "--scenario paper-static")
+    s = result["summary"]
+    assert result["hil_code"] == 0, result["hil_err"]
+    assert s["reached"] and s["min_h_static"] > 0
+    assert s["bag"]["messages"]["/scan"] < 0.9 * 5 * s["time_s"]  # scans really were dropped
+
+
+def test_jazzy_twist_stamped_does_not_match_a_twist_reader(tmp_path):
+    result = run_in_netns(tmp_path, "--scenario paper-static", "--scenario paper-static --jazzy --discovery-timeout 3")
+    assert result["hil_code"] == 3
+    assert "TwistStamped" in result["hil_err"] and "type mismatch never matches" in result["hil_err"]
+    assert result["emulator"]["commands_received"] == 0
+
+
+def test_jazzy_mode_drives_a_jazzy_robot(tmp_path):
+    result = run_in_netns(
+        tmp_path, "--scenario paper-static --jazzy", "--scenario paper-static --jazzy --set time_limit_s=4"
+    )
+    assert result["hil_code"] == 1  # not reached in 4 s, but driven
+    assert result["emulator"]["commands_received"] > 10 and result["summary"]["stamped"]
+    bag = read_bag(tmp_path / "run" / "run.mcap")
+    assert type(bag["/cmd_vel"][0][1]).__name__ == "TwistStamped"
+
+
+def test_nan_odometry_is_rejected_and_stops_the_robot_without_a_crash(tmp_path):
+    result = run_in_netns(tmp_path, "--scenario paper-static --nan-odometry-after 6", "--scenario paper-static")
+    assert result["hil_code"] == 3 and "no valid odometry" in result["hil_err"]
+    assert "Traceback" not in result["hil_err"]
+    assert result["summary"]["odometry_rejected"] > 10
+    assert result["emulator"]["last_command"] == [0.0, 0.0]
