@@ -15,12 +15,7 @@ def _simulate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.set)
     name = args.scenario
     print(f"simulating {name} (N = {scenario.controller.horizon}, solver {scenario.controller.solver}) ...", flush=True)
-    meshcat = None
-    if args.meshcat:
-        from pydrake.geometry import Meshcat, MeshcatParams
-
-        meshcat = Meshcat(MeshcatParams(host="localhost", port=args.meshcat_port))
-        print(f"live view: open {meshcat.web_url()} (the run is paced to wall-clock time)", flush=True)
+    meshcat = _meshcat(args)
     result = simulate(scenario, name=name, progress=not args.quiet, meshcat=meshcat)
     out = write_run_folder(result, args.out, figures=not args.no_figures)
     if args.bag:
@@ -31,6 +26,17 @@ def _simulate(args: argparse.Namespace) -> int:
     print(json.dumps(s, indent=2))
     print(f"run folder: {out}")
     return 0 if s["reached"] and (s["min_h"] is None or s["min_h"] >= 0) else 1
+
+
+def _meshcat(args: argparse.Namespace):
+    """A Meshcat server on localhost when ``--meshcat`` is given (else None)."""
+    if not args.meshcat:
+        return None
+    from pydrake.geometry import Meshcat, MeshcatParams
+
+    meshcat = Meshcat(MeshcatParams(host="localhost", port=args.meshcat_port))
+    print(f"live view: open {meshcat.web_url()} (the run is paced to wall-clock time)", flush=True)
+    return meshcat
 
 
 def _verify(args: argparse.Namespace) -> int:
@@ -89,7 +95,13 @@ def _hil(args: argparse.Namespace) -> int:
     from drake_mpccbf.hardware.hil import HilError, HilOptions, run_hil
 
     scenario = load_scenario(args.scenario, args.set)
-    options = HilOptions(stamped=args.jazzy, dds_config=_dds_config(args), discovery_timeout_s=args.discovery_timeout)
+    options = HilOptions(
+        stamped=args.jazzy,
+        dds_config=_dds_config(args),
+        discovery_timeout_s=args.discovery_timeout,
+        meshcat=_meshcat(args),
+        transport=args.transport,
+    )
     try:
         s = run_hil(scenario, args.out, options)
     except HilError as error:
@@ -158,10 +170,14 @@ def main(argv: list[str] | None = None) -> int:
         "--no-figures", action="store_true", help="skip the figures, animation, replay and report (data only)"
     )
     run.add_argument("--bag", action="store_true", help="also write run.mcap, a ROS 2 bag on the simulated clock")
-    run.add_argument("--meshcat", action="store_true", help="draw the run live in Meshcat on localhost, in real time")
-    run.add_argument(
-        "--meshcat-port", type=int, default=None, help="Meshcat's port (default: the first free from 7000)"
-    )
+
+    def live_view(command: argparse.ArgumentParser) -> None:
+        command.add_argument("--meshcat", action="store_true", help="draw the run live in Meshcat on localhost")
+        command.add_argument(
+            "--meshcat-port", type=int, default=None, help="Meshcat's port (default: first free from 7000)"
+        )
+
+    live_view(run)
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     run.set_defaults(func=_simulate)
 
@@ -215,6 +231,13 @@ def main(argv: list[str] | None = None) -> int:
     robot_link(hil)
     hil.add_argument("--out", required=True, help="run folder (run.mcap, summary.json)")
     hil.add_argument("--discovery-timeout", type=float, default=15.0, help="[s] to wait for the robot")
+    hil.add_argument(
+        "--transport",
+        choices=["cyclonedds", "rclpy"],
+        default="cyclonedds",
+        help="rclpy: a ROS 2 install's (untested here)",
+    )
+    live_view(hil)
     hil.set_defaults(func=_hil)
 
     emulator = commands.add_parser("turtlebot3-emulator", help="a TurtleBot3 Burger on ROS 2 DDS, for HIL runs")

@@ -1,6 +1,7 @@
 """The TurtleBot3 wire conversions, QoS and domain set-up (no network)."""
 
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -90,3 +91,48 @@ def test_simulate_records_a_ros2_bag_on_the_simulated_clock(tmp_path):
     assert len(topics["/scan"]) == len(signals["scan_stamp"])
     t, odom = topics["/odom"][-1]
     assert t == pytest.approx(signals["t"][-1]) and odom.pose.pose.position.x == pytest.approx(signals["pose"][-1, 0])
+
+
+def _stand_in_rosidl(monkeypatch):
+    """Modules shaped like rosidl's (pkg.msg.T classes with one attribute per field) for every wire type."""
+    import dataclasses
+    import types
+
+    for wire in vars(msg).values():
+        if isinstance(wire, type) and dataclasses.is_dataclass(wire) and hasattr(wire, "__idl_typename__"):
+            package, _, _, name = wire.__idl_typename__.split("::")
+            module = sys.modules.get(f"{package}.msg") or types.ModuleType(f"{package}.msg")
+            setattr(
+                module,
+                name.rstrip("_"),
+                type(name.rstrip("_"), (), {"__slots__": [f.name for f in dataclasses.fields(wire)]}),
+            )
+            monkeypatch.setitem(sys.modules, f"{package}.msg", module)
+
+
+def test_rclpy_conversion_round_trips_every_field(monkeypatch):
+    from drake_mpccbf.hardware.rclpy_transport import from_ros, to_ros
+
+    _stand_in_rosidl(monkeypatch)
+    odometry = odometry_message(np.array([1.0, 2.0, 0.3]), [0.1, -0.2], 5.5)
+    ros = to_ros(odometry)
+    assert type(ros).__name__ == "Odometry" and type(ros.pose.pose.orientation).__name__ == "Quaternion"
+    assert ros.header.frame_id == "odom" and ros.pose.pose.position.y == 2.0
+    assert from_ros(ros, msg.Odometry) == odometry
+    scan = scan_message(LaserScan(angle_increment=0.5, ranges=np.array([1.0, 2.0])), 1.0)
+    assert from_ros(to_ros(scan), msg.LaserScan).ranges == [1.0, 2.0]
+    stamped = twist_message([0.1, 0.2], stamped=True, t=2.0)
+    assert from_ros(to_ros(stamped), msg.TwistStamped) == stamped
+
+
+def test_hil_says_when_rclpy_is_missing(tmp_path, capsys):
+    from drake_mpccbf.cli import main
+
+    try:
+        import rclpy  # noqa: F401
+
+        pytest.skip("rclpy is installed here")
+    except ImportError:
+        pass
+    assert main(["hil", "--scenario", "paper-static", "--out", str(tmp_path), "--transport", "rclpy"]) == 3
+    assert "rclpy is not importable" in capsys.readouterr().err

@@ -110,12 +110,12 @@ def test_jazzy_twist_stamped_does_not_match_a_twist_reader(tmp_path):
     assert result["emulator"]["commands_received"] == 0
 
 
-def test_jazzy_mode_drives_a_jazzy_robot(tmp_path):
-    result = run_in_netns(
-        tmp_path, "--scenario paper-static --jazzy", "--scenario paper-static --jazzy --set time_limit_s=4"
-    )
+def test_jazzy_mode_drives_a_jazzy_robot_with_the_live_view(tmp_path):
+    hil = "--scenario paper-static --jazzy --set time_limit_s=4 --meshcat"
+    result = run_in_netns(tmp_path, "--scenario paper-static --jazzy", hil)
     assert result["hil_code"] == 1  # not reached in 4 s, but driven
     assert result["emulator"]["commands_received"] > 10 and result["summary"]["stamped"]
+    assert "live view: open http://localhost" in (tmp_path / "hil.log").read_text()
     bag = read_bag(tmp_path / "run" / "run.mcap")
     assert type(bag["/cmd_vel"][0][1]).__name__ == "TwistStamped"
 

@@ -29,6 +29,7 @@ from drake_mpccbf.hardware.bag import BagRecorder
 from drake_mpccbf.hardware.dds import RELIABLE, Ros2Participant
 from drake_mpccbf.obstacles import true_obstacles
 from drake_mpccbf.scenario import Scenario
+from drake_mpccbf.systems import MeshcatLiveView, ObstacleField
 
 PING_TOPIC, PONG_TOPIC = "/drake_mpccbf/ping", "/drake_mpccbf/pong"
 
@@ -46,6 +47,8 @@ class HilOptions:
     discovery_timeout_s: float = 15.0
     first_data_timeout_s: float = 10.0
     lost_after_s: float = 2.0
+    meshcat: object | None = None  # a pydrake Meshcat: draw the run live there (obstacles as the scenario says)
+    transport: str = "cyclonedds"  # or "rclpy" (a ROS 2 install; untested here, see rclpy_transport.py)
 
 
 def _wait(condition, timeout_s: float, what: str, hint: str = "") -> None:
@@ -64,7 +67,7 @@ def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None 
         raise HilError("hil needs perception: lidar (the robot has no oracle)")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    participant = Ros2Participant(options.dds_config)
+    participant = _participant(options)
     recorder = BagRecorder(out / "run.mcap", stamped=options.stamped)
     adapter = TurtleBot3Adapter(scenario, participant, options.stamped, recorder=recorder)
     pongs: list[float] = []
@@ -107,14 +110,37 @@ def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None 
     return summary
 
 
+def _participant(options: HilOptions):
+    if options.transport == "cyclonedds":
+        return Ros2Participant(options.dds_config)
+    if options.transport != "rclpy":
+        raise HilError(f"unknown transport '{options.transport}'; transports: cyclonedds, rclpy")
+    try:
+        from drake_mpccbf.hardware.rclpy_transport import RclpyParticipant
+
+        return RclpyParticipant()
+    except ImportError as error:
+        raise HilError(
+            f"rclpy is not importable ({error}): source ROS 2 (e.g. /opt/ros/jazzy/setup.bash) or use the default "
+            "transport, cyclonedds"
+        ) from error
+
+
 def _run_loop(scenario, adapter, recorder, ping, options, interrupted) -> dict:
     builder = DiagramBuilder()
     builder.AddNamedSystem("turtlebot3", adapter)
-    _, controller, _, _ = add_autonomy(
-        builder, scenario, adapter.GetOutputPort("pose"), adapter.GetOutputPort("scan"), None
-    )
+    pose, scan = adapter.GetOutputPort("pose"), adapter.GetOutputPort("scan")
+    _, controller, _, seen = add_autonomy(builder, scenario, pose, scan, None)
     builder.Connect(controller.GetOutputPort("command"), adapter.GetInputPort("command"))
     builder.Connect(controller.GetOutputPort("diagnostics"), adapter.GetInputPort("diagnostics"))
+    if options.meshcat is not None:
+        field = builder.AddNamedSystem("scenario_obstacles", ObstacleField(scenario.obstacles))
+        view = builder.AddNamedSystem("meshcat_view", MeshcatLiveView(scenario, options.meshcat))
+        builder.Connect(pose, view.GetInputPort("pose"))
+        builder.Connect(field.GetOutputPort("obstacles_W"), view.GetInputPort("obstacles_true"))
+        builder.Connect(controller.GetOutputPort("diagnostics"), view.GetInputPort("diagnostics"))
+        builder.Connect(scan, view.GetInputPort("scan"))
+        builder.Connect(seen, view.GetInputPort("obstacles_seen"))
     diagram = builder.Build()
     simulator = Simulator(diagram)
     simulator.set_target_realtime_rate(1.0)
