@@ -231,7 +231,7 @@ class RtiHpipm(NlpsolIpopt):
             "max_iter": 1,
             "error_on_fail": False,
             "qpsol": "hpipm",
-            "qpsol_options": dict(self.stages, print_time=False),
+            "qpsol_options": dict(self.stages, print_time=False, error_on_fail=False),  # a failed QP: fallback
         }
 
     def solve(self, z0, reference, obstacles, warm_start=None) -> MpcSolution:

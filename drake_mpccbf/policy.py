@@ -77,7 +77,6 @@ class Proposal:
     solve_time_s: float
     cost: float = float("nan")
     predicted_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
-    reference_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
     planned_inputs: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 2)))
 
 
