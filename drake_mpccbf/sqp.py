@@ -6,12 +6,7 @@ same decision variables as the NLP (states Z (N + 1, 3), inputs U (N, 2)):
 - the dynamics (eq. 21) linearised at the current iterate: one sparse
   ``LinearEqualityConstraint`` with a fixed pattern, coefficients updated;
 - the DCBF rows (eq. 26) linearised: one ``LinearConstraint`` of N rows per
-  obstacle slot, taken out of the program while its slot is empty. Rows
-  k >= 1 are elastic (a slack s >= 0 with the exact penalty
-  ``_SLACK_PENALTY`` s): a linearisation far from the solution, after a
-  fallback say, can make the hard rows infeasible when the NLP is not, and a
-  robot stopped by its fallback would then stay infeasible, and stopped. Row
-  0, the one the applied input answers to, stays hard;
+  obstacle slot, taken out of the program while its slot is empty;
 - the cost: eq. (20) plus the curvature of the constraints weighted by the
   multipliers of the previous QP (the exact Hessian of the Lagrangian),
   made convex. That Hessian is block diagonal by stage: the DCBF adds a
@@ -20,7 +15,8 @@ same decision variables as the NLP (states Z (N + 1, 3), inputs U (N, 2)):
 
 Warm-started from the previous plan and multipliers, one iteration per step
 (``sqp.iterations = 1``) is a real-time iteration; a cold start iterates to
-convergence (at most ``sqp.cold_iterations``).
+convergence (at most ``sqp.cold_iterations``). An infeasible QP is re-linearised
+once at the robot standing still.
 
 Why the applied input stays exactly safe: z_0 is pinned, so p_1 is linear in
 u_0 and the linearised dynamics of step 0 are exact; h is convex in p_1 and
@@ -45,7 +41,6 @@ from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.planning import ReferenceTrajectory
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
 
-_SLACK_PENALTY = 1e4  # [1/m^2] per unit of DCBF violation on rows k >= 1: above any multiplier seen
 _ROW0_BACKOFF = 1e-4  # [m^2] row 0 is tightened by this, above the QP solver's feasibility tolerance
 
 
@@ -74,26 +69,14 @@ class MpcCbfSqpProblem:
         self._dynamics_jacobian = _FixedPattern(*self._dynamics_pattern(), shape=(3 * N, self._n))
         self._dynamics = prog.AddLinearEqualityConstraint(self._dynamics_jacobian.matrix, np.zeros(3 * N), x)
 
-        positions = Z[:, :2].ravel()  # 2 (N + 1) variables, then N - 1 slacks
-        dcbf_rows = np.concatenate([np.repeat(np.arange(N), 4), np.arange(1, N)])
-        dcbf_cols = np.concatenate(
-            [(2 * np.arange(N)[:, None] + np.arange(4)[None]).ravel(), 2 * (N + 1) + np.arange(N - 1)]
-        )  # [p_k, p_{k+1}] of row k; the slack of rows 1..N-1
-        self._dcbf_jacobian = _FixedPattern(dcbf_rows, dcbf_cols, shape=(N, 2 * (N + 1) + N - 1))
-        self._slack_ones = np.ones(N - 1)
-        self._slot_constraints = []
-        for _ in range(M):
-            slack = prog.NewContinuousVariables(N - 1, "s")
-            prog.AddBoundingBoxConstraint(0.0, np.inf, slack)
-            prog.AddLinearCost(np.full(N - 1, _SLACK_PENALTY), 0.0, slack)
-            self._slot_constraints.append(
-                prog.AddLinearConstraint(
-                    self._dcbf_jacobian.matrix,
-                    np.full(N, -np.inf),
-                    np.full(N, np.inf),
-                    np.concatenate([positions, slack]),
-                )
-            )
+        positions = Z[:, :2].ravel()  # 2 (N + 1) variables
+        dcbf_rows = np.repeat(np.arange(N), 4)
+        dcbf_cols = (2 * np.arange(N)[:, None] + np.arange(4)[None]).ravel()  # [p_k, p_{k+1}] of row k
+        self._dcbf_jacobian = _FixedPattern(dcbf_rows, dcbf_cols, shape=(N, 2 * (N + 1)))
+        self._slot_constraints = [
+            prog.AddLinearConstraint(self._dcbf_jacobian.matrix, np.full(N, -np.inf), np.full(N, np.inf), positions)
+            for _ in range(M)
+        ]
         self._slots_in_program = M
         self._no_upper_bound = np.full(N, np.inf)
 
@@ -150,14 +133,26 @@ class MpcCbfSqpProblem:
         if nu is None:
             nu, mu = np.zeros((self._N, 3)), np.zeros((len(ids), self._N))
 
-        success, status, used = False, "not solved", 0
-        for _ in range(iterations):
+        success, status, used, solved, restarted = False, "not solved", 0, 0, False
+        while used < iterations + restarted:
             used += 1
             self._linearise(data, states, inputs, nu, mu)
             result = self._solver.Solve(self._prog, None, self._options)
-            success, status = result.is_success(), result.get_solution_result().name
-            if not success:
-                break
+            if not result.is_success():
+                if solved:
+                    break  # keep the last QP's solution: its first input keeps eq. (19) (module docstring)
+                if restarted:
+                    success, status = False, result.get_solution_result().name
+                    break
+                # Linearised far from a solution the QP can be infeasible where the NLP is not (after a fallback,
+                # say); a robot stopped by its fallback would then stay stopped. Standing still keeps every
+                # static obstacle's DCBF, so re-linearise once there.
+                restarted = True
+                states, inputs = np.tile(data.z0, (self._N + 1, 1)), np.zeros((self._N, 2))
+                nu, mu = np.zeros_like(nu), np.zeros_like(mu)
+                continue
+            solved += 1
+            success, status = True, result.get_solution_result().name
             new_states, new_inputs = result.GetSolution(self._Z), result.GetSolution(self._U)
             step = max(np.max(np.abs(new_states - states)), np.max(np.abs(new_inputs - inputs)))
             states, inputs = new_states, new_inputs
@@ -229,9 +224,7 @@ class MpcCbfSqpProblem:
             linear_part = np.sum(now * p[:-1], axis=1) + np.sum(nxt * p[1:], axis=1)
             linear_part[0] += _ROW0_BACKOFF
             self._slot_constraints[j].evaluator().UpdateCoefficients(
-                self._dcbf_jacobian.with_values(
-                    np.concatenate([np.concatenate([now, nxt], axis=1).ravel(), self._slack_ones])
-                ),
+                self._dcbf_jacobian.with_values(np.concatenate([now, nxt], axis=1).ravel()),
                 linear_part - residual,
                 self._no_upper_bound,
             )

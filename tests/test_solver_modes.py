@@ -177,3 +177,25 @@ def test_bad_solver_settings_are_named():
         bad = dc.replace(scenario, controller=dc.replace(scenario.controller, **{key: value}))
         with pytest.raises(ScenarioError, match=message.replace(".", r"\.")):
             validate_scenario(bad)
+
+
+def test_sqp_keeps_a_safe_first_input_when_a_later_linearisation_fails():
+    # A reference driven straight into an obstacle: the first QPs solve, a later one does not. Before, that
+    # discarded the step (a fallback); now the last QP's solution is kept, and its first input keeps eq. (19).
+    from drake_mpccbf.barriers import dcbf_residual
+    from drake_mpccbf.dynamics import unicycle_step
+    from drake_mpccbf.planning import ReferenceTrajectory
+    from drake_mpccbf.sqp import MpcCbfSqpProblem
+
+    scenario = load_scenario("paper-static", ["controller.solver=sqp"])
+    c, N = scenario.controller, scenario.controller.horizon
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.4, 0.0]), 0.05),))
+    states = np.zeros((N + 1, 3))
+    states[:, 0] = 0.2 * np.arange(N + 1)
+    reference = ReferenceTrajectory(0.1 * np.arange(N + 1), states, np.tile([0.22, 0.0], (N, 1)))
+    solution = MpcCbfSqpProblem(c, scenario.robot, scenario.workspace).solve(np.zeros(3), reference, obstacles)
+    assert solution.success
+    z1 = unicycle_step(np.zeros(3), solution.inputs[0], c.dt)
+    radius = 0.05 + c.safety_margin
+    h0, h1 = keep_out_barrier(np.zeros(2), [0.4, 0.0], radius), keep_out_barrier(z1[:2], [0.4, 0.0], radius)
+    assert dcbf_residual(h0, h1, c.gamma) >= 0.0

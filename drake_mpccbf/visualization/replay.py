@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +46,13 @@ def replay_frames(result) -> list[SceneFrame]:
 def write_replay(result, path: Path | str) -> Path:
     """Write the replay of a ``RunResult`` to ``path`` (HTML; opens offline, plays at real time)."""
     scenario = result.scenario
-    meshcat = Meshcat()  # a local server only to assemble the page; nothing connects to it
+    quiet = logging.getLogger("drake")
+    level = quiet.level
+    quiet.setLevel(logging.WARNING)  # no "Meshcat listening" line: this server only assembles the page
+    try:
+        meshcat = Meshcat()
+    finally:
+        quiet.setLevel(level)
     scene = Scene(meshcat, scenario, lidar="scan_stamp" in result.signals)
     top_view(meshcat, scenario)
     animation = MeshcatAnimation(1.0 / scenario.controller.dt)
