@@ -60,6 +60,7 @@ from drake_mpccbf.scenario import PlannerConfig, RobotLimits
 _STATIC_SPEED = 0.03  # [m/s] obstacles slower than this are routed around (routing.py); above LiDAR velocity noise
 _HEAD_ON = 0.35  # |tangential| / |flow| (about sin 20 deg) below which the side is chosen from ahead
 _SIDE_LOOKAHEAD_M = 0.2  # [m] ahead of the robot along its heading
+_GOAL_CLEARANCE_M = 0.05  # [m] a guard circle ends at least this short of the goal
 _GUARD_GROWTH_MAX_M = 0.3  # [m] cap on the guard's growth: a fast obstacle's huge guard circle only diverts the robot
 
 
@@ -228,10 +229,15 @@ def plan_reference(
         + gains.guard_margin
         + np.minimum(gains.guard_growth_s * np.linalg.norm(velocities, axis=1), _GUARD_GROWTH_MAX_M)
     )
+    # A goal in a static obstacle's guard band (outside its keep-out) is legitimate: shrink that guard circle to
+    # leave the goal outside it, or the flow never lets the robot settle there (its heading chatters at the goal).
+    static = np.linalg.norm(velocities, axis=1) < _STATIC_SPEED
+    goal_distances = np.linalg.norm(centres[0] - goal[:2], axis=1) - _GOAL_CLEARANCE_M
+    shrunk = np.maximum(np.minimum(guard_radii, goal_distances), keep_out_radii)
+    guard_radii = np.where(static, shrunk, guard_radii)
     states = np.empty((horizon + 1, 3))
     inputs = np.empty((horizon, 2))
     states[0] = z0
-    static = np.linalg.norm(velocities, axis=1) < _STATIC_SPEED
     ahead = z0[:2] + _SIDE_LOOKAHEAD_M * np.array([np.cos(z0[2]), np.sin(z0[2])])  # hysteresis, as for the side
     waypoint = first_waypoint(ahead, goal[:2], centres[0][static], guard_radii[static])
     for k in range(horizon):

@@ -25,13 +25,14 @@ def test_families_are_seeded_and_shaped():
     assert max(speeds["static"]) == 0.0
     assert 0.05 <= min(speeds["crossing"]) and max(speeds["crossing"]) <= 0.15
     assert min(speeds["fast"]) > 0.22  # faster than the robot
-    for family in FAMILIES:  # solid bodies the LiDAR can separate: no two obstacles start touching
+    for family in FAMILIES:  # solid bodies the LiDAR can separate: no two obstacles ever touch
         for i in range(20):
             obstacles = campaign_scenario(family, i, "oracle").obstacles
-            for j, a in enumerate(obstacles):
-                for b in obstacles[j + 1 :]:
-                    gap = np.linalg.norm(np.subtract(a.position, b.position)) - a.radius - b.radius
-                    assert gap >= MIN_BODY_GAP_M
+            for t in np.arange(0.0, 40.0, 0.1):
+                for j, a in enumerate(obstacles):
+                    for b in obstacles[j + 1 :]:
+                        offset = np.subtract(a.position, b.position) + t * np.subtract(a.velocity, b.velocity)
+                        assert np.linalg.norm(offset) - a.radius - b.radius >= MIN_BODY_GAP_M - 1e-9
     with pytest.raises(ValueError, match="unknown family 'sideways'"):
         campaign_scenario("sideways", 0, "oracle")
 

@@ -44,3 +44,9 @@ def test_chasing_obstacle_seen_by_lidar_is_kept_at_a_distance():
     # crossing obstacle until it could no longer keep the DCBF (25 fallbacks, keep-out entered; campaign crossing #45).
     row = run_spec(RunSpec("crossing", 45, "lidar", "mpc_cbf"))
     assert row["success"]  # reached with h >= 0 throughout (18 fallback steps remain, each safe)
+
+
+def test_goal_in_a_guard_band_is_reached_without_heading_chatter():
+    # The goal lay on a static obstacle's guard circle: the flow kept the robot, at the goal position, turning
+    # back and forth at +-pi until the time limit (campaign static #13, LiDAR). The guard now ends short of it.
+    assert run_spec(RunSpec("static", 13, "lidar", "mpc_cbf"))["success"]

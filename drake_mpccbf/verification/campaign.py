@@ -6,8 +6,8 @@ depends on nothing else: its scenario is drawn from a generator seeded by
 same rows on one process, on many, or on a Dask cluster.
 
 Families (start (0, 0, random heading), goal (2.5, 0, 0), robot speed 0.22 m/s;
-obstacles start at least ``MIN_BODY_GAP_M`` apart, surface to surface: overlapping
-discs are no solid bodies, and the LiDAR sees touching ones as one blob):
+obstacles stay at least ``MIN_BODY_GAP_M`` apart, surface to surface, over the whole run:
+overlapping or interpenetrating discs are no solid bodies, and the LiDAR sees touching ones as one blob):
 
 - ``static``: 2-4 static obstacles between start and goal;
 - ``crossing``: 1-2 obstacles at 0.05-0.15 m/s crossing the path near where
@@ -37,7 +37,8 @@ CONTROLLERS = ("mpc_cbf", "cbf_qp")
 GOAL = (2.5, 0.0, 0.0)
 DEADLOCK_WINDOW_S = 5.0  # a run that ends unreached having moved less than DEADLOCK_MOVE_M in this window
 DEADLOCK_MOVE_M = 0.05
-MIN_BODY_GAP_M = 0.1  # obstacles start this far apart, surface to surface: solid bodies, which the LiDAR can separate
+MIN_BODY_GAP_M = 0.1  # obstacles stay this far apart, surface to surface: solid bodies, which the LiDAR can separate
+TIME_LIMIT_S = 40.0
 TIMING_COLUMNS = ("solve_time_median_ms", "solve_time_p95_ms")  # wall-clock: differ between runs
 
 
@@ -60,7 +61,7 @@ def campaign_scenario(family: str, index: int, perception: str, seed: int = 0) -
     base = load_scenario("paper-static")
     for _ in range(1000):
         obstacles = _draw_obstacles(family, rng)
-        if _min_body_gap(obstacles) < MIN_BODY_GAP_M:
+        if _min_body_gap(obstacles, TIME_LIMIT_S) < MIN_BODY_GAP_M:
             continue
         scenario = dc.replace(
             base,
@@ -72,7 +73,7 @@ def campaign_scenario(family: str, index: int, perception: str, seed: int = 0) -
             controller=dc.replace(base.controller, max_obstacles=len(obstacles) + 2),
             perception=perception,
             lidar=dc.replace(base.lidar, seed=index),
-            time_limit_s=40.0,
+            time_limit_s=TIME_LIMIT_S,
         )
         try:
             validate_scenario(scenario)
@@ -105,12 +106,17 @@ def _draw_obstacles(family: str, rng: np.random.Generator) -> list[ObstacleConfi
     return obstacles
 
 
-def _min_body_gap(obstacles: list[ObstacleConfig]) -> float:
-    """The smallest surface-to-surface distance [m] between obstacles at t = 0 (inf for one)."""
-    centres = np.array([o.position for o in obstacles], dtype=float)
+def _min_body_gap(obstacles: list[ObstacleConfig], duration_s: float) -> float:
+    """The smallest surface-to-surface distance [m] between obstacles over [0, duration_s] (inf for one)."""
+    t = np.arange(0.0, duration_s + 1e-9, 0.1)[:, None, None]
+    centres = (
+        np.array([o.position for o in obstacles], dtype=float)[None]
+        + t * np.array([o.velocity for o in obstacles], dtype=float)[None]
+    )  # (T, M, 2)
     radii = np.array([o.radius for o in obstacles])
-    gaps = clearance(centres[:, None], centres[None], radii[:, None] + radii[None])
-    return float(np.min(gaps[np.triu_indices(len(obstacles), 1)], initial=np.inf))
+    gaps = clearance(centres[:, :, None], centres[:, None], radii[:, None] + radii[None])  # (T, M, M)
+    upper = np.triu_indices(len(obstacles), 1)
+    return float(np.min(gaps[:, upper[0], upper[1]], initial=np.inf))
 
 
 def _velocity(speed: float, angle: float) -> list[float]:
