@@ -66,6 +66,27 @@ def add_autonomy(
     return planner, controller, estimator, seen
 
 
+def add_live_view(
+    builder: DiagramBuilder,
+    scenario: Scenario,
+    meshcat: Meshcat,
+    pose: OutputPort,
+    true_obstacles: OutputPort,
+    controller: SafetyController,
+    scan: OutputPort | None,
+    seen: OutputPort,
+) -> MeshcatLiveView:
+    """Add a ``MeshcatLiveView`` of the loop (the scan and the estimates ``seen`` with the LiDAR only)."""
+    view = builder.AddNamedSystem("meshcat_view", MeshcatLiveView(scenario, meshcat))
+    builder.Connect(pose, view.GetInputPort("pose"))
+    builder.Connect(true_obstacles, view.GetInputPort("obstacles_true"))
+    builder.Connect(controller.GetOutputPort("diagnostics"), view.GetInputPort("diagnostics"))
+    if scan is not None:
+        builder.Connect(scan, view.GetInputPort("scan"))
+        builder.Connect(seen, view.GetInputPort("obstacles_seen"))
+    return view
+
+
 def build_closed_loop(
     scenario: Scenario, policy: SafePolicy | None = None, meshcat: Meshcat | None = None
 ) -> ClosedLoop:
@@ -92,13 +113,10 @@ def build_closed_loop(
     )
     builder.Connect(controller.GetOutputPort("command"), robot.GetInputPort("command"))
     if meshcat is not None:
-        view = builder.AddNamedSystem("meshcat_view", MeshcatLiveView(scenario, meshcat))
-        builder.Connect(robot.GetOutputPort("pose"), view.GetInputPort("pose"))
-        builder.Connect(obstacles.GetOutputPort("obstacles_W"), view.GetInputPort("obstacles_true"))
-        builder.Connect(controller.GetOutputPort("diagnostics"), view.GetInputPort("diagnostics"))
-        if lidar is not None:
-            builder.Connect(lidar.GetOutputPort("scan"), view.GetInputPort("scan"))
-            builder.Connect(seen, view.GetInputPort("obstacles_seen"))
+        add_live_view(
+            builder, scenario, meshcat, robot.GetOutputPort("pose"), obstacles.GetOutputPort("obstacles_W"),
+            controller, scan, seen,
+        )  # fmt: skip
     diagram = builder.Build()
     diagram.set_name("mpc_cbf_closed_loop")
     return ClosedLoop(diagram, robot, obstacles, planner, controller, lidar, estimator)

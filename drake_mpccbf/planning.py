@@ -55,8 +55,6 @@ from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.routing import first_waypoint
 from drake_mpccbf.scenario import PlannerConfig, RobotLimits
 
-# Only the heading is corrected once the law's speed k_rho e drops under what the robot resolves: below it,
-# the TurtleBot3 truncates v to zero and the robot would stall short of the goal, heading off.
 _STATIC_SPEED = 0.03  # [m/s] obstacles slower than this are routed around (routing.py); above LiDAR velocity noise
 _HEAD_ON = 0.35  # |tangential| / |flow| (about sin 20 deg) below which the side is chosen from ahead
 _SIDE_LOOKAHEAD_M = 0.2  # [m] ahead of the robot along its heading
@@ -84,6 +82,8 @@ def go_to_pose_command(z: np.ndarray, goal: np.ndarray, gains: PlannerConfig, li
     """The go-to-pose law at pose z (3,) toward goal (3,) -> [v, omega] (2,)."""
     dx, dy = goal[0] - z[0], goal[1] - z[1]
     distance = np.hypot(dx, dy)
+    # Only the heading is corrected once the law's speed k_rho e drops under what the robot resolves: below it,
+    # the TurtleBot3 truncates v to zero and the robot would stall short of the goal, heading off.
     if gains.k_rho * distance < COMMAND_RESOLUTION:
         u = np.array([0.0, -gains.k_alpha * wrap_angle(z[2] - goal[2])])
     else:
@@ -127,11 +127,16 @@ def guidance_flow(
         if abs(along_tangent) < _HEAD_ON:
             side = np.sign(along_tangent)
             if heading is not None:
-                side = _side_of(p + _SIDE_LOOKAHEAD_M * np.array([np.cos(heading), np.sin(heading)]), goal_xy, centre)
+                side = _side_of(_point_ahead(p, heading), goal_xy, centre)
             along_tangent = (side if side != 0.0 else 1.0) * max(abs(along_tangent), 0.05)  # exact head-on: CCW
         flow = (1.0 - inverse_ratio) * along_normal * normal + (1.0 + inverse_ratio) * along_tangent * tangent
         flow = flow / max(np.linalg.norm(flow), 1e-12)
     return flow
+
+
+def _point_ahead(p: np.ndarray, heading: float) -> np.ndarray:
+    """The point (2,) ``_SIDE_LOOKAHEAD_M`` ahead of p (2,) along heading [rad]: where sides and routes are chosen."""
+    return p + _SIDE_LOOKAHEAD_M * np.array([np.cos(heading), np.sin(heading)])
 
 
 def _side_of(point: np.ndarray, goal_xy: np.ndarray, centre: np.ndarray) -> float:
@@ -238,8 +243,7 @@ def plan_reference(
     states = np.empty((horizon + 1, 3))
     inputs = np.empty((horizon, 2))
     states[0] = z0
-    ahead = z0[:2] + _SIDE_LOOKAHEAD_M * np.array([np.cos(z0[2]), np.sin(z0[2])])  # hysteresis, as for the side
-    waypoint = first_waypoint(ahead, goal[:2], centres[0][static], guard_radii[static])
+    waypoint = first_waypoint(_point_ahead(z0[:2], z0[2]), goal[:2], centres[0][static], guard_radii[static])
     for k in range(horizon):
         meeting = meeting_centres(
             states[k, :2], centres[k], velocities, guard_radii, limits.v_max, gains.meeting_lead_max_s

@@ -156,9 +156,7 @@ class PlannerConfig:
     guard_margin: float = 0.15  # guard circle = keep-out circle + this [m]
     guard_distance: float = 0.6  # avoidance starts this far outside the guard circle [m]
     guard_growth_s: float = 2.0  # a moving obstacle's guard circle grows by what it covers in this [s] (<= 0.3 m)
-    meeting_lead_max_s: float = (
-        3.0  # a moving obstacle is avoided where the robot would meet it, at most this ahead [s]
-    )
+    meeting_lead_max_s: float = 3.0  # moving obstacles are avoided where the robot would meet them, <= this ahead [s]
 
 
 @dc.dataclass

@@ -22,6 +22,7 @@ from pydrake.systems.framework import EventStatus
 
 from drake_mpccbf.diagram import build_closed_loop
 from drake_mpccbf.dynamics import pose_error
+from drake_mpccbf.perception.scan import LaserScan
 from drake_mpccbf.policy import SafePolicy
 from drake_mpccbf.scenario import Scenario, dump_scenario
 from drake_mpccbf.verification.run_metrics import (
@@ -131,6 +132,23 @@ def _perception_signals(scans: dict, estimates: dict) -> dict[str, np.ndarray]:
     }
 
 
+def logged_scans(result: RunResult) -> list[LaserScan]:
+    """The sweeps of a run, rebuilt from its ``scan_*`` signals (empty without the LiDAR)."""
+    s, lidar = result.signals, result.scenario.lidar
+    return [
+        LaserScan(
+            stamp=float(stamp),
+            angle_min=float(s["scan_angle_min"][i]),
+            angle_increment=float(s["scan_angle_increment"][i]),
+            ranges=s["scan_ranges"][i, : s["scan_beams"][i]],
+            range_min=lidar.range_min,
+            range_max=lidar.range_max,
+            scan_time=lidar.period,
+        )
+        for i, stamp in enumerate(s.get("scan_stamp", []))
+    ]
+
+
 def _signals(scenario: Scenario, samples, diagnostics) -> dict[str, np.ndarray]:
     dt = scenario.controller.dt
     N = scenario.controller.horizon
@@ -212,11 +230,12 @@ def write_run_folder(result: RunResult, out_dir: Path | str, figures: bool = Tru
     if figures:
         from drake_mpccbf.plots import save_run_figures
         from drake_mpccbf.visualization.animation import write_animation
-        from drake_mpccbf.visualization.replay import write_replay
+        from drake_mpccbf.visualization.replay import replay_frames, write_replay
         from drake_mpccbf.visualization.report import write_run_report
 
+        frames = replay_frames(result)
         save_run_figures(result, out)
-        write_animation(result, out / "animation.gif")
-        write_replay(result, out / "replay.html")
+        write_animation(result, out / "animation.gif", frames)
+        write_replay(result, out / "replay.html", frames)
         write_run_report(result.summary, out)
     return out

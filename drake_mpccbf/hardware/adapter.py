@@ -45,18 +45,16 @@ class TurtleBot3Adapter(LeafSystem):
         super().__init__()
         self._scenario, self._stamped, self._stale_after = scenario, stamped, stale_after_s
         self._recorder = recorder  # bag.BagRecorder or None
-        self.odometry, self.scans = Latest(), Latest()
+        self.odometry, self.scans = Latest(), Latest()  # odometry holds the decoded pose (3,)
         self.rejected_odometry = 0
         self._writer = participant.writer("/cmd_vel", msg.TwistStamped if stamped else msg.Twist, RELIABLE)
         participant.reader("/odom", msg.Odometry, RELIABLE, self._on_odometry)
         participant.reader("/scan", msg.LaserScan, SENSOR_DATA, self._on_scan)
         self._send_lock = threading.Lock()
         self._last_send = time.monotonic()
-        self.zero_reasons: dict[str, int] = {}
-        self.sent: list[tuple[float, np.ndarray, str]] = []  # (monotonic time, command, reason: "" or why zero)
+        self.zero_reasons: dict[str, int] = {}  # why zero was sent, counted by cause
         self._stop = threading.Event()
         self._epoch = time.monotonic()
-        self._last_scan_stamp = float("nan")
 
         self._command_port = self.DeclareVectorInputPort("command", 2)
         self._diagnostics_port = self.DeclareAbstractInputPort(
@@ -78,10 +76,11 @@ class TurtleBot3Adapter(LeafSystem):
     def _on_odometry(self, message: msg.Odometry) -> None:
         if self._recorder:
             self._recorder.write("/odom", message)
-        if pose_of(message) is None:
+        pose = pose_of(message)
+        if pose is None:
             self.rejected_odometry += 1
             return
-        self.odometry.put(message)
+        self.odometry.put(pose)
 
     def _on_scan(self, message: msg.LaserScan) -> None:
         if self._recorder:
@@ -90,8 +89,8 @@ class TurtleBot3Adapter(LeafSystem):
 
     # Outputs.
     def _calc_pose(self, context: Context, output: BasicVector) -> None:
-        message, _ = self.odometry.get()
-        output.SetFromVector(self._scenario.start.as_array() if message is None else pose_of(message))
+        pose, _ = self.odometry.get()
+        output.SetFromVector(self._scenario.start.as_array() if pose is None else pose)
 
     def _calc_scan(self, context: Context, output: AbstractValue) -> None:
         message, age = self.scans.get()
@@ -122,9 +121,8 @@ class TurtleBot3Adapter(LeafSystem):
         with self._send_lock:
             self._writer.write(message)
             self._last_send = t
-            self.sent.append((t, command, reason))
             if reason:
-                key = reason.split(" is ")[0]
+                key = reason.split(" is ")[0]  # "odometry is 0.62 s old" -> "odometry"
                 self.zero_reasons[key] = self.zero_reasons.get(key, 0) + 1
         if self._recorder:
             self._recorder.write("/cmd_vel", message)
@@ -151,7 +149,7 @@ class TurtleBot3Adapter(LeafSystem):
             if reason and quiet > 0.1:
                 self.send(np.zeros(2), reason)
             elif quiet > self._stale_after:
-                self.send(np.zeros(2), f"control loop silent for {quiet:.2f} s")
+                self.send(np.zeros(2), f"control loop is {quiet:.2f} s silent")
 
     def stop(self) -> None:
         """Stop the watchdog and send zero (idempotent)."""

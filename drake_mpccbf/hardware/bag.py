@@ -57,7 +57,7 @@ def write_run_bag(result, path: Path | str) -> Path:
     controller sample, /scan per sweep (with the LiDAR); what a HIL run would have recorded."""
     from drake_mpccbf.hardware import ros2_messages as msg
     from drake_mpccbf.hardware.wire import odometry_message, scan_message, twist_message
-    from drake_mpccbf.perception.scan import LaserScan
+    from drake_mpccbf.simulation import logged_scans
 
     s = result.signals
     recorder = BagRecorder(path)
@@ -67,17 +67,8 @@ def write_run_bag(result, path: Path | str) -> Path:
             recorder.write("/cmd_vel", twist_message(s["command"][k], False, t), t)
             record = {"time": float(t), "fallback": bool(s["fallback"][k]), "dcbf_margin": float(s["dcbf_margin"][k])}
             recorder.write("/drake_mpccbf/diagnostics", msg.String(json.dumps(record)), t)
-        for i, t in enumerate(s.get("scan_stamp", [])):
-            scan = LaserScan(
-                stamp=float(t),
-                angle_min=float(s["scan_angle_min"][i]),
-                angle_increment=float(s["scan_angle_increment"][i]),
-                ranges=s["scan_ranges"][i, : s["scan_beams"][i]],
-                range_min=result.scenario.lidar.range_min,
-                range_max=result.scenario.lidar.range_max,
-                scan_time=result.scenario.lidar.period,
-            )
-            recorder.write("/scan", scan_message(scan, float(t)), float(t))
+        for scan in logged_scans(result):
+            recorder.write("/scan", scan_message(scan, scan.stamp), scan.stamp)
     finally:
         recorder.close()
     return Path(path)

@@ -55,7 +55,6 @@ class TurtleBot3Emulator:
         participant.reader(PING_TOPIC, msg.String, RELIABLE, pong.write)  # answer the HIL's pings at once
         self._walls = wall_segments(scenario.walls)
         self._rng = np.random.default_rng(scenario.lidar.seed)
-        self.received: list[tuple[float, np.ndarray]] = []  # (wall time since start [s], command)
         self._stop = False
 
     def stop(self, *_) -> None:
@@ -67,16 +66,12 @@ class TurtleBot3Emulator:
             signal.signal(sig, self.stop)
         start = time.monotonic()
         next_odom = next_scan = 0.0
-        seen = 0
         step = 0
         while not self._stop:
             t = step * STEP_S
             if t > duration_s:
                 break
             sample, _ = self.command.get()
-            if self.command.count != seen and sample is not None:
-                seen = self.command.count
-                self.received.append((time.monotonic() - start, command_of(sample)))
             target = np.zeros(2) if sample is None else quantise_command(command_of(sample), self.scenario.robot)
             self.velocity += (target - self.velocity) * (1.0 - np.exp(-STEP_S / VELOCITY_LAG_S))
             self.pose = unicycle_step(self.pose, self.velocity, STEP_S)
@@ -95,8 +90,9 @@ class TurtleBot3Emulator:
 
     def report(self) -> dict:
         """What the robot saw: commands received, the last one, its final pose."""
+        last, _ = self.command.get()
         return {
-            "commands_received": len(self.received),
-            "last_command": [float(v) for v in self.received[-1][1]] if self.received else None,
+            "commands_received": self.command.count,
+            "last_command": None if last is None else [float(v) for v in command_of(last)],
             "final_pose": [float(v) for v in self.pose],
         }

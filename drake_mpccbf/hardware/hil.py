@@ -20,8 +20,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 
-from drake_mpccbf.barriers import keep_out_barrier
-from drake_mpccbf.diagram import add_autonomy
+from drake_mpccbf.diagram import add_autonomy, add_live_view
 from drake_mpccbf.dynamics import pose_error
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
@@ -29,7 +28,8 @@ from drake_mpccbf.hardware.bag import BagRecorder
 from drake_mpccbf.hardware.dds import RELIABLE, Ros2Participant
 from drake_mpccbf.obstacles import true_obstacles
 from drake_mpccbf.scenario import Scenario
-from drake_mpccbf.systems import MeshcatLiveView, ObstacleField
+from drake_mpccbf.systems import ObstacleField
+from drake_mpccbf.verification.run_metrics import barrier_history, percentiles_ms
 
 PING_TOPIC, PONG_TOPIC = "/drake_mpccbf/ping", "/drake_mpccbf/pong"
 
@@ -98,7 +98,7 @@ def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None 
         recorder.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
-    summary["round_trip_ms"] = _percentiles_ms(pongs)
+    summary["round_trip_ms"] = _timing_ms(pongs)
     summary["odometry_rejected"] = adapter.rejected_odometry
     summary["zero_commands"] = adapter.zero_reasons
     summary["bag"] = {"path": str(out / "run.mcap"), "messages": recorder.counts}
@@ -133,14 +133,11 @@ def _run_loop(scenario, adapter, recorder, ping, options, interrupted) -> dict:
     _, controller, _, seen = add_autonomy(builder, scenario, pose, scan, None)
     builder.Connect(controller.GetOutputPort("command"), adapter.GetInputPort("command"))
     builder.Connect(controller.GetOutputPort("diagnostics"), adapter.GetInputPort("diagnostics"))
-    if options.meshcat is not None:
+    if options.meshcat is not None:  # the obstacles drawn as "true" are where the scenario says
         field = builder.AddNamedSystem("scenario_obstacles", ObstacleField(scenario.obstacles))
-        view = builder.AddNamedSystem("meshcat_view", MeshcatLiveView(scenario, options.meshcat))
-        builder.Connect(pose, view.GetInputPort("pose"))
-        builder.Connect(field.GetOutputPort("obstacles_W"), view.GetInputPort("obstacles_true"))
-        builder.Connect(controller.GetOutputPort("diagnostics"), view.GetInputPort("diagnostics"))
-        builder.Connect(scan, view.GetInputPort("scan"))
-        builder.Connect(seen, view.GetInputPort("obstacles_seen"))
+        add_live_view(
+            builder, scenario, options.meshcat, pose, field.GetOutputPort("obstacles_W"), controller, scan, seen
+        )
     diagram = builder.Build()
     simulator = Simulator(diagram)
     simulator.set_target_realtime_rate(1.0)
@@ -187,8 +184,8 @@ def _run_loop(scenario, adapter, recorder, ping, options, interrupted) -> dict:
         "final_pose": [float(v) for v in trace[-1, 1:]] if len(trace) else None,
         "min_h_static": _min_h(scenario, trace),
         "fallback_steps": int(fallbacks[0]),
-        "loop_interval_ms": _percentiles_ms(intervals),
-        "loop_jitter_ms": _percentiles_ms(np.abs(intervals - dt)),
+        "loop_interval_ms": _timing_ms(intervals),
+        "loop_jitter_ms": _timing_ms(np.abs(intervals - dt)),
     }
 
 
@@ -203,26 +200,12 @@ def _min_h(scenario: Scenario, trace: np.ndarray) -> float | None:
     """min h over the run against the scenario's obstacles, moved on the Diagram's clock (emulator: the truth)."""
     if not len(trace) or not scenario.obstacles:
         return None
-    values = []
-    for t, x, y, _ in trace:
-        obstacles = true_obstacles(scenario.obstacles, t)
-        values.append(
-            np.min(
-                keep_out_barrier(
-                    np.array([x, y]), obstacles.centres(), obstacles.keep_out_radii(scenario.controller.safety_margin)
-                )
-            )
-        )
-    return float(np.min(values))
+    r_s = scenario.controller.safety_margin
+    obstacles = [true_obstacles(scenario.obstacles, t) for t in trace[:, 0]]
+    table = np.array([np.column_stack([o.centres(), o.keep_out_radii(r_s)]) for o in obstacles])  # (K, M, 3)
+    return float(barrier_history(trace[:, 1:], table).min())
 
 
-def _percentiles_ms(seconds) -> dict:
-    values = 1e3 * np.asarray(seconds, dtype=float)
-    if not len(values):
-        return {"samples": 0}
-    return {
-        "samples": int(len(values)),
-        "median": float(np.median(values)),
-        "p99": float(np.percentile(values, 99)),
-        "max": float(values.max()),
-    }
+def _timing_ms(seconds) -> dict:
+    """Sample count, median, p99 and max [ms] of durations in seconds."""
+    return {"samples": len(seconds), **percentiles_ms(seconds, tail=99)}

@@ -19,13 +19,13 @@ def clearance_history(pose: np.ndarray, obstacles_true: np.ndarray) -> np.ndarra
     return clearance(pose[:, None, :2], obstacles_true[..., :2], obstacles_true[..., 2])
 
 
-def percentiles_ms(seconds: np.ndarray) -> dict[str, float]:
-    """Median, p95 and max of durations given in seconds, in milliseconds."""
+def percentiles_ms(seconds: np.ndarray, tail: int = 95) -> dict[str, float]:
+    """Median, p``tail`` and max of durations given in seconds, in milliseconds (non-finite ones left out)."""
     ms = 1e3 * np.asarray(seconds, dtype=float)
     ms = ms[np.isfinite(ms)]
     if ms.size == 0:
-        return {"median": float("nan"), "p95": float("nan"), "max": float("nan")}
-    return {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)), "max": float(ms.max())}
+        return {"median": float("nan"), f"p{tail}": float("nan"), "max": float("nan")}
+    return {"median": float(np.median(ms)), f"p{tail}": float(np.percentile(ms, tail)), "max": float(ms.max())}
 
 
 ESTIMATE_FIELDS = ("x", "y", "radius", "vx", "vy", "position_std", "confirmed")  # last axis of ``estimates``

@@ -17,15 +17,19 @@ from PIL import Image  # noqa: E402
 
 from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M  # noqa: E402
 from drake_mpccbf.visualization.replay import replay_frames  # noqa: E402
+from drake_mpccbf.visualization.scene import SceneFrame  # noqa: E402
 
 PLAYBACK_FPS = 10
 SIM_SECONDS_PER_FRAME = 0.4  # 4x real time at PLAYBACK_FPS
 
 
-def write_animation(result, path: Path | str) -> Path:
-    """Write the GIF of a ``RunResult`` to ``path``: robot, obstacles, keep-out, prediction, LiDAR, estimates."""
+def write_animation(result, path: Path | str, frames: list[SceneFrame] | None = None) -> Path:
+    """Write the GIF of a ``RunResult`` to ``path``: robot, obstacles, keep-out, prediction, LiDAR, estimates.
+
+    ``frames``: its ``replay_frames``, if already made.
+    """
     scenario, s = result.scenario, result.signals
-    frames = replay_frames(result)
+    frames = frames or replay_frames(result)
     t = s["t"]
     stride = max(1, round(SIM_SECONDS_PER_FRAME / scenario.controller.dt))
     shown = list(range(0, len(t), stride))

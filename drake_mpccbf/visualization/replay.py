@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatAnimation
 
-from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.simulation import logged_scans
 from drake_mpccbf.visualization.scene import AnimationSink, Scene, SceneFrame, lidar_points, top_view
 
 
@@ -25,16 +25,11 @@ def replay_frames(result) -> list[SceneFrame]:
         )
         for k in range(len(t))
     ]
-    if "scan_stamp" not in s:
+    scans = logged_scans(result)
+    if not scans:
         return frames
-    sample_of = np.clip(np.round(s["scan_stamp"] / dt).astype(int), 0, len(t) - 1)
-    for i, k in enumerate(sample_of):
-        scan = LaserScan(
-            stamp=float(s["scan_stamp"][i]),
-            angle_min=float(s["scan_angle_min"][i]),
-            angle_increment=float(s["scan_angle_increment"][i]),
-            ranges=s["scan_ranges"][i, : s["scan_beams"][i]],
-        )
+    for scan in scans:
+        k = int(np.clip(round(scan.stamp / dt), 0, len(t) - 1))
         frames[k].lidar_points = lidar_points(scan, s["pose"][k])
     latest = np.searchsorted(s["estimate_stamp"], t + 1e-9, side="right") - 1
     for k, e in enumerate(latest):
@@ -43,8 +38,11 @@ def replay_frames(result) -> list[SceneFrame]:
     return frames
 
 
-def write_replay(result, path: Path | str) -> Path:
-    """Write the replay of a ``RunResult`` to ``path`` (HTML; opens offline, plays at real time)."""
+def write_replay(result, path: Path | str, frames: list[SceneFrame] | None = None) -> Path:
+    """Write the replay of a ``RunResult`` to ``path`` (HTML; opens offline, plays at real time).
+
+    ``frames``: its ``replay_frames``, if already made.
+    """
     scenario = result.scenario
     quiet = logging.getLogger("drake")
     level = quiet.level
@@ -57,7 +55,7 @@ def write_replay(result, path: Path | str) -> Path:
     top_view(meshcat, scenario)
     animation = MeshcatAnimation(1.0 / scenario.controller.dt)
     animation.set_autoplay(True)
-    for k, frame in enumerate(replay_frames(result)):
+    for k, frame in enumerate(frames or replay_frames(result)):
         scene.place(frame, AnimationSink(animation, k))
     meshcat.SetAnimation(animation)
     path = Path(path)
