@@ -6,8 +6,12 @@ condition (19) against every obstacle, taken where it is now and where it is
 predicted one step later. When the MPC's command fails (or the solver does),
 candidates are tried in order: the shifted previous plan, braking, then a grid
 over the input box, nearest the reference input first. If none passes, the
-candidate with the smallest total DCBF violation (summed over obstacles) is
-sent and flagged unsafe: maximising only the worst margin would let one
+candidate that, held for ``ESCAPE_STEPS`` steps, gets least deep into the
+keep-out circles (deepest -h, summed over obstacles; ties broken by the total
+one-step DCBF violation) is sent and flagged unsafe. Looking ahead matters:
+the command that loses least in one step can keep turning the robot into the
+path of an obstacle it could still outrun (tests/test_fallback.py). Summing
+over obstacles matters too: maximising only the worst margin would let one
 obstacle that cannot be satisfied (a spurious track around the robot, say)
 push the robot into another.
 """
@@ -26,6 +30,7 @@ from drake_mpccbf.scenario import RobotLimits
 DCBF_TOLERANCE = 1e-6  # [m^2]; absorbs the solver's constraint tolerance
 _GRID_V = 5  # fallback grid size along v
 _GRID_OMEGA = 9  # fallback grid size along omega
+ESCAPE_STEPS = 10  # how far ahead a least-unsafe candidate is judged: 1 s at dt = 0.1 s
 
 
 def lookahead_point(z: np.ndarray, lookahead: float) -> np.ndarray:
@@ -60,6 +65,31 @@ def dcbf_margins(
 def worst_margin(margins: np.ndarray) -> np.ndarray:
     """Worst case over obstacles of (C, M) margins -> (C,); +inf with no obstacle."""
     return margins.min(axis=1, initial=np.inf)
+
+
+def escape_penetration(
+    z: np.ndarray,
+    commands: np.ndarray,
+    obstacles: ObstacleList,
+    keep_out_radii: np.ndarray,
+    t: float,
+    dt: float,
+    lookahead: float = 0.0,
+    steps: int = ESCAPE_STEPS,
+) -> np.ndarray:
+    """How deep each command (C, 2), held for ``steps`` steps from pose z (3,), gets into the keep-out circles.
+
+    Returns the deepest -h over the steps, at least 0, summed over obstacles, shape (C,) [m^2].
+    """
+    centres = obstacles.predicted_centres(t + dt * np.arange(1, steps + 1))  # (H, M, 2)
+    radii = keep_out_radii + lookahead
+    states = np.broadcast_to(z, (len(commands), 3))
+    deepest = np.zeros((len(commands), len(obstacles)))
+    for k in range(steps):
+        states = unicycle_step(states, commands, dt)
+        h = keep_out_barrier(lookahead_point(states, lookahead)[:, None], centres[k][None], radii)  # (C, M)
+        deepest = np.maximum(deepest, -h)
+    return deepest.sum(axis=1)
 
 
 @dc.dataclass(frozen=True)
@@ -101,6 +131,7 @@ def choose_fallback(
     if len(safe):
         i = int(safe[0])
         return FallbackChoice(commands[i], sources[i], float(margins[i]))
+    depth = escape_penetration(z, commands, obstacles, keep_out_radii, t, dt, lookahead)
     violation = np.sum(np.maximum(-per_obstacle, 0.0), axis=1)
-    i = int(np.argmin(violation))
+    i = int(np.lexsort((violation, depth))[0])
     return FallbackChoice(commands[i], "least_unsafe", float(margins[i]))

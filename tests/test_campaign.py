@@ -6,10 +6,12 @@ from drake_mpccbf.verification.campaign import (
     FAMILIES,
     MIN_BODY_GAP_M,
     TIMING_COLUMNS,
+    RunSpec,
     aggregate,
     campaign_scenario,
     campaign_specs,
     run_campaign,
+    run_spec,
 )
 
 
@@ -83,3 +85,11 @@ def test_compare_cli_writes_tables_and_figures(tmp_path, capsys):
         assert (tmp_path / figure).read_bytes()[:4] == b"\x89PNG"
     report = (tmp_path / "report.html").read_text()
     assert "<td>head_on</td>" in report and "src='clearance.png'" in report
+
+
+def test_crossing_84_with_lidar_outruns_the_obstacle_it_runs_ahead_of():
+    # Regression: the one-step least-unsafe fallback kept turning the robot across the obstacle's path and
+    # it entered the keep-out circle (min h -0.008 m^2 after 21 fallback steps).
+    row = run_spec(RunSpec("crossing", 84, "lidar", "mpc_cbf"))
+    assert row["success"] and row["min_h"] >= 0.0
+    assert row["fallback_steps"] <= 5

@@ -1,6 +1,6 @@
 import numpy as np
 
-from drake_mpccbf.fallback import choose_fallback, dcbf_margins, worst_margin
+from drake_mpccbf.fallback import choose_fallback, dcbf_margins, escape_penetration, worst_margin
 from drake_mpccbf.mpc_cbf import MpcSolution
 from drake_mpccbf.obstacles import Obstacle, ObstacleList
 from drake_mpccbf.planning import plan_reference
@@ -97,3 +97,28 @@ def test_least_unsafe_does_not_trade_one_obstacle_for_another():
     assert choice.source == "least_unsafe"
     per_obstacle = dcbf_margins(z, choice.command[None], obstacles, radii, 0.0, 0.1, 0.2)[0]
     assert per_obstacle[1] >= 0  # the real obstacle's condition still holds
+
+
+def test_least_unsafe_turns_away_from_an_obstacle_it_can_still_outrun():
+    # Regression (campaign crossing #84, LiDAR, t = 7.2 s): the robot runs ahead of an obstacle that moves
+    # the same way, on its keep-out boundary, and no command is safe for one step. The least one-step
+    # violation was the previous plan's right turn, across the obstacle's path: held, it led into the
+    # keep-out circle. Judged over ESCAPE_STEPS, the fallback turns left, away, and outruns it.
+    z = np.array([0.7193, 1.1259, 0.6778])
+    obstacle = Obstacle(np.array([0.8003, 0.5971]), 0.1818, np.array([-0.0246, 0.1334]))
+    obstacles, radii, t = ObstacleList(7.0, (obstacle,)), np.array([0.5054]), 7.2
+    right_turn = np.array([0.22, -0.434])
+    choice = choose_fallback(z, right_turn, np.array([0.19, -0.79]), obstacles, radii, t, 0.1, 0.2, LIMITS)
+    assert choice.source == "least_unsafe" and choice.margin < 0
+    assert choice.command[1] > 0
+    depths = escape_penetration(z, np.array([choice.command, right_turn]), obstacles, radii, t, 0.1)
+    assert depths[0] < 0.5 * depths[1]
+
+
+def test_escape_penetration_is_the_deepest_keep_out_depth_of_a_held_command():
+    z = np.array([0.0, 0.0, 0.0])
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.5, 0.0]), 0.0),))
+    commands = np.array([[0.2, 0.0], [-0.2, 0.0]])
+    depth = escape_penetration(z, commands, obstacles, np.array([0.45]), 0.0, 0.1, steps=5)
+    # Straight on for 0.5 s at 0.2 m/s ends 0.4 m from the centre: -h = 0.45^2 - 0.4^2; reversing never enters.
+    np.testing.assert_allclose(depth, [0.45**2 - 0.4**2, 0.0])
