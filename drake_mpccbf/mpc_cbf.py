@@ -34,7 +34,7 @@ import time
 import numpy as np
 from pydrake.solvers import IpoptSolver, MathematicalProgram, QuadraticConstraint, SnoptSolver, SolverOptions
 
-from drake_mpccbf.barriers import dcbf_quadratic_form
+from drake_mpccbf.barriers import dcbf_quadratic_form, dcbf_residual, keep_out_barrier
 from drake_mpccbf.dynamics import unicycle_step, wrap_angle
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.planning import ReferenceTrajectory
@@ -52,7 +52,11 @@ IPOPT_SETTINGS = {
     "acceptable_compl_inf_tol": 1e-7,
     "acceptable_dual_inf_tol": 1e-3,
     "max_iter": 300,
+    # The adaptive barrier update's probing oracle: one extra back-solve per iteration instead of the quality
+    # function's search (20-25 % less time per solve on this problem, the same closed loops; docs/performance.md).
+    "mu_oracle": "probing",
 }
+REFERENCE_FEASIBLE = "reference feasible"  # the status of a step that sent the planner's reference without a solve
 
 
 @dc.dataclass(frozen=True)
@@ -179,12 +183,50 @@ def dcbf_can_bind(
     return np.any(slack <= 0.0, axis=0)
 
 
+def reference_is_feasible(
+    data: MpcStepData, limits: RobotLimits, workspace: Workspace, dt: float, gamma: float
+) -> bool:
+    """Whether the planner's reference (``data.target_*``) satisfies every constraint of eq. (21)-(26).
+
+    Then it is the optimum: the cost (20) is a sum of weighted squares of the
+    deviation from it, so its value 0 there is the least there is, and no
+    solver is needed (``controller.accept_feasible_reference``). The planner
+    rolls the reference out with ``unicycle_step`` from z0 and saturated inputs,
+    so only the workspace box and the DCBF rows (eq. 26) can fail.
+    """
+    states, inputs = data.target_states, data.target_inputs
+    p = states[1:, :2]
+    h = keep_out_barrier(states[:, None, :2], data.centres, np.sqrt(data.radii_squared))  # (N + 1, K)
+    return bool(
+        np.allclose(states[0], data.z0, rtol=0.0, atol=1e-12)
+        and np.all(np.abs(inputs) <= np.array([limits.v_max, limits.omega_max]) + 1e-12)  # the planner's rounding
+        and np.all(p >= [workspace.x_min, workspace.y_min])
+        and np.all(p <= [workspace.x_max, workspace.y_max])
+        and np.allclose(states[1:], unicycle_step(states[:-1], inputs, dt), rtol=0.0, atol=1e-9)
+        and np.all(dcbf_residual(h[:-1], h[1:], gamma) >= 0.0)
+    )
+
+
+def reference_solution(data: MpcStepData, started: float) -> MpcSolution:
+    """The reference as the solution, when ``reference_is_feasible``; ``started`` is the solve's perf_counter()."""
+    return MpcSolution(
+        success=True,
+        status=REFERENCE_FEASIBLE,
+        states=data.target_states,
+        inputs=data.target_inputs,
+        cost=0.0,
+        solve_time_s=time.perf_counter() - started,
+        obstacle_slots=data.slots,
+    )
+
+
 class MpcCbfProblem:
     """Eq. (20)-(26), built once, updated and solved each control step with IPOPT or SNOPT."""
 
     def __init__(self, controller: ControllerConfig, limits: RobotLimits, workspace: Workspace):
         self.config = controller
         self.limits = limits
+        self.workspace = workspace
         N, M = controller.horizon, controller.max_obstacles
         self._N, self._M = N, M
 
@@ -261,7 +303,12 @@ class MpcCbfProblem:
         typically ``shifted_plan`` of the previous solution; without it the
         reference is the guess.
         """
+        started = time.perf_counter()
         data = mpc_step_data(z0, reference, obstacles, self.config, self.limits)
+        if self.config.accept_feasible_reference and reference_is_feasible(
+            data, self.limits, self.workspace, self.config.dt, self.config.gamma
+        ):
+            return reference_solution(data, started)
         self._initial_state.evaluator().set_bounds(data.z0, data.z0)
         x_ref, w = data.target, self._weights
         self._cost.evaluator().UpdateCoefficients(

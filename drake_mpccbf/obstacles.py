@@ -11,10 +11,11 @@ import dataclasses as dc
 import numpy as np
 
 from drake_mpccbf.scenario import ObstacleConfig
+from drake_mpccbf.values import SharedValue
 
 
 @dc.dataclass(frozen=True)
-class Obstacle:
+class Obstacle(SharedValue):
     """A circular obstacle in the world frame W, moving at constant velocity.
 
     Attributes:
@@ -40,7 +41,7 @@ class Obstacle:
 
 
 @dc.dataclass(frozen=True)
-class ObstacleList:
+class ObstacleList(SharedValue):
     """Obstacles observed at time ``stamp`` [s]; a NaN stamp means nothing has been observed yet."""
 
     stamp: float = 0.0

@@ -54,6 +54,7 @@ from drake_mpccbf.dynamics import COMMAND_RESOLUTION, unicycle_step, wrap_angle
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.routing import first_waypoint
 from drake_mpccbf.scenario import PlannerConfig, RobotLimits
+from drake_mpccbf.values import SharedValue
 
 _STATIC_SPEED = 0.03  # [m/s] obstacles slower than this are routed around (routing.py); above LiDAR velocity noise
 _HEAD_ON = 0.35  # |tangential| / |flow| (about sin 20 deg) below which the side is chosen from ahead
@@ -63,7 +64,7 @@ _GUARD_GROWTH_MAX_M = 0.3  # [m] cap on the guard's growth: a fast obstacle's hu
 
 
 @dc.dataclass(frozen=True)
-class ReferenceTrajectory:
+class ReferenceTrajectory(SharedValue):
     """A reference motion sampled at the controller's steps.
 
     Attributes:

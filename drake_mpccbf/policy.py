@@ -22,10 +22,11 @@ from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.planning import ReferenceTrajectory
 from drake_mpccbf.scenario import Scenario
 from drake_mpccbf.sqp import MpcCbfSqpProblem
+from drake_mpccbf.values import SharedValue
 
 
 @dc.dataclass(frozen=True)
-class ControllerDiagnostics:
+class ControllerDiagnostics(SharedValue):
     """What the controller decided at one sample, and why.
 
     Attributes:

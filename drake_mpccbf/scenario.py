@@ -139,6 +139,7 @@ class ControllerConfig:
     uncertainty_sigmas: float = 3.0  # keep-out grows by this many std of an estimate's centre
     max_obstacles: int = 8  # CBF rows reserved per step; the program is built once
     drop_inactive_obstacles: bool = True  # leave out obstacles whose DCBF rows cannot bind (mpc_cbf.dcbf_can_bind)
+    accept_feasible_reference: bool = True  # a reference that meets eq. (21)-(26) is the optimum: no solve
     solver: str = "ipopt"  # ipopt (default), snopt (same program), or sqp (see SqpConfig)
     sqp: SqpConfig = dc.field(default_factory=SqpConfig)
     max_solve_time_s: float = 0.5  # wall-clock cap per solve [s]

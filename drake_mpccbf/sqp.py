@@ -36,7 +36,14 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, Sol
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, keep_out_barrier_gradient
 from drake_mpccbf.dynamics import unicycle_step, unicycle_step_jacobians
-from drake_mpccbf.mpc_cbf import MpcSolution, MpcStepData, mpc_step_data, shifted_plan
+from drake_mpccbf.mpc_cbf import (
+    MpcSolution,
+    MpcStepData,
+    mpc_step_data,
+    reference_is_feasible,
+    reference_solution,
+    shifted_plan,
+)
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.planning import ReferenceTrajectory
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
@@ -48,7 +55,7 @@ class MpcCbfSqpProblem:
     """Eq. (20)-(26) by SQP on a QP program built once; same interface as ``MpcCbfProblem``."""
 
     def __init__(self, controller: ControllerConfig, limits: RobotLimits, workspace: Workspace):
-        self.config, self.limits = controller, limits
+        self.config, self.limits, self.workspace = controller, limits, workspace
         N, M = controller.horizon, controller.max_obstacles
         self._N, self._M = N, M
         self._n = 5 * N + 3  # [Z (N + 1, 3), U (N, 2)] row-major
@@ -121,9 +128,17 @@ class MpcCbfSqpProblem:
         """Solve from pose z0 (3,) toward ``reference`` around ``obstacles`` (see ``MpcCbfProblem.solve``)."""
         start = time.perf_counter()
         data = mpc_step_data(z0, reference, obstacles, self.config, self.limits)
+        ids = [obstacles.obstacles[i].track_id for i in data.slots]
+        if self.config.accept_feasible_reference and reference_is_feasible(
+            data, self.limits, self.workspace, self.config.dt, self.config.gamma
+        ):
+            # The optimum with no constraint active: every multiplier is zero.
+            self._carry_over(
+                data.target_states, data.target_inputs, np.zeros((self._N, 3)), np.zeros((len(ids), self._N)), ids
+            )
+            return reference_solution(data, start)
         self._initial_state.evaluator().set_bounds(data.z0, data.z0)
         self._set_slots(len(data.slots))
-        ids = [obstacles.obstacles[i].track_id for i in data.slots]
         states, inputs = warm_start or (data.target_states, data.target_inputs)
         states = np.array(states, dtype=float)
         states[0] = data.z0
@@ -164,8 +179,7 @@ class MpcCbfSqpProblem:
 
         cost = float(np.sum(self._weights * (np.concatenate([states.ravel(), inputs.ravel()]) - data.target) ** 2))
         if success:
-            duals_by_id = dict(zip(ids, _shift(mu.T).T, strict=True))
-            self._carry = (*shifted_plan(states, inputs, self.config.dt), _shift(nu), duals_by_id)
+            self._carry_over(states, inputs, nu, mu, ids)
         else:
             self._carry = None
         return MpcSolution(
@@ -177,6 +191,11 @@ class MpcCbfSqpProblem:
             solve_time_s=elapsed,
             obstacle_slots=data.slots,
         )
+
+    def _carry_over(self, states, inputs, nu, mu, ids) -> None:
+        """Keep the plan (states (N + 1, 3), inputs (N, 2)) and its multipliers nu (N, 3), mu (K, N), shifted."""
+        duals_by_id = dict(zip(ids, _shift(mu.T).T, strict=True))
+        self._carry = (*shifted_plan(states, inputs, self.config.dt), _shift(nu), duals_by_id)
 
     def _multipliers(self, warm_start, ids) -> tuple[np.ndarray | None, np.ndarray | None]:
         """The previous step's shifted multipliers, if ``warm_start`` is the previous plan shifted."""

@@ -5,15 +5,17 @@ import pytest
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
 from drake_mpccbf.dynamics import unicycle_step
-from drake_mpccbf.mpc_cbf import MpcCbfProblem
+from drake_mpccbf.mpc_cbf import REFERENCE_FEASIBLE, MpcCbfProblem
 from drake_mpccbf.obstacles import Obstacle, ObstacleList
 from drake_mpccbf.planning import plan_reference
 from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.sqp import MpcCbfSqpProblem
 
 
 @pytest.fixture
 def scenario():
-    return load_scenario("paper-dynamic", ["controller.max_obstacles=2"])
+    # These tests are about the NLP, so it is solved even where the reference is already its optimum.
+    return load_scenario("paper-dynamic", ["controller.max_obstacles=2", "controller.accept_feasible_reference=false"])
 
 
 def _solve(problem, scenario, z, obstacles, t=0.0):
@@ -78,3 +80,34 @@ def test_only_the_nearest_obstacles_fill_the_slots(scenario):
     # With dropping (the default) none is constrained: N = 8 steps reach 0.18 m, the nearest keep-out is 0.4 m off.
     dropping = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace)
     assert _solve(dropping, scenario, np.zeros(3), obstacles)[0].obstacle_slots.tolist() == []
+
+
+@pytest.mark.parametrize("problem_type", [MpcCbfProblem, MpcCbfSqpProblem])
+def test_a_feasible_reference_is_the_optimum_and_is_sent_without_a_solve(scenario, problem_type):
+    accepting = dc.replace(scenario.controller, accept_feasible_reference=True)
+    shortcut = problem_type(accepting, scenario.robot, scenario.workspace)
+    solved = problem_type(scenario.controller, scenario.robot, scenario.workspace)
+    z = np.array([0.3, 0.1, 0.2])
+    beside = ObstacleList(0.0, (Obstacle(np.array([0.75, -0.3]), 0.1),))  # its DCBF rows are in, and hold
+    sent, reference = _solve(shortcut, scenario, z, beside)
+    assert sent.status == REFERENCE_FEASIBLE and sent.success and sent.cost == 0.0
+    assert sent.obstacle_slots.tolist() == [0]
+    np.testing.assert_array_equal(sent.inputs, reference.inputs)
+    optimum, _ = _solve(solved, scenario, z, beside)
+    assert optimum.success and optimum.status != REFERENCE_FEASIBLE
+    np.testing.assert_allclose(optimum.inputs, sent.inputs, atol=2e-3)
+    np.testing.assert_allclose(optimum.states, sent.states, atol=1e-4)
+
+
+@pytest.mark.parametrize("problem_type", [MpcCbfProblem, MpcCbfSqpProblem])
+def test_a_reference_that_breaks_a_dcbf_row_is_solved(scenario, problem_type):
+    accepting = dc.replace(scenario.controller, accept_feasible_reference=True)
+    problem = problem_type(accepting, scenario.robot, scenario.workspace)
+    z = np.array([0.8, 0.8, np.pi / 4])
+    charging = ObstacleList(1.0, (Obstacle(np.array([1.2, 1.2]), 0.15, np.array([-0.1, -0.1])),))
+    solution, reference = _solve(problem, scenario, z, charging, t=1.0)
+    assert solution.success and solution.status != REFERENCE_FEASIBLE
+    radii = charging.radii() + scenario.controller.safety_margin
+    h_reference = keep_out_barrier(reference.states[:, None, :2], charging.predicted_centres(reference.times), radii)
+    assert np.any(dcbf_residual(h_reference[:-1], h_reference[1:], scenario.controller.gamma) < 0)
+    assert not np.allclose(solution.inputs, reference.inputs, atol=1e-3)

@@ -34,10 +34,12 @@ def _true_dcbf_residuals(result):
     return dcbf_residual(h[:-1], h[1:], s.controller.gamma)
 
 
+@pytest.mark.parametrize("accept", ["true", "false"])
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("name", ["paper-static", "paper-dynamic"])
-def test_every_mode_meets_the_paper_targets_with_lidar(name, mode):
-    scenario = load_scenario(name, ["goal_tolerance=0.05", f"controller.solver={mode}"])
+def test_every_mode_meets_the_paper_targets_with_lidar(name, mode, accept):
+    overrides = ["goal_tolerance=0.05", f"controller.solver={mode}", f"controller.accept_feasible_reference={accept}"]
+    scenario = load_scenario(name, overrides)
     summary = simulate(scenario).summary
     assert target_failures(summary, name, scenario.robot.v_max, scenario.robot.omega_max, tight=True) == []
     assert summary["fallback_steps"] == 0

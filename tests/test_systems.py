@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from drake_mpccbf.mpc_cbf import REFERENCE_FEASIBLE
 from drake_mpccbf.obstacles import Obstacle, ObstacleList
 from drake_mpccbf.planning import ReferenceTrajectory, plan_reference
 from drake_mpccbf.policy import ControllerDiagnostics
@@ -77,13 +78,13 @@ def test_controller_ports_and_first_command(scenario):
     simulator.AdvanceTo(0.05)
     diagnostics = controller.GetOutputPort("diagnostics").Eval(context)
     command = controller.GetOutputPort("command").Eval(context)
-    assert diagnostics.mode == "mpc" and diagnostics.solver_status == "kSolutionFound"
+    # Far from the obstacle the reference meets every constraint: it is the optimum, sent without a solve.
+    assert diagnostics.mode == "mpc" and diagnostics.solver_status == REFERENCE_FEASIBLE
     assert diagnostics.time == 0.0 and diagnostics.solve_time_s > 0
     assert diagnostics.predicted_states.shape == (9, 3)
     np.testing.assert_allclose(diagnostics.h, [1.5**2 * 2 - 0.45**2])
     np.testing.assert_allclose(command, diagnostics.command)
-    # Far from the obstacle the MPC tracks the reference input.
-    np.testing.assert_allclose(command, reference.inputs[0], atol=1e-3)
+    np.testing.assert_allclose(command, reference.inputs[0])
 
 
 def test_baseline_controller_has_the_same_ports(scenario):

@@ -6,9 +6,11 @@ import dataclasses as dc
 
 import numpy as np
 
+from drake_mpccbf.values import SharedValue
+
 
 @dc.dataclass(frozen=True)
-class LaserScan:
+class LaserScan(SharedValue):
     """One LiDAR sweep in the sensor frame (x forward, angles counter-clockwise).
 
     Attributes:

@@ -19,6 +19,7 @@ controller:
   uncertainty_sigmas: 3.0   # robust margin: keep-out grows by 3 std of an estimate's centre
   max_obstacles: 3          # DCBF rows reserved per step (the nearest obstacles are kept)
   drop_inactive_obstacles: true  # leave out obstacles whose DCBF rows cannot bind within the horizon
+  accept_feasible_reference: true  # a reference that already meets every constraint is the optimum (cost 0): no solve
   solver: ipopt             # ipopt (default), snopt, or sqp (docs/performance.md)
   sqp:                      # used when solver: sqp
     iterations: 1           # QPs per warm-started step (1: real-time iteration)

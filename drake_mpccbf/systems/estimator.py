@@ -15,10 +15,11 @@ from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.perception.estimator import ObstacleTracker
 from drake_mpccbf.perception.scan import LaserScan
 from drake_mpccbf.scenario import EstimatorConfig
+from drake_mpccbf.values import SharedValue
 
 
 @dc.dataclass(frozen=True)
-class EstimatorDiagnostics:
+class EstimatorDiagnostics(SharedValue):
     """The estimator's latest scan: its stamp [s], processing time [s], track count."""
 
     scan_stamp: float = float("nan")
@@ -27,7 +28,7 @@ class EstimatorDiagnostics:
 
 
 @dc.dataclass(frozen=True)
-class PoseHistory:
+class PoseHistory(SharedValue):
     """Time-stamped poses: times (H,) [s], poses (H, 3)."""
 
     times: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))

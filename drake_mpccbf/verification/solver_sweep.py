@@ -4,7 +4,8 @@
 from a fixed seed on a field the robot crosses from (0, 0) to (5, 0): the
 first sits on the straight line to the goal, the others are scattered with
 enough room between keep-out circles to pass. The MPC reserves a DCBF slot
-for every one of them (``max_obstacles = M``), so M sizes the program.
+for every one of them (``max_obstacles = M``), so M sizes the program, and
+every step calls the solver (``accept_feasible_reference`` is off).
 The benchmarks (benchmarks/solver_speed.py) and the solver-mode tests use
 these same scenarios.
 """
@@ -50,7 +51,14 @@ def sweep_scenario(horizon: int, obstacle_count: int, solver: str = "ipopt") -> 
     scenario = dc.replace(
         base,
         description=f"solver sweep: N = {horizon}, {obstacle_count} static obstacles",
-        controller=dc.replace(base.controller, horizon=horizon, max_obstacles=obstacle_count, solver=solver),
+        # Every step is solved (no feasible-reference shortcut): the sweep measures and compares the solvers.
+        controller=dc.replace(
+            base.controller,
+            horizon=horizon,
+            max_obstacles=obstacle_count,
+            solver=solver,
+            accept_feasible_reference=False,
+        ),
         obstacles=obstacles,
         start=Pose(0.0, 0.0, 0.0),
         goal=Pose(*GOAL),
