@@ -198,11 +198,11 @@ def reference_is_feasible(
     p = states[1:, :2]
     h = keep_out_barrier(states[:, None, :2], data.centres, np.sqrt(data.radii_squared))  # (N + 1, K)
     return bool(
-        np.allclose(states[0], data.z0, rtol=0.0, atol=1e-12)
+        np.max(np.abs(states[0] - data.z0)) <= 1e-12
         and np.all(np.abs(inputs) <= np.array([limits.v_max, limits.omega_max]) + 1e-12)  # the planner's rounding
         and np.all(p >= [workspace.x_min, workspace.y_min])
         and np.all(p <= [workspace.x_max, workspace.y_max])
-        and np.allclose(states[1:], unicycle_step(states[:-1], inputs, dt), rtol=0.0, atol=1e-9)
+        and np.max(np.abs(states[1:] - unicycle_step(states[:-1], inputs, dt))) <= 1e-9
         and np.all(dcbf_residual(h[:-1], h[1:], gamma) >= 0.0)
     )
 

@@ -7,6 +7,7 @@ Ground truth (``ObstacleField``) and the LiDAR estimator produce the same
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 
 import numpy as np
 
@@ -37,7 +38,9 @@ class Obstacle(SharedValue):
 
     def position_std(self) -> float:
         """The largest standard deviation of the centre estimate [m]."""
-        return float(np.sqrt(max(np.linalg.eigvalsh(self.position_covariance).max(), 0.0)))
+        (a, b), (_, c) = self.position_covariance
+        largest_eigenvalue = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)  # of the symmetric 2 x 2 covariance
+        return math.sqrt(max(largest_eigenvalue, 0.0))
 
 
 @dc.dataclass(frozen=True)

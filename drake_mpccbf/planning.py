@@ -47,6 +47,7 @@ circles the local flow alone has saddles where the robot stalls.
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 
 import numpy as np
 
@@ -81,20 +82,20 @@ class ReferenceTrajectory(SharedValue):
 
 def go_to_pose_command(z: np.ndarray, goal: np.ndarray, gains: PlannerConfig, limits: RobotLimits) -> np.ndarray:
     """The go-to-pose law at pose z (3,) toward goal (3,) -> [v, omega] (2,)."""
-    dx, dy = goal[0] - z[0], goal[1] - z[1]
-    distance = np.hypot(dx, dy)
+    # Scalar math (not numpy) on purpose: this runs N times per control step.
+    dx, dy = float(goal[0] - z[0]), float(goal[1] - z[1])
+    distance = math.hypot(dx, dy)
     # Only the heading is corrected once the law's speed k_rho e drops under what the robot resolves: below it,
     # the TurtleBot3 truncates v to zero and the robot would stall short of the goal, heading off.
     if gains.k_rho * distance < COMMAND_RESOLUTION:
         u = np.array([0.0, -gains.k_alpha * wrap_angle(z[2] - goal[2])])
     else:
-        bearing = np.arctan2(dy, dx)
-        alpha = wrap_angle(bearing - z[2])
-        beta = wrap_angle(bearing - goal[2])
-        v = gains.k_rho * distance * np.cos(alpha)
-        omega = gains.k_alpha * alpha + gains.k_rho * np.cos(alpha) * np.sinc(alpha / np.pi) * (
-            alpha + gains.k_beta * beta
-        )
+        bearing = math.atan2(dy, dx)
+        alpha = float(wrap_angle(bearing - z[2]))
+        beta = float(wrap_angle(bearing - goal[2]))
+        sinc = math.sin(alpha) / alpha if alpha != 0.0 else 1.0  # sin(alpha) / alpha
+        v = gains.k_rho * distance * math.cos(alpha)
+        omega = gains.k_alpha * alpha + gains.k_rho * math.cos(alpha) * sinc * (alpha + gains.k_beta * beta)
         u = np.array([v, omega])
     return _scale_into_limits(u, limits)
 
@@ -151,13 +152,13 @@ def _avoidance_weight(
 ) -> float:
     """0 far from every obstacle ahead, 1 on a guard circle ahead."""
     to_goal = np.asarray(goal_xy, dtype=float) - p
+    goal_distance = math.hypot(to_goal[0], to_goal[1])
     weight = 0.0
     for centre, radius in zip(centres, guard_radii, strict=True):
         offset = centre - p
-        ahead = offset @ to_goal > 0.0 and np.linalg.norm(offset) < np.linalg.norm(to_goal) + radius
-        if ahead:
-            gap = np.linalg.norm(offset) - radius
-            weight = max(weight, float(np.clip(1.0 - gap / guard_distance, 0.0, 1.0)))
+        distance = math.hypot(offset[0], offset[1])
+        if offset @ to_goal > 0.0 and distance < goal_distance + radius:  # ahead
+            weight = max(weight, min(max(1.0 - (distance - radius) / guard_distance, 0.0), 1.0))
     return weight
 
 
@@ -201,8 +202,8 @@ def meeting_centres(
     velocities (M, 2) [m/s], guard_radii (M,) [m]. Static obstacles stay put.
     """
     offsets = centres - p
-    distances = np.maximum(np.linalg.norm(offsets, axis=1), 1e-9)
-    approach = np.maximum(-np.sum(velocities * offsets, axis=1) / distances, 0.0)
+    distances = np.maximum(np.hypot(offsets[:, 0], offsets[:, 1]), 1e-9)
+    approach = np.maximum(-(velocities[:, 0] * offsets[:, 0] + velocities[:, 1] * offsets[:, 1]) / distances, 0.0)
     gaps = np.maximum(distances - guard_radii, 0.0)
     lead = np.minimum(gaps / (robot_speed + approach), max_lead_s)
     return centres + lead[:, None] * velocities
@@ -246,9 +247,11 @@ def plan_reference(
     states[0] = z0
     waypoint = first_waypoint(_point_ahead(z0[:2], z0[2]), goal[:2], centres[0][static], guard_radii[static])
     for k in range(horizon):
-        meeting = meeting_centres(
-            states[k, :2], centres[k], velocities, guard_radii, limits.v_max, gains.meeting_lead_max_s
-        )
+        meeting = centres[k]
+        if np.any(velocities):  # a static obstacle is met where it is
+            meeting = meeting_centres(
+                states[k, :2], centres[k], velocities, guard_radii, limits.v_max, gains.meeting_lead_max_s
+            )
         inputs[k] = reference_command(states[k], goal, meeting, guard_radii, gains, limits, waypoint)
         states[k + 1] = unicycle_step(states[k], inputs[k], dt)
     return ReferenceTrajectory(times=times, states=states, inputs=inputs)

@@ -17,6 +17,7 @@ circle, and a goal inside one cannot be routed to at all.
 from __future__ import annotations
 
 import numpy as np
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import shortest_path
 
 POLYGON_SIDES = 12
@@ -59,9 +60,9 @@ def first_waypoint(start: np.ndarray, goal: np.ndarray, centres: np.ndarray, rad
     ignored[i == 0] |= ignore_at_start
     ignored[(i == 1) | (j == 1)] |= ignore_at_goal
     visible = np.all(misses | ignored, axis=1)
-    weights = np.zeros((n, n))
-    weights[i[visible], j[visible]] = np.linalg.norm(nodes[i[visible]] - nodes[j[visible]], axis=1)
-    _, predecessors = shortest_path(weights, directed=False, indices=0, return_predecessors=True)
+    lengths = np.linalg.norm(nodes[i[visible]] - nodes[j[visible]], axis=1)
+    edges = csr_matrix((lengths, (i[visible], j[visible])), shape=(n, n))  # sparse: scipy skips a dense conversion
+    _, predecessors = shortest_path(edges, directed=False, indices=0, return_predecessors=True)
     if predecessors[1] < 0:
         return goal
     node = 1

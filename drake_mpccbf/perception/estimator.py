@@ -23,6 +23,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses as dc
 
 import numpy as np
@@ -201,6 +202,15 @@ class ObstacleTracker:
         self.config = config
         self.tracks: list[Track] = []
         self._next_id = 0
+
+    def __deepcopy__(self, memo: dict) -> ObstacleTracker:
+        """A copy with tracks of its own (Drake clones the tracker with its state at every update).
+
+        The tracks' arrays are shared: a Track only ever rebinds them, never writes into them.
+        """
+        copied = copy.copy(self)
+        copied.tracks = [copy.copy(track) for track in self.tracks]
+        return copied
 
     def update(self, scan: LaserScan, pose: np.ndarray) -> ObstacleList:
         """Fold one scan in; the tracks at the scan's stamp."""
