@@ -14,7 +14,9 @@ is *safe* when it reaches the goal with h >= 0 at every sample and no
 fallback (every proposed command passed the one-step DCBF check).
 
 Also: how many times faster than real time the paper scenarios simulate
-per mode, and the cost of one CBF-QP baseline step. Writes solver_speed.json,
+per mode (median of 3 runs; the sweep solves every step, the paper runs use
+the scenario defaults, so the feasible-reference shortcut too, and IPOPT
+once more with every step solved), and the cost of one CBF-QP baseline step. Writes solver_speed.json,
 solver_speed.csv, tables.md and time_vs_horizon.png to --out.
 """
 
@@ -107,16 +109,24 @@ def ratios(rows: list[dict]) -> list[dict]:
     return out
 
 
-def paper_runs() -> list[dict]:
-    """Real-time factor of the paper scenarios per mode (default perception: LiDAR), and the CBF-QP step."""
+def _with_controller(scenario, **changes):
+    return dc.replace(scenario, controller=dc.replace(scenario.controller, **changes))
+
+
+def paper_runs(repeats: int = 3) -> list[dict]:
+    """Real-time factor (median of ``repeats`` runs) of the paper scenarios per mode, with their default
+    perception (LiDAR) and the feasible-reference shortcut; IPOPT also with every step solved; the CBF-QP step."""
     out = []
     for name in ("paper-static", "paper-dynamic"):
         base = load_scenario(name)
-        for label, scenario in [(f"drake {m}", dc.replace(base, controller=dc.replace(base.controller, solver=m)))
-                                for m in DRAKE_MODES] + [
-            ("cbf_qp baseline", dc.replace(base, controller=dc.replace(base.controller, kind="cbf_qp")))
-        ]:  # fmt: skip
-            row = run_closed_loop(scenario, "drake " + scenario.controller.solver)
+        variants = [(f"drake {m}", _with_controller(base, solver=m)) for m in DRAKE_MODES]
+        variants += [
+            ("drake ipopt, every step solved", _with_controller(base, solver="ipopt", accept_feasible_reference=False)),
+            ("cbf_qp baseline", _with_controller(base, kind="cbf_qp")),
+        ]
+        for label, scenario in variants:
+            runs = [run_closed_loop(scenario, "drake " + scenario.controller.solver) for _ in range(repeats)]
+            row = dict(runs[0], real_time_factor=float(np.median([r["real_time_factor"] for r in runs])))
             row.update(scenario=name, implementation=label)
             out.append(row)
     return out

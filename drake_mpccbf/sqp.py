@@ -28,11 +28,13 @@ solver's tolerance); the policy's check confirms it every sample.
 
 from __future__ import annotations
 
+import dataclasses as dc
 import time
 
 import numpy as np
+import osqp
 import scipy.sparse as sp
-from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, SolverOptions
+from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, keep_out_barrier_gradient
 from drake_mpccbf.dynamics import unicycle_step, unicycle_step_jacobians
@@ -58,45 +60,44 @@ class MpcCbfSqpProblem:
         self.config, self.limits, self.workspace = controller, limits, workspace
         N, M = controller.horizon, controller.max_obstacles
         self._N, self._M = N, M
-        self._n = 5 * N + 3  # [Z (N + 1, 3), U (N, 2)] row-major
+        self._n = n = 5 * N + 3  # x = [Z (N + 1, 3), U (N, 2)] row-major
+        z_index = np.arange(3 * (N + 1)).reshape(N + 1, 3)
+        u_index = 3 * (N + 1) + np.arange(2 * N).reshape(N, 2)
 
-        prog = MathematicalProgram()
-        Z = prog.NewContinuousVariables(N + 1, 3, "z")
-        U = prog.NewContinuousVariables(N, 2, "u")
-        x = np.concatenate([Z.ravel(), U.ravel()])
-        self._Z, self._U = Z, U
-        self._initial_state = prog.AddBoundingBoxConstraint(np.zeros(3), np.zeros(3), Z[0])
+        # Rows of A, in this order: the pin z_0 = measured pose (3), the dynamics z_{k+1} - A_k z_k - B_k u_k =
+        # f(zbar_k, ubar_k) - A_k zbar_k - B_k ubar_k (3 N), M slots of N DCBF rows (a slot without an obstacle
+        # has l = -inf), the input box (2 N) and the workspace box on p_1..p_N (2 N).
+        pin_rows, pin_cols = np.arange(3), z_index[0]
+        dyn_rows, dyn_cols = self._dynamics_pattern()
+        position = z_index[:, :2]  # (N + 1, 2)
+        dcbf_cols = np.concatenate([position[:-1], position[1:]], axis=1)  # (N, 4): [p_k, p_{k+1}] of row k
+        self._dynamics_rows = 3 + np.arange(3 * N)
+        self._dcbf_rows = 3 + 3 * N + np.arange(M * N).reshape(M, N)
+        box_rows = 3 + 3 * N + M * N + np.arange(4 * N)
+        box_cols = np.concatenate([u_index.ravel(), position[1:].ravel()])
+        rows = np.concatenate([pin_rows, 3 + dyn_rows, np.repeat(self._dcbf_rows.ravel(), 4), box_rows])
+        cols = np.concatenate([pin_cols, dyn_cols, np.tile(dcbf_cols.ravel(), M), box_cols])
+        self._A = _FixedPattern(rows, cols, shape=(box_rows[-1] + 1, n))
+        self._a_values = np.ones(len(rows))
+        self._dyn_entries = slice(3, 3 + len(dyn_rows))
+        self._dcbf_entries = slice(3 + len(dyn_rows), 3 + len(dyn_rows) + 4 * M * N)
         u_max = np.tile([limits.v_max, limits.omega_max], N)
-        prog.AddBoundingBoxConstraint(-u_max, u_max, U.ravel())
-        lower = np.tile([workspace.x_min, workspace.y_min], N)
-        upper = np.tile([workspace.x_max, workspace.y_max], N)
-        prog.AddBoundingBoxConstraint(lower, upper, Z[1:, :2].ravel())
-
-        # Dynamics rows z_{k+1} - A_k z_k - B_k u_k = f(zbar_k, ubar_k) - A_k zbar_k - B_k ubar_k.
-        self._dynamics_jacobian = _FixedPattern(*self._dynamics_pattern(), shape=(3 * N, self._n))
-        self._dynamics = prog.AddLinearEqualityConstraint(self._dynamics_jacobian.matrix, np.zeros(3 * N), x)
-
-        positions = Z[:, :2].ravel()  # 2 (N + 1) variables
-        dcbf_rows = np.repeat(np.arange(N), 4)
-        dcbf_cols = (2 * np.arange(N)[:, None] + np.arange(4)[None]).ravel()  # [p_k, p_{k+1}] of row k
-        self._dcbf_jacobian = _FixedPattern(dcbf_rows, dcbf_cols, shape=(N, 2 * (N + 1)))
-        self._slot_constraints = [
-            prog.AddLinearConstraint(self._dcbf_jacobian.matrix, np.full(N, -np.inf), np.full(N, np.inf), positions)
-            for _ in range(M)
-        ]
-        self._slots_in_program = M
-        self._no_upper_bound = np.full(N, np.inf)
+        box_lower = np.concatenate([-u_max, np.tile([workspace.x_min, workspace.y_min], N)])
+        box_upper = np.concatenate([u_max, np.tile([workspace.x_max, workspace.y_max], N)])
+        self._lower = np.concatenate([np.zeros(3 + 3 * N), np.full(M * N, -np.inf), box_lower])
+        self._upper = np.concatenate([np.zeros(3 + 3 * N), np.full(M * N, np.inf), box_upper])
 
         self._weights = np.concatenate(
             [np.tile(controller.state_weights, N), controller.terminal_weights, np.tile(controller.input_weights, N)]
         )
-        self._cost_hessian = np.diag(2.0 * self._weights)
-        self._cost = prog.AddQuadraticCost(self._cost_hessian, np.zeros(self._n), x, is_convex=True)
-        # Where the constraints' curvature enters the Hessian: (theta_k, v_k) pairs, and x_k, y_k.
-        self._theta_v = np.stack([3 * np.arange(N) + 2, [self._u(k, 0) for k in range(N)]], axis=1)  # (N, 2)
-        self._x_index, self._y_index = 3 * np.arange(N + 1), 3 * np.arange(N + 1) + 1
-        self._prog = prog
-        self._solver, self._options = _qp_solver(controller.sqp.qp_solver)
+        # P, upper triangle: the diagonal, and (theta_k, v_k), where the dynamics' curvature couples them.
+        self._theta_v = np.stack([z_index[:-1, 2], u_index[:, 0]], axis=1)  # (N, 2)
+        self._x_index, self._y_index = z_index[:, 0], z_index[:, 1]
+        self._P = _FixedPattern(
+            np.concatenate([np.arange(n), self._theta_v[:, 0]]), np.concatenate([np.arange(n), self._theta_v[:, 1]]),
+            shape=(n, n),
+        )  # fmt: skip
+        self._qp = _qp_backend(controller.sqp.qp_solver, self._P, self._A, self._lower, self._upper)
         self._carry: tuple[np.ndarray, np.ndarray, dict] | None = None  # shifted plan, dynamics duals, DCBF duals
 
     @property
@@ -126,7 +127,7 @@ class MpcCbfSqpProblem:
         warm_start: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> MpcSolution:
         """Solve from pose z0 (3,) toward ``reference`` around ``obstacles`` (see ``MpcCbfProblem.solve``)."""
-        start = time.perf_counter()
+        started = time.perf_counter()
         data = mpc_step_data(z0, reference, obstacles, self.config, self.limits)
         ids = [obstacles.obstacles[i].track_id for i in data.slots]
         if self.config.accept_feasible_reference and reference_is_feasible(
@@ -136,9 +137,9 @@ class MpcCbfSqpProblem:
             self._carry_over(
                 data.target_states, data.target_inputs, np.zeros((self._N, 3)), np.zeros((len(ids), self._N)), ids
             )
-            return reference_solution(data, start)
-        self._initial_state.evaluator().set_bounds(data.z0, data.z0)
-        self._set_slots(len(data.slots))
+            return reference_solution(data, started)
+        start = time.perf_counter()  # the span the CasADi peers time too: the step's data in, the plan out
+        self._lower[:3] = self._upper[:3] = data.z0
         states, inputs = warm_start or (data.target_states, data.target_inputs)
         states = np.array(states, dtype=float)
         states[0] = data.z0
@@ -151,13 +152,14 @@ class MpcCbfSqpProblem:
         success, status, used, solved, restarted = False, "not solved", 0, 0, False
         while used < iterations + restarted:
             used += 1
-            self._linearise(data, states, inputs, nu, mu)
-            result = self._solver.Solve(self._prog, None, self._options)
-            if not result.is_success():
+            p_values, q = self._linearise(data, states, inputs, nu, mu)
+            x_guess = np.concatenate([states.ravel(), inputs.ravel()])
+            result = self._qp.solve(p_values, q, self._a_values, self._lower, self._upper, x_guess)
+            if not result.success:
                 if solved:
                     break  # keep the last QP's solution: its first input keeps eq. (19) (module docstring)
                 if restarted:
-                    success, status = False, result.get_solution_result().name
+                    success, status = False, result.status
                     break
                 # Linearised far from a solution the QP can be infeasible where the NLP is not (after a fallback,
                 # say); a robot stopped by its fallback would then stay stopped. Standing still keeps every
@@ -167,12 +169,14 @@ class MpcCbfSqpProblem:
                 nu, mu = np.zeros_like(nu), np.zeros_like(mu)
                 continue
             solved += 1
-            success, status = True, result.get_solution_result().name
-            new_states, new_inputs = result.GetSolution(self._Z), result.GetSolution(self._U)
+            success, status = True, result.status
+            new_states = result.x[: 3 * (self._N + 1)].reshape(self._N + 1, 3)
+            new_inputs = result.x[3 * (self._N + 1) :].reshape(self._N, 2)
             step = max(np.max(np.abs(new_states - states)), np.max(np.abs(new_inputs - inputs)))
             states, inputs = new_states, new_inputs
-            nu = result.GetDualSolution(self._dynamics).reshape(self._N, 3)
-            mu = np.array([result.GetDualSolution(c) for c in self._slot_constraints[: len(ids)]]).reshape(-1, self._N)
+            # Multipliers >= 0 on active lower bounds (OSQP's y is their negative).
+            nu = -result.y[self._dynamics_rows].reshape(self._N, 3)
+            mu = -result.y[self._dcbf_rows[: len(ids)]]
             if step < self.config.sqp.tolerance:
                 break
         elapsed = time.perf_counter() - start
@@ -207,20 +211,13 @@ class MpcCbfSqpProblem:
         mu = np.array([by_id.get(i, np.zeros(self._N)) for i in ids]).reshape(-1, self._N)
         return nu, mu
 
-    def _set_slots(self, count: int) -> None:
-        while self._slots_in_program > count:
-            self._slots_in_program -= 1
-            self._prog.RemoveConstraint(self._slot_constraints[self._slots_in_program])
-        while self._slots_in_program < count:
-            self._prog.AddConstraint(self._slot_constraints[self._slots_in_program])
-            self._slots_in_program += 1
-
-    def _linearise(self, data: MpcStepData, states, inputs, nu, mu) -> None:
-        """Update the QP at the iterate (states (N + 1, 3), inputs (N, 2)) with multipliers nu (N, 3), mu (K, N)."""
-        N, dt, gamma = self._N, self.config.dt, self.config.gamma
+    def _linearise(self, data: MpcStepData, states, inputs, nu, mu) -> tuple[np.ndarray, np.ndarray]:
+        """Update A's values and bounds at the iterate (states (N + 1, 3), inputs (N, 2)) with multipliers
+        nu (N, 3), mu (K, N); return the values of P (in its pattern's order) and q."""
+        N, dt, gamma, floor = self._N, self.config.dt, self.config.gamma, self.config.sqp.hessian_floor
         z, u = states[:-1], inputs
         A, B = unicycle_step_jacobians(z, u, dt)
-        values = np.concatenate(
+        self._a_values[self._dyn_entries] = np.concatenate(
             [
                 np.ones((N, 1)), -A[:, 0, [0]], -A[:, 0, [2]], -B[:, 0, [0]],
                 np.ones((N, 1)), -A[:, 1, [1]], -A[:, 1, [2]], -B[:, 1, [0]],
@@ -229,10 +226,11 @@ class MpcCbfSqpProblem:
             axis=1,
         ).ravel()  # fmt: skip
         offset = unicycle_step(z, u, dt) - np.einsum("kij,kj->ki", A, z) - np.einsum("kij,kj->ki", B, u)
-        self._dynamics.evaluator().UpdateCoefficients(self._dynamics_jacobian.with_values(values), offset.ravel())
+        self._lower[self._dynamics_rows] = self._upper[self._dynamics_rows] = offset.ravel()
 
         p = states[:, :2]
-        hessian = self._cost_hessian.copy()
+        dcbf_values = np.zeros((self._M, N, 4))
+        self._lower[self._dcbf_rows] = -np.inf  # slots without an obstacle
         position_curvature = np.zeros(N + 1)
         for j in range(len(data.slots)):
             c = data.centres[:, j]
@@ -242,34 +240,34 @@ class MpcCbfSqpProblem:
             residual = dcbf_residual(h[:-1], h[1:], gamma)
             linear_part = np.sum(now * p[:-1], axis=1) + np.sum(nxt * p[1:], axis=1)
             linear_part[0] += _ROW0_BACKOFF
-            self._slot_constraints[j].evaluator().UpdateCoefficients(
-                self._dcbf_jacobian.with_values(np.concatenate([now, nxt], axis=1).ravel()),
-                linear_part - residual,
-                self._no_upper_bound,
-            )
+            dcbf_values[j] = np.concatenate([now, nxt], axis=1)
+            self._lower[self._dcbf_rows[j]] = linear_part - residual
             # -mu * Hessian of the row: -2 mu on p_{k+1}, +2 (1 - gamma) mu on p_k.
             position_curvature[:-1] += 2.0 * (1.0 - gamma) * mu[j]
             position_curvature[1:] -= 2.0 * mu[j]
+        self._a_values[self._dcbf_entries] = dcbf_values.ravel()
 
         # -nu . Hessian of z_{k+1} - f(z_k, u_k) = +nu . Hessian of f, on (theta_k, v_k).
+        cost_diagonal = 2.0 * self._weights
+        diagonal = cost_diagonal.copy()
         theta, v = z[:, 2], u[:, 0]
         cos, sin = np.cos(theta), np.sin(theta)
-        block = np.empty((N, 2, 2))
-        block[:, 0, 0] = -dt * v * (nu[:, 0] * cos + nu[:, 1] * sin)
+        block = np.zeros((N, 2, 2))
+        block[:, 0, 0] = cost_diagonal[self._theta_v[:, 0]] - dt * v * (nu[:, 0] * cos + nu[:, 1] * sin)
         block[:, 0, 1] = block[:, 1, 0] = -dt * (nu[:, 0] * sin - nu[:, 1] * cos)
-        block[:, 1, 1] = 0.0
-        rows, cols = self._theta_v[:, :, None], self._theta_v[:, None, :]
-        block += hessian[rows, cols]
-        hessian[rows, cols] = _raise_eigenvalues(block, self.config.sqp.hessian_floor)
+        block[:, 1, 1] = cost_diagonal[self._theta_v[:, 1]]
+        block = _raise_eigenvalues(block, floor)
+        diagonal[self._theta_v[:, 0]], diagonal[self._theta_v[:, 1]] = block[:, 0, 0], block[:, 1, 1]
+        coupling = block[:, 0, 1]
         for index in (self._x_index, self._y_index):
-            hessian[index, index] = np.maximum(
-                hessian[index, index] + position_curvature, self.config.sqp.hessian_floor
-            )
+            diagonal[index] = np.maximum(cost_diagonal[index] + position_curvature, floor)
 
+        # q = -2 W x_ref - (P - 2 W) xbar: the Lagrangian's curvature taken about the iterate xbar.
         x_bar = np.concatenate([states.ravel(), inputs.ravel()])
-        curvature = hessian - self._cost_hessian
-        linear = -2.0 * self._weights * data.target - curvature @ x_bar
-        self._cost.evaluator().UpdateCoefficients(hessian, linear, 0.0, is_convex=True)
+        q = -cost_diagonal * data.target - (diagonal - cost_diagonal) * x_bar
+        q[self._theta_v[:, 0]] -= coupling * x_bar[self._theta_v[:, 1]]
+        q[self._theta_v[:, 1]] -= coupling * x_bar[self._theta_v[:, 0]]
+        return np.concatenate([diagonal, coupling]), q
 
 
 class _FixedPattern:
@@ -280,9 +278,17 @@ class _FixedPattern:
         self.matrix = sp.csc_matrix((order, (rows, cols)), shape=shape)
         self._order = self.matrix.data.astype(int) - 1  # CSC slot i holds entry _order[i]
 
+    @property
+    def nnz(self) -> int:
+        return len(self._order)
+
+    def data_in_order(self, values: np.ndarray) -> np.ndarray:
+        """CSC data of the matrix with these entry values (same order as the pattern's rows and cols)."""
+        return values[self._order]
+
     def with_values(self, values: np.ndarray) -> sp.csc_matrix:
         """The matrix with these entry values (same order as the pattern's rows and cols)."""
-        self.matrix.data = values[self._order]
+        self.matrix.data = self.data_in_order(values)
         return self.matrix
 
 
@@ -297,14 +303,66 @@ def _shift(values: np.ndarray) -> np.ndarray:
     return np.concatenate([values[1:], values[-1:]]) if len(values) else values
 
 
-def _qp_solver(name: str) -> tuple[OsqpSolver | ClarabelSolver, SolverOptions]:
-    options = SolverOptions()
-    if name == "clarabel":
-        solver = ClarabelSolver()
-        settings = {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9}
-    else:
-        solver = OsqpSolver()
-        settings = {"eps_abs": 1e-5, "eps_rel": 1e-5, "polishing": 1, "max_iter": 20000}  # polishing: exact active set
-    for key, value in settings.items():
-        options.SetOption(solver.solver_id(), key, value)
-    return solver, options
+@dc.dataclass(frozen=True)
+class _QpResult:
+    success: bool
+    status: str
+    x: np.ndarray  # (n,)
+    y: np.ndarray  # (m,) OSQP's sign: > 0 where an upper bound is active, < 0 where a lower one is
+
+
+class _OsqpWorkspace:
+    """One OSQP workspace, set up once with the QP's fixed patterns and updated in place for every QP."""
+
+    def __init__(self, P: _FixedPattern, A: _FixedPattern, lower: np.ndarray, upper: np.ndarray):
+        self._P, self._A = P, A
+        n = P.matrix.shape[0]
+        # Set up with a positive definite stand-in for P (the real values come with each update).
+        stand_in = np.concatenate([np.ones(n), np.full(P.nnz - n, 1e-3)])
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            P.with_values(stand_in), np.zeros(n), A.with_values(np.ones(A.nnz)), np.maximum(lower, -1e30),
+            np.minimum(upper, 1e30), verbose=False, eps_abs=1e-5, eps_rel=1e-5, polishing=True,  # exact active set
+            max_iter=20000, warm_starting=True,
+        )  # fmt: skip
+
+    def solve(self, p_values, q, a_values, lower, upper, x_guess) -> _QpResult:
+        self._solver.update(
+            Px=self._P.data_in_order(p_values), q=q, Ax=self._A.data_in_order(a_values), l=lower, u=upper
+        )
+        self._solver.warm_start(x=x_guess)
+        result = self._solver.solve(raise_error=False)
+        success = result.info.status_val == osqp.SolverStatus.OSQP_SOLVED
+        return _QpResult(success, result.info.status, result.x, result.y)
+
+
+class _ClarabelProgram:
+    """The same QP through Drake's ``MathematicalProgram`` and Clarabel (interior point), built once."""
+
+    def __init__(self, P: _FixedPattern, A: _FixedPattern, lower: np.ndarray, upper: np.ndarray):
+        self._P, self._A = P, A
+        n = P.matrix.shape[0]
+        self._prog = MathematicalProgram()
+        self._x = self._prog.NewContinuousVariables(n, "x")
+        self._cost = self._prog.AddQuadraticCost(np.eye(n), np.zeros(n), self._x, is_convex=True)
+        self._rows = self._prog.AddLinearConstraint(A.with_values(np.ones(A.nnz)), lower, upper, self._x)
+        self._solver, self._options = ClarabelSolver(), SolverOptions()
+        for key, value in {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9}.items():
+            self._options.SetOption(self._solver.solver_id(), key, value)
+
+    def solve(self, p_values, q, a_values, lower, upper, x_guess) -> _QpResult:
+        upper_triangle = self._P.with_values(p_values).toarray()
+        hessian = upper_triangle + upper_triangle.T - np.diag(np.diag(upper_triangle))
+        self._cost.evaluator().UpdateCoefficients(hessian, q, 0.0, is_convex=True)
+        self._rows.evaluator().UpdateCoefficients(self._A.with_values(a_values), lower, upper)
+        result = self._solver.Solve(self._prog, None, self._options)
+        # Drake's multipliers are >= 0 on active lower bounds: the negative of OSQP's sign.
+        return _QpResult(
+            result.is_success(), result.get_solution_result().name, result.GetSolution(self._x),
+            -result.GetDualSolution(self._rows),
+        )  # fmt: skip
+
+
+def _qp_backend(name: str, P: _FixedPattern, A: _FixedPattern, lower, upper) -> _OsqpWorkspace | _ClarabelProgram:
+    """``sqp.qp_solver``: osqp (a persistent workspace) or clarabel (through MathematicalProgram)."""
+    return (_ClarabelProgram if name == "clarabel" else _OsqpWorkspace)(P, A, lower, upper)

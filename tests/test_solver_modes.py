@@ -79,8 +79,9 @@ def _step(scenario, z, obstacles, t=0.0):
                           obstacles, radii)  # fmt: skip
 
 
-def test_cold_sqp_converges_to_the_ipopt_solution():
-    scenario = load_scenario("paper-dynamic", ["controller.max_obstacles=2"])
+@pytest.mark.parametrize("qp_solver", ["osqp", "clarabel"])  # a persistent OSQP workspace; Clarabel via Drake
+def test_cold_sqp_converges_to_the_ipopt_solution(qp_solver):
+    scenario = load_scenario("paper-dynamic", ["controller.max_obstacles=2", f"controller.sqp.qp_solver={qp_solver}"])
     z = np.array([0.8, 0.8, np.pi / 4])
     obstacles = ObstacleList(
         1.0, (Obstacle(np.array([1.3, 1.3]), 0.15, np.array([-0.1, -0.1])), Obstacle(np.array([0.9, 1.4]), 0.1))
