@@ -47,7 +47,9 @@ circles the local flow alone has saddles where the robot stalls.
 from __future__ import annotations
 
 import dataclasses as dc
+import functools
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -169,17 +171,18 @@ def reference_command(
     guard_radii: np.ndarray,
     gains: PlannerConfig,
     limits: RobotLimits,
-    waypoint: np.ndarray | None = None,
+    waypoint: Callable[[], np.ndarray] | None = None,
 ) -> np.ndarray:
     """The planner's command [v, omega] (2,) at pose z (3,), obstacles at (M, 2) with guard radii (M,).
 
-    Near obstacles the guidance flow heads for ``waypoint`` (2,) [m] (routing.py; default: the goal).
+    Near obstacles the guidance flow heads for ``waypoint()`` (2,) [m] (routing.py; default: the goal),
+    called only there.
     """
     u_goal = go_to_pose_command(z, goal, gains, limits)
     weight = _avoidance_weight(z[:2], goal[:2], centres, guard_radii, gains.guard_distance)
     if weight == 0.0:
         return u_goal
-    target = goal[:2] if waypoint is None else waypoint
+    target = goal[:2] if waypoint is None else waypoint()
     flow = guidance_flow(z[:2], target, centres, guard_radii, heading=z[2])
     heading_error = wrap_angle(np.arctan2(flow[1], flow[0]) - z[2])
     u_flow = _scale_into_limits(
@@ -245,7 +248,10 @@ def plan_reference(
     states = np.empty((horizon + 1, 3))
     inputs = np.empty((horizon, 2))
     states[0] = z0
-    waypoint = first_waypoint(_point_ahead(z0[:2], z0[2]), goal[:2], centres[0][static], guard_radii[static])
+    # The route, found once per plan and only if some step comes near an obstacle.
+    waypoint = functools.cache(
+        lambda: first_waypoint(_point_ahead(z0[:2], z0[2]), goal[:2], centres[0][static], guard_radii[static])
+    )
     for k in range(horizon):
         meeting = centres[k]
         if np.any(velocities):  # a static obstacle is met where it is
