@@ -20,6 +20,10 @@ Obstacle slots are reserved up to ``max_obstacles``; the rows of a slot
 with no obstacle that can bind this step (``dcbf_can_bind``) are taken out
 of the program (and put back when needed), so the solver never sees them.
 
+A step whose reference already meets every constraint is answered with the
+reference itself, the optimum (cost 0), without calling the solver
+(``reference_is_feasible``, ``controller.accept_feasible_reference``).
+
 Terminal set (eq. 25): a hard terminal set around a goal several metres away
 is infeasible with N = 8 (0.18 m of reach), so Z_f is the workspace and the
 terminal cost p(.) with weight P carries the stabilising role. Workspace

@@ -108,7 +108,7 @@ class SqpConfig:
     iterations: int = 1  # QP iterations per warm-started step (1 = real-time iteration)
     cold_iterations: int = 20  # the most iterations without a warm start; stops when the step is < tolerance
     tolerance: float = 1e-6  # max |step| of a converged cold start [m, rad, m/s, rad/s]
-    qp_solver: str = "osqp"  # osqp or clarabel, through MathematicalProgram
+    qp_solver: str = "osqp"  # osqp (one persistent workspace) or clarabel (through MathematicalProgram)
     hessian_floor: float = 1e-6  # eigenvalues of the Lagrangian's Hessian blocks are raised to this
 
 

@@ -1,17 +1,22 @@
 """The ``sqp`` solver mode: eq. (20)-(26) by sequential quadratic programming.
 
-Each iteration solves one QP, a ``MathematicalProgram`` built once over the
-same decision variables as the NLP (states Z (N + 1, 3), inputs U (N, 2)):
+Each iteration solves one QP, min 0.5 x'Px + q'x s.t. l <= Ax <= u, over the
+same decision variables as the NLP (x = [Z (N + 1, 3), U (N, 2)]). P and A keep
+one sparsity pattern for good; each QP updates their values and the bounds:
 
-- the dynamics (eq. 21) linearised at the current iterate: one sparse
-  ``LinearEqualityConstraint`` with a fixed pattern, coefficients updated;
-- the DCBF rows (eq. 26) linearised: one ``LinearConstraint`` of N rows per
-  obstacle slot, taken out of the program while its slot is empty;
-- the cost: eq. (20) plus the curvature of the constraints weighted by the
+- the pin z_0 = measured pose, the input box and the workspace box;
+- the dynamics (eq. 21) linearised at the current iterate;
+- the DCBF rows (eq. 26) linearised: N rows per obstacle slot (l = -inf while
+  the slot is empty);
+- P: eq. (20) plus the curvature of the constraints weighted by the
   multipliers of the previous QP (the exact Hessian of the Lagrangian),
   made convex. That Hessian is block diagonal by stage: the DCBF adds a
   multiple of the identity on each position p_k, the dynamics a 2 x 2 block
   on (theta_k, v_k). Each block's eigenvalues are raised to ``hessian_floor``.
+
+``qp_solver: osqp`` (the default) keeps one OSQP workspace, set up once and
+updated in place; ``clarabel`` solves the same matrices through Drake's
+``MathematicalProgram`` with Clarabel.
 
 Warm-started from the previous plan and multipliers, one iteration per step
 (``sqp.iterations = 1``) is a real-time iteration; a cold start iterates to
@@ -321,10 +326,18 @@ class _OsqpWorkspace:
         stand_in = np.concatenate([np.ones(n), np.full(P.nnz - n, 1e-3)])
         self._solver = osqp.OSQP()
         self._solver.setup(
-            P.with_values(stand_in), np.zeros(n), A.with_values(np.ones(A.nnz)), np.maximum(lower, -1e30),
-            np.minimum(upper, 1e30), verbose=False, eps_abs=1e-5, eps_rel=1e-5, polishing=True,  # exact active set
-            max_iter=20000, warm_starting=True,
-        )  # fmt: skip
+            P.with_values(stand_in),
+            np.zeros(n),
+            A.with_values(np.ones(A.nnz)),
+            lower,
+            upper,
+            verbose=False,
+            eps_abs=1e-5,
+            eps_rel=1e-5,
+            polishing=True,
+            max_iter=20000,
+            warm_starting=True,
+        )  # fmt: skip; polishing: the exact active set
 
     def solve(self, p_values, q, a_values, lower, upper, x_guess) -> _QpResult:
         self._solver.update(

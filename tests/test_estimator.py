@@ -142,3 +142,13 @@ def test_estimator_system_uses_the_pose_at_the_scan_stamp():
     np.testing.assert_allclose(obstacle.p_WO, [2.0, 0.0], atol=1e-6)
     assert obstacle.radius == pytest.approx(0.2, abs=1e-6)
     assert estimator.GetOutputPort("diagnostics").Eval(context).scan_stamp == 0.0
+
+
+def test_position_std_is_the_root_of_the_largest_covariance_eigenvalue():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        root = rng.normal(size=(2, 2))
+        covariance = root @ root.T
+        obstacle = Obstacle(np.zeros(2), 0.1, position_covariance=covariance)
+        assert obstacle.position_std() == pytest.approx(np.sqrt(np.linalg.eigvalsh(covariance).max()), rel=1e-12)
+    assert Obstacle(np.zeros(2), 0.1).position_std() == 0.0

@@ -14,6 +14,7 @@ controller:
   uncertainty_sigmas: 3.0
   max_obstacles: 3
   drop_inactive_obstacles: true
+  accept_feasible_reference: true
   solver: ipopt
   sqp:
     iterations: 1

@@ -25,7 +25,7 @@ controller:
     iterations: 1           # QPs per warm-started step (1: real-time iteration)
     cold_iterations: 20     # the most QPs without a previous plan
     tolerance: 1.0e-6       # a cold start stops when no variable moves more than this
-    qp_solver: osqp         # osqp or clarabel, through MathematicalProgram
+    qp_solver: osqp         # osqp (one persistent workspace) or clarabel (through MathematicalProgram)
     hessian_floor: 1.0e-6   # eigenvalue floor of the convexified Lagrangian Hessian blocks
   max_solve_time_s: 0.5     # [s] IPOPT's max_cpu_time; a slower solve falls back
   kind: mpc_cbf             # mpc_cbf, or cbf_qp: the OSQP CBF-QP baseline (same planner, same checks)

@@ -90,7 +90,7 @@ def write_animation(result, path: Path | str, frames: list[SceneFrame] | None = 
         for artist in moving:
             fig.draw_artist(artist)
         rgba = np.asarray(canvas.buffer_rgba())
-        images.append(Image.fromarray(rgba[..., :3]).quantize(colors=64, method=Image.Quantize.MEDIANCUT))
+        images.append(Image.fromarray(rgba[..., :3]).quantize(colors=64, method=Image.Quantize.FASTOCTREE))
     plt.close(fig)
     path = Path(path)
     images[0].save(path, save_all=True, append_images=images[1:], duration=1000 // PLAYBACK_FPS, loop=0)
