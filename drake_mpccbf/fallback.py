@@ -39,6 +39,32 @@ def lookahead_point(z: np.ndarray, lookahead: float) -> np.ndarray:
     return z[..., :2] + lookahead * np.stack([np.cos(z[..., 2]), np.sin(z[..., 2])], axis=-1)
 
 
+def held_command_barriers(
+    z: np.ndarray,
+    commands: np.ndarray,
+    obstacles: ObstacleList,
+    keep_out_radii: np.ndarray,
+    t: float,
+    dt: float,
+    steps: int,
+    lookahead: float = 0.0,
+) -> np.ndarray:
+    """h against each obstacle while each command (C, 2) is held from pose z (3,) at time t [s].
+
+    Returns shape (steps + 1, C, M) [m^2]: row k is h after k steps of dt, the obstacles predicted there.
+    With ``lookahead`` l > 0 the barrier is taken at the look-ahead point with
+    radius r + l (the CBF-QP baseline's barrier; it implies h >= 0 at the centre).
+    """
+    centres = obstacles.predicted_centres(t + dt * np.arange(steps + 1))  # (steps + 1, M, 2)
+    radii = keep_out_radii + lookahead
+    states = np.broadcast_to(z, (len(commands), 3))
+    h = [keep_out_barrier(lookahead_point(states, lookahead)[:, None], centres[0][None], radii)]
+    for k in range(1, steps + 1):
+        states = unicycle_step(states, commands, dt)
+        h.append(keep_out_barrier(lookahead_point(states, lookahead)[:, None], centres[k][None], radii))
+    return np.array(h)
+
+
 def dcbf_margins(
     z: np.ndarray,
     commands: np.ndarray,
@@ -51,15 +77,10 @@ def dcbf_margins(
 ) -> np.ndarray:
     """DCBF residual of each command (C, 2) at pose z (3,) against each obstacle -> (C, M) [m^2].
 
-    With ``lookahead`` l > 0 the barrier is taken at the look-ahead point with
-    radius r + l (the CBF-QP baseline's barrier; it implies h >= 0 at the centre).
+    ``lookahead``: see ``held_command_barriers``.
     """
-    centres = obstacles.predicted_centres(np.array([t, t + dt]))  # (2, M, 2)
-    radii = keep_out_radii + lookahead
-    h_now = keep_out_barrier(lookahead_point(z, lookahead), centres[0], radii)  # (M,)
-    z_next = unicycle_step(np.broadcast_to(z, (len(commands), 3)), commands, dt)  # (C, 3)
-    h_next = keep_out_barrier(lookahead_point(z_next, lookahead)[:, None], centres[1][None], radii)  # (C, M)
-    return dcbf_residual(h_now[None], h_next, gamma)
+    h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead)
+    return dcbf_residual(h[0], h[1], gamma)
 
 
 def worst_margin(margins: np.ndarray) -> np.ndarray:
@@ -81,15 +102,8 @@ def escape_penetration(
 
     Returns the deepest -h over the steps, at least 0, summed over obstacles, shape (C,) [m^2].
     """
-    centres = obstacles.predicted_centres(t + dt * np.arange(1, steps + 1))  # (H, M, 2)
-    radii = keep_out_radii + lookahead
-    states = np.broadcast_to(z, (len(commands), 3))
-    deepest = np.zeros((len(commands), len(obstacles)))
-    for k in range(steps):
-        states = unicycle_step(states, commands, dt)
-        h = keep_out_barrier(lookahead_point(states, lookahead)[:, None], centres[k][None], radii)  # (C, M)
-        deepest = np.maximum(deepest, -h)
-    return deepest.sum(axis=1)
+    h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, steps, lookahead)
+    return np.maximum(-h[1:], 0.0).max(axis=0).sum(axis=1)
 
 
 @dc.dataclass(frozen=True)

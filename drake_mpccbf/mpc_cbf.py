@@ -211,8 +211,15 @@ def reference_is_feasible(
     )
 
 
-def reference_solution(data: MpcStepData, started: float) -> MpcSolution:
-    """The reference as the solution, when ``reference_is_feasible``; ``started`` is the solve's perf_counter()."""
+def reference_shortcut(
+    data: MpcStepData, config: ControllerConfig, limits: RobotLimits, workspace: Workspace, started: float
+) -> MpcSolution | None:
+    """The reference as the solution, where ``config.accept_feasible_reference`` and ``reference_is_feasible``
+    allow it; None where the solver must run. ``started`` is the solve's perf_counter()."""
+    if not (
+        config.accept_feasible_reference and reference_is_feasible(data, limits, workspace, config.dt, config.gamma)
+    ):
+        return None
     return MpcSolution(
         success=True,
         status=REFERENCE_FEASIBLE,
@@ -309,10 +316,9 @@ class MpcCbfProblem:
         """
         started = time.perf_counter()
         data = mpc_step_data(z0, reference, obstacles, self.config, self.limits)
-        if self.config.accept_feasible_reference and reference_is_feasible(
-            data, self.limits, self.workspace, self.config.dt, self.config.gamma
-        ):
-            return reference_solution(data, started)
+        shortcut = reference_shortcut(data, self.config, self.limits, self.workspace, started)
+        if shortcut is not None:
+            return shortcut
         self._initial_state.evaluator().set_bounds(data.z0, data.z0)
         x_ref, w = data.target, self._weights
         self._cost.evaluator().UpdateCoefficients(

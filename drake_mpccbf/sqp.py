@@ -47,8 +47,7 @@ from drake_mpccbf.mpc_cbf import (
     MpcSolution,
     MpcStepData,
     mpc_step_data,
-    reference_is_feasible,
-    reference_solution,
+    reference_shortcut,
     shifted_plan,
 )
 from drake_mpccbf.obstacles import ObstacleList
@@ -135,14 +134,13 @@ class MpcCbfSqpProblem:
         started = time.perf_counter()
         data = mpc_step_data(z0, reference, obstacles, self.config, self.limits)
         ids = [obstacles.obstacles[i].track_id for i in data.slots]
-        if self.config.accept_feasible_reference and reference_is_feasible(
-            data, self.limits, self.workspace, self.config.dt, self.config.gamma
-        ):
+        shortcut = reference_shortcut(data, self.config, self.limits, self.workspace, started)
+        if shortcut is not None:
             # The optimum with no constraint active: every multiplier is zero.
             self._carry_over(
-                data.target_states, data.target_inputs, np.zeros((self._N, 3)), np.zeros((len(ids), self._N)), ids
+                shortcut.states, shortcut.inputs, np.zeros((self._N, 3)), np.zeros((len(ids), self._N)), ids
             )
-            return reference_solution(data, started)
+            return shortcut
         start = time.perf_counter()  # the span the CasADi peers time too: the step's data in, the plan out
         self._lower[:3] = self._upper[:3] = data.z0
         states, inputs = warm_start or (data.target_states, data.target_inputs)
