@@ -52,6 +52,16 @@ class Workspace:
     x_max: float = 4.0
     y_min: float = -1.0
     y_max: float = 4.0
+    walled: bool = False  # a room: the LiDAR sees closed walls ``wall_offset`` outside this box
+    wall_offset: float = 0.5  # [m]
+
+    def room_walls(self) -> list["WallConfig"]:
+        """The room's walls (a closed rectangle ``wall_offset`` outside the box), or none when not walled."""
+        if not self.walled:
+            return []
+        d = self.wall_offset
+        x0, x1, y0, y1 = self.x_min - d, self.x_max + d, self.y_min - d, self.y_max + d
+        return [WallConfig(points=[[x0, y0], [x1, y0], [x1, y1], [x0, y1]], closed=True)]
 
 
 @dc.dataclass
@@ -83,6 +93,7 @@ class LidarConfig:
     vary_beam_count: bool = True  # draw the beam count per sweep, as the real sensor does
     beam_count_spread: int = 10  # beams per sweep in [beams - spread, beams]
     dropout_probability: float = 0.0  # chance a beam with a hit reads NaN anyway
+    fail_after_s: float = math.inf  # no sweep after this time [s] (a dead sensor); .inf: never
     seed: int = 0
 
 
@@ -99,6 +110,18 @@ class EstimatorConfig:
     max_misses: int = 4  # missed scans (while visible) before a track is deleted
     acceleration_std: float = 0.05  # [m/s^2] process noise of the constant-velocity filter
     measurement_std: float = 0.01  # [m] floor on a detection's centre standard deviation
+
+
+@dc.dataclass
+class SensorHealthConfig:
+    """What a healthy LiDAR must show, and how old the controller's view may be (perception/health.py)."""
+
+    min_return_fraction: float = 0.7  # of the beams that should return (walls, confirmed tracks), this many must
+    min_expected_beams: int = 20  # with fewer beams that should return, a scan cannot be judged (open world)
+    range_tolerance: float = 0.1  # [m] a return this far beyond the surface it should hit counts as missing
+    max_range_noise: float = 0.02  # [m] robust std of wall returns about the expected range
+    max_age_s: float = 0.5  # [s] obstacle estimates older than this leave the controller blind
+    max_pose_extrapolation_s: float = 0.1  # [s] a scan newer than the pose history is placed this far at most
 
 
 @dc.dataclass
@@ -174,10 +197,15 @@ class Scenario:
     perception: str = "lidar"  # "lidar" (LiDAR -> estimator) or "oracle" (true obstacles)
     lidar: LidarConfig = dc.field(default_factory=LidarConfig)
     estimator: EstimatorConfig = dc.field(default_factory=EstimatorConfig)
+    sensor_health: SensorHealthConfig = dc.field(default_factory=SensorHealthConfig)
     start: Pose = dc.field(default_factory=Pose)
     goal: Pose = dc.field(default_factory=Pose)
     goal_tolerance: float = 0.15  # ||z - z_f|| that counts as reached [m, rad]
     time_limit_s: float = 60.0  # simulated time after which the run stops [s]
+
+    def all_walls(self) -> list[WallConfig]:
+        """The walls the LiDAR sees: ``walls`` and, when the workspace is walled, the room's."""
+        return list(self.walls) + self.workspace.room_walls()
 
 
 SUPPORTED_SOLVERS = ("ipopt", "snopt", "sqp")
@@ -187,23 +215,43 @@ CONTROLLER_KINDS = ("mpc_cbf", "cbf_qp")
 _SCENARIO_PACKAGE = "drake_mpccbf.scenarios"
 
 
-def shipped_scenarios() -> list[str]:
-    """Names of the scenarios shipped with the package, sorted."""
+WALLED_SUFFIX = "-walled"  # every shipped scenario has a variant in a room: NAME-walled
+
+
+def _scenario_files() -> list[str]:
     folder = resources.files(_SCENARIO_PACKAGE)
     return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
 
 
+def shipped_scenarios() -> list[str]:
+    """Names of the scenarios shipped with the package, sorted: each file's, and its ``-walled`` variant."""
+    return sorted(name + suffix for name in _scenario_files() for suffix in ("", WALLED_SUFFIX))
+
+
 def scenario_text(name_or_path: str) -> str:
-    """The YAML text of a shipped scenario name or of a file path."""
+    """The YAML text of a shipped scenario name or of a file path.
+
+    ``NAME-walled`` is shipped scenario NAME with ``workspace.walled: true``: the same run inside a room.
+    """
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml") or path.exists():
         if not path.is_file():
             raise ScenarioError(f"scenario file not found: {name_or_path}")
-        return path.read_text()
-    if name_or_path not in shipped_scenarios():
+        try:
+            return path.read_text()
+        except (UnicodeDecodeError, OSError) as error:
+            raise ScenarioError(f"scenario file {name_or_path} cannot be read as text: {error}") from error
+    base = name_or_path.removesuffix(WALLED_SUFFIX)
+    if base not in _scenario_files():
         known = ", ".join(shipped_scenarios())
         raise ScenarioError(f"unknown scenario '{name_or_path}'; shipped scenarios: {known}")
-    return resources.files(_SCENARIO_PACKAGE).joinpath(f"{name_or_path}.yaml").read_text()
+    text = resources.files(_SCENARIO_PACKAGE).joinpath(f"{base}.yaml").read_text()
+    if base == name_or_path:
+        return text
+    data = yaml.safe_load(text)
+    data["workspace"]["walled"] = True
+    data["description"] = f"{data['description']} In a room: walls {data['workspace']['wall_offset']} m outside."
+    return yaml.safe_dump(data, sort_keys=False)
 
 
 def load_scenario(name_or_path: str, overrides: typing.Sequence[str] = ()) -> Scenario:

@@ -40,7 +40,7 @@ planner:
   guard_distance: 0.6       # [m]
   guard_growth_s: 2.0       # [s] a moving obstacle's guard circle grows by the distance it covers in this time
   meeting_lead_max_s: 3.0   # [s] a moving obstacle is avoided where the robot would meet it, at most this far ahead
-workspace: {x_min: -1.0, x_max: 4.0, y_min: -1.0, y_max: 4.0}   # [m]
+workspace: {x_min: -1.0, x_max: 4.0, y_min: -1.0, y_max: 4.0, walled: false, wall_offset: 0.5}   # [m] walled: closed walls wall_offset outside the box
 obstacles:
   - position: [3.0, 3.0]
     radius: 0.15
@@ -55,7 +55,8 @@ lidar:                      # LDS-02-like
   noise_std: 0.01           # [m]
   vary_beam_count: true
   beam_count_spread: 10     # beams per sweep in [350, 360]
-  dropout_probability: 0.0
+  dropout_probability: 0.0  # chance a beam that hits reads NaN anyway (fault injection)
+  fail_after_s: .inf        # [s] no sweep after this time (a dead sensor); .inf: never
   seed: 0
 estimator:
   cluster_gap: 0.1          # [m]
@@ -67,6 +68,13 @@ estimator:
   max_misses: 4
   acceleration_std: 0.05    # [m/s^2]
   measurement_std: 0.01     # [m]
+sensor_health:              # what a healthy LiDAR must show (docs/sensor-health.md)
+  min_return_fraction: 0.7  # of the beams that should return (walls, confirmed tracks)
+  min_expected_beams: 20    # fewer: the scan cannot be judged (an open world with nothing tracked)
+  range_tolerance: 0.1      # [m] a return beyond the surface it should hit, by more than this, is missing
+  max_range_noise: 0.02     # [m] robust std of wall returns about their expected range
+  max_age_s: 0.5            # [s] older obstacle estimates leave the controller blind: it stands still
+  max_pose_extrapolation_s: 0.1  # [s] a scan newer than the pose history is placed this far ahead at most
 start: {x: 0.0, y: 0.0, theta: 0.0}
 goal: {x: 3.0, y: 3.0, theta: 0.0}
 goal_tolerance: 0.15        # ||z - z_f|| (paper, Algorithm 1)
