@@ -99,7 +99,7 @@ def test_moving_obstacle_may_start_on_the_goal():
 
 def test_unknown_scenario_and_missing_file():
     with pytest.raises(
-        ScenarioError, match="unknown scenario .paper.; shipped scenarios: crowded, paper-dynamic, paper-static"
+        ScenarioError, match="unknown scenario .paper.; shipped scenarios: crowded, crowded-walled, paper-dynamic, "
     ):
         load_scenario("paper")
     with pytest.raises(ScenarioError, match="scenario file not found"):
