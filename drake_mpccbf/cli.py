@@ -1,31 +1,184 @@
-"""The ``drake-mpccbf`` command line."""
+"""The ``drake-mpccbf`` command line.
+
+Each command runs in two steps. Its ``prepare`` step checks the arguments, loads the inputs (scenarios, a
+counterexamples file) and prepares the output folder (see ``run_folder.prepare_output_folder``), and returns
+the work; only then does the work start. A problem found by argument parsing or by ``prepare`` exits 2 with
+one line on stderr that names the option (``drake-mpccbf COMMAND: error: ...``), never a traceback.
+``check_arguments`` (``main(argv, dry_run=True)``) stops after the prepare step.
+"""
 
 from __future__ import annotations
 
 import argparse
-import json
+import math
 import sys
+from collections.abc import Callable
 
-from drake_mpccbf.scenario import ScenarioError, dump_scenario, load_scenario, shipped_scenarios
+import yaml
+
+from drake_mpccbf.run_folder import (
+    COMPARE_ARTEFACTS,
+    HIL_ARTEFACTS,
+    RUN_ARTEFACTS,
+    VERIFY_ARTEFACTS,
+    OutputFolderError,
+    prepare_output_file,
+    prepare_output_folder,
+    to_strict_json,
+    write_json,
+)
+from drake_mpccbf.scenario import (
+    Scenario,
+    ScenarioError,
+    dump_scenario,
+    load_scenario,
+    parse_scenario,
+    scenario_text,
+    shipped_scenarios,
+)
+
+PROG = "drake-mpccbf"
+Work = Callable[[], int]
+
+# What loading a user's scenario text and overrides can raise besides ScenarioError (YAML the schema check
+# does not catch, pydrake's typed loader): all of it is a problem of that input.
+_SCENARIO_PROBLEMS = (ScenarioError, yaml.YAMLError, ValueError, TypeError, RuntimeError, RecursionError)
 
 
-def _simulate(args: argparse.Namespace) -> int:
-    from drake_mpccbf.simulation import simulate, write_run_folder
+class UsageError(ValueError):
+    """A bad argument or input found before the work starts; the message names the option or key."""
 
-    scenario = load_scenario(args.scenario, args.set)
-    name = args.scenario
-    print(f"simulating {name} (N = {scenario.controller.horizon}, solver {scenario.controller.solver}) ...", flush=True)
-    meshcat = _meshcat(args)
-    result = simulate(scenario, name=name, progress=not args.quiet, meshcat=meshcat)
-    out = write_run_folder(result, args.out, figures=not args.no_figures)
-    if args.bag:
-        from drake_mpccbf.hardware.bag import write_run_bag
 
-        write_run_bag(result, out / "run.mcap")
-    s = result.summary
-    print(json.dumps(s, indent=2))
-    print(f"run folder: {out}")
-    return 0 if s["reached"] and (s["min_h"] is None or s["min_h"] >= 0) else 1
+def one_line(text: str) -> str:
+    """``text`` on one line (line breaks of every kind, as str.splitlines sees them, become spaces)."""
+    return " ".join(part.strip() for part in str(text).splitlines() if part.strip())
+
+
+class _Parser(argparse.ArgumentParser):
+    """Errors as one line, ``PROG COMMAND: error: MESSAGE``, and exit code 2 (no usage block)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {one_line(message)}\n")
+
+
+# ---------------------------------------------------------------- argument types (range checks)
+
+
+def _int_at_least(low: int, high: int | None = None) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        span = f">= {low}" if high is None else f"in {low}..{high}"
+        try:
+            value = int(text)
+        except (TypeError, ValueError):
+            raise argparse.ArgumentTypeError(f"must be an integer {span}, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"must be {span}, got {value}")
+        return value
+
+    return parse
+
+
+def _float(text: str) -> float:
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if math.isnan(value):
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}")
+    return value
+
+
+def _positive_float(finite: bool = True) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        value = _float(text)
+        if not value > 0 or (finite and math.isinf(value)):
+            raise argparse.ArgumentTypeError(f"must be {'finite and ' if finite else ''}> 0, got {text!r}")
+        return value
+
+    return parse
+
+
+def _non_negative_float(finite: bool = True) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        value = _float(text)
+        if not value >= 0 or (finite and math.isinf(value)):
+            raise argparse.ArgumentTypeError(f"must be {'finite and ' if finite else ''}>= 0, got {text!r}")
+        return value
+
+    return parse
+
+
+def _probability(text: str) -> float:
+    value = _float(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a probability in [0, 1], got {text!r}")
+    return value
+
+
+def _text(text: str) -> str:
+    """A non-empty string without line breaks or NUL."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must not be empty")
+    if "\0" in text or len(text.splitlines()) > 1:
+        raise argparse.ArgumentTypeError(f"must be one line of text, got {text!r}")
+    return text
+
+
+def _dds_name(text: str) -> str:
+    """A network interface name or a peer address, as written into Cyclone's XML configuration."""
+    text = _text(text)
+    bad = sorted({c for c in text if c in "<>&\"'" or c.isspace()})
+    if bad:
+        raise argparse.ArgumentTypeError(f"must be an interface name or an address, got {text!r}")
+    return text
+
+
+# ---------------------------------------------------------------- inputs
+
+
+def _load_scenario(name: str, overrides: list[str], label: str = "--scenario", overrides_label: str = "--set"):
+    """The scenario, or UsageError naming ``label`` (the scenario itself) or ``overrides_label`` (its overrides)."""
+    try:
+        text = scenario_text(name)
+    except (ScenarioError, OSError, ValueError) as error:
+        raise UsageError(f"{label}: {error}") from error
+    try:
+        base = parse_scenario(text)
+    except _SCENARIO_PROBLEMS as error:
+        raise UsageError(f"{label} {name!r}: {_problem(error)}") from error
+    if not overrides:
+        return base
+    try:
+        return parse_scenario(text, overrides)
+    except _SCENARIO_PROBLEMS as error:
+        raise UsageError(f"{overrides_label}: {_problem(error)}") from error
+
+
+def _problem(error: BaseException) -> str:
+    if isinstance(error, ScenarioError):
+        return str(error)
+    if isinstance(error, yaml.YAMLError):
+        return f"not valid YAML: {error}"
+    return f"{type(error).__name__}: {error}"
+
+
+def _check_domain_id() -> None:
+    from drake_mpccbf.hardware.dds import domain_id
+
+    try:
+        domain_id()
+    except ValueError as error:
+        raise UsageError(f"environment: {error}") from error
+
+
+def _dds_config(args: argparse.Namespace) -> str | None:
+    from drake_mpccbf.hardware.dds import loopback_config, network_config
+
+    if args.interface == "lo" and not args.peer:
+        return loopback_config()
+    if args.interface:
+        return network_config(args.interface, args.peer)
+    return None  # CYCLONEDDS_URI, or Cyclone's default
 
 
 def _meshcat(args: argparse.Namespace):
@@ -39,129 +192,220 @@ def _meshcat(args: argparse.Namespace):
     return meshcat
 
 
-def _verify(args: argparse.Namespace) -> int:
-    from drake_mpccbf.verification.invariance import verify_configuration, write_invariance_report
+# ---------------------------------------------------------------- commands: prepare (checks), then work
 
-    configurations = []
-    for name in args.scenario or ["paper-static", "paper-dynamic"]:
-        configurations.append(
-            verify_configuration(
-                name, args.set, args.samples, args.rollouts, args.rollout_s, args.seed, args.workers,
-                progress=not args.quiet, stability_samples=args.stability_samples,
-            )
-        )  # fmt: skip
-        c = configurations[-1]
+
+def _simulate(args: argparse.Namespace) -> Work:
+    scenario = _load_scenario(args.scenario, args.set)
+    out = prepare_output_folder(args.out, RUN_ARTEFACTS, args.force)
+
+    def work() -> int:
+        from drake_mpccbf.simulation import simulate, write_run_folder
+
+        name = args.scenario
         print(
-            f"{name}: {c['samples']} samples, {c['feasible']} feasible, {c['fallbacks']} fallbacks, "
-            f"{c['violations']} violations ({c['violations_when_feasible']} when feasible), "
-            f"95% upper bound {c['violation_upper_bound_95']:.2e}; closed loop: {c['closed_loop']['rollouts']} "
-            f"rollouts, {c['closed_loop']['violations']} violations",
+            f"simulating {name} (N = {scenario.controller.horizon}, solver {scenario.controller.solver}) ...",
             flush=True,
         )
-    out = write_invariance_report(configurations, args.out)
-    print(f"report: {out / 'invariance.json'}")
-    print(f"replay a counterexample: drake-mpccbf replay {out / 'counterexamples.json'} --index 0")
-    return 0 if all(c["violations_when_feasible"] == 0 for c in configurations) else 1
+        meshcat = _meshcat(args)
+        result = simulate(scenario, name=name, progress=not args.quiet, meshcat=meshcat)
+        write_run_folder(result, out, figures=not args.no_figures)
+        if args.bag:
+            from drake_mpccbf.hardware.bag import write_run_bag
+
+            write_run_bag(result, out / "run.mcap")
+        s = result.summary
+        print(to_strict_json(s, indent=2))
+        print(f"run folder: {out}")
+        return 0 if s["reached"] and (s["min_h"] is None or s["min_h"] >= 0) else 1
+
+    return work
 
 
-def _dds_config(args: argparse.Namespace) -> str | None:
-    from drake_mpccbf.hardware.dds import loopback_config, network_config
+def _verify(args: argparse.Namespace) -> Work:
+    names = args.scenario or ["paper-static", "paper-dynamic"]
+    for name in names:
+        _load_scenario(name, args.set)
+    out = prepare_output_folder(args.out, VERIFY_ARTEFACTS, args.force)
 
-    if args.interface == "lo" and not args.peer:
-        return loopback_config()
-    if args.interface:
-        return network_config(args.interface, args.peer)
-    return None  # CYCLONEDDS_URI, or Cyclone's default
+    def work() -> int:
+        from drake_mpccbf.verification.invariance import verify_configuration, write_invariance_report
+
+        configurations = []
+        for name in names:
+            configurations.append(
+                verify_configuration(
+                    name, args.set, args.samples, args.rollouts, args.rollout_s, args.seed, args.workers,
+                    progress=not args.quiet, stability_samples=args.stability_samples,
+                )
+            )  # fmt: skip
+            c = configurations[-1]
+            print(
+                f"{name}: {c['samples']} samples, {c['feasible']} feasible, {c['fallbacks']} fallbacks, "
+                f"{c['violations']} violations ({c['violations_when_feasible']} when feasible), "
+                f"95% upper bound {c['violation_upper_bound_95']:.2e}; closed loop: {c['closed_loop']['rollouts']} "
+                f"rollouts, {c['closed_loop']['violations']} violations",
+                flush=True,
+            )
+        write_invariance_report(configurations, out)
+        print(f"report: {out / 'invariance.json'}")
+        print(f"replay a counterexample: drake-mpccbf replay {out / 'counterexamples.json'} --index 0")
+        return 0 if all(c["violations_when_feasible"] == 0 for c in configurations) else 1
+
+    return work
 
 
-def _emulator(args: argparse.Namespace) -> int:
-    from drake_mpccbf.hardware.dds import Ros2Participant
-    from drake_mpccbf.hardware.emulator import TurtleBot3Emulator
+def _emulator(args: argparse.Namespace) -> Work:
+    scenario = _load_scenario(args.scenario, args.set)
+    _check_domain_id()
+    config = _dds_config(args)
+    report_path = prepare_output_file(args.report, "--report") if args.report is not None else None
 
-    scenario = load_scenario(args.scenario, args.set)
-    participant = Ros2Participant(_dds_config(args))
-    robot = TurtleBot3Emulator(scenario, participant, args.jazzy, args.drop_scans, args.nan_odometry_after)
-    kind = "TwistStamped (Jazzy)" if args.jazzy else "Twist (Humble)"
-    print(f"TurtleBot3 emulator on ROS_DOMAIN_ID {participant.domain_id}: /cmd_vel {kind}, /odom, /scan", flush=True)
-    robot.run(args.duration)
-    report = robot.report()
-    if args.report:
-        open(args.report, "w").write(json.dumps(report, indent=2) + "\n")
-    print(f"emulator stopped: {report['commands_received']} commands received, last {report['last_command']}")
-    return 0
+    def work() -> int:
+        from drake_mpccbf.hardware.dds import Ros2Participant
+        from drake_mpccbf.hardware.emulator import TurtleBot3Emulator
+
+        participant = Ros2Participant(config)
+        robot = TurtleBot3Emulator(
+            scenario, participant, args.jazzy, args.drop_scans, args.nan_odometry_after, beam_drop=args.drop_beams
+        )
+        kind = "TwistStamped (Jazzy)" if args.jazzy else "Twist (Humble)"
+        print(
+            f"TurtleBot3 emulator on ROS_DOMAIN_ID {participant.domain_id}: /cmd_vel {kind}, /odom, /scan", flush=True
+        )
+        robot.run(args.duration)
+        report = robot.report()
+        if report_path is not None:
+            write_json(report_path, report)
+        print(f"emulator stopped: {report['commands_received']} commands received, last {report['last_command']}")
+        return 0
+
+    return work
 
 
-def _hil(args: argparse.Namespace) -> int:
-    from drake_mpccbf.hardware.hil import HilError, HilOptions, run_hil
+def _hil(args: argparse.Namespace) -> Work:
+    scenario = _load_scenario(args.scenario, args.set)
+    if scenario.perception != "lidar":
+        where = f"--scenario {args.scenario!r}" + (" with --set" if args.set else "")
+        raise UsageError(f"{where}: hil needs perception: lidar (the robot has no oracle), got {scenario.perception}")
+    _check_domain_id()
+    config = _dds_config(args)
+    out = prepare_output_folder(args.out, HIL_ARTEFACTS, args.force)
 
-    scenario = load_scenario(args.scenario, args.set)
-    options = HilOptions(
-        stamped=args.jazzy,
-        dds_config=_dds_config(args),
-        discovery_timeout_s=args.discovery_timeout,
-        meshcat=_meshcat(args),
-        transport=args.transport,
-    )
+    def work() -> int:
+        from drake_mpccbf.hardware.hil import HilError, HilOptions, run_hil
+
+        options = HilOptions(
+            stamped=args.jazzy,
+            dds_config=config,
+            discovery_timeout_s=args.discovery_timeout,
+            meshcat=_meshcat(args),
+            transport=args.transport,
+        )
+        try:
+            s = run_hil(scenario, out, options)
+        except HilError as error:
+            print(f"drake-mpccbf hil: {error}", file=sys.stderr)
+            return 3
+        except KeyboardInterrupt as stop:
+            print(f"drake-mpccbf hil: {stop}", file=sys.stderr)
+            return 130
+        print(to_strict_json(s, indent=2))
+        return 0 if s["reached"] and (s["min_h_static"] is None or s["min_h_static"] >= 0) else 1
+
+    return work
+
+
+def _replay(args: argparse.Namespace) -> Work:
+    from drake_mpccbf.verification.invariance import CounterexampleError, read_counterexamples, replay
+
+    path = args.counterexamples
     try:
-        s = run_hil(scenario, args.out, options)
-    except HilError as error:
-        print(f"drake-mpccbf hil: {error}", file=sys.stderr)
-        return 3
-    except KeyboardInterrupt as stop:
-        print(f"drake-mpccbf hil: {stop}", file=sys.stderr)
-        return 130
-    print(json.dumps(s, indent=2))
-    return 0 if s["reached"] and (s["min_h_static"] is None or s["min_h_static"] >= 0) else 1
-
-
-def _replay(args: argparse.Namespace) -> int:
-    from drake_mpccbf.verification.invariance import replay
-
-    counterexample = json.loads(open(args.counterexamples).read())[args.index]
-    result = replay(counterexample)
-    print(
-        json.dumps({"saved": counterexample, "replayed": {**result.__dict__, "violation": result.violation}}, indent=2)
+        entries = read_counterexamples(path)
+    except CounterexampleError as error:
+        raise UsageError(f"counterexamples {error}") from error
+    if args.index >= len(entries):
+        raise UsageError(
+            f"--index {args.index} is out of range: {path!r} holds {len(entries)} counterexamples "
+            f"(--index 0..{len(entries) - 1})"
+        )
+    counterexample = entries[args.index]
+    where = f"counterexamples {path!r} entry {args.index}"
+    _load_scenario(
+        counterexample["scenario"],
+        counterexample["overrides"],
+        label=f"{where}, key 'scenario'",
+        overrides_label=f"{where}, key 'overrides'",
     )
-    return 0
+
+    def work() -> int:
+        result = replay(counterexample)
+        replayed = {**result.__dict__, "violation": result.violation}
+        print(to_strict_json({"saved": counterexample, "replayed": replayed}, indent=2))
+        return 0
+
+    return work
 
 
-def _compare(args: argparse.Namespace) -> int:
-    from drake_mpccbf.verification.campaign import campaign_specs, run_campaign, write_comparison
-
-    families = args.family or _all_families()
-    specs = campaign_specs(args.scenarios_per_family, families, args.perception, seed=args.seed)
-    print(f"{len(specs)} runs ({len(specs) // 2} scenarios x 2 controllers) on "
-          f"{args.scheduler or f'{args.workers} local processes'}", flush=True)  # fmt: skip
-    rows = run_campaign(specs, args.workers, args.scheduler, progress=not args.quiet)
-    out = write_comparison(rows, args.out)
-    print((out / "comparison.md").read_text())
-    return 0
-
-
-def _all_families() -> list[str]:
+def _compare(args: argparse.Namespace) -> Work:
     from drake_mpccbf.verification.campaign import FAMILIES
 
-    return list(FAMILIES)
+    families = args.family or list(FAMILIES)
+    unknown = [f for f in families if f not in FAMILIES]
+    if unknown:
+        raise UsageError(f"--family {unknown[0]!r} is unknown; families: {', '.join(FAMILIES)}")
+    out = prepare_output_folder(args.out, COMPARE_ARTEFACTS, args.force)
+
+    def work() -> int:
+        from drake_mpccbf.verification.campaign import campaign_specs, run_campaign, write_comparison
+
+        specs = campaign_specs(args.scenarios_per_family, families, args.perception, seed=args.seed)
+        print(f"{len(specs)} runs ({len(specs) // 2} scenarios x 2 controllers) on "
+              f"{args.scheduler or f'{args.workers} local processes'}", flush=True)  # fmt: skip
+        rows = run_campaign(specs, args.workers, args.scheduler, progress=not args.quiet)
+        write_comparison(rows, out)
+        print((out / "comparison.md").read_text())
+        return 0
+
+    return work
 
 
-def _scenarios(args: argparse.Namespace) -> int:
-    for name in shipped_scenarios():
-        print(f"{name:24s} {load_scenario(name).description}")
-    return 0
+def _scenarios(args: argparse.Namespace) -> Work:
+    def work() -> int:
+        for name in shipped_scenarios():
+            print(f"{name:24s} {load_scenario(name).description}")
+        return 0
+
+    return work
 
 
-def _show_scenario(args: argparse.Namespace) -> int:
-    sys.stdout.write(dump_scenario(load_scenario(args.scenario, args.set)))
-    return 0
+def _show_scenario(args: argparse.Namespace) -> Work:
+    scenario: Scenario = _load_scenario(args.scenario, args.set, label="scenario")
+
+    def work() -> int:
+        sys.stdout.write(dump_scenario(scenario))
+        return 0
+
+    return work
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the process exit code."""
-    parser = argparse.ArgumentParser(prog="drake-mpccbf", description="MPC-CBF navigation of a TurtleBot3 in Drake.")
-    commands = parser.add_subparsers(dest="command", required=True)
+# ---------------------------------------------------------------- the parser and the entry point
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every command; each sets ``prepare`` (checks, returns the work)."""
+    parser = _Parser(prog=PROG, description="MPC-CBF navigation of a TurtleBot3 in Drake.")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def force(command: argparse.ArgumentParser) -> None:
+        command.add_argument(
+            "--force",
+            action="store_true",
+            help="--out holds a previous run: delete its outputs first (only the files this command writes)",
+        )
 
     run = commands.add_parser("simulate", help="simulate a scenario and write a run folder")
-    run.add_argument("--scenario", required=True, help="a shipped scenario name or a YAML path")
+    run.add_argument("--scenario", required=True, type=_text, help="a shipped scenario name or a YAML path")
     run.add_argument("--out", required=True, help="run folder to write")
     run.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. controller.horizon=20"
@@ -170,67 +414,85 @@ def main(argv: list[str] | None = None) -> int:
         "--no-figures", action="store_true", help="skip the figures, animation, replay and report (data only)"
     )
     run.add_argument("--bag", action="store_true", help="also write run.mcap, a ROS 2 bag on the simulated clock")
+    force(run)
 
     def live_view(command: argparse.ArgumentParser) -> None:
         command.add_argument("--meshcat", action="store_true", help="draw the run live in Meshcat on localhost")
         command.add_argument(
-            "--meshcat-port", type=int, default=None, help="Meshcat's port (default: first free from 7000)"
+            "--meshcat-port",
+            type=_int_at_least(1, 65535),
+            default=None,
+            help="Meshcat's port (default: first free from 7000)",
         )
 
     live_view(run)
     run.add_argument("--quiet", action="store_true", help="no progress lines")
-    run.set_defaults(func=_simulate)
+    run.set_defaults(prepare=_simulate)
 
     verify = commands.add_parser("verify", help="sample-check forward invariance; writes invariance.json")
-    verify.add_argument("--scenario", action="append", help="obstacle configurations (default: both paper scenarios)")
+    verify.add_argument(
+        "--scenario", action="append", type=_text, help="obstacle configurations (default: both paper scenarios)"
+    )
     verify.add_argument("--out", required=True, help="output folder")
     verify.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    verify.add_argument("--samples", type=int, default=10_000, help="one-step samples per configuration")
-    verify.add_argument("--rollouts", type=int, default=200, help="closed-loop rollouts per configuration")
-    verify.add_argument("--rollout-s", type=float, default=10.0, help="duration of each rollout [s]")
-    verify.add_argument("--stability-samples", type=int, default=1000, help="samples of the cost-decrease check")
-    verify.add_argument("--seed", type=int, default=0)
-    verify.add_argument("--workers", type=int, default=2)
+    verify.add_argument("--samples", type=_int_at_least(1), default=10_000, help="one-step samples per configuration")
+    verify.add_argument("--rollouts", type=_int_at_least(0), default=200, help="closed-loop rollouts per configuration")
+    verify.add_argument("--rollout-s", type=_positive_float(), default=10.0, help="duration of each rollout [s]")
+    verify.add_argument(
+        "--stability-samples", type=_int_at_least(0), default=1000, help="samples of the cost-decrease check"
+    )
+    verify.add_argument("--seed", type=_int_at_least(0), default=0)
+    verify.add_argument("--workers", type=_int_at_least(1), default=2)
     verify.add_argument("--quiet", action="store_true")
-    verify.set_defaults(func=_verify)
+    force(verify)
+    verify.set_defaults(prepare=_verify)
 
     compare = commands.add_parser("compare", help="MPC-CBF vs CBF-QP on random scenario families")
     compare.add_argument("--out", required=True, help="output folder (comparison.csv, comparison.md, figures)")
-    compare.add_argument("--scenarios-per-family", type=int, default=125, help="per family and perception mode")
+    compare.add_argument(
+        "--scenarios-per-family", type=_int_at_least(1), default=125, help="per family and perception mode"
+    )
     compare.add_argument("--family", action="append", help="static, crossing, head_on, fast (default: all)")
     compare.add_argument(
         "--perception", nargs="+", default=["oracle", "lidar"], choices=["oracle", "lidar"], help="perception modes"
     )
-    compare.add_argument("--seed", type=int, default=0)
-    compare.add_argument("--workers", type=int, default=2, help="local processes")
-    compare.add_argument("--scheduler", help="a Dask scheduler address (tcp://host:port); runs there instead")
+    compare.add_argument("--seed", type=_int_at_least(0), default=0)
+    compare.add_argument("--workers", type=_int_at_least(1), default=2, help="local processes")
+    compare.add_argument(
+        "--scheduler", type=_text, help="a Dask scheduler address (tcp://host:port); runs there instead"
+    )
     compare.add_argument("--quiet", action="store_true")
-    compare.set_defaults(func=_compare)
+    force(compare)
+    compare.set_defaults(prepare=_compare)
 
     again = commands.add_parser("replay", help="re-run the one-step check of a saved counterexample")
     again.add_argument("counterexamples", help="a counterexamples.json written by verify")
-    again.add_argument("--index", type=int, default=0)
-    again.set_defaults(func=_replay)
+    again.add_argument("--index", type=_int_at_least(0), default=0, help="which entry (0: the first)")
+    again.set_defaults(prepare=_replay)
 
     listing = commands.add_parser("scenarios", help="list the shipped scenarios")
-    listing.set_defaults(func=_scenarios)
+    listing.set_defaults(prepare=_scenarios)
 
     show = commands.add_parser("show-scenario", help="print the full YAML of a scenario")
-    show.add_argument("scenario", help="a shipped scenario name or a YAML path")
+    show.add_argument("scenario", type=_text, help="a shipped scenario name or a YAML path")
     show.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    show.set_defaults(func=_show_scenario)
+    show.set_defaults(prepare=_show_scenario)
 
     def robot_link(command: argparse.ArgumentParser) -> None:
-        command.add_argument("--scenario", required=True, help="a shipped scenario name or a YAML path")
+        command.add_argument("--scenario", required=True, type=_text, help="a shipped scenario name or a YAML path")
         command.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
         command.add_argument("--jazzy", action="store_true", help="/cmd_vel is TwistStamped (ROS 2 Jazzy)")
-        command.add_argument("--interface", help="network interface for DDS (lo: loopback only); default: Cyclone's")
-        command.add_argument("--peer", action="append", default=[], help="unicast DDS peer address (repeatable)")
+        command.add_argument(
+            "--interface", type=_dds_name, help="network interface for DDS (lo: loopback only); default: Cyclone's"
+        )
+        command.add_argument(
+            "--peer", action="append", default=[], type=_dds_name, help="unicast DDS peer address (repeatable)"
+        )
 
     hil = commands.add_parser("hil", help="run the controller against a TurtleBot3 (real or emulated) over ROS 2")
     robot_link(hil)
     hil.add_argument("--out", required=True, help="run folder (run.mcap, summary.json)")
-    hil.add_argument("--discovery-timeout", type=float, default=15.0, help="[s] to wait for the robot")
+    hil.add_argument("--discovery-timeout", type=_positive_float(), default=15.0, help="[s] to wait for the robot")
     hil.add_argument(
         "--transport",
         choices=["cyclonedds", "rclpy"],
@@ -238,22 +500,59 @@ def main(argv: list[str] | None = None) -> int:
         help="rclpy: a ROS 2 install's (untested here)",
     )
     live_view(hil)
-    hil.set_defaults(func=_hil)
+    force(hil)
+    hil.set_defaults(prepare=_hil)
 
     emulator = commands.add_parser("turtlebot3-emulator", help="a TurtleBot3 Burger on ROS 2 DDS, for HIL runs")
     robot_link(emulator)
-    emulator.add_argument("--duration", type=float, default=float("inf"), help="[s] (default: until SIGTERM)")
-    emulator.add_argument("--drop-scans", type=float, default=0.0, help="probability that a sweep is not sent")
-    emulator.add_argument("--nan-odometry-after", type=float, default=float("inf"), help="[s] then /odom is NaN")
+    emulator.add_argument(
+        "--duration", type=_positive_float(finite=False), default=float("inf"), help="[s] (default: until SIGTERM)"
+    )
+    emulator.add_argument("--drop-scans", type=_probability, default=0.0, help="probability that a sweep is not sent")
+    emulator.add_argument(
+        "--drop-beams",
+        type=_probability,
+        default=0.0,
+        help="probability that a beam with a hit reads NaN (per-beam dropout)",
+    )
+    emulator.add_argument(
+        "--nan-odometry-after",
+        type=_non_negative_float(finite=False),
+        default=float("inf"),
+        help="[s] then /odom is NaN",
+    )
     emulator.add_argument("--report", help="write what the robot received to this JSON file at exit")
-    emulator.set_defaults(func=_emulator)
+    emulator.set_defaults(prepare=_emulator)
+    return parser
 
-    args = parser.parse_args(argv)
+
+def _fail(command: str, error: BaseException) -> int:
+    print(f"{PROG} {command}: error: {one_line(str(error))}", file=sys.stderr)
+    return 2
+
+
+def main(argv: list[str] | None = None, dry_run: bool = False) -> int:
+    """Entry point; returns the process exit code.
+
+    ``dry_run``: stop after the checks (argument parsing and the command's prepare step, which loads the
+    inputs and prepares the output folder, deleting a previous run's outputs with ``--force``); 0 if they pass.
+    """
+    args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
-    except ScenarioError as error:
-        print(f"drake-mpccbf: error: {error}", file=sys.stderr)
-        return 2
+        work = args.prepare(args)
+    except (UsageError, ScenarioError, OutputFolderError, OSError) as error:
+        return _fail(args.command, error)
+    if dry_run:
+        return 0
+    try:
+        return work()
+    except (ScenarioError, OutputFolderError) as error:
+        return _fail(args.command, error)
+
+
+def check_arguments(argv: list[str]) -> int:
+    """Run only the checks of ``main(argv)``: 0 if they pass; 2 (stderr: one line) or SystemExit(2) if not."""
+    return main(argv, dry_run=True)
 
 
 if __name__ == "__main__":

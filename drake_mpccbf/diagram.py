@@ -54,8 +54,10 @@ def add_autonomy(
     estimator = None
     seen = true_obstacles
     if scan is not None:
+        period = min(scenario.controller.dt, scenario.lidar.period)
         estimator = builder.AddNamedSystem(
-            "estimator", LidarObstacleEstimator(scenario.estimator, min(scenario.controller.dt, scenario.lidar.period))
+            "estimator",
+            LidarObstacleEstimator(scenario.estimator, period, scenario.sensor_health, scenario.all_walls()),
         )
         builder.Connect(scan, estimator.GetInputPort("scan"))
         builder.Connect(pose, estimator.GetInputPort("pose"))
@@ -104,7 +106,7 @@ def build_closed_loop(
     obstacles = builder.AddNamedSystem("obstacle_field", ObstacleField(scenario.obstacles))
     lidar = None
     if scenario.perception == "lidar":
-        lidar = builder.AddNamedSystem("lidar", Lidar2d(scenario.lidar, scenario.walls))
+        lidar = builder.AddNamedSystem("lidar", Lidar2d(scenario.lidar, scenario.all_walls()))
         builder.Connect(robot.GetOutputPort("pose"), lidar.GetInputPort("pose"))
         builder.Connect(obstacles.GetOutputPort("obstacles_W"), lidar.GetInputPort("obstacles_W"))
     scan = None if lidar is None else lidar.GetOutputPort("scan")

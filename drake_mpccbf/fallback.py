@@ -31,6 +31,7 @@ DCBF_TOLERANCE = 1e-6  # [m^2]; absorbs the solver's constraint tolerance
 _GRID_V = 5  # fallback grid size along v
 _GRID_OMEGA = 9  # fallback grid size along omega
 ESCAPE_STEPS = 10  # how far ahead a least-unsafe candidate is judged: 1 s at dt = 0.1 s
+BLIND_ESCAPE_STEPS = 30  # how far ahead a blind robot predicts its last view: 3 s at dt = 0.1 s
 
 
 def lookahead_point(z: np.ndarray, lookahead: float) -> np.ndarray:
@@ -115,6 +116,41 @@ class FallbackChoice:
     margin: float  # worst DCBF residual of the command [m^2]
 
 
+def input_grid(limits: RobotLimits) -> np.ndarray:
+    """The fallback's candidate commands: a grid over the input box, shape (C, 2) [m/s, rad/s]."""
+    v, omega = np.meshgrid(
+        np.linspace(-limits.v_max, limits.v_max, _GRID_V), np.linspace(-limits.omega_max, limits.omega_max, _GRID_OMEGA)
+    )
+    return np.column_stack([v.ravel(), omega.ravel()])
+
+
+def blind_command(
+    z: np.ndarray,
+    last_view: ObstacleList,
+    keep_out_radii: np.ndarray,
+    t: float,
+    dt: float,
+    limits: RobotLimits,
+    steps: int = BLIND_ESCAPE_STEPS,
+) -> FallbackChoice:
+    """What a robot that cannot trust its sensor sends: stand still, unless the last view says that is unsafe.
+
+    Space the sensor no longer sees is unknown, so standing still is the one command whose safety does not
+    depend on it. Only when the last view (its obstacles predicted ``steps`` steps ahead) has an obstacle
+    reaching the stopped robot's keep-out does the robot move: the grid command held with the least keep-out
+    penetration summed over those steps, the slowest among equals ("blind_escape"); else "stand_still".
+    The sum, not the deepest point, ranks the candidates: once inside, every command's deepest point is now.
+    """
+    commands = np.vstack([np.zeros(2), input_grid(limits)])
+    h = held_command_barriers(z, commands, last_view, keep_out_radii, t, dt, steps)
+    penetration = np.maximum(-h[1:], 0.0).sum(axis=(0, 2))
+    i = 0
+    if penetration[0] > 0:
+        i = int(np.lexsort((np.abs(commands[:, 0]), penetration))[0])
+    margin = float(worst_margin(dcbf_residual(h[0], h[1], 1.0)[i : i + 1])[0])
+    return FallbackChoice(commands[i], "stand_still" if i == 0 else "blind_escape", margin)
+
+
 def choose_fallback(
     z: np.ndarray,
     shifted_plan: np.ndarray | None,
@@ -131,10 +167,7 @@ def choose_fallback(
     named = [("brake", np.zeros(2))]
     if shifted_plan is not None:
         named.insert(0, ("shifted_plan", saturate(shifted_plan, limits.v_max, limits.omega_max)))
-    v, omega = np.meshgrid(
-        np.linspace(-limits.v_max, limits.v_max, _GRID_V), np.linspace(-limits.omega_max, limits.omega_max, _GRID_OMEGA)
-    )
-    grid = np.column_stack([v.ravel(), omega.ravel()])
+    grid = input_grid(limits)
     scale = np.array([limits.v_max, limits.omega_max])
     grid = grid[np.argsort(np.linalg.norm((grid - reference_input) / scale, axis=1), kind="stable")]
     commands = np.vstack([u for _, u in named] + [grid])

@@ -45,10 +45,16 @@ class Obstacle(SharedValue):
 
 @dc.dataclass(frozen=True)
 class ObstacleList(SharedValue):
-    """Obstacles observed at time ``stamp`` [s]; a NaN stamp means nothing has been observed yet."""
+    """Obstacles observed at time ``stamp`` [s]; a NaN stamp means nothing has been observed yet.
+
+    ``blind_reason`` is non-empty when the sensor cannot vouch that the space it
+    did not report is free (an unhealthy scan, see perception/health.py): the
+    list is then the last healthy view, and the controller stands still.
+    """
 
     stamp: float = 0.0
     obstacles: tuple[Obstacle, ...] = ()
+    blind_reason: str = ""
 
     def __len__(self) -> int:
         return len(self.obstacles)

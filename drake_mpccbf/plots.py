@@ -97,6 +97,8 @@ def _inputs(result, path: Path) -> Path:
         fallback = sig["fallback"]
         if fallback.any():
             ax.plot(sig["t"][fallback], sig["command"][fallback, i], "x", color="k", label="fallback")
+        _shade_blind(ax, sig)
+        if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
@@ -111,11 +113,23 @@ def _barrier(result, path: Path) -> Path:
     for j in range(sig["h_true"].shape[1]):
         ax.plot(sig["t"], sig["h_true"][:, j], label=f"obstacle {j}")
     ax.axhline(0.0, color="r", ls="--", lw=0.8)
+    _shade_blind(ax, sig)
     ax.set(xlabel="t [s]", ylabel="h [m^2]", title="Barrier against the true obstacles")
     ax.grid(alpha=0.3)
-    if sig["h_true"].shape[1]:
+    if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
     return _save(fig, path)
+
+
+def _shade_blind(ax, sig: dict) -> None:
+    """Shade the samples at which the controller was blind (it stood still or escaped on its last view)."""
+    blind = sig["mode"] == "blind"
+    if not blind.any():
+        return
+    edges = np.flatnonzero(np.diff(np.r_[0, blind.astype(int), 0]))  # starts and ends of the blind stretches
+    t = np.r_[sig["t"], sig["t"][-1] + (sig["t"][-1] - sig["t"][-2] if len(sig["t"]) > 1 else 0.0)]
+    for k, (first, end) in enumerate(edges.reshape(-1, 2)):
+        ax.axvspan(t[first], t[end], color="tab:red", alpha=0.15, lw=0, label="blind (sensor)" if k == 0 else None)
 
 
 def _estimates(result, path: Path) -> Path:

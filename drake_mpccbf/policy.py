@@ -16,7 +16,7 @@ import numpy as np
 from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.cbf_qp import CbfQpProblem
 from drake_mpccbf.dynamics import saturate
-from drake_mpccbf.fallback import DCBF_TOLERANCE, choose_fallback, dcbf_margins, worst_margin
+from drake_mpccbf.fallback import DCBF_TOLERANCE, blind_command, choose_fallback, dcbf_margins, worst_margin
 from drake_mpccbf.mpc_cbf import MpcCbfProblem, MpcSolution, keep_out_radii, shifted_plan
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.planning import ReferenceTrajectory
@@ -34,8 +34,9 @@ class ControllerDiagnostics(SharedValue):
       pose: the pose the decision was made for, shape (3,).
       command: the command sent, [v, omega] (2,) [m/s, rad/s].
       mode: "mpc" (the MPC's first input), "qp" (the CBF-QP baseline's command),
-        "fallback", "waiting" (standing still: no obstacle estimate yet), or
-        "idle" (no sample yet).
+        "fallback", "waiting" (standing still: no obstacle estimate yet), "blind"
+        (standing still: the sensor is unhealthy or the estimate too old, see
+        ``blind_reason``), or "idle" (no sample yet).
       solver_status: the solver's result code.
       solve_time_s: wall-clock time of the solve [s].
       cost: optimal MPC cost (NaN when the solve failed).
@@ -46,7 +47,7 @@ class ControllerDiagnostics(SharedValue):
       h: barrier value per obstacle seen, at ``pose``, shape (M,) [m^2].
       dcbf_margin: worst DCBF residual of the command sent [m^2] (>= 0 is safe).
       fallback_source: which fallback was sent ("" when mode is "mpc").
-      fallback_reason: why the MPC's command was not sent.
+      fallback_reason: why the MPC's command was not sent (in mode "blind": why the robot is blind).
     """
 
     time: float = float("nan")
@@ -67,6 +68,24 @@ class ControllerDiagnostics(SharedValue):
     @property
     def is_fallback(self) -> bool:
         return self.mode == "fallback"
+
+    @property
+    def is_blind(self) -> bool:
+        return self.mode == "blind"
+
+
+def blind_reason(t: float, obstacles: ObstacleList, max_age_s: float) -> str:
+    """Why the obstacle view at time t [s] cannot be trusted as complete ("" when it can).
+
+    The sensor said so (``obstacles.blind_reason``), or the view is older than ``max_age_s`` [s]: estimates age
+    with the controller's clock, not with scans, so a sensor that stops sending leaves the robot blind.
+    """
+    if obstacles.blind_reason:
+        return obstacles.blind_reason
+    age = t - obstacles.stamp
+    if age > max_age_s:
+        return f"stale estimate: the obstacle estimate is {age:.2f} s old (> {max_age_s} s), no recent scan"
+    return ""
 
 
 @dc.dataclass(frozen=True)
@@ -117,6 +136,9 @@ class SafePolicy:
         """The checked command for pose z (3,) at time t [s], given the previous sample's decision."""
         config, limits = self.scenario.controller, self.scenario.robot
         z = np.asarray(z, dtype=float)
+        blind = blind_reason(t, obstacles, self.scenario.sensor_health.max_age_s)
+        if blind:
+            return self._blind_step(t, z, obstacles, blind)
         if not obstacles.observed:
             return ControllerDiagnostics(time=t, pose=z, command=np.zeros(2), mode="waiting")
         radii = keep_out_radii(obstacles, config)
@@ -156,6 +178,22 @@ class SafePolicy:
             planned_inputs=remaining,
             **common,
         )
+
+    def _blind_step(self, t: float, z: np.ndarray, last_view: ObstacleList, reason: str) -> ControllerDiagnostics:
+        """Stand still, or escape an obstacle the last view sees coming (fallback.blind_command)."""
+        if not last_view.observed:
+            return ControllerDiagnostics(
+                time=t, pose=z, command=np.zeros(2), mode="blind", fallback_source="stand_still",
+                fallback_reason=reason,
+            )  # fmt: skip
+        config = self.scenario.controller
+        radii = keep_out_radii(last_view, config)
+        choice = blind_command(z, last_view, radii, t, config.dt, self.scenario.robot)
+        h = keep_out_barrier(z[:2], last_view.centres(), radii)
+        return ControllerDiagnostics(
+            time=t, pose=z, command=choice.command, mode="blind", dcbf_margin=choice.margin, h=h,
+            fallback_source=choice.source, fallback_reason=reason,
+        )  # fmt: skip
 
 
 class MpcProblem(typing.Protocol):

@@ -10,6 +10,9 @@ checks the values (``validate_scenario``).
 
 import dataclasses as dc  # no "from __future__ import annotations": yaml_load_typed reads field types
 import math
+import numbers
+import re
+import reprlib
 import typing
 from importlib import resources
 from pathlib import Path
@@ -117,7 +120,7 @@ class SensorHealthConfig:
     """What a healthy LiDAR must show, and how old the controller's view may be (perception/health.py)."""
 
     min_return_fraction: float = 0.7  # of the beams that should return (walls, confirmed tracks), this many must
-    min_expected_beams: int = 20  # with fewer beams that should return, a scan cannot be judged (open world)
+    min_expected_beams: int = 5  # with fewer beams that should return, a scan cannot be judged (open world)
     range_tolerance: float = 0.1  # [m] a return this far beyond the surface it should hit counts as missing
     max_range_noise: float = 0.02  # [m] robust std of wall returns about the expected range
     max_age_s: float = 0.5  # [s] obstacle estimates older than this leave the controller blind
@@ -267,17 +270,47 @@ def load_scenario(name_or_path: str, overrides: typing.Sequence[str] = ()) -> Sc
 
 def parse_scenario(text: str, overrides: typing.Sequence[str] = ()) -> Scenario:
     """Parse YAML text into a validated ``Scenario`` (see ``load_scenario``)."""
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        raise ScenarioError(f"scenario is not valid YAML: {error}") from error
-    data = {} if data is None else data
+    data = _load_yaml(text, lambda problem: f"scenario is not valid YAML: {problem}")
+    if data is None or data == {}:
+        raise ScenarioError("scenario is empty: the document sets no keys (write at least the start and the goal)")
+    if not isinstance(data, dict):
+        raise ScenarioError(f"scenario must be a mapping of Scenario keys, got {_shown(data)}")
     for override in overrides:
         _apply_override(data, override)
     _check_schema(data, Scenario, "")
     scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(data))
     validate_scenario(scenario)
     return scenario
+
+
+# What PyYAML's safe loader raises besides YAMLError: ValueError from tagged scalars (!!float abc,
+# !!timestamp 2001-13-45), RecursionError from deep nesting; OverflowError and TypeError to be safe.
+_YAML_FAILURES = (yaml.YAMLError, ValueError, TypeError, OverflowError, RecursionError)
+
+
+def _load_yaml(text: str, message: typing.Callable[[str], str]) -> typing.Any:
+    """``yaml.safe_load(text)``; any failure is a ScenarioError whose text is ``message(problem)``."""
+    try:
+        return yaml.safe_load(text)
+    except _YAML_FAILURES as error:
+        raise ScenarioError(message(_yaml_problem(error))) from error
+
+
+def _yaml_problem(error: Exception) -> str:
+    if isinstance(error, yaml.MarkedYAMLError) and error.problem:
+        mark = error.problem_mark
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        return f"{error.problem}{where}"
+    return " ".join(str(error).split()) or type(error).__name__
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxlong, _REPR.maxother = 4, 8, 8, 80, 40, 80
+
+
+def _shown(value: typing.Any) -> str:
+    """``repr(value)``, shortened for long or deeply nested values."""
+    return _REPR.repr(value)
 
 
 def dump_scenario(scenario: Scenario) -> str:
@@ -289,35 +322,39 @@ def _apply_override(data: dict, override: str) -> None:
     key, sep, value_text = override.partition("=")
     if not sep or not key:
         raise ScenarioError(f"override '{override}' is not of the form dotted.key=value")
-    value = yaml.safe_load(value_text)
+    value = _load_yaml(
+        value_text, lambda problem: f"override '{key}': the value {_shown(value_text)} is not valid YAML ({problem})"
+    )
     parts = key.split(".")
     node: typing.Any = data
     schema: typing.Any = Scenario
     for depth, part in enumerate(parts):
         path = ".".join(parts[: depth + 1])
-        last = depth == len(parts) - 1
-        if isinstance(node, list):
-            if not part.isdigit() or int(part) >= len(node):
+        parent = ".".join(parts[:depth])
+        slot: int | str
+        if typing.get_origin(schema) is list:
+            if not isinstance(node, list):
+                raise ScenarioError(f"override key '{path}': '{parent}' is not a list")
+            if not re.fullmatch(r"[0-9]+", part):
+                raise ScenarioError(f"override key '{path}': '{part}' is not a list index")
+            if int(part) >= len(node):
                 raise ScenarioError(f"override key '{path}': index out of range (length {len(node)})")
-            index = int(part)
-            if last:
-                node[index] = value
-            else:
-                node = node[index]
-            schema = _list_item_type(schema)
-            continue
-        if not isinstance(node, dict):
-            raise ScenarioError(f"override key '{path}': '{'.'.join(parts[:depth])}' is not a mapping")
-        fields = _fields(schema) if schema is not None else {}
-        if part not in fields:
-            raise ScenarioError(f"override key '{path}' is unknown; known keys there: {', '.join(fields)}")
-        schema = fields[part]
-        if last:
-            node[part] = value
-        else:
-            if part not in node:
+            slot, schema = int(part), _list_item_type(schema)
+        elif dc.is_dataclass(schema):
+            if not isinstance(node, dict):
+                raise ScenarioError(f"override key '{path}': '{parent}' is not a mapping")
+            fields = _fields(schema)
+            if part not in fields:
+                raise ScenarioError(f"override key '{path}' is unknown; known keys there: {', '.join(fields)}")
+            slot, schema = part, fields[part]
+            if depth < len(parts) - 1 and part not in node:
                 node[part] = [] if typing.get_origin(schema) is list else {}
-            node = node[part]
+        else:
+            raise ScenarioError(f"override key '{path}': '{parent}' is a {_type_name(schema)}, it has no keys")
+        if depth == len(parts) - 1:
+            node[slot] = value
+        else:
+            node = node[slot]
 
 
 def _fields(schema: type) -> dict[str, typing.Any]:
@@ -341,7 +378,7 @@ def _check_schema(value: typing.Any, schema: typing.Any, path: str) -> None:
     where = path or "<scenario>"
     if dc.is_dataclass(schema):
         if not isinstance(value, dict):
-            raise ScenarioError(f"'{where}' must be a mapping of {schema.__name__} keys, got {value!r}")
+            raise ScenarioError(f"'{where}' must be a mapping of {schema.__name__} keys, got {_shown(value)}")
         fields = _fields(schema)
         for key, item in value.items():
             child = f"{path}.{key}" if path else str(key)
@@ -351,7 +388,7 @@ def _check_schema(value: typing.Any, schema: typing.Any, path: str) -> None:
         return
     if typing.get_origin(schema) is list:
         if not isinstance(value, list):
-            raise ScenarioError(f"'{where}' must be a list, got {value!r}")
+            raise ScenarioError(f"'{where}' must be a list, got {_shown(value)}")
         for index, item in enumerate(value):
             _check_schema(item, _list_item_type(schema), f"{path}.{index}")
         return
@@ -362,7 +399,17 @@ def _check_schema(value: typing.Any, schema: typing.Any, path: str) -> None:
         bool: isinstance(value, bool),
     }.get(schema, True)
     if not ok:
-        raise ScenarioError(f"'{where}' must be of type {_type_name(schema)}, got {value!r}")
+        raise ScenarioError(f"'{where}' must be of type {_type_name(schema)}, got {_shown(value)}")
+    if schema is float and isinstance(value, int) and not _fits_float(value):
+        raise ScenarioError(f"'{where}' must be finite, got {_shown(value)}")
+
+
+def _fits_float(value: int) -> bool:
+    try:
+        float(value)
+    except OverflowError:
+        return False
+    return True
 
 
 def _require(condition: bool, key: str, message: str) -> None:
@@ -370,9 +417,92 @@ def _require(condition: bool, key: str, message: str) -> None:
         raise ScenarioError(f"'{key}' {message}")
 
 
+# Floats that may be +inf; every other float must be finite.
+_INFINITY_ALLOWED = {"lidar.fail_after_s": "or .inf (never)"}
+_INT64 = 2**63
+
+
+def _check_numbers(node: typing.Any, path: str = "") -> None:
+    """Raise ScenarioError naming the first field of the dataclass tree ``node`` holding a NaN, an infinity
+    (only the keys of ``_INFINITY_ALLOWED`` may be +inf) or an integer beyond 64 bits.
+
+    A list of numbers (``obstacles.0.position``, ``walls.0.points``) is named by its field key; a list of
+    dataclasses (``obstacles``) by each entry's index.
+    """
+    for field in dc.fields(node):
+        key = f"{path}{field.name}"
+        value = getattr(node, field.name)
+        if dc.is_dataclass(value):
+            _check_numbers(value, f"{key}.")
+        elif isinstance(value, list) and value and all(dc.is_dataclass(item) for item in value):
+            for index, item in enumerate(value):
+                _check_numbers(item, f"{key}.{index}.")
+        elif (problem := _number_problem(value, key in _INFINITY_ALLOWED)) is not None:
+            suffix = f" {_INFINITY_ALLOWED[key]}" if key in _INFINITY_ALLOWED and problem == "must be finite" else ""
+            raise ScenarioError(f"'{key}' {problem}{suffix}, got {_shown(value)}")
+
+
+def _number_problem(value: typing.Any, infinity_allowed: bool) -> str | None:
+    """What is wrong with the numbers in ``value`` (a number or a nested list of them), or None."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return next((p for item in value if (p := _number_problem(item, False)) is not None), None)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return None
+    if isinstance(value, numbers.Integral):
+        return None if -_INT64 <= int(value) < _INT64 else "must be a 64-bit integer"
+    if math.isfinite(value) or (infinity_allowed and value == math.inf):
+        return None
+    return "must be finite"
+
+
+def _check_lidar_detection(s: Scenario) -> None:
+    """Reject a LiDAR that confirms some obstacle only inside its keep-out circle (plus one step's travel).
+
+    At least ``beams`` = lidar.beams (less lidar.beam_count_spread when the count varies) hit the turn,
+    ``spacing`` = 2 pi / beams apart; an obstacle of radius r at centre distance d gets at least
+    floor(2 asin(r / d) / spacing) of them. It is detected (estimator.min_points beams, surface within
+    lidar.range_max) from d_det = min(r / sin(min_points spacing / 2), range_max + r) and confirmed
+    estimator.confirm_hits scans (each lidar.period) later, the gap closing at up to v_max + |velocity|.
+    The confirmed distance must leave the keep-out radius r + safety_margin plus the stopping distance
+    v_max dt of the kinematic robot. Dropouts and noise are faults for the sensor-health monitor.
+    """
+    if s.perception != "lidar":
+        return
+    li, e, c, v_max = s.lidar, s.estimator, s.controller, s.robot.v_max
+    beams = li.beams - (li.beam_count_spread if li.vary_beam_count else 0)
+    half_angle = e.min_points * math.pi / beams  # half the angle min_points beams span
+    confirm_s = e.confirm_hits * li.period
+    stopping = v_max * c.dt
+    fewest = "lidar.beams - lidar.beam_count_spread" if li.vary_beam_count else "lidar.beams"
+    sources = (
+        f"from {fewest} = {beams} beams, lidar.range_max, estimator.min_points, "
+        "estimator.confirm_hits x lidar.period, robot.v_max, controller.safety_margin, controller.dt"
+    )
+    for i, o in enumerate(s.obstacles):
+        r, speed = o.radius, math.hypot(*o.velocity)
+        if half_angle >= math.pi / 2:
+            raise ScenarioError(
+                f"'lidar.beams' is too few for obstacles.{i}: no distance puts estimator.min_points "
+                f"({e.min_points}) of {beams} beams on it, it is never detected ({sources}, obstacles.{i})"
+            )
+        by_beams, by_range = r / math.sin(half_angle), li.range_max + r
+        detected = min(by_beams, by_range)
+        confirmed = detected - (v_max + speed) * confirm_s
+        keep_out = r + c.safety_margin
+        if not confirmed >= keep_out + stopping:
+            key, what = ("lidar.range_max", "too short") if by_range < by_beams else ("lidar.beams", "too few")
+            raise ScenarioError(
+                f"'{key}' is {what} for obstacles.{i}: it is first confirmed at {confirmed:.2f} m "
+                f"(detected at {detected:.2f} m, less ({v_max:.2f} + {speed:.2f} m/s) x {confirm_s:.2f} s "
+                f"confirmation), inside its keep-out {keep_out:.2f} m + stopping {stopping:.3f} m "
+                f"({sources}, obstacles.{i})"
+            )
+
+
 def validate_scenario(scenario: Scenario) -> None:
     """Check the values of a scenario; raise ScenarioError naming the key."""
     s = scenario
+    _check_numbers(s)  # first: a NaN or an infinity is named where it is, not by a check that trips over it
     _require(s.robot.v_max > 0, "robot.v_max", f"must be > 0, got {s.robot.v_max}")
     _require(s.robot.omega_max > 0, "robot.omega_max", f"must be > 0, got {s.robot.omega_max}")
     c = s.controller
@@ -427,11 +557,6 @@ def validate_scenario(scenario: Scenario) -> None:
     w = s.workspace
     _require(w.x_min < w.x_max, "workspace.x_max", f"must be > workspace.x_min ({w.x_min}), got {w.x_max}")
     _require(w.y_min < w.y_max, "workspace.y_max", f"must be > workspace.y_min ({w.y_min}), got {w.y_max}")
-    _require(
-        len(s.obstacles) <= c.max_obstacles,
-        "obstacles",
-        f"has more than controller.max_obstacles ({c.max_obstacles}) entries",
-    )
     for i, o in enumerate(s.obstacles):
         _require(len(o.position) == 2, f"obstacles.{i}.position", f"must be [x, y], got {o.position}")
         _require(len(o.velocity) == 2, f"obstacles.{i}.velocity", f"must be [vx, vy], got {o.velocity}")
@@ -448,7 +573,8 @@ def validate_scenario(scenario: Scenario) -> None:
         _require(
             start_gap > keep_out,
             "start",
-            f"lies inside the keep-out circle of obstacles.{i} (distance {start_gap:.3f} m <= {keep_out:.3f} m)",
+            f"lies inside the keep-out circle of obstacles.{i} "
+            f"(distance {start_gap:.3f} m <= {keep_out:.3f} m = radius + controller.safety_margin)",
         )
         if not any(o.velocity):
             goal_gap = math.dist((s.goal.x, s.goal.y), o.position)
@@ -456,7 +582,7 @@ def validate_scenario(scenario: Scenario) -> None:
                 goal_gap > keep_out,
                 "goal",
                 f"lies inside the keep-out circle of static obstacles.{i} "
-                f"(distance {goal_gap:.3f} m <= {keep_out:.3f} m)",
+                f"(distance {goal_gap:.3f} m <= {keep_out:.3f} m = radius + controller.safety_margin)",
             )
     _require(
         s.perception in PERCEPTION_MODES,
@@ -466,11 +592,14 @@ def validate_scenario(scenario: Scenario) -> None:
     _require(c.uncertainty_sigmas >= 0, "controller.uncertainty_sigmas", f"must be >= 0, got {c.uncertainty_sigmas}")
     li = s.lidar
     _require(li.beams >= 8, "lidar.beams", f"must be >= 8, got {li.beams}")
-    _require(0 <= li.range_min < li.range_max, "lidar.range_max", f"must be > lidar.range_min >= 0, got {li.range_max}")
+    _require(li.range_min >= 0, "lidar.range_min", f"must be >= 0, got {li.range_min}")
+    _require(li.range_min < li.range_max, "lidar.range_max", f"must be > lidar.range_min >= 0, got {li.range_max}")
     _require(li.period > 0, "lidar.period", f"must be > 0, got {li.period}")
     _require(li.noise_std >= 0, "lidar.noise_std", f"must be >= 0, got {li.noise_std}")
     _require(0 <= li.beam_count_spread < li.beams, "lidar.beam_count_spread", "must be in [0, lidar.beams)")
     _require(0 <= li.dropout_probability < 1, "lidar.dropout_probability", "must be in [0, 1)")
+    _require(li.fail_after_s >= 0, "lidar.fail_after_s", f"must be >= 0 (.inf: never), got {li.fail_after_s}")
+    _require(li.seed >= 0, "lidar.seed", f"must be >= 0 (a numpy seed), got {li.seed}")
     e = s.estimator
     for key in ("cluster_gap", "max_radius", "max_fit_rms", "gate", "acceleration_std", "measurement_std"):
         _require(getattr(e, key) > 0, f"estimator.{key}", f"must be > 0, got {getattr(e, key)}")
@@ -481,4 +610,20 @@ def validate_scenario(scenario: Scenario) -> None:
         _require(len(wall.points) >= 2, f"walls.{i}.points", "needs at least 2 points")
         _require(all(len(p) == 2 for p in wall.points), f"walls.{i}.points", "entries must be [x, y]")
     _require(s.goal_tolerance > 0, "goal_tolerance", f"must be > 0, got {s.goal_tolerance}")
+    h = s.sensor_health
+    _require(
+        0 <= h.min_return_fraction <= 1,
+        "sensor_health.min_return_fraction",
+        f"must be in [0, 1], got {h.min_return_fraction}",
+    )
+    _require(h.min_expected_beams >= 1, "sensor_health.min_expected_beams", f"must be >= 1, got {h.min_expected_beams}")
+    for key in ("range_tolerance", "max_range_noise", "max_age_s"):
+        _require(getattr(h, key) > 0, f"sensor_health.{key}", f"must be > 0, got {getattr(h, key)}")
+    _require(
+        h.max_pose_extrapolation_s >= 0,
+        "sensor_health.max_pose_extrapolation_s",
+        f"must be >= 0, got {h.max_pose_extrapolation_s}",
+    )
+    _require(s.workspace.wall_offset > 0, "workspace.wall_offset", f"must be > 0, got {s.workspace.wall_offset}")
     _require(s.time_limit_s > 0, "time_limit_s", f"must be > 0, got {s.time_limit_s}")
+    _check_lidar_detection(s)

@@ -12,7 +12,6 @@ command is zero (the robot stops there).
 from __future__ import annotations
 
 import dataclasses as dc
-import json
 from pathlib import Path
 
 import numpy as np
@@ -22,15 +21,19 @@ from pydrake.systems.framework import EventStatus
 
 from drake_mpccbf.diagram import build_closed_loop
 from drake_mpccbf.dynamics import pose_error
+from drake_mpccbf.perception.health import HEALTHY, UNHEALTHY, UNVERIFIABLE
 from drake_mpccbf.perception.scan import LaserScan
 from drake_mpccbf.policy import SafePolicy
 from drake_mpccbf.scenario import Scenario, dump_scenario
 from drake_mpccbf.verification.run_metrics import (
     ESTIMATE_FIELDS,
     barrier_history,
+    body_gap_history,
     clearance_history,
     estimator_accuracy,
+    own_motion_violations,
     percentiles_ms,
+    reason_counts,
 )
 
 
@@ -65,6 +68,8 @@ def simulate(
     diagnostics: dict[int, object] = {}
     scans: dict[float, object] = {}
     estimates: dict[float, tuple[object, object]] = {}
+    reports: dict[float, object] = {}  # the estimator's diagnostics after each judged scan
+    ages = {"scan": [0.0], "estimate": [0.0]}  # the oldest scan and estimate the loop ran on [s]
     if loop.lidar is not None:
         contexts[loop.lidar] = loop.lidar.GetMyContextFromRoot(root)
         contexts[loop.estimator] = loop.estimator.GetMyContextFromRoot(root)
@@ -84,9 +89,13 @@ def simulate(
             if np.isfinite(scan.stamp):
                 scans[scan.stamp] = scan
             report = loop.estimator.GetOutputPort("diagnostics").Eval(contexts[loop.estimator])
+            estimate = loop.estimator.GetOutputPort("obstacles_W").Eval(contexts[loop.estimator])
             if np.isfinite(report.scan_stamp):
-                estimate = loop.estimator.GetOutputPort("obstacles_W").Eval(contexts[loop.estimator])
-                estimates[report.scan_stamp] = (estimate, report)
+                reports[report.scan_stamp] = report
+                if report.health.healthy:
+                    estimates[report.scan_stamp] = (estimate, report)
+                ages["scan"].append(report.scan_age_s)
+                ages["estimate"].append(t - estimate.stamp)
         if progress and t - reported[0] >= 5.0:
             reported[0] = t
             print(f"  t = {t:5.1f} s  distance to goal {np.linalg.norm(pose_error(pose, goal)):.3f}", flush=True)
@@ -99,7 +108,55 @@ def simulate(
     simulator.AdvanceTo(scenario.time_limit_s)
     signals = _signals(scenario, samples, diagnostics)
     signals.update(_perception_signals(scans, estimates))
-    return RunResult(scenario, signals, _summary(scenario, name, signals))
+    signals.update(_health_signals(reports))
+    summary = _summary(scenario, name, signals)
+    if loop.lidar is not None:
+        summary["sensor"] = _sensor_summary(signals, reports, ages)
+    return RunResult(scenario, signals, summary)
+
+
+def _health_signals(reports: dict) -> dict[str, np.ndarray]:
+    """Per judged scan (H,): its stamp, verdict, beams that should return and did, wall range noise [m]."""
+    if not reports:
+        return {}
+    ordered = [reports[k] for k in sorted(reports)]
+    return {
+        "health_stamp": np.array([r.scan_stamp for r in ordered]),
+        "health_verdict": np.array([r.health.verdict for r in ordered]),
+        "health_expected_beams": np.array([r.health.expected_beams for r in ordered]),
+        "health_returned_beams": np.array([r.health.returned_beams for r in ordered]),
+        "health_range_noise_m": np.array([r.health.range_noise_m for r in ordered]),
+    }
+
+
+def _sensor_summary(signals: dict, reports: dict, ages: dict) -> dict:
+    """What the LiDAR's health was over the run (see perception/health.py)."""
+    verdicts = signals.get("health_verdict", np.zeros(0, dtype=str))
+    expected = signals.get("health_expected_beams", np.zeros(0))
+    judged = expected > 0
+    fraction = signals["health_returned_beams"][judged] / expected[judged] if judged.any() else np.zeros(0)
+    last = reports[max(reports)] if reports else None
+    return {
+        "scans_judged": len(verdicts),
+        "healthy_scans": int(np.sum(verdicts == HEALTHY)),
+        "unhealthy_scans": int(np.sum(verdicts == UNHEALTHY)),
+        "unverifiable_scans": int(np.sum(verdicts == UNVERIFIABLE)),
+        "unplaced_scans": last.unplaced_scans if last else 0,
+        "last_unplaced_reason": last.unplaced_reason if last else "",
+        "returned_fraction_median": float(np.median(fraction)) if fraction.size else None,
+        "range_noise_median_m": float(np.nanmedian(signals["health_range_noise_m"]))
+        if np.isfinite(signals.get("health_range_noise_m", np.zeros(0))).any()
+        else None,
+        "warning": (
+            f"{int(np.sum(verdicts == UNVERIFIABLE))} of {len(verdicts)} scans could not be judged: nothing the "
+            "sensor should see (no walls in range, nothing confirmed), so a dead LiDAR would look like this "
+            "empty world (docs/sensor-health.md)"
+            if np.any(verdicts == UNVERIFIABLE)
+            else ""
+        ),
+        "max_scan_age_s": float(np.nanmax(ages["scan"])),
+        "max_estimate_age_s": float(np.nanmax(ages["estimate"])),
+    }
 
 
 def _perception_signals(scans: dict, estimates: dict) -> dict[str, np.ndarray]:
@@ -162,6 +219,8 @@ def _signals(scenario: Scenario, samples, diagnostics) -> dict[str, np.ndarray]:
         "command": np.zeros((K, 2)),
         "obstacles_true": np.zeros((K, M, 3)),
         "fallback": np.zeros(K, dtype=bool),
+        "mode": np.full(K, "", dtype="<U8"),
+        "reason": np.full(K, "", dtype="<U200"),
         "solve_time_s": np.full(K, np.nan),
         "dcbf_margin": np.full(K, np.nan),
         "predicted_states": np.full((K, N + 1, 3), np.nan),
@@ -176,6 +235,8 @@ def _signals(scenario: Scenario, samples, diagnostics) -> dict[str, np.ndarray]:
             continue
         signals["command"][row] = d.command
         signals["fallback"][row] = d.is_fallback
+        signals["mode"][row] = d.mode
+        signals["reason"][row] = d.fallback_reason
         signals["solve_time_s"][row] = d.solve_time_s
         signals["dcbf_margin"][row] = d.dcbf_margin
         if d.predicted_states.shape == (N + 1, 3):
@@ -192,6 +253,7 @@ def _summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -> d
     reached = bool(np.linalg.norm(error) < scenario.goal_tolerance)
     h = signals["h_true"]
     gaps = clearance_history(pose, signals["obstacles_true"])
+    body_gap = body_gap_history(pose, signals["obstacles_true"][..., :2], [o.radius for o in scenario.obstacles])
     summary = {
         "scenario": name,
         "perception": scenario.perception,
@@ -202,7 +264,13 @@ def _summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -> d
         "goal_tolerance": scenario.goal_tolerance,
         "min_h": float(h.min()) if h.size else None,
         "min_clearance_m": float(gaps.min()) if gaps.size else None,
+        "min_body_gap_m": float(body_gap.min()) if body_gap.size else None,
+        "collided": bool(body_gap.size and body_gap.min() < 0),
+        **own_motion_violations(pose, signals["obstacles_true"]),
+        "stop_reason": _stop_reason(scenario, signals, reached),
         "fallback_steps": int(signals["fallback"].sum()),
+        "blind_steps": int(np.sum(signals["mode"] == "blind")),
+        "blind_reasons": reason_counts(signals["reason"][signals["mode"] == "blind"]),
         "steps": int(len(t) - 1),
         "max_abs_v": float(np.abs(command[:, 0]).max()),
         "max_abs_omega": float(np.abs(command[:, 1]).max()),
@@ -219,12 +287,34 @@ def _summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -> d
     return summary
 
 
+def _stop_reason(scenario: Scenario, signals: dict[str, np.ndarray], reached: bool) -> str:
+    """Why the run ended: the goal, or the time limit and what the robot was doing then."""
+    if reached:
+        return "goal reached"
+    mode, reason, t = signals["mode"], signals["reason"], signals["t"]
+    why = f"time limit ({scenario.time_limit_s:g} s)"
+    last = int(np.flatnonzero(mode != "")[-1]) if (mode != "").any() else None
+    if last is None:
+        return why
+    if mode[last] in ("blind", "waiting"):
+        since = last
+        while since > 0 and mode[since - 1] == mode[last]:
+            since -= 1
+        what = "blind" if mode[last] == "blind" else "waiting for a first obstacle estimate"
+        why += f": {what} since {t[since]:.1f} s"
+        if reason[last]:
+            why += f" ({reason[last]})"
+    return why
+
+
 def write_run_folder(result: RunResult, out_dir: Path | str, figures: bool = True) -> Path:
     """Write summary.json, signals.npz, scenario.yaml and, with ``figures``, the PNG figures,
     animation.gif, replay.html (Meshcat, offline) and report.html to out_dir."""
+    from drake_mpccbf.run_folder import write_json
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
+    write_json(out / "summary.json", result.summary)  # strict JSON: NaN and infinities as null
     np.savez_compressed(out / "signals.npz", **result.signals)
     (out / "scenario.yaml").write_text(dump_scenario(result.scenario))
     if figures:

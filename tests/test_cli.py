@@ -1,9 +1,18 @@
 import json
+import math
 
 import numpy as np
+import pytest
 import yaml
 
-from drake_mpccbf.cli import main
+import drake_mpccbf.hardware.dds  # noqa: F401  (imported before the no_work fixture patches them)
+import drake_mpccbf.hardware.emulator  # noqa: F401
+import drake_mpccbf.hardware.hil  # noqa: F401
+import drake_mpccbf.simulation  # noqa: F401
+import drake_mpccbf.verification.campaign  # noqa: F401
+import drake_mpccbf.verification.invariance  # noqa: F401
+from drake_mpccbf.cli import check_arguments, main
+from drake_mpccbf.run_folder import COMPARE_ARTEFACTS, HIL_ARTEFACTS, RUN_ARTEFACTS, VERIFY_ARTEFACTS, to_strict_json
 
 
 def test_simulate_writes_the_run_folder(tmp_path, capsys):
@@ -40,6 +49,7 @@ def test_simulate_writes_the_run_folder(tmp_path, capsys):
     assert "reached the goal" in report and "replay.html" in report and "animation.gif" in report
     assert all(f"src='{figure}'" in report for figure in ("trajectory.png", "barrier.png"))
     assert "run folder" in capsys.readouterr().out
+    assert {p.name for p in out.iterdir()} <= set(RUN_ARTEFACTS)  # what --force deletes covers every output
 
 
 def test_simulate_without_figures_writes_data_only(tmp_path):
@@ -63,3 +73,387 @@ def test_bad_override_is_a_clear_error(tmp_path, capsys):
     assert code == 2
     assert "'controller.horizon' (N) must be >= 1, got 0" in capsys.readouterr().err
     assert not (tmp_path / "summary.json").exists()
+
+
+# ------------------------------------------------------------------ checks before the work starts
+
+
+WORK = [  # what each command's work starts with: none of it may run when a check fails
+    "drake_mpccbf.simulation.simulate",
+    "drake_mpccbf.verification.invariance.verify_configuration",
+    "drake_mpccbf.verification.invariance.replay",
+    "drake_mpccbf.verification.campaign.run_campaign",
+    "drake_mpccbf.hardware.hil.run_hil",
+    "drake_mpccbf.hardware.emulator.TurtleBot3Emulator",
+    "drake_mpccbf.hardware.dds.Ros2Participant",
+]
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Every command's work raises: a test using this passes only if the checks stop the command first."""
+
+    def started(*args, **kwargs):
+        raise AssertionError("the work started before the checks failed")
+
+    for target in WORK:
+        monkeypatch.setattr(target, started)
+
+
+def strict_loads(text: str):
+    def refuse(constant):
+        raise ValueError(f"non-standard JSON constant {constant}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def exit_code(argv) -> int:
+    try:
+        return main(argv)
+    except SystemExit as stop:
+        return stop.code
+
+
+def assert_refused(capsys, argv, *needles) -> str:
+    """``main(argv)`` exits 2 with one line on stderr holding every needle, and no traceback."""
+    code = exit_code(argv)
+    captured = capsys.readouterr()
+    assert code == 2, (code, captured.err)
+    assert captured.err.endswith("\n") and len(captured.err.splitlines()) == 1, captured.err
+    assert captured.err.startswith("drake-mpccbf"), captured.err
+    assert "Traceback" not in captured.err + captured.out and "usage:" not in captured.err
+    for needle in needles:
+        assert needle in captured.err, captured.err
+    return captured.err
+
+
+def _out_of_kind(tmp_path, kind: str) -> str:
+    (tmp_path / "a-file").write_text("not a folder\n")
+    return {"file": str(tmp_path / "a-file"), "under-file": str(tmp_path / "a-file" / "run"), "empty": ""}[kind]
+
+
+COMMANDS_WITH_OUT = {
+    "simulate": ["simulate", "--scenario", "paper-static"],
+    "verify": ["verify", "--scenario", "paper-static"],
+    "compare": ["compare", "--family", "static"],
+    "hil": ["hil", "--scenario", "paper-static"],
+}
+
+
+@pytest.mark.parametrize("kind", ["file", "under-file", "empty"])
+@pytest.mark.parametrize("command", list(COMMANDS_WITH_OUT))
+def test_out_that_cannot_be_a_folder_is_refused_before_the_work(tmp_path, capsys, no_work, command, kind):
+    out = _out_of_kind(tmp_path, kind)
+    err = assert_refused(capsys, COMMANDS_WITH_OUT[command] + ["--out", out], "--out")
+    assert {"file": "existing file", "under-file": "Not a directory", "empty": "empty"}[kind] in err
+    assert (tmp_path / "a-file").read_text() == "not a folder\n"
+
+
+def test_out_folder_that_cannot_be_written_is_refused(tmp_path, capsys, no_work, monkeypatch):
+    import drake_mpccbf.run_folder
+
+    def read_only(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(drake_mpccbf.run_folder.tempfile, "mkstemp", read_only)
+    err = assert_refused(capsys, ["simulate", "--scenario", "paper-static", "--out", str(tmp_path / "run")])
+    assert "--out" in err and "not writable" in err and "Permission denied" in err
+
+
+def _previous_run(folder, names) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        (folder / name).write_text("from the previous run\n")
+    (folder / "notes.txt").write_text("mine\n")
+
+
+def test_rerun_into_a_previous_run_folder_is_refused_without_force(tmp_path, capsys, no_work):
+    out = tmp_path / "run"
+    _previous_run(out, ["summary.json", "report.html", "trajectory.png"])
+    args = ["simulate", "--scenario", "paper-static", "--out", str(out), "--quiet", "--no-figures"]
+    assert_refused(capsys, args, "holds a previous run", "summary.json", "report.html", "--force")
+    assert (out / "summary.json").read_text() == "from the previous run\n"
+
+
+def test_force_replaces_every_artefact_of_the_previous_run(tmp_path, capsys):
+    out = tmp_path / "run"
+    _previous_run(out, RUN_ARTEFACTS)
+    args = ["simulate", "--scenario", "paper-static", "--out", str(out), "--quiet", "--no-figures", "--force"]
+    assert main(args + ["--set", "time_limit_s=1"]) == 1
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["notes.txt", "scenario.yaml", "signals.npz", "summary.json"]  # no old report or figure
+    assert (out / "notes.txt").read_text() == "mine\n"
+    assert strict_loads((out / "summary.json").read_text())["steps"] >= 1
+
+
+@pytest.mark.parametrize(
+    "command, artefacts",
+    [
+        (["verify", "--scenario", "paper-static"], VERIFY_ARTEFACTS),
+        (["compare", "--family", "static"], COMPARE_ARTEFACTS),
+        (["hil", "--scenario", "paper-static"], HIL_ARTEFACTS),
+    ],
+)
+def test_other_commands_refuse_a_previous_run_and_force_deletes_only_their_outputs(
+    tmp_path, capsys, no_work, command, artefacts
+):
+    out = tmp_path / "out"
+    _previous_run(out, artefacts)
+    assert_refused(capsys, command + ["--out", str(out)], "holds a previous run", artefacts[0], "--force")
+    assert all((out / name).exists() for name in artefacts)
+    assert check_arguments(command + ["--out", str(out), "--force"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+def test_artefact_lists_name_what_the_commands_write():
+    assert {"summary.json", "signals.npz", "scenario.yaml", "report.html", "animation.gif", "run.mcap"} <= set(
+        RUN_ARTEFACTS
+    )
+    assert {"trajectory.png", "errors.png", "inputs.png", "barrier.png", "estimator.png"} <= set(RUN_ARTEFACTS)
+    assert set(HIL_ARTEFACTS) == {"run.mcap", "summary.json"}
+    assert set(VERIFY_ARTEFACTS) == {"invariance.json", "counterexamples.json"}
+
+
+# ------------------------------------------------------------------ strict JSON
+
+
+def test_to_strict_json_writes_null_for_non_finite_numbers():
+    data = {
+        "inf": float("inf"),
+        "nan": float("nan"),
+        "np": np.float32("nan"),
+        "array": np.array([1.0, np.inf, -np.inf]),
+        "nested": [{"x": (np.float64(2.5), np.int64(3), np.bool_(True))}],
+        "ok": None,
+    }
+    parsed = strict_loads(to_strict_json(data, indent=2))
+    assert parsed == {
+        "inf": None,
+        "nan": None,
+        "np": None,
+        "array": [1.0, None, None],
+        "nested": [{"x": [2.5, 3, True]}],
+        "ok": None,
+    }
+
+
+def test_summary_json_and_stdout_are_strict_json_without_obstacles(tmp_path, capsys):
+    # No obstacle: min over none is infinite, which json.dumps writes as Infinity (rejected by strict parsers).
+    out = tmp_path / "run"
+    args = ["simulate", "--scenario", "paper-static", "--out", str(out), "--quiet", "--no-figures"]
+    main(args + ["--set", "time_limit_s=1", "--set", "obstacles=[]"])
+    summary = strict_loads((out / "summary.json").read_text())
+    assert summary["min_dcbf_margin"] is None
+    printed = capsys.readouterr().out
+    strict_loads(printed[printed.index("{") : printed.rindex("}") + 1])
+
+
+def test_invariance_report_is_strict_json(tmp_path):
+    from drake_mpccbf.verification.invariance import write_invariance_report
+
+    worst = {"state": [0.0, 0.0, 0.0], "mode": "mpc", "margin": math.inf, "h_next": math.nan, "violation": False}
+    configuration = {"scenario": "paper-static", "overrides": [], "min_margin": np.float64("inf"), "worst": [worst]}
+    write_invariance_report([configuration], tmp_path)
+    assert strict_loads((tmp_path / "invariance.json").read_text())["paper-static"]["min_margin"] is None
+    assert strict_loads((tmp_path / "counterexamples.json").read_text())[0]["margin"] is None
+
+
+def test_emulator_report_is_strict_json_and_drop_beams_reaches_the_emulator(tmp_path, capsys, monkeypatch):
+    seen = {}
+
+    class Participant:
+        domain_id = 0
+
+        def __init__(self, config):
+            pass
+
+    class Emulator:
+        def __init__(self, scenario, participant, stamped, scan_drop, nan_odometry_after_s, **kwargs):
+            seen.update(kwargs, scan_drop=scan_drop)
+
+        def run(self, duration_s):
+            seen["duration"] = duration_s
+
+        def report(self):
+            return {"commands_received": 0, "last_command": None, "final_pose": [math.nan, 0.0, math.inf]}
+
+    monkeypatch.setattr("drake_mpccbf.hardware.dds.Ros2Participant", Participant)
+    monkeypatch.setattr("drake_mpccbf.hardware.emulator.TurtleBot3Emulator", Emulator)
+    report = tmp_path / "reports" / "emulator.json"
+    args = ["turtlebot3-emulator", "--scenario", "paper-static", "--duration", "1", "--report", str(report)]
+    assert main(args + ["--drop-beams", "0.25", "--drop-scans", "0.5"]) == 0
+    assert seen == {"beam_drop": 0.25, "scan_drop": 0.5, "duration": 1.0}
+    assert strict_loads(report.read_text())["final_pose"] == [None, 0.0, None]
+
+
+def test_hil_prints_strict_json(tmp_path, capsys, monkeypatch):
+    summary = {"reached": True, "min_h_static": math.inf, "loop_jitter_ms": {"median": math.nan}}
+    monkeypatch.setattr("drake_mpccbf.hardware.hil.run_hil", lambda scenario, out, options: summary)
+    assert main(["hil", "--scenario", "paper-static", "--out", str(tmp_path / "hil")]) == 0
+    assert strict_loads(capsys.readouterr().out) == {
+        "reached": True,
+        "min_h_static": None,
+        "loop_jitter_ms": {"median": None},
+    }
+
+
+# ------------------------------------------------------------------ bad inputs: one line, exit 2
+
+
+def test_binary_scenario_file_is_one_line(tmp_path, capsys, no_work):
+    path = tmp_path / "scenario.yaml"
+    path.write_bytes(b"\x00\xff\xfe\x80binary")
+    err = assert_refused(capsys, ["simulate", "--scenario", str(path), "--out", str(tmp_path / "run")], "--scenario")
+    assert "cannot be read as text" in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_bad_override_yaml_is_one_line(tmp_path, capsys, no_work):
+    args = ["simulate", "--scenario", "paper-static", "--out", str(tmp_path / "run"), "--set", "controller.dt=["]
+    assert_refused(capsys, args, "--set", "controller.dt")
+
+
+def _counterexamples(tmp_path, content) -> str:
+    path = tmp_path / "counterexamples.json"
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content)
+    return str(path)
+
+
+GOOD = {"scenario": "paper-static", "overrides": [], "state": [0.0, 0.0, 0.0], "margin": 1.0}
+
+
+@pytest.mark.parametrize(
+    "content, extra, needle",
+    [
+        (None, [], "not found"),
+        ("[{", [], "not valid JSON"),
+        (b"\xff\xfe\x00", [], "cannot be read as text"),
+        ("", [], "is empty"),
+        ("[]", [], "no counterexamples"),
+        ('{"scenario": "paper-static"}', [], "must hold a list"),
+        ("[1, 2]", [], "entry 0 must be a mapping"),
+        (json.dumps([{"scenario": "paper-static", "overrides": []}]), [], "key 'state' missing"),
+        (json.dumps([{**GOOD, "state": [0.0, 0.0]}]), [], "key 'state'"),
+        (json.dumps([{**GOOD, "state": ["a", 0, 0]}]), [], "key 'state'"),
+        (json.dumps([{**GOOD, "overrides": "x=1"}]), [], "key 'overrides'"),
+        (json.dumps([{**GOOD, "scenario": "no-such-scenario"}]), [], "key 'scenario'"),
+        (json.dumps([{**GOOD, "overrides": ["controller.horizon=0"]}]), [], "key 'overrides'"),
+        (json.dumps([GOOD]), ["--index", "999"], "--index 999 is out of range"),
+        (json.dumps([GOOD, GOOD]), ["--index", "-1"], "--index"),
+    ],
+)
+def test_replay_bad_inputs_are_one_line(tmp_path, capsys, no_work, content, extra, needle):
+    path = str(tmp_path / "missing.json") if content is None else _counterexamples(tmp_path, content)
+    assert_refused(capsys, ["replay", path, *extra], needle)
+
+
+def test_replay_of_a_counterexample_with_non_finite_saved_values_prints_strict_json(tmp_path, capsys):
+    path = _counterexamples(tmp_path, '[{"scenario": "paper-static", "overrides": [], "state": [0, 0, 0], '
+                                      '"margin": Infinity, "h_next": NaN}]')  # fmt: skip
+    assert main(["replay", path]) == 0
+    printed = strict_loads(capsys.readouterr().out)
+    assert printed["saved"]["margin"] is None and printed["replayed"]["mode"]
+
+
+@pytest.mark.parametrize(
+    "option, value",
+    [
+        ("--samples", "0"),
+        ("--samples", "-5"),
+        ("--samples", "many"),
+        ("--rollouts", "-1"),
+        ("--rollout-s", "0"),
+        ("--rollout-s", "-2"),
+        ("--rollout-s", "nan"),
+        ("--rollout-s", "inf"),
+        ("--stability-samples", "-1"),
+        ("--workers", "0"),
+        ("--seed", "-1"),
+    ],
+)
+def test_verify_argument_ranges(tmp_path, capsys, no_work, option, value):
+    out = tmp_path / "out"
+    assert_refused(capsys, ["verify", "--out", str(out), f"{option}={value}"], f"argument {option}")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "option, value",
+    [("--scenarios-per-family", "0"), ("--scenarios-per-family", "-3"), ("--workers", "0"), ("--seed", "-1")],
+)
+def test_compare_bad_arguments_write_nothing(tmp_path, capsys, no_work, option, value):
+    out = tmp_path / "out"
+    assert_refused(capsys, ["compare", "--out", str(out), f"{option}={value}"], f"argument {option}")
+    assert not out.exists()  # no empty comparison.csv
+
+
+def test_compare_unknown_family_and_empty_scheduler(tmp_path, capsys, no_work):
+    assert_refused(capsys, ["compare", "--out", str(tmp_path / "c"), "--family", "diagonal"], "--family", "diagonal")
+    assert_refused(capsys, ["compare", "--out", str(tmp_path / "c"), "--scheduler", ""], "--scheduler")
+    assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize(
+    "option, value",
+    [
+        ("--drop-scans", "1.5"),
+        ("--drop-scans", "-0.5"),
+        ("--drop-scans", "nan"),
+        ("--drop-beams", "1.5"),
+        ("--drop-beams", "-0.1"),
+        ("--duration", "0"),
+        ("--duration", "-1"),
+        ("--duration", "nan"),
+        ("--nan-odometry-after", "-1"),
+        ("--nan-odometry-after", "nan"),
+    ],
+)
+def test_emulator_argument_ranges(capsys, no_work, option, value):
+    assert_refused(capsys, ["turtlebot3-emulator", "--scenario", "paper-static", f"{option}={value}"], option)
+
+
+def test_emulator_report_that_cannot_be_written_is_refused_before_the_run(tmp_path, capsys, no_work):
+    (tmp_path / "a-file").write_text("x")
+    args = ["turtlebot3-emulator", "--scenario", "paper-static", "--report"]
+    assert_refused(capsys, args + [str(tmp_path / "a-file" / "report.json")], "--report", "under a file")
+    assert_refused(capsys, args + [str(tmp_path)], "--report", "is a folder")
+    assert_refused(capsys, args + [""], "--report", "empty")
+
+
+@pytest.mark.parametrize(
+    "option, value",
+    [
+        ("--discovery-timeout", "0"),
+        ("--discovery-timeout", "-1"),
+        ("--discovery-timeout", "inf"),
+        ("--discovery-timeout", "nan"),
+        ("--meshcat-port", "0"),
+        ("--meshcat-port", "65536"),
+        ("--meshcat-port", "-1"),
+        ("--interface", ""),
+        ("--peer", '1.2.3.4"/><x'),
+    ],
+)
+def test_hil_argument_ranges(tmp_path, capsys, no_work, option, value):
+    out = tmp_path / "out"
+    assert_refused(capsys, ["hil", "--scenario", "paper-static", "--out", str(out), f"{option}={value}"], option)
+    assert not out.exists()
+
+
+def test_hil_without_lidar_perception_is_refused_before_the_run(tmp_path, capsys, no_work):
+    args = ["hil", "--scenario", "paper-static", "--out", str(tmp_path / "h"), "--set", "perception=oracle"]
+    assert_refused(capsys, args, "--scenario", "perception: lidar")
+
+
+def test_bad_ros_domain_id_is_refused_before_the_run(tmp_path, capsys, no_work, monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", "999")
+    assert_refused(capsys, ["hil", "--scenario", "paper-static", "--out", str(tmp_path / "h")], "ROS_DOMAIN_ID")
+
+
+def test_argparse_errors_are_one_line_without_usage(capsys):
+    assert_refused(capsys, ["simulate", "--out", "x"], "drake-mpccbf simulate: error:", "--scenario")
+    assert_refused(capsys, ["no-such-command"], "drake-mpccbf: error:")
+    assert_refused(capsys, ["compare", "--out", "x", "--perception", "sonar"], "--perception")

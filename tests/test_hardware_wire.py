@@ -136,3 +136,54 @@ def test_hil_says_when_rclpy_is_missing(tmp_path, capsys):
         pass
     assert main(["hil", "--scenario", "paper-static", "--out", str(tmp_path), "--transport", "rclpy"]) == 3
     assert "rclpy is not importable" in capsys.readouterr().err
+
+
+class _RecordingParticipant:
+    """The adapter's side of a DDS participant, recording what it writes (the transport itself is tested over
+    real DDS in tests/test_hil.py)."""
+
+    def __init__(self):
+        self.written = []
+
+    def writer(self, topic, message_type, qos):
+        participant = self
+
+        class Writer:
+            def write(self, message):
+                participant.written.append(message)
+
+            def get_matched_subscriptions(self):
+                return []
+
+        return Writer()
+
+    def reader(self, topic, message_type, qos, on_sample=None):
+        return None
+
+
+@pytest.mark.parametrize("mode", ["fallback", "blind"])
+def test_hil_sends_the_checked_command_simulate_sends(mode):
+    """Before, the adapter sent zero on every fallback sample: next to an approaching obstacle the checked
+    fallback (reversing, here) is the safe command, and it is what simulate applies."""
+    from pydrake.systems.analysis import Simulator
+
+    from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
+    from drake_mpccbf.policy import ControllerDiagnostics
+    from drake_mpccbf.scenario import load_scenario
+
+    participant = _RecordingParticipant()
+    adapter = TurtleBot3Adapter(load_scenario("paper-static"), participant)
+    try:
+        adapter.odometry.put(np.zeros(3))
+        adapter.scans.put(scan_message(LaserScan(stamp=0.0, ranges=np.full(4, np.nan)), 0.0))
+        context = adapter.CreateDefaultContext()
+        command = np.array([-0.11, 0.71])
+        adapter.GetInputPort("command").FixValue(context, command)
+        adapter.GetInputPort("diagnostics").FixValue(
+            context, ControllerDiagnostics(time=0.0, command=command, mode=mode)
+        )
+        Simulator(adapter, context).Initialize()  # the periodic publish at t = 0 sends /cmd_vel
+    finally:
+        adapter.stop()
+    sent = participant.written[-2]  # the last is stop()'s zero
+    assert (sent.linear.x, sent.angular.z) == pytest.approx((-0.11, 0.71))

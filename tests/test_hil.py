@@ -126,3 +126,16 @@ def test_nan_odometry_is_rejected_and_stops_the_robot_without_a_crash(tmp_path):
     assert "Traceback" not in result["hil_err"]
     assert result["summary"]["odometry_rejected"] > 10
     assert result["emulator"]["last_command"] == [0.0, 0.0]
+
+
+def test_per_beam_dropout_in_a_room_stops_the_robot_and_names_the_reason(tmp_path):
+    emulator = "--scenario paper-static-walled --drop-beams 0.9"
+    result = run_in_netns(tmp_path, emulator, "--scenario paper-static-walled --set time_limit_s=4")
+    s = result["summary"]
+    assert result["hil_code"] == 1, result["hil_err"]  # not reached: it stood still
+    assert s["blind_steps"] > 30 and s["blind_reasons"] == {"LiDAR unhealthy": s["blind_steps"]}
+    assert "beams that should return did" in s["last_blind_reason"] and s["min_h_static"] > 0
+    assert np.allclose(result["emulator"]["final_pose"], [0.0, 0.0, 0.0])  # no motion, so no keep-out entry
+    bag = read_bag(tmp_path / "run" / "run.mcap")
+    reasons = {json.loads(d.data)["fallback_reason"] for _, d in bag["/drake_mpccbf/diagnostics"]}
+    assert any(r.startswith("LiDAR unhealthy") for r in reasons)

@@ -1,3 +1,8 @@
+import dataclasses as dc
+import math
+import re
+
+import numpy as np
 import pytest
 import yaml
 
@@ -9,6 +14,7 @@ from drake_mpccbf.scenario import (
     parse_scenario,
     scenario_text,
     shipped_scenarios,
+    validate_scenario,
 )
 
 
@@ -104,3 +110,169 @@ def test_unknown_scenario_and_missing_file():
         load_scenario("paper")
     with pytest.raises(ScenarioError, match="scenario file not found"):
         load_scenario("/nonexistent/x.yaml")
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["start.theta=.nan"], "'start.theta' must be finite, got nan"),
+        (["obstacles.0.velocity=[.nan, 0]"], "'obstacles.0.velocity' must be finite, got [nan, 0.0]"),
+        (["obstacles.0.velocity=[-.inf, 0]"], "'obstacles.0.velocity' must be finite, got [-inf, 0.0]"),
+        (["obstacles.0.position=[.inf, 1.5]"], "'obstacles.0.position' must be finite, got [inf, 1.5]"),
+        # These two were rejected before, but blamed 'start' (the keep-out check ran first).
+        (["obstacles.0.position=[.nan, 1.5]"], "'obstacles.0.position' must be finite, got [nan, 1.5]"),
+        (["obstacles.0.radius=.inf"], "'obstacles.0.radius' must be finite, got inf"),
+        (["time_limit_s=.inf"], "'time_limit_s' must be finite, got inf"),
+        (["controller.state_weights=[10, .nan, 1]"], "'controller.state_weights' must be finite, got [10.0, nan, 1.0]"),
+        (["walls=[{points: [[0, 0], [1, .nan]]}]"], "'walls.0.points' must be finite, got [[0.0, 0.0], [1.0, nan]]"),
+        (["workspace.x_max=.inf"], "'workspace.x_max' must be finite, got inf"),
+        (["start.x=1" + "0" * 400], "'start.x' must be finite, got 1000"),  # an integer beyond any float
+        (["controller.horizon=" + str(2**63)], "'controller.horizon' must be a 64-bit integer"),
+        (["lidar.fail_after_s=.nan"], "'lidar.fail_after_s' must be finite or .inf (never), got nan"),
+        (["lidar.fail_after_s=-.inf"], "'lidar.fail_after_s' must be finite or .inf (never), got -inf"),
+        (["lidar.fail_after_s=-1"], "'lidar.fail_after_s' must be >= 0"),
+        (["lidar.seed=-1"], "'lidar.seed' must be >= 0"),  # numpy refuses a negative seed at run time
+    ],
+)
+def test_every_number_is_finite_and_named(overrides, message):
+    with pytest.raises(ScenarioError, match=re.escape(message)):
+        parse_scenario(BASE, overrides)
+
+
+def test_only_the_fault_time_may_be_infinite():
+    assert load_scenario("paper-static", ["lidar.fail_after_s=.inf"]).lidar.fail_after_s == math.inf
+    assert load_scenario("paper-static", ["lidar.fail_after_s=12.5"]).lidar.fail_after_s == 12.5
+
+
+def test_numbers_are_checked_in_scenarios_built_in_python():
+    scenario = load_scenario("paper-dynamic")
+    bad = dc.replace(scenario, obstacles=[dc.replace(scenario.obstacles[0], velocity=[float("nan"), 0.0])])
+    with pytest.raises(ScenarioError, match=re.escape("'obstacles.0.velocity' must be finite, got [nan, 0.0]")):
+        validate_scenario(bad)
+    bad = dc.replace(scenario, start=dc.replace(scenario.start, y=np.float64("-inf")))
+    with pytest.raises(ScenarioError, match=re.escape("'start.y' must be finite")):
+        validate_scenario(bad)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("", "scenario is empty: "),
+        ("   \n# only a comment\n", "scenario is empty: "),
+        ("---\n", "scenario is empty: "),
+        ("{}", "scenario is empty: "),
+        ("[1, 2]", "scenario must be a mapping of Scenario keys, got [1, 2]"),
+        ("42", "scenario must be a mapping of Scenario keys, got 42"),
+        ("just words", "scenario must be a mapping of Scenario keys, got 'just words'"),
+        ("goal: {x: 1", "scenario is not valid YAML: "),
+        ("goal: {x: !!float one}", "scenario is not valid YAML: could not convert string to float"),
+        ("start: " + "[" * 3000 + "]" * 3000, "scenario is not valid YAML: "),  # PyYAML recurses per level
+    ],
+)
+def test_empty_non_mapping_or_broken_document(text, message):
+    with pytest.raises(ScenarioError, match=re.escape(message)):
+        parse_scenario(text)
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("obstacles.0.position=[1,", "override 'obstacles.0.position': the value '[1,' is not valid YAML (expected"),
+        ("start.x={", "override 'start.x': the value '{' is not valid YAML"),
+        ("description=!!float abc", "override 'description': the value '!!float abc' is not valid YAML"),
+        ("start.theta=!!timestamp 2001-13-45", "override 'start.theta': the value '!!timestamp 2001-13-45' is not"),
+        ("obstacles.²=1", "override key 'obstacles.²': '²' is not a list index"),
+        ("obstacles.x.radius=1", "override key 'obstacles.x': 'x' is not a list index"),
+        ("controller.dt.x=1", "override key 'controller.dt.x': 'controller.dt' is a float, it has no keys"),
+        ("obstacles.0.position.0.x=1", "override key 'obstacles.0.position.0.x': 'obstacles.0.position.0' is a float"),
+    ],
+)
+def test_bad_override_is_a_scenario_error(override, message):
+    with pytest.raises(ScenarioError, match=re.escape(message)):
+        load_scenario("paper-static", [override])
+
+
+def test_more_obstacles_than_controller_slots():
+    # The controller keeps the nearest max_obstacles obstacles in its slots: more obstacles are fine.
+    three = "obstacles=[{position: [1.5, 1.5]}, {position: [3.0, 0.5]}, {position: [0.5, 3.0]}]"
+    scenario = load_scenario("paper-static", ["controller.max_obstacles=1", three])
+    assert len(scenario.obstacles) == 3 > scenario.controller.max_obstacles
+    validate_scenario(scenario)
+
+
+@pytest.mark.parametrize("name", shipped_scenarios())
+def test_shipped_scenarios_validate(name):
+    validate_scenario(load_scenario(name))
+
+
+@pytest.mark.parametrize(
+    "name, overrides, message",
+    [
+        (
+            "paper-static",
+            ["lidar.range_max=0.3"],
+            "'lidar.range_max' is too short for obstacles.0: it is first confirmed at 0.32 m (detected at 0.45 m, "
+            "less (0.22 + 0.00 m/s) x 0.60 s confirmation), inside its keep-out 0.45 m + stopping 0.022 m",
+        ),
+        (
+            "paper-dynamic",
+            ["lidar.range_max=0.3"],
+            "'lidar.range_max' is too short for obstacles.0: it is first confirmed at 0.26 m (detected at 0.45 m, "
+            "less (0.22 + 0.10 m/s) x 0.60 s confirmation), inside its keep-out 0.45 m + stopping 0.022 m",
+        ),
+        (  # 40 beams: 4 beams span 0.31 rad, which a 0.15 m obstacle fills at 0.49 m
+            "paper-static",
+            ["lidar.beams=40", "lidar.vary_beam_count=false"],
+            "'lidar.beams' is too few for obstacles.0: it is first confirmed at 0.35 m (detected at 0.49 m",
+        ),
+        (  # the spread counts: 50 - 10 beams is as few as 40
+            "paper-static",
+            ["lidar.beams=50", "lidar.beam_count_spread=10"],
+            "'lidar.beams' is too few for obstacles.0: it is first confirmed at 0.35 m (detected at 0.49 m",
+        ),
+        (
+            "paper-static",
+            ["lidar.beams=8", "lidar.beam_count_spread=0"],
+            "'lidar.beams' is too few for obstacles.0: no distance puts estimator.min_points (4) of 8 beams on it",
+        ),
+        (  # slow confirmation: 30 scans of 0.2 s at 0.22 m/s cover 1.32 m
+            "paper-static",
+            ["lidar.range_max=1.5", "estimator.confirm_hits=30"],
+            "'lidar.range_max' is too short for obstacles.0: it is first confirmed at 0.33 m (detected at 1.65 m, "
+            "less (0.22 + 0.00 m/s) x 6.00 s confirmation)",
+        ),
+        (  # a fast obstacle closes the gap faster
+            "paper-static",
+            ["lidar.range_max=1.0", "obstacles.0.velocity=[-1.0, 0.0]"],
+            "'lidar.range_max' is too short for obstacles.0: it is first confirmed at 0.42 m (detected at 1.15 m, "
+            "less (0.22 + 1.00 m/s) x 0.60 s confirmation)",
+        ),
+    ],
+)
+def test_lidar_that_cannot_see_in_time_is_rejected(name, overrides, message):
+    with pytest.raises(ScenarioError, match=re.escape(message)):
+        load_scenario(name, overrides)
+
+
+def test_lidar_rule_holds_only_for_lidar_perception():
+    assert load_scenario("paper-static", ["lidar.range_max=0.3", "perception=oracle"]).lidar.range_max == 0.3
+    # Dropouts and noise are run-time faults for the sensor-health monitor, not a static check.
+    load_scenario("paper-static", ["lidar.dropout_probability=0.9", "lidar.noise_std=0.2"])
+    # Just enough: detected at 0.3 + 0.15 m, confirmed after 0.6 s at 0.22 m/s: 0.318 m >= 0.15 + 0.05 + 0.022 m.
+    load_scenario("paper-static", ["lidar.range_max=0.3", "controller.safety_margin=0.05"])
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("sensor_health.min_return_fraction=1.5", "'sensor_health.min_return_fraction' must be in [0, 1]"),
+        ("sensor_health.min_expected_beams=0", "'sensor_health.min_expected_beams' must be >= 1"),
+        ("sensor_health.max_age_s=-1", "'sensor_health.max_age_s' must be > 0"),
+        ("sensor_health.range_tolerance=0", "'sensor_health.range_tolerance' must be > 0"),
+        ("sensor_health.max_pose_extrapolation_s=-0.1", "'sensor_health.max_pose_extrapolation_s' must be >= 0"),
+        ("workspace.wall_offset=0", "'workspace.wall_offset' must be > 0"),
+    ],
+)
+def test_sensor_health_and_room_values_are_checked(override, message):
+    with pytest.raises(ScenarioError, match=re.escape(message)):
+        load_scenario("paper-static", [override])

@@ -2,7 +2,9 @@
 
 Ports (as ``DifferentialDriveRobot`` and ``Lidar2d``):
   command (input): [v, omega] (2,) [m/s, rad/s], sent on ``/cmd_vel`` at every controller sample.
-  diagnostics (input, optional): ``ControllerDiagnostics``; a fallback sample is sent as zero.
+  diagnostics (input, optional): ``ControllerDiagnostics``; before the controller's first sample ("idle") zero
+    is sent. Otherwise the command is sent as the controller chose it, fallbacks included: the checked fallback
+    is the safe command, the same one ``simulate`` applies (next to an approaching obstacle stopping is not).
   pose (output): [x, y, theta] (3,) from ``/odom``, yaw from the quaternion.
   scan (output): ``LaserScan`` from ``/scan``, stamped with the Diagram time it arrived at.
 
@@ -133,11 +135,8 @@ class TurtleBot3Adapter(LeafSystem):
             return EventStatus.Succeeded()
         reason = self.stale()
         if not reason and self._diagnostics_port.HasValue(context):
-            diagnostics = self._diagnostics_port.Eval(context)
-            if diagnostics.mode == "fallback":
-                reason = "controller fell back"
-            elif diagnostics.mode in ("idle", "waiting"):
-                reason = f"controller {diagnostics.mode}"
+            if self._diagnostics_port.Eval(context).mode == "idle":
+                reason = "controller idle"
         self.send(self._command_port.Eval(context), reason)
         return EventStatus.Succeeded()
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 from pathlib import Path
@@ -57,6 +56,7 @@ def write_run_bag(result, path: Path | str) -> Path:
     controller sample, /scan per sweep (with the LiDAR); what a HIL run would have recorded."""
     from drake_mpccbf.hardware import ros2_messages as msg
     from drake_mpccbf.hardware.wire import odometry_message, scan_message, twist_message
+    from drake_mpccbf.run_folder import to_strict_json
     from drake_mpccbf.simulation import logged_scans
 
     s = result.signals
@@ -65,8 +65,11 @@ def write_run_bag(result, path: Path | str) -> Path:
         for k, t in enumerate(s["t"]):
             recorder.write("/odom", odometry_message(s["pose"][k], s["command"][k], t), t)
             recorder.write("/cmd_vel", twist_message(s["command"][k], False, t), t)
-            record = {"time": float(t), "fallback": bool(s["fallback"][k]), "dcbf_margin": float(s["dcbf_margin"][k])}
-            recorder.write("/drake_mpccbf/diagnostics", msg.String(json.dumps(record)), t)
+            record = {
+                "time": float(t), "mode": str(s["mode"][k]), "fallback": bool(s["fallback"][k]),
+                "dcbf_margin": float(s["dcbf_margin"][k]), "reason": str(s["reason"][k]),
+            }  # fmt: skip
+            recorder.write("/drake_mpccbf/diagnostics", msg.String(to_strict_json(record)), t)
         for scan in logged_scans(result):
             recorder.write("/scan", scan_message(scan, scan.stamp), scan.stamp)
     finally:

@@ -11,6 +11,7 @@ transport round trip can be measured; a real robot does not.
 
 from __future__ import annotations
 
+import dataclasses as dc
 import signal
 import time
 
@@ -41,10 +42,15 @@ class TurtleBot3Emulator:
         stamped: bool = False,
         scan_drop: float = 0.0,
         nan_odometry_after_s: float = float("inf"),
+        beam_drop: float = 0.0,
     ):
-        """``scan_drop``: probability that a sweep is not sent; ``nan_odometry_after_s``: from then on /odom
-        carries NaN (fault injection)."""
+        """Fault injection: ``scan_drop``, the probability that a sweep is not sent; ``beam_drop``, that a beam
+        with a hit reads NaN (per-beam dropout, as ``lidar.dropout_probability``, which it overrides when
+        larger); ``nan_odometry_after_s``, from then on /odom carries NaN. The scenario's ``lidar.fail_after_s``
+        holds too: no sweep after it."""
         self.scenario, self.scan_drop, self.nan_odometry_after_s = scenario, scan_drop, nan_odometry_after_s
+        lidar = scenario.lidar
+        self._lidar = dc.replace(lidar, dropout_probability=max(lidar.dropout_probability, beam_drop))
         self.pose = scenario.start.as_array()
         self.velocity = np.zeros(2)
         self.command = Latest()
@@ -53,7 +59,7 @@ class TurtleBot3Emulator:
         self._scan = participant.writer("/scan", msg.LaserScan, SENSOR_DATA)
         pong = participant.writer(PONG_TOPIC, msg.String, RELIABLE)
         participant.reader(PING_TOPIC, msg.String, RELIABLE, pong.write)  # answer the HIL's pings at once
-        self._walls = wall_segments(scenario.walls)
+        self._walls = wall_segments(scenario.all_walls())
         self._rng = np.random.default_rng(scenario.lidar.seed)
         self._stop = False
 
@@ -79,11 +85,11 @@ class TurtleBot3Emulator:
                 next_odom += ODOM_PERIOD_S
                 pose = self.pose if t < self.nan_odometry_after_s else np.full(3, np.nan)
                 self._odom.write(odometry_message(pose, self.velocity, t))
-            if t >= next_scan:
-                next_scan += self.scenario.lidar.period
+            if t >= next_scan and t <= self._lidar.fail_after_s:
+                next_scan += self._lidar.period
                 if self._rng.random() >= self.scan_drop:
                     obstacles = true_obstacles(self.scenario.obstacles, t)
-                    scan = simulate_scan(self.pose, obstacles, *self._walls, self.scenario.lidar, t)
+                    scan = simulate_scan(self.pose, obstacles, *self._walls, self._lidar, t)
                     self._scan.write(scan_message(scan, t))
             step += 1
             time.sleep(max(0.0, start + step * STEP_S - time.monotonic()))

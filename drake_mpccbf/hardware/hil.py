@@ -11,7 +11,6 @@ control-loop timing jitter, transport round trip where the robot answers pings: 
 from __future__ import annotations
 
 import dataclasses as dc
-import json
 import signal
 import time
 from pathlib import Path
@@ -27,9 +26,10 @@ from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
 from drake_mpccbf.hardware.bag import BagRecorder
 from drake_mpccbf.hardware.dds import RELIABLE, Ros2Participant
 from drake_mpccbf.obstacles import true_obstacles
+from drake_mpccbf.run_folder import to_strict_json, write_json
 from drake_mpccbf.scenario import Scenario
 from drake_mpccbf.systems import ObstacleField
-from drake_mpccbf.verification.run_metrics import barrier_history, percentiles_ms
+from drake_mpccbf.verification.run_metrics import barrier_history, percentiles_ms, reason_counts
 
 PING_TOPIC, PONG_TOPIC = "/drake_mpccbf/ping", "/drake_mpccbf/pong"
 
@@ -102,7 +102,7 @@ def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None 
     summary["odometry_rejected"] = adapter.rejected_odometry
     summary["zero_commands"] = adapter.zero_reasons
     summary["bag"] = {"path": str(out / "run.mcap"), "messages": recorder.counts}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_json(out / "summary.json", summary)  # strict JSON: NaN and infinities as null
     if interrupted:
         raise KeyboardInterrupt(f"stopped by {signal.Signals(interrupted[0]).name}; zero velocity sent")
     if summary.get("lost"):
@@ -146,6 +146,7 @@ def _run_loop(scenario, adapter, recorder, ping, options, interrupted) -> dict:
     controller_context = controller.GetMyContextFromRoot(root)
     goal, dt = scenario.goal.as_array(), scenario.controller.dt
     poses, sample_wall, fallbacks, outcome = [], [], [0], {}
+    blind: list[str] = []  # the reason of every blind sample
     last_logged = [float("nan")]
 
     def monitor(context):
@@ -159,7 +160,9 @@ def _run_loop(scenario, adapter, recorder, ping, options, interrupted) -> dict:
             sample_wall.append(time.monotonic())
             poses.append((t, *pose))
             fallbacks[0] += d.is_fallback
-            recorder.write("/drake_mpccbf/diagnostics", msg.String(json.dumps(_diagnostics_record(d))))
+            if d.is_blind:
+                blind.append(d.fallback_reason)
+            recorder.write("/drake_mpccbf/diagnostics", msg.String(to_strict_json(_diagnostics_record(d))))
             if len(sample_wall) % round(1.0 / dt) == 0:
                 ping.write(msg.String(repr(time.monotonic())))
         for name, latest in (("odometry", adapter.odometry), ("scan", adapter.scans)):
@@ -184,6 +187,9 @@ def _run_loop(scenario, adapter, recorder, ping, options, interrupted) -> dict:
         "final_pose": [float(v) for v in trace[-1, 1:]] if len(trace) else None,
         "min_h_static": _min_h(scenario, trace),
         "fallback_steps": int(fallbacks[0]),
+        "blind_steps": len(blind),
+        "blind_reasons": reason_counts(blind),
+        "last_blind_reason": blind[-1] if blind else "",
         "loop_interval_ms": _timing_ms(intervals),
         "loop_jitter_ms": _timing_ms(np.abs(intervals - dt)),
     }
@@ -193,6 +199,7 @@ def _diagnostics_record(d) -> dict:
     return {
         "time": d.time, "mode": d.mode, "command": [float(v) for v in d.command], "solver_status": d.solver_status,
         "solve_time_ms": 1e3 * d.solve_time_s, "dcbf_margin": d.dcbf_margin, "fallback_reason": d.fallback_reason,
+        "fallback_source": d.fallback_source,
     }  # fmt: skip
 
 

@@ -70,7 +70,7 @@ estimator:
   measurement_std: 0.01     # [m]
 sensor_health:              # what a healthy LiDAR must show (docs/sensor-health.md)
   min_return_fraction: 0.7  # of the beams that should return (walls, confirmed tracks)
-  min_expected_beams: 20    # fewer: the scan cannot be judged (an open world with nothing tracked)
+  min_expected_beams: 5     # fewer: the scan cannot be judged (an open world with nothing tracked)
   range_tolerance: 0.1      # [m] a return beyond the surface it should hit, by more than this, is missing
   max_range_noise: 0.02     # [m] robust std of wall returns about their expected range
   max_age_s: 0.5            # [s] older obstacle estimates leave the controller blind: it stands still

@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import dataclasses as dc
 import time
+import typing
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -13,18 +14,39 @@ from pydrake.systems.framework import Context, LeafSystem, State
 from drake_mpccbf.dynamics import wrap_angle
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.perception.estimator import ObstacleTracker
+from drake_mpccbf.perception.health import UNHEALTHY, UNVERIFIABLE, ScanHealth, judge_scan
+from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.perception.scan import LaserScan
-from drake_mpccbf.scenario import EstimatorConfig
+from drake_mpccbf.scenario import EstimatorConfig, SensorHealthConfig, WallConfig
 from drake_mpccbf.values import SharedValue
 
 
 @dc.dataclass(frozen=True)
 class EstimatorDiagnostics(SharedValue):
-    """The estimator's latest scan: its stamp [s], processing time [s], track count."""
+    """The estimator's latest tick.
+
+    Attributes:
+      scan_stamp: stamp of the latest scan placed and judged [s] (NaN before the first).
+      processing_time_s: wall-clock time of its tracker update [s] (NaN when it was not folded in).
+      tracks: tracks held.
+      health: the verdict on that scan (perception/health.py).
+      scan_age_s: time since the newest scan's stamp at this tick [s] (NaN before the first).
+      seen_stamp: stamp of the newest scan on the input, placed or not [s].
+      unhealthy_scans, unverifiable_scans: counts so far.
+      unplaced_scans: scans the pose history could not place (too old, or too far ahead), counted, not folded in.
+      unplaced_reason: why the last of those was not placed.
+    """
 
     scan_stamp: float = float("nan")
     processing_time_s: float = float("nan")
     tracks: int = 0
+    health: ScanHealth = dc.field(default_factory=ScanHealth)
+    scan_age_s: float = float("nan")
+    seen_stamp: float = float("nan")
+    unhealthy_scans: int = 0
+    unverifiable_scans: int = 0
+    unplaced_scans: int = 0
+    unplaced_reason: str = ""
 
 
 @dc.dataclass(frozen=True)
@@ -37,6 +59,25 @@ class PoseHistory(SharedValue):
     def appended(self, t: float, pose: np.ndarray, keep_s: float) -> PoseHistory:
         keep = self.times >= t - keep_s
         return PoseHistory(np.append(self.times[keep], t), np.vstack([self.poses[keep], pose]))
+
+    def placed(self, t: float, max_extrapolation_s: float) -> tuple[np.ndarray | None, str]:
+        """The pose at t, extrapolated at most ``max_extrapolation_s`` past the newest sample; else None and why."""
+        pose = self.pose_at(t)
+        if pose is not None:
+            return pose, ""
+        if len(self.times) == 0:
+            return None, "no pose recorded yet"
+        if t < self.times[0]:
+            return None, f"scan at {t:.3f} s is older than the pose history (from {self.times[0]:.3f} s)"
+        lead = t - self.times[-1]
+        if lead > max_extrapolation_s + 1e-9:  # sample times are sums of float periods
+            return None, f"scan at {t:.3f} s is {lead:.3f} s newer than the newest pose (> {max_extrapolation_s} s)"
+        if len(self.times) == 1:
+            return self.poses[-1].copy(), ""
+        z0, z1 = self.poses[-2], self.poses[-1]
+        rate = (z1 - z0) / (self.times[-1] - self.times[-2])
+        rate[2] = wrap_angle(z1[2] - z0[2]) / (self.times[-1] - self.times[-2])
+        return z1 + lead * rate, ""
 
     def pose_at(self, t: float, tolerance_s: float = 1e-9) -> np.ndarray | None:
         """The pose at time t, linearly interpolated (heading along the short arc); None outside."""
@@ -54,7 +95,7 @@ class PoseHistory(SharedValue):
 
 
 class LidarObstacleEstimator(LeafSystem):
-    """World-frame obstacle estimates from scans (see perception/estimator.py).
+    """World-frame obstacle estimates from scans (see perception/estimator.py), with the sensor's health.
 
     Input ports:
       scan: ``LaserScan`` (simulated or from the robot).
@@ -63,20 +104,35 @@ class LidarObstacleEstimator(LeafSystem):
       obstacles_W: ``ObstacleList`` of the tracks (tentative ones flagged),
         stamped with their scan's time (consumers predict forward with the
         estimated velocity), each with its centre covariance; the stamp is
-        NaN until the first scan has been processed.
+        NaN until the first scan has been processed. After an unhealthy scan
+        it is the last healthy view with ``blind_reason`` set.
       diagnostics: ``EstimatorDiagnostics``.
 
     Runs every ``period`` (the pose sample period, at most the scan period):
-    it records the pose, and folds in the scan when a new one has arrived,
-    seen from the pose at the scan's stamp (interpolated in the recorded
-    history, as a tf lookup would on the robot). The tracker and the pose
-    history live in abstract state, so each context tracks on its own.
+    it records the pose, and when a new scan has arrived it places it with the
+    pose at the scan's stamp (interpolated in the recorded history, as a tf
+    lookup would on the robot, or extrapolated at most
+    ``health.max_pose_extrapolation_s`` ahead; a scan it cannot place is
+    counted in the diagnostics, never dropped silently), judges it against the
+    ``walls`` and the confirmed tracks (perception/health.py), and folds it
+    in. After an unhealthy scan it publishes the last healthy view, flagged
+    blind. The tracker and the pose history live in abstract state, so each
+    context tracks on its own.
     """
 
-    def __init__(self, config: EstimatorConfig, period: float, history_s: float = 2.0):
+    def __init__(
+        self,
+        config: EstimatorConfig,
+        period: float,
+        health: SensorHealthConfig | None = None,
+        walls: typing.Sequence[WallConfig] = (),
+        history_s: float = 2.0,
+    ):
         super().__init__()
         self._history_s = history_s
         self._config = config
+        self._health = health or SensorHealthConfig()
+        self._wall_starts, self._wall_ends = wall_segments(walls)
         self._scan_port = self.DeclareAbstractInputPort("scan", AbstractValue.Make(LaserScan(stamp=float("nan"))))
         self._pose_port = self.DeclareVectorInputPort("pose", 3)
         self._tracker_index = self.DeclareAbstractState(AbstractValue.Make(ObstacleTracker(config)))
@@ -89,22 +145,42 @@ class LidarObstacleEstimator(LeafSystem):
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self.UpdateEstimates)
 
     def UpdateEstimates(self, context: Context, state: State) -> None:
+        t = context.get_time()
         history = context.get_abstract_state(self._history_index).get_value()
-        history = history.appended(context.get_time(), self._pose_port.Eval(context), self._history_s)
+        history = history.appended(t, self._pose_port.Eval(context), self._history_s)
         state.get_mutable_abstract_state(self._history_index).set_value(history)
         scan = self._scan_port.Eval(context)
         last = context.get_abstract_state(self._diagnostics_index).get_value()
-        if not np.isfinite(scan.stamp) or scan.stamp == last.scan_stamp:
+        report = dc.replace(last, scan_age_s=t - last.seen_stamp)
+        if not np.isfinite(scan.stamp) or scan.stamp == last.seen_stamp:
+            state.get_mutable_abstract_state(self._diagnostics_index).set_value(report)
             return
-        pose = history.pose_at(scan.stamp)
+        report = dc.replace(report, seen_stamp=scan.stamp, scan_age_s=t - scan.stamp)
+        pose, why = history.placed(scan.stamp, self._health.max_pose_extrapolation_s)
         if pose is None:
-            return  # the scan is older than the history: skip it rather than misplace it
+            report = dc.replace(report, unplaced_scans=last.unplaced_scans + 1, unplaced_reason=why)
+            state.get_mutable_abstract_state(self._diagnostics_index).set_value(report)
+            return
         tracker = copy.deepcopy(context.get_abstract_state(self._tracker_index).get_value())
+        tracks = tracker.published(last.scan_stamp)
+        confirmed = ObstacleList(tracks.stamp, tuple(o for o in tracks.obstacles if o.confirmed))
+        health = judge_scan(scan, pose, self._wall_starts, self._wall_ends, confirmed, self._health)
         start = time.perf_counter()
         estimates = tracker.update(scan, pose)
-        elapsed = time.perf_counter() - start
-        state.get_mutable_abstract_state(self._tracker_index).set_value(tracker)
-        state.get_mutable_abstract_state(self._estimates_index).set_value(estimates)
-        state.get_mutable_abstract_state(self._diagnostics_index).set_value(
-            EstimatorDiagnostics(scan.stamp, elapsed, len(tracker.tracks))
+        report = dc.replace(
+            report,
+            scan_stamp=scan.stamp,
+            health=health,
+            processing_time_s=time.perf_counter() - start,
+            tracks=len(tracker.tracks),
+            unhealthy_scans=last.unhealthy_scans + (health.verdict == UNHEALTHY),
+            unverifiable_scans=last.unverifiable_scans + (health.verdict == UNVERIFIABLE),
         )
+        state.get_mutable_abstract_state(self._tracker_index).set_value(tracker)
+        if not health.healthy:
+            # The tracker folds the scan in all the same, so a track that went dark is deleted in time and stops
+            # making scans unhealthy; the controller keeps the last healthy view meanwhile.
+            previous = context.get_abstract_state(self._estimates_index).get_value()
+            estimates = dc.replace(previous, blind_reason=f"LiDAR unhealthy: {health.reason}")
+        state.get_mutable_abstract_state(self._estimates_index).set_value(estimates)
+        state.get_mutable_abstract_state(self._diagnostics_index).set_value(report)

@@ -13,13 +13,14 @@ from drake_mpccbf.scenario import LidarConfig, WallConfig
 
 
 class Lidar2d(LeafSystem):
-    """A sweep every ``config.period`` from the true pose, obstacles and walls.
+    """A sweep every ``config.period`` from the true pose, obstacles and walls; none after ``config.fail_after_s``.
 
     Input ports:
       pose: true robot pose [x, y, theta], shape (3,) [m, m, rad].
       obstacles_W: true ``ObstacleList``.
     Output ports:
-      scan: the latest ``LaserScan`` (held between sweeps; empty before the first).
+      scan: the latest ``LaserScan`` (held between sweeps; empty before the first; a failed sensor's last
+        sweep stays on the port, as the last message of a topic does).
     """
 
     def __init__(self, config: LidarConfig, walls: list[WallConfig] = ()):
@@ -33,6 +34,8 @@ class Lidar2d(LeafSystem):
         self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self.UpdateScan)
 
     def UpdateScan(self, context: Context, state: State) -> None:
+        if context.get_time() > self._config.fail_after_s:
+            return
         scan = simulate_scan(
             self._pose_port.Eval(context),
             self._obstacles_port.Eval(context),

@@ -149,9 +149,6 @@ def run_spec(spec: RunSpec) -> dict:
     result = simulate(scenario, name=f"{spec.family}-{spec.index}")
     s, signals = result.summary, result.signals
     pose, command, t = signals["pose"], signals["command"], signals["t"]
-    centres = signals["obstacles_true"][..., :2]
-    radii = np.array([o.radius for o in scenario.obstacles])
-    surface_gap = clearance(pose[:, None, :2], centres, radii[None])  # robot centre to obstacle surface [m]
     dt = scenario.controller.dt
     recent = pose[t >= t[-1] - DEADLOCK_WINDOW_S, :2]
     moved = float(np.linalg.norm(recent[-1] - recent[0])) if len(recent) else 0.0
@@ -163,7 +160,7 @@ def run_spec(spec: RunSpec) -> dict:
         "reached": s["reached"],
         "success": bool(s["reached"] and s["min_h"] >= -DCBF_TOLERANCE),
         "violation": bool(s["min_h"] < -DCBF_TOLERANCE),
-        "collision": bool(surface_gap.min() < FOOTPRINT_RADIUS_M),
+        "collision": s["collided"],
         "timeout": not s["reached"],
         "deadlock": bool(not s["reached"] and moved < DEADLOCK_MOVE_M),
         "min_h": s["min_h"],
@@ -250,6 +247,8 @@ def aggregate(rows: list[dict]) -> list[dict]:
 
 def write_comparison(rows: list[dict], out_dir: Path | str, figures: bool = True) -> Path:
     """comparison.csv (every run), comparison.md (the aggregate table), figures and report.html in out_dir."""
+    if not rows:
+        raise ValueError("write_comparison: no runs to write")  # before any file: an empty comparison.csv misleads
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "comparison.csv", "w", newline="") as f:

@@ -285,19 +285,83 @@ def _progress(iterable, total: int, label: str, enabled: bool):
 
 
 def write_invariance_report(configurations: list[dict], out_dir: Path | str) -> Path:
-    """invariance.json and counterexamples.json (each worst case replayable) in out_dir."""
+    """invariance.json and counterexamples.json (each worst case replayable) in out_dir, strict JSON (NaN and
+    infinities as null)."""
+    from drake_mpccbf.run_folder import write_json
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report = {c["scenario"]: {k: v for k, v in c.items() if k != "worst"} for c in configurations}
-    (out / "invariance.json").write_text(json.dumps(report, indent=2) + "\n")
+    write_json(out / "invariance.json", report)
     counterexamples = [
         {"scenario": c["scenario"], "overrides": c["overrides"], **w} for c in configurations for w in c["worst"]
     ]
-    (out / "counterexamples.json").write_text(json.dumps(counterexamples, indent=2) + "\n")
+    write_json(out / "counterexamples.json", counterexamples)
     return out
 
 
+class CounterexampleError(ValueError):
+    """A counterexamples file, or an entry of one, that cannot be replayed; the message says why."""
+
+
+def read_counterexamples(path: Path | str) -> list[dict]:
+    """The entries of a counterexamples.json written by verify, each checked with ``check_counterexample``.
+
+    Raises CounterexampleError when the file cannot be read, is not JSON, is not a non-empty list, or an
+    entry is malformed.
+    """
+    if not str(path).strip():
+        raise CounterexampleError(f"{str(path)!r}: no file given")
+    try:
+        text = Path(path).read_text()
+    except FileNotFoundError as error:
+        raise CounterexampleError(f"{str(path)!r} not found") from error
+    except (OSError, UnicodeDecodeError, ValueError) as error:
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+        raise CounterexampleError(f"{str(path)!r} cannot be read as text: {reason}") from error
+    if not text.strip():
+        raise CounterexampleError(f"{str(path)!r} is empty (no counterexamples)")
+    try:
+        entries = json.loads(text)
+    except ValueError as error:
+        raise CounterexampleError(f"{str(path)!r} is not valid JSON: {error}") from error
+    if not isinstance(entries, list):
+        raise CounterexampleError(f"{str(path)!r} must hold a list of counterexamples, got {type(entries).__name__}")
+    if not entries:
+        raise CounterexampleError(f"{str(path)!r} holds no counterexamples (an empty list)")
+    for index, entry in enumerate(entries):
+        check_counterexample(entry, f"{str(path)!r} entry {index}")
+    return entries
+
+
+def check_counterexample(counterexample, where: str = "counterexample") -> None:
+    """Raise CounterexampleError unless ``counterexample`` has what ``replay`` needs: ``scenario`` (a name or
+    path), ``overrides`` (a list of strings) and ``state`` ([x, y, theta], finite numbers)."""
+    if not isinstance(counterexample, dict):
+        raise CounterexampleError(f"{where} must be a mapping, got {type(counterexample).__name__}")
+    missing = [key for key in ("scenario", "overrides", "state") if key not in counterexample]
+    if missing:
+        raise CounterexampleError(f"{where}: key {', '.join(repr(k) for k in missing)} missing")
+    scenario, overrides, state = counterexample["scenario"], counterexample["overrides"], counterexample["state"]
+    if not isinstance(scenario, str) or not scenario:
+        raise CounterexampleError(f"{where}: key 'scenario' must be a scenario name or path, got {scenario!r}")
+    if not isinstance(overrides, list) or not all(isinstance(o, str) for o in overrides):
+        raise CounterexampleError(f"{where}: key 'overrides' must be a list of strings, got {overrides!r}")
+    if not isinstance(state, list) or len(state) != 3 or not all(_finite_number(v) for v in state):
+        raise CounterexampleError(f"{where}: key 'state' must be [x, y, theta] (3 finite numbers), got {state!r}")
+
+
+def _finite_number(value) -> bool:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return bool(np.isfinite(float(value)))
+    except OverflowError:  # an int beyond float's range
+        return False
+
+
 def replay(counterexample: dict) -> OneStepResult:
-    """Re-run the one-step check of a saved counterexample."""
+    """Re-run the one-step check of a saved counterexample (see ``check_counterexample`` for its keys)."""
+    check_counterexample(counterexample)
     scenario = load_scenario(counterexample["scenario"], counterexample["overrides"])
-    return check_one_step(scenario, np.array([counterexample["state"]]))[0]
+    return check_one_step(scenario, np.array([counterexample["state"]], dtype=float))[0]

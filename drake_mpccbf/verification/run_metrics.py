@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from drake_mpccbf.barriers import clearance, keep_out_barrier
+from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M
 from drake_mpccbf.obstacles import true_obstacles
 from drake_mpccbf.scenario import ObstacleConfig
 
@@ -17,6 +18,41 @@ def barrier_history(pose: np.ndarray, obstacles_true: np.ndarray) -> np.ndarray:
 def clearance_history(pose: np.ndarray, obstacles_true: np.ndarray) -> np.ndarray:
     """Distance [m] to every keep-out circle, (K, M); negative inside."""
     return clearance(pose[:, None, :2], obstacles_true[..., :2], obstacles_true[..., 2])
+
+
+def body_gap_history(pose: np.ndarray, centres: np.ndarray, obstacle_radii: np.ndarray) -> np.ndarray:
+    """Gap [m] between the robot's footprint circle and every obstacle, (K, M); negative: they touch.
+
+    pose (K, 3), centres (K, M, 2), obstacle_radii r_obs (M,) [m].
+    """
+    return clearance(pose[:, None, :2], centres, np.asarray(obstacle_radii) + FOOTPRINT_RADIUS_M)
+
+
+def own_motion_violations(pose: np.ndarray, obstacles_true: np.ndarray, tolerance: float = 1e-6) -> dict[str, int]:
+    """Steps at which the robot's own motion, not the obstacles', broke a keep-out circle, by ground truth.
+
+    pose (K, 3), obstacles_true (K, M, 3) [x, y, keep-out r]. At step k the obstacles are held where they are
+    at t_k, so only the robot's move from p_k to p_{k+1} counts:
+      keep_out_entries_by_own_motion: h(p_{k+1}) < min(0, h(p_k)): the move ends inside, deeper than it began;
+      moves_toward_obstacle_inside_keep_out: h(p_k) < 0 and the move has a component toward the centre.
+    A moving obstacle that walks into a robot standing still counts in neither. ``tolerance`` [m^2] absorbs
+    rounding.
+    """
+    p0, p1 = pose[:-1, None, :2], pose[1:, None, :2]
+    centres, radii = obstacles_true[:-1, :, :2], obstacles_true[:-1, :, 2]
+    h0, h1 = keep_out_barrier(p0, centres, radii), keep_out_barrier(p1, centres, radii)
+    entries = (h1 < np.minimum(0.0, h0) - tolerance).any(axis=1)
+    toward = np.einsum("kmd,kmd->km", np.broadcast_to(p1 - p0, centres.shape), centres - p0) > tolerance
+    return {
+        "keep_out_entries_by_own_motion": int(entries.sum()),
+        "moves_toward_obstacle_inside_keep_out": int(((h0 < 0) & toward).any(axis=1).sum()),
+    }
+
+
+def reason_counts(reasons) -> dict[str, int]:
+    """How many samples each kind of reason covers: a reason's kind is its text before the first colon."""
+    kinds, counts = np.unique([str(reason).split(":")[0] for reason in reasons], return_counts=True)
+    return {str(kind): int(count) for kind, count in zip(kinds, counts, strict=True)}
 
 
 def percentiles_ms(seconds: np.ndarray, tail: int = 95) -> dict[str, float]:

@@ -52,12 +52,16 @@ def write_run_report(summary: dict, out_dir: Path | str) -> Path:
     reached = (
         f"reached the goal in {summary['time_to_goal_s']:.1f} s"
         if summary["reached"]
-        else "<span class=bad>did not reach the goal</span>"
+        else f"<span class=bad>did not reach the goal: {html.escape(summary.get('stop_reason', ''))}</span>"
     )
+    touched = " <span class=bad>The robot's footprint touched an obstacle.</span>" if summary.get("collided") else ""
+    blind = f", {summary['blind_steps']} blind" if summary.get("blind_steps") else ""
+    warning = summary.get("sensor", {}).get("warning", "")
     verdict = (
         f"<p>{reached}; "
         f"{'h &ge; 0 throughout' if safe else '<span class=bad>entered a keep-out circle</span>'}; "
-        f"{summary['fallback_steps']} fallback steps.</p>"
+        f"{summary['fallback_steps']} fallback steps{blind}.{touched}</p>"
+        + (f"<p class=bad>{html.escape(warning)}</p>" if warning else "")
     )
     parts = [verdict]
     if (out / "replay.html").exists():

@@ -1,0 +1,120 @@
+"""Sensor health: is a scan what the LiDAR should see from where the robot is?
+
+A scan is judged against the surfaces the robot knows must be there: the
+scenario's walls (a room's) and the obstacles it has confirmed. Every beam
+that should hit one of them inside the sensor's range is *expected*; it has
+*returned* when it reads a finite range no more than ``range_tolerance``
+beyond that surface (a shorter return is something in front, which is fine).
+
+- healthy: at least ``min_return_fraction`` of the expected beams returned, and
+  the wall returns scatter about their expected range by at most
+  ``max_range_noise`` (a robust standard deviation, so occluders do not count).
+- unhealthy: either test failed. The controller then stands still
+  (``policy.SafePolicy``): space the sensor cannot see is unknown, not free.
+- unverifiable: fewer than ``min_expected_beams`` beams should return, so there
+  is nothing to judge the scan by. In an open world with nothing tracked, an
+  empty world and a dead sensor give the same scan; the package then takes the
+  scan at its word (docs/sensor-health.md says so plainly).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+
+from drake_mpccbf.obstacles import ObstacleList
+from drake_mpccbf.perception.raycast import ray_circle_distances, ray_segment_distances
+from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.scenario import SensorHealthConfig
+from drake_mpccbf.values import SharedValue
+
+HEALTHY, UNHEALTHY, UNVERIFIABLE = "healthy", "unhealthy", "unverifiable"
+_NOISE_WINDOW = 3.0  # wall residuals within this many range tolerances enter the noise estimate
+_MIN_NOISE_SAMPLES = 20  # fewer wall returns: the noise is not judged
+_MAD_TO_STD = 1.4826  # standard deviation of a Gaussian per median absolute deviation
+
+
+@dc.dataclass(frozen=True)
+class ScanHealth(SharedValue):
+    """The verdict on one scan (see module docstring).
+
+    Attributes:
+      stamp: the scan's stamp [s].
+      verdict: "healthy", "unhealthy" or "unverifiable".
+      reason: why, in words ("" when healthy).
+      expected_beams: beams that should return (walls and confirmed tracks in range).
+      returned_beams: of those, the ones that did.
+      range_noise_m: robust std of wall returns about their expected range [m]; NaN when not judged.
+    """
+
+    stamp: float = float("nan")
+    verdict: str = UNVERIFIABLE
+    reason: str = ""
+    expected_beams: int = 0
+    returned_beams: int = 0
+    range_noise_m: float = float("nan")
+
+    @property
+    def healthy(self) -> bool:
+        """False only when the scan is known to be bad (unverifiable scans are taken at their word)."""
+        return self.verdict != UNHEALTHY
+
+
+def judge_scan(
+    scan: LaserScan,
+    pose: np.ndarray,
+    wall_starts: np.ndarray,
+    wall_ends: np.ndarray,
+    confirmed: ObstacleList,
+    config: SensorHealthConfig,
+) -> ScanHealth:
+    """Judge ``scan`` seen from pose (3,), against walls (S, 2), (S, 2) and ``confirmed`` tracks.
+
+    ``confirmed``'s obstacles are predicted to the scan's stamp. A track's beams
+    are those through its circle shrunk by ``range_tolerance``, so an estimate
+    a little off still expects only beams that must hit the obstacle.
+    """
+    ranges = np.asarray(scan.ranges, dtype=float)
+    if len(ranges) == 0:
+        return ScanHealth(scan.stamp, UNHEALTHY, "the scan has no beams")
+    tol = config.range_tolerance
+    angles = pose[2] + scan.angles()
+    directions = np.column_stack([np.cos(angles), np.sin(angles)])
+    origin = np.asarray(pose[:2], dtype=float)
+    wall = ray_segment_distances(origin, directions, wall_starts, wall_ends)
+    track = np.full(len(ranges), np.inf)
+    if len(confirmed):
+        centres = confirmed.predicted_centres(np.array([scan.stamp]))[0]
+        radii = confirmed.radii()
+        surface = ray_circle_distances(origin, directions, centres, radii)
+        core = ray_circle_distances(origin, directions, centres, np.maximum(radii - tol, 0.0))
+        track = np.where(np.isfinite(core), surface, np.inf)
+    expected = np.minimum(wall, track)
+    should_return = (expected >= scan.range_min + tol) & (expected <= scan.range_max - tol)
+    with np.errstate(invalid="ignore"):
+        returned = should_return & np.isfinite(ranges) & (ranges <= expected + tol)
+    count, hits = int(should_return.sum()), int(returned.sum())
+    noise = _wall_noise(ranges, wall, should_return & (wall <= track), tol)
+    if count < config.min_expected_beams:
+        reason = f"only {count} beams should return (fewer than {config.min_expected_beams}): nothing to judge by"
+        return ScanHealth(scan.stamp, UNVERIFIABLE, reason, count, hits, noise)
+    if hits < config.min_return_fraction * count:
+        reason = (
+            f"{hits} of {count} beams that should return did ({hits / count:.0%} < {config.min_return_fraction:.0%})"
+        )
+        return ScanHealth(scan.stamp, UNHEALTHY, reason, count, hits, noise)
+    if noise > config.max_range_noise:
+        reason = f"range noise {noise:.3f} m > {config.max_range_noise:.3f} m about the walls"
+        return ScanHealth(scan.stamp, UNHEALTHY, reason, count, hits, noise)
+    return ScanHealth(scan.stamp, HEALTHY, "", count, hits, noise)
+
+
+def _wall_noise(ranges: np.ndarray, wall: np.ndarray, on_wall: np.ndarray, tol: float) -> float:
+    """Robust std [m] of the returns about the walls they should hit; NaN with too few returns."""
+    with np.errstate(invalid="ignore"):
+        residual = ranges[on_wall] - wall[on_wall]
+        residual = residual[np.abs(residual) <= _NOISE_WINDOW * tol]
+    if len(residual) < _MIN_NOISE_SAMPLES:
+        return float("nan")
+    return float(_MAD_TO_STD * np.median(np.abs(residual - np.median(residual))))

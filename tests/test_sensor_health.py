@@ -1,0 +1,217 @@
+"""Never blind, never silent: scans judged against what the sensor should see, blindness, stale estimates."""
+
+import dataclasses as dc
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from drake_mpccbf.fallback import blind_command
+from drake_mpccbf.obstacles import Obstacle, ObstacleList
+from drake_mpccbf.perception.health import HEALTHY, UNHEALTHY, UNVERIFIABLE, judge_scan
+from drake_mpccbf.perception.lidar import simulate_scan
+from drake_mpccbf.perception.raycast import wall_segments
+from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.planning import ReferenceTrajectory
+from drake_mpccbf.policy import MpcCbfPolicy
+from drake_mpccbf.scenario import (
+    EstimatorConfig,
+    LidarConfig,
+    RobotLimits,
+    SensorHealthConfig,
+    Workspace,
+    load_scenario,
+)
+from drake_mpccbf.simulation import simulate
+from drake_mpccbf.systems import Lidar2d, LidarObstacleEstimator
+
+ROOM = wall_segments(Workspace(walled=True).room_walls())
+NO_WALLS = (np.zeros((0, 2)), np.zeros((0, 2)))
+HEALTH = SensorHealthConfig()
+POSE = np.array([0.5, 0.2, 0.3])
+EMPTY = ObstacleList(0.0)
+
+
+def sweep(obstacles=EMPTY, walls=ROOM, pose=POSE, stamp=0.0, **lidar):
+    return simulate_scan(pose, obstacles, *walls, LidarConfig(**lidar), stamp)
+
+
+def one(x, y, r=0.15, v=(0.0, 0.0), stamp=0.0):
+    return ObstacleList(stamp, (Obstacle(np.array([x, y]), r, np.array(v)),))
+
+
+def test_a_good_scan_in_a_room_is_healthy_with_its_noise_measured():
+    health = judge_scan(sweep(noise_std=0.01), POSE, *ROOM, EMPTY, HEALTH)
+    assert health.verdict == HEALTHY and health.reason == ""
+    assert health.expected_beams >= 340 and health.returned_beams == health.expected_beams
+    assert health.range_noise_m == pytest.approx(0.01, rel=0.25)
+
+
+def test_an_unknown_obstacle_in_front_of_a_wall_is_no_fault():
+    health = judge_scan(sweep(one(1.2, 0.4, 0.4)), POSE, *ROOM, EMPTY, HEALTH)
+    assert health.verdict == HEALTHY
+
+
+@pytest.mark.parametrize("dropout", [0.9, 0.99, 0.999])
+def test_dropout_in_a_room_is_unhealthy(dropout):
+    health = judge_scan(sweep(dropout_probability=dropout), POSE, *ROOM, EMPTY, HEALTH)
+    assert health.verdict == UNHEALTHY
+    assert "beams that should return did" in health.reason and health.returned_beams < 0.2 * health.expected_beams
+
+
+def test_noisy_ranges_in_a_room_are_unhealthy():
+    health = judge_scan(sweep(noise_std=0.1), POSE, *ROOM, EMPTY, HEALTH)
+    assert health.verdict == UNHEALTHY and "range noise 0.1" in health.reason
+
+
+def test_an_open_world_with_nothing_tracked_cannot_be_judged():
+    dead = judge_scan(sweep(one(2.0, 0.5), walls=NO_WALLS, dropout_probability=0.999), POSE, *NO_WALLS, EMPTY, HEALTH)
+    assert dead.verdict == UNVERIFIABLE and dead.healthy  # taken at its word: the documented limit
+
+
+def test_a_confirmed_track_that_goes_dark_makes_an_open_world_scan_unhealthy():
+    obstacle = one(1.5, 0.5, 0.3)
+    seen = judge_scan(sweep(obstacle, walls=NO_WALLS), POSE, *NO_WALLS, obstacle, HEALTH)
+    dark = judge_scan(sweep(obstacle, walls=NO_WALLS, dropout_probability=0.99), POSE, *NO_WALLS, obstacle, HEALTH)
+    assert seen.verdict == HEALTHY and seen.expected_beams >= HEALTH.min_expected_beams
+    assert dark.verdict == UNHEALTHY
+
+
+def test_a_confirmed_track_that_vanishes_does_not_blind_the_robot_for_good():
+    estimator = LidarObstacleEstimator(EstimatorConfig(confirm_hits=1, max_misses=3), 0.1)
+    context = estimator.CreateDefaultContext()
+    estimator.GetInputPort("pose").FixValue(context, POSE)
+    simulator = Simulator(estimator, context)
+    estimator.GetInputPort("scan").FixValue(context, sweep(one(1.5, 0.5, 0.3), walls=NO_WALLS, stamp=0.0))
+    simulator.AdvanceTo(0.05)
+    reasons = []
+    for k in range(1, 8):  # the obstacle is gone (or was never there): the track's beams read nothing
+        estimator.GetInputPort("scan").FixValue(context, sweep(walls=NO_WALLS, stamp=0.1 * k))
+        simulator.AdvanceTo(0.1 * k + 0.05)
+        reasons.append(estimator.GetOutputPort("obstacles_W").Eval(context).blind_reason)
+    assert reasons[0].startswith("LiDAR unhealthy") and reasons[-1] == ""
+
+
+def test_a_scan_without_beams_is_unhealthy():
+    scan = LaserScan(stamp=0.0, angle_increment=0.1, ranges=np.zeros(0))
+    assert judge_scan(scan, POSE, *ROOM, EMPTY, HEALTH).verdict == UNHEALTHY
+
+
+def estimator_in_room(**health):
+    walls = Workspace(walled=True).room_walls()
+    estimator = LidarObstacleEstimator(EstimatorConfig(confirm_hits=1), 0.1, SensorHealthConfig(**health), walls)
+    context = estimator.CreateDefaultContext()
+    estimator.GetInputPort("pose").FixValue(context, POSE)
+    return estimator, context, Simulator(estimator, context)
+
+
+def test_an_unhealthy_scan_keeps_the_last_healthy_view_and_says_why():
+    estimator, context, simulator = estimator_in_room()
+    obstacle = one(1.5, 0.5)
+    estimator.GetInputPort("scan").FixValue(context, sweep(obstacle, stamp=0.0))
+    simulator.AdvanceTo(0.05)
+    seen = estimator.GetOutputPort("obstacles_W").Eval(context)
+    assert len(seen) == 1 and seen.blind_reason == ""
+    estimator.GetInputPort("scan").FixValue(context, sweep(obstacle, stamp=0.1, dropout_probability=0.99))
+    simulator.AdvanceTo(0.15)
+    blind = estimator.GetOutputPort("obstacles_W").Eval(context)
+    report = estimator.GetOutputPort("diagnostics").Eval(context)
+    assert blind.blind_reason.startswith("LiDAR unhealthy") and len(blind) == 1 and blind.stamp == 0.0
+    assert report.health.verdict == UNHEALTHY and report.unhealthy_scans == 1
+
+
+def test_stepping_to_exactly_the_scan_time_loses_no_scan():
+    """An outside loop that fixes the scan stamped t_k and advances to exactly t_k: the estimator's update at t_k
+    runs only at the next advance, after the pose history's newest entry. Before, every scan was dropped
+    silently and the estimate stayed frozen at t = 0."""
+    estimator, context, simulator = estimator_in_room()
+    stamps = []
+    for k in range(6):
+        t = 0.1 * k
+        estimator.GetInputPort("scan").FixValue(context, sweep(one(1.5, 0.5), stamp=t))
+        simulator.AdvanceTo(t)
+        stamps.append(estimator.GetOutputPort("obstacles_W").Eval(context).stamp)
+    report = estimator.GetOutputPort("diagnostics").Eval(context)
+    # Each scan is placed at the next advance, at most 0.1 s past the newest pose (a bounded extrapolation).
+    assert stamps[-1] >= 0.4 - 1e-9 and report.unplaced_scans == 0
+
+
+def test_a_scan_far_ahead_of_the_poses_is_counted_with_its_reason():
+    estimator, context, simulator = estimator_in_room()
+    estimator.GetInputPort("scan").FixValue(context, sweep(stamp=5.0))
+    simulator.AdvanceTo(0.05)
+    report = estimator.GetOutputPort("diagnostics").Eval(context)
+    assert report.unplaced_scans == 1 and "newer than the newest pose" in report.unplaced_reason
+    assert not estimator.GetOutputPort("obstacles_W").Eval(context).observed
+
+
+def test_a_failed_lidar_sends_no_sweep_after_its_failure_time():
+    lidar = Lidar2d(LidarConfig(fail_after_s=0.3))
+    context = lidar.CreateDefaultContext()
+    lidar.GetInputPort("pose").FixValue(context, POSE)
+    lidar.GetInputPort("obstacles_W").FixValue(context, EMPTY)
+    simulator = Simulator(lidar, context)
+    simulator.AdvanceTo(1.0)
+    assert lidar.GetOutputPort("scan").Eval(context).stamp == pytest.approx(0.2)
+
+
+REFERENCE = ReferenceTrajectory(np.zeros(9), np.tile([0.0, 0.0, 0.0], (9, 1)), np.tile([0.22, 0.0], (8, 1)))
+
+
+@pytest.fixture(scope="module")
+def policy():
+    return MpcCbfPolicy(load_scenario("paper-static"))
+
+
+def test_a_blind_controller_stands_still(policy):
+    view = dc.replace(one(2.0, 0.0), blind_reason="LiDAR unhealthy: 3 of 300 beams")
+    d = policy.step(0.0, np.zeros(3), REFERENCE, view)
+    assert d.mode == "blind" and d.fallback_source == "stand_still" and d.fallback_reason == view.blind_reason
+    np.testing.assert_array_equal(d.command, [0.0, 0.0])
+
+
+def test_estimates_age_with_the_controller_clock(policy):
+    d = policy.step(3.0, np.zeros(3), REFERENCE, one(2.0, 0.0, stamp=2.0))
+    assert d.mode == "blind" and "1.00 s old" in d.fallback_reason
+    fresh = policy.step(3.0, np.zeros(3), REFERENCE, one(2.0, 0.0, stamp=2.8))
+    assert fresh.mode == "mpc"
+
+
+def test_a_blind_robot_escapes_an_obstacle_its_last_view_sees_coming():
+    charging = one(0.7, 0.0, 0.15, v=(-0.1, 0.0))  # keep-out 0.45 m: reaches the stopped robot in 2.5 s
+    choice = blind_command(np.zeros(3), charging, np.array([0.45]), 0.0, 0.1, RobotLimits())
+    assert choice.source == "blind_escape" and choice.command[0] < 0  # backs away, along its heading
+    far = one(3.0, 0.0, 0.15, v=(-0.1, 0.0))
+    assert blind_command(np.zeros(3), far, np.array([0.45]), 0.0, 0.1, RobotLimits()).source == "stand_still"
+
+
+def test_a_blind_start_in_a_room_never_moves_and_says_why():
+    s = simulate(load_scenario("paper-static-walled", ["lidar.dropout_probability=0.9", "time_limit_s=5"])).summary
+    assert not s["reached"] and s["max_abs_v"] == 0.0 and s["blind_steps"] >= 45
+    assert s["stop_reason"].startswith("time limit (5 s): blind since 0.") and "LiDAR unhealthy" in s["stop_reason"]
+    assert s["sensor"]["unhealthy_scans"] == s["sensor"]["scans_judged"] > 0
+    assert s["blind_reasons"] == {"LiDAR unhealthy": s["blind_steps"]}
+
+
+def test_a_lidar_that_dies_mid_run_leaves_the_robot_out_of_the_keep_out():
+    s = simulate(load_scenario("paper-dynamic-walled", ["lidar.fail_after_s=8", "time_limit_s=30"])).summary
+    assert s["min_h"] > 0 and s["keep_out_entries_by_own_motion"] == 0
+    assert "stale estimate" in s["stop_reason"] and s["sensor"]["max_estimate_age_s"] > 20
+
+
+def test_an_open_world_dead_lidar_is_reported_not_hidden():
+    """The documented limit: with no walls and nothing tracked, a dead LiDAR looks like an empty world."""
+    s = simulate(load_scenario("paper-static", ["lidar.dropout_probability=0.99"])).summary
+    assert s["sensor"]["unverifiable_scans"] == s["sensor"]["scans_judged"]
+    assert "could not be judged" in s["sensor"]["warning"]
+    assert s["collided"] and s["min_body_gap_m"] < 0  # and the summary says so, beside "reached"
+
+
+def test_more_obstacles_than_controller_slots_run_safely():
+    scenario = load_scenario(
+        "paper-static",
+        ["perception=oracle", "controller.max_obstacles=1", "obstacles=[{position: [1.5, 1.5], radius: 0.15}, "
+         "{position: [0.5, 2.5], radius: 0.15}, {position: [2.5, 0.5], radius: 0.15}]"],
+    )  # fmt: skip
+    s = simulate(scenario).summary
+    assert s["reached"] and s["min_h"] >= 0
