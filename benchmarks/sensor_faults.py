@@ -28,23 +28,35 @@ FAULTS = {
     "noise 0.1 m": ["lidar.noise_std=0.1"],
     "dead at 8 s": ["lidar.fail_after_s=8"],
 }
+# Each switch off beside on, in the rooms and under the faults: the health check's thresholds passing every
+# scan and every estimate age, and the blind robot never moving.
+VARIANTS = {
+    "as shipped": [],
+    "health off": [
+        "sensor_health.min_return_fraction=0",
+        "sensor_health.max_range_noise=1e9",
+        "sensor_health.max_age_s=1e9",
+    ],
+    "escape off": ["sensor_health.blind_escape_s=0"],
+}
 MODES = ("mpc", "fallback", "blind", "waiting")  # timeline colours, in this order; "" (no sample) is white
 
 
-def run_case(case: tuple[str, bool, str]) -> dict:
-    """One run: (scenario, walled, fault) -> its row, with the per-sample modes and h for the timeline."""
+def run_case(case: tuple[str, bool, str, str]) -> dict:
+    """One run: (scenario, walled, fault, variant) -> its row, with the per-sample modes and h for the timeline."""
     from drake_mpccbf.scenario import load_scenario
     from drake_mpccbf.simulation import simulate
 
-    name, walled, fault = case
+    name, walled, fault, variant = case
     start = time.perf_counter()
-    result = simulate(load_scenario(name + ("-walled" if walled else ""), FAULTS[fault]))
+    result = simulate(load_scenario(name + ("-walled" if walled else ""), FAULTS[fault] + VARIANTS[variant]))
     s = result.summary
     sensor = s["sensor"]
     return {
         "scenario": name,
         "room": walled,
         "fault": fault,
+        "variant": variant,
         "reached": s["reached"],
         "stop_reason": s["stop_reason"],
         "min_h": s["min_h"],
@@ -66,20 +78,25 @@ def run_case(case: tuple[str, bool, str]) -> dict:
 def table(rows: list[dict]) -> str:
     """The markdown table of the runs."""
     lines = [
-        "| scenario | room | fault | reached | min h [m²] | own-motion entries | toward, inside | collided | "
+        "| scenario | room | fault | variant | reached | min h [m²] | own-motion entries | toward, inside | collided | "
         "blind / steps | scans healthy / unhealthy / unverifiable | why not reached |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         why = "" if r["reached"] else r["stop_reason"].replace("|", "/")
         lines.append(
-            f"| {r['scenario']} | {'walls' if r['room'] else 'open'} | {r['fault']} | "
+            f"| {r['scenario']} | {'walls' if r['room'] else 'open'} | {r['fault']} | {r['variant']} | "
             f"{'yes' if r['reached'] else 'no'} | {r['min_h']:.3f} | {r['own_motion_entries']} | "
             f"{r['moves_toward_inside']} | "
             f"{'**yes**' if r['collided'] else 'no'} | {r['blind_steps']} / {r['steps']} | "
             f"{r['healthy_scans']} / {r['unhealthy_scans']} / {r['unverifiable_scans']} | {why[:110]} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _label(row: dict) -> str:
+    variant = "" if row["variant"] == "as shipped" else f", {row['variant']}"
+    return f"{row['scenario']} {'walls' if row['room'] else 'open'} {row['fault']}{variant}"
 
 
 def timeline(rows: list[dict], path: Path) -> None:
@@ -102,7 +119,7 @@ def timeline(rows: list[dict], path: Path) -> None:
     for i, r in enumerate(rows):
         inside = np.flatnonzero(np.asarray(r["h_min"]) < 0)
         ax.plot(np.asarray(r["t"])[inside], np.full(len(inside), i), "k.", markersize=2)
-    ax.set_yticks(range(len(rows)), [f"{r['scenario']} {'walls' if r['room'] else 'open'} {r['fault']}" for r in rows])
+    ax.set_yticks(range(len(rows)), [_label(r) for r in rows])
     ax.tick_params(axis="y", labelsize=7)
     ax.set_xlabel("t [s]")
     handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in colours] + [
@@ -122,13 +139,21 @@ def main() -> None:
     parser.add_argument("--out", default="docs/results/sensor-faults")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    cases = [(name, walled, fault) for walled in (True, False) for name in SCENARIOS for fault in FAULTS]
+    cases = [(name, walled, fault, "as shipped") for walled in (True, False) for name in SCENARIOS for fault in FAULTS]
+    cases += [
+        (name, True, fault, variant)
+        for variant in VARIANTS
+        if variant != "as shipped"
+        for name in SCENARIOS
+        for fault in FAULTS
+        if fault != "none"
+    ]
     start = time.perf_counter()
     rows = []
     with ProcessPoolExecutor(args.workers) as pool:
         for i, row in enumerate(pool.map(run_case, cases), 1):
             rows.append(row)
-            print(f"[{i}/{len(cases)}] {row['scenario']} {'walls' if row['room'] else 'open'} {row['fault']}: "
+            print(f"[{i}/{len(cases)}] {_label(row)}: "
                   f"reached {row['reached']}, min h {row['min_h']:.3f}, own-motion entries {row['own_motion_entries']}",
                   flush=True)  # fmt: skip
     out = Path(args.out)
@@ -136,7 +161,7 @@ def main() -> None:
     summary = [{k: v for k, v in r.items() if k not in ("t", "mode", "h_min")} for r in rows]
     (out / "sensor_faults.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "sensor_faults.md").write_text(table(rows))
-    timeline(rows, out / "timeline.png")
+    timeline([r for r in rows if r["variant"] == "as shipped"], out / "timeline.png")
     print(table(rows))
     print(f"{len(rows)} runs in {time.perf_counter() - start:.0f} s; written to {out}")
 

@@ -31,7 +31,6 @@ DCBF_TOLERANCE = 1e-6  # [m^2]; absorbs the solver's constraint tolerance
 _GRID_V = 5  # fallback grid size along v
 _GRID_OMEGA = 9  # fallback grid size along omega
 ESCAPE_STEPS = 10  # how far ahead a least-unsafe candidate is judged: 1 s at dt = 0.1 s
-BLIND_ESCAPE_STEPS = 30  # how far ahead a blind robot predicts its last view: 3 s at dt = 0.1 s
 
 
 def lookahead_point(z: np.ndarray, lookahead: float) -> np.ndarray:
@@ -131,19 +130,19 @@ def blind_command(
     t: float,
     dt: float,
     limits: RobotLimits,
-    steps: int = BLIND_ESCAPE_STEPS,
+    steps: int,
 ) -> FallbackChoice:
     """What a robot that cannot trust its sensor sends: stand still, unless the last view says that is unsafe.
 
     Space the sensor no longer sees is unknown, so standing still is the one command whose safety does not
-    depend on it. Only when the last view (its obstacles predicted ``steps`` steps ahead) has an obstacle
-    reaching the stopped robot's keep-out does the robot move: the grid command held with the least keep-out
+    depend on it. Only when the last view (its obstacles predicted ``steps`` steps ahead; 0: never) has an
+    obstacle reaching the stopped robot's keep-out does the robot move: the grid command held with the least keep-out
     penetration summed over those steps, the slowest among equals ("blind_escape"); else "stand_still".
     The sum, not the deepest point, ranks the candidates: once inside, every command's deepest point is now.
     """
     commands = np.vstack([np.zeros(2), input_grid(limits)])
-    h = held_command_barriers(z, commands, last_view, keep_out_radii, t, dt, steps)
-    penetration = np.maximum(-h[1:], 0.0).sum(axis=(0, 2))
+    h = held_command_barriers(z, commands, last_view, keep_out_radii, t, dt, max(steps, 1))
+    penetration = np.maximum(-h[1 : steps + 1], 0.0).sum(axis=(0, 2))
     i = 0
     if penetration[0] > 0:
         i = int(np.lexsort((np.abs(commands[:, 0]), penetration))[0])

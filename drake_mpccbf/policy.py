@@ -188,7 +188,8 @@ class SafePolicy:
             )  # fmt: skip
         config = self.scenario.controller
         radii = keep_out_radii(last_view, config)
-        choice = blind_command(z, last_view, radii, t, config.dt, self.scenario.robot)
+        steps = round(self.scenario.sensor_health.blind_escape_s / config.dt)
+        choice = blind_command(z, last_view, radii, t, config.dt, self.scenario.robot, steps)
         h = keep_out_barrier(z[:2], last_view.centres(), radii)
         return ControllerDiagnostics(
             time=t, pose=z, command=choice.command, mode="blind", dcbf_margin=choice.margin, h=h,

@@ -125,6 +125,9 @@ class SensorHealthConfig:
     max_range_noise: float = 0.02  # [m] robust std of wall returns about the expected range
     max_age_s: float = 0.5  # [s] obstacle estimates older than this leave the controller blind
     max_pose_extrapolation_s: float = 0.1  # [s] a scan newer than the pose history is placed this far at most
+    blind_escape_s: float = (
+        3.0  # [s] blind, the robot moves only if its last view has an obstacle reaching it this soon
+    )
 
 
 @dc.dataclass
@@ -624,6 +627,7 @@ def validate_scenario(scenario: Scenario) -> None:
         "sensor_health.max_pose_extrapolation_s",
         f"must be >= 0, got {h.max_pose_extrapolation_s}",
     )
+    _require(h.blind_escape_s >= 0, "sensor_health.blind_escape_s", f"must be >= 0, got {h.blind_escape_s}")
     _require(s.workspace.wall_offset > 0, "workspace.wall_offset", f"must be > 0, got {s.workspace.wall_offset}")
     _require(s.time_limit_s > 0, "time_limit_s", f"must be > 0, got {s.time_limit_s}")
     _check_lidar_detection(s)

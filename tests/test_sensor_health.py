@@ -179,10 +179,12 @@ def test_estimates_age_with_the_controller_clock(policy):
 
 def test_a_blind_robot_escapes_an_obstacle_its_last_view_sees_coming():
     charging = one(0.7, 0.0, 0.15, v=(-0.1, 0.0))  # keep-out 0.45 m: reaches the stopped robot in 2.5 s
-    choice = blind_command(np.zeros(3), charging, np.array([0.45]), 0.0, 0.1, RobotLimits())
+    choice = blind_command(np.zeros(3), charging, np.array([0.45]), 0.0, 0.1, RobotLimits(), steps=30)
     assert choice.source == "blind_escape" and choice.command[0] < 0  # backs away, along its heading
     far = one(3.0, 0.0, 0.15, v=(-0.1, 0.0))
-    assert blind_command(np.zeros(3), far, np.array([0.45]), 0.0, 0.1, RobotLimits()).source == "stand_still"
+    assert blind_command(np.zeros(3), far, np.array([0.45]), 0.0, 0.1, RobotLimits(), steps=30).source == "stand_still"
+    never = blind_command(np.zeros(3), charging, np.array([0.45]), 0.0, 0.1, RobotLimits(), steps=0)
+    assert never.source == "stand_still"  # sensor_health.blind_escape_s: 0
 
 
 def test_a_blind_start_in_a_room_never_moves_and_says_why():
@@ -215,3 +217,13 @@ def test_more_obstacles_than_controller_slots_run_safely():
     )  # fmt: skip
     s = simulate(scenario).summary
     assert s["reached"] and s["min_h"] >= 0
+
+
+def test_a_partly_hidden_static_obstacle_with_a_wrong_velocity_is_no_sensor_fault():
+    """Campaign static #98: an obstacle half behind another was fitted too large (0.27 m for 0.18 m) with a
+    spurious 0.37 m/s. Judged where that velocity predicted it, its beams "missed", a false alarm that stopped
+    the robot. A track's core now lies inside the obstacle both where it was and where it is predicted."""
+    from drake_mpccbf.verification.campaign import campaign_scenario
+
+    s = simulate(campaign_scenario("static", 98, "lidar", 0)).summary
+    assert s["sensor"]["unhealthy_scans"] == 0 and s["blind_steps"] == 0 and s["reached"]

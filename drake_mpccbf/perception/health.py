@@ -72,8 +72,11 @@ def judge_scan(
     """Judge ``scan`` seen from pose (3,), against walls (S, 2), (S, 2) and ``confirmed`` tracks.
 
     ``confirmed``'s obstacles are predicted to the scan's stamp. A track's beams
-    are those through its circle shrunk by ``range_tolerance``, so an estimate
-    a little off still expects only beams that must hit the obstacle.
+    are those through its *core*: the disc midway between where it was
+    estimated and where it is predicted, shrunk by ``range_tolerance`` and half
+    the predicted move, so it lies inside the obstacle at either place. An
+    estimate a little off, or a wrong velocity (a partly hidden static
+    obstacle's fit can jump), then still expects only beams that must hit it.
     """
     ranges = np.asarray(scan.ranges, dtype=float)
     if len(ranges) == 0:
@@ -85,10 +88,12 @@ def judge_scan(
     wall = ray_segment_distances(origin, directions, wall_starts, wall_ends)
     track = np.full(len(ranges), np.inf)
     if len(confirmed):
-        centres = confirmed.predicted_centres(np.array([scan.stamp]))[0]
+        was, now = confirmed.centres(), confirmed.predicted_centres(np.array([scan.stamp]))[0]
         radii = confirmed.radii()
-        surface = ray_circle_distances(origin, directions, centres, radii)
-        core = ray_circle_distances(origin, directions, centres, np.maximum(radii - tol, 0.0))
+        half_move = 0.5 * np.linalg.norm(now - was, axis=1)
+        # The farther surface of the two places: a return from either one counts.
+        surface = np.maximum.reduce([ray_circle_distances(origin, directions, c, radii) for c in (was, now)])
+        core = ray_circle_distances(origin, directions, 0.5 * (was + now), np.maximum(radii - tol - half_move, 0.0))
         track = np.where(np.isfinite(core), surface, np.inf)
     expected = np.minimum(wall, track)
     should_return = (expected >= scan.range_min + tol) & (expected <= scan.range_max - tol)

@@ -75,6 +75,7 @@ sensor_health:              # what a healthy LiDAR must show (docs/sensor-health
   max_range_noise: 0.02     # [m] robust std of wall returns about their expected range
   max_age_s: 0.5            # [s] older obstacle estimates leave the controller blind: it stands still
   max_pose_extrapolation_s: 0.1  # [s] a scan newer than the pose history is placed this far ahead at most
+  blind_escape_s: 3.0       # [s] blind, it moves only when its last view has an obstacle reaching it this soon; 0: never
 start: {x: 0.0, y: 0.0, theta: 0.0}
 goal: {x: 3.0, y: 3.0, theta: 0.0}
 goal_tolerance: 0.15        # ||z - z_f|| (paper, Algorithm 1)
