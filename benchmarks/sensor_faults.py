@@ -34,8 +34,8 @@ VARIANTS = {
     "as shipped": [],
     "health off": [
         "sensor_health.min_return_fraction=0",
-        "sensor_health.max_range_noise=1e9",
-        "sensor_health.max_age_s=1e9",
+        "sensor_health.max_range_noise=1.0e+9",
+        "sensor_health.max_age_s=1.0e+9",
     ],
     "escape off": ["sensor_health.blind_escape_s=0"],
 }

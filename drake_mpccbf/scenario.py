@@ -125,9 +125,7 @@ class SensorHealthConfig:
     max_range_noise: float = 0.02  # [m] robust std of wall returns about the expected range
     max_age_s: float = 0.5  # [s] obstacle estimates older than this leave the controller blind
     max_pose_extrapolation_s: float = 0.1  # [s] a scan newer than the pose history is placed this far at most
-    blind_escape_s: float = (
-        3.0  # [s] blind, the robot moves only if its last view has an obstacle reaching it this soon
-    )
+    blind_escape_s: float = 3.0  # [s] blind, it moves only if its last view sees an obstacle reach it sooner
 
 
 @dc.dataclass
@@ -402,7 +400,10 @@ def _check_schema(value: typing.Any, schema: typing.Any, path: str) -> None:
         bool: isinstance(value, bool),
     }.get(schema, True)
     if not ok:
-        raise ScenarioError(f"'{where}' must be of type {_type_name(schema)}, got {_shown(value)}")
+        hint = ""
+        if schema is float and isinstance(value, str) and re.fullmatch(r"[-+]?[0-9.]+[eE][-+]?[0-9]+", value):
+            hint = f" (YAML reads {value} as text: write it with a point and a signed exponent, e.g. 1.0e+9)"
+        raise ScenarioError(f"'{where}' must be of type {_type_name(schema)}, got {_shown(value)}{hint}")
     if schema is float and isinstance(value, int) and not _fits_float(value):
         raise ScenarioError(f"'{where}' must be finite, got {_shown(value)}")
 

@@ -276,3 +276,8 @@ def test_lidar_rule_holds_only_for_lidar_perception():
 def test_sensor_health_and_room_values_are_checked(override, message):
     with pytest.raises(ScenarioError, match=re.escape(message)):
         load_scenario("paper-static", [override])
+
+
+def test_an_exponent_yaml_reads_as_text_gets_a_hint():
+    with pytest.raises(ScenarioError, match=re.escape("YAML reads 1e9 as text: write it with a point")):
+        load_scenario("paper-static", ["sensor_health.max_age_s=1e9"])

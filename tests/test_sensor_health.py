@@ -227,3 +227,14 @@ def test_a_partly_hidden_static_obstacle_with_a_wrong_velocity_is_no_sensor_faul
 
     s = simulate(campaign_scenario("static", 98, "lidar", 0)).summary
     assert s["sensor"]["unhealthy_scans"] == 0 and s["blind_steps"] == 0 and s["reached"]
+
+
+def test_the_run_report_says_why_the_goal_was_not_reached_and_shades_blindness(tmp_path):
+    from drake_mpccbf.simulation import write_run_folder
+
+    result = simulate(load_scenario("paper-static-walled", ["lidar.dropout_probability=0.99", "time_limit_s=3"]))
+    write_run_folder(result, tmp_path)
+    page = (tmp_path / "report.html").read_text()
+    assert "did not reach the goal: time limit (3 s): blind since 0.2 s (LiDAR unhealthy" in page
+    assert ", 28 blind." in page
+    assert np.all(result.signals["mode"][2:-1] == "blind")  # the shaded stretch of barrier.png and inputs.png

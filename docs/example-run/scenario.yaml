@@ -40,6 +40,8 @@ workspace:
   x_max: 4.0
   y_min: -1.0
   y_max: 4.0
+  walled: false
+  wall_offset: 0.5
 obstacles:
 - position: [3.0, 3.0]
   radius: 0.15
@@ -55,6 +57,7 @@ lidar:
   vary_beam_count: true
   beam_count_spread: 10
   dropout_probability: 0.0
+  fail_after_s: .inf
   seed: 0
 estimator:
   cluster_gap: 0.1
@@ -66,6 +69,14 @@ estimator:
   max_misses: 4
   acceleration_std: 0.05
   measurement_std: 0.01
+sensor_health:
+  min_return_fraction: 0.7
+  min_expected_beams: 5
+  range_tolerance: 0.1
+  max_range_noise: 0.02
+  max_age_s: 0.5
+  max_pose_extrapolation_s: 0.1
+  blind_escape_s: 3.0
 start:
   x: 0.0
   y: 0.0

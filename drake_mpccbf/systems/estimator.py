@@ -27,7 +27,7 @@ class EstimatorDiagnostics(SharedValue):
 
     Attributes:
       scan_stamp: stamp of the latest scan placed and judged [s] (NaN before the first).
-      processing_time_s: wall-clock time of its tracker update [s] (NaN when it was not folded in).
+      processing_time_s: wall-clock time of its tracker update [s].
       tracks: tracks held.
       health: the verdict on that scan (perception/health.py).
       scan_age_s: time since the newest scan's stamp at this tick [s] (NaN before the first).

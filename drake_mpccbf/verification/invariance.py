@@ -170,7 +170,7 @@ def check_cost_decrease(scenario: Scenario, states: np.ndarray) -> dict:
 
 
 def rollout_min_h(scenario: Scenario, start: np.ndarray, duration_s: float) -> dict:
-    """A closed-loop run of the Diagram from ``start`` for ``duration_s``: its min h and fallbacks."""
+    """A closed-loop run of the Diagram from ``start`` for ``duration_s``: its min h, fallbacks and blind steps."""
     from drake_mpccbf.simulation import simulate
 
     run = dc.replace(
@@ -179,7 +179,12 @@ def rollout_min_h(scenario: Scenario, start: np.ndarray, duration_s: float) -> d
         time_limit_s=duration_s,
     )
     summary = simulate(run).summary
-    return {"start": [float(v) for v in start], "min_h": summary["min_h"], "fallback_steps": summary["fallback_steps"]}
+    return {
+        "start": [float(v) for v in start],
+        "min_h": summary["min_h"],
+        "fallback_steps": summary["fallback_steps"],
+        "blind_steps": summary["blind_steps"],
+    }
 
 
 def _one_step_chunk(args: tuple[str, np.ndarray]) -> list[OneStepResult]:
@@ -270,6 +275,7 @@ def verify_configuration(
             "violation_upper_bound_95": clopper_pearson_upper(int(closed_violations), len(closed)) if closed else None,
             "min_h": min((r["min_h"] for r in closed if r["min_h"] is not None), default=None),
             "fallback_steps": int(sum(r["fallback_steps"] for r in closed)),
+            "blind_steps": int(sum(r["blind_steps"] for r in closed)),
         },
         "stability": stability,
         "worst": [dc.asdict(r) | {"violation": r.violation} for r in worst],

@@ -11,6 +11,7 @@ table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
 td, th { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
 th { background: #f0f0f0; } td:first-child, th:first-child { text-align: left; }
 .figures img { max-width: 49%; margin: 0.2em 0; } .bad { color: #b00; font-weight: bold; }
+.note { color: #8a5a00; }
 """
 
 
@@ -61,7 +62,7 @@ def write_run_report(summary: dict, out_dir: Path | str) -> Path:
         f"<p>{reached}; "
         f"{'h &ge; 0 throughout' if safe else '<span class=bad>entered a keep-out circle</span>'}; "
         f"{summary['fallback_steps']} fallback steps{blind}.{touched}</p>"
-        + (f"<p class=bad>{html.escape(warning)}</p>" if warning else "")
+        + (f"<p class=note>Sensor health: {html.escape(warning)}</p>" if warning else "")
     )
     parts = [verdict]
     if (out / "replay.html").exists():
