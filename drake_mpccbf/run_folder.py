@@ -61,15 +61,9 @@ def prepare_output_folder(
         raise OutputFolderError(f"{option} is empty; give a folder to write to")
     out = Path(text)
     where = f"{option} {text!r}"
-    try:
-        if out.exists() and not out.is_dir():
-            raise OutputFolderError(f"{where} is an existing file, not a folder")
-        out.mkdir(parents=True, exist_ok=True)
-    except OutputFolderError:
-        raise
-    except (OSError, ValueError) as error:
-        raise OutputFolderError(f"{where}: cannot create the folder: {_reason(error)}") from error
-    _probe(out, where)
+    if out.exists() and not out.is_dir():
+        raise OutputFolderError(f"{where} is an existing file, not a folder")
+    _writable_folder(out, where)
     present = [name for name in artefacts if (out / name).exists() or (out / name).is_symlink()]
     folders = [name for name in present if (out / name).is_dir() and not (out / name).is_symlink()]
     if folders:
@@ -92,23 +86,21 @@ def prepare_output_file(path: str | os.PathLike, option: str) -> Path:
         raise OutputFolderError(f"{option} is empty; give a file to write to")
     target = Path(text)
     where = f"{option} {text!r}"
-    try:
-        if target.is_dir():
-            raise OutputFolderError(f"{where} is a folder, not a file")
-        folder = target.parent
-        if folder.exists() and not folder.is_dir():
-            raise OutputFolderError(f"{where} lies under a file, {str(folder)!r}")
-        folder.mkdir(parents=True, exist_ok=True)
-    except OutputFolderError:
-        raise
-    except (OSError, ValueError) as error:
-        raise OutputFolderError(f"{where}: cannot create its folder: {_reason(error)}") from error
-    _probe(folder, where)
+    if target.is_dir():
+        raise OutputFolderError(f"{where} is a folder, not a file")
+    if target.parent.exists() and not target.parent.is_dir():
+        raise OutputFolderError(f"{where} lies under a file, {str(target.parent)!r}")
+    _writable_folder(target.parent, where)
     return target
 
 
-def _probe(folder: Path, where: str) -> None:
-    """Create and delete a file in ``folder``: the only writability check that also holds for root."""
+def _writable_folder(folder: Path, where: str) -> None:
+    """Create ``folder`` (and its parents), then create and delete a file in it: the only writability check
+    that also holds for root."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except (OSError, ValueError) as error:
+        raise OutputFolderError(f"{where}: cannot create the folder: {_reason(error)}") from error
     try:
         handle, name = tempfile.mkstemp(prefix=".drake-mpccbf-probe-", dir=folder)
         os.close(handle)
