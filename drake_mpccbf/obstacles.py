@@ -45,14 +45,18 @@ class Obstacle(SharedValue):
 
 @dc.dataclass(frozen=True)
 class ObstacleList(SharedValue):
-    """Obstacles observed at time ``stamp`` [s]; a NaN stamp means nothing has been observed yet.
+    """Obstacles observed at time ``stamp`` [s].
+
+    Three different things, never to be confused: ``ObstacleList(t, (...))``, these obstacles were seen at t;
+    ``ObstacleList(t)``, the sensor looked at t and saw nothing; ``NOT_OBSERVED`` (a NaN stamp), nothing has
+    been observed yet, so the obstacles are unknown and the controller waits. The stamp has no default.
 
     ``blind_reason`` is non-empty when the sensor cannot vouch that the space it
     did not report is free (an unhealthy scan, see perception/health.py): the
     list is then the last healthy view, and the controller stands still.
     """
 
-    stamp: float = 0.0
+    stamp: float
     obstacles: tuple[Obstacle, ...] = ()
     blind_reason: str = ""
 
@@ -94,6 +98,9 @@ class ObstacleList(SharedValue):
         """Constant-velocity prediction at absolute times (K,) [s] -> (K, M, 2) [m]."""
         lead = np.asarray(times, dtype=float)[:, None, None] - self.stamp
         return self.centres()[None] + lead * self.velocities()[None]
+
+
+NOT_OBSERVED = ObstacleList(stamp=float("nan"))  # nothing observed yet: the obstacles are unknown, not absent
 
 
 def true_obstacles(configs: list[ObstacleConfig], t: float) -> ObstacleList:

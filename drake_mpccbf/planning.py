@@ -220,17 +220,19 @@ def plan_reference(
     horizon: int,
     gains: PlannerConfig,
     limits: RobotLimits,
-    obstacles: ObstacleList | None = None,
-    keep_out_radii: np.ndarray | None = None,
+    obstacles: ObstacleList,
+    keep_out_radii: np.ndarray,
 ) -> ReferenceTrajectory:
     """Roll the planner out for ``horizon`` steps of dt from pose z0 at time t0.
 
     ``keep_out_radii`` (M,) [m] are the controller's keep-out radii of
-    ``obstacles``; the planner's guard circles add ``gains.guard_margin`` and,
-    for a moving obstacle, the distance it covers in ``gains.guard_growth_s``.
+    ``obstacles`` (``mpc_cbf.keep_out_radii``); both are required, since a
+    planner that guards zero radii leads the robot into the keep-out. The
+    guard circles add ``gains.guard_margin`` and, for a moving obstacle, the
+    distance it covers in ``gains.guard_growth_s``.
     """
-    obstacles = ObstacleList() if obstacles is None else obstacles
-    keep_out_radii = np.zeros(len(obstacles)) if keep_out_radii is None else keep_out_radii
+    if len(keep_out_radii) != len(obstacles):
+        raise ValueError(f"keep_out_radii has {len(keep_out_radii)} entries for {len(obstacles)} obstacles")
     times = t0 + dt * np.arange(horizon + 1)
     centres = obstacles.predicted_centres(times)
     velocities = obstacles.velocities()

@@ -131,9 +131,15 @@ class SafePolicy:
         z: np.ndarray,
         reference: ReferenceTrajectory,
         obstacles: ObstacleList,
-        previous: ControllerDiagnostics | None = None,
+        previous: ControllerDiagnostics | None,
     ) -> ControllerDiagnostics:
-        """The checked command for pose z (3,) at time t [s], given the previous sample's decision."""
+        """The checked command for pose z (3,) at time t [s].
+
+        ``previous`` is the decision this policy returned at the previous sample (None at the first, or to
+        decide a sample on its own): it carries the plan used as warm start and as the shifted-plan fallback.
+        It is required because leaving it out silently drops both; ``Navigator`` and the controller system
+        hand it back themselves.
+        """
         config, limits = self.scenario.controller, self.scenario.robot
         z = np.asarray(z, dtype=float)
         blind = blind_reason(t, obstacles, self.scenario.sensor_health.max_age_s)

@@ -70,8 +70,10 @@ def test_baseline_command_is_checked_with_its_own_barrier(scenario):
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.6, 1.6]), 0.15, np.array([-0.07, -0.07])),))
     from drake_mpccbf.planning import plan_reference
 
-    reference = plan_reference(z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot)
-    d = policy.step(0.0, z, reference, obstacles)
+    reference = plan_reference(  # a reference that ignores the obstacle, on purpose
+        z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
+    )
+    d = policy.step(0.0, z, reference, obstacles, previous=None)
     assert d.mode in ("qp", "fallback")
     radii = obstacles.keep_out_radii(0.3, 3.0)
     margin = dcbf_margins(z, d.command[None], obstacles, radii, 0.0, 0.1, 0.2, lookahead=0.1).min()

@@ -51,7 +51,7 @@ def test_wall_is_not_an_obstacle():
     from drake_mpccbf.scenario import WallConfig
 
     walls = wall_segments([WallConfig(points=[[2.0, -3.0], [2.0, 3.0]])])
-    scan = simulate_scan(np.zeros(3), ObstacleList(), *walls, LidarConfig(vary_beam_count=False), 0.0)
+    scan = simulate_scan(np.zeros(3), ObstacleList(0.0), *walls, LidarConfig(vary_beam_count=False), 0.0)
     assert detect_circles(scan, np.zeros(3), CONFIG) == []
 
 
@@ -86,7 +86,7 @@ def test_track_birth_after_confirm_hits_and_death_after_misses():
     published = [tracker.update(scan_of(obstacle, stamp=0.2 * k), np.zeros(3)) for k in range(4)]
     assert [len(p) for p in published] == [1, 1, 1, 1]  # tentative tracks are published (and avoided)
     assert [p.obstacles[0].confirmed for p in published] == [False, False, True, True]  # confirmed with hysteresis
-    empty = ObstacleList()
+    empty = ObstacleList(0.0)
     published = [len(tracker.update(scan_of(empty, stamp=0.8 + 0.2 * k), np.zeros(3))) for k in range(5)]
     assert published == [1, 1, 1, 0, 0]  # coasts through 3 misses, dies at the 4th
 

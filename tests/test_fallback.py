@@ -43,7 +43,9 @@ def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
     policy = MpcCbfPolicy(scenario)
     z = np.array([1.0, 1.0, np.pi / 4])  # 0.56 m from the obstacle centre, heading at it
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15),))
-    reference = plan_reference(z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot)
+    reference = plan_reference(  # a reference that ignores the obstacle, on purpose
+        z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
+    )
 
     def failing_solve(z0, reference, obstacles, warm_start=None):
         return MpcSolution(
@@ -57,7 +59,7 @@ def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
         )
 
     policy.problem.solve = failing_solve
-    diagnostics = policy.step(0.0, z, reference, obstacles)
+    diagnostics = policy.step(0.0, z, reference, obstacles, previous=None)
     assert diagnostics.mode == "fallback" and diagnostics.is_fallback
     assert "kInfeasibleConstraints" in diagnostics.fallback_reason
     assert diagnostics.dcbf_margin >= 0
@@ -70,8 +72,10 @@ def test_fallback_prefers_the_shifted_previous_plan_and_keeps_shifting_it():
     policy = MpcCbfPolicy(scenario)
     z = np.array([0.0, 0.0, 0.0])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15),))
-    reference = plan_reference(z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot)
-    first = policy.step(0.0, z, reference, obstacles)
+    reference = plan_reference(  # a reference that ignores the obstacle, on purpose
+        z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
+    )
+    first = policy.step(0.0, z, reference, obstacles, previous=None)
     assert first.mode == "mpc" and first.planned_inputs.shape == (8, 2)
 
     policy.problem.solve = lambda *args, **kwargs: MpcSolution(

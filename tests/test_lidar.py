@@ -63,13 +63,15 @@ def test_range_limits_read_nan():
 def test_walls_return_and_noise_statistics():
     walls = wall_segments([WallConfig(points=[[2.0, -5.0], [2.0, 5.0]])])
     config = LidarConfig(noise_std=0.01, vary_beam_count=False)
-    errors = [simulate_scan(np.zeros(3), ObstacleList(), *walls, config, 0.2 * k).ranges[0] - 2.0 for k in range(200)]
+    errors = [
+        simulate_scan(np.zeros(3), ObstacleList(0.0), *walls, config, 0.2 * k).ranges[0] - 2.0 for k in range(200)
+    ]
     assert abs(np.mean(errors)) < 0.003 and np.std(errors) == pytest.approx(0.01, rel=0.15)
 
 
 def test_beam_count_varies_between_sweeps_and_repeats_per_seed():
     config = LidarConfig(vary_beam_count=True, beam_count_spread=10)
-    counts = {len(simulate_scan(np.zeros(3), ObstacleList(), *NO_WALLS, config, 0.2 * k).ranges) for k in range(30)}
+    counts = {len(simulate_scan(np.zeros(3), ObstacleList(0.0), *NO_WALLS, config, 0.2 * k).ranges) for k in range(30)}
     assert len(counts) > 3 and min(counts) >= 350 and max(counts) <= 360
     a = simulate_scan(np.zeros(3), one_circle(1, 0, 0.2), *NO_WALLS, config, 0.4)
     b = simulate_scan(np.zeros(3), one_circle(1, 0, 0.2), *NO_WALLS, config, 0.4)

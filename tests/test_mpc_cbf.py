@@ -19,9 +19,10 @@ def scenario():
 
 
 def _solve(problem, scenario, z, obstacles, t=0.0):
-    reference = plan_reference(
-        z, scenario.goal.as_array(), t, 0.1, scenario.controller.horizon, scenario.planner, scenario.robot
-    )
+    reference = plan_reference(  # a reference that ignores the obstacles, on purpose
+        z, scenario.goal.as_array(), t, 0.1, scenario.controller.horizon, scenario.planner, scenario.robot,
+        ObstacleList(0.0), np.zeros(0),
+    )  # fmt: skip
     return problem.solve(z, reference, obstacles), reference
 
 
@@ -49,7 +50,7 @@ def test_solution_satisfies_dynamics_bounds_and_dcbf_with_moving_obstacles(scena
 
 def test_unconstrained_solution_tracks_the_reference(scenario):
     problem = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace)
-    solution, reference = _solve(problem, scenario, np.zeros(3), ObstacleList())
+    solution, reference = _solve(problem, scenario, np.zeros(3), ObstacleList(0.0))
     assert solution.success
     np.testing.assert_allclose(solution.inputs, reference.inputs, atol=1e-3)
     assert solution.cost == pytest.approx(0.0, abs=1e-4)

@@ -165,15 +165,15 @@ def policy():
 
 def test_a_blind_controller_stands_still(policy):
     view = dc.replace(one(2.0, 0.0), blind_reason="LiDAR unhealthy: 3 of 300 beams")
-    d = policy.step(0.0, np.zeros(3), REFERENCE, view)
+    d = policy.step(0.0, np.zeros(3), REFERENCE, view, previous=None)
     assert d.mode == "blind" and d.fallback_source == "stand_still" and d.fallback_reason == view.blind_reason
     np.testing.assert_array_equal(d.command, [0.0, 0.0])
 
 
 def test_estimates_age_with_the_controller_clock(policy):
-    d = policy.step(3.0, np.zeros(3), REFERENCE, one(2.0, 0.0, stamp=2.0))
+    d = policy.step(3.0, np.zeros(3), REFERENCE, one(2.0, 0.0, stamp=2.0), previous=None)
     assert d.mode == "blind" and "1.00 s old" in d.fallback_reason
-    fresh = policy.step(3.0, np.zeros(3), REFERENCE, one(2.0, 0.0, stamp=2.8))
+    fresh = policy.step(3.0, np.zeros(3), REFERENCE, one(2.0, 0.0, stamp=2.8), previous=None)
     assert fresh.mode == "mpc"
 
 

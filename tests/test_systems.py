@@ -50,7 +50,7 @@ def test_planner_reference_is_time_indexed_and_feasible(scenario):
     context = planner.CreateDefaultContext()
     context.SetTime(2.0)
     planner.GetInputPort("pose").FixValue(context, [0.0, 0.0, 0.0])
-    planner.GetInputPort("obstacles_W").FixValue(context, ObstacleList())
+    planner.GetInputPort("obstacles_W").FixValue(context, ObstacleList(0.0))
     reference = planner.GetOutputPort("reference").Eval(context)
     assert isinstance(reference, ReferenceTrajectory)
     N = scenario.controller.horizon
@@ -67,7 +67,9 @@ def test_controller_ports_and_first_command(scenario):
     context = controller.CreateDefaultContext()
     z = np.array([0.0, 0.0, 0.0])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15),))
-    reference = plan_reference(z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot)
+    reference = plan_reference(
+        z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
+    )
     controller.GetInputPort("pose").FixValue(context, z)
     controller.GetInputPort("reference").FixValue(context, reference)
     controller.GetInputPort("obstacles_W").FixValue(context, obstacles)

@@ -6,7 +6,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
-from drake_mpccbf.obstacles import ObstacleList
+from drake_mpccbf.obstacles import NOT_OBSERVED
 from drake_mpccbf.planning import ReferenceTrajectory
 from drake_mpccbf.policy import CbfQpPolicy, ControllerDiagnostics, MpcCbfPolicy, SafePolicy
 from drake_mpccbf.scenario import Scenario
@@ -39,7 +39,7 @@ class SafetyController(LeafSystem):
         self._pose_port = self.DeclareVectorInputPort("pose", 3)
         empty = ReferenceTrajectory(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 2)))
         self._reference_port = self.DeclareAbstractInputPort("reference", AbstractValue.Make(empty))
-        self._obstacles_port = self.DeclareAbstractInputPort("obstacles_W", AbstractValue.Make(ObstacleList()))
+        self._obstacles_port = self.DeclareAbstractInputPort("obstacles_W", AbstractValue.Make(NOT_OBSERVED))
         self._command_index = self.DeclareDiscreteState(BasicVector(np.zeros(2)))
         self._diagnostics_index = self.DeclareAbstractState(AbstractValue.Make(ControllerDiagnostics()))
         self.DeclareStateOutputPort("command", self._command_index)

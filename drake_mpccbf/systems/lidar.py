@@ -5,7 +5,7 @@ from __future__ import annotations
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
 
-from drake_mpccbf.obstacles import ObstacleList
+from drake_mpccbf.obstacles import NOT_OBSERVED
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.perception.scan import LaserScan
@@ -28,7 +28,7 @@ class Lidar2d(LeafSystem):
         self._config = config
         self._wall_starts, self._wall_ends = wall_segments(walls)
         self._pose_port = self.DeclareVectorInputPort("pose", 3)
-        self._obstacles_port = self.DeclareAbstractInputPort("obstacles_W", AbstractValue.Make(ObstacleList()))
+        self._obstacles_port = self.DeclareAbstractInputPort("obstacles_W", AbstractValue.Make(NOT_OBSERVED))
         self._scan_index = self.DeclareAbstractState(AbstractValue.Make(LaserScan(stamp=float("nan"))))
         self.DeclareStateOutputPort("scan", self._scan_index)
         self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self.UpdateScan)

@@ -7,7 +7,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Context, EventStatus, LeafSystem
 
-from drake_mpccbf.obstacles import ObstacleList
+from drake_mpccbf.obstacles import NOT_OBSERVED
 from drake_mpccbf.perception.scan import LaserScan
 from drake_mpccbf.policy import ControllerDiagnostics
 from drake_mpccbf.scenario import Scenario
@@ -34,11 +34,11 @@ class MeshcatLiveView(LeafSystem):
         self._last_scan = float("nan")
         top_view(meshcat, scenario)
         self._pose = self.DeclareVectorInputPort("pose", 3)
-        self._truth = self.DeclareAbstractInputPort("obstacles_true", AbstractValue.Make(ObstacleList()))
+        self._truth = self.DeclareAbstractInputPort("obstacles_true", AbstractValue.Make(NOT_OBSERVED))
         self._diagnostics = self.DeclareAbstractInputPort("diagnostics", AbstractValue.Make(ControllerDiagnostics()))
         if self._lidar:
             self._scan = self.DeclareAbstractInputPort("scan", AbstractValue.Make(LaserScan()))
-            self._seen = self.DeclareAbstractInputPort("obstacles_seen", AbstractValue.Make(ObstacleList()))
+            self._seen = self.DeclareAbstractInputPort("obstacles_seen", AbstractValue.Make(NOT_OBSERVED))
         self.DeclarePeriodicPublishEvent(scenario.controller.dt, 0.0, self._draw)
 
     def _draw(self, context: Context) -> EventStatus:

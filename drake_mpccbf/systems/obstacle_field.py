@@ -5,7 +5,7 @@ from __future__ import annotations
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem
 
-from drake_mpccbf.obstacles import ObstacleList, true_obstacles
+from drake_mpccbf.obstacles import NOT_OBSERVED, true_obstacles
 from drake_mpccbf.scenario import ObstacleConfig
 
 
@@ -22,7 +22,7 @@ class ObstacleField(LeafSystem):
         self._configs = list(configs)
         self.DeclareAbstractOutputPort(
             "obstacles_W",
-            lambda: AbstractValue.Make(ObstacleList()),
+            lambda: AbstractValue.Make(NOT_OBSERVED),
             self.CalcObstacles,
             prerequisites_of_calc={self.time_ticket()},
         )

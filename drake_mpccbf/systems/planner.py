@@ -7,7 +7,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem
 
 from drake_mpccbf.mpc_cbf import keep_out_radii
-from drake_mpccbf.obstacles import ObstacleList
+from drake_mpccbf.obstacles import NOT_OBSERVED
 from drake_mpccbf.planning import ReferenceTrajectory, plan_reference
 from drake_mpccbf.scenario import Scenario
 
@@ -30,7 +30,7 @@ class ReferencePlanner(LeafSystem):
         super().__init__()
         self._scenario = scenario
         self._pose_port = self.DeclareVectorInputPort("pose", 3)
-        self._obstacles_port = self.DeclareAbstractInputPort("obstacles_W", AbstractValue.Make(ObstacleList()))
+        self._obstacles_port = self.DeclareAbstractInputPort("obstacles_W", AbstractValue.Make(NOT_OBSERVED))
         empty = ReferenceTrajectory(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 2)))
         self.DeclareAbstractOutputPort("reference", lambda: AbstractValue.Make(empty), self.CalcReference)
 

@@ -119,7 +119,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray) -> list[OneStepResult
         reference = plan_reference(
             z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
         )
-        decision = policy.step(0.0, z, reference, obstacles)
+        decision = policy.step(0.0, z, reference, obstacles, previous=None)  # each sample on its own
         z1 = unicycle_step(z, decision.command, c.dt)
         h0 = keep_out_barrier(z[:2], centres[0], radii)
         h1 = keep_out_barrier(z1[:2], centres[1], radii)
@@ -154,8 +154,8 @@ def check_cost_decrease(scenario: Scenario, states: np.ndarray) -> dict:
     obstacles = true_obstacles([], 0.0)
 
     def decide(t: float, pose: np.ndarray):
-        reference = plan_reference(pose, goal, t, c.dt, c.horizon, clear.planner, clear.robot, obstacles)
-        return policy.step(t, pose, reference, obstacles)
+        reference = plan_reference(pose, goal, t, c.dt, c.horizon, clear.planner, clear.robot, obstacles, np.zeros(0))
+        return policy.step(t, pose, reference, obstacles, previous=None)
 
     cost_ok = value_ok = 0
     for z in states:
