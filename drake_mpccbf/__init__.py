@@ -1,1 +1,71 @@
-"""MPC with discrete-time CBF constraints for a TurtleBot3 Burger, in Drake's systems framework."""
+"""drake_mpccbf: MPC with discrete-time control barrier functions for a TurtleBot3, in Drake's systems framework.
+
+The public API (typed; units in the docstrings):
+
+- ``Navigator``: the controller stack (LiDAR estimator with sensor health, planner, MPC-CBF or CBF-QP with
+  its safety check) stepped from values by a loop you own; ``NO_SCAN``, ``NOT_OBSERVED``.
+- ``build_autonomy``: the same stack as a Drake ``Diagram``, for your own block diagram.
+- ``load_scenario``, ``parse_scenario``, ``Scenario``, ``ScenarioError``: configuration.
+- ``simulate``: a whole closed-loop run (``RunResult``); ``write_run_folder``.
+- Values on the ports: ``Obstacle``, ``ObstacleList``, ``LaserScan``, ``ControllerDiagnostics``.
+
+Names load on first use, so ``import drake_mpccbf`` stays cheap.
+"""
+
+from __future__ import annotations
+
+import importlib
+import typing
+
+_EXPORTS = {
+    "Navigator": "drake_mpccbf.navigator",
+    "NO_SCAN": "drake_mpccbf.navigator",
+    "build_autonomy": "drake_mpccbf.navigator",
+    "NOT_OBSERVED": "drake_mpccbf.obstacles",
+    "Obstacle": "drake_mpccbf.obstacles",
+    "ObstacleList": "drake_mpccbf.obstacles",
+    "LaserScan": "drake_mpccbf.perception.scan",
+    "ControllerDiagnostics": "drake_mpccbf.policy",
+    "Scenario": "drake_mpccbf.scenario",
+    "ScenarioError": "drake_mpccbf.scenario",
+    "load_scenario": "drake_mpccbf.scenario",
+    "parse_scenario": "drake_mpccbf.scenario",
+    "RunResult": "drake_mpccbf.simulation",
+    "simulate": "drake_mpccbf.simulation",
+    "write_run_folder": "drake_mpccbf.simulation",
+}
+__all__ = [
+    "ControllerDiagnostics",
+    "LaserScan",
+    "NOT_OBSERVED",
+    "NO_SCAN",
+    "Navigator",
+    "Obstacle",
+    "ObstacleList",
+    "RunResult",
+    "Scenario",
+    "ScenarioError",
+    "build_autonomy",
+    "load_scenario",
+    "parse_scenario",
+    "simulate",
+    "write_run_folder",
+]
+
+if typing.TYPE_CHECKING:
+    from drake_mpccbf.navigator import NO_SCAN, Navigator, build_autonomy
+    from drake_mpccbf.obstacles import NOT_OBSERVED, Obstacle, ObstacleList
+    from drake_mpccbf.perception.scan import LaserScan
+    from drake_mpccbf.policy import ControllerDiagnostics
+    from drake_mpccbf.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
+    from drake_mpccbf.simulation import RunResult, simulate, write_run_folder
+
+
+def __getattr__(name: str) -> typing.Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'drake_mpccbf' has no attribute {name!r}")
+    return getattr(importlib.import_module(_EXPORTS[name]), name)
+
+
+def __dir__() -> list[str]:
+    return __all__

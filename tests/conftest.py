@@ -15,3 +15,25 @@ def _run(name: str, overrides: tuple[str, ...]):
 def run_scenario():
     """simulate(name, overrides) with results cached for the whole session."""
     return lambda name, *overrides: _run(name, tuple(overrides))
+
+
+@pytest.fixture
+def rosidl_stand_ins(monkeypatch):
+    """Modules shaped like rosidl's (pkg.msg.T classes with one attribute per field) for every wire type: rclpy's
+    message classes, where rclpy cannot be installed."""
+    import dataclasses
+    import sys
+    import types
+
+    from drake_mpccbf.hardware import ros2_messages as msg
+
+    for wire in vars(msg).values():
+        if isinstance(wire, type) and dataclasses.is_dataclass(wire) and hasattr(wire, "__idl_typename__"):
+            package, _, _, name = wire.__idl_typename__.split("::")
+            module = sys.modules.get(f"{package}.msg") or types.ModuleType(f"{package}.msg")
+            setattr(
+                module,
+                name.rstrip("_"),
+                type(name.rstrip("_"), (), {"__slots__": [f.name for f in dataclasses.fields(wire)]}),
+            )
+            monkeypatch.setitem(sys.modules, f"{package}.msg", module)

@@ -1,7 +1,6 @@
 """The TurtleBot3 wire conversions, QoS and domain set-up (no network)."""
 
 import math
-import sys
 
 import numpy as np
 import pytest
@@ -93,27 +92,9 @@ def test_simulate_records_a_ros2_bag_on_the_simulated_clock(tmp_path):
     assert t == pytest.approx(signals["t"][-1]) and odom.pose.pose.position.x == pytest.approx(signals["pose"][-1, 0])
 
 
-def _stand_in_rosidl(monkeypatch):
-    """Modules shaped like rosidl's (pkg.msg.T classes with one attribute per field) for every wire type."""
-    import dataclasses
-    import types
-
-    for wire in vars(msg).values():
-        if isinstance(wire, type) and dataclasses.is_dataclass(wire) and hasattr(wire, "__idl_typename__"):
-            package, _, _, name = wire.__idl_typename__.split("::")
-            module = sys.modules.get(f"{package}.msg") or types.ModuleType(f"{package}.msg")
-            setattr(
-                module,
-                name.rstrip("_"),
-                type(name.rstrip("_"), (), {"__slots__": [f.name for f in dataclasses.fields(wire)]}),
-            )
-            monkeypatch.setitem(sys.modules, f"{package}.msg", module)
-
-
-def test_rclpy_conversion_round_trips_every_field(monkeypatch):
+def test_rclpy_conversion_round_trips_every_field(rosidl_stand_ins):
     from drake_mpccbf.hardware.rclpy_transport import from_ros, to_ros
 
-    _stand_in_rosidl(monkeypatch)
     odometry = odometry_message(np.array([1.0, 2.0, 0.3]), [0.1, -0.2], 5.5)
     ros = to_ros(odometry)
     assert type(ros).__name__ == "Odometry" and type(ros.pose.pose.orientation).__name__ == "Quaternion"

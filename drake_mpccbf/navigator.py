@@ -1,0 +1,170 @@
+"""The package as a library: the controller stack driven from values, by a loop the package does not own.
+
+``Navigator`` runs what ``simulate`` and ``hil`` run on the robot's computer (the autonomy subsystem of
+``build_autonomy``: LiDAR obstacle estimator with its sensor-health check, reference planner, MPC-CBF or
+CBF-QP with its safety check and fallback) and hides what makes that easy to get wrong: the Drake stepping
+(the events at t are processed at t, so the command answers the pose given at t) and the state handed back
+between samples (warm start, shifted-plan fallback, tracks, pose history)::
+
+    navigator = Navigator(load_scenario("paper-static"))
+    command, diagnostics = navigator.step(t, pose, scan=scan)        # perception: lidar
+    command, diagnostics = navigator.step(t, pose, obstacles=seen)   # perception: oracle
+
+``build_autonomy`` is the same subsystem as a Drake ``Diagram``, for users who wire their own.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import PassThrough
+
+from drake_mpccbf.diagram import add_autonomy
+from drake_mpccbf.obstacles import NOT_OBSERVED, ObstacleList
+from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.policy import ControllerDiagnostics
+from drake_mpccbf.scenario import Scenario, validate_scenario
+
+NO_SCAN = LaserScan(stamp=float("nan"))  # no new sweep arrived this step: the estimator keeps what it has
+
+
+def build_autonomy(scenario: Scenario) -> Diagram:
+    """What runs on the robot's computer, as one Diagram (``diagram.add_autonomy`` inside).
+
+    Input ports:
+      pose: [x, y, theta], shape (3,) [m, m, rad], the robot's pose (odometry frame).
+      scan: ``LaserScan`` (with ``perception: lidar``); NaN stamp: none yet. Or
+      obstacles_W: ``ObstacleList`` (with ``perception: oracle``); ``NOT_OBSERVED`` until known.
+    Output ports:
+      command: [v, omega], shape (2,) [m/s, rad/s], held between the controller's samples (every
+        ``controller.dt``, from t = 0).
+      diagnostics: ``ControllerDiagnostics`` of the latest sample (mode, reason, plan, solver status).
+      obstacles_seen: the ``ObstacleList`` the controller works from (the estimator's, or the input).
+      estimator_diagnostics (LiDAR only): ``EstimatorDiagnostics`` (the latest scan's health, ages, counts).
+    """
+    builder = DiagramBuilder()
+    pose = builder.AddNamedSystem("pose", PassThrough(3))
+    builder.ExportInput(pose.get_input_port(), "pose")
+    lidar = scenario.perception == "lidar"
+    model = AbstractValue.Make(NO_SCAN if lidar else NOT_OBSERVED)
+    sensed = builder.AddNamedSystem("scan" if lidar else "obstacles_W", PassThrough(model))
+    builder.ExportInput(sensed.get_input_port(), "scan" if lidar else "obstacles_W")
+    _, controller, estimator, seen = add_autonomy(
+        builder,
+        scenario,
+        pose.get_output_port(),
+        sensed.get_output_port() if lidar else None,
+        None if lidar else sensed.get_output_port(),
+    )
+    builder.ExportOutput(controller.GetOutputPort("command"), "command")
+    builder.ExportOutput(controller.GetOutputPort("diagnostics"), "diagnostics")
+    builder.ExportOutput(seen, "obstacles_seen")
+    if estimator is not None:
+        builder.ExportOutput(estimator.GetOutputPort("diagnostics"), "estimator_diagnostics")
+    diagram = builder.Build()
+    diagram.set_name("autonomy")
+    return diagram
+
+
+class Navigator:
+    """The controller stack of ``scenario``, stepped from values (see the module docstring).
+
+    Call ``step`` once per controller sample, t = 0, dt, 2 dt, ... (``controller.dt``), with the pose at t.
+    The scenario's ``perception`` says what else each step takes: ``scan=`` (``lidar``) or ``obstacles=``
+    (``oracle``). The goal, limits, tuning and sensor-health settings all come from the scenario.
+    """
+
+    def __init__(self, scenario: Scenario):
+        validate_scenario(scenario)
+        self.scenario = scenario
+        self.dt = scenario.controller.dt
+        self.diagram = build_autonomy(scenario)
+        self._simulator = Simulator(self.diagram)
+        self._context = self._simulator.get_mutable_context()
+        self._sensor = "scan" if scenario.perception == "lidar" else "obstacles_W"
+        self.diagram.GetInputPort("pose").FixValue(self._context, scenario.start.as_array())
+        self.diagram.GetInputPort(self._sensor).FixValue(
+            self._context, NO_SCAN if self._sensor == "scan" else NOT_OBSERVED
+        )
+        self._samples = 0
+        self._newest_scan = -math.inf
+
+    def step(
+        self,
+        t: float,
+        pose: np.ndarray,
+        *,
+        scan: LaserScan | None = None,
+        obstacles: ObstacleList | None = None,
+    ) -> tuple[np.ndarray, ControllerDiagnostics]:
+        """The command to apply from t until t + dt, and why.
+
+        Args:
+          t: this sample's time [s]: k dt for the k-th call (k = 0, 1, ...).
+          pose: [x, y, theta] at t, shape (3,) [m, m, rad].
+          scan: with ``perception: lidar``, required: the newest sweep (its ``stamp`` <= t, newer than the
+            last one given), or ``NO_SCAN`` when none arrived since the last step.
+          obstacles: with ``perception: oracle``, required: what is known at t: ``ObstacleList(stamp, (...))``,
+            ``ObstacleList(stamp)`` (looked, nothing there) or ``NOT_OBSERVED`` (not known yet: the robot waits).
+        Returns:
+          command: [v, omega], shape (2,) [m/s, rad/s], checked (see ``policy.SafePolicy``).
+          diagnostics: ``ControllerDiagnostics``: mode ("mpc", "qp", "fallback", "blind", "waiting"), reason,
+            the MPC's plan.
+        Raises:
+          ValueError: t off the controller's sample grid, a non-finite pose, a scan from the future or older
+            than the last one, or the input the scenario's perception does not take.
+        """
+        expected = self._samples * self.dt
+        if not math.isclose(t, expected, rel_tol=0.0, abs_tol=1e-9 + 1e-9 * abs(expected)):
+            raise ValueError(f"step {self._samples} must be at t = {expected:.6g} s (every controller.dt), got {t}")
+        pose = np.asarray(pose, dtype=float)
+        if pose.shape != (3,) or not np.isfinite(pose).all():
+            raise ValueError(f"pose must be [x, y, theta] of 3 finite numbers, got {pose!r}")
+        self._check_sensor_input(t, scan, obstacles)
+        self.diagram.GetInputPort("pose").FixValue(self._context, pose)
+        if scan is not None and np.isfinite(scan.stamp):
+            self.diagram.GetInputPort("scan").FixValue(self._context, scan)
+            self._newest_scan = scan.stamp
+        if obstacles is not None:
+            self.diagram.GetInputPort("obstacles_W").FixValue(self._context, obstacles)
+        if self._samples == 0:
+            self._simulator.Initialize()
+        else:
+            self._simulator.AdvanceTo(t)
+        # AdvanceTo(t) leaves the events due at t pending: without this the command would answer the previous pose.
+        self._simulator.AdvancePendingEvents()
+        self._samples += 1
+        diagnostics = self.diagram.GetOutputPort("diagnostics").Eval(self._context)
+        return np.array(self.diagram.GetOutputPort("command").Eval(self._context)), diagnostics
+
+    @property
+    def obstacles_seen(self) -> ObstacleList:
+        """The obstacle list the controller works from (the LiDAR estimator's, or the one given)."""
+        return self.diagram.GetOutputPort("obstacles_seen").Eval(self._context)
+
+    def _check_sensor_input(self, t: float, scan: LaserScan | None, obstacles: ObstacleList | None) -> None:
+        if self._sensor == "scan":
+            if obstacles is not None or scan is None:
+                raise ValueError(
+                    "this scenario has perception: lidar: pass scan= (a LaserScan, or NO_SCAN when no sweep "
+                    "arrived since the last step), not obstacles="
+                )
+            if not isinstance(scan, LaserScan):
+                raise ValueError(f"scan must be a LaserScan (or NO_SCAN), got {type(scan).__name__}")
+            if np.isfinite(scan.stamp) and not (self._newest_scan < scan.stamp <= t + 1e-9):
+                raise ValueError(
+                    f"scan stamped {scan.stamp} s must be newer than the last one ({self._newest_scan} s) and "
+                    f"not after t = {t} s"
+                )
+            return
+        if scan is not None or obstacles is None:
+            raise ValueError(
+                "this scenario has perception: oracle: pass obstacles= (an ObstacleList; ObstacleList(t) when "
+                "none are there, NOT_OBSERVED when they are not known yet), not scan="
+            )
+        if not isinstance(obstacles, ObstacleList):
+            raise ValueError(f"obstacles must be an ObstacleList, got {type(obstacles).__name__}")

@@ -1,0 +1,74 @@
+"""A ROS 2 node (rclpy) that runs the controller stack on a TurtleBot3: /odom and /scan in, /cmd_vel out.
+
+    source /opt/ros/humble/setup.bash     # a ROS 2 install provides rclpy
+    python examples/ros2_node.py --scenario paper-static-walled
+
+The node samples at controller.dt (10 Hz) on its own clock: the newest odometry pose, the newest sweep if
+one arrived since the last sample (stamped on arrival, as ``hil`` does), one ``Navigator.step``, one Twist.
+``drake-mpccbf hil`` does the same without ROS 2 installed (Cyclone DDS), with a watchdog and a bag.
+
+rclpy cannot be installed where this package is tested, so ``NavigatorNode`` takes the node as an argument:
+tests/test_examples.py drives it with a stand-in node and rosidl-shaped message classes, up to rclpy itself.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from drake_mpccbf import NO_SCAN, Navigator, load_scenario
+from drake_mpccbf.hardware import ros2_messages as wire
+from drake_mpccbf.hardware.rclpy_transport import from_ros, ros_class, to_ros
+from drake_mpccbf.hardware.wire import pose_of, quantise_command, scan_of, twist_message
+
+
+class NavigatorNode:
+    """The controller on ``node`` (an rclpy Node): subscriptions, a publisher and a timer at controller.dt."""
+
+    def __init__(self, node, scenario, sensor_qos=10):
+        self.scenario, self.navigator = scenario, Navigator(scenario)
+        self.dt = scenario.controller.dt
+        self.pose, self.sweep, self.samples = None, None, 0
+        node.create_subscription(ros_class(wire.Odometry), "/odom", self.on_odometry, 10)
+        node.create_subscription(ros_class(wire.LaserScan), "/scan", self.on_scan, sensor_qos)  # best effort
+        self.publisher = node.create_publisher(ros_class(wire.Twist), "/cmd_vel", 10)
+        node.create_timer(self.dt, self.on_sample)
+
+    def on_odometry(self, message) -> None:
+        pose = pose_of(from_ros(message, wire.Odometry))
+        if pose is not None:  # malformed odometry is dropped
+            self.pose = pose
+
+    def on_scan(self, message) -> None:
+        self.sweep = from_ros(message, wire.LaserScan)
+
+    def on_sample(self) -> None:
+        if self.pose is None:
+            return  # no odometry yet: nothing is sent, the robot stays still
+        t = self.samples * self.dt
+        scan, lidar = NO_SCAN, self.scenario.lidar
+        if self.sweep is not None:
+            scan, self.sweep = scan_of(self.sweep, t, lidar.range_min, lidar.range_max), None
+        command, diagnostics = self.navigator.step(t, self.pose, scan=scan)
+        self.samples += 1
+        self.publisher.publish(to_ros(twist_message(quantise_command(command, self.scenario.robot), False, t)))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="paper-static-walled", help="a shipped scenario name or a YAML path")
+    args = parser.parse_args()
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+
+    rclpy.init()
+    node = rclpy.create_node("drake_mpccbf_navigator")
+    navigator = NavigatorNode(node, load_scenario(args.scenario), sensor_qos=qos_profile_sensor_data)
+    try:
+        rclpy.spin(node)
+    finally:
+        navigator.publisher.publish(to_ros(wire.Twist()))  # a zero twist: the robot keeps its last command
+        rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()
