@@ -145,3 +145,15 @@ def test_the_ros2_node_example_drives_a_robot_up_to_rclpy(rosidl_stand_ins):
             break
     assert np.linalg.norm(pose_error(pose, scenario.goal.as_array())) < scenario.goal_tolerance
     assert all(abs(round(m.linear.x * 100) - m.linear.x * 100) < 1e-6 for m in node.published)  # 0.01 steps
+
+
+def test_the_readme_library_snippet_runs_as_written_and_reaches_the_goal():
+    import re
+
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    code = re.search(r"## Use it as a library.*?```python\n(.*?)```", text, re.S).group(1)
+    assert len(code.strip().splitlines()) <= 30
+    namespace: dict = {}
+    exec(compile(code, "README.md", "exec"), namespace)
+    reached = np.linalg.norm(namespace["pose_error"](namespace["pose"], namespace["goal"]))
+    assert reached < namespace["scenario"].goal_tolerance
