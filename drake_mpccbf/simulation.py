@@ -22,7 +22,6 @@ from pydrake.systems.framework import EventStatus
 from drake_mpccbf.diagram import build_closed_loop
 from drake_mpccbf.dynamics import pose_error
 from drake_mpccbf.perception.health import HEALTHY, UNHEALTHY, UNVERIFIABLE
-from drake_mpccbf.perception.scan import LaserScan
 from drake_mpccbf.policy import SafePolicy
 from drake_mpccbf.scenario import Scenario, dump_scenario
 from drake_mpccbf.verification.run_metrics import (
@@ -187,23 +186,6 @@ def _perception_signals(scans: dict, estimates: dict) -> dict[str, np.ndarray]:
         "estimate_ids": ids,
         "estimator_time_s": np.array([report.processing_time_s for _, report in frames]),
     }
-
-
-def logged_scans(result: RunResult) -> list[LaserScan]:
-    """The sweeps of a run, rebuilt from its ``scan_*`` signals (empty without the LiDAR)."""
-    s, lidar = result.signals, result.scenario.lidar
-    return [
-        LaserScan(
-            stamp=float(stamp),
-            angle_min=float(s["scan_angle_min"][i]),
-            angle_increment=float(s["scan_angle_increment"][i]),
-            ranges=s["scan_ranges"][i, : s["scan_beams"][i]],
-            range_min=lidar.range_min,
-            range_max=lidar.range_max,
-            scan_time=lidar.period,
-        )
-        for i, stamp in enumerate(s.get("scan_stamp", []))
-    ]
 
 
 def _signals(scenario: Scenario, samples, diagnostics) -> dict[str, np.ndarray]:

@@ -56,8 +56,8 @@ def write_run_bag(result, path: Path | str) -> Path:
     controller sample, /scan per sweep (with the LiDAR); what a HIL run would have recorded."""
     from drake_mpccbf.hardware import ros2_messages as msg
     from drake_mpccbf.hardware.wire import odometry_message, scan_message, twist_message
+    from drake_mpccbf.perception.scan import scans_from_signals
     from drake_mpccbf.run_folder import to_strict_json
-    from drake_mpccbf.simulation import logged_scans
 
     s = result.signals
     recorder = BagRecorder(path)
@@ -70,7 +70,7 @@ def write_run_bag(result, path: Path | str) -> Path:
                 "dcbf_margin": float(s["dcbf_margin"][k]), "reason": str(s["reason"][k]),
             }  # fmt: skip
             recorder.write("/drake_mpccbf/diagnostics", msg.String(to_strict_json(record)), t)
-        for scan in logged_scans(result):
+        for scan in scans_from_signals(s, result.scenario.lidar):
             recorder.write("/scan", scan_message(scan, scan.stamp), scan.stamp)
     finally:
         recorder.close()

@@ -6,6 +6,7 @@ import dataclasses as dc
 
 import numpy as np
 
+from drake_mpccbf.scenario import LidarConfig
 from drake_mpccbf.values import SharedValue
 
 
@@ -38,3 +39,19 @@ class LaserScan(SharedValue):
     def angles(self) -> np.ndarray:
         """Beam angles, shape (B,) [rad]."""
         return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
+
+
+def scans_from_signals(signals: dict[str, np.ndarray], lidar: LidarConfig) -> list[LaserScan]:
+    """The sweeps of a logged run, rebuilt from its ``scan_*`` signals (empty without the LiDAR)."""
+    return [
+        LaserScan(
+            stamp=float(stamp),
+            angle_min=float(signals["scan_angle_min"][i]),
+            angle_increment=float(signals["scan_angle_increment"][i]),
+            ranges=signals["scan_ranges"][i, : signals["scan_beams"][i]],
+            range_min=lidar.range_min,
+            range_max=lidar.range_max,
+            scan_time=lidar.period,
+        )
+        for i, stamp in enumerate(signals.get("scan_stamp", []))
+    ]

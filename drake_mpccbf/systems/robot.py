@@ -30,10 +30,6 @@ class DifferentialDriveRobot(LeafSystem):
         self.DeclareStateOutputPort("pose", self._state_index)
         self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self.UpdatePose)
 
-    def set_pose(self, context: Context, pose: np.ndarray) -> None:
-        """Set the pose [x, y, theta] (3,) in this system's context."""
-        context.SetDiscreteState(self._state_index, np.asarray(pose, dtype=float))
-
     def UpdatePose(self, context: Context, next_state: DiscreteValues) -> None:
         z = context.get_discrete_state(self._state_index).value()
         u = saturate(self._command_port.Eval(context), self._limits.v_max, self._limits.omega_max)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatAnimation
 
-from drake_mpccbf.simulation import logged_scans
+from drake_mpccbf.perception.scan import scans_from_signals
 from drake_mpccbf.visualization.scene import AnimationSink, Scene, SceneFrame, lidar_points, top_view
 
 
@@ -25,7 +25,7 @@ def replay_frames(result) -> list[SceneFrame]:
         )
         for k in range(len(t))
     ]
-    scans = logged_scans(result)
+    scans = scans_from_signals(result.signals, result.scenario.lidar)
     if not scans:
         return frames
     for scan in scans:
