@@ -63,6 +63,7 @@ def run_case(case: tuple[str, bool, str, str]) -> dict:
         "own_motion_entries": s["keep_out_entries_by_own_motion"],
         "moves_toward_inside": s["moves_toward_obstacle_inside_keep_out"],
         "collided": s["collided"],
+        "min_body_gap_m": s["min_body_gap_m"],
         "blind_steps": s["blind_steps"],
         "steps": s["steps"],
         "healthy_scans": sensor["healthy_scans"],

@@ -80,6 +80,11 @@ class Navigator:
 
     def __init__(self, scenario: Scenario):
         validate_scenario(scenario)
+        if scenario.perception == "lidar" and scenario.lidar.period < scenario.controller.dt:
+            # The estimator would tick between two steps, on inputs that belong to the next one.
+            raise ValueError(
+                f"Navigator needs lidar.period >= controller.dt ({scenario.controller.dt}), got {scenario.lidar.period}"
+            )
         self.scenario = scenario
         self.dt = scenario.controller.dt
         self.diagram = build_autonomy(scenario)
@@ -125,20 +130,25 @@ class Navigator:
         if pose.shape != (3,) or not np.isfinite(pose).all():
             raise ValueError(f"pose must be [x, y, theta] of 3 finite numbers, got {pose!r}")
         self._check_sensor_input(t, scan, obstacles)
+        if self._samples == 0:
+            self._simulator.Initialize()
+        else:
+            # To the grid time itself (a t a hair below it would leave its events undone), on the inputs of the
+            # previous step: they hold until t, as a zero-order hold.
+            self._simulator.AdvanceTo(expected)
         self.diagram.GetInputPort("pose").FixValue(self._context, pose)
         if scan is not None and np.isfinite(scan.stamp):
             self.diagram.GetInputPort("scan").FixValue(self._context, scan)
             self._newest_scan = scan.stamp
         if obstacles is not None:
             self.diagram.GetInputPort("obstacles_W").FixValue(self._context, obstacles)
-        if self._samples == 0:
-            self._simulator.Initialize()
-        else:
-            self._simulator.AdvanceTo(t)
-        # AdvanceTo(t) leaves the events due at t pending: without this the command would answer the previous pose.
+        # The events due at t are still pending: they run now, on the inputs of t, or the command would answer the
+        # previous pose.
         self._simulator.AdvancePendingEvents()
         self._samples += 1
         diagnostics = self.diagram.GetOutputPort("diagnostics").Eval(self._context)
+        if not math.isclose(diagnostics.time, expected, rel_tol=0.0, abs_tol=1e-9 + 1e-9 * abs(expected)):
+            raise RuntimeError(f"the controller sampled at {diagnostics.time} s, not at t = {expected} s")
         return np.array(self.diagram.GetOutputPort("command").Eval(self._context)), diagnostics
 
     @property

@@ -83,7 +83,7 @@ def blind_reason(t: float, obstacles: ObstacleList, max_age_s: float) -> str:
     if obstacles.blind_reason:
         return obstacles.blind_reason
     age = t - obstacles.stamp
-    if age > max_age_s:
+    if age > max_age_s + 1e-9:  # stamps are sums of float periods
         return f"stale estimate: the obstacle estimate is {age:.2f} s old (> {max_age_s} s), no recent scan"
     return ""
 

@@ -623,6 +623,14 @@ def validate_scenario(scenario: Scenario) -> None:
     _require(h.min_expected_beams >= 1, "sensor_health.min_expected_beams", f"must be >= 1, got {h.min_expected_beams}")
     for key in ("range_tolerance", "max_range_noise", "max_age_s"):
         _require(getattr(h, key) > 0, f"sensor_health.{key}", f"must be > 0, got {getattr(h, key)}")
+    if s.perception == "lidar":
+        oldest = s.lidar.period + c.dt  # a scan waits up to one period, its estimate reaches the controller a dt later
+        _require(
+            h.max_age_s > oldest + 1e-9,
+            "sensor_health.max_age_s",
+            f"must exceed lidar.period + controller.dt ({oldest:g} s), the age of every estimate at its oldest, "
+            f"or a working LiDAR leaves the robot blind; got {h.max_age_s}",
+        )
     _require(
         h.max_pose_extrapolation_s >= 0,
         "sensor_health.max_pose_extrapolation_s",

@@ -157,3 +157,20 @@ def test_the_readme_library_snippet_runs_as_written_and_reaches_the_goal():
     exec(compile(code, "README.md", "exec"), namespace)
     reached = np.linalg.norm(namespace["pose_error"](namespace["pose"], namespace["goal"]))
     assert reached < namespace["scenario"].goal_tolerance
+
+
+def test_accumulated_time_still_samples_on_the_grid():
+    """t += dt drifts below k dt (0.6 -> 0.5999999999999999): before, that step left the controller's event
+    undone and returned the previous sample's command, a step late from then on (review of session 5)."""
+    scenario = load_scenario("paper-static", ["perception=oracle"])
+    navigator, pose, t = Navigator(scenario), np.zeros(3), 0.0
+    for k in range(12):
+        command, diagnostics = navigator.step(t, pose, obstacles=true_obstacles(scenario.obstacles, t))
+        assert diagnostics.time == pytest.approx(0.1 * k, abs=1e-12) and np.array_equal(diagnostics.pose, pose)
+        pose = unicycle_step(pose, command, 0.1)
+        t += 0.1
+
+
+def test_a_lidar_faster_than_the_controller_is_refused():
+    with pytest.raises(ValueError, match=r"Navigator needs lidar.period >= controller.dt \(0.1\), got 0.05"):
+        Navigator(load_scenario("paper-static", ["lidar.period=0.05"]))

@@ -271,6 +271,7 @@ def test_lidar_rule_holds_only_for_lidar_perception():
         ("sensor_health.range_tolerance=0", "'sensor_health.range_tolerance' must be > 0"),
         ("sensor_health.max_pose_extrapolation_s=-0.1", "'sensor_health.max_pose_extrapolation_s' must be >= 0"),
         ("workspace.wall_offset=0", "'workspace.wall_offset' must be > 0"),
+        ("lidar.period=0.4", "'sensor_health.max_age_s' must exceed lidar.period + controller.dt (0.5 s)"),
     ],
 )
 def test_sensor_health_and_room_values_are_checked(override, message):

@@ -77,19 +77,49 @@ def test_a_confirmed_track_that_goes_dark_makes_an_open_world_scan_unhealthy():
     assert dark.verdict == UNHEALTHY
 
 
-def test_a_confirmed_track_that_vanishes_does_not_blind_the_robot_for_good():
+def open_world_reasons(first, later, steps=7, **lidar):
+    """blind_reason after each of ``steps`` scans of ``later`` (``lidar`` settings), once ``first`` has been
+    tracked (open world)."""
     estimator = LidarObstacleEstimator(EstimatorConfig(confirm_hits=1, max_misses=3), 0.1)
     context = estimator.CreateDefaultContext()
     estimator.GetInputPort("pose").FixValue(context, POSE)
     simulator = Simulator(estimator, context)
-    estimator.GetInputPort("scan").FixValue(context, sweep(one(1.5, 0.5, 0.3), walls=NO_WALLS, stamp=0.0))
+    estimator.GetInputPort("scan").FixValue(context, sweep(first, walls=NO_WALLS, stamp=0.0))
     simulator.AdvanceTo(0.05)
     reasons = []
-    for k in range(1, 8):  # the obstacle is gone (or was never there): the track's beams read nothing
-        estimator.GetInputPort("scan").FixValue(context, sweep(walls=NO_WALLS, stamp=0.1 * k))
+    for k in range(1, steps + 1):
+        estimator.GetInputPort("scan").FixValue(context, sweep(later, walls=NO_WALLS, stamp=0.1 * k, **lidar))
         simulator.AdvanceTo(0.1 * k + 0.05)
         reasons.append(estimator.GetOutputPort("obstacles_W").Eval(context).blind_reason)
+    return reasons
+
+
+def test_a_lidar_that_goes_dark_in_front_of_a_tracked_obstacle_stays_caught():
+    """Before, the tracker dropped the dark track after max_misses scans, the scans became unverifiable and
+    were believed again: the robot drove on in an empty world (review of session 5)."""
+    obstacle = one(1.5, 0.5, 0.3)
+    reasons = open_world_reasons(obstacle, obstacle, dropout_probability=0.999)
+    assert all(r.startswith("LiDAR unhealthy") for r in reasons)
+
+
+def test_a_false_track_does_not_blind_a_working_lidar_for_good():
+    # The first sweep shows an obstacle that is then gone; another one, further out, still returns.
+    reasons = open_world_reasons(one(1.5, 0.5, 0.3), one(-2.0, -1.0, 0.4))
     assert reasons[0].startswith("LiDAR unhealthy") and reasons[-1] == ""
+
+
+def test_zero_readings_are_no_returns():
+    """Drivers write 0 for "no return": a scan of zeros in a room was judged healthy (review of session 5)."""
+    scan = sweep()
+    zeros = dc.replace(scan, ranges=np.zeros(len(scan.ranges)))
+    assert judge_scan(zeros, POSE, *ROOM, EMPTY, HEALTH).verdict == UNHEALTHY
+
+
+def test_readings_that_do_not_show_the_room_are_unhealthy():
+    scan = sweep()
+    constant = dc.replace(scan, ranges=np.full(len(scan.ranges), 1.0))  # a stuck sensor, every beam at 1 m
+    health = judge_scan(constant, POSE, *ROOM, EMPTY, HEALTH)
+    assert health.verdict == UNHEALTHY and "off the walls" in health.reason
 
 
 def test_a_scan_without_beams_is_unhealthy():

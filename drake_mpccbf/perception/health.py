@@ -6,13 +6,19 @@ that should hit one of them inside the sensor's range is *expected*; it has
 *returned* when it reads a finite range no more than ``range_tolerance``
 beyond that surface (a shorter return is something in front, which is fine).
 
-- healthy: at least ``min_return_fraction`` of the expected beams returned, and
-  the wall returns scatter about their expected range by at most
-  ``max_range_noise`` (a robust standard deviation, so occluders do not count).
+- healthy: at least ``min_return_fraction`` of the expected beams returned (a
+  reading below range_min is no return), at most half the wall returns lie
+  more than 3 ``range_tolerance`` off the wall (something in front of it), and
+  the rest scatter about their expected range by at most ``max_range_noise``
+  (a robust standard deviation, so occluders do not count).
 - unhealthy: either test failed. The controller then stands still
   (``policy.SafePolicy``): space the sensor cannot see is unknown, not free.
 - unverifiable: fewer than ``min_expected_beams`` beams should return, so there
-  is nothing to judge the scan by. In an open world with nothing tracked, an
+  is nothing to judge the scan by. After an unhealthy scan the estimator stays
+  blind through unverifiable ones until a scan is healthy, or shows a working
+  sensor (at least ``min_expected_beams`` valid readings anywhere): a sensor
+  that dies in front of a tracked obstacle stays caught after the tracker has
+  dropped that obstacle's track. In an open world with nothing tracked, an
   empty world and a dead sensor give the same scan; the package then takes the
   scan at its word (docs/sensor-health.md says so plainly).
 """
@@ -33,6 +39,7 @@ HEALTHY, UNHEALTHY, UNVERIFIABLE = "healthy", "unhealthy", "unverifiable"
 _NOISE_WINDOW = 3.0  # wall residuals within this many range tolerances enter the noise estimate
 _MIN_NOISE_SAMPLES = 20  # fewer wall returns: the noise is not judged
 _MAD_TO_STD = 1.4826  # standard deviation of a Gaussian per median absolute deviation
+_MAX_OFF_WALL_FRACTION = 0.5  # more wall returns than this off the walls: the scan does not show the room
 
 
 @dc.dataclass(frozen=True)
@@ -46,6 +53,7 @@ class ScanHealth(SharedValue):
       expected_beams: beams that should return (walls and confirmed tracks in range).
       returned_beams: of those, the ones that did.
       range_noise_m: robust std of wall returns about their expected range [m]; NaN when not judged.
+      valid_returns: readings inside [range_min, range_max] anywhere in the scan: a sign of life.
     """
 
     stamp: float = float("nan")
@@ -54,6 +62,7 @@ class ScanHealth(SharedValue):
     expected_beams: int = 0
     returned_beams: int = 0
     range_noise_m: float = float("nan")
+    valid_returns: int = 0
 
     @property
     def healthy(self) -> bool:
@@ -98,28 +107,39 @@ def judge_scan(
     expected = np.minimum(wall, track)
     should_return = (expected >= scan.range_min + tol) & (expected <= scan.range_max - tol)
     with np.errstate(invalid="ignore"):
-        returned = should_return & np.isfinite(ranges) & (ranges <= expected + tol)
-    count, hits = int(should_return.sum()), int(returned.sum())
-    noise = _wall_noise(ranges, wall, should_return & (wall <= track), tol)
+        # A reading below range_min is no return (drivers write 0 for "none"): the estimator drops it too.
+        valid = np.isfinite(ranges) & (ranges >= scan.range_min) & (ranges <= scan.range_max)
+        returned = should_return & valid & (ranges <= expected + tol)
+    count, hits, alive = int(should_return.sum()), int(returned.sum()), int(valid.sum())
+    on_wall = should_return & valid & (wall <= track)  # valid readings where a wall should be hit
+    noise, off_wall = _wall_noise(ranges, wall, on_wall, tol)
     if count < config.min_expected_beams:
         reason = f"only {count} beams should return (fewer than {config.min_expected_beams}): nothing to judge by"
-        return ScanHealth(scan.stamp, UNVERIFIABLE, reason, count, hits, noise)
+        return ScanHealth(scan.stamp, UNVERIFIABLE, reason, count, hits, noise, alive)
     if hits < config.min_return_fraction * count:
         reason = (
             f"{hits} of {count} beams that should return did ({hits / count:.0%} < {config.min_return_fraction:.0%})"
         )
-        return ScanHealth(scan.stamp, UNHEALTHY, reason, count, hits, noise)
+        return ScanHealth(scan.stamp, UNHEALTHY, reason, count, hits, noise, alive)
+    if off_wall > _MAX_OFF_WALL_FRACTION * max(int(on_wall.sum()), 1) and on_wall.sum() >= _MIN_NOISE_SAMPLES:
+        reason = (
+            f"{off_wall} of {int(on_wall.sum())} wall returns are more than {_NOISE_WINDOW * tol:.2f} m off the "
+            "walls (a faulty sensor, or a pose that does not match the room)"
+        )
+        return ScanHealth(scan.stamp, UNHEALTHY, reason, count, hits, noise, alive)
     if noise > config.max_range_noise:
         reason = f"range noise {noise:.3f} m > {config.max_range_noise:.3f} m about the walls"
-        return ScanHealth(scan.stamp, UNHEALTHY, reason, count, hits, noise)
-    return ScanHealth(scan.stamp, HEALTHY, "", count, hits, noise)
+        return ScanHealth(scan.stamp, UNHEALTHY, reason, count, hits, noise, alive)
+    return ScanHealth(scan.stamp, HEALTHY, "", count, hits, noise, alive)
 
 
-def _wall_noise(ranges: np.ndarray, wall: np.ndarray, on_wall: np.ndarray, tol: float) -> float:
-    """Robust std [m] of the returns about the walls they should hit; NaN with too few returns."""
-    with np.errstate(invalid="ignore"):
-        residual = ranges[on_wall] - wall[on_wall]
-        residual = residual[np.abs(residual) <= _NOISE_WINDOW * tol]
+def _wall_noise(ranges: np.ndarray, wall: np.ndarray, on_wall: np.ndarray, tol: float) -> tuple[float, int]:
+    """Robust std [m] of the wall readings about the walls they should hit (NaN with too few), and how many of
+    them lie outside the noise window (shorter: something in front of the wall; longer: a fault)."""
+    residual = ranges[on_wall] - wall[on_wall]
+    inside = np.abs(residual) <= _NOISE_WINDOW * tol
+    off_wall = int((~inside).sum())
+    residual = residual[inside]
     if len(residual) < _MIN_NOISE_SAMPLES:
-        return float("nan")
-    return float(_MAD_TO_STD * np.median(np.abs(residual - np.median(residual))))
+        return float("nan"), off_wall
+    return float(_MAD_TO_STD * np.median(np.abs(residual - np.median(residual)))), off_wall

@@ -14,7 +14,7 @@ from pydrake.systems.framework import Context, LeafSystem, State
 from drake_mpccbf.dynamics import wrap_angle
 from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.perception.estimator import ObstacleTracker
-from drake_mpccbf.perception.health import UNHEALTHY, UNVERIFIABLE, ScanHealth, judge_scan
+from drake_mpccbf.perception.health import HEALTHY, UNHEALTHY, UNVERIFIABLE, ScanHealth, judge_scan
 from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.perception.scan import LaserScan
 from drake_mpccbf.scenario import EstimatorConfig, SensorHealthConfig, WallConfig
@@ -35,6 +35,8 @@ class EstimatorDiagnostics(SharedValue):
       unhealthy_scans, unverifiable_scans: counts so far.
       unplaced_scans: scans the pose history could not place (too old, or too far ahead), counted, not folded in.
       unplaced_reason: why the last of those was not placed.
+      blind_reason: why the sensor is not trusted now ("" when it is): set by an unhealthy scan, held through
+        unverifiable ones until a scan is healthy or shows a working sensor (perception/health.py).
     """
 
     scan_stamp: float = float("nan")
@@ -47,6 +49,7 @@ class EstimatorDiagnostics(SharedValue):
     unverifiable_scans: int = 0
     unplaced_scans: int = 0
     unplaced_reason: str = ""
+    blind_reason: str = ""
 
 
 @dc.dataclass(frozen=True)
@@ -167,20 +170,27 @@ class LidarObstacleEstimator(LeafSystem):
         health = judge_scan(scan, pose, self._wall_starts, self._wall_ends, confirmed, self._health)
         start = time.perf_counter()
         estimates = tracker.update(scan, pose)
+        if health.verdict == UNHEALTHY:
+            blind = f"LiDAR unhealthy: {health.reason}"
+        elif health.verdict == HEALTHY or health.valid_returns >= self._health.min_expected_beams:
+            blind = ""
+        else:
+            blind = last.blind_reason  # nothing to judge by: a sensor caught failing stays caught
         report = dc.replace(
             report,
             scan_stamp=scan.stamp,
             health=health,
+            blind_reason=blind,
             processing_time_s=time.perf_counter() - start,
             tracks=len(tracker.tracks),
             unhealthy_scans=last.unhealthy_scans + (health.verdict == UNHEALTHY),
             unverifiable_scans=last.unverifiable_scans + (health.verdict == UNVERIFIABLE),
         )
         state.get_mutable_abstract_state(self._tracker_index).set_value(tracker)
-        if not health.healthy:
-            # The tracker folds the scan in all the same, so a track that went dark is deleted in time and stops
-            # making scans unhealthy; the controller keeps the last healthy view meanwhile.
+        if blind:
+            # The tracker folds the scan in all the same, so a track that went dark (a false one too) is deleted in
+            # time; the controller keeps the last trusted view meanwhile.
             previous = context.get_abstract_state(self._estimates_index).get_value()
-            estimates = dc.replace(previous, blind_reason=f"LiDAR unhealthy: {health.reason}")
+            estimates = dc.replace(previous, blind_reason=blind)
         state.get_mutable_abstract_state(self._estimates_index).set_value(estimates)
         state.get_mutable_abstract_state(self._diagnostics_index).set_value(report)
