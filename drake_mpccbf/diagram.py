@@ -92,7 +92,7 @@ def add_live_view(
 def build_closed_loop(
     scenario: Scenario, policy: SafePolicy | None = None, meshcat: Meshcat | None = None
 ) -> ClosedLoop:
-    """The closed loop of DESIGN part 1.
+    """The closed loop: robot, obstacle field, LiDAR, estimator, planner and controller in one Diagram.
 
     With ``perception: lidar``: ObstacleField -> Lidar2d -> LidarObstacleEstimator -> (planner,
     controller); with ``oracle`` the true obstacles feed the planner and the controller directly.

@@ -91,7 +91,7 @@ def simulate(
             estimate = loop.estimator.GetOutputPort("obstacles_W").Eval(contexts[loop.estimator])
             if np.isfinite(report.scan_stamp):
                 reports[report.scan_stamp] = report
-                if report.health.healthy:
+                if not report.blind_reason:  # a fresh view, not the last trusted one held while blind
                     estimates[report.scan_stamp] = (estimate, report)
                 ages["scan"].append(report.scan_age_s)
                 ages["estimate"].append(t - estimate.stamp)
@@ -135,11 +135,12 @@ def _sensor_summary(signals: dict, reports: dict, ages: dict) -> dict:
     judged = expected > 0
     fraction = signals["health_returned_beams"][judged] / expected[judged] if judged.any() else np.zeros(0)
     last = reports[max(reports)] if reports else None
+    unverifiable = int(np.sum(verdicts == UNVERIFIABLE))
     return {
         "scans_judged": len(verdicts),
         "healthy_scans": int(np.sum(verdicts == HEALTHY)),
         "unhealthy_scans": int(np.sum(verdicts == UNHEALTHY)),
-        "unverifiable_scans": int(np.sum(verdicts == UNVERIFIABLE)),
+        "unverifiable_scans": unverifiable,
         "unplaced_scans": last.unplaced_scans if last else 0,
         "last_unplaced_reason": last.unplaced_reason if last else "",
         "returned_fraction_median": float(np.median(fraction)) if fraction.size else None,
@@ -147,10 +148,10 @@ def _sensor_summary(signals: dict, reports: dict, ages: dict) -> dict:
         if np.isfinite(signals.get("health_range_noise_m", np.zeros(0))).any()
         else None,
         "warning": (
-            f"{int(np.sum(verdicts == UNVERIFIABLE))} of {len(verdicts)} scans could not be judged: nothing the "
+            f"{unverifiable} of {len(verdicts)} scans could not be judged: nothing the "
             "sensor should see (no walls in range, nothing confirmed), so a dead LiDAR would look like this "
             "empty world (docs/sensor-health.md)"
-            if np.any(verdicts == UNVERIFIABLE)
+            if unverifiable
             else ""
         ),
         "max_scan_age_s": float(np.nanmax(ages["scan"])),

@@ -1,5 +1,5 @@
 """Hardware in the loop over real DDS: the emulator and the controller as two processes on loopback, inside a
-private network namespace (DESIGN part 4: nothing can leave it). Each test runs a shell script there."""
+private network namespace that has only `lo`, so nothing can leave it. Each test runs a shell script there."""
 
 import json
 import shutil

@@ -112,6 +112,7 @@ def judge_scan(
         returned = should_return & valid & (ranges <= expected + tol)
     count, hits, alive = int(should_return.sum()), int(returned.sum()), int(valid.sum())
     on_wall = should_return & valid & (wall <= track)  # valid readings where a wall should be hit
+    wall_readings = int(on_wall.sum())
     noise, off_wall = _wall_noise(ranges, wall, on_wall, tol)
     if count < config.min_expected_beams:
         reason = f"only {count} beams should return (fewer than {config.min_expected_beams}): nothing to judge by"
@@ -121,9 +122,9 @@ def judge_scan(
             f"{hits} of {count} beams that should return did ({hits / count:.0%} < {config.min_return_fraction:.0%})"
         )
         return ScanHealth(scan.stamp, UNHEALTHY, reason, count, hits, noise, alive)
-    if off_wall > _MAX_OFF_WALL_FRACTION * max(int(on_wall.sum()), 1) and on_wall.sum() >= _MIN_NOISE_SAMPLES:
+    if wall_readings >= _MIN_NOISE_SAMPLES and off_wall > _MAX_OFF_WALL_FRACTION * wall_readings:
         reason = (
-            f"{off_wall} of {int(on_wall.sum())} wall returns are more than {_NOISE_WINDOW * tol:.2f} m off the "
+            f"{off_wall} of {wall_readings} wall returns are more than {_NOISE_WINDOW * tol:.2f} m off the "
             "walls (a faulty sensor, or a pose that does not match the room)"
         )
         return ScanHealth(scan.stamp, UNHEALTHY, reason, count, hits, noise, alive)
