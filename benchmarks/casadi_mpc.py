@@ -1,10 +1,10 @@
 """CasADi implementations of the same MPC-CBF problem, the speed benchmark's peers.
 
-Each class has the interface of ``drake_mpccbf.mpc_cbf.MpcCbfProblem``
-(``horizon``, ``solve(z0, reference, obstacles, warm_start) -> MpcSolution``),
+Each class has the interface of ``drake_mpccbf.mpc.problem.MpcProblem``
+(``horizon``, ``solve(z0, reference, obstacles, radii, warm_start) -> MpcSolution``),
 so ``MpcCbfPolicy`` runs it in the very same closed loop, with the same
 planner, safety check and fallback. The problem is eq. (20)-(26) exactly as
-mpc_cbf.py poses it: the targets and obstacles come from
+mpc/nlp.py poses it: the targets and obstacles come from
 ``mpc_step_data`` (with ``drop_inactive_obstacles`` off, as a CasADi user
 would write it: every one of the M obstacles is a parameter with its N
 DCBF rows), the DCBF rows are ``barriers.dcbf_quadratic_form`` and the
@@ -31,7 +31,8 @@ import casadi as ca
 import numpy as np
 
 from drake_mpccbf.barriers import dcbf_quadratic_form
-from drake_mpccbf.mpc_cbf import IPOPT_SETTINGS, MpcSolution, MpcStepData, mpc_step_data
+from drake_mpccbf.mpc.nlp import IPOPT_SETTINGS
+from drake_mpccbf.mpc.problem import MpcSolution, MpcStepData, mpc_step_data
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
 
 IPOPT_OPTIONS = IPOPT_SETTINGS  # the same termination as the package (spral_scaling: Drake's SPRAL only)
@@ -64,9 +65,9 @@ class _CasadiPeer:
     def horizon(self) -> int:
         return self._N
 
-    def _step(self, z0, reference, obstacles) -> tuple[MpcStepData, np.ndarray, np.ndarray]:
+    def _step(self, z0, reference, obstacles, radii) -> tuple[MpcStepData, np.ndarray, np.ndarray]:
         """The step's data, its centres padded to (N + 1, M, 2) [m] and squared radii to (M,) [m^2]."""
-        data = mpc_step_data(z0, reference, obstacles, self.config, self.limits)
+        data = mpc_step_data(z0, reference, obstacles, radii, self.config, self.limits)
         K = len(data.slots)
         centres = np.broadcast_to(data.z0[:2] + self._dummy_offset, (self._N + 1, self._M, 2)).copy()
         centres[:, :K] = data.centres
@@ -141,8 +142,8 @@ class _CasadiMpc(_CasadiPeer):
         self._z_index = np.array([[k * stride + i for i in range(3)] for k in range(N + 1)])
         self._u_index = np.array([[k * stride + 3 + i for i in range(2)] for k in range(N)])
 
-    def _parameter_vector(self, z0, reference, obstacles) -> tuple[np.ndarray, MpcStepData]:
-        data, centres, rho = self._step(z0, reference, obstacles)
+    def _parameter_vector(self, z0, reference, obstacles, radii) -> tuple[np.ndarray, MpcStepData]:
+        data, centres, rho = self._step(z0, reference, obstacles, radii)
         return np.concatenate([data.target, centres.ravel(), rho]), data
 
     def _stage_vector(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
@@ -179,8 +180,8 @@ class NlpsolIpopt(_CasadiMpc):
     def _options(self, controller):
         return {"print_time": False, "ipopt": dict(IPOPT_OPTIONS, max_cpu_time=controller.max_solve_time_s)}
 
-    def solve(self, z0, reference, obstacles, warm_start=None) -> MpcSolution:
-        p, data = self._parameter_vector(z0, reference, obstacles)
+    def solve(self, z0, reference, obstacles, radii, warm_start=None) -> MpcSolution:
+        p, data = self._parameter_vector(z0, reference, obstacles, radii)
         x0 = self._stage_vector(*self._guess(data, warm_start))
         duals = {} if self._duals is None or warm_start is None else self._duals
         bounds = dict(self.bounds, lbx=self.bounds["lbx"].copy(), ubx=self.bounds["ubx"].copy())
@@ -234,8 +235,8 @@ class RtiHpipm(NlpsolIpopt):
             "qpsol_options": dict(self.stages, print_time=False, error_on_fail=False),  # a failed QP: fallback
         }
 
-    def solve(self, z0, reference, obstacles, warm_start=None) -> MpcSolution:
-        solution = super().solve(z0, reference, obstacles, warm_start)
+    def solve(self, z0, reference, obstacles, radii, warm_start=None) -> MpcSolution:
+        solution = super().solve(z0, reference, obstacles, radii, warm_start)
         # One iteration ends at max_iter: success means the QP solved.
         ok = solution.status in ("Maximum_Iterations_Exceeded", "Solve_Succeeded")
         return dc.replace(solution, success=ok)
@@ -277,8 +278,8 @@ class OptiIpopt(_CasadiPeer):
         opti.solver("ipopt", {"print_time": False}, dict(IPOPT_OPTIONS, max_cpu_time=controller.max_solve_time_s))
         self._opti, self._Z, self._U = opti, Z, U
 
-    def solve(self, z0, reference, obstacles, warm_start=None) -> MpcSolution:
-        data, centres, rho = self._step(z0, reference, obstacles)
+    def solve(self, z0, reference, obstacles, radii, warm_start=None) -> MpcSolution:
+        data, centres, rho = self._step(z0, reference, obstacles, radii)
         opti = self._opti
         start = time.perf_counter()
         opti.set_value(self._p_z0, data.z0)

@@ -12,8 +12,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from drake_mpccbf.runs.result import write_run_folder
 from drake_mpccbf.scenario import load_scenario
-from drake_mpccbf.simulation import simulate, write_run_folder
+from drake_mpccbf.simulation import simulate
 
 
 def timed_run(name: str, figures: bool, out: Path) -> float:

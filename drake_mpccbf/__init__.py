@@ -7,7 +7,8 @@ The public API (typed; units in the docstrings):
 - ``build_autonomy``: the same stack as a Drake ``Diagram``, for your own block diagram.
 - ``load_scenario``, ``parse_scenario``, ``Scenario``, ``ScenarioError``: configuration.
 - ``simulate``: a whole closed-loop run (``RunResult``); ``write_run_folder``.
-- Values on the ports: ``Obstacle``, ``ObstacleList``, ``LaserScan``, ``ControllerDiagnostics``.
+- Values on the ports (``port_values``): ``Obstacle``, ``ObstacleList``, ``LaserScan``, ``ReferenceTrajectory``,
+  ``ControllerDiagnostics``, ``EstimatorDiagnostics``.
 
 Names load on first use, so ``import drake_mpccbf`` stays cheap.
 """
@@ -21,27 +22,31 @@ _EXPORTS = {
     "Navigator": "drake_mpccbf.navigator",
     "NO_SCAN": "drake_mpccbf.navigator",
     "build_autonomy": "drake_mpccbf.navigator",
-    "NOT_OBSERVED": "drake_mpccbf.obstacles",
-    "Obstacle": "drake_mpccbf.obstacles",
-    "ObstacleList": "drake_mpccbf.obstacles",
-    "LaserScan": "drake_mpccbf.perception.scan",
-    "ControllerDiagnostics": "drake_mpccbf.policy",
+    "NOT_OBSERVED": "drake_mpccbf.port_values",
+    "Obstacle": "drake_mpccbf.port_values",
+    "ObstacleList": "drake_mpccbf.port_values",
+    "LaserScan": "drake_mpccbf.port_values",
+    "ControllerDiagnostics": "drake_mpccbf.port_values",
+    "EstimatorDiagnostics": "drake_mpccbf.port_values",
+    "ReferenceTrajectory": "drake_mpccbf.port_values",
     "Scenario": "drake_mpccbf.scenario",
     "ScenarioError": "drake_mpccbf.scenario",
     "load_scenario": "drake_mpccbf.scenario",
     "parse_scenario": "drake_mpccbf.scenario",
-    "RunResult": "drake_mpccbf.simulation",
+    "RunResult": "drake_mpccbf.runs.result",
     "simulate": "drake_mpccbf.simulation",
-    "write_run_folder": "drake_mpccbf.simulation",
+    "write_run_folder": "drake_mpccbf.runs.result",
 }
 __all__ = [
     "ControllerDiagnostics",
+    "EstimatorDiagnostics",
     "LaserScan",
     "NOT_OBSERVED",
     "NO_SCAN",
     "Navigator",
     "Obstacle",
     "ObstacleList",
+    "ReferenceTrajectory",
     "RunResult",
     "Scenario",
     "ScenarioError",
@@ -54,11 +59,18 @@ __all__ = [
 
 if typing.TYPE_CHECKING:
     from drake_mpccbf.navigator import NO_SCAN, Navigator, build_autonomy
-    from drake_mpccbf.obstacles import NOT_OBSERVED, Obstacle, ObstacleList
-    from drake_mpccbf.perception.scan import LaserScan
-    from drake_mpccbf.policy import ControllerDiagnostics
+    from drake_mpccbf.port_values import (
+        NOT_OBSERVED,
+        ControllerDiagnostics,
+        EstimatorDiagnostics,
+        LaserScan,
+        Obstacle,
+        ObstacleList,
+        ReferenceTrajectory,
+    )
+    from drake_mpccbf.runs.result import RunResult, write_run_folder
     from drake_mpccbf.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
-    from drake_mpccbf.simulation import RunResult, simulate, write_run_folder
+    from drake_mpccbf.simulation import simulate
 
 
 def __getattr__(name: str) -> typing.Any:

@@ -1,7 +1,7 @@
 """The ``drake-mpccbf`` command line.
 
 Each command runs in two steps. Its ``prepare`` step checks the arguments, loads the inputs (scenarios, a
-counterexamples file) and prepares the output folder (see ``run_folder.prepare_output_folder``), and returns
+counterexamples file) and prepares the output folder (see ``runs.folder.prepare_output_folder``), and returns
 the work; only then does the work start. A problem found by argument parsing or by ``prepare`` exits 2 with
 one line on stderr that names the option (``drake-mpccbf COMMAND: error: ...``), never a traceback.
 ``check_arguments`` (``main(argv, dry_run=True)``) stops after the prepare step.
@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import yaml
 
-from drake_mpccbf.run_folder import (
+from drake_mpccbf.runs.folder import (
     COMPARE_ARTEFACTS,
     HIL_ARTEFACTS,
     RUN_ARTEFACTS,
@@ -200,7 +200,8 @@ def _simulate(args: argparse.Namespace) -> Work:
     out = prepare_output_folder(args.out, RUN_ARTEFACTS, args.force)
 
     def work() -> int:
-        from drake_mpccbf.simulation import simulate, write_run_folder
+        from drake_mpccbf.runs.result import write_run_folder
+        from drake_mpccbf.simulation import simulate
 
         name = args.scenario
         print(

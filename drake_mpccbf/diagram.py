@@ -7,7 +7,7 @@ import dataclasses as dc
 from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 
-from drake_mpccbf.policy import SafePolicy
+from drake_mpccbf.control.policy import SafePolicy
 from drake_mpccbf.scenario import Scenario
 from drake_mpccbf.systems import (
     DifferentialDriveRobot,

@@ -24,9 +24,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import PassThrough
 
 from drake_mpccbf.diagram import add_autonomy
-from drake_mpccbf.obstacles import NOT_OBSERVED, ObstacleList
-from drake_mpccbf.perception.scan import LaserScan
-from drake_mpccbf.policy import ControllerDiagnostics
+from drake_mpccbf.port_values import NOT_OBSERVED, ControllerDiagnostics, LaserScan, ObstacleList
 from drake_mpccbf.scenario import Scenario, validate_scenario
 
 NO_SCAN = LaserScan(stamp=float("nan"))  # no new sweep arrived this step: the estimator keeps what it has
@@ -116,7 +114,7 @@ class Navigator:
           obstacles: with ``perception: oracle``, required: what is known at t: ``ObstacleList(stamp, (...))``,
             ``ObstacleList(stamp)`` (looked, nothing there) or ``NOT_OBSERVED`` (not known yet: the robot waits).
         Returns:
-          command: [v, omega], shape (2,) [m/s, rad/s], checked (see ``policy.SafePolicy``).
+          command: [v, omega], shape (2,) [m/s, rad/s], checked (see ``control.policy.SafePolicy``).
           diagnostics: ``ControllerDiagnostics``: mode ("mpc", "qp", "fallback", "blind", "waiting"), reason,
             the MPC's plan.
         Raises:

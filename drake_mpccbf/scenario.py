@@ -21,6 +21,8 @@ import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
+from drake_mpccbf.port_values import Obstacle, ObstacleList
+
 
 class ScenarioError(ValueError):
     """A scenario that cannot be run; the message names the offending key."""
@@ -130,7 +132,7 @@ class SensorHealthConfig:
 
 @dc.dataclass
 class SqpConfig:
-    """The ``sqp`` solver mode: sequential QPs on the exact Hessian made convex (sqp.py)."""
+    """The ``sqp`` solver mode: sequential QPs on the exact Hessian made convex (mpc/sqp.py)."""
 
     iterations: int = 1  # QP iterations per warm-started step (1 = real-time iteration)
     cold_iterations: int = 20  # the most iterations without a warm start; stops when the step is < tolerance
@@ -165,7 +167,7 @@ class ControllerConfig:
     safety_margin: float = 0.3  # r_s added to every obstacle radius [m]
     uncertainty_sigmas: float = 3.0  # keep-out grows by this many std of an estimate's centre
     max_obstacles: int = 8  # CBF rows reserved per step; the program is built once
-    drop_inactive_obstacles: bool = True  # leave out obstacles whose DCBF rows cannot bind (mpc_cbf.dcbf_can_bind)
+    drop_inactive_obstacles: bool = True  # leave out obstacles whose DCBF rows cannot bind (mpc.problem.dcbf_can_bind)
     accept_feasible_reference: bool = True  # a reference that meets eq. (21)-(26) is the optimum: no solve
     solver: str = "ipopt"  # ipopt (default), snopt (same program), or sqp (see SqpConfig)
     sqp: SqpConfig = dc.field(default_factory=SqpConfig)
@@ -176,7 +178,7 @@ class ControllerConfig:
 
 @dc.dataclass
 class PlannerConfig:
-    """Gains of the reference planner's go-to-pose law (see planning.py)."""
+    """Gains of the reference planner's go-to-pose law (see planning/reference.py)."""
 
     k_rho: float = 0.5  # distance gain [1/s]
     k_alpha: float = 1.5  # bearing gain [1/s]
@@ -640,3 +642,19 @@ def validate_scenario(scenario: Scenario) -> None:
     _require(s.workspace.wall_offset > 0, "workspace.wall_offset", f"must be > 0, got {s.workspace.wall_offset}")
     _require(s.time_limit_s > 0, "time_limit_s", f"must be > 0, got {s.time_limit_s}")
     _check_lidar_detection(s)
+
+
+def true_obstacles(configs: list[ObstacleConfig], t: float) -> ObstacleList:
+    """A scenario's obstacles at time t [s], moving at constant velocity; ids are list indices."""
+    return ObstacleList(
+        stamp=t,
+        obstacles=tuple(
+            Obstacle(
+                p_WO=np.asarray(o.position, dtype=float) + t * np.asarray(o.velocity, dtype=float),
+                radius=o.radius,
+                v_WO=np.asarray(o.velocity, dtype=float),
+                track_id=i,
+            )
+            for i, o in enumerate(configs)
+        ),
+    )

@@ -18,7 +18,7 @@ import argparse
 from drake_mpccbf import NO_SCAN, Navigator, load_scenario
 from drake_mpccbf.hardware import ros2_messages as wire
 from drake_mpccbf.hardware.rclpy_transport import from_ros, ros_class, to_ros
-from drake_mpccbf.hardware.wire import pose_of, quantise_command, scan_of, twist_message
+from drake_mpccbf.hardware.ros2_conversions import pose_of, quantise_command, scan_of, twist_message
 
 
 class NavigatorNode:

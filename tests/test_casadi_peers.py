@@ -9,9 +9,9 @@ import pytest
 
 from drake_mpccbf.barriers import dcbf_quadratic_form, dcbf_residual, keep_out_barrier
 from drake_mpccbf.dynamics import unicycle_step
-from drake_mpccbf.mpc_cbf import MpcCbfProblem
-from drake_mpccbf.obstacles import Obstacle, ObstacleList
-from drake_mpccbf.planning import plan_reference
+from drake_mpccbf.mpc.nlp import MpcCbfProblem
+from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.scenario import load_scenario
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
@@ -45,12 +45,12 @@ def test_each_peer_finds_the_packages_solution(peer):
     reference = plan_reference(
         z, scenario.goal.as_array(), 1.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
     )
-    ours = MpcCbfProblem(c, scenario.robot, scenario.workspace).solve(z, reference, obstacles)
+    ours = MpcCbfProblem(c, scenario.robot, scenario.workspace).solve(z, reference, obstacles, radii)
     problem = PEERS[peer](c, scenario.robot, scenario.workspace)
-    theirs = problem.solve(z, reference, obstacles)
+    theirs = problem.solve(z, reference, obstacles, radii)
     if peer == "rti_hpipm":  # one QP from the reference: iterate it to convergence on the shifted-free guess
         for _ in range(15):
-            theirs = problem.solve(z, reference, obstacles, (theirs.states, theirs.inputs))
+            theirs = problem.solve(z, reference, obstacles, radii, (theirs.states, theirs.inputs))
     assert ours.success and theirs.success, theirs.status
     np.testing.assert_allclose(theirs.inputs, ours.inputs, atol=5e-3)
     assert theirs.cost == pytest.approx(ours.cost, rel=5e-3, abs=1e-6)

@@ -2,10 +2,10 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
-from drake_mpccbf.cbf_qp import CbfQpProblem, linearised_dcbf_rows
-from drake_mpccbf.fallback import dcbf_margins, lookahead_point
-from drake_mpccbf.obstacles import Obstacle, ObstacleList
-from drake_mpccbf.policy import CbfQpPolicy
+from drake_mpccbf.control.cbf_qp import CbfQpProblem, linearised_dcbf_rows
+from drake_mpccbf.control.policy import CbfQpPolicy
+from drake_mpccbf.control.safety_check import dcbf_margins, lookahead_point
+from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.scenario import load_scenario
 
 
@@ -68,7 +68,7 @@ def test_baseline_command_is_checked_with_its_own_barrier(scenario):
     policy = CbfQpPolicy(scenario)
     z = np.array([1.0, 1.0, np.pi / 4])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.6, 1.6]), 0.15, np.array([-0.07, -0.07])),))
-    from drake_mpccbf.planning import plan_reference
+    from drake_mpccbf.planning.reference import plan_reference
 
     reference = plan_reference(  # a reference that ignores the obstacle, on purpose
         z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)

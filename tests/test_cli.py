@@ -12,7 +12,7 @@ import drake_mpccbf.simulation  # noqa: F401
 import drake_mpccbf.verification.campaign  # noqa: F401
 import drake_mpccbf.verification.invariance  # noqa: F401
 from drake_mpccbf.cli import check_arguments, main
-from drake_mpccbf.run_folder import COMPARE_ARTEFACTS, HIL_ARTEFACTS, RUN_ARTEFACTS, VERIFY_ARTEFACTS, to_strict_json
+from drake_mpccbf.runs.folder import COMPARE_ARTEFACTS, HIL_ARTEFACTS, RUN_ARTEFACTS, VERIFY_ARTEFACTS, to_strict_json
 
 
 def test_simulate_writes_the_run_folder(tmp_path, capsys):
@@ -150,12 +150,12 @@ def test_out_that_cannot_be_a_folder_is_refused_before_the_work(tmp_path, capsys
 
 
 def test_out_folder_that_cannot_be_written_is_refused(tmp_path, capsys, no_work, monkeypatch):
-    import drake_mpccbf.run_folder
+    import drake_mpccbf.runs.folder
 
     def read_only(*args, **kwargs):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(drake_mpccbf.run_folder.tempfile, "mkstemp", read_only)
+    monkeypatch.setattr(drake_mpccbf.runs.folder.tempfile, "mkstemp", read_only)
     err = assert_refused(capsys, ["simulate", "--scenario", "paper-static", "--out", str(tmp_path / "run")])
     assert "--out" in err and "not writable" in err and "Permission denied" in err
 

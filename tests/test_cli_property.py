@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from drake_mpccbf.cli import build_parser, check_arguments
-from drake_mpccbf.run_folder import RUN_ARTEFACTS, VERIFY_ARTEFACTS
+from drake_mpccbf.runs.folder import RUN_ARTEFACTS, VERIFY_ARTEFACTS
 
 GOOD_COUNTEREXAMPLE = {"scenario": "paper-static", "overrides": [], "state": [0.5, -0.5, 0.1], "margin": 0.2}
 

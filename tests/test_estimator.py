@@ -2,10 +2,9 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from drake_mpccbf.obstacles import Obstacle, ObstacleList
-from drake_mpccbf.perception.estimator import ObstacleTracker, cluster_points, detect_circles, fit_circle, scan_points
 from drake_mpccbf.perception.lidar import simulate_scan
-from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.perception.tracker import ObstacleTracker, cluster_points, detect_circles, fit_circle, scan_points
+from drake_mpccbf.port_values import LaserScan, Obstacle, ObstacleList
 from drake_mpccbf.scenario import EstimatorConfig, LidarConfig
 from drake_mpccbf.systems import LidarObstacleEstimator
 

@@ -1,10 +1,10 @@
 import numpy as np
 
-from drake_mpccbf.fallback import choose_fallback, dcbf_margins, escape_penetration, worst_margin
-from drake_mpccbf.mpc_cbf import MpcSolution
-from drake_mpccbf.obstacles import Obstacle, ObstacleList
-from drake_mpccbf.planning import plan_reference
-from drake_mpccbf.policy import MpcCbfPolicy
+from drake_mpccbf.control.policy import MpcCbfPolicy
+from drake_mpccbf.control.safety_check import choose_fallback, dcbf_margins, escape_penetration, worst_margin
+from drake_mpccbf.mpc.problem import MpcSolution
+from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.scenario import RobotLimits, load_scenario
 
 LIMITS = RobotLimits()
@@ -47,7 +47,7 @@ def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
         z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
     )
 
-    def failing_solve(z0, reference, obstacles, warm_start=None):
+    def failing_solve(z0, reference, obstacles, radii, warm_start=None):
         return MpcSolution(
             False,
             "kInfeasibleConstraints",

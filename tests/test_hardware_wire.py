@@ -7,7 +7,7 @@ import pytest
 
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, domain_id, network_config
-from drake_mpccbf.hardware.wire import (
+from drake_mpccbf.hardware.ros2_conversions import (
     odometry_message,
     pose_of,
     quantise_command,
@@ -16,7 +16,7 @@ from drake_mpccbf.hardware.wire import (
     twist_message,
     yaw_of,
 )
-from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.port_values import LaserScan
 from drake_mpccbf.scenario import RobotLimits
 
 
@@ -149,7 +149,7 @@ def test_hil_sends_the_checked_command_simulate_sends(mode):
     from pydrake.systems.analysis import Simulator
 
     from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
-    from drake_mpccbf.policy import ControllerDiagnostics
+    from drake_mpccbf.port_values import ControllerDiagnostics
     from drake_mpccbf.scenario import load_scenario
 
     participant = _RecordingParticipant()

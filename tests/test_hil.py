@@ -58,6 +58,11 @@ def test_paper_static_scenario_over_dds_reaches_the_goal_safely_and_is_bagged(tm
     s = result["summary"]
     assert result["hil_code"] == 0, result["hil_err"]
     assert s["reached"] and s["min_h_static"] > 0 and s["fallback_steps"] == 0
+    # The same recorder as simulate: its ground-truth metrics and signals (the emulator moves the obstacles).
+    assert s["stop_reason"] == "goal reached" and not s["collided"] and s["keep_out_entries_by_own_motion"] == 0
+    assert s["min_h"] == s["min_h_static"] and s["sensor"]["healthy_scans"] > 0
+    signals = np.load(tmp_path / "run" / "signals.npz")
+    assert signals["pose"].shape == (s["steps"] + 1, 3) and len(signals["scan_stamp"]) > 4 * s["time_s"]
     assert s["round_trip_ms"]["samples"] > 5 and s["round_trip_ms"]["median"] < 20
     assert s["loop_interval_ms"]["median"] == pytest.approx(100, abs=5)
     assert result["emulator"]["last_command"] == [0.0, 0.0]  # stopped at the goal

@@ -4,12 +4,14 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+from drake_mpccbf.control.policy import keep_out_radii
 from drake_mpccbf.dynamics import unicycle_step
-from drake_mpccbf.mpc_cbf import REFERENCE_FEASIBLE, MpcCbfProblem
-from drake_mpccbf.obstacles import Obstacle, ObstacleList
-from drake_mpccbf.planning import plan_reference
+from drake_mpccbf.mpc.nlp import MpcCbfProblem
+from drake_mpccbf.mpc.problem import REFERENCE_FEASIBLE
+from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
+from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.scenario import load_scenario
-from drake_mpccbf.sqp import MpcCbfSqpProblem
 
 
 @pytest.fixture
@@ -23,7 +25,7 @@ def _solve(problem, scenario, z, obstacles, t=0.0):
         z, scenario.goal.as_array(), t, 0.1, scenario.controller.horizon, scenario.planner, scenario.robot,
         ObstacleList(0.0), np.zeros(0),
     )  # fmt: skip
-    return problem.solve(z, reference, obstacles), reference
+    return problem.solve(z, reference, obstacles, keep_out_radii(obstacles, scenario.controller)), reference
 
 
 def test_solution_satisfies_dynamics_bounds_and_dcbf_with_moving_obstacles(scenario):

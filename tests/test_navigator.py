@@ -12,9 +12,9 @@ import drake_mpccbf
 from drake_mpccbf import NO_SCAN, NOT_OBSERVED, Navigator, ObstacleList, build_autonomy, load_scenario, simulate
 from drake_mpccbf.dynamics import pose_error, unicycle_step
 from drake_mpccbf.hardware import ros2_messages as wire
-from drake_mpccbf.obstacles import true_obstacles
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
+from drake_mpccbf.scenario import true_obstacles
 
 EXAMPLES = Path(__file__).parents[1] / "examples"
 
@@ -106,7 +106,7 @@ def test_the_ros2_node_example_drives_a_robot_up_to_rclpy(rosidl_stand_ins):
     """NavigatorNode on a stand-in node (rclpy is not installable here), with rosidl-shaped messages: odometry
     and sweeps in through its callbacks, Twists out through its publisher, a unicycle as the robot."""
     from drake_mpccbf.hardware.rclpy_transport import from_ros, to_ros
-    from drake_mpccbf.hardware.wire import odometry_message, scan_message
+    from drake_mpccbf.hardware.ros2_conversions import odometry_message, scan_message
 
     spec = importlib.util.spec_from_file_location("ros2_node", EXAMPLES / "ros2_node.py")
     example = importlib.util.module_from_spec(spec)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from drake_mpccbf.planning import guidance_flow, meeting_centres
+from drake_mpccbf.planning.reference import guidance_flow, meeting_centres
 from drake_mpccbf.verification.campaign import RunSpec, run_spec
 
 GOAL = np.array([3.0, 0.0])

@@ -1,6 +1,6 @@
 import numpy as np
 
-from drake_mpccbf.routing import _segments_miss, first_waypoint
+from drake_mpccbf.planning.routing import _segments_miss, first_waypoint
 from drake_mpccbf.verification.campaign import RunSpec, run_spec
 
 

@@ -6,14 +6,20 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from drake_mpccbf.fallback import blind_command
-from drake_mpccbf.obstacles import Obstacle, ObstacleList
-from drake_mpccbf.perception.health import HEALTHY, UNHEALTHY, UNVERIFIABLE, judge_scan
+from drake_mpccbf.control.policy import MpcCbfPolicy
+from drake_mpccbf.control.safety_check import blind_command
+from drake_mpccbf.perception.health import judge_scan
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
-from drake_mpccbf.perception.scan import LaserScan
-from drake_mpccbf.planning import ReferenceTrajectory
-from drake_mpccbf.policy import MpcCbfPolicy
+from drake_mpccbf.port_values import (
+    HEALTHY,
+    UNHEALTHY,
+    UNVERIFIABLE,
+    LaserScan,
+    Obstacle,
+    ObstacleList,
+    ReferenceTrajectory,
+)
 from drake_mpccbf.scenario import (
     EstimatorConfig,
     LidarConfig,
@@ -260,7 +266,7 @@ def test_a_partly_hidden_static_obstacle_with_a_wrong_velocity_is_no_sensor_faul
 
 
 def test_the_run_report_says_why_the_goal_was_not_reached_and_shades_blindness(tmp_path):
-    from drake_mpccbf.simulation import write_run_folder
+    from drake_mpccbf.runs.result import write_run_folder
 
     result = simulate(load_scenario("paper-static-walled", ["lidar.dropout_probability=0.99", "time_limit_s=3"]))
     write_run_folder(result, tmp_path)

@@ -6,15 +6,16 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem
+from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
 from drake_mpccbf.dynamics import unicycle_step
-from drake_mpccbf.fallback import DCBF_TOLERANCE
-from drake_mpccbf.mpc_cbf import MpcCbfProblem, dcbf_can_bind, keep_out_radii
-from drake_mpccbf.obstacles import Obstacle, ObstacleList
-from drake_mpccbf.planning import plan_reference
-from drake_mpccbf.policy import make_mpc_problem
+from drake_mpccbf.mpc.nlp import MpcCbfProblem
+from drake_mpccbf.mpc.problem import dcbf_can_bind
+from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem, _raise_eigenvalues
+from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.scenario import ScenarioError, load_scenario, validate_scenario
 from drake_mpccbf.simulation import simulate
-from drake_mpccbf.sqp import MpcCbfSqpProblem, _raise_eigenvalues
 from drake_mpccbf.verification.solver_sweep import sweep_obstacles, sweep_scenario
 from drake_mpccbf.verification.target_matrix import target_failures
 
@@ -72,6 +73,10 @@ def test_every_mode_is_safe_on_the_whole_sweep(horizon, count):
         assert np.min(_true_dcbf_residuals(result)) >= -DCBF_TOLERANCE, mode
 
 
+def _radii(scenario, obstacles):
+    return keep_out_radii(obstacles, scenario.controller)
+
+
 def _step(scenario, z, obstacles, t=0.0):
     radii = keep_out_radii(obstacles, scenario.controller)
     c = scenario.controller
@@ -87,8 +92,10 @@ def test_cold_sqp_converges_to_the_ipopt_solution(qp_solver):
         1.0, (Obstacle(np.array([1.3, 1.3]), 0.15, np.array([-0.1, -0.1])), Obstacle(np.array([0.9, 1.4]), 0.1))
     )
     reference = _step(scenario, z, obstacles, t=1.0)
-    nlp = MpcCbfProblem(scenario.controller, scenario.robot, scenario.workspace).solve(z, reference, obstacles)
-    sqp = MpcCbfSqpProblem(scenario.controller, scenario.robot, scenario.workspace).solve(z, reference, obstacles)
+    radii = _radii(scenario, obstacles)
+    c, limits, workspace = scenario.controller, scenario.robot, scenario.workspace
+    nlp = MpcCbfProblem(c, limits, workspace).solve(z, reference, obstacles, radii)
+    sqp = MpcCbfSqpProblem(c, limits, workspace).solve(z, reference, obstacles, radii)
     assert nlp.success and sqp.success
     assert len(sqp.obstacle_slots) == 2  # both constrain this step
     np.testing.assert_allclose(sqp.inputs, nlp.inputs, atol=5e-3)  # IPOPT stops at dual error 1e-3
@@ -104,7 +111,7 @@ def test_sqp_first_input_satisfies_the_exact_dcbf():
     obstacle = Obstacle(np.array([0.5, 0.02]), 0.15)
     obstacles = ObstacleList(0.0, (obstacle,))
     z = np.array([0.0, 0.0, 0.0])
-    solution = problem.solve(z, _step(scenario, z, obstacles), obstacles)
+    solution = problem.solve(z, _step(scenario, z, obstacles), obstacles, _radii(scenario, obstacles))
     r = 0.15 + scenario.controller.safety_margin
     z1 = unicycle_step(z, solution.inputs[0], scenario.controller.dt)
     h0, h1 = keep_out_barrier(z[:2], obstacle.p_WO, r), keep_out_barrier(z1[:2], obstacle.p_WO, r)
@@ -160,9 +167,9 @@ def test_dropping_inactive_obstacles_leaves_the_solution_unchanged(mode):
     z = np.array([1.2, 0.3, 0.3])
     obstacles = ObstacleList(0.0, tuple(Obstacle(np.asarray(o.position), o.radius) for o in sweep_obstacles(20)))
     reference = _step(base, z, obstacles)
-    kept = make_mpc_problem(base).solve(z, reference, obstacles)
+    kept = make_mpc_problem(base).solve(z, reference, obstacles, _radii(base, obstacles))
     every = dc.replace(base, controller=dc.replace(base.controller, drop_inactive_obstacles=False))
-    full = make_mpc_problem(every).solve(z, reference, obstacles)
+    full = make_mpc_problem(every).solve(z, reference, obstacles, _radii(every, obstacles))
     assert kept.success and full.success
     assert 1 <= len(kept.obstacle_slots) < 20 == len(full.obstacle_slots)
     # IPOPT stops at its acceptable point (dual error 1e-3), reached along a different path without the rows.
@@ -187,8 +194,8 @@ def test_sqp_keeps_a_safe_first_input_when_a_later_linearisation_fails():
     # discarded the step (a fallback); now the last QP's solution is kept, and its first input keeps eq. (19).
     from drake_mpccbf.barriers import dcbf_residual
     from drake_mpccbf.dynamics import unicycle_step
-    from drake_mpccbf.planning import ReferenceTrajectory
-    from drake_mpccbf.sqp import MpcCbfSqpProblem
+    from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
+    from drake_mpccbf.port_values import ReferenceTrajectory
 
     scenario = load_scenario("paper-static", ["controller.solver=sqp"])
     c, N = scenario.controller, scenario.controller.horizon
@@ -196,7 +203,8 @@ def test_sqp_keeps_a_safe_first_input_when_a_later_linearisation_fails():
     states = np.zeros((N + 1, 3))
     states[:, 0] = 0.2 * np.arange(N + 1)
     reference = ReferenceTrajectory(0.1 * np.arange(N + 1), states, np.tile([0.22, 0.0], (N, 1)))
-    solution = MpcCbfSqpProblem(c, scenario.robot, scenario.workspace).solve(np.zeros(3), reference, obstacles)
+    problem = MpcCbfSqpProblem(c, scenario.robot, scenario.workspace)
+    solution = problem.solve(np.zeros(3), reference, obstacles, _radii(scenario, obstacles))
     assert solution.success
     z1 = unicycle_step(np.zeros(3), solution.inputs[0], c.dt)
     radius = 0.05 + c.safety_margin

@@ -2,10 +2,9 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from drake_mpccbf.mpc_cbf import REFERENCE_FEASIBLE
-from drake_mpccbf.obstacles import Obstacle, ObstacleList
-from drake_mpccbf.planning import ReferenceTrajectory, plan_reference
-from drake_mpccbf.policy import ControllerDiagnostics
+from drake_mpccbf.mpc.problem import REFERENCE_FEASIBLE
+from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.port_values import ControllerDiagnostics, Obstacle, ObstacleList, ReferenceTrajectory
 from drake_mpccbf.scenario import load_scenario
 from drake_mpccbf.systems import DifferentialDriveRobot, MpcCbfController, ObstacleField, ReferencePlanner
 

@@ -3,8 +3,7 @@ import copy
 import numpy as np
 import pytest
 
-from drake_mpccbf.obstacles import Obstacle, ObstacleList
-from drake_mpccbf.policy import ControllerDiagnostics
+from drake_mpccbf.port_values import ControllerDiagnostics, Obstacle, ObstacleList
 
 
 def test_shared_values_are_not_copied_and_cannot_be_written():

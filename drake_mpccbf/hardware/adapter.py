@@ -25,9 +25,8 @@ from pydrake.systems.framework import BasicVector, Context, EventStatus, LeafSys
 
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant
-from drake_mpccbf.hardware.wire import pose_of, quantise_command, scan_of, twist_message
-from drake_mpccbf.perception.scan import LaserScan
-from drake_mpccbf.policy import ControllerDiagnostics
+from drake_mpccbf.hardware.ros2_conversions import pose_of, quantise_command, scan_of, twist_message
+from drake_mpccbf.port_values import ControllerDiagnostics, LaserScan
 from drake_mpccbf.scenario import Scenario
 
 STALE_AFTER_S = 0.5

@@ -55,9 +55,8 @@ def write_run_bag(result, path: Path | str) -> Path:
     """The bag of a simulated run (``RunResult``), on the simulation's clock: /cmd_vel, /odom at every
     controller sample, /scan per sweep (with the LiDAR); what a HIL run would have recorded."""
     from drake_mpccbf.hardware import ros2_messages as msg
-    from drake_mpccbf.hardware.wire import odometry_message, scan_message, twist_message
-    from drake_mpccbf.perception.scan import scans_from_signals
-    from drake_mpccbf.run_folder import to_strict_json
+    from drake_mpccbf.hardware.ros2_conversions import odometry_message, scan_message, twist_message
+    from drake_mpccbf.runs.folder import to_strict_json
 
     s = result.signals
     recorder = BagRecorder(path)
@@ -70,7 +69,7 @@ def write_run_bag(result, path: Path | str) -> Path:
                 "dcbf_margin": float(s["dcbf_margin"][k]), "reason": str(s["reason"][k]),
             }  # fmt: skip
             recorder.write("/drake_mpccbf/diagnostics", msg.String(to_strict_json(record)), t)
-        for scan in scans_from_signals(s, result.scenario.lidar):
+        for scan in result.scans():
             recorder.write("/scan", scan_message(scan, scan.stamp), scan.stamp)
     finally:
         recorder.close()

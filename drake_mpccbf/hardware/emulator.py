@@ -21,11 +21,10 @@ from drake_mpccbf.dynamics import unicycle_step
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant
 from drake_mpccbf.hardware.hil import PING_TOPIC, PONG_TOPIC
-from drake_mpccbf.hardware.wire import command_of, odometry_message, quantise_command, scan_message
-from drake_mpccbf.obstacles import true_obstacles
+from drake_mpccbf.hardware.ros2_conversions import command_of, odometry_message, quantise_command, scan_message
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
-from drake_mpccbf.scenario import Scenario
+from drake_mpccbf.scenario import Scenario, true_obstacles
 
 STEP_S = 0.01  # integration step [s]
 ODOM_PERIOD_S = 0.05  # 20 Hz

@@ -3,9 +3,12 @@
 ``run_hil`` waits for the robot (discovery of /cmd_vel's subscriber, then the first /odom and /scan), saying
 what it waits for and timing out with a message; runs the Diagram (adapter in place of the simulated robot
 and LiDAR) paced to wall-clock time; stops at the goal, at the time limit, when the robot is lost (data
-stale for ``lost_after_s``) or on SIGTERM/SIGINT; and always sends zero velocity last. Its run folder holds
-``run.mcap`` (/cmd_vel, /odom, /scan and the controller's diagnostics) and ``summary.json`` (outcome,
-control-loop timing jitter, transport round trip where the robot answers pings: the emulator does).
+stale for ``lost_after_s``) or on SIGTERM/SIGINT; and always sends zero velocity last. It is recorded by the
+same ``runs.recorder.LoopRecorder`` as a simulated run. Its run folder holds ``run.mcap`` (/cmd_vel, /odom,
+/scan and the controller's diagnostics), ``signals.npz`` and ``scenario.yaml`` as ``simulate`` writes them,
+and ``summary.json``: the run summary of ``simulate`` (judged against the scenario's obstacles, moved on the
+Diagram's clock: with the emulator, the truth) and the HIL fields (control-loop timing jitter, transport round
+trip where the robot answers pings: the emulator does).
 """
 
 from __future__ import annotations
@@ -25,11 +28,12 @@ from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
 from drake_mpccbf.hardware.bag import BagRecorder
 from drake_mpccbf.hardware.dds import RELIABLE, Ros2Participant
-from drake_mpccbf.obstacles import true_obstacles
-from drake_mpccbf.run_folder import to_strict_json, write_json
+from drake_mpccbf.runs.folder import to_strict_json, write_json
+from drake_mpccbf.runs.metrics import percentiles_ms
+from drake_mpccbf.runs.recorder import LoopRecorder
+from drake_mpccbf.runs.result import write_run_folder
 from drake_mpccbf.scenario import Scenario
 from drake_mpccbf.systems import ObstacleField
-from drake_mpccbf.verification.run_metrics import barrier_history, percentiles_ms, reason_counts
 
 PING_TOPIC, PONG_TOPIC = "/drake_mpccbf/ping", "/drake_mpccbf/pong"
 
@@ -92,7 +96,7 @@ def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None 
         )
         _wait(lambda: adapter.odometry.count > 0 or interrupted, options.first_data_timeout_s, "the first /odom")
         _wait(lambda: adapter.scans.count > 0 or interrupted, options.first_data_timeout_s, "the first /scan")
-        summary.update(_run_loop(scenario, adapter, recorder, ping, options, interrupted))
+        summary.update(_run_loop(scenario, adapter, recorder, ping, options, interrupted, out))
     finally:
         adapter.stop()
         recorder.close()
@@ -126,11 +130,11 @@ def _participant(options: HilOptions):
         ) from error
 
 
-def _run_loop(scenario, adapter, recorder, ping, options, interrupted) -> dict:
+def _run_loop(scenario, adapter, recorder, ping, options, interrupted, out: Path) -> dict:
     builder = DiagramBuilder()
     builder.AddNamedSystem("turtlebot3", adapter)
     pose, scan = adapter.GetOutputPort("pose"), adapter.GetOutputPort("scan")
-    _, controller, _, seen = add_autonomy(builder, scenario, pose, scan, None)
+    _, controller, estimator, seen = add_autonomy(builder, scenario, pose, scan, None)
     builder.Connect(controller.GetOutputPort("command"), adapter.GetInputPort("command"))
     builder.Connect(controller.GetOutputPort("diagnostics"), adapter.GetInputPort("diagnostics"))
     if options.meshcat is not None:  # the obstacles drawn as "true" are where the scenario says
@@ -141,27 +145,19 @@ def _run_loop(scenario, adapter, recorder, ping, options, interrupted) -> dict:
     diagram = builder.Build()
     simulator = Simulator(diagram)
     simulator.set_target_realtime_rate(1.0)
-    root = simulator.get_mutable_context()
-    adapter_context = adapter.GetMyContextFromRoot(root)
-    controller_context = controller.GetMyContextFromRoot(root)
+    loop = LoopRecorder(scenario, pose, controller, scan, estimator)
     goal, dt = scenario.goal.as_array(), scenario.controller.dt
-    poses, sample_wall, fallbacks, outcome = [], [], [0], {}
-    blind: list[str] = []  # the reason of every blind sample
+    sample_wall: list[float] = []
+    outcome: dict = {}
     last_logged = [float("nan")]
 
     def monitor(context):
         if interrupted:
             return EventStatus.ReachedTermination(diagram, "signal")
-        t = context.get_time()
-        pose = adapter.GetOutputPort("pose").Eval(adapter_context).copy()
-        d = controller.GetOutputPort("diagnostics").Eval(controller_context)
+        pose, d = loop.record(context)
         if d.time == d.time and d.time != last_logged[0]:  # a new controller sample
             last_logged[0] = d.time
             sample_wall.append(time.monotonic())
-            poses.append((t, *pose))
-            fallbacks[0] += d.is_fallback
-            if d.is_blind:
-                blind.append(d.fallback_reason)
             recorder.write("/drake_mpccbf/diagnostics", msg.String(to_strict_json(_diagnostics_record(d))))
             if len(sample_wall) % round(1.0 / dt) == 0:
                 ping.write(msg.String(repr(time.monotonic())))
@@ -170,7 +166,6 @@ def _run_loop(scenario, adapter, recorder, ping, options, interrupted) -> dict:
                 outcome["lost"] = f"robot lost: no valid {name} for {latest.get()[1]:.1f} s"
                 return EventStatus.ReachedTermination(diagram, outcome["lost"])
         if np.linalg.norm(pose_error(pose, goal)) < scenario.goal_tolerance:
-            outcome["reached"] = True
             return EventStatus.ReachedTermination(diagram, "goal reached")
         return EventStatus.Succeeded()
 
@@ -178,18 +173,17 @@ def _run_loop(scenario, adapter, recorder, ping, options, interrupted) -> dict:
     print(f"running {scenario.description} against the robot, paced to wall-clock time", flush=True)
     simulator.Initialize()
     simulator.AdvanceTo(scenario.time_limit_s)
-    trace = np.array(poses).reshape(-1, 4)
-    intervals = np.diff(sample_wall)
+    result = loop.result(scenario.description)
+    write_run_folder(result, out, figures=False)  # signals.npz and scenario.yaml beside the bag
+    s, intervals = result.summary, np.diff(sample_wall)
+    blind = result.signals["reason"][result.signals["mode"] == "blind"]
     return {
-        "reached": bool(outcome.get("reached", False)),
+        **s,
         "lost": outcome.get("lost", ""),
-        "time_s": float(trace[-1, 0]) if len(trace) else 0.0,
-        "final_pose": [float(v) for v in trace[-1, 1:]] if len(trace) else None,
-        "min_h_static": _min_h(scenario, trace),
-        "fallback_steps": int(fallbacks[0]),
-        "blind_steps": len(blind),
-        "blind_reasons": reason_counts(blind),
-        "last_blind_reason": blind[-1] if blind else "",
+        "time_s": float(result.signals["t"][-1]),
+        "final_pose": [float(v) for v in result.signals["pose"][-1]],
+        "min_h_static": s["min_h"],
+        "last_blind_reason": str(blind[-1]) if len(blind) else "",
         "loop_interval_ms": _timing_ms(intervals),
         "loop_jitter_ms": _timing_ms(np.abs(intervals - dt)),
     }
@@ -201,16 +195,6 @@ def _diagnostics_record(d) -> dict:
         "solve_time_ms": 1e3 * d.solve_time_s, "dcbf_margin": d.dcbf_margin, "fallback_reason": d.fallback_reason,
         "fallback_source": d.fallback_source,
     }  # fmt: skip
-
-
-def _min_h(scenario: Scenario, trace: np.ndarray) -> float | None:
-    """min h over the run against the scenario's obstacles, moved on the Diagram's clock (emulator: the truth)."""
-    if not len(trace) or not scenario.obstacles:
-        return None
-    r_s = scenario.controller.safety_margin
-    obstacles = [true_obstacles(scenario.obstacles, t) for t in trace[:, 0]]
-    table = np.array([np.column_stack([o.centres(), o.keep_out_radii(r_s)]) for o in obstacles])  # (K, M, 3)
-    return float(barrier_history(trace[:, 1:], table).min())
 
 
 def _timing_ms(seconds) -> dict:

@@ -1,1 +1,1 @@
-"""LiDAR perception: the scan type, a simulated LDS-02 and the obstacle estimator."""
+"""LiDAR perception: a simulated LDS-02, the sensor-health judge and the obstacle tracker."""

@@ -12,7 +12,7 @@ beyond that surface (a shorter return is something in front, which is fine).
   the rest scatter about their expected range by at most ``max_range_noise``
   (a robust standard deviation, so occluders do not count).
 - unhealthy: either test failed. The controller then stands still
-  (``policy.SafePolicy``): space the sensor cannot see is unknown, not free.
+  (``control.policy.SafePolicy``): space the sensor cannot see is unknown, not free.
 - unverifiable: fewer than ``min_expected_beams`` beams should return, so there
   is nothing to judge the scan by. After an unhealthy scan the estimator stays
   blind through unverifiable ones until a scan is healthy, or shows a working
@@ -25,49 +25,16 @@ beyond that surface (a shorter return is something in front, which is fine).
 
 from __future__ import annotations
 
-import dataclasses as dc
-
 import numpy as np
 
-from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.perception.raycast import ray_circle_distances, ray_segment_distances
-from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.port_values import HEALTHY, UNHEALTHY, UNVERIFIABLE, LaserScan, ObstacleList, ScanHealth
 from drake_mpccbf.scenario import SensorHealthConfig
-from drake_mpccbf.values import SharedValue
 
-HEALTHY, UNHEALTHY, UNVERIFIABLE = "healthy", "unhealthy", "unverifiable"
 _NOISE_WINDOW = 3.0  # wall residuals within this many range tolerances enter the noise estimate
 _MIN_NOISE_SAMPLES = 20  # fewer wall returns: the noise is not judged
 _MAD_TO_STD = 1.4826  # standard deviation of a Gaussian per median absolute deviation
 _MAX_OFF_WALL_FRACTION = 0.5  # more wall returns than this off the walls: the scan does not show the room
-
-
-@dc.dataclass(frozen=True)
-class ScanHealth(SharedValue):
-    """The verdict on one scan (see module docstring).
-
-    Attributes:
-      stamp: the scan's stamp [s].
-      verdict: "healthy", "unhealthy" or "unverifiable".
-      reason: why, in words ("" when healthy).
-      expected_beams: beams that should return (walls and confirmed tracks in range).
-      returned_beams: of those, the ones that did.
-      range_noise_m: robust std of wall returns about their expected range [m]; NaN when not judged.
-      valid_returns: readings inside [range_min, range_max] anywhere in the scan: a sign of life.
-    """
-
-    stamp: float = float("nan")
-    verdict: str = UNVERIFIABLE
-    reason: str = ""
-    expected_beams: int = 0
-    returned_beams: int = 0
-    range_noise_m: float = float("nan")
-    valid_returns: int = 0
-
-    @property
-    def healthy(self) -> bool:
-        """False only when the scan is known to be bad (unverifiable scans are taken at their word)."""
-        return self.verdict != UNHEALTHY
 
 
 def judge_scan(

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from drake_mpccbf.obstacles import ObstacleList
 from drake_mpccbf.perception.raycast import ray_circle_distances, ray_segment_distances
-from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.port_values import LaserScan, ObstacleList
 from drake_mpccbf.scenario import LidarConfig
 
 

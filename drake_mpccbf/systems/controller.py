@@ -6,14 +6,13 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
-from drake_mpccbf.obstacles import NOT_OBSERVED
-from drake_mpccbf.planning import ReferenceTrajectory
-from drake_mpccbf.policy import CbfQpPolicy, ControllerDiagnostics, MpcCbfPolicy, SafePolicy
+from drake_mpccbf.control.policy import CbfQpPolicy, MpcCbfPolicy, SafePolicy
+from drake_mpccbf.port_values import NOT_OBSERVED, ControllerDiagnostics, ReferenceTrajectory
 from drake_mpccbf.scenario import Scenario
 
 
 class SafetyController(LeafSystem):
-    """A policy (policy.py) run every dt; every command is checked (see fallback.py).
+    """A policy (control/policy.py) run every dt; every command is checked (see control/safety_check.py).
 
     Input ports:
       pose: [x, y, theta], shape (3,) [m, m, rad].
@@ -66,7 +65,7 @@ class MpcCbfController(SafetyController):
 
 
 class CbfQpController(SafetyController):
-    """The OSQP CBF-QP baseline (cbf_qp.py), with the same ports as ``MpcCbfController``."""
+    """The OSQP CBF-QP baseline (control/cbf_qp.py), with the same ports as ``MpcCbfController``."""
 
     def __init__(self, scenario: Scenario):
         super().__init__(scenario, CbfQpPolicy(scenario))

@@ -12,44 +12,19 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
 
 from drake_mpccbf.dynamics import wrap_angle
-from drake_mpccbf.obstacles import ObstacleList
-from drake_mpccbf.perception.estimator import ObstacleTracker
-from drake_mpccbf.perception.health import HEALTHY, UNHEALTHY, UNVERIFIABLE, ScanHealth, judge_scan
+from drake_mpccbf.perception.health import judge_scan
 from drake_mpccbf.perception.raycast import wall_segments
-from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.perception.tracker import ObstacleTracker
+from drake_mpccbf.port_values import (
+    HEALTHY,
+    UNHEALTHY,
+    UNVERIFIABLE,
+    EstimatorDiagnostics,
+    LaserScan,
+    ObstacleList,
+    SharedValue,
+)
 from drake_mpccbf.scenario import EstimatorConfig, SensorHealthConfig, WallConfig
-from drake_mpccbf.values import SharedValue
-
-
-@dc.dataclass(frozen=True)
-class EstimatorDiagnostics(SharedValue):
-    """The estimator's latest tick.
-
-    Attributes:
-      scan_stamp: stamp of the latest scan placed and judged [s] (NaN before the first).
-      processing_time_s: wall-clock time of its tracker update [s].
-      tracks: tracks held.
-      health: the verdict on that scan (perception/health.py).
-      scan_age_s: time since the newest scan's stamp at this tick [s] (NaN before the first).
-      seen_stamp: stamp of the newest scan on the input, placed or not [s].
-      unhealthy_scans, unverifiable_scans: counts so far.
-      unplaced_scans: scans the pose history could not place (too old, or too far ahead), counted, not folded in.
-      unplaced_reason: why the last of those was not placed.
-      blind_reason: why the sensor is not trusted now ("" when it is): set by an unhealthy scan, held through
-        unverifiable ones until a scan is healthy or shows a working sensor (perception/health.py).
-    """
-
-    scan_stamp: float = float("nan")
-    processing_time_s: float = float("nan")
-    tracks: int = 0
-    health: ScanHealth = dc.field(default_factory=ScanHealth)
-    scan_age_s: float = float("nan")
-    seen_stamp: float = float("nan")
-    unhealthy_scans: int = 0
-    unverifiable_scans: int = 0
-    unplaced_scans: int = 0
-    unplaced_reason: str = ""
-    blind_reason: str = ""
 
 
 @dc.dataclass(frozen=True)
@@ -98,7 +73,7 @@ class PoseHistory(SharedValue):
 
 
 class LidarObstacleEstimator(LeafSystem):
-    """World-frame obstacle estimates from scans (see perception/estimator.py), with the sensor's health.
+    """World-frame obstacle estimates from scans (see perception/tracker.py), with the sensor's health.
 
     Input ports:
       scan: ``LaserScan`` (simulated or from the robot).

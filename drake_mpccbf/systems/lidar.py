@@ -5,10 +5,9 @@ from __future__ import annotations
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
 
-from drake_mpccbf.obstacles import NOT_OBSERVED
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
-from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.port_values import NOT_OBSERVED, LaserScan
 from drake_mpccbf.scenario import LidarConfig, WallConfig
 
 

@@ -1,4 +1,4 @@
-"""The reference planner as a system (the law itself is in planning.py)."""
+"""The reference planner as a system (the law itself is in planning/reference.py)."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem
 
-from drake_mpccbf.mpc_cbf import keep_out_radii
-from drake_mpccbf.obstacles import NOT_OBSERVED
-from drake_mpccbf.planning import ReferenceTrajectory, plan_reference
+from drake_mpccbf.control.policy import keep_out_radii
+from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.port_values import NOT_OBSERVED, ReferenceTrajectory
 from drake_mpccbf.scenario import Scenario
 
 

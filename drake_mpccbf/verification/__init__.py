@@ -1,1 +1,1 @@
-"""Safety checks: run metrics against ground truth (more in later issues)."""
+"""Safety checks and campaigns: one-step invariance, the target matrix, baseline comparisons."""

@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from drake_mpccbf.barriers import clearance
+from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
 from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M
-from drake_mpccbf.fallback import DCBF_TOLERANCE
 from drake_mpccbf.scenario import ObstacleConfig, Pose, Scenario, ScenarioError, load_scenario, validate_scenario
 
 FAMILIES = ("static", "crossing", "head_on", "fast")

@@ -34,12 +34,10 @@ import numpy as np
 from scipy.stats import beta
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+from drake_mpccbf.control.policy import keep_out_radii, make_policy
 from drake_mpccbf.dynamics import unicycle_step
-from drake_mpccbf.mpc_cbf import keep_out_radii
-from drake_mpccbf.obstacles import true_obstacles
-from drake_mpccbf.planning import plan_reference
-from drake_mpccbf.policy import make_policy
-from drake_mpccbf.scenario import Scenario, dump_scenario, load_scenario, parse_scenario
+from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.scenario import Scenario, dump_scenario, load_scenario, parse_scenario, true_obstacles
 
 TOLERANCE = 1e-6  # [m^2] on the one-step condition (solver tolerance)
 COUNTEREXAMPLES_KEPT = 10
@@ -293,7 +291,7 @@ def _progress(iterable, total: int, label: str, enabled: bool):
 def write_invariance_report(configurations: list[dict], out_dir: Path | str) -> Path:
     """invariance.json and counterexamples.json (each worst case replayable) in out_dir, strict JSON (NaN and
     infinities as null)."""
-    from drake_mpccbf.run_folder import write_json
+    from drake_mpccbf.runs.folder import write_json
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatAnimation
 
-from drake_mpccbf.perception.scan import scans_from_signals
 from drake_mpccbf.visualization.scene import AnimationSink, Scene, SceneFrame, lidar_points, top_view
 
 
@@ -25,7 +24,7 @@ def replay_frames(result) -> list[SceneFrame]:
         )
         for k in range(len(t))
     ]
-    scans = scans_from_signals(result.signals, result.scenario.lidar)
+    scans = result.scans()
     if not scans:
         return frames
     for scan in scans:

@@ -19,8 +19,8 @@ from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatAnimation, Rgba, Sph
 from pydrake.math import RigidTransform, RotationMatrix
 
 from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M
-from drake_mpccbf.perception.estimator import scan_points
-from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.perception.tracker import scan_points
+from drake_mpccbf.port_values import LaserScan
 from drake_mpccbf.scenario import Scenario
 
 ROBOT_HEIGHT_M = 0.19

@@ -9,69 +9,23 @@ verification suite and the benchmarks all call this same step.
 from __future__ import annotations
 
 import dataclasses as dc
-import typing
 
 import numpy as np
 
 from drake_mpccbf.barriers import keep_out_barrier
-from drake_mpccbf.cbf_qp import CbfQpProblem
+from drake_mpccbf.control.cbf_qp import CbfQpProblem
+from drake_mpccbf.control.safety_check import DCBF_TOLERANCE, blind_command, choose_fallback, dcbf_margins, worst_margin
 from drake_mpccbf.dynamics import saturate
-from drake_mpccbf.fallback import DCBF_TOLERANCE, blind_command, choose_fallback, dcbf_margins, worst_margin
-from drake_mpccbf.mpc_cbf import MpcCbfProblem, MpcSolution, keep_out_radii, shifted_plan
-from drake_mpccbf.obstacles import ObstacleList
-from drake_mpccbf.planning import ReferenceTrajectory
-from drake_mpccbf.scenario import Scenario
-from drake_mpccbf.sqp import MpcCbfSqpProblem
-from drake_mpccbf.values import SharedValue
+from drake_mpccbf.mpc.nlp import MpcCbfProblem
+from drake_mpccbf.mpc.problem import MpcProblem, shifted_plan
+from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
+from drake_mpccbf.port_values import ControllerDiagnostics, ObstacleList, ReferenceTrajectory
+from drake_mpccbf.scenario import ControllerConfig, Scenario
 
 
-@dc.dataclass(frozen=True)
-class ControllerDiagnostics(SharedValue):
-    """What the controller decided at one sample, and why.
-
-    Attributes:
-      time: sample time t_k [s]; NaN before the first sample.
-      pose: the pose the decision was made for, shape (3,).
-      command: the command sent, [v, omega] (2,) [m/s, rad/s].
-      mode: "mpc" (the MPC's first input), "qp" (the CBF-QP baseline's command),
-        "fallback", "waiting" (standing still: no obstacle estimate yet), "blind"
-        (standing still: the sensor is unhealthy or the estimate too old, see
-        ``blind_reason``), or "idle" (no sample yet).
-      solver_status: the solver's result code.
-      solve_time_s: wall-clock time of the solve [s].
-      cost: optimal MPC cost (NaN when the solve failed).
-      predicted_states: the MPC's predicted poses, shape (N + 1, 3).
-      reference_states: the planner's reference poses it tracked, shape (N + 1, 3).
-      planned_inputs: the inputs still planned from this sample on, shape (N', 2):
-        the MPC's plan, or what is left of the last MPC plan after a fallback.
-      h: barrier value per obstacle seen, at ``pose``, shape (M,) [m^2].
-      dcbf_margin: worst DCBF residual of the command sent [m^2] (>= 0 is safe).
-      fallback_source: which fallback was sent ("" when mode is "mpc").
-      fallback_reason: why the MPC's command was not sent (in mode "blind": why the robot is blind).
-    """
-
-    time: float = float("nan")
-    pose: np.ndarray = dc.field(default_factory=lambda: np.full(3, np.nan))
-    command: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
-    mode: str = "idle"
-    solver_status: str = ""
-    solve_time_s: float = float("nan")
-    cost: float = float("nan")
-    predicted_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
-    reference_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
-    planned_inputs: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 2)))
-    h: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
-    dcbf_margin: float = float("inf")
-    fallback_source: str = ""
-    fallback_reason: str = ""
-
-    @property
-    def is_fallback(self) -> bool:
-        return self.mode == "fallback"
-
-    @property
-    def is_blind(self) -> bool:
-        return self.mode == "blind"
+def keep_out_radii(obstacles: ObstacleList, config: ControllerConfig) -> np.ndarray:
+    """The controller's keep-out radii r_obs + r_s + k sigma, shape (M,) [m]."""
+    return obstacles.keep_out_radii(config.safety_margin, config.uncertainty_sigmas)
 
 
 def blind_reason(t: float, obstacles: ObstacleList, max_age_s: float) -> str:
@@ -109,7 +63,7 @@ class SafePolicy:
     """
 
     mode = "proposal"  # the diagnostics' mode when the proposal is sent
-    lookahead = 0.0  # where the barrier of the safety check is taken (see fallback.dcbf_margins)
+    lookahead = 0.0  # where the barrier of the safety check is taken (see safety_check.dcbf_margins)
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
@@ -186,7 +140,7 @@ class SafePolicy:
         )
 
     def _blind_step(self, t: float, z: np.ndarray, last_view: ObstacleList, reason: str) -> ControllerDiagnostics:
-        """Stand still, or escape an obstacle the last view sees coming (fallback.blind_command)."""
+        """Stand still, or escape an obstacle the last view sees coming (safety_check.blind_command)."""
         if not last_view.observed:
             return ControllerDiagnostics(
                 time=t, pose=z, command=np.zeros(2), mode="blind", fallback_source="stand_still",
@@ -201,21 +155,6 @@ class SafePolicy:
             time=t, pose=z, command=choice.command, mode="blind", dcbf_margin=choice.margin, h=h,
             fallback_source=choice.source, fallback_reason=reason,
         )  # fmt: skip
-
-
-class MpcProblem(typing.Protocol):
-    """What ``MpcCbfPolicy`` needs of a solver of eq. (20)-(26) (``MpcCbfProblem``, ``MpcCbfSqpProblem``)."""
-
-    @property
-    def horizon(self) -> int: ...
-
-    def solve(
-        self,
-        z0: np.ndarray,
-        reference: ReferenceTrajectory,
-        obstacles: ObstacleList,
-        warm_start: tuple[np.ndarray, np.ndarray] | None = None,
-    ) -> MpcSolution: ...
 
 
 def make_mpc_problem(scenario: Scenario) -> MpcProblem:
@@ -240,7 +179,7 @@ class MpcCbfPolicy(SafePolicy):
         warm_start = None
         if previous is not None and previous.mode == "mpc" and previous.planned_inputs.shape == (config.horizon, 2):
             warm_start = shifted_plan(previous.predicted_states, previous.planned_inputs, config.dt)
-        solution = self.problem.solve(z, reference, obstacles, warm_start)
+        solution = self.problem.solve(z, reference, obstacles, radii, warm_start)
         return Proposal(
             command=solution.inputs[0] if solution.success else None,
             solver_status=solution.status,
@@ -252,7 +191,7 @@ class MpcCbfPolicy(SafePolicy):
 
 
 class CbfQpPolicy(SafePolicy):
-    """The OSQP CBF-QP baseline (cbf_qp.py) filtering the planner's first reference input."""
+    """The OSQP CBF-QP baseline (control/cbf_qp.py) filtering the planner's first reference input."""
 
     mode = "qp"
 

@@ -29,8 +29,7 @@ import dataclasses as dc
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from drake_mpccbf.obstacles import Obstacle, ObstacleList
-from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.port_values import LaserScan, Obstacle, ObstacleList
 from drake_mpccbf.scenario import EstimatorConfig
 
 _FAR_GAP_FACTOR = 2.5  # beams: neighbouring points of one far surface are this many beam spacings apart at most

@@ -46,7 +46,6 @@ circles the local flow alone has saddles where the robot stalls.
 
 from __future__ import annotations
 
-import dataclasses as dc
 import functools
 import math
 from collections.abc import Callable
@@ -54,32 +53,15 @@ from collections.abc import Callable
 import numpy as np
 
 from drake_mpccbf.dynamics import COMMAND_RESOLUTION, unicycle_step, wrap_angle
-from drake_mpccbf.obstacles import ObstacleList
-from drake_mpccbf.routing import first_waypoint
+from drake_mpccbf.planning.routing import first_waypoint
+from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.scenario import PlannerConfig, RobotLimits
-from drake_mpccbf.values import SharedValue
 
 _STATIC_SPEED = 0.03  # [m/s] obstacles slower than this are routed around (routing.py); above LiDAR velocity noise
 _HEAD_ON = 0.35  # |tangential| / |flow| (about sin 20 deg) below which the side is chosen from ahead
 _SIDE_LOOKAHEAD_M = 0.2  # [m] ahead of the robot along its heading
 _GOAL_CLEARANCE_M = 0.05  # [m] a guard circle ends at least this short of the goal
 _GUARD_GROWTH_MAX_M = 0.3  # [m] cap on the guard's growth: a fast obstacle's huge guard circle only diverts the robot
-
-
-@dc.dataclass(frozen=True)
-class ReferenceTrajectory(SharedValue):
-    """A reference motion sampled at the controller's steps.
-
-    Attributes:
-      times: absolute times t + k dt, shape (N + 1,) [s].
-      states: reference poses [x, y, theta], shape (N + 1, 3); theta is
-        continuous along the trajectory (not wrapped) [m, m, rad].
-      inputs: reference inputs [v, omega], shape (N, 2) [m/s, rad/s].
-    """
-
-    times: np.ndarray
-    states: np.ndarray
-    inputs: np.ndarray
 
 
 def go_to_pose_command(z: np.ndarray, goal: np.ndarray, gains: PlannerConfig, limits: RobotLimits) -> np.ndarray:
@@ -226,7 +208,7 @@ def plan_reference(
     """Roll the planner out for ``horizon`` steps of dt from pose z0 at time t0.
 
     ``keep_out_radii`` (M,) [m] are the controller's keep-out radii of
-    ``obstacles`` (``mpc_cbf.keep_out_radii``); both are required, since a
+    ``obstacles`` (``control.policy.keep_out_radii``); both are required, since a
     planner that guards zero radii leads the robot into the keep-out. The
     guard circles add ``gains.guard_margin`` and, for a moving obstacle, the
     distance it covers in ``gains.guard_growth_s``.

@@ -28,8 +28,8 @@ import osqp
 import scipy.sparse as sp
 
 from drake_mpccbf.barriers import keep_out_barrier, keep_out_barrier_gradient
-from drake_mpccbf.fallback import lookahead_point
-from drake_mpccbf.obstacles import ObstacleList
+from drake_mpccbf.control.safety_check import lookahead_point
+from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits
 
 

@@ -43,15 +43,8 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, keep_out_barrier_gradient
 from drake_mpccbf.dynamics import unicycle_step, unicycle_step_jacobians
-from drake_mpccbf.mpc_cbf import (
-    MpcSolution,
-    MpcStepData,
-    mpc_step_data,
-    reference_shortcut,
-    shifted_plan,
-)
-from drake_mpccbf.obstacles import ObstacleList
-from drake_mpccbf.planning import ReferenceTrajectory
+from drake_mpccbf.mpc.problem import MpcSolution, MpcStepData, mpc_step_data, reference_shortcut, shifted_plan
+from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
 
 _ROW0_BACKOFF = 1e-4  # [m^2] row 0 is tightened by this, above the QP solver's feasibility tolerance
@@ -128,11 +121,12 @@ class MpcCbfSqpProblem:
         z0: np.ndarray,
         reference: ReferenceTrajectory,
         obstacles: ObstacleList,
+        radii: np.ndarray,
         warm_start: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> MpcSolution:
         """Solve from pose z0 (3,) toward ``reference`` around ``obstacles`` (see ``MpcCbfProblem.solve``)."""
         started = time.perf_counter()
-        data = mpc_step_data(z0, reference, obstacles, self.config, self.limits)
+        data = mpc_step_data(z0, reference, obstacles, radii, self.config, self.limits)
         ids = [obstacles.obstacles[i].track_id for i in data.slots]
         shortcut = reference_shortcut(data, self.config, self.limits, self.workspace, started)
         if shortcut is not None:

@@ -1,13 +1,13 @@
-"""Safety and performance metrics of a logged run, against the true obstacles."""
+"""Safety and performance metrics of a logged run, against the true obstacles, and its summary."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from drake_mpccbf.barriers import clearance, keep_out_barrier
-from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M
-from drake_mpccbf.obstacles import true_obstacles
-from drake_mpccbf.scenario import ObstacleConfig
+from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M, pose_error
+from drake_mpccbf.port_values import HEALTHY, UNHEALTHY, UNVERIFIABLE
+from drake_mpccbf.scenario import ObstacleConfig, Scenario, true_obstacles
 
 
 def barrier_history(pose: np.ndarray, obstacles_true: np.ndarray) -> np.ndarray:
@@ -123,3 +123,95 @@ def estimator_accuracy(
         "false_track_scans": false_tracks,
         "first_detection_s": [None if np.isnan(t) else float(t) for t in first_match],
     }
+
+
+def sensor_summary(signals: dict, reports: dict, ages: dict) -> dict:
+    """What the LiDAR's health was over the run (see perception/health.py)."""
+    verdicts = signals.get("health_verdict", np.zeros(0, dtype=str))
+    expected = signals.get("health_expected_beams", np.zeros(0))
+    judged = expected > 0
+    fraction = signals["health_returned_beams"][judged] / expected[judged] if judged.any() else np.zeros(0)
+    last = reports[max(reports)] if reports else None
+    unverifiable = int(np.sum(verdicts == UNVERIFIABLE))
+    return {
+        "scans_judged": len(verdicts),
+        "healthy_scans": int(np.sum(verdicts == HEALTHY)),
+        "unhealthy_scans": int(np.sum(verdicts == UNHEALTHY)),
+        "unverifiable_scans": unverifiable,
+        "unplaced_scans": last.unplaced_scans if last else 0,
+        "last_unplaced_reason": last.unplaced_reason if last else "",
+        "returned_fraction_median": float(np.median(fraction)) if fraction.size else None,
+        "range_noise_median_m": float(np.nanmedian(signals["health_range_noise_m"]))
+        if np.isfinite(signals.get("health_range_noise_m", np.zeros(0))).any()
+        else None,
+        "warning": (
+            f"{unverifiable} of {len(verdicts)} scans could not be judged: nothing the "
+            "sensor should see (no walls in range, nothing confirmed), so a dead LiDAR would look like this "
+            "empty world (docs/sensor-health.md)"
+            if unverifiable
+            else ""
+        ),
+        "max_scan_age_s": float(np.nanmax(ages["scan"])),
+        "max_estimate_age_s": float(np.nanmax(ages["estimate"])),
+    }
+
+
+def run_summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -> dict:
+    """The summary.json of a run from its signals (``runs.recorder``), judged by ground truth."""
+    t, pose, command = signals["t"], signals["pose"], signals["command"]
+    error = pose_error(pose[-1], scenario.goal.as_array())
+    reached = bool(np.linalg.norm(error) < scenario.goal_tolerance)
+    h = signals["h_true"]
+    gaps = clearance_history(pose, signals["obstacles_true"])
+    body_gap = body_gap_history(pose, signals["obstacles_true"][..., :2], [o.radius for o in scenario.obstacles])
+    summary = {
+        "scenario": name,
+        "perception": scenario.perception,
+        "reached": reached,
+        "time_to_goal_s": float(t[-1]) if reached else None,
+        "final_error": {"x": float(abs(error[0])), "y": float(abs(error[1])), "theta": float(abs(error[2]))},
+        "final_error_norm": float(np.linalg.norm(error)),
+        "goal_tolerance": scenario.goal_tolerance,
+        "min_h": float(h.min()) if h.size else None,
+        "min_clearance_m": float(gaps.min()) if gaps.size else None,
+        "min_body_gap_m": float(body_gap.min()) if body_gap.size else None,
+        "collided": bool(body_gap.size and body_gap.min() < 0),
+        **own_motion_violations(pose, signals["obstacles_true"]),
+        "stop_reason": stop_reason(scenario, signals, reached),
+        "fallback_steps": int(signals["fallback"].sum()),
+        "blind_steps": int(np.sum(signals["mode"] == "blind")),
+        "blind_reasons": reason_counts(signals["reason"][signals["mode"] == "blind"]),
+        "steps": int(len(t) - 1),
+        "max_abs_v": float(np.abs(command[:, 0]).max()),
+        "max_abs_omega": float(np.abs(command[:, 1]).max()),
+        "min_dcbf_margin": float(np.nanmin(signals["dcbf_margin"])) if len(t) > 1 else None,
+        "solve_time_ms": percentiles_ms(signals["solve_time_s"]),
+        "solver": scenario.controller.solver,
+        "horizon": scenario.controller.horizon,
+    }
+    if "estimates" in signals:
+        accuracy = estimator_accuracy(signals["estimate_stamp"], signals["estimates"], scenario.obstacles)
+        timing = percentiles_ms(signals["estimator_time_s"])
+        accuracy["time_per_scan_ms"] = {"median": timing["median"], "p95": timing["p95"]}
+        summary["estimator"] = accuracy
+    return summary
+
+
+def stop_reason(scenario: Scenario, signals: dict[str, np.ndarray], reached: bool) -> str:
+    """Why the run ended: the goal, or the time limit and what the robot was doing then."""
+    if reached:
+        return "goal reached"
+    mode, reason, t = signals["mode"], signals["reason"], signals["t"]
+    why = f"time limit ({scenario.time_limit_s:g} s)"
+    last = int(np.flatnonzero(mode != "")[-1]) if (mode != "").any() else None
+    if last is None:
+        return why
+    if mode[last] in ("blind", "waiting"):
+        since = last
+        while since > 0 and mode[since - 1] == mode[last]:
+            since -= 1
+        what = "blind" if mode[last] == "blind" else "waiting for a first obstacle estimate"
+        why += f": {what} since {t[since]:.1f} s"
+        if reason[last]:
+            why += f" ({reason[last]})"
+    return why

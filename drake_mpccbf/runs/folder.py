@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 # What each command writes into its output folder (so what a previous run may have left there).
-RUN_ARTEFACTS = (  # simulate: simulation.write_run_folder, plots.save_run_figures, --bag
+RUN_ARTEFACTS = (  # simulate: runs.result.write_run_folder, visualization.plots.save_run_figures, --bag
     "summary.json",
     "signals.npz",
     "scenario.yaml",

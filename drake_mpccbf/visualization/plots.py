@@ -134,7 +134,7 @@ def _shade_blind(ax, sig: dict) -> None:
 
 def _estimates(result, path: Path) -> Path:
     """Published tracks against the true obstacles: x, y, radius and speed over time."""
-    from drake_mpccbf.obstacles import true_obstacles
+    from drake_mpccbf.scenario import true_obstacles
 
     s, sig = result.scenario, result.signals
     stamps, estimates = sig["estimate_stamp"], sig["estimates"]

@@ -24,7 +24,7 @@ import numpy as np
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
 from drake_mpccbf.dynamics import saturate, unicycle_step
-from drake_mpccbf.obstacles import ObstacleList
+from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.scenario import RobotLimits
 
 DCBF_TOLERANCE = 1e-6  # [m^2]; absorbs the solver's constraint tolerance

@@ -8,7 +8,7 @@ import numpy as np
 
 from drake_mpccbf.dynamics import COMMAND_RESOLUTION
 from drake_mpccbf.hardware import ros2_messages as msg
-from drake_mpccbf.perception.scan import LaserScan
+from drake_mpccbf.port_values import LaserScan
 from drake_mpccbf.scenario import RobotLimits
 
 

@@ -1,0 +1,211 @@
+"""What every MPC-CBF solver mode shares: the problem interface, one step's data and the reference shortcut.
+
+A solver mode (``nlp.MpcCbfProblem``: IPOPT or SNOPT on one NLP; ``sqp.MpcCbfSqpProblem``: sequential QPs)
+solves eq. (20)-(26) from ``MpcStepData``: the measured pose, the planner's targets and the obstacles the
+DCBF rows constrain, with the keep-out radii the policy computed once for the step.
+
+A step whose reference already meets every constraint is answered with the
+reference itself, the optimum (cost 0), without calling the solver
+(``reference_is_feasible``, ``controller.accept_feasible_reference``).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import time
+import typing
+
+import numpy as np
+
+from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+from drake_mpccbf.dynamics import unicycle_step, wrap_angle
+from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
+from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
+
+REFERENCE_FEASIBLE = "reference feasible"  # the status of a step that sent the planner's reference without a solve
+
+
+@dc.dataclass(frozen=True)
+class MpcSolution:
+    """One solve of the MPC-CBF problem.
+
+    Attributes:
+      success: the solver reported an optimal (or acceptable) point.
+      status: the solver's result code, e.g. ``kSolutionFound``.
+      states: predicted poses z_0..z_N, shape (N + 1, 3).
+      inputs: planned inputs u_0..u_{N-1}, shape (N, 2).
+      cost: optimal value of eq. (20).
+      solve_time_s: wall-clock time of the solver call [s].
+      obstacle_slots: indices into the obstacle list that were constrained, shape (M',).
+    """
+
+    success: bool
+    status: str
+    states: np.ndarray
+    inputs: np.ndarray
+    cost: float
+    solve_time_s: float
+    obstacle_slots: np.ndarray
+
+
+def shifted_plan(states: np.ndarray, inputs: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """A plan (N + 1, 3), (N, 2) advanced one step: the last input is repeated."""
+    inputs = np.vstack([inputs[1:], inputs[-1:]])
+    states = np.vstack([states[1:], unicycle_step(states[-1], inputs[-1], dt)])
+    return states, inputs
+
+
+@dc.dataclass(frozen=True)
+class MpcStepData:
+    """What one solve is asked, the same for every solver mode.
+
+    Attributes:
+      z0: measured pose, shape (3,).
+      target_states: the planner's poses for z_0..z_N, heading unwrapped next to z0's, shape (N + 1, 3).
+      target_inputs: the planner's inputs for u_0..u_{N-1}, shape (N, 2).
+      centres: predicted centres of the K constrained obstacles at t + k dt, shape (N + 1, K, 2) [m].
+      radii_squared: their squared keep-out radii, shape (K,) [m^2].
+      slots: their indices in the obstacle list, nearest first, shape (K,).
+    """
+
+    z0: np.ndarray
+    target_states: np.ndarray
+    target_inputs: np.ndarray
+    centres: np.ndarray
+    radii_squared: np.ndarray
+    slots: np.ndarray
+
+    @property
+    def target(self) -> np.ndarray:
+        """[target_states, target_inputs] flattened row-major, shape (5N + 3,)."""
+        return np.concatenate([self.target_states.ravel(), self.target_inputs.ravel()])
+
+
+def mpc_step_data(
+    z0: np.ndarray,
+    reference: ReferenceTrajectory,
+    obstacles: ObstacleList,
+    radii: np.ndarray,
+    config: ControllerConfig,
+    limits: RobotLimits,
+) -> MpcStepData:
+    """The targets and the obstacles one solve constrains; ``radii`` (M,) [m] are the obstacles' keep-out radii.
+
+    The nearest ``max_obstacles`` obstacles are kept; with
+    ``drop_inactive_obstacles``, those whose DCBF rows cannot bind anywhere
+    within the horizon's reach (see ``dcbf_can_bind``) are left out too:
+    the optimum is the same with or without them.
+    """
+    z0 = np.asarray(z0, dtype=float)
+    target = np.array(reference.states, dtype=float)
+    target[:, 2] += z0[2] + wrap_angle(target[0, 2] - z0[2]) - target[0, 2]
+    radii = np.asarray(radii, dtype=float)
+    if radii.shape != (len(obstacles),):
+        raise ValueError(f"radii has shape {radii.shape} for {len(obstacles)} obstacles")
+    slots = obstacles.nearest(z0, radii, config.max_obstacles)
+    centres = obstacles.predicted_centres(reference.times)[:, slots]
+    if config.drop_inactive_obstacles and len(slots):
+        speeds = np.linalg.norm(obstacles.velocities()[slots], axis=1)
+        binding = dcbf_can_bind(z0[:2], centres, radii[slots], speeds, config.dt, limits.v_max, config.gamma)
+        slots, centres = slots[binding], centres[:, binding]
+    return MpcStepData(
+        z0=z0,
+        target_states=target,
+        target_inputs=np.asarray(reference.inputs, dtype=float),
+        centres=centres,
+        radii_squared=radii[slots] ** 2,
+        slots=slots,
+    )
+
+
+def dcbf_can_bind(
+    p0: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    speeds: np.ndarray,
+    dt: float,
+    v_max: float,
+    gamma: float,
+) -> np.ndarray:
+    """Whether an obstacle's DCBF rows can be active somewhere in the horizon, shape (K,).
+
+    p0 (2,) is the robot's position, centres (N + 1, K, 2) the predicted
+    centres, radii (K,) the keep-out radii, speeds (K,) the obstacles' speeds.
+    After k steps the robot is within k dt v_max of p0, so its distance to
+    centre k is at least d_k = |c_k - p0| - k dt v_max. One step changes the
+    distance by at most delta = dt (v_max + speed), so h by at most
+    2 d delta + delta^2, and row k binds only where gamma h_k reaches that:
+    gamma (d^2 - r^2) <= 2 d delta + 3 delta^2 (with margin) for some
+    d >= d_k. The difference of the two sides is a parabola in d with its
+    vertex at delta / gamma, so checking d = max(d_k, delta / gamma) decides.
+    """
+    steps = np.arange(centres.shape[0])[:, None]
+    distance = np.linalg.norm(centres - np.asarray(p0)[None, None], axis=-1) - steps * dt * v_max
+    delta = dt * (v_max + np.asarray(speeds))[None]
+    d = np.maximum(distance, delta / gamma)
+    slack = gamma * (d**2 - np.asarray(radii)[None] ** 2) - 2.0 * d * delta - 3.0 * delta**2
+    return np.any(slack <= 0.0, axis=0)
+
+
+def reference_is_feasible(
+    data: MpcStepData, limits: RobotLimits, workspace: Workspace, dt: float, gamma: float
+) -> bool:
+    """Whether the planner's reference (``data.target_*``) satisfies every constraint of eq. (21)-(26).
+
+    Then it is the optimum: the cost (20) is a sum of weighted squares of the
+    deviation from it, so its value 0 there is the least there is, and no
+    solver is needed (``controller.accept_feasible_reference``). The planner
+    rolls the reference out with ``unicycle_step`` from z0 and saturated inputs,
+    so only the workspace box and the DCBF rows (eq. 26) can fail.
+    """
+    states, inputs = data.target_states, data.target_inputs
+    p = states[1:, :2]
+    h = keep_out_barrier(states[:, None, :2], data.centres, np.sqrt(data.radii_squared))  # (N + 1, K)
+    return bool(
+        np.max(np.abs(states[0] - data.z0)) <= 1e-12
+        and np.all(np.abs(inputs) <= np.array([limits.v_max, limits.omega_max]) + 1e-12)  # the planner's rounding
+        and np.all(p >= [workspace.x_min, workspace.y_min])
+        and np.all(p <= [workspace.x_max, workspace.y_max])
+        and np.max(np.abs(states[1:] - unicycle_step(states[:-1], inputs, dt))) <= 1e-9
+        and np.all(dcbf_residual(h[:-1], h[1:], gamma) >= 0.0)
+    )
+
+
+def reference_shortcut(
+    data: MpcStepData, config: ControllerConfig, limits: RobotLimits, workspace: Workspace, started: float
+) -> MpcSolution | None:
+    """The reference as the solution, where ``config.accept_feasible_reference`` and ``reference_is_feasible``
+    allow it; None where the solver must run. ``started`` is the solve's perf_counter()."""
+    if not (
+        config.accept_feasible_reference and reference_is_feasible(data, limits, workspace, config.dt, config.gamma)
+    ):
+        return None
+    return MpcSolution(
+        success=True,
+        status=REFERENCE_FEASIBLE,
+        states=data.target_states,
+        inputs=data.target_inputs,
+        cost=0.0,
+        solve_time_s=time.perf_counter() - started,
+        obstacle_slots=data.slots,
+    )
+
+
+class MpcProblem(typing.Protocol):
+    """What ``MpcCbfPolicy`` needs of a solver of eq. (20)-(26): ``nlp.MpcCbfProblem``, ``sqp.MpcCbfSqpProblem``."""
+
+    @property
+    def horizon(self) -> int: ...
+
+    def solve(
+        self,
+        z0: np.ndarray,
+        reference: ReferenceTrajectory,
+        obstacles: ObstacleList,
+        radii: np.ndarray,
+        warm_start: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> MpcSolution:
+        """Solve from pose z0 (3,) toward ``reference`` around ``obstacles``, whose keep-out radii are ``radii``
+        (M,) [m]. ``warm_start`` is an initial guess (states (N + 1, 3), inputs (N, 2)), typically
+        ``shifted_plan`` of the previous solution; without it the reference is the guess."""
+        ...

@@ -1,0 +1,1 @@
+"""The reference planner and the static route it follows."""

@@ -1,0 +1,36 @@
+"""The layer map of pyproject.toml ([tool.importlinter], drawn in docs/architecture.md) holds."""
+
+import pathlib
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _lint_imports(config: pathlib.Path) -> subprocess.CompletedProcess:
+    command = shutil.which("lint-imports", path=str(pathlib.Path(sys.executable).parent))
+    assert command, "lint-imports is missing: pip install -e '.[test]'"
+    return subprocess.run(
+        [command, "--config", str(config), "--no-cache"], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+
+
+def test_no_import_runs_against_the_layer_map():
+    result = _lint_imports(ROOT / "pyproject.toml")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "1 kept, 0 broken" in result.stdout
+
+
+def test_the_layer_map_catches_an_import_back_up(tmp_path):
+    """The same contract with two layers swapped must fail: the check is not vacuous."""
+    text = (ROOT / "pyproject.toml").read_text()
+    swapped = text.replace('    "runs | diagram",\n    "systems",\n', '    "systems",\n    "runs | diagram",\n')
+    if swapped == text:
+        pytest.fail("the layer map in pyproject.toml changed: update this test's swap")
+    config = tmp_path / "pyproject.toml"
+    config.write_text(swapped)
+    result = _lint_imports(config)
+    assert result.returncode != 0 and "drake_mpccbf.diagram -> drake_mpccbf.systems" in result.stdout, result.stdout
