@@ -10,15 +10,18 @@ one line on stderr that names the option (``drake-mpccbf COMMAND: error: ...``),
 from __future__ import annotations
 
 import argparse
+import dataclasses as dc
 import math
 import sys
 from collections.abc import Callable
 
+import numpy as np
 import yaml
 
 from drake_mpccbf.runs.folder import (
     COMPARE_ARTEFACTS,
     HIL_ARTEFACTS,
+    KERNEL_ARTEFACTS,
     RUN_ARTEFACTS,
     VERIFY_ARTEFACTS,
     OutputFolderError,
@@ -147,11 +150,24 @@ def _load_scenario(name: str, overrides: list[str], label: str = "--scenario", o
     except _SCENARIO_PROBLEMS as error:
         raise UsageError(f"{label} {name!r}: {_problem(error)}") from error
     if not overrides:
-        return base
+        return _with_kernel_tables(base, label)
     try:
-        return parse_scenario(text, overrides)
+        scenario = parse_scenario(text, overrides)
     except _SCENARIO_PROBLEMS as error:
         raise UsageError(f"{overrides_label}: {_problem(error)}") from error
+    return _with_kernel_tables(scenario, overrides_label)
+
+
+def _with_kernel_tables(scenario: Scenario, label: str) -> Scenario:
+    """The scenario, checked to have kernel tables if its barrier is the viability kernel's."""
+    if scenario.controller.barrier == "viability":
+        from drake_mpccbf.viability.kernel import KernelTablesMissing, load_tables, spec_for
+
+        try:
+            load_tables(spec_for(scenario.robot, scenario.controller.dt))
+        except KernelTablesMissing as error:
+            raise UsageError(f"{label}: controller.barrier: viability: {error}") from error
+    return scenario
 
 
 def _problem(error: BaseException) -> str:
@@ -256,6 +272,43 @@ def _verify(args: argparse.Namespace) -> Work:
     return work
 
 
+def _kernels(args: argparse.Namespace) -> Work:
+    scenario = _load_scenario(args.scenario, args.set)
+    out = prepare_output_folder(args.out, KERNEL_ARTEFACTS, args.force)
+    try:
+        import hj_reachability  # noqa: F401
+        import tqdm  # noqa: F401
+    except ImportError as error:
+        raise UsageError(
+            f"building kernels needs the 'kernels' extra ({error}): pip install 'drake-mpccbf[kernels]'"
+        ) from error
+    from drake_mpccbf.viability.kernel import SHIPPED, cache_folder, spec_for
+
+    spec = spec_for(scenario.robot, scenario.controller.dt)
+    if args.shape:
+        spec = dc.replace(spec, shape=tuple(args.shape))
+    target = (SHIPPED if args.package else cache_folder()) / f"{spec.key()}.npz"
+
+    def work() -> int:
+        from drake_mpccbf.viability.build import build_tables
+        from drake_mpccbf.visualization.kernel_slices import plot_kernel_slices
+
+        print(
+            f"building {len(spec.speeds)} kernel tables {spec.shape} for inputs {spec.input_vertices} ...", flush=True
+        )
+        tables, report = build_tables(spec, progress=not args.quiet, rollouts=args.rollouts)
+        report["tables"] = str(tables.save(target))
+        write_json(out / "kernels.json", report)
+        plot_kernel_slices(tables, out / "kernel_slices.png")
+        print(
+            f"eps {tables.interpolation_error:.4f} m, delta {tables.discrete_margin:.4f} m: inside the kernel "
+            f"means V >= {tables.inside_margin:.4f} m; tables: {target}; report: {out / 'kernels.json'}"
+        )
+        return 0 if np.isfinite(tables.discrete_margin) else 1
+
+    return work
+
+
 def _emulator(args: argparse.Namespace) -> Work:
     scenario = _load_scenario(args.scenario, args.set)
     _check_domain_id()
@@ -349,19 +402,23 @@ def _replay(args: argparse.Namespace) -> Work:
 
 
 def _compare(args: argparse.Namespace) -> Work:
-    from drake_mpccbf.verification.campaign import FAMILIES
+    from drake_mpccbf.verification.campaign import CONTROLLERS, FAMILIES
 
     families = args.family or list(FAMILIES)
     unknown = [f for f in families if f not in FAMILIES]
     if unknown:
         raise UsageError(f"--family {unknown[0]!r} is unknown; families: {', '.join(FAMILIES)}")
+    controllers = args.controller or list(CONTROLLERS)
+    unknown = [c for c in controllers if c not in CONTROLLERS]
+    if unknown:
+        raise UsageError(f"--controller {unknown[0]!r} is unknown; controllers: {', '.join(CONTROLLERS)}")
     out = prepare_output_folder(args.out, COMPARE_ARTEFACTS, args.force)
 
     def work() -> int:
         from drake_mpccbf.verification.campaign import campaign_specs, run_campaign, write_comparison
 
-        specs = campaign_specs(args.scenarios_per_family, families, args.perception, seed=args.seed)
-        print(f"{len(specs)} runs ({len(specs) // 2} scenarios x 2 controllers) on "
+        specs = campaign_specs(args.scenarios_per_family, families, args.perception, controllers, args.seed)
+        print(f"{len(specs)} runs ({', '.join(controllers)}) on "
               f"{args.scheduler or f'{args.workers} local processes'}", flush=True)  # fmt: skip
         rows = run_campaign(specs, args.workers, args.scheduler, progress=not args.quiet)
         write_comparison(rows, out)
@@ -453,7 +510,12 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument(
         "--scenarios-per-family", type=_int_at_least(1), default=125, help="per family and perception mode"
     )
-    compare.add_argument("--family", action="append", help="static, crossing, head_on, fast (default: all)")
+    compare.add_argument("--family", action="append", help="static, crossing, head_on, fast, mixed (default: all)")
+    compare.add_argument(
+        "--controller",
+        action="append",
+        help="mpc_cbf, mpc_cbf_viability, cbf_qp, cbvf_qp, mpc_cbf_viability_n20 (default: all)",
+    )
     compare.add_argument(
         "--perception", nargs="+", default=["oracle", "lidar"], choices=["oracle", "lidar"], help="perception modes"
     )
@@ -465,6 +527,25 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--quiet", action="store_true")
     force(compare)
     compare.set_defaults(prepare=_compare)
+
+    kernels = commands.add_parser(
+        "kernels", help="build the viability-kernel tables (JAX), measure eps and delta; writes kernels.json"
+    )
+    kernels.add_argument("--scenario", default="paper-static", type=_text, help="its robot limits and dt")
+    kernels.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    kernels.add_argument("--out", required=True, help="folder for kernels.json and kernel_slices.png")
+    kernels.add_argument(
+        "--shape", nargs=3, type=_int_at_least(5), metavar=("NX", "NY", "NTHETA"), help="grid (default 61 61 41)"
+    )
+    kernels.add_argument(
+        "--rollouts", type=_int_at_least(10), default=3000, help="sampled rollouts of the discrete check (delta)"
+    )
+    kernels.add_argument(
+        "--package", action="store_true", help="write the tables into the package (maintainers), not the cache"
+    )
+    kernels.add_argument("--quiet", action="store_true", help="no progress bar")
+    force(kernels)
+    kernels.set_defaults(prepare=_kernels)
 
     again = commands.add_parser("replay", help="re-run the one-step check of a saved counterexample")
     again.add_argument("counterexamples", help="a counterexamples.json written by verify")

@@ -229,7 +229,7 @@ class ControllerDiagnostics(SharedValue):
       planned_inputs: the inputs still planned from this sample on, shape (N', 2):
         the MPC's plan, or what is left of the last MPC plan after a fallback.
       h: barrier value per obstacle seen, at ``pose``, shape (M,) [m^2].
-      dcbf_margin: worst DCBF residual of the command sent [m^2] (>= 0 is safe).
+      dcbf_margin: worst DCBF residual of the command sent [m^2; m with the viability barrier] (>= 0 is safe).
       fallback_source: which fallback was sent ("" when mode is "mpc").
       fallback_reason: why the MPC's command was not sent (in mode "blind": why the robot is blind).
     """

@@ -173,6 +173,7 @@ class ControllerConfig:
     sqp: SqpConfig = dc.field(default_factory=SqpConfig)
     max_solve_time_s: float = 0.5  # wall-clock cap per solve [s]
     kind: str = "mpc_cbf"  # "mpc_cbf", or "cbf_qp" for the OSQP CBF-QP baseline
+    barrier: str = "distance"  # distance: h = ||p - c||^2 - R^2; viability: the kernel's V (viability/kernel.py)
     cbf_qp: CbfQpConfig = dc.field(default_factory=CbfQpConfig)
 
 
@@ -218,6 +219,7 @@ SUPPORTED_SOLVERS = ("ipopt", "snopt", "sqp")
 QP_SOLVERS = ("osqp", "clarabel")
 PERCEPTION_MODES = ("lidar", "oracle")
 CONTROLLER_KINDS = ("mpc_cbf", "cbf_qp")
+BARRIERS = ("distance", "viability")
 _SCENARIO_PACKAGE = "drake_mpccbf.scenarios"
 
 
@@ -539,6 +541,7 @@ def validate_scenario(scenario: Scenario) -> None:
     _require(
         c.kind in CONTROLLER_KINDS, "controller.kind", f"must be one of {', '.join(CONTROLLER_KINDS)}, got '{c.kind}'"
     )
+    _require(c.barrier in BARRIERS, "controller.barrier", f"must be one of {', '.join(BARRIERS)}, got '{c.barrier}'")
     _require(c.cbf_qp.lookahead >= 0, "controller.cbf_qp.lookahead", f"must be >= 0, got {c.cbf_qp.lookahead}")
     _require(
         len(c.cbf_qp.weights) == 2 and min(c.cbf_qp.weights) > 0,

@@ -3,6 +3,7 @@ import pytest
 
 from drake_mpccbf.cli import main
 from drake_mpccbf.verification.campaign import (
+    CONTROLLERS,
     FAMILIES,
     MIN_BODY_GAP_M,
     TIMING_COLUMNS,
@@ -43,9 +44,13 @@ def _without_timing(rows):
     return [{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in rows]
 
 
+SMALL = ("mpc_cbf", "cbvf_qp")
+
+
 @pytest.fixture(scope="module")
 def small_campaign():
-    specs = campaign_specs(1, families=("crossing", "fast"), perceptions=("oracle",))
+    # one controller of each kind, one with each barrier (CONTROLLERS has them all)
+    specs = campaign_specs(1, families=("crossing", "fast"), perceptions=("oracle",), controllers=SMALL)
     return specs, run_campaign(specs, workers=1, progress=False)
 
 
@@ -69,9 +74,8 @@ def test_same_results_on_a_dask_local_cluster(small_campaign):
 def test_aggregate_rates(small_campaign):
     _, rows = small_campaign
     table = aggregate(rows)
-    assert {(t["family"], t["controller"]) for t in table} == {
-        (f, c) for f in ("crossing", "fast") for c in ("mpc_cbf", "cbf_qp")
-    }
+    assert {(t["family"], t["controller"]) for t in table} == {(f, c) for f in ("crossing", "fast") for c in SMALL}
+    assert set(SMALL) <= set(CONTROLLERS)
     for entry in table:
         assert entry["runs"] == 1 and 0.0 <= entry["success_rate"] <= 1.0
 
@@ -79,7 +83,7 @@ def test_aggregate_rates(small_campaign):
 def test_compare_cli_writes_tables_and_figures(tmp_path, capsys):
     args = ["compare", "--out", str(tmp_path), "--scenarios-per-family", "1", "--family", "head_on"]
     assert main(args + ["--perception", "oracle", "--workers", "1", "--quiet"]) == 0
-    assert (tmp_path / "comparison.csv").read_text().count("\n") == 3  # header + 2 controllers
+    assert (tmp_path / "comparison.csv").read_text().count("\n") == 5  # header + 4 controllers (N = 20: fast, mixed)
     assert "| head_on | oracle | mpc_cbf | 1 |" in (tmp_path / "comparison.md").read_text()
     for figure in ("success_vs_speed.png", "clearance.png"):
         assert (tmp_path / figure).read_bytes()[:4] == b"\x89PNG"

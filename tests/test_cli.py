@@ -12,7 +12,14 @@ import drake_mpccbf.simulation  # noqa: F401
 import drake_mpccbf.verification.campaign  # noqa: F401
 import drake_mpccbf.verification.invariance  # noqa: F401
 from drake_mpccbf.cli import check_arguments, main
-from drake_mpccbf.runs.folder import COMPARE_ARTEFACTS, HIL_ARTEFACTS, RUN_ARTEFACTS, VERIFY_ARTEFACTS, to_strict_json
+from drake_mpccbf.runs.folder import (
+    COMPARE_ARTEFACTS,
+    HIL_ARTEFACTS,
+    KERNEL_ARTEFACTS,
+    RUN_ARTEFACTS,
+    VERIFY_ARTEFACTS,
+    to_strict_json,
+)
 
 
 def test_simulate_writes_the_run_folder(tmp_path, capsys):
@@ -86,6 +93,7 @@ WORK = [  # what each command's work starts with: none of it may run when a chec
     "drake_mpccbf.hardware.hil.run_hil",
     "drake_mpccbf.hardware.emulator.TurtleBot3Emulator",
     "drake_mpccbf.hardware.dds.Ros2Participant",
+    "drake_mpccbf.viability.build.build_tables",
 ]
 
 
@@ -192,6 +200,7 @@ def test_force_replaces_every_artefact_of_the_previous_run(tmp_path, capsys):
         (["verify", "--scenario", "paper-static"], VERIFY_ARTEFACTS),
         (["compare", "--family", "static"], COMPARE_ARTEFACTS),
         (["hil", "--scenario", "paper-static"], HIL_ARTEFACTS),
+        (["kernels"], KERNEL_ARTEFACTS),
     ],
 )
 def test_other_commands_refuse_a_previous_run_and_force_deletes_only_their_outputs(
@@ -210,7 +219,7 @@ def test_artefact_lists_name_what_the_commands_write():
         RUN_ARTEFACTS
     )
     assert {"trajectory.png", "errors.png", "inputs.png", "barrier.png", "estimator.png"} <= set(RUN_ARTEFACTS)
-    assert set(HIL_ARTEFACTS) == {"run.mcap", "summary.json"}
+    assert set(HIL_ARTEFACTS) == {"run.mcap", "summary.json", "signals.npz", "scenario.yaml"}
     assert set(VERIFY_ARTEFACTS) == {"invariance.json", "counterexamples.json"}
 
 

@@ -308,5 +308,5 @@ def test_checks_accept_good_argument_lists(tmp_path, monkeypatch):
     hil = ["hil", "--scenario", "paper-static", "--out", laid["previous-run"], "--force", "--meshcat-port", "65535"]
     assert check_arguments(hil + ["--interface", "lo", "--discovery-timeout", "0.5"]) == 0
     assert not (Path(laid["previous-run"]) / "summary.json").exists()  # --force: the old outputs are gone
-    assert (Path(laid["previous-run"]) / "signals.npz").exists()  # and only the command's own
+    assert (Path(laid["previous-run"]) / "invariance.json").exists()  # and only the command's own
     assert not (tmp_path / "r.json").exists() and not any(os.scandir(tmp_path / "run"))  # checks write nothing

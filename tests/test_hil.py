@@ -12,6 +12,7 @@ import pytest
 
 import drake_mpccbf.hardware
 from drake_mpccbf.hardware.bag import read_bag
+from drake_mpccbf.runs.folder import HIL_ARTEFACTS
 
 LOOPBACK = Path(drake_mpccbf.hardware.__file__).with_name("cyclonedds-loopback.xml")
 CLI = [sys.executable, "-m", "drake_mpccbf.cli"]
@@ -61,6 +62,7 @@ def test_paper_static_scenario_over_dds_reaches_the_goal_safely_and_is_bagged(tm
     # The same recorder as simulate: its ground-truth metrics and signals (the emulator moves the obstacles).
     assert s["stop_reason"] == "goal reached" and not s["collided"] and s["keep_out_entries_by_own_motion"] == 0
     assert s["min_h"] == s["min_h_static"] and s["sensor"]["healthy_scans"] > 0
+    assert {p.name for p in (tmp_path / "run").iterdir()} <= set(HIL_ARTEFACTS)  # --force can clear them all
     signals = np.load(tmp_path / "run" / "signals.npz")
     assert signals["pose"].shape == (s["steps"] + 1, 3) and len(signals["scan_stamp"]) > 4 * s["time_s"]
     assert s["round_trip_ms"]["samples"] > 5 and s["round_trip_ms"]["median"] < 20

@@ -14,6 +14,13 @@ linearised in u about z_k, the obstacle taken at t + dt. u_nom is the
 planner's first reference input, the same reference the MPC tracks, so the
 two controllers differ only in how they keep safe.
 
+With ``controller.barrier: viability`` it is the CBVF-QP (a control barrier-value
+function, Choi et al. 2021): the same rows on the viability kernel's V at the
+robot's centre, V(z, c_{k+1}) + dt dV/dz G(z) u >= (1 - gamma) V(z, c_k) with
+G(z) = [[cos th, 0], [sin th, 0], [0, 1]]; dV/dtheta brings omega in, so no
+look-ahead point is needed (weakly: the robot turns at up to 2.84 rad/s, so W
+depends little on its heading).
+
 The OSQP problem is set up once with a fixed sparsity pattern; each step
 updates q, the values of A and the bounds. Unused obstacle rows get l = -inf.
 """
@@ -31,6 +38,7 @@ from drake_mpccbf.barriers import keep_out_barrier, keep_out_barrier_gradient
 from drake_mpccbf.control.safety_check import lookahead_point
 from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits
+from drake_mpccbf.viability.kernel import KernelTables, load_tables, spec_for, viability_values
 
 
 @dc.dataclass(frozen=True)
@@ -51,8 +59,18 @@ def linearised_dcbf_rows(
     dt: float,
     gamma: float,
     lookahead: float,
+    kernel: KernelTables | None = None,
+    velocities: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The rows A u >= b of the linearised look-ahead DCBF: A (M, 2), b (M,)."""
+    """The rows A u >= b of the linearised look-ahead DCBF: A (M, 2), b (M,).
+
+    With ``kernel`` (and the obstacles' ``velocities`` (M, 2) [m/s]): the rows on V at the centre instead.
+    """
+    if kernel is not None:
+        now = viability_values(kernel, z[None], centres_now, velocities, keep_out_radii)
+        ahead = viability_values(kernel, z[None], centres_next, velocities, keep_out_radii)
+        G = np.array([[np.cos(z[2]), 0.0], [np.sin(z[2]), 0.0], [0.0, 1.0]])
+        return dt * ahead.gradient[0] @ G, (1.0 - gamma) * now.V[0] - ahead.V[0]
     p = lookahead_point(z, lookahead)
     radii = keep_out_radii + lookahead
     theta = z[2]
@@ -71,6 +89,7 @@ class CbfQpProblem:
         M = controller.max_obstacles
         self._M = M
         self._W = np.asarray(controller.cbf_qp.weights, dtype=float)
+        self._kernel = load_tables(spec_for(limits, controller.dt)) if controller.barrier == "viability" else None
         # A = [DCBF rows (M, 2); I (2, 2)] in CSC with every entry stored, so the
         # pattern never changes when values do.
         rows = np.r_[np.arange(M), M, np.arange(M), M + 1]
@@ -96,8 +115,9 @@ class CbfQpProblem:
         nearest = obstacles.nearest(z, keep_out_radii, M)
         centres = obstacles.predicted_centres(np.array([t, t + c.dt]))[:, nearest]
         A_rows, b = linearised_dcbf_rows(
-            z, centres[0], centres[1], keep_out_radii[nearest], c.dt, c.gamma, c.cbf_qp.lookahead
-        )
+            z, centres[0], centres[1], keep_out_radii[nearest], c.dt, c.gamma, c.cbf_qp.lookahead, self._kernel,
+            obstacles.velocities()[nearest],
+        )  # fmt: skip
         data = self._A_data.copy()
         data[: len(nearest)] = A_rows[:, 0]
         data[M + 1 : M + 1 + len(nearest)] = A_rows[:, 1]

@@ -21,6 +21,7 @@ from drake_mpccbf.mpc.problem import MpcProblem, shifted_plan
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
 from drake_mpccbf.port_values import ControllerDiagnostics, ObstacleList, ReferenceTrajectory
 from drake_mpccbf.scenario import ControllerConfig, Scenario
+from drake_mpccbf.viability.kernel import load_tables, spec_for
 
 
 def keep_out_radii(obstacles: ObstacleList, config: ControllerConfig) -> np.ndarray:
@@ -67,6 +68,8 @@ class SafePolicy:
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
+        c = scenario.controller
+        self.kernel = load_tables(spec_for(scenario.robot, c.dt)) if c.barrier == "viability" else None
 
     def propose(
         self,
@@ -114,7 +117,9 @@ class SafePolicy:
         )
         if proposal.command is not None:
             command = saturate(proposal.command, limits.v_max, limits.omega_max)
-            margins = dcbf_margins(z, command[None], obstacles, radii, t, config.dt, config.gamma, self.lookahead)
+            margins = dcbf_margins(
+                z, command[None], obstacles, radii, t, config.dt, config.gamma, self.lookahead, self.kernel
+            )
             margin = float(worst_margin(margins)[0])
             if margin >= -DCBF_TOLERANCE:
                 return ControllerDiagnostics(
@@ -127,7 +132,7 @@ class SafePolicy:
         remaining = np.zeros((0, 2)) if previous is None else previous.planned_inputs[1:]
         choice = choose_fallback(
             z, remaining[0] if len(remaining) else None, reference.inputs[0], obstacles, radii, t, config.dt,
-            config.gamma, limits, self.lookahead,
+            config.gamma, limits, self.lookahead, self.kernel,
         )  # fmt: skip
         return ControllerDiagnostics(
             command=choice.command,

@@ -14,6 +14,12 @@ path of an obstacle it could still outrun (tests/test_fallback.py). Summing
 over obstacles matters too: maximising only the worst margin would let one
 obstacle that cannot be satisfied (a spurious track around the robot, say)
 push the robot into another.
+
+With ``controller.barrier: viability`` (``kernel`` given) the barrier is the
+viability kernel's V = W - R [m] (viability/kernel.py) instead of
+h = ||p - c||^2 - R^2 [m^2]: the same check (19) on V, and when nothing passes
+the candidate with the largest worst V one step later, the kernel's own
+greedy policy, whose sampled rollouts stay safe from inside the kernel.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
 from drake_mpccbf.dynamics import saturate, unicycle_step
 from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.scenario import RobotLimits
+from drake_mpccbf.viability.kernel import KernelTables, viability_values
 
 DCBF_TOLERANCE = 1e-6  # [m^2]; absorbs the solver's constraint tolerance
 _GRID_V = 5  # fallback grid size along v
@@ -48,20 +55,28 @@ def held_command_barriers(
     dt: float,
     steps: int,
     lookahead: float = 0.0,
+    kernel: KernelTables | None = None,
 ) -> np.ndarray:
-    """h against each obstacle while each command (C, 2) is held from pose z (3,) at time t [s].
+    """The barrier against each obstacle while each command (C, 2) is held from pose z (3,) at time t [s].
 
-    Returns shape (steps + 1, C, M) [m^2]: row k is h after k steps of dt, the obstacles predicted there.
-    With ``lookahead`` l > 0 the barrier is taken at the look-ahead point with
-    radius r + l (the CBF-QP baseline's barrier; it implies h >= 0 at the centre).
+    Returns shape (steps + 1, C, M): row k is the barrier after k steps of dt, the obstacles predicted there;
+    h [m^2], or with ``kernel`` the viability value V [m]. With ``lookahead`` l > 0 the distance barrier is
+    taken at the look-ahead point with radius r + l (the CBF-QP baseline's barrier; it implies h >= 0 at the
+    centre).
     """
     centres = obstacles.predicted_centres(t + dt * np.arange(steps + 1))  # (steps + 1, M, 2)
-    radii = keep_out_radii + lookahead
     states = np.broadcast_to(z, (len(commands), 3))
-    h = [keep_out_barrier(lookahead_point(states, lookahead)[:, None], centres[0][None], radii)]
+
+    def barrier(k: int) -> np.ndarray:
+        if kernel is not None:
+            return viability_values(kernel, states, centres[k], obstacles.velocities(), keep_out_radii).V
+        point = lookahead_point(states, lookahead)[:, None]
+        return keep_out_barrier(point, centres[k][None], keep_out_radii + lookahead)
+
+    h = [barrier(0)]
     for k in range(1, steps + 1):
         states = unicycle_step(states, commands, dt)
-        h.append(keep_out_barrier(lookahead_point(states, lookahead)[:, None], centres[k][None], radii))
+        h.append(barrier(k))
     return np.array(h)
 
 
@@ -74,12 +89,13 @@ def dcbf_margins(
     dt: float,
     gamma: float,
     lookahead: float = 0.0,
+    kernel: KernelTables | None = None,
 ) -> np.ndarray:
-    """DCBF residual of each command (C, 2) at pose z (3,) against each obstacle -> (C, M) [m^2].
+    """DCBF residual of each command (C, 2) at pose z (3,) against each obstacle -> (C, M) [m^2, or m on V].
 
-    ``lookahead``: see ``held_command_barriers``.
+    ``lookahead``, ``kernel``: see ``held_command_barriers``.
     """
-    h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead)
+    h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead, kernel)
     return dcbf_residual(h[0], h[1], gamma)
 
 
@@ -111,8 +127,8 @@ class FallbackChoice:
     """The command chosen when the MPC's own command cannot be sent."""
 
     command: np.ndarray  # (2,) [m/s, rad/s]
-    source: str  # "shifted_plan", "brake", "grid" or "least_unsafe"
-    margin: float  # worst DCBF residual of the command [m^2]
+    source: str  # "shifted_plan", "brake", "grid", "least_unsafe" or (viability) "max_viability"
+    margin: float  # worst DCBF residual of the command [m^2; m on V]
 
 
 def input_grid(limits: RobotLimits) -> np.ndarray:
@@ -161,6 +177,7 @@ def choose_fallback(
     gamma: float,
     limits: RobotLimits,
     lookahead: float = 0.0,
+    kernel: KernelTables | None = None,
 ) -> FallbackChoice:
     """The first safe command among the candidates (see module docstring)."""
     named = [("brake", np.zeros(2))]
@@ -171,12 +188,16 @@ def choose_fallback(
     grid = grid[np.argsort(np.linalg.norm((grid - reference_input) / scale, axis=1), kind="stable")]
     commands = np.vstack([u for _, u in named] + [grid])
     sources = [name for name, _ in named] + ["grid"] * len(grid)
-    per_obstacle = dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead)
+    per_obstacle = dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead, kernel)
     margins = worst_margin(per_obstacle)
     safe = np.flatnonzero(margins >= -DCBF_TOLERANCE)
     if len(safe):
         i = int(safe[0])
         return FallbackChoice(commands[i], sources[i], float(margins[i]))
+    if kernel is not None:  # the kernel's greedy policy: the largest worst V one step later
+        V_next = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, kernel=kernel)[1]
+        i = int(np.argmax(V_next.min(axis=1, initial=np.inf)))
+        return FallbackChoice(commands[i], "max_viability", float(margins[i]))
     depth = escape_penetration(z, commands, obstacles, keep_out_radii, t, dt, lookahead)
     violation = np.sum(np.maximum(-per_obstacle, 0.0), axis=1)
     i = int(np.lexsort((violation, depth))[0])

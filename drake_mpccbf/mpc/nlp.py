@@ -36,9 +36,10 @@ from pydrake.solvers import IpoptSolver, MathematicalProgram, QuadraticConstrain
 
 from drake_mpccbf.barriers import dcbf_quadratic_form
 from drake_mpccbf.dynamics import unicycle_step
-from drake_mpccbf.mpc.problem import MpcSolution, MpcStepData, mpc_step_data, reference_shortcut
+from drake_mpccbf.mpc.problem import MpcSolution, MpcStepData, mpc_step_data, reference_shortcut, viability_rows
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
+from drake_mpccbf.viability.kernel import load_tables, spec_for
 
 # IPOPT stops at the first iterate that is feasible to 1e-8 with complementarity 1e-7 and an optimality
 # (dual) error of 1e-3: the plan is as safe as a tight solve, and the closed loop the same (tests/test_solver_modes.py).
@@ -106,6 +107,21 @@ class MpcCbfProblem:
             self._slot_rows.append(rows)
         self._slots_in_program = M
 
+        # With the viability barrier: per slot and step, the DCBF row on V linearised about the step's plan
+        # (problem.viability_rows), updated in place each solve; an unused slot's rows are 0 >= -inf.
+        self._kernel = load_tables(spec_for(limits, controller.dt)) if controller.barrier == "viability" else None
+        self._viability_rows = []
+        if self._kernel is not None:
+            for _ in range(M):
+                self._viability_rows.append(
+                    [
+                        prog.AddLinearConstraint(
+                            np.zeros((1, 6)), [-np.inf], [np.inf], np.concatenate([Z[k], Z[k + 1]])
+                        )
+                        for k in range(N)
+                    ]
+                )
+
         weights = np.concatenate(
             [
                 np.tile(controller.state_weights, N),
@@ -144,7 +160,7 @@ class MpcCbfProblem:
         """
         started = time.perf_counter()
         data = mpc_step_data(z0, reference, obstacles, radii, self.config, self.limits)
-        shortcut = reference_shortcut(data, self.config, self.limits, self.workspace, started)
+        shortcut = reference_shortcut(data, self.config, self.limits, self.workspace, started, self._kernel)
         if shortcut is not None:
             return shortcut
         self._initial_state.evaluator().set_bounds(data.z0, data.z0)
@@ -155,6 +171,8 @@ class MpcCbfProblem:
         parameters = self._set_obstacles(data)
 
         plan = warm_start or (data.target_states, data.target_inputs)
+        if self._kernel is not None:
+            self._set_viability_rows(data, plan[0])
         guess = _scatter_guess(self._guess_order, data.z0, plan, parameters)
         start = time.perf_counter()
         result = self._solver.Solve(self._prog, guess, self._options)
@@ -188,6 +206,18 @@ class MpcCbfProblem:
         self._centres.evaluator().set_bounds(centres.ravel(), centres.ravel())
         self._radii_squared.evaluator().set_bounds(radii_squared, radii_squared)
         return np.concatenate([centres.ravel(), radii_squared])
+
+    def _set_viability_rows(self, data: MpcStepData, states: np.ndarray) -> None:
+        """The first K slots' V rows linearised about ``states`` (N + 1, 3) (z_0 set to the pose); the rest off."""
+        states = np.array(states, dtype=float)
+        states[0] = data.z0
+        A, lower = viability_rows(data, self._kernel, states, self.config.gamma)
+        for j, rows in enumerate(self._viability_rows):
+            for k, row in enumerate(rows):
+                if j < len(data.slots):
+                    row.evaluator().UpdateCoefficients(A[j, k][None], [lower[j, k]], [np.inf])
+                else:
+                    row.evaluator().UpdateCoefficients(np.zeros((1, 6)), [-np.inf], [np.inf])
 
 
 def _scatter_guess(

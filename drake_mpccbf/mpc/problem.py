@@ -21,6 +21,7 @@ from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
 from drake_mpccbf.dynamics import unicycle_step, wrap_angle
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
+from drake_mpccbf.viability.kernel import KernelTables, viability_values
 
 REFERENCE_FEASIBLE = "reference feasible"  # the status of a step that sent the planner's reference without a solve
 
@@ -66,6 +67,7 @@ class MpcStepData:
       centres: predicted centres of the K constrained obstacles at t + k dt, shape (N + 1, K, 2) [m].
       radii_squared: their squared keep-out radii, shape (K,) [m^2].
       slots: their indices in the obstacle list, nearest first, shape (K,).
+      velocities: their velocities, shape (K, 2) [m/s] (the viability barrier's kernel speed and frame).
     """
 
     z0: np.ndarray
@@ -74,6 +76,7 @@ class MpcStepData:
     centres: np.ndarray
     radii_squared: np.ndarray
     slots: np.ndarray
+    velocities: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 2)))
 
     @property
     def target(self) -> np.ndarray:
@@ -115,6 +118,7 @@ def mpc_step_data(
         centres=centres,
         radii_squared=radii[slots] ** 2,
         slots=slots,
+        velocities=obstacles.velocities()[slots],
     )
 
 
@@ -148,7 +152,12 @@ def dcbf_can_bind(
 
 
 def reference_is_feasible(
-    data: MpcStepData, limits: RobotLimits, workspace: Workspace, dt: float, gamma: float
+    data: MpcStepData,
+    limits: RobotLimits,
+    workspace: Workspace,
+    dt: float,
+    gamma: float,
+    kernel: KernelTables | None = None,
 ) -> bool:
     """Whether the planner's reference (``data.target_*``) satisfies every constraint of eq. (21)-(26).
 
@@ -156,12 +165,13 @@ def reference_is_feasible(
     deviation from it, so its value 0 there is the least there is, and no
     solver is needed (``controller.accept_feasible_reference``). The planner
     rolls the reference out with ``unicycle_step`` from z0 and saturated inputs,
-    so only the workspace box and the DCBF rows (eq. 26) can fail.
+    so only the workspace box and the DCBF rows (eq. 26) can fail. With ``kernel``
+    (the viability barrier) the DCBF rows on V must hold too, with the exact V.
     """
     states, inputs = data.target_states, data.target_inputs
     p = states[1:, :2]
     h = keep_out_barrier(states[:, None, :2], data.centres, np.sqrt(data.radii_squared))  # (N + 1, K)
-    return bool(
+    feasible = bool(
         np.max(np.abs(states[0] - data.z0)) <= 1e-12
         and np.all(np.abs(inputs) <= np.array([limits.v_max, limits.omega_max]) + 1e-12)  # the planner's rounding
         and np.all(p >= [workspace.x_min, workspace.y_min])
@@ -169,15 +179,25 @@ def reference_is_feasible(
         and np.max(np.abs(states[1:] - unicycle_step(states[:-1], inputs, dt))) <= 1e-9
         and np.all(dcbf_residual(h[:-1], h[1:], gamma) >= 0.0)
     )
+    if kernel is None or not feasible:
+        return feasible
+    V = viability_values(kernel, states, data.centres, data.velocities, np.sqrt(data.radii_squared)).V  # (N + 1, K)
+    return bool(np.all(dcbf_residual(V[:-1], V[1:], gamma) >= 0.0))
 
 
 def reference_shortcut(
-    data: MpcStepData, config: ControllerConfig, limits: RobotLimits, workspace: Workspace, started: float
+    data: MpcStepData,
+    config: ControllerConfig,
+    limits: RobotLimits,
+    workspace: Workspace,
+    started: float,
+    kernel: KernelTables | None = None,
 ) -> MpcSolution | None:
     """The reference as the solution, where ``config.accept_feasible_reference`` and ``reference_is_feasible``
     allow it; None where the solver must run. ``started`` is the solve's perf_counter()."""
     if not (
-        config.accept_feasible_reference and reference_is_feasible(data, limits, workspace, config.dt, config.gamma)
+        config.accept_feasible_reference
+        and reference_is_feasible(data, limits, workspace, config.dt, config.gamma, kernel)
     ):
         return None
     return MpcSolution(
@@ -189,6 +209,25 @@ def reference_shortcut(
         solve_time_s=time.perf_counter() - started,
         obstacle_slots=data.slots,
     )
+
+
+def viability_rows(
+    data: MpcStepData, kernel: KernelTables, states: np.ndarray, gamma: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The DCBF condition (19) on V, linearised about ``states`` (N + 1, 3): A (K, N, 6) and lower (K, N).
+
+    Row (j, k) reads A[j, k] . [z_k, z_{k+1}] >= lower[j, k], the first-order expansion of
+    V_j(z_{k+1}) - (1 - gamma) V_j(z_k) >= 0; trilinear V has kinks, so it enters as linear rows updated each
+    step, never as a callback. z_0 is pinned, so row 0's only linearisation is that of z_1.
+    """
+    states = np.asarray(states, dtype=float)
+    values = viability_values(kernel, states, data.centres, data.velocities, np.sqrt(data.radii_squared))
+    V, g = values.V.T, values.gradient.transpose(1, 0, 2)  # (K, N + 1), (K, N + 1, 3)
+    decay = 1.0 - gamma
+    A = np.concatenate([-decay * g[:, :-1], g[:, 1:]], axis=2)
+    through = np.einsum("kni,ni->kn", g, states)  # g . zbar
+    lower = -(V[:, 1:] - through[:, 1:]) + decay * (V[:, :-1] - through[:, :-1])
+    return A, lower
 
 
 class MpcProblem(typing.Protocol):

@@ -43,9 +43,17 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, keep_out_barrier_gradient
 from drake_mpccbf.dynamics import unicycle_step, unicycle_step_jacobians
-from drake_mpccbf.mpc.problem import MpcSolution, MpcStepData, mpc_step_data, reference_shortcut, shifted_plan
+from drake_mpccbf.mpc.problem import (
+    MpcSolution,
+    MpcStepData,
+    mpc_step_data,
+    reference_shortcut,
+    shifted_plan,
+    viability_rows,
+)
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
+from drake_mpccbf.viability.kernel import load_tables, spec_for
 
 _ROW0_BACKOFF = 1e-4  # [m^2] row 0 is tightened by this, above the QP solver's feasibility tolerance
 
@@ -72,17 +80,35 @@ class MpcCbfSqpProblem:
         self._dcbf_rows = 3 + 3 * N + np.arange(M * N).reshape(M, N)
         box_rows = 3 + 3 * N + M * N + np.arange(4 * N)
         box_cols = np.concatenate([u_index.ravel(), position[1:].ravel()])
-        rows = np.concatenate([pin_rows, 3 + dyn_rows, np.repeat(self._dcbf_rows.ravel(), 4), box_rows])
-        cols = np.concatenate([pin_cols, dyn_cols, np.tile(dcbf_cols.ravel(), M), box_cols])
-        self._A = _FixedPattern(rows, cols, shape=(box_rows[-1] + 1, n))
+        # With the viability barrier, M slots of N more rows after the boxes: the DCBF on V linearised at the
+        # iterate (problem.viability_rows), on [z_k, z_{k+1}].
+        self._kernel = load_tables(spec_for(limits, controller.dt)) if controller.barrier == "viability" else None
+        slots_on_V = M if self._kernel is not None else 0
+        self._v_rows = box_rows[-1] + 1 + np.arange(slots_on_V * N).reshape(slots_on_V, N)
+        v_cols = np.concatenate([z_index[:-1], z_index[1:]], axis=1)  # (N, 6)
+        rows = np.concatenate(
+            [
+                pin_rows,
+                3 + dyn_rows,
+                np.repeat(self._dcbf_rows.ravel(), 4),
+                box_rows,
+                np.repeat(self._v_rows.ravel(), 6),
+            ]
+        )
+        cols = np.concatenate(
+            [pin_cols, dyn_cols, np.tile(dcbf_cols.ravel(), M), box_cols, np.tile(v_cols.ravel(), slots_on_V)]
+        )
+        self._A = _FixedPattern(rows, cols, shape=(box_rows[-1] + 1 + slots_on_V * N, n))
         self._a_values = np.ones(len(rows))
         self._dyn_entries = slice(3, 3 + len(dyn_rows))
         self._dcbf_entries = slice(3 + len(dyn_rows), 3 + len(dyn_rows) + 4 * M * N)
+        self._v_entries = slice(len(rows) - 6 * slots_on_V * N, len(rows))
         u_max = np.tile([limits.v_max, limits.omega_max], N)
         box_lower = np.concatenate([-u_max, np.tile([workspace.x_min, workspace.y_min], N)])
         box_upper = np.concatenate([u_max, np.tile([workspace.x_max, workspace.y_max], N)])
-        self._lower = np.concatenate([np.zeros(3 + 3 * N), np.full(M * N, -np.inf), box_lower])
-        self._upper = np.concatenate([np.zeros(3 + 3 * N), np.full(M * N, np.inf), box_upper])
+        off = np.full(slots_on_V * N, np.inf)
+        self._lower = np.concatenate([np.zeros(3 + 3 * N), np.full(M * N, -np.inf), box_lower, -off])
+        self._upper = np.concatenate([np.zeros(3 + 3 * N), np.full(M * N, np.inf), box_upper, off])
 
         self._weights = np.concatenate(
             [np.tile(controller.state_weights, N), controller.terminal_weights, np.tile(controller.input_weights, N)]
@@ -128,7 +154,7 @@ class MpcCbfSqpProblem:
         started = time.perf_counter()
         data = mpc_step_data(z0, reference, obstacles, radii, self.config, self.limits)
         ids = [obstacles.obstacles[i].track_id for i in data.slots]
-        shortcut = reference_shortcut(data, self.config, self.limits, self.workspace, started)
+        shortcut = reference_shortcut(data, self.config, self.limits, self.workspace, started, self._kernel)
         if shortcut is not None:
             # The optimum with no constraint active: every multiplier is zero.
             self._carry_over(
@@ -243,6 +269,12 @@ class MpcCbfSqpProblem:
             position_curvature[:-1] += 2.0 * (1.0 - gamma) * mu[j]
             position_curvature[1:] -= 2.0 * mu[j]
         self._a_values[self._dcbf_entries] = dcbf_values.ravel()
+        if self._kernel is not None:
+            K = len(data.slots)
+            v_values = np.zeros((self._M, N, 6))
+            self._lower[self._v_rows] = -np.inf
+            v_values[:K], self._lower[self._v_rows[:K]] = viability_rows(data, self._kernel, states, gamma)
+            self._a_values[self._v_entries] = v_values.ravel()
 
         # -nu . Hessian of z_{k+1} - f(z_k, u_k) = +nu . Hessian of f, on (theta_k, v_k).
         cost_diagonal = 2.0 * self._weights

@@ -41,7 +41,8 @@ COMPARE_ARTEFACTS = (  # campaign.write_comparison
     "clearance.png",
     "report.html",
 )
-HIL_ARTEFACTS = ("run.mcap", "summary.json")  # hil.run_hil
+HIL_ARTEFACTS = ("run.mcap", "summary.json", "signals.npz", "scenario.yaml")  # hil.run_hil
+KERNEL_ARTEFACTS = ("kernels.json", "kernel_slices.png")  # cli kernels
 
 
 class OutputFolderError(ValueError):

@@ -1,4 +1,4 @@
-"""Comparison campaigns: the MPC-CBF and the CBF-QP baseline on seeded random scenario families.
+"""Comparison campaigns: the MPC-CBF and the CBF-QP baseline, each with the distance and the viability barrier.
 
 Each run is named by a ``RunSpec`` (family, index, perception, controller) and
 depends on nothing else: its scenario is drawn from a generator seeded by
@@ -13,7 +13,14 @@ overlapping or interpenetrating discs are no solid bodies, and the LiDAR sees to
 - ``crossing``: 1-2 obstacles at 0.05-0.15 m/s crossing the path near where
   and when the robot gets there;
 - ``head_on``: one obstacle from beyond the goal, toward the start, 0.05-0.15 m/s;
-- ``fast``: 1-2 crossing obstacles at 0.25-0.4 m/s, faster than the robot.
+- ``fast``: 1-2 crossing obstacles at 0.25-0.4 m/s, faster than the robot;
+- ``mixed``: 3 static obstacles, two of them close enough that their keep-out circles touch or overlap
+  (bodies 0.1-0.6 m apart, keep-out margin 0.3 m each), and 2 crossing at 0.05-0.3 m/s.
+
+Controllers (``CONTROLLERS``): ``mpc_cbf`` and ``cbf_qp`` with the distance barrier, ``mpc_cbf_viability``
+and ``cbvf_qp`` (the CBF-QP on the viability kernel's V) with ``controller.barrier: viability``, and in
+``fast`` and ``mixed`` also ``mpc_cbf_viability_n20``, the viability MPC-CBF with N = 20 (``HORIZON_FAMILIES``).
+Each row also says whether the run started inside the kernel of every obstacle (``start_in_kernel``).
 """
 
 from __future__ import annotations
@@ -30,10 +37,26 @@ import numpy as np
 from drake_mpccbf.barriers import clearance
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
 from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M
-from drake_mpccbf.scenario import ObstacleConfig, Pose, Scenario, ScenarioError, load_scenario, validate_scenario
+from drake_mpccbf.scenario import (
+    ObstacleConfig,
+    Pose,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    true_obstacles,
+    validate_scenario,
+)
 
-FAMILIES = ("static", "crossing", "head_on", "fast")
-CONTROLLERS = ("mpc_cbf", "cbf_qp")
+FAMILIES = ("static", "crossing", "head_on", "fast", "mixed")
+# name -> (controller.kind, controller.barrier, horizon N or None for the scenario's)
+CONTROLLERS = {
+    "mpc_cbf": ("mpc_cbf", "distance", None),
+    "mpc_cbf_viability": ("mpc_cbf", "viability", None),
+    "cbf_qp": ("cbf_qp", "distance", None),
+    "cbvf_qp": ("cbf_qp", "viability", None),
+    "mpc_cbf_viability_n20": ("mpc_cbf", "viability", 20),
+}
+HORIZON_FAMILIES = ("fast", "mixed")  # where mpc_cbf_viability_n20 runs too: what a longer horizon buys
 GOAL = (2.5, 0.0, 0.0)
 DEADLOCK_WINDOW_S = 5.0  # a run that ends unreached having moved less than DEADLOCK_MOVE_M in this window
 DEADLOCK_MOVE_M = 0.05
@@ -49,7 +72,7 @@ class RunSpec:
     family: str
     index: int
     perception: str  # "lidar" or "oracle"
-    controller: str  # "mpc_cbf" or "cbf_qp"
+    controller: str  # a key of CONTROLLERS
     seed: int = 0
 
 
@@ -84,7 +107,6 @@ def campaign_scenario(family: str, index: int, perception: str, seed: int = 0) -
 
 
 def _draw_obstacles(family: str, rng: np.random.Generator) -> list[ObstacleConfig]:
-    speed_of_robot = 0.22
     if family == "static":
         return [
             ObstacleConfig([float(rng.uniform(0.6, 1.9)), float(rng.uniform(-0.6, 0.6))], float(rng.uniform(0.1, 0.2)))
@@ -94,12 +116,38 @@ def _draw_obstacles(family: str, rng: np.random.Generator) -> list[ObstacleConfi
         speed, angle = rng.uniform(0.05, 0.15), np.pi + rng.uniform(-0.15, 0.15)
         position = [float(GOAL[0] + rng.uniform(0.0, 0.5)), float(rng.uniform(-0.15, 0.15))]
         return [ObstacleConfig(position, float(rng.uniform(0.1, 0.2)), _velocity(speed, angle))]
+    if family == "mixed":  # statics first on the way, movers crossing beyond them (never through them)
+        first = np.array([rng.uniform(0.6, 1.2), rng.uniform(-0.4, 0.4)])
+        r0, r1 = rng.uniform(0.1, 0.2, 2)
+        bearing, gap = rng.uniform(-np.pi, np.pi), rng.uniform(MIN_BODY_GAP_M, 0.6)  # keep-outs touch or overlap
+        second = first + (r0 + r1 + gap) * np.array([np.cos(bearing), np.sin(bearing)])
+        third = [float(rng.uniform(0.5, 1.3)), float(rng.uniform(-0.9, 0.9))]
+        statics = [
+            ObstacleConfig([float(v) for v in first], float(r0)),
+            ObstacleConfig([float(v) for v in second], float(r1)),
+            ObstacleConfig(third, float(rng.uniform(0.1, 0.2))),
+        ]
+        return statics + _crossing(rng, 2, 0.05, 0.3, x_range=(1.7, 2.2), heading_jitter=0.05)
     low, high = (0.05, 0.15) if family == "crossing" else (0.25, 0.4)
+    return _crossing(rng, int(rng.integers(1, 3)), low, high)
+
+
+def _crossing(
+    rng: np.random.Generator,
+    count: int,
+    low: float,
+    high: float,
+    x_range: tuple[float, float] = (0.8, 1.8),
+    heading_jitter: float = 0.3,
+) -> list[ObstacleConfig]:
+    """``count`` obstacles at low-high m/s crossing the straight path at x in ``x_range`` [m], near when the
+    robot gets there, their heading within ``heading_jitter`` [rad] of perpendicular to the path."""
+    speed_of_robot = 0.22
     obstacles = []
-    for _ in range(int(rng.integers(1, 3))):
-        crossing_x = rng.uniform(0.8, 1.8)
+    for _ in range(count):
+        crossing_x = rng.uniform(*x_range)
         crossing_t = crossing_x / speed_of_robot + rng.uniform(-2.0, 2.0)
-        angle = rng.choice([-1.0, 1.0]) * np.pi / 2 + rng.uniform(-0.3, 0.3)
+        angle = rng.choice([-1.0, 1.0]) * np.pi / 2 + rng.uniform(-heading_jitter, heading_jitter)
         velocity = _velocity(rng.uniform(low, high), angle)
         start = np.array([crossing_x, 0.0]) - crossing_t * np.asarray(velocity)
         obstacles.append(ObstacleConfig([float(v) for v in start], float(rng.uniform(0.1, 0.2)), velocity))
@@ -127,16 +175,17 @@ def campaign_specs(
     scenarios_per_family: int,
     families: Iterable[str] = FAMILIES,
     perceptions: Iterable[str] = ("oracle", "lidar"),
-    controllers: Iterable[str] = CONTROLLERS,
+    controllers: Iterable[str] = tuple(CONTROLLERS),
     seed: int = 0,
 ) -> list[RunSpec]:
-    """Every run of a campaign, in a fixed order."""
+    """Every run of a campaign, in a fixed order (the N = 20 variant only in ``HORIZON_FAMILIES``)."""
     return [
         RunSpec(family, index, perception, controller, seed)
         for family in families
         for perception in perceptions
         for index in range(scenarios_per_family)
         for controller in controllers
+        if CONTROLLERS[controller][2] is None or family in HORIZON_FAMILIES
     ]
 
 
@@ -145,7 +194,11 @@ def run_spec(spec: RunSpec) -> dict:
     from drake_mpccbf.simulation import simulate
 
     scenario = campaign_scenario(spec.family, spec.index, spec.perception, spec.seed)
-    scenario = dc.replace(scenario, controller=dc.replace(scenario.controller, kind=spec.controller))
+    kind, barrier, horizon = CONTROLLERS[spec.controller]
+    controller = dc.replace(scenario.controller, kind=kind, barrier=barrier)
+    scenario = dc.replace(
+        scenario, controller=controller if horizon is None else dc.replace(controller, horizon=horizon)
+    )
     result = simulate(scenario, name=f"{spec.family}-{spec.index}")
     s, signals = result.summary, result.signals
     pose, command, t = signals["pose"], signals["command"], signals["t"]
@@ -157,6 +210,8 @@ def run_spec(spec: RunSpec) -> dict:
         **dc.asdict(spec),
         "obstacles": len(scenario.obstacles),
         "max_obstacle_speed": float(max(np.linalg.norm(o.velocity) for o in scenario.obstacles)),
+        "start_in_kernel": start_in_kernel(scenario),
+        "moving_obstacles": sum(bool(np.any(o.velocity)) for o in scenario.obstacles),
         "reached": s["reached"],
         "success": bool(s["reached"] and s["min_h"] >= -DCBF_TOLERANCE),
         "violation": bool(s["min_h"] < -DCBF_TOLERANCE),
@@ -169,10 +224,42 @@ def run_spec(spec: RunSpec) -> dict:
         "path_length_m": float(np.sum(np.linalg.norm(np.diff(pose[:, :2], axis=0), axis=1))),
         "control_effort": float(np.sum((command / limits) ** 2) * dt),  # integral of normalised ||u||^2 [s]
         "fallback_steps": s["fallback_steps"],
+        "escape_found": _escape_before_entry(scenario, signals) if s["min_h"] < -DCBF_TOLERANCE else None,
         "steps": s["steps"],
         "solve_time_median_ms": s["solve_time_ms"]["median"],
         "solve_time_p95_ms": s["solve_time_ms"]["p95"],
     }
+
+
+def _escape_before_entry(scenario: Scenario, signals: dict) -> bool | None:
+    """With several obstacles: did a joint escape exist from the last sample before the first keep-out entry
+    (verification/escape.py)? None with one obstacle, whose entries the kernel explains."""
+    if len(scenario.obstacles) < 2:
+        return None
+    from drake_mpccbf.verification.escape import joint_escape_exists
+
+    entered = np.flatnonzero(np.min(signals["h_true"], axis=1) < -DCBF_TOLERANCE)
+    last_safe = max(int(entered[0]) - 1, 0)
+    positions = np.array([o.position for o in scenario.obstacles], dtype=float)
+    velocities = np.array([o.velocity for o in scenario.obstacles], dtype=float)
+    return joint_escape_exists(
+        signals["pose"][last_safe], float(signals["t"][last_safe]),
+        lambda times: positions[None] + np.asarray(times)[:, None, None] * velocities[None],
+        signals["obstacles_true"][0, :, 2], scenario.robot, scenario.controller.dt,
+    )  # fmt: skip
+
+
+def start_in_kernel(scenario: Scenario) -> bool:
+    """Whether the start lies inside the kernel of every obstacle (min V >= eps + delta), by ground truth
+    (False where no tables exist for the robot: undecided)."""
+    from drake_mpccbf.control.policy import keep_out_radii
+    from drake_mpccbf.verification.invariance import INSIDE, kernel_class
+    from drake_mpccbf.viability.kernel import find_tables, spec_for
+
+    truth = true_obstacles(scenario.obstacles, 0.0)
+    tables = find_tables(spec_for(scenario.robot, scenario.controller.dt))
+    where, _ = kernel_class(tables, scenario.start.as_array(), truth, keep_out_radii(truth, scenario.controller))
+    return where == INSIDE
 
 
 def run_campaign(
@@ -239,10 +326,21 @@ def aggregate(rows: list[dict]) -> list[dict]:
                 "median_path_length_m": median("path_length_m"),
                 "median_control_effort": median("control_effort"),
                 "fallback_steps": int(sum(r["fallback_steps"] for r in group)),
+                "started_in_kernel": int(sum(r["start_in_kernel"] for r in group)),
+                # runs with one obstacle, moving, started inside its kernel: these must never enter its keep-out
+                "one_mover_runs_in_kernel": int(sum(_one_mover_in_kernel(r) for r in group)),
+                "one_mover_entries_in_kernel": int(sum(_one_mover_in_kernel(r) and r["violation"] for r in group)),
+                # entries among several obstacles, and those after which the escape search found a joint escape
+                "multi_obstacle_entries": int(sum(r["escape_found"] is not None for r in group)),
+                "entries_with_an_escape": int(sum(r["escape_found"] is True for r in group)),
                 "median_step_ms": median("solve_time_median_ms"),
             }
         )
     return table
+
+
+def _one_mover_in_kernel(row: dict) -> bool:
+    return bool(row["obstacles"] == 1 and row["moving_obstacles"] == 1 and row["start_in_kernel"])
 
 
 def write_comparison(rows: list[dict], out_dir: Path | str, figures: bool = True) -> Path:

@@ -15,6 +15,14 @@ on the probability that a state drawn from the *sampling distribution*
 violates the one-step condition. With zero violations in n samples the bound
 is about 3 / n.
 
+Each sample is also classified (viability/kernel.py): one-step infeasible (no
+admissible command meets the condition, decided in closed form by
+``one_step_feasible``), and inside the viability kernel (min V >= eps + delta),
+outside it (min V <= -eps) or undecided. A violation outside the kernel or at a
+one-step infeasible state was unavoidable for any controller of this plant (up
+to the kernel's grid and constant-velocity obstacles); one inside the kernel is
+the controller's fault.
+
 What it does not prove: invariance for every state (it is not a
 reachability or SOS certificate); anything about states or obstacle
 configurations outside the distribution sampled; safety between samples
@@ -38,6 +46,7 @@ from drake_mpccbf.control.policy import keep_out_radii, make_policy
 from drake_mpccbf.dynamics import unicycle_step
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.scenario import Scenario, dump_scenario, load_scenario, parse_scenario, true_obstacles
+from drake_mpccbf.viability.kernel import find_tables, spec_for, viability_values
 
 TOLERANCE = 1e-6  # [m^2] on the one-step condition (solver tolerance)
 COUNTEREXAMPLES_KEPT = 10
@@ -91,18 +100,81 @@ def sample_safe_states(
     return np.array(states), np.array(near)
 
 
+INSIDE, OUTSIDE, UNDECIDED = "inside", "outside", "undecided"  # where a state lies against the kernel
+
+
 @dc.dataclass(frozen=True)
 class OneStepResult:
-    """The one-step check of one sampled state."""
+    """The one-step check of one sampled state.
+
+    A violation is the distance condition's: h(z1) < (1 - gamma) h(z0) - tolerance or h(z1) < 0, for any
+    obstacle. With ``controller.barrier: viability`` the condition on V is checked too (``v_margin``).
+    """
 
     state: list[float]
     mode: str
     margin: float  # min over obstacles of h(z1) - (1 - gamma) h(z0) [m^2]
     h_next: float  # min over obstacles of h(z1) [m^2]
+    one_step_infeasible: bool = False  # no admissible command meets the distance condition (closed form)
+    kernel: str = UNDECIDED  # inside (min V >= eps + delta), outside (min V <= -eps) or undecided
+    v_margin: float = float("inf")  # min over obstacles of V(z1) - (1 - gamma) V(z0) [m] (viability barrier)
 
     @property
     def violation(self) -> bool:
         return self.margin < -TOLERANCE or self.h_next < 0.0
+
+    @property
+    def v_violation(self) -> bool:
+        return self.v_margin < -TOLERANCE
+
+
+def one_step_feasible(
+    z: np.ndarray,
+    centres_now: np.ndarray,
+    centres_next: np.ndarray,
+    radii: np.ndarray,
+    dt: float,
+    gamma: float,
+    v_max: float,
+) -> bool:
+    """Whether some admissible command meets the distance condition at pose z (3,) against every obstacle.
+
+    Exact: with ``unicycle_step`` the next position is p + dt v [cos th, sin th] whatever omega, so each
+    obstacle's residual is a convex quadratic in v and holds outside an interval; the joint feasible set is a
+    union of intervals whose ends are among +-v_max and the quadratics' roots, so checking those decides.
+    """
+    direction = dt * np.array([np.cos(z[2]), np.sin(z[2])])
+    d = z[:2] - centres_next  # (M, 2)
+    rhs = (1.0 - gamma) * keep_out_barrier(z[:2], centres_now, radii)
+    # h(v) - rhs = a v^2 + b v + c
+    a = float(direction @ direction)
+    b = 2.0 * d @ direction
+    c = np.sum(d * d, axis=1) - radii**2 - rhs
+    candidates = [-v_max, v_max, 0.0]
+    disc = b * b - 4.0 * a * c
+    real = disc >= 0
+    for sign in (-1.0, 1.0):
+        roots = (-b[real] + sign * np.sqrt(disc[real])) / (2.0 * a)
+        candidates.extend(np.clip(roots + sign * 1e-9, -v_max, v_max))
+    v = np.array(candidates)[:, None]
+    residual = a * v**2 + b[None] * v + c[None]
+    return bool(np.any(np.all(residual >= -TOLERANCE, axis=1)))
+
+
+def kernel_class(tables, z: np.ndarray, obstacles, radii: np.ndarray) -> tuple[str, np.ndarray]:
+    """Where pose z (3,) lies against the kernels of ``obstacles`` (min over them), and V (M,) [m].
+
+    Undecided, with V NaN, where no tables were built for the robot's limits and dt (``tables`` None)."""
+    if tables is None:
+        return UNDECIDED, np.full(len(obstacles), np.nan)
+    values = viability_values(tables, z[None], obstacles.centres(), obstacles.velocities(), radii)
+    V = values.V[0]
+    if values.beyond_tables.any():
+        return UNDECIDED, V
+    worst = float(np.min(V, initial=np.inf))
+    if worst >= tables.inside_margin:
+        return INSIDE, V
+    return (OUTSIDE if worst <= -tables.interpolation_error else UNDECIDED), V
 
 
 def check_one_step(scenario: Scenario, states: np.ndarray) -> list[OneStepResult]:
@@ -112,6 +184,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray) -> list[OneStepResult
     obstacles = true_obstacles(scenario.obstacles, 0.0)
     centres = obstacles.predicted_centres(np.array([0.0, c.dt]))
     radii = keep_out_radii(obstacles, c)
+    tables = find_tables(spec_for(scenario.robot, c.dt))
     results = []
     for z in states:
         reference = plan_reference(
@@ -121,12 +194,22 @@ def check_one_step(scenario: Scenario, states: np.ndarray) -> list[OneStepResult
         z1 = unicycle_step(z, decision.command, c.dt)
         h0 = keep_out_barrier(z[:2], centres[0], radii)
         h1 = keep_out_barrier(z1[:2], centres[1], radii)
+        where, V0 = kernel_class(tables, z, obstacles, radii)
+        v_margin = float("inf")
+        if c.barrier == "viability" and len(obstacles):
+            V1 = viability_values(tables, z1[None], centres[1], obstacles.velocities(), radii).V[0]
+            v_margin = float(np.min(dcbf_residual(V0, V1, c.gamma)))
         results.append(
             OneStepResult(
                 state=[float(v) for v in z],
                 mode=decision.mode,
                 margin=float(np.min(dcbf_residual(h0, h1, c.gamma), initial=np.inf)),
                 h_next=float(np.min(h1, initial=np.inf)),
+                one_step_infeasible=not one_step_feasible(
+                    z, centres[0], centres[1], radii, c.dt, c.gamma, scenario.robot.v_max
+                ),
+                kernel=where,
+                v_margin=v_margin,
             )
         )
     return results
@@ -218,9 +301,13 @@ def verify_configuration(
     rng = np.random.default_rng(seed)
     states, near = sample_safe_states(rng, samples, scenario)
     starts, _ = sample_safe_states(rng, rollouts, scenario)
+    tables = find_tables(spec_for(scenario.robot, scenario.controller.dt))
+    truth = true_obstacles(scenario.obstacles, 0.0)
+    start_classes = [kernel_class(tables, s, truth, keep_out_radii(truth, scenario.controller))[0] for s in starts]
     chunks = max(1, min(64, samples // 50))
     one_step: list[OneStepResult] = []
     closed: list[dict] = []
+    oracle: list[dict] = []  # with the LiDAR: the same rollouts with oracle perception
     with ProcessPoolExecutor(workers) as pool:
         jobs = [(text, part) for part in np.array_split(states, chunks)]
         for part in _progress(pool.map(_one_step_chunk, jobs), len(jobs), f"{name}: one-step", progress):
@@ -250,6 +337,15 @@ def verify_configuration(
             jobs = [(text, part, rollout_s) for part in np.array_split(starts, min(rollouts, 4 * workers))]
             for part in _progress(pool.map(_rollout_chunk, jobs), len(jobs), f"{name}: rollouts", progress):
                 closed.extend(part)
+            for rollout, where in zip(closed, start_classes, strict=True):
+                rollout["kernel"] = where
+            if scenario.perception == "lidar":  # the same starts with oracle perception: the kernel's own claim
+                oracle_text = dump_scenario(dc.replace(scenario, perception="oracle"))
+                jobs = [(oracle_text, part, rollout_s) for part in np.array_split(starts, min(rollouts, 4 * workers))]
+                for part in _progress(pool.map(_rollout_chunk, jobs), len(jobs), f"{name}: oracle rollouts", progress):
+                    oracle.extend(part)
+                for rollout, where in zip(oracle, start_classes, strict=True):
+                    rollout["kernel"] = where
     feasible = [r for r in one_step if r.mode != "fallback"]
     violations = sum(r.violation for r in one_step)
     closed_violations = sum(r["min_h"] is not None and r["min_h"] < 0 for r in closed)
@@ -276,7 +372,52 @@ def verify_configuration(
             "blind_steps": int(sum(r["blind_steps"] for r in closed)),
         },
         "stability": stability,
+        "kernel": _kernel_report(tables, one_step, closed, oracle, scenario),
         "worst": [dc.asdict(r) | {"violation": r.violation} for r in worst],
+    }
+
+
+def _kernel_report(
+    tables, one_step: list[OneStepResult], closed: list[dict], oracle: list[dict], scenario: Scenario
+) -> dict:
+    """The samples and violations by cause: one-step infeasible or not, inside, outside or undecided."""
+    if tables is None:
+        spec = spec_for(scenario.robot, scenario.controller.dt)
+        return {"unavailable": f"no kernel tables for inputs {spec.input_vertices}, dt {spec.dt} s: build them "
+                "with `drake-mpccbf kernels --scenario ...`"}  # fmt: skip
+    classes = (INSIDE, OUTSIDE, UNDECIDED)
+    by_cause = {
+        ("infeasible" if infeasible else "feasible"): {
+            where: sum(r.violation and r.kernel == where and r.one_step_infeasible == infeasible for r in one_step)
+            for where in classes
+        }
+        for infeasible in (True, False)
+    }
+
+    def started_inside(rollouts: list[dict]) -> dict:
+        inside = [r for r in rollouts if r.get("kernel") == INSIDE]
+        return {
+            "rollouts": len(rollouts),
+            "started_inside": len(inside),
+            "violations_started_inside": sum(r["min_h"] is not None and r["min_h"] < 0 for r in inside),
+            "violations": sum(r["min_h"] is not None and r["min_h"] < 0 for r in rollouts),
+        }
+
+    return {
+        "interpolation_error_m": tables.interpolation_error,
+        "discrete_margin_m": tables.discrete_margin,
+        "inside_margin_m": tables.inside_margin,
+        "samples": {where: sum(r.kernel == where for r in one_step) for where in classes},
+        "undecided_fraction": sum(r.kernel == UNDECIDED for r in one_step) / max(len(one_step), 1),
+        "one_step_infeasible_samples": sum(r.one_step_infeasible for r in one_step),
+        "violations": by_cause,
+        "violations_inside_kernel": sum(r.violation and r.kernel == INSIDE for r in one_step),
+        "unexplained_violations": by_cause["feasible"][INSIDE] + by_cause["feasible"][UNDECIDED],
+        "viability_condition_violations": sum(r.v_violation for r in one_step)
+        if scenario.controller.barrier == "viability"
+        else None,
+        "rollouts_lidar": started_inside(closed) if scenario.perception == "lidar" else None,
+        "rollouts_oracle": started_inside(oracle if scenario.perception == "lidar" else closed),
     }
 
 

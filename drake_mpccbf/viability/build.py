@@ -1,0 +1,226 @@
+"""Build the viability-kernel tables with hj-reachability (JAX), and measure what they say.
+
+Only `drake-mpccbf kernels` and the tests import this module; the controller reads the tables with numpy
+(viability/kernel.py). In the obstacle's frame (velocity s along +x) the robot's relative state (x, y, theta)
+moves as
+
+    x' = v cos(theta) - s,   y' = v sin(theta),   theta' = omega,   (v, omega) in a convex polygon U,
+
+control-affine with a drift. The avoid value of h0 = ||(x, y)|| solves the HJ variational inequality
+min(h0 - W, dW/dt + max_u dW/dx . f(x, u)) = 0 backward in time. The Hamiltonian is linear in u, so its
+maximum over U is at a vertex: ``ConvexPolygon.extreme_point`` (hj's Box cannot express a polygon, which the
+TurtleBot3's wheel limits make). W is stepped one second of horizon at a time until it changes by less than
+``tolerance`` [m] (the residual), not to a fixed horizon.
+
+Then, per table set:
+- eps (``interpolation_error``): |W_grid - W_fine| against a grid 1.5 times as fine, at sampled states whose
+  distance to the obstacle is within the keep-out radii this package uses ([0.25, 1.0] m);
+- delta (``discrete_margin``): the smallest of a ladder of margins m for which every sampled rollout of the
+  discrete plant (``unicycle_step`` with dt, inputs held, the kernel's greedy policy) started at V >= m stays
+  out of the keep-out circle (V = W - R, R drawn in [0.25, 0.8] m); speeds between tables are sampled too,
+  since the query takes the conservative neighbour there.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import time
+
+import numpy as np
+
+from drake_mpccbf.dynamics import unicycle_step
+from drake_mpccbf.viability.kernel import KernelSpec, KernelTables, pair_values
+
+MARGIN_LADDER = (0.0, 0.0025, 0.005, 0.01, 0.02, 0.04, 0.08)  # candidate delta [m]
+RADII = (0.25, 0.8)  # keep-out radii sampled by the discrete check [m]
+
+
+def _hj():
+    import hj_reachability as hj  # noqa: PLC0415 (JAX loads only when tables are built)
+
+    return hj
+
+
+def _problem(spec: KernelSpec, speed: float, shape: tuple[int, int, int]):
+    """The hj grid, dynamics and solver settings of one speed."""
+    import jax.numpy as jnp
+    from flax import struct
+
+    hj = _hj()
+
+    @struct.dataclass
+    class ConvexPolygon(hj.sets.BoundedSet):
+        """A convex polygon of inputs, shape (P, 2): the Hamiltonian's maximum is at a vertex."""
+
+        vertices: jnp.ndarray
+
+        def extreme_point(self, direction):
+            return self.vertices[jnp.argmax(self.vertices @ direction)]
+
+        @property
+        def bounding_box(self):
+            return hj.sets.Box(jnp.min(self.vertices, axis=0), jnp.max(self.vertices, axis=0))
+
+    class RelativeUnicycle(hj.dynamics.ControlAndDisturbanceAffineDynamics):
+        def __init__(self):
+            inputs = ConvexPolygon(jnp.asarray(spec.input_vertices, dtype=float))
+            super().__init__("max", "min", inputs, hj.sets.Box(jnp.zeros(1), jnp.zeros(1)))
+
+        def open_loop_dynamics(self, state, time):
+            return jnp.array([-speed, 0.0, 0.0])
+
+        def control_jacobian(self, state, time):
+            return jnp.array([[jnp.cos(state[2]), 0.0], [jnp.sin(state[2]), 0.0], [0.0, 1.0]])
+
+        def disturbance_jacobian(self, state, time):
+            return jnp.zeros((3, 1))
+
+    box = hj.sets.Box(np.array([-spec.box, -spec.box, -np.pi]), np.array([spec.box, spec.box, np.pi]))
+    grid = hj.Grid.from_lattice_parameters_and_boundary_conditions(box, shape, periodic_dims=2)
+    settings = hj.SolverSettings.with_accuracy("high", hamiltonian_postprocessor=hj.solver.backwards_reachable_tube)
+    return grid, RelativeUnicycle(), settings
+
+
+def avoid_value(
+    spec: KernelSpec,
+    speed: float,
+    shape: tuple[int, int, int] | None = None,
+    tolerance: float = 1e-4,
+    max_horizon_s: float = 120.0,
+) -> tuple[list[np.ndarray], np.ndarray, float, float]:
+    """W for one obstacle speed [m/s]: (coordinate vectors, W (nx, ny, nt), residual [m], horizon [s])."""
+    import jax.numpy as jnp
+
+    hj = _hj()
+    grid, dynamics, settings = _problem(spec, speed, shape or spec.shape)
+    values = jnp.linalg.norm(grid.states[..., :2], axis=-1)
+    horizon, residual = 0.0, np.inf
+    while residual >= tolerance and horizon < max_horizon_s:
+        stepped = hj.step(settings, dynamics, grid, -horizon, values, -horizon - 1.0, progress_bar=False)
+        residual = float(jnp.max(jnp.abs(stepped - values)))
+        values, horizon = stepped, horizon + 1.0
+    return [np.asarray(c) for c in grid.coordinate_vectors], np.asarray(values, dtype=float), residual, horizon
+
+
+def build_tables(
+    spec: KernelSpec, progress: bool = True, fine_speeds: tuple[float, ...] = (0.2, 0.4), rollouts: int = 3000
+) -> tuple[KernelTables, dict]:
+    """All of ``spec``'s tables with eps and delta measured (delta from ``rollouts`` sampled rollouts), and a
+    report of the build (JSON-ready)."""
+    from tqdm import tqdm
+
+    started = time.perf_counter()
+    W, residuals, horizons = [], [], []
+    bar = tqdm(spec.speeds, desc="kernels", unit="speed", disable=not progress)
+    for speed in bar:
+        bar.set_postfix_str(f"s = {speed:.2f} m/s")
+        axes, w, residual, horizon = avoid_value(spec, speed)
+        W.append(w)
+        residuals.append(residual)
+        horizons.append(horizon)
+    bar.close()
+    tables = KernelTables(spec, *axes, np.array(W), np.array(residuals), np.array(horizons), 0.0, 0.0)
+    say = tqdm.write if progress else (lambda _: None)
+    say("measuring eps against a finer grid ...")
+    eps = interpolation_error(tables, tuple(s for s in fine_speeds if s in spec.speeds))
+    say(f"eps = {eps:.4f} m; rolling out the discrete plant for delta ...")
+    delta, rollout_report = discrete_margin(tables, samples=rollouts)
+    tables = dc.replace(tables, interpolation_error=eps, discrete_margin=delta)
+    report = {
+        "key": spec.key(),
+        "spec": dc.asdict(spec),
+        "speeds": [
+            {"speed": s, "horizon_s": float(h), "residual_m": float(r), "non_viable_safe_fraction_R045": frac}
+            for s, h, r, frac in zip(spec.speeds, horizons, residuals, _non_viable_fractions(tables, 0.45), strict=True)
+        ],
+        "interpolation_error_m": eps,
+        "interpolation_error_speeds": [s for s in fine_speeds if s in spec.speeds],
+        "discrete_margin_m": delta,
+        "rollouts": rollout_report,
+        "inside_margin_m": tables.inside_margin,
+        "build_s": time.perf_counter() - started,
+    }
+    return tables, report
+
+
+def _non_viable_fractions(tables: KernelTables, radius: float) -> list[float]:
+    """Per speed, the fraction of grid states in the safe set (||p|| >= R) but outside the kernel (W < R)."""
+    distance = np.hypot(*np.meshgrid(tables.x, tables.y, indexing="ij"))[..., None]
+    safe = np.broadcast_to(distance >= radius, tables.W.shape[1:])
+    return [float(np.mean(safe & (w < radius))) for w in tables.W]
+
+
+def interpolation_error(tables: KernelTables, speeds: tuple[float, ...], samples: int = 20_000, seed: int = 0) -> float:
+    """eps: max |W_grid - W_fine| [m] at sampled states 0.25-1.0 m from the obstacle, over ``speeds``."""
+    spec, eps = tables.spec, 0.0
+    fine_shape = tuple(int(round(1.5 * (n - 1))) + 1 for n in spec.shape[:2]) + (int(round(1.5 * spec.shape[2])),)
+    fine = KernelSpec(spec.input_vertices, spec.dt, tuple(speeds), spec.box, fine_shape)
+    rng = np.random.default_rng(seed)
+    distance = rng.uniform(RADII[0], 1.0, samples)
+    bearing = rng.uniform(-np.pi, np.pi, samples)
+    p = distance[:, None] * np.column_stack([np.cos(bearing), np.sin(bearing)])
+    theta = rng.uniform(-np.pi, np.pi, samples)
+    for speed in speeds:
+        axes, w, _, _ = avoid_value(fine, speed)
+        fine_tables = KernelTables(fine, *axes, w[None], np.zeros(1), np.zeros(1), 0.0, 0.0)
+        coarse, _ = tables.w_and_gradient(p, theta, np.full(samples, spec.speeds.index(speed)))
+        reference, _ = fine_tables.w_and_gradient(p, theta, np.zeros(samples, dtype=int))
+        eps = max(eps, float(np.max(np.abs(coarse - reference))))
+    return eps
+
+
+def input_grid(spec: KernelSpec, count: tuple[int, int] = (5, 9)) -> np.ndarray:
+    """Candidate inputs (C, 2): the polygon's vertices and a grid over its bounding box, kept inside it."""
+    vertices = np.asarray(spec.input_vertices, dtype=float)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    v, w = np.meshgrid(np.linspace(lo[0], hi[0], count[0]), np.linspace(lo[1], hi[1], count[1]), indexing="ij")
+    grid = np.column_stack([v.ravel(), w.ravel()])
+    edges = np.roll(vertices, -1, axis=0) - vertices
+    cross = edges[None, :, 0] * (grid[:, None, 1] - vertices[None, :, 1]) - edges[None, :, 1] * (
+        grid[:, None, 0] - vertices[None, :, 0]
+    )
+    inside = np.all(cross >= -1e-12, axis=1) | np.all(cross <= 1e-12, axis=1)
+    return np.vstack([vertices, grid[inside]])
+
+
+def discrete_margin(
+    tables: KernelTables, samples: int = 3000, duration_s: float = 20.0, seed: int = 1
+) -> tuple[float, dict]:
+    """delta [m], and a report: per margin m, how many sampled rollouts started at V >= m left the safe set.
+
+    Every level set {V >= m} is itself a continuous-time kernel (of radius R + m), so one-step invariance
+    cannot hold for any m on a sampled plant: near its boundary the best held input loses up to ~0.02 m of V in
+    a step. What must hold is viability: from V >= delta the discrete plant, holding each input for dt, stays
+    out of the keep-out circle for good. Each sample is rolled out for ``duration_s`` with the kernel's own
+    greedy policy (the input of ``input_grid`` with the largest V one step later), obstacle at constant
+    velocity; the distance is checked at every sample. States are drawn 0 - 1.5 m outside the keep-out circle,
+    at the table speeds and midway between them (where the query takes the conservative neighbour).
+    """
+    spec = tables.spec
+    rng = np.random.default_rng(seed)
+    mids = [0.5 * (a + b) for a, b in zip(spec.speeds[:-1], spec.speeds[1:], strict=True)]
+    speeds = rng.choice(np.array(list(spec.speeds) + mids), samples)
+    radius = rng.uniform(*RADII, samples)
+    distance = radius + rng.uniform(0.0, 1.5, samples)
+    bearing = rng.uniform(-np.pi, np.pi, samples)
+    z = np.column_stack([distance * np.cos(bearing), distance * np.sin(bearing), rng.uniform(-np.pi, np.pi, samples)])
+    velocity = np.column_stack([speeds, np.zeros(samples)])
+    start, _, _ = pair_values(tables, z, np.zeros((samples, 2)), velocity, radius)
+    inputs = input_grid(spec)
+    centre, worst = np.zeros((samples, 2)), distance - radius
+    for _ in range(round(duration_s / spec.dt)):
+        centre_next = centre + velocity * spec.dt
+        candidates = [unicycle_step(z, np.broadcast_to(u, (samples, 2)), spec.dt) for u in inputs]
+        values = np.array([pair_values(tables, c, centre_next, velocity, radius)[0] for c in candidates])
+        z, centre = np.array(candidates)[np.argmax(values, axis=0), np.arange(samples)], centre_next
+        worst = np.minimum(worst, np.linalg.norm(z[:, :2] - centre, axis=1) - radius)
+    failures = {m: int(np.sum((start >= m) & (worst < 0.0))) for m in MARGIN_LADDER}
+    delta = next((m for m in MARGIN_LADDER if failures[m] == 0), float("inf"))
+    outside = start < -tables.interpolation_error
+    return delta, {
+        "samples": samples,
+        "duration_s": duration_s,
+        "left_safe_set_from_V_at_least": {str(m): n for m, n in failures.items()},
+        "started_outside": int(outside.sum()),  # the check is not vacuous: these mostly do leave
+        "started_outside_and_left": int(np.sum(outside & (worst < 0.0))),
+    }

@@ -1,0 +1,200 @@
+"""The viability kernel: the build against cases solvable by hand, the numpy query, and its use."""
+
+import dataclasses as dc
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.verification.invariance import INSIDE, OUTSIDE, kernel_class, one_step_feasible
+from drake_mpccbf.viability.build import discrete_margin, input_grid
+from drake_mpccbf.viability.kernel import (
+    W_RESOLUTION,
+    KernelSpec,
+    KernelTables,
+    KernelTablesMissing,
+    load_tables,
+    pair_values,
+    spec_for,
+    viability_values,
+)
+
+LIMITS = load_scenario("paper-static").robot
+
+
+BUILD_COARSE = """
+import sys
+import numpy as np
+from drake_mpccbf.viability.build import avoid_value
+from drake_mpccbf.viability.kernel import KernelSpec, KernelTables
+spec = KernelSpec.for_box(0.22, 2.84, speeds=(0.0, 0.4), box=2.0, shape=(33, 33, 24))
+built = [avoid_value(spec, s) for s in spec.speeds]
+W, residual, horizon = (np.array([b[i] for b in built]) for i in (1, 2, 3))
+KernelTables(spec, *built[0][0], W, residual, horizon, 0.0, 0.0).save(__import__("pathlib").Path(sys.argv[1]))
+"""
+
+
+def _in_a_subprocess(code: str, *args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    """Run JAX in its own process: JAX is multithreaded, and the tests fork worker pools afterwards."""
+    result = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=600, env=env)
+    assert result.returncode == 0, result.stderr[-2000:]
+    return result
+
+
+@pytest.fixture(scope="module")
+def coarse(tmp_path_factory):
+    """Tables built with JAX on a coarse grid: a static obstacle and one faster than the robot."""
+    path = tmp_path_factory.mktemp("coarse") / "tables.npz"
+    _in_a_subprocess(BUILD_COARSE, str(path))
+    tables = KernelTables.load(path)
+    assert tables.spec.input_vertices == KernelSpec.for_box(LIMITS.v_max, LIMITS.omega_max).input_vertices
+    return tables
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    return load_tables(spec_for(LIMITS, 0.1))
+
+
+def test_static_obstacle_kernel_is_the_safe_set(coarse):
+    """Stopping is always admissible against a static obstacle: W = ||p|| exactly, at once."""
+    distance = np.hypot(*np.meshgrid(coarse.x, coarse.y, indexing="ij"))[..., None]
+    assert np.max(np.abs(coarse.W[0] - distance)) <= W_RESOLUTION  # exact, up to the stored resolution
+    assert coarse.residual[0] < 1e-4 and coarse.horizon_s[0] <= 2
+
+
+def test_fast_head_on_obstacle_has_a_non_viable_band_in_front_only(coarse):
+    """At 0.4 m/s, faster than the robot's 0.22, states just ahead of the obstacle cannot escape; behind it
+    the obstacle runs away, so there V = ||p|| - R."""
+    R, theta = 0.45, np.linspace(-np.pi, np.pi, 24, endpoint=False)
+    ahead = np.column_stack([np.full(24, R + 0.05), np.zeros(24)])  # 5 cm outside, on its path
+    behind = -ahead
+    V_ahead, _ = coarse.w_and_gradient(ahead, theta, np.ones(24, dtype=int))
+    V_behind, _ = coarse.w_and_gradient(behind, theta, np.ones(24, dtype=int))
+    assert np.all(V_ahead - R < 0)  # in the safe set, yet doomed whatever the heading
+    np.testing.assert_allclose(V_behind - R, 0.05, atol=0.01)
+    assert coarse.residual[1] < 1e-4  # converged, not stopped at an arbitrary horizon
+
+
+def test_shipped_tables_agree_with_the_hand_cases_and_their_bounds_are_measured(shipped):
+    assert shipped.spec == spec_for(LIMITS, 0.1)
+    distance = np.hypot(*np.meshgrid(shipped.x, shipped.y, indexing="ij"))[..., None]
+    assert np.max(np.abs(shipped.W[0] - distance)) < 2e-4  # quantised to 0.1 mm
+    assert 0 < shipped.interpolation_error < 0.05 and 0 <= shipped.discrete_margin < 0.1
+    assert np.all(shipped.residual < 1e-4)
+    assert np.all(shipped.W <= distance + 2e-4)  # the kernel lies inside the safe set
+
+
+def test_V_is_W_minus_R_for_every_radius(shipped):
+    rng = np.random.default_rng(0)
+    z = np.column_stack([rng.uniform(-1.5, 1.5, 200), rng.uniform(-1.5, 1.5, 200), rng.uniform(-3, 3, 200)])
+    centres, velocities = np.zeros((200, 2)), np.tile([0.0, 0.3], (200, 1))
+    small, g_small, _ = pair_values(shipped, z, centres, velocities, np.full(200, 0.3))
+    large, g_large, _ = pair_values(shipped, z, centres, velocities, np.full(200, 0.6))
+    np.testing.assert_allclose(small - large, 0.3, atol=1e-12)
+    np.testing.assert_array_equal(g_small, g_large)
+
+
+def test_query_gradient_matches_finite_differences_away_from_kinks(shipped):
+    rng = np.random.default_rng(1)
+    z = np.column_stack([rng.uniform(-1.5, 1.5, 300), rng.uniform(-1.5, 1.5, 300), rng.uniform(-3, 3, 300)])
+    centres, velocities, radii = np.zeros((300, 2)), np.tile([0.25, -0.1], (300, 1)), np.full(300, 0.45)
+    _, gradient, _ = pair_values(shipped, z, centres, velocities, radii)
+    for axis in range(3):
+        step = np.zeros(3)
+        step[axis] = 1e-7
+        plus = pair_values(shipped, z + step, centres, velocities, radii)[0]
+        minus = pair_values(shipped, z - step, centres, velocities, radii)[0]
+        fd = (plus - minus) / 2e-7
+        smooth = np.abs(fd - gradient[:, axis]) < 1e-3  # a cell face between the two points is a kink
+        assert smooth.mean() > 0.95
+        np.testing.assert_allclose(fd[smooth], gradient[smooth, axis], atol=1e-5)
+
+
+def test_world_frame_query_rotates_with_the_obstacle(shipped):
+    """The same relative situation, rotated by 90 degrees in the world, has the same V."""
+    z = np.array([[0.6, 0.1, 0.4]])
+    V = viability_values(shipped, z, np.zeros((1, 2)), np.array([[0.3, 0.0]]), np.array([0.45])).V
+    turned = np.array([[-0.1, 0.6, 0.4 + np.pi / 2]])
+    V_turned = viability_values(shipped, turned, np.zeros((1, 2)), np.array([[0.0, 0.3]]), np.array([0.45])).V
+    np.testing.assert_allclose(V, V_turned, atol=1e-9)
+
+
+def test_between_speeds_the_query_takes_the_smaller_value_and_above_the_top_the_safe_set(shipped):
+    z = np.array([[0.7, 0.0, np.pi]])
+    values = {s: pair_values(shipped, z, np.zeros((1, 2)), np.array([[s, 0.0]]), np.array([0.45]))[0][0]
+              for s in (0.3, 0.325, 0.35)}  # fmt: skip
+    assert values[0.325] == pytest.approx(min(values[0.3], values[0.35]))
+    V, _, beyond = pair_values(shipped, z, np.zeros((1, 2)), np.array([[0.9, 0.0]]), np.array([0.45]))
+    assert beyond[0] and V[0] == pytest.approx(0.7 - 0.45)
+
+
+def test_missing_tables_say_how_to_build_them():
+    spec = KernelSpec.for_box(0.21, 2.6, dt=0.1)
+    with pytest.raises(KernelTablesMissing, match="drake-mpccbf kernels"):
+        load_tables(spec)
+
+
+def test_discrete_check_passes_inside_and_catches_rollouts_started_outside(coarse):
+    tables = dc.replace(coarse, interpolation_error=0.02)
+    delta, report = discrete_margin(tables, samples=400, duration_s=8.0)
+    assert np.isfinite(delta)
+    assert report["started_outside"] > 0 and report["started_outside_and_left"] > 0  # not vacuous
+
+
+def test_input_grid_keeps_a_polygon_inside_itself():
+    spec = KernelSpec(input_vertices=((0.21, 0.0), (0.0, 2.6), (-0.21, 0.0), (0.0, -2.6)))  # |v| + 0.08|w| <= 0.21
+    inputs = input_grid(spec)
+    assert np.all(np.abs(inputs[:, 0]) / 0.21 + np.abs(inputs[:, 1]) / 2.6 <= 1 + 1e-9)
+    assert len(inputs) > 4
+
+
+def test_one_step_infeasibility_is_decided_in_closed_form():
+    radius, gamma, dt = np.array([0.45]), 0.2, 0.1
+    z = np.array([0.46, 0.0, 0.0])  # 1 cm outside the keep-out circle, facing away from the obstacle
+    static = np.zeros((1, 2))
+    assert one_step_feasible(z, static, static, radius, dt, gamma, 0.22)  # braking keeps h
+    charging_next = np.array([[0.05, 0.0]])  # it moves 5 cm toward the robot in one step; the robot 2.2 cm
+    assert not one_step_feasible(z, static, charging_next, radius, dt, gamma, 0.22)
+    side = np.array([0.0, 0.46, 0.0])  # the robot facing across the obstacle's path cannot gain distance
+    assert not one_step_feasible(side, static, np.array([[0.0, 0.05]]), radius, dt, gamma, 0.22)
+
+
+def test_kernel_class_of_states(shipped):
+    from drake_mpccbf.port_values import Obstacle, ObstacleList
+
+    far = ObstacleList(0.0, (Obstacle(np.array([3.0, 0.0]), 0.15),))
+    assert kernel_class(shipped, np.zeros(3), far, np.array([0.45]))[0] == INSIDE
+    charging = ObstacleList(0.0, (Obstacle(np.array([0.5, 0.0]), 0.15, np.array([-0.45, 0.0])),))
+    assert kernel_class(shipped, np.zeros(3), charging, np.array([0.45]))[0] == OUTSIDE
+
+
+def test_kernels_command_builds_caches_and_reports(tmp_path):
+    env = dict(os.environ, DRAKE_MPCCBF_CACHE=str(tmp_path / "cache"))
+    out = tmp_path / "out"
+    run = _in_a_subprocess(
+        "import sys; from drake_mpccbf.cli import main; sys.exit(main(sys.argv[1:]))",
+        "kernels", "--out", str(out), "--shape", "17", "17", "12", "--rollouts", "60", "--quiet", env=env,
+    )  # fmt: skip
+    report = json.loads((out / "kernels.json").read_text())
+    spec = dc.replace(spec_for(LIMITS, 0.1), shape=(17, 17, 12))
+    assert report["key"] == spec.key() and (tmp_path / "cache" / "kernels" / f"{spec.key()}.npz").exists()
+    assert len(report["speeds"]) == 11 and all(s["residual_m"] < 1e-4 for s in report["speeds"])
+    assert report["interpolation_error_m"] > 0 and (out / "kernel_slices.png").stat().st_size > 10_000
+    tables = KernelTables.load(tmp_path / "cache" / "kernels" / f"{spec.key()}.npz")
+    assert tables.W.shape == (11, 17, 17, 12) and tables.inside_margin == pytest.approx(report["inside_margin_m"])
+    assert "inside the kernel means V >=" in run.stdout
+
+
+def test_no_jax_in_the_controllers_path():
+    """Simulating with the viability barrier needs numpy only: JAX is never imported."""
+    code = (
+        "import sys; from drake_mpccbf.scenario import load_scenario; from drake_mpccbf.simulation import simulate;"
+        "simulate(load_scenario('paper-static', ['controller.barrier=viability', 'time_limit_s=1']));"
+        "assert 'jax' not in sys.modules and 'hj_reachability' not in sys.modules, 'JAX imported'"
+    )
+    _in_a_subprocess(code)

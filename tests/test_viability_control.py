@@ -1,0 +1,132 @@
+"""controller.barrier: viability, where it enters: the MPC's rows (every solver mode), the safety check, the
+fallback, the CBVF-QP; and the verification and campaigns that measure it."""
+
+import dataclasses as dc
+
+import numpy as np
+import pytest
+
+from drake_mpccbf.barriers import dcbf_residual
+from drake_mpccbf.control.cbf_qp import linearised_dcbf_rows
+from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem
+from drake_mpccbf.dynamics import unicycle_step
+from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.port_values import Obstacle, ObstacleList
+from drake_mpccbf.scenario import ScenarioError, load_scenario, parse_scenario
+from drake_mpccbf.simulation import simulate
+from drake_mpccbf.verification.campaign import CONTROLLERS, campaign_scenario, campaign_specs
+from drake_mpccbf.verification.escape import joint_escape_exists
+from drake_mpccbf.verification.invariance import verify_configuration
+from drake_mpccbf.viability.kernel import load_tables, spec_for, viability_values
+
+OVERLAPPING = """
+description: two static obstacles whose keep-out circles overlap by 5 mm across the straight path
+start: {x: 0.0, y: 0.0, theta: 0.0}
+goal: {x: 2.5, y: 0.0, theta: 0.0}
+obstacles:
+  - {position: [1.2, 0.4475], radius: 0.15, velocity: [0.0, 0.0]}
+  - {position: [1.2, -0.4475], radius: 0.15, velocity: [0.0, 0.0]}
+perception: oracle
+"""
+
+
+def _with_barrier(scenario, barrier, **controller):
+    return dc.replace(scenario, controller=dc.replace(scenario.controller, barrier=barrier, **controller))
+
+
+def test_fast_crossing_the_distance_barrier_enters_and_the_viability_barrier_avoids():
+    """fast #24 (oracle, a 0.3 m/s crosser): by ground truth from the logged poses, the distance barrier sees
+    the danger too late and enters the keep-out circle; the viability barrier stays out."""
+    scenario = campaign_scenario("fast", 24, "oracle")
+    distance = simulate(_with_barrier(scenario, "distance"))
+    viability = simulate(_with_barrier(scenario, "viability"))
+    assert np.min(distance.signals["h_true"]) < -0.05
+    assert np.min(viability.signals["h_true"]) >= 0.0 and viability.summary["reached"]
+
+
+def test_two_overlapping_keep_out_circles_are_passed_with_the_viability_barrier():
+    result = simulate(_with_barrier(parse_scenario(OVERLAPPING), "viability"))
+    assert result.summary["reached"] and result.summary["min_h"] >= 0 and not result.summary["collided"]
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "sqp"])
+def test_every_solver_mode_keeps_the_viability_condition_on_its_first_step(solver):
+    scenario = _with_barrier(
+        load_scenario("paper-static", [f"controller.solver={solver}"]), "viability", accept_feasible_reference=False
+    )
+    c = scenario.controller
+    z = np.array([0.6, 0.0, 0.0])
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([1.0, -0.6]), 0.15, np.array([0.0, 0.3])),))  # crossing
+    radii = keep_out_radii(obstacles, c)
+    reference = plan_reference(
+        z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
+    )
+    solution = make_mpc_problem(scenario).solve(z, reference, obstacles, radii)
+    assert solution.success, solution.status
+    tables = load_tables(spec_for(scenario.robot, c.dt))
+    centres = obstacles.predicted_centres(np.array([0.0, c.dt]))
+    z1 = unicycle_step(z, solution.inputs[0], c.dt)
+    V0 = viability_values(tables, z[None], centres[0], obstacles.velocities(), radii).V[0, 0]
+    V1 = viability_values(tables, z1[None], centres[1], obstacles.velocities(), radii).V[0, 0]
+    assert dcbf_residual(V0, V1, c.gamma) >= -2e-3  # linearised about the guess: exact up to its curvature
+
+
+def test_cbvf_qp_rows_steer_through_dV_dtheta():
+    tables = load_tables(spec_for(load_scenario("paper-static").robot, 0.1))
+    z = np.array([0.0, 0.0, 0.0])
+    centres = np.array([[0.0, -0.75]])  # 0.4 m/s toward the robot's side: where V depends on the heading
+    A, _ = linearised_dcbf_rows(
+        z, centres, centres + [0.0, 0.04], np.array([0.45]), 0.1, 0.2, 0.0, tables, np.array([[0.0, 0.4]])
+    )
+    assert A.shape == (1, 2) and abs(A[0, 1]) > 1e-5  # omega enters without a look-ahead point
+
+
+def test_an_unknown_barrier_is_refused_with_its_key():
+    with pytest.raises(ScenarioError, match="controller.barrier"):
+        load_scenario("paper-static", ["controller.barrier=sdf"])
+
+
+def test_escape_search_finds_a_free_way_and_none_inside_a_closing_pincer():
+    limits = load_scenario("paper-static").robot
+    radii = np.array([0.45, 0.45])
+    far = np.array([[3.0, 3.0], [-3.0, -3.0]])
+    assert joint_escape_exists(np.zeros(3), 0.0, lambda t: np.broadcast_to(far, (len(t), 2, 2)), radii, limits, 0.1)
+
+    def pincer(times):  # two obstacles closing on the robot from both sides at 0.4 m/s, faster than it
+        gap = np.maximum(0.5 - 0.4 * np.asarray(times), 0.0)[:, None]
+        return np.stack([np.hstack([gap, np.zeros_like(gap)]), np.hstack([-gap, np.zeros_like(gap)])], axis=1)
+
+    assert not joint_escape_exists(np.zeros(3), 0.0, pincer, radii, limits, 0.1)
+
+
+def test_mixed_family_has_touching_keep_outs_and_the_horizon_variant_only_where_asked():
+    for index in range(10):
+        scenario = campaign_scenario("mixed", index, "oracle")
+        first, second = scenario.obstacles[:2]
+        reach = first.radius + second.radius + 2 * scenario.controller.safety_margin
+        assert np.linalg.norm(np.subtract(first.position, second.position)) <= reach  # keep-outs touch or overlap
+        assert sum(bool(np.any(o.velocity)) for o in scenario.obstacles) == 2
+    specs = campaign_specs(1, ("static", "mixed"), ("oracle",))
+    assert {s.controller for s in specs if s.family == "mixed"} == set(CONTROLLERS)
+    assert "mpc_cbf_viability_n20" not in {s.controller for s in specs if s.family == "static"}
+
+
+def test_verify_tells_unavoidable_violations_from_the_controllers():
+    report = verify_configuration("paper-dynamic", [], 300, 2, 2.0, 0, 1, progress=False)
+    kernel = report["kernel"]
+    assert sum(kernel["samples"].values()) == 300
+    assert kernel["violations_inside_kernel"] == 0 and kernel["unexplained_violations"] == 0
+    total = sum(n for causes in kernel["violations"].values() for n in causes.values())
+    assert total == report["violations"]
+    assert kernel["rollouts_oracle"]["rollouts"] == 2 and kernel["rollouts_lidar"]["rollouts"] == 2
+
+
+def test_viability_without_tables_for_the_robot_is_refused_before_any_work(capsys, tmp_path):
+    from drake_mpccbf.cli import main
+
+    code = main(["simulate", "--scenario", "paper-static", "--out", str(tmp_path / "run"), "--set",
+                 "controller.barrier=viability", "--set", "controller.dt=0.05"])  # fmt: skip
+    assert code == 2
+    error = capsys.readouterr().err
+    assert "controller.barrier: viability" in error and "drake-mpccbf kernels" in error
+    assert not (tmp_path / "run" / "summary.json").exists()
