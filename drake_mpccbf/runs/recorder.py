@@ -1,0 +1,175 @@
+"""One recorder of a running closed loop, shared by ``simulate`` and ``hil``.
+
+A Simulator monitor calls ``LoopRecorder.record`` after every step. With
+only periodic events at dt, steps end exactly at the samples t_k, before
+that instant's updates, so the recorder sees the pose z_k and the
+diagnostics of t_{k-1}; commands are matched to samples by the diagnostics'
+own time stamps. The true obstacles are the scenario's, moved on the
+Diagram's clock (in a HIL run against the emulator, that is the truth).
+``LoopRecorder.result`` turns the samples into the run's signals and its
+summary (``runs.metrics.run_summary``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import Context, LeafSystem, OutputPort
+
+from drake_mpccbf.port_values import ControllerDiagnostics, ObstacleList
+from drake_mpccbf.runs.metrics import ESTIMATE_FIELDS, barrier_history, run_summary, sensor_summary
+from drake_mpccbf.runs.result import RunResult
+from drake_mpccbf.scenario import Scenario, true_obstacles
+
+
+class LoopRecorder:
+    """Samples the pose, the controller's decisions and (with a scan) scans, estimates and sensor health.
+
+    ``pose`` and ``scan`` are the output ports the autonomy reads (the robot's or the hardware adapter's);
+    ``controller`` and ``estimator`` the systems ``diagram.add_autonomy`` added (``estimator`` None without
+    a scan).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        pose: OutputPort,
+        controller: LeafSystem,
+        scan: OutputPort | None = None,
+        estimator: LeafSystem | None = None,
+    ):
+        self.scenario = scenario
+        self._ports = {"pose": pose, "diagnostics": controller.GetOutputPort("diagnostics")}
+        if scan is not None:
+            self._ports |= {
+                "scan": scan,
+                "report": estimator.GetOutputPort("diagnostics"),
+                "estimate": estimator.GetOutputPort("obstacles_W"),
+            }
+        self._contexts: dict[str, Context] = {}
+        self._samples: list[tuple[float, np.ndarray, ObstacleList]] = []
+        self._diagnostics: dict[int, ControllerDiagnostics] = {}
+        self._scans: dict[float, object] = {}
+        self._estimates: dict[float, tuple[object, object]] = {}
+        self._reports: dict[float, object] = {}  # the estimator's diagnostics after each judged scan
+        self._ages = {"scan": [0.0], "estimate": [0.0]}  # the oldest scan and estimate the loop ran on [s]
+
+    def _eval(self, name: str, root: Context):
+        if name not in self._contexts:
+            self._contexts[name] = self._ports[name].get_system().GetMyContextFromRoot(root)
+        return self._ports[name].Eval(self._contexts[name])
+
+    def record(self, root: Context) -> tuple[np.ndarray, ControllerDiagnostics]:
+        """Sample the loop at the root context's time; returns the pose (3,) and the latest decision."""
+        t = root.get_time()
+        pose = np.array(self._eval("pose", root), dtype=float)
+        self._samples.append((t, pose, true_obstacles(self.scenario.obstacles, t)))
+        latest = self._eval("diagnostics", root)
+        if latest.mode != "idle":
+            self._diagnostics[round(latest.time / self.scenario.controller.dt)] = latest
+        if "scan" in self._ports:
+            scan = self._eval("scan", root)
+            if np.isfinite(scan.stamp):
+                self._scans[scan.stamp] = scan
+            report, estimate = self._eval("report", root), self._eval("estimate", root)
+            if np.isfinite(report.scan_stamp):
+                self._reports[report.scan_stamp] = report
+                if not report.blind_reason:  # a fresh view, not the last trusted one held while blind
+                    self._estimates[report.scan_stamp] = (estimate, report)
+                self._ages["scan"].append(report.scan_age_s)
+                self._ages["estimate"].append(t - estimate.stamp)
+        return pose, latest
+
+    def result(self, name: str = "") -> RunResult:
+        """The run so far: its signals and summary."""
+        signals = _signals(self.scenario, self._samples, self._diagnostics)
+        signals.update(_perception_signals(self._scans, self._estimates))
+        signals.update(_health_signals(self._reports))
+        summary = run_summary(self.scenario, name, signals)
+        if "scan" in self._ports:
+            summary["sensor"] = sensor_summary(signals, self._reports, self._ages)
+        return RunResult(self.scenario, signals, summary)
+
+
+def _health_signals(reports: dict) -> dict[str, np.ndarray]:
+    """Per judged scan (H,): its stamp, verdict, beams that should return and did, wall range noise [m]."""
+    if not reports:
+        return {}
+    ordered = [reports[k] for k in sorted(reports)]
+    return {
+        "health_stamp": np.array([r.scan_stamp for r in ordered]),
+        "health_verdict": np.array([r.health.verdict for r in ordered]),
+        "health_expected_beams": np.array([r.health.expected_beams for r in ordered]),
+        "health_returned_beams": np.array([r.health.returned_beams for r in ordered]),
+        "health_range_noise_m": np.array([r.health.range_noise_m for r in ordered]),
+    }
+
+
+def _perception_signals(scans: dict, estimates: dict) -> dict[str, np.ndarray]:
+    """Scans (S, B_max) NaN-padded and estimates (E, T_max, 7) NaN-padded; empty without LiDAR."""
+    if not scans:
+        return {}
+    scan_list = [scans[k] for k in sorted(scans)]
+    width = max(len(scan.ranges) for scan in scan_list)
+    ranges = np.full((len(scan_list), width), np.nan)
+    for i, scan in enumerate(scan_list):
+        ranges[i, : len(scan.ranges)] = scan.ranges
+    frames = [estimates[k] for k in sorted(estimates)]
+    tracks = max([len(estimate) for estimate, _ in frames] + [1])
+    table = np.full((len(frames), tracks, len(ESTIMATE_FIELDS)), np.nan)
+    ids = np.full((len(frames), tracks), -1, dtype=int)
+    for i, (estimate, _) in enumerate(frames):
+        for j, o in enumerate(estimate.obstacles):
+            table[i, j] = [*o.p_WO, o.radius, *o.v_WO, o.position_std(), float(o.confirmed)]
+            ids[i, j] = o.track_id
+    return {
+        "scan_stamp": np.array([scan.stamp for scan in scan_list]),
+        "scan_ranges": ranges,
+        "scan_beams": np.array([len(scan.ranges) for scan in scan_list]),
+        "scan_angle_min": np.array([scan.angle_min for scan in scan_list]),
+        "scan_angle_increment": np.array([scan.angle_increment for scan in scan_list]),
+        "estimate_stamp": np.array([estimate.stamp for estimate, _ in frames]),
+        "estimates": table,
+        "estimate_ids": ids,
+        "estimator_time_s": np.array([report.processing_time_s for _, report in frames]),
+    }
+
+
+def _signals(scenario: Scenario, samples, diagnostics) -> dict[str, np.ndarray]:
+    dt = scenario.controller.dt
+    N = scenario.controller.horizon
+    # Keep one record per sample instant (the monitor may run twice at t=0).
+    by_index = {round(t / dt): (t, pose, obstacles) for t, pose, obstacles in samples}
+    indices = sorted(by_index)
+    K, M = len(indices), len(scenario.obstacles)
+    signals = {
+        "t": np.array([by_index[i][0] for i in indices]),
+        "pose": np.array([by_index[i][1] for i in indices]).reshape(K, 3),
+        "command": np.zeros((K, 2)),
+        "obstacles_true": np.zeros((K, M, 3)),
+        "fallback": np.zeros(K, dtype=bool),
+        "mode": np.full(K, "", dtype="<U8"),
+        "reason": np.full(K, "", dtype="<U200"),
+        "solve_time_s": np.full(K, np.nan),
+        "dcbf_margin": np.full(K, np.nan),
+        "predicted_states": np.full((K, N + 1, 3), np.nan),
+        "reference_states": np.full((K, N + 1, 3), np.nan),
+    }
+    for row, i in enumerate(indices):
+        obstacles = by_index[i][2]
+        signals["obstacles_true"][row, :, :2] = obstacles.centres()
+        signals["obstacles_true"][row, :, 2] = obstacles.keep_out_radii(scenario.controller.safety_margin)
+        d = diagnostics.get(i)
+        if d is None or row == K - 1:
+            continue
+        signals["command"][row] = d.command
+        signals["fallback"][row] = d.is_fallback
+        signals["mode"][row] = d.mode
+        signals["reason"][row] = d.fallback_reason
+        signals["solve_time_s"][row] = d.solve_time_s
+        signals["dcbf_margin"][row] = d.dcbf_margin
+        if d.predicted_states.shape == (N + 1, 3):
+            signals["predicted_states"][row] = d.predicted_states
+        if d.reference_states.shape == (N + 1, 3):
+            signals["reference_states"][row] = d.reference_states
+    signals["h_true"] = barrier_history(signals["pose"], signals["obstacles_true"])
+    return signals
