@@ -14,6 +14,7 @@ from drake_mpccbf.verification.invariance import INSIDE, OUTSIDE, kernel_class, 
 from drake_mpccbf.viability.build import discrete_margin, input_grid
 from drake_mpccbf.viability.kernel import (
     W_RESOLUTION,
+    BeyondTablesWarning,
     KernelSpec,
     KernelTables,
     KernelTablesMissing,
@@ -129,8 +130,18 @@ def test_between_speeds_the_query_takes_the_smaller_value_and_above_the_top_the_
     values = {s: pair_values(shipped, z, np.zeros((1, 2)), np.array([[s, 0.0]]), np.array([0.45]))[0][0]
               for s in (0.3, 0.325, 0.35)}  # fmt: skip
     assert values[0.325] == pytest.approx(min(values[0.3], values[0.35]))
-    V, _, beyond = pair_values(shipped, z, np.zeros((1, 2)), np.array([[0.9, 0.0]]), np.array([0.45]))
+    with pytest.warns(BeyondTablesWarning, match="faster than the kernel tables' top speed"):
+        V, _, beyond = pair_values(shipped, z, np.zeros((1, 2)), np.array([[0.9, 0.0]]), np.array([0.45]))
     assert beyond[0] and V[0] == pytest.approx(0.7 - 0.45)
+
+
+def test_V_is_continuous_at_the_edge_of_the_grid(shipped):
+    """Regression: outside the box V was ||p|| - R, 1.7 m above the table 3 m ahead of a 0.5 m/s obstacle, so
+    every command failed the condition on V at the edge. Now W is taken at the box's nearest point."""
+    z = np.array([[2.999, 0.0, 0.0], [3.001, 0.0, 0.0], [3.5, 0.0, 0.0]])
+    V, gradient, _ = pair_values(shipped, z, np.zeros((3, 2)), np.tile([0.5, 0.0], (3, 1)), np.full(3, 0.5))
+    assert abs(V[0] - V[1]) < 0.01 and V[2] == pytest.approx(V[1])
+    assert gradient[1, 0] == 0.0  # no gradient across the edge
 
 
 def test_missing_tables_say_how_to_build_them():

@@ -130,3 +130,22 @@ def test_viability_without_tables_for_the_robot_is_refused_before_any_work(capsy
     error = capsys.readouterr().err
     assert "controller.barrier: viability" in error and "drake-mpccbf kernels" in error
     assert not (tmp_path / "run" / "summary.json").exists()
+
+
+def test_with_the_viability_barrier_no_nearby_obstacle_is_dropped():
+    """Regression: dcbf_can_bind bounds the distance rows only; an obstacle closing in at 0.5 m/s from 1.7 m was
+    left out of the program although the V condition already failed for standing still."""
+    from drake_mpccbf.mpc.problem import mpc_step_data
+
+    scenario = load_scenario("paper-static")
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([-1.7, 0.0]), 0.2, np.array([0.5, 0.0])),))
+    radii = keep_out_radii(obstacles, scenario.controller)
+    c = scenario.controller
+    reference = plan_reference(
+        np.zeros(3), scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles,
+        radii,
+    )  # fmt: skip
+    for barrier, kept in (("distance", 0), ("viability", 1)):
+        config = dc.replace(c, barrier=barrier)
+        data = mpc_step_data(np.zeros(3), reference, obstacles, radii, config, scenario.robot)
+        assert len(data.slots) == kept, barrier

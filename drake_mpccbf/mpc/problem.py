@@ -95,9 +95,9 @@ def mpc_step_data(
     """The targets and the obstacles one solve constrains; ``radii`` (M,) [m] are the obstacles' keep-out radii.
 
     The nearest ``max_obstacles`` obstacles are kept; with
-    ``drop_inactive_obstacles``, those whose DCBF rows cannot bind anywhere
-    within the horizon's reach (see ``dcbf_can_bind``) are left out too:
-    the optimum is the same with or without them.
+    ``drop_inactive_obstacles`` and the distance barrier, those whose DCBF rows
+    cannot bind anywhere within the horizon's reach (see ``dcbf_can_bind``) are
+    left out too: the optimum is the same with or without them.
     """
     z0 = np.asarray(z0, dtype=float)
     target = np.array(reference.states, dtype=float)
@@ -107,7 +107,8 @@ def mpc_step_data(
         raise ValueError(f"radii has shape {radii.shape} for {len(obstacles)} obstacles")
     slots = obstacles.nearest(z0, radii, config.max_obstacles)
     centres = obstacles.predicted_centres(reference.times)[:, slots]
-    if config.drop_inactive_obstacles and len(slots):
+    # dcbf_can_bind bounds the distance rows only: with the viability barrier every nearby obstacle stays.
+    if config.drop_inactive_obstacles and config.barrier == "distance" and len(slots):
         speeds = np.linalg.norm(obstacles.velocities()[slots], axis=1)
         binding = dcbf_can_bind(z0[:2], centres, radii[slots], speeds, config.dt, limits.v_max, config.gamma)
         slots, centres = slots[binding], centres[:, binding]

@@ -46,8 +46,8 @@ def write_run_folder(result: RunResult, out_dir: Path | str, figures: bool = Tru
     np.savez_compressed(out / "signals.npz", **result.signals)
     (out / "scenario.yaml").write_text(dump_scenario(result.scenario))
     if figures:
-        from drake_mpccbf.visualization.plots import save_run_figures
         from drake_mpccbf.visualization.animation import write_animation
+        from drake_mpccbf.visualization.plots import save_run_figures
         from drake_mpccbf.visualization.replay import replay_frames, write_replay
         from drake_mpccbf.visualization.report import write_run_report
 

@@ -19,7 +19,8 @@ change of W over one more second of horizon). "Inside the kernel" means V >= eps
 
 Speeds between two tables take the smaller W of the two (the conservative neighbour; the build samples the
 speeds between tables to check it). Above the top speed there is no kernel: the query returns the safe set's
-value ||p|| - R and flags it (``beyond_tables``). Outside the grid's box the obstacle is far: V = ||p|| - R.
+value ||p|| - R, flags it (``beyond_tables``) and warns once. Outside the grid's box W is taken at the nearest
+point of the box (continuous at the edge).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import functools
 import hashlib
 import json
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -125,20 +127,24 @@ class KernelTables:
                 speeds=tuple(raw["speeds"]), box=raw["box"], shape=tuple(raw["shape"]),
             )  # fmt: skip
             return KernelTables(
-                spec, data["x"], data["y"], data["theta"], data["W"] * W_RESOLUTION, data["residual"],
+                spec, data["x"].astype(float), data["y"].astype(float), data["theta"].astype(float),
+                data["W"] * W_RESOLUTION, data["residual"],
                 data["horizon_s"], float(data["interpolation_error"]), float(data["discrete_margin"]),
             )  # fmt: skip
 
     def w_and_gradient(self, p: np.ndarray, theta: np.ndarray, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Trilinear W of table indices (K,) at p (K, 2) [m], theta (K,) [rad]; its gradient (K, 3).
 
-        Outside the box, W = ||p||. The gradient is the interpolant's own (exact between grid points). Written
-        as a few flat numpy operations: the controller calls it for every horizon step and obstacle.
+        Outside the box, W at the nearest point of the box: continuous at its edge, and conservative where W
+        grows with the distance from the obstacle, as it does here (the robot has longer to get out of the way).
+        The gradient is the interpolant's own (exact between grid points). Written as a few flat numpy
+        operations: the controller calls it for every horizon step and obstacle.
         """
         nx, ny, nt = self.W.shape[1:]
         dx, dy, dt = self.x[1] - self.x[0], self.y[1] - self.y[0], 2.0 * np.pi / nt
         fx, fy = (p[:, 0] - self.x[0]) / dx, (p[:, 1] - self.y[0]) / dy
-        inside = (fx >= 0) & (fx <= nx - 1) & (fy >= 0) & (fy <= ny - 1)
+        # Outside the box: W at the nearest point of the box (continuous at its edge; no gradient across it).
+        in_x, in_y = (fx >= 0) & (fx <= nx - 1), (fy >= 0) & (fy <= ny - 1)
         fx, fy = np.clip(fx, 0, nx - 1 - 1e-9), np.clip(fy, 0, ny - 1 - 1e-9)
         ft = np.mod(theta - self.theta[0], 2.0 * np.pi) / dt
         i, j, k = fx.astype(int), fy.astype(int), ft.astype(int) % nt
@@ -154,20 +160,12 @@ class KernelTables:
         c10, c11 = c100 + tt * (c101 - c100), c110 + tt * (c111 - c110)
         c0, c1 = c00 + ty * (c01 - c00), c10 + ty * (c11 - c10)
         value = c0 + tx * (c1 - c0)
-        d_dx = (c1 - c0) / dx
-        d_dy = ((1 - tx) * (c01 - c00) + tx * (c11 - c10)) / dy
+        d_dx = in_x * (c1 - c0) / dx
+        d_dy = in_y * ((1 - tx) * (c01 - c00) + tx * (c11 - c10)) / dy
         e0 = (1 - ty) * (c001 - c000) + ty * (c011 - c010)
         e1 = (1 - ty) * (c101 - c100) + ty * (c111 - c110)
         d_dtheta = ((1 - tx) * e0 + tx * e1) / dt
-        if inside.all():
-            return value, np.stack([d_dx, d_dy, d_dtheta], axis=1)
-        distance = np.hypot(p[:, 0], p[:, 1])
-        scale = 1.0 / np.maximum(distance, 1e-12)
-        grad = np.stack(
-            [np.where(inside, d_dx, p[:, 0] * scale), np.where(inside, d_dy, p[:, 1] * scale), inside * d_dtheta],
-            axis=1,
-        )
-        return np.where(inside, value, distance), grad
+        return value, np.stack([d_dx, d_dy, d_dtheta], axis=1)
 
 
 def spec_for(limits, dt: float) -> KernelSpec:
@@ -178,6 +176,10 @@ def spec_for(limits, dt: float) -> KernelSpec:
 def cache_folder() -> Path:
     """Where built tables are cached: $DRAKE_MPCCBF_CACHE, else ~/.cache/drake_mpccbf [folder]."""
     return Path(os.environ.get("DRAKE_MPCCBF_CACHE", Path.home() / ".cache" / "drake_mpccbf")) / "kernels"
+
+
+class BeyondTablesWarning(UserWarning):
+    """An obstacle is faster than the top table: it gets the safe set's value, not a kernel's (shown once)."""
 
 
 class KernelTablesMissing(FileNotFoundError):
@@ -270,6 +272,12 @@ def pair_values(
     smaller = w_upper < w[between]  # the conservative neighbour
     w[between[smaller]], g[between[smaller]] = w_upper[smaller], g_upper[smaller]
     if beyond.any():
+        warnings.warn(  # one text, so Python shows it once per place, however many speeds
+            f"an obstacle is faster than the kernel tables' top speed ({grid_speeds[-1]:.2f} m/s): its barrier "
+            "is the safe set's ||p|| - R, not a kernel (with the LiDAR: a fresh track's velocity, often)",
+            BeyondTablesWarning,
+            stacklevel=3,
+        )
         distance = np.hypot(p[:, 0], p[:, 1])
         w = np.where(beyond, distance, w)
         far = np.stack([p[:, 0], p[:, 1], np.zeros(P)], axis=1) / np.maximum(distance, 1e-12)[:, None]
