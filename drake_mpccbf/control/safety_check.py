@@ -65,18 +65,19 @@ def held_command_barriers(
     centre).
     """
     centres = obstacles.predicted_centres(t + dt * np.arange(steps + 1))  # (steps + 1, M, 2)
-    states = np.broadcast_to(z, (len(commands), 3))
+    velocities = obstacles.velocities()
 
-    def barrier(k: int) -> np.ndarray:
+    def barrier(states: np.ndarray, k: int) -> np.ndarray:
         if kernel is not None:
-            return viability_values(kernel, states, centres[k], obstacles.velocities(), keep_out_radii).V
+            return viability_values(kernel, states, centres[k], velocities, keep_out_radii).V
         point = lookahead_point(states, lookahead)[:, None]
         return keep_out_barrier(point, centres[k][None], keep_out_radii + lookahead)
 
-    h = [barrier(0)]
+    states = np.broadcast_to(z, (len(commands), 3))
+    h = [np.broadcast_to(barrier(np.asarray(z)[None], 0), (len(commands), len(obstacles)))]  # one pose at k = 0
     for k in range(1, steps + 1):
         states = unicycle_step(states, commands, dt)
-        h.append(barrier(k))
+        h.append(barrier(states, k))
     return np.array(h)
 
 
@@ -188,15 +189,15 @@ def choose_fallback(
     grid = grid[np.argsort(np.linalg.norm((grid - reference_input) / scale, axis=1), kind="stable")]
     commands = np.vstack([u for _, u in named] + [grid])
     sources = [name for name, _ in named] + ["grid"] * len(grid)
-    per_obstacle = dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead, kernel)
+    h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead, kernel)
+    per_obstacle = dcbf_residual(h[0], h[1], gamma)  # dcbf_margins, keeping h for the greedy choice below
     margins = worst_margin(per_obstacle)
     safe = np.flatnonzero(margins >= -DCBF_TOLERANCE)
     if len(safe):
         i = int(safe[0])
         return FallbackChoice(commands[i], sources[i], float(margins[i]))
     if kernel is not None:  # the kernel's greedy policy: the largest worst V one step later
-        V_next = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, kernel=kernel)[1]
-        i = int(np.argmax(V_next.min(axis=1, initial=np.inf)))
+        i = int(np.argmax(h[1].min(axis=1, initial=np.inf)))
         return FallbackChoice(commands[i], "max_viability", float(margins[i]))
     depth = escape_penetration(z, commands, obstacles, keep_out_radii, t, dt, lookahead)
     violation = np.sum(np.maximum(-per_obstacle, 0.0), axis=1)

@@ -111,6 +111,7 @@ class MpcCbfProblem:
         # (problem.viability_rows), updated in place each solve; an unused slot's rows are 0 >= -inf.
         self._kernel = load_tables(spec_for(limits, controller.dt)) if controller.barrier == "viability" else None
         self._viability_rows = []
+        self._viability_slots_on = 0  # slots whose V rows are on (the rest are 0 >= -inf)
         if self._kernel is not None:
             for _ in range(M):
                 self._viability_rows.append(
@@ -212,12 +213,14 @@ class MpcCbfProblem:
         states = np.array(states, dtype=float)
         states[0] = data.z0
         A, lower = viability_rows(data, self._kernel, states, self.config.gamma)
-        for j, rows in enumerate(self._viability_rows):
-            for k, row in enumerate(rows):
-                if j < len(data.slots):
-                    row.evaluator().UpdateCoefficients(A[j, k][None], [lower[j, k]], [np.inf])
-                else:
-                    row.evaluator().UpdateCoefficients(np.zeros((1, 6)), [-np.inf], [np.inf])
+        K = len(data.slots)
+        for j in range(K):
+            for k, row in enumerate(self._viability_rows[j]):
+                row.evaluator().UpdateCoefficients(A[j, k][None], [lower[j, k]], [np.inf])
+        for j in range(K, self._viability_slots_on):  # slots used last step, free now
+            for row in self._viability_rows[j]:
+                row.evaluator().UpdateCoefficients(np.zeros((1, 6)), [-np.inf], [np.inf])
+        self._viability_slots_on = K
 
 
 def _scatter_guess(
