@@ -11,13 +11,14 @@ import pytest
 
 from drake_mpccbf.scenario import load_scenario
 from drake_mpccbf.verification.invariance import INSIDE, OUTSIDE, kernel_class, one_step_feasible
-from drake_mpccbf.viability.build import discrete_margin, input_grid
+from drake_mpccbf.viability.build import discrete_margin
 from drake_mpccbf.viability.kernel import (
     W_RESOLUTION,
     BeyondTablesWarning,
     KernelSpec,
     KernelTables,
     KernelTablesMissing,
+    input_grid,
     load_tables,
     pair_values,
     spec_for,
@@ -202,10 +203,29 @@ def test_kernels_command_builds_caches_and_reports(tmp_path):
 
 
 def test_no_jax_in_the_controllers_path():
-    """Simulating with the viability barrier needs numpy only: JAX is never imported."""
+    """Simulating with the viability barrier never imports JAX (the query is numpy and numba)."""
     code = (
         "import sys; from drake_mpccbf.scenario import load_scenario; from drake_mpccbf.simulation import simulate;"
         "simulate(load_scenario('paper-static', ['controller.barrier=viability', 'time_limit_s=1']));"
         "assert 'jax' not in sys.modules and 'hj_reachability' not in sys.modules, 'JAX imported'"
     )
     _in_a_subprocess(code)
+
+
+def test_poses_against_obstacles_and_pairs_give_the_same_values(shipped):
+    """viability_values' broadcast (one velocity and radius per obstacle, centres per pose or shared) against
+    pair_values on the same (pose, obstacle) pairs listed one by one."""
+    rng = np.random.default_rng(3)
+    z = rng.uniform(-2, 2, (7, 3))
+    centres = rng.uniform(-2, 2, (7, 4, 2))
+    velocities = np.array([[0.0, 0.0], [0.12, -0.05], [-0.3, 0.2], [0.0, 0.45]])
+    radii = np.array([0.3, 0.45, 0.5, 0.6])
+    values = viability_values(shipped, z, centres, velocities, radii)
+    V, gradient, _ = pair_values(
+        shipped, np.repeat(z, 4, axis=0), centres.reshape(-1, 2), np.tile(velocities, (7, 1)), np.tile(radii, 7)
+    )
+    np.testing.assert_array_equal(values.V, V.reshape(7, 4))
+    np.testing.assert_array_equal(values.gradient, gradient.reshape(7, 4, 3))
+    shared = viability_values(shipped, z, centres[0], velocities, radii)  # centres (M, 2) serve every pose
+    np.testing.assert_array_equal(shared.V, viability_values(shipped, z, np.broadcast_to(centres[0], (7, 4, 2)),
+                                                             velocities, radii).V)  # fmt: skip

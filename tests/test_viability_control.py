@@ -12,7 +12,7 @@ from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem
 from drake_mpccbf.dynamics import unicycle_step
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
-from drake_mpccbf.scenario import ScenarioError, load_scenario, parse_scenario
+from drake_mpccbf.scenario import ScenarioError, load_scenario, parse_scenario, true_obstacles
 from drake_mpccbf.simulation import simulate
 from drake_mpccbf.verification.campaign import CONTROLLERS, campaign_scenario, campaign_specs
 from drake_mpccbf.verification.escape import joint_escape_exists
@@ -149,3 +149,33 @@ def test_with_the_viability_barrier_no_nearby_obstacle_is_dropped():
         config = dc.replace(c, barrier=barrier)
         data = mpc_step_data(np.zeros(3), reference, obstacles, radii, config, scenario.robot)
         assert len(data.slots) == kept, barrier
+
+
+def test_viability_one_step_feasibility_is_decided_on_a_dense_command_grid():
+    """A pose 6 mm inside the kernel's edge where no command keeps (19) on V (verify found it in paper-dynamic),
+    and one well clear of the obstacle where every command does."""
+    from drake_mpccbf.verification.invariance import viability_step_feasible
+
+    scenario = load_scenario("paper-dynamic")
+    obstacles = true_obstacles(scenario.obstacles, 0.0)
+    radii = keep_out_radii(obstacles, scenario.controller)
+    centres = obstacles.predicted_centres(np.array([0.0, 0.1]))
+    tables = load_tables(spec_for(scenario.robot, 0.1))
+
+    def feasible(z):
+        return viability_step_feasible(tables, np.array(z), centres[0], centres[1], obstacles.velocities(), radii,
+                                       0.1, scenario.controller.gamma)  # fmt: skip
+
+    assert not feasible([2.559691204749917, 3.1150383055558906, 1.4778656481845829])
+    assert feasible([0.3, 0.3, 0.0])
+
+
+def test_with_the_viability_barrier_the_mpc_cbf_keeps_the_distance_condition_too():
+    """Regression: the check held the MPC-CBF's commands to (19) on V only, so at this paper-dynamic pose the
+    fallback sent a command meeting V's condition but not h's, though one meeting both existed."""
+    from drake_mpccbf.verification.invariance import check_one_step
+
+    scenario = load_scenario("paper-dynamic", ["controller.barrier=viability"])
+    (result,) = check_one_step(scenario, np.array([[2.789820586331358, 2.560089561390481, -0.33538302021526345]]))
+    assert not result.infeasible and result.mode == "fallback"
+    assert not result.violation and not result.v_violation

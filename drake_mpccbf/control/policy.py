@@ -14,7 +14,14 @@ import numpy as np
 
 from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.control.cbf_qp import CbfQpProblem
-from drake_mpccbf.control.safety_check import DCBF_TOLERANCE, blind_command, choose_fallback, dcbf_margins, worst_margin
+from drake_mpccbf.control.safety_check import (
+    DCBF_TOLERANCE,
+    blind_command,
+    choose_fallback,
+    dcbf_margins,
+    distance_passes,
+    worst_margin,
+)
 from drake_mpccbf.dynamics import saturate
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import MpcProblem, shifted_plan
@@ -65,11 +72,13 @@ class SafePolicy:
 
     mode = "proposal"  # the diagnostics' mode when the proposal is sent
     lookahead = 0.0  # where the barrier of the safety check is taken (see safety_check.dcbf_margins)
+    keeps_distance_rows = True  # the proposal meets (19) on h as well as on V (the MPC-CBF keeps h's rows)
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
         c = scenario.controller
         self.kernel = load_tables(spec_for(scenario.robot, c.dt)) if c.barrier == "viability" else None
+        self.also_distance = self.kernel is not None and self.keeps_distance_rows  # check (19) on h beside V
 
     def propose(
         self,
@@ -121,18 +130,21 @@ class SafePolicy:
                 z, command[None], obstacles, radii, t, config.dt, config.gamma, self.lookahead, self.kernel
             )
             margin = float(worst_margin(margins)[0])
+            reason = f"proposed command fails the DCBF check (margin {margin:.3g})"
+            if margin >= -DCBF_TOLERANCE and self.also_distance:
+                if not distance_passes(z, command[None], obstacles, radii, t, config.dt, config.gamma)[0]:
+                    margin, reason = -np.inf, "proposed command meets the DCBF check on V but not on h"
             if margin >= -DCBF_TOLERANCE:
                 return ControllerDiagnostics(
                     command=command, mode=self.mode, cost=proposal.cost, dcbf_margin=margin,
                     planned_inputs=proposal.planned_inputs, **common,
                 )  # fmt: skip
-            reason = f"proposed command fails the DCBF check (margin {margin:.3g})"
         else:
             reason = f"solver returned {proposal.solver_status}"
         remaining = np.zeros((0, 2)) if previous is None else previous.planned_inputs[1:]
         choice = choose_fallback(
             z, remaining[0] if len(remaining) else None, reference.inputs[0], obstacles, radii, t, config.dt,
-            config.gamma, limits, self.lookahead, self.kernel,
+            config.gamma, limits, self.lookahead, self.kernel, self.also_distance,
         )  # fmt: skip
         return ControllerDiagnostics(
             command=choice.command,
@@ -199,6 +211,7 @@ class CbfQpPolicy(SafePolicy):
     """The OSQP CBF-QP baseline (control/cbf_qp.py) filtering the planner's first reference input."""
 
     mode = "qp"
+    keeps_distance_rows = False  # the CBVF-QP has V's rows only
 
     def __init__(self, scenario: Scenario):
         super().__init__(scenario)

@@ -19,7 +19,10 @@ With ``controller.barrier: viability`` (``kernel`` given) the barrier is the
 viability kernel's V = W - R [m] (viability/kernel.py) instead of
 h = ||p - c||^2 - R^2 [m^2]: the same check (19) on V, and when nothing passes
 the candidate with the largest worst V one step later, the kernel's own
-greedy policy, whose sampled rollouts stay safe from inside the kernel.
+greedy policy, whose sampled rollouts stay safe from inside the kernel. A
+controller that keeps the distance rows beside V's (the MPC-CBF) checks (19)
+on h as well (``also_distance``): its command then keeps both promises, the
+distance barrier's and the kernel's, wherever some candidate can.
 """
 
 from __future__ import annotations
@@ -98,6 +101,21 @@ def dcbf_margins(
     """
     h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead, kernel)
     return dcbf_residual(h[0], h[1], gamma)
+
+
+def distance_passes(
+    z: np.ndarray,
+    commands: np.ndarray,
+    obstacles: ObstacleList,
+    keep_out_radii: np.ndarray,
+    t: float,
+    dt: float,
+    gamma: float,
+    lookahead: float = 0.0,
+) -> np.ndarray:
+    """Whether each command (C, 2) meets (19) on the distance barrier h against every obstacle, shape (C,)."""
+    margins = dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead)
+    return worst_margin(margins) >= -DCBF_TOLERANCE
 
 
 def worst_margin(margins: np.ndarray) -> np.ndarray:
@@ -179,8 +197,10 @@ def choose_fallback(
     limits: RobotLimits,
     lookahead: float = 0.0,
     kernel: KernelTables | None = None,
+    also_distance: bool = False,
 ) -> FallbackChoice:
-    """The first safe command among the candidates (see module docstring)."""
+    """The first safe command among the candidates (see module docstring); with ``kernel`` and
+    ``also_distance``, safe means (19) holds on V and on h."""
     named = [("brake", np.zeros(2))]
     if shifted_plan is not None:
         named.insert(0, ("shifted_plan", saturate(shifted_plan, limits.v_max, limits.omega_max)))
@@ -192,7 +212,10 @@ def choose_fallback(
     h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead, kernel)
     per_obstacle = dcbf_residual(h[0], h[1], gamma)  # dcbf_margins, keeping h for the greedy choice below
     margins = worst_margin(per_obstacle)
-    safe = np.flatnonzero(margins >= -DCBF_TOLERANCE)
+    passes = margins >= -DCBF_TOLERANCE
+    if kernel is not None and also_distance:
+        passes &= distance_passes(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead)
+    safe = np.flatnonzero(passes)
     if len(safe):
         i = int(safe[0])
         return FallbackChoice(commands[i], sources[i], float(margins[i]))

@@ -18,10 +18,13 @@ is about 3 / n.
 Each sample is also classified (viability/kernel.py): one-step infeasible (no
 admissible command meets the condition, decided in closed form by
 ``one_step_feasible``), and inside the viability kernel (min V >= eps + delta),
-outside it (min V <= -eps) or undecided. A violation outside the kernel or at a
-one-step infeasible state was unavoidable for any controller of this plant (up
-to the kernel's grid and constant-velocity obstacles); one inside the kernel is
-the controller's fault.
+outside it (min V <= -eps) or undecided. With ``controller.barrier: viability``
+a violation is one of (19) on h or on V, and the state is one-step infeasible
+also where no command of a dense grid over the input set meets both
+(``viability_step_feasible``: sampled, as V is a table). A violation outside the
+kernel or at a one-step infeasible state was unavoidable for any controller of
+this plant (up to the kernel's grid and constant-velocity obstacles); one inside
+the kernel is the controller's fault.
 
 What it does not prove: invariance for every state (it is not a
 reachability or SOS certificate); anything about states or obstacle
@@ -46,7 +49,7 @@ from drake_mpccbf.control.policy import keep_out_radii, make_policy
 from drake_mpccbf.dynamics import unicycle_step
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.scenario import Scenario, dump_scenario, load_scenario, parse_scenario, true_obstacles
-from drake_mpccbf.viability.kernel import find_tables, spec_for, viability_values
+from drake_mpccbf.viability.kernel import KernelTables, find_tables, input_grid, spec_for, viability_values
 
 TOLERANCE = 1e-6  # [m^2] on the one-step condition (solver tolerance)
 COUNTEREXAMPLES_KEPT = 10
@@ -118,6 +121,7 @@ class OneStepResult:
     one_step_infeasible: bool = False  # no admissible command meets the distance condition (closed form)
     kernel: str = UNDECIDED  # inside (min V >= eps + delta), outside (min V <= -eps) or undecided
     v_margin: float = float("inf")  # min over obstacles of V(z1) - (1 - gamma) V(z0) [m] (viability barrier)
+    viability_infeasible: bool = False  # no command of the dense grid meets (19) on V and h (viability barrier)
 
     @property
     def violation(self) -> bool:
@@ -126,6 +130,16 @@ class OneStepResult:
     @property
     def v_violation(self) -> bool:
         return self.v_margin < -TOLERANCE
+
+    @property
+    def any_violation(self) -> bool:
+        """Of the conditions the controller promises: (19) on h, and with the viability barrier on V too."""
+        return self.violation or self.v_violation
+
+    @property
+    def infeasible(self) -> bool:
+        """No admissible command meets the promised conditions: h's exactly, h's and V's on the dense grid."""
+        return self.one_step_infeasible or self.viability_infeasible
 
 
 def one_step_feasible(
@@ -159,6 +173,31 @@ def one_step_feasible(
     v = np.array(candidates)[:, None]
     residual = a * v**2 + b[None] * v + c[None]
     return bool(np.any(np.all(residual >= -TOLERANCE, axis=1)))
+
+
+FEASIBILITY_GRID = (41, 41)  # commands along v and omega over the input set, for viability_step_feasible
+
+
+def viability_step_feasible(
+    tables: KernelTables,
+    z: np.ndarray,
+    centres_now: np.ndarray,
+    centres_next: np.ndarray,
+    velocities: np.ndarray,
+    radii: np.ndarray,
+    dt: float,
+    gamma: float,
+) -> bool:
+    """Whether some command of a dense grid over the tables' input set (``FEASIBILITY_GRID`` and the polygon's
+    vertices) meets (19) on V and on h at pose z (3,) against every obstacle. Sampled: V is a table."""
+    commands = input_grid(tables.spec, FEASIBILITY_GRID)
+    z1 = unicycle_step(np.broadcast_to(z, (len(commands), 3)), commands, dt)
+    V0 = viability_values(tables, z[None], centres_now, velocities, radii).V  # (1, M)
+    V1 = viability_values(tables, z1, centres_next, velocities, radii).V  # (C, M)
+    h0 = keep_out_barrier(z[:2], centres_now, radii)
+    h1 = keep_out_barrier(z1[:, None, :2], centres_next[None], radii)
+    meets = (dcbf_residual(V0, V1, gamma) >= -TOLERANCE) & (dcbf_residual(h0[None], h1, gamma) >= -TOLERANCE)
+    return bool(np.any(np.all(meets, axis=1)))
 
 
 def kernel_class(tables, z: np.ndarray, obstacles, radii: np.ndarray) -> tuple[str, np.ndarray]:
@@ -195,10 +234,13 @@ def check_one_step(scenario: Scenario, states: np.ndarray) -> list[OneStepResult
         h0 = keep_out_barrier(z[:2], centres[0], radii)
         h1 = keep_out_barrier(z1[:2], centres[1], radii)
         where, V0 = kernel_class(tables, z, obstacles, radii)
-        v_margin = float("inf")
+        v_margin, v_infeasible = float("inf"), False
         if c.barrier == "viability" and len(obstacles):
             V1 = viability_values(tables, z1[None], centres[1], obstacles.velocities(), radii).V[0]
             v_margin = float(np.min(dcbf_residual(V0, V1, c.gamma)))
+            v_infeasible = not viability_step_feasible(
+                tables, z, centres[0], centres[1], obstacles.velocities(), radii, c.dt, c.gamma
+            )
         results.append(
             OneStepResult(
                 state=[float(v) for v in z],
@@ -210,6 +252,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray) -> list[OneStepResult
                 ),
                 kernel=where,
                 v_margin=v_margin,
+                viability_infeasible=v_infeasible,
             )
         )
     return results
@@ -388,7 +431,7 @@ def _kernel_report(
     classes = (INSIDE, OUTSIDE, UNDECIDED)
     by_cause = {
         ("infeasible" if infeasible else "feasible"): {
-            where: sum(r.violation and r.kernel == where and r.one_step_infeasible == infeasible for r in one_step)
+            where: sum(r.any_violation and r.kernel == where and r.infeasible == infeasible for r in one_step)
             for where in classes
         }
         for infeasible in (True, False)
@@ -409,9 +452,12 @@ def _kernel_report(
         "inside_margin_m": tables.inside_margin,
         "samples": {where: sum(r.kernel == where for r in one_step) for where in classes},
         "undecided_fraction": sum(r.kernel == UNDECIDED for r in one_step) / max(len(one_step), 1),
-        "one_step_infeasible_samples": sum(r.one_step_infeasible for r in one_step),
+        "one_step_infeasible_samples": sum(r.infeasible for r in one_step),
+        "viability_infeasible_samples": sum(r.viability_infeasible for r in one_step)
+        if scenario.controller.barrier == "viability"
+        else None,
         "violations": by_cause,
-        "violations_inside_kernel": sum(r.violation and r.kernel == INSIDE for r in one_step),
+        "violations_inside_kernel": sum(r.any_violation and r.kernel == INSIDE for r in one_step),
         "unexplained_violations": by_cause["feasible"][INSIDE] + by_cause["feasible"][UNDECIDED],
         "viability_condition_violations": sum(r.v_violation for r in one_step)
         if scenario.controller.barrier == "viability"

@@ -29,7 +29,7 @@ import time
 import numpy as np
 
 from drake_mpccbf.dynamics import unicycle_step
-from drake_mpccbf.viability.kernel import KernelSpec, KernelTables, pair_values
+from drake_mpccbf.viability.kernel import KernelSpec, KernelTables, input_grid, pair_values
 
 MARGIN_LADDER = (0.0, 0.0025, 0.005, 0.01, 0.02, 0.04, 0.08)  # candidate delta [m]
 RADII = (0.25, 0.8)  # keep-out radii sampled by the discrete check [m]
@@ -167,20 +167,6 @@ def interpolation_error(tables: KernelTables, speeds: tuple[float, ...], samples
         reference, _ = fine_tables.w_and_gradient(p, theta, np.zeros(samples, dtype=int))
         eps = max(eps, float(np.max(np.abs(coarse - reference))))
     return eps
-
-
-def input_grid(spec: KernelSpec, count: tuple[int, int] = (5, 9)) -> np.ndarray:
-    """Candidate inputs (C, 2): the polygon's vertices and a grid over its bounding box, kept inside it."""
-    vertices = np.asarray(spec.input_vertices, dtype=float)
-    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    v, w = np.meshgrid(np.linspace(lo[0], hi[0], count[0]), np.linspace(lo[1], hi[1], count[1]), indexing="ij")
-    grid = np.column_stack([v.ravel(), w.ravel()])
-    edges = np.roll(vertices, -1, axis=0) - vertices
-    cross = edges[None, :, 0] * (grid[:, None, 1] - vertices[None, :, 1]) - edges[None, :, 1] * (
-        grid[:, None, 0] - vertices[None, :, 0]
-    )
-    inside = np.all(cross >= -1e-12, axis=1) | np.all(cross <= 1e-12, axis=1)
-    return np.vstack([vertices, grid[inside]])
 
 
 def discrete_margin(

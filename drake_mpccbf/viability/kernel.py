@@ -1,4 +1,4 @@
-"""The viability kernel of one moving obstacle: tables of W, and V, dV/dz queried with numpy only.
+"""The viability kernel of one moving obstacle: tables of W, and V, dV/dz queried without JAX (numpy, numba).
 
 For a robot z = (x, y, theta) and one circular obstacle moving at constant velocity, take the obstacle's frame
 with its velocity along +x: relative position p (2,) [m] and relative heading theta - phi, where phi is the
@@ -33,6 +33,7 @@ import os
 import warnings
 from pathlib import Path
 
+import numba
 import numpy as np
 
 TABLE_VERSION = 1  # bump when the meaning of a table changes: old files are then rebuilt, never reused
@@ -132,40 +133,37 @@ class KernelTables:
                 data["horizon_s"], float(data["interpolation_error"]), float(data["discrete_margin"]),
             )  # fmt: skip
 
+    @functools.cached_property
+    def _lookup(self) -> tuple:
+        """The arguments of ``_trilinear`` that describe the grid: W flat with theta's first slice repeated at its
+        end (no wrap-around in the lookup), the grid's shape, origin and spacing."""
+        padded = np.ascontiguousarray(np.concatenate([self.W, self.W[..., :1]], axis=3)).reshape(-1)
+        nx, ny, nt = self.W.shape[1:]
+        spacing = (self.x[1] - self.x[0], self.y[1] - self.y[0], 2.0 * np.pi / nt)
+        return padded, nx, ny, nt, self.x[0], self.y[0], self.theta[0], *spacing
+
     def w_and_gradient(self, p: np.ndarray, theta: np.ndarray, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Trilinear W of table indices (K,) at p (K, 2) [m], theta (K,) [rad]; its gradient (K, 3).
+        """Trilinear W of table indices (P,) at p (P, 2) [m], theta (P,) [rad]; its gradient (P, 3).
 
         Outside the box, W at the nearest point of the box: continuous at its edge, and conservative where W
         grows with the distance from the obstacle, as it does here (the robot has longer to get out of the way).
-        The gradient is the interpolant's own (exact between grid points). Written as a few flat numpy
-        operations: the controller calls it for every horizon step and obstacle.
+        The gradient is the interpolant's own (exact between grid points).
         """
-        nx, ny, nt = self.W.shape[1:]
-        dx, dy, dt = self.x[1] - self.x[0], self.y[1] - self.y[0], 2.0 * np.pi / nt
-        fx, fy = (p[:, 0] - self.x[0]) / dx, (p[:, 1] - self.y[0]) / dy
-        # Outside the box: W at the nearest point of the box (continuous at its edge; no gradient across it).
-        in_x, in_y = (fx >= 0) & (fx <= nx - 1), (fy >= 0) & (fy <= ny - 1)
-        fx, fy = np.clip(fx, 0, nx - 1 - 1e-9), np.clip(fy, 0, ny - 1 - 1e-9)
-        ft = np.mod(theta - self.theta[0], 2.0 * np.pi) / dt
-        i, j, k = fx.astype(int), fy.astype(int), ft.astype(int) % nt
-        tx, ty, tt = fx - i, fy - j, ft - np.floor(ft)
-        flat = self.W.reshape(-1)
-        at = ((table * nx + i) * ny + j) * nt + k
-        up = np.where(k == nt - 1, 1 - nt, 1)  # theta wraps around
-        xs, ys = ny * nt, nt
-        c000, c001, c010, c011 = flat[at], flat[at + up], flat[at + ys], flat[at + ys + up]
-        c100, c101, c110, c111 = flat[at + xs], flat[at + xs + up], flat[at + xs + ys], flat[at + xs + ys + up]
-        # Along theta first, then y, then x.
-        c00, c01 = c000 + tt * (c001 - c000), c010 + tt * (c011 - c010)
-        c10, c11 = c100 + tt * (c101 - c100), c110 + tt * (c111 - c110)
-        c0, c1 = c00 + ty * (c01 - c00), c10 + ty * (c11 - c10)
-        value = c0 + tx * (c1 - c0)
-        d_dx = in_x * (c1 - c0) / dx
-        d_dy = in_y * ((1 - tx) * (c01 - c00) + tx * (c11 - c10)) / dy
-        e0 = (1 - ty) * (c001 - c000) + ty * (c011 - c010)
-        e1 = (1 - ty) * (c101 - c100) + ty * (c111 - c110)
-        d_dtheta = ((1 - tx) * e0 + tx * e1) / dt
-        return value, np.stack([d_dx, d_dy, d_dtheta], axis=1)
+        return _w_and_gradient(self._lookup, _plain(p), _plain(theta), _plain(table, np.int64))
+
+
+def input_grid(spec: KernelSpec, count: tuple[int, int] = (5, 9)) -> np.ndarray:
+    """Candidate inputs (C, 2): the polygon's vertices and a grid over its bounding box, kept inside it."""
+    vertices = np.asarray(spec.input_vertices, dtype=float)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    v, w = np.meshgrid(np.linspace(lo[0], hi[0], count[0]), np.linspace(lo[1], hi[1], count[1]), indexing="ij")
+    grid = np.column_stack([v.ravel(), w.ravel()])
+    edges = np.roll(vertices, -1, axis=0) - vertices
+    cross = edges[None, :, 0] * (grid[:, None, 1] - vertices[None, :, 1]) - edges[None, :, 1] * (
+        grid[:, None, 0] - vertices[None, :, 0]
+    )
+    inside = np.all(cross >= -1e-12, axis=1) | np.all(cross <= 1e-12, axis=1)
+    return np.vstack([vertices, grid[inside]])
 
 
 def spec_for(limits, dt: float) -> KernelSpec:
@@ -231,18 +229,11 @@ def viability_values(
 
     centres (K, M, 2) or (M, 2) [m] at the poses' times, velocities (M, 2) [m/s], keep-out radii (M,) [m].
     """
-    z = np.asarray(z, dtype=float).reshape(-1, 3)
-    velocities = np.asarray(velocities, dtype=float).reshape(-1, 2)
-    K, M = len(z), len(velocities)
-    centres = np.broadcast_to(np.asarray(centres, dtype=float), (K, M, 2))
-    V, gradient, beyond = pair_values(
-        tables,
-        np.repeat(z, M, axis=0),
-        centres.reshape(-1, 2),
-        np.tile(velocities, (K, 1)),
-        np.tile(np.asarray(radii, dtype=float), K),
-    )
-    return ViabilityValues(V.reshape(K, M), gradient.reshape(K, M, 3), beyond[:M], tables.inside_margin)
+    z, velocities = _plain(z).reshape(-1, 3), _plain(velocities).reshape(1, -1, 2)
+    centres, M = _plain(centres), velocities.shape[1]
+    radii = _plain(np.broadcast_to(radii, (M,)))
+    V, gradient, beyond = _values(tables, z, centres.reshape(-1, M, 2), velocities, radii.reshape(1, M))
+    return ViabilityValues(V, gradient, beyond.any(axis=0), tables.inside_margin)
 
 
 def pair_values(
@@ -252,36 +243,98 @@ def pair_values(
 
     z (P, 3), centres (P, 2) [m], velocities (P, 2) [m/s], radii (P,) [m].
     """
-    z, centres, velocities = (np.asarray(a, dtype=float) for a in (z, centres, velocities))
-    vx, vy = velocities[:, 0], velocities[:, 1]
-    speeds = np.hypot(vx, vy)
-    phi = np.arctan2(vy, vx)  # 0 for a static obstacle
-    cos, sin = np.cos(phi), np.sin(phi)
-    dx, dy = z[:, 0] - centres[:, 0], z[:, 1] - centres[:, 1]  # world frame
-    p = np.stack([cos * dx + sin * dy, cos * dy - sin * dx], axis=1)
-    theta = z[:, 2] - phi
-    grid_speeds = tables.speeds_array
-    beyond = speeds > grid_speeds[-1] + 1e-9
-    upper = np.minimum(np.searchsorted(grid_speeds, speeds - 1e-9), len(grid_speeds) - 1)
-    lower = np.maximum(upper - (grid_speeds[upper] > speeds + 1e-9), 0)
-    P, between = len(p), np.flatnonzero(upper != lower)  # off a table's speed: both neighbours are looked up
-    w, g = tables.w_and_gradient(
-        np.vstack([p, p[between]]), np.concatenate([theta, theta[between]]), np.concatenate([lower, upper[between]])
-    )
-    w, g, w_upper, g_upper = w[:P], g[:P], w[P:], g[P:]
-    smaller = w_upper < w[between]  # the conservative neighbour
-    w[between[smaller]], g[between[smaller]] = w_upper[smaller], g_upper[smaller]
+    z, centres, velocities = _plain(z).reshape(-1, 3), _plain(centres).reshape(-1, 1, 2), _plain(velocities)
+    radii = _plain(np.broadcast_to(radii, (len(z),)))
+    V, gradient, beyond = _values(tables, z, centres, velocities.reshape(-1, 1, 2), radii.reshape(-1, 1))
+    return V[:, 0], gradient[:, 0], beyond[:, 0]
+
+
+def _values(
+    tables: KernelTables, z: np.ndarray, centres: np.ndarray, velocities: np.ndarray, radii: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """V (K, M), dV/dz (K, M, 3) and the beyond flags (K, M) of z (K, 3) against centres (1 or K, M, 2),
+    velocities (1 or K, M, 2) and radii (1 or K, M); a leading 1 serves every pose."""
+    V, gradient, beyond = _pair_loop(tables._lookup, tables.speeds_array, z, centres, velocities, radii)
     if beyond.any():
         warnings.warn(  # one text, so Python shows it once per place, however many speeds
-            f"an obstacle is faster than the kernel tables' top speed ({grid_speeds[-1]:.2f} m/s): its barrier "
+            f"an obstacle is faster than the kernel tables' top speed ({tables.top_speed:.2f} m/s): its barrier "
             "is the safe set's ||p|| - R, not a kernel (with the LiDAR: a fresh track's velocity, often)",
             BeyondTablesWarning,
             stacklevel=3,
         )
-        distance = np.hypot(p[:, 0], p[:, 1])
-        w = np.where(beyond, distance, w)
-        far = np.stack([p[:, 0], p[:, 1], np.zeros(P)], axis=1) / np.maximum(distance, 1e-12)[:, None]
-        g = np.where(beyond[:, None], far, g)
-    # Back to the world frame: dW/d(x, y) = R(phi) dW/dp; dW/dtheta is unchanged.
-    gradient = np.stack([cos * g[:, 0] - sin * g[:, 1], sin * g[:, 0] + cos * g[:, 1], g[:, 2]], axis=1)
-    return w - radii, gradient, beyond
+    return V, gradient, beyond
+
+
+def _plain(a, dtype: type = np.float64) -> np.ndarray:
+    """A C-contiguous, writeable array of dtype: one compiled version of each function serves every caller."""
+    if isinstance(a, np.ndarray) and a.dtype == dtype and a.flags.c_contiguous and a.flags.writeable:
+        return a
+    return np.array(a, dtype=dtype, order="C")
+
+
+# The query is compiled (numba, cached on disk): the controller calls it every control step for every horizon
+# step and obstacle, where a numpy version's ~150 small array operations cost 0.3 ms on this machine.
+
+
+@numba.njit(cache=True)
+def _trilinear(lookup, px, py, theta, table):
+    """W and its gradient (dW/dx, dW/dy, dW/dtheta) at one point of one table; see ``w_and_gradient``."""
+    flat, nx, ny, nt, x0, y0, theta0, dx, dy, dtheta = lookup
+    fx, fy = (px - x0) / dx, (py - y0) / dy
+    in_x, in_y = 0.0 <= fx <= nx - 1, 0.0 <= fy <= ny - 1  # outside the box: no gradient across its edge
+    fx, fy = min(max(fx, 0.0), nx - 1 - 1e-9), min(max(fy, 0.0), ny - 1 - 1e-9)
+    ft = min(((theta - theta0) % (2.0 * np.pi)) / dtheta, nt - 1e-9)
+    i, j, k = int(fx), int(fy), int(ft)
+    tx, ty, tt = fx - i, fy - j, ft - k
+    ys, xs = nt + 1, ny * (nt + 1)
+    at = ((table * nx + i) * ny + j) * (nt + 1) + k
+    c000, c001, c010, c011 = flat[at], flat[at + 1], flat[at + ys], flat[at + ys + 1]
+    c100, c101, c110, c111 = flat[at + xs], flat[at + xs + 1], flat[at + xs + ys], flat[at + xs + ys + 1]
+    # Along theta first, then y, then x.
+    c00, c01 = c000 + tt * (c001 - c000), c010 + tt * (c011 - c010)
+    c10, c11 = c100 + tt * (c101 - c100), c110 + tt * (c111 - c110)
+    c0, c1 = c00 + ty * (c01 - c00), c10 + ty * (c11 - c10)
+    d_dx = (c1 - c0) / dx if in_x else 0.0
+    d_dy = ((1 - tx) * (c01 - c00) + tx * (c11 - c10)) / dy if in_y else 0.0
+    e0 = (1 - ty) * (c001 - c000) + ty * (c011 - c010)
+    e1 = (1 - ty) * (c101 - c100) + ty * (c111 - c110)
+    return c0 + tx * (c1 - c0), d_dx, d_dy, ((1 - tx) * e0 + tx * e1) / dtheta
+
+
+@numba.njit(cache=True)
+def _w_and_gradient(lookup, p, theta, table):
+    w, gradient = np.empty(len(theta)), np.empty((len(theta), 3))
+    for n in range(len(theta)):
+        w[n], gradient[n, 0], gradient[n, 1], gradient[n, 2] = _trilinear(lookup, p[n, 0], p[n, 1], theta[n], table[n])
+    return w, gradient
+
+
+@numba.njit(cache=True)
+def _pair_loop(lookup, speeds, z, centres, velocities, radii):
+    """V = W - R and its world-frame gradient for every (pose k, obstacle m); see ``_values``."""
+    K, M = z.shape[0], centres.shape[1]
+    V, gradient, beyond = np.empty((K, M)), np.empty((K, M, 3)), np.zeros((K, M), dtype=np.bool_)
+    for k in range(K):
+        for m in range(M):
+            kc, kv = min(k, centres.shape[0] - 1), min(k, velocities.shape[0] - 1)  # a leading 1 serves every k
+            vx, vy, radius = velocities[kv, m, 0], velocities[kv, m, 1], radii[kv, m]
+            speed, phi = np.hypot(vx, vy), np.arctan2(vy, vx)  # phi = 0 for a static obstacle
+            cos, sin = np.cos(phi), np.sin(phi)
+            dx, dy = z[k, 0] - centres[kc, m, 0], z[k, 1] - centres[kc, m, 1]  # world frame
+            px, py, theta = cos * dx + sin * dy, cos * dy - sin * dx, z[k, 2] - phi  # the obstacle's frame
+            if speed > speeds[-1] + 1e-9:  # beyond the tables: the safe set's ||p|| - R
+                beyond[k, m] = True
+                w = np.hypot(px, py)
+                gx, gy, gt = px / max(w, 1e-12), py / max(w, 1e-12), 0.0
+            else:
+                upper = min(np.searchsorted(speeds, speed - 1e-9), len(speeds) - 1)
+                lower = max(upper - 1, 0) if speeds[upper] > speed + 1e-9 else upper
+                w, gx, gy, gt = _trilinear(lookup, px, py, theta, lower)
+                if upper != lower:  # off a table's speed: the smaller W of the two neighbours (conservative)
+                    w_up, gx_up, gy_up, gt_up = _trilinear(lookup, px, py, theta, upper)
+                    if w_up < w:
+                        w, gx, gy, gt = w_up, gx_up, gy_up, gt_up
+            V[k, m] = w - radius
+            # Back to the world frame: dW/d(x, y) = R(phi) dW/dp; dW/dtheta is unchanged.
+            gradient[k, m, 0], gradient[k, m, 1], gradient[k, m, 2] = cos * gx - sin * gy, sin * gx + cos * gy, gt
+    return V, gradient, beyond
