@@ -35,7 +35,7 @@ def test_casadi_dynamics_and_dcbf_rows_match_the_package():
 
 @pytest.mark.parametrize("peer", sorted(PEERS))
 def test_each_peer_finds_the_packages_solution(peer):
-    scenario = load_scenario("paper-dynamic", ["controller.max_obstacles=2"])
+    scenario = load_scenario("paper-dynamic", ["controller.max_obstacles=2", "controller.barrier=distance"])  # theirs
     c = scenario.controller
     z = np.array([0.8, 0.8, np.pi / 4])
     obstacles = ObstacleList(

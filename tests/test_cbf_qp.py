@@ -11,7 +11,7 @@ from drake_mpccbf.scenario import load_scenario
 
 @pytest.fixture
 def scenario():
-    return load_scenario("paper-dynamic", ["controller.kind=cbf_qp"])
+    return load_scenario("paper-dynamic", ["controller.kind=cbf_qp", "controller.barrier=distance"])  # as cvxpy's
 
 
 def cvxpy_reference(z, u_nom, obstacles, radii, t, scenario):

@@ -16,8 +16,14 @@ from drake_mpccbf.scenario import load_scenario
 
 @pytest.fixture
 def scenario():
-    # These tests are about the NLP, so it is solved even where the reference is already its optimum.
-    return load_scenario("paper-dynamic", ["controller.max_obstacles=2", "controller.accept_feasible_reference=false"])
+    # These tests are about the paper's NLP (the distance barrier), so it is solved even where the reference is
+    # already its optimum.
+    overrides = [
+        "controller.max_obstacles=2",
+        "controller.accept_feasible_reference=false",
+        "controller.barrier=distance",
+    ]
+    return load_scenario("paper-dynamic", overrides)
 
 
 def _solve(problem, scenario, z, obstacles, t=0.0):

@@ -33,3 +33,17 @@ def test_enclosed_goal_falls_back_to_the_goal():
 def test_obstacle_cluster_is_passed_not_stalled_at():
     # Before the route, the robot stalled at the saddle of the guidance flow among these circles (static #0).
     assert run_spec(RunSpec("static", 0, "oracle", "mpc_cbf"))["success"]
+
+
+def test_a_start_inside_guard_circles_is_not_routed_through_their_closed_gap():
+    """Regression (mixed #90): from inside the guard circles of two obstacles whose keep-outs overlap, the route
+    left those circles out and ran through the overlap; the robot stood before the closed gap until time ran out.
+    Such a circle now blocks the start's edges by its keep-out circle."""
+    centres = np.array([[0.813, -0.084], [0.229, -0.535], [0.754, 0.354]])
+    keep_out, guard = np.array([0.432, 0.459, 0.447]), np.array([0.582, 0.609, 0.597])
+    start = np.array([0.257, -0.104])
+    assert np.all(np.linalg.norm(centres[:2] - start, axis=1) < guard[:2])  # inside two guard circles
+    outside = np.linalg.norm(centres - start, axis=1) > keep_out  # (the look-ahead point is inside #1's keep-out)
+    waypoint = first_waypoint(start, [2.5, 0.0], centres, guard, keep_out)
+    assert np.all(_segments_miss(start[None], waypoint[None], centres[outside], keep_out[outside]))
+    assert run_spec(RunSpec("mixed", 90, "oracle", "mpc_cbf"))["reached"]

@@ -86,7 +86,8 @@ def _step(scenario, z, obstacles, t=0.0):
 
 @pytest.mark.parametrize("qp_solver", ["osqp", "clarabel"])  # a persistent OSQP workspace; Clarabel via Drake
 def test_cold_sqp_converges_to_the_ipopt_solution(qp_solver):
-    scenario = load_scenario("paper-dynamic", ["controller.max_obstacles=2", f"controller.sqp.qp_solver={qp_solver}"])
+    overrides = ["controller.max_obstacles=2", f"controller.sqp.qp_solver={qp_solver}", "controller.barrier=distance"]
+    scenario = load_scenario("paper-dynamic", overrides)  # the same program: V's rows differ by linearisation point
     z = np.array([0.8, 0.8, np.pi / 4])
     obstacles = ObstacleList(
         1.0, (Obstacle(np.array([1.3, 1.3]), 0.15, np.array([-0.1, -0.1])), Obstacle(np.array([0.9, 1.4]), 0.1))
@@ -210,3 +211,19 @@ def test_sqp_keeps_a_safe_first_input_when_a_later_linearisation_fails():
     radius = 0.05 + c.safety_margin
     h0, h1 = keep_out_barrier(np.zeros(2), [0.4, 0.0], radius), keep_out_barrier(z1[:2], [0.4, 0.0], radius)
     assert dcbf_residual(h0, h1, c.gamma) >= 0.0
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "sqp"])
+def test_a_robot_outside_the_workspace_box_is_brought_back_not_left_infeasible(solver):
+    """Regression (mixed #62): fallback commands had taken the robot 0.45 m past the box's edge; every solve
+    from there was infeasible (the box bounded p_1), so the robot stood there until time ran out. The box now
+    grows to hold the robot's position, and the plan heads back."""
+    scenario = _with_solver(load_scenario("paper-static"), solver)
+    c, w = scenario.controller, scenario.workspace
+    z0 = np.array([1.0, w.y_min - 0.45, np.pi / 2])
+    obstacles = ObstacleList(0.0)  # seen at t = 0: no obstacle
+    reference = plan_reference(z0, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner,
+                               scenario.robot, obstacles, np.zeros(0))  # fmt: skip
+    solution = make_mpc_problem(scenario).solve(z0, reference, obstacles, np.zeros(0))
+    assert solution.success, solution.status
+    assert np.all(solution.states[:, 1] >= z0[1] - 1e-6) and solution.states[-1, 1] > z0[1]

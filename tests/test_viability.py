@@ -229,3 +229,10 @@ def test_poses_against_obstacles_and_pairs_give_the_same_values(shipped):
     shared = viability_values(shipped, z, centres[0], velocities, radii)  # centres (M, 2) serve every pose
     np.testing.assert_array_equal(shared.V, viability_values(shipped, z, np.broadcast_to(centres[0], (7, 4, 2)),
                                                              velocities, radii).V)  # fmt: skip
+
+
+def test_no_obstacle_gives_empty_values(shipped):
+    """Regression: the compiled query's reshape failed with no obstacle (the MPC's step with an empty view)."""
+    for centres in (np.zeros((0, 2)), np.zeros((5, 0, 2))):
+        values = viability_values(shipped, np.zeros((5, 3)), centres, np.zeros((0, 2)), np.zeros(0))
+        assert values.V.shape == (5, 0) and values.gradient.shape == (5, 0, 3) and values.beyond_tables.shape == (0,)

@@ -179,3 +179,17 @@ def test_with_the_viability_barrier_the_mpc_cbf_keeps_the_distance_condition_too
     (result,) = check_one_step(scenario, np.array([[2.789820586331358, 2.560089561390481, -0.33538302021526345]]))
     assert not result.infeasible and result.mode == "fallback"
     assert not result.violation and not result.v_violation
+
+
+def test_the_nlp_relinearises_about_standing_still_where_the_plans_rows_exclude_every_plan():
+    """Regression (mixed #105): pinched 2 mm and 11 mm from two obstacles' kernel edges, V's rows linearised
+    about the reference (into the closed gap) left IPOPT no feasible plan, though holding the pose keeps every
+    exact condition; the robot was in fallback for 336 of 400 steps."""
+    scenario = _with_barrier(campaign_scenario("mixed", 105, "oracle"), "viability")
+    c, z = scenario.controller, np.array([0.46234938, -0.26864828, 0.39792252])
+    obstacles = true_obstacles(scenario.obstacles, 39.9)
+    radii = keep_out_radii(obstacles, c)
+    reference = plan_reference(z, scenario.goal.as_array(), 39.9, c.dt, c.horizon, scenario.planner,
+                               scenario.robot, obstacles, radii)  # fmt: skip
+    solution = make_mpc_problem(scenario).solve(z, reference, obstacles, radii)
+    assert solution.success, solution.status

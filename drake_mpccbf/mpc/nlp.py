@@ -36,7 +36,14 @@ from pydrake.solvers import IpoptSolver, MathematicalProgram, QuadraticConstrain
 
 from drake_mpccbf.barriers import dcbf_quadratic_form
 from drake_mpccbf.dynamics import unicycle_step
-from drake_mpccbf.mpc.problem import MpcSolution, MpcStepData, mpc_step_data, reference_shortcut, viability_rows
+from drake_mpccbf.mpc.problem import (
+    MpcSolution,
+    MpcStepData,
+    mpc_step_data,
+    reference_shortcut,
+    viability_rows,
+    workspace_bounds,
+)
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
 from drake_mpccbf.viability.kernel import load_tables, spec_for
@@ -84,9 +91,7 @@ class MpcCbfProblem:
         self._radii_squared = prog.AddBoundingBoxConstraint(np.zeros(M), np.zeros(M), rho)
         u_max = np.tile([limits.v_max, limits.omega_max], N)
         prog.AddBoundingBoxConstraint(-u_max, u_max, U.ravel())
-        lower = np.tile([workspace.x_min, workspace.y_min], N)
-        upper = np.tile([workspace.x_max, workspace.y_max], N)
-        prog.AddBoundingBoxConstraint(lower, upper, Z[1:, :2].ravel())
+        self._workspace_box = prog.AddBoundingBoxConstraint(*workspace_bounds(workspace, None, N), Z[1:, :2].ravel())
 
         with np.errstate(invalid="ignore"):  # numpy's FP checks misfire on symbolic object arrays
             residual = Z[1:] - unicycle_step(Z[:-1], U, controller.dt)
@@ -165,6 +170,7 @@ class MpcCbfProblem:
         if shortcut is not None:
             return shortcut
         self._initial_state.evaluator().set_bounds(data.z0, data.z0)
+        self._workspace_box.evaluator().set_bounds(*workspace_bounds(self.workspace, data.z0, self.config.horizon))
         x_ref, w = data.target, self._weights
         self._cost.evaluator().UpdateCoefficients(
             2 * np.diag(w), -2 * w * x_ref, float(np.sum(w * x_ref * x_ref)), is_convex=True
@@ -177,6 +183,15 @@ class MpcCbfProblem:
         guess = _scatter_guess(self._guess_order, data.z0, plan, parameters)
         start = time.perf_counter()
         result = self._solver.Solve(self._prog, guess, self._options)
+        if not result.is_success() and self._kernel is not None:
+            # V's rows, linearised about a plan that runs into a kink, can exclude every plan where the exact
+            # conditions do not (a robot pinched between two obstacles, tests/test_viability_control.py).
+            # Linearised about standing still, holding the pose meets the row of every static obstacle.
+            stopped = (np.tile(data.z0, (self.config.horizon + 1, 1)), np.zeros((self.config.horizon, 2)))
+            self._set_viability_rows(data, stopped[0])
+            result = self._solver.Solve(
+                self._prog, _scatter_guess(self._guess_order, data.z0, stopped, parameters), self._options
+            )
         elapsed = time.perf_counter() - start
 
         return MpcSolution(

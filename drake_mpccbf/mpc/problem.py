@@ -152,6 +152,16 @@ def dcbf_can_bind(
     return np.any(slack <= 0.0, axis=0)
 
 
+def workspace_bounds(workspace: Workspace, z0: np.ndarray | None, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds on p_1 .. p_N, flat (2 N,) [m]: the workspace box, grown to hold the robot's
+    position z0[:2] where it is outside the box (a fallback command may have taken it there). A fixed box would
+    make every solve infeasible from there on; the grown one lets the MPC bring the robot back."""
+    lower, upper = np.array([workspace.x_min, workspace.y_min]), np.array([workspace.x_max, workspace.y_max])
+    if z0 is not None:
+        lower, upper = np.minimum(lower, z0[:2]), np.maximum(upper, z0[:2])
+    return np.tile(lower, horizon), np.tile(upper, horizon)
+
+
 def reference_is_feasible(
     data: MpcStepData,
     limits: RobotLimits,
@@ -166,17 +176,18 @@ def reference_is_feasible(
     deviation from it, so its value 0 there is the least there is, and no
     solver is needed (``controller.accept_feasible_reference``). The planner
     rolls the reference out with ``unicycle_step`` from z0 and saturated inputs,
-    so only the workspace box and the DCBF rows (eq. 26) can fail. With ``kernel``
+    so only the workspace box (``workspace_bounds``) and the DCBF rows (eq. 26) can fail. With ``kernel``
     (the viability barrier) the DCBF rows on V must hold too, with the exact V.
     """
     states, inputs = data.target_states, data.target_inputs
-    p = states[1:, :2]
+    p = states[1:, :2].ravel()
+    lower, upper = workspace_bounds(workspace, data.z0, len(inputs))
     h = keep_out_barrier(states[:, None, :2], data.centres, np.sqrt(data.radii_squared))  # (N + 1, K)
     feasible = bool(
         np.max(np.abs(states[0] - data.z0)) <= 1e-12
         and np.all(np.abs(inputs) <= np.array([limits.v_max, limits.omega_max]) + 1e-12)  # the planner's rounding
-        and np.all(p >= [workspace.x_min, workspace.y_min])
-        and np.all(p <= [workspace.x_max, workspace.y_max])
+        and np.all(p >= lower)
+        and np.all(p <= upper)
         and np.max(np.abs(states[1:] - unicycle_step(states[:-1], inputs, dt))) <= 1e-9
         and np.all(dcbf_residual(h[:-1], h[1:], gamma) >= 0.0)
     )

@@ -50,6 +50,7 @@ from drake_mpccbf.mpc.problem import (
     reference_shortcut,
     shifted_plan,
     viability_rows,
+    workspace_bounds,
 )
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
@@ -104,8 +105,9 @@ class MpcCbfSqpProblem:
         self._dcbf_entries = slice(3 + len(dyn_rows), 3 + len(dyn_rows) + 4 * M * N)
         self._v_entries = slice(len(rows) - 6 * slots_on_V * N, len(rows))
         u_max = np.tile([limits.v_max, limits.omega_max], N)
-        box_lower = np.concatenate([-u_max, np.tile([workspace.x_min, workspace.y_min], N)])
-        box_upper = np.concatenate([u_max, np.tile([workspace.x_max, workspace.y_max], N)])
+        self._workspace_rows = box_rows[2 * N :]  # p_1 .. p_N, bounded by workspace_bounds each solve
+        workspace_lower, workspace_upper = workspace_bounds(workspace, None, N)
+        box_lower, box_upper = np.concatenate([-u_max, workspace_lower]), np.concatenate([u_max, workspace_upper])
         off = np.full(slots_on_V * N, np.inf)
         self._lower = np.concatenate([np.zeros(3 + 3 * N), np.full(M * N, -np.inf), box_lower, -off])
         self._upper = np.concatenate([np.zeros(3 + 3 * N), np.full(M * N, np.inf), box_upper, off])
@@ -163,6 +165,9 @@ class MpcCbfSqpProblem:
             return shortcut
         start = time.perf_counter()  # the span the CasADi peers time too: the step's data in, the plan out
         self._lower[:3] = self._upper[:3] = data.z0
+        self._lower[self._workspace_rows], self._upper[self._workspace_rows] = workspace_bounds(
+            self.workspace, data.z0, self._N
+        )
         states, inputs = warm_start or (data.target_states, data.target_inputs)
         states = np.array(states, dtype=float)
         states[0] = data.z0

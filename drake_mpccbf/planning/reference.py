@@ -234,7 +234,9 @@ def plan_reference(
     states[0] = z0
     # The route, found once per plan and only if some step comes near an obstacle.
     waypoint = functools.cache(
-        lambda: first_waypoint(_point_ahead(z0[:2], z0[2]), goal[:2], centres[0][static], guard_radii[static])
+        lambda: first_waypoint(
+            _point_ahead(z0[:2], z0[2]), goal[:2], centres[0][static], guard_radii[static], keep_out_radii[static]
+        )
     )
     for k in range(horizon):
         meeting = centres[k]

@@ -9,9 +9,14 @@ circle; two nodes are joined where the segment between them misses every
 circle. Dijkstra's shortest path (scipy) gives the first waypoint, which the
 flow then heads for instead of the goal.
 
-Circles that contain the start (or the goal) are left out of the start's (the
-goal's) visibility: the local flow already handles a robot inside a guard
-circle, and a goal inside one cannot be routed to at all.
+A guard circle that contains the start blocks the start's edges by its inner
+circle only (the keep-out, which the robot is outside of); left out entirely,
+it let the route run from inside a pocket of overlapping guard circles
+straight through the overlap, into a gap that is closed (a deadlock in the
+``mixed`` campaign, tests/test_routing.py). A circle whose inner circle holds
+the start too, and a circle that contains the goal, are left out of the
+start's (the goal's) visibility: the local flow handles a robot inside, and a
+goal inside one cannot be routed to at all.
 """
 
 from __future__ import annotations
@@ -33,17 +38,23 @@ def _segments_miss(a: np.ndarray, b: np.ndarray, centres: np.ndarray, radii: np.
     return np.linalg.norm(nearest - centres[None], axis=2) >= radii[None] - 1e-9
 
 
-def first_waypoint(start: np.ndarray, goal: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+def first_waypoint(
+    start: np.ndarray, goal: np.ndarray, centres: np.ndarray, radii: np.ndarray, inner_radii: np.ndarray | None = None
+) -> np.ndarray:
     """The first point (2,) [m] of the shortest route from start (2,) to goal (2,) around circles (M, 2), (M,).
 
-    The goal itself where the straight segment is free, or where no route exists.
+    ``inner_radii`` (M,) [m] (default: ``radii``): how far a circle that contains the start blocks the start's
+    edges. The goal itself where the straight segment is free, or where no route exists.
     """
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
     centres, radii = np.asarray(centres, dtype=float).reshape(-1, 2), np.asarray(radii, dtype=float)
-    ignore_at_start = np.linalg.norm(centres - start, axis=1) < radii
+    inner = radii if inner_radii is None else np.minimum(np.asarray(inner_radii, dtype=float), radii)
+    from_start = np.linalg.norm(centres - start, axis=1)
+    start_radii = np.where(from_start < radii, inner, radii)  # what blocks the start's own edges
+    ignore_at_start = from_start < start_radii
     ignore_at_goal = np.linalg.norm(centres - goal, axis=1) < radii
     blocking = ~(ignore_at_start | ignore_at_goal)
-    if np.all(_segments_miss(start[None], goal[None], centres[blocking], radii[blocking])):
+    if np.all(_segments_miss(start[None], goal[None], centres[blocking], start_radii[blocking])):
         return goal
 
     angles = 2.0 * np.pi * np.arange(POLYGON_SIDES) / POLYGON_SIDES
@@ -56,6 +67,7 @@ def first_waypoint(start: np.ndarray, goal: np.ndarray, centres: np.ndarray, rad
     n = len(nodes)
     i, j = np.triu_indices(n, 1)
     misses = _segments_miss(nodes[i], nodes[j], centres, radii)
+    misses[i == 0] = _segments_miss(nodes[i[i == 0]], nodes[j[i == 0]], centres, start_radii)
     ignored = np.zeros((len(i), len(centres)), dtype=bool)
     ignored[i == 0] |= ignore_at_start
     ignored[(i == 1) | (j == 1)] |= ignore_at_goal

@@ -29,7 +29,7 @@ controller:
     hessian_floor: 1.0e-6   # eigenvalue floor of the convexified Lagrangian Hessian blocks
   max_solve_time_s: 0.5     # [s] IPOPT's max_cpu_time; a slower solve falls back
   kind: mpc_cbf             # mpc_cbf, or cbf_qp: the OSQP CBF-QP baseline (same planner, same checks)
-  barrier: distance         # distance: h = |p - c|^2 - R^2; viability: the kernel's V = W - R (docs/viability.md)
+  barrier: viability        # viability: the kernel's V = W - R (docs/viability.md); distance: h = |p - c|^2 - R^2
   cbf_qp:
     lookahead: 0.1          # [m] the baseline's barrier point ahead of the robot centre
     weights: [1.0, 0.02]    # W diagonal on [v, omega] - nominal (steering is cheap)

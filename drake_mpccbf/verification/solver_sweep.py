@@ -51,9 +51,11 @@ def sweep_scenario(horizon: int, obstacle_count: int, solver: str = "ipopt") -> 
     scenario = dc.replace(
         base,
         description=f"solver sweep: N = {horizon}, {obstacle_count} static obstacles",
-        # Every step is solved (no feasible-reference shortcut): the sweep measures and compares the solvers.
+        # Every step is solved (no feasible-reference shortcut): the sweep measures and compares the solvers, on
+        # the paper's program (the distance barrier; benchmarks/viability_speed.py measures the viability rows).
         controller=dc.replace(
             base.controller,
+            barrier="distance",
             horizon=horizon,
             max_obstacles=obstacle_count,
             solver=solver,

@@ -232,7 +232,8 @@ def viability_values(
     z, velocities = _plain(z).reshape(-1, 3), _plain(velocities).reshape(1, -1, 2)
     centres, M = _plain(centres), velocities.shape[1]
     radii = _plain(np.broadcast_to(radii, (M,)))
-    V, gradient, beyond = _values(tables, z, centres.reshape(-1, M, 2), velocities, radii.reshape(1, M))
+    centres = centres.reshape(1, M, 2) if centres.ndim == 2 else centres  # (M, 2): shared by every pose
+    V, gradient, beyond = _values(tables, z, centres, velocities, radii.reshape(1, M))
     return ViabilityValues(V, gradient, beyond.any(axis=0), tables.inside_margin)
 
 
