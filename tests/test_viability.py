@@ -236,3 +236,19 @@ def test_no_obstacle_gives_empty_values(shipped):
     for centres in (np.zeros((0, 2)), np.zeros((5, 0, 2))):
         values = viability_values(shipped, np.zeros((5, 3)), centres, np.zeros((0, 2)), np.zeros(0))
         assert values.V.shape == (5, 0) and values.gradient.shape == (5, 0, 3) and values.beyond_tables.shape == (0,)
+
+
+def test_inconsistent_shapes_are_refused_and_bad_numbers_give_nan(shipped):
+    """The compiled loop does not check bounds: the wrappers refuse shapes it would read past, and a NaN pose
+    or centre gives NaN, never a value read at an arbitrary table index."""
+    z = np.zeros((2, 3))
+    with pytest.raises(ValueError, match="centres must be"):
+        viability_values(shipped, z, np.ones((2, 3, 2)), np.zeros((2, 2)), np.full(2, 0.3))  # 3 obstacles' centres
+    with pytest.raises(ValueError, match="centres must be"):
+        viability_values(shipped, z, np.ones((3, 2, 2)), np.zeros((2, 2)), np.full(2, 0.3))  # 3 poses' centres
+    with pytest.raises(ValueError):
+        pair_values(shipped, np.zeros((4, 3)), np.ones((3, 2)), np.zeros((4, 2)), np.full(4, 0.3))
+    V, _, _ = pair_values(shipped, np.zeros((3, 3)), np.ones((3, 2)), np.zeros((1, 2)), np.array([0.2, 0.3, 0.4]))
+    np.testing.assert_allclose(np.diff(V), [-0.1, -0.1])  # one radius per pair, not the first for all
+    values = viability_values(shipped, np.array([[np.nan, 0.0, 0.0], [0.5, 0.5, 0.0]]), [[1.0, 1.0]], [[0.1, 0.0]], 0.3)
+    assert np.isnan(values.V[0, 0]) and np.all(np.isnan(values.gradient[0, 0])) and np.isfinite(values.V[1, 0])

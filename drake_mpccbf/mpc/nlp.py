@@ -7,10 +7,13 @@ IPOPT removes from the problem (``fixed_variable_treatment=make_parameter``).
 The program is built once; each step only updates
 
 - the bounds that pin Z[0] to the measured pose (eq. 22) and the parameters,
+- the workspace box (``problem.workspace_bounds``: grown to hold a robot outside it),
 - the coefficients of the quadratic cost toward the planner's reference
   (eq. 4-5, 20),
+- with the viability barrier, V's linearised rows (``problem.viability_rows``),
 
-then warm-starts from the shifted previous solution and solves with IPOPT.
+then warm-starts from the shifted previous solution and solves with IPOPT (with the viability barrier, once
+more where V's rows made the program infeasible: see ``solve``).
 The dynamics (eq. 21) are symbolic expressions built by
 ``dynamics.unicycle_step``; every DCBF row (eq. 26) is a QuadraticConstraint
 with the constant coefficients of ``barriers.dcbf_quadratic_form``. Both are
@@ -24,7 +27,7 @@ A step whose reference is feasible is answered without a solve (``problem.refere
 Terminal set (eq. 25): a hard terminal set around a goal several metres away
 is infeasible with N = 8 (0.18 m of reach), so Z_f is the workspace and the
 terminal cost p(.) with weight P carries the stabilising role. Workspace
-(eq. 23): a box on the position of z_1..z_N.
+(eq. 23): a box on the position of z_1..z_N, grown to hold z_0 where it is outside.
 """
 
 from __future__ import annotations
@@ -32,7 +35,14 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from pydrake.solvers import IpoptSolver, MathematicalProgram, QuadraticConstraint, SnoptSolver, SolverOptions
+from pydrake.solvers import (
+    IpoptSolver,
+    MathematicalProgram,
+    QuadraticConstraint,
+    SnoptSolver,
+    SolutionResult,
+    SolverOptions,
+)
 
 from drake_mpccbf.barriers import dcbf_quadratic_form
 from drake_mpccbf.dynamics import unicycle_step
@@ -183,10 +193,12 @@ class MpcCbfProblem:
         guess = _scatter_guess(self._guess_order, data.z0, plan, parameters)
         start = time.perf_counter()
         result = self._solver.Solve(self._prog, guess, self._options)
-        if not result.is_success() and self._kernel is not None:
+        infeasible = result.get_solution_result() == SolutionResult.kInfeasibleConstraints
+        if infeasible and self._kernel is not None and len(data.slots):
             # V's rows, linearised about a plan that runs into a kink, can exclude every plan where the exact
             # conditions do not (a robot pinched between two obstacles, tests/test_viability_control.py).
-            # Linearised about standing still, holding the pose meets the row of every static obstacle.
+            # Linearised about standing still, holding the pose meets the row of every static obstacle with
+            # V(z0) >= 0. Only on infeasibility: a solve that ran out of time is not given a second one.
             stopped = (np.tile(data.z0, (self.config.horizon + 1, 1)), np.zeros((self.config.horizon, 2)))
             self._set_viability_rows(data, stopped[0])
             result = self._solver.Solve(

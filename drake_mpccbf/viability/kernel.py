@@ -140,7 +140,7 @@ class KernelTables:
         padded = np.ascontiguousarray(np.concatenate([self.W, self.W[..., :1]], axis=3)).reshape(-1)
         nx, ny, nt = self.W.shape[1:]
         spacing = (self.x[1] - self.x[0], self.y[1] - self.y[0], 2.0 * np.pi / nt)
-        return padded, nx, ny, nt, self.x[0], self.y[0], self.theta[0], *spacing
+        return padded, nx, ny, nt, *(float(a) for a in (self.x[0], self.y[0], self.theta[0], *spacing))
 
     def w_and_gradient(self, p: np.ndarray, theta: np.ndarray, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Trilinear W of table indices (P,) at p (P, 2) [m], theta (P,) [rad]; its gradient (P, 3).
@@ -230,9 +230,12 @@ def viability_values(
     centres (K, M, 2) or (M, 2) [m] at the poses' times, velocities (M, 2) [m/s], keep-out radii (M,) [m].
     """
     z, velocities = _plain(z).reshape(-1, 3), _plain(velocities).reshape(1, -1, 2)
-    centres, M = _plain(centres), velocities.shape[1]
+    centres, (K, M) = _plain(centres), (len(z), velocities.shape[1])
     radii = _plain(np.broadcast_to(radii, (M,)))
-    centres = centres.reshape(1, M, 2) if centres.ndim == 2 else centres  # (M, 2): shared by every pose
+    centres = centres.reshape(1, M, 2) if centres.ndim <= 2 else centres  # (M, 2): shared by every pose
+    if centres.ndim != 3 or centres.shape[0] not in (1, K) or centres.shape[1:] != (M, 2):
+        raise ValueError(f"centres must be (M, 2) or (K, M, 2) for K = {K} poses, M = {M} obstacles; got "
+                         f"{np.shape(centres)}")  # fmt: skip
     V, gradient, beyond = _values(tables, z, centres, velocities, radii.reshape(1, M))
     return ViabilityValues(V, gradient, beyond.any(axis=0), tables.inside_margin)
 
@@ -244,9 +247,12 @@ def pair_values(
 
     z (P, 3), centres (P, 2) [m], velocities (P, 2) [m/s], radii (P,) [m].
     """
-    z, centres, velocities = _plain(z).reshape(-1, 3), _plain(centres).reshape(-1, 1, 2), _plain(velocities)
-    radii = _plain(np.broadcast_to(radii, (len(z),)))
-    V, gradient, beyond = _values(tables, z, centres, velocities.reshape(-1, 1, 2), radii.reshape(-1, 1))
+    z = _plain(z).reshape(-1, 3)
+    P = len(z)
+    centres, velocities, radii = (
+        _plain(np.broadcast_to(a, shape)) for a, shape in ((centres, (P, 2)), (velocities, (P, 2)), (radii, (P,)))
+    )  # one per pair: a mismatch raises numpy's broadcast error here, never reaches the compiled loop
+    V, gradient, beyond = _values(tables, z, centres.reshape(P, 1, 2), velocities.reshape(P, 1, 2), radii.reshape(P, 1))
     return V[:, 0], gradient[:, 0], beyond[:, 0]
 
 
@@ -317,8 +323,14 @@ def _pair_loop(lookup, speeds, z, centres, velocities, radii):
     V, gradient, beyond = np.empty((K, M)), np.empty((K, M, 3)), np.zeros((K, M), dtype=np.bool_)
     for k in range(K):
         for m in range(M):
-            kc, kv = min(k, centres.shape[0] - 1), min(k, velocities.shape[0] - 1)  # a leading 1 serves every k
-            vx, vy, radius = velocities[kv, m, 0], velocities[kv, m, 1], radii[kv, m]
+            # A leading 1 serves every k (the wrappers check the leading sizes are 1 or K).
+            kc, kv, kr = min(k, centres.shape[0] - 1), min(k, velocities.shape[0] - 1), min(k, radii.shape[0] - 1)
+            vx, vy, radius = velocities[kv, m, 0], velocities[kv, m, 1], radii[kr, m]
+            inputs = (vx, vy, radius, z[k, 0], z[k, 1], z[k, 2], centres[kc, m, 0], centres[kc, m, 1])
+            if not np.all(np.isfinite(np.array(inputs))):
+                V[k, m] = np.nan  # a bad input gives NaN, never a table read at an arbitrary index
+                gradient[k, m, 0] = gradient[k, m, 1] = gradient[k, m, 2] = np.nan
+                continue
             speed, phi = np.hypot(vx, vy), np.arctan2(vy, vx)  # phi = 0 for a static obstacle
             cos, sin = np.cos(phi), np.sin(phi)
             dx, dy = z[k, 0] - centres[kc, m, 0], z[k, 1] - centres[kc, m, 1]  # world frame
