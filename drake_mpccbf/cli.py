@@ -160,13 +160,12 @@ def _load_scenario(name: str, overrides: list[str], label: str = "--scenario", o
 
 def _with_kernel_tables(scenario: Scenario, label: str) -> Scenario:
     """The scenario, checked to have kernel tables if its barrier is the viability kernel's."""
-    if scenario.controller.barrier == "viability":
-        from drake_mpccbf.viability.kernel import KernelTablesMissing, load_tables, spec_for
+    from drake_mpccbf.viability.kernel import KernelTablesMissing, barrier_tables
 
-        try:
-            load_tables(spec_for(scenario.robot, scenario.controller.dt))
-        except KernelTablesMissing as error:
-            raise UsageError(f"{label}: controller.barrier: viability: {error}") from error
+    try:
+        barrier_tables(scenario.controller, scenario.robot)
+    except KernelTablesMissing as error:
+        raise UsageError(f"{label}: controller.barrier: viability: {error}") from error
     return scenario
 
 

@@ -38,7 +38,7 @@ from drake_mpccbf.barriers import keep_out_barrier, keep_out_barrier_gradient
 from drake_mpccbf.control.safety_check import lookahead_point
 from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits
-from drake_mpccbf.viability.kernel import KernelTables, load_tables, spec_for, viability_values
+from drake_mpccbf.viability.kernel import KernelTables, barrier_tables, viability_values
 
 
 @dc.dataclass(frozen=True)
@@ -89,7 +89,7 @@ class CbfQpProblem:
         M = controller.max_obstacles
         self._M = M
         self._W = np.asarray(controller.cbf_qp.weights, dtype=float)
-        self._kernel = load_tables(spec_for(limits, controller.dt)) if controller.barrier == "viability" else None
+        self._kernel = barrier_tables(controller, limits)
         # A = [DCBF rows (M, 2); I (2, 2)] in CSC with every entry stored, so the
         # pattern never changes when values do.
         rows = np.r_[np.arange(M), M, np.arange(M), M + 1]

@@ -14,21 +14,14 @@ import numpy as np
 
 from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.control.cbf_qp import CbfQpProblem
-from drake_mpccbf.control.safety_check import (
-    DCBF_TOLERANCE,
-    blind_command,
-    choose_fallback,
-    dcbf_margins,
-    distance_passes,
-    worst_margin,
-)
+from drake_mpccbf.control.safety_check import blind_command, choose_fallback, one_step_check
 from drake_mpccbf.dynamics import saturate
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import MpcProblem, shifted_plan
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
 from drake_mpccbf.port_values import ControllerDiagnostics, ObstacleList, ReferenceTrajectory
 from drake_mpccbf.scenario import ControllerConfig, Scenario
-from drake_mpccbf.viability.kernel import load_tables, spec_for
+from drake_mpccbf.viability.kernel import barrier_tables
 
 
 def keep_out_radii(obstacles: ObstacleList, config: ControllerConfig) -> np.ndarray:
@@ -77,7 +70,7 @@ class SafePolicy:
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
         c = scenario.controller
-        self.kernel = load_tables(spec_for(scenario.robot, c.dt)) if c.barrier == "viability" else None
+        self.kernel = barrier_tables(c, scenario.robot)
         self.also_distance = self.kernel is not None and self.keeps_distance_rows  # check (19) on h beside V
 
     def propose(
@@ -126,19 +119,19 @@ class SafePolicy:
         )
         if proposal.command is not None:
             command = saturate(proposal.command, limits.v_max, limits.omega_max)
-            margins = dcbf_margins(
-                z, command[None], obstacles, radii, t, config.dt, config.gamma, self.lookahead, self.kernel
-            )
-            margin = float(worst_margin(margins)[0])
-            reason = f"proposed command fails the DCBF check (margin {margin:.3g})"
-            if margin >= -DCBF_TOLERANCE and self.also_distance:
-                if not distance_passes(z, command[None], obstacles, radii, t, config.dt, config.gamma)[0]:
-                    margin, reason = -np.inf, "proposed command meets the DCBF check on V but not on h"
-            if margin >= -DCBF_TOLERANCE:
+            check = one_step_check(
+                z, command[None], obstacles, radii, t, config.dt, config.gamma, self.lookahead, self.kernel,
+                self.also_distance,
+            )  # fmt: skip
+            margin = float(check.margins[0])
+            if check.passes[0]:
                 return ControllerDiagnostics(
                     command=command, mode=self.mode, cost=proposal.cost, dcbf_margin=margin,
                     planned_inputs=proposal.planned_inputs, **common,
                 )  # fmt: skip
+            reason = f"proposed command fails the DCBF check (margin {margin:.3g})"
+            if check.passes_barrier[0]:
+                reason = "proposed command meets the DCBF check on V but not on h"
         else:
             reason = f"solver returned {proposal.solver_status}"
         remaining = np.zeros((0, 2)) if previous is None else previous.planned_inputs[1:]

@@ -103,7 +103,30 @@ def dcbf_margins(
     return dcbf_residual(h[0], h[1], gamma)
 
 
-def distance_passes(
+@dc.dataclass(frozen=True)
+class OneStepCheck:
+    """The one-step check (19) of candidate commands.
+
+    Attributes:
+      barrier: the barrier now and one step later, shape (2, C, M) [m^2 on h; m on V].
+      residuals: (19)'s residual per command and obstacle, shape (C, M) [m^2; m on V].
+      passes: whether each command passes, shape (C,): every residual >= -``DCBF_TOLERANCE``, and with
+        ``also_distance`` (19) on h as well.
+      passes_barrier: whether it passes on the barrier alone, shape (C,).
+    """
+
+    barrier: np.ndarray
+    residuals: np.ndarray
+    passes: np.ndarray
+    passes_barrier: np.ndarray
+
+    @property
+    def margins(self) -> np.ndarray:
+        """The worst residual of each command, shape (C,)."""
+        return worst_margin(self.residuals)
+
+
+def one_step_check(
     z: np.ndarray,
     commands: np.ndarray,
     obstacles: ObstacleList,
@@ -112,10 +135,19 @@ def distance_passes(
     dt: float,
     gamma: float,
     lookahead: float = 0.0,
-) -> np.ndarray:
-    """Whether each command (C, 2) meets (19) on the distance barrier h against every obstacle, shape (C,)."""
-    margins = dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead)
-    return worst_margin(margins) >= -DCBF_TOLERANCE
+    kernel: KernelTables | None = None,
+    also_distance: bool = False,
+) -> OneStepCheck:
+    """Check (19) for each command (C, 2) at pose z (3,): on h, or with ``kernel`` on V, and with ``kernel``
+    and ``also_distance`` on h too (a controller that keeps h's rows beside V's). See ``held_command_barriers``."""
+    barrier = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead, kernel)
+    residuals = dcbf_residual(barrier[0], barrier[1], gamma)
+    passes_barrier = worst_margin(residuals) >= -DCBF_TOLERANCE
+    passes = passes_barrier
+    if kernel is not None and also_distance:
+        on_h = dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead)
+        passes = passes_barrier & (worst_margin(on_h) >= -DCBF_TOLERANCE)
+    return OneStepCheck(barrier, residuals, passes, passes_barrier)
 
 
 def worst_margin(margins: np.ndarray) -> np.ndarray:
@@ -209,20 +241,16 @@ def choose_fallback(
     grid = grid[np.argsort(np.linalg.norm((grid - reference_input) / scale, axis=1), kind="stable")]
     commands = np.vstack([u for _, u in named] + [grid])
     sources = [name for name, _ in named] + ["grid"] * len(grid)
-    h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead, kernel)
-    per_obstacle = dcbf_residual(h[0], h[1], gamma)  # dcbf_margins, keeping h for the greedy choice below
-    margins = worst_margin(per_obstacle)
-    passes = margins >= -DCBF_TOLERANCE
-    if kernel is not None and also_distance:
-        passes &= distance_passes(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead)
-    safe = np.flatnonzero(passes)
+    check = one_step_check(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead, kernel, also_distance)
+    margins = check.margins
+    safe = np.flatnonzero(check.passes)
     if len(safe):
         i = int(safe[0])
         return FallbackChoice(commands[i], sources[i], float(margins[i]))
     if kernel is not None:  # the kernel's greedy policy: the largest worst V one step later
-        i = int(np.argmax(h[1].min(axis=1, initial=np.inf)))
+        i = int(np.argmax(check.barrier[1].min(axis=1, initial=np.inf)))
         return FallbackChoice(commands[i], "max_viability", float(margins[i]))
     depth = escape_penetration(z, commands, obstacles, keep_out_radii, t, dt, lookahead)
-    violation = np.sum(np.maximum(-per_obstacle, 0.0), axis=1)
+    violation = np.sum(np.maximum(-check.residuals, 0.0), axis=1)
     i = int(np.lexsort((violation, depth))[0])
     return FallbackChoice(commands[i], "least_unsafe", float(margins[i]))

@@ -56,7 +56,7 @@ from drake_mpccbf.mpc.problem import (
 )
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
-from drake_mpccbf.viability.kernel import load_tables, spec_for
+from drake_mpccbf.viability.kernel import barrier_tables
 
 # IPOPT stops at the first iterate that is feasible to 1e-8 with complementarity 1e-7 and an optimality
 # (dual) error of 1e-3: the plan is as safe as a tight solve, and the closed loop the same (tests/test_solver_modes.py).
@@ -124,7 +124,7 @@ class MpcCbfProblem:
 
         # With the viability barrier: per slot and step, the DCBF row on V linearised about the step's plan
         # (problem.viability_rows), updated in place each solve; an unused slot's rows are 0 >= -inf.
-        self._kernel = load_tables(spec_for(limits, controller.dt)) if controller.barrier == "viability" else None
+        self._kernel = barrier_tables(controller, limits)
         self._viability_rows = []
         self._viability_slots_on = 0  # slots whose V rows are on (the rest are 0 >= -inf)
         if self._kernel is not None:

@@ -54,7 +54,7 @@ from drake_mpccbf.mpc.problem import (
 )
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
-from drake_mpccbf.viability.kernel import load_tables, spec_for
+from drake_mpccbf.viability.kernel import barrier_tables
 
 _ROW0_BACKOFF = 1e-4  # [m^2] row 0 is tightened by this, above the QP solver's feasibility tolerance
 
@@ -83,7 +83,7 @@ class MpcCbfSqpProblem:
         box_cols = np.concatenate([u_index.ravel(), position[1:].ravel()])
         # With the viability barrier, M slots of N more rows after the boxes: the DCBF on V linearised at the
         # iterate (problem.viability_rows), on [z_k, z_{k+1}].
-        self._kernel = load_tables(spec_for(limits, controller.dt)) if controller.barrier == "viability" else None
+        self._kernel = barrier_tables(controller, limits)
         slots_on_V = M if self._kernel is not None else 0
         self._v_rows = box_rows[-1] + 1 + np.arange(slots_on_V * N).reshape(slots_on_V, N)
         v_cols = np.concatenate([z_index[:-1], z_index[1:]], axis=1)  # (N, 6)

@@ -376,19 +376,15 @@ def verify_configuration(
                 )
                 / n,
             }
-        if rollouts:
-            jobs = [(text, part, rollout_s) for part in np.array_split(starts, min(rollouts, 4 * workers))]
-            for part in _progress(pool.map(_rollout_chunk, jobs), len(jobs), f"{name}: rollouts", progress):
-                closed.extend(part)
-            for rollout, where in zip(closed, start_classes, strict=True):
+        runs = [(text, closed, "rollouts")]
+        if scenario.perception == "lidar":  # the same starts with oracle perception: the kernel's own claim
+            runs.append((dump_scenario(dc.replace(scenario, perception="oracle")), oracle, "oracle rollouts"))
+        for run_text, results, label in runs if rollouts else []:
+            jobs = [(run_text, part, rollout_s) for part in np.array_split(starts, min(rollouts, 4 * workers))]
+            for part in _progress(pool.map(_rollout_chunk, jobs), len(jobs), f"{name}: {label}", progress):
+                results.extend(part)
+            for rollout, where in zip(results, start_classes, strict=True):
                 rollout["kernel"] = where
-            if scenario.perception == "lidar":  # the same starts with oracle perception: the kernel's own claim
-                oracle_text = dump_scenario(dc.replace(scenario, perception="oracle"))
-                jobs = [(oracle_text, part, rollout_s) for part in np.array_split(starts, min(rollouts, 4 * workers))]
-                for part in _progress(pool.map(_rollout_chunk, jobs), len(jobs), f"{name}: oracle rollouts", progress):
-                    oracle.extend(part)
-                for rollout, where in zip(oracle, start_classes, strict=True):
-                    rollout["kernel"] = where
     feasible = [r for r in one_step if r.mode != "fallback"]
     violations = sum(r.violation for r in one_step)
     closed_violations = sum(r["min_h"] is not None and r["min_h"] < 0 for r in closed)

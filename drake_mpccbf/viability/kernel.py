@@ -171,6 +171,12 @@ def spec_for(limits, dt: float) -> KernelSpec:
     return KernelSpec.for_box(limits.v_max, limits.omega_max, dt=dt)
 
 
+def barrier_tables(controller, limits) -> KernelTables | None:
+    """The tables a controller's barrier needs: ``load_tables`` for ``controller.barrier: viability`` (its
+    ``ControllerConfig``, the robot's ``RobotLimits``), None for the distance barrier."""
+    return load_tables(spec_for(limits, controller.dt)) if controller.barrier == "viability" else None
+
+
 def cache_folder() -> Path:
     """Where built tables are cached: $DRAKE_MPCCBF_CACHE, else ~/.cache/drake_mpccbf [folder]."""
     return Path(os.environ.get("DRAKE_MPCCBF_CACHE", Path.home() / ".cache" / "drake_mpccbf")) / "kernels"
