@@ -101,7 +101,8 @@ def build_closed_loop(
     """
     builder = DiagramBuilder()
     robot = builder.AddNamedSystem(
-        "robot", DifferentialDriveRobot(scenario.robot, scenario.controller.dt, scenario.start.as_array())
+        "robot",
+        DifferentialDriveRobot(scenario.robot, scenario.controller.dt, scenario.start.as_array(), scenario.plant),
     )
     obstacles = builder.AddNamedSystem("obstacle_field", ObstacleField(scenario.obstacles))
     lidar = None

@@ -8,6 +8,8 @@ paper writes eq. (1) with the sample period folded into u; here dt is explicit.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 FOOTPRINT_RADIUS_M = 0.105  # TurtleBot3 Burger: half the diagonal of its 138 x 178 mm footprint
@@ -22,6 +24,10 @@ def unicycle_step(z: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
     """
     z = np.asarray(z)
     u = np.asarray(u)
+    if z.shape == (3,) and u.shape == (2,) and z.dtype == np.float64 and u.dtype == np.float64:
+        # One float pose (the planner's roll-out, N times a step): scalar math, the same operations bit for bit.
+        (x, y, theta), (v, omega) = z.tolist(), u.tolist()
+        return np.array([x + dt * (v * math.cos(theta)), y + dt * (v * math.sin(theta)), theta + dt * omega])
     theta, v, omega = z[..., 2], u[..., 0], u[..., 1]
     return z + dt * np.stack([v * np.cos(theta), v * np.sin(theta), omega], axis=-1)
 

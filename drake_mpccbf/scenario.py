@@ -36,6 +36,25 @@ class RobotLimits:
     omega_max: float = 2.84  # |omega| bound [rad/s]
 
 
+PLANT_TICK_S = 0.01  # the turtlebot3 plant's integration step [s] (the emulator's too)
+
+
+@dc.dataclass
+class PlantConfig:
+    """The robot that ``simulate`` and the emulator drive (``drake_mpccbf.plant``).
+
+    ``ideal``: eq. (1), the command applied at once and exactly within ``robot``'s box (the paper's setting).
+    ``turtlebot3``: the Burger as its ROS 2 node, OpenCR firmware and XL430 motors make it; the limits are the
+    firmware's and the motors' (docs/plant.md), the parameters below are assumptions (not published).
+    """
+
+    model: str = "ideal"  # "ideal" or "turtlebot3"
+    command_latency_s: float = 0.05  # /cmd_vel sent -> the firmware has it [s]; a multiple of PLANT_TICK_S
+    wheel_lag_s: float = 0.1  # first-order time constant of each wheel's speed toward its goal [s]
+    over_limit: str = "reject"  # a wheel goal above the motor's Velocity Limit: "reject" (kept) or "clamp"
+    velocity_limit: int = 265  # the XL430-W250's Velocity Limit register [0.229 rpm], its default
+
+
 @dc.dataclass
 class Pose:
     """A planar pose in the world frame W."""
@@ -196,6 +215,7 @@ class Scenario:
 
     description: str = ""
     robot: RobotLimits = dc.field(default_factory=RobotLimits)
+    plant: PlantConfig = dc.field(default_factory=PlantConfig)
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
     planner: PlannerConfig = dc.field(default_factory=PlannerConfig)
     workspace: Workspace = dc.field(default_factory=Workspace)
@@ -220,6 +240,8 @@ QP_SOLVERS = ("osqp", "clarabel")
 PERCEPTION_MODES = ("lidar", "oracle")
 CONTROLLER_KINDS = ("mpc_cbf", "cbf_qp")
 BARRIERS = ("distance", "viability")
+PLANT_MODELS = ("ideal", "turtlebot3")
+OVER_LIMIT_RULES = ("reject", "clamp")
 _SCENARIO_PACKAGE = "drake_mpccbf.scenarios"
 
 
@@ -507,6 +529,31 @@ def _check_lidar_detection(s: Scenario) -> None:
             )
 
 
+def _check_plant(plant: PlantConfig, dt: float) -> None:
+    _require(
+        plant.model in PLANT_MODELS, "plant.model", f"must be one of {', '.join(PLANT_MODELS)}, got '{plant.model}'"
+    )
+    samples = dt / PLANT_TICK_S
+    _require(
+        plant.model == "ideal" or abs(samples - round(samples)) < 1e-9,
+        "controller.dt",
+        f"must be a multiple of the turtlebot3 plant's {PLANT_TICK_S} s tick, got {dt}",
+    )
+    ticks = plant.command_latency_s / PLANT_TICK_S
+    _require(
+        plant.command_latency_s >= 0 and abs(ticks - round(ticks)) < 1e-9,
+        "plant.command_latency_s",
+        f"must be >= 0 and a multiple of the plant's {PLANT_TICK_S} s tick, got {plant.command_latency_s}",
+    )
+    _require(plant.wheel_lag_s >= 0, "plant.wheel_lag_s", f"must be >= 0, got {plant.wheel_lag_s}")
+    _require(
+        plant.over_limit in OVER_LIMIT_RULES,
+        "plant.over_limit",
+        f"must be one of {', '.join(OVER_LIMIT_RULES)}, got '{plant.over_limit}'",
+    )
+    _require(plant.velocity_limit > 0, "plant.velocity_limit", f"must be > 0, got {plant.velocity_limit}")
+
+
 def validate_scenario(scenario: Scenario) -> None:
     """Check the values of a scenario; raise ScenarioError naming the key."""
     s = scenario
@@ -515,6 +562,7 @@ def validate_scenario(scenario: Scenario) -> None:
     _require(s.robot.omega_max > 0, "robot.omega_max", f"must be > 0, got {s.robot.omega_max}")
     c = s.controller
     _require(c.dt > 0, "controller.dt", f"must be > 0, got {c.dt}")
+    _check_plant(s.plant, c.dt)
     _require(c.horizon >= 1, "controller.horizon", f"(N) must be >= 1, got {c.horizon}")
     _require(0 < c.gamma <= 1, "controller.gamma", f"must be in (0, 1], got {c.gamma}")
     _require(c.safety_margin >= 0, "controller.safety_margin", f"must be >= 0, got {c.safety_margin}")

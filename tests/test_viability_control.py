@@ -151,6 +151,34 @@ def test_with_the_viability_barrier_no_nearby_obstacle_is_dropped():
         assert len(data.slots) == kept, barrier
 
 
+@pytest.mark.parametrize("solver", ["ipopt", "sqp"])
+def test_with_the_viability_barrier_a_kept_obstacle_whose_distance_rows_cannot_bind_has_only_its_v_rows(solver):
+    """The obstacle stays for V's rows, its distance rows (which dcbf_can_bind proves inactive) leave the
+    program: fewer rows, the same optimum. Keeping them cost the viability program 28 % of its solve time."""
+    from drake_mpccbf.mpc.problem import mpc_step_data
+
+    scenario = _with_barrier(
+        load_scenario("paper-static", [f"controller.solver={solver}"]), "viability", accept_feasible_reference=False
+    )
+    c = scenario.controller
+    z = np.array([0.3, 0.0, 0.0])
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([1.6, 0.1]), 0.2, np.array([-0.3, 0.0])),))  # 1.3 m ahead
+    radii = keep_out_radii(obstacles, c)
+    reference = plan_reference(
+        z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
+    )
+    data = mpc_step_data(z, reference, obstacles, radii, c, scenario.robot)
+    assert data.slots.tolist() == [0] and data.distance_rows.tolist() == [False]
+    dropping = make_mpc_problem(scenario)
+    every = make_mpc_problem(_with_barrier(scenario, "viability", drop_inactive_obstacles=False))
+    kept, full = (problem.solve(z, reference, obstacles, radii) for problem in (dropping, every))
+    assert kept.success and full.success
+    if solver == "ipopt":
+        rows = [len(problem._prog.GetAllConstraints()) for problem in (dropping, every)]
+        assert rows[1] - rows[0] == c.horizon  # the one obstacle's N distance rows
+    np.testing.assert_allclose(kept.inputs, full.inputs, atol=2e-3 if solver == "ipopt" else 1e-4)
+
+
 def test_viability_one_step_feasibility_is_decided_on_a_dense_command_grid():
     """A pose 6 mm inside the kernel's edge where no command keeps (19) on V (verify found it in paper-dynamic),
     and one well clear of the obstacle where every command does."""

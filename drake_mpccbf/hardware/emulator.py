@@ -1,12 +1,12 @@
 """A TurtleBot3 Burger on the wire: what ``drake-mpccbf turtlebot3-emulator`` runs, as a separate process.
 
-It subscribes to ``/cmd_vel`` (Twist, or TwistStamped in Jazzy mode), truncates each command to 0.01 as the
-robot does, follows it with a first-order velocity lag, and integrates the unicycle at 100 Hz of wall-clock
-time. Like the robot, it keeps driving with the last command it received: stopping is the sender's job. It
-publishes ``/odom`` at 20 Hz and ``/scan`` at about 5 Hz, shaped like the LDS-02 (NaN bins, a varying beam
-count), cast against the scenario's obstacles (moving with wall-clock time from the emulator's
-start) and walls, with the TurtleBot3's QoS. It also answers the HIL's pings (``/drake_mpccbf/ping``) so the
-transport round trip can be measured; a real robot does not.
+It subscribes to ``/cmd_vel`` (Twist, or TwistStamped in Jazzy mode) and drives the scenario's plant
+(``drake_mpccbf.plant``, the code ``simulate`` runs: ``ideal``, or ``turtlebot3`` with its firmware, motors and
+latency) one ``PLANT_TICK_S`` (10 ms) of wall-clock time at a time. Like the robot, it keeps driving with the
+last command it received: stopping is the sender's job. It publishes ``/odom`` at 20 Hz and ``/scan`` at about
+5 Hz, shaped like the LDS-02 (NaN bins, a varying beam count), cast against the scenario's obstacles (moving
+with wall-clock time from the emulator's start) and walls, with the TurtleBot3's QoS. It also answers the HIL's
+pings (``/drake_mpccbf/ping``) so the transport round trip can be measured; a real robot does not.
 """
 
 from __future__ import annotations
@@ -17,18 +17,17 @@ import time
 
 import numpy as np
 
-from drake_mpccbf.dynamics import unicycle_step
+from drake_mpccbf import plant
+from drake_mpccbf.dynamics import saturate
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant
 from drake_mpccbf.hardware.hil import PING_TOPIC, PONG_TOPIC
-from drake_mpccbf.hardware.ros2_conversions import command_of, odometry_message, quantise_command, scan_message
+from drake_mpccbf.hardware.ros2_conversions import command_of, odometry_message, scan_message
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
-from drake_mpccbf.scenario import Scenario, true_obstacles
+from drake_mpccbf.scenario import PLANT_TICK_S, Scenario, true_obstacles
 
-STEP_S = 0.01  # integration step [s]
 ODOM_PERIOD_S = 0.05  # 20 Hz
-VELOCITY_LAG_S = 0.1  # first-order lag of the wheel speeds [s]
 
 
 class TurtleBot3Emulator:
@@ -52,6 +51,7 @@ class TurtleBot3Emulator:
         self._lidar = dc.replace(lidar, dropout_probability=max(lidar.dropout_probability, beam_drop))
         self.pose = scenario.start.as_array()
         self.velocity = np.zeros(2)
+        self._state = plant.initial_state(scenario.plant, self.pose)  # the turtlebot3 plant's
         self.command = Latest()
         participant.reader("/cmd_vel", msg.TwistStamped if stamped else msg.Twist, RELIABLE, self.command.put)
         self._odom = participant.writer("/odom", msg.Odometry, RELIABLE)
@@ -73,13 +73,11 @@ class TurtleBot3Emulator:
         next_odom = next_scan = 0.0
         step = 0
         while not self._stop:
-            t = step * STEP_S
+            t = step * PLANT_TICK_S
             if t > duration_s:
                 break
             sample, _ = self.command.get()
-            target = np.zeros(2) if sample is None else quantise_command(command_of(sample), self.scenario.robot)
-            self.velocity += (target - self.velocity) * (1.0 - np.exp(-STEP_S / VELOCITY_LAG_S))
-            self.pose = unicycle_step(self.pose, self.velocity, STEP_S)
+            self._tick(np.zeros(2) if sample is None else command_of(sample))
             if t >= next_odom:
                 next_odom += ODOM_PERIOD_S
                 pose = self.pose if t < self.nan_odometry_after_s else np.full(3, np.nan)
@@ -91,7 +89,16 @@ class TurtleBot3Emulator:
                     scan = simulate_scan(self.pose, obstacles, *self._walls, self._lidar, t)
                     self._scan.write(scan_message(scan, t))
             step += 1
-            time.sleep(max(0.0, start + step * STEP_S - time.monotonic()))
+            time.sleep(max(0.0, start + step * PLANT_TICK_S - time.monotonic()))
+
+    def _tick(self, command: np.ndarray) -> None:
+        """One PLANT_TICK_S of the scenario's plant under the last command received."""
+        if self.scenario.plant.model == "ideal":
+            self.velocity = saturate(np.nan_to_num(command), self.scenario.robot.v_max, self.scenario.robot.omega_max)
+            self.pose = plant.ideal_step(self.pose, self.velocity, self.scenario.robot, PLANT_TICK_S)
+        else:
+            self._state = plant.turtlebot3_tick(self._state, command, self.scenario.plant)
+            self.pose, self.velocity = plant.pose_of(self._state), plant.body_velocity_of(self._state)
 
     def report(self) -> dict:
         """What the robot saw: commands received, the last one, its final pose."""

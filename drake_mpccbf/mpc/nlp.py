@@ -19,8 +19,8 @@ The dynamics (eq. 21) are symbolic expressions built by
 with the constant coefficients of ``barriers.dcbf_quadratic_form``. Both are
 evaluated in C++, with no Python callback in the solver loop.
 
-Obstacle slots are reserved up to ``max_obstacles``; the rows of a slot
-with no obstacle that can bind this step (``problem.dcbf_can_bind``) are taken
+Obstacle slots are reserved up to ``max_obstacles``; the DCBF rows of a slot
+with no obstacle, or whose obstacle's rows cannot bind this step (``problem.dcbf_can_bind``), are taken
 out of the program (and put back when needed), so the solver never sees them.
 A step whose reference is feasible is answered without a solve (``problem.reference_shortcut``).
 
@@ -120,7 +120,7 @@ class MpcCbfProblem:
                     prog.AddQuadraticConstraint(Q, b, 0.0, np.inf, y, QuadraticConstraint.HessianType.kIndefinite)
                 )
             self._slot_rows.append(rows)
-        self._slots_in_program = M
+        self._slot_rows_in = [True] * M  # whether slot j's DCBF rows are in the program
 
         # With the viability barrier: per slot and step, the DCBF row on V linearised about the step's plan
         # (problem.viability_rows), updated in place each solve; an unused slot's rows are 0 >= -inf.
@@ -217,16 +217,15 @@ class MpcCbfProblem:
         )
 
     def _set_obstacles(self, data: MpcStepData) -> np.ndarray:
-        """Pin the first K slots' parameters to the step's obstacles and keep only their rows; [C, rho] (flat)."""
+        """Pin the first K slots' parameters to the step's obstacles, with only the DCBF rows that can bind in
+        the program (``data.distance_rows``); [C, rho] (flat)."""
         K = len(data.slots)
-        while self._slots_in_program > K:
-            self._slots_in_program -= 1
-            for row in self._slot_rows[self._slots_in_program]:
-                self._prog.RemoveConstraint(row)
-        while self._slots_in_program < K:
-            for row in self._slot_rows[self._slots_in_program]:
-                self._prog.AddConstraint(row)
-            self._slots_in_program += 1
+        for j, rows in enumerate(self._slot_rows):
+            wanted = j < K and bool(data.distance_rows[j])
+            if wanted != self._slot_rows_in[j]:
+                for row in rows:
+                    (self._prog.AddConstraint if wanted else self._prog.RemoveConstraint)(row)
+                self._slot_rows_in[j] = wanted
         centres = np.zeros((self._N + 1, self._M, 2))
         centres[:, :K] = data.centres
         radii_squared = np.zeros(self._M)

@@ -68,6 +68,9 @@ class MpcStepData:
       radii_squared: their squared keep-out radii, shape (K,) [m^2].
       slots: their indices in the obstacle list, nearest first, shape (K,).
       velocities: their velocities, shape (K, 2) [m/s] (the viability barrier's kernel speed and frame).
+      distance_rows: whether each one's DCBF rows on h can bind within the horizon (``dcbf_can_bind``), shape
+        (K,); the solver leaves the others out. All true with the distance barrier, whose other obstacles are
+        not kept at all.
     """
 
     z0: np.ndarray
@@ -76,7 +79,8 @@ class MpcStepData:
     centres: np.ndarray
     radii_squared: np.ndarray
     slots: np.ndarray
-    velocities: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 2)))
+    velocities: np.ndarray
+    distance_rows: np.ndarray
 
     @property
     def target(self) -> np.ndarray:
@@ -94,10 +98,10 @@ def mpc_step_data(
 ) -> MpcStepData:
     """The targets and the obstacles one solve constrains; ``radii`` (M,) [m] are the obstacles' keep-out radii.
 
-    The nearest ``max_obstacles`` obstacles are kept; with
-    ``drop_inactive_obstacles`` and the distance barrier, those whose DCBF rows
-    cannot bind anywhere within the horizon's reach (see ``dcbf_can_bind``) are
-    left out too: the optimum is the same with or without them.
+    The nearest ``max_obstacles`` obstacles are kept. With ``drop_inactive_obstacles``, the distance rows that
+    cannot bind anywhere within the horizon's reach (see ``dcbf_can_bind``) are left out: the optimum is the
+    same with or without them. With the distance barrier such an obstacle is left out; with the viability
+    barrier it stays, for its V rows (the bound is on h, not on V), without its distance rows.
     """
     z0 = np.asarray(z0, dtype=float)
     target = np.array(reference.states, dtype=float)
@@ -107,11 +111,12 @@ def mpc_step_data(
         raise ValueError(f"radii has shape {radii.shape} for {len(obstacles)} obstacles")
     slots = obstacles.nearest(z0, radii, config.max_obstacles)
     centres = obstacles.predicted_centres(reference.times)[:, slots]
-    # dcbf_can_bind bounds the distance rows only: with the viability barrier every nearby obstacle stays.
-    if config.drop_inactive_obstacles and config.barrier == "distance" and len(slots):
+    binding = np.ones(len(slots), dtype=bool)
+    if config.drop_inactive_obstacles and len(slots):
         speeds = np.linalg.norm(obstacles.velocities()[slots], axis=1)
         binding = dcbf_can_bind(z0[:2], centres, radii[slots], speeds, config.dt, limits.v_max, config.gamma)
-        slots, centres = slots[binding], centres[:, binding]
+        if config.barrier == "distance":
+            slots, centres, binding = slots[binding], centres[:, binding], binding[binding]
     return MpcStepData(
         z0=z0,
         target_states=target,
@@ -120,6 +125,7 @@ def mpc_step_data(
         radii_squared=radii[slots] ** 2,
         slots=slots,
         velocities=obstacles.velocities()[slots],
+        distance_rows=binding,
     )
 
 

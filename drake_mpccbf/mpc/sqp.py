@@ -258,9 +258,9 @@ class MpcCbfSqpProblem:
 
         p = states[:, :2]
         dcbf_values = np.zeros((self._M, N, 4))
-        self._lower[self._dcbf_rows] = -np.inf  # slots without an obstacle
+        self._lower[self._dcbf_rows] = -np.inf  # slots without an obstacle, or whose rows cannot bind
         position_curvature = np.zeros(N + 1)
-        for j in range(len(data.slots)):
+        for j in np.flatnonzero(data.distance_rows):
             c = data.centres[:, j]
             h = keep_out_barrier(p, c, np.sqrt(data.radii_squared[j]))
             grad = keep_out_barrier_gradient(p, c)  # (N + 1, 2)

@@ -96,28 +96,33 @@ def guidance_flow(
 
     ``heading`` [rad] places the point whose side of a near head-on obstacle is taken (none: the robot's own).
     """
-    flow = np.asarray(goal_xy, dtype=float) - p
-    norm = np.linalg.norm(flow)
+    # Scalar math (not numpy) on purpose, as in go_to_pose_command: this runs N times per control step, per
+    # obstacle. The sums and square roots are numpy's 2-vector norm and dot product, bit for bit.
+    px, py = float(p[0]), float(p[1])
+    fx, fy = float(goal_xy[0]) - px, float(goal_xy[1]) - py
+    norm = math.sqrt(fx * fx + fy * fy)
     if norm < 1e-9:
         return np.zeros(2)
-    flow = flow / norm
-    for centre, radius in zip(centres, guard_radii, strict=True):
-        offset = p - centre
-        distance = max(np.linalg.norm(offset), 1e-9)
-        normal = offset / distance
-        tangent = np.array([-normal[1], normal[0]])
-        along_normal, along_tangent = flow @ normal, flow @ tangent
+    fx, fy = fx / norm, fy / norm
+    centres = np.asarray(centres, dtype=float)
+    for j, ((cx, cy), radius) in enumerate(zip(centres.tolist(), np.asarray(guard_radii).tolist(), strict=True)):
+        ox, oy = px - cx, py - cy
+        distance = max(math.sqrt(ox * ox + oy * oy), 1e-9)
+        nx, ny = ox / distance, oy / distance  # the normal; the tangent is (-ny, nx)
+        along_normal, along_tangent = fx * nx + fy * ny, fx * -ny + fy * nx
         if along_normal >= 0.0:
             continue  # moving away: no modulation (no "tail" behind the obstacle)
         inverse_ratio = min(radius / distance, 1.0)  # 1/G, saturated on and inside the guard circle
         if abs(along_tangent) < _HEAD_ON:
-            side = np.sign(along_tangent)
+            side = float(np.sign(along_tangent))
             if heading is not None:
-                side = _side_of(_point_ahead(p, heading), goal_xy, centre)
+                side = _side_of(_point_ahead(p, heading), goal_xy, centres[j])
             along_tangent = (side if side != 0.0 else 1.0) * max(abs(along_tangent), 0.05)  # exact head-on: CCW
-        flow = (1.0 - inverse_ratio) * along_normal * normal + (1.0 + inverse_ratio) * along_tangent * tangent
-        flow = flow / max(np.linalg.norm(flow), 1e-12)
-    return flow
+        normal_part, tangent_part = (1.0 - inverse_ratio) * along_normal, (1.0 + inverse_ratio) * along_tangent
+        fx, fy = normal_part * nx + tangent_part * -ny, normal_part * ny + tangent_part * nx
+        norm = max(math.sqrt(fx * fx + fy * fy), 1e-12)
+        fx, fy = fx / norm, fy / norm
+    return np.array([fx, fy])
 
 
 def _point_ahead(p: np.ndarray, heading: float) -> np.ndarray:
@@ -135,13 +140,14 @@ def _avoidance_weight(
     p: np.ndarray, goal_xy: np.ndarray, centres: np.ndarray, guard_radii: np.ndarray, guard_distance: float
 ) -> float:
     """0 far from every obstacle ahead, 1 on a guard circle ahead."""
-    to_goal = np.asarray(goal_xy, dtype=float) - p
-    goal_distance = math.hypot(to_goal[0], to_goal[1])
+    px, py = float(p[0]), float(p[1])
+    gx, gy = float(goal_xy[0]) - px, float(goal_xy[1]) - py
+    goal_distance = math.hypot(gx, gy)
     weight = 0.0
-    for centre, radius in zip(centres, guard_radii, strict=True):
-        offset = centre - p
-        distance = math.hypot(offset[0], offset[1])
-        if offset @ to_goal > 0.0 and distance < goal_distance + radius:  # ahead
+    for (cx, cy), radius in zip(np.asarray(centres).tolist(), np.asarray(guard_radii).tolist(), strict=True):
+        ox, oy = cx - px, cy - py
+        distance = math.hypot(ox, oy)
+        if ox * gx + oy * gy > 0.0 and distance < goal_distance + radius:  # ahead
             weight = max(weight, min(max(1.0 - (distance - radius) / guard_distance, 0.0), 1.0))
     return weight
 
@@ -186,12 +192,22 @@ def meeting_centres(
     The lead is gap / (robot_speed + approach speed), in [0, max_lead_s] [s];
     velocities (M, 2) [m/s], guard_radii (M,) [m]. Static obstacles stay put.
     """
-    offsets = centres - p
-    distances = np.maximum(np.hypot(offsets[:, 0], offsets[:, 1]), 1e-9)
-    approach = np.maximum(-(velocities[:, 0] * offsets[:, 0] + velocities[:, 1] * offsets[:, 1]) / distances, 0.0)
-    gaps = np.maximum(distances - guard_radii, 0.0)
-    lead = np.minimum(gaps / (robot_speed + approach), max_lead_s)
-    return centres + lead[:, None] * velocities
+    offsets = np.asarray(centres, dtype=float) - p
+    distances = np.hypot(offsets[:, 0], offsets[:, 1]).tolist()  # numpy's hypot (C's), not math.hypot: bit for bit
+    met = []
+    for (cx, cy), (ox, oy), distance, (vx, vy), radius in zip(
+        np.asarray(centres).tolist(),
+        offsets.tolist(),
+        distances,
+        np.asarray(velocities).tolist(),
+        np.asarray(guard_radii).tolist(),
+        strict=True,
+    ):
+        distance = max(distance, 1e-9)
+        approach = max(-(vx * ox + vy * oy) / distance, 0.0)
+        lead = min(max(distance - radius, 0.0) / (robot_speed + approach), max_lead_s)
+        met.append((cx + lead * vx, cy + lead * vy))
+    return np.array(met, dtype=float).reshape(-1, 2)
 
 
 def plan_reference(
@@ -238,9 +254,10 @@ def plan_reference(
             _point_ahead(z0[:2], z0[2]), goal[:2], centres[0][static], guard_radii[static], keep_out_radii[static]
         )
     )
+    moving = bool(np.any(velocities))
     for k in range(horizon):
         meeting = centres[k]
-        if np.any(velocities):  # a static obstacle is met where it is
+        if moving:  # a static obstacle is met where it is
             meeting = meeting_centres(
                 states[k, :2], centres[k], velocities, guard_radii, limits.v_max, gains.meeting_lead_max_s
             )

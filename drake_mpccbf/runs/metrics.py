@@ -6,6 +6,7 @@ import numpy as np
 
 from drake_mpccbf.barriers import clearance, keep_out_barrier
 from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M, pose_error
+from drake_mpccbf.plant import within_wheel_limits
 from drake_mpccbf.port_values import HEALTHY, UNHEALTHY, UNVERIFIABLE
 from drake_mpccbf.scenario import ObstacleConfig, Scenario, true_obstacles
 
@@ -184,6 +185,9 @@ def run_summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -
         "steps": int(len(t) - 1),
         "max_abs_v": float(np.abs(command[:, 0]).max()),
         "max_abs_omega": float(np.abs(command[:, 1]).max()),
+        "plant": scenario.plant.model,
+        # What the real Burger would not apply as sent (plant.within_wheel_limits), whatever the plant simulated.
+        "commands_outside_wheel_limits": int(np.sum(~within_wheel_limits(command, scenario.plant))),
         "min_dcbf_margin": float(np.nanmin(signals["dcbf_margin"])) if len(t) > 1 else None,
         "solve_time_ms": percentiles_ms(signals["solve_time_s"]),
         "solver": scenario.controller.solver,

@@ -4,6 +4,12 @@ description: "Crowded: 6 static obstacles and 2 moving ones whose paths cross th
 robot:                      # TurtleBot3 Burger (paper Table 1)
   v_max: 0.22               # [m/s]
   omega_max: 2.84           # [rad/s]
+plant:                      # the robot simulated (docs/plant.md)
+  model: ideal              # eq. (1), the command applied at once (paper); turtlebot3: the Burger's firmware and motors
+  command_latency_s: 0.05   # [s] turtlebot3: command sent -> firmware (an assumption)
+  wheel_lag_s: 0.1          # [s] turtlebot3: first-order lag of each wheel (an assumption)
+  over_limit: reject        # turtlebot3: a wheel goal over the motor's Velocity Limit is refused (or clamp)
+  velocity_limit: 265       # turtlebot3: the XL430-W250's Velocity Limit register [0.229 rpm]
 controller:
   dt: 0.1                   # [s] (paper)
   horizon: 8                # N (paper)

@@ -1,38 +1,60 @@
-"""The simulated TurtleBot3 Burger: discrete unicycle kinematics."""
+"""The simulated TurtleBot3 Burger: ``plant.model`` ideal (eq. (1)) or turtlebot3 (drake_mpccbf.plant)."""
 
 from __future__ import annotations
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
-from drake_mpccbf.dynamics import saturate, unicycle_step, wrap_angle
-from drake_mpccbf.scenario import RobotLimits
+from drake_mpccbf import plant as robot_plant
+from drake_mpccbf.scenario import PlantConfig, RobotLimits
 
 
 class DifferentialDriveRobot(LeafSystem):
-    """Eq. (1) stepped every dt, with the input saturated to the robot's limits.
+    """The robot stepped every dt under the command held since the last sample.
 
     Input ports:
       command: [v, omega], shape (2,) [m/s, rad/s].
     Output ports:
       pose: [x, y, theta], shape (3,) [m, m, rad], theta wrapped to [-pi, pi).
 
-    State: the pose, updated by a periodic discrete update at dt. The update
-    at t_k applies the command held at t_k, so z_{k+1} = step(z_k, u_k).
+    State: ``ideal``, the pose; ``turtlebot3``, the plant's state vector (``plant.initial_state``: the pose,
+    the wheels' speeds and goals, the commands in flight), in both cases updated by a periodic discrete update
+    at dt. The update at t_k applies the command held at t_k: ideal, z_{k+1} = step(z_k, u_k) with u_k saturated
+    to the input box; turtlebot3, dt / PLANT_TICK_S ticks of the firmware, motors and latency with u_k sent.
     """
 
-    def __init__(self, limits: RobotLimits, dt: float, initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)):
+    def __init__(
+        self,
+        limits: RobotLimits,
+        dt: float,
+        initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        plant: PlantConfig | None = None,
+    ):
         super().__init__()
         self._limits = limits
         self._dt = dt
+        self._plant = plant or PlantConfig()
         self._command_port = self.DeclareVectorInputPort("command", 2)
-        self._state_index = self.DeclareDiscreteState(BasicVector(np.asarray(initial_pose, dtype=float)))
-        self.DeclareStateOutputPort("pose", self._state_index)
-        self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self.UpdatePose)
+        pose = np.asarray(initial_pose, dtype=float)
+        if self._plant.model == "ideal":
+            self._state_index = self.DeclareDiscreteState(BasicVector(pose))
+            self.DeclareStateOutputPort("pose", self._state_index)
+            self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self.UpdatePose)
+        else:
+            self._state_index = self.DeclareDiscreteState(BasicVector(robot_plant.initial_state(self._plant, pose)))
+            self.DeclareVectorOutputPort("pose", 3, self.CalcPose, {self.discrete_state_ticket(self._state_index)})
+            self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self.UpdatePlant)
 
     def UpdatePose(self, context: Context, next_state: DiscreteValues) -> None:
         z = context.get_discrete_state(self._state_index).value()
-        u = saturate(self._command_port.Eval(context), self._limits.v_max, self._limits.omega_max)
-        z_next = unicycle_step(z, u, self._dt)
-        z_next[2] = wrap_angle(z_next[2])
-        next_state.set_value(self._state_index, z_next)
+        next_state.set_value(
+            self._state_index, robot_plant.ideal_step(z, self._command_port.Eval(context), self._limits, self._dt)
+        )
+
+    def UpdatePlant(self, context: Context, next_state: DiscreteValues) -> None:
+        state = context.get_discrete_state(self._state_index).value()
+        command = self._command_port.Eval(context)
+        next_state.set_value(self._state_index, robot_plant.turtlebot3_hold(state, command, self._plant, self._dt))
+
+    def CalcPose(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(robot_plant.pose_of(context.get_discrete_state(self._state_index).value()))

@@ -393,6 +393,8 @@ def verify_configuration(
         "scenario": name,
         "overrides": overrides,
         "seed": seed,
+        # The one-step check steps eq. (1); the rollouts run the scenario's plant (systems/robot.py).
+        "plant": {"one_step": "ideal", "rollouts": scenario.plant.model},
         "samples": len(one_step),
         "near_boundary_samples": int(near.sum()),
         "feasible": len(feasible),

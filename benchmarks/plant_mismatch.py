@@ -1,0 +1,110 @@
+"""What the gap between the ideal model and the TurtleBot3 Burger costs the controller, by ground truth.
+
+python benchmarks/plant_mismatch.py [--out docs/results/plant/mismatch.json]
+
+The controller as shipped (it plans for the ideal box 0.22 x 2.84 and an instant response) drives the paper
+scenarios and ``crowded`` on each plant variant below, with oracle and LiDAR perception: reached, time,
+final error, keep-out entries and the share of commands the Burger would not apply as sent
+(``commands_outside_wheel_limits``). The variants isolate each part of the mismatch. Also draws the input
+sets beside the commands of one ideal paper-dynamic run (``input_sets.png``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from drake_mpccbf import plant  # noqa: E402
+from drake_mpccbf.scenario import load_scenario  # noqa: E402
+from drake_mpccbf.simulation import simulate  # noqa: E402
+
+SCENARIOS = ("paper-static", "paper-dynamic", "crowded")
+PERCEPTION = ("oracle", "lidar")
+VARIANTS = {  # name -> scenario overrides
+    "ideal": [],
+    "turtlebot3": ["plant.model=turtlebot3"],
+    "limits only": ["plant.model=turtlebot3", "plant.command_latency_s=0.0", "plant.wheel_lag_s=0.0"],
+    "limits, clamped": ["plant.model=turtlebot3", "plant.over_limit=clamp"],
+    "lag 0.2 s": ["plant.model=turtlebot3", "plant.over_limit=clamp", "plant.wheel_lag_s=0.2"],
+    "latency 0.1 s": ["plant.model=turtlebot3", "plant.over_limit=clamp", "plant.command_latency_s=0.1"],
+}
+
+
+def one_run(job: tuple[str, str, str]) -> dict:
+    name, perception, variant = job
+    scenario = load_scenario(name, [f"perception={perception}", *VARIANTS[variant]])
+    summary = simulate(scenario, name).summary
+    return {
+        "scenario": name,
+        "perception": perception,
+        "variant": variant,
+        "reached": summary["reached"],
+        "time_to_goal_s": summary["time_to_goal_s"],
+        "final_error": summary["final_error"],
+        "min_h": summary["min_h"],
+        "entered_keep_out": summary["min_h"] < 0,
+        "collided": summary["collided"],
+        "commands_outside_wheel_limits": summary["commands_outside_wheel_limits"],
+        "steps": summary["steps"],
+        "stop_reason": summary["stop_reason"],
+    }
+
+
+def input_sets_figure(path: Path) -> None:
+    """The ideal box, the firmware's box and the wheel-limit polygon, with one ideal run's commands."""
+    scenario = load_scenario("paper-dynamic")
+    commands = simulate(scenario).signals["command"]
+    inside = plant.within_wheel_limits(commands, scenario.plant)
+    r, c = scenario.robot, plant.wheel_limit_speed(scenario.plant)
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    box = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1], [1, 1]])
+    ax.plot(*(box * [r.omega_max, r.v_max]).T, "k--", label=f"ideal box ({r.v_max}, {r.omega_max})")
+    ax.plot(*(box * [plant.FIRMWARE_OMEGA_MAX, plant.FIRMWARE_V_MAX]).T, "b:", label="firmware clamp (0.2108, 2.635)")
+    diamond = np.array(
+        [[0, c], [c / (plant.WHEEL_SEPARATION_M / 2), 0], [0, -c], [-c / (plant.WHEEL_SEPARATION_M / 2), 0]]
+    )
+    ax.fill(
+        diamond[:, 0], diamond[:, 1], color="tab:green", alpha=0.25, label="applied as sent: |v| + 0.08 |ω| ≤ 0.2097"
+    )
+    ax.scatter(commands[inside, 1], commands[inside, 0], s=6, color="tab:green", label="commands inside")
+    ax.scatter(commands[~inside, 1], commands[~inside, 0], s=6, color="tab:red",
+               label=f"commands outside ({(~inside).sum()} of {len(commands)})")  # fmt: skip
+    ax.set_xlabel("ω [rad/s]")
+    ax.set_ylabel("v [m/s]")
+    ax.set_title("paper-dynamic, the shipped controller: what a Burger applies")
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("docs/results/plant/mismatch.json"))
+    args = parser.parse_args()
+    jobs = [(s, p, v) for s in SCENARIOS for p in PERCEPTION for v in VARIANTS]
+    started = time.perf_counter()
+    with ProcessPoolExecutor(2) as pool:
+        rows = []
+        for row in pool.map(one_run, jobs):
+            rows.append(row)
+            print(f"{row['scenario']:14s} {row['perception']:6s} {row['variant']:16s} reached {row['reached']!s:5s} "
+                  f"t {row['time_to_goal_s']}  min h {row['min_h']:.3f}  outside {row['commands_outside_wheel_limits']}"
+                  f"/{row['steps'] + 1}", flush=True)  # fmt: skip
+    report = {"variants": VARIANTS, "runs": rows, "wall_time_s": time.perf_counter() - started}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2))
+    input_sets_figure(args.out.parent / "input_sets.png")
+
+
+if __name__ == "__main__":
+    main()

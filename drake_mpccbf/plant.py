@@ -1,0 +1,142 @@
+"""The robot that ``simulate`` and the emulator drive: ``ideal``, or the TurtleBot3 Burger as it really is.
+
+``ideal`` is eq. (1) with the command applied at once within the input box. ``turtlebot3`` follows a
+``/cmd_vel`` command down the Burger's own chain, stepped every ``PLANT_TICK_S`` (10 ms):
+
+1. **Latency.** The firmware has the command ``command_latency_s`` after it was sent (Wi-Fi, the ROS 2 node,
+   the serial link). An assumption: no figure is published.
+2. **The ROS 2 node** sends v and omega times 100 as integers: truncated toward zero to 0.01 m/s, 0.01 rad/s.
+3. **The OpenCR firmware**, every 20 ms (``INTERVAL_MS_TO_CONTROL_MOTOR``), clamps v to +-0.2108 m/s
+   (0.033 m x 2 pi x 61 rpm / 60 s, the Burger's ``model_motor_rpm``) and omega to +-2.635 rad/s (that over
+   the 0.080 m turning radius), splits them into wheel speeds v -+ omega L / 2 (L = 0.160 m), converts each
+   to Dynamixel units of 0.229 rpm (x 1263.63), clamps it to +-337 (``LIMIT_X_MAX_VELOCITY``) and truncates
+   it to an integer. Source: ROBOTIS-GIT/OpenCR, ``libraries/turtlebot3_ros2``: ``turtlebot3.cpp``
+   (``burger_info``, ``begin``, the ``ADDR_CMD_VEL_*`` callback), ``turtlebot3_motor_driver.cpp``
+   (``control_motors``), ``turtlebot3.h``.
+4. **The XL430-W250** refuses a Goal Velocity above its Velocity Limit register (default 265 units, 0.2097 m/s
+   at the wheel) with a Data Limit Error (DYNAMIXEL Protocol 2.0), so that wheel keeps its previous goal
+   (``over_limit: reject``); ``clamp`` is the kinder reading. The firmware's 337 is the Waffle's XM430 limit.
+5. **The wheels** follow their goals with a first-order lag (``wheel_lag_s``, an assumption).
+6. **The pose** integrates the wheel speeds, v = (w_l + w_r) / 2 and omega = (w_r - w_l) / L, with
+   ``dynamics.unicycle_step`` over each tick.
+
+So the commands that reach the wheels unchanged form the polygon |v| + (L / 2) |omega| <= 0.2097 m/s
+(``wheel_limit_speed``): at full speed the Burger cannot turn, and 0.22 m/s is out of reach.
+
+The state is one flat vector, so a Drake system can keep it as discrete state:
+[x, y, theta, w_l, w_r, goal_l, goal_r, tick, then the commands in flight, oldest first (2 per tick of
+latency)] ([m, m, rad, m/s, m/s, units, units, -, m/s and rad/s]).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from drake_mpccbf.dynamics import COMMAND_RESOLUTION, saturate, unicycle_step, wrap_angle
+from drake_mpccbf.scenario import PLANT_TICK_S, PlantConfig, RobotLimits
+
+WHEEL_SEPARATION_M = 0.160  # Burger: burger_info.wheel_separation
+WHEEL_RADIUS_M = 0.033  # burger_info.wheel_radius
+TURNING_RADIUS_M = 0.080  # burger_info.turning_radius
+MOTOR_RPM = 61  # TurtleBot3Core::begin, the Burger's model_motor_rpm
+UNITS_PER_M_S = 1263.632956882  # VELOCITY_CONSTANT_VALUE: Dynamixel velocity units (0.229 rpm) per m/s at the wheel
+FIRMWARE_WHEEL_CLAMP = 337  # LIMIT_X_MAX_VELOCITY [units]
+FIRMWARE_PERIOD_TICKS = 2  # INTERVAL_MS_TO_CONTROL_MOTOR = 20 ms, in PLANT_TICK_S
+FIRMWARE_V_MAX = WHEEL_RADIUS_M * 2 * math.pi * MOTOR_RPM / 60  # 0.2108 m/s
+FIRMWARE_OMEGA_MAX = FIRMWARE_V_MAX / TURNING_RADIUS_M  # 2.635 rad/s
+_POSE, _WHEELS, _GOALS, _TICK, _IN_FLIGHT = slice(0, 3), slice(3, 5), slice(5, 7), 7, 8
+
+
+def wheel_limit_speed(config: PlantConfig) -> float:
+    """The largest wheel speed [m/s] the motors accept: |v| + (L / 2) |omega| must stay under it."""
+    return config.velocity_limit / UNITS_PER_M_S
+
+
+def within_wheel_limits(commands: np.ndarray, config: PlantConfig) -> np.ndarray:
+    """Whether each command [v, omega] (..., 2) reaches the wheels unchanged by the firmware's and the motors'
+    limits (up to the 0.01 truncation, which only shrinks it), shape (...)."""
+    u = np.asarray(commands, dtype=float)
+    v, omega = u[..., 0], u[..., 1]
+    wheel = np.abs(v) + 0.5 * WHEEL_SEPARATION_M * np.abs(omega)
+    return (wheel <= wheel_limit_speed(config)) & (np.abs(v) <= FIRMWARE_V_MAX) & (np.abs(omega) <= FIRMWARE_OMEGA_MAX)
+
+
+def latency_ticks(config: PlantConfig) -> int:
+    """The command latency in plant ticks."""
+    return round(config.command_latency_s / PLANT_TICK_S)
+
+
+def initial_state(config: PlantConfig, pose: np.ndarray) -> np.ndarray:
+    """The turtlebot3 plant at rest at ``pose`` (3,), nothing in flight: the state vector (see the module)."""
+    state = np.zeros(_IN_FLIGHT + 2 * latency_ticks(config))
+    state[_POSE] = pose
+    return state
+
+
+def pose_of(state: np.ndarray) -> np.ndarray:
+    """[x, y, theta] (3,) of a state vector."""
+    return np.asarray(state)[_POSE]
+
+
+def wheel_speeds_of(state: np.ndarray) -> np.ndarray:
+    """[w_l, w_r] (2,) [m/s] of a state vector."""
+    return np.asarray(state)[_WHEELS]
+
+
+def body_velocity_of(state: np.ndarray) -> np.ndarray:
+    """[v, omega] (2,) [m/s, rad/s] of a state vector's wheel speeds."""
+    left, right = np.asarray(state)[_WHEELS]
+    return np.array([0.5 * (left + right), (right - left) / WHEEL_SEPARATION_M])
+
+
+def firmware_wheel_goals(command: np.ndarray, previous: np.ndarray, config: PlantConfig) -> np.ndarray:
+    """The wheels' goal velocities [units] (2,) the motors hold after the firmware writes ``command`` [v, omega].
+
+    ``previous`` (2,) are the goals they held: a goal over the Velocity Limit is refused, so it stays
+    (``over_limit: reject``), or is cut to the limit (``clamp``).
+    """
+    u = np.nan_to_num(np.asarray(command, dtype=float), nan=0.0)
+    u = np.trunc(np.round(u / COMMAND_RESOLUTION, 9)) * COMMAND_RESOLUTION  # the ROS 2 node's x 100, as int32
+    v = min(max(u[0], -FIRMWARE_V_MAX), FIRMWARE_V_MAX)
+    omega = min(max(u[1], -FIRMWARE_OMEGA_MAX), FIRMWARE_OMEGA_MAX)
+    half = 0.5 * omega * WHEEL_SEPARATION_M
+    goals = np.clip(np.array([v - half, v + half]) * UNITS_PER_M_S, -FIRMWARE_WHEEL_CLAMP, FIRMWARE_WHEEL_CLAMP)
+    goals = np.trunc(goals)
+    over = np.abs(goals) > config.velocity_limit
+    if config.over_limit == "clamp":
+        return np.where(over, np.sign(goals) * config.velocity_limit, goals)
+    return np.where(over, previous, goals)
+
+
+def turtlebot3_tick(state: np.ndarray, command: np.ndarray, config: PlantConfig) -> np.ndarray:
+    """The turtlebot3 plant one PLANT_TICK_S later, with ``command`` [v, omega] (2,) sent during this tick."""
+    state = np.array(state, dtype=float)
+    in_flight = np.concatenate([state[_IN_FLIGHT:], np.asarray(command, dtype=float)])
+    arrived, state[_IN_FLIGHT:] = in_flight[:2], in_flight[2:]
+    if int(state[_TICK]) % FIRMWARE_PERIOD_TICKS == 0:
+        state[_GOALS] = firmware_wheel_goals(arrived, state[_GOALS], config)
+    targets = state[_GOALS] / UNITS_PER_M_S
+    follow = 1.0 if config.wheel_lag_s == 0 else 1.0 - math.exp(-PLANT_TICK_S / config.wheel_lag_s)
+    state[_WHEELS] += (targets - state[_WHEELS]) * follow
+    pose = unicycle_step(state[_POSE], body_velocity_of(state), PLANT_TICK_S)
+    pose[2] = wrap_angle(pose[2])
+    state[_POSE] = pose
+    state[_TICK] += 1
+    return state
+
+
+def ideal_step(pose: np.ndarray, command: np.ndarray, limits: RobotLimits, dt: float) -> np.ndarray:
+    """Eq. (1): the pose (3,) dt [s] later under ``command`` (2,) saturated to the input box, heading wrapped."""
+    pose = unicycle_step(pose, saturate(command, limits.v_max, limits.omega_max), dt)
+    pose[2] = wrap_angle(pose[2])
+    return pose
+
+
+def turtlebot3_hold(state: np.ndarray, command: np.ndarray, config: PlantConfig, duration_s: float) -> np.ndarray:
+    """The turtlebot3 plant ``duration_s`` (a multiple of PLANT_TICK_S) later, ``command`` (2,) sent each tick:
+    a zero-order hold, as the controller's command between its samples."""
+    for _ in range(round(duration_s / PLANT_TICK_S)):
+        state = turtlebot3_tick(state, command, config)
+    return state
