@@ -40,6 +40,7 @@ VARIANTS = {  # name -> scenario overrides
 
 
 def one_run(job: tuple[str, str, str]) -> dict:
+    """Simulate (scenario, perception, variant); the summary's ground-truth figures."""
     name, perception, variant = job
     scenario = load_scenario(name, [f"perception={perception}", *VARIANTS[variant]])
     summary = simulate(scenario, name).summary
@@ -88,6 +89,7 @@ def input_sets_figure(path: Path) -> None:
 
 
 def main() -> None:
+    """Every scenario x perception x variant on 2 processes; the report and the figure."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("docs/results/plant/mismatch.json"))
     args = parser.parse_args()

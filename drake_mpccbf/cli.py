@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses as dc
 import math
+import os
 import sys
 from collections.abc import Callable
 
@@ -436,6 +437,24 @@ def _scenarios(args: argparse.Namespace) -> Work:
     return work
 
 
+def _fit_plant(args: argparse.Namespace) -> Work:
+    from drake_mpccbf.hardware.plant_fit import PlantFitError, fit_bag
+
+    if not os.path.isfile(args.bag):
+        raise UsageError(f"bag {args.bag!r} not found")
+    scenario = _load_scenario(args.scenario, args.set)
+
+    def work() -> int:
+        try:
+            fit = fit_bag(args.bag, scenario.plant)
+        except PlantFitError as error:
+            return _fail("fit-plant", error)
+        print(to_strict_json({**dc.asdict(fit), "set": " ".join(f"--set {o}" for o in fit.overrides())}, indent=2))
+        return 0
+
+    return work
+
+
 def _show_scenario(args: argparse.Namespace) -> Work:
     scenario: Scenario = _load_scenario(args.scenario, args.set, label="scenario")
 
@@ -550,6 +569,16 @@ def build_parser() -> argparse.ArgumentParser:
     again.add_argument("counterexamples", help="a counterexamples.json written by verify")
     again.add_argument("--index", type=_int_at_least(0), default=0, help="which entry (0: the first)")
     again.set_defaults(prepare=_replay)
+
+    fit = commands.add_parser(
+        "fit-plant", help="fit plant.command_latency_s and plant.wheel_lag_s to a recorded run (/cmd_vel, /odom)"
+    )
+    fit.add_argument("bag", help="a run.mcap (hil, or a real robot's ros2 bag in MCAP)")
+    fit.add_argument(
+        "--scenario", type=_text, default="paper-static", help="whose plant.over_limit and velocity_limit apply"
+    )
+    fit.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    fit.set_defaults(prepare=_fit_plant)
 
     listing = commands.add_parser("scenarios", help="list the shipped scenarios")
     listing.set_defaults(prepare=_scenarios)

@@ -24,9 +24,10 @@ def unicycle_step(z: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
     """
     z = np.asarray(z)
     u = np.asarray(u)
-    if z.shape == (3,) and u.shape == (2,) and z.dtype == np.float64 and u.dtype == np.float64:
-        # One float pose (the planner's roll-out, N times a step): scalar math, the same operations bit for bit.
-        (x, y, theta), (v, omega) = z.tolist(), u.tolist()
+    if z.shape == (3,) and u.shape == (2,) and z.dtype == np.float64 and u.dtype == np.float64 and math.isfinite(z[2]):
+        # One float pose (the planner's roll-out, N times a step): scalar math, the same operations bit for bit
+        # (tests/test_planning.py pins them); an infinite heading takes numpy's path, which gives NaN.
+        (x, y, theta), (v, omega), dt = z.tolist(), u.tolist(), float(dt)
         return np.array([x + dt * (v * math.cos(theta)), y + dt * (v * math.sin(theta)), theta + dt * omega])
     theta, v, omega = z[..., 2], u[..., 0], u[..., 1]
     return z + dt * np.stack([v * np.cos(theta), v * np.sin(theta), omega], axis=-1)

@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from drake_mpccbf.dynamics import COMMAND_RESOLUTION, saturate, unicycle_step, wrap_angle
+from drake_mpccbf.dynamics import saturate, unicycle_step, wrap_angle
 from drake_mpccbf.scenario import PLANT_TICK_S, PlantConfig, RobotLimits
 
 WHEEL_SEPARATION_M = 0.160  # Burger: burger_info.wheel_separation
@@ -54,13 +54,29 @@ def wheel_limit_speed(config: PlantConfig) -> float:
     return config.velocity_limit / UNITS_PER_M_S
 
 
+def node_command(commands: np.ndarray) -> np.ndarray:
+    """[v, omega] (..., 2) as the TurtleBot3's ROS 2 node hands them to the OpenCR: ``static_cast<int32_t>`` of
+    100 u, then times 0.01 in the firmware, so truncated toward zero (0.29 becomes 0.28: 0.29 x 100 is
+    28.999...); NaN as 0."""
+    u = np.nan_to_num(np.asarray(commands, dtype=float), nan=0.0)
+    return np.trunc(u * 100.0) * 0.01
+
+
+def _requested_goals(node: np.ndarray) -> np.ndarray:
+    """The firmware's wheel goals [units] (..., 2) for node commands (..., 2), before the motors' limit."""
+    v = np.clip(node[..., 0], -FIRMWARE_V_MAX, FIRMWARE_V_MAX)
+    half = 0.5 * WHEEL_SEPARATION_M * np.clip(node[..., 1], -FIRMWARE_OMEGA_MAX, FIRMWARE_OMEGA_MAX)
+    wheels = np.stack([v - half, v + half], axis=-1)
+    return np.trunc(np.clip(wheels * UNITS_PER_M_S, -FIRMWARE_WHEEL_CLAMP, FIRMWARE_WHEEL_CLAMP))
+
+
 def within_wheel_limits(commands: np.ndarray, config: PlantConfig) -> np.ndarray:
-    """Whether each command [v, omega] (..., 2) reaches the wheels unchanged by the firmware's and the motors'
-    limits (up to the 0.01 truncation, which only shrinks it), shape (...)."""
-    u = np.asarray(commands, dtype=float)
-    v, omega = u[..., 0], u[..., 1]
-    wheel = np.abs(v) + 0.5 * WHEEL_SEPARATION_M * np.abs(omega)
-    return (wheel <= wheel_limit_speed(config)) & (np.abs(v) <= FIRMWARE_V_MAX) & (np.abs(omega) <= FIRMWARE_OMEGA_MAX)
+    """Whether each command [v, omega] (..., 2), truncated by the node, reaches the wheels neither clamped by the
+    firmware nor refused by the motors, shape (...). The polygon |v| + (L / 2) |omega| <= ``wheel_limit_speed``
+    is sufficient; the truncation lets a little more through (0.215 m/s becomes 0.21, 265 units)."""
+    node = node_command(commands)
+    unclamped = (np.abs(node[..., 0]) <= FIRMWARE_V_MAX) & (np.abs(node[..., 1]) <= FIRMWARE_OMEGA_MAX)
+    return unclamped & np.all(np.abs(_requested_goals(node)) <= config.velocity_limit, axis=-1)
 
 
 def latency_ticks(config: PlantConfig) -> int:
@@ -97,39 +113,57 @@ def firmware_wheel_goals(command: np.ndarray, previous: np.ndarray, config: Plan
     ``previous`` (2,) are the goals they held: a goal over the Velocity Limit is refused, so it stays
     (``over_limit: reject``), or is cut to the limit (``clamp``).
     """
-    u = np.nan_to_num(np.asarray(command, dtype=float), nan=0.0)
-    u = np.trunc(np.round(u / COMMAND_RESOLUTION, 9)) * COMMAND_RESOLUTION  # the ROS 2 node's x 100, as int32
-    v = min(max(u[0], -FIRMWARE_V_MAX), FIRMWARE_V_MAX)
-    omega = min(max(u[1], -FIRMWARE_OMEGA_MAX), FIRMWARE_OMEGA_MAX)
-    half = 0.5 * omega * WHEEL_SEPARATION_M
-    goals = np.clip(np.array([v - half, v + half]) * UNITS_PER_M_S, -FIRMWARE_WHEEL_CLAMP, FIRMWARE_WHEEL_CLAMP)
-    goals = np.trunc(goals)
+    goals = _requested_goals(node_command(command))
     over = np.abs(goals) > config.velocity_limit
     if config.over_limit == "clamp":
         return np.where(over, np.sign(goals) * config.velocity_limit, goals)
     return np.where(over, previous, goals)
 
 
-def turtlebot3_tick(state: np.ndarray, command: np.ndarray, config: PlantConfig) -> np.ndarray:
-    """The turtlebot3 plant one PLANT_TICK_S later, with ``command`` [v, omega] (2,) sent during this tick."""
+def firmware_tick(state: np.ndarray, command: np.ndarray, config: PlantConfig) -> np.ndarray:
+    """The state (a copy) with ``command`` (2,) sent: the commands in flight move on one tick, and on the
+    firmware's ticks (every 20 ms) the one that arrives sets the wheels' goals. Wheels and pose are unchanged."""
     state = np.array(state, dtype=float)
     in_flight = np.concatenate([state[_IN_FLIGHT:], np.asarray(command, dtype=float)])
     arrived, state[_IN_FLIGHT:] = in_flight[:2], in_flight[2:]
     if int(state[_TICK]) % FIRMWARE_PERIOD_TICKS == 0:
         state[_GOALS] = firmware_wheel_goals(arrived, state[_GOALS], config)
-    targets = state[_GOALS] / UNITS_PER_M_S
-    follow = 1.0 if config.wheel_lag_s == 0 else 1.0 - math.exp(-PLANT_TICK_S / config.wheel_lag_s)
-    state[_WHEELS] += (targets - state[_WHEELS]) * follow
-    pose = unicycle_step(state[_POSE], body_velocity_of(state), PLANT_TICK_S)
-    pose[2] = wrap_angle(pose[2])
-    state[_POSE] = pose
     state[_TICK] += 1
     return state
 
 
+def goals_of(state: np.ndarray) -> np.ndarray:
+    """The wheels' goal velocities [units] (2,) of a state vector."""
+    return np.asarray(state)[_GOALS]
+
+
+def wheels_follow(speeds: np.ndarray, goals: np.ndarray, lag_s: float | np.ndarray) -> np.ndarray:
+    """Wheel speeds [m/s] (..., 2) one PLANT_TICK_S later, toward ``goals`` [units] (2,) with first-order time
+    constant ``lag_s`` [s] (a float, or an array that broadcasts against ``speeds``; 0: at once)."""
+    lag = np.asarray(lag_s, dtype=float)
+    with np.errstate(divide="ignore"):
+        follow = np.where(lag > 0, -np.expm1(-PLANT_TICK_S / np.where(lag > 0, lag, 1.0)), 1.0)
+    return speeds + (np.asarray(goals) / UNITS_PER_M_S - speeds) * follow
+
+
+def turtlebot3_tick(state: np.ndarray, command: np.ndarray, config: PlantConfig) -> np.ndarray:
+    """The turtlebot3 plant one PLANT_TICK_S later, with ``command`` [v, omega] (2,) sent during this tick."""
+    state = firmware_tick(state, command, config)
+    state[_WHEELS] = wheels_follow(state[_WHEELS], state[_GOALS], config.wheel_lag_s)
+    pose = unicycle_step(state[_POSE], body_velocity_of(state), PLANT_TICK_S)
+    pose[2] = wrap_angle(pose[2])
+    state[_POSE] = pose
+    return state
+
+
+def ideal_velocity(command: np.ndarray, limits: RobotLimits) -> np.ndarray:
+    """The ideal robot's body velocity (2,) under ``command``: saturated to the input box, NaN as 0."""
+    return saturate(np.nan_to_num(np.asarray(command, dtype=float), nan=0.0), limits.v_max, limits.omega_max)
+
+
 def ideal_step(pose: np.ndarray, command: np.ndarray, limits: RobotLimits, dt: float) -> np.ndarray:
-    """Eq. (1): the pose (3,) dt [s] later under ``command`` (2,) saturated to the input box, heading wrapped."""
-    pose = unicycle_step(pose, saturate(command, limits.v_max, limits.omega_max), dt)
+    """Eq. (1): the pose (3,) dt [s] later under ``command`` (2,) (``ideal_velocity``), heading wrapped."""
+    pose = unicycle_step(pose, ideal_velocity(command, limits), dt)
     pose[2] = wrap_angle(pose[2])
     return pose
 
@@ -137,6 +171,9 @@ def ideal_step(pose: np.ndarray, command: np.ndarray, limits: RobotLimits, dt: f
 def turtlebot3_hold(state: np.ndarray, command: np.ndarray, config: PlantConfig, duration_s: float) -> np.ndarray:
     """The turtlebot3 plant ``duration_s`` (a multiple of PLANT_TICK_S) later, ``command`` (2,) sent each tick:
     a zero-order hold, as the controller's command between its samples."""
-    for _ in range(round(duration_s / PLANT_TICK_S)):
+    ticks = duration_s / PLANT_TICK_S
+    if round(ticks) < 1 or abs(ticks - round(ticks)) > 1e-9:
+        raise ValueError(f"duration {duration_s} s is not a positive multiple of the plant's {PLANT_TICK_S} s tick")
+    for _ in range(round(ticks)):
         state = turtlebot3_tick(state, command, config)
     return state

@@ -535,9 +535,9 @@ def _check_plant(plant: PlantConfig, dt: float) -> None:
     )
     samples = dt / PLANT_TICK_S
     _require(
-        plant.model == "ideal" or abs(samples - round(samples)) < 1e-9,
+        plant.model == "ideal" or (round(samples) >= 1 and abs(samples - round(samples)) < 1e-9),
         "controller.dt",
-        f"must be a multiple of the turtlebot3 plant's {PLANT_TICK_S} s tick, got {dt}",
+        f"must be a positive multiple of the turtlebot3 plant's {PLANT_TICK_S} s tick, got {dt}",
     )
     ticks = plant.command_latency_s / PLANT_TICK_S
     _require(

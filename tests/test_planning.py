@@ -50,3 +50,26 @@ def test_goal_in_a_guard_band_is_reached_without_heading_chatter():
     # The goal lay on a static obstacle's guard circle: the flow kept the robot, at the goal position, turning
     # back and forth at +-pi until the time limit (campaign static #13, LiDAR). The guard now ends short of it.
     assert run_spec(RunSpec("static", 13, "lidar", "mpc_cbf"))["success"]
+
+
+def test_the_scalar_planner_is_bit_for_bit_the_numpy_one_it_replaced():
+    """guidance_flow, _avoidance_weight, meeting_centres and unicycle_step were rewritten in scalar arithmetic
+    for speed (session 8); their outputs on 1,600 seeded inputs are the numpy versions', frozen as hex floats."""
+    import json
+    from pathlib import Path
+
+    from planner_cases import cases
+
+    from drake_mpccbf.dynamics import unicycle_step
+    from drake_mpccbf.planning.reference import _avoidance_weight
+
+    frozen = json.loads((Path(__file__).parent / "data" / "planner_reference.json").read_text())
+    functions = {
+        "flow": lambda p, goal, c, r, heading: guidance_flow(p, goal, c, r, heading=heading),
+        "weight": lambda *args: np.array([_avoidance_weight(*args)]),
+        "meeting": meeting_centres,
+        "step": unicycle_step,
+    }
+    for (kind, args), expected in zip(cases(), frozen, strict=True):
+        got = [float(x).hex() for x in np.ravel(functions[kind](*args))]
+        assert got == expected, (kind, args)

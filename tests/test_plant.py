@@ -33,11 +33,27 @@ def test_a_wheel_goal_over_the_velocity_limit_is_refused_and_the_previous_goal_k
     np.testing.assert_array_equal(plant.firmware_wheel_goals([0.0199, 0.0], rest, BURGER), [12, 12])
 
 
-def test_the_wheel_limit_polygon():
-    inside = plant.within_wheel_limits(
-        np.array([[0.2097, 0.0], [0.0, 2.62], [0.1, 1.3], [0.22, 0.0], [0.1, 1.4], [0.0, 2.7], [-0.2, -0.1]]), BURGER
+def test_the_node_truncates_as_a_cast_of_100_u_does():
+    np.testing.assert_allclose(plant.node_command([[0.29, -2.55], [0.0199, 0.03], [np.nan, 1.0]]),
+                               [[0.28, -2.54], [0.01, 0.03], [0.0, 1.0]], atol=1e-15)  # fmt: skip
+
+
+def test_the_wheel_limits_are_the_polygon_after_the_nodes_truncation():
+    commands = np.array(
+        [[0.2097, 0.0], [0.0, 2.62], [0.1, 1.3], [0.22, 0.0], [0.1, 1.4], [0.0, 2.7], [-0.2, -0.1], [0.215, 0.0]]
     )
-    assert inside.tolist() == [True, True, True, False, False, False, True]
+    inside = plant.within_wheel_limits(commands, BURGER)
+    assert inside.tolist() == [True, True, True, False, False, False, True, True]  # 0.215 is sent as 0.21
+    # The exact test agrees with the firmware and motors on every command of a grid over the ideal box.
+    v, omega = np.meshgrid(np.linspace(-0.22, 0.22, 45), np.linspace(-2.84, 2.84, 41))
+    grid = np.column_stack([v.ravel(), omega.ravel()])
+    goals = np.array([plant.firmware_wheel_goals(u, np.full(2, np.nan), BURGER) for u in grid])
+    clamped = (np.abs(plant.node_command(grid)) > [plant.FIRMWARE_V_MAX, plant.FIRMWARE_OMEGA_MAX]).any(axis=1)
+    applied = ~np.isnan(goals).any(axis=1) & ~clamped
+    np.testing.assert_array_equal(plant.within_wheel_limits(grid, BURGER), applied)
+    # And the polygon is sufficient: every command in it is applied as sent.
+    polygon = np.abs(grid[:, 0]) + 0.08 * np.abs(grid[:, 1]) <= plant.wheel_limit_speed(BURGER)
+    assert np.all(applied[polygon]) and 0 < polygon.sum() < applied.sum()
 
 
 def test_commands_reach_the_wheels_after_the_latency_and_with_the_lag():
@@ -96,6 +112,95 @@ def test_bad_plant_settings_are_named(key, value, message):
 
 
 def test_a_controller_period_off_the_plants_tick_is_refused():
-    with pytest.raises(ScenarioError, match=r"controller\.dt.*0\.01 s tick"):
-        load_scenario("paper-static", ["plant.model=turtlebot3", "controller.dt=0.105"])
+    for dt in ("0.105", "1.0e-12"):
+        with pytest.raises(ScenarioError, match=r"controller\.dt.*0\.01 s tick"):
+            load_scenario("paper-static", ["plant.model=turtlebot3", f"controller.dt={dt}"])
     load_scenario("paper-static", ["controller.dt=0.105"])  # the ideal plant takes any dt
+    with pytest.raises(ValueError, match="not a positive multiple"):
+        plant.turtlebot3_hold(plant.initial_state(BURGER, np.zeros(3)), np.zeros(2), BURGER, 0.015)
+
+
+class _Loopback:
+    """A participant that records nothing: the emulator's plant is stepped by hand."""
+
+    def reader(self, *args):
+        return None
+
+    def writer(self, *args):
+        return self
+
+    def write(self, *args):
+        return None
+
+
+@pytest.mark.parametrize("model", ["ideal", "turtlebot3"])
+def test_the_emulator_ticks_the_scenarios_plant(model):
+    from drake_mpccbf.hardware.emulator import TurtleBot3Emulator
+
+    scenario = load_scenario("paper-static", [f"plant.model={model}", "start.theta=0.3"])
+    emulator = TurtleBot3Emulator(scenario, _Loopback())
+    commands = [np.array([0.15, 0.6])] * 30 + [np.array([np.nan, 0.2])] * 5
+    for command in commands:
+        emulator._tick(command)
+    if model == "ideal":
+        pose, velocity = scenario.start.as_array(), np.zeros(2)
+        for command in commands:
+            velocity = plant.ideal_velocity(command, scenario.robot)
+            pose = plant.ideal_step(pose, command, scenario.robot, 0.01)
+    else:
+        state = plant.initial_state(scenario.plant, scenario.start.as_array())
+        for command in commands:
+            state = plant.turtlebot3_tick(state, command, scenario.plant)
+        pose, velocity = plant.pose_of(state), plant.body_velocity_of(state)
+    np.testing.assert_array_equal(emulator.pose, pose)
+    np.testing.assert_array_equal(emulator.velocity, velocity)
+    assert np.all(np.isfinite(emulator.pose))  # a NaN command is taken as 0 by both plants
+
+
+def _recorded_run(path, config, seconds=20.0):
+    """A bag of the turtlebot3 plant under random steps inside the wheel limits: /cmd_vel at 10 Hz, /odom at 20 Hz,
+    logged on the plant's clock, as hil records a real robot."""
+    from drake_mpccbf.hardware.bag import BagRecorder
+    from drake_mpccbf.hardware.ros2_conversions import odometry_message, twist_message
+
+    rng = np.random.default_rng(3)
+    recorder = BagRecorder(path)
+    state, command = plant.initial_state(config, np.zeros(3)), np.zeros(2)
+    for k in range(round(seconds / 0.01)):
+        t = k * 0.01
+        if k % 10 == 0:
+            v = rng.uniform(-0.15, 0.15)
+            command = np.array([v, rng.uniform(-1, 1) * (0.2 - abs(v)) / 0.08])
+            recorder.write("/cmd_vel", twist_message(command, False, t), t)
+        if k % 5 == 0:
+            recorder.write("/odom", odometry_message(plant.pose_of(state), plant.body_velocity_of(state), t), t)
+        state = plant.turtlebot3_tick(state, command, config)
+    recorder.close()
+    return path
+
+
+def test_fit_plant_recovers_the_latency_and_lag_of_a_recorded_run(tmp_path):
+    from drake_mpccbf.hardware.plant_fit import fit_bag
+
+    truth = dc.replace(BURGER, command_latency_s=0.07, wheel_lag_s=0.12)
+    fit = fit_bag(_recorded_run(tmp_path / "run.mcap", truth), BURGER)
+    assert fit.command_latency_s == pytest.approx(0.07) and fit.wheel_lag_s == pytest.approx(0.12, abs=0.005)
+    assert fit.rms_wheel_speed_m_s < 1e-9 < 0.01 < fit.rms_without_lag_m_s  # noiseless: the plant itself
+    assert fit.overrides() == ["plant.command_latency_s=0.07", "plant.wheel_lag_s=0.12"]
+
+
+def test_fit_plant_cli_prints_the_overrides_and_names_a_missing_topic(tmp_path, capsys):
+    from drake_mpccbf.cli import main
+    from drake_mpccbf.hardware.bag import BagRecorder
+    from drake_mpccbf.hardware.ros2_conversions import twist_message
+
+    run = _recorded_run(tmp_path / "run.mcap", dc.replace(BURGER, command_latency_s=0.0, wheel_lag_s=0.05), 8.0)
+    assert main(["fit-plant", str(run)]) == 0
+    assert "--set plant.command_latency_s=0 --set plant.wheel_lag_s=0.05" in capsys.readouterr().out
+    commands_only = BagRecorder(tmp_path / "commands.mcap")
+    commands_only.write("/cmd_vel", twist_message(np.array([0.1, 0.0]), False, 0.0), 0.0)
+    commands_only.close()
+    assert main(["fit-plant", str(tmp_path / "commands.mcap")]) == 2
+    assert "no /odom messages" in capsys.readouterr().err
+    assert main(["fit-plant", str(tmp_path / "missing.mcap")]) == 2
+    assert "not found" in capsys.readouterr().err

@@ -154,7 +154,7 @@ def test_with_the_viability_barrier_no_nearby_obstacle_is_dropped():
 @pytest.mark.parametrize("solver", ["ipopt", "sqp"])
 def test_with_the_viability_barrier_a_kept_obstacle_whose_distance_rows_cannot_bind_has_only_its_v_rows(solver):
     """The obstacle stays for V's rows, its distance rows (which dcbf_can_bind proves inactive) leave the
-    program: fewer rows, the same optimum. Keeping them cost the viability program 28 % of its solve time."""
+    program: fewer rows, the same optimum. Keeping them was about 18 % of the viability program's solve time."""
     from drake_mpccbf.mpc.problem import mpc_step_data
 
     scenario = _with_barrier(
@@ -176,6 +176,9 @@ def test_with_the_viability_barrier_a_kept_obstacle_whose_distance_rows_cannot_b
     if solver == "ipopt":
         rows = [len(problem._prog.GetAllConstraints()) for problem in (dropping, every)]
         assert rows[1] - rows[0] == c.horizon  # the one obstacle's N distance rows
+    else:  # the fixed-pattern QP keeps the rows, off (-inf) where dropped
+        assert np.all(np.isneginf(dropping._lower[dropping._dcbf_rows[0]]))
+        assert np.all(np.isfinite(every._lower[every._dcbf_rows[0]]))
     np.testing.assert_allclose(kept.inputs, full.inputs, atol=2e-3 if solver == "ipopt" else 1e-4)
 
 

@@ -18,7 +18,6 @@ import time
 import numpy as np
 
 from drake_mpccbf import plant
-from drake_mpccbf.dynamics import saturate
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant
 from drake_mpccbf.hardware.hil import PING_TOPIC, PONG_TOPIC
@@ -94,8 +93,8 @@ class TurtleBot3Emulator:
     def _tick(self, command: np.ndarray) -> None:
         """One PLANT_TICK_S of the scenario's plant under the last command received."""
         if self.scenario.plant.model == "ideal":
-            self.velocity = saturate(np.nan_to_num(command), self.scenario.robot.v_max, self.scenario.robot.omega_max)
-            self.pose = plant.ideal_step(self.pose, self.velocity, self.scenario.robot, PLANT_TICK_S)
+            self.velocity = plant.ideal_velocity(command, self.scenario.robot)
+            self.pose = plant.ideal_step(self.pose, command, self.scenario.robot, PLANT_TICK_S)
         else:
             self._state = plant.turtlebot3_tick(self._state, command, self.scenario.plant)
             self.pose, self.velocity = plant.pose_of(self._state), plant.body_velocity_of(self._state)

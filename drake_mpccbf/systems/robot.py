@@ -29,7 +29,8 @@ class DifferentialDriveRobot(LeafSystem):
         dt: float,
         initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
         plant: PlantConfig | None = None,
-    ):
+    ) -> None:
+        """``limits``: the input box (ideal); ``dt`` [s]: the update period; ``plant``: default ideal."""
         super().__init__()
         self._limits = limits
         self._dt = dt
@@ -46,15 +47,18 @@ class DifferentialDriveRobot(LeafSystem):
             self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self.UpdatePlant)
 
     def UpdatePose(self, context: Context, next_state: DiscreteValues) -> None:
+        """ideal: one step of eq. (1) under the command held at t_k."""
         z = context.get_discrete_state(self._state_index).value()
         next_state.set_value(
             self._state_index, robot_plant.ideal_step(z, self._command_port.Eval(context), self._limits, self._dt)
         )
 
     def UpdatePlant(self, context: Context, next_state: DiscreteValues) -> None:
+        """turtlebot3: dt / PLANT_TICK_S ticks of the plant with the command held at t_k sent."""
         state = context.get_discrete_state(self._state_index).value()
         command = self._command_port.Eval(context)
         next_state.set_value(self._state_index, robot_plant.turtlebot3_hold(state, command, self._plant, self._dt))
 
     def CalcPose(self, context: Context, output: BasicVector) -> None:
+        """turtlebot3: the pose out of the plant's state vector."""
         output.SetFromVector(robot_plant.pose_of(context.get_discrete_state(self._state_index).value()))
