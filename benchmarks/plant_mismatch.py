@@ -5,8 +5,9 @@ python benchmarks/plant_mismatch.py [--out docs/results/plant/mismatch.json]
 The controller as shipped (it plans for the ideal box 0.22 x 2.84 and an instant response) drives the paper
 scenarios and ``crowded`` on each plant variant below, with oracle and LiDAR perception: reached, time,
 final error, keep-out entries and the share of commands the Burger would not apply as sent
-(``commands_outside_wheel_limits``). The variants isolate each part of the mismatch. Also draws the input
-sets beside the commands of one ideal paper-dynamic run (``input_sets.png``).
+(``commands_outside_wheel_limits``). The variants isolate each part of the mismatch; the last two plan within
+the wheel-limit polygon (``robot.wheel_speed_max``), on each plant. Also draws the input sets beside the
+commands of one ideal paper-dynamic run (``input_sets.png``).
 """
 
 from __future__ import annotations
@@ -36,6 +37,9 @@ VARIANTS = {  # name -> scenario overrides
     "limits, clamped": ["plant.model=turtlebot3", "plant.over_limit=clamp"],
     "lag 0.2 s": ["plant.model=turtlebot3", "plant.over_limit=clamp", "plant.wheel_lag_s=0.2"],
     "latency 0.1 s": ["plant.model=turtlebot3", "plant.over_limit=clamp", "plant.command_latency_s=0.1"],
+    # The first compensation: the controller plans within the wheel-limit polygon (robot.wheel_speed_max).
+    "turtlebot3, planned in the polygon": ["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097"],
+    "ideal, planned in the polygon": ["robot.wheel_speed_max=0.2097"],
 }
 
 

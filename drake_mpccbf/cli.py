@@ -140,8 +140,11 @@ def _dds_name(text: str) -> str:
 # ---------------------------------------------------------------- inputs
 
 
-def _load_scenario(name: str, overrides: list[str], label: str = "--scenario", overrides_label: str = "--set"):
-    """The scenario, or UsageError naming ``label`` (the scenario itself) or ``overrides_label`` (its overrides)."""
+def _load_scenario(
+    name: str, overrides: list[str], label: str = "--scenario", overrides_label: str = "--set", tables: bool = True
+):
+    """The scenario, or UsageError naming ``label`` (the scenario itself) or ``overrides_label`` (its overrides);
+    ``tables``: also checked to have the viability kernel's tables where its barrier needs them."""
     try:
         text = scenario_text(name)
     except (ScenarioError, OSError, ValueError) as error:
@@ -151,12 +154,12 @@ def _load_scenario(name: str, overrides: list[str], label: str = "--scenario", o
     except _SCENARIO_PROBLEMS as error:
         raise UsageError(f"{label} {name!r}: {_problem(error)}") from error
     if not overrides:
-        return _with_kernel_tables(base, label)
+        return _with_kernel_tables(base, label) if tables else base
     try:
         scenario = parse_scenario(text, overrides)
     except _SCENARIO_PROBLEMS as error:
         raise UsageError(f"{overrides_label}: {_problem(error)}") from error
-    return _with_kernel_tables(scenario, overrides_label)
+    return _with_kernel_tables(scenario, overrides_label) if tables else scenario
 
 
 def _with_kernel_tables(scenario: Scenario, label: str) -> Scenario:
@@ -273,7 +276,7 @@ def _verify(args: argparse.Namespace) -> Work:
 
 
 def _kernels(args: argparse.Namespace) -> Work:
-    scenario = _load_scenario(args.scenario, args.set)
+    scenario = _load_scenario(args.scenario, args.set, tables=False)  # building them is the point
     out = prepare_output_folder(args.out, KERNEL_ARTEFACTS, args.force)
     try:
         import hj_reachability  # noqa: F401

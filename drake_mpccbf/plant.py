@@ -5,7 +5,8 @@
 
 1. **Latency.** The firmware has the command ``command_latency_s`` after it was sent (Wi-Fi, the ROS 2 node,
    the serial link). An assumption: no figure is published.
-2. **The ROS 2 node** sends v and omega times 100 as integers: truncated toward zero to 0.01 m/s, 0.01 rad/s.
+2. **The ROS 2 node** sends v and omega times 100 as integers (``static_cast<int32_t>``, ROBOTIS-GIT/turtlebot3
+   ``turtlebot3_node/src/turtlebot3.cpp``): truncated toward zero to 0.01 m/s, 0.01 rad/s.
 3. **The OpenCR firmware**, every 20 ms (``INTERVAL_MS_TO_CONTROL_MOTOR``), clamps v to +-0.2108 m/s
    (0.033 m x 2 pi x 61 rpm / 60 s, the Burger's ``model_motor_rpm``) and omega to +-2.635 rad/s (that over
    the 0.080 m turning radius), splits them into wheel speeds v -+ omega L / 2 (L = 0.160 m), converts each

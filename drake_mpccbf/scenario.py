@@ -30,10 +30,69 @@ class ScenarioError(ValueError):
 
 @dc.dataclass
 class RobotLimits:
-    """Actuator limits of the differential-drive robot (TurtleBot3 Burger)."""
+    """Actuator limits of the differential-drive robot (TurtleBot3 Burger): the input set the controller plans in.
+
+    The box |v| <= v_max, |omega| <= omega_max, cut by the wheel limit |v| + (wheel_separation / 2) |omega| <=
+    wheel_speed_max (each wheel's speed v -+ omega L / 2; the real Burger's is 0.2097 m/s, docs/plant.md).
+    """
 
     v_max: float = 0.22  # |v| bound [m/s]
     omega_max: float = 2.84  # |omega| bound [rad/s]
+    wheel_speed_max: float = math.inf  # [m/s] bound on each wheel's speed; .inf: none (the paper's box)
+    wheel_separation: float = 0.160  # L [m] (Burger)
+
+    def wheel_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The wheel limit as rows G u <= g on u = [v, omega]: G (4, 2), g (4,); none (0 rows) without one."""
+        if not math.isfinite(self.wheel_speed_max):
+            return np.zeros((0, 2)), np.zeros(0)
+        half = 0.5 * self.wheel_separation
+        return np.array([[1.0, half], [1.0, -half], [-1.0, half], [-1.0, -half]]), np.full(4, self.wheel_speed_max)
+
+    def input_vertices(self) -> np.ndarray:
+        """The input set's vertices, counter-clockwise from (v_max, omega_max) for the box, shape (P, 2)."""
+        box = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]]) * [self.v_max, self.omega_max]
+        polygon = box
+        for normal, bound in zip(*self.wheel_rows(), strict=True):  # clip the box by each half-plane
+            inside = polygon @ normal <= bound + 1e-12
+            clipped = []
+            for i in range(len(polygon)):
+                a, b = polygon[i], polygon[(i + 1) % len(polygon)]
+                if inside[i]:
+                    clipped.append(a)
+                if inside[i] != inside[(i + 1) % len(polygon)]:
+                    t = (bound - a @ normal) / ((b - a) @ normal)
+                    clipped.append(a + t * (b - a))
+            polygon = np.array(clipped)
+        polygon = np.round(polygon, 12) + 0.0  # a clean, stable key for the kernel tables (and no -0.0)
+        return polygon[np.any(polygon != np.roll(polygon, 1, axis=0), axis=1)]  # no repeated vertex
+
+    def contains(self, u: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
+        """Whether each input [v, omega] (..., 2) is in the input set, shape (...)."""
+        u = np.asarray(u, dtype=float)
+        G, g = self.wheel_rows()
+        ok = (np.abs(u[..., 0]) <= self.v_max + tolerance) & (np.abs(u[..., 1]) <= self.omega_max + tolerance)
+        return ok & np.all(u @ G.T <= g + tolerance, axis=-1)
+
+    def speed_max(self) -> float:
+        """The largest |v| in the input set [m/s] (reached with omega = 0)."""
+        return min(self.v_max, self.wheel_speed_max)
+
+    def clip(self, u: np.ndarray) -> np.ndarray:
+        """Inputs (..., 2) clipped to the box, then scaled along their ray into the wheel limit."""
+        u = np.asarray(u, dtype=float)
+        boxed = np.stack([np.clip(u[..., 0], -self.v_max, self.v_max), np.clip(u[..., 1], -self.omega_max,
+                          self.omega_max)], axis=-1)  # fmt: skip
+        wheel = np.abs(boxed[..., 0]) + 0.5 * self.wheel_separation * np.abs(boxed[..., 1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scale = np.where(wheel > self.wheel_speed_max, self.wheel_speed_max / wheel, 1.0)
+        return boxed * scale[..., None]
+
+    def scale_into(self, u: np.ndarray) -> float:
+        """The largest s in (0, 1] with s u (2,) in the input set: scaling keeps the path's curvature."""
+        v, omega = abs(float(u[0])), abs(float(u[1]))
+        scale = min(1.0, self.v_max / max(v, 1e-12), self.omega_max / max(omega, 1e-12))
+        wheel = v + 0.5 * self.wheel_separation * omega
+        return min(scale, self.wheel_speed_max / wheel) if wheel > 0 else scale
 
 
 PLANT_TICK_S = 0.01  # the turtlebot3 plant's integration step [s] (the emulator's too)
@@ -448,7 +507,7 @@ def _require(condition: bool, key: str, message: str) -> None:
 
 
 # Floats that may be +inf; every other float must be finite.
-_INFINITY_ALLOWED = {"lidar.fail_after_s": "or .inf (never)"}
+_INFINITY_ALLOWED = {"lidar.fail_after_s": "or .inf (never)", "robot.wheel_speed_max": "or .inf (no wheel limit)"}
 _INT64 = 2**63
 
 
@@ -560,6 +619,10 @@ def validate_scenario(scenario: Scenario) -> None:
     _check_numbers(s)  # first: a NaN or an infinity is named where it is, not by a check that trips over it
     _require(s.robot.v_max > 0, "robot.v_max", f"must be > 0, got {s.robot.v_max}")
     _require(s.robot.omega_max > 0, "robot.omega_max", f"must be > 0, got {s.robot.omega_max}")
+    _require(
+        s.robot.wheel_speed_max > 0, "robot.wheel_speed_max", f"must be > 0 (.inf: none), got {s.robot.wheel_speed_max}"
+    )
+    _require(s.robot.wheel_separation > 0, "robot.wheel_separation", f"must be > 0, got {s.robot.wheel_separation}")
     c = s.controller
     _require(c.dt > 0, "controller.dt", f"must be > 0, got {c.dt}")
     _check_plant(s.plant, c.dt)

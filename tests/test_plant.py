@@ -7,8 +7,9 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from drake_mpccbf import plant
-from drake_mpccbf.scenario import PlantConfig, ScenarioError, load_scenario, validate_scenario
+from drake_mpccbf.scenario import PlantConfig, RobotLimits, ScenarioError, load_scenario, validate_scenario
 from drake_mpccbf.systems import DifferentialDriveRobot
+from drake_mpccbf.viability.kernel import KernelSpec, spec_for
 
 BURGER = PlantConfig(model="turtlebot3")
 
@@ -204,3 +205,69 @@ def test_fit_plant_cli_prints_the_overrides_and_names_a_missing_topic(tmp_path, 
     assert "no /odom messages" in capsys.readouterr().err
     assert main(["fit-plant", str(tmp_path / "missing.mcap")]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+BURGER_LIMITS = RobotLimits(wheel_speed_max=0.2097)
+
+
+def test_the_input_set_is_the_box_cut_by_the_wheel_limit():
+    box = RobotLimits()
+    np.testing.assert_array_equal(box.input_vertices(), [[0.22, 2.84], [-0.22, 2.84], [-0.22, -2.84], [0.22, -2.84]])
+    assert spec_for(box, 0.1) == KernelSpec.for_box(0.22, 2.84, dt=0.1)  # the shipped box tables keep their key
+    np.testing.assert_allclose(
+        BURGER_LIMITS.input_vertices(), [[0.0, -2.62125], [0.2097, 0.0], [0.0, 2.62125], [-0.2097, 0.0]]
+    )
+    cut = RobotLimits(v_max=0.2, omega_max=2.0, wheel_speed_max=0.2097)
+    assert len(cut.input_vertices()) == 8 and np.all(cut.contains(cut.input_vertices()))
+    assert BURGER_LIMITS.contains([[0.1, 1.3], [0.1, 1.4], [0.2097, 0.0]]).tolist() == [True, False, True]
+    np.testing.assert_allclose(BURGER_LIMITS.clip([0.22, 1.0]), np.array([0.22, 1.0]) * 0.2097 / 0.3, atol=1e-15)
+    np.testing.assert_array_equal(box.clip([[0.3, -3.0], [0.1, 1.0]]), [[0.22, -2.84], [0.1, 1.0]])
+    assert BURGER_LIMITS.speed_max() == 0.2097
+
+
+def _solve_toward_a_hard_turn(overrides):
+    from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem
+    from drake_mpccbf.planning.reference import plan_reference
+    from drake_mpccbf.port_values import ObstacleList
+
+    scenario = load_scenario("paper-static", ["robot.wheel_speed_max=0.2097", *overrides])
+    c = scenario.controller
+    z = np.array([0.0, 0.0, 1.2])  # the goal (3, 3) 0.4 rad to the right: the box's optimum is fast and turning
+    none = ObstacleList(0.0, ())
+    reference = plan_reference(
+        z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, none, np.zeros(0)
+    )
+    reference = dc.replace(reference, inputs=np.tile([0.22, -1.5], (c.horizon, 1)))  # a reference outside the set
+    return make_mpc_problem(scenario).solve(z, reference, none, keep_out_radii(none, c))
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "sqp"])
+def test_every_solver_mode_plans_within_the_wheel_limit(solver):
+    solution = _solve_toward_a_hard_turn([f"controller.solver={solver}", "controller.accept_feasible_reference=false"])
+    assert solution.success, solution.status
+    wheel = np.abs(solution.inputs[:, 0]) + 0.08 * np.abs(solution.inputs[:, 1])
+    assert np.max(wheel) <= 0.2097 + 1e-6 and np.max(wheel) > 0.2  # it uses the set, up to its edge
+
+
+def test_the_cbf_qp_and_the_fallback_stay_within_the_wheel_limit():
+    from drake_mpccbf.control.cbf_qp import CbfQpProblem
+    from drake_mpccbf.control.safety_check import input_grid
+    from drake_mpccbf.port_values import ObstacleList
+
+    scenario = load_scenario("paper-static", ["robot.wheel_speed_max=0.2097", "controller.barrier=distance"])
+    qp = CbfQpProblem(scenario.controller, scenario.robot)
+    solution = qp.solve(np.zeros(3), np.array([0.22, 2.0]), ObstacleList(0.0, ()), np.zeros(0), 0.0)
+    assert solution.success and BURGER_LIMITS.contains(solution.command)
+    assert abs(solution.command[0]) + 0.08 * abs(solution.command[1]) == pytest.approx(0.2097, abs=1e-5)
+    grid = input_grid(scenario.robot)
+    assert np.all(BURGER_LIMITS.contains(grid)) and len(grid) > 20
+
+
+def test_planning_within_the_wheel_limit_drives_the_burger_to_the_goal_with_every_command_applied():
+    """The mismatch's first fix: paper-dynamic on the turtlebot3 plant, which stood and was run into with the
+    shipped controller's commands (docs/plant.md), is reached, clear, with no command refused or clamped."""
+    from drake_mpccbf.simulation import simulate
+
+    scenario = load_scenario("paper-dynamic", ["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097"])
+    summary = simulate(scenario).summary
+    assert summary["reached"] and summary["min_h"] > 0 and summary["commands_outside_wheel_limits"] == 0

@@ -132,6 +132,16 @@ def test_viability_without_tables_for_the_robot_is_refused_before_any_work(capsy
     assert not (tmp_path / "run" / "summary.json").exists()
 
 
+def test_kernels_builds_the_tables_a_viability_scenario_lacks_instead_of_asking_for_them(tmp_path):
+    """Regression: `kernels --scenario paper-static --set robot.wheel_speed_max=...` refused with "no viability
+    kernel tables ... build them with `drake-mpccbf kernels`", since the shipped scenarios use that barrier."""
+    from drake_mpccbf.cli import check_arguments
+
+    argv = ["--scenario", "paper-static", "--set", "robot.wheel_speed_max=0.3", "--out", str(tmp_path / "k")]
+    assert check_arguments(["kernels", *argv]) == 0
+    assert check_arguments(["simulate", *argv]) == 2  # running still needs them
+
+
 def test_with_the_viability_barrier_no_nearby_obstacle_is_dropped():
     """Regression: dcbf_can_bind bounds the distance rows only; an obstacle closing in at 0.5 m/s from 1.7 m was
     left out of the program although the V condition already failed for standing still."""

@@ -90,16 +90,20 @@ class CbfQpProblem:
         self._M = M
         self._W = np.asarray(controller.cbf_qp.weights, dtype=float)
         self._kernel = barrier_tables(controller, limits)
-        # A = [DCBF rows (M, 2); I (2, 2)] in CSC with every entry stored, so the
+        # A = [DCBF rows (M, 2); I (2, 2); the wheel limit G (W, 2)] in CSC with every entry stored, so the
         # pattern never changes when values do.
-        rows = np.r_[np.arange(M), M, np.arange(M), M + 1]
-        indptr = np.array([0, M + 1, 2 * M + 2])
-        self._A_data = np.r_[np.zeros(M), 1.0, np.zeros(M), 1.0]
-        A = sp.csc_matrix((self._A_data.copy(), rows, indptr), shape=(M + 2, 2))
+        G, g = limits.wheel_rows()
+        W = len(g)
+        wheel = M + 2 + np.arange(W)
+        rows = np.r_[np.arange(M), M, wheel, np.arange(M), M + 1, wheel]
+        indptr = np.array([0, M + 1 + W, 2 * (M + 1 + W)])
+        self._A_data = np.r_[np.zeros(M), 1.0, G[:, 0], np.zeros(M), 1.0, G[:, 1]]
+        self._omega_column = M + 1 + W  # where column omega's entries start in the data
+        A = sp.csc_matrix((self._A_data.copy(), rows, indptr), shape=(M + 2 + W, 2))
         P = sp.csc_matrix(2.0 * np.diag(self._W))
         self._u_max = np.array([limits.v_max, limits.omega_max])
-        self._lower = np.r_[np.full(M, -np.inf), -self._u_max]
-        self._upper = np.r_[np.full(M, np.inf), self._u_max]
+        self._lower = np.r_[np.full(M, -np.inf), -self._u_max, np.full(W, -np.inf)]
+        self._upper = np.r_[np.full(M, np.inf), self._u_max, g]
         self._solver = osqp.OSQP()
         self._solver.setup(
             P, np.zeros(2), A, self._lower, self._upper,
@@ -120,7 +124,7 @@ class CbfQpProblem:
         )  # fmt: skip
         data = self._A_data.copy()
         data[: len(nearest)] = A_rows[:, 0]
-        data[M + 1 : M + 1 + len(nearest)] = A_rows[:, 1]
+        data[self._omega_column : self._omega_column + len(nearest)] = A_rows[:, 1]
         lower = self._lower.copy()
         lower[: len(nearest)] = b
         start = time.perf_counter()
@@ -129,5 +133,5 @@ class CbfQpProblem:
         elapsed = time.perf_counter() - start
         status = str(result.info.status)
         success = status.startswith("solved") and "inaccurate" not in status
-        command = np.clip(result.x, -self._u_max, self._u_max) if success else np.full(2, np.nan)
+        command = self.limits.clip(result.x) if success else np.full(2, np.nan)
         return QpSolution(success, status, command, elapsed)

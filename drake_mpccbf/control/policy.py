@@ -15,7 +15,6 @@ import numpy as np
 from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.control.cbf_qp import CbfQpProblem
 from drake_mpccbf.control.safety_check import blind_command, choose_fallback, one_step_check
-from drake_mpccbf.dynamics import saturate
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import MpcProblem, shifted_plan
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
@@ -118,7 +117,7 @@ class SafePolicy:
             h=keep_out_barrier(z[:2], obstacles.centres(), radii),
         )
         if proposal.command is not None:
-            command = saturate(proposal.command, limits.v_max, limits.omega_max)
+            command = limits.clip(proposal.command)
             check = one_step_check(
                 z, command[None], obstacles, radii, t, config.dt, config.gamma, self.lookahead, self.kernel,
                 self.also_distance,

@@ -32,7 +32,7 @@ import dataclasses as dc
 import numpy as np
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
-from drake_mpccbf.dynamics import saturate, unicycle_step
+from drake_mpccbf.dynamics import unicycle_step
 from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.scenario import RobotLimits
 from drake_mpccbf.viability.kernel import KernelTables, viability_values
@@ -183,11 +183,22 @@ class FallbackChoice:
 
 
 def input_grid(limits: RobotLimits) -> np.ndarray:
-    """The fallback's candidate commands: a grid over the input box, shape (C, 2) [m/s, rad/s]."""
+    """The fallback's candidate commands: a grid over the input box, shape (C, 2) [m/s, rad/s]; with a wheel
+    limit, the points of a grid twice as fine over the input set's bounding box that are in the set, and its
+    vertices (the diamond fills half its box)."""
+    if not len(limits.wheel_rows()[1]):
+        v, omega = np.meshgrid(
+            np.linspace(-limits.v_max, limits.v_max, _GRID_V),
+            np.linspace(-limits.omega_max, limits.omega_max, _GRID_OMEGA),
+        )
+        return np.column_stack([v.ravel(), omega.ravel()])
+    vertices = limits.input_vertices()
+    (v_lo, omega_lo), (v_hi, omega_hi) = vertices.min(axis=0), vertices.max(axis=0)
     v, omega = np.meshgrid(
-        np.linspace(-limits.v_max, limits.v_max, _GRID_V), np.linspace(-limits.omega_max, limits.omega_max, _GRID_OMEGA)
+        np.linspace(v_lo, v_hi, 2 * _GRID_V - 1), np.linspace(omega_lo, omega_hi, 2 * _GRID_OMEGA - 1)
     )
-    return np.column_stack([v.ravel(), omega.ravel()])
+    grid = np.column_stack([v.ravel(), omega.ravel()])
+    return np.vstack([grid[limits.contains(grid)], vertices])
 
 
 def blind_command(
@@ -235,7 +246,7 @@ def choose_fallback(
     ``also_distance``, safe means (19) holds on V and on h."""
     named = [("brake", np.zeros(2))]
     if shifted_plan is not None:
-        named.insert(0, ("shifted_plan", saturate(shifted_plan, limits.v_max, limits.omega_max)))
+        named.insert(0, ("shifted_plan", limits.clip(shifted_plan)))
     grid = input_grid(limits)
     scale = np.array([limits.v_max, limits.omega_max])
     grid = grid[np.argsort(np.linalg.norm((grid - reference_input) / scale, axis=1), kind="stable")]

@@ -101,6 +101,10 @@ class MpcCbfProblem:
         self._radii_squared = prog.AddBoundingBoxConstraint(np.zeros(M), np.zeros(M), rho)
         u_max = np.tile([limits.v_max, limits.omega_max], N)
         prog.AddBoundingBoxConstraint(-u_max, u_max, U.ravel())
+        G, g = limits.wheel_rows()  # the wheel limit G u_k <= g (no rows: the box alone)
+        if len(g):
+            for k in range(N):
+                prog.AddLinearConstraint(G, np.full(len(g), -np.inf), g, U[k])
         self._workspace_box = prog.AddBoundingBoxConstraint(*workspace_bounds(workspace, None, N), Z[1:, :2].ravel())
 
         with np.errstate(invalid="ignore"):  # numpy's FP checks misfire on symbolic object arrays

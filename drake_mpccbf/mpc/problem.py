@@ -191,7 +191,7 @@ def reference_is_feasible(
     h = keep_out_barrier(states[:, None, :2], data.centres, np.sqrt(data.radii_squared))  # (N + 1, K)
     feasible = bool(
         np.max(np.abs(states[0] - data.z0)) <= 1e-12
-        and np.all(np.abs(inputs) <= np.array([limits.v_max, limits.omega_max]) + 1e-12)  # the planner's rounding
+        and np.all(limits.contains(inputs, tolerance=1e-12))  # the input set, up to the planner's rounding
         and np.all(p >= lower)
         and np.all(p <= upper)
         and np.max(np.abs(states[1:] - unicycle_step(states[:-1], inputs, dt))) <= 1e-9

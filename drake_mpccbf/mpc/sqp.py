@@ -87,6 +87,9 @@ class MpcCbfSqpProblem:
         slots_on_V = M if self._kernel is not None else 0
         self._v_rows = box_rows[-1] + 1 + np.arange(slots_on_V * N).reshape(slots_on_V, N)
         v_cols = np.concatenate([z_index[:-1], z_index[1:]], axis=1)  # (N, 6)
+        # Last, the wheel limit G u_k <= g on every u_k (none without one): constant rows.
+        G, g = limits.wheel_rows()
+        wheel_rows = box_rows[-1] + 1 + slots_on_V * N + np.arange(len(g) * N)
         rows = np.concatenate(
             [
                 pin_rows,
@@ -94,23 +97,32 @@ class MpcCbfSqpProblem:
                 np.repeat(self._dcbf_rows.ravel(), 4),
                 box_rows,
                 np.repeat(self._v_rows.ravel(), 6),
+                np.repeat(wheel_rows, 2),
             ]
         )
+        wheel_cols = np.repeat(u_index, len(g), axis=0).ravel()  # (v_k, omega_k) of each of step k's rows
         cols = np.concatenate(
-            [pin_cols, dyn_cols, np.tile(dcbf_cols.ravel(), M), box_cols, np.tile(v_cols.ravel(), slots_on_V)]
-        )
-        self._A = _FixedPattern(rows, cols, shape=(box_rows[-1] + 1 + slots_on_V * N, n))
+            [
+                pin_cols, dyn_cols, np.tile(dcbf_cols.ravel(), M), box_cols, np.tile(v_cols.ravel(), slots_on_V),
+                wheel_cols,
+            ]
+        )  # fmt: skip
+        self._A = _FixedPattern(rows, cols, shape=(box_rows[-1] + 1 + slots_on_V * N + len(g) * N, n))
         self._a_values = np.ones(len(rows))
+        self._a_values[len(rows) - 2 * len(g) * N :] = np.tile(G.ravel(), N)
         self._dyn_entries = slice(3, 3 + len(dyn_rows))
         self._dcbf_entries = slice(3 + len(dyn_rows), 3 + len(dyn_rows) + 4 * M * N)
-        self._v_entries = slice(len(rows) - 6 * slots_on_V * N, len(rows))
+        v_start = 3 + len(dyn_rows) + 4 * M * N + len(box_rows)
+        self._v_entries = slice(v_start, v_start + 6 * slots_on_V * N)
         u_max = np.tile([limits.v_max, limits.omega_max], N)
         self._workspace_rows = box_rows[2 * N :]  # p_1 .. p_N, bounded by workspace_bounds each solve
         workspace_lower, workspace_upper = workspace_bounds(workspace, None, N)
         box_lower, box_upper = np.concatenate([-u_max, workspace_lower]), np.concatenate([u_max, workspace_upper])
         off = np.full(slots_on_V * N, np.inf)
-        self._lower = np.concatenate([np.zeros(3 + 3 * N), np.full(M * N, -np.inf), box_lower, -off])
-        self._upper = np.concatenate([np.zeros(3 + 3 * N), np.full(M * N, np.inf), box_upper, off])
+        self._lower = np.concatenate(
+            [np.zeros(3 + 3 * N), np.full(M * N, -np.inf), box_lower, -off, np.full(len(g) * N, -np.inf)]
+        )
+        self._upper = np.concatenate([np.zeros(3 + 3 * N), np.full(M * N, np.inf), box_upper, off, np.tile(g, N)])
 
         self._weights = np.concatenate(
             [np.tile(controller.state_weights, N), controller.terminal_weights, np.tile(controller.input_weights, N)]

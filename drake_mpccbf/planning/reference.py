@@ -85,8 +85,7 @@ def go_to_pose_command(z: np.ndarray, goal: np.ndarray, gains: PlannerConfig, li
 
 
 def _scale_into_limits(u: np.ndarray, limits: RobotLimits) -> np.ndarray:
-    scale = min(1.0, limits.v_max / max(abs(u[0]), 1e-12), limits.omega_max / max(abs(u[1]), 1e-12))
-    return u * scale
+    return u * limits.scale_into(u)
 
 
 def guidance_flow(

@@ -4,6 +4,8 @@ description: "Crowded: 6 static obstacles and 2 moving ones whose paths cross th
 robot:                      # TurtleBot3 Burger (paper Table 1)
   v_max: 0.22               # [m/s]
   omega_max: 2.84           # [rad/s]
+  wheel_speed_max: .inf     # [m/s] |v| + (L/2)|omega| <= it; the real Burger's wheels: 0.2097 (docs/plant.md)
+  wheel_separation: 0.16    # L [m]
 plant:                      # the robot simulated (docs/plant.md)
   model: ideal              # eq. (1), the command applied at once (paper); turtlebot3: the Burger's firmware and motors
   command_latency_s: 0.05   # [s] turtlebot3: command sent -> firmware (an assumption)

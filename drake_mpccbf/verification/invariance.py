@@ -248,7 +248,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray) -> list[OneStepResult
                 margin=float(np.min(dcbf_residual(h0, h1, c.gamma), initial=np.inf)),
                 h_next=float(np.min(h1, initial=np.inf)),
                 one_step_infeasible=not one_step_feasible(
-                    z, centres[0], centres[1], radii, c.dt, c.gamma, scenario.robot.v_max
+                    z, centres[0], centres[1], radii, c.dt, c.gamma, scenario.robot.speed_max()
                 ),
                 kernel=where,
                 v_margin=v_margin,

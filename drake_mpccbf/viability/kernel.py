@@ -167,8 +167,8 @@ def input_grid(spec: KernelSpec, count: tuple[int, int] = (5, 9)) -> np.ndarray:
 
 
 def spec_for(limits, dt: float) -> KernelSpec:
-    """The spec of the tables for a robot's ``RobotLimits`` (the input box) and sample period dt [s]."""
-    return KernelSpec.for_box(limits.v_max, limits.omega_max, dt=dt)
+    """The spec of the tables for a robot's ``RobotLimits`` (its input polygon) and sample period dt [s]."""
+    return KernelSpec(input_vertices=tuple(tuple(vertex) for vertex in limits.input_vertices().tolist()), dt=dt)
 
 
 def barrier_tables(controller, limits) -> KernelTables | None:
