@@ -29,6 +29,7 @@ from drake_mpccbf.scenario import load_scenario  # noqa: E402
 from drake_mpccbf.simulation import simulate  # noqa: E402
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded")
+ENTRY_TOLERANCE = 1e-6  # [m^2] h below -this is a keep-out entry: the solver tolerance, as in `compare`
 PERCEPTION = ("oracle", "lidar")
 VARIANTS = {  # name -> scenario overrides
     "ideal": [],
@@ -56,7 +57,7 @@ def one_run(job: tuple[str, str, str]) -> dict:
         "time_to_goal_s": summary["time_to_goal_s"],
         "final_error": summary["final_error"],
         "min_h": summary["min_h"],
-        "entered_keep_out": summary["min_h"] < 0,
+        "entered_keep_out": summary["min_h"] < -ENTRY_TOLERANCE,
         "collided": summary["collided"],
         "commands_outside_wheel_limits": summary["commands_outside_wheel_limits"],
         "steps": summary["steps"],

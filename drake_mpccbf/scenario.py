@@ -42,8 +42,9 @@ class RobotLimits:
     wheel_separation: float = 0.160  # L [m] (Burger)
 
     def wheel_rows(self) -> tuple[np.ndarray, np.ndarray]:
-        """The wheel limit as rows G u <= g on u = [v, omega]: G (4, 2), g (4,); none (0 rows) without one."""
-        if not math.isfinite(self.wheel_speed_max):
+        """The wheel limit as rows G u <= g on u = [v, omega]: G (4, 2), g (4,); none (0 rows) without one, or
+        with one the box's corners already meet."""
+        if self.wheel_speed_max >= self.v_max + 0.5 * self.wheel_separation * self.omega_max:
             return np.zeros((0, 2)), np.zeros(0)
         half = 0.5 * self.wheel_separation
         return np.array([[1.0, half], [1.0, -half], [-1.0, half], [-1.0, -half]]), np.full(4, self.wheel_speed_max)

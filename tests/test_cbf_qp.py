@@ -1,3 +1,5 @@
+import dataclasses as dc
+
 import cvxpy as cp
 import numpy as np
 import pytest
@@ -21,13 +23,19 @@ def cvxpy_reference(z, u_nom, obstacles, radii, t, scenario):
     u = cp.Variable(2)
     W = np.diag(c.cbf_qp.weights)
     limits = np.array([scenario.robot.v_max, scenario.robot.omega_max])
-    problem = cp.Problem(cp.Minimize(cp.quad_form(u - u_nom, W)), [A @ u >= b, cp.abs(u) <= limits])
+    G, g = scenario.robot.wheel_rows()  # the wheel limit, if any
+    constraints = [A @ u >= b, cp.abs(u) <= limits] + ([G @ u <= g] if len(g) else [])
+    problem = cp.Problem(cp.Minimize(cp.quad_form(u - u_nom, W)), constraints)
     problem.solve(solver=cp.CLARABEL)
     return u.value, problem.status
 
 
+@pytest.mark.parametrize("wheel_speed_max", [".inf", "0.2097"])  # the box; the Burger's wheel-limit polygon
 @pytest.mark.parametrize("seed", range(20))
-def test_osqp_solution_matches_cvxpy(scenario, seed):
+def test_osqp_solution_matches_cvxpy(scenario, seed, wheel_speed_max):
+    scenario = dc.replace(
+        scenario, robot=load_scenario("paper-dynamic", [f"robot.wheel_speed_max={wheel_speed_max}"]).robot
+    )
     rng = np.random.default_rng(seed)
     problem = CbfQpProblem(scenario.controller, scenario.robot)
     z = np.array([0.0, 0.0, rng.uniform(-np.pi, np.pi)])

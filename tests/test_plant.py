@@ -211,6 +211,8 @@ BURGER_LIMITS = RobotLimits(wheel_speed_max=0.2097)
 
 
 def test_the_input_set_is_the_box_cut_by_the_wheel_limit():
+    from drake_mpccbf.control.safety_check import input_grid
+
     box = RobotLimits()
     np.testing.assert_array_equal(box.input_vertices(), [[0.22, 2.84], [-0.22, 2.84], [-0.22, -2.84], [0.22, -2.84]])
     assert spec_for(box, 0.1) == KernelSpec.for_box(0.22, 2.84, dt=0.1)  # the shipped box tables keep their key
@@ -223,6 +225,8 @@ def test_the_input_set_is_the_box_cut_by_the_wheel_limit():
     np.testing.assert_allclose(BURGER_LIMITS.clip([0.22, 1.0]), np.array([0.22, 1.0]) * 0.2097 / 0.3, atol=1e-15)
     np.testing.assert_array_equal(box.clip([[0.3, -3.0], [0.1, 1.0]]), [[0.22, -2.84], [0.1, 1.0]])
     assert BURGER_LIMITS.speed_max() == 0.2097
+    slack = RobotLimits(wheel_speed_max=0.5)  # above the box's corners (0.447 m/s): no rows, the box's grid
+    assert len(slack.wheel_rows()[1]) == 0 and len(input_grid(slack)) == len(input_grid(box)) == 45
 
 
 def _solve_toward_a_hard_turn(overrides):
@@ -249,18 +253,37 @@ def test_every_solver_mode_plans_within_the_wheel_limit(solver):
     assert np.max(wheel) <= 0.2097 + 1e-6 and np.max(wheel) > 0.2  # it uses the set, up to its edge
 
 
-def test_the_cbf_qp_and_the_fallback_stay_within_the_wheel_limit():
-    from drake_mpccbf.control.cbf_qp import CbfQpProblem
+@pytest.mark.parametrize("obstacle", [None, (0.7, 0.1)])  # free; a DCBF row and the wheel limit both binding
+def test_the_cbf_qp_solves_within_the_wheel_limit_and_the_fallback_searches_it(obstacle):
+    """The QP's optimum is the weighted projection onto {DCBF rows} within the polygon (brute force on a fine
+    grid), not the box's optimum scaled onto the polygon's edge (what clip alone would give)."""
+    from drake_mpccbf.control.cbf_qp import CbfQpProblem, linearised_dcbf_rows
     from drake_mpccbf.control.safety_check import input_grid
-    from drake_mpccbf.port_values import ObstacleList
+    from drake_mpccbf.port_values import Obstacle, ObstacleList
 
     scenario = load_scenario("paper-static", ["robot.wheel_speed_max=0.2097", "controller.barrier=distance"])
-    qp = CbfQpProblem(scenario.controller, scenario.robot)
-    solution = qp.solve(np.zeros(3), np.array([0.22, 2.0]), ObstacleList(0.0, ()), np.zeros(0), 0.0)
-    assert solution.success and BURGER_LIMITS.contains(solution.command)
-    assert abs(solution.command[0]) + 0.08 * abs(solution.command[1]) == pytest.approx(0.2097, abs=1e-5)
-    grid = input_grid(scenario.robot)
-    assert np.all(BURGER_LIMITS.contains(grid)) and len(grid) > 20
+    c, limits = scenario.controller, scenario.robot
+    qp = CbfQpProblem(c, limits)
+    z, u_nominal = np.zeros(3), np.array([0.22, 2.0])
+    obstacles = ObstacleList(0.0, () if obstacle is None else (Obstacle(np.array(obstacle), 0.15),))
+    radii = np.full(len(obstacles), 0.15 + c.safety_margin)
+    solution = qp.solve(z, u_nominal, obstacles, radii, 0.0)
+    assert solution.success
+    v, omega = np.meshgrid(np.linspace(-0.2097, 0.2097, 801), np.linspace(-2.62125, 2.62125, 801))
+    grid = np.column_stack([v.ravel(), omega.ravel()])
+    centres = obstacles.predicted_centres(np.array([0.0, c.dt]))
+    A, b = linearised_dcbf_rows(z, centres[0], centres[1], radii, c.dt, c.gamma, c.cbf_qp.lookahead)
+    feasible = limits.contains(grid, tolerance=0.0) & np.all(grid @ A.T >= b, axis=1)
+    assert 0 < feasible.sum() <= limits.contains(grid, tolerance=0.0).sum()
+    weights = np.asarray(c.cbf_qp.weights)
+    best = np.min(np.sum(weights * (grid[feasible] - u_nominal) ** 2, axis=1))
+    u = solution.command
+    assert limits.contains(u, tolerance=1e-6) and np.all(A @ u >= b - 1e-6)  # feasible, to OSQP's tolerance
+    assert np.sum(weights * (u - u_nominal) ** 2) <= best + 1e-6  # and no feasible grid point does better
+    assert abs(u[0]) + 0.08 * abs(u[1]) == pytest.approx(0.2097, abs=1e-5)  # on the wheel limit
+    assert not np.allclose(solution.command, limits.clip(u_nominal), atol=1e-2)
+    grid = input_grid(limits)
+    assert np.all(limits.contains(grid)) and len(grid) == len(np.unique(grid, axis=0)) == 73
 
 
 def test_planning_within_the_wheel_limit_drives_the_burger_to_the_goal_with_every_command_applied():

@@ -2,7 +2,7 @@
 
     min_u  (u - u_nom)' W (u - u_nom)
     s.t.   h_l(z, c_{k+1}) + dt grad h_l(z, c_{k+1})' J_l(z) u >= (1 - gamma) h_l(z, c_k)   per obstacle
-           |v| <= v_max, |omega| <= omega_max
+           |v| <= v_max, |omega| <= omega_max, and the wheel limit G u <= g (``RobotLimits.wheel_rows``)
 
 h_l is the barrier of ``barriers.py`` taken at the look-ahead point
 p_l = p + l [cos th, sin th] with the keep-out radius grown by l, so h_l >= 0

@@ -198,7 +198,9 @@ def input_grid(limits: RobotLimits) -> np.ndarray:
         np.linspace(v_lo, v_hi, 2 * _GRID_V - 1), np.linspace(omega_lo, omega_hi, 2 * _GRID_OMEGA - 1)
     )
     grid = np.column_stack([v.ravel(), omega.ravel()])
-    return np.vstack([grid[limits.contains(grid)], vertices])
+    grid = grid[limits.contains(grid)]
+    new = ~np.any(np.all(np.abs(vertices[:, None] - grid[None]) < 1e-12, axis=2), axis=1)  # vertices off the grid
+    return np.vstack([grid, vertices[new]])
 
 
 def blind_command(

@@ -258,7 +258,7 @@ def plan_reference(
         meeting = centres[k]
         if moving:  # a static obstacle is met where it is
             meeting = meeting_centres(
-                states[k, :2], centres[k], velocities, guard_radii, limits.v_max, gains.meeting_lead_max_s
+                states[k, :2], centres[k], velocities, guard_radii, limits.speed_max(), gains.meeting_lead_max_s
             )
         inputs[k] = reference_command(states[k], goal, meeting, guard_radii, gains, limits, waypoint)
         states[k + 1] = unicycle_step(states[k], inputs[k], dt)

@@ -3,7 +3,7 @@
 The viability kernel is pairwise (one obstacle at a time), so a keep-out entry among several obstacles is
 not explained by it. This search looks at the whole configuration: from the robot's pose at the last sample
 before the entry, over the true (constant-velocity) obstacle paths, it tries sequences of commands, each held
-for ``segment_s``, from the fallback's grid over the input box (a beam search: the ``beam`` sequences with the
+for ``segment_s``, from the fallback's grid over the input set (a beam search: the ``beam`` sequences with the
 largest worst clearance so far go on). An escape is a sequence that keeps the distance to every keep-out
 circle >= 0 at every sample for ``horizon_s``. Found: the entry was avoidable. Not found: no escape among those
 searched, which is evidence, not proof, that none exists.
