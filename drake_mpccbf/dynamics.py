@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 FOOTPRINT_RADIUS_M = 0.105  # TurtleBot3 Burger: half the diagonal of its 138 x 178 mm footprint
+WHEEL_SEPARATION_M = 0.160  # TurtleBot3 Burger: L, the OpenCR firmware's burger_info.wheel_separation
 COMMAND_RESOLUTION = 0.01  # [m/s], [rad/s]: the TurtleBot3 truncates commands to this
 
 

@@ -35,10 +35,9 @@ import math
 
 import numpy as np
 
-from drake_mpccbf.dynamics import saturate, unicycle_step, wrap_angle
+from drake_mpccbf.dynamics import WHEEL_SEPARATION_M, saturate, unicycle_step, wrap_angle
 from drake_mpccbf.scenario import PLANT_TICK_S, PlantConfig, RobotLimits
 
-WHEEL_SEPARATION_M = 0.160  # Burger: burger_info.wheel_separation
 WHEEL_RADIUS_M = 0.033  # burger_info.wheel_radius
 TURNING_RADIUS_M = 0.080  # burger_info.turning_radius
 MOTOR_RPM = 61  # TurtleBot3Core::begin, the Burger's model_motor_rpm

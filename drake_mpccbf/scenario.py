@@ -21,6 +21,7 @@ import numpy as np
 import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
+from drake_mpccbf.dynamics import WHEEL_SEPARATION_M, saturate
 from drake_mpccbf.port_values import Obstacle, ObstacleList
 
 
@@ -39,7 +40,7 @@ class RobotLimits:
     v_max: float = 0.22  # |v| bound [m/s]
     omega_max: float = 2.84  # |omega| bound [rad/s]
     wheel_speed_max: float = math.inf  # [m/s] bound on each wheel's speed; .inf: none (the paper's box)
-    wheel_separation: float = 0.160  # L [m] (Burger)
+    wheel_separation: float = WHEEL_SEPARATION_M  # L [m] (Burger)
 
     def wheel_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """The wheel limit as rows G u <= g on u = [v, omega]: G (4, 2), g (4,); none (0 rows) without one, or
@@ -80,9 +81,7 @@ class RobotLimits:
 
     def clip(self, u: np.ndarray) -> np.ndarray:
         """Inputs (..., 2) clipped to the box, then scaled along their ray into the wheel limit."""
-        u = np.asarray(u, dtype=float)
-        boxed = np.stack([np.clip(u[..., 0], -self.v_max, self.v_max), np.clip(u[..., 1], -self.omega_max,
-                          self.omega_max)], axis=-1)  # fmt: skip
+        boxed = saturate(u, self.v_max, self.omega_max)
         wheel = np.abs(boxed[..., 0]) + 0.5 * self.wheel_separation * np.abs(boxed[..., 1])
         with np.errstate(divide="ignore", invalid="ignore"):
             scale = np.where(wheel > self.wheel_speed_max, self.wheel_speed_max / wheel, 1.0)
