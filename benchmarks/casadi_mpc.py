@@ -180,7 +180,8 @@ class NlpsolIpopt(_CasadiMpc):
     def _options(self, controller):
         return {"print_time": False, "ipopt": dict(IPOPT_OPTIONS, max_cpu_time=controller.max_solve_time_s)}
 
-    def solve(self, z0, reference, obstacles, radii, warm_start=None) -> MpcSolution:
+    def solve(self, z0, reference, obstacles, radii, warm_start=None, velocity=None, error=None) -> MpcSolution:
+        _refuse_response(velocity, error)
         p, data = self._parameter_vector(z0, reference, obstacles, radii)
         x0 = self._stage_vector(*self._guess(data, warm_start))
         duals = {} if self._duals is None or warm_start is None else self._duals
@@ -235,7 +236,8 @@ class RtiHpipm(NlpsolIpopt):
             "qpsol_options": dict(self.stages, print_time=False, error_on_fail=False),  # a failed QP: fallback
         }
 
-    def solve(self, z0, reference, obstacles, radii, warm_start=None) -> MpcSolution:
+    def solve(self, z0, reference, obstacles, radii, warm_start=None, velocity=None, error=None) -> MpcSolution:
+        _refuse_response(velocity, error)
         solution = super().solve(z0, reference, obstacles, radii, warm_start)
         # One iteration ends at max_iter: success means the QP solved.
         ok = solution.status in ("Maximum_Iterations_Exceeded", "Solve_Succeeded")
@@ -278,7 +280,8 @@ class OptiIpopt(_CasadiPeer):
         opti.solver("ipopt", {"print_time": False}, dict(IPOPT_OPTIONS, max_cpu_time=controller.max_solve_time_s))
         self._opti, self._Z, self._U = opti, Z, U
 
-    def solve(self, z0, reference, obstacles, radii, warm_start=None) -> MpcSolution:
+    def solve(self, z0, reference, obstacles, radii, warm_start=None, velocity=None, error=None) -> MpcSolution:
+        _refuse_response(velocity, error)
         data, centres, rho = self._step(z0, reference, obstacles, radii)
         opti = self._opti
         start = time.perf_counter()
@@ -310,3 +313,9 @@ class OptiIpopt(_CasadiPeer):
 
 
 PEERS = {"opti_ipopt": OptiIpopt, "nlpsol_ipopt": NlpsolIpopt, "fatrop": Fatrop, "rti_hpipm": RtiHpipm}
+
+
+def _refuse_response(velocity, error) -> None:
+    """The CasADi peers are eq. (1) only: no response lag, no model error bound."""
+    if (velocity is not None and np.any(velocity)) or error is not None:
+        raise ValueError("the CasADi peers model neither a response lag nor a model error bound")

@@ -5,9 +5,11 @@ python benchmarks/plant_mismatch.py [--out docs/results/plant/mismatch.json]
 The controller as shipped (it plans for the ideal box 0.22 x 2.84 and an instant response) drives the paper
 scenarios and ``crowded`` on each plant variant below, with oracle and LiDAR perception: reached, time,
 final error, keep-out entries and the share of commands the Burger would not apply as sent
-(``commands_outside_wheel_limits``). The variants isolate each part of the mismatch; the last two plan within
-the wheel-limit polygon (``robot.wheel_speed_max``), on each plant. Also draws the input sets beside the
-commands of one ideal paper-dynamic run (``input_sets.png``).
+(``commands_outside_wheel_limits``). The variants isolate each part of the mismatch; the last ones compensate
+it, one step at a time: planning within the wheel-limit polygon (``robot.wheel_speed_max``), predicting the
+latency and the lag (``controller.response``), keeping the first step's condition within the derived bound of
+the prediction (``controller.response.bound_error``). Also draws the input sets beside the commands of one
+ideal paper-dynamic run (``input_sets.png``).
 """
 
 from __future__ import annotations
@@ -41,7 +43,21 @@ VARIANTS = {  # name -> scenario overrides
     # The first compensation: the controller plans within the wheel-limit polygon (robot.wheel_speed_max).
     "turtlebot3, planned in the polygon": ["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097"],
     "ideal, planned in the polygon": ["robot.wheel_speed_max=0.2097"],
-}
+    # The second: it predicts the latency (halfway through the firmware's 10 ms wait) and the lag.
+    "turtlebot3, polygon, predicted": [
+        "plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", "controller.response.lag_s=0.1",
+        "controller.response.latency_s=0.055",
+    ],
+    # The third: it keeps the first step's condition for every pose within the derived bound of its prediction.
+    "turtlebot3, polygon, predicted, bounded": [
+        "plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", "controller.response.lag_s=0.1",
+        "controller.response.latency_s=0.055", "controller.response.bound_error=true",
+    ],
+    "the same, goal tolerance 0.05": [
+        "plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", "controller.response.lag_s=0.1",
+        "controller.response.latency_s=0.055", "controller.response.bound_error=true", "goal_tolerance=0.05",
+    ],
+}  # fmt: skip
 
 
 def one_run(job: tuple[str, str, str]) -> dict:
@@ -62,6 +78,9 @@ def one_run(job: tuple[str, str, str]) -> dict:
         "commands_outside_wheel_limits": summary["commands_outside_wheel_limits"],
         "steps": summary["steps"],
         "stop_reason": summary["stop_reason"],
+        "fallback_steps": summary["fallback_steps"],
+        "min_clearance_m": summary["min_clearance_m"],
+        "goal_tolerance": scenario.goal_tolerance,
     }
 
 
@@ -93,6 +112,52 @@ def input_sets_figure(path: Path) -> None:
     plt.close(fig)
 
 
+MISMATCH_COLUMNS = ("ideal", "turtlebot3", "limits only", "limits, clamped", "lag 0.2 s", "latency 0.1 s")
+COMPENSATION_COLUMNS = (
+    "ideal",
+    "turtlebot3",
+    "turtlebot3, planned in the polygon",
+    "turtlebot3, polygon, predicted",
+    "turtlebot3, polygon, predicted, bounded",
+    "the same, goal tolerance 0.05",
+)
+
+
+def cell(row: dict, errors: bool = False) -> str:
+    """One run as a table cell: reached and when, min h, entries, the share of commands outside the wheel limits."""
+    share = f"{100 * row['commands_outside_wheel_limits'] / (row['steps'] + 1):.0f} %"
+    text = f"{row['time_to_goal_s']:.1f} s" if row["reached"] else "**not reached**"
+    h = row["min_h"]
+    parts = [text, f"min h {h:.3f}" if abs(h) >= 0.001 else f"min h {h:.1e}".replace("e-0", "e-")]
+    if row["entered_keep_out"]:
+        parts.append("**entered**")
+    if row["collided"]:
+        parts.append("**collided**")
+    parts.append(f"{share} outside")
+    if errors and row["reached"]:
+        e = row["final_error"]
+        parts.append(f"error ({e['x']:.3f}, {e['y']:.3f}, {e['theta']:.3f})")
+    return ", ".join(parts)
+
+
+def markdown(rows: list[dict]) -> str:
+    """The two tables of docs/plant.md: what the mismatch costs, and what each compensation buys."""
+    by = {(r["scenario"], r["perception"], r["variant"]): r for r in rows}
+    out = []
+    for title, columns, errors in (
+        ("The cost of the mismatch (the shipped controller)", MISMATCH_COLUMNS, False),
+        ("The compensations, one at a time (final error by ground truth: x, y, theta)", COMPENSATION_COLUMNS, True),
+    ):
+        out += [f"### {title}", "", "| scenario | perception | " + " | ".join(columns) + " |",
+                "|---|---|" + "---|" * len(columns)]  # fmt: skip
+        for name in SCENARIOS:
+            for perception in PERCEPTION:
+                cells = [cell(by[(name, perception, v)], errors) for v in columns]
+                out.append(f"| {name} | {perception} | " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
 def main() -> None:
     """Every scenario x perception x variant on 2 processes; the report and the figure."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -104,12 +169,13 @@ def main() -> None:
         rows = []
         for row in pool.map(one_run, jobs):
             rows.append(row)
-            print(f"{row['scenario']:14s} {row['perception']:6s} {row['variant']:16s} reached {row['reached']!s:5s} "
+            print(f"{row['scenario']:14s} {row['perception']:6s} {row['variant']:40s} reached {row['reached']!s:5s} "
                   f"t {row['time_to_goal_s']}  min h {row['min_h']:.3f}  outside {row['commands_outside_wheel_limits']}"
                   f"/{row['steps'] + 1}", flush=True)  # fmt: skip
     report = {"variants": VARIANTS, "runs": rows, "wall_time_s": time.perf_counter() - started}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
+    args.out.with_suffix(".md").write_text(markdown(rows))
     input_sets_figure(args.out.parent / "input_sets.png")
 
 

@@ -53,6 +53,31 @@ def dcbf_quadratic_form(gamma: float) -> tuple[np.ndarray, np.ndarray]:
     return Q, b
 
 
+def robust_dcbf_margin(
+    distance_now: np.ndarray,
+    relative_motion: np.ndarray,
+    distance_next: np.ndarray,
+    gamma: float,
+    arrival_error: np.ndarray | float,
+    step_error: np.ndarray | float,
+) -> np.ndarray:
+    """How much the predicted residual h(p_1, c_1) - (1 - gamma) h(p_0, c_0) must exceed 0 [m^2] for (19) to hold
+    for the true positions too: p_0 missed by at most ``arrival_error`` [m], the step p_1 - p_0 by at most
+    ``step_error`` [m].
+
+    ``distance_now`` = ||p_0 - c_0||, ``relative_motion`` = ||(p_1 - p_0) - (c_1 - c_0)||, ``distance_next`` =
+    ||p_1 - c_1|| [m] (each may be an upper bound). A common shift e of both positions changes the residual by
+    2 e . (gamma (p_0 - c_0) + (p_1 - p_0) - (c_1 - c_0)) + gamma |e|^2, and a miss f of the step changes
+    ||p_1 - c_1||^2 by at least -2 ||p_1 + e - c_1|| |f|: so 2 e_0 (gamma d_0 + m) + 2 (d_1 + e_0) e_step.
+    Shapes broadcast.
+    """
+    e0, step = np.asarray(arrival_error), np.asarray(step_error)
+    return (
+        2.0 * e0 * (gamma * np.asarray(distance_now) + np.asarray(relative_motion))
+        + 2.0 * (np.asarray(distance_next) + e0) * step
+    )
+
+
 def clearance(p: np.ndarray, c: np.ndarray, r: np.ndarray | float) -> np.ndarray:
     """Signed distance [m] from p to the keep-out circle: ||p - c|| - r."""
     return np.linalg.norm(np.asarray(p, dtype=float) - np.asarray(c, dtype=float), axis=-1) - np.asarray(r)

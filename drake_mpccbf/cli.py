@@ -39,6 +39,7 @@ from drake_mpccbf.scenario import (
     parse_scenario,
     scenario_text,
     shipped_scenarios,
+    validate_scenario,
 )
 
 PROG = "drake-mpccbf"
@@ -163,13 +164,19 @@ def _load_scenario(
 
 
 def _with_kernel_tables(scenario: Scenario, label: str) -> Scenario:
-    """The scenario, checked to have kernel tables if its barrier is the viability kernel's."""
+    """The scenario, checked to have kernel tables if its barrier is the viability kernel's, and a model the
+    error bound covers if ``controller.response.bound_error`` asks for one."""
+    from drake_mpccbf.control.policy import model_error
     from drake_mpccbf.viability.kernel import KernelTablesMissing, barrier_tables
 
     try:
         barrier_tables(scenario.controller, scenario.robot)
     except KernelTablesMissing as error:
         raise UsageError(f"{label}: controller.barrier: viability: {error}") from error
+    try:
+        model_error(scenario)
+    except ScenarioError as error:
+        raise UsageError(f"{label}: {error}") from error
     return scenario
 
 
@@ -405,7 +412,7 @@ def _replay(args: argparse.Namespace) -> Work:
 
 
 def _compare(args: argparse.Namespace) -> Work:
-    from drake_mpccbf.verification.campaign import CONTROLLERS, FAMILIES
+    from drake_mpccbf.verification.campaign import CONTROLLERS, FAMILIES, with_controller
 
     families = args.family or list(FAMILIES)
     unknown = [f for f in families if f not in FAMILIES]
@@ -415,12 +422,18 @@ def _compare(args: argparse.Namespace) -> Work:
     unknown = [c for c in controllers if c not in CONTROLLERS]
     if unknown:
         raise UsageError(f"--controller {unknown[0]!r} is unknown; controllers: {', '.join(CONTROLLERS)}")
+    base = _load_scenario("paper-static", args.set)  # the base of every campaign scenario: checked now
+    for controller in controllers:  # with each controller's kind, barrier and horizon too
+        try:
+            validate_scenario(with_controller(base, controller))
+        except ScenarioError as error:
+            raise UsageError(f"--set with --controller {controller}: {error}") from error
     out = prepare_output_folder(args.out, COMPARE_ARTEFACTS, args.force)
 
     def work() -> int:
         from drake_mpccbf.verification.campaign import campaign_specs, run_campaign, write_comparison
 
-        specs = campaign_specs(args.scenarios_per_family, families, args.perception, controllers, args.seed)
+        specs = campaign_specs(args.scenarios_per_family, families, args.perception, controllers, args.seed, args.set)
         print(f"{len(specs)} runs ({', '.join(controllers)}) on "
               f"{args.scheduler or f'{args.workers} local processes'}", flush=True)  # fmt: skip
         rows = run_campaign(specs, args.workers, args.scheduler, progress=not args.quiet)
@@ -541,6 +554,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--perception", nargs="+", default=["oracle", "lidar"], choices=["oracle", "lidar"], help="perception modes"
     )
     compare.add_argument("--seed", type=_int_at_least(0), default=0)
+    compare.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE",
+        help="override the paper-static scenario every campaign scenario is built on (e.g. plant.model=turtlebot3)",
+    )  # fmt: skip
     compare.add_argument("--workers", type=_int_at_least(1), default=2, help="local processes")
     compare.add_argument(
         "--scheduler", type=_text, help="a Dask scheduler address (tcp://host:port); runs there instead"

@@ -19,7 +19,7 @@
    (``over_limit: reject``); ``clamp`` is the kinder reading. The firmware's 337 is the Waffle's XM430 limit.
 5. **The wheels** follow their goals with a first-order lag (``wheel_lag_s``, an assumption).
 6. **The pose** integrates the wheel speeds, v = (w_l + w_r) / 2 and omega = (w_r - w_l) / L, with
-   ``dynamics.unicycle_step`` over each tick.
+   ``dynamics.unicycle_step`` over each tick, at the mean of the tick's first and last speeds.
 
 So the commands that reach the wheels unchanged form the polygon |v| + (L / 2) |omega| <= 0.2097 m/s
 (``wheel_limit_speed``): at full speed the Burger cannot turn, and 0.22 m/s is out of reach.
@@ -35,8 +35,9 @@ import math
 
 import numpy as np
 
-from drake_mpccbf.dynamics import WHEEL_SEPARATION_M, saturate, unicycle_step, wrap_angle
-from drake_mpccbf.scenario import PLANT_TICK_S, PlantConfig, RobotLimits
+from drake_mpccbf.dynamics import COMMAND_RESOLUTION, WHEEL_SEPARATION_M, saturate, unicycle_step, wrap_angle
+from drake_mpccbf.response import ErrorModel, decay
+from drake_mpccbf.scenario import PLANT_TICK_S, ControllerConfig, PlantConfig, RobotLimits, ScenarioError
 
 WHEEL_RADIUS_M = 0.033  # burger_info.wheel_radius
 TURNING_RADIUS_M = 0.080  # burger_info.turning_radius
@@ -91,6 +92,22 @@ def initial_state(config: PlantConfig, pose: np.ndarray) -> np.ndarray:
     return state
 
 
+def turtlebot3_state(
+    config: PlantConfig, pose: np.ndarray, velocity: np.ndarray, command: np.ndarray, tick: int = 0
+) -> np.ndarray:
+    """The turtlebot3 plant at ``pose`` (3,) moving at body velocity [v, omega] (2,), under ``command`` (2,):
+    its motors hold that command's goals and it fills the commands in flight (the controller has held it for at
+    least the latency). ``tick`` is the firmware loop's phase (goals are written on even ticks)."""
+    state = initial_state(config, pose)
+    v, omega = np.asarray(velocity, dtype=float)
+    half = 0.5 * WHEEL_SEPARATION_M * omega
+    state[_WHEELS] = [v - half, v + half]
+    state[_GOALS] = firmware_wheel_goals(command, np.zeros(2), config)
+    state[_TICK] = tick
+    state[_IN_FLIGHT:] = np.tile(np.asarray(command, dtype=float), latency_ticks(config))
+    return state
+
+
 def pose_of(state: np.ndarray) -> np.ndarray:
     """[x, y, theta] (3,) of a state vector."""
     return np.asarray(state)[_POSE]
@@ -137,23 +154,99 @@ def goals_of(state: np.ndarray) -> np.ndarray:
     return np.asarray(state)[_GOALS]
 
 
-def wheels_follow(speeds: np.ndarray, goals: np.ndarray, lag_s: float | np.ndarray) -> np.ndarray:
-    """Wheel speeds [m/s] (..., 2) one PLANT_TICK_S later, toward ``goals`` [units] (2,) with first-order time
-    constant ``lag_s`` [s] (a float, or an array that broadcasts against ``speeds``; 0: at once)."""
+def wheels_follow(
+    speeds: np.ndarray, goals: np.ndarray, lag_s: float | np.ndarray, duration_s: float = PLANT_TICK_S
+) -> np.ndarray:
+    """Wheel speeds [m/s] (..., 2) ``duration_s`` (one PLANT_TICK_S) later, toward ``goals`` [units] (2,) with
+    first-order time constant ``lag_s`` [s] (a float, or an array that broadcasts against ``speeds``; 0: at
+    once)."""
     lag = np.asarray(lag_s, dtype=float)
     with np.errstate(divide="ignore"):
-        follow = np.where(lag > 0, -np.expm1(-PLANT_TICK_S / np.where(lag > 0, lag, 1.0)), 1.0)
+        follow = np.where(lag > 0, -np.expm1(-duration_s / np.where(lag > 0, lag, 1.0)), 1.0)
     return speeds + (np.asarray(goals) / UNITS_PER_M_S - speeds) * follow
 
 
-def turtlebot3_tick(state: np.ndarray, command: np.ndarray, config: PlantConfig) -> np.ndarray:
-    """The turtlebot3 plant one PLANT_TICK_S later, with ``command`` [v, omega] (2,) sent during this tick."""
+def turtlebot3_tick(
+    state: np.ndarray, command: np.ndarray, config: PlantConfig, duration_s: float = PLANT_TICK_S
+) -> np.ndarray:
+    """The turtlebot3 plant one PLANT_TICK_S later, with ``command`` [v, omega] (2,) sent during this tick.
+
+    ``duration_s`` < PLANT_TICK_S gives the pose part of the way through the tick (wheels and pose moved for that
+    long, the same tick's firmware step): an instant between the plant's ticks, to read, not to step on from.
+    """
     state = firmware_tick(state, command, config)
-    state[_WHEELS] = wheels_follow(state[_WHEELS], state[_GOALS], config.wheel_lag_s)
-    pose = unicycle_step(state[_POSE], body_velocity_of(state), PLANT_TICK_S)
+    before = body_velocity_of(state)
+    state[_WHEELS] = wheels_follow(state[_WHEELS], state[_GOALS], config.wheel_lag_s, duration_s)
+    # The wheels speed up within the tick: the pose steps with the mean of their speeds at its ends (the
+    # trapezoid), within 0.1 ms of the exact first-order response's travel, not a tick's lead.
+    pose = unicycle_step(state[_POSE], 0.5 * (before + body_velocity_of(state)), duration_s)
     pose[2] = wrap_angle(pose[2])
     state[_POSE] = pose
     return state
+
+
+def error_model(config: PlantConfig, controller: ControllerConfig, limits: RobotLimits) -> ErrorModel | None:
+    """The terms of the bound on how far this plant can be from the controller's prediction
+    (``response.ErrorModel``; derived in docs/plant.md, checked against the plant in tests/test_response.py); None
+    for the ideal plant and a controller without a response model, which is exact.
+
+    For turtlebot3 it needs every command within the wheel limits, the controller's lag the plant's and its
+    latency between the plant's and that plus the firmware's loop. The velocity [v, omega] the model integrates
+    then differs from the plant's by
+
+    - the truncation: under q = 0.01 (the node) + one Dynamixel unit per wheel, at every instant;
+    - one pulse per command change Du whose integral is at most |Du| ``timing``: the firmware takes a command
+      0-10 ms after it arrives (set the latency halfway: 5 ms either way), and the plant's trapezoid over a
+      tick lags the exact response by (tick / 2) coth(tick / 2 lag) - lag (under 0.1 ms; half a tick at lag 0);
+      of a pulse whose change took over by ``latest`` after its sample, a part e^{-(dt - latest) / lag} is still
+      to come at the next sample (``fresh``), and a part e^{-dt / lag} of what is pending then one more dt later
+      (``carry``).
+
+    Raises ScenarioError for a configuration the bound does not cover.
+    """
+    response = controller.response
+    if config.model != "turtlebot3":
+        if response.latency_s or response.lag_s:
+            raise ScenarioError("'controller.response': the ideal plant answers at once; a latency or lag it "
+                                "does not have is a model error the bound does not cover")  # fmt: skip
+        return None
+    if abs(response.lag_s - config.wheel_lag_s) > 1e-12:
+        raise ScenarioError(f"'controller.response.lag_s' must be the plant's wheel lag ({config.wheel_lag_s} s) "
+                            f"for controller.response.bound_error, got {response.lag_s}")  # fmt: skip
+    gap = (FIRMWARE_PERIOD_TICKS - 1) * PLANT_TICK_S  # a command waits at most this for the firmware's loop
+    earliest, latest = config.command_latency_s, config.command_latency_s + gap
+    if not earliest - 1e-12 <= response.latency_s <= latest + 1e-12:
+        raise ScenarioError(f"'controller.response.latency_s' must be within [{earliest:g}, {latest:g}] s (the "
+                            f"plant's latency to it plus the firmware's loop) for controller.response.bound_error, "
+                            f"got {response.latency_s}")  # fmt: skip
+    wheel_limit = wheel_limit_speed(config)
+    if limits.wheel_speed_max > wheel_limit + 1e-12:
+        raise ScenarioError(f"'robot.wheel_speed_max' must be at most the motors' {wheel_limit:.4f} m/s for "
+                            f"controller.response.bound_error: a refused command is no small error; got "
+                            f"{limits.wheel_speed_max}")  # fmt: skip
+    if abs(limits.wheel_separation - WHEEL_SEPARATION_M) > 1e-12:
+        raise ScenarioError(f"'robot.wheel_separation' must be the Burger's {WHEEL_SEPARATION_M} m for "
+                            f"controller.response.bound_error, got {limits.wheel_separation}")  # fmt: skip
+    outside = ~within_wheel_limits(limits.input_vertices(), config)
+    if outside.any():
+        raise ScenarioError(f"'robot': the input set's corner {limits.input_vertices()[outside][0].tolist()} is "
+                            "clamped or refused by this plant's firmware or motors: controller.response."
+                            "bound_error needs every command to reach the wheels")  # fmt: skip
+    dt, lag, tick = controller.dt, response.lag_s, PLANT_TICK_S
+    v_max, omega_max = np.abs(limits.input_vertices()).max(axis=0)
+    unit = 1.0 / UNITS_PER_M_S
+    trapezoid = 0.5 * tick / math.tanh(0.5 * tick / lag) - lag if lag > 0 else 0.5 * tick
+    return ErrorModel(
+        truncation=(COMMAND_RESOLUTION + unit, COMMAND_RESOLUTION + 2.0 * unit / WHEEL_SEPARATION_M),
+        timing=max(response.latency_s - earliest, latest - response.latency_s) + trapezoid,
+        carry=decay(lag, dt),
+        fresh=decay(lag, dt - latest) if dt > latest else 1.0,
+        latency_s=response.latency_s,
+        dt=dt,
+        new_after_s=min(response.latency_s, earliest),
+        v_max=float(v_max),
+        omega_max=float(omega_max),
+    )
 
 
 def ideal_velocity(command: np.ndarray, limits: RobotLimits) -> np.ndarray:
@@ -166,6 +259,16 @@ def ideal_step(pose: np.ndarray, command: np.ndarray, limits: RobotLimits, dt: f
     pose = unicycle_step(pose, ideal_velocity(command, limits), dt)
     pose[2] = wrap_angle(pose[2])
     return pose
+
+
+def turtlebot3_pose_at(state: np.ndarray, command: np.ndarray, config: PlantConfig, duration_s: float) -> np.ndarray:
+    """The turtlebot3 plant's pose (3,) ``duration_s`` >= 0 later, ``command`` (2,) sent each tick: whole ticks,
+    then the part of the next one that is left (``turtlebot3_tick``'s ``duration_s``)."""
+    ticks = math.floor(duration_s / PLANT_TICK_S + 1e-9)
+    if ticks:
+        state = turtlebot3_hold(state, command, config, ticks * PLANT_TICK_S)
+    rest = duration_s - ticks * PLANT_TICK_S
+    return pose_of(turtlebot3_tick(state, command, config, rest) if rest > 1e-12 else state).copy()
 
 
 def turtlebot3_hold(state: np.ndarray, command: np.ndarray, config: PlantConfig, duration_s: float) -> np.ndarray:

@@ -232,6 +232,10 @@ class ControllerDiagnostics(SharedValue):
       dcbf_margin: worst DCBF residual of the command sent [m^2; m with the viability barrier] (>= 0 is safe).
       fallback_source: which fallback was sent ("" when mode is "mpc").
       fallback_reason: why the MPC's command was not sent (in mode "blind": why the robot is blind).
+      arrival_velocity: the body velocity [v, omega] (2,) [m/s, rad/s] predicted for when ``command`` takes
+        over (``controller.response``; zero without a response model): the next sample starts from it.
+      pending_error: the bound on the velocity error's integral [m, rad] (2,) that the changes of command so far
+        may still cause after the next sample (``ErrorModel.pending_next``; zero without ``bound_error``).
     """
 
     time: float = float("nan")
@@ -248,6 +252,8 @@ class ControllerDiagnostics(SharedValue):
     dcbf_margin: float = float("inf")
     fallback_source: str = ""
     fallback_reason: str = ""
+    arrival_velocity: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+    pending_error: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
 
     @property
     def is_fallback(self) -> bool:

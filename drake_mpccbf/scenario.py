@@ -228,6 +228,21 @@ class CbfQpConfig:
 
 
 @dc.dataclass
+class ResponseConfig:
+    """The controller's model of the robot's answer to a command (drake_mpccbf.response); zeros: eq. (1).
+
+    With a lag the MPC's state is augmented with the body velocity, and its first step starts where the robot
+    will be when the command arrives. Set them to the robot's (``plant``'s, or ``drake-mpccbf fit-plant``'s).
+    ``bound_error`` then also covers what the model leaves out (truncation, the firmware's loop, one Euler step
+    per span), with the bound derived in docs/plant.md.
+    """
+
+    latency_s: float = 0.0  # command sent -> it takes over [s]; at most controller.dt
+    lag_s: float = 0.0  # first-order time constant of [v, omega] toward the command [s]
+    bound_error: bool = False  # keep the first step's (19) for every pose the model may miss (plant.error_model)
+
+
+@dc.dataclass
 class ControllerConfig:
     """MPC-CBF tuning, eq. (20)-(26).
 
@@ -253,6 +268,7 @@ class ControllerConfig:
     kind: str = "mpc_cbf"  # "mpc_cbf", or "cbf_qp" for the OSQP CBF-QP baseline
     barrier: str = "distance"  # distance: h = ||p - c||^2 - R^2; viability: the kernel's V (viability/kernel.py)
     cbf_qp: CbfQpConfig = dc.field(default_factory=CbfQpConfig)
+    response: ResponseConfig = dc.field(default_factory=ResponseConfig)  # predict the robot's latency and lag
 
 
 @dc.dataclass
@@ -653,6 +669,23 @@ def validate_scenario(scenario: Scenario) -> None:
         c.kind in CONTROLLER_KINDS, "controller.kind", f"must be one of {', '.join(CONTROLLER_KINDS)}, got '{c.kind}'"
     )
     _require(c.barrier in BARRIERS, "controller.barrier", f"must be one of {', '.join(BARRIERS)}, got '{c.barrier}'")
+    r = c.response
+    _require(
+        0 <= r.latency_s <= c.dt,
+        "controller.response.latency_s",
+        f"must be in [0, controller.dt ({c.dt} s)]: one command in flight; got {r.latency_s}",
+    )
+    _require(r.lag_s >= 0, "controller.response.lag_s", f"must be >= 0, got {r.lag_s}")
+    _require(
+        not (c.solver == "sqp" and c.kind == "mpc_cbf" and r.lag_s > 0),
+        "controller.response.lag_s",
+        f"is not modelled by the sqp solver mode yet: use solver ipopt or snopt, or 0; got {r.lag_s}",
+    )
+    _require(
+        not (c.solver == "sqp" and c.kind == "mpc_cbf" and r.bound_error),
+        "controller.response.bound_error",
+        "is not built into the sqp solver mode yet: use solver ipopt or snopt",
+    )
     _require(c.cbf_qp.lookahead >= 0, "controller.cbf_qp.lookahead", f"must be >= 0, got {c.cbf_qp.lookahead}")
     _require(
         len(c.cbf_qp.weights) == 2 and min(c.cbf_qp.weights) > 0,

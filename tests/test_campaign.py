@@ -97,3 +97,12 @@ def test_crossing_84_with_lidar_outruns_the_obstacle_it_runs_ahead_of():
     row = run_spec(RunSpec("crossing", 84, "lidar", "mpc_cbf"))
     assert row["success"] and row["min_h"] >= 0.0
     assert row["fallback_steps"] <= 5
+
+
+def test_a_campaign_on_another_plant_draws_the_same_scenarios():
+    overrides = ("plant.model=turtlebot3", "robot.wheel_speed_max=0.2097")
+    default, burger = campaign_scenario("mixed", 7, "oracle"), campaign_scenario("mixed", 7, "oracle", 0, overrides)
+    assert burger.plant.model == "turtlebot3" and burger.robot.wheel_speed_max == 0.2097
+    assert burger.obstacles == default.obstacles and burger.start == default.start
+    (spec,) = campaign_specs(1, ["static"], ["oracle"], ["mpc_cbf"], 0, overrides)
+    assert spec.overrides == overrides

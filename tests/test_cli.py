@@ -466,3 +466,30 @@ def test_argparse_errors_are_one_line_without_usage(capsys):
     assert_refused(capsys, ["simulate", "--out", "x"], "drake-mpccbf simulate: error:", "--scenario")
     assert_refused(capsys, ["no-such-command"], "drake-mpccbf: error:")
     assert_refused(capsys, ["compare", "--out", "x", "--perception", "sonar"], "--perception")
+
+
+@pytest.mark.parametrize(
+    ("overrides", "needle"),
+    [
+        (["controller.response.latency_s=0.2"], "'controller.response.latency_s' must be in [0, controller.dt"),
+        (["controller.solver=sqp", "controller.response.lag_s=0.1"], "is not modelled by the sqp solver mode yet"),
+        (
+            ["plant.model=turtlebot3", "controller.response.lag_s=0.1", "controller.response.latency_s=0.055",
+             "controller.response.bound_error=true"],
+            "'robot.wheel_speed_max' must be at most the motors' 0.2097 m/s",
+        ),
+    ],
+)  # fmt: skip
+def test_a_response_model_the_controller_cannot_keep_is_refused(tmp_path, capsys, overrides, needle):
+    argv = ["simulate", "--scenario", "paper-static", "--out", str(tmp_path / "run")]
+    for override in overrides:
+        argv += ["--set", override]
+    assert_refused(capsys, argv, needle)
+    assert not (tmp_path / "run").exists()
+
+
+def test_compare_checks_its_overrides_with_every_controller_it_runs(tmp_path, capsys):
+    # The sqp mode has no lag model: valid for the CBF-QP that paper-static names, not for the MPC-CBF runs.
+    argv = ["compare", "--out", str(tmp_path / "c"), "--controller", "mpc_cbf", "--set", "controller.kind=cbf_qp",
+            "--set", "controller.solver=sqp", "--set", "controller.response.lag_s=0.1"]  # fmt: skip
+    assert_refused(capsys, argv, "--controller mpc_cbf", "is not modelled by the sqp solver mode yet")

@@ -47,7 +47,7 @@ def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
         z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
     )
 
-    def failing_solve(z0, reference, obstacles, radii, warm_start=None):
+    def failing_solve(z0, reference, obstacles, radii, warm_start=None, velocity=None, error=None):
         return MpcSolution(
             False,
             "kInfeasibleConstraints",

@@ -88,3 +88,31 @@ def test_verify_cli_writes_report_and_counterexamples_replay(tmp_path, capsys):
     assert main(["replay", str(tmp_path / "counterexamples.json"), "--index", "0"]) == 0
     replayed = json.loads(capsys.readouterr().out)["replayed"]
     assert replayed["margin"] == pytest.approx(counterexamples[0]["margin"], abs=1e-6)
+
+
+BURGER_COMPENSATED = [
+    "plant.model=turtlebot3",
+    "robot.wheel_speed_max=0.2097",
+    "controller.response.lag_s=0.1",
+    "controller.response.latency_s=0.055",
+    "controller.response.bound_error=true",
+]
+
+
+def test_verify_on_the_burger_samples_its_hidden_state_and_the_compensated_controller_keeps_every_promise():
+    from drake_mpccbf.verification.invariance import verify_configuration
+
+    plain = verify_configuration("paper-dynamic", BURGER_COMPENSATED[:2], 300, 0, 1.0, 0, 1, progress=False)
+    compensated = verify_configuration("paper-dynamic", BURGER_COMPENSATED, 300, 0, 1.0, 0, 1, progress=False)
+    assert compensated["plant"]["one_step"] == "turtlebot3" and "sampled" in compensated["plant"]["hidden_state"]
+    assert compensated["plant"]["controller_response"]["bound_error"] is True
+    # The controller planning for the ideal robot breaks its one-step promise on the Burger; predicting the lag
+    # and the latency, and keeping the promise within the derived bound, it keeps it wherever it solved.
+    assert plain["violations_when_feasible"] > 0
+    assert compensated["violations_when_feasible"] == 0
+
+
+def test_the_burgers_one_step_check_needs_its_hidden_state():
+    scenario = load_scenario("paper-dynamic", BURGER_COMPENSATED)
+    with pytest.raises(ValueError, match="needs a hidden state per sample"):
+        check_one_step(scenario, np.array([[0.0, 0.0, 0.0]]))

@@ -1,3 +1,4 @@
+import hypothesis
 import numpy as np
 import pytest
 
@@ -54,7 +55,9 @@ def test_goal_in_a_guard_band_is_reached_without_heading_chatter():
 
 def test_the_scalar_planner_is_bit_for_bit_the_numpy_one_it_replaced():
     """guidance_flow, _avoidance_weight, meeting_centres and unicycle_step were rewritten in scalar arithmetic
-    for speed (session 8); their outputs on 1,600 seeded inputs are the numpy versions', frozen as hex floats."""
+    for speed (session 8); their outputs on 1,600 seeded inputs are the numpy versions', frozen as hex floats.
+    guidance_flow's were frozen again in session 9, when it began to modulate around the nearest circle last
+    (140 of its 400 cases, all with several obstacles, changed; the others are still the numpy version's)."""
     import json
     from pathlib import Path
 
@@ -73,3 +76,39 @@ def test_the_scalar_planner_is_bit_for_bit_the_numpy_one_it_replaced():
     for (kind, args), expected in zip(cases(), frozen, strict=True):
         got = [float(x).hex() for x in np.ravel(functions[kind](*args))]
         assert got == expected, (kind, args)
+
+
+def test_the_flow_never_leads_into_the_guard_circle_the_robot_is_on():
+    # crowded, oracle, within the wheel limits: the robot stood for good at (0.62, 1.70) on the guard circle of
+    # the obstacle at (0.6, 2.2), the flow pointing 62 degrees into it, bent back by the farther circles ahead
+    # that were modulated after it.
+    centres = np.array([[1.2, 0.9], [0.6, 2.2], [2.3, 2.0], [2.8, 0.7], [1.9, 3.4], [3.4, 3.0], [3.5, 1.6]])
+    guard = np.array([0.6, 0.65, 0.65, 0.6, 0.6, 0.6, 0.8])
+    p = np.array([0.616, 1.696])
+    flow = guidance_flow(p, np.array([2.211, 2.862]), centres, guard, heading=1.086)
+    outward = (p - centres[1]) / np.linalg.norm(p - centres[1])
+    assert flow @ outward >= -1e-9
+
+
+@hypothesis.settings(max_examples=300, deadline=None)
+@hypothesis.given(seed=hypothesis.strategies.integers(0, 2**32 - 1), count=hypothesis.strategies.integers(1, 6))
+def test_on_the_nearest_guard_circle_the_flow_is_tangent_or_outward(seed, count):
+    rng = np.random.default_rng(seed)
+    centres, guard = rng.uniform(-2, 2, (count, 2)), rng.uniform(0.2, 0.8, count)
+    angle = rng.uniform(-np.pi, np.pi)
+    p = centres[0] + guard[0] * np.array([np.cos(angle), np.sin(angle)])
+    gaps = np.linalg.norm(centres - p, axis=1) - guard
+    hypothesis.assume(np.all(gaps[1:] > 1e-6))  # circle 0 is the nearest, and the robot is on it
+    flow = guidance_flow(p, rng.uniform(-3, 3, 2), centres, guard, heading=float(rng.uniform(-np.pi, np.pi)))
+    assert flow @ (p - centres[0]) / guard[0] >= -1e-9
+
+
+def test_a_command_the_burger_would_truncate_to_nothing_turns_to_the_goal_heading_instead():
+    # Campaign head_on #6 on the turtlebot3 plant: 2 cm from the goal, 1.68 rad off its heading, the law's
+    # (0.0095 m/s, -0.0009 rad/s) truncated to zero by the ROS 2 node: the robot stood there for good.
+    from drake_mpccbf.planning.reference import go_to_pose_command
+    from drake_mpccbf.scenario import PlannerConfig, RobotLimits
+
+    u = go_to_pose_command(np.array([2.4958, 0.0196, -1.6795]), np.array([2.5, 0.0, 0.0]), PlannerConfig(),
+                           RobotLimits(wheel_speed_max=0.2097))  # fmt: skip
+    assert u[0] == 0.0 and u[1] > 1.0  # turns toward the goal heading

@@ -21,6 +21,9 @@ G(z) = [[cos th, 0], [sin th, 0], [0, 1]]; dV/dtheta brings omega in, so no
 look-ahead point is needed (weakly: the robot turns at up to 2.84 rad/s, so W
 depends little on its heading).
 
+With ``controller.response`` the filter runs from where the robot will be when its command arrives, and its
+rows constrain the mean velocity the lag lets through (drake_mpccbf.response).
+
 The OSQP problem is set up once with a fixed sparsity pattern; each step
 updates q, the values of A and the bounds. Unused obstacle rows get l = -inf.
 """
@@ -34,9 +37,10 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from drake_mpccbf.barriers import keep_out_barrier, keep_out_barrier_gradient
+from drake_mpccbf.barriers import keep_out_barrier, keep_out_barrier_gradient, robust_dcbf_margin
 from drake_mpccbf.control.safety_check import lookahead_point
 from drake_mpccbf.port_values import ObstacleList
+from drake_mpccbf.response import CommandResponse, ModelError, mean_weight
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits
 from drake_mpccbf.viability.kernel import KernelTables, barrier_tables, viability_values
 
@@ -111,9 +115,20 @@ class CbfQpProblem:
         )  # fmt: skip
 
     def solve(
-        self, z: np.ndarray, u_nominal: np.ndarray, obstacles: ObstacleList, keep_out_radii: np.ndarray, t: float
+        self,
+        z: np.ndarray,
+        u_nominal: np.ndarray,
+        obstacles: ObstacleList,
+        keep_out_radii: np.ndarray,
+        t: float,
+        response: CommandResponse | None = None,
+        error: ModelError | None = None,
     ) -> QpSolution:
-        """The filtered command at pose z (3,) and time t [s] for the nominal input (2,)."""
+        """The filtered command at pose z (3,) and time t [s] for the nominal input (2,).
+
+        With ``response`` (the velocity s as the command takes over, and the lag) the rows constrain the mean
+        velocity the lag lets through, (1 - b) u + b s (``response.mean_weight``), not u itself; with ``error``
+        (the model's misses for any command) they keep (19) for every pose within them."""
         c = self.config
         M = self._M
         nearest = obstacles.nearest(z, keep_out_radii, M)
@@ -122,6 +137,11 @@ class CbfQpProblem:
             z, centres[0], centres[1], keep_out_radii[nearest], c.dt, c.gamma, c.cbf_qp.lookahead, self._kernel,
             obstacles.velocities()[nearest],
         )  # fmt: skip
+        if response is not None:
+            weight = mean_weight(response.lag_s, c.dt)
+            A_rows, b = (1.0 - weight) * A_rows, b - weight * A_rows @ response.velocity
+        if error is not None:
+            b = b + self._robust_margins(z, centres, keep_out_radii[nearest], obstacles.velocities()[nearest], error)
         data = self._A_data.copy()
         data[: len(nearest)] = A_rows[:, 0]
         data[self._omega_column : self._omega_column + len(nearest)] = A_rows[:, 1]
@@ -135,3 +155,22 @@ class CbfQpProblem:
         success = status.startswith("solved") and "inaccurate" not in status
         command = self.limits.clip(result.x) if success else np.full(2, np.nan)
         return QpSolution(success, status, command, elapsed)
+
+    def _robust_margins(
+        self, z: np.ndarray, centres: np.ndarray, radii: np.ndarray, velocities: np.ndarray, error: ModelError
+    ) -> np.ndarray:
+        """What each row's right side grows by to keep (19) for every pose within the model's misses ``error``:
+        ``barriers.robust_dcbf_margin`` at the look-ahead point, with upper bounds on the step's relative motion
+        and the next distance (centres (2, M, 2) now and one dt later), or V's spread (the CBVF-QP)."""
+        c = self.config
+        if self._kernel is not None:
+            return np.full(len(radii), float(error.viability_margin(self._kernel.lipschitz, c.gamma)))
+        lookahead = c.cbf_qp.lookahead
+        distance = np.linalg.norm(centres[0] - lookahead_point(z, lookahead), axis=-1)
+        motion = c.dt * (
+            self.limits.speed_max() + lookahead * self.limits.omega_max + np.linalg.norm(velocities, axis=-1)
+        )
+        return robust_dcbf_margin(
+            distance, motion, distance + motion, c.gamma, error.arrival_position + lookahead * error.arrival_heading,
+            error.step_position + lookahead * error.next_heading,
+        )  # fmt: skip

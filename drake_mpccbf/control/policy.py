@@ -9,6 +9,7 @@ verification suite and the benchmarks all call this same step.
 from __future__ import annotations
 
 import dataclasses as dc
+import typing
 
 import numpy as np
 
@@ -18,7 +19,9 @@ from drake_mpccbf.control.safety_check import blind_command, choose_fallback, on
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import MpcProblem, shifted_plan
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
+from drake_mpccbf.plant import error_model
 from drake_mpccbf.port_values import ControllerDiagnostics, ObstacleList, ReferenceTrajectory
+from drake_mpccbf.response import CommandResponse, ErrorModel, ModelError, predict_arrival, rollout_with_response
 from drake_mpccbf.scenario import ControllerConfig, Scenario
 from drake_mpccbf.viability.kernel import barrier_tables
 
@@ -54,6 +57,27 @@ class Proposal:
     planned_inputs: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 2)))
 
 
+@dc.dataclass(frozen=True)
+class Arrival:
+    """When and where the command decided now takes over, and what the controller knows of the robot then.
+
+    Attributes:
+      t: the time it takes over [s] (the sample's, with no latency modelled).
+      z: the pose predicted then, shape (3,).
+      reference: the planner's reference rolled out from there (its times shifted by the latency).
+      response: the robot's velocity then and its lag (None: eq. (1), the command at once).
+      error_of: the model's misses for candidate commands (C, 2) (``ErrorModel.bounds``), or None (exact).
+      worst_error: the misses for any command of the input set (the solvers' first rows), or None.
+    """
+
+    t: float
+    z: np.ndarray
+    reference: ReferenceTrajectory
+    response: CommandResponse | None = None
+    error_of: typing.Callable[[np.ndarray], ModelError] | None = None
+    worst_error: ModelError | None = None
+
+
 class SafePolicy:
     """Propose, check, fall back. Subclasses implement ``propose``.
 
@@ -71,17 +95,48 @@ class SafePolicy:
         c = scenario.controller
         self.kernel = barrier_tables(c, scenario.robot)
         self.also_distance = self.kernel is not None and self.keeps_distance_rows  # check (19) on h beside V
+        self.error_model = model_error(scenario)
 
     def propose(
         self,
-        t: float,
-        z: np.ndarray,
-        reference: ReferenceTrajectory,
+        arrival: Arrival,
         obstacles: ObstacleList,
         radii: np.ndarray,
         previous: ControllerDiagnostics | None,
     ) -> Proposal:
+        """The controller's command for the robot at ``arrival`` (where and when the command takes over)."""
         raise NotImplementedError
+
+    def arrival(
+        self, t: float, z: np.ndarray, reference: ReferenceTrajectory, previous: ControllerDiagnostics | None
+    ) -> Arrival:
+        """When and where the command decided now at pose z (3,) takes over, and the model's misses.
+
+        With ``controller.response`` zero: now, at z, the planner's reference (eq. (1)). Otherwise the robot
+        answers the previous command (``previous.command``, at rest without one) until the new one arrives
+        ``latency_s`` later (``response.predict_arrival``); the reference's inputs are rolled out again from
+        there through the lag, its times shifted by the latency. With ``bound_error`` the misses follow from the
+        changes of command still pending (``previous.pending_error``) and the candidate's change.
+        """
+        c = self.scenario.controller
+        latency, lag = c.response.latency_s, c.response.lag_s
+        command, velocity, pending = np.zeros(2), np.zeros(2), np.zeros(2)
+        if previous is not None:
+            command, velocity, pending = previous.command, previous.arrival_velocity, previous.pending_error
+        error_of = worst = None
+        if self.error_model is not None:
+            model = self.error_model
+
+            def error_of(commands: np.ndarray) -> ModelError:
+                return model.bounds(pending, np.asarray(commands) - command)
+
+            worst = model.bounds(pending, model.span)
+        if latency == 0 and lag == 0:
+            return Arrival(t, z, reference, None, error_of, worst)
+        pose, response = predict_arrival(z, command, velocity, lag, latency, c.dt)
+        states = rollout_with_response(pose, response, reference.inputs, c.dt)[0]
+        shifted = ReferenceTrajectory(reference.times + latency, states, reference.inputs)
+        return Arrival(t + latency, pose, shifted, response, error_of, worst)
 
     def step(
         self,
@@ -94,19 +149,41 @@ class SafePolicy:
         """The checked command for pose z (3,) at time t [s].
 
         ``previous`` is the decision this policy returned at the previous sample (None at the first, or to
-        decide a sample on its own): it carries the plan used as warm start and as the shifted-plan fallback.
-        It is required because leaving it out silently drops both; ``Navigator`` and the controller system
-        hand it back themselves.
+        decide a sample on its own): it carries the plan used as warm start and as the shifted-plan fallback,
+        and for a response model the command still in flight, the velocity it took over with and the pending
+        model error (None: a robot at rest). It is required because leaving it out silently drops them;
+        ``Navigator`` and the controller system hand it back themselves.
         """
-        config, limits = self.scenario.controller, self.scenario.robot
         z = np.asarray(z, dtype=float)
+        arrival = self.arrival(t, z, reference, previous)
+        decision = self._decide(t, z, arrival, obstacles, previous)
+        carried = {}
+        if arrival.response is not None:
+            carried["arrival_velocity"] = np.asarray(arrival.response.velocity, dtype=float)
+        if self.error_model is not None:
+            before = np.zeros(2) if previous is None else previous.command
+            pending = np.zeros(2) if previous is None else previous.pending_error
+            carried["pending_error"] = self.error_model.pending_next(pending, decision.command - before)
+        return dc.replace(decision, **carried) if carried else decision
+
+    def _decide(
+        self,
+        t: float,
+        z: np.ndarray,
+        arrival: Arrival,
+        obstacles: ObstacleList,
+        previous: ControllerDiagnostics | None,
+    ) -> ControllerDiagnostics:
+        """``step``'s decision for pose z at time t, judged at ``arrival``."""
+        config, limits = self.scenario.controller, self.scenario.robot
         blind = blind_reason(t, obstacles, self.scenario.sensor_health.max_age_s)
         if blind:
-            return self._blind_step(t, z, obstacles, blind)
+            return self._blind_step(t, z, arrival, obstacles, blind)
         if not obstacles.observed:
             return ControllerDiagnostics(time=t, pose=z, command=np.zeros(2), mode="waiting")
         radii = keep_out_radii(obstacles, config)
-        proposal = self.propose(t, z, reference, obstacles, radii, previous)
+        proposal = self.propose(arrival, obstacles, radii, previous)
+        reference = arrival.reference
         common = dict(
             time=t,
             pose=z,
@@ -118,9 +195,10 @@ class SafePolicy:
         )
         if proposal.command is not None:
             command = limits.clip(proposal.command)
+            error = None if arrival.error_of is None else arrival.error_of(command[None])
             check = one_step_check(
-                z, command[None], obstacles, radii, t, config.dt, config.gamma, self.lookahead, self.kernel,
-                self.also_distance,
+                arrival.z, command[None], obstacles, radii, arrival.t, config.dt, config.gamma, self.lookahead,
+                self.kernel, self.also_distance, arrival.response, error,
             )  # fmt: skip
             margin = float(check.margins[0])
             if check.passes[0]:
@@ -135,8 +213,9 @@ class SafePolicy:
             reason = f"solver returned {proposal.solver_status}"
         remaining = np.zeros((0, 2)) if previous is None else previous.planned_inputs[1:]
         choice = choose_fallback(
-            z, remaining[0] if len(remaining) else None, reference.inputs[0], obstacles, radii, t, config.dt,
-            config.gamma, limits, self.lookahead, self.kernel, self.also_distance,
+            arrival.z, remaining[0] if len(remaining) else None, reference.inputs[0], obstacles, radii, arrival.t,
+            config.dt, config.gamma, limits, self.lookahead, self.kernel, self.also_distance, arrival.response,
+            arrival.error_of,
         )  # fmt: skip
         return ControllerDiagnostics(
             command=choice.command,
@@ -148,8 +227,11 @@ class SafePolicy:
             **common,
         )
 
-    def _blind_step(self, t: float, z: np.ndarray, last_view: ObstacleList, reason: str) -> ControllerDiagnostics:
-        """Stand still, or escape an obstacle the last view sees coming (safety_check.blind_command)."""
+    def _blind_step(
+        self, t: float, z: np.ndarray, arrival: Arrival, last_view: ObstacleList, reason: str
+    ) -> ControllerDiagnostics:
+        """Stand still, or escape an obstacle the last view sees coming (safety_check.blind_command), judged at
+        ``arrival``."""
         if not last_view.observed:
             return ControllerDiagnostics(
                 time=t, pose=z, command=np.zeros(2), mode="blind", fallback_source="stand_still",
@@ -158,7 +240,9 @@ class SafePolicy:
         config = self.scenario.controller
         radii = keep_out_radii(last_view, config)
         steps = round(self.scenario.sensor_health.blind_escape_s / config.dt)
-        choice = blind_command(z, last_view, radii, t, config.dt, self.scenario.robot, steps)
+        choice = blind_command(
+            arrival.z, last_view, radii, arrival.t, config.dt, self.scenario.robot, steps, arrival.response
+        )
         h = keep_out_barrier(z[:2], last_view.centres(), radii)
         return ControllerDiagnostics(
             time=t, pose=z, command=choice.command, mode="blind", dcbf_margin=choice.margin, h=h,
@@ -166,12 +250,21 @@ class SafePolicy:
         )  # fmt: skip
 
 
+def model_error(scenario: Scenario) -> ErrorModel | None:
+    """The bound on the controller's model error that ``controller.response.bound_error`` asks to keep (19)
+    within (``plant.error_model``), or None (also where the model is exact). Raises ScenarioError where the
+    bound does not cover the scenario's plant and controller."""
+    if not scenario.controller.response.bound_error:
+        return None
+    return error_model(scenario.plant, scenario.controller, scenario.robot)
+
+
 def make_mpc_problem(scenario: Scenario) -> MpcProblem:
     """The MPC-CBF solver that ``controller.solver`` names: ipopt or snopt (one NLP), or sqp."""
     config = scenario.controller
     if config.solver == "sqp":
         return MpcCbfSqpProblem(config, scenario.robot, scenario.workspace)
-    return MpcCbfProblem(config, scenario.robot, scenario.workspace)
+    return MpcCbfProblem(config, scenario.robot, scenario.workspace, bound_error=model_error(scenario) is not None)
 
 
 class MpcCbfPolicy(SafePolicy):
@@ -183,12 +276,15 @@ class MpcCbfPolicy(SafePolicy):
         super().__init__(scenario)
         self.problem = problem or make_mpc_problem(scenario)
 
-    def propose(self, t, z, reference, obstacles, radii, previous) -> Proposal:
+    def propose(self, arrival, obstacles, radii, previous) -> Proposal:
         config = self.scenario.controller
         warm_start = None
         if previous is not None and previous.mode == "mpc" and previous.planned_inputs.shape == (config.horizon, 2):
             warm_start = shifted_plan(previous.predicted_states, previous.planned_inputs, config.dt)
-        solution = self.problem.solve(z, reference, obstacles, radii, warm_start)
+        velocity = None if arrival.response is None else arrival.response.velocity
+        solution = self.problem.solve(
+            arrival.z, arrival.reference, obstacles, radii, warm_start, velocity, arrival.worst_error
+        )
         return Proposal(
             command=solution.inputs[0] if solution.success else None,
             solver_status=solution.status,
@@ -210,8 +306,10 @@ class CbfQpPolicy(SafePolicy):
         self.problem = CbfQpProblem(scenario.controller, scenario.robot)
         self.lookahead = scenario.controller.cbf_qp.lookahead
 
-    def propose(self, t, z, reference, obstacles, radii, previous) -> Proposal:
-        solution = self.problem.solve(z, reference.inputs[0], obstacles, radii, t)
+    def propose(self, arrival, obstacles, radii, previous) -> Proposal:
+        solution = self.problem.solve(
+            arrival.z, arrival.reference.inputs[0], obstacles, radii, arrival.t, arrival.response, arrival.worst_error
+        )
         return Proposal(
             command=solution.command if solution.success else None,
             solver_status=solution.status,

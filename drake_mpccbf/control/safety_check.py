@@ -1,7 +1,8 @@
 """The one-step safety check every command passes, and the safe fallback.
 
 No command leaves the controller unchecked: the command u for pose z is
-propagated one step with the plant model and must satisfy the discrete CBF
+propagated one step with the plant model (with ``controller.response``, from
+where the robot will be when u arrives, through its lag) and must satisfy the discrete CBF
 condition (19) against every obstacle, taken where it is now and where it is
 predicted one step later. When the MPC's command fails (or the solver does),
 candidates are tried in order: the shifted previous plan, braking, then a grid
@@ -28,12 +29,14 @@ distance barrier's and the kernel's, wherever some candidate can.
 from __future__ import annotations
 
 import dataclasses as dc
+import typing
 
 import numpy as np
 
-from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin
 from drake_mpccbf.dynamics import unicycle_step
 from drake_mpccbf.port_values import ObstacleList
+from drake_mpccbf.response import CommandResponse, ModelError
 from drake_mpccbf.scenario import RobotLimits
 from drake_mpccbf.viability.kernel import KernelTables, viability_values
 
@@ -49,6 +52,23 @@ def lookahead_point(z: np.ndarray, lookahead: float) -> np.ndarray:
     return z[..., :2] + lookahead * np.stack([np.cos(z[..., 2]), np.sin(z[..., 2])], axis=-1)
 
 
+def held_command_poses(
+    z: np.ndarray, commands: np.ndarray, dt: float, steps: int, response: CommandResponse | None = None
+) -> np.ndarray:
+    """The poses (steps + 1, C, 3) while each command (C, 2) is held from pose z (3,), every dt [s]. With
+    ``response`` (the robot's velocity as the command takes over, and its lag) the pose follows the mean
+    velocity the lag lets through (drake_mpccbf.response); without it, the command at once: eq. (1)."""
+    states = np.broadcast_to(np.asarray(z, dtype=float), (len(commands), 3))
+    poses = [states]
+    for _ in range(steps):
+        applied = commands
+        if response is not None:
+            applied, response = response.step(commands, dt)
+        states = unicycle_step(states, applied, dt)
+        poses.append(states)
+    return np.array(poses)
+
+
 def held_command_barriers(
     z: np.ndarray,
     commands: np.ndarray,
@@ -59,13 +79,14 @@ def held_command_barriers(
     steps: int,
     lookahead: float = 0.0,
     kernel: KernelTables | None = None,
+    response: CommandResponse | None = None,
 ) -> np.ndarray:
     """The barrier against each obstacle while each command (C, 2) is held from pose z (3,) at time t [s].
 
     Returns shape (steps + 1, C, M): row k is the barrier after k steps of dt, the obstacles predicted there;
     h [m^2], or with ``kernel`` the viability value V [m]. With ``lookahead`` l > 0 the distance barrier is
     taken at the look-ahead point with radius r + l (the CBF-QP baseline's barrier; it implies h >= 0 at the
-    centre).
+    centre). ``response``: see ``held_command_poses``.
     """
     centres = obstacles.predicted_centres(t + dt * np.arange(steps + 1))  # (steps + 1, M, 2)
     velocities = obstacles.velocities()
@@ -76,12 +97,44 @@ def held_command_barriers(
         point = lookahead_point(states, lookahead)[:, None]
         return keep_out_barrier(point, centres[k][None], keep_out_radii + lookahead)
 
-    states = np.broadcast_to(z, (len(commands), 3))
+    poses = held_command_poses(z, commands, dt, steps, response)
     h = [np.broadcast_to(barrier(np.asarray(z)[None], 0), (len(commands), len(obstacles)))]  # one pose at k = 0
-    for k in range(1, steps + 1):
-        states = unicycle_step(states, commands, dt)
-        h.append(barrier(states, k))
+    h.extend(barrier(poses[k], k) for k in range(1, steps + 1))
     return np.array(h)
+
+
+def robust_margins(
+    z: np.ndarray,
+    commands: np.ndarray,
+    obstacles: ObstacleList,
+    t: float,
+    dt: float,
+    gamma: float,
+    error: ModelError,
+    lookahead: float = 0.0,
+    kernel: KernelTables | None = None,
+    response: CommandResponse | None = None,
+) -> np.ndarray:
+    """What each command's (19) residual (C, M) must exceed for it to hold for every pose the model may miss by
+    ``error`` (one bound per command, ``ErrorModel.bounds``) [m^2; m on V]: ``barriers.robust_dcbf_margin`` at
+    the barrier's point (the look-ahead point misses by l times the heading's miss more), or V's spread."""
+    shape = (len(commands), len(obstacles))
+    if kernel is not None:
+        margin = np.asarray(error.viability_margin(kernel.lipschitz, gamma), dtype=float)
+        return np.broadcast_to(margin.reshape(-1, 1) if margin.ndim else margin, shape)
+    centres = obstacles.predicted_centres(np.array([t, t + dt]))  # (2, M, 2)
+    poses = held_command_poses(z, commands, dt, 1, response)
+    now, later = (lookahead_point(poses[k], lookahead)[:, None] for k in (0, 1))  # (C, 1, 2)
+    arrival = np.reshape(error.arrival_position + lookahead * np.asarray(error.arrival_heading), (-1, 1))
+    step = np.reshape(error.step_position + lookahead * np.asarray(error.next_heading), (-1, 1))
+    return robust_dcbf_margin(
+        np.linalg.norm(now - centres[0][None], axis=-1),
+        np.linalg.norm((later - now) - (centres[1] - centres[0])[None], axis=-1),
+        np.linalg.norm(later - centres[1][None], axis=-1),
+        gamma,
+        arrival,
+        step,
+    )
 
 
 def dcbf_margins(
@@ -94,13 +147,19 @@ def dcbf_margins(
     gamma: float,
     lookahead: float = 0.0,
     kernel: KernelTables | None = None,
+    response: CommandResponse | None = None,
+    error: ModelError | None = None,
 ) -> np.ndarray:
     """DCBF residual of each command (C, 2) at pose z (3,) against each obstacle -> (C, M) [m^2, or m on V].
 
-    ``lookahead``, ``kernel``: see ``held_command_barriers``.
+    ``lookahead``, ``kernel``, ``response``: see ``held_command_barriers``; with ``error``, less
+    ``robust_margins``: what is left for the worst pose the model may miss.
     """
-    h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead, kernel)
-    return dcbf_residual(h[0], h[1], gamma)
+    h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead, kernel, response)
+    residual = dcbf_residual(h[0], h[1], gamma)
+    if error is None:
+        return residual
+    return residual - robust_margins(z, commands, obstacles, t, dt, gamma, error, lookahead, kernel, response)
 
 
 @dc.dataclass(frozen=True)
@@ -137,15 +196,20 @@ def one_step_check(
     lookahead: float = 0.0,
     kernel: KernelTables | None = None,
     also_distance: bool = False,
+    response: CommandResponse | None = None,
+    error: ModelError | None = None,
 ) -> OneStepCheck:
     """Check (19) for each command (C, 2) at pose z (3,): on h, or with ``kernel`` on V, and with ``kernel``
-    and ``also_distance`` on h too (a controller that keeps h's rows beside V's). See ``held_command_barriers``."""
-    barrier = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead, kernel)
+    and ``also_distance`` on h too (a controller that keeps h's rows beside V's). See ``held_command_barriers``;
+    with ``error`` (one bound per command) the residuals are what is left after ``robust_margins``."""
+    barrier = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead, kernel, response)
     residuals = dcbf_residual(barrier[0], barrier[1], gamma)
+    if error is not None:
+        residuals = residuals - robust_margins(z, commands, obstacles, t, dt, gamma, error, lookahead, kernel, response)
     passes_barrier = worst_margin(residuals) >= -DCBF_TOLERANCE
     passes = passes_barrier
     if kernel is not None and also_distance:
-        on_h = dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead)
+        on_h = dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead, None, response, error)
         passes = passes_barrier & (worst_margin(on_h) >= -DCBF_TOLERANCE)
     return OneStepCheck(barrier, residuals, passes, passes_barrier)
 
@@ -164,12 +228,13 @@ def escape_penetration(
     dt: float,
     lookahead: float = 0.0,
     steps: int = ESCAPE_STEPS,
+    response: CommandResponse | None = None,
 ) -> np.ndarray:
     """How deep each command (C, 2), held for ``steps`` steps from pose z (3,), gets into the keep-out circles.
 
     Returns the deepest -h over the steps, at least 0, summed over obstacles, shape (C,) [m^2].
     """
-    h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, steps, lookahead)
+    h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, steps, lookahead, response=response)
     return np.maximum(-h[1:], 0.0).max(axis=0).sum(axis=1)
 
 
@@ -211,6 +276,7 @@ def blind_command(
     dt: float,
     limits: RobotLimits,
     steps: int,
+    response: CommandResponse | None = None,
 ) -> FallbackChoice:
     """What a robot that cannot trust its sensor sends: stand still, unless the last view says that is unsafe.
 
@@ -221,7 +287,7 @@ def blind_command(
     The sum, not the deepest point, ranks the candidates: once inside, every command's deepest point is now.
     """
     commands = np.vstack([np.zeros(2), input_grid(limits)])
-    h = held_command_barriers(z, commands, last_view, keep_out_radii, t, dt, max(steps, 1))
+    h = held_command_barriers(z, commands, last_view, keep_out_radii, t, dt, max(steps, 1), response=response)
     penetration = np.maximum(-h[1 : steps + 1], 0.0).sum(axis=(0, 2))
     i = 0
     if penetration[0] > 0:
@@ -243,9 +309,12 @@ def choose_fallback(
     lookahead: float = 0.0,
     kernel: KernelTables | None = None,
     also_distance: bool = False,
+    response: CommandResponse | None = None,
+    error_of: typing.Callable[[np.ndarray], ModelError] | None = None,
 ) -> FallbackChoice:
     """The first safe command among the candidates (see module docstring); with ``kernel`` and
-    ``also_distance``, safe means (19) holds on V and on h."""
+    ``also_distance``, safe means (19) holds on V and on h. ``response``: see ``held_command_poses``;
+    ``error_of`` gives the model's misses for the candidates (C, 2), which (19) must then hold within."""
     named = [("brake", np.zeros(2))]
     if shifted_plan is not None:
         named.insert(0, ("shifted_plan", limits.clip(shifted_plan)))
@@ -254,7 +323,10 @@ def choose_fallback(
     grid = grid[np.argsort(np.linalg.norm((grid - reference_input) / scale, axis=1), kind="stable")]
     commands = np.vstack([u for _, u in named] + [grid])
     sources = [name for name, _ in named] + ["grid"] * len(grid)
-    check = one_step_check(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead, kernel, also_distance)
+    check = one_step_check(
+        z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead, kernel, also_distance, response,
+        None if error_of is None else error_of(commands),
+    )  # fmt: skip
     margins = check.margins
     safe = np.flatnonzero(check.passes)
     if len(safe):
@@ -263,7 +335,7 @@ def choose_fallback(
     if kernel is not None:  # the kernel's greedy policy: the largest worst V one step later
         i = int(np.argmax(check.barrier[1].min(axis=1, initial=np.inf)))
         return FallbackChoice(commands[i], "max_viability", float(margins[i]))
-    depth = escape_penetration(z, commands, obstacles, keep_out_radii, t, dt, lookahead)
+    depth = escape_penetration(z, commands, obstacles, keep_out_radii, t, dt, lookahead, response=response)
     violation = np.sum(np.maximum(-check.residuals, 0.0), axis=1)
     i = int(np.lexsort((violation, depth))[0])
     return FallbackChoice(commands[i], "least_unsafe", float(margins[i]))

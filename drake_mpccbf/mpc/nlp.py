@@ -1,6 +1,10 @@
 """The ``ipopt`` and ``snopt`` solver modes: eq. (20)-(26) as one MathematicalProgram.
 
-Decision variables: states Z (N + 1, 3) and inputs U (N, 2). The obstacle
+Decision variables: states Z (N + 1, 3) and inputs U (N, 2); with a response lag
+(``controller.response.lag_s``, drake_mpccbf.response) the state is augmented with the body velocity
+S (N + 1, 2): S_0 pinned to the velocity as u_0 takes over, S_{k+1} = a S_k + (1 - a) U_k, and the pose
+step integrates the mean velocity (1 - b) U_k + b S_k (a = ``response.decay``, b = ``response.mean_weight``
+over dt). The obstacle
 data the DCBF needs (predicted centres C (N + 1, M, 2) and squared keep-out
 radii rho (M,)) are *parameters*: variables pinned by bounding boxes, which
 IPOPT removes from the problem (``fixed_variable_treatment=make_parameter``).
@@ -55,6 +59,7 @@ from drake_mpccbf.mpc.problem import (
     workspace_bounds,
 )
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
+from drake_mpccbf.response import CommandResponse, ModelError, decay, mean_weight, rollout_with_response
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
 from drake_mpccbf.viability.kernel import barrier_tables
 
@@ -79,10 +84,14 @@ IPOPT_SETTINGS = {
 class MpcCbfProblem:
     """Eq. (20)-(26), built once, updated and solved each control step with IPOPT or SNOPT."""
 
-    def __init__(self, controller: ControllerConfig, limits: RobotLimits, workspace: Workspace):
+    def __init__(
+        self, controller: ControllerConfig, limits: RobotLimits, workspace: Workspace, bound_error: bool = False
+    ):
+        """``bound_error``: the first DCBF rows get a lower bound each solve (``solve``'s ``error``)."""
         self.config = controller
         self.limits = limits
         self.workspace = workspace
+        self._bound_error = bound_error
         N, M = controller.horizon, controller.max_obstacles
         self._N, self._M = N, M
 
@@ -93,12 +102,28 @@ class MpcCbfProblem:
         rho = prog.NewContinuousVariables(M, "rho")
         self._Z, self._U = Z, U
         self._decisions = np.concatenate([Z.ravel(), U.ravel()])
-        # Position in the program's variable vector of [Z, U, C, rho] in row-major order.
-        self._guess_order = prog.FindDecisionVariableIndices(np.concatenate([self._decisions, C.ravel(), rho]))
+        self._lag = controller.response.lag_s
+        S = prog.NewContinuousVariables(N + 1, 2, "s") if self._lag > 0 else np.zeros((0, 2))
+        # With a model error bound, a parameter per slot: the lower bound of its first DCBF row (it enters the row
+        # as -beta, since a QuadraticConstraint's bounds cannot be updated).
+        beta = prog.NewContinuousVariables(M, "beta") if bound_error else np.zeros(0)
+        # Position in the program's variable vector of [Z, U, C, rho, beta, S] in row-major order.
+        self._guess_order = prog.FindDecisionVariableIndices(
+            np.concatenate([self._decisions, C.ravel(), rho, beta, S.ravel()])
+        )
 
         self._initial_state = prog.AddBoundingBoxConstraint(np.zeros(3), np.zeros(3), Z[0])
+        applied = U  # the velocity each pose step integrates
+        if self._lag > 0:
+            self._initial_velocity = prog.AddBoundingBoxConstraint(np.zeros(2), np.zeros(2), S[0])
+            a, b = decay(self._lag, controller.dt), mean_weight(self._lag, controller.dt)
+            with np.errstate(invalid="ignore"):  # numpy's FP checks misfire on symbolic object arrays
+                prog.AddLinearEqualityConstraint((S[1:] - a * S[:-1] - (1 - a) * U).ravel(), np.zeros(2 * N))
+                applied = (1 - b) * U + b * S[:-1]
         self._centres = prog.AddBoundingBoxConstraint(np.zeros(C.size), np.zeros(C.size), C.ravel())
         self._radii_squared = prog.AddBoundingBoxConstraint(np.zeros(M), np.zeros(M), rho)
+        if bound_error:
+            self._first_row_bounds = prog.AddBoundingBoxConstraint(np.zeros(M), np.zeros(M), beta)
         u_max = np.tile([limits.v_max, limits.omega_max], N)
         prog.AddBoundingBoxConstraint(-u_max, u_max, U.ravel())
         G, g = limits.wheel_rows()  # the wheel limit G u_k <= g (no rows: the box alone)
@@ -108,7 +133,7 @@ class MpcCbfProblem:
         self._workspace_box = prog.AddBoundingBoxConstraint(*workspace_bounds(workspace, None, N), Z[1:, :2].ravel())
 
         with np.errstate(invalid="ignore"):  # numpy's FP checks misfire on symbolic object arrays
-            residual = Z[1:] - unicycle_step(Z[:-1], U, controller.dt)
+            residual = Z[1:] - unicycle_step(Z[:-1], applied, controller.dt)
         for row in residual[:, :2].ravel():
             prog.AddConstraint(row, 0.0, 0.0)
         prog.AddLinearEqualityConstraint(residual[:, 2], np.zeros(N))
@@ -120,8 +145,13 @@ class MpcCbfProblem:
             rows = []
             for k in range(N):
                 y = np.concatenate([Z[k, :2], Z[k + 1, :2], C[k, j], C[k + 1, j], [rho[j]]])
+                Q_row, b_row = Q, b
+                if k == 0 and bound_error:
+                    y, Q_row, b_row = np.append(y, beta[j]), np.pad(Q, ((0, 1), (0, 1))), np.append(b, -1.0)
                 rows.append(
-                    prog.AddQuadraticConstraint(Q, b, 0.0, np.inf, y, QuadraticConstraint.HessianType.kIndefinite)
+                    prog.AddQuadraticConstraint(
+                        Q_row, b_row, 0.0, np.inf, y, QuadraticConstraint.HessianType.kIndefinite
+                    )
                 )
             self._slot_rows.append(rows)
         self._slot_rows_in = [True] * M  # whether slot j's DCBF rows are in the program
@@ -169,6 +199,8 @@ class MpcCbfProblem:
         obstacles: ObstacleList,
         radii: np.ndarray,
         warm_start: tuple[np.ndarray, np.ndarray] | None = None,
+        velocity: np.ndarray | None = None,
+        error: ModelError | None = None,
     ) -> MpcSolution:
         """Solve from pose z0 (3,) toward ``reference`` around ``obstacles``.
 
@@ -176,14 +208,18 @@ class MpcCbfProblem:
         obstacles are predicted at those instants (constant velocity).
         ``warm_start`` is an initial guess (states (N + 1, 3), inputs (N, 2)),
         typically ``shifted_plan`` of the previous solution; without it the
-        reference is the guess.
+        reference is the guess. ``velocity`` (2,): the body velocity as u_0
+        takes over (None: at rest), pinning S_0 with a response lag. ``error``
+        (with ``bound_error``): the model's misses for any first command.
         """
         started = time.perf_counter()
-        data = mpc_step_data(z0, reference, obstacles, radii, self.config, self.limits)
+        data = mpc_step_data(z0, reference, obstacles, radii, self.config, self.limits, velocity, error, self._kernel)
         shortcut = reference_shortcut(data, self.config, self.limits, self.workspace, started, self._kernel)
         if shortcut is not None:
             return shortcut
         self._initial_state.evaluator().set_bounds(data.z0, data.z0)
+        if self._lag > 0:
+            self._initial_velocity.evaluator().set_bounds(data.velocity, data.velocity)
         self._workspace_box.evaluator().set_bounds(*workspace_bounds(self.workspace, data.z0, self.config.horizon))
         x_ref, w = data.target, self._weights
         self._cost.evaluator().UpdateCoefficients(
@@ -194,7 +230,7 @@ class MpcCbfProblem:
         plan = warm_start or (data.target_states, data.target_inputs)
         if self._kernel is not None:
             self._set_viability_rows(data, plan[0])
-        guess = _scatter_guess(self._guess_order, data.z0, plan, parameters)
+        guess = self._guess(data, plan, parameters)
         start = time.perf_counter()
         result = self._solver.Solve(self._prog, guess, self._options)
         infeasible = result.get_solution_result() == SolutionResult.kInfeasibleConstraints
@@ -205,9 +241,7 @@ class MpcCbfProblem:
             # V(z0) >= 0. Only on infeasibility: a solve that ran out of time is not given a second one.
             stopped = (np.tile(data.z0, (self.config.horizon + 1, 1)), np.zeros((self.config.horizon, 2)))
             self._set_viability_rows(data, stopped[0])
-            result = self._solver.Solve(
-                self._prog, _scatter_guess(self._guess_order, data.z0, stopped, parameters), self._options
-            )
+            result = self._solver.Solve(self._prog, self._guess(data, stopped, parameters), self._options)
         elapsed = time.perf_counter() - start
 
         return MpcSolution(
@@ -220,9 +254,22 @@ class MpcCbfProblem:
             obstacle_slots=data.slots,
         )
 
+    def _guess(self, data: MpcStepData, plan: tuple[np.ndarray, np.ndarray], parameters: np.ndarray) -> np.ndarray:
+        """The program's initial guess from a plan (states (N + 1, 3), inputs (N, 2)) starting at z0; with a
+        response lag, the velocities S are the plan's inputs' response from ``data.velocity``."""
+        states, inputs = np.array(plan[0], dtype=float), np.asarray(plan[1], dtype=float)
+        states[0] = data.z0
+        velocities = np.zeros(0)
+        if self._lag > 0:
+            response = CommandResponse(data.velocity, self._lag)
+            velocities = rollout_with_response(data.z0, response, inputs, self.config.dt)[2].ravel()
+        guess = np.empty(len(self._guess_order))
+        guess[self._guess_order] = np.concatenate([states.ravel(), inputs.ravel(), parameters, velocities])
+        return guess
+
     def _set_obstacles(self, data: MpcStepData) -> np.ndarray:
         """Pin the first K slots' parameters to the step's obstacles, with only the DCBF rows that can bind in
-        the program (``data.distance_rows``); [C, rho] (flat)."""
+        the program (``data.distance_rows``); [C, rho] (flat), and beta with a model error bound."""
         K = len(data.slots)
         for j, rows in enumerate(self._slot_rows):
             wanted = j < K and bool(data.distance_rows[j])
@@ -236,7 +283,12 @@ class MpcCbfProblem:
         radii_squared[:K] = data.radii_squared
         self._centres.evaluator().set_bounds(centres.ravel(), centres.ravel())
         self._radii_squared.evaluator().set_bounds(radii_squared, radii_squared)
-        return np.concatenate([centres.ravel(), radii_squared])
+        if not self._bound_error:
+            return np.concatenate([centres.ravel(), radii_squared])
+        first_row_bounds = np.zeros(self._M)
+        first_row_bounds[:K] = data.first_row_bounds
+        self._first_row_bounds.evaluator().set_bounds(first_row_bounds, first_row_bounds)
+        return np.concatenate([centres.ravel(), radii_squared, first_row_bounds])
 
     def _set_viability_rows(self, data: MpcStepData, states: np.ndarray) -> None:
         """The first K slots' V rows linearised about ``states`` (N + 1, 3) (z_0 set to the pose); the rest off."""
@@ -251,17 +303,6 @@ class MpcCbfProblem:
             for row in self._viability_rows[j]:
                 row.evaluator().UpdateCoefficients(np.zeros((1, 6)), [-np.inf], [np.inf])
         self._viability_slots_on = K
-
-
-def _scatter_guess(
-    order: np.ndarray, z0: np.ndarray, plan: tuple[np.ndarray, np.ndarray], parameters: np.ndarray
-) -> np.ndarray:
-    """The program's initial guess from a plan (states (N + 1, 3), inputs (N, 2)) starting at z0."""
-    states, inputs = np.array(plan[0], dtype=float), np.asarray(plan[1], dtype=float)
-    states[0] = z0
-    guess = np.empty(len(order))
-    guess[order] = np.concatenate([states.ravel(), inputs.ravel(), parameters])
-    return guess
 
 
 def _nlp_solver(config: ControllerConfig) -> tuple[IpoptSolver | SnoptSolver, SolverOptions]:

@@ -17,9 +17,10 @@ import typing
 
 import numpy as np
 
-from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin
 from drake_mpccbf.dynamics import unicycle_step, wrap_angle
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
+from drake_mpccbf.response import CommandResponse, ModelError, rollout_with_response
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
 from drake_mpccbf.viability.kernel import KernelTables, viability_values
 
@@ -71,6 +72,11 @@ class MpcStepData:
       distance_rows: whether each one's DCBF rows on h can bind within the horizon (``dcbf_can_bind``), shape
         (K,); the solver leaves the others out. All true with the distance barrier, whose other obstacles are
         not kept at all.
+      velocity: the robot's body velocity [v, omega] as u_0 takes over, shape (2,) [m/s, rad/s]; it matters
+        only with ``controller.response.lag_s`` > 0 (drake_mpccbf.response).
+      first_row_bounds: the lower bounds of each obstacle's first DCBF row on h, shape (K,) [m^2]: 0, or with a
+        model error bound what keeps (19) for every pose within it (``barriers.robust_dcbf_margin``).
+      first_row_bound_V: the same for the first rows on V [m] (viability barrier).
     """
 
     z0: np.ndarray
@@ -81,6 +87,9 @@ class MpcStepData:
     slots: np.ndarray
     velocities: np.ndarray
     distance_rows: np.ndarray
+    velocity: np.ndarray
+    first_row_bounds: np.ndarray
+    first_row_bound_V: float = 0.0
 
     @property
     def target(self) -> np.ndarray:
@@ -95,8 +104,14 @@ def mpc_step_data(
     radii: np.ndarray,
     config: ControllerConfig,
     limits: RobotLimits,
+    velocity: np.ndarray | None = None,
+    error: ModelError | None = None,
+    kernel: KernelTables | None = None,
 ) -> MpcStepData:
-    """The targets and the obstacles one solve constrains; ``radii`` (M,) [m] are the obstacles' keep-out radii.
+    """The targets and the obstacles one solve constrains; ``radii`` (M,) [m] are the obstacles' keep-out radii,
+    ``velocity`` (2,) the robot's body velocity as u_0 takes over (None: at rest); with ``error`` (the model's
+    misses for any command) the first rows' lower bounds keep (19) for every pose within them
+    (``barriers.robust_dcbf_margin``; ``kernel``: the viability barrier's tables, for V's).
 
     The nearest ``max_obstacles`` obstacles are kept. With ``drop_inactive_obstacles``, the distance rows that
     cannot bind anywhere within the horizon's reach (see ``dcbf_can_bind``) are left out: the optimum is the
@@ -111,12 +126,31 @@ def mpc_step_data(
         raise ValueError(f"radii has shape {radii.shape} for {len(obstacles)} obstacles")
     slots = obstacles.nearest(z0, radii, config.max_obstacles)
     centres = obstacles.predicted_centres(reference.times)[:, slots]
+    speeds = np.linalg.norm(obstacles.velocities()[slots], axis=1)
+    first_row_bounds, first_row_bound_V = np.zeros(len(slots)), 0.0
+    if error is not None:
+        # Upper bounds on what robust_dcbf_margin takes: the step's motion relative to each obstacle, and the
+        # distance one step later.
+        distance = np.linalg.norm(centres[0] - z0[:2], axis=-1)
+        motion = config.dt * (limits.speed_max() + speeds)
+        first_row_bounds = robust_dcbf_margin(
+            distance, motion, distance + motion, config.gamma, error.arrival_position, error.step_position
+        )
+        if kernel is not None:
+            first_row_bound_V = float(error.viability_margin(kernel.lipschitz, config.gamma))
     binding = np.ones(len(slots), dtype=bool)
     if config.drop_inactive_obstacles and len(slots):
-        speeds = np.linalg.norm(obstacles.velocities()[slots], axis=1)
-        binding = dcbf_can_bind(z0[:2], centres, radii[slots], speeds, config.dt, limits.v_max, config.gamma)
+        binding = dcbf_can_bind(
+            z0[:2], centres, radii[slots], speeds, config.dt, limits.v_max, config.gamma, first_row_bounds
+        )
         if config.barrier == "distance":
-            slots, centres, binding = slots[binding], centres[:, binding], binding[binding]
+            keep = binding
+            slots, centres, binding, first_row_bounds = (
+                slots[keep],
+                centres[:, keep],
+                keep[keep],
+                first_row_bounds[keep],
+            )
     return MpcStepData(
         z0=z0,
         target_states=target,
@@ -126,6 +160,9 @@ def mpc_step_data(
         slots=slots,
         velocities=obstacles.velocities()[slots],
         distance_rows=binding,
+        velocity=np.zeros(2) if velocity is None else np.asarray(velocity, dtype=float),
+        first_row_bounds=first_row_bounds,
+        first_row_bound_V=first_row_bound_V,
     )
 
 
@@ -137,8 +174,12 @@ def dcbf_can_bind(
     dt: float,
     v_max: float,
     gamma: float,
+    first_row_bounds: np.ndarray | None = None,
 ) -> np.ndarray:
     """Whether an obstacle's DCBF rows can be active somewhere in the horizon, shape (K,).
+
+    ``first_row_bounds`` (K,) [m^2] raise the first row's bound from 0 (``mpc_step_data``'s model error
+    margins); the first row then binds where the slack below reaches it.
 
     p0 (2,) is the robot's position, centres (N + 1, K, 2) the predicted
     centres, radii (K,) the keep-out radii, speeds (K,) the obstacles' speeds.
@@ -155,6 +196,8 @@ def dcbf_can_bind(
     delta = dt * (v_max + np.asarray(speeds))[None]
     d = np.maximum(distance, delta / gamma)
     slack = gamma * (d**2 - np.asarray(radii)[None] ** 2) - 2.0 * d * delta - 3.0 * delta**2
+    if first_row_bounds is not None:
+        slack[0] -= first_row_bounds
     return np.any(slack <= 0.0, axis=0)
 
 
@@ -175,17 +218,22 @@ def reference_is_feasible(
     dt: float,
     gamma: float,
     kernel: KernelTables | None = None,
+    lag_s: float = 0.0,
 ) -> bool:
     """Whether the planner's reference (``data.target_*``) satisfies every constraint of eq. (21)-(26).
 
     Then it is the optimum: the cost (20) is a sum of weighted squares of the
     deviation from it, so its value 0 there is the least there is, and no
     solver is needed (``controller.accept_feasible_reference``). The planner
-    rolls the reference out with ``unicycle_step`` from z0 and saturated inputs,
+    rolls the reference out with ``unicycle_step`` from z0 and saturated inputs
+    (with a response lag ``lag_s`` [s], the policy rolls it out again with the lag: ``rollout_with_response``),
     so only the workspace box (``workspace_bounds``) and the DCBF rows (eq. 26) can fail. With ``kernel``
     (the viability barrier) the DCBF rows on V must hold too, with the exact V.
     """
     states, inputs = data.target_states, data.target_inputs
+    means = inputs
+    if lag_s > 0:
+        _, means, _ = rollout_with_response(data.z0, CommandResponse(data.velocity, lag_s), inputs, dt)
     p = states[1:, :2].ravel()
     lower, upper = workspace_bounds(workspace, data.z0, len(inputs))
     h = keep_out_barrier(states[:, None, :2], data.centres, np.sqrt(data.radii_squared))  # (N + 1, K)
@@ -194,13 +242,15 @@ def reference_is_feasible(
         and np.all(limits.contains(inputs, tolerance=1e-12))  # the input set, up to the planner's rounding
         and np.all(p >= lower)
         and np.all(p <= upper)
-        and np.max(np.abs(states[1:] - unicycle_step(states[:-1], inputs, dt))) <= 1e-9
+        and np.max(np.abs(states[1:] - unicycle_step(states[:-1], means, dt))) <= 1e-9
         and np.all(dcbf_residual(h[:-1], h[1:], gamma) >= 0.0)
+        and np.all(dcbf_residual(h[0], h[1], gamma) >= data.first_row_bounds)
     )
     if kernel is None or not feasible:
         return feasible
     V = viability_values(kernel, states, data.centres, data.velocities, np.sqrt(data.radii_squared)).V  # (N + 1, K)
-    return bool(np.all(dcbf_residual(V[:-1], V[1:], gamma) >= 0.0))
+    residual = dcbf_residual(V[:-1], V[1:], gamma)
+    return bool(np.all(residual >= 0.0) and np.all(residual[0] >= data.first_row_bound_V))
 
 
 def reference_shortcut(
@@ -215,7 +265,7 @@ def reference_shortcut(
     allow it; None where the solver must run. ``started`` is the solve's perf_counter()."""
     if not (
         config.accept_feasible_reference
-        and reference_is_feasible(data, limits, workspace, config.dt, config.gamma, kernel)
+        and reference_is_feasible(data, limits, workspace, config.dt, config.gamma, kernel, config.response.lag_s)
     ):
         return None
     return MpcSolution(
@@ -232,7 +282,8 @@ def reference_shortcut(
 def viability_rows(
     data: MpcStepData, kernel: KernelTables, states: np.ndarray, gamma: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The DCBF condition (19) on V, linearised about ``states`` (N + 1, 3): A (K, N, 6) and lower (K, N).
+    """The DCBF condition (19) on V, linearised about ``states`` (N + 1, 3): A (K, N, 6) and lower (K, N) (row 0's
+    raised by ``data.first_row_bound_V``).
 
     Row (j, k) reads A[j, k] . [z_k, z_{k+1}] >= lower[j, k], the first-order expansion of
     V_j(z_{k+1}) - (1 - gamma) V_j(z_k) >= 0; trilinear V has kinks, so it enters as linear rows updated each
@@ -245,6 +296,7 @@ def viability_rows(
     A = np.concatenate([-decay * g[:, :-1], g[:, 1:]], axis=2)
     through = np.einsum("kni,ni->kn", g, states)  # g . zbar
     lower = -(V[:, 1:] - through[:, 1:]) + decay * (V[:, :-1] - through[:, :-1])
+    lower[:, 0] += data.first_row_bound_V
     return A, lower
 
 
@@ -261,8 +313,12 @@ class MpcProblem(typing.Protocol):
         obstacles: ObstacleList,
         radii: np.ndarray,
         warm_start: tuple[np.ndarray, np.ndarray] | None = None,
+        velocity: np.ndarray | None = None,
+        error: ModelError | None = None,
     ) -> MpcSolution:
         """Solve from pose z0 (3,) toward ``reference`` around ``obstacles``, whose keep-out radii are ``radii``
         (M,) [m]. ``warm_start`` is an initial guess (states (N + 1, 3), inputs (N, 2)), typically
-        ``shifted_plan`` of the previous solution; without it the reference is the guess."""
+        ``shifted_plan`` of the previous solution; without it the reference is the guess. ``velocity`` (2,) is
+        the robot's body velocity as u_0 takes over (None: at rest), used with a response lag; ``error`` the
+        model's misses for any first command, which the first DCBF rows then keep (19) within."""
         ...

@@ -53,6 +53,7 @@ from drake_mpccbf.mpc.problem import (
     workspace_bounds,
 )
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
+from drake_mpccbf.response import ModelError
 from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
 from drake_mpccbf.viability.kernel import barrier_tables
 
@@ -163,8 +164,13 @@ class MpcCbfSqpProblem:
         obstacles: ObstacleList,
         radii: np.ndarray,
         warm_start: tuple[np.ndarray, np.ndarray] | None = None,
+        velocity: np.ndarray | None = None,
+        error: ModelError | None = None,
     ) -> MpcSolution:
-        """Solve from pose z0 (3,) toward ``reference`` around ``obstacles`` (see ``MpcCbfProblem.solve``)."""
+        """Solve from pose z0 (3,) toward ``reference`` around ``obstacles`` (see ``MpcCbfProblem.solve``).
+
+        ``velocity`` and ``error`` are not used: this mode has no response lag or model error bound
+        (``validate_scenario`` refuses them)."""
         started = time.perf_counter()
         data = mpc_step_data(z0, reference, obstacles, radii, self.config, self.limits)
         ids = [obstacles.obstacles[i].track_id for i in data.slots]

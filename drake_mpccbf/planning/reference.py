@@ -22,7 +22,8 @@ blends in pure pursuit along a guidance flow: the straight-to-goal direction
 modulated around every obstacle (Khansari-Zadeh and Billard, Auton. Robots
 2012): its normal component toward an obstacle is scaled by 1 - 1/G and its
 tangential one by 1 + 1/G, with G = distance / guard radius, so the flow
-slides around the circle. Near head-on (the goal within ``_HEAD_ON`` of
+slides around the circle. The circles modulate it in turn, the nearest last, so
+that on a guard circle the flow never points into it. Near head-on (the goal within ``_HEAD_ON`` of
 straight behind the obstacle) the side is the one of the point
 ``_SIDE_LOOKAHEAD_M`` ahead of the robot, where it will be in a moment: this
 gives the choice hysteresis. Without it, a robot meeting an oncoming obstacle
@@ -69,19 +70,22 @@ def go_to_pose_command(z: np.ndarray, goal: np.ndarray, gains: PlannerConfig, li
     # Scalar math (not numpy) on purpose: this runs N times per control step.
     dx, dy = float(goal[0] - z[0]), float(goal[1] - z[1])
     distance = math.hypot(dx, dy)
-    # Only the heading is corrected once the law's speed k_rho e drops under what the robot resolves: below it,
-    # the TurtleBot3 truncates v to zero and the robot would stall short of the goal, heading off.
+    # Only the heading is corrected once the law's speed k_rho e drops under what the robot resolves, or once
+    # both its inputs do: below it, the TurtleBot3 truncates the command to zero and the robot would stall short
+    # of the goal, heading off (campaign head_on #6 on the turtlebot3 plant: 2 cm from the goal, 1.7 rad off,
+    # commanded (0.0095, -0.0009) for good).
+    heading_only = np.array([0.0, -gains.k_alpha * wrap_angle(z[2] - goal[2])])
     if gains.k_rho * distance < COMMAND_RESOLUTION:
-        u = np.array([0.0, -gains.k_alpha * wrap_angle(z[2] - goal[2])])
-    else:
-        bearing = math.atan2(dy, dx)
-        alpha = float(wrap_angle(bearing - z[2]))
-        beta = float(wrap_angle(bearing - goal[2]))
-        sinc = math.sin(alpha) / alpha if alpha != 0.0 else 1.0  # sin(alpha) / alpha
-        v = gains.k_rho * distance * math.cos(alpha)
-        omega = gains.k_alpha * alpha + gains.k_rho * math.cos(alpha) * sinc * (alpha + gains.k_beta * beta)
-        u = np.array([v, omega])
-    return _scale_into_limits(u, limits)
+        return _scale_into_limits(heading_only, limits)
+    bearing = math.atan2(dy, dx)
+    alpha = float(wrap_angle(bearing - z[2]))
+    beta = float(wrap_angle(bearing - goal[2]))
+    sinc = math.sin(alpha) / alpha if alpha != 0.0 else 1.0  # sin(alpha) / alpha
+    v = gains.k_rho * distance * math.cos(alpha)
+    omega = gains.k_alpha * alpha + gains.k_rho * math.cos(alpha) * sinc * (alpha + gains.k_beta * beta)
+    if abs(v) < COMMAND_RESOLUTION and abs(omega) < COMMAND_RESOLUTION:
+        return _scale_into_limits(heading_only, limits)
+    return _scale_into_limits(np.array([v, omega]), limits)
 
 
 def _scale_into_limits(u: np.ndarray, limits: RobotLimits) -> np.ndarray:
@@ -104,7 +108,12 @@ def guidance_flow(
         return np.zeros(2)
     fx, fy = fx / norm, fy / norm
     centres = np.asarray(centres, dtype=float)
-    for j, ((cx, cy), radius) in enumerate(zip(centres.tolist(), np.asarray(guard_radii).tolist(), strict=True)):
+    circles = list(zip(range(len(centres)), centres.tolist(), np.asarray(guard_radii).tolist(), strict=True))
+    # Nearest guard circle last: each modulation bends the flow of the ones before it, so the one the robot is
+    # on must have the last word (tangent there). In index order a farther circle ahead could bend the flow back
+    # into a nearer one, and the robot stood on that circle for good (crowded, tests/test_planning.py).
+    circles.sort(key=lambda c: math.hypot(px - c[1][0], py - c[1][1]) - c[2], reverse=True)
+    for j, (cx, cy), radius in circles:
         ox, oy = px - cx, py - cy
         distance = max(math.sqrt(ox * ox + oy * oy), 1e-9)
         nx, ny = ox / distance, oy / distance  # the normal; the tangent is (-ny, nx)

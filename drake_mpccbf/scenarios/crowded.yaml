@@ -41,6 +41,10 @@ controller:
   cbf_qp:
     lookahead: 0.1          # [m] the baseline's barrier point ahead of the robot centre
     weights: [1.0, 0.02]    # W diagonal on [v, omega] - nominal (steering is cheap)
+  response:                 # the controller's model of the robot's answer (docs/plant.md); zeros: eq. (1), the paper
+    latency_s: 0.0          # [s] command sent -> it takes over, <= dt; the Burger: plant.command_latency_s + 0.005
+    lag_s: 0.0              # [s] first-order lag of [v, omega]; the Burger: plant.wheel_lag_s
+    bound_error: false      # keep the first step's condition for every pose the model may miss (turtlebot3 plant)
 planner:
   k_rho: 0.5                # [1/s]
   k_alpha: 1.5              # [1/s]

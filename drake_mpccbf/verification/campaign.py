@@ -74,14 +74,19 @@ class RunSpec:
     perception: str  # "lidar" or "oracle"
     controller: str  # a key of CONTROLLERS
     seed: int = 0
+    overrides: tuple[str, ...] = ()  # KEY=VALUE on paper-static, the base of every scenario (the plant, say)
 
 
-def campaign_scenario(family: str, index: int, perception: str, seed: int = 0) -> Scenario:
-    """The scenario of (family, index), the same for every controller and perception mode."""
+def campaign_scenario(
+    family: str, index: int, perception: str, seed: int = 0, overrides: Iterable[str] = ()
+) -> Scenario:
+    """The scenario of (family, index), the same for every controller and perception mode; ``overrides``
+    (KEY=VALUE) change the paper-static scenario it is built on (its plant, robot, controller's response), not
+    the draw."""
     if family not in FAMILIES:
         raise ValueError(f"unknown family '{family}'; families: {', '.join(FAMILIES)}")
     rng = np.random.default_rng([seed, FAMILIES.index(family), index])
-    base = load_scenario("paper-static")
+    base = load_scenario("paper-static", list(overrides))
     for _ in range(1000):
         obstacles = _draw_obstacles(family, rng)
         if _min_body_gap(obstacles, TIME_LIMIT_S) < MIN_BODY_GAP_M:
@@ -177,10 +182,12 @@ def campaign_specs(
     perceptions: Iterable[str] = ("oracle", "lidar"),
     controllers: Iterable[str] = tuple(CONTROLLERS),
     seed: int = 0,
+    overrides: Iterable[str] = (),
 ) -> list[RunSpec]:
     """Every run of a campaign, in a fixed order (the N = 20 variant only in ``HORIZON_FAMILIES``)."""
+    overrides = tuple(overrides)
     return [
-        RunSpec(family, index, perception, controller, seed)
+        RunSpec(family, index, perception, controller, seed, overrides)
         for family in families
         for perception in perceptions
         for index in range(scenarios_per_family)
@@ -189,15 +196,19 @@ def campaign_specs(
     ]
 
 
+def with_controller(scenario: Scenario, controller: str) -> Scenario:
+    """The scenario run by a campaign controller (a key of CONTROLLERS): its kind, barrier and horizon."""
+    kind, barrier, horizon = CONTROLLERS[controller]
+    config = dc.replace(scenario.controller, kind=kind, barrier=barrier)
+    return dc.replace(scenario, controller=config if horizon is None else dc.replace(config, horizon=horizon))
+
+
 def run_spec(spec: RunSpec) -> dict:
     """Simulate one run; its row of comparison.csv."""
     from drake_mpccbf.simulation import simulate
 
-    scenario = campaign_scenario(spec.family, spec.index, spec.perception, spec.seed)
-    kind, barrier, horizon = CONTROLLERS[spec.controller]
-    controller = dc.replace(scenario.controller, kind=kind, barrier=barrier)
-    scenario = dc.replace(
-        scenario, controller=controller if horizon is None else dc.replace(controller, horizon=horizon)
+    scenario = with_controller(
+        campaign_scenario(spec.family, spec.index, spec.perception, spec.seed, spec.overrides), spec.controller
     )
     result = simulate(scenario, name=f"{spec.family}-{spec.index}")
     s, signals = result.summary, result.signals
@@ -208,6 +219,7 @@ def run_spec(spec: RunSpec) -> dict:
     limits = np.array([scenario.robot.v_max, scenario.robot.omega_max])
     return {
         **dc.asdict(spec),
+        "plant": scenario.plant.model,
         "obstacles": len(scenario.obstacles),
         "max_obstacle_speed": float(max(np.linalg.norm(o.velocity) for o in scenario.obstacles)),
         "start_in_kernel": start_in_kernel(scenario),

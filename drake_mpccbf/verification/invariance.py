@@ -38,17 +38,28 @@ from __future__ import annotations
 
 import dataclasses as dc
 import json
+import math
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 from scipy.stats import beta
 
+from drake_mpccbf import plant
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
 from drake_mpccbf.control.policy import keep_out_radii, make_policy
 from drake_mpccbf.dynamics import unicycle_step
 from drake_mpccbf.planning.reference import plan_reference
-from drake_mpccbf.scenario import Scenario, dump_scenario, load_scenario, parse_scenario, true_obstacles
+from drake_mpccbf.port_values import ControllerDiagnostics
+from drake_mpccbf.response import decay, mean_weight
+from drake_mpccbf.scenario import (
+    PLANT_TICK_S,
+    Scenario,
+    dump_scenario,
+    load_scenario,
+    parse_scenario,
+    true_obstacles,
+)
 from drake_mpccbf.viability.kernel import KernelTables, find_tables, input_grid, spec_for, viability_values
 
 TOLERANCE = 1e-6  # [m^2] on the one-step condition (solver tolerance)
@@ -103,6 +114,61 @@ def sample_safe_states(
     return np.array(states), np.array(near)
 
 
+def sample_input_set(rng: np.random.Generator, count: int, scenario: Scenario) -> np.ndarray:
+    """Commands (count, 2) [m/s, rad/s] uniform over the controller's input set (``robot``'s box, cut by its
+    wheel limit), by rejection from the box."""
+    limits = scenario.robot
+    box = np.array([limits.v_max, limits.omega_max])
+    commands = np.zeros((0, 2))
+    while len(commands) < count:
+        batch = rng.uniform(-box, box, (2 * (count - len(commands)) + 16, 2))
+        commands = np.vstack([commands, batch[limits.contains(batch)]])
+    return commands[:count]
+
+
+def sample_hidden_states(rng: np.random.Generator, count: int, scenario: Scenario) -> np.ndarray:
+    """What the turtlebot3 plant hides beside the pose, for each sample: (count, 5).
+
+    Columns: the previous command [v, omega], held for the last dt (so it fills the commands in flight and its
+    goals are the motors'); the body velocity [v, omega] now; the firmware loop's phase (0 or 1). Command and
+    velocity are uniform over the controller's input set, the phase uniform. A controller with a response model
+    is told them exactly (``known_history``).
+    """
+    previous, velocity = sample_input_set(rng, count, scenario), sample_input_set(rng, count, scenario)
+    return np.column_stack([previous, velocity, rng.integers(0, 2, count)])
+
+
+def known_history(scenario: Scenario, hidden: np.ndarray) -> ControllerDiagnostics:
+    """The previous decision that tells the controller a hidden state (a row of ``sample_hidden_states``)
+    exactly: its command, and the velocity it took over with that its lag turns into the velocity now."""
+    c = scenario.controller
+    previous, velocity = hidden[:2], hidden[2:4]
+    remaining = decay(c.response.lag_s, c.dt - c.response.latency_s)  # of the gap to the command, still there now
+    arrived = previous + (velocity - previous) / remaining if remaining > 0 else velocity
+    return ControllerDiagnostics(command=previous, arrival_velocity=arrived)
+
+
+def plant_one_step(scenario: Scenario, z: np.ndarray, hidden: np.ndarray | None, command: np.ndarray):
+    """The true pose (3,) when ``command`` (2,), sent at t = 0 from pose z (3,), takes over by the controller's
+    model (``controller.response.latency_s`` later), the true pose (3,) one dt after that, and the robot's true
+    body velocity [v, omega] (2,) at the first: the span over which the controller promises (19).
+
+    Ideal plant: z itself, then eq. (1). Turtlebot3 plant (``hidden``: a row of ``sample_hidden_states``): its
+    own poses (drake_mpccbf.plant, between its ticks where the instants fall there), the command held throughout.
+    """
+    c = scenario.controller
+    if scenario.plant.model != "turtlebot3":
+        return z, unicycle_step(z, command, c.dt), np.asarray(command, dtype=float)
+    latency = c.response.latency_s
+    state = plant.turtlebot3_state(scenario.plant, z, hidden[2:4], hidden[:2], int(hidden[4]))
+    ticks = math.floor(latency / PLANT_TICK_S + 1e-9)
+    whole = plant.turtlebot3_hold(state, command, scenario.plant, ticks * PLANT_TICK_S) if ticks else state
+    rest = latency - ticks * PLANT_TICK_S
+    at_arrival = plant.turtlebot3_tick(whole, command, scenario.plant, rest) if rest > 1e-12 else whole
+    after = plant.turtlebot3_pose_at(whole, command, scenario.plant, rest + c.dt)
+    return plant.pose_of(at_arrival).copy(), after, plant.body_velocity_of(at_arrival)
+
+
 INSIDE, OUTSIDE, UNDECIDED = "inside", "outside", "undecided"  # where a state lies against the kernel
 
 
@@ -122,6 +188,7 @@ class OneStepResult:
     kernel: str = UNDECIDED  # inside (min V >= eps + delta), outside (min V <= -eps) or undecided
     v_margin: float = float("inf")  # min over obstacles of V(z1) - (1 - gamma) V(z0) [m] (viability barrier)
     viability_infeasible: bool = False  # no command of the dense grid meets (19) on V and h (viability barrier)
+    hidden: list[float] = dc.field(default_factory=list)  # the turtlebot3 plant's (sample_hidden_states); [] ideal
 
     @property
     def violation(self) -> bool:
@@ -150,13 +217,16 @@ def one_step_feasible(
     dt: float,
     gamma: float,
     v_max: float,
+    v_min: float | None = None,
 ) -> bool:
     """Whether some admissible command meets the distance condition at pose z (3,) against every obstacle.
 
     Exact: with ``unicycle_step`` the next position is p + dt v [cos th, sin th] whatever omega, so each
     obstacle's residual is a convex quadratic in v and holds outside an interval; the joint feasible set is a
-    union of intervals whose ends are among +-v_max and the quadratics' roots, so checking those decides.
+    union of intervals whose ends are among v_min (default -v_max), v_max and the quadratics' roots, so checking
+    those decides. (With a lag, v is the step's mean speed, which the plant's lag confines to an interval.)
     """
+    v_min = -v_max if v_min is None else v_min
     direction = dt * np.array([np.cos(z[2]), np.sin(z[2])])
     d = z[:2] - centres_next  # (M, 2)
     rhs = (1.0 - gamma) * keep_out_barrier(z[:2], centres_now, radii)
@@ -164,12 +234,12 @@ def one_step_feasible(
     a = float(direction @ direction)
     b = 2.0 * d @ direction
     c = np.sum(d * d, axis=1) - radii**2 - rhs
-    candidates = [-v_max, v_max, 0.0]
+    candidates = [v_min, v_max, float(np.clip(0.0, v_min, v_max))]
     disc = b * b - 4.0 * a * c
     real = disc >= 0
     for sign in (-1.0, 1.0):
         roots = (-b[real] + sign * np.sqrt(disc[real])) / (2.0 * a)
-        candidates.extend(np.clip(roots + sign * 1e-9, -v_max, v_max))
+        candidates.extend(np.clip(roots + sign * 1e-9, v_min, v_max))
     v = np.array(candidates)[:, None]
     residual = a * v**2 + b[None] * v + c[None]
     return bool(np.any(np.all(residual >= -TOLERANCE, axis=1)))
@@ -187,11 +257,15 @@ def viability_step_feasible(
     radii: np.ndarray,
     dt: float,
     gamma: float,
+    velocity: np.ndarray | None = None,
+    weight: float = 0.0,
 ) -> bool:
     """Whether some command of a dense grid over the tables' input set (``FEASIBILITY_GRID`` and the polygon's
-    vertices) meets (19) on V and on h at pose z (3,) against every obstacle. Sampled: V is a table."""
+    vertices) meets (19) on V and on h at pose z (3,) against every obstacle. Sampled: V is a table. With a
+    lag, the step moves with the mean velocity (1 - weight) u + weight ``velocity`` (2,) instead of u."""
     commands = input_grid(tables.spec, FEASIBILITY_GRID)
-    z1 = unicycle_step(np.broadcast_to(z, (len(commands), 3)), commands, dt)
+    applied = commands if velocity is None else (1.0 - weight) * commands + weight * np.asarray(velocity)
+    z1 = unicycle_step(np.broadcast_to(z, (len(commands), 3)), applied, dt)
     V0 = viability_values(tables, z[None], centres_now, velocities, radii).V  # (1, M)
     V1 = viability_values(tables, z1, centres_next, velocities, radii).V  # (C, M)
     h0 = keep_out_barrier(z[:2], centres_now, radii)
@@ -216,43 +290,64 @@ def kernel_class(tables, z: np.ndarray, obstacles, radii: np.ndarray) -> tuple[s
     return (OUTSIDE if worst <= -tables.interpolation_error else UNDECIDED), V
 
 
-def check_one_step(scenario: Scenario, states: np.ndarray) -> list[OneStepResult]:
-    """One controller step and one true plant step from each state (t = 0, true obstacles)."""
+def check_one_step(scenario: Scenario, states: np.ndarray, hidden: np.ndarray | None = None) -> list[OneStepResult]:
+    """One controller step and one true plant step from each state (t = 0, true obstacles).
+
+    On the turtlebot3 plant each state comes with its hidden state (``hidden`` (n, 5), ``sample_hidden_states``;
+    required), which the controller is told as its previous command and arrival velocity, and the condition is
+    checked from when the command takes over to one dt later (``plant_one_step``): the first span it decides.
+    """
     policy = make_policy(scenario)
     c = scenario.controller
+    turtlebot3 = scenario.plant.model == "turtlebot3"
+    if turtlebot3 and (hidden is None or len(hidden) != len(states)):
+        raise ValueError("the turtlebot3 plant's one-step check needs a hidden state per sample (sample_hidden_states)")
     obstacles = true_obstacles(scenario.obstacles, 0.0)
-    centres = obstacles.predicted_centres(np.array([0.0, c.dt]))
+    start = c.response.latency_s if turtlebot3 else 0.0  # when the command takes over, by the controller's model
+    centres = obstacles.predicted_centres(np.array([start, start + c.dt]))
+    at_start = true_obstacles(scenario.obstacles, start)
     radii = keep_out_radii(obstacles, c)
     tables = find_tables(spec_for(scenario.robot, c.dt))
     results = []
-    for z in states:
+    for i, z_sample in enumerate(states):
         reference = plan_reference(
-            z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
-        )
-        decision = policy.step(0.0, z, reference, obstacles, previous=None)  # each sample on its own
-        z1 = unicycle_step(z, decision.command, c.dt)
+            z_sample, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles,
+            radii,
+        )  # fmt: skip
+        previous = None  # each sample on its own
+        if turtlebot3:
+            previous = known_history(scenario, hidden[i])
+        decision = policy.step(0.0, z_sample, reference, obstacles, previous=previous)
+        z, z1, velocity = plant_one_step(scenario, z_sample, hidden[i] if turtlebot3 else None, decision.command)
         h0 = keep_out_barrier(z[:2], centres[0], radii)
         h1 = keep_out_barrier(z1[:2], centres[1], radii)
-        where, V0 = kernel_class(tables, z, obstacles, radii)
+        where, V0 = kernel_class(tables, z, at_start, radii)
+        # The plant's lag lets through the mean velocity (1 - w) u + w s from its velocity s at the arrival.
+        weight = mean_weight(scenario.plant.wheel_lag_s, c.dt) if turtlebot3 else 0.0
         v_margin, v_infeasible = float("inf"), False
         if c.barrier == "viability" and len(obstacles):
             V1 = viability_values(tables, z1[None], centres[1], obstacles.velocities(), radii).V[0]
             v_margin = float(np.min(dcbf_residual(V0, V1, c.gamma)))
             v_infeasible = not viability_step_feasible(
-                tables, z, centres[0], centres[1], obstacles.velocities(), radii, c.dt, c.gamma
+                tables, z, centres[0], centres[1], obstacles.velocities(), radii, c.dt, c.gamma, velocity, weight
             )
+        speed = scenario.robot.speed_max()
+        v_min, v_max = -(1 - weight) * speed + weight * velocity[0], (1 - weight) * speed + weight * velocity[0]
+        # On the turtlebot3 plant the arrival comes after the previous command's last motion: a sample already
+        # inside a keep-out circle then is beyond any command now.
+        inside_at_arrival = bool(len(h0) and np.min(h0) < 0.0)
         results.append(
             OneStepResult(
-                state=[float(v) for v in z],
+                state=[float(v) for v in z_sample],
                 mode=decision.mode,
                 margin=float(np.min(dcbf_residual(h0, h1, c.gamma), initial=np.inf)),
                 h_next=float(np.min(h1, initial=np.inf)),
-                one_step_infeasible=not one_step_feasible(
-                    z, centres[0], centres[1], radii, c.dt, c.gamma, scenario.robot.speed_max()
-                ),
+                one_step_infeasible=inside_at_arrival
+                or not one_step_feasible(z, centres[0], centres[1], radii, c.dt, c.gamma, v_max, v_min),
                 kernel=where,
                 v_margin=v_margin,
                 viability_infeasible=v_infeasible,
+                hidden=[float(v) for v in hidden[i]] if turtlebot3 else [],
             )
         )
     return results
@@ -311,9 +406,9 @@ def rollout_min_h(scenario: Scenario, start: np.ndarray, duration_s: float) -> d
     }
 
 
-def _one_step_chunk(args: tuple[str, np.ndarray]) -> list[OneStepResult]:
-    text, states = args
-    return check_one_step(parse_scenario(text), states)
+def _one_step_chunk(args: tuple[str, np.ndarray, np.ndarray | None]) -> list[OneStepResult]:
+    text, states, hidden = args
+    return check_one_step(parse_scenario(text), states, hidden)
 
 
 def _cost_chunk(args: tuple[str, np.ndarray]) -> dict:
@@ -344,6 +439,8 @@ def verify_configuration(
     rng = np.random.default_rng(seed)
     states, near = sample_safe_states(rng, samples, scenario)
     starts, _ = sample_safe_states(rng, rollouts, scenario)
+    turtlebot3 = scenario.plant.model == "turtlebot3"
+    hidden = sample_hidden_states(rng, samples, scenario) if turtlebot3 else None
     tables = find_tables(spec_for(scenario.robot, scenario.controller.dt))
     truth = true_obstacles(scenario.obstacles, 0.0)
     start_classes = [kernel_class(tables, s, truth, keep_out_radii(truth, scenario.controller))[0] for s in starts]
@@ -352,7 +449,8 @@ def verify_configuration(
     closed: list[dict] = []
     oracle: list[dict] = []  # with the LiDAR: the same rollouts with oracle perception
     with ProcessPoolExecutor(workers) as pool:
-        jobs = [(text, part) for part in np.array_split(states, chunks)]
+        parts = np.array_split(np.arange(samples), chunks)
+        jobs = [(text, states[part], None if hidden is None else hidden[part]) for part in parts]
         for part in _progress(pool.map(_one_step_chunk, jobs), len(jobs), f"{name}: one-step", progress):
             one_step.extend(part)
         stability = None
@@ -386,21 +484,34 @@ def verify_configuration(
             for rollout, where in zip(results, start_classes, strict=True):
                 rollout["kernel"] = where
     feasible = [r for r in one_step if r.mode != "fallback"]
-    violations = sum(r.violation for r in one_step)
+    violations = sum(r.any_violation for r in one_step)  # of (19) on h, and with the viability barrier on V
     closed_violations = sum(r["min_h"] is not None and r["min_h"] < 0 for r in closed)
-    worst = sorted(one_step, key=lambda r: r.margin)[:COUNTEREXAMPLES_KEPT]
+    worst = sorted(one_step, key=lambda r: (not r.any_violation, r.margin))[:COUNTEREXAMPLES_KEPT]
     return {
         "scenario": name,
         "overrides": overrides,
         "seed": seed,
-        # The one-step check steps eq. (1); the rollouts run the scenario's plant (systems/robot.py).
-        "plant": {"one_step": "ideal", "rollouts": scenario.plant.model},
+        # Both the one-step check and the rollouts run the scenario's plant (drake_mpccbf.plant).
+        "plant": {
+            "one_step": scenario.plant.model,
+            "rollouts": scenario.plant.model,
+            "hidden_state": (
+                "sampled: the previous command (in flight, and the motors' goals) and the velocity now, each "
+                "uniform over the controller's input set, and the firmware loop's phase; a controller with a "
+                "response model is told them; the condition is checked from the command's arrival by its model "
+                f"({scenario.controller.response.latency_s} s) to one dt later, on the plant's own poses"
+            )
+            if turtlebot3
+            else "none (eq. 1)",
+            "controller_response": dc.asdict(scenario.controller.response),
+        },
         "samples": len(one_step),
         "near_boundary_samples": int(near.sum()),
         "feasible": len(feasible),
         "fallbacks": len(one_step) - len(feasible),
         "violations": int(violations),
-        "violations_when_feasible": int(sum(r.violation for r in feasible)),
+        "violations_when_feasible": int(sum(r.any_violation for r in feasible)),
+        "distance_violations": int(sum(r.violation for r in one_step)),  # of (19) on h alone
         "violation_upper_bound_95": clopper_pearson_upper(int(violations), len(one_step)),
         "min_margin": float(min(r.margin for r in one_step)),
         "closed_loop": {
@@ -414,7 +525,7 @@ def verify_configuration(
         },
         "stability": stability,
         "kernel": _kernel_report(tables, one_step, closed, oracle, scenario),
-        "worst": [dc.asdict(r) | {"violation": r.violation} for r in worst],
+        "worst": [dc.asdict(r) | {"violation": r.any_violation} for r in worst],
     }
 
 
@@ -553,4 +664,10 @@ def replay(counterexample: dict) -> OneStepResult:
     """Re-run the one-step check of a saved counterexample (see ``check_counterexample`` for its keys)."""
     check_counterexample(counterexample)
     scenario = load_scenario(counterexample["scenario"], counterexample["overrides"])
-    return check_one_step(scenario, np.array([counterexample["state"]], dtype=float))[0]
+    hidden = counterexample.get("hidden") or None
+    if scenario.plant.model == "turtlebot3" and (
+        not isinstance(hidden, list) or len(hidden) != 5 or not all(_finite_number(v) for v in hidden)
+    ):
+        raise CounterexampleError(f"a turtlebot3 counterexample needs key 'hidden' (5 finite numbers), got {hidden!r}")
+    hidden = None if hidden is None else np.array([hidden], dtype=float)
+    return check_one_step(scenario, np.array([counterexample["state"]], dtype=float), hidden)[0]

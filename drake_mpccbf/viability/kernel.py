@@ -29,6 +29,7 @@ import dataclasses as dc
 import functools
 import hashlib
 import json
+import math
 import os
 import warnings
 from pathlib import Path
@@ -132,6 +133,16 @@ class KernelTables:
                 data["W"] * W_RESOLUTION, data["residual"],
                 data["horizon_s"], float(data["interpolation_error"]), float(data["discrete_margin"]),
             )  # fmt: skip
+
+    @functools.cached_property
+    def lipschitz(self) -> tuple[float, float]:
+        """Bounds on how fast the interpolated W (so V) changes: with the robot's position [1] and heading
+        [m/rad]. Trilinear interpolation's slope along an axis is a blend of the grid's differences along it,
+        so the largest difference over the spacing bounds it; the position's is the norm of the x and y ones."""
+        spacing = self.x[1] - self.x[0], self.y[1] - self.y[0], 2.0 * np.pi / self.W.shape[3]
+        periodic = np.concatenate([self.W, self.W[..., :1]], axis=3)
+        slope = [float(np.abs(np.diff(periodic, axis=a + 1)).max() / h) for a, h in enumerate(spacing)]
+        return math.hypot(slope[0], slope[1]), slope[2]
 
     @functools.cached_property
     def _lookup(self) -> tuple:

@@ -1,0 +1,141 @@
+"""The controller's model of the robot's answer (drake_mpccbf.response) and the bound on what it leaves out."""
+
+import dataclasses as dc
+
+import hypothesis
+import numpy as np
+import pytest
+from hypothesis import strategies as st
+
+from drake_mpccbf import plant
+from drake_mpccbf.control.policy import make_policy
+from drake_mpccbf.dynamics import wrap_angle
+from drake_mpccbf.port_values import ControllerDiagnostics
+from drake_mpccbf.response import CommandResponse, predict_arrival, rollout_with_response
+from drake_mpccbf.scenario import RobotLimits, ScenarioError, load_scenario, true_obstacles
+from drake_mpccbf.verification.invariance import sample_input_set
+
+BURGER = [
+    "plant.model=turtlebot3",
+    "robot.wheel_speed_max=0.2097",
+    "controller.response.lag_s=0.1",
+    "controller.response.latency_s=0.055",
+]
+
+
+def test_the_mean_velocity_is_the_first_order_response_integrated():
+    lag, duration, start, command = 0.1, 0.07, np.array([0.05, -1.0]), np.array([0.2, 0.5])
+    mean, after = CommandResponse(start, lag).step(command, duration)
+    t = np.linspace(0.0, duration, 200_001)
+    velocity = command + (start - command) * np.exp(-t / lag)[:, None]
+    np.testing.assert_allclose(after.velocity, velocity[-1], atol=1e-12)
+    np.testing.assert_allclose(mean, np.trapezoid(velocity, t, axis=0) / duration, atol=1e-9)
+    no_lag, _ = CommandResponse(start, 0.0).step(command, duration)
+    np.testing.assert_array_equal(no_lag, command)  # eq. (1): the command at once
+
+
+@hypothesis.settings(max_examples=80, deadline=None)
+@hypothesis.given(
+    seed=st.integers(0, 2**32 - 1),
+    phase=st.integers(0, 1),
+    steps=st.integers(1, 12),
+    latency=st.sampled_from([0.05, 0.055, 0.06]),
+    lag=st.sampled_from([0.0, 0.05, 0.1, 0.2]),
+)
+def test_the_burger_stays_within_the_derived_bound_of_the_prediction(seed, phase, steps, latency, lag):
+    """Any command sequence in the wheel limits, from either firmware phase, for latencies across the window the
+    bound allows: at every sample, the plant's pose when the next command takes over, and one dt
+    later, is within ``ErrorModel.bounds`` of the controller's prediction (the pending changes carried as the
+    policy carries them), in position and heading."""
+    scenario = load_scenario(
+        "paper-static",
+        ["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", f"plant.wheel_lag_s={lag}",
+         f"controller.response.lag_s={lag}", f"controller.response.latency_s={latency}",
+         "controller.response.bound_error=true"],
+    )  # fmt: skip
+    c, p = scenario.controller, scenario.plant
+    model = plant.error_model(p, c, scenario.robot)
+    rng = np.random.default_rng(seed)
+    state = plant.turtlebot3_state(p, np.zeros(3), np.zeros(2), np.zeros(2), phase)
+    previous, arrival_velocity, pending = np.zeros(2), np.zeros(2), np.zeros(2)
+    for command in sample_input_set(rng, steps, scenario):
+        z = plant.pose_of(state)
+        pose, response = predict_arrival(z, previous, arrival_velocity, lag, latency, c.dt)
+        predicted_next = rollout_with_response(pose, response, command[None], c.dt)[0][1]
+        bound = model.bounds(pending, command - previous)
+        at_arrival = plant.turtlebot3_pose_at(state, command, p, latency)  # between ticks at 55 ms
+        later = plant.turtlebot3_pose_at(state, command, p, latency + c.dt)
+        assert np.linalg.norm(at_arrival[:2] - pose[:2]) <= bound.arrival_position + 1e-12
+        assert abs(wrap_angle(at_arrival[2] - pose[2])) <= bound.arrival_heading + 1e-12
+        assert np.linalg.norm(later[:2] - predicted_next[:2]) <= bound.next_position + 1e-12
+        assert abs(wrap_angle(later[2] - predicted_next[2])) <= bound.next_heading + 1e-12
+        step_miss = (later[:2] - at_arrival[:2]) - (predicted_next[:2] - pose[:2])
+        assert np.linalg.norm(step_miss) <= bound.step_position + 1e-12
+        pending = model.pending_next(pending, command - previous)
+        previous, arrival_velocity = command, response.velocity
+        state = plant.turtlebot3_hold(state, command, p, c.dt)
+
+
+def test_the_bound_is_refused_where_it_does_not_hold():
+    base = load_scenario("paper-static", BURGER)
+    for key, value, message in (
+        ("lag_s", 0.2, "must be the plant's wheel lag"),
+        ("latency_s", 0.04, "must be within [0.05, 0.06] s"),
+    ):
+        scenario = dc.replace(base, controller=dc.replace(base.controller, response=dc.replace(
+            base.controller.response, bound_error=True, **{key: value})))  # fmt: skip
+        with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")):
+            plant.error_model(scenario.plant, scenario.controller, scenario.robot)
+    boxed = dc.replace(base, robot=RobotLimits())
+    with pytest.raises(ScenarioError, match="robot.wheel_speed_max' must be at most the motors' 0.2097 m/s"):
+        plant.error_model(boxed.plant, boxed.controller, boxed.robot)
+    # A faster motor register, or another wheel separation: some corner of the input set is clamped or refused.
+    for overrides, message in (
+        (["plant.velocity_limit=337", "robot.wheel_speed_max=0.2666"], "is clamped or refused by this plant"),
+        (["robot.wheel_separation=0.1"], "'robot.wheel_separation' must be the Burger's 0.16 m"),
+    ):
+        other = load_scenario("paper-static", [*BURGER, *overrides])
+        with pytest.raises(ScenarioError, match=message):
+            plant.error_model(other.plant, other.controller, other.robot)
+    ideal = load_scenario("paper-static", ["controller.response.lag_s=0.1"])
+    with pytest.raises(ScenarioError, match="the ideal plant answers at once"):
+        plant.error_model(ideal.plant, ideal.controller, ideal.robot)
+    exact = load_scenario("paper-static", [])
+    assert plant.error_model(exact.plant, exact.controller, exact.robot) is None
+
+
+def test_a_smooth_command_has_a_smaller_bound_than_a_reversal():
+    scenario = load_scenario("paper-static", [*BURGER, "controller.response.bound_error=true"])
+    model = plant.error_model(scenario.plant, scenario.controller, scenario.robot)
+    hold, reverse = model.bounds(np.zeros(2), np.zeros(2)), model.bounds(np.zeros(2), model.span)
+    assert hold.step_position < 0.6 * reverse.step_position and hold.next_heading < 0.2 * reverse.next_heading
+    # A change's error is still pending at the next sample, less what the lag has let through by then.
+    pending = model.pending_next(np.zeros(2), model.span)
+    np.testing.assert_allclose(pending, model.fresh * model.timing * model.span)
+    assert np.all(model.pending_next(pending, np.zeros(2)) < pending)
+
+
+def test_the_policy_predicts_from_the_arrival_and_carries_the_robots_state():
+    scenario = load_scenario("paper-static", [*BURGER, "perception=oracle", "controller.response.bound_error=true"])
+    policy = make_policy(scenario)
+    c = scenario.controller
+    from drake_mpccbf.control.policy import keep_out_radii
+    from drake_mpccbf.planning.reference import plan_reference
+
+    obstacles = true_obstacles(scenario.obstacles, 0.0)
+    radii = keep_out_radii(obstacles, c)
+    z = scenario.start.as_array()
+    previous = ControllerDiagnostics(command=np.array([0.15, 0.3]), arrival_velocity=np.array([0.1, 0.0]))
+    reference = plan_reference(z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot,
+                               obstacles, radii)  # fmt: skip
+    decision = policy.step(0.0, z, reference, obstacles, previous)
+    pose, response = predict_arrival(z, previous.command, previous.arrival_velocity, 0.1, 0.055, c.dt)
+    np.testing.assert_allclose(decision.predicted_states[0], pose, atol=1e-12)
+    np.testing.assert_allclose(decision.arrival_velocity, response.velocity)
+    model = policy.error_model
+    np.testing.assert_allclose(
+        decision.pending_error, model.pending_next(np.zeros(2), decision.command - previous.command)
+    )
+    # The plan is the lagged robot's: its poses follow its inputs through the lag from the arrival velocity.
+    states = rollout_with_response(pose, response, decision.planned_inputs, c.dt)[0]
+    np.testing.assert_allclose(decision.predicted_states, states, atol=1e-6)
