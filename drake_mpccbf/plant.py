@@ -261,14 +261,19 @@ def ideal_step(pose: np.ndarray, command: np.ndarray, limits: RobotLimits, dt: f
     return pose
 
 
-def turtlebot3_pose_at(state: np.ndarray, command: np.ndarray, config: PlantConfig, duration_s: float) -> np.ndarray:
-    """The turtlebot3 plant's pose (3,) ``duration_s`` >= 0 later, ``command`` (2,) sent each tick: whole ticks,
-    then the part of the next one that is left (``turtlebot3_tick``'s ``duration_s``)."""
+def turtlebot3_state_at(state: np.ndarray, command: np.ndarray, config: PlantConfig, duration_s: float) -> np.ndarray:
+    """The turtlebot3 plant ``duration_s`` >= 0 later, ``command`` (2,) sent each tick: whole ticks, then the part
+    of the next one that is left (``turtlebot3_tick``'s ``duration_s``). Between ticks: to read, not to step on."""
     ticks = math.floor(duration_s / PLANT_TICK_S + 1e-9)
     if ticks:
         state = turtlebot3_hold(state, command, config, ticks * PLANT_TICK_S)
     rest = duration_s - ticks * PLANT_TICK_S
-    return pose_of(turtlebot3_tick(state, command, config, rest) if rest > 1e-12 else state).copy()
+    return turtlebot3_tick(state, command, config, rest) if rest > 1e-12 else np.array(state, dtype=float)
+
+
+def turtlebot3_pose_at(state: np.ndarray, command: np.ndarray, config: PlantConfig, duration_s: float) -> np.ndarray:
+    """The turtlebot3 plant's pose (3,) ``duration_s`` >= 0 later (``turtlebot3_state_at``)."""
+    return pose_of(turtlebot3_state_at(state, command, config, duration_s)).copy()
 
 
 def turtlebot3_hold(state: np.ndarray, command: np.ndarray, config: PlantConfig, duration_s: float) -> np.ndarray:

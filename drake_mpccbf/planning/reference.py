@@ -70,13 +70,16 @@ def go_to_pose_command(z: np.ndarray, goal: np.ndarray, gains: PlannerConfig, li
     # Scalar math (not numpy) on purpose: this runs N times per control step.
     dx, dy = float(goal[0] - z[0]), float(goal[1] - z[1])
     distance = math.hypot(dx, dy)
+
     # Only the heading is corrected once the law's speed k_rho e drops under what the robot resolves, or once
     # both its inputs do: below it, the TurtleBot3 truncates the command to zero and the robot would stall short
     # of the goal, heading off (campaign head_on #6 on the turtlebot3 plant: 2 cm from the goal, 1.7 rad off,
     # commanded (0.0095, -0.0009) for good).
-    heading_only = np.array([0.0, -gains.k_alpha * wrap_angle(z[2] - goal[2])])
+    def heading_only() -> np.ndarray:
+        return _scale_into_limits(np.array([0.0, -gains.k_alpha * wrap_angle(z[2] - goal[2])]), limits)
+
     if gains.k_rho * distance < COMMAND_RESOLUTION:
-        return _scale_into_limits(heading_only, limits)
+        return heading_only()
     bearing = math.atan2(dy, dx)
     alpha = float(wrap_angle(bearing - z[2]))
     beta = float(wrap_angle(bearing - goal[2]))
@@ -84,7 +87,7 @@ def go_to_pose_command(z: np.ndarray, goal: np.ndarray, gains: PlannerConfig, li
     v = gains.k_rho * distance * math.cos(alpha)
     omega = gains.k_alpha * alpha + gains.k_rho * math.cos(alpha) * sinc * (alpha + gains.k_beta * beta)
     if abs(v) < COMMAND_RESOLUTION and abs(omega) < COMMAND_RESOLUTION:
-        return _scale_into_limits(heading_only, limits)
+        return heading_only()
     return _scale_into_limits(np.array([v, omega]), limits)
 
 

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import dataclasses as dc
 import json
-import math
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -53,7 +52,6 @@ from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import ControllerDiagnostics
 from drake_mpccbf.response import decay, mean_weight
 from drake_mpccbf.scenario import (
-    PLANT_TICK_S,
     Scenario,
     dump_scenario,
     load_scenario,
@@ -161,11 +159,8 @@ def plant_one_step(scenario: Scenario, z: np.ndarray, hidden: np.ndarray | None,
         return z, unicycle_step(z, command, c.dt), np.asarray(command, dtype=float)
     latency = c.response.latency_s
     state = plant.turtlebot3_state(scenario.plant, z, hidden[2:4], hidden[:2], int(hidden[4]))
-    ticks = math.floor(latency / PLANT_TICK_S + 1e-9)
-    whole = plant.turtlebot3_hold(state, command, scenario.plant, ticks * PLANT_TICK_S) if ticks else state
-    rest = latency - ticks * PLANT_TICK_S
-    at_arrival = plant.turtlebot3_tick(whole, command, scenario.plant, rest) if rest > 1e-12 else whole
-    after = plant.turtlebot3_pose_at(whole, command, scenario.plant, rest + c.dt)
+    at_arrival = plant.turtlebot3_state_at(state, command, scenario.plant, latency)
+    after = plant.turtlebot3_pose_at(state, command, scenario.plant, latency + c.dt)
     return plant.pose_of(at_arrival).copy(), after, plant.body_velocity_of(at_arrival)
 
 
