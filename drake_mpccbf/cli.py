@@ -337,7 +337,10 @@ def _emulator(args: argparse.Namespace) -> Work:
         print(
             f"TurtleBot3 emulator on ROS_DOMAIN_ID {participant.domain_id}: /cmd_vel {kind}, /odom, /scan", flush=True
         )
-        robot.run(args.duration)
+        try:
+            robot.run(args.duration)
+        finally:
+            participant.close()
         report = robot.report()
         if report_path is not None:
             write_json(report_path, report)
@@ -349,9 +352,6 @@ def _emulator(args: argparse.Namespace) -> Work:
 
 def _hil(args: argparse.Namespace) -> Work:
     scenario = _load_scenario(args.scenario, args.set)
-    if scenario.perception != "lidar":
-        where = f"--scenario {args.scenario!r}" + (" with --set" if args.set else "")
-        raise UsageError(f"{where}: hil needs perception: lidar (the robot has no oracle), got {scenario.perception}")
     _check_domain_id()
     config = _dds_config(args)
     out = prepare_output_folder(args.out, HIL_ARTEFACTS, args.force)

@@ -276,6 +276,9 @@ def test_emulator_report_is_strict_json_and_drop_beams_reaches_the_emulator(tmp_
         def __init__(self, config):
             pass
 
+        def close(self):
+            seen["closed"] = True
+
     class Emulator:
         def __init__(self, scenario, participant, stamped, scan_drop, nan_odometry_after_s, **kwargs):
             seen.update(kwargs, scan_drop=scan_drop)
@@ -291,7 +294,7 @@ def test_emulator_report_is_strict_json_and_drop_beams_reaches_the_emulator(tmp_
     report = tmp_path / "reports" / "emulator.json"
     args = ["turtlebot3-emulator", "--scenario", "paper-static", "--duration", "1", "--report", str(report)]
     assert main(args + ["--drop-beams", "0.25", "--drop-scans", "0.5"]) == 0
-    assert seen == {"beam_drop": 0.25, "scan_drop": 0.5, "duration": 1.0}
+    assert seen == {"beam_drop": 0.25, "scan_drop": 0.5, "duration": 1.0, "closed": True}
     assert strict_loads(report.read_text())["final_pose"] == [None, 0.0, None]
 
 
@@ -450,11 +453,6 @@ def test_hil_argument_ranges(tmp_path, capsys, no_work, option, value):
     out = tmp_path / "out"
     assert_refused(capsys, ["hil", "--scenario", "paper-static", "--out", str(out), f"{option}={value}"], option)
     assert not out.exists()
-
-
-def test_hil_without_lidar_perception_is_refused_before_the_run(tmp_path, capsys, no_work):
-    args = ["hil", "--scenario", "paper-static", "--out", str(tmp_path / "h"), "--set", "perception=oracle"]
-    assert_refused(capsys, args, "--scenario", "perception: lidar")
 
 
 def test_bad_ros_domain_id_is_refused_before_the_run(tmp_path, capsys, no_work, monkeypatch):

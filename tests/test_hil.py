@@ -11,8 +11,11 @@ import numpy as np
 import pytest
 
 import drake_mpccbf.hardware
-from drake_mpccbf.hardware.bag import read_bag
+from drake_mpccbf.hardware.bag import odometry_track, read_bag
 from drake_mpccbf.runs.folder import HIL_ARTEFACTS
+from drake_mpccbf.runs.metrics import path_deviation
+from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.simulation import simulate
 
 LOOPBACK = Path(drake_mpccbf.hardware.__file__).with_name("cyclonedds-loopback.xml")
 CLI = [sys.executable, "-m", "drake_mpccbf.cli"]
@@ -29,24 +32,35 @@ pytestmark = pytest.mark.skipif(
 )
 
 
-def run_in_netns(tmp_path: Path, emulator_args: str, hil_args: str, between: str = "wait $HIL") -> dict:
-    """Start the emulator, then the HIL run, in one private network namespace; return exit codes and logs."""
+def run_in_netns(
+    tmp_path: Path, emulator_args: str, hil_args: str | None, between: str = "wait $HIL", hil_after_s: float = 0.0
+) -> dict:
+    """Start the emulator, then (``hil_after_s`` later) the HIL run (none for ``hil_args`` None: ``between`` alone),
+    in one private network namespace; return exit codes and logs."""
     cli = " ".join(CLI)
+    hil = (
+        ""
+        if hil_args is None
+        else f"""sleep {hil_after_s}
+{cli} hil --out {tmp_path}/run {hil_args} > {tmp_path}/hil.log 2> {tmp_path}/hil.err &
+HIL=$!
+"""
+    )
     script = tmp_path / "run.sh"
     script.write_text(
         f"""ip link set lo up
 export CYCLONEDDS_URI=file://{LOOPBACK}
 {cli} turtlebot3-emulator --report {tmp_path}/emulator.json {emulator_args} > {tmp_path}/emulator.log 2>&1 &
 EMU=$!
-{cli} hil --out {tmp_path}/run {hil_args} > {tmp_path}/hil.log 2> {tmp_path}/hil.err &
-HIL=$!
-{between}
-wait $HIL; echo $? > {tmp_path}/hil.code
+{hil}{between}
+{"" if hil_args is None else f"wait $HIL; echo $? > {tmp_path}/hil.code"}
 kill -TERM $EMU 2>/dev/null; wait $EMU; echo $? > {tmp_path}/emulator.code
 """
     )
     subprocess.run(["unshare", "-n", "sh", str(script)], timeout=150, check=True)
-    out = {"hil_code": int((tmp_path / "hil.code").read_text()), "hil_err": (tmp_path / "hil.err").read_text()}
+    out = {}
+    if hil_args is not None:
+        out = {"hil_code": int((tmp_path / "hil.code").read_text()), "hil_err": (tmp_path / "hil.err").read_text()}
     report = tmp_path / "emulator.json"
     out["emulator"] = json.loads(report.read_text()) if report.exists() else None
     summary = tmp_path / "run" / "summary.json"
@@ -146,3 +160,65 @@ def test_per_beam_dropout_in_a_room_stops_the_robot_and_names_the_reason(tmp_pat
     bag = read_bag(tmp_path / "run" / "run.mcap")
     reasons = {json.loads(d.data)["fallback_reason"] for _, d in bag["/drake_mpccbf/diagnostics"]}
     assert any(r.startswith("LiDAR unhealthy") for r in reasons)
+
+
+BURGER = [  # the turtlebot3 plant at its defaults, with the controller's full compensation (docs/plant.md)
+    "plant.model=turtlebot3",
+    "robot.wheel_speed_max=0.2097",
+    "controller.response.lag_s=0.1",
+    "controller.response.latency_s=0.055",
+    "controller.response.bound_error=true",
+]
+
+
+def test_hil_on_the_burger_follows_the_simulated_path_on_one_clock(tmp_path):
+    """The emulator and `simulate` run one plant, and the HIL run's clock starts the emulator's: the HIL path
+    (the emulator's /odom by its stamps) stays near the simulated one at the same times. Before the warm-up the
+    first sample came 0.5 s late (the process's first solve), 10 cm behind; before /drake_mpccbf/start the
+    obstacles moved on a clock started seconds earlier. The 5 cm target is measured in benchmarks/hil_vs_sim.py."""
+    overrides = [*BURGER, "perception=oracle", "time_limit_s=8"]
+    sets = "--scenario paper-dynamic " + " ".join(f"--set {o}" for o in overrides)
+    result = run_in_netns(tmp_path, sets, sets)
+    assert result["hil_code"] == 1, result["hil_err"]  # not reached in 8 s: timed out, nothing else
+    assert result["summary"]["stop_reason"].startswith("time limit") and result["summary"]["warm_up_s"] > 0
+    start = result["emulator"]["run_start_s"]
+    t, poses = odometry_track(tmp_path / "run" / "run.mcap", start)
+    sim = simulate(load_scenario("paper-dynamic", overrides))
+    keep = (t >= 0) & (t <= sim.signals["t"][-1])
+    deviation = path_deviation(t[keep], poses[keep], sim.signals["t"], sim.signals["pose"])
+    assert keep.sum() > 150 and np.linalg.norm(poses[-1, :2]) > 1.0  # 20 Hz over 8 s, and it drove
+    assert deviation.max() < 0.07, (deviation.max(), t[keep][np.argmax(deviation)])
+    assert start > 0  # the emulator heard the run start
+
+
+def test_the_emulated_lidar_sees_the_obstacles_on_the_run_clock(tmp_path):
+    """paper-dynamic's movers, seen by the emulated LiDAR, estimated where the run judges them (the scenario's
+    obstacles on the Diagram's clock): the emulator's obstacles start with the run, not with the emulator, which
+    is started first, as a robot is. Before, the mover was 0.3 m (3 s at 0.1 m/s) from where the run judged it."""
+    sets = "--scenario paper-dynamic --set time_limit_s=8"
+    result = run_in_netns(tmp_path, sets, sets, hil_after_s=3.0)
+    assert result["hil_code"] == 1, result["hil_err"]
+    estimator = result["summary"]["estimator"]
+    assert estimator["samples"] > 20 and estimator["position_rmse_m"] < 0.05, estimator
+    assert result["emulator"]["run_start_s"] > 3.0
+
+
+def test_a_failing_hil_run_ends_instead_of_hanging_at_exit(tmp_path):
+    """An exception in the control loop used to leave Cyclone's entities for the interpreter's exit, where a
+    reader's listener blocked on the GIL and the deletion waited for it: the process never ended."""
+    script = tmp_path / "failing.py"
+    script.write_text(
+        f"""from drake_mpccbf.hardware import hil
+from drake_mpccbf.scenario import load_scenario
+
+def failing_loop(*args, **kwargs):
+    raise RuntimeError("the control loop failed")
+
+hil._run_loop = failing_loop
+hil.run_hil(load_scenario("paper-static"), {str(tmp_path / "run")!r})
+"""
+    )
+    between = f"timeout 40 {sys.executable} {script} 2> {tmp_path}/failing.err; echo $? > {tmp_path}/failing.code"
+    run_in_netns(tmp_path, "--scenario paper-static", None, between)
+    assert int((tmp_path / "failing.code").read_text()) == 1  # the exception's exit code, not timeout's 124
+    assert "RuntimeError: the control loop failed" in (tmp_path / "failing.err").read_text()

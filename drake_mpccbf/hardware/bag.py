@@ -6,6 +6,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 from mcap_ros2.writer import Writer
 
 from drake_mpccbf.hardware.ros2_messages import msg_definition
@@ -88,3 +89,18 @@ def read_bag(path: Path | str) -> dict[str, list[tuple[float, object]]]:
         ).iter_decoded_messages():
             topics.setdefault(channel.topic, []).append((message.log_time * 1e-9, decoded))
     return topics
+
+
+def odometry_track(path: Path | str, clock_start_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The bag's valid /odom poses by their header stamps: times [s] (n,) on a clock started at ``clock_start_s``
+    of the stamps' (the emulator's ``run_start_s``), and poses [x, y, theta] (n, 3), in stamp order."""
+    from drake_mpccbf.hardware.ros2_conversions import pose_of
+
+    times, poses = [], []
+    for _, message in read_bag(path).get("/odom", []):
+        pose = pose_of(message)
+        if pose is not None:
+            times.append(message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec - clock_start_s)
+            poses.append(pose)
+    order = np.argsort(times, kind="stable")
+    return np.asarray(times)[order], np.asarray(poses).reshape(-1, 3)[order]

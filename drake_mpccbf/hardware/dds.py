@@ -90,6 +90,14 @@ class Ros2Participant:
         self._entities.append(entity)
         return entity
 
+    def close(self) -> None:
+        """Delete the readers, writers and participant now (idempotent). Left to the interpreter's exit, a reader's
+        listener thread can block on the GIL while the deletion waits for it: the process then never ends."""
+        for entity in reversed(self._entities):
+            entity.__del__()
+        self._entities.clear()
+        self.participant.__del__()
+
     def writer(self, ros_topic: str, message_type, qos: Qos) -> DataWriter:
         topic = self._keep(Topic(self.participant, topic_name(ros_topic), message_type))
         return self._keep(DataWriter(self.participant, topic, qos=qos))

@@ -6,7 +6,9 @@ latency) one ``PLANT_TICK_S`` (10 ms) of wall-clock time at a time. Like the rob
 last command it received: stopping is the sender's job. It publishes ``/odom`` at 20 Hz and ``/scan`` at about
 5 Hz, shaped like the LDS-02 (NaN bins, a varying beam count), cast against the scenario's obstacles (moving
 with wall-clock time from the emulator's start) and walls, with the TurtleBot3's QoS. It also answers the HIL's
-pings (``/drake_mpccbf/ping``) so the transport round trip can be measured; a real robot does not.
+pings (``/drake_mpccbf/ping``) so the transport round trip can be measured, and starts the scenario's clock (the
+obstacles' motion) when a HIL run says its own starts (``/drake_mpccbf/start``), so that the run is judged against
+the obstacles the emulated LiDAR saw; a real robot does neither.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import numpy as np
 from drake_mpccbf import plant
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant
-from drake_mpccbf.hardware.hil import PING_TOPIC, PONG_TOPIC
+from drake_mpccbf.hardware.hil import PING_TOPIC, PONG_TOPIC, START_TOPIC
 from drake_mpccbf.hardware.ros2_conversions import command_of, odometry_message, scan_message
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
@@ -57,6 +59,10 @@ class TurtleBot3Emulator:
         self._scan = participant.writer("/scan", msg.LaserScan, SENSOR_DATA)
         pong = participant.writer(PONG_TOPIC, msg.String, RELIABLE)
         participant.reader(PING_TOPIC, msg.String, RELIABLE, pong.write)  # answer the HIL's pings at once
+        self.run_start = Latest()  # when a HIL run's clock started: the scenario's t = 0 from then on
+        participant.reader(START_TOPIC, msg.String, RELIABLE, self.run_start.put)
+        self.run_start_s = 0.0  # [s] on the emulator's clock; 0 until a run says it starts
+        self._run_started = False
         self._walls = wall_segments(scenario.all_walls())
         self._rng = np.random.default_rng(scenario.lidar.seed)
         self._stop = False
@@ -75,18 +81,23 @@ class TurtleBot3Emulator:
             t = step * PLANT_TICK_S
             if t > duration_s:
                 break
-            sample, _ = self.command.get()
-            self._tick(np.zeros(2) if sample is None else command_of(sample))
-            if t >= next_odom:
+            if self.run_start.count and not self._run_started:
+                # To the tick: the obstacles start over with the run, and /odom and /scan at its clock's multiples.
+                self._run_started, self.run_start_s = True, t
+                next_odom = next_scan = t
+            scenario_t = t - self.run_start_s
+            if t >= next_odom - 1e-9:  # the pose at t, before this tick's command moves it
                 next_odom += ODOM_PERIOD_S
-                pose = self.pose if t < self.nan_odometry_after_s else np.full(3, np.nan)
+                pose = self.pose if scenario_t < self.nan_odometry_after_s else np.full(3, np.nan)
                 self._odom.write(odometry_message(pose, self.velocity, t))
-            if t >= next_scan and t <= self._lidar.fail_after_s:
+            if t >= next_scan - 1e-9 and scenario_t <= self._lidar.fail_after_s:
                 next_scan += self._lidar.period
                 if self._rng.random() >= self.scan_drop:
-                    obstacles = true_obstacles(self.scenario.obstacles, t)
-                    scan = simulate_scan(self.pose, obstacles, *self._walls, self._lidar, t)
+                    obstacles = true_obstacles(self.scenario.obstacles, scenario_t)
+                    scan = simulate_scan(self.pose, obstacles, *self._walls, self._lidar, scenario_t)
                     self._scan.write(scan_message(scan, t))
+            sample, _ = self.command.get()
+            self._tick(np.zeros(2) if sample is None else command_of(sample))
             step += 1
             time.sleep(max(0.0, start + step * PLANT_TICK_S - time.monotonic()))
 
@@ -100,10 +111,12 @@ class TurtleBot3Emulator:
             self.pose, self.velocity = plant.pose_of(self._state), plant.body_velocity_of(self._state)
 
     def report(self) -> dict:
-        """What the robot saw: commands received, the last one, its final pose."""
+        """What the robot saw: commands received, the last one, its final pose, and when the run's clock started on
+        its own (the stamps of /odom and /scan; 0 if no run said so)."""
         last, _ = self.command.get()
         return {
             "commands_received": self.command.count,
             "last_command": None if last is None else [float(v) for v in command_of(last)],
             "final_pose": [float(v) for v in self.pose],
+            "run_start_s": self.run_start_s,
         }

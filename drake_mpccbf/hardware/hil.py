@@ -3,12 +3,15 @@
 ``run_hil`` waits for the robot (discovery of /cmd_vel's subscriber, then the first /odom and /scan), saying
 what it waits for and timing out with a message; runs the Diagram (adapter in place of the simulated robot
 and LiDAR) paced to wall-clock time; stops at the goal, at the time limit, when the robot is lost (data
-stale for ``lost_after_s``) or on SIGTERM/SIGINT; and always sends zero velocity last. It is recorded by the
+stale for ``lost_after_s``) or on SIGTERM/SIGINT; and always sends zero velocity last. With ``perception: oracle``
+the planner and the controller are given the scenario's obstacles on the Diagram's clock (known to the emulator, or
+a mapped static set-up; a real robot's moving obstacles are not where a scenario says). It is recorded by the
 same ``runs.recorder.LoopRecorder`` as a simulated run. Its run folder holds ``run.mcap`` (/cmd_vel, /odom,
 /scan and the controller's diagnostics), ``signals.npz`` and ``scenario.yaml`` as ``simulate`` writes them,
 and ``summary.json``: the run summary of ``simulate`` (judged against the scenario's obstacles, moved on the
 Diagram's clock: with the emulator, the truth) and the HIL fields (control-loop timing jitter, transport round
-trip where the robot answers pings: the emulator does).
+trip where the robot answers pings: the emulator does). As the Diagram's clock starts, ``/drake_mpccbf/start`` says
+so: the emulator starts its scenario's obstacles then, so that both clocks agree (to its 10 ms tick).
 """
 
 from __future__ import annotations
@@ -28,14 +31,21 @@ from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
 from drake_mpccbf.hardware.bag import BagRecorder
 from drake_mpccbf.hardware.dds import RELIABLE, Ros2Participant
+from drake_mpccbf.navigator import Navigator
+from drake_mpccbf.perception.lidar import simulate_scan
+from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.runs.folder import to_strict_json, write_json
 from drake_mpccbf.runs.metrics import percentiles_ms
 from drake_mpccbf.runs.recorder import LoopRecorder
 from drake_mpccbf.runs.result import write_run_folder
-from drake_mpccbf.scenario import Scenario
+from drake_mpccbf.scenario import Scenario, true_obstacles
 from drake_mpccbf.systems import ObstacleField
 
 PING_TOPIC, PONG_TOPIC = "/drake_mpccbf/ping", "/drake_mpccbf/pong"
+START_TOPIC = "/drake_mpccbf/start"
+WARM_UP_S = 1.0  # [s] of samples a throwaway Navigator decides before the run (LiDAR tracks confirm within it)
+START_MATCH_TIMEOUT_S = 2.0  # [s] the emulator takes /drake_mpccbf/start; a real robot never does: do not wait long
+START_LEAD_S = 0.015  # [s] the Diagram's clock starts after the emulator's: one 10 ms tick and the message's way
 
 
 class HilError(RuntimeError):
@@ -67,8 +77,6 @@ def _wait(condition, timeout_s: float, what: str, hint: str = "") -> None:
 def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None = None) -> dict:
     """Run ``scenario``'s controller against the robot; write the run folder; return the summary."""
     options = options or HilOptions()
-    if scenario.perception != "lidar":
-        raise HilError("hil needs perception: lidar (the robot has no oracle)")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     participant = _participant(options)
@@ -76,6 +84,7 @@ def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None 
     adapter = TurtleBot3Adapter(scenario, participant, options.stamped, recorder=recorder)
     pongs: list[float] = []
     ping = participant.writer(PING_TOPIC, msg.String, RELIABLE)
+    start = participant.writer(START_TOPIC, msg.String, RELIABLE)
     participant.reader(PONG_TOPIC, msg.String, RELIABLE, lambda m: pongs.append(time.monotonic() - float(m.data)))
     interrupted: list[int] = []
 
@@ -96,10 +105,14 @@ def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None 
         )
         _wait(lambda: adapter.odometry.count > 0 or interrupted, options.first_data_timeout_s, "the first /odom")
         _wait(lambda: adapter.scans.count > 0 or interrupted, options.first_data_timeout_s, "the first /scan")
-        summary.update(_run_loop(scenario, adapter, recorder, ping, options, interrupted, out))
+        deadline = time.monotonic() + START_MATCH_TIMEOUT_S
+        while not start.get_matched_subscriptions() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        summary.update(_run_loop(scenario, adapter, recorder, (ping, start), options, interrupted, out))
     finally:
         adapter.stop()
         recorder.close()
+        participant.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
     summary["round_trip_ms"] = _timing_ms(pongs)
@@ -112,6 +125,23 @@ def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None 
     if summary.get("lost"):
         raise HilError(summary["lost"] + "; zero velocity sent")
     return summary
+
+
+def warm_up(scenario: Scenario, pose: np.ndarray) -> float:
+    """Run a throwaway ``Navigator`` of ``scenario`` for ``WARM_UP_S`` of samples at ``pose`` (3,), the scenario's
+    obstacles at t = 0 (simulated scans with the LiDAR), so that the run's first samples do not pay the process's
+    one-time costs (the solver's and the estimator's first calls: 0.3-0.6 s measured, five samples late).
+    Returns its wall time [s]. The run's own controller starts from nothing: a policy keeps no state."""
+    started = time.perf_counter()
+    navigator = Navigator(scenario)
+    obstacles = true_obstacles(scenario.obstacles, 0.0)
+    walls, dt = wall_segments(scenario.all_walls()), scenario.controller.dt
+    for k in range(round(WARM_UP_S / dt) + 1):
+        if scenario.perception == "lidar":
+            navigator.step(k * dt, pose, scan=simulate_scan(pose, obstacles, *walls, scenario.lidar, k * dt))
+        else:
+            navigator.step(k * dt, pose, obstacles=obstacles)
+    return time.perf_counter() - started
 
 
 def _participant(options: HilOptions):
@@ -130,22 +160,26 @@ def _participant(options: HilOptions):
         ) from error
 
 
-def _run_loop(scenario, adapter, recorder, ping, options, interrupted, out: Path) -> dict:
+def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: Path) -> dict:
+    ping, start = writers
     builder = DiagramBuilder()
     builder.AddNamedSystem("turtlebot3", adapter)
     pose, scan = adapter.GetOutputPort("pose"), adapter.GetOutputPort("scan")
-    _, controller, estimator, seen = add_autonomy(builder, scenario, pose, scan, None)
+    field = builder.AddNamedSystem("scenario_obstacles", ObstacleField(scenario.obstacles))
+    oracle = scenario.perception == "oracle"
+    _, controller, estimator, seen = add_autonomy(
+        builder, scenario, pose, None if oracle else scan, field.GetOutputPort("obstacles_W")
+    )
     builder.Connect(controller.GetOutputPort("command"), adapter.GetInputPort("command"))
     builder.Connect(controller.GetOutputPort("diagnostics"), adapter.GetInputPort("diagnostics"))
     if options.meshcat is not None:  # the obstacles drawn as "true" are where the scenario says
-        field = builder.AddNamedSystem("scenario_obstacles", ObstacleField(scenario.obstacles))
         add_live_view(
             builder, scenario, options.meshcat, pose, field.GetOutputPort("obstacles_W"), controller, scan, seen
         )
     diagram = builder.Build()
     simulator = Simulator(diagram)
     simulator.set_target_realtime_rate(1.0)
-    loop = LoopRecorder(scenario, pose, controller, scan, estimator)
+    loop = LoopRecorder(scenario, pose, controller, None if oracle else scan, estimator)
     goal, dt = scenario.goal.as_array(), scenario.controller.dt
     sample_wall: list[float] = []
     outcome: dict = {}
@@ -171,7 +205,13 @@ def _run_loop(scenario, adapter, recorder, ping, options, interrupted, out: Path
 
     simulator.set_monitor(monitor)
     print(f"running {scenario.description} against the robot, paced to wall-clock time", flush=True)
-    simulator.Initialize()
+    print("warming up the controller ...", flush=True)
+    outcome["warm_up_s"] = warm_up(scenario, adapter.odometry.get()[0])
+    start.write(msg.String(repr(time.monotonic())))
+    # The emulator starts its clock at its next 10 ms tick: start the Diagram's after it, so that the /odom of
+    # time t_k (every 50 ms on its clock) has arrived when the controller samples at t_k, not 50 ms before.
+    time.sleep(START_LEAD_S)
+    simulator.Initialize()  # the realtime pacing starts here
     simulator.AdvanceTo(scenario.time_limit_s)
     result = loop.result(scenario.description)
     write_run_folder(result, out, figures=False)  # signals.npz and scenario.yaml beside the bag
@@ -180,6 +220,7 @@ def _run_loop(scenario, adapter, recorder, ping, options, interrupted, out: Path
     return {
         **s,
         "lost": outcome.get("lost", ""),
+        "warm_up_s": outcome["warm_up_s"],
         "time_s": float(result.signals["t"][-1]),
         "final_pose": [float(v) for v in result.signals["pose"][-1]],
         "min_h_static": s["min_h"],

@@ -66,6 +66,11 @@ class RclpyParticipant:
         self._executor.add_node(self._node)
         threading.Thread(target=self._executor.spin, name="rclpy-spin", daemon=True).start()
 
+    def close(self) -> None:
+        """Stop spinning and destroy the node."""
+        self._executor.shutdown()
+        self._node.destroy_node()
+
     def writer(self, ros_topic: str, message_type, qos):
         publisher = self._node.create_publisher(ros_class(message_type), ros_topic, _ros_qos(qos))
         return _Writer(publisher)

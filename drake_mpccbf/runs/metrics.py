@@ -68,6 +68,18 @@ def percentiles_ms(seconds: np.ndarray, tail: int = 95) -> dict[str, float]:
 ESTIMATE_FIELDS = ("x", "y", "radius", "vx", "vy", "position_std", "confirmed")  # last axis of ``estimates``
 
 
+def path_deviation(t: np.ndarray, xy: np.ndarray, t_reference: np.ndarray, xy_reference: np.ndarray) -> np.ndarray:
+    """The distance [m] (n,) of each position ``xy`` (n, 2) at times ``t`` (n,) [s] from the reference path's
+    position at the same time, linear between its samples ``xy_reference`` (m, 2) at ``t_reference`` (m,),
+    ascending. Raises ValueError for a time outside the reference's span."""
+    t, t_reference = np.asarray(t, dtype=float), np.asarray(t_reference, dtype=float)
+    if len(t) and (t.min() < t_reference[0] - 1e-9 or t.max() > t_reference[-1] + 1e-9):
+        raise ValueError(f"times [{t.min():.3f}, {t.max():.3f}] s leave the reference's "
+                         f"[{t_reference[0]:.3f}, {t_reference[-1]:.3f}] s")  # fmt: skip
+    reference = np.stack([np.interp(t, t_reference, np.asarray(xy_reference)[:, i]) for i in range(2)], axis=-1)
+    return np.linalg.norm(np.asarray(xy, dtype=float)[:, :2] - reference, axis=-1)
+
+
 def estimator_accuracy(
     stamps: np.ndarray,
     estimates: np.ndarray,

@@ -1,0 +1,146 @@
+"""HIL against simulation (issue 16): `hil` against the emulator and `simulate`, on the same scenario and plant.
+
+sudo python benchmarks/hil_vs_sim.py [--out docs/results/plant/hil_vs_sim.json] [--plant burger|ideal|both]
+
+Each case runs `simulate` in this process, then the emulator and `hil` as two processes over Cyclone DDS on
+loopback inside a private network namespace (`unshare -n`: root), as tests/test_hil.py does. The HIL run's clock
+and the emulator's scenario clock start together (`/drake_mpccbf/start`); the HIL run's path is the emulator's
+ground truth, its /odom poses (20 Hz) by their stamps on that clock, and each is compared with the simulated path
+at the same time (linear between the simulation's 0.1 s samples: within 1 mm). Reported per case: the deviation's
+maximum, median and p95 up to the earlier of the two ends, when the maximum happened, both runs' outcomes, and the
+HIL loop's timing. Every case is one run of each; the HIL side is paced to wall-clock time, so run nothing beside.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import drake_mpccbf.hardware
+from drake_mpccbf.hardware.bag import odometry_track
+from drake_mpccbf.runs.metrics import path_deviation
+from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.simulation import simulate
+
+LOOPBACK = Path(drake_mpccbf.hardware.__file__).with_name("cyclonedds-loopback.xml")
+CLI = f"{sys.executable} -m drake_mpccbf.cli"
+BURGER = [  # the turtlebot3 plant at its defaults, and the controller's full compensation (docs/plant.md)
+    "plant.model=turtlebot3",
+    "robot.wheel_speed_max=0.2097",
+    "controller.response.lag_s=0.1",
+    "controller.response.latency_s=0.055",
+    "controller.response.bound_error=true",
+]
+PLANTS = {"burger": BURGER, "ideal": []}
+SCENARIOS = ("paper-static", "paper-dynamic")
+PERCEPTION = ("oracle", "lidar")
+TARGET_M = 0.05
+
+
+def run_hil(name: str, overrides: list[str], folder: Path) -> tuple[dict, dict]:
+    """One HIL run against the emulator in a private network namespace: (the HIL summary, the emulator report)."""
+    sets = " ".join(f"--set {o}" for o in [*overrides])
+    script = folder / "run.sh"
+    script.write_text(
+        f"""ip link set lo up
+export CYCLONEDDS_URI=file://{LOOPBACK}
+{CLI} turtlebot3-emulator --scenario {name} {sets} --report {folder}/emulator.json > {folder}/emulator.log 2>&1 &
+EMU=$!
+{CLI} hil --scenario {name} {sets} --out {folder}/run --force > {folder}/hil.log 2> {folder}/hil.err
+kill -TERM $EMU; wait $EMU
+"""
+    )
+    subprocess.run(["unshare", "-n", "sh", str(script)], check=True, timeout=300)
+    summary_path = folder / "run" / "summary.json"
+    if not summary_path.exists():
+        raise RuntimeError(f"hil wrote no summary: {(folder / 'hil.err').read_text()[-2000:]}")
+    return json.loads(summary_path.read_text()), json.loads((folder / "emulator.json").read_text())
+
+
+def one_case(name: str, perception: str, plant: str, folder: Path) -> dict:
+    overrides = [*PLANTS[plant], f"perception={perception}"]
+    sim = simulate(load_scenario(name, overrides), name)
+    started = time.perf_counter()
+    summary, emulator = run_hil(name, overrides, folder)
+    t, poses = odometry_track(folder / "run" / "run.mcap", emulator["run_start_s"])
+    t_sim = sim.signals["t"]
+    end = min(float(t_sim[-1]), float(summary["time_s"]))
+    keep = (t >= 0.0) & (t <= end)
+    deviation = path_deviation(t[keep], poses[keep], t_sim, sim.signals["pose"])
+    worst = int(np.argmax(deviation))
+    s = sim.summary
+    return {
+        "scenario": name,
+        "perception": perception,
+        "plant": plant,
+        "overrides": overrides,
+        "samples": int(keep.sum()),
+        "compared_until_s": end,
+        "deviation_max_m": float(deviation.max()),
+        "deviation_median_m": float(np.median(deviation)),
+        "deviation_p95_m": float(np.percentile(deviation, 95)),
+        "deviation_max_at_s": float(t[keep][worst]),
+        "within_target": bool(deviation.max() <= TARGET_M),
+        "simulate": {k: s[k] for k in ("reached", "min_h", "fallback_steps", "blind_steps")}
+        | {"time_s": float(t_sim[-1])},
+        "hil": {k: summary[k] for k in ("reached", "min_h", "fallback_steps", "blind_steps", "time_s")}
+        | {"loop_jitter_ms": summary["loop_jitter_ms"], "round_trip_ms": summary["round_trip_ms"]},
+        "run_start_on_emulator_clock_s": emulator["run_start_s"],
+        "wall_s": time.perf_counter() - started,
+    }
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = [
+        "| plant | scenario | perception | max deviation [cm] | median | p95 | max at [s] | sim: reached, time, "
+        "min h | HIL: reached, time, min h | HIL jitter p99 [ms] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        sim, hil = r["simulate"], r["hil"]
+        lines.append(
+            f"| {r['plant']} | {r['scenario']} | {r['perception']} | **{100 * r['deviation_max_m']:.1f}** | "
+            f"{100 * r['deviation_median_m']:.1f} | {100 * r['deviation_p95_m']:.1f} | {r['deviation_max_at_s']:.1f} "
+            f"| {sim['reached']}, {sim['time_s']:.1f} s, {sim['min_h']:.3f} | {hil['reached']}, {hil['time_s']:.1f} "
+            f"s, {hil['min_h']:.3f} | {hil['loop_jitter_ms']['p99']:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="docs/results/plant/hil_vs_sim.json")
+    parser.add_argument("--plant", choices=[*PLANTS, "both"], default="both")
+    parser.add_argument("--scenario", choices=SCENARIOS, action="append", help="default: both paper scenarios")
+    parser.add_argument("--keep", help="keep the run folders under this folder")
+    args = parser.parse_args()
+    plants = list(PLANTS) if args.plant == "both" else [args.plant]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(args.keep or tmp)
+        for plant in plants:
+            for name in args.scenario or SCENARIOS:
+                for perception in PERCEPTION:
+                    folder = root / f"{plant}-{name}-{perception}"
+                    folder.mkdir(parents=True, exist_ok=True)
+                    print(f"{plant} {name} {perception} ...", flush=True)
+                    rows.append(one_case(name, perception, plant, folder))
+                    r = rows[-1]
+                    print(f"  max deviation {100 * r['deviation_max_m']:.1f} cm at {r['deviation_max_at_s']:.1f} s, "
+                          f"median {100 * r['deviation_median_m']:.1f} cm", flush=True)  # fmt: skip
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(rows, indent=2) + "\n")
+    out.with_suffix(".md").write_text(markdown(rows))
+    print(markdown(rows))
+
+
+if __name__ == "__main__":
+    main()
