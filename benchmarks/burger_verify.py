@@ -28,6 +28,10 @@ CONFIGURATIONS = {
     "turtlebot3, polygon, predicted, bounded": [
         "plant.model=turtlebot3", *POLYGON, *PREDICTED, "controller.response.bound_error=true",
     ],
+    "the same, wheels slipping 2 % (the bound knows it)": [
+        "plant.model=turtlebot3", *POLYGON, *PREDICTED, "controller.response.bound_error=true",
+        "plant.wheel_slip=[0.02, -0.02]",
+    ],
 }  # fmt: skip
 SCENARIOS = ("paper-static", "paper-dynamic")
 

@@ -69,11 +69,14 @@ def one_case(name: str, perception: str, plant: str, folder: Path) -> dict:
     sim = simulate(load_scenario(name, overrides), name)
     started = time.perf_counter()
     summary, emulator = run_hil(name, overrides, folder)
+    if emulator["run_start_s"] is None or not summary["start_acknowledged"]:
+        raise RuntimeError(f"the emulator did not hear the run start: {emulator}, {summary['start_acknowledged']}")
     t, poses = odometry_track(folder / "run" / "run.mcap", emulator["run_start_s"])
     t_sim = sim.signals["t"]
     end = min(float(t_sim[-1]), float(summary["time_s"]))
     keep = (t >= 0.0) & (t <= end)
-    deviation = path_deviation(t[keep], poses[keep], t_sim, sim.signals["pose"])
+    reported = sim.signals.get("odometry", sim.signals["pose"])  # /odom is the odometry, as the emulator's
+    deviation = path_deviation(t[keep], poses[keep], t_sim, reported)
     worst = int(np.argmax(deviation))
     s = sim.summary
     return {
@@ -93,6 +96,7 @@ def one_case(name: str, perception: str, plant: str, folder: Path) -> dict:
         "hil": {k: summary[k] for k in ("reached", "min_h", "fallback_steps", "blind_steps", "time_s")}
         | {"loop_jitter_ms": summary["loop_jitter_ms"], "round_trip_ms": summary["round_trip_ms"]},
         "run_start_on_emulator_clock_s": emulator["run_start_s"],
+        "warm_up_s": summary["warm_up_s"],
         "wall_s": time.perf_counter() - started,
     }
 

@@ -58,6 +58,15 @@ VARIANTS = {  # name -> scenario overrides
         "controller.response.latency_s=0.055", "controller.response.bound_error=true", "goal_tolerance=0.05",
     ],
 }  # fmt: skip
+FULL = VARIANTS["the same, goal tolerance 0.05"]
+DRIFT = {  # odometry errors (assumptions: plant.wheel_slip, plant.gyro_bias_rad_s), with the full compensation
+    "slip 1 % (left)": [*FULL, "plant.wheel_slip=[0.01, 0.0]"],
+    "gyro bias 0.002 rad/s": [*FULL, "plant.gyro_bias_rad_s=0.002"],
+    "slip 2 % (left), gyro 0.005 rad/s": [*FULL, "plant.wheel_slip=[0.02, 0.0]", "plant.gyro_bias_rad_s=0.005"],
+    "slip 2 % (left), heading from the wheels": [*FULL, "plant.wheel_slip=[0.02, 0.0]",
+                                                 "plant.odometry_heading=wheels"],
+}  # fmt: skip
+VARIANTS |= {f"drift: {k}": v for k, v in DRIFT.items()}
 
 
 def one_run(job: tuple[str, str, str]) -> dict:
@@ -81,6 +90,7 @@ def one_run(job: tuple[str, str, str]) -> dict:
         "fallback_steps": summary["fallback_steps"],
         "min_clearance_m": summary["min_clearance_m"],
         "goal_tolerance": scenario.goal_tolerance,
+        "odometry": summary.get("odometry"),
     }
 
 
@@ -155,6 +165,29 @@ def markdown(rows: list[dict]) -> str:
                 cells = [cell(by[(name, perception, v)], errors) for v in columns]
                 out.append(f"| {name} | {perception} | " + " | ".join(cells) + " |")
         out.append("")
+    out += [
+        "### Odometry drift (full compensation, goal tolerance 0.05): the final error by ground truth, and by the "
+        "odometry the robot stops on",
+        "",
+        "The paper's real robot: [0.1286, 0.0626] m, 0.021 rad.",
+        "",
+        "| scenario | perception | drift | stop | final error, truth (x, y, theta) | final error, odometry | "
+        "odometry drift [m] | min h (truth) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name in SCENARIOS:
+        for perception in PERCEPTION:
+            for drift in DRIFT:
+                r = by[(name, perception, f"drift: {drift}")]
+                e, odometry = r["final_error"], r["odometry"]
+                o = odometry["final_error"]
+                stop = "reached" if r["reached"] else ("by odometry" if odometry["reached"] else "**not reached**")
+                out.append(
+                    f"| {name} | {perception} | {drift} | {stop} | ({e['x']:.3f}, {e['y']:.3f}, {e['theta']:.3f}) | "
+                    f"({o['x']:.3f}, {o['y']:.3f}, {o['theta']:.3f}) | {odometry['final_drift_m']:.3f} | "
+                    f"{r['min_h']:.3f}{' **entered**' if r['entered_keep_out'] else ''} |"
+                )
+    out.append("")
     return "\n".join(out)
 
 

@@ -15,6 +15,7 @@ from drake_mpccbf.systems import (
     LidarObstacleEstimator,
     MeshcatLiveView,
     ObstacleField,
+    OdometryFrameObstacles,
     ReferencePlanner,
     SafetyController,
     make_controller,
@@ -95,7 +96,9 @@ def build_closed_loop(
     """The closed loop: robot, obstacle field, LiDAR, estimator, planner and controller in one Diagram.
 
     With ``perception: lidar``: ObstacleField -> Lidar2d -> LidarObstacleEstimator -> (planner,
-    controller); with ``oracle`` the true obstacles feed the planner and the controller directly.
+    controller); with ``oracle`` the true obstacles feed the planner and the controller directly (through
+    ``OdometryFrameObstacles`` when the plant's odometry drifts). The LiDAR casts from the robot's true pose; the
+    estimator, the planner and the controller read its odometry.
     ``policy`` replaces the controller's own (``policy.make_policy``), e.g. to benchmark another solver.
     ``meshcat`` adds a ``MeshcatLiveView`` drawing the loop there.
     """
@@ -111,9 +114,16 @@ def build_closed_loop(
         builder.Connect(robot.GetOutputPort("pose"), lidar.GetInputPort("pose"))
         builder.Connect(obstacles.GetOutputPort("obstacles_W"), lidar.GetInputPort("obstacles_W"))
     scan = None if lidar is None else lidar.GetOutputPort("scan")
-    planner, controller, estimator, seen = add_autonomy(
-        builder, scenario, robot.GetOutputPort("pose"), scan, obstacles.GetOutputPort("obstacles_W"), policy
-    )
+    # The robot's computer knows the odometry; the LiDAR sees from the true pose. A drifting robot's oracle gives
+    # the obstacles in its odometry frame, where they are relative to it; the world frame stays the truth.
+    odometry, oracle = robot.GetOutputPort("odometry"), obstacles.GetOutputPort("obstacles_W")
+    if scenario.plant.odometry_drifts():
+        frame = builder.AddNamedSystem("odometry_frame", OdometryFrameObstacles())
+        builder.Connect(oracle, frame.GetInputPort("obstacles_W"))
+        builder.Connect(robot.GetOutputPort("pose"), frame.GetInputPort("pose"))
+        builder.Connect(odometry, frame.GetInputPort("odometry"))
+        oracle = frame.GetOutputPort("obstacles_O")
+    planner, controller, estimator, seen = add_autonomy(builder, scenario, odometry, scan, oracle, policy)
     builder.Connect(controller.GetOutputPort("command"), robot.GetInputPort("command"))
     if meshcat is not None:
         add_live_view(

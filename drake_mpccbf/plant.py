@@ -18,15 +18,21 @@
    at the wheel) with a Data Limit Error (DYNAMIXEL Protocol 2.0), so that wheel keeps its previous goal
    (``over_limit: reject``); ``clamp`` is the kinder reading. The firmware's 337 is the Waffle's XM430 limit.
 5. **The wheels** follow their goals with a first-order lag (``wheel_lag_s``, an assumption).
-6. **The pose** integrates the wheel speeds, v = (w_l + w_r) / 2 and omega = (w_r - w_l) / L, with
-   ``dynamics.unicycle_step`` over each tick, at the mean of the tick's first and last speeds.
+6. **The pose** integrates the wheels' speeds over the ground, v = (w_l + w_r) / 2 and omega = (w_r - w_l) / L,
+   with ``dynamics.unicycle_step`` over each tick, at the mean of the tick's first and last speeds. Over the
+   ground each wheel makes (1 - ``wheel_slip``) of what it turns (an assumption).
+7. **The odometry** (what /odom reports: ROBOTIS-GIT/turtlebot3 ``turtlebot3_node/src/odometry.cpp``) integrates
+   what the wheels turn, slip included, with its heading from the IMU (``odometry.use_imu: true`` in the
+   node's ``param/burger.yaml``): the true turn rate plus ``gyro_bias_rad_s``; or from the wheels
+   (``odometry_heading: wheels``). It starts at the start pose. The node steps the heading at each interval's
+   midpoint; this plant steps the odometry like the pose, so that without slip and bias both are one.
 
 So the commands that reach the wheels unchanged form the polygon |v| + (L / 2) |omega| <= 0.2097 m/s
 (``wheel_limit_speed``): at full speed the Burger cannot turn, and 0.22 m/s is out of reach.
 
 The state is one flat vector, so a Drake system can keep it as discrete state:
-[x, y, theta, w_l, w_r, goal_l, goal_r, tick, then the commands in flight, oldest first (2 per tick of
-latency)] ([m, m, rad, m/s, m/s, units, units, -, m/s and rad/s]).
+[x, y, theta, w_l, w_r, goal_l, goal_r, tick, the odometry's x, y, theta, then the commands in flight, oldest
+first (2 per tick of latency)] ([m, m, rad, m/s, m/s, units, units, -, m, m, rad, m/s and rad/s]).
 """
 
 from __future__ import annotations
@@ -47,7 +53,7 @@ FIRMWARE_WHEEL_CLAMP = 337  # LIMIT_X_MAX_VELOCITY [units]
 FIRMWARE_PERIOD_TICKS = 2  # INTERVAL_MS_TO_CONTROL_MOTOR = 20 ms, in PLANT_TICK_S
 FIRMWARE_V_MAX = WHEEL_RADIUS_M * 2 * math.pi * MOTOR_RPM / 60  # 0.2108 m/s
 FIRMWARE_OMEGA_MAX = FIRMWARE_V_MAX / TURNING_RADIUS_M  # 2.635 rad/s
-_POSE, _WHEELS, _GOALS, _TICK, _IN_FLIGHT = slice(0, 3), slice(3, 5), slice(5, 7), 7, 8
+_POSE, _WHEELS, _GOALS, _TICK, _ODOMETRY, _IN_FLIGHT = slice(0, 3), slice(3, 5), slice(5, 7), 7, slice(8, 11), 11
 
 
 def wheel_limit_speed(config: PlantConfig) -> float:
@@ -88,7 +94,7 @@ def latency_ticks(config: PlantConfig) -> int:
 def initial_state(config: PlantConfig, pose: np.ndarray) -> np.ndarray:
     """The turtlebot3 plant at rest at ``pose`` (3,), nothing in flight: the state vector (see the module)."""
     state = np.zeros(_IN_FLIGHT + 2 * latency_ticks(config))
-    state[_POSE] = pose
+    state[_POSE] = state[_ODOMETRY] = pose
     return state
 
 
@@ -113,15 +119,25 @@ def pose_of(state: np.ndarray) -> np.ndarray:
     return np.asarray(state)[_POSE]
 
 
+def odometry_of(state: np.ndarray) -> np.ndarray:
+    """The odometry's [x, y, theta] (3,) of a state vector: what the robot reports as its pose."""
+    return np.asarray(state)[_ODOMETRY]
+
+
 def wheel_speeds_of(state: np.ndarray) -> np.ndarray:
     """[w_l, w_r] (2,) [m/s] of a state vector."""
     return np.asarray(state)[_WHEELS]
 
 
+def body_velocity(wheel_speeds: np.ndarray) -> np.ndarray:
+    """[v, omega] (2,) [m/s, rad/s] of wheel speeds [w_l, w_r] (2,) [m/s]."""
+    left, right = wheel_speeds
+    return np.array([0.5 * (left + right), (right - left) / WHEEL_SEPARATION_M])
+
+
 def body_velocity_of(state: np.ndarray) -> np.ndarray:
     """[v, omega] (2,) [m/s, rad/s] of a state vector's wheel speeds."""
-    left, right = np.asarray(state)[_WHEELS]
-    return np.array([0.5 * (left + right), (right - left) / WHEEL_SEPARATION_M])
+    return body_velocity(np.asarray(state)[_WHEELS])
 
 
 def firmware_wheel_goals(command: np.ndarray, previous: np.ndarray, config: PlantConfig) -> np.ndarray:
@@ -175,13 +191,21 @@ def turtlebot3_tick(
     long, the same tick's firmware step): an instant between the plant's ticks, to read, not to step on from.
     """
     state = firmware_tick(state, command, config)
-    before = body_velocity_of(state)
-    state[_WHEELS] = wheels_follow(state[_WHEELS], state[_GOALS], config.wheel_lag_s, duration_s)
+    wheels_before = state[_WHEELS].copy()
+    state[_WHEELS] = wheels_follow(wheels_before, state[_GOALS], config.wheel_lag_s, duration_s)
     # The wheels speed up within the tick: the pose steps with the mean of their speeds at its ends (the
     # trapezoid), within 0.1 ms of the exact first-order response's travel, not a tick's lead.
-    pose = unicycle_step(state[_POSE], 0.5 * (before + body_velocity_of(state)), duration_s)
-    pose[2] = wrap_angle(pose[2])
-    state[_POSE] = pose
+    turned = 0.5 * (body_velocity(wheels_before) + body_velocity(state[_WHEELS]))
+    ground = odometry = turned  # without slip or bias the odometry is the pose, bit for bit
+    if config.odometry_drifts():
+        slip = 1.0 - np.asarray(config.wheel_slip, dtype=float)
+        ground = body_velocity(0.5 * (wheels_before + state[_WHEELS]) * slip)
+        heading_rate = ground[1] + config.gyro_bias_rad_s if config.odometry_heading == "imu" else turned[1]
+        odometry = np.array([turned[0], heading_rate])
+    for part, velocity in ((_POSE, ground), (_ODOMETRY, odometry)):
+        pose = unicycle_step(state[part], velocity, duration_s)
+        pose[2] = wrap_angle(pose[2])
+        state[part] = pose
     return state
 
 
@@ -195,6 +219,9 @@ def error_model(config: PlantConfig, controller: ControllerConfig, limits: Robot
     then differs from the plant's by
 
     - the truncation: under q = 0.01 (the node) + one Dynamixel unit per wheel, at every instant;
+    - the wheels' slip: each wheel makes |slip| w_max less or more over the ground than it turns (w_max the
+      input set's wheel speed), so v by max |slip| w_max and omega by 2 max |slip| w_max / L, at every instant
+      (added to q; the gyro's bias is in the odometry only, and the pose at a sample is exact in its frame);
     - one pulse per command change Du whose integral is at most |Du| ``timing``: the firmware takes a command
       0-10 ms after it arrives (set the latency halfway: 5 ms either way), and the plant's trapezoid over a
       tick lags the exact response by (tick / 2) coth(tick / 2 lag) - lag (under 0.1 ms; half a tick at lag 0);
@@ -235,9 +262,13 @@ def error_model(config: PlantConfig, controller: ControllerConfig, limits: Robot
     dt, lag, tick = controller.dt, response.lag_s, PLANT_TICK_S
     v_max, omega_max = np.abs(limits.input_vertices()).max(axis=0)
     unit = 1.0 / UNITS_PER_M_S
+    slip = max(abs(s) for s in config.wheel_slip) * limits.wheel_speed_max
     trapezoid = 0.5 * tick / math.tanh(0.5 * tick / lag) - lag if lag > 0 else 0.5 * tick
     return ErrorModel(
-        truncation=(COMMAND_RESOLUTION + unit, COMMAND_RESOLUTION + 2.0 * unit / WHEEL_SEPARATION_M),
+        truncation=(
+            COMMAND_RESOLUTION + unit + slip,
+            COMMAND_RESOLUTION + 2.0 * (unit + slip) / WHEEL_SEPARATION_M,
+        ),
         timing=max(response.latency_s - earliest, latest - response.latency_s) + trapezoid,
         carry=decay(lag, dt),
         fresh=decay(lag, dt - latest) if dt > latest else 1.0,

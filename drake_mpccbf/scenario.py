@@ -112,6 +112,19 @@ class PlantConfig:
     wheel_lag_s: float = 0.1  # first-order time constant of each wheel's speed toward its goal [s]
     over_limit: str = "reject"  # a wheel goal above the motor's Velocity Limit: "reject" (kept) or "clamp"
     velocity_limit: int = 265  # the XL430-W250's Velocity Limit register [0.229 rpm], its default
+    # The odometry (turtlebot3 only; assumptions, docs/plant.md). wheel_slip [left, right]: the share of each
+    # wheel's turned distance it does not make over the ground (slip, or a tyre under the nominal 0.033 m radius;
+    # negative: over it); the odometry counts it all. gyro_bias_rad_s: the IMU's yaw-rate bias, which the
+    # odometry's heading integrates with odometry_heading "imu" (the Burger's odometry.use_imu: true), not
+    # with "wheels" (the heading from the wheels' difference).
+    wheel_slip: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])
+    gyro_bias_rad_s: float = 0.0
+    odometry_heading: str = "imu"
+
+    def odometry_drifts(self) -> bool:
+        """Whether the odometry can leave the true pose (the turtlebot3 plant with slip, or a gyro bias it uses)."""
+        gyro = self.odometry_heading == "imu" and self.gyro_bias_rad_s != 0.0
+        return self.model == "turtlebot3" and (any(s != 0.0 for s in self.wheel_slip) or gyro)
 
 
 @dc.dataclass
@@ -317,6 +330,8 @@ CONTROLLER_KINDS = ("mpc_cbf", "cbf_qp")
 BARRIERS = ("distance", "viability")
 PLANT_MODELS = ("ideal", "turtlebot3")
 OVER_LIMIT_RULES = ("reject", "clamp")
+ODOMETRY_HEADINGS = ("imu", "wheels")
+WHEEL_SLIP_MAX = 0.5  # |slip| beyond this is no wheel rolling on a floor
 _SCENARIO_PACKAGE = "drake_mpccbf.scenarios"
 
 
@@ -627,6 +642,27 @@ def _check_plant(plant: PlantConfig, dt: float) -> None:
         f"must be one of {', '.join(OVER_LIMIT_RULES)}, got '{plant.over_limit}'",
     )
     _require(plant.velocity_limit > 0, "plant.velocity_limit", f"must be > 0, got {plant.velocity_limit}")
+    _require(
+        len(plant.wheel_slip) == 2 and all(abs(s) < WHEEL_SLIP_MAX for s in plant.wheel_slip),
+        "plant.wheel_slip",
+        f"must be [left, right], each in (-{WHEEL_SLIP_MAX}, {WHEEL_SLIP_MAX}), got {plant.wheel_slip}",
+    )
+    _require(
+        plant.odometry_heading in ODOMETRY_HEADINGS,
+        "plant.odometry_heading",
+        f"must be one of {', '.join(ODOMETRY_HEADINGS)}, got '{plant.odometry_heading}'",
+    )
+    _require(
+        plant.gyro_bias_rad_s == 0.0 or plant.odometry_heading == "imu",
+        "plant.gyro_bias_rad_s",
+        "does nothing with plant.odometry_heading: wheels (the heading does not come from the gyro); set it to 0",
+    )
+    _require(
+        plant.model == "turtlebot3" or (not any(plant.wheel_slip) and plant.gyro_bias_rad_s == 0.0),
+        "plant.wheel_slip" if any(plant.wheel_slip) else "plant.gyro_bias_rad_s",
+        "is modelled by the turtlebot3 plant only: the ideal robot's odometry is its pose (set plant.model: "
+        "turtlebot3)",
+    )
 
 
 def validate_scenario(scenario: Scenario) -> None:

@@ -35,13 +35,14 @@ def simulate(
     if meshcat is not None:
         simulator.set_target_realtime_rate(1.0)
     scan = None if loop.lidar is None else loop.lidar.GetOutputPort("scan")
-    recorder = LoopRecorder(scenario, loop.robot.GetOutputPort("pose"), loop.controller, scan, loop.estimator)
+    odometry = loop.robot.GetOutputPort("odometry") if scenario.plant.odometry_drifts() else None
+    recorder = LoopRecorder(scenario, loop.robot.GetOutputPort("pose"), loop.controller, scan, loop.estimator, odometry)
     goal = scenario.goal.as_array()
     reported = [0.0]
 
     def monitor(context):
         t = context.get_time()
-        pose, _ = recorder.record(context)
+        pose, _ = recorder.record(context)  # the odometry: the robot stops where it believes the goal is
         if progress and t - reported[0] >= 5.0:
             reported[0] = t
             print(f"  t = {t:5.1f} s  distance to goal {np.linalg.norm(pose_error(pose, goal)):.3f}", flush=True)

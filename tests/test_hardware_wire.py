@@ -168,3 +168,83 @@ def test_hil_sends_the_checked_command_simulate_sends(mode):
         adapter.stop()
     sent = participant.written[-2]  # the last is stop()'s zero
     assert (sent.linear.x, sent.angular.z) == pytest.approx((-0.11, 0.71))
+
+
+class _Wire:
+    """A participant without DDS: writers record by topic, readers' callbacks are kept to deliver by hand."""
+
+    def __init__(self):
+        self.sent: dict[str, list] = {}
+        self.deliver: dict[str, object] = {}
+
+    def writer(self, topic, *args):
+        wire = self
+
+        class Writer:
+            def write(self, message):
+                wire.sent.setdefault(topic, []).append(message)
+
+        return Writer()
+
+    def reader(self, topic, message_type, qos, on_sample=None):
+        self.deliver[topic] = on_sample
+
+
+def _stamp(message) -> float:
+    return message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
+
+
+def test_the_emulator_starts_its_clock_with_the_run_and_reports_the_pose_before_the_tick():
+    """Before a run starts the emulator's clock runs from its own start and no fault fires; at the start message
+    it restarts at that tick: /odom and /scan at the run clock's multiples, the obstacles at their t = 0 places,
+    the faults counted from there. Each /odom is the pose at its stamp, before that tick's command moves it."""
+    import threading
+
+    from drake_mpccbf.hardware.emulator import TurtleBot3Emulator
+    from drake_mpccbf.hardware.hil import START_TOPIC
+    from drake_mpccbf.perception.lidar import simulate_scan
+    from drake_mpccbf.perception.raycast import wall_segments
+    from drake_mpccbf.scenario import load_scenario, true_obstacles
+
+    scenario = load_scenario("paper-dynamic", ["lidar.dropout_probability=0"])
+    wire = _Wire()
+    emulator = TurtleBot3Emulator(scenario, wire, nan_odometry_after_s=0.1)
+    wire.deliver["/cmd_vel"](msg.Twist(linear=msg.Vector3(0.2, 0.0, 0.0)))  # driving from the first tick
+    threading.Timer(0.137, lambda: wire.deliver[START_TOPIC](msg.String("start"))).start()
+    emulator.run(0.8)
+    start = emulator.run_start_s
+    assert start is not None and 0.13 < start < 0.6  # the tick after it arrived (0.14 on an idle machine)
+    odometry = wire.sent["/odom"]
+    assert odometry[0].pose.pose.position.x == 0.0  # the pose at t = 0, not after the first tick's command
+    after = [m for m in odometry if _stamp(m) >= start - 1e-9]
+    assert after and all(abs(((_stamp(m) - start) / 0.05) - round((_stamp(m) - start) / 0.05)) < 1e-6 for m in after)
+    assert math.isfinite(after[0].pose.pose.position.x)  # the fault counts from the run's start: 0.1 s later
+    assert math.isnan(after[-1].pose.pose.position.x) and all(
+        math.isfinite(m.pose.pose.position.x) for m in odometry if _stamp(m) < start
+    )  # before the run started no fault fired, though the emulator's own clock passed 0.1 s
+    scans = [m for m in wire.sent["/scan"] if _stamp(m) >= start - 1e-9]
+    assert abs(_stamp(scans[0]) - start) < 1e-9  # a sweep at the run's t = 0
+    x = after[0].pose.pose.position.x
+    pose = np.array([x, after[0].pose.pose.position.y, 0.0])
+    expected = simulate_scan(
+        pose, true_obstacles(scenario.obstacles, 0.0), *wall_segments(scenario.all_walls()), scenario.lidar, 0.0
+    )
+    np.testing.assert_allclose(np.asarray(scans[0].ranges, dtype=float), expected.ranges, atol=1e-5)
+
+
+def test_an_acknowledgement_that_times_out_is_false_not_an_error():
+    """cyclonedds-python's DataWriter.wait_for_acks raises AttributeError on a timeout (it names a constant that
+    does not exist): a HIL run whose robot died mid-run ended with that traceback in its final zero."""
+    from drake_mpccbf.hardware.dds import acknowledged
+
+    class TimingOut:
+        def wait_for_acks(self, timeout):
+            return Exception.DDS_RETCODE_TIMEOUT  # what the library does on a timeout
+
+    class Acknowledging:
+        def wait_for_acks(self, timeout):
+            return True
+
+    assert acknowledged(TimingOut(), 0.1) is False
+    assert acknowledged(Acknowledging(), 0.1) is True
+    assert acknowledged(object(), 0.1) is None  # rclpy's writer cannot tell

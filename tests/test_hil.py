@@ -181,14 +181,14 @@ def test_hil_on_the_burger_follows_the_simulated_path_on_one_clock(tmp_path):
     result = run_in_netns(tmp_path, sets, sets)
     assert result["hil_code"] == 1, result["hil_err"]  # not reached in 8 s: timed out, nothing else
     assert result["summary"]["stop_reason"].startswith("time limit") and result["summary"]["warm_up_s"] > 0
-    start = result["emulator"]["run_start_s"]
+    start = result["emulator"]["run_start_s"] or 0.0
     t, poses = odometry_track(tmp_path / "run" / "run.mcap", start)
     sim = simulate(load_scenario("paper-dynamic", overrides))
     keep = (t >= 0) & (t <= sim.signals["t"][-1])
     deviation = path_deviation(t[keep], poses[keep], sim.signals["t"], sim.signals["pose"])
     assert keep.sum() > 150 and np.linalg.norm(poses[-1, :2]) > 1.0  # 20 Hz over 8 s, and it drove
     assert deviation.max() < 0.07, (deviation.max(), t[keep][np.argmax(deviation)])
-    assert start > 0  # the emulator heard the run start
+    assert start > 0 and result["summary"]["start_acknowledged"]  # the emulator heard the run start
 
 
 def test_the_emulated_lidar_sees_the_obstacles_on_the_run_clock(tmp_path):

@@ -103,6 +103,9 @@ def test_from_rest_a_022_command_leaves_the_burger_standing_unless_the_motors_cl
         ("wheel_lag_s", -0.1, "plant.wheel_lag_s"),
         ("over_limit", "wrap", "plant.over_limit"),
         ("velocity_limit", 0, "plant.velocity_limit"),
+        ("wheel_slip", [0.5, 0.0], "plant.wheel_slip"),
+        ("wheel_slip", [0.01], "plant.wheel_slip"),
+        ("odometry_heading", "compass", "plant.odometry_heading"),
     ],
 )
 def test_bad_plant_settings_are_named(key, value, message):
@@ -110,6 +113,50 @@ def test_bad_plant_settings_are_named(key, value, message):
     bad = dc.replace(scenario, plant=dc.replace(BURGER, **{key: value}))
     with pytest.raises(ScenarioError, match=message.replace(".", r"\.")):
         validate_scenario(bad)
+
+
+def test_the_ideal_robot_refuses_odometry_errors_it_does_not_model():
+    for key in ("plant.wheel_slip=[0.01, 0.0]", "plant.gyro_bias_rad_s=0.001"):
+        with pytest.raises(ScenarioError, match="turtlebot3 plant only"):
+            load_scenario("paper-static", [key])
+    with pytest.raises(ScenarioError, match="gyro_bias_rad_s' does nothing with plant.odometry_heading: wheels"):
+        load_scenario("paper-static", ["plant.model=turtlebot3", "plant.gyro_bias_rad_s=0.001",
+                                       "plant.odometry_heading=wheels"])  # fmt: skip
+
+
+def _drive(config, commands, ticks_each=100):
+    state = plant.initial_state(config, np.array([0.5, -0.2, 0.4]))
+    for command in commands:
+        for _ in range(ticks_each):
+            state = plant.turtlebot3_tick(state, np.asarray(command), config)
+    return state
+
+
+def test_without_slip_or_bias_the_odometry_is_the_pose_bit_for_bit():
+    state = _drive(BURGER, [[0.15, 0.6], [-0.1, -1.2], [0.2, 0.0]])
+    np.testing.assert_array_equal(plant.odometry_of(state), plant.pose_of(state))
+    assert not BURGER.odometry_drifts() and not dc.replace(BURGER, odometry_heading="wheels").odometry_drifts()
+
+
+def test_the_odometry_counts_what_the_wheels_turn_and_takes_the_imus_drifting_heading():
+    slip, bias = 0.03, 0.004
+    straight = dc.replace(BURGER, wheel_slip=[slip, slip], gyro_bias_rad_s=bias)
+    state = _drive(straight, [[0.15, 0.0]] * 10)  # 10 s
+    start = np.array([0.5, -0.2, 0.4])
+    travelled = np.linalg.norm(plant.pose_of(state)[:2] - start[:2])
+    assert plant.pose_of(state)[2] == pytest.approx(start[2], abs=1e-12)  # equal slip: still straight
+    assert plant.odometry_of(state)[2] - start[2] == pytest.approx(bias * 10.0, rel=1e-9)  # the gyro's bias
+    counted = np.linalg.norm(plant.odometry_of(state)[:2] - start[:2])  # along an arc turned by 0.04 rad
+    assert travelled == pytest.approx((1 - slip) * counted, rel=1e-3)
+    # One wheel slipping turns the robot: the IMU sees the turn, the wheels' difference does not.
+    left = dc.replace(BURGER, wheel_slip=[0.05, 0.0])
+    for heading, seen in (("imu", True), ("wheels", False)):
+        state = _drive(dc.replace(left, odometry_heading=heading), [[0.15, 0.0]] * 5)
+        turned = plant.pose_of(state)[2] - 0.4
+        wheel = np.trunc(0.15 * plant.UNITS_PER_M_S) / plant.UNITS_PER_M_S  # as the motors hold it
+        moving = 5.0 - BURGER.command_latency_s - BURGER.wheel_lag_s  # less the latency and the lag's lost travel
+        assert turned == pytest.approx(0.05 * wheel / 0.16 * moving, rel=0.01)  # (w_r - 0.95 w_l) / L
+        assert plant.odometry_of(state)[2] - 0.4 == pytest.approx(turned if seen else 0.0, abs=1e-12)
 
 
 def test_a_controller_period_off_the_plants_tick_is_refused():
@@ -294,3 +341,23 @@ def test_planning_within_the_wheel_limit_drives_the_burger_to_the_goal_with_ever
     scenario = load_scenario("paper-dynamic", ["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097"])
     summary = simulate(scenario).summary
     assert summary["reached"] and summary["min_h"] > 0 and summary["commands_outside_wheel_limits"] == 0
+
+
+def test_a_drifting_burger_stops_where_its_odometry_says_and_is_judged_by_the_truth():
+    """Slip on one wheel and a gyro bias: the robot reaches the goal by its odometry, which is all it knows, and
+    misses it by ground truth by about the odometry's drift; it kept clear of the obstacle by ground truth, the
+    oracle giving the obstacle where it is relative to the robot (in the odometry frame)."""
+    from drake_mpccbf.simulation import simulate
+
+    overrides = [
+        "plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", "controller.response.lag_s=0.1",
+        "controller.response.latency_s=0.055", "controller.response.bound_error=true", "goal_tolerance=0.05",
+        "plant.wheel_slip=[0.02, 0.0]", "plant.gyro_bias_rad_s=0.003",
+    ]  # fmt: skip
+    s = simulate(load_scenario("paper-static", overrides)).summary
+    odometry = s["odometry"]
+    assert odometry["reached"] and not s["reached"] and s["stop_reason"].startswith("goal reached by odometry")
+    assert 0.05 < odometry["final_drift_m"] < 0.3 and odometry["final_heading_drift_rad"] > 0.05
+    miss = np.hypot(s["final_error"]["x"], s["final_error"]["y"])
+    assert abs(miss - odometry["final_drift_m"]) < 0.05  # the miss is the drift, within the goal tolerance
+    assert s["min_h"] > 0 and s["keep_out_entries_by_own_motion"] == 0 and s["commands_outside_wheel_limits"] == 0

@@ -41,17 +41,18 @@ def test_the_mean_velocity_is_the_first_order_response_integrated():
     steps=st.integers(1, 12),
     latency=st.sampled_from([0.05, 0.055, 0.06]),
     lag=st.sampled_from([0.0, 0.05, 0.1, 0.2]),
+    slip=st.sampled_from([[0.0, 0.0], [0.02, 0.0], [-0.03, 0.01]]),
 )
-def test_the_burger_stays_within_the_derived_bound_of_the_prediction(seed, phase, steps, latency, lag):
+def test_the_burger_stays_within_the_derived_bound_of_the_prediction(seed, phase, steps, latency, lag, slip):
     """Any command sequence in the wheel limits, from either firmware phase, for latencies across the window the
-    bound allows: at every sample, the plant's pose when the next command takes over, and one dt
-    later, is within ``ErrorModel.bounds`` of the controller's prediction (the pending changes carried as the
-    policy carries them), in position and heading."""
+    bound allows, with or without wheel slip: at every sample, the plant's true pose when the next command takes
+    over, and one dt later, is within ``ErrorModel.bounds`` of the controller's prediction (the pending changes
+    carried as the policy carries them), in position and heading."""
     scenario = load_scenario(
         "paper-static",
         ["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", f"plant.wheel_lag_s={lag}",
          f"controller.response.lag_s={lag}", f"controller.response.latency_s={latency}",
-         "controller.response.bound_error=true"],
+         "controller.response.bound_error=true", f"plant.wheel_slip={slip}", "plant.gyro_bias_rad_s=0.005"],
     )  # fmt: skip
     c, p = scenario.controller, scenario.plant
     model = plant.error_model(p, c, scenario.robot)

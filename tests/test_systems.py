@@ -100,3 +100,35 @@ def test_baseline_controller_has_the_same_ports(scenario):
     assert isinstance(baseline, CbfQpController)
     assert ports(baseline) == ports(MpcCbfController(scenario))
     assert isinstance(make_controller(scenario), MpcCbfController)
+
+
+def test_the_oracle_in_the_odometry_frame_keeps_each_obstacle_where_it_is_relative_to_the_robot():
+    from drake_mpccbf.systems.odometry_frame import in_odometry_frame
+
+    def body(p, pose):  # a point in the robot's body frame
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        return np.array([[c, s], [-s, c]]) @ (np.asarray(p) - pose[:2])
+
+    rng = np.random.default_rng(4)
+    world = ObstacleList(
+        2.5,
+        tuple(
+            Obstacle(rng.uniform(-2, 2, 2), 0.2, rng.uniform(-0.1, 0.1, 2), np.diag([0.01, 0.0004]), track_id=i)
+            for i in range(3)
+        ),
+    )
+    pose, odometry = np.array([1.0, 0.5, 0.3]), np.array([1.2, 0.4, -0.5])
+    seen = in_odometry_frame(world, pose, odometry)
+    assert seen.stamp == world.stamp and [o.track_id for o in seen.obstacles] == [0, 1, 2]
+    for true, moved in zip(world.obstacles, seen.obstacles, strict=True):
+        np.testing.assert_allclose(body(moved.p_WO, odometry), body(true.p_WO, pose), atol=1e-12)
+        velocity_in_body = body(moved.v_WO, np.r_[0.0, 0.0, odometry[2]])
+        np.testing.assert_allclose(velocity_in_body, body(true.v_WO, np.r_[0.0, 0.0, pose[2]]), atol=1e-12)
+        turn_to_body = [np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]]) for a in (odometry[2], pose[2])]
+        seen_in_body = turn_to_body[0] @ moved.position_covariance @ turn_to_body[0].T
+        np.testing.assert_allclose(seen_in_body, turn_to_body[1] @ true.position_covariance @ turn_to_body[1].T,
+                                   atol=1e-12)  # fmt: skip
+        assert moved.radius == true.radius
+    same = in_odometry_frame(world, pose, pose)
+    for true, moved in zip(world.obstacles, same.obstacles, strict=True):
+        np.testing.assert_allclose(moved.p_WO, true.p_WO, atol=1e-15)

@@ -24,7 +24,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, EventStatus, LeafSystem
 
 from drake_mpccbf.hardware import ros2_messages as msg
-from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant
+from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant, acknowledged
 from drake_mpccbf.hardware.ros2_conversions import pose_of, quantise_command, scan_of, twist_message
 from drake_mpccbf.port_values import ControllerDiagnostics, LaserScan
 from drake_mpccbf.scenario import Scenario
@@ -155,3 +155,4 @@ class TurtleBot3Adapter(LeafSystem):
             self._stop.set()
             self._watchdog.join(timeout=1.0)
             self.send(np.zeros(2), "stopped")
+            acknowledged(self._writer, STALE_AFTER_S)  # the last zero is delivered before the writer goes

@@ -60,10 +60,11 @@ def write_run_bag(result, path: Path | str) -> Path:
     from drake_mpccbf.runs.folder import to_strict_json
 
     s = result.signals
+    reported = s.get("odometry", s["pose"])  # /odom says what the robot believes, not the truth
     recorder = BagRecorder(path)
     try:
         for k, t in enumerate(s["t"]):
-            recorder.write("/odom", odometry_message(s["pose"][k], s["command"][k], t), t)
+            recorder.write("/odom", odometry_message(reported[k], s["command"][k], t), t)
             recorder.write("/cmd_vel", twist_message(s["command"][k], False, t), t)
             record = {
                 "time": float(t), "mode": str(s["mode"][k]), "fallback": bool(s["fallback"][k]),

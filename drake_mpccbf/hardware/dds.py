@@ -73,6 +73,17 @@ class Latest:
             return self._sample, time.monotonic() - self._arrival
 
 
+def acknowledged(writer, timeout_s: float) -> bool | None:
+    """Whether every matched reliable reader acknowledged what ``writer`` wrote, waiting up to ``timeout_s``; None
+    where the transport cannot tell (rclpy's). A reader that went away mid-wait is a timeout, not an error."""
+    if not hasattr(writer, "wait_for_acks"):
+        return None
+    try:
+        return bool(writer.wait_for_acks(duration(seconds=timeout_s)))
+    except AttributeError:  # cyclonedds-python's DataWriter.wait_for_acks names a missing constant on a timeout
+        return False
+
+
 class Ros2Participant:
     """One DDS participant speaking ROS 2 topics, on ``ROS_DOMAIN_ID`` unless ``domain`` is given.
 

@@ -7,13 +7,14 @@ last command it received: stopping is the sender's job. It publishes ``/odom`` a
 5 Hz, shaped like the LDS-02 (NaN bins, a varying beam count), cast against the scenario's obstacles (moving
 with wall-clock time from the emulator's start) and walls, with the TurtleBot3's QoS. It also answers the HIL's
 pings (``/drake_mpccbf/ping``) so the transport round trip can be measured, and starts the scenario's clock (the
-obstacles' motion) when a HIL run says its own starts (``/drake_mpccbf/start``), so that the run is judged against
-the obstacles the emulated LiDAR saw; a real robot does neither.
+obstacles' motion, the faults) when a HIL run says its own starts (``/drake_mpccbf/start``; each run again), so that
+the run is judged against the obstacles the emulated LiDAR saw; a real robot does neither.
 """
 
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 import signal
 import time
 
@@ -50,7 +51,8 @@ class TurtleBot3Emulator:
         self.scenario, self.scan_drop, self.nan_odometry_after_s = scenario, scan_drop, nan_odometry_after_s
         lidar = scenario.lidar
         self._lidar = dc.replace(lidar, dropout_probability=max(lidar.dropout_probability, beam_drop))
-        self.pose = scenario.start.as_array()
+        self.pose = scenario.start.as_array()  # where the robot is; /odom says self.odometry
+        self.odometry = self.pose.copy()
         self.velocity = np.zeros(2)
         self._state = plant.initial_state(scenario.plant, self.pose)  # the turtlebot3 plant's
         self.command = Latest()
@@ -61,8 +63,8 @@ class TurtleBot3Emulator:
         participant.reader(PING_TOPIC, msg.String, RELIABLE, pong.write)  # answer the HIL's pings at once
         self.run_start = Latest()  # when a HIL run's clock started: the scenario's t = 0 from then on
         participant.reader(START_TOPIC, msg.String, RELIABLE, self.run_start.put)
-        self.run_start_s = 0.0  # [s] on the emulator's clock; 0 until a run says it starts
-        self._run_started = False
+        self.run_start_s: float | None = None  # [s] on the emulator's clock, of the latest run that said it starts
+        self._starts_seen = 0
         self._walls = wall_segments(scenario.all_walls())
         self._rng = np.random.default_rng(scenario.lidar.seed)
         self._stop = False
@@ -81,16 +83,18 @@ class TurtleBot3Emulator:
             t = step * PLANT_TICK_S
             if t > duration_s:
                 break
-            if self.run_start.count and not self._run_started:
+            if self.run_start.count > self._starts_seen:
                 # To the tick: the obstacles start over with the run, and /odom and /scan at its clock's multiples.
-                self._run_started, self.run_start_s = True, t
+                self._starts_seen, self.run_start_s = self.run_start.count, t
                 next_odom = next_scan = t
-            scenario_t = t - self.run_start_s
+            # The scenario's clock: the run's, or the emulator's before any run; faults count from a run's start.
+            scenario_t = t if self.run_start_s is None else t - self.run_start_s
+            run_t = -math.inf if self.run_start_s is None else scenario_t
             if t >= next_odom - 1e-9:  # the pose at t, before this tick's command moves it
                 next_odom += ODOM_PERIOD_S
-                pose = self.pose if scenario_t < self.nan_odometry_after_s else np.full(3, np.nan)
+                pose = self.odometry if run_t < self.nan_odometry_after_s else np.full(3, np.nan)
                 self._odom.write(odometry_message(pose, self.velocity, t))
-            if t >= next_scan - 1e-9 and scenario_t <= self._lidar.fail_after_s:
+            if t >= next_scan - 1e-9 and run_t <= self._lidar.fail_after_s:
                 next_scan += self._lidar.period
                 if self._rng.random() >= self.scan_drop:
                     obstacles = true_obstacles(self.scenario.obstacles, scenario_t)
@@ -105,18 +109,20 @@ class TurtleBot3Emulator:
         """One PLANT_TICK_S of the scenario's plant under the last command received."""
         if self.scenario.plant.model == "ideal":
             self.velocity = plant.ideal_velocity(command, self.scenario.robot)
-            self.pose = plant.ideal_step(self.pose, command, self.scenario.robot, PLANT_TICK_S)
+            self.pose = self.odometry = plant.ideal_step(self.pose, command, self.scenario.robot, PLANT_TICK_S)
         else:
             self._state = plant.turtlebot3_tick(self._state, command, self.scenario.plant)
             self.pose, self.velocity = plant.pose_of(self._state), plant.body_velocity_of(self._state)
+            self.odometry = plant.odometry_of(self._state)
 
     def report(self) -> dict:
-        """What the robot saw: commands received, the last one, its final pose, and when the run's clock started on
-        its own (the stamps of /odom and /scan; 0 if no run said so)."""
+        """What the robot saw: commands received, the last one, its final pose (the truth) and odometry, and when
+        the latest run's clock started on its own (the stamps of /odom and /scan; None if no run said so)."""
         last, _ = self.command.get()
         return {
             "commands_received": self.command.count,
             "last_command": None if last is None else [float(v) for v in command_of(last)],
             "final_pose": [float(v) for v in self.pose],
+            "final_odometry": [float(v) for v in self.odometry],
             "run_start_s": self.run_start_s,
         }

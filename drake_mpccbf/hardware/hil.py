@@ -30,7 +30,7 @@ from drake_mpccbf.dynamics import pose_error
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
 from drake_mpccbf.hardware.bag import BagRecorder
-from drake_mpccbf.hardware.dds import RELIABLE, Ros2Participant
+from drake_mpccbf.hardware.dds import RELIABLE, Ros2Participant, acknowledged
 from drake_mpccbf.navigator import Navigator
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
@@ -45,6 +45,7 @@ PING_TOPIC, PONG_TOPIC = "/drake_mpccbf/ping", "/drake_mpccbf/pong"
 START_TOPIC = "/drake_mpccbf/start"
 WARM_UP_S = 1.0  # [s] of samples a throwaway Navigator decides before the run (LiDAR tracks confirm within it)
 START_MATCH_TIMEOUT_S = 2.0  # [s] the emulator takes /drake_mpccbf/start; a real robot never does: do not wait long
+START_ACK_TIMEOUT_S = 0.2  # [s] for the emulator to acknowledge /drake_mpccbf/start
 START_LEAD_S = 0.015  # [s] the Diagram's clock starts after the emulator's: one 10 ms tick and the message's way
 
 
@@ -80,6 +81,13 @@ def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     participant = _participant(options)
+    try:
+        return _run_with(participant, scenario, out, options)
+    finally:
+        participant.close()  # last: after the final zero, and with the signal handlers restored
+
+
+def _run_with(participant, scenario: Scenario, out: Path, options: HilOptions) -> dict:
     recorder = BagRecorder(out / "run.mcap", stamped=options.stamped)
     adapter = TurtleBot3Adapter(scenario, participant, options.stamped, recorder=recorder)
     pongs: list[float] = []
@@ -112,8 +120,7 @@ def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None 
     finally:
         adapter.stop()
         recorder.close()
-        participant.close()
-        for s, handler in previous.items():
+        for s, handler in previous.items():  # before run_hil closes the participant the handlers write on
             signal.signal(s, handler)
     summary["round_trip_ms"] = _timing_ms(pongs)
     summary["odometry_rejected"] = adapter.rejected_odometry
@@ -133,6 +140,9 @@ def warm_up(scenario: Scenario, pose: np.ndarray) -> float:
     one-time costs (the solver's and the estimator's first calls: 0.3-0.6 s measured, five samples late).
     Returns its wall time [s]. The run's own controller starts from nothing: a policy keeps no state."""
     started = time.perf_counter()
+    # A Navigator takes one sweep per sample at most; the code paths are the same with a slower LiDAR.
+    lidar = dc.replace(scenario.lidar, period=max(scenario.lidar.period, scenario.controller.dt))
+    scenario = dc.replace(scenario, lidar=lidar)
     navigator = Navigator(scenario)
     obstacles = true_obstacles(scenario.obstacles, 0.0)
     walls, dt = wall_segments(scenario.all_walls()), scenario.controller.dt
@@ -174,7 +184,14 @@ def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: P
     builder.Connect(controller.GetOutputPort("diagnostics"), adapter.GetInputPort("diagnostics"))
     if options.meshcat is not None:  # the obstacles drawn as "true" are where the scenario says
         add_live_view(
-            builder, scenario, options.meshcat, pose, field.GetOutputPort("obstacles_W"), controller, scan, seen
+            builder,
+            scenario,
+            options.meshcat,
+            pose,
+            field.GetOutputPort("obstacles_W"),
+            controller,
+            None if oracle else scan,
+            seen,
         )
     diagram = builder.Build()
     simulator = Simulator(diagram)
@@ -208,9 +225,13 @@ def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: P
     print("warming up the controller ...", flush=True)
     outcome["warm_up_s"] = warm_up(scenario, adapter.odometry.get()[0])
     start.write(msg.String(repr(time.monotonic())))
+    sent = time.monotonic()
+    # False with a real robot (no reader matched, nothing to acknowledge), None where the transport cannot tell.
+    matched = not hasattr(start, "get_matched_subscriptions") or bool(start.get_matched_subscriptions())
+    outcome["start_acknowledged"] = acknowledged(start, START_ACK_TIMEOUT_S) if matched else False
     # The emulator starts its clock at its next 10 ms tick: start the Diagram's after it, so that the /odom of
     # time t_k (every 50 ms on its clock) has arrived when the controller samples at t_k, not 50 ms before.
-    time.sleep(START_LEAD_S)
+    time.sleep(max(0.0, sent + START_LEAD_S - time.monotonic()))  # the acknowledgement's wait included
     simulator.Initialize()  # the realtime pacing starts here
     simulator.AdvanceTo(scenario.time_limit_s)
     result = loop.result(scenario.description)
@@ -221,6 +242,7 @@ def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: P
         **s,
         "lost": outcome.get("lost", ""),
         "warm_up_s": outcome["warm_up_s"],
+        "start_acknowledged": outcome["start_acknowledged"],
         "time_s": float(result.signals["t"][-1]),
         "final_pose": [float(v) for v in result.signals["pose"][-1]],
         "min_h_static": s["min_h"],

@@ -67,9 +67,11 @@ class RclpyParticipant:
         threading.Thread(target=self._executor.spin, name="rclpy-spin", daemon=True).start()
 
     def close(self) -> None:
-        """Stop spinning and destroy the node."""
-        self._executor.shutdown()
-        self._node.destroy_node()
+        """Stop spinning and destroy the node (idempotent)."""
+        if self._node is not None:
+            self._executor.shutdown()
+            self._node.destroy_node()
+            self._node = None
 
     def writer(self, ros_topic: str, message_type, qos):
         publisher = self._node.create_publisher(ros_class(message_type), ros_topic, _ros_qos(qos))

@@ -182,7 +182,7 @@ def run_summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -
         "perception": scenario.perception,
         "reached": reached,
         "time_to_goal_s": float(t[-1]) if reached else None,
-        "final_error": {"x": float(abs(error[0])), "y": float(abs(error[1])), "theta": float(abs(error[2]))},
+        "final_error": _error_components(error),
         "final_error_norm": float(np.linalg.norm(error)),
         "goal_tolerance": scenario.goal_tolerance,
         "min_h": float(h.min()) if h.size else None,
@@ -205,6 +205,8 @@ def run_summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -
         "solver": scenario.controller.solver,
         "horizon": scenario.controller.horizon,
     }
+    if "odometry" in signals:
+        summary["odometry"] = odometry_summary(scenario, signals)
     if "estimates" in signals:
         accuracy = estimator_accuracy(signals["estimate_stamp"], signals["estimates"], scenario.obstacles)
         timing = percentiles_ms(signals["estimator_time_s"])
@@ -213,10 +215,36 @@ def run_summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -
     return summary
 
 
+def _error_components(error: np.ndarray) -> dict[str, float]:
+    return {"x": float(abs(error[0])), "y": float(abs(error[1])), "theta": float(abs(error[2]))}
+
+
+def odometry_summary(scenario: Scenario, signals: dict[str, np.ndarray]) -> dict:
+    """What the robot believed (its odometry) beside the truth: the final error by odometry, whether it believed
+    it reached the goal, and how far the odometry had drifted from the true pose (position [m], heading [rad])."""
+    odometry, pose = signals["odometry"], signals["pose"]
+    error = pose_error(odometry[-1], scenario.goal.as_array())
+    drift = np.linalg.norm(odometry[:, :2] - pose[:, :2], axis=1)
+    heading = np.abs(np.angle(np.exp(1j * (odometry[:, 2] - pose[:, 2]))))
+    return {
+        "reached": bool(np.linalg.norm(error) < scenario.goal_tolerance),
+        "final_error": _error_components(error),
+        "final_drift_m": float(drift[-1]),
+        "max_drift_m": float(drift.max()),
+        "final_heading_drift_rad": float(heading[-1]),
+    }
+
+
 def stop_reason(scenario: Scenario, signals: dict[str, np.ndarray], reached: bool) -> str:
-    """Why the run ended: the goal, or the time limit and what the robot was doing then."""
+    """Why the run ended: the goal, the goal by the robot's odometry (which the truth missed), or the time limit
+    and what the robot was doing then."""
     if reached:
         return "goal reached"
+    if "odometry" in signals:
+        error = pose_error(signals["odometry"][-1], scenario.goal.as_array())
+        if np.linalg.norm(error) < scenario.goal_tolerance:
+            truth = np.linalg.norm(pose_error(signals["pose"][-1], scenario.goal.as_array()))
+            return f"goal reached by odometry ({truth:.3f} from the goal by ground truth)"
     mode, reason, t = signals["mode"], signals["reason"], signals["t"]
     why = f"time limit ({scenario.time_limit_s:g} s)"
     last = int(np.flatnonzero(mode != "")[-1]) if (mode != "").any() else None

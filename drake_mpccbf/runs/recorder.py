@@ -24,9 +24,10 @@ from drake_mpccbf.scenario import Scenario, true_obstacles
 class LoopRecorder:
     """Samples the pose, the controller's decisions and (with a scan) scans, estimates and sensor health.
 
-    ``pose`` and ``scan`` are the output ports the autonomy reads (the robot's or the hardware adapter's);
-    ``controller`` and ``estimator`` the systems ``diagram.add_autonomy`` added (``estimator`` None without
-    a scan).
+    ``pose`` is the port the run is judged by (the robot's true pose; the hardware adapter's odometry in a HIL
+    run), ``odometry`` (optional) the pose the autonomy reads when that differs (a simulated robot's odometry),
+    ``scan`` the scan it reads; ``controller`` and ``estimator`` the systems ``diagram.add_autonomy`` added
+    (``estimator`` None without a scan).
     """
 
     def __init__(
@@ -36,9 +37,13 @@ class LoopRecorder:
         controller: LeafSystem,
         scan: OutputPort | None = None,
         estimator: LeafSystem | None = None,
+        odometry: OutputPort | None = None,
     ):
         self.scenario = scenario
         self._ports = {"pose": pose, "diagnostics": controller.GetOutputPort("diagnostics")}
+        if odometry is not None:
+            self._ports["odometry"] = odometry
+        self._odometry: dict[int, np.ndarray] = {}
         if scan is not None:
             self._ports |= {
                 "scan": scan,
@@ -59,10 +64,16 @@ class LoopRecorder:
         return self._ports[name].Eval(self._contexts[name])
 
     def record(self, root: Context) -> tuple[np.ndarray, ControllerDiagnostics]:
-        """Sample the loop at the root context's time; returns the pose (3,) and the latest decision."""
+        """Sample the loop at the root context's time; returns the pose (3,) the robot knows (the odometry, when
+        recorded) and the latest decision."""
         t = root.get_time()
         pose = np.array(self._eval("pose", root), dtype=float)
         self._samples.append((t, pose, true_obstacles(self.scenario.obstacles, t)))
+        known = pose
+        if "odometry" in self._ports:
+            known = self._odometry[round(t / self.scenario.controller.dt)] = np.array(
+                self._eval("odometry", root), dtype=float
+            )
         latest = self._eval("diagnostics", root)
         if latest.mode != "idle":
             self._diagnostics[round(latest.time / self.scenario.controller.dt)] = latest
@@ -77,11 +88,15 @@ class LoopRecorder:
                     self._estimates[report.scan_stamp] = (estimate, report)
                 self._ages["scan"].append(report.scan_age_s)
                 self._ages["estimate"].append(t - estimate.stamp)
-        return pose, latest
+        return known, latest
 
     def result(self, name: str = "") -> RunResult:
         """The run so far: its signals and summary."""
         signals = _signals(self.scenario, self._samples, self._diagnostics)
+        if self._odometry:
+            signals["odometry"] = np.array(
+                [self._odometry[round(t / self.scenario.controller.dt)] for t in signals["t"]]
+            )
         signals.update(_perception_signals(self._scans, self._estimates))
         signals.update(_health_signals(self._reports))
         summary = run_summary(self.scenario, name, signals)

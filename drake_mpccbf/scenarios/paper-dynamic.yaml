@@ -12,6 +12,9 @@ plant:                      # the robot simulated (docs/plant.md)
   wheel_lag_s: 0.1          # [s] turtlebot3: first-order lag of each wheel (an assumption)
   over_limit: reject        # turtlebot3: a wheel goal over the motor's Velocity Limit is refused (or clamp)
   velocity_limit: 265       # turtlebot3: the XL430-W250's Velocity Limit register [0.229 rpm]
+  wheel_slip: [0.0, 0.0]    # turtlebot3: share of each wheel's turn [left, right] not made over the ground (an assumption)
+  gyro_bias_rad_s: 0.0      # [rad/s] turtlebot3: the IMU's yaw-rate bias, in the odometry's heading (an assumption)
+  odometry_heading: imu     # turtlebot3: the odometry's heading from the IMU (the Burger's use_imu: true) or wheels
 controller:
   dt: 0.1                   # [s] (paper)
   horizon: 8                # N (paper)

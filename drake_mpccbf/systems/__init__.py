@@ -5,6 +5,7 @@ from drake_mpccbf.systems.estimator import LidarObstacleEstimator
 from drake_mpccbf.systems.lidar import Lidar2d
 from drake_mpccbf.systems.meshcat_view import MeshcatLiveView
 from drake_mpccbf.systems.obstacle_field import ObstacleField
+from drake_mpccbf.systems.odometry_frame import OdometryFrameObstacles
 from drake_mpccbf.systems.planner import ReferencePlanner
 from drake_mpccbf.systems.robot import DifferentialDriveRobot
 
@@ -16,6 +17,7 @@ __all__ = [
     "MeshcatLiveView",
     "MpcCbfController",
     "ObstacleField",
+    "OdometryFrameObstacles",
     "ReferencePlanner",
     "SafetyController",
     "make_controller",

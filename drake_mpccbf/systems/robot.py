@@ -15,7 +15,9 @@ class DifferentialDriveRobot(LeafSystem):
     Input ports:
       command: [v, omega], shape (2,) [m/s, rad/s].
     Output ports:
-      pose: [x, y, theta], shape (3,) [m, m, rad], theta wrapped to [-pi, pi).
+      pose: [x, y, theta], shape (3,) [m, m, rad], theta wrapped to [-pi, pi): where the robot is (ground truth).
+      odometry: [x, y, theta], shape (3,): where it says it is (/odom); the pose, but for a turtlebot3 plant
+        with wheel slip or a gyro bias (``plant.odometry_of``).
 
     State: ``ideal``, the pose; ``turtlebot3``, the plant's state vector (``plant.initial_state``: the pose,
     the wheels' speeds and goals, the commands in flight), in both cases updated by a periodic discrete update
@@ -40,10 +42,13 @@ class DifferentialDriveRobot(LeafSystem):
         if self._plant.model == "ideal":
             self._state_index = self.DeclareDiscreteState(BasicVector(pose))
             self.DeclareStateOutputPort("pose", self._state_index)
+            self.DeclareStateOutputPort("odometry", self._state_index)
             self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self.UpdatePose)
         else:
             self._state_index = self.DeclareDiscreteState(BasicVector(robot_plant.initial_state(self._plant, pose)))
-            self.DeclareVectorOutputPort("pose", 3, self.CalcPose, {self.discrete_state_ticket(self._state_index)})
+            state = {self.discrete_state_ticket(self._state_index)}
+            self.DeclareVectorOutputPort("pose", 3, self.CalcPose, state)
+            self.DeclareVectorOutputPort("odometry", 3, self.CalcOdometry, state)
             self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self.UpdatePlant)
 
     def UpdatePose(self, context: Context, next_state: DiscreteValues) -> None:
@@ -62,3 +67,7 @@ class DifferentialDriveRobot(LeafSystem):
     def CalcPose(self, context: Context, output: BasicVector) -> None:
         """turtlebot3: the pose out of the plant's state vector."""
         output.SetFromVector(robot_plant.pose_of(context.get_discrete_state(self._state_index).value()))
+
+    def CalcOdometry(self, context: Context, output: BasicVector) -> None:
+        """turtlebot3: the odometry out of the plant's state vector."""
+        output.SetFromVector(robot_plant.odometry_of(context.get_discrete_state(self._state_index).value()))
