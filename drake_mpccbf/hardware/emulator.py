@@ -3,12 +3,16 @@
 It subscribes to ``/cmd_vel`` (Twist, or TwistStamped in Jazzy mode) and drives the scenario's plant
 (``drake_mpccbf.plant``, the code ``simulate`` runs: ``ideal``, or ``turtlebot3`` with its firmware, motors and
 latency) one ``PLANT_TICK_S`` (10 ms) of wall-clock time at a time. Like the robot, it keeps driving with the
-last command it received: stopping is the sender's job. It publishes ``/odom`` at 20 Hz and ``/scan`` at about
-5 Hz, shaped like the LDS-02 (NaN bins, a varying beam count), cast against the scenario's obstacles (moving
-with wall-clock time from the emulator's start) and walls, with the TurtleBot3's QoS. It also answers the HIL's
-pings (``/drake_mpccbf/ping``) so the transport round trip can be measured, and starts the scenario's clock (the
-obstacles' motion, the faults) when a HIL run says its own starts (``/drake_mpccbf/start``; each run again), so that
-the run is judged against the obstacles the emulated LiDAR saw; a real robot does neither.
+last command it received: stopping is the sender's job.
+
+It publishes ``/odom`` at 20 Hz, the plant's odometry (``plant.odometry_of``: the pose, unless its wheels slip
+or its gyro drifts), and ``/scan`` at about 5 Hz, shaped like the LDS-02 (NaN bins, a varying beam count) and
+cast from the true pose against the scenario's obstacles and walls, with the TurtleBot3's QoS.
+
+It also answers the HIL's pings (``/drake_mpccbf/ping``), so the transport round trip can be measured. And it
+starts the scenario's clock (the obstacles' motion, the faults) when a HIL run says its own starts
+(``/drake_mpccbf/start``, again for each run), so the run is judged against the obstacles the emulated LiDAR
+saw. A real robot does neither.
 """
 
 from __future__ import annotations

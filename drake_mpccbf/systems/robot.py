@@ -20,9 +20,10 @@ class DifferentialDriveRobot(LeafSystem):
         with wheel slip or a gyro bias (``plant.odometry_of``).
 
     State: ``ideal``, the pose; ``turtlebot3``, the plant's state vector (``plant.initial_state``: the pose,
-    the wheels' speeds and goals, the commands in flight), in both cases updated by a periodic discrete update
-    at dt. The update at t_k applies the command held at t_k: ideal, z_{k+1} = step(z_k, u_k) with u_k saturated
-    to the input box; turtlebot3, dt / PLANT_TICK_S ticks of the firmware, motors and latency with u_k sent.
+    the wheels' speeds and goals, the odometry, the commands in flight), in both cases updated by a periodic
+    discrete update at dt. The update at t_k applies the command held at t_k: ideal, z_{k+1} = step(z_k, u_k)
+    with u_k saturated to the input box; turtlebot3, dt / PLANT_TICK_S ticks of the firmware, motors and
+    latency with u_k sent.
     """
 
     def __init__(
