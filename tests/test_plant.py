@@ -181,11 +181,12 @@ class _Loopback:
         return None
 
 
-@pytest.mark.parametrize("model", ["ideal", "turtlebot3"])
+@pytest.mark.parametrize("model", ["ideal", "turtlebot3", "turtlebot3 drifting"])
 def test_the_emulator_ticks_the_scenarios_plant(model):
     from drake_mpccbf.hardware.emulator import TurtleBot3Emulator
 
-    scenario = load_scenario("paper-static", [f"plant.model={model}", "start.theta=0.3"])
+    drift = ["plant.wheel_slip=[0.03, 0.0]", "plant.gyro_bias_rad_s=0.01"] if "drifting" in model else []
+    scenario = load_scenario("paper-static", [f"plant.model={model.split()[0]}", "start.theta=0.3", *drift])
     emulator = TurtleBot3Emulator(scenario, _Loopback())
     commands = [np.array([0.15, 0.6])] * 30 + [np.array([np.nan, 0.2])] * 5
     for command in commands:
@@ -200,6 +201,8 @@ def test_the_emulator_ticks_the_scenarios_plant(model):
         for command in commands:
             state = plant.turtlebot3_tick(state, command, scenario.plant)
         pose, velocity = plant.pose_of(state), plant.body_velocity_of(state)
+        np.testing.assert_array_equal(emulator.odometry, plant.odometry_of(state))  # what /odom carries
+        assert ("drifting" in model) == (not np.array_equal(emulator.odometry, emulator.pose))
     np.testing.assert_array_equal(emulator.pose, pose)
     np.testing.assert_array_equal(emulator.velocity, velocity)
     assert np.all(np.isfinite(emulator.pose))  # a NaN command is taken as 0 by both plants
@@ -361,3 +364,30 @@ def test_a_drifting_burger_stops_where_its_odometry_says_and_is_judged_by_the_tr
     miss = np.hypot(s["final_error"]["x"], s["final_error"]["y"])
     assert abs(miss - odometry["final_drift_m"]) < 0.05  # the miss is the drift, within the goal tolerance
     assert s["min_h"] > 0 and s["keep_out_entries_by_own_motion"] == 0 and s["commands_outside_wheel_limits"] == 0
+
+
+def test_a_drifting_robots_lidar_tracks_are_in_its_odometry_frame_and_its_bag_reports_the_odometry(tmp_path):
+    """The LiDAR casts from the true pose and the estimator places the points with the odometry: with a large
+    gyro bias the static obstacle's track sits where the obstacle is relative to the robot (in the odometry
+    frame), not at its world position. The run's bag carries the odometry on /odom, as the robot would."""
+    from drake_mpccbf.hardware.bag import read_bag, write_run_bag
+    from drake_mpccbf.hardware.ros2_conversions import pose_of
+    from drake_mpccbf.port_values import Obstacle, ObstacleList
+    from drake_mpccbf.simulation import simulate
+    from drake_mpccbf.systems.odometry_frame import in_odometry_frame
+
+    overrides = ["plant.model=turtlebot3", "perception=lidar", "plant.gyro_bias_rad_s=0.02", "time_limit_s=12"]
+    result = simulate(load_scenario("paper-static", overrides))
+    s = result.signals
+    k = int(np.searchsorted(s["t"], s["estimate_stamp"][-1]))  # the sample of the last estimate
+    assert abs(s["odometry"][k, 2] - s["pose"][k, 2]) > 0.2  # the heading has drifted by 0.02 rad/s x 12 s
+    track = s["estimates"][-1][np.isfinite(s["estimates"][-1][:, 0])][0, :2]
+    obstacle = result.scenario.obstacles[0]
+    seen = in_odometry_frame(
+        ObstacleList(0.0, (Obstacle(np.asarray(obstacle.position), obstacle.radius),)), s["pose"][k], s["odometry"][k]
+    ).obstacles[0]
+    assert np.linalg.norm(track - seen.p_WO) < 0.05  # where the robot sees it
+    assert np.linalg.norm(track - np.asarray(obstacle.position)) > 0.2  # not where it is in the world
+    bag = read_bag(write_run_bag(result, tmp_path / "run.mcap"))
+    odometry = np.array([pose_of(m) for _, m in bag["/odom"]])
+    np.testing.assert_allclose(odometry, s["odometry"], atol=1e-9)
