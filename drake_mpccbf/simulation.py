@@ -35,8 +35,12 @@ def simulate(
     if meshcat is not None:
         simulator.set_target_realtime_rate(1.0)
     scan = None if loop.lidar is None else loop.lidar.GetOutputPort("scan")
-    odometry = loop.robot.GetOutputPort("odometry") if scenario.plant.odometry_drifts() else None
-    recorder = LoopRecorder(scenario, loop.robot.GetOutputPort("pose"), loop.controller, scan, loop.estimator, odometry)
+    robot = loop.robot
+    odometry = robot.GetOutputPort("odometry") if scenario.plant.odometry_drifts() else None
+    velocity = robot.GetOutputPort("velocity") if robot.HasOutputPort("velocity") else None
+    recorder = LoopRecorder(
+        scenario, robot.GetOutputPort("pose"), loop.controller, scan, loop.estimator, odometry, velocity
+    )
     goal = scenario.goal.as_array()
     reported = [0.0]
 

@@ -240,6 +240,19 @@ def test_fit_plant_recovers_the_latency_and_lag_of_a_recorded_run(tmp_path):
     assert fit.overrides() == ["plant.command_latency_s=0.07", "plant.wheel_lag_s=0.12"]
 
 
+def test_fit_plant_recovers_the_plant_of_a_simulated_runs_bag(tmp_path):
+    """`simulate --bag` writes the turtlebot3 plant's wheel speeds as /odom's twist, as the robot's node does, so
+    the fit calibrates against a simulated run too; it wrote the command, which fitted no lag at all."""
+    from drake_mpccbf.hardware.bag import write_run_bag
+    from drake_mpccbf.hardware.plant_fit import fit_bag
+    from drake_mpccbf.simulation import simulate
+
+    truth = ["plant.model=turtlebot3", "plant.command_latency_s=0.07", "plant.wheel_lag_s=0.12", "time_limit_s=10"]
+    result = simulate(load_scenario("paper-dynamic", truth))
+    fit = fit_bag(write_run_bag(result, tmp_path / "run.mcap"), BURGER)
+    assert (fit.command_latency_s, fit.wheel_lag_s) == pytest.approx((0.07, 0.12)) and fit.rms_wheel_speed_m_s < 1e-9
+
+
 def test_fit_plant_cli_prints_the_overrides_and_names_a_missing_topic(tmp_path, capsys):
     from drake_mpccbf.cli import main
     from drake_mpccbf.hardware.bag import BagRecorder

@@ -54,17 +54,19 @@ class BagRecorder:
 
 def write_run_bag(result, path: Path | str) -> Path:
     """The bag of a simulated run (``RunResult``), on the simulation's clock: /cmd_vel, /odom at every
-    controller sample, /scan per sweep (with the LiDAR); what a HIL run would have recorded."""
+    controller sample (the odometry, and the turtlebot3 plant's wheel speeds as its twist), /scan per sweep (with
+    the LiDAR); what a HIL run would have recorded."""
     from drake_mpccbf.hardware import ros2_messages as msg
     from drake_mpccbf.hardware.ros2_conversions import odometry_message, scan_message, twist_message
     from drake_mpccbf.runs.folder import to_strict_json
 
     s = result.signals
     reported = s.get("odometry", s["pose"])  # /odom says what the robot believes, not the truth
+    twist = s.get("velocity", s["command"])  # the wheels' speeds (turtlebot3), or the ideal robot's command
     recorder = BagRecorder(path)
     try:
         for k, t in enumerate(s["t"]):
-            recorder.write("/odom", odometry_message(reported[k], s["command"][k], t), t)
+            recorder.write("/odom", odometry_message(reported[k], twist[k], t), t)
             recorder.write("/cmd_vel", twist_message(s["command"][k], False, t), t)
             record = {
                 "time": float(t), "mode": str(s["mode"][k]), "fallback": bool(s["fallback"][k]),

@@ -26,6 +26,7 @@ class LoopRecorder:
 
     ``pose`` is the port the run is judged by (the robot's true pose; the hardware adapter's odometry in a HIL
     run), ``odometry`` (optional) the pose the autonomy reads when that differs (a simulated robot's odometry),
+    ``velocity`` (optional) the robot's body velocity (a simulated turtlebot3's wheel speeds: /odom's twist),
     ``scan`` the scan it reads; ``controller`` and ``estimator`` the systems ``diagram.add_autonomy`` added
     (``estimator`` None without a scan).
     """
@@ -38,12 +39,14 @@ class LoopRecorder:
         scan: OutputPort | None = None,
         estimator: LeafSystem | None = None,
         odometry: OutputPort | None = None,
+        velocity: OutputPort | None = None,
     ):
         self.scenario = scenario
         self._ports = {"pose": pose, "diagnostics": controller.GetOutputPort("diagnostics")}
-        if odometry is not None:
-            self._ports["odometry"] = odometry
-        self._odometry: dict[int, np.ndarray] = {}
+        for name, port in (("odometry", odometry), ("velocity", velocity)):
+            if port is not None:
+                self._ports[name] = port
+        self._by_sample: dict[str, dict[int, np.ndarray]] = {"odometry": {}, "velocity": {}}
         if scan is not None:
             self._ports |= {
                 "scan": scan,
@@ -69,11 +72,10 @@ class LoopRecorder:
         t = root.get_time()
         pose = np.array(self._eval("pose", root), dtype=float)
         self._samples.append((t, pose, true_obstacles(self.scenario.obstacles, t)))
-        known = pose
-        if "odometry" in self._ports:
-            known = self._odometry[round(t / self.scenario.controller.dt)] = np.array(
-                self._eval("odometry", root), dtype=float
-            )
+        for name, samples in self._by_sample.items():
+            if name in self._ports:
+                samples[round(t / self.scenario.controller.dt)] = np.array(self._eval(name, root), dtype=float)
+        known = self._by_sample["odometry"].get(round(t / self.scenario.controller.dt), pose)
         latest = self._eval("diagnostics", root)
         if latest.mode != "idle":
             self._diagnostics[round(latest.time / self.scenario.controller.dt)] = latest
@@ -93,10 +95,9 @@ class LoopRecorder:
     def result(self, name: str = "") -> RunResult:
         """The run so far: its signals and summary."""
         signals = _signals(self.scenario, self._samples, self._diagnostics)
-        if self._odometry:
-            signals["odometry"] = np.array(
-                [self._odometry[round(t / self.scenario.controller.dt)] for t in signals["t"]]
-            )
+        for name, samples in self._by_sample.items():
+            if samples:
+                signals[name] = np.array([samples[round(t / self.scenario.controller.dt)] for t in signals["t"]])
         signals.update(_perception_signals(self._scans, self._estimates))
         signals.update(_health_signals(self._reports))
         summary = run_summary(self.scenario, name, signals)

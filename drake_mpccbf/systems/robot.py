@@ -18,6 +18,7 @@ class DifferentialDriveRobot(LeafSystem):
       pose: [x, y, theta], shape (3,) [m, m, rad], theta wrapped to [-pi, pi): where the robot is (ground truth).
       odometry: [x, y, theta], shape (3,): where it says it is (/odom); the pose, but for a turtlebot3 plant
         with wheel slip or a gyro bias (``plant.odometry_of``).
+      velocity (turtlebot3 only): [v, omega], shape (2,) [m/s, rad/s], of the wheels' speeds now (/odom's twist).
 
     State: ``ideal``, the pose; ``turtlebot3``, the plant's state vector (``plant.initial_state``: the pose,
     the wheels' speeds and goals, the odometry, the commands in flight), in both cases updated by a periodic
@@ -50,6 +51,7 @@ class DifferentialDriveRobot(LeafSystem):
             state = {self.discrete_state_ticket(self._state_index)}
             self.DeclareVectorOutputPort("pose", 3, self.CalcPose, state)
             self.DeclareVectorOutputPort("odometry", 3, self.CalcOdometry, state)
+            self.DeclareVectorOutputPort("velocity", 2, self.CalcVelocity, state)
             self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self.UpdatePlant)
 
     def UpdatePose(self, context: Context, next_state: DiscreteValues) -> None:
@@ -72,3 +74,7 @@ class DifferentialDriveRobot(LeafSystem):
     def CalcOdometry(self, context: Context, output: BasicVector) -> None:
         """turtlebot3: the odometry out of the plant's state vector."""
         output.SetFromVector(robot_plant.odometry_of(context.get_discrete_state(self._state_index).value()))
+
+    def CalcVelocity(self, context: Context, output: BasicVector) -> None:
+        """turtlebot3: the body velocity of the wheels' speeds in the plant's state vector."""
+        output.SetFromVector(robot_plant.body_velocity_of(context.get_discrete_state(self._state_index).value()))
