@@ -243,8 +243,8 @@ def stop_reason(scenario: Scenario, signals: dict[str, np.ndarray], reached: boo
     if "odometry" in signals:
         error = pose_error(signals["odometry"][-1], scenario.goal.as_array())
         if np.linalg.norm(error) < scenario.goal_tolerance:
-            truth = np.linalg.norm(pose_error(signals["pose"][-1], scenario.goal.as_array()))
-            return f"goal reached by odometry ({truth:.3f} from the goal by ground truth)"
+            truth = pose_error(signals["pose"][-1], scenario.goal.as_array())
+            return f"goal reached by odometry ({np.hypot(*truth[:2]):.3f} m from the goal by ground truth)"
     mode, reason, t = signals["mode"], signals["reason"], signals["t"]
     why = f"time limit ({scenario.time_limit_s:g} s)"
     last = int(np.flatnonzero(mode != "")[-1]) if (mode != "").any() else None
