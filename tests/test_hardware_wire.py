@@ -22,10 +22,24 @@ from drake_mpccbf.scenario import RobotLimits
 
 def test_commands_are_clipped_then_truncated_toward_zero_like_the_robot():
     limits = RobotLimits(v_max=0.22, omega_max=2.84)
-    np.testing.assert_allclose(quantise_command([0.0199, -0.0199], limits), [0.01, -0.01])
-    np.testing.assert_allclose(quantise_command([0.5, -9.0], limits), [0.22, -2.84])
-    np.testing.assert_allclose(quantise_command([0.009, 0.03], limits), [0.0, 0.03])  # 0.03 not 0.02 (float)
-    np.testing.assert_allclose(quantise_command([np.nan, 0.1], limits), [0.0, 0.1])
+    close = {"atol": 1e-12}  # some are sent one floating-point step from their 0.01 step, for the node's cast
+    np.testing.assert_allclose(quantise_command([0.0199, -0.0199], limits), [0.01, -0.01], **close)
+    np.testing.assert_allclose(quantise_command([0.5, -9.0], limits), [0.22, -2.84], **close)
+    np.testing.assert_allclose(quantise_command([0.009, 0.03], limits), [0.0, 0.03], **close)  # 0.03 not 0.02
+    np.testing.assert_allclose(quantise_command([np.nan, 0.1], limits), [0.0, 0.1], **close)
+
+
+def test_the_robot_applies_the_step_the_adapter_sends():
+    """The node casts 100 x to an integer (plant.node_command): 0.29 x 100 is 28.999..., so a plain 0.29 was
+    applied as 0.28; 1.16, 2.05, 2.07 and 2.32 rad/s too. Every step of the input box now arrives as sent."""
+    from drake_mpccbf.plant import node_command
+
+    limits = RobotLimits(v_max=0.22, omega_max=2.84)
+    for k in range(-284, 285):
+        intended = np.array([np.clip(k, -22, 22), k]) * 0.01
+        sent = quantise_command(intended + 1e-6 * np.sign(k), limits)
+        np.testing.assert_array_equal(np.round(node_command(sent) / 0.01), np.round(intended / 0.01))
+        assert np.all(np.abs(sent) <= [limits.v_max, limits.omega_max])  # still within the limits
 
 
 def test_yaw_survives_the_odometry_round_trip_and_bad_poses_are_rejected():

@@ -13,10 +13,16 @@ from drake_mpccbf.scenario import RobotLimits
 
 
 def quantise_command(u: np.ndarray, limits: RobotLimits) -> np.ndarray:
-    """[v, omega] (2,) clipped to the limits and truncated toward zero to 0.01, as the robot does."""
+    """[v, omega] (2,) clipped to the limits and truncated toward zero to 0.01, as the robot does, and sent so
+    that the robot's node, which casts 100 x to an integer, gets that step: k x 0.01 can land just under k (0.29 x
+    100 is 28.999...: the robot would apply 0.28), so such a value is sent one floating-point step further from
+    zero."""
     u = np.nan_to_num(np.asarray(u, dtype=float), nan=0.0)
     clipped = np.clip(u, [-limits.v_max, -limits.omega_max], [limits.v_max, limits.omega_max])
-    return np.trunc(np.round(clipped / COMMAND_RESOLUTION, 9)) * COMMAND_RESOLUTION
+    steps = np.trunc(np.round(clipped / COMMAND_RESOLUTION, 9))
+    sent = steps * COMMAND_RESOLUTION
+    short = np.trunc(sent * 100.0) != steps  # as the node computes it: static_cast<int32_t>(x * 100)
+    return np.where(short, np.nextafter(sent, np.where(steps < 0, -np.inf, np.inf)), sent)
 
 
 def twist_message(u: np.ndarray, stamped: bool, t: float, frame_id: str = "base_link"):
