@@ -68,6 +68,8 @@ class Arrival:
       response: the robot's velocity then and its lag (None: eq. (1), the command at once).
       error_of: the model's misses for candidate commands (C, 2) (``ErrorModel.bounds``), or None (exact).
       worst_error: the misses for any command of the input set (the solvers' first rows), or None.
+      in_flight: the previous command, which the robot answers until this one arrives, shape (2,).
+      pending_error: the earlier changes' velocity-error integral still to come [m, rad], shape (2,).
     """
 
     t: float
@@ -76,6 +78,8 @@ class Arrival:
     response: CommandResponse | None = None
     error_of: typing.Callable[[np.ndarray], ModelError] | None = None
     worst_error: ModelError | None = None
+    in_flight: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+    pending_error: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
 
 
 class SafePolicy:
@@ -132,11 +136,11 @@ class SafePolicy:
 
             worst = model.bounds(pending, model.span)
         if latency == 0 and lag == 0:
-            return Arrival(t, z, reference, None, error_of, worst)
+            return Arrival(t, z, reference, None, error_of, worst, command, pending)
         pose, response = predict_arrival(z, command, velocity, lag, latency, c.dt)
         states = rollout_with_response(pose, response, reference.inputs, c.dt)[0]
         shifted = ReferenceTrajectory(reference.times + latency, states, reference.inputs)
-        return Arrival(t + latency, pose, shifted, response, error_of, worst)
+        return Arrival(t + latency, pose, shifted, response, error_of, worst, command, pending)
 
     def step(
         self,
@@ -161,9 +165,8 @@ class SafePolicy:
         if arrival.response is not None:
             carried["arrival_velocity"] = np.asarray(arrival.response.velocity, dtype=float)
         if self.error_model is not None:
-            before = np.zeros(2) if previous is None else previous.command
-            pending = np.zeros(2) if previous is None else previous.pending_error
-            carried["pending_error"] = self.error_model.pending_next(pending, decision.command - before)
+            change = decision.command - arrival.in_flight
+            carried["pending_error"] = self.error_model.pending_next(arrival.pending_error, change)
         return dc.replace(decision, **carried) if carried else decision
 
     def _decide(

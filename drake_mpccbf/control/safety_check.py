@@ -88,7 +88,20 @@ def held_command_barriers(
     taken at the look-ahead point with radius r + l (the CBF-QP baseline's barrier; it implies h >= 0 at the
     centre). ``response``: see ``held_command_poses``.
     """
+    poses = held_command_poses(z, commands, dt, steps, response)
     centres = obstacles.predicted_centres(t + dt * np.arange(steps + 1))  # (steps + 1, M, 2)
+    return _barriers_along(poses, centres, obstacles, keep_out_radii, lookahead, kernel)
+
+
+def _barriers_along(
+    poses: np.ndarray,
+    centres: np.ndarray,
+    obstacles: ObstacleList,
+    keep_out_radii: np.ndarray,
+    lookahead: float,
+    kernel: KernelTables | None,
+) -> np.ndarray:
+    """``held_command_barriers`` for the poses (K + 1, C, 3) it holds and the centres (K + 1, M, 2) then."""
     velocities = obstacles.velocities()
 
     def barrier(states: np.ndarray, k: int) -> np.ndarray:
@@ -97,33 +110,28 @@ def held_command_barriers(
         point = lookahead_point(states, lookahead)[:, None]
         return keep_out_barrier(point, centres[k][None], keep_out_radii + lookahead)
 
-    poses = held_command_poses(z, commands, dt, steps, response)
-    h = [np.broadcast_to(barrier(np.asarray(z)[None], 0), (len(commands), len(obstacles)))]  # one pose at k = 0
-    h.extend(barrier(poses[k], k) for k in range(1, steps + 1))
+    shape = (poses.shape[1], len(obstacles))
+    h = [np.broadcast_to(barrier(poses[0][:1], 0), shape)]  # every candidate starts at the one pose z
+    h.extend(barrier(poses[k], k) for k in range(1, len(poses)))
     return np.array(h)
 
 
-def robust_margins(
-    z: np.ndarray,
-    commands: np.ndarray,
-    obstacles: ObstacleList,
-    t: float,
-    dt: float,
+def _robust_margins(
+    poses: np.ndarray,
+    centres: np.ndarray,
     gamma: float,
     error: ModelError,
-    lookahead: float = 0.0,
-    kernel: KernelTables | None = None,
-    response: CommandResponse | None = None,
+    lookahead: float,
+    kernel: KernelTables | None,
 ) -> np.ndarray:
     """What each command's (19) residual (C, M) must exceed for it to hold for every pose the model may miss by
-    ``error`` (one bound per command, ``ErrorModel.bounds``) [m^2; m on V]: ``barriers.robust_dcbf_margin`` at
-    the barrier's point (the look-ahead point misses by l times the heading's miss more), or V's spread."""
-    shape = (len(commands), len(obstacles))
+    ``error`` (one bound per command, ``ErrorModel.bounds``) [m^2; m on V], for the poses (2, C, 3) now and one
+    step later and the centres (2, M, 2) then: ``barriers.robust_dcbf_margin`` at the barrier's point (the
+    look-ahead point misses by l times the heading's miss more), or with ``kernel`` V's spread."""
+    shape = (poses.shape[1], centres.shape[1])
     if kernel is not None:
         margin = np.asarray(error.viability_margin(kernel.lipschitz, gamma), dtype=float)
         return np.broadcast_to(margin.reshape(-1, 1) if margin.ndim else margin, shape)
-    centres = obstacles.predicted_centres(np.array([t, t + dt]))  # (2, M, 2)
-    poses = held_command_poses(z, commands, dt, 1, response)
     now, later = (lookahead_point(poses[k], lookahead)[:, None] for k in (0, 1))  # (C, 1, 2)
     arrival = np.reshape(error.arrival_position + lookahead * np.asarray(error.arrival_heading), (-1, 1))
     step = np.reshape(error.step_position + lookahead * np.asarray(error.next_heading), (-1, 1))
@@ -135,6 +143,25 @@ def robust_margins(
         arrival,
         step,
     )
+
+
+def _one_step(
+    poses: np.ndarray,
+    centres: np.ndarray,
+    obstacles: ObstacleList,
+    keep_out_radii: np.ndarray,
+    gamma: float,
+    lookahead: float,
+    kernel: KernelTables | None,
+    error: ModelError | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The barrier (2, C, M) and (19)'s residual (C, M), less ``_robust_margins`` with ``error``, for the poses
+    (2, C, 3) and centres (2, M, 2) now and one step later."""
+    barrier = _barriers_along(poses, centres, obstacles, keep_out_radii, lookahead, kernel)
+    residual = dcbf_residual(barrier[0], barrier[1], gamma)
+    if error is not None:
+        residual = residual - _robust_margins(poses, centres, gamma, error, lookahead, kernel)
+    return barrier, residual
 
 
 def dcbf_margins(
@@ -152,14 +179,12 @@ def dcbf_margins(
 ) -> np.ndarray:
     """DCBF residual of each command (C, 2) at pose z (3,) against each obstacle -> (C, M) [m^2, or m on V].
 
-    ``lookahead``, ``kernel``, ``response``: see ``held_command_barriers``; with ``error``, less
-    ``robust_margins``: what is left for the worst pose the model may miss.
+    ``lookahead``, ``kernel``, ``response``: see ``held_command_barriers``; with ``error``, what is left for the
+    worst pose the model may miss (``one_step_check``).
     """
-    h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead, kernel, response)
-    residual = dcbf_residual(h[0], h[1], gamma)
-    if error is None:
-        return residual
-    return residual - robust_margins(z, commands, obstacles, t, dt, gamma, error, lookahead, kernel, response)
+    poses = held_command_poses(z, commands, dt, 1, response)
+    centres = obstacles.predicted_centres(np.array([t, t + dt]))
+    return _one_step(poses, centres, obstacles, keep_out_radii, gamma, lookahead, kernel, error)[1]
 
 
 @dc.dataclass(frozen=True)
@@ -201,15 +226,15 @@ def one_step_check(
 ) -> OneStepCheck:
     """Check (19) for each command (C, 2) at pose z (3,): on h, or with ``kernel`` on V, and with ``kernel``
     and ``also_distance`` on h too (a controller that keeps h's rows beside V's). See ``held_command_barriers``;
-    with ``error`` (one bound per command) the residuals are what is left after ``robust_margins``."""
-    barrier = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, 1, lookahead, kernel, response)
-    residuals = dcbf_residual(barrier[0], barrier[1], gamma)
-    if error is not None:
-        residuals = residuals - robust_margins(z, commands, obstacles, t, dt, gamma, error, lookahead, kernel, response)
+    with ``error`` (one bound per command) the residuals are what is left after ``_robust_margins``: (19) for
+    every pose the model may miss."""
+    poses = held_command_poses(z, commands, dt, 1, response)  # once, for V, h and the bound alike
+    centres = obstacles.predicted_centres(np.array([t, t + dt]))
+    barrier, residuals = _one_step(poses, centres, obstacles, keep_out_radii, gamma, lookahead, kernel, error)
     passes_barrier = worst_margin(residuals) >= -DCBF_TOLERANCE
     passes = passes_barrier
     if kernel is not None and also_distance:
-        on_h = dcbf_margins(z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead, None, response, error)
+        _, on_h = _one_step(poses, centres, obstacles, keep_out_radii, gamma, lookahead, None, error)
         passes = passes_barrier & (worst_margin(on_h) >= -DCBF_TOLERANCE)
     return OneStepCheck(barrier, residuals, passes, passes_barrier)
 
