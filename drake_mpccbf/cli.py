@@ -226,6 +226,7 @@ def _simulate(args: argparse.Namespace) -> Work:
     out = prepare_output_folder(args.out, RUN_ARTEFACTS, args.force)
 
     def work() -> int:
+        from drake_mpccbf.runs.metrics import arrived
         from drake_mpccbf.runs.result import write_run_folder
         from drake_mpccbf.simulation import simulate
 
@@ -244,8 +245,7 @@ def _simulate(args: argparse.Namespace) -> Work:
         s = result.summary
         print(to_strict_json(s, indent=2))
         print(f"run folder: {out}")
-        arrived = s["odometry"]["reached"] if "odometry" in s else s["reached"]  # a drifting robot: by its odometry
-        return 0 if arrived and (s["min_h"] is None or s["min_h"] >= 0) else 1
+        return 0 if arrived(s) and (s["min_h"] is None or s["min_h"] >= 0) else 1
 
     return work
 

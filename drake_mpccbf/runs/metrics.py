@@ -177,6 +177,7 @@ def run_summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -
     h = signals["h_true"]
     gaps = clearance_history(pose, signals["obstacles_true"])
     body_gap = body_gap_history(pose, signals["obstacles_true"][..., :2], [o.radius for o in scenario.obstacles])
+    odometry = odometry_summary(scenario, signals) if "odometry" in signals else None
     summary = {
         "scenario": name,
         "perception": scenario.perception,
@@ -190,7 +191,7 @@ def run_summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -
         "min_body_gap_m": float(body_gap.min()) if body_gap.size else None,
         "collided": bool(body_gap.size and body_gap.min() < 0),
         **own_motion_violations(pose, signals["obstacles_true"]),
-        "stop_reason": stop_reason(scenario, signals, reached),
+        "stop_reason": stop_reason(scenario, signals, reached, odometry),
         "fallback_steps": int(signals["fallback"].sum()),
         "blind_steps": int(np.sum(signals["mode"] == "blind")),
         "blind_reasons": reason_counts(signals["reason"][signals["mode"] == "blind"]),
@@ -205,8 +206,8 @@ def run_summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -
         "solver": scenario.controller.solver,
         "horizon": scenario.controller.horizon,
     }
-    if "odometry" in signals:
-        summary["odometry"] = odometry_summary(scenario, signals)
+    if odometry is not None:
+        summary["odometry"] = odometry
     if "estimates" in signals:
         accuracy = estimator_accuracy(signals["estimate_stamp"], signals["estimates"], scenario.obstacles)
         timing = percentiles_ms(signals["estimator_time_s"])
@@ -235,16 +236,20 @@ def odometry_summary(scenario: Scenario, signals: dict[str, np.ndarray]) -> dict
     }
 
 
-def stop_reason(scenario: Scenario, signals: dict[str, np.ndarray], reached: bool) -> str:
-    """Why the run ended: the goal, the goal by the robot's odometry (which the truth missed), or the time limit
-    and what the robot was doing then."""
+def arrived(summary: dict) -> bool:
+    """Whether the robot reached the goal as far as it can know: by its odometry when that drifts (the run's
+    ``odometry`` block), else by ground truth (``reached``)."""
+    return summary["odometry"]["reached"] if "odometry" in summary else summary["reached"]
+
+
+def stop_reason(scenario: Scenario, signals: dict[str, np.ndarray], reached: bool, odometry: dict | None = None) -> str:
+    """Why the run ended: the goal, the goal by the robot's odometry (``odometry_summary``; the truth missed it),
+    or the time limit and what the robot was doing then."""
     if reached:
         return "goal reached"
-    if "odometry" in signals:
-        error = pose_error(signals["odometry"][-1], scenario.goal.as_array())
-        if np.linalg.norm(error) < scenario.goal_tolerance:
-            truth = pose_error(signals["pose"][-1], scenario.goal.as_array())
-            return f"goal reached by odometry ({np.hypot(*truth[:2]):.3f} m from the goal by ground truth)"
+    if odometry is not None and odometry["reached"]:
+        truth = pose_error(signals["pose"][-1], scenario.goal.as_array())
+        return f"goal reached by odometry ({np.hypot(*truth[:2]):.3f} m from the goal by ground truth)"
     mode, reason, t = signals["mode"], signals["reason"], signals["t"]
     why = f"time limit ({scenario.time_limit_s:g} s)"
     last = int(np.flatnonzero(mode != "")[-1]) if (mode != "").any() else None

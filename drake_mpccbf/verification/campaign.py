@@ -37,6 +37,7 @@ import numpy as np
 from drake_mpccbf.barriers import clearance
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
 from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M
+from drake_mpccbf.runs.metrics import arrived as run_arrived
 from drake_mpccbf.scenario import (
     ObstacleConfig,
     Pose,
@@ -217,8 +218,7 @@ def run_spec(spec: RunSpec) -> dict:
     recent = pose[t >= t[-1] - DEADLOCK_WINDOW_S, :2]
     moved = float(np.linalg.norm(recent[-1] - recent[0])) if len(recent) else 0.0
     limits = np.array([scenario.robot.v_max, scenario.robot.omega_max])
-    # A drifting robot stops where its odometry says the goal is: it arrived, and missed by ground truth.
-    arrived = s["odometry"]["reached"] if "odometry" in s else s["reached"]
+    arrived = run_arrived(s)  # a drifting robot stops where its odometry says: arrived, missed by ground truth
     return {
         **dc.asdict(spec),
         "plant": scenario.plant.model,
