@@ -196,17 +196,22 @@ def turtlebot3_tick(
     # The wheels speed up within the tick: the pose steps with the mean of their speeds at its ends (the
     # trapezoid), within 0.1 ms of the exact first-order response's travel, not a tick's lead.
     turned = 0.5 * (body_velocity(wheels_before) + body_velocity(state[_WHEELS]))
-    ground = odometry = turned  # without slip or bias the odometry is the pose, bit for bit
-    if config.odometry_drifts():
-        slip = 1.0 - np.asarray(config.wheel_slip, dtype=float)
-        ground = body_velocity(0.5 * (wheels_before + state[_WHEELS]) * slip)
-        heading_rate = ground[1] + config.gyro_bias_rad_s if config.odometry_heading == "imu" else turned[1]
-        odometry = np.array([turned[0], heading_rate])
-    for part, velocity in ((_POSE, ground), (_ODOMETRY, odometry)):
-        pose = unicycle_step(state[part], velocity, duration_s)
-        pose[2] = wrap_angle(pose[2])
-        state[part] = pose
+    if not config.odometry_drifts():  # without slip or bias the odometry is the pose, bit for bit
+        state[_POSE] = state[_ODOMETRY] = _moved(state[_POSE], turned, duration_s)
+        return state
+    slip = 1.0 - np.asarray(config.wheel_slip, dtype=float)
+    ground = body_velocity(0.5 * (wheels_before + state[_WHEELS]) * slip)
+    heading_rate = ground[1] + config.gyro_bias_rad_s if config.odometry_heading == "imu" else turned[1]
+    state[_POSE] = _moved(state[_POSE], ground, duration_s)
+    state[_ODOMETRY] = _moved(state[_ODOMETRY], np.array([turned[0], heading_rate]), duration_s)
     return state
+
+
+def _moved(pose: np.ndarray, velocity: np.ndarray, duration_s: float) -> np.ndarray:
+    """``pose`` (3,) after ``duration_s`` [s] at body ``velocity`` (2,) (``unicycle_step``), heading wrapped."""
+    pose = unicycle_step(pose, velocity, duration_s)
+    pose[2] = wrap_angle(pose[2])
+    return pose
 
 
 def error_model(config: PlantConfig, controller: ControllerConfig, limits: RobotLimits) -> ErrorModel | None:
