@@ -74,6 +74,12 @@ class ModelError:
         """The miss [m] one dt after the arrival."""
         return self.arrival_position + self.step_position
 
+    def at_lookahead(self, lookahead: float) -> tuple[float | np.ndarray, float | np.ndarray]:
+        """The position misses [m] (at the arrival, of the step) of the point ``lookahead`` [m] ahead of the robot:
+        the heading's miss moves it by ``lookahead`` times more."""
+        arrival = self.arrival_position + lookahead * np.asarray(self.arrival_heading)
+        return arrival, self.step_position + lookahead * np.asarray(self.next_heading)
+
     def viability_margin(self, lipschitz: tuple[float, float], gamma: float) -> float | np.ndarray:
         """What (19) on V [m] must hold by at the prediction to hold for every pose within the misses, for V with
         Lipschitz constants (position [1], heading [m/rad]) (``KernelTables.lipschitz``): V one dt later may be

@@ -170,7 +170,4 @@ class CbfQpProblem:
         motion = c.dt * (
             self.limits.speed_max() + lookahead * self.limits.omega_max + np.linalg.norm(velocities, axis=-1)
         )
-        return robust_dcbf_margin(
-            distance, motion, distance + motion, c.gamma, error.arrival_position + lookahead * error.arrival_heading,
-            error.step_position + lookahead * error.next_heading,
-        )  # fmt: skip
+        return robust_dcbf_margin(distance, motion, distance + motion, c.gamma, *error.at_lookahead(lookahead))

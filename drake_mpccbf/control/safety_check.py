@@ -133,8 +133,7 @@ def _robust_margins(
         margin = np.asarray(error.viability_margin(kernel.lipschitz, gamma), dtype=float)
         return np.broadcast_to(margin.reshape(-1, 1) if margin.ndim else margin, shape)
     now, later = (lookahead_point(poses[k], lookahead)[:, None] for k in (0, 1))  # (C, 1, 2)
-    arrival = np.reshape(error.arrival_position + lookahead * np.asarray(error.arrival_heading), (-1, 1))
-    step = np.reshape(error.step_position + lookahead * np.asarray(error.next_heading), (-1, 1))
+    arrival, step = (np.reshape(miss, (-1, 1)) for miss in error.at_lookahead(lookahead))
     return robust_dcbf_margin(
         np.linalg.norm(now - centres[0][None], axis=-1),
         np.linalg.norm((later - now) - (centres[1] - centres[0])[None], axis=-1),
