@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 
 from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 
 from drake_mpccbf.control.policy import SafePolicy
-from drake_mpccbf.scenario import Scenario
+from drake_mpccbf.scenario import ODOM_PERIOD_S, Scenario
 from drake_mpccbf.systems import (
     DifferentialDriveRobot,
     Lidar2d,
@@ -35,6 +36,12 @@ class ClosedLoop:
     estimator: LidarObstacleEstimator | None = None
 
 
+def odometry_period(scenario: Scenario) -> float:
+    """How often the estimator samples the odometry [s]: the robot's /odom period when the LiDAR sweeps (its
+    scans are undistorted with these samples); else every ``controller.dt`` and ``lidar.period`` (inf here)."""
+    return ODOM_PERIOD_S if scenario.plant.scan_timing(scenario.lidar.period)[0] > 0 else math.inf
+
+
 def add_autonomy(
     builder: DiagramBuilder,
     scenario: Scenario,
@@ -42,11 +49,14 @@ def add_autonomy(
     scan: OutputPort | None,
     true_obstacles: OutputPort | None,
     policy: SafePolicy | None = None,
+    pose_period: float = math.inf,
 ) -> tuple[ReferencePlanner, SafetyController, LidarObstacleEstimator | None, OutputPort]:
     """Add what runs on the robot's computer: the estimator (given a ``scan``), the planner and the controller.
 
     Without a scan, ``true_obstacles`` feed the planner and the controller (oracle perception). Returns the
-    planner, the controller, the estimator (or None) and the obstacle port they read.
+    planner, the controller, the estimator (or None) and the obstacle port they read. The estimator samples
+    the pose every ``pose_period`` [s] (how often it changes: the odometry's period; a sweeping LiDAR's scans
+    are undistorted with these samples), and at least every ``controller.dt`` and ``lidar.period``.
     """
     planner = builder.AddNamedSystem("planner", ReferencePlanner(scenario))
     controller = builder.AddNamedSystem("controller", make_controller(scenario, policy))
@@ -55,7 +65,7 @@ def add_autonomy(
     estimator = None
     seen = true_obstacles
     if scan is not None:
-        period = min(scenario.controller.dt, scenario.lidar.period)
+        period = min(scenario.controller.dt, scenario.lidar.period, pose_period)
         estimator = builder.AddNamedSystem(
             "estimator",
             LidarObstacleEstimator(scenario.estimator, period, scenario.sensor_health, scenario.all_walls()),
@@ -110,7 +120,11 @@ def build_closed_loop(
     obstacles = builder.AddNamedSystem("obstacle_field", ObstacleField(scenario.obstacles))
     lidar = None
     if scenario.perception == "lidar":
-        lidar = builder.AddNamedSystem("lidar", Lidar2d(scenario.lidar, scenario.all_walls()))
+        sweep_s, latency_s = scenario.plant.scan_timing(scenario.lidar.period)
+        lidar = builder.AddNamedSystem(
+            "lidar",
+            Lidar2d(scenario.lidar, scenario.all_walls(), sweep_s, latency_s, sample_s=scenario.controller.dt),
+        )
         builder.Connect(robot.GetOutputPort("pose"), lidar.GetInputPort("pose"))
         builder.Connect(obstacles.GetOutputPort("obstacles_W"), lidar.GetInputPort("obstacles_W"))
     scan = None if lidar is None else lidar.GetOutputPort("scan")
@@ -123,7 +137,9 @@ def build_closed_loop(
         builder.Connect(robot.GetOutputPort("pose"), frame.GetInputPort("pose"))
         builder.Connect(odometry, frame.GetInputPort("odometry"))
         oracle = frame.GetOutputPort("obstacles_O")
-    planner, controller, estimator, seen = add_autonomy(builder, scenario, odometry, scan, oracle, policy)
+    planner, controller, estimator, seen = add_autonomy(
+        builder, scenario, odometry, scan, oracle, policy, odometry_period(scenario)
+    )
     builder.Connect(controller.GetOutputPort("command"), robot.GetInputPort("command"))
     if meshcat is not None:
         add_live_view(

@@ -136,12 +136,13 @@ class LaserScan(SharedValue):
     """One LiDAR sweep in the sensor frame (x forward, angles counter-clockwise).
 
     Attributes:
-      stamp: acquisition time [s] (the whole sweep is taken at this instant).
+      stamp: acquisition time of the first beam [s] (sensor_msgs/LaserScan's convention).
       angle_min: angle of ranges[0] [rad].
       angle_increment: angle between beams [rad].
       ranges: range per beam, shape (B,) [m]; NaN where there is no return.
       range_min, range_max: the valid range interval [m].
       scan_time: time between sweeps [s].
+      time_increment: time between beams [s]: beam i is taken at stamp + i time_increment (0: all at once).
     """
 
     stamp: float = 0.0
@@ -151,6 +152,7 @@ class LaserScan(SharedValue):
     range_min: float = 0.16
     range_max: float = 8.0
     scan_time: float = 0.2
+    time_increment: float = 0.0
 
     @property
     def angle_max(self) -> float:
@@ -160,6 +162,15 @@ class LaserScan(SharedValue):
     def angles(self) -> np.ndarray:
         """Beam angles, shape (B,) [rad]."""
         return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
+
+    def beam_times(self) -> np.ndarray:
+        """When each beam was taken, shape (B,) [s]."""
+        return self.stamp + self.time_increment * np.arange(len(self.ranges))
+
+    @property
+    def end(self) -> float:
+        """When the last beam was taken [s] (the stamp, for a scan taken at once)."""
+        return self.stamp + self.time_increment * max(len(self.ranges) - 1, 0)
 
 
 HEALTHY, UNHEALTHY, UNVERIFIABLE = "healthy", "unhealthy", "unverifiable"

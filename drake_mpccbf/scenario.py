@@ -98,6 +98,16 @@ class RobotLimits:
 PLANT_TICK_S = 0.01  # the turtlebot3 plant's integration step [s] (the emulator's too)
 
 
+def tick_offsets(period: float) -> list[float]:
+    """The plant's ticks within one ``period`` (a multiple of PLANT_TICK_S) as event offsets [s]: systems that
+    tick declare one event per offset, all with this period, so their ticks fall at the same times (Drake's
+    k-th time is offset + k period) and at the samples' own."""
+    return [j * PLANT_TICK_S for j in range(round(period / PLANT_TICK_S))]
+
+
+ODOM_PERIOD_S = 0.05  # /odom's period [s]: the emulator's 20 Hz, and the estimator's pose samples under a sweep
+
+
 @dc.dataclass
 class PlantConfig:
     """The robot that ``simulate`` and the emulator drive (``drake_mpccbf.plant``).
@@ -120,11 +130,23 @@ class PlantConfig:
     wheel_slip: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])
     gyro_bias_rad_s: float = 0.0
     odometry_heading: str = "imu"
+    # The LiDAR (turtlebot3 only). lidar_sweep: each beam is taken from where the robot is as the sensor turns
+    # (one sweep per lidar.period, the LDS-02's about 5 Hz); false: the whole scan at one instant.
+    # scan_latency_s: the sweep's last beam -> the scan reaches the estimator (driver, DDS, Wi-Fi; an assumption).
+    lidar_sweep: bool = True
+    scan_latency_s: float = 0.03
 
     def odometry_drifts(self) -> bool:
         """Whether the odometry can leave the true pose (the turtlebot3 plant with slip, or a gyro bias it uses)."""
         gyro = self.odometry_heading == "imu" and self.gyro_bias_rad_s != 0.0
         return self.model == "turtlebot3" and (any(s != 0.0 for s in self.wheel_slip) or gyro)
+
+    def scan_timing(self, lidar_period: float) -> tuple[float, float]:
+        """(sweep duration, latency) [s] of the plant's scans: the turtlebot3's sweep takes a scan period and
+        reaches the estimator ``scan_latency_s`` after its last beam; the ideal plant's is one instant, at once."""
+        if self.model != "turtlebot3":
+            return 0.0, 0.0
+        return (lidar_period if self.lidar_sweep else 0.0), self.scan_latency_s
 
 
 @dc.dataclass
@@ -206,6 +228,7 @@ class EstimatorConfig:
     max_misses: int = 4  # missed scans (while visible) before a track is deleted
     acceleration_std: float = 0.05  # [m/s^2] process noise of the constant-velocity filter
     measurement_std: float = 0.01  # [m] floor on a detection's centre standard deviation
+    undistort: bool = True  # place each beam of a sweep with the pose when it was taken (false: the first beam's)
 
 
 @dc.dataclass
@@ -619,7 +642,7 @@ def _check_lidar_detection(s: Scenario) -> None:
             )
 
 
-def _check_plant(plant: PlantConfig, dt: float) -> None:
+def _check_plant(plant: PlantConfig, dt: float, lidar: LidarConfig) -> None:
     _require(
         plant.model in PLANT_MODELS, "plant.model", f"must be one of {', '.join(PLANT_MODELS)}, got '{plant.model}'"
     )
@@ -636,6 +659,14 @@ def _check_plant(plant: PlantConfig, dt: float) -> None:
         f"must be >= 0 and a multiple of the plant's {PLANT_TICK_S} s tick, got {plant.command_latency_s}",
     )
     _require(plant.wheel_lag_s >= 0, "plant.wheel_lag_s", f"must be >= 0, got {plant.wheel_lag_s}")
+    _require(plant.scan_latency_s >= 0, "plant.scan_latency_s", f"must be >= 0, got {plant.scan_latency_s}")
+    sweeps = lidar.period / PLANT_TICK_S
+    _require(
+        plant.scan_timing(lidar.period) == (0.0, 0.0) or (round(sweeps) >= 1 and abs(sweeps - round(sweeps)) < 1e-9),
+        "lidar.period",
+        f"must be a positive multiple of the turtlebot3 plant's {PLANT_TICK_S} s tick (its LiDAR sweeps in ticks), "
+        f"got {lidar.period}",
+    )
     _require(
         plant.over_limit in OVER_LIMIT_RULES,
         "plant.over_limit",
@@ -677,7 +708,7 @@ def validate_scenario(scenario: Scenario) -> None:
     _require(s.robot.wheel_separation > 0, "robot.wheel_separation", f"must be > 0, got {s.robot.wheel_separation}")
     c = s.controller
     _require(c.dt > 0, "controller.dt", f"must be > 0, got {c.dt}")
-    _check_plant(s.plant, c.dt)
+    _check_plant(s.plant, c.dt, s.lidar)
     _require(c.horizon >= 1, "controller.horizon", f"(N) must be >= 1, got {c.horizon}")
     _require(0 < c.gamma <= 1, "controller.gamma", f"must be in (0, 1], got {c.gamma}")
     _require(c.safety_margin >= 0, "controller.safety_margin", f"must be >= 0, got {c.safety_margin}")

@@ -1,6 +1,7 @@
 """The TurtleBot3 wire conversions, QoS and domain set-up (no network)."""
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -189,6 +190,7 @@ class _Wire:
 
     def __init__(self):
         self.sent: dict[str, list] = {}
+        self.sent_at: dict[str, list[float]] = {}  # when each was written (this computer's clock, ROS time)
         self.deliver: dict[str, object] = {}
 
     def writer(self, topic, *args):
@@ -197,6 +199,7 @@ class _Wire:
         class Writer:
             def write(self, message):
                 wire.sent.setdefault(topic, []).append(message)
+                wire.sent_at.setdefault(topic, []).append(time.time())
 
         return Writer()
 
@@ -226,18 +229,18 @@ def test_the_emulator_starts_its_clock_with_the_run_and_reports_the_pose_before_
     wire.deliver["/cmd_vel"](msg.Twist(linear=msg.Vector3(0.2, 0.0, 0.0)))  # driving from the first tick
     threading.Timer(0.137, lambda: wire.deliver[START_TOPIC](msg.String("start"))).start()
     emulator.run(0.8)
-    start = emulator.run_start_s
-    assert start is not None and 0.13 < start < 0.6  # the tick after it arrived (0.14 on an idle machine)
+    start = emulator.run_start_s + emulator.clock_zero_s  # on the stamps' clock (ROS time)
+    assert 0.13 < emulator.run_start_s < 0.6  # the tick after it arrived (0.14 on an idle machine)
     odometry = wire.sent["/odom"]
     assert odometry[0].pose.pose.position.x == 0.0  # the pose at t = 0, not after the first tick's command
-    after = [m for m in odometry if _stamp(m) >= start - 1e-9]
-    assert after and all(abs(((_stamp(m) - start) / 0.05) - round((_stamp(m) - start) / 0.05)) < 1e-6 for m in after)
+    after = [m for m in odometry if _stamp(m) >= start - 1e-6]  # ROS time: microseconds apart at most
+    assert after and all(abs(((_stamp(m) - start) / 0.05) - round((_stamp(m) - start) / 0.05)) < 1e-4 for m in after)
     assert math.isfinite(after[0].pose.pose.position.x)  # the fault counts from the run's start: 0.1 s later
     assert math.isnan(after[-1].pose.pose.position.x) and all(
         math.isfinite(m.pose.pose.position.x) for m in odometry if _stamp(m) < start
     )  # before the run started no fault fired, though the emulator's own clock passed 0.1 s
-    scans = [m for m in wire.sent["/scan"] if _stamp(m) >= start - 1e-9]
-    assert abs(_stamp(scans[0]) - start) < 1e-9  # a sweep at the run's t = 0
+    scans = [m for m in wire.sent["/scan"] if _stamp(m) >= start - 1e-6]
+    assert abs(_stamp(scans[0]) - start) < 1e-6  # a sweep at the run's t = 0
     x = after[0].pose.pose.position.x
     pose = np.array([x, after[0].pose.pose.position.y, 0.0])
     expected = simulate_scan(
@@ -262,3 +265,48 @@ def test_an_acknowledgement_that_times_out_is_false_not_an_error():
     assert acknowledged(TimingOut(), 0.1) is False
     assert acknowledged(Acknowledging(), 0.1) is True
     assert acknowledged(object(), 0.1) is None  # rclpy's writer cannot tell
+
+
+def test_the_adapter_stamps_a_scan_with_its_header_not_its_arrival():
+    """sensor_msgs/LaserScan's stamp is its first beam's time: a sweep that took 0.2 s and arrived 0.03 s after
+    its last beam was taken 0.23 s before it arrived. The adapter used to stamp scans by their arrival. A header
+    the clock cannot have made (in the future: an unsynchronised robot) falls back to the arrival, counted."""
+    from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
+    from drake_mpccbf.scenario import load_scenario
+
+    adapter = TurtleBot3Adapter(load_scenario("paper-static"), _RecordingParticipant())
+    try:
+        context = adapter.CreateDefaultContext()
+        context.SetTime(5.0)
+        sweep = LaserScan(ranges=np.full(360, 2.0), angle_increment=2 * np.pi / 360, time_increment=0.2 / 360)
+        adapter.scans.put(scan_message(sweep, time.time() - 0.23))
+        scan = adapter.GetOutputPort("scan").Eval(context)
+        assert scan.stamp == pytest.approx(5.0 - 0.23, abs=0.01) and scan.time_increment == pytest.approx(0.2 / 360)
+        context.SetTime(5.05)
+        assert adapter.GetOutputPort("scan").Eval(context).stamp == scan.stamp  # one stamp per message
+        adapter.scans.put(scan_message(sweep, time.time() + 3.0))
+        context.SetTime(5.1)
+        assert adapter.GetOutputPort("scan").Eval(context).stamp == pytest.approx(5.1, abs=0.01)
+        assert adapter.scans_stamped_by_arrival == 1
+    finally:
+        adapter.stop()
+
+
+def test_the_emulated_burger_sends_each_sweep_after_it_ends_stamped_at_its_first_beam():
+    """The turtlebot3 plant's LDS-02 turns: a scan carries its time_increment, is stamped (ROS time) at its first
+    beam and sent plant.scan_latency_s after its last; the ideal plant's is taken and sent at once."""
+    from drake_mpccbf.hardware.emulator import TurtleBot3Emulator
+    from drake_mpccbf.scenario import load_scenario
+
+    for model in ("turtlebot3", "ideal"):
+        wire = _Wire()
+        scenario = load_scenario("paper-static", [f"plant.model={model}", "lidar.vary_beam_count=false"])
+        emulator = TurtleBot3Emulator(scenario, wire)
+        emulator.run(0.75)
+        scans = wire.sent["/scan"]
+        assert [round(_stamp(m) - emulator.clock_zero_s, 3) for m in scans][:3] == [0.0, 0.2, 0.4]
+        lag = np.median([at - _stamp(m) for m, at in zip(scans, wire.sent_at["/scan"], strict=True)])
+        if model == "turtlebot3":
+            assert scans[0].time_increment == pytest.approx(0.2 / 360) and 0.2 < lag < 0.29, lag
+        else:
+            assert scans[0].time_increment == 0.0 and lag < 0.05, lag

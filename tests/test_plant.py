@@ -71,14 +71,19 @@ def test_commands_reach_the_wheels_after_the_latency_and_with_the_lag():
         assert speeds[5 + k] == pytest.approx(goal * (1.0 - np.exp(-k * 0.01 / 0.1)), rel=1e-9)
 
 
-def test_the_drake_system_runs_the_plants_code():
+def test_the_drake_system_runs_the_plants_code_a_tick_at_a_time():
+    """The pose moves between the controller's samples too, as the robot does (the LiDAR's sweep casts from it);
+    it used to jump once per sample."""
     scenario = load_scenario("paper-static")
     robot = DifferentialDriveRobot(scenario.robot, 0.1, (1.0, 2.0, 0.5), BURGER)
     context = robot.CreateDefaultContext()
     robot.GetInputPort("command").FixValue(context, [0.15, 0.5])
-    Simulator(robot, context).AdvanceTo(1.05)  # 11 updates (t = 0 ... 1.0)
-    expected = plant.turtlebot3_hold(plant.initial_state(BURGER, np.array([1.0, 2.0, 0.5])), [0.15, 0.5], BURGER, 1.1)
-    np.testing.assert_allclose(robot.GetOutputPort("pose").Eval(context), plant.pose_of(expected), atol=1e-12)
+    simulator = Simulator(robot, context)
+    start = plant.initial_state(BURGER, np.array([1.0, 2.0, 0.5]))
+    for end, ticks in ((0.655, 66), (1.095, 110)):  # ticks at t = 0, 0.01, ... up to end
+        simulator.AdvanceTo(end)
+        expected = plant.turtlebot3_hold(start, [0.15, 0.5], BURGER, ticks * 0.01)
+        np.testing.assert_allclose(robot.GetOutputPort("pose").Eval(context), plant.pose_of(expected), atol=1e-12)
 
 
 def test_from_rest_a_022_command_leaves_the_burger_standing_unless_the_motors_clamp():

@@ -6,7 +6,12 @@ Ports (as ``DifferentialDriveRobot`` and ``Lidar2d``):
     is sent. Otherwise the command is sent as the controller chose it, fallbacks included: the checked fallback
     is the safe command, the same one ``simulate`` applies (next to an approaching obstacle stopping is not).
   pose (output): [x, y, theta] (3,) from ``/odom``, yaw from the quaternion.
-  scan (output): ``LaserScan`` from ``/scan``, stamped with the Diagram time it arrived at.
+  scan (output): ``LaserScan`` from ``/scan``, stamped on the Diagram's clock with its header's time, the first
+    beam's (sensor_msgs/LaserScan's convention), and its ``time_increment``: the estimator places each beam with
+    the pose when it was taken. The header is on the robot's clock, which must be synchronised with this
+    computer's (chrony or NTP, as any ROS 2 system with more than one computer needs); a header stamp in the
+    future or older than ``stale_after_s`` is not believed: that scan is stamped by its arrival, and counted
+    (``scans_stamped_by_arrival``).
 
 Safety: commands are clipped and truncated to 0.01 as the robot does. A watchdog thread, independent of the
 Diagram, sends zero whenever odometry or scans are older than ``stale_after_s`` (0.5 s) or the Diagram has
@@ -48,6 +53,8 @@ class TurtleBot3Adapter(LeafSystem):
         self._recorder = recorder  # bag.BagRecorder or None
         self.odometry, self.scans = Latest(), Latest()  # odometry holds the decoded pose (3,)
         self.rejected_odometry = 0
+        self.scans_stamped_by_arrival = 0
+        self._stamped_scan: tuple[object, LaserScan] | None = None  # the latest message and its LaserScan
         self._writer = participant.writer("/cmd_vel", msg.TwistStamped if stamped else msg.Twist, RELIABLE)
         participant.reader("/odom", msg.Odometry, RELIABLE, self._on_odometry)
         participant.reader("/scan", msg.LaserScan, SENSOR_DATA, self._on_scan)
@@ -98,10 +105,16 @@ class TurtleBot3Adapter(LeafSystem):
         if message is None:
             output.set_value(LaserScan(stamp=float("nan")))
             return
-        # Stamp on the Diagram's clock: when it arrived, to the controller's period.
-        stamp = round((context.get_time() - age) / self._scenario.controller.dt) * self._scenario.controller.dt
-        lidar = self._scenario.lidar
-        output.set_value(scan_of(message, max(stamp, 0.0), lidar.range_min, lidar.range_max))
+        if self._stamped_scan is None or self._stamped_scan[0] is not message:
+            # Stamped once, when the Diagram first sees it: on its clock, its header's age back from now.
+            header_age = time.time() - msg.seconds(message.header.stamp)
+            if not 0.0 <= header_age <= self._stale_after:
+                header_age = age  # an unsynchronised clock (or no stamp): the arrival is the best there is
+                self.scans_stamped_by_arrival += 1
+            lidar = self._scenario.lidar
+            stamp = max(context.get_time() - header_age, 0.0)
+            self._stamped_scan = (message, scan_of(message, stamp, lidar.range_min, lidar.range_max))
+        output.set_value(self._stamped_scan[1])
 
     # Sending.
     def stale(self) -> str:

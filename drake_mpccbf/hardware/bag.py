@@ -96,7 +96,7 @@ def read_bag(path: Path | str) -> dict[str, list[tuple[float, object]]]:
 
 def odometry_track(path: Path | str, clock_start_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The bag's valid /odom poses by their header stamps: times [s] (n,) on a clock started at ``clock_start_s``
-    of the stamps' (the emulator's ``run_start_s``), and poses [x, y, theta] (n, 3), in stamp order."""
+    of the stamps' (the emulator's ``clock_zero_s + run_start_s``), and poses [x, y, theta] (n, 3), in stamp order."""
     from drake_mpccbf.hardware.ros2_conversions import pose_of
 
     times, poses = [], []

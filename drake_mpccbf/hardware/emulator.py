@@ -7,7 +7,10 @@ last command it received: stopping is the sender's job.
 
 It publishes ``/odom`` at 20 Hz, the plant's odometry (``plant.odometry_of``: the pose, unless its wheels slip
 or its gyro drifts), and ``/scan`` at about 5 Hz, shaped like the LDS-02 (NaN bins, a varying beam count) and
-cast from the true pose against the scenario's obstacles and walls, with the TurtleBot3's QoS.
+cast from the true pose against the scenario's obstacles and walls, with the TurtleBot3's QoS. The turtlebot3
+plant's LiDAR sweeps (``plant.lidar_sweep``): each beam is cast from where the robot is when it is taken, the
+scan is sent ``plant.scan_latency_s`` after its last beam, stamped with its first beam's time and carrying its
+``time_increment``. Stamps are ROS time (this computer's clock, as a synchronised robot's).
 
 It also answers the HIL's pings (``/drake_mpccbf/ping``), so the transport round trip can be measured. And it
 starts the scenario's clock (the obstacles' motion, the faults) when a HIL run says its own starts
@@ -29,11 +32,9 @@ from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant
 from drake_mpccbf.hardware.hil import PING_TOPIC, PONG_TOPIC, START_TOPIC
 from drake_mpccbf.hardware.ros2_conversions import command_of, odometry_message, scan_message
-from drake_mpccbf.perception.lidar import simulate_scan
+from drake_mpccbf.perception.lidar import Sweep
 from drake_mpccbf.perception.raycast import wall_segments
-from drake_mpccbf.scenario import PLANT_TICK_S, Scenario, true_obstacles
-
-ODOM_PERIOD_S = 0.05  # 20 Hz
+from drake_mpccbf.scenario import ODOM_PERIOD_S, PLANT_TICK_S, Scenario, true_obstacles
 
 
 class TurtleBot3Emulator:
@@ -70,6 +71,7 @@ class TurtleBot3Emulator:
         self.run_start_s: float | None = None  # [s] on the emulator's clock, of the latest run that said it starts
         self._starts_seen = 0
         self._walls = wall_segments(scenario.all_walls())
+        self.clock_zero_s = time.time()  # [s] ROS time at the emulator's t = 0 (reset by run())
         self._rng = np.random.default_rng(scenario.lidar.seed)
         self._stop = False
 
@@ -81,6 +83,9 @@ class TurtleBot3Emulator:
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, self.stop)
         start = time.monotonic()
+        self.clock_zero_s = time.time()  # the stamps are ROS time, as a robot's: this clock, from here
+        sweep_s, latency_s = self.scenario.plant.scan_timing(self._lidar.period)
+        sweep, in_flight, previous = None, [], None  # sweep: (Sweep, its first tick); in_flight: (arrival, that, scan)
         next_odom = next_scan = 0.0
         step = 0
         while not self._stop:
@@ -91,19 +96,30 @@ class TurtleBot3Emulator:
                 # To the tick: the obstacles start over with the run, and /odom and /scan at its clock's multiples.
                 self._starts_seen, self.run_start_s = self.run_start.count, t
                 next_odom = next_scan = t
+                sweep, in_flight, previous = None, [], None  # the sensor starts over on the run's clock
             # The scenario's clock: the run's, or the emulator's before any run; faults count from a run's start.
             scenario_t = t if self.run_start_s is None else t - self.run_start_s
             run_t = -math.inf if self.run_start_s is None else scenario_t
             if t >= next_odom - 1e-9:  # the pose at t, before this tick's command moves it
                 next_odom += ODOM_PERIOD_S
                 pose = self.odometry if run_t < self.nan_odometry_after_s else np.full(3, np.nan)
-                self._odom.write(odometry_message(pose, self.velocity, t))
-            if t >= next_scan - 1e-9 and run_t <= self._lidar.fail_after_s:
+                self._odom.write(odometry_message(pose, self.velocity, self.clock_zero_s + t))
+            obstacles = true_obstacles(self.scenario.obstacles, scenario_t)
+            starts = t >= next_scan - 1e-9 and run_t <= self._lidar.fail_after_s
+            if starts:
                 next_scan += self._lidar.period
-                if self._rng.random() >= self.scan_drop:
-                    obstacles = true_obstacles(self.scenario.obstacles, scenario_t)
-                    scan = simulate_scan(self.pose, obstacles, *self._walls, self._lidar, scenario_t)
-                    self._scan.write(scan_message(scan, t))
+            for begun in ([sweep] if sweep else []) + (
+                [(Sweep(self._lidar, scenario_t, sweep_s), t)] if starts else []
+            ):
+                # The beams due by now, each from the pose between the last tick's and this one's (as simulate's).
+                begun[0].cast(self.pose, obstacles, *self._walls, scenario_t, previous)
+                sweep = None if begun[0].done else begun
+                if begun[0].done and self._rng.random() >= self.scan_drop:
+                    in_flight.append((begun[1] + sweep_s + latency_s, begun[1], begun[0].scan()))
+            while in_flight and in_flight[0][0] <= t + 1e-9:
+                _, first_beam, scan = in_flight.pop(0)
+                self._scan.write(scan_message(scan, self.clock_zero_s + first_beam))
+            previous = (scenario_t, self.pose.copy())
             sample, _ = self.command.get()
             self._tick(np.zeros(2) if sample is None else command_of(sample))
             step += 1
@@ -120,8 +136,9 @@ class TurtleBot3Emulator:
             self.odometry = plant.odometry_of(self._state)
 
     def report(self) -> dict:
-        """What the robot saw: commands received, the last one, its final pose (the truth) and odometry, and when
-        the latest run's clock started on its own (the stamps of /odom and /scan; None if no run said so)."""
+        """What the robot saw: commands received, the last one, its final pose (the truth) and odometry, when the
+        latest run's clock started on its own (None if no run said so), and its own t = 0 on the stamps' clock
+        (ROS time): a run's t = 0 is stamped ``clock_zero_s + run_start_s``."""
         last, _ = self.command.get()
         return {
             "commands_received": self.command.count,
@@ -129,4 +146,5 @@ class TurtleBot3Emulator:
             "final_pose": [float(v) for v in self.pose],
             "final_odometry": [float(v) for v in self.odometry],
             "run_start_s": self.run_start_s,
+            "clock_zero_s": self.clock_zero_s,
         }

@@ -25,7 +25,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 
-from drake_mpccbf.diagram import add_autonomy, add_live_view
+from drake_mpccbf.diagram import add_autonomy, add_live_view, odometry_period
 from drake_mpccbf.dynamics import pose_error
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
@@ -178,8 +178,9 @@ def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: P
     field = builder.AddNamedSystem("scenario_obstacles", ObstacleField(scenario.obstacles))
     oracle = scenario.perception == "oracle"
     _, controller, estimator, seen = add_autonomy(
-        builder, scenario, pose, None if oracle else scan, field.GetOutputPort("obstacles_W")
-    )
+        builder, scenario, pose, None if oracle else scan, field.GetOutputPort("obstacles_W"),
+        pose_period=odometry_period(scenario),
+    )  # fmt: skip
     builder.Connect(controller.GetOutputPort("command"), adapter.GetInputPort("command"))
     builder.Connect(controller.GetOutputPort("diagnostics"), adapter.GetInputPort("diagnostics"))
     if options.meshcat is not None:  # the obstacles drawn as "true" are where the scenario says

@@ -72,13 +72,14 @@ def pose_of(odometry: msg.Odometry) -> np.ndarray | None:
 
 
 def scan_message(scan: LaserScan, t: float) -> msg.LaserScan:
-    """sensor_msgs/LaserScan in frame base_scan (NaN bins kept, as the LDS-02 sends them)."""
+    """sensor_msgs/LaserScan in frame base_scan, stamped ``t`` [s] (the first beam's time; NaN bins kept, as the
+    LDS-02 sends them)."""
     return msg.LaserScan(
         header=msg.Header(stamp=msg.stamp(t), frame_id="base_scan"),
         angle_min=float(scan.angle_min),
         angle_max=float(scan.angle_max),
         angle_increment=float(scan.angle_increment),
-        time_increment=0.0,
+        time_increment=float(scan.time_increment),
         scan_time=float(scan.scan_time),
         range_min=float(scan.range_min),
         range_max=float(scan.range_max),
@@ -100,4 +101,5 @@ def scan_of(message: msg.LaserScan, stamp: float, range_min: float, range_max: f
         range_min=range_min,
         range_max=range_max,
         scan_time=float(message.scan_time),
+        time_increment=float(message.time_increment),
     )

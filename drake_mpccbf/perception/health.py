@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from drake_mpccbf.perception.raycast import ray_circle_distances, ray_segment_distances
+from drake_mpccbf.perception.tracker import beam_poses
 from drake_mpccbf.port_values import HEALTHY, UNHEALTHY, UNVERIFIABLE, LaserScan, ObstacleList, ScanHealth
 from drake_mpccbf.scenario import SensorHealthConfig
 
@@ -45,9 +46,10 @@ def judge_scan(
     confirmed: ObstacleList,
     config: SensorHealthConfig,
 ) -> ScanHealth:
-    """Judge ``scan`` seen from pose (3,), against walls (S, 2), (S, 2) and ``confirmed`` tracks.
+    """Judge ``scan`` seen from pose (3,) or one pose per beam (B, 3), against walls (S, 2), (S, 2) and
+    ``confirmed`` tracks.
 
-    ``confirmed``'s obstacles are predicted to the scan's stamp. A track's beams
+    ``confirmed``'s obstacles are predicted to the scan's last beam. A track's beams
     are those through its *core*: the disc midway between where it was
     estimated and where it is predicted, shrunk by ``range_tolerance`` and half
     the predicted move, so it lies inside the obstacle at either place. An
@@ -58,13 +60,14 @@ def judge_scan(
     if len(ranges) == 0:
         return ScanHealth(scan.stamp, UNHEALTHY, "the scan has no beams")
     tol = config.range_tolerance
-    angles = pose[2] + scan.angles()
+    poses = beam_poses(scan, pose)
+    angles = poses[:, 2] + scan.angles()
     directions = np.column_stack([np.cos(angles), np.sin(angles)])
-    origin = np.asarray(pose[:2], dtype=float)
+    origin = poses[:, :2] if np.ndim(pose) == 2 else poses[0, :2]  # one origin for all is cheaper
     wall = ray_segment_distances(origin, directions, wall_starts, wall_ends)
     track = np.full(len(ranges), np.inf)
     if len(confirmed):
-        was, now = confirmed.centres(), confirmed.predicted_centres(np.array([scan.stamp]))[0]
+        was, now = confirmed.centres(), confirmed.predicted_centres(np.array([scan.end]))[0]
         radii = confirmed.radii()
         half_move = 0.5 * np.linalg.norm(now - was, axis=1)
         # The farther surface of the two places: a return from either one counts.

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import copy
+import math
+
 import numpy as np
 
+from drake_mpccbf.dynamics import wrap_angle
 from drake_mpccbf.perception.raycast import ray_circle_distances, ray_segment_distances
 from drake_mpccbf.port_values import LaserScan, ObstacleList
 from drake_mpccbf.scenario import LidarConfig
@@ -14,6 +18,96 @@ def scan_rng(config: LidarConfig, stamp: float) -> np.random.Generator:
     return np.random.default_rng([config.seed, int(round(stamp / config.period))])
 
 
+class Sweep:
+    """One sweep being taken: beam i (angle i 2 pi / B in the sensor frame) at ``stamp + i duration_s / B``.
+
+    A turning sensor on a moving robot takes each beam from where the robot is then: ``cast`` takes the beams
+    due before a time from one pose, ``scan`` gives the finished ``LaserScan``. With ``duration_s`` 0 every beam
+    is taken at ``stamp`` (``simulate_scan``). The beam count, noise and dropouts are drawn at the start, from
+    ``scan_rng``.
+    """
+
+    def __init__(self, config: LidarConfig, stamp: float, duration_s: float = 0.0):
+        rng = scan_rng(config, stamp)
+        beams = config.beams
+        if config.vary_beam_count and config.beam_count_spread:
+            beams = int(rng.integers(config.beams - config.beam_count_spread, config.beams + 1))
+        self.config, self.stamp = config, stamp
+        self.angle_increment = 2 * np.pi / beams
+        self.time_increment = duration_s / beams
+        self._noise = config.noise_std * rng.standard_normal(beams)
+        self._dropped = rng.random(beams) < config.dropout_probability
+        self._distances = np.full(beams, np.inf)
+        self._cast = 0  # beams taken so far
+
+    def __deepcopy__(self, memo: dict) -> Sweep:
+        """A copy with beams of its own (Drake clones the sweep with its state at every tick); the config and the
+        draws are shared, never written."""
+        copied = copy.copy(self)
+        copied._distances = self._distances.copy()
+        return copied
+
+    @property
+    def done(self) -> bool:
+        """Whether every beam has been taken."""
+        return self._cast == len(self._distances)
+
+    def cast(
+        self,
+        pose: np.ndarray,
+        obstacles: ObstacleList,
+        wall_starts: np.ndarray,
+        wall_ends: np.ndarray,
+        until: float = math.inf,
+        previous: tuple[float, np.ndarray] | None = None,
+    ) -> None:
+        """Take the beams due by ``until`` [s] against the obstacles and walls as they are, from pose (3,) at
+        ``until``; with ``previous`` (its time [s], pose (3,)), each beam from the pose interpolated between."""
+        beams = len(self._distances)
+        due = beams
+        if self.time_increment > 0 and until < math.inf:
+            due = min(beams, max(self._cast, math.floor((until - self.stamp) / self.time_increment + 1e-9) + 1))
+        index = np.arange(self._cast, due)
+        if len(index) == 0:
+            return
+        poses = np.asarray(pose, dtype=float)[None]
+        if previous is not None and self.time_increment > 0 and until > previous[0]:
+            (t0, pose0), times = previous, self.stamp + self.time_increment * index
+            w = np.clip((times - t0) / (until - t0), 0.0, 1.0)[:, None]
+            target = np.r_[pose[:2], pose0[2] + wrap_angle(pose[2] - pose0[2])]  # the short way round
+            poses = pose0 + w * (target - pose0)
+        world = poses[:, 2] + self.angle_increment * index
+        directions = np.column_stack([np.cos(world), np.sin(world)])
+        origins = poses[:, :2]
+        self._distances[index] = np.minimum(
+            ray_circle_distances(origins, directions, obstacles.centres(), obstacles.radii()),
+            ray_segment_distances(origins, directions, wall_starts, wall_ends),
+        )
+        self._cast = due
+
+    def scan(self) -> LaserScan:
+        """The sweep as the sensor reports it: noise, range limits and dropouts applied (beams not cast read NaN).
+
+        Beams without a return within [range_min, range_max] read NaN; so does a surface closer than range_min,
+        as on the LDS-02.
+        """
+        config = self.config
+        ranges = self._distances + self._noise
+        invalid = ~np.isfinite(self._distances) | (ranges < config.range_min) | (ranges > config.range_max)
+        invalid |= self._dropped
+        ranges[invalid] = np.nan
+        return LaserScan(
+            stamp=self.stamp,
+            angle_min=0.0,
+            angle_increment=self.angle_increment,
+            ranges=ranges,
+            range_min=config.range_min,
+            range_max=config.range_max,
+            scan_time=config.period,
+            time_increment=self.time_increment,
+        )
+
+
 def simulate_scan(
     pose: np.ndarray,
     obstacles: ObstacleList,
@@ -22,34 +116,7 @@ def simulate_scan(
     config: LidarConfig,
     stamp: float,
 ) -> LaserScan:
-    """One sweep from the sensor at pose (3,): nearest hit per beam, noise, range limits.
-
-    Beams without a return within [range_min, range_max] read NaN; so does a
-    surface closer than range_min, as on the LDS-02.
-    """
-    rng = scan_rng(config, stamp)
-    beams = config.beams
-    if config.vary_beam_count and config.beam_count_spread:
-        beams = int(rng.integers(config.beams - config.beam_count_spread, config.beams + 1))
-    increment = 2 * np.pi / beams
-    angles = increment * np.arange(beams)
-    world = pose[2] + angles
-    directions = np.column_stack([np.cos(world), np.sin(world)])
-    origin = np.asarray(pose[:2], dtype=float)
-    distances = np.minimum(
-        ray_circle_distances(origin, directions, obstacles.centres(), obstacles.radii()),
-        ray_segment_distances(origin, directions, wall_starts, wall_ends),
-    )
-    ranges = distances + config.noise_std * rng.standard_normal(beams)
-    invalid = ~np.isfinite(distances) | (ranges < config.range_min) | (ranges > config.range_max)
-    invalid |= rng.random(beams) < config.dropout_probability
-    ranges[invalid] = np.nan
-    return LaserScan(
-        stamp=stamp,
-        angle_min=0.0,
-        angle_increment=increment,
-        ranges=ranges,
-        range_min=config.range_min,
-        range_max=config.range_max,
-        scan_time=config.period,
-    )
+    """One sweep taken at one instant from the sensor at pose (3,): nearest hit per beam, noise, range limits."""
+    sweep = Sweep(config, stamp)
+    sweep.cast(pose, obstacles, wall_starts, wall_ends)
+    return sweep.scan()

@@ -10,12 +10,12 @@ def ray_circle_distances(
 ) -> np.ndarray:
     """Distance along each ray to its first circle hit, inf for a miss.
 
-    origin (2,), directions (B, 2) unit, centres (M, 2), radii (M,) -> (B,) [m].
+    origin (2,) or one per ray (B, 2), directions (B, 2) unit, centres (M, 2), radii (M,) -> (B,) [m].
     A ray starting inside a circle hits it at distance 0.
     """
-    to_centre = centres[None] - origin  # (1, M, 2)
+    to_centre = centres[None] - np.asarray(origin, dtype=float).reshape(-1, 1, 2)  # (1 or B, M, 2)
     along = np.einsum("bd,bmd->bm", directions, np.broadcast_to(to_centre, (len(directions),) + to_centre.shape[1:]))
-    gap_squared = np.sum(to_centre**2, axis=-1) - radii**2  # (1, M): > 0 outside
+    gap_squared = np.sum(to_centre**2, axis=-1) - radii**2  # (1 or B, M): > 0 outside
     discriminant = along**2 - gap_squared
     with np.errstate(invalid="ignore"):
         near = along - np.sqrt(discriminant)
@@ -27,13 +27,16 @@ def ray_circle_distances(
 def ray_segment_distances(
     origin: np.ndarray, directions: np.ndarray, starts: np.ndarray, ends: np.ndarray
 ) -> np.ndarray:
-    """Distance along each ray to its first segment hit, inf for a miss: (B, 2), (S, 2), (S, 2) -> (B,)."""
+    """Distance along each ray to its first segment hit, inf for a miss.
+
+    origin (2,) or one per ray (B, 2), directions (B, 2), starts (S, 2), ends (S, 2) -> (B,) [m].
+    """
     edge = ends - starts  # (S, 2)
-    offset = starts - origin  # (S, 2)
+    offset = starts[None] - np.asarray(origin, dtype=float).reshape(-1, 1, 2)  # (1 or B, S, 2)
     cross = directions[:, None, 0] * edge[None, :, 1] - directions[:, None, 1] * edge[None, :, 0]  # (B, S)
     with np.errstate(divide="ignore", invalid="ignore"):
-        distance = (offset[None, :, 0] * edge[None, :, 1] - offset[None, :, 1] * edge[None, :, 0]) / cross
-        along_edge = (offset[None, :, 0] * directions[:, None, 1] - offset[None, :, 1] * directions[:, None, 0]) / cross
+        distance = (offset[..., 0] * edge[None, :, 1] - offset[..., 1] * edge[None, :, 0]) / cross
+        along_edge = (offset[..., 0] * directions[:, None, 1] - offset[..., 1] * directions[:, None, 0]) / cross
     hit = (np.abs(cross) > 1e-12) & (distance >= 0) & (along_edge >= 0) & (along_edge <= 1)
     return np.where(hit, distance, np.inf).min(axis=1, initial=np.inf)
 

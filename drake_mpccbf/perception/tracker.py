@@ -1,7 +1,9 @@
 """LiDAR obstacle estimation: clusters -> circles -> constant-velocity tracks.
 
-1. Points: valid beams (finite, inside [range_min, range_max]) to world points
-   with the robot pose at the scan's stamp.
+1. Points: valid beams (finite, inside [range_min, range_max]) to world points,
+   each from the robot's pose when its beam was taken (a turning sensor on a
+   moving robot takes a sweep over 0.2 s; ``systems/estimator.py`` looks the
+   poses up in its history, which undistorts the scan).
 2. Clusters: neighbouring points in beam order (wrapping at 2 pi) closer than
    max(cluster_gap, 2.5 r dphi) belong together; the second term keeps a far
    object's sparser points together.
@@ -15,7 +17,10 @@
    is far better conditioned on the short arcs a LiDAR sees. A track is
    confirmed after ``confirm_hits`` detections and deleted after
    ``max_misses`` scans in which it should have been seen but was not
-   (occluded tracks coast); a tentative track dies at its second miss.
+   (occluded tracks coast); a tentative track dies at its second miss. The
+   tracks are held at the scan's last beam; a detection is a measurement at
+   its own beams' mean time, so a mover seen early in the sweep is not taken
+   for where it is at the sweep's end.
    Tentative tracks are published too, flagged unconfirmed: the controller
    avoids them (waiting for confirmation would leave the robot blind to a
    new obstacle for ``confirm_hits`` scans), the accuracy figures skip them.
@@ -41,23 +46,32 @@ _COAST_LIMIT_S = 3.0  # an occluded track is dropped after this long without a d
 
 @dc.dataclass(frozen=True)
 class Detection:
-    """A circle fitted to one cluster: centre (2,) [m], radius [m], fit RMS [m], its points (P, 2)."""
+    """A circle fitted to one cluster: centre (2,) [m], radius [m], fit RMS [m], its points (P, 2), and when its
+    beams were taken, on average [s]."""
 
     centre: np.ndarray
     radius: float
     rms: float
     points: np.ndarray
+    time: float = 0.0
+
+
+def beam_poses(scan: LaserScan, pose: np.ndarray) -> np.ndarray:
+    """The sensor's pose for each beam, (B, 3): ``pose`` (3,) for all, or (B, 3) one per beam as given."""
+    return np.broadcast_to(np.asarray(pose, dtype=float), (len(scan.ranges), 3))
 
 
 def scan_points(scan: LaserScan, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """World points (P, 2), their beam indices (P,) and ranges (P,) of the valid beams."""
+    """World points (P, 2), their beam indices (P,) and ranges (P,) of the valid beams, seen from pose (3,) or
+    from one pose per beam (B, 3)."""
     ranges = np.asarray(scan.ranges, dtype=float)
     with np.errstate(invalid="ignore"):
         valid = np.isfinite(ranges) & (ranges >= scan.range_min) & (ranges <= scan.range_max)
     index = np.flatnonzero(valid)
-    angles = pose[2] + scan.angle_min + scan.angle_increment * index
+    poses = beam_poses(scan, pose)[index]
+    angles = poses[:, 2] + scan.angle_min + scan.angle_increment * index
     r = ranges[index]
-    points = np.asarray(pose[:2], dtype=float) + r[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])
+    points = poses[:, :2] + r[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])
     return points, index, r
 
 
@@ -141,17 +155,20 @@ def _solve_symmetric(M: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def detect_circles(scan: LaserScan, pose: np.ndarray, config: EstimatorConfig) -> list[Detection]:
-    """The circles in one scan, seen from pose (3,)."""
-    points, _, ranges = scan_points(scan, pose)
+    """The circles in one scan, seen from pose (3,) or one pose per beam (B, 3)."""
+    points, index, ranges = scan_points(scan, pose)
+    poses = beam_poses(scan, pose)
     detections = []
     for cluster in cluster_points(points, ranges, scan.angle_increment, config.cluster_gap):
         if len(cluster) < config.min_points:
             continue
         centre, radius, rms = fit_circle(points[cluster])
         # The centre lies behind the visible arc, seen from the sensor.
-        behind = np.linalg.norm(centre - pose[:2]) > np.linalg.norm(points[cluster].mean(axis=0) - pose[:2])
+        sensor = poses[index[cluster], :2].mean(axis=0)
+        behind = np.linalg.norm(centre - sensor) > np.linalg.norm(points[cluster].mean(axis=0) - sensor)
         if radius <= config.max_radius and rms <= config.max_fit_rms and behind:
-            detections.append(Detection(centre, radius, rms, points[cluster]))
+            time = scan.stamp + scan.time_increment * float(index[cluster].mean())  # the stamp, for a scan at once
+            detections.append(Detection(centre, radius, rms, points[cluster], time))
     return detections
 
 
@@ -186,8 +203,9 @@ class Track:
         self.covariance = F @ self.covariance @ F.T + Q
         self.stamp = stamp
 
-    def correct(self, centre: np.ndarray, std: float) -> None:
-        H = np.hstack([np.eye(2), np.zeros((2, 2))])
+    def correct(self, centre: np.ndarray, std: float, lead_s: float = 0.0) -> None:
+        """Fold in a centre (2,) [m] measured ``lead_s`` [s] after the state's stamp (negative: before it)."""
+        H = np.hstack([np.eye(2), lead_s * np.eye(2)])
         S = H @ self.covariance @ H.T + std**2 * np.eye(2)
         K = self.covariance @ H.T @ np.linalg.inv(S)
         self.state = self.state + K @ (centre - H @ self.state)
@@ -200,6 +218,7 @@ class ObstacleTracker:
     def __init__(self, config: EstimatorConfig):
         self.config = config
         self.tracks: list[Track] = []
+        self.stamp = float("nan")  # [s] the tracks' time: the last scan's last beam (NaN before any scan)
         self._next_id = 0
 
     def __deepcopy__(self, memo: dict) -> ObstacleTracker:
@@ -212,28 +231,29 @@ class ObstacleTracker:
         return copied
 
     def update(self, scan: LaserScan, pose: np.ndarray) -> ObstacleList:
-        """Fold one scan in; the tracks at the scan's stamp."""
+        """Fold one scan in, seen from pose (3,) or one pose per beam (B, 3); the tracks at its last beam."""
         config = self.config
-        pose = np.asarray(pose, dtype=float)
+        stamp = scan.end
         for track in self.tracks:
-            track.predict(scan.stamp, config.acceleration_std)
+            track.predict(stamp, config.acceleration_std)
         detections = detect_circles(scan, pose, config)
-        matched_tracks, matched_detections = self._associate(detections)
+        matched_tracks, matched_detections = self._associate(detections, stamp)
         for t, d in zip(matched_tracks, matched_detections, strict=True):
-            self._update_track(self.tracks[t], detections[d], scan.stamp)
+            self._update_track(self.tracks[t], detections[d], stamp)
         for t, track in enumerate(self.tracks):
-            if t not in matched_tracks and self._should_see(track, scan, pose):
+            if t not in matched_tracks and self._should_see(track, scan, beam_poses(scan, pose)):
                 track.misses += 1
         for d, detection in enumerate(detections):
             if d not in matched_detections:
-                self._start_track(detection, scan.stamp)
-        self.tracks = [track for track in self.tracks if self._alive(track, scan.stamp)]
-        return self.published(scan.stamp)
+                self._start_track(detection, stamp)
+        self.tracks = [track for track in self.tracks if self._alive(track, stamp)]
+        self.stamp = stamp
+        return self.published()
 
-    def published(self, stamp: float) -> ObstacleList:
-        """Every track, confirmed or tentative, as an ObstacleList at ``stamp``."""
+    def published(self) -> ObstacleList:
+        """Every track, confirmed or tentative, as an ObstacleList at the tracks' time."""
         return ObstacleList(
-            stamp=stamp,
+            stamp=self.stamp,
             obstacles=tuple(
                 Obstacle(
                     p_WO=track.state[:2].copy(),
@@ -247,12 +267,14 @@ class ObstacleTracker:
             ),
         )
 
-    def _associate(self, detections: list[Detection]) -> tuple[list[int], list[int]]:
+    def _associate(self, detections: list[Detection], stamp: float) -> tuple[list[int], list[int]]:
         if not self.tracks or not detections:
             return [], []
-        predicted = np.array([track.state[:2] for track in self.tracks])
+        states = np.array([track.state for track in self.tracks])
+        leads = np.array([d.time - stamp for d in detections])
+        predicted = states[:, None, :2] + leads[None, :, None] * states[:, None, 2:]  # at each detection's time
         centres = np.array([d.centre for d in detections])
-        cost = np.linalg.norm(predicted[:, None] - centres[None], axis=-1)
+        cost = np.linalg.norm(predicted - centres[None], axis=-1)
         rows, cols = linear_sum_assignment(cost)
         keep = cost[rows, cols] <= self.config.gate
         return rows[keep].tolist(), cols[keep].tolist()
@@ -263,7 +285,7 @@ class ObstacleTracker:
             centre, _, rms = fit_circle(detection.points, radius=track.radius)
         track.radius_sum += detection.radius * len(detection.points)
         track.radius_points += len(detection.points)
-        track.correct(centre, max(self.config.measurement_std, rms))
+        track.correct(centre, max(self.config.measurement_std, rms), detection.time - stamp)
         track.hits += 1
         track.misses = 0
         track.last_detected = stamp
@@ -284,14 +306,21 @@ class ObstacleTracker:
         self.tracks.append(track)
         self._next_id += 1
 
-    def _should_see(self, track: Track, scan: LaserScan, pose: np.ndarray) -> bool:
-        """Whether the scan would have seen the track: in range and not hidden behind a nearer return."""
-        offset = track.state[:2] - pose[:2]
-        distance = np.linalg.norm(offset) - track.radius
-        if distance > scan.range_max or distance < scan.range_min or len(scan.ranges) == 0:
-            return distance <= scan.range_max and len(scan.ranges) > 0
-        bearing = (np.arctan2(offset[1], offset[0]) - pose[2] - scan.angle_min) % (2 * np.pi)
-        beam = int(round(bearing / scan.angle_increment)) % len(scan.ranges)
+    def _should_see(self, track: Track, scan: LaserScan, poses: np.ndarray) -> bool:
+        """Whether the scan would have seen the track: in range and not hidden behind a nearer return.
+
+        ``poses`` (B, 3): the sensor's pose at each beam; the beam toward the track is found from the first
+        beam's pose, then from that beam's own (the sensor turns during the sweep)."""
+        if len(scan.ranges) == 0:
+            return False
+        beam = 0
+        for _ in range(2):
+            offset = track.state[:2] - poses[beam, :2]
+            distance = np.linalg.norm(offset) - track.radius
+            bearing = (np.arctan2(offset[1], offset[0]) - poses[beam, 2] - scan.angle_min) % (2 * np.pi)
+            beam = int(round(bearing / scan.angle_increment)) % len(scan.ranges)
+        if distance > scan.range_max or distance < scan.range_min:
+            return distance <= scan.range_max
         measured = scan.ranges[beam]
         return not (np.isfinite(measured) and measured < distance - self.config.gate)
 

@@ -15,6 +15,8 @@ plant:                      # the robot simulated (docs/plant.md)
   wheel_slip: [0.0, 0.0]    # turtlebot3: share of each wheel's turn [left, right] not made over the ground (an assumption)
   gyro_bias_rad_s: 0.0      # [rad/s] turtlebot3: the IMU's yaw-rate bias, in the odometry's heading (an assumption)
   odometry_heading: imu     # turtlebot3: the odometry's heading from the IMU (the Burger's use_imu: true) or wheels
+  lidar_sweep: true         # turtlebot3: each beam from where the robot is as the LDS-02 turns (false: all at once)
+  scan_latency_s: 0.03      # [s] turtlebot3: the sweep's last beam -> the estimator (an assumption)
 controller:
   dt: 0.1                   # [s] (paper)
   horizon: 8                # N (paper)
@@ -84,6 +86,7 @@ estimator:
   max_misses: 4
   acceleration_std: 0.05    # [m/s^2]
   measurement_std: 0.01     # [m]
+  undistort: true           # each beam placed with the pose when it was taken (a turning sensor on a moving robot)
 sensor_health:              # what a healthy LiDAR must show (docs/sensor-health.md)
   min_return_fraction: 0.7  # of the beams that should return (walls, confirmed tracks)
   min_expected_beams: 5     # fewer: the scan cannot be judged (an open world with nothing tracked)

@@ -57,6 +57,22 @@ class PoseHistory(SharedValue):
         rate[2] = wrap_angle(z1[2] - z0[2]) / (self.times[-1] - self.times[-2])
         return z1 + lead * rate, ""
 
+    def placed_sweep(self, scan: LaserScan, max_extrapolation_s: float) -> tuple[np.ndarray | None, str]:
+        """The pose at each beam of ``scan`` (B, 3), interpolated as ``placed`` places its first and last beam;
+        else None and why."""
+        first, why = self.placed(scan.stamp, max_extrapolation_s)
+        last, why_last = self.placed(scan.end, max_extrapolation_s)
+        if first is None or last is None:
+            return None, why or why_last
+        times, poses = self.times, self.poses
+        if scan.end > times[-1]:
+            times, poses = np.append(times, scan.end), np.vstack([poses, last])
+        heading = np.unwrap(poses[:, 2])
+        beams = scan.beam_times()
+        return np.column_stack(
+            [np.interp(beams, times, poses[:, i]) for i in (0, 1)] + [np.interp(beams, times, heading)]
+        ), ""
+
     def pose_at(self, t: float, tolerance_s: float = 1e-9) -> np.ndarray | None:
         """The pose at time t, linearly interpolated (heading along the short arc); None outside."""
         if len(self.times) == 0 or t < self.times[0] - tolerance_s or t > self.times[-1] + tolerance_s:
@@ -134,13 +150,16 @@ class LidarObstacleEstimator(LeafSystem):
             state.get_mutable_abstract_state(self._diagnostics_index).set_value(report)
             return
         report = dc.replace(report, seen_stamp=scan.stamp, scan_age_s=t - scan.stamp)
-        pose, why = history.placed(scan.stamp, self._health.max_pose_extrapolation_s)
+        if self._config.undistort and scan.time_increment > 0:
+            pose, why = history.placed_sweep(scan, self._health.max_pose_extrapolation_s)  # one per beam
+        else:
+            pose, why = history.placed(scan.stamp, self._health.max_pose_extrapolation_s)
         if pose is None:
             report = dc.replace(report, unplaced_scans=last.unplaced_scans + 1, unplaced_reason=why)
             state.get_mutable_abstract_state(self._diagnostics_index).set_value(report)
             return
         tracker = copy.deepcopy(context.get_abstract_state(self._tracker_index).get_value())
-        tracks = tracker.published(last.scan_stamp)
+        tracks = tracker.published()
         confirmed = ObstacleList(tracks.stamp, tuple(o for o in tracks.obstacles if o.confirmed))
         health = judge_scan(scan, pose, self._wall_starts, self._wall_ends, confirmed, self._health)
         start = time.perf_counter()

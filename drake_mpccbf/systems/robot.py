@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
 from drake_mpccbf import plant as robot_plant
-from drake_mpccbf.scenario import PlantConfig, RobotLimits
+from drake_mpccbf.scenario import PlantConfig, RobotLimits, tick_offsets
 
 
 class DifferentialDriveRobot(LeafSystem):
@@ -20,11 +22,12 @@ class DifferentialDriveRobot(LeafSystem):
         with wheel slip or a gyro bias (``plant.odometry_of``).
       velocity (turtlebot3 only): [v, omega], shape (2,) [m/s, rad/s], of the wheels' speeds now (/odom's twist).
 
-    State: ``ideal``, the pose; ``turtlebot3``, the plant's state vector (``plant.initial_state``: the pose,
-    the wheels' speeds and goals, the odometry, the commands in flight), in both cases updated by a periodic
-    discrete update at dt. The update at t_k applies the command held at t_k: ideal, z_{k+1} = step(z_k, u_k)
-    with u_k saturated to the input box; turtlebot3, dt / PLANT_TICK_S ticks of the firmware, motors and
-    latency with u_k sent.
+    State: ``ideal``, the pose, updated by a periodic discrete update at dt; the update at t_k applies the
+    command held at t_k, z_{k+1} = step(z_k, u_k) with u_k saturated to the input box. ``turtlebot3``, the
+    plant's state vector (``plant.initial_state``: the pose, the wheels' speeds and goals, the odometry, the
+    commands in flight), updated every PLANT_TICK_S by a tick of the firmware, motors and latency, and the
+    command latched at the last sample: from t_k on, dt / PLANT_TICK_S ticks send the command held at t_k (the
+    outputs move between the samples, as the robot does, for the LiDAR's sweep).
     """
 
     def __init__(
@@ -48,11 +51,15 @@ class DifferentialDriveRobot(LeafSystem):
             self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self.UpdatePose)
         else:
             self._state_index = self.DeclareDiscreteState(BasicVector(robot_plant.initial_state(self._plant, pose)))
+            self._latched_index = self.DeclareDiscreteState(2)
             state = {self.discrete_state_ticket(self._state_index)}
             self.DeclareVectorOutputPort("pose", 3, self.CalcPose, state)
             self.DeclareVectorOutputPort("odometry", 3, self.CalcOdometry, state)
             self.DeclareVectorOutputPort("velocity", 2, self.CalcVelocity, state)
-            self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self.UpdatePlant)
+            # One event per tick of a sample, all with period dt: a tick falls at the very time of the controller's
+            # sample (k dt is not always 10 k x 0.01 in floating point), and the LiDAR's ticks use the same times.
+            for j, offset in enumerate(tick_offsets(dt)):
+                self.DeclarePeriodicDiscreteUpdateEvent(dt, offset, functools.partial(self.UpdatePlant, j == 0))
 
     def UpdatePose(self, context: Context, next_state: DiscreteValues) -> None:
         """ideal: one step of eq. (1) under the command held at t_k."""
@@ -61,11 +68,15 @@ class DifferentialDriveRobot(LeafSystem):
             self._state_index, robot_plant.ideal_step(z, self._command_port.Eval(context), self._limits, self._dt)
         )
 
-    def UpdatePlant(self, context: Context, next_state: DiscreteValues) -> None:
-        """turtlebot3: dt / PLANT_TICK_S ticks of the plant with the command held at t_k sent."""
+    def UpdatePlant(self, sample: bool, context: Context, next_state: DiscreteValues) -> None:
+        """turtlebot3: one tick of the plant, sending the command latched at the last sample t_k (``sample``:
+        this tick is at t_k)."""
+        command = context.get_discrete_state(self._latched_index).value()
+        if sample:
+            command = self._command_port.Eval(context).copy()
+            next_state.set_value(self._latched_index, command)
         state = context.get_discrete_state(self._state_index).value()
-        command = self._command_port.Eval(context)
-        next_state.set_value(self._state_index, robot_plant.turtlebot3_hold(state, command, self._plant, self._dt))
+        next_state.set_value(self._state_index, robot_plant.turtlebot3_tick(state, command, self._plant))
 
     def CalcPose(self, context: Context, output: BasicVector) -> None:
         """turtlebot3: the pose out of the plant's state vector."""

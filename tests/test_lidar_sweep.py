@@ -1,0 +1,172 @@
+"""The turning LiDAR: a sweep taken over 0.2 s from a moving robot, stamped at its first beam, sent late, and
+undistorted by the estimator with its pose history."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from drake_mpccbf.perception.lidar import Sweep, simulate_scan
+from drake_mpccbf.perception.raycast import ray_circle_distances, ray_segment_distances
+from drake_mpccbf.perception.tracker import ObstacleTracker, Track, detect_circles
+from drake_mpccbf.port_values import LaserScan, Obstacle, ObstacleList
+from drake_mpccbf.scenario import EstimatorConfig, LidarConfig, ScenarioError, load_scenario
+from drake_mpccbf.systems import Lidar2d, ObstacleField
+from drake_mpccbf.systems.estimator import PoseHistory
+
+EXACT = LidarConfig(noise_std=0.0, vary_beam_count=False)
+NO_WALLS = (np.zeros((0, 2)), np.zeros((0, 2)))
+DISC = ObstacleList(0.0, (Obstacle(np.array([1.0, 0.5]), 0.2),))
+
+
+def turning(t: float) -> np.ndarray:
+    """A robot driving and turning at a varying rate, up to 4.5 rad/s: pose (3,) at t [s]."""
+    return np.array([0.2 * t, 0.05 * t * t, 1.5 * t + 0.5 * np.sin(6 * t)])
+
+
+def swept(start: float = 1.0, tick: float = 0.01) -> LaserScan:
+    """One 0.2 s sweep from ``turning``, taken tick by tick as the Lidar2d system takes it."""
+    sweep, previous = Sweep(EXACT, start, 0.2), None
+    for k in range(21):
+        t = start + k * tick
+        sweep.cast(turning(t), DISC, *NO_WALLS, t, previous)
+        previous = (t, turning(t))
+    assert sweep.done
+    return sweep.scan()
+
+
+def test_raycasting_takes_one_origin_per_ray():
+    origins = np.array([[0.0, 0.0], [0.0, 1.0]])
+    east = np.array([[1.0, 0.0], [1.0, 0.0]])
+    np.testing.assert_allclose(
+        ray_circle_distances(origins, east, np.array([[2.0, 1.0]]), np.array([0.5])), [np.inf, 1.5]
+    )
+    starts, ends = np.array([[1.0, 0.5]]), np.array([[1.0, 2.0]])
+    np.testing.assert_allclose(ray_segment_distances(origins, east, starts, ends), [np.inf, 1.0])
+
+
+def test_a_sweep_takes_each_beam_at_its_own_time():
+    scan = swept()
+    assert scan.stamp == 1.0 and scan.time_increment == pytest.approx(0.2 / 360)
+    np.testing.assert_allclose(scan.beam_times()[[0, -1]], [1.0, 1.0 + 0.2 * 359 / 360])
+    assert scan.end == pytest.approx(1.0 + 0.2 * 359 / 360)
+    # Each beam's range is what that beam sees from where the robot is when it is taken.
+    times = scan.beam_times()
+    poses = np.array([turning(t) for t in times])
+    for i in np.flatnonzero(np.isfinite(scan.ranges))[::7]:
+        ray = np.array([[math.cos(poses[i, 2] + scan.angles()[i]), math.sin(poses[i, 2] + scan.angles()[i])]])
+        exact = ray_circle_distances(poses[i, :2], ray, DISC.centres(), DISC.radii())[0]
+        assert scan.ranges[i] == pytest.approx(exact, abs=2e-3)  # the pose between ticks is interpolated
+
+
+def test_a_zero_length_sweep_is_the_instant_scan():
+    sweep = Sweep(LidarConfig(), 0.4)
+    sweep.cast(np.array([0.1, 0.2, 0.3]), DISC, *NO_WALLS)
+    at_once = simulate_scan(np.array([0.1, 0.2, 0.3]), DISC, *NO_WALLS, LidarConfig(), 0.4)
+    np.testing.assert_array_equal(sweep.scan().ranges, at_once.ranges)
+    assert at_once.time_increment == 0.0 and at_once.end == 0.4
+
+
+def test_the_pose_history_undistorts_a_sweep_on_a_turning_robot():
+    """Placed with the first beam's pose, the disc of a sweep taken while the robot turns is 0.6 m off; each beam
+    placed with the pose the history gives for its time (20 Hz odometry, interpolated) finds it within 2 cm."""
+    scan = swept()
+    history = PoseHistory()
+    for t in np.arange(0.0, 1.3, 0.05):
+        history = history.appended(t, turning(t), 2.0)
+    poses, why = history.placed_sweep(scan, 0.1)
+    assert why == "" and poses.shape == (360, 3)
+    exact = np.array([turning(t) for t in scan.beam_times()])
+    assert np.abs(poses - exact).max() < 0.005  # [m, m, rad]
+    (undistorted,) = detect_circles(scan, poses, EstimatorConfig())
+    distorted = detect_circles(scan, turning(1.0), EstimatorConfig())
+    assert np.linalg.norm(undistorted.centre - [1.0, 0.5]) < 0.02
+    assert all(np.linalg.norm(d.centre - [1.0, 0.5]) > 0.3 for d in distorted)
+
+
+def test_a_sweep_newer_than_the_history_is_not_placed():
+    history = PoseHistory().appended(0.0, np.zeros(3), 2.0).appended(0.05, np.zeros(3), 2.0)
+    poses, why = history.placed_sweep(swept(start=0.0), 0.1)
+    assert poses is None and "newer than the newest pose" in why
+
+
+def test_a_detection_is_a_measurement_at_its_own_time():
+    """A mover at 0.4 m/s seen 0.15 s before the sweep's end is not taken for where it is at the end: the track
+    (held at the end) is corrected with the measurement model p + lead v."""
+    track = Track(0, np.array([1.0, 0.0, 0.4, 0.0]), np.diag([1e-4, 1e-4, 1e-6, 1e-6]), stamp=2.0)
+    track.correct(np.array([1.0 - 0.4 * 0.15, 0.0]), 0.01, lead_s=-0.15)  # where it was 0.15 s earlier
+    np.testing.assert_allclose(track.state, [1.0, 0.0, 0.4, 0.0], atol=1e-9)
+    naive = Track(0, np.array([1.0, 0.0, 0.4, 0.0]), np.diag([1e-4, 1e-4, 1e-6, 1e-6]), stamp=2.0)
+    naive.correct(np.array([1.0 - 0.4 * 0.15, 0.0]), 0.01)
+    assert naive.state[0] < 0.98  # pulled back toward the early sighting
+
+
+def test_the_tracker_holds_its_tracks_at_the_last_beam():
+    tracker = ObstacleTracker(EstimatorConfig())
+    estimates = tracker.update(swept(), np.array([turning(t) for t in swept().beam_times()]))
+    assert estimates.stamp == pytest.approx(1.0 + 0.2 * 359 / 360) == tracker.stamp
+
+
+def _lidar_diagram(sweep_s: float, latency_s: float, fail_after_s: float = math.inf):
+    builder = DiagramBuilder()
+    scenario = load_scenario("paper-static")
+    config = LidarConfig(fail_after_s=fail_after_s)
+    lidar = builder.AddSystem(Lidar2d(config, scenario.all_walls(), sweep_s, latency_s, sample_s=0.1))
+    field = builder.AddSystem(ObstacleField(scenario.obstacles))
+    builder.Connect(field.GetOutputPort("obstacles_W"), lidar.GetInputPort("obstacles_W"))
+    builder.ExportInput(lidar.GetInputPort("pose"), "pose")
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    diagram.get_input_port(0).FixValue(context, [0.0, 0.0, 0.0])
+    return diagram, lidar, Simulator(diagram, context)
+
+
+def test_the_lidar_system_sends_a_sweep_after_it_ends_and_its_latency():
+    diagram, lidar, simulator = _lidar_diagram(sweep_s=0.2, latency_s=0.03)
+    scans = {}
+    for end in np.arange(0.005, 0.75, 0.01):
+        simulator.AdvanceTo(end)
+        scan = lidar.GetOutputPort("scan").Eval(lidar.GetMyContextFromRoot(simulator.get_context()))
+        scans[round(end - 0.005, 2)] = scan.stamp
+    # On the port from the first tick at or after the end of its sweep (0.2 s) plus the latency (0.03 s).
+    assert np.isnan(scans[0.22]) and scans[0.23] == 0.0 and scans[0.42] == 0.0 and scans[0.43] == pytest.approx(0.2)
+    assert scans[0.63] == pytest.approx(0.4)
+
+
+def test_a_failing_sensor_drops_the_sweep_it_is_taking():
+    diagram, lidar, simulator = _lidar_diagram(sweep_s=0.2, latency_s=0.0, fail_after_s=0.3)
+    simulator.AdvanceTo(1.0)
+    scan = lidar.GetOutputPort("scan").Eval(lidar.GetMyContextFromRoot(simulator.get_context()))
+    assert scan.stamp == pytest.approx(0.0)  # the sweep from 0.2 s was not finished when it failed
+
+
+def test_the_sweep_settings_are_checked():
+    with pytest.raises(ScenarioError, match="plant.scan_latency_s.*>= 0"):
+        load_scenario("paper-static", ["plant.model=turtlebot3", "plant.scan_latency_s=-0.01"])
+    with pytest.raises(ScenarioError, match="lidar.period.*multiple of the turtlebot3 plant's 0.01 s tick"):
+        load_scenario("paper-static", ["plant.model=turtlebot3", "lidar.period=0.205"])
+    load_scenario("paper-static", ["lidar.period=0.205"])  # the ideal plant's scan is taken at once
+    instant = ["plant.model=turtlebot3", "plant.lidar_sweep=false", "plant.scan_latency_s=0", "lidar.period=0.205"]
+    load_scenario("paper-static", instant)  # nor the Burger's, when it neither sweeps nor arrives late
+
+
+BURGER = [
+    "plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", "controller.response.lag_s=0.1",
+    "controller.response.latency_s=0.055", "controller.response.bound_error=true",
+]  # fmt: skip
+
+
+def test_undistortion_halves_the_estimators_error_on_the_burger():
+    """paper-dynamic on the Burger with its sweeping LiDAR, by ground truth: the estimates are about as good as
+    an instant scan's with undistortion, and several times worse without (docs/plant.md has the table)."""
+    from drake_mpccbf.simulation import simulate
+
+    def rmse(*extra: str) -> float:
+        summary = simulate(load_scenario("paper-dynamic", ["perception=lidar", *BURGER, *extra])).summary
+        assert summary["reached"] and summary["min_h"] > 0
+        return summary["estimator"]["position_rmse_m"]
+
+    undistorted, distorted = rmse(), rmse("estimator.undistort=false")
+    assert undistorted < 0.012 and distorted > 2 * undistorted, (undistorted, distorted)
