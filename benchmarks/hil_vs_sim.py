@@ -92,20 +92,30 @@ def one_case(name: str, perception: str, plant: str, folder: Path) -> dict:
         "deviation_max_at_s": float(t[keep][worst]),
         "within_target": bool(deviation.max() <= TARGET_M),
         "simulate": {k: s[k] for k in ("reached", "min_h", "fallback_steps", "blind_steps")}
-        | {"time_s": float(t_sim[-1])},
+        | {"time_s": float(t_sim[-1]), "estimator_rmse_m": _estimator_rmse(s)},
         "hil": {k: summary[k] for k in ("reached", "min_h", "fallback_steps", "blind_steps", "time_s")}
-        | {"loop_jitter_ms": summary["loop_jitter_ms"], "round_trip_ms": summary["round_trip_ms"]},
+        | {"loop_jitter_ms": summary["loop_jitter_ms"], "round_trip_ms": summary["round_trip_ms"]}
+        | {"estimator_rmse_m": _estimator_rmse(summary)},
         "run_start_on_emulator_clock_s": emulator["run_start_s"],
         "warm_up_s": summary["warm_up_s"],
         "wall_s": time.perf_counter() - started,
     }
 
 
+def _estimator_rmse(summary: dict) -> float | None:
+    """The LiDAR estimates' centre RMSE [m] by ground truth (None with the oracle)."""
+    return summary.get("estimator", {}).get("position_rmse_m")
+
+
+def _cm(value: float | None) -> str:
+    return "-" if value is None else f"{100 * value:.1f}"
+
+
 def markdown(rows: list[dict]) -> str:
     lines = [
         "| plant | scenario | perception | max deviation [cm] | median | p95 | max at [s] | sim: reached, time, "
-        "min h | HIL: reached, time, min h | HIL jitter p99 [ms] |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "min h | HIL: reached, time, min h | estimates' RMSE sim / HIL [cm] | HIL jitter p99 [ms] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         sim, hil = r["simulate"], r["hil"]
@@ -113,7 +123,8 @@ def markdown(rows: list[dict]) -> str:
             f"| {r['plant']} | {r['scenario']} | {r['perception']} | **{100 * r['deviation_max_m']:.1f}** | "
             f"{100 * r['deviation_median_m']:.1f} | {100 * r['deviation_p95_m']:.1f} | {r['deviation_max_at_s']:.1f} "
             f"| {sim['reached']}, {sim['time_s']:.1f} s, {sim['min_h']:.3f} | {hil['reached']}, {hil['time_s']:.1f} "
-            f"s, {hil['min_h']:.3f} | {hil['loop_jitter_ms']['p99']:.2f} |"
+            f"s, {hil['min_h']:.3f} | {_cm(sim['estimator_rmse_m'])} / {_cm(hil['estimator_rmse_m'])} "
+            f"| {hil['loop_jitter_ms']['p99']:.2f} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -310,3 +310,24 @@ def test_the_emulated_burger_sends_each_sweep_after_it_ends_stamped_at_its_first
             assert scans[0].time_increment == pytest.approx(0.2 / 360) and 0.2 < lag < 0.29, lag
         else:
             assert scans[0].time_increment == 0.0 and lag < 0.05, lag
+
+
+def test_the_adapter_moves_the_odometry_on_to_now_with_its_twist():
+    """/odom comes every 50 ms: the pose the Diagram read was up to 50 ms old, and the estimator's pose history
+    placed it that much too late (a sweeping scan was undistorted with the wrong poses). A header the clock cannot
+    have made leaves the pose as it came."""
+    from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
+    from drake_mpccbf.scenario import load_scenario
+
+    adapter = TurtleBot3Adapter(load_scenario("paper-static"), _RecordingParticipant())
+    try:
+        context = adapter.CreateDefaultContext()
+        adapter._on_odometry(odometry_message(np.array([1.0, 2.0, np.pi - 0.01]), [0.2, 1.0], time.time() - 0.04))
+        pose = adapter.GetOutputPort("pose").Eval(context)
+        assert pose[0] == pytest.approx(1.0 - 0.2 * 0.04, abs=1e-3) and pose[1] == pytest.approx(2.0, abs=1e-3)
+        assert pose[2] == pytest.approx(-np.pi + 0.03, abs=2e-3)  # turned 0.04 rad on, wrapped
+        adapter._on_odometry(odometry_message(np.array([1.0, 2.0, 0.0]), [0.2, 1.0], time.time() + 5.0))
+        context.SetTime(0.1)
+        np.testing.assert_allclose(adapter.GetOutputPort("pose").Eval(context), [1.0, 2.0, 0.0], atol=1e-6)
+    finally:
+        adapter.stop()

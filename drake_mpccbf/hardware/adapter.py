@@ -5,7 +5,10 @@ Ports (as ``DifferentialDriveRobot`` and ``Lidar2d``):
   diagnostics (input, optional): ``ControllerDiagnostics``; before the controller's first sample ("idle") zero
     is sent. Otherwise the command is sent as the controller chose it, fallbacks included: the checked fallback
     is the safe command, the same one ``simulate`` applies (next to an approaching obstacle stopping is not).
-  pose (output): [x, y, theta] (3,) from ``/odom``, yaw from the quaternion.
+  pose (output): [x, y, theta] (3,) from ``/odom``, yaw from the quaternion, moved on with the message's twist
+    from its header's time to now (at most ``MAX_POSE_LEAD_S``): /odom comes every 50 ms, and a pose that old
+    would be placed, by the estimator's history, where the robot was up to 50 ms earlier. Without a believable
+    header (see scan) the pose is taken as it came.
   scan (output): ``LaserScan`` from ``/scan``, stamped on the Diagram's clock with its header's time, the first
     beam's (sensor_msgs/LaserScan's convention), and its ``time_increment``: the estimator places each beam with
     the pose when it was taken. The header is on the robot's clock, which must be synchronised with this
@@ -28,6 +31,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, EventStatus, LeafSystem
 
+from drake_mpccbf.dynamics import unicycle_step, wrap_angle
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant, acknowledged
 from drake_mpccbf.hardware.ros2_conversions import pose_of, quantise_command, scan_of, twist_message
@@ -35,6 +39,7 @@ from drake_mpccbf.port_values import ControllerDiagnostics, LaserScan
 from drake_mpccbf.scenario import Scenario
 
 STALE_AFTER_S = 0.5
+MAX_POSE_LEAD_S = 0.1  # [s] the odometry is moved on by its twist at most this far
 
 
 class TurtleBot3Adapter(LeafSystem):
@@ -52,6 +57,7 @@ class TurtleBot3Adapter(LeafSystem):
         self._scenario, self._stamped, self._stale_after = scenario, stamped, stale_after_s
         self._recorder = recorder  # bag.BagRecorder or None
         self.odometry, self.scans = Latest(), Latest()  # odometry holds the decoded pose (3,)
+        self._motion: tuple[np.ndarray, np.ndarray, float] | None = None  # the latest pose, its twist and stamp
         self.rejected_odometry = 0
         self.scans_stamped_by_arrival = 0
         self._stamped_scan: tuple[object, LaserScan] | None = None  # the latest message and its LaserScan
@@ -88,6 +94,8 @@ class TurtleBot3Adapter(LeafSystem):
         if pose is None:
             self.rejected_odometry += 1
             return
+        twist = np.nan_to_num(np.array([message.twist.twist.linear.x, message.twist.twist.angular.z]))
+        self._motion = (pose, twist, msg.seconds(message.header.stamp))
         self.odometry.put(pose)
 
     def _on_scan(self, message: msg.LaserScan) -> None:
@@ -98,7 +106,16 @@ class TurtleBot3Adapter(LeafSystem):
     # Outputs.
     def _calc_pose(self, context: Context, output: BasicVector) -> None:
         pose, _ = self.odometry.get()
-        output.SetFromVector(self._scenario.start.as_array() if pose is None else pose)
+        if pose is None:
+            output.SetFromVector(self._scenario.start.as_array())
+            return
+        motion = self._motion
+        if motion is not None and motion[0] is pose:
+            lead = time.time() - motion[2]
+            if 0.0 <= lead <= MAX_POSE_LEAD_S:
+                pose = unicycle_step(pose, motion[1], lead)
+                pose[2] = wrap_angle(pose[2])
+        output.SetFromVector(pose)
 
     def _calc_scan(self, context: Context, output: AbstractValue) -> None:
         message, age = self.scans.get()
