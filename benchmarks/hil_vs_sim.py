@@ -26,18 +26,12 @@ import numpy as np
 import drake_mpccbf.hardware
 from drake_mpccbf.hardware.bag import odometry_track
 from drake_mpccbf.runs.metrics import path_deviation
-from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.scenario import BURGER_COMPENSATED, load_scenario
 from drake_mpccbf.simulation import simulate
 
 LOOPBACK = Path(drake_mpccbf.hardware.__file__).with_name("cyclonedds-loopback.xml")
 CLI = f"{sys.executable} -m drake_mpccbf.cli"
-BURGER = [  # the turtlebot3 plant at its defaults, and the controller's full compensation (docs/plant.md)
-    "plant.model=turtlebot3",
-    "robot.wheel_speed_max=0.2097",
-    "controller.response.lag_s=0.1",
-    "controller.response.latency_s=0.055",
-    "controller.response.bound_error=true",
-]
+BURGER = list(BURGER_COMPENSATED)  # the turtlebot3 plant at its defaults, with the full compensation
 PLANTS = {"burger": BURGER, "ideal": []}
 SCENARIOS = ("paper-static", "paper-dynamic")
 PERCEPTION = ("oracle", "lidar")

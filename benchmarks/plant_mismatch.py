@@ -27,7 +27,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from drake_mpccbf import plant  # noqa: E402
-from drake_mpccbf.scenario import load_scenario  # noqa: E402
+from drake_mpccbf.scenario import BURGER_COMPENSATED, load_scenario  # noqa: E402
 from drake_mpccbf.simulation import simulate  # noqa: E402
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded")
@@ -49,14 +49,8 @@ VARIANTS = {  # name -> scenario overrides
         "controller.response.latency_s=0.055",
     ],
     # The third: it keeps the first step's condition for every pose within the derived bound of its prediction.
-    "turtlebot3, polygon, predicted, bounded": [
-        "plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", "controller.response.lag_s=0.1",
-        "controller.response.latency_s=0.055", "controller.response.bound_error=true",
-    ],
-    "the same, goal tolerance 0.05": [
-        "plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", "controller.response.lag_s=0.1",
-        "controller.response.latency_s=0.055", "controller.response.bound_error=true", "goal_tolerance=0.05",
-    ],
+    "turtlebot3, polygon, predicted, bounded": list(BURGER_COMPENSATED),
+    "the same, goal tolerance 0.05": [*BURGER_COMPENSATED, "goal_tolerance=0.05"],
 }  # fmt: skip
 FULL = VARIANTS["the same, goal tolerance 0.05"]
 DRIFT = {  # odometry errors (assumptions: plant.wheel_slip, plant.gyro_bias_rad_s), with the full compensation

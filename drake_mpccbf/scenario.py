@@ -98,6 +98,17 @@ class RobotLimits:
 PLANT_TICK_S = 0.01  # the turtlebot3 plant's integration step [s] (the emulator's too)
 
 
+BURGER_COMPENSATED = (
+    "plant.model=turtlebot3",  # the Burger: firmware, motors, latency, odometry, a sweeping LiDAR
+    "robot.wheel_speed_max=0.2097",  # plan within its wheel-limit polygon
+    "controller.response.lag_s=0.1",  # predict the wheels' lag
+    "controller.response.latency_s=0.055",  # and the command's latency
+    "controller.response.bound_error=true",  # keep the first step's condition within the prediction's bound
+)
+"""Overrides: the turtlebot3 plant at its defaults, with the controller's full compensation for it (docs/plant.md);
+``load_scenario(name, [*BURGER_COMPENSATED, ...])``, or ``--set`` each on the command line."""
+
+
 def tick_offsets(period: float) -> list[float]:
     """The plant's ticks within one ``period`` (a multiple of PLANT_TICK_S) as event offsets [s]: systems that
     tick declare one event per offset, all with this period, so their ticks fall at the same times (Drake's

@@ -14,7 +14,7 @@ import drake_mpccbf.hardware
 from drake_mpccbf.hardware.bag import odometry_track, read_bag
 from drake_mpccbf.runs.folder import HIL_ARTEFACTS
 from drake_mpccbf.runs.metrics import path_deviation
-from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.scenario import BURGER_COMPENSATED, load_scenario
 from drake_mpccbf.simulation import simulate
 
 LOOPBACK = Path(drake_mpccbf.hardware.__file__).with_name("cyclonedds-loopback.xml")
@@ -162,13 +162,7 @@ def test_per_beam_dropout_in_a_room_stops_the_robot_and_names_the_reason(tmp_pat
     assert any(r.startswith("LiDAR unhealthy") for r in reasons)
 
 
-BURGER = [  # the turtlebot3 plant at its defaults, with the controller's full compensation (docs/plant.md)
-    "plant.model=turtlebot3",
-    "robot.wheel_speed_max=0.2097",
-    "controller.response.lag_s=0.1",
-    "controller.response.latency_s=0.055",
-    "controller.response.bound_error=true",
-]
+BURGER = list(BURGER_COMPENSATED)  # the turtlebot3 plant at its defaults, with the full compensation
 
 
 def test_hil_on_the_burger_follows_the_simulated_path_on_one_clock(tmp_path):
@@ -189,6 +183,7 @@ def test_hil_on_the_burger_follows_the_simulated_path_on_one_clock(tmp_path):
     assert keep.sum() > 150 and np.linalg.norm(poses[-1, :2]) > 1.0  # 20 Hz over 8 s, and it drove
     assert deviation.max() < 0.07, (deviation.max(), t[keep][np.argmax(deviation)])
     assert start > 0 and result["summary"]["start_acknowledged"]  # the emulator heard the run start
+    assert result["summary"]["scans_stamped_by_arrival"] == 0  # one clock: every header believed
 
 
 def test_the_emulated_lidar_sees_the_obstacles_on_the_run_clock(tmp_path):

@@ -7,7 +7,7 @@ from scipy.stats import binom, kstest
 from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.cli import main
 from drake_mpccbf.control.policy import keep_out_radii
-from drake_mpccbf.scenario import load_scenario, true_obstacles
+from drake_mpccbf.scenario import BURGER_COMPENSATED, load_scenario, true_obstacles
 from drake_mpccbf.verification.invariance import (
     check_cost_decrease,
     check_one_step,
@@ -88,15 +88,6 @@ def test_verify_cli_writes_report_and_counterexamples_replay(tmp_path, capsys):
     assert main(["replay", str(tmp_path / "counterexamples.json"), "--index", "0"]) == 0
     replayed = json.loads(capsys.readouterr().out)["replayed"]
     assert replayed["margin"] == pytest.approx(counterexamples[0]["margin"], abs=1e-6)
-
-
-BURGER_COMPENSATED = [
-    "plant.model=turtlebot3",
-    "robot.wheel_speed_max=0.2097",
-    "controller.response.lag_s=0.1",
-    "controller.response.latency_s=0.055",
-    "controller.response.bound_error=true",
-]
 
 
 def test_verify_on_the_burger_samples_its_hidden_state_and_the_compensated_controller_keeps_every_promise():

@@ -12,7 +12,7 @@ from drake_mpccbf.perception.lidar import Sweep, simulate_scan
 from drake_mpccbf.perception.raycast import ray_circle_distances, ray_segment_distances
 from drake_mpccbf.perception.tracker import ObstacleTracker, Track, detect_circles
 from drake_mpccbf.port_values import LaserScan, Obstacle, ObstacleList
-from drake_mpccbf.scenario import EstimatorConfig, LidarConfig, ScenarioError, load_scenario
+from drake_mpccbf.scenario import BURGER_COMPENSATED, EstimatorConfig, LidarConfig, ScenarioError, load_scenario
 from drake_mpccbf.systems import Lidar2d, ObstacleField
 from drake_mpccbf.systems.estimator import PoseHistory
 
@@ -152,10 +152,7 @@ def test_the_sweep_settings_are_checked():
     load_scenario("paper-static", instant)  # nor the Burger's, when it neither sweeps nor arrives late
 
 
-BURGER = [
-    "plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", "controller.response.lag_s=0.1",
-    "controller.response.latency_s=0.055", "controller.response.bound_error=true",
-]  # fmt: skip
+BURGER = list(BURGER_COMPENSATED)
 
 
 def test_undistortion_halves_the_estimators_error_on_the_burger():

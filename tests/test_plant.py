@@ -7,7 +7,14 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from drake_mpccbf import plant
-from drake_mpccbf.scenario import PlantConfig, RobotLimits, ScenarioError, load_scenario, validate_scenario
+from drake_mpccbf.scenario import (
+    BURGER_COMPENSATED,
+    PlantConfig,
+    RobotLimits,
+    ScenarioError,
+    load_scenario,
+    validate_scenario,
+)
 from drake_mpccbf.systems import DifferentialDriveRobot
 from drake_mpccbf.viability.kernel import KernelSpec, spec_for
 
@@ -371,9 +378,7 @@ def test_a_drifting_burger_stops_where_its_odometry_says_and_is_judged_by_the_tr
     from drake_mpccbf.simulation import simulate
 
     overrides = [
-        "plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", "controller.response.lag_s=0.1",
-        "controller.response.latency_s=0.055", "controller.response.bound_error=true", "goal_tolerance=0.05",
-        "plant.wheel_slip=[0.02, 0.0]", "plant.gyro_bias_rad_s=0.003",
+        *BURGER_COMPENSATED, "goal_tolerance=0.05", "plant.wheel_slip=[0.02, 0.0]", "plant.gyro_bias_rad_s=0.003",
     ]  # fmt: skip
     s = simulate(load_scenario("paper-static", overrides)).summary
     odometry = s["odometry"]

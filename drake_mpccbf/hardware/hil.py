@@ -124,6 +124,7 @@ def _run_with(participant, scenario: Scenario, out: Path, options: HilOptions) -
             signal.signal(s, handler)
     summary["round_trip_ms"] = _timing_ms(pongs)
     summary["odometry_rejected"] = adapter.rejected_odometry
+    summary["scans_stamped_by_arrival"] = adapter.scans_stamped_by_arrival  # headers the clock cannot have made
     summary["zero_commands"] = adapter.zero_reasons
     summary["bag"] = {"path": str(out / "run.mcap"), "messages": recorder.counts}
     write_json(out / "summary.json", summary)  # strict JSON: NaN and infinities as null

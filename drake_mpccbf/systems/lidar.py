@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses as dc
-import functools
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -66,13 +65,9 @@ class Lidar2d(LeafSystem):
             self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self.UpdateScan)
         else:
             self._flight_index = self.DeclareAbstractState(AbstractValue.Make(_SweepsInFlight()))
-            offsets = tick_offsets(sample_s)
-            ticks_per_sweep = round(config.period / PLANT_TICK_S)
-            for j, offset in enumerate(offsets):
-                starts = functools.partial(self._starts_sweep, j, offset, sample_s, len(offsets), ticks_per_sweep)
-                self.DeclarePeriodicUnrestrictedUpdateEvent(
-                    sample_s, offset, lambda context, state, starts=starts: self.UpdateSweep(context, state, starts)
-                )
+            self._ticks_per_sweep = round(config.period / PLANT_TICK_S)
+            for offset in tick_offsets(sample_s):
+                self.DeclarePeriodicUnrestrictedUpdateEvent(sample_s, offset, self.UpdateSweep)
 
     def UpdateScan(self, context: Context, state: State) -> None:
         if context.get_time() > self._config.fail_after_s:
@@ -87,15 +82,10 @@ class Lidar2d(LeafSystem):
         )
         state.get_mutable_abstract_state(self._scan_index).set_value(scan)
 
-    @staticmethod
-    def _starts_sweep(j: int, offset: float, sample_s: float, per_sample: int, per_sweep: int, t: float) -> bool:
-        """Whether the tick at t (the j-th of its sample) starts a sweep: its index is a multiple of per_sweep."""
-        return (round((t - offset) / sample_s) * per_sample + j) % per_sweep == 0
-
-    def UpdateSweep(self, context: Context, state: State, starts_sweep) -> None:
+    def UpdateSweep(self, context: Context, state: State) -> None:
         t, config = context.get_time(), self._config
         flight = copy.deepcopy(context.get_abstract_state(self._flight_index).get_value())
-        starts = starts_sweep(t) and t <= config.fail_after_s
+        starts = round(t / PLANT_TICK_S) % self._ticks_per_sweep == 0 and t <= config.fail_after_s
         if t > config.fail_after_s:
             flight.sweep = None
         pose = self._pose_port.Eval(context).copy()

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
 from drake_mpccbf import plant as robot_plant
-from drake_mpccbf.scenario import PlantConfig, RobotLimits, tick_offsets
+from drake_mpccbf.scenario import PLANT_TICK_S, PlantConfig, RobotLimits, tick_offsets
 
 
 class DifferentialDriveRobot(LeafSystem):
@@ -58,8 +56,9 @@ class DifferentialDriveRobot(LeafSystem):
             self.DeclareVectorOutputPort("velocity", 2, self.CalcVelocity, state)
             # One event per tick of a sample, all with period dt: a tick falls at the very time of the controller's
             # sample (k dt is not always 10 k x 0.01 in floating point), and the LiDAR's ticks use the same times.
-            for j, offset in enumerate(tick_offsets(dt)):
-                self.DeclarePeriodicDiscreteUpdateEvent(dt, offset, functools.partial(self.UpdatePlant, j == 0))
+            self._ticks_per_sample = round(dt / PLANT_TICK_S)
+            for offset in tick_offsets(dt):
+                self.DeclarePeriodicDiscreteUpdateEvent(dt, offset, self.UpdatePlant)
 
     def UpdatePose(self, context: Context, next_state: DiscreteValues) -> None:
         """ideal: one step of eq. (1) under the command held at t_k."""
@@ -68,11 +67,10 @@ class DifferentialDriveRobot(LeafSystem):
             self._state_index, robot_plant.ideal_step(z, self._command_port.Eval(context), self._limits, self._dt)
         )
 
-    def UpdatePlant(self, sample: bool, context: Context, next_state: DiscreteValues) -> None:
-        """turtlebot3: one tick of the plant, sending the command latched at the last sample t_k (``sample``:
-        this tick is at t_k)."""
+    def UpdatePlant(self, context: Context, next_state: DiscreteValues) -> None:
+        """turtlebot3: one tick of the plant, sending the command latched at the last sample t_k."""
         command = context.get_discrete_state(self._latched_index).value()
-        if sample:
+        if round(context.get_time() / PLANT_TICK_S) % self._ticks_per_sample == 0:  # this tick is at t_k
             command = self._command_port.Eval(context).copy()
             next_state.set_value(self._latched_index, command)
         state = context.get_discrete_state(self._state_index).value()
