@@ -68,7 +68,13 @@ def add_autonomy(
         period = min(scenario.controller.dt, scenario.lidar.period, pose_period)
         estimator = builder.AddNamedSystem(
             "estimator",
-            LidarObstacleEstimator(scenario.estimator, period, scenario.sensor_health, scenario.all_walls()),
+            LidarObstacleEstimator(
+                scenario.estimator,
+                period,
+                scenario.sensor_health,
+                scenario.all_walls(),
+                sample_s=scenario.controller.dt,
+            ),
         )
         builder.Connect(scan, estimator.GetInputPort("scan"))
         builder.Connect(pose, estimator.GetInputPort("pose"))

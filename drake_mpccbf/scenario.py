@@ -851,12 +851,15 @@ def validate_scenario(scenario: Scenario) -> None:
     for key in ("range_tolerance", "max_range_noise", "max_age_s"):
         _require(getattr(h, key) > 0, f"sensor_health.{key}", f"must be > 0, got {getattr(h, key)}")
     if s.perception == "lidar":
-        oldest = s.lidar.period + c.dt  # a scan waits up to one period, its estimate reaches the controller a dt later
+        # A scan waits up to one period (a turning one's estimate is held at its last beam, which arrives
+        # plant.scan_latency_s later), and its estimate reaches the controller a dt later.
+        latency = s.plant.scan_timing(s.lidar.period)[1]
+        oldest = s.lidar.period + latency + c.dt
         _require(
             h.max_age_s > oldest + 1e-9,
             "sensor_health.max_age_s",
-            f"must exceed lidar.period + controller.dt ({oldest:g} s), the age of every estimate at its oldest, "
-            f"or a working LiDAR leaves the robot blind; got {h.max_age_s}",
+            f"must exceed lidar.period + controller.dt{' + plant.scan_latency_s' if latency else ''} ({oldest:g} s), "
+            f"the age of every estimate at its oldest, or a working LiDAR leaves the robot blind; got {h.max_age_s}",
         )
     _require(
         h.max_pose_extrapolation_s >= 0,

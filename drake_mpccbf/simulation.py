@@ -44,13 +44,12 @@ def simulate(
     goal = scenario.goal.as_array()
     reported = [0.0]
 
-    dt = scenario.controller.dt
-
     def monitor(context):
         t = context.get_time()
-        if abs(t / dt - round(t / dt)) > 1e-9:  # between the samples (the turtlebot3 plant's ticks): not recorded
+        sampled = recorder.record(context)
+        if sampled is None:  # between the controller's samples (the plant's and the LiDAR's ticks)
             return EventStatus.Succeeded()
-        pose, _ = recorder.record(context)  # the odometry: the robot stops where it believes the goal is
+        pose, _ = sampled  # the odometry: the robot stops where it believes the goal is
         if progress and t - reported[0] >= 5.0:
             reported[0] = t
             print(f"  t = {t:5.1f} s  distance to goal {np.linalg.norm(pose_error(pose, goal)):.3f}", flush=True)

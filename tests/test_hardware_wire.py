@@ -329,5 +329,6 @@ def test_the_adapter_moves_the_odometry_on_to_now_with_its_twist():
         adapter._on_odometry(odometry_message(np.array([1.0, 2.0, 0.0]), [0.2, 1.0], time.time() + 5.0))
         context.SetTime(0.1)
         np.testing.assert_allclose(adapter.GetOutputPort("pose").Eval(context), [1.0, 2.0, 0.0], atol=1e-6)
+        assert adapter.odometry_taken_as_it_came == 1
     finally:
         adapter.stop()

@@ -135,11 +135,14 @@ def test_the_lidar_system_sends_a_sweep_after_it_ends_and_its_latency():
     assert scans[0.63] == pytest.approx(0.4)
 
 
-def test_a_failing_sensor_drops_the_sweep_it_is_taking():
-    diagram, lidar, simulator = _lidar_diagram(sweep_s=0.2, latency_s=0.0, fail_after_s=0.3)
-    simulator.AdvanceTo(1.0)
+@pytest.mark.parametrize(("fail_after_s", "last_stamp"), [(0.3, 0.0), (0.6, 0.4)])
+def test_a_failing_sensor_loses_the_sweep_it_is_taking(fail_after_s, last_stamp):
+    """At 0.3 s the sweep from 0.2 s is lost. At 0.6 s the sweep from 0.4 s has just ended: it arrives (the tick
+    at 6 x 0.1 = 0.6000000000000001 s used to count as after the failure and lose it)."""
+    diagram, lidar, simulator = _lidar_diagram(sweep_s=0.2, latency_s=0.0, fail_after_s=fail_after_s)
+    simulator.AdvanceTo(1.5)
     scan = lidar.GetOutputPort("scan").Eval(lidar.GetMyContextFromRoot(simulator.get_context()))
-    assert scan.stamp == pytest.approx(0.0)  # the sweep from 0.2 s was not finished when it failed
+    assert scan.stamp == pytest.approx(last_stamp)
 
 
 def test_the_sweep_settings_are_checked():
@@ -148,6 +151,8 @@ def test_the_sweep_settings_are_checked():
     with pytest.raises(ScenarioError, match="lidar.period.*multiple of the turtlebot3 plant's 0.01 s tick"):
         load_scenario("paper-static", ["plant.model=turtlebot3", "lidar.period=0.205"])
     load_scenario("paper-static", ["lidar.period=0.205"])  # the ideal plant's scan is taken at once
+    with pytest.raises(ScenarioError, match=r"max_age_s.*\+ plant.scan_latency_s \(0.5 s\)"):
+        load_scenario("paper-static", ["plant.model=turtlebot3", "plant.scan_latency_s=0.2"])  # blind every scan
     instant = ["plant.model=turtlebot3", "plant.lidar_sweep=false", "plant.scan_latency_s=0", "lidar.period=0.205"]
     load_scenario("paper-static", instant)  # nor the Burger's, when it neither sweeps nor arrives late
 
@@ -167,3 +172,40 @@ def test_undistortion_halves_the_estimators_error_on_the_burger():
 
     undistorted, distorted = rmse(), rmse("estimator.undistort=false")
     assert undistorted < 0.012 and distorted > 2 * undistorted, (undistorted, distorted)
+
+
+def test_the_estimator_samples_the_pose_before_the_robot_ticks_on():
+    """Under a sweep the estimator samples the pose every 0.05 s. Declared with period 0.05, some of its samples
+    fell one floating-point step after the robot's tick at the same instant (2.0500000000000003 against 2.05),
+    so its history held the pose 10 ms later than its time: 5 of the first 32 mid-sample poses."""
+    from drake_mpccbf.diagram import build_closed_loop
+
+    loop = build_closed_loop(load_scenario("paper-dynamic", [*BURGER, "perception=lidar"]))
+    simulator = Simulator(loop.diagram)
+    robot = loop.robot.GetMyContextFromRoot(simulator.get_context())
+    truth = {0: loop.robot.GetOutputPort("odometry").Eval(robot).copy()}
+    for k in range(321):  # the pose at each tick, read between the ticks
+        simulator.AdvanceTo(k * 0.01 + 0.005)
+        truth[k + 1] = loop.robot.GetOutputPort("odometry").Eval(robot).copy()
+    estimator = loop.estimator.GetMyContextFromRoot(simulator.get_context())
+    history = estimator.get_abstract_state(loop.estimator._history_index).get_value()
+    assert len(history.times) > 30
+    for t, pose in zip(history.times, history.poses, strict=True):
+        np.testing.assert_array_equal(pose, truth[round(t / 0.01)], err_msg=f"the pose sampled at {t!r}")
+
+
+def test_a_run_records_each_scan_with_its_timing_and_its_bag_logs_it_on_arrival(tmp_path):
+    """A recorded sweep was rebuilt as a scan taken at once, and the simulated bag logged it at its first beam,
+    0.23 s before it could have arrived."""
+    from drake_mpccbf.hardware.bag import read_bag, write_run_bag
+    from drake_mpccbf.simulation import simulate
+
+    for plant, lag in (("turtlebot3", 0.23), ("ideal", 0.0)):
+        result = simulate(load_scenario("paper-static", [f"plant.model={plant}", "time_limit_s=2"]))
+        s = result.signals
+        np.testing.assert_allclose(s["scan_arrival_s"] - s["scan_stamp"], lag, atol=1e-9)
+        scans = result.scans()
+        expected = 0.2 / np.array([len(scan.ranges) for scan in scans]) if lag else 0.0
+        np.testing.assert_allclose([scan.time_increment for scan in scans], expected)
+        logged = [t for t, _ in read_bag(write_run_bag(result, tmp_path / f"{plant}.mcap"))["/scan"]]
+        np.testing.assert_allclose(logged, s["scan_arrival_s"], atol=1e-6)

@@ -6,15 +6,15 @@ Ports (as ``DifferentialDriveRobot`` and ``Lidar2d``):
     is sent. Otherwise the command is sent as the controller chose it, fallbacks included: the checked fallback
     is the safe command, the same one ``simulate`` applies (next to an approaching obstacle stopping is not).
   pose (output): [x, y, theta] (3,) from ``/odom``, yaw from the quaternion, moved on with the message's twist
-    from its header's time to now (at most ``MAX_POSE_LEAD_S``): /odom comes every 50 ms, and a pose that old
-    would be placed, by the estimator's history, where the robot was up to 50 ms earlier. Without a believable
-    header (see scan) the pose is taken as it came.
+    from its header's time to now when that is at most ``MAX_POSE_LEAD_S``: /odom comes every 50 ms, and a pose
+    that old would be placed, by the estimator's history, where the robot was up to 50 ms earlier. An older
+    pose, or one whose header is in the future, is taken as it came (counted: ``odometry_taken_as_it_came``).
   scan (output): ``LaserScan`` from ``/scan``, stamped on the Diagram's clock with its header's time, the first
     beam's (sensor_msgs/LaserScan's convention), and its ``time_increment``: the estimator places each beam with
     the pose when it was taken. The header is on the robot's clock, which must be synchronised with this
-    computer's (chrony or NTP, as any ROS 2 system with more than one computer needs); a header stamp in the
-    future or older than ``stale_after_s`` is not believed: that scan is stamped by its arrival, and counted
-    (``scans_stamped_by_arrival``).
+    computer's (chrony or NTP, as any ROS 2 system with more than one computer needs). A header that says the
+    scan came more than ``stale_after_s`` before it arrived, or after it (beyond ``CLOCK_TOLERANCE_S``), is not
+    believed: that scan is stamped by its arrival, and counted (``scans_stamped_by_arrival``).
 
 Safety: commands are clipped and truncated to 0.01 as the robot does. A watchdog thread, independent of the
 Diagram, sends zero whenever odometry or scans are older than ``stale_after_s`` (0.5 s) or the Diagram has
@@ -39,7 +39,8 @@ from drake_mpccbf.port_values import ControllerDiagnostics, LaserScan
 from drake_mpccbf.scenario import Scenario
 
 STALE_AFTER_S = 0.5
-MAX_POSE_LEAD_S = 0.1  # [s] the odometry is moved on by its twist at most this far
+MAX_POSE_LEAD_S = 0.1  # [s] the odometry is moved on by its twist only when at most this old
+CLOCK_TOLERANCE_S = 0.02  # [s] a header this far in the future is still believed (synchronised clocks differ)
 
 
 class TurtleBot3Adapter(LeafSystem):
@@ -60,6 +61,8 @@ class TurtleBot3Adapter(LeafSystem):
         self._motion: tuple[np.ndarray, np.ndarray, float] | None = None  # the latest pose, its twist and stamp
         self.rejected_odometry = 0
         self.scans_stamped_by_arrival = 0
+        self.odometry_taken_as_it_came = 0  # poses not moved on: too old, or their header unbelievable
+        self._judged_motion = None
         self._stamped_scan: tuple[object, LaserScan] | None = None  # the latest message and its LaserScan
         self._writer = participant.writer("/cmd_vel", msg.TwistStamped if stamped else msg.Twist, RELIABLE)
         participant.reader("/odom", msg.Odometry, RELIABLE, self._on_odometry)
@@ -112,9 +115,12 @@ class TurtleBot3Adapter(LeafSystem):
         motion = self._motion
         if motion is not None and motion[0] is pose:
             lead = time.time() - motion[2]
-            if 0.0 <= lead <= MAX_POSE_LEAD_S:
-                pose = unicycle_step(pose, motion[1], lead)
+            if -CLOCK_TOLERANCE_S <= lead <= MAX_POSE_LEAD_S:
+                pose = unicycle_step(pose, motion[1], max(lead, 0.0))
                 pose[2] = wrap_angle(pose[2])
+            elif motion is not self._judged_motion:
+                self.odometry_taken_as_it_came += 1  # older than MAX_POSE_LEAD_S, or a header from another clock
+            self._judged_motion = motion
         output.SetFromVector(pose)
 
     def _calc_scan(self, context: Context, output: AbstractValue) -> None:
@@ -123,9 +129,10 @@ class TurtleBot3Adapter(LeafSystem):
             output.set_value(LaserScan(stamp=float("nan")))
             return
         if self._stamped_scan is None or self._stamped_scan[0] is not message:
-            # Stamped once, when the Diagram first sees it: on its clock, its header's age back from now.
+            # Stamped once, when the Diagram first sees it: on its clock, its header's age back from now. The
+            # header is believed when it came before the message did, by less than stale_after_s.
             header_age = time.time() - msg.seconds(message.header.stamp)
-            if not 0.0 <= header_age <= self._stale_after:
+            if not -CLOCK_TOLERANCE_S <= header_age - age <= self._stale_after:
                 header_age = age  # an unsynchronised clock (or no stamp): the arrival is the best there is
                 self.scans_stamped_by_arrival += 1
             lidar = self._scenario.lidar

@@ -73,8 +73,9 @@ def write_run_bag(result, path: Path | str) -> Path:
                 "dcbf_margin": float(s["dcbf_margin"][k]), "reason": str(s["reason"][k]),
             }  # fmt: skip
             recorder.write("/drake_mpccbf/diagnostics", msg.String(to_strict_json(record)), t)
-        for scan in result.scans():
-            recorder.write("/scan", scan_message(scan, scan.stamp), scan.stamp)
+        arrivals = s.get("scan_arrival_s", s.get("scan_stamp", []))
+        for scan, arrival in zip(result.scans(), arrivals, strict=True):  # logged when it reached the estimator
+            recorder.write("/scan", scan_message(scan, scan.stamp), float(arrival))
     finally:
         recorder.close()
     return Path(path)

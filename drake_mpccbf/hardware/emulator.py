@@ -32,7 +32,7 @@ from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant
 from drake_mpccbf.hardware.hil import PING_TOPIC, PONG_TOPIC, START_TOPIC
 from drake_mpccbf.hardware.ros2_conversions import command_of, odometry_message, scan_message
-from drake_mpccbf.perception.lidar import Sweep
+from drake_mpccbf.perception.lidar import TurningLidar
 from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.scenario import ODOM_PERIOD_S, PLANT_TICK_S, Scenario, true_obstacles
 
@@ -84,8 +84,7 @@ class TurtleBot3Emulator:
             signal.signal(sig, self.stop)
         start = time.monotonic()
         self.clock_zero_s = time.time()  # the stamps are ROS time, as a robot's: this clock, from here
-        sweep_s, latency_s = self.scenario.plant.scan_timing(self._lidar.period)
-        sweep, in_flight, previous = None, [], None  # sweep: (Sweep, its first tick); in_flight: (arrival, that, scan)
+        lidar = TurningLidar(self._lidar, *self.scenario.plant.scan_timing(self._lidar.period))
         next_odom = next_scan = 0.0
         step = 0
         while not self._stop:
@@ -96,7 +95,7 @@ class TurtleBot3Emulator:
                 # To the tick: the obstacles start over with the run, and /odom and /scan at its clock's multiples.
                 self._starts_seen, self.run_start_s = self.run_start.count, t
                 next_odom = next_scan = t
-                sweep, in_flight, previous = None, [], None  # the sensor starts over on the run's clock
+                lidar = TurningLidar(lidar.config, lidar.sweep_s, lidar.latency_s)  # it starts over with the run
             # The scenario's clock: the run's, or the emulator's before any run; faults count from a run's start.
             scenario_t = t if self.run_start_s is None else t - self.run_start_s
             run_t = -math.inf if self.run_start_s is None else scenario_t
@@ -104,22 +103,15 @@ class TurtleBot3Emulator:
                 next_odom += ODOM_PERIOD_S
                 pose = self.odometry if run_t < self.nan_odometry_after_s else np.full(3, np.nan)
                 self._odom.write(odometry_message(pose, self.velocity, self.clock_zero_s + t))
-            obstacles = true_obstacles(self.scenario.obstacles, scenario_t)
-            starts = t >= next_scan - 1e-9 and run_t <= self._lidar.fail_after_s
+            starts = t >= next_scan - 1e-9
             if starts:
                 next_scan += self._lidar.period
-            for begun in ([sweep] if sweep else []) + (
-                [(Sweep(self._lidar, scenario_t, sweep_s), t)] if starts else []
-            ):
-                # The beams due by now, each from the pose between the last tick's and this one's (as simulate's).
-                begun[0].cast(self.pose, obstacles, *self._walls, scenario_t, previous)
-                sweep = None if begun[0].done else begun
-                if begun[0].done and self._rng.random() >= self.scan_drop:
-                    in_flight.append((begun[1] + sweep_s + latency_s, begun[1], begun[0].scan()))
-            while in_flight and in_flight[0][0] <= t + 1e-9:
-                _, first_beam, scan = in_flight.pop(0)
-                self._scan.write(scan_message(scan, self.clock_zero_s + first_beam))
-            previous = (scenario_t, self.pose.copy())
+            obstacles = true_obstacles(self.scenario.obstacles, scenario_t)
+            alive = run_t <= self._lidar.fail_after_s + 1e-9
+            for scan in lidar.tick(scenario_t, self.pose, obstacles, self._walls, starts, alive):
+                if self._rng.random() >= self.scan_drop:
+                    first_beam = scan.stamp + (t - scenario_t)  # on the emulator's clock
+                    self._scan.write(scan_message(scan, self.clock_zero_s + first_beam))
             sample, _ = self.command.get()
             self._tick(np.zeros(2) if sample is None else command_of(sample))
             step += 1

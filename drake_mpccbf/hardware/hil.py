@@ -25,7 +25,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 
-from drake_mpccbf.diagram import add_autonomy, add_live_view, odometry_period
+from drake_mpccbf.diagram import add_autonomy, add_live_view
 from drake_mpccbf.dynamics import pose_error
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
@@ -38,7 +38,7 @@ from drake_mpccbf.runs.folder import to_strict_json, write_json
 from drake_mpccbf.runs.metrics import percentiles_ms
 from drake_mpccbf.runs.recorder import LoopRecorder
 from drake_mpccbf.runs.result import write_run_folder
-from drake_mpccbf.scenario import Scenario, true_obstacles
+from drake_mpccbf.scenario import ODOM_PERIOD_S, Scenario, true_obstacles
 from drake_mpccbf.systems import ObstacleField
 
 PING_TOPIC, PONG_TOPIC = "/drake_mpccbf/ping", "/drake_mpccbf/pong"
@@ -125,6 +125,7 @@ def _run_with(participant, scenario: Scenario, out: Path, options: HilOptions) -
     summary["round_trip_ms"] = _timing_ms(pongs)
     summary["odometry_rejected"] = adapter.rejected_odometry
     summary["scans_stamped_by_arrival"] = adapter.scans_stamped_by_arrival  # headers the clock cannot have made
+    summary["odometry_taken_as_it_came"] = adapter.odometry_taken_as_it_came
     summary["zero_commands"] = adapter.zero_reasons
     summary["bag"] = {"path": str(out / "run.mcap"), "messages": recorder.counts}
     write_json(out / "summary.json", summary)  # strict JSON: NaN and infinities as null
@@ -180,7 +181,7 @@ def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: P
     oracle = scenario.perception == "oracle"
     _, controller, estimator, seen = add_autonomy(
         builder, scenario, pose, None if oracle else scan, field.GetOutputPort("obstacles_W"),
-        pose_period=odometry_period(scenario),
+        pose_period=ODOM_PERIOD_S,  # a real LDS-02 sweeps whatever the scenario's plant: /odom's every pose
     )  # fmt: skip
     builder.Connect(controller.GetOutputPort("command"), adapter.GetInputPort("command"))
     builder.Connect(controller.GetOutputPort("diagnostics"), adapter.GetInputPort("diagnostics"))
@@ -207,7 +208,10 @@ def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: P
     def monitor(context):
         if interrupted:
             return EventStatus.ReachedTermination(diagram, "signal")
-        pose, d = loop.record(context)
+        sampled = loop.record(context)
+        if sampled is None:  # between the controller's samples (the estimator's pose samples)
+            return EventStatus.Succeeded()
+        pose, d = sampled
         if d.time == d.time and d.time != last_logged[0]:  # a new controller sample
             last_logged[0] = d.time
             sample_wall.append(time.monotonic())

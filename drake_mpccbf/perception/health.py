@@ -63,7 +63,7 @@ def judge_scan(
     poses = beam_poses(scan, pose)
     angles = poses[:, 2] + scan.angles()
     directions = np.column_stack([np.cos(angles), np.sin(angles)])
-    origin = poses[:, :2] if np.ndim(pose) == 2 else poses[0, :2]  # one origin for all is cheaper
+    origin = poses[:, :2]
     wall = ray_segment_distances(origin, directions, wall_starts, wall_ends)
     track = np.full(len(ranges), np.inf)
     if len(confirmed):

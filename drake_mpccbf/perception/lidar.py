@@ -120,3 +120,59 @@ def simulate_scan(
     sweep = Sweep(config, stamp)
     sweep.cast(pose, obstacles, wall_starts, wall_ends)
     return sweep.scan()
+
+
+class TurningLidar:
+    """The LDS-02 as it turns, tick by tick: ``Lidar2d`` (simulate) and the emulator run this one piece.
+
+    Each ``tick`` takes the beams of the sweep in progress due by then (each from the pose interpolated between
+    the last tick's and this one's), starts a sweep when told, and returns the scans that arrive by then:
+    ``latency_s`` after their last beam, stamped with their first beam's time. A failed sensor takes no beam:
+    the sweep it was taking is lost.
+    """
+
+    def __init__(self, config: LidarConfig, sweep_s: float, latency_s: float):
+        """``sweep_s`` [s]: how long a sweep takes, at most ``config.period`` (0: at one instant)."""
+        if not 0.0 <= sweep_s <= config.period + 1e-12:
+            raise ValueError(f"a sweep of {sweep_s} s does not fit in the LiDAR's {config.period} s period")
+        self.config, self.sweep_s, self.latency_s = config, sweep_s, latency_s
+        self.sweep: Sweep | None = None
+        self.in_flight: list[tuple[float, LaserScan]] = []  # (when it arrives [s], scan), in that order
+        self.previous: tuple[float, np.ndarray] | None = None  # the last tick's time [s] and pose (3,)
+
+    def __deepcopy__(self, memo: dict) -> TurningLidar:
+        """A copy with a sweep and a queue of its own (Drake clones it with its state); the scans are shared."""
+        copied = copy.copy(self)
+        copied.sweep, copied.in_flight = copy.deepcopy(self.sweep), list(self.in_flight)
+        return copied
+
+    def tick(
+        self,
+        t: float,
+        pose: np.ndarray,
+        obstacles: ObstacleList,
+        walls: tuple[np.ndarray, np.ndarray],
+        starts: bool,
+        alive: bool = True,
+    ) -> list[LaserScan]:
+        """One tick at t [s] from pose (3,): ``starts``, a sweep begins now; not ``alive``, the sensor has failed.
+        Returns the scans that arrive by t, oldest first."""
+        pose = np.array(pose, dtype=float)
+        if not alive:
+            self.sweep = None
+        elif self.sweep is not None:
+            self._take(t, pose, obstacles, walls)  # it ends as the next one starts
+        if starts and alive:
+            self.sweep = Sweep(self.config, t, self.sweep_s)
+            self._take(t, pose, obstacles, walls)
+        self.previous = (t, pose)
+        arrived = [scan for when, scan in self.in_flight if when <= t + 1e-9]
+        self.in_flight = self.in_flight[len(arrived) :]
+        return arrived
+
+    def _take(self, t: float, pose: np.ndarray, obstacles: ObstacleList, walls) -> None:
+        self.sweep.cast(pose, obstacles, *walls, t, self.previous)
+        if self.sweep.done:
+            scan = self.sweep.scan()
+            self.in_flight.append((scan.end + self.latency_s, scan))
+            self.sweep = None

@@ -53,7 +53,7 @@ class Detection:
     radius: float
     rms: float
     points: np.ndarray
-    time: float = 0.0
+    time: float
 
 
 def beam_poses(scan: LaserScan, pose: np.ndarray) -> np.ndarray:
@@ -309,20 +309,24 @@ class ObstacleTracker:
     def _should_see(self, track: Track, scan: LaserScan, poses: np.ndarray) -> bool:
         """Whether the scan would have seen the track: in range and not hidden behind a nearer return.
 
-        ``poses`` (B, 3): the sensor's pose at each beam; the beam toward the track is found from the first
-        beam's pose, then from that beam's own (the sensor turns during the sweep)."""
+        ``poses`` (B, 3): the sensor's pose at each beam. The sensor turns during a sweep, so the beam toward the
+        track is found from the first beam's pose, then again from that beam's own pose."""
         if len(scan.ranges) == 0:
             return False
-        beam = 0
-        for _ in range(2):
-            offset = track.state[:2] - poses[beam, :2]
-            distance = np.linalg.norm(offset) - track.radius
-            bearing = (np.arctan2(offset[1], offset[0]) - poses[beam, 2] - scan.angle_min) % (2 * np.pi)
-            beam = int(round(bearing / scan.angle_increment)) % len(scan.ranges)
+        beam = self._beam_toward(track, scan, poses[0])
+        beam = self._beam_toward(track, scan, poses[beam])
+        distance = np.linalg.norm(track.state[:2] - poses[beam, :2]) - track.radius
         if distance > scan.range_max or distance < scan.range_min:
             return distance <= scan.range_max
         measured = scan.ranges[beam]
         return not (np.isfinite(measured) and measured < distance - self.config.gate)
+
+    @staticmethod
+    def _beam_toward(track: Track, scan: LaserScan, pose: np.ndarray) -> int:
+        """The index of the beam that points at the track's centre from pose (3,)."""
+        offset = track.state[:2] - pose[:2]
+        bearing = (np.arctan2(offset[1], offset[0]) - pose[2] - scan.angle_min) % (2 * np.pi)
+        return int(round(bearing / scan.angle_increment)) % len(scan.ranges)
 
     def _alive(self, track: Track, stamp: float) -> bool:
         if track.hits < self.config.confirm_hits:

@@ -1,10 +1,11 @@
 """One recorder of a running closed loop, shared by ``simulate`` and ``hil``.
 
-A Simulator monitor calls ``LoopRecorder.record`` after every step. With
-only periodic events at dt, steps end exactly at the samples t_k, before
-that instant's updates, so the recorder sees the pose z_k and the
-diagnostics of t_{k-1}; commands are matched to samples by the diagnostics'
-own time stamps. The true obstacles are the scenario's, moved on the
+A Simulator monitor calls ``LoopRecorder.record`` after every step. Steps
+end at every event time, before that instant's updates: at the samples t_k,
+where the recorder takes the pose z_k and the diagnostics of t_{k-1}
+(commands are matched to samples by the diagnostics' own time stamps), and
+between them where the turtlebot3 plant, a sweeping LiDAR or the estimator
+tick, where it takes only the scans and the estimator's reports. The true obstacles are the scenario's, moved on the
 Diagram's clock (in a HIL run against the emulator, that is the truth).
 ``LoopRecorder.result`` turns the samples into the run's signals and its
 summary (``runs.metrics.run_summary``).
@@ -56,7 +57,8 @@ class LoopRecorder:
         self._contexts: dict[str, Context] = {}
         self._samples: list[tuple[float, np.ndarray, ObstacleList]] = []
         self._diagnostics: dict[int, ControllerDiagnostics] = {}
-        self._scans: dict[float, object] = {}
+        self._scans: dict[float, tuple[object, float]] = {}  # stamp -> (scan, when it came onto the port)
+        self._previous_t: float | None = None
         self._estimates: dict[float, tuple[object, object]] = {}
         self._reports: dict[float, object] = {}  # the estimator's diagnostics after each judged scan
         self._ages = {"scan": [0.0], "estimate": [0.0]}  # the oldest scan and estimate the loop ran on [s]
@@ -66,30 +68,36 @@ class LoopRecorder:
             self._contexts[name] = self._ports[name].get_system().GetMyContextFromRoot(root)
         return self._ports[name].Eval(self._contexts[name])
 
-    def record(self, root: Context) -> tuple[np.ndarray, ControllerDiagnostics]:
-        """Sample the loop at the root context's time; returns the pose (3,) the robot knows (the odometry, when
-        recorded) and the latest decision."""
-        t = root.get_time()
-        pose = np.array(self._eval("pose", root), dtype=float)
-        self._samples.append((t, pose, true_obstacles(self.scenario.obstacles, t)))
-        for name, samples in self._by_sample.items():
-            if name in self._ports:
-                samples[round(t / self.scenario.controller.dt)] = np.array(self._eval(name, root), dtype=float)
-        known = self._by_sample["odometry"].get(round(t / self.scenario.controller.dt), pose)
-        latest = self._eval("diagnostics", root)
-        if latest.mode != "idle":
-            self._diagnostics[round(latest.time / self.scenario.controller.dt)] = latest
+    def record(self, root: Context) -> tuple[np.ndarray, ControllerDiagnostics] | None:
+        """Record the loop at the root context's time: the scans and the estimator's reports at every call, the
+        pose, the signals and the decision at the controller's samples. At a sample, returns the pose (3,) the
+        robot knows (the odometry, when recorded) and the latest decision; between samples, None."""
+        t, dt = root.get_time(), self.scenario.controller.dt
+        # A step ends before its instant's updates: a scan first seen now came at the previous call's updates.
+        previous, self._previous_t = self._previous_t, t
         if "scan" in self._ports:
             scan = self._eval("scan", root)
             if np.isfinite(scan.stamp):
-                self._scans[scan.stamp] = scan
+                self._scans.setdefault(scan.stamp, (scan, t if previous is None else previous))
             report, estimate = self._eval("report", root), self._eval("estimate", root)
             if np.isfinite(report.scan_stamp):
                 self._reports[report.scan_stamp] = report
                 if not report.blind_reason:  # a fresh view, not the last trusted one held while blind
                     self._estimates[report.scan_stamp] = (estimate, report)
-                self._ages["scan"].append(report.scan_age_s)
-                self._ages["estimate"].append(t - estimate.stamp)
+        if abs(t / dt - round(t / dt)) > 1e-9:
+            return None
+        pose = np.array(self._eval("pose", root), dtype=float)
+        self._samples.append((t, pose, true_obstacles(self.scenario.obstacles, t)))
+        for name, samples in self._by_sample.items():
+            if name in self._ports:
+                samples[round(t / dt)] = np.array(self._eval(name, root), dtype=float)
+        known = self._by_sample["odometry"].get(round(t / dt), pose)
+        latest = self._eval("diagnostics", root)
+        if latest.mode != "idle":
+            self._diagnostics[round(latest.time / dt)] = latest
+        if "scan" in self._ports and np.isfinite(report.scan_stamp):  # what the controller ran on
+            self._ages["scan"].append(report.scan_age_s)
+            self._ages["estimate"].append(t - estimate.stamp)
         return known, latest
 
     def result(self, name: str = "") -> RunResult:
@@ -121,10 +129,12 @@ def _health_signals(reports: dict) -> dict[str, np.ndarray]:
 
 
 def _perception_signals(scans: dict, estimates: dict) -> dict[str, np.ndarray]:
-    """Scans (S, B_max) NaN-padded and estimates (E, T_max, 7) NaN-padded; empty without LiDAR."""
+    """Scans (S, B_max) NaN-padded with their timing, and estimates (E, T_max, 7) NaN-padded; empty without LiDAR.
+
+    ``scans``: {stamp: (LaserScan, when it was first on the port [s])}."""
     if not scans:
         return {}
-    scan_list = [scans[k] for k in sorted(scans)]
+    scan_list = [scans[k][0] for k in sorted(scans)]
     width = max(len(scan.ranges) for scan in scan_list)
     ranges = np.full((len(scan_list), width), np.nan)
     for i, scan in enumerate(scan_list):
@@ -143,6 +153,8 @@ def _perception_signals(scans: dict, estimates: dict) -> dict[str, np.ndarray]:
         "scan_beams": np.array([len(scan.ranges) for scan in scan_list]),
         "scan_angle_min": np.array([scan.angle_min for scan in scan_list]),
         "scan_angle_increment": np.array([scan.angle_increment for scan in scan_list]),
+        "scan_time_increment": np.array([scan.time_increment for scan in scan_list]),
+        "scan_arrival_s": np.array([scans[k][1] for k in sorted(scans)]),
         "estimate_stamp": np.array([estimate.stamp for estimate, _ in frames]),
         "estimates": table,
         "estimate_ids": ids,

@@ -32,6 +32,7 @@ class RunResult:
                 range_min=lidar.range_min,
                 range_max=lidar.range_max,
                 scan_time=lidar.period,
+                time_increment=float(s["scan_time_increment"][i]) if "scan_time_increment" in s else 0.0,
             )
             for i, stamp in enumerate(s.get("scan_stamp", []))
         ]

@@ -24,7 +24,7 @@ from drake_mpccbf.port_values import (
     ObstacleList,
     SharedValue,
 )
-from drake_mpccbf.scenario import EstimatorConfig, SensorHealthConfig, WallConfig
+from drake_mpccbf.scenario import PLANT_TICK_S, EstimatorConfig, SensorHealthConfig, WallConfig, tick_offsets
 
 
 @dc.dataclass(frozen=True)
@@ -96,7 +96,7 @@ class LidarObstacleEstimator(LeafSystem):
       pose: robot pose [x, y, theta], shape (3,) [m, m, rad].
     Output ports:
       obstacles_W: ``ObstacleList`` of the tracks (tentative ones flagged),
-        stamped with their scan's time (consumers predict forward with the
+        stamped with their scan's last beam (consumers predict forward with the
         estimated velocity), each with its centre covariance; the stamp is
         NaN until the first scan has been processed. After an unhealthy scan
         it is the last healthy view with ``blind_reason`` set.
@@ -104,7 +104,8 @@ class LidarObstacleEstimator(LeafSystem):
 
     Runs every ``period`` (the pose sample period, at most the scan period):
     it records the pose, and when a new scan has arrived it places it with the
-    pose at the scan's stamp (interpolated in the recorded history, as a tf
+    pose at the scan's stamp, or each beam of a sweep taken over time with the
+    pose at its own time (``config.undistort``; interpolated in the recorded history, as a tf
     lookup would on the robot, or extrapolated at most
     ``health.max_pose_extrapolation_s`` ahead; a scan it cannot place is
     counted in the diagnostics, never dropped silently), judges it against the
@@ -121,7 +122,11 @@ class LidarObstacleEstimator(LeafSystem):
         health: SensorHealthConfig | None = None,
         walls: typing.Sequence[WallConfig] = (),
         history_s: float = 2.0,
+        sample_s: float | None = None,
     ):
+        """``sample_s``: the controller's dt; when ``period`` is whole ticks of it, the events are declared as the
+        robot's ticks are (``scenario.tick_offsets``), so a pose is sampled at the very time the robot ticks,
+        before it moves on (k x 0.05 is not always 0.05 + j x 0.1 in floating point)."""
         super().__init__()
         self._history_s = history_s
         self._config = config
@@ -136,7 +141,12 @@ class LidarObstacleEstimator(LeafSystem):
         self._history_index = self.DeclareAbstractState(AbstractValue.Make(PoseHistory()))
         self.DeclareStateOutputPort("obstacles_W", self._estimates_index)
         self.DeclareStateOutputPort("diagnostics", self._diagnostics_index)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self.UpdateEstimates)
+        ticks, samples = period / PLANT_TICK_S, (sample_s or period) / period
+        if sample_s and abs(ticks - round(ticks)) < 1e-9 and abs(samples - round(samples)) < 1e-9:
+            for offset in tick_offsets(sample_s)[:: round(ticks)]:
+                self.DeclarePeriodicUnrestrictedUpdateEvent(sample_s, offset, self.UpdateEstimates)
+        else:
+            self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self.UpdateEstimates)
 
     def UpdateEstimates(self, context: Context, state: State) -> None:
         t = context.get_time()

@@ -9,6 +9,7 @@ from pydrake.systems.framework import Context, EventStatus, LeafSystem
 
 from drake_mpccbf.port_values import NOT_OBSERVED, ControllerDiagnostics, LaserScan
 from drake_mpccbf.scenario import Scenario
+from drake_mpccbf.systems.estimator import PoseHistory
 from drake_mpccbf.visualization.scene import LiveSink, Scene, SceneFrame, lidar_points, top_view
 
 
@@ -21,7 +22,8 @@ class MeshcatLiveView(LeafSystem):
       diagnostics: ``ControllerDiagnostics`` (prediction and reference).
       scan: ``LaserScan`` and obstacles_seen: ``ObstacleList`` (the estimates), with LiDAR only.
 
-    A periodic publish at the controller's dt; no state, no outputs.
+    A periodic publish at the controller's dt; no state, no outputs. It keeps the poses it drew for a second, to
+    place each scan with the pose when it was taken (each beam's, for a turning sensor): only drawing uses them.
     """
 
     def __init__(self, scenario: Scenario, meshcat: Meshcat):
@@ -30,6 +32,7 @@ class MeshcatLiveView(LeafSystem):
         self._scene = Scene(meshcat, scenario, lidar=self._lidar)
         self._sink = LiveSink(meshcat)
         self._last_scan = float("nan")
+        self._drawn = PoseHistory()
         top_view(meshcat, scenario)
         self._pose = self.DeclareVectorInputPort("pose", 3)
         self._truth = self.DeclareAbstractInputPort("obstacles_true", AbstractValue.Make(NOT_OBSERVED))
@@ -41,6 +44,7 @@ class MeshcatLiveView(LeafSystem):
 
     def _draw(self, context: Context) -> EventStatus:
         pose = self._pose.Eval(context)
+        self._drawn = self._drawn.appended(context.get_time(), pose, 1.0)
         diagnostics = self._diagnostics.Eval(context)
         frame = SceneFrame(
             pose=pose,
@@ -52,7 +56,8 @@ class MeshcatLiveView(LeafSystem):
             scan = self._scan.Eval(context)
             if np.isfinite(scan.stamp) and scan.stamp != self._last_scan:
                 self._last_scan = scan.stamp
-                frame.lidar_points = lidar_points(scan, pose)
+                placed, _ = self._drawn.placed_sweep(scan, 0.1)
+                frame.lidar_points = lidar_points(scan, pose if placed is None else placed)
             seen = self._seen.Eval(context)
             frame.estimates = np.column_stack([seen.centres(), seen.radii()]) if len(seen) else np.zeros((0, 3))
         self._scene.place(frame, self._sink)
