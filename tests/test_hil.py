@@ -196,6 +196,10 @@ def test_the_emulated_lidar_sees_the_obstacles_on_the_run_clock(tmp_path):
     estimator = result["summary"]["estimator"]
     assert estimator["samples"] > 20 and estimator["position_rmse_m"] < 0.05, estimator
     assert result["emulator"]["run_start_s"] > 3.0
+    # The run is recorded at the controller's samples, not at the estimator's 50 ms pose samples, which used to
+    # overwrite every other one (t = 0.05, 0.1, 0.25, 0.3, ...).
+    t = np.load(tmp_path / "run" / "signals.npz")["t"]
+    np.testing.assert_allclose(t, 0.1 * np.arange(len(t)), atol=1e-9)
 
 
 def test_a_failing_hil_run_ends_instead_of_hanging_at_exit(tmp_path):
