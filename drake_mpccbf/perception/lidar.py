@@ -1,4 +1,8 @@
-"""A simulated 2-D LiDAR like the LDS-02 (pure functions; the system is in systems/lidar.py)."""
+"""A simulated 2-D LiDAR like the LDS-02, without Drake (the system is in systems/lidar.py).
+
+``Sweep``: one sweep's beams, each taken from the pose of its own time; ``TurningLidar``: the turning sensor tick
+by tick, sweeps and their latency (simulate and the emulator); ``simulate_scan``: a scan taken at one instant.
+"""
 
 from __future__ import annotations
 
