@@ -195,7 +195,9 @@ def test_the_emulated_lidar_sees_the_obstacles_on_the_run_clock(tmp_path):
     assert result["hil_code"] == 1, result["hil_err"]
     estimator = result["summary"]["estimator"]
     assert estimator["samples"] > 20 and estimator["position_rmse_m"] < 0.05, estimator
-    assert result["emulator"]["run_start_s"] > 3.0
+    # The run began seconds into the emulator's clock (hil starts 3 s after the emulator, less the emulator's own
+    # start-up; 2.93 s on a loaded machine), so obstacles moving from the emulator's start would be far off.
+    assert result["emulator"]["run_start_s"] > 1.5
     # The run is recorded at the controller's samples, not at the estimator's 50 ms pose samples, which used to
     # overwrite every other one (t = 0.05, 0.1, 0.25, 0.3, ...).
     t = np.load(tmp_path / "run" / "signals.npz")["t"]
