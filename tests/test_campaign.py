@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.cli import main
+from drake_mpccbf.scenario import BURGER_COMPENSATED
 from drake_mpccbf.verification.campaign import (
     CONTROLLERS,
     FAMILIES,
@@ -97,6 +98,14 @@ def test_crossing_84_with_lidar_outruns_the_obstacle_it_runs_ahead_of():
     row = run_spec(RunSpec("crossing", 84, "lidar", "mpc_cbf"))
     assert row["success"] and row["min_h"] >= 0.0
     assert row["fallback_steps"] <= 5
+
+
+def test_mixed_24_on_the_burger_with_lidar_is_not_driven_into_a_mover_by_a_phantom():
+    # Regression: a tentative track (a fit across two statics, r 0.58 m) coasted hidden for 3 s, its keep-out
+    # growing by 3 sigma at 1.5 m/s until it held the robot; the kernel fallback fled it into a real mover
+    # (min h -0.145, collided). A hidden tentative track now dies at its second scan without a detection.
+    row = run_spec(RunSpec("mixed", 24, "lidar", "mpc_cbf_viability", overrides=BURGER_COMPENSATED))
+    assert not row["collision"] and row["min_h"] >= 0.0 and row["reached"]
 
 
 def test_a_campaign_on_another_plant_draws_the_same_scenarios():

@@ -102,6 +102,21 @@ def test_occluded_track_coasts():
     assert any(np.allclose(o.p_WO, [3.0, 0.0], atol=0.05) for o in out.obstacles)
 
 
+def test_a_hidden_tentative_track_does_not_coast():
+    # A track seen once has only the prior on its velocity (0.5 m/s std): coasting it while hidden grew its
+    # keep-out by 3 sigma = 1.5 m/s until it swallowed the robot (campaign mixed #24 on the Burger), and the
+    # fallback fled it into a real mover. It dies at its second scan without a detection, hidden or not.
+    tracker = ObstacleTracker(EstimatorConfig(confirm_hits=3, max_misses=4))
+    tracker.update(scan_of(circles((3.0, 0.0, 0.2)), stamp=0.0), np.zeros(3))
+    blocker = ObstacleList(0.0, (Obstacle(np.array([3.0, 0.0]), 0.2), Obstacle(np.array([1.0, 0.0]), 0.3)))
+    far_track = [
+        [o for o in tracker.update(scan_of(blocker, stamp=0.2 * k), np.zeros(3)).obstacles if o.p_WO[0] > 2.0]
+        for k in (1, 2)
+    ]
+    assert [len(tracks) for tracks in far_track] == [1, 0]
+    assert far_track[0][0].position_std() < 0.15  # 0.2 s of coasting: sigma about 0.1 m
+
+
 def test_varying_beam_counts_and_a_rotating_robot_track_a_moving_obstacle():
     tracker = ObstacleTracker(CONFIG)
     velocity = np.array([-0.1, 0.05])

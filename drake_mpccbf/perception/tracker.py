@@ -17,7 +17,9 @@
    is far better conditioned on the short arcs a LiDAR sees. A track is
    confirmed after ``confirm_hits`` detections and deleted after
    ``max_misses`` scans in which it should have been seen but was not
-   (occluded tracks coast); a tentative track dies at its second miss. The
+   (occluded confirmed tracks coast); a tentative track dies at its second scan
+   without a detection, hidden or not: seen once, its velocity is only the
+   prior's (0.5 m/s std), and coasting it grew its keep-out by 1.5 m/s. The
    tracks are held at the scan's last beam; a detection is a measurement at
    its own beams' mean time, so a mover seen early in the sweep is not taken
    for where it is at the sweep's end.
@@ -241,8 +243,10 @@ class ObstacleTracker:
         for t, d in zip(matched_tracks, matched_detections, strict=True):
             self._update_track(self.tracks[t], detections[d], stamp)
         for t, track in enumerate(self.tracks):
-            if t not in matched_tracks and self._should_see(track, scan, beam_poses(scan, pose)):
-                track.misses += 1
+            if t not in matched_tracks and (
+                not self._confirmed(track) or self._should_see(track, scan, beam_poses(scan, pose))
+            ):
+                track.misses += 1  # only a confirmed track, whose velocity is known, coasts while hidden
         for d, detection in enumerate(detections):
             if d not in matched_detections:
                 self._start_track(detection, stamp)
@@ -261,7 +265,7 @@ class ObstacleTracker:
                     v_WO=track.state[2:].copy(),
                     position_covariance=track.covariance[:2, :2].copy(),
                     track_id=track.track_id,
-                    confirmed=track.hits >= self.config.confirm_hits,
+                    confirmed=self._confirmed(track),
                 )
                 for track in self.tracks
             ),
@@ -328,7 +332,10 @@ class ObstacleTracker:
         bearing = (np.arctan2(offset[1], offset[0]) - pose[2] - scan.angle_min) % (2 * np.pi)
         return int(round(bearing / scan.angle_increment)) % len(scan.ranges)
 
+    def _confirmed(self, track: Track) -> bool:
+        return track.hits >= self.config.confirm_hits
+
     def _alive(self, track: Track, stamp: float) -> bool:
-        if track.hits < self.config.confirm_hits:
+        if not self._confirmed(track):
             return track.misses < 2 and stamp - track.last_detected < _COAST_LIMIT_S
         return track.misses < self.config.max_misses and stamp - track.last_detected < _COAST_LIMIT_S
