@@ -28,6 +28,9 @@ CONFIGURATIONS = {
     "turtlebot3, polygon, predicted, bounded": [
         "plant.model=turtlebot3", *POLYGON, *PREDICTED, "controller.response.bound_error=true",
     ],
+    "the same, solver sqp": [
+        "plant.model=turtlebot3", *POLYGON, *PREDICTED, "controller.response.bound_error=true", "controller.solver=sqp",
+    ],
     "the same, wheels slipping 2 % (the bound knows it)": [
         "plant.model=turtlebot3", *POLYGON, *PREDICTED, "controller.response.bound_error=true",
         "plant.wheel_slip=[0.02, -0.02]",

@@ -51,6 +51,7 @@ VARIANTS = {  # name -> scenario overrides
     # The third: it keeps the first step's condition for every pose within the derived bound of its prediction.
     "turtlebot3, polygon, predicted, bounded": list(BURGER_COMPENSATED),
     "the same, goal tolerance 0.05": [*BURGER_COMPENSATED, "goal_tolerance=0.05"],
+    "the same (tolerance 0.05), solver sqp": [*BURGER_COMPENSATED, "goal_tolerance=0.05", "controller.solver=sqp"],
 }  # fmt: skip
 FULL = VARIANTS["the same, goal tolerance 0.05"]
 DRIFT = {  # odometry errors (assumptions: plant.wheel_slip, plant.gyro_bias_rad_s), with the full compensation

@@ -425,10 +425,12 @@ def _compare(args: argparse.Namespace) -> Work:
         raise UsageError(f"--controller {unknown[0]!r} is unknown; controllers: {', '.join(CONTROLLERS)}")
     base = _load_scenario("paper-static", args.set)  # the base of every campaign scenario: checked now
     for controller in controllers:  # with each controller's kind, barrier and horizon too
+        label = f"--set with --controller {controller}"
         try:
             validate_scenario(with_controller(base, controller))
         except ScenarioError as error:
-            raise UsageError(f"--set with --controller {controller}: {error}") from error
+            raise UsageError(f"{label}: {error}") from error
+        _with_kernel_tables(with_controller(base, controller), label)
     out = prepare_output_folder(args.out, COMPARE_ARTEFACTS, args.force)
 
     def work() -> int:

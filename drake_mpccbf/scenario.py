@@ -754,16 +754,6 @@ def validate_scenario(scenario: Scenario) -> None:
         f"must be in [0, controller.dt ({c.dt} s)]: one command in flight; got {r.latency_s}",
     )
     _require(r.lag_s >= 0, "controller.response.lag_s", f"must be >= 0, got {r.lag_s}")
-    _require(
-        not (c.solver == "sqp" and c.kind == "mpc_cbf" and r.lag_s > 0),
-        "controller.response.lag_s",
-        f"is not modelled by the sqp solver mode yet: use solver ipopt or snopt, or 0; got {r.lag_s}",
-    )
-    _require(
-        not (c.solver == "sqp" and c.kind == "mpc_cbf" and r.bound_error),
-        "controller.response.bound_error",
-        "is not built into the sqp solver mode yet: use solver ipopt or snopt",
-    )
     _require(c.cbf_qp.lookahead >= 0, "controller.cbf_qp.lookahead", f"must be >= 0, got {c.cbf_qp.lookahead}")
     _require(
         len(c.cbf_qp.weights) == 2 and min(c.cbf_qp.weights) > 0,

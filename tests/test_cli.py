@@ -470,7 +470,6 @@ def test_argparse_errors_are_one_line_without_usage(capsys):
     ("overrides", "needle"),
     [
         (["controller.response.latency_s=0.2"], "'controller.response.latency_s' must be in [0, controller.dt"),
-        (["controller.solver=sqp", "controller.response.lag_s=0.1"], "is not modelled by the sqp solver mode yet"),
         (
             ["plant.model=turtlebot3", "controller.response.lag_s=0.1", "controller.response.latency_s=0.055",
              "controller.response.bound_error=true"],
@@ -487,7 +486,9 @@ def test_a_response_model_the_controller_cannot_keep_is_refused(tmp_path, capsys
 
 
 def test_compare_checks_its_overrides_with_every_controller_it_runs(tmp_path, capsys):
-    # The sqp mode has no lag model: valid for the CBF-QP that paper-static names, not for the MPC-CBF runs.
-    argv = ["compare", "--out", str(tmp_path / "c"), "--controller", "mpc_cbf", "--set", "controller.kind=cbf_qp",
-            "--set", "controller.solver=sqp", "--set", "controller.response.lag_s=0.1"]  # fmt: skip
-    assert_refused(capsys, argv, "--controller mpc_cbf", "is not modelled by the sqp solver mode yet")
+    # No kernel tables for a 0.3 m/s robot: valid for the distance barrier the overrides name, not for the
+    # viability controller's runs (they failed in the workers, after the distance runs had taken their time).
+    argv = ["compare", "--out", str(tmp_path / "c"), "--controller", "mpc_cbf", "--controller", "mpc_cbf_viability",
+            "--set", "controller.barrier=distance", "--set", "robot.v_max=0.3"]  # fmt: skip
+    assert_refused(capsys, argv, "--controller mpc_cbf_viability", "no viability kernel tables")
+    assert not (tmp_path / "c").exists()

@@ -5,16 +5,17 @@ import dataclasses as dc
 import numpy as np
 import pytest
 
-from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin
 from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
-from drake_mpccbf.dynamics import unicycle_step
+from drake_mpccbf.dynamics import rollout, unicycle_step
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import dcbf_can_bind
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem, _raise_eigenvalues
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
-from drake_mpccbf.scenario import ScenarioError, load_scenario, validate_scenario
+from drake_mpccbf.response import CommandResponse, ModelError, rollout_with_response
+from drake_mpccbf.scenario import BURGER_COMPENSATED, ScenarioError, load_scenario, validate_scenario
 from drake_mpccbf.simulation import simulate
 from drake_mpccbf.verification.solver_sweep import sweep_obstacles, sweep_scenario
 from drake_mpccbf.verification.target_matrix import target_failures
@@ -102,6 +103,66 @@ def test_cold_sqp_converges_to_the_ipopt_solution(qp_solver):
     np.testing.assert_allclose(sqp.inputs, nlp.inputs, atol=5e-3)  # IPOPT stops at dual error 1e-3
     np.testing.assert_allclose(sqp.states, nlp.states, atol=1e-3)
     assert sqp.cost == pytest.approx(nlp.cost, rel=1e-3, abs=1e-6)
+
+
+@pytest.mark.parametrize("barrier", ["distance", "viability"])
+def test_cold_sqp_converges_to_the_ipopt_solution_with_the_burgers_lag_and_error_bound(barrier):
+    """The same program with the response lag's velocities S and the first rows' margins: the sqp mode took
+    neither before (validate_scenario refused them)."""
+    overrides = [*BURGER_COMPENSATED, "controller.max_obstacles=2", f"controller.barrier={barrier}"]
+    scenario = load_scenario("paper-dynamic", overrides)
+    z, velocity = np.array([0.8, 0.8, np.pi / 4]), np.array([0.12, -0.6])  # moving and turning as u_0 arrives
+    obstacles = ObstacleList(
+        1.0, (Obstacle(np.array([1.3, 1.3]), 0.15, np.array([-0.1, -0.1])), Obstacle(np.array([0.9, 1.4]), 0.1))
+    )
+    reference = _step(scenario, z, obstacles, t=1.0)
+    radii = _radii(scenario, obstacles)
+    error = ModelError(0.004, 0.01, 0.006, 0.02)
+    c, limits, workspace = scenario.controller, scenario.robot, scenario.workspace
+    nlp = MpcCbfProblem(c, limits, workspace, bound_error=True).solve(
+        z, reference, obstacles, radii, velocity=velocity, error=error
+    )
+    sqp = MpcCbfSqpProblem(c, limits, workspace).solve(z, reference, obstacles, radii, velocity=velocity, error=error)
+    assert nlp.success and sqp.success, (nlp.status, sqp.status)
+    tolerance = 5e-3 if barrier == "distance" else 2e-2  # V's rows are linearised about different plans
+    np.testing.assert_allclose(sqp.inputs, nlp.inputs, atol=tolerance)
+    np.testing.assert_allclose(sqp.states, nlp.states, atol=tolerance / 5)
+    # The plan's states follow the lag: they are the response's rollout of its own inputs, not eq. (1)'s.
+    lagged = rollout_with_response(z, CommandResponse(velocity, c.response.lag_s), sqp.inputs, c.dt)[0]
+    np.testing.assert_allclose(sqp.states, lagged, atol=1e-4)
+    assert np.max(np.abs(rollout(z, sqp.inputs, c.dt) - lagged)) > 1e-2
+
+
+def test_the_sqp_first_row_keeps_its_model_error_margin():
+    """With a model error the first command keeps (19) by the margin ``robust_dcbf_margin`` asks (the lag's
+    rollout from the arrival velocity), as the NLP's does."""
+    scenario = load_scenario(
+        "paper-static", [*BURGER_COMPENSATED, "controller.solver=sqp", "controller.barrier=distance"]
+    )
+    c = scenario.controller
+    obstacle = Obstacle(np.array([0.55, 0.02]), 0.15)
+    obstacles = ObstacleList(0.0, (obstacle,))
+    z, velocity = np.zeros(3), np.array([0.2, 0.0])
+    error = ModelError(0.01, 0.02, 0.01, 0.03)
+    solution = make_mpc_problem(scenario).solve(
+        z, _step(scenario, z, obstacles), obstacles, _radii(scenario, obstacles), velocity=velocity, error=error
+    )
+    assert solution.success, solution.status
+    r = float(_radii(scenario, obstacles)[0])
+    z1 = rollout_with_response(z, CommandResponse(velocity, c.response.lag_s), solution.inputs[:1], c.dt)[0][1]
+    distance, later = np.linalg.norm(obstacle.p_WO - z[:2]), np.linalg.norm(obstacle.p_WO - z1[:2])
+    margin = robust_dcbf_margin(
+        distance, np.linalg.norm(z1[:2] - z[:2]), later, c.gamma, error.arrival_position, error.step_position
+    )
+    residual = dcbf_residual(
+        keep_out_barrier(z[:2], obstacle.p_WO, r), keep_out_barrier(z1[:2], obstacle.p_WO, r), c.gamma
+    )
+    assert residual >= margin - 1e-6 and margin > 1e-3
+    free = make_mpc_problem(scenario).solve(
+        z, _step(scenario, z, obstacles), obstacles, _radii(scenario, obstacles), velocity=velocity
+    )
+    z1_free = rollout_with_response(z, CommandResponse(velocity, c.response.lag_s), free.inputs[:1], c.dt)[0][1]
+    assert np.linalg.norm(obstacle.p_WO - z1_free[:2]) < later  # without the margin it goes nearer
 
 
 def test_sqp_first_input_satisfies_the_exact_dcbf():
@@ -227,3 +288,22 @@ def test_a_robot_outside_the_workspace_box_is_brought_back_not_left_infeasible(s
     solution = make_mpc_problem(scenario).solve(z0, reference, obstacles, np.zeros(0))
     assert solution.success, solution.status
     assert np.all(solution.states[:, 1] >= z0[1] - 1e-6) and solution.states[-1, 1] > z0[1]
+
+
+def test_the_sqp_mode_drives_the_compensated_burger_as_ipopt_does():
+    """The full compensation in the sqp mode (it refused the lag and the bound before): paper-dynamic on the
+    turtlebot3 plant is reached within 0.05 by ground truth, clear, every command within the wheel limits, on
+    ipopt's path."""
+    runs = {
+        solver: simulate(
+            load_scenario("paper-dynamic", [*BURGER_COMPENSATED, "goal_tolerance=0.05", f"controller.solver={solver}"])
+        )
+        for solver in ("ipopt", "sqp")
+    }
+    for run in runs.values():
+        s = run.summary
+        assert s["reached"] and s["min_h"] > 0 and s["commands_outside_wheel_limits"] == 0
+        assert max(abs(s["final_error"][k]) for k in ("x", "y", "theta")) <= 0.05
+    ipopt, sqp = (runs[m].signals["pose"][:, :2] for m in ("ipopt", "sqp"))
+    steps = min(len(ipopt), len(sqp))
+    assert np.max(np.linalg.norm(ipopt[:steps] - sqp[:steps], axis=1)) < 0.01
