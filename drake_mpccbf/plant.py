@@ -43,7 +43,7 @@ import numpy as np
 
 from drake_mpccbf.dynamics import COMMAND_RESOLUTION, WHEEL_SEPARATION_M, saturate, unicycle_step, wrap_angle
 from drake_mpccbf.response import ErrorModel, decay
-from drake_mpccbf.scenario import PLANT_TICK_S, ControllerConfig, PlantConfig, RobotLimits, ScenarioError
+from drake_mpccbf.scenario import PLANT_TICK_S, ControllerConfig, PlantConfig, RobotLimits, ScenarioError, whole_ticks
 
 WHEEL_RADIUS_M = 0.033  # burger_info.wheel_radius
 TURNING_RADIUS_M = 0.080  # burger_info.turning_radius
@@ -315,9 +315,9 @@ def turtlebot3_pose_at(state: np.ndarray, command: np.ndarray, config: PlantConf
 def turtlebot3_hold(state: np.ndarray, command: np.ndarray, config: PlantConfig, duration_s: float) -> np.ndarray:
     """The turtlebot3 plant ``duration_s`` (a multiple of PLANT_TICK_S) later, ``command`` (2,) sent each tick:
     a zero-order hold, as the controller's command between its samples."""
-    ticks = duration_s / PLANT_TICK_S
-    if round(ticks) < 1 or abs(ticks - round(ticks)) > 1e-9:
+    ticks = whole_ticks(duration_s) or 0
+    if ticks < 1:
         raise ValueError(f"duration {duration_s} s is not a positive multiple of the plant's {PLANT_TICK_S} s tick")
-    for _ in range(round(ticks)):
+    for _ in range(ticks):
         state = turtlebot3_tick(state, command, config)
     return state

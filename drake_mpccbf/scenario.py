@@ -109,6 +109,12 @@ BURGER_COMPENSATED = (
 ``load_scenario(name, [*BURGER_COMPENSATED, ...])``, or ``--set`` each on the command line."""
 
 
+def whole_ticks(duration_s: float) -> int | None:
+    """How many PLANT_TICK_S ticks ``duration_s`` [s] is, or None where it is not a whole number of them."""
+    ticks = duration_s / PLANT_TICK_S
+    return round(ticks) if abs(ticks - round(ticks)) < 1e-9 else None
+
+
 def tick_offsets(period: float) -> list[float]:
     """The plant's ticks within one ``period`` (a multiple of PLANT_TICK_S) as event offsets [s]: systems that
     tick declare one event per offset, all with this period, so their ticks fall at the same times (Drake's
@@ -657,23 +663,20 @@ def _check_plant(plant: PlantConfig, dt: float, lidar: LidarConfig) -> None:
     _require(
         plant.model in PLANT_MODELS, "plant.model", f"must be one of {', '.join(PLANT_MODELS)}, got '{plant.model}'"
     )
-    samples = dt / PLANT_TICK_S
     _require(
-        plant.model == "ideal" or (round(samples) >= 1 and abs(samples - round(samples)) < 1e-9),
+        plant.model == "ideal" or (whole_ticks(dt) or 0) >= 1,
         "controller.dt",
         f"must be a positive multiple of the turtlebot3 plant's {PLANT_TICK_S} s tick, got {dt}",
     )
-    ticks = plant.command_latency_s / PLANT_TICK_S
     _require(
-        plant.command_latency_s >= 0 and abs(ticks - round(ticks)) < 1e-9,
+        plant.command_latency_s >= 0 and whole_ticks(plant.command_latency_s) is not None,
         "plant.command_latency_s",
         f"must be >= 0 and a multiple of the plant's {PLANT_TICK_S} s tick, got {plant.command_latency_s}",
     )
     _require(plant.wheel_lag_s >= 0, "plant.wheel_lag_s", f"must be >= 0, got {plant.wheel_lag_s}")
     _require(plant.scan_latency_s >= 0, "plant.scan_latency_s", f"must be >= 0, got {plant.scan_latency_s}")
-    sweeps = lidar.period / PLANT_TICK_S
     _require(
-        plant.scan_timing(lidar.period) == (0.0, 0.0) or (round(sweeps) >= 1 and abs(sweeps - round(sweeps)) < 1e-9),
+        plant.scan_timing(lidar.period) == (0.0, 0.0) or (whole_ticks(lidar.period) or 0) >= 1,
         "lidar.period",
         f"must be a positive multiple of the turtlebot3 plant's {PLANT_TICK_S} s tick (its LiDAR sweeps in ticks), "
         f"got {lidar.period}",

@@ -24,7 +24,13 @@ from drake_mpccbf.port_values import (
     ObstacleList,
     SharedValue,
 )
-from drake_mpccbf.scenario import PLANT_TICK_S, EstimatorConfig, SensorHealthConfig, WallConfig, tick_offsets
+from drake_mpccbf.scenario import (
+    EstimatorConfig,
+    SensorHealthConfig,
+    WallConfig,
+    tick_offsets,
+    whole_ticks,
+)
 
 
 @dc.dataclass(frozen=True)
@@ -141,9 +147,9 @@ class LidarObstacleEstimator(LeafSystem):
         self._history_index = self.DeclareAbstractState(AbstractValue.Make(PoseHistory()))
         self.DeclareStateOutputPort("obstacles_W", self._estimates_index)
         self.DeclareStateOutputPort("diagnostics", self._diagnostics_index)
-        ticks, samples = period / PLANT_TICK_S, (sample_s or period) / period
-        if sample_s and abs(ticks - round(ticks)) < 1e-9 and abs(samples - round(samples)) < 1e-9:
-            for offset in tick_offsets(sample_s)[:: round(ticks)]:
+        ticks, samples = whole_ticks(period), (sample_s or period) / period
+        if sample_s and ticks and abs(samples - round(samples)) < 1e-9:
+            for offset in tick_offsets(sample_s)[::ticks]:
                 self.DeclarePeriodicUnrestrictedUpdateEvent(sample_s, offset, self.UpdateEstimates)
         else:
             self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self.UpdateEstimates)

@@ -10,7 +10,7 @@ from pydrake.systems.framework import Context, LeafSystem, State
 from drake_mpccbf.perception.lidar import TurningLidar, simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.port_values import NOT_OBSERVED, LaserScan
-from drake_mpccbf.scenario import PLANT_TICK_S, LidarConfig, WallConfig, tick_offsets
+from drake_mpccbf.scenario import PLANT_TICK_S, LidarConfig, WallConfig, tick_offsets, whole_ticks
 
 
 class Lidar2d(LeafSystem):
@@ -54,8 +54,8 @@ class Lidar2d(LeafSystem):
             self._turning_index = self.DeclareAbstractState(
                 AbstractValue.Make(TurningLidar(config, sweep_s, latency_s))
             )
-            self._ticks_per_sweep = round(config.period / PLANT_TICK_S)
-            if abs(config.period / PLANT_TICK_S - self._ticks_per_sweep) > 1e-9 or self._ticks_per_sweep < 1:
+            self._ticks_per_sweep = whole_ticks(config.period) or 0
+            if self._ticks_per_sweep < 1:
                 raise ValueError(f"a turning LiDAR's period must be whole {PLANT_TICK_S} s ticks, got {config.period}")
             for offset in tick_offsets(sample_s):
                 self.DeclarePeriodicUnrestrictedUpdateEvent(sample_s, offset, self.UpdateSweep)
