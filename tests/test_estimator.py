@@ -117,6 +117,15 @@ def test_a_hidden_tentative_track_does_not_coast():
     assert far_track[0][0].position_std() < 0.15  # 0.2 s of coasting: sigma about 0.1 m
 
 
+def test_an_empty_scan_costs_no_track_a_miss():
+    tracker = ObstacleTracker(EstimatorConfig(confirm_hits=3, max_misses=4))
+    tracker.update(scan_of(circles((2.0, 0.0, 0.2)), stamp=0.0), np.zeros(3))  # one tentative track
+    for k in (1, 2):
+        tracker.update(LaserScan(0.2 * k, 0.0, 0.0, np.zeros(0)), np.zeros(3))  # a message without beams
+    assert len(tracker.update(scan_of(circles((2.0, 0.0, 0.2)), stamp=0.6), np.zeros(3))) == 1
+    assert tracker.tracks[0].hits == 2  # the same track, seen again
+
+
 def test_varying_beam_counts_and_a_rotating_robot_track_a_moving_obstacle():
     tracker = ObstacleTracker(CONFIG)
     velocity = np.array([-0.1, 0.05])

@@ -257,7 +257,7 @@ class MpcCbfSqpProblem:
                     break
                 # Linearised far from a solution the QP can be infeasible where the NLP is not (after a fallback,
                 # say); a robot stopped by its fallback would then stay stopped. Standing still keeps every
-                # static obstacle's DCBF, so re-linearise once there.
+                # static obstacle's DCBF, so re-linearise once there (with a lag, at U = 0: braking from S_0).
                 restarted = True
                 states, inputs = np.tile(data.z0, (self._N + 1, 1)), np.zeros((self._N, 2))
                 velocities = self._velocities(data, inputs)

@@ -18,8 +18,9 @@
    confirmed after ``confirm_hits`` detections and deleted after
    ``max_misses`` scans in which it should have been seen but was not
    (occluded confirmed tracks coast); a tentative track dies at its second scan
-   without a detection, hidden or not: seen once, its velocity is only the
-   prior's (0.5 m/s std), and coasting it grew its keep-out by 1.5 m/s. The
+   without a detection, hidden or not: after one or two detections its
+   velocity is hardly more than the prior's (0.5 m/s std), and coasting it
+   grew its keep-out by up to 1.5 m/s. The
    tracks are held at the scan's last beam; a detection is a measurement at
    its own beams' mean time, so a mover seen early in the sweep is not taken
    for where it is at the sweep's end.
@@ -243,9 +244,9 @@ class ObstacleTracker:
         for t, d in zip(matched_tracks, matched_detections, strict=True):
             self._update_track(self.tracks[t], detections[d], stamp)
         for t, track in enumerate(self.tracks):
-            if t not in matched_tracks and (
-                not self._confirmed(track) or self._should_see(track, scan, beam_poses(scan, pose))
-            ):
+            if t in matched_tracks or len(scan.ranges) == 0:  # an empty scan saw nothing, and missed nothing
+                continue
+            if not self._confirmed(track) or self._should_see(track, scan, beam_poses(scan, pose)):
                 track.misses += 1  # only a confirmed track, whose velocity is known, coasts while hidden
         for d, detection in enumerate(detections):
             if d not in matched_detections:
@@ -337,5 +338,5 @@ class ObstacleTracker:
 
     def _alive(self, track: Track, stamp: float) -> bool:
         if not self._confirmed(track):
-            return track.misses < 2 and stamp - track.last_detected < _COAST_LIMIT_S
+            return track.misses < 2
         return track.misses < self.config.max_misses and stamp - track.last_detected < _COAST_LIMIT_S
