@@ -125,6 +125,7 @@ COMPENSATION_COLUMNS = (
     "turtlebot3, polygon, predicted",
     "turtlebot3, polygon, predicted, bounded",
     "the same, goal tolerance 0.05",
+    "the same (tolerance 0.05), solver sqp",
 )
 
 
