@@ -48,6 +48,9 @@ VARIANTS = {  # name -> overrides on top of the compensated Burger
     "sweep, undistorted (default)": [],
     "sweep, not undistorted, latency 0.1 s": ["estimator.undistort=false", "plant.scan_latency_s=0.1"],
     "sweep, undistorted, latency 0.1 s": ["plant.scan_latency_s=0.1"],
+    # The LDS-02 as its driver has it (plant.lidar_driver: ld08): turning clockwise, ranges listed against the turn.
+    "LDS-02 driver (clockwise), not undistorted": ["plant.lidar_driver=ld08", "estimator.undistort=false"],
+    "LDS-02 driver (clockwise), undistorted": ["plant.lidar_driver=ld08"],
 }
 
 

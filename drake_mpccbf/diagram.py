@@ -129,7 +129,14 @@ def build_closed_loop(
         sweep_s, latency_s = scenario.plant.scan_timing(scenario.lidar.period)
         lidar = builder.AddNamedSystem(
             "lidar",
-            Lidar2d(scenario.lidar, scenario.all_walls(), sweep_s, latency_s, sample_s=scenario.controller.dt),
+            Lidar2d(
+                scenario.lidar,
+                scenario.all_walls(),
+                sweep_s,
+                latency_s,
+                sample_s=scenario.controller.dt,
+                clockwise=scenario.plant.lidar_turns_clockwise(),
+            ),
         )
         builder.Connect(robot.GetOutputPort("pose"), lidar.GetInputPort("pose"))
         builder.Connect(obstacles.GetOutputPort("obstacles_W"), lidar.GetInputPort("obstacles_W"))

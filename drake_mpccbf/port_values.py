@@ -136,13 +136,14 @@ class LaserScan(SharedValue):
     """One LiDAR sweep in the sensor frame (x forward, angles counter-clockwise).
 
     Attributes:
-      stamp: acquisition time of the first beam [s] (sensor_msgs/LaserScan's convention).
+      stamp: acquisition time of ranges[0] [s] (sensor_msgs/LaserScan's convention: the first beam).
       angle_min: angle of ranges[0] [rad].
       angle_increment: angle between beams [rad].
       ranges: range per beam, shape (B,) [m]; NaN where there is no return.
       range_min, range_max: the valid range interval [m].
       scan_time: time between sweeps [s].
-      time_increment: time between beams [s]: beam i is taken at stamp + i time_increment (0: all at once).
+      time_increment: time between beams [s]: beam i is taken at stamp + i time_increment (0: all at once;
+        negative for a sensor that turns clockwise while its beams are listed counter-clockwise, ranges[0] last).
     """
 
     stamp: float = 0.0
@@ -168,8 +169,16 @@ class LaserScan(SharedValue):
         return self.stamp + self.time_increment * np.arange(len(self.ranges))
 
     @property
+    def start(self) -> float:
+        """When the first beam was taken [s] (the stamp, unless the beams are listed against the turn)."""
+        return min(self.stamp, self._last_listed())
+
+    @property
     def end(self) -> float:
         """When the last beam was taken [s] (the stamp, for a scan taken at once)."""
+        return max(self.stamp, self._last_listed())
+
+    def _last_listed(self) -> float:
         return self.stamp + self.time_increment * max(len(self.ranges) - 1, 0)
 
 

@@ -150,8 +150,13 @@ class PlantConfig:
     # The LiDAR (turtlebot3 only). lidar_sweep: each beam is taken from where the robot is as the sensor turns
     # (one sweep per lidar.period, the LDS-02's about 5 Hz); false: the whole scan at one instant.
     # scan_latency_s: the sweep's last beam -> the scan reaches the estimator (driver, DDS, Wi-Fi; an assumption).
+    # lidar_driver: how /scan lists and stamps its beams. "ros": sensor_msgs' convention, the sensor turning
+    # counter-clockwise in the order of ranges, stamped at its first beam. "ld08": ROBOTIS' LDS-02 driver, the
+    # sensor turning clockwise with ranges listed counter-clockwise (ranges[0] taken last), stamped when
+    # published, scan_latency_s after it (docs/plant.md).
     lidar_sweep: bool = True
     scan_latency_s: float = 0.03
+    lidar_driver: str = "ros"
 
     def odometry_drifts(self) -> bool:
         """Whether the odometry can leave the true pose (the turtlebot3 plant with slip, or a gyro bias it uses)."""
@@ -164,6 +169,10 @@ class PlantConfig:
         if self.model != "turtlebot3":
             return 0.0, 0.0
         return (lidar_period if self.lidar_sweep else 0.0), self.scan_latency_s
+
+    def lidar_turns_clockwise(self) -> bool:
+        """Whether the plant's LiDAR takes its beams clockwise, from the last listed to the first (``ld08``)."""
+        return self.model == "turtlebot3" and self.lidar_driver == "ld08"
 
 
 @dc.dataclass
@@ -370,6 +379,7 @@ CONTROLLER_KINDS = ("mpc_cbf", "cbf_qp")
 BARRIERS = ("distance", "viability")
 PLANT_MODELS = ("ideal", "turtlebot3")
 OVER_LIMIT_RULES = ("reject", "clamp")
+LIDAR_DRIVERS = ("ros", "ld08")
 ODOMETRY_HEADINGS = ("imu", "wheels")
 WHEEL_SLIP_MAX = 0.5  # |slip| beyond this is no wheel rolling on a floor
 _SCENARIO_PACKAGE = "drake_mpccbf.scenarios"
@@ -675,6 +685,11 @@ def _check_plant(plant: PlantConfig, dt: float, lidar: LidarConfig) -> None:
     )
     _require(plant.wheel_lag_s >= 0, "plant.wheel_lag_s", f"must be >= 0, got {plant.wheel_lag_s}")
     _require(plant.scan_latency_s >= 0, "plant.scan_latency_s", f"must be >= 0, got {plant.scan_latency_s}")
+    _require(
+        plant.lidar_driver in LIDAR_DRIVERS,
+        "plant.lidar_driver",
+        f"must be one of {', '.join(LIDAR_DRIVERS)}, got '{plant.lidar_driver}'",
+    )
     _require(
         plant.scan_timing(lidar.period) == (0.0, 0.0) or (whole_ticks(lidar.period) or 0) >= 1,
         "lidar.period",

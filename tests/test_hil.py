@@ -223,3 +223,24 @@ hil.run_hil(load_scenario("paper-static"), {str(tmp_path / "run")!r})
     run_in_netns(tmp_path, "--scenario paper-static", None, between)
     assert int((tmp_path / "failing.code").read_text()) == 1  # the exception's exit code, not timeout's 124
     assert "RuntimeError: the control loop failed" in (tmp_path / "failing.err").read_text()
+
+
+@pytest.mark.parametrize("read_as", ["ld08", "ros"])
+def test_the_lds02_drivers_scans_are_undistorted_only_when_read_as_it_sends_them(tmp_path, read_as):
+    """The emulator sends /scan as ROBOTIS' ld08_driver does (stamped when published, beams listed against the
+    clockwise turn); `hil` read with the same ``plant.lidar_driver`` places each beam when it was taken. Read as
+    the convention, every scan seems to end 0.2 s in the future: none is ever processed, and the robot waits for
+    a first estimate (it does not drive on a view it cannot place)."""
+    burger = [*BURGER, "perception=lidar", "time_limit_s=8"]
+    emulator = "--scenario paper-dynamic " + " ".join(f"--set {o}" for o in [*burger, "plant.lidar_driver=ld08"])
+    hil = "--scenario paper-dynamic " + " ".join(f"--set {o}" for o in [*burger, f"plant.lidar_driver={read_as}"])
+    result = run_in_netns(tmp_path, emulator, hil)
+    assert result["hil_code"] == 1, result["hil_err"]  # not reached in 8 s: timed out, nothing else
+    summary = result["summary"]
+    sensor, estimator = summary["sensor"], summary["estimator"]
+    assert summary["scans_stamped_by_arrival"] == 0  # every header believed, on one clock
+    if read_as == "ld08":
+        assert sensor["scans_judged"] > 30 and sensor["unplaced_scans"] <= 1, sensor  # 1: taken before the run
+        assert estimator["position_rmse_m"] < 0.03, estimator
+    else:
+        assert sensor["scans_judged"] == 0 and "waiting for a first obstacle estimate" in summary["stop_reason"]

@@ -26,9 +26,9 @@ def turning(t: float) -> np.ndarray:
     return np.array([0.2 * t, 0.05 * t * t, 1.5 * t + 0.5 * np.sin(6 * t)])
 
 
-def swept(start: float = 1.0, tick: float = 0.01) -> LaserScan:
+def swept(start: float = 1.0, tick: float = 0.01, clockwise: bool = False) -> LaserScan:
     """One 0.2 s sweep from ``turning``, taken tick by tick as the Lidar2d system takes it."""
-    sweep, previous = Sweep(EXACT, start, 0.2), None
+    sweep, previous = Sweep(EXACT, start, 0.2, clockwise), None
     for k in range(21):
         t = start + k * tick
         sweep.cast(turning(t), DISC, *NO_WALLS, t, previous)
@@ -59,6 +59,54 @@ def test_a_sweep_takes_each_beam_at_its_own_time():
         ray = np.array([[math.cos(poses[i, 2] + scan.angles()[i]), math.sin(poses[i, 2] + scan.angles()[i])]])
         exact = ray_circle_distances(poses[i, :2], ray, DISC.centres(), DISC.radii())[0]
         assert scan.ranges[i] == pytest.approx(exact, abs=2e-3)  # the pose between ticks is interpolated
+
+
+def test_a_clockwise_sweep_lists_its_beams_against_the_turn_and_is_undistorted_all_the_same():
+    """The LDS-02 turns clockwise and its driver lists the beams counter-clockwise: ranges[0] is taken last and
+    stamps the scan, beam i a time_increment before beam i - 1 (docs/plant.md)."""
+    scan = swept(clockwise=True)
+    last = 1.0 + 0.2 * 359 / 360
+    assert scan.stamp == pytest.approx(last) and scan.time_increment == pytest.approx(-0.2 / 360)
+    assert scan.start == pytest.approx(1.0) and scan.end == pytest.approx(last)
+    np.testing.assert_allclose(scan.beam_times()[[0, -1]], [last, 1.0])
+    times = scan.beam_times()
+    poses = np.array([turning(t) for t in times])
+    checked = np.flatnonzero(np.isfinite(scan.ranges))[::7]
+    for i in checked:
+        ray = np.array([[math.cos(poses[i, 2] + scan.angles()[i]), math.sin(poses[i, 2] + scan.angles()[i])]])
+        exact = ray_circle_distances(poses[i, :2], ray, DISC.centres(), DISC.radii())[0]
+        assert scan.ranges[i] == pytest.approx(exact, abs=2e-3)
+    assert len(checked) > 3
+    history = PoseHistory()
+    for t in np.arange(0.0, 1.3, 0.05):
+        history = history.appended(t, turning(t), 2.0)
+    placed, why = history.placed_sweep(scan, 0.1)
+    assert why == "" and np.abs(placed - poses).max() < 0.005
+    (undistorted,) = detect_circles(scan, placed, EstimatorConfig())
+    assert np.linalg.norm(undistorted.centre - [1.0, 0.5]) < 0.02
+    # Taken for a counter-clockwise sweep (the convention), the same ranges land elsewhere.
+    misread = LaserScan(1.0, scan.angle_min, scan.angle_increment, scan.ranges, time_increment=0.2 / 360)
+    wrong, _ = history.placed_sweep(misread, 0.1)
+    assert all(np.linalg.norm(d.centre - [1.0, 0.5]) > 0.1 for d in detect_circles(misread, wrong, EstimatorConfig()))
+
+
+def test_the_ld08_drivers_message_is_read_back_to_each_beams_time():
+    """ROBOTIS' ld08_driver stamps a scan when it publishes it and sends a positive time_increment: the adapter
+    maps it back (ranges[0] taken scan_latency_s before the header); read as the convention, every beam is up to
+    0.2 s off."""
+    from drake_mpccbf.hardware.ros2_conversions import scan_message, scan_of
+
+    scan, latency = swept(clockwise=True), 0.03
+    published = scan.end + latency
+    message = scan_message(scan, published, "ld08")
+    assert message.time_increment > 0 and message.header.stamp.sec + message.header.stamp.nanosec * 1e-9 == (
+        pytest.approx(published)
+    )
+    back = scan_of(message, published, scan.range_min, scan.range_max, "ld08", latency)
+    np.testing.assert_allclose(back.beam_times(), scan.beam_times(), atol=1e-6)
+    np.testing.assert_array_equal(back.ranges, scan.ranges)
+    misread = scan_of(message, published, scan.range_min, scan.range_max)
+    assert np.max(np.abs(misread.beam_times() - scan.beam_times())) > 0.2
 
 
 def test_a_zero_length_sweep_is_the_instant_scan():
@@ -172,6 +220,16 @@ def test_undistortion_halves_the_estimators_error_on_the_burger():
 
     undistorted, distorted = rmse(), rmse("estimator.undistort=false")
     assert undistorted < 0.012 and distorted > 2 * undistorted, (undistorted, distorted)
+
+
+def test_the_burger_with_the_lds02_driver_is_undistorted_as_well():
+    """The LDS-02's clockwise sweep (``plant.lidar_driver: ld08``), in simulate: the estimates are as good as with
+    the convention's counter-clockwise one."""
+    from drake_mpccbf.simulation import simulate
+
+    summary = simulate(load_scenario("paper-dynamic", ["perception=lidar", *BURGER, "plant.lidar_driver=ld08"])).summary
+    assert summary["reached"] and summary["min_h"] > 0
+    assert summary["estimator"]["position_rmse_m"] < 0.012
 
 
 def test_the_estimator_samples_the_pose_before_the_robot_ticks_on():

@@ -137,7 +137,11 @@ class TurtleBot3Adapter(LeafSystem):
                 self.scans_stamped_by_arrival += 1
             lidar = self._scenario.lidar
             stamp = max(context.get_time() - header_age, 0.0)
-            self._stamped_scan = (message, scan_of(message, stamp, lidar.range_min, lidar.range_max))
+            plant_config = self._scenario.plant
+            scan = scan_of(
+                message, stamp, lidar.range_min, lidar.range_max, plant_config.lidar_driver, plant_config.scan_latency_s
+            )
+            self._stamped_scan = (message, scan)
         output.set_value(self._stamped_scan[1])
 
     # Sending.

@@ -74,8 +74,10 @@ def write_run_bag(result, path: Path | str) -> Path:
             }  # fmt: skip
             recorder.write("/drake_mpccbf/diagnostics", msg.String(to_strict_json(record)), t)
         arrivals = s.get("scan_arrival_s", s.get("scan_stamp", []))
+        driver = result.scenario.plant.lidar_driver
         for scan, arrival in zip(result.scans(), arrivals, strict=True):  # logged when it reached the estimator
-            recorder.write("/scan", scan_message(scan, scan.stamp), float(arrival))
+            header = float(arrival) if driver == "ld08" else scan.stamp  # as the robot's driver stamps it
+            recorder.write("/scan", scan_message(scan, header, driver), float(arrival))
     finally:
         recorder.close()
     return Path(path)

@@ -84,7 +84,10 @@ class TurtleBot3Emulator:
             signal.signal(sig, self.stop)
         start = time.monotonic()
         self.clock_zero_s = time.time()  # the stamps are ROS time, as a robot's: this clock, from here
-        lidar = TurningLidar(self._lidar, *self.scenario.plant.scan_timing(self._lidar.period))
+        plant_config = self.scenario.plant
+        lidar = TurningLidar(
+            self._lidar, *plant_config.scan_timing(self._lidar.period), plant_config.lidar_turns_clockwise()
+        )
         next_odom = next_scan = 0.0
         step = 0
         while not self._stop:
@@ -95,7 +98,7 @@ class TurtleBot3Emulator:
                 # To the tick: the obstacles start over with the run, and /odom and /scan at its clock's multiples.
                 self._starts_seen, self.run_start_s = self.run_start.count, t
                 next_odom = next_scan = t
-                lidar = TurningLidar(lidar.config, lidar.sweep_s, lidar.latency_s)  # it starts over with the run
+                lidar = TurningLidar(lidar.config, lidar.sweep_s, lidar.latency_s, lidar.clockwise)  # starts over
             # The scenario's clock: the run's, or the emulator's before any run; faults count from a run's start.
             scenario_t = t if self.run_start_s is None else t - self.run_start_s
             run_t = -math.inf if self.run_start_s is None else scenario_t
@@ -110,8 +113,9 @@ class TurtleBot3Emulator:
             alive = run_t <= self._lidar.fail_after_s + 1e-9
             for scan in lidar.tick(scenario_t, self.pose, obstacles, self._walls, starts, alive):
                 if self._rng.random() >= self.scan_drop:
-                    first_beam = scan.stamp + (t - scenario_t)  # on the emulator's clock
-                    self._scan.write(scan_message(scan, self.clock_zero_s + first_beam))
+                    listed_first = scan.stamp + (t - scenario_t)  # on the emulator's clock
+                    header = t if plant_config.lidar_driver == "ld08" else listed_first  # ld08: when published
+                    self._scan.write(scan_message(scan, self.clock_zero_s + header, plant_config.lidar_driver))
             sample, _ = self.command.get()
             self._tick(np.zeros(2) if sample is None else command_of(sample))
             step += 1

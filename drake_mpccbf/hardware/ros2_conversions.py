@@ -71,15 +71,16 @@ def pose_of(odometry: msg.Odometry) -> np.ndarray | None:
     return np.array([p.x, p.y, yaw_of(q)])
 
 
-def scan_message(scan: LaserScan, t: float) -> msg.LaserScan:
-    """sensor_msgs/LaserScan in frame base_scan, stamped ``t`` [s] (the first beam's time; NaN bins kept, as the
-    LDS-02 sends them)."""
+def scan_message(scan: LaserScan, t: float, driver: str = "ros") -> msg.LaserScan:
+    """sensor_msgs/LaserScan in frame base_scan, stamped ``t`` [s], as ``driver`` (``plant.lidar_driver``) sends it:
+    ``ros``, t is ranges[0]'s time; ``ld08``, the publication's, and time_increment positive whichever way the
+    sensor turned (ROBOTIS' ld08_driver). NaN bins kept, as the LDS-02 sends them."""
     return msg.LaserScan(
         header=msg.Header(stamp=msg.stamp(t), frame_id="base_scan"),
         angle_min=float(scan.angle_min),
         angle_max=float(scan.angle_max),
         angle_increment=float(scan.angle_increment),
-        time_increment=float(scan.time_increment),
+        time_increment=float(abs(scan.time_increment) if driver == "ld08" else scan.time_increment),
         scan_time=float(scan.scan_time),
         range_min=float(scan.range_min),
         range_max=float(scan.range_max),
@@ -88,11 +89,23 @@ def scan_message(scan: LaserScan, t: float) -> msg.LaserScan:
     )
 
 
-def scan_of(message: msg.LaserScan, stamp: float, range_min: float, range_max: float) -> LaserScan:
-    """The package's LaserScan, stamped ``stamp`` [s] on the Diagram's clock.
+def scan_of(
+    message: msg.LaserScan,
+    stamp: float,
+    range_min: float,
+    range_max: float,
+    driver: str = "ros",
+    delay_s: float = 0.0,
+) -> LaserScan:
+    """The package's LaserScan of a message whose header is ``stamp`` [s] on the Diagram's clock, sent by
+    ``driver`` (``scan_message``): with ``ld08`` the sensor turned clockwise, so ranges[0] was taken last,
+    ``delay_s`` before the header, and beam i time_increment earlier than beam i - 1.
 
     The message's own range_min/range_max are placeholders on the LDS-02; the real limits are passed in.
     """
+    increment = float(message.time_increment)
+    if driver == "ld08":
+        stamp, increment = stamp - delay_s, -abs(increment)
     return LaserScan(
         stamp=stamp,
         angle_min=float(message.angle_min),
@@ -101,5 +114,5 @@ def scan_of(message: msg.LaserScan, stamp: float, range_min: float, range_max: f
         range_min=range_min,
         range_max=range_max,
         scan_time=float(message.scan_time),
-        time_increment=float(message.time_increment),
+        time_increment=increment,
     )

@@ -31,14 +31,17 @@ class Sweep:
     ``scan_rng``.
     """
 
-    def __init__(self, config: LidarConfig, stamp: float, duration_s: float = 0.0):
+    def __init__(self, config: LidarConfig, stamp: float, duration_s: float = 0.0, clockwise: bool = False):
+        """``stamp`` [s]: when the sweep starts; ``clockwise``: the sensor turns clockwise, taking the beams from
+        the last listed to the first (the LDS-02), so the scan's stamp, its first listed beam's, is its end."""
         rng = scan_rng(config, stamp)
         beams = config.beams
         if config.vary_beam_count and config.beam_count_spread:
             beams = int(rng.integers(config.beams - config.beam_count_spread, config.beams + 1))
         self.config, self.stamp = config, stamp
         self.angle_increment = 2 * np.pi / beams
-        self.time_increment = duration_s / beams
+        self.time_increment = duration_s / beams  # between beams, in the order they are taken
+        self.clockwise = clockwise
         self._noise = config.noise_std * rng.standard_normal(beams)
         self._dropped = rng.random(beams) < config.dropout_probability
         self._distances = np.full(beams, np.inf)
@@ -71,12 +74,13 @@ class Sweep:
         due = beams
         if self.time_increment > 0 and until < math.inf:
             due = min(beams, max(self._cast, math.floor((until - self.stamp) / self.time_increment + 1e-9) + 1))
-        index = np.arange(self._cast, due)
-        if len(index) == 0:
+        taken = np.arange(self._cast, due)  # in the order the sensor takes them
+        if len(taken) == 0:
             return
+        index = beams - 1 - taken if self.clockwise else taken
         poses = np.asarray(pose, dtype=float)[None]
         if previous is not None and self.time_increment > 0 and until > previous[0]:
-            (t0, pose0), times = previous, self.stamp + self.time_increment * index
+            (t0, pose0), times = previous, self.stamp + self.time_increment * taken
             w = np.clip((times - t0) / (until - t0), 0.0, 1.0)[:, None]
             target = np.r_[pose[:2], pose0[2] + wrap_angle(pose[2] - pose0[2])]  # the short way round
             poses = pose0 + w * (target - pose0)
@@ -100,15 +104,16 @@ class Sweep:
         invalid = ~np.isfinite(self._distances) | (ranges < config.range_min) | (ranges > config.range_max)
         invalid |= self._dropped
         ranges[invalid] = np.nan
+        last = self.stamp + self.time_increment * (len(ranges) - 1)
         return LaserScan(
-            stamp=self.stamp,
+            stamp=last if self.clockwise else self.stamp,
             angle_min=0.0,
             angle_increment=self.angle_increment,
             ranges=ranges,
             range_min=config.range_min,
             range_max=config.range_max,
             scan_time=config.period,
-            time_increment=self.time_increment,
+            time_increment=-self.time_increment if self.clockwise else self.time_increment,
         )
 
 
@@ -135,11 +140,12 @@ class TurningLidar:
     the sweep it was taking is lost.
     """
 
-    def __init__(self, config: LidarConfig, sweep_s: float, latency_s: float):
-        """``sweep_s`` [s]: how long a sweep takes, at most ``config.period`` (0: at one instant)."""
+    def __init__(self, config: LidarConfig, sweep_s: float, latency_s: float, clockwise: bool = False):
+        """``sweep_s`` [s]: how long a sweep takes, at most ``config.period`` (0: at one instant); ``clockwise``:
+        see ``Sweep``."""
         if not 0.0 <= sweep_s <= config.period + 1e-12:
             raise ValueError(f"a sweep of {sweep_s} s does not fit in the LiDAR's {config.period} s period")
-        self.config, self.sweep_s, self.latency_s = config, sweep_s, latency_s
+        self.config, self.sweep_s, self.latency_s, self.clockwise = config, sweep_s, latency_s, clockwise
         self.sweep: Sweep | None = None
         self.in_flight: list[tuple[float, LaserScan]] = []  # (when it arrives [s], scan), in that order
         self.previous: tuple[float, np.ndarray] | None = None  # the last tick's time [s] and pose (3,)
@@ -167,7 +173,7 @@ class TurningLidar:
         elif self.sweep is not None:
             self._take(t, pose, obstacles, walls)  # it ends as the next one starts
         if starts and alive:
-            self.sweep = Sweep(self.config, t, self.sweep_s)
+            self.sweep = Sweep(self.config, t, self.sweep_s, self.clockwise)
             self._take(t, pose, obstacles, walls)
         self.previous = (t, pose)
         arrived = [scan for when, scan in self.in_flight if when <= t + 1e-9]

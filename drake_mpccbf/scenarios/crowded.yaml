@@ -17,6 +17,7 @@ plant:                      # the robot simulated (docs/plant.md)
   odometry_heading: imu     # turtlebot3: the odometry's heading from the IMU (the Burger's use_imu: true) or wheels
   lidar_sweep: true         # turtlebot3: each beam from where the robot is as the LDS-02 turns (false: all at once)
   scan_latency_s: 0.03      # [s] turtlebot3: the sweep's last beam -> the estimator (an assumption)
+  lidar_driver: ros         # turtlebot3: /scan's stamps and beam order: ros (the convention) or ld08 (the LDS-02's)
 controller:
   dt: 0.1                   # [s] (paper)
   horizon: 8                # N (paper)

@@ -66,7 +66,7 @@ class PoseHistory(SharedValue):
     def placed_sweep(self, scan: LaserScan, max_extrapolation_s: float) -> tuple[np.ndarray | None, str]:
         """The pose at each beam of ``scan`` (B, 3), interpolated as ``placed`` places its first and last beam;
         else None and why."""
-        first, why = self.placed(scan.stamp, max_extrapolation_s)
+        first, why = self.placed(scan.start, max_extrapolation_s)
         last, why_last = self.placed(scan.end, max_extrapolation_s)
         if first is None or last is None:
             return None, why or why_last
@@ -166,7 +166,7 @@ class LidarObstacleEstimator(LeafSystem):
             state.get_mutable_abstract_state(self._diagnostics_index).set_value(report)
             return
         report = dc.replace(report, seen_stamp=scan.stamp, scan_age_s=t - scan.stamp)
-        if self._config.undistort and scan.time_increment > 0:
+        if self._config.undistort and scan.time_increment != 0:
             pose, why = history.placed_sweep(scan, self._health.max_pose_extrapolation_s)  # one per beam
         else:
             pose, why = history.placed(scan.stamp, self._health.max_pose_extrapolation_s)

@@ -38,9 +38,11 @@ class Lidar2d(LeafSystem):
         sweep_s: float = 0.0,
         latency_s: float = 0.0,
         sample_s: float = 0.1,
+        clockwise: bool = False,
     ):
         """``sample_s`` [s]: the period of the ticks' events (``scenario.tick_offsets``), the robot's dt, so the
-        LiDAR ticks at the robot's own tick times; ``config.period`` is a multiple of PLANT_TICK_S."""
+        LiDAR ticks at the robot's own tick times; ``config.period`` is a multiple of PLANT_TICK_S. ``clockwise``:
+        the sensor takes its beams from the last listed to the first (``perception.lidar.Sweep``)."""
         super().__init__()
         self._config, self._sweep_s, self._latency_s = config, sweep_s, latency_s
         self._walls = wall_segments(walls)
@@ -52,7 +54,7 @@ class Lidar2d(LeafSystem):
             self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self.UpdateScan)
         else:
             self._turning_index = self.DeclareAbstractState(
-                AbstractValue.Make(TurningLidar(config, sweep_s, latency_s))
+                AbstractValue.Make(TurningLidar(config, sweep_s, latency_s, clockwise))
             )
             self._ticks_per_sweep = whole_ticks(config.period) or 0
             if self._ticks_per_sweep < 1:
