@@ -118,6 +118,7 @@ def test_from_rest_a_022_command_leaves_the_burger_standing_unless_the_motors_cl
         ("wheel_slip", [0.5, 0.0], "plant.wheel_slip"),
         ("wheel_slip", [0.01], "plant.wheel_slip"),
         ("odometry_heading", "compass", "plant.odometry_heading"),
+        ("lidar_driver", "ld06", "plant.lidar_driver"),
     ],
 )
 def test_bad_plant_settings_are_named(key, value, message):

@@ -11,8 +11,11 @@ Ports (as ``DifferentialDriveRobot`` and ``Lidar2d``):
     pose, or one whose header is in the future, is taken as it came (counted: ``odometry_taken_as_it_came``).
   scan (output): ``LaserScan`` from ``/scan``, stamped on the Diagram's clock with its header's time, the first
     beam's (sensor_msgs/LaserScan's convention), and its ``time_increment``: the estimator places each beam with
-    the pose when it was taken. The header is on the robot's clock, which must be synchronised with this
-    computer's (chrony or NTP, as any ROS 2 system with more than one computer needs). A header that says the
+    the pose when it was taken. With ``plant.lidar_driver: ld08`` (the LDS-02's driver, which stamps when it
+    publishes and lists the beams against the clockwise turn) ranges[0] is taken ``plant.scan_latency_s`` before
+    the header, and each next beam a ``time_increment`` earlier (``ros2_conversions.scan_of``). The header is on
+    the robot's clock, which must be synchronised with this computer's (chrony or NTP, as any ROS 2 system with
+    more than one computer needs). A header that says the
     scan came more than ``stale_after_s`` before it arrived, or after it (beyond ``CLOCK_TOLERANCE_S``), is not
     believed: that scan is stamped by its arrival, and counted (``scans_stamped_by_arrival``).
 

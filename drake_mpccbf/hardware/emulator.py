@@ -10,7 +10,8 @@ or its gyro drifts), and ``/scan`` at about 5 Hz, shaped like the LDS-02 (NaN bi
 cast from the true pose against the scenario's obstacles and walls, with the TurtleBot3's QoS. The turtlebot3
 plant's LiDAR sweeps (``plant.lidar_sweep``): each beam is cast from where the robot is when it is taken, the
 scan is sent ``plant.scan_latency_s`` after its last beam, stamped with its first beam's time and carrying its
-``time_increment``. Stamps are ROS time (this computer's clock, as a synchronised robot's).
+``time_increment``; with ``plant.lidar_driver: ld08``, as the LDS-02's driver sends it (the sensor turning
+clockwise, stamped when sent). Stamps are ROS time (this computer's clock, as a synchronised robot's).
 
 It also answers the HIL's pings (``/drake_mpccbf/ping``), so the transport round trip can be measured. And it
 starts the scenario's clock (the obstacles' motion, the faults) when a HIL run says its own starts
