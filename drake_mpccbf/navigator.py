@@ -111,7 +111,7 @@ class Navigator:
           pose: [x, y, theta] at t, shape (3,) [m, m, rad].
           scan: with ``perception: lidar``, required: the newest sweep (its ``stamp`` <= t, newer than the
             last one given), or ``NO_SCAN`` when none arrived since the last step. A sweep taken over time (its
-            ``time_increment`` > 0, stamped at its first beam) is undistorted with the poses given at the steps,
+            ``time_increment`` not 0; ``LaserScan``) is undistorted with the poses given at the steps,
             linear between them: 0.1 s apart, coarser than a robot's odometry (docs/plant.md measures it).
           obstacles: with ``perception: oracle``, required: what is known at t: ``ObstacleList(stamp, (...))``,
             ``ObstacleList(stamp)`` (looked, nothing there) or ``NOT_OBSERVED`` (not known yet: the robot waits).

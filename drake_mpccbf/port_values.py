@@ -293,7 +293,7 @@ class EstimatorDiagnostics(SharedValue):
       processing_time_s: wall-clock time of its tracker update [s].
       tracks: tracks held.
       health: the verdict on that scan (perception/health.py).
-      scan_age_s: time since the newest scan's stamp at this tick [s] (NaN before the first).
+      scan_age_s: time since the newest scan's first beam at this tick [s] (NaN before the first).
       seen_stamp: stamp of the newest scan on the input, placed or not [s].
       unhealthy_scans, unverifiable_scans: counts so far.
       unplaced_scans: scans the pose history could not place (too old, or too far ahead), counted, not folded in.

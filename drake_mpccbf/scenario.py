@@ -152,11 +152,13 @@ class PlantConfig:
     # scan_latency_s: the sweep's last beam -> the scan reaches the estimator (driver, DDS, Wi-Fi; an assumption).
     # lidar_driver: how /scan lists and stamps its beams. "ros": sensor_msgs' convention, the sensor turning
     # counter-clockwise in the order of ranges, stamped at its first beam. "ld08": ROBOTIS' LDS-02 driver, the
-    # sensor turning clockwise with ranges listed counter-clockwise (ranges[0] taken last), stamped when
-    # published, scan_latency_s after it (docs/plant.md).
+    # sensor turning clockwise with ranges listed counter-clockwise (ranges[0] taken last), stamped when the
+    # driver publishes, lidar_stamp_delay_s after the last beam (its 10 ms poll: half of it on average, an
+    # assumption; the rest of scan_latency_s is the transport). docs/plant.md.
     lidar_sweep: bool = True
     scan_latency_s: float = 0.03
     lidar_driver: str = "ros"
+    lidar_stamp_delay_s: float = 0.005
 
     def odometry_drifts(self) -> bool:
         """Whether the odometry can leave the true pose (the turtlebot3 plant with slip, or a gyro bias it uses)."""
@@ -170,9 +172,14 @@ class PlantConfig:
             return 0.0, 0.0
         return (lidar_period if self.lidar_sweep else 0.0), self.scan_latency_s
 
+    def scan_driver(self) -> str:
+        """How the plant's /scan lists and stamps its beams: ``lidar_driver`` on the turtlebot3 plant; the ideal
+        plant's scan, one instant, is the convention's (``ros``)."""
+        return self.lidar_driver if self.model == "turtlebot3" else "ros"
+
     def lidar_turns_clockwise(self) -> bool:
         """Whether the plant's LiDAR takes its beams clockwise, from the last listed to the first (``ld08``)."""
-        return self.model == "turtlebot3" and self.lidar_driver == "ld08"
+        return self.scan_driver() == "ld08"
 
 
 @dc.dataclass
@@ -689,6 +696,12 @@ def _check_plant(plant: PlantConfig, dt: float, lidar: LidarConfig) -> None:
         plant.lidar_driver in LIDAR_DRIVERS,
         "plant.lidar_driver",
         f"must be one of {', '.join(LIDAR_DRIVERS)}, got '{plant.lidar_driver}'",
+    )
+    _require(
+        plant.scan_driver() != "ld08" or 0 <= plant.lidar_stamp_delay_s <= plant.scan_latency_s,
+        "plant.lidar_stamp_delay_s",
+        f"must be in [0, plant.scan_latency_s ({plant.scan_latency_s} s)]: the driver stamps a scan before it is "
+        f"received; got {plant.lidar_stamp_delay_s}",
     )
     _require(
         plant.scan_timing(lidar.period) == (0.0, 0.0) or (whole_ticks(lidar.period) or 0) >= 1,

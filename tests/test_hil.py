@@ -241,6 +241,6 @@ def test_the_lds02_drivers_scans_are_undistorted_only_when_read_as_it_sends_them
     assert summary["scans_stamped_by_arrival"] == 0  # every header believed, on one clock
     if read_as == "ld08":
         assert sensor["scans_judged"] > 30 and sensor["unplaced_scans"] <= 1, sensor  # 1: taken before the run
-        assert estimator["position_rmse_m"] < 0.03, estimator
+        assert estimator["position_rmse_m"] < 0.02, estimator  # 1.1 cm; a 30 ms stamp error gave 2.9 cm
     else:
         assert sensor["scans_judged"] == 0 and "waiting for a first obstacle estimate" in summary["stop_reason"]

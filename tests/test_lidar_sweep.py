@@ -92,17 +92,17 @@ def test_a_clockwise_sweep_lists_its_beams_against_the_turn_and_is_undistorted_a
 
 def test_the_ld08_drivers_message_is_read_back_to_each_beams_time():
     """ROBOTIS' ld08_driver stamps a scan when it publishes it and sends a positive time_increment: the adapter
-    maps it back (ranges[0] taken scan_latency_s before the header); read as the convention, every beam is up to
-    0.2 s off."""
+    maps it back (ranges[0] taken plant.lidar_stamp_delay_s before the header); read as the convention, every beam
+    is up to 0.2 s off."""
     from drake_mpccbf.hardware.ros2_conversions import scan_message, scan_of
 
-    scan, latency = swept(clockwise=True), 0.03
-    published = scan.end + latency
+    scan, delay = swept(clockwise=True), 0.005
+    published = scan.end + delay
     message = scan_message(scan, published, "ld08")
     assert message.time_increment > 0 and message.header.stamp.sec + message.header.stamp.nanosec * 1e-9 == (
         pytest.approx(published)
     )
-    back = scan_of(message, published, scan.range_min, scan.range_max, "ld08", latency)
+    back = scan_of(message, published, scan.range_min, scan.range_max, "ld08", delay)
     np.testing.assert_allclose(back.beam_times(), scan.beam_times(), atol=1e-6)
     np.testing.assert_array_equal(back.ranges, scan.ranges)
     misread = scan_of(message, published, scan.range_min, scan.range_max)
@@ -203,6 +203,10 @@ def test_the_sweep_settings_are_checked():
         load_scenario("paper-static", ["plant.model=turtlebot3", "plant.scan_latency_s=0.2"])  # blind every scan
     instant = ["plant.model=turtlebot3", "plant.lidar_sweep=false", "plant.scan_latency_s=0", "lidar.period=0.205"]
     load_scenario("paper-static", instant)  # nor the Burger's, when it neither sweeps nor arrives late
+    with pytest.raises(ScenarioError, match=r"lidar_stamp_delay_s.*\[0, plant.scan_latency_s \(0.03 s\)\]"):
+        load_scenario(
+            "paper-static", ["plant.model=turtlebot3", "plant.lidar_driver=ld08", "plant.lidar_stamp_delay_s=0.05"]
+        )
 
 
 BURGER = list(BURGER_COMPENSATED)

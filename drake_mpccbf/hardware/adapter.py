@@ -12,8 +12,8 @@ Ports (as ``DifferentialDriveRobot`` and ``Lidar2d``):
   scan (output): ``LaserScan`` from ``/scan``, stamped on the Diagram's clock with its header's time, the first
     beam's (sensor_msgs/LaserScan's convention), and its ``time_increment``: the estimator places each beam with
     the pose when it was taken. With ``plant.lidar_driver: ld08`` (the LDS-02's driver, which stamps when it
-    publishes and lists the beams against the clockwise turn) ranges[0] is taken ``plant.scan_latency_s`` before
-    the header, and each next beam a ``time_increment`` earlier (``ros2_conversions.scan_of``). The header is on
+    publishes and lists the beams against the clockwise turn) ranges[0] is taken ``plant.lidar_stamp_delay_s``
+    before the header, and each next beam a ``time_increment`` earlier (``ros2_conversions.scan_of``). The header is on
     the robot's clock, which must be synchronised with this computer's (chrony or NTP, as any ROS 2 system with
     more than one computer needs). A header that says the
     scan came more than ``stale_after_s`` before it arrived, or after it (beyond ``CLOCK_TOLERANCE_S``), is not
@@ -141,9 +141,8 @@ class TurtleBot3Adapter(LeafSystem):
             lidar = self._scenario.lidar
             stamp = max(context.get_time() - header_age, 0.0)
             plant_config = self._scenario.plant
-            scan = scan_of(
-                message, stamp, lidar.range_min, lidar.range_max, plant_config.lidar_driver, plant_config.scan_latency_s
-            )
+            driver, delay = plant_config.scan_driver(), plant_config.lidar_stamp_delay_s
+            scan = scan_of(message, stamp, lidar.range_min, lidar.range_max, driver, delay)
             self._stamped_scan = (message, scan)
         output.set_value(self._stamped_scan[1])
 

@@ -74,9 +74,10 @@ def write_run_bag(result, path: Path | str) -> Path:
             }  # fmt: skip
             recorder.write("/drake_mpccbf/diagnostics", msg.String(to_strict_json(record)), t)
         arrivals = s.get("scan_arrival_s", s.get("scan_stamp", []))
-        driver = result.scenario.plant.lidar_driver
+        plant_config = result.scenario.plant
+        driver = plant_config.scan_driver()
         for scan, arrival in zip(result.scans(), arrivals, strict=True):  # logged when it reached the estimator
-            header = float(arrival) if driver == "ld08" else scan.stamp  # as the robot's driver stamps it
+            header = scan.end + plant_config.lidar_stamp_delay_s if driver == "ld08" else scan.stamp  # as its driver
             recorder.write("/scan", scan_message(scan, header, driver), float(arrival))
     finally:
         recorder.close()

@@ -114,9 +114,11 @@ class TurtleBot3Emulator:
             alive = run_t <= self._lidar.fail_after_s + 1e-9
             for scan in lidar.tick(scenario_t, self.pose, obstacles, self._walls, starts, alive):
                 if self._rng.random() >= self.scan_drop:
-                    listed_first = scan.stamp + (t - scenario_t)  # on the emulator's clock
-                    header = t if plant_config.lidar_driver == "ld08" else listed_first  # ld08: when published
-                    self._scan.write(scan_message(scan, self.clock_zero_s + header, plant_config.lidar_driver))
+                    driver, shift = plant_config.scan_driver(), t - scenario_t  # to the emulator's clock
+                    header = scan.stamp  # ros: ranges[0]'s time; ld08: when the driver publishes, after the last beam
+                    if driver == "ld08":
+                        header = scan.end + plant_config.lidar_stamp_delay_s
+                    self._scan.write(scan_message(scan, self.clock_zero_s + header + shift, driver))
             sample, _ = self.command.get()
             self._tick(np.zeros(2) if sample is None else command_of(sample))
             step += 1

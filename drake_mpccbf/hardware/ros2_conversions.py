@@ -72,9 +72,9 @@ def pose_of(odometry: msg.Odometry) -> np.ndarray | None:
 
 
 def scan_message(scan: LaserScan, t: float, driver: str = "ros") -> msg.LaserScan:
-    """sensor_msgs/LaserScan in frame base_scan, stamped ``t`` [s], as ``driver`` (``plant.lidar_driver``) sends it:
-    ``ros``, t is ranges[0]'s time; ``ld08``, the publication's, and time_increment positive whichever way the
-    sensor turned (ROBOTIS' ld08_driver). NaN bins kept, as the LDS-02 sends them."""
+    """sensor_msgs/LaserScan in frame base_scan, stamped ``t`` [s], as ``driver`` (``PlantConfig.scan_driver``)
+    sends it: ``ros``, t is ranges[0]'s time; ``ld08``, the publication's, and time_increment positive whichever
+    way the sensor turned (ROBOTIS' ld08_driver). NaN bins kept, as the LDS-02 sends them."""
     return msg.LaserScan(
         header=msg.Header(stamp=msg.stamp(t), frame_id="base_scan"),
         angle_min=float(scan.angle_min),

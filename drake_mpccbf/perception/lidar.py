@@ -136,7 +136,8 @@ class TurningLidar:
 
     Each ``tick`` takes the beams of the sweep in progress due by then (each from the pose interpolated between
     the last tick's and this one's), starts a sweep when told, and returns the scans that arrive by then:
-    ``latency_s`` after their last beam, stamped with their first beam's time. A failed sensor takes no beam:
+    ``latency_s`` after their last beam, stamped with ranges[0]'s time (its first beam, or with ``clockwise`` its
+    last). A failed sensor takes no beam:
     the sweep it was taking is lost.
     """
 

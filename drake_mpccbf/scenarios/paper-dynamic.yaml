@@ -18,6 +18,7 @@ plant:                      # the robot simulated (docs/plant.md)
   lidar_sweep: true         # turtlebot3: each beam from where the robot is as the LDS-02 turns (false: all at once)
   scan_latency_s: 0.03      # [s] turtlebot3: the sweep's last beam -> the estimator (an assumption)
   lidar_driver: ros         # turtlebot3: /scan's stamps and beam order: ros (the convention) or ld08 (the LDS-02's)
+  lidar_stamp_delay_s: 0.005  # [s] turtlebot3, ld08: the last beam -> the driver's stamp (an assumption)
 controller:
   dt: 0.1                   # [s] (paper)
   horizon: 8                # N (paper)

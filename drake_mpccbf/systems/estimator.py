@@ -165,7 +165,7 @@ class LidarObstacleEstimator(LeafSystem):
         if not np.isfinite(scan.stamp) or scan.stamp == last.seen_stamp:
             state.get_mutable_abstract_state(self._diagnostics_index).set_value(report)
             return
-        report = dc.replace(report, seen_stamp=scan.stamp, scan_age_s=t - scan.stamp)
+        report = dc.replace(report, seen_stamp=scan.stamp, scan_age_s=t - scan.start)  # from its first beam
         if self._config.undistort and scan.time_increment != 0:
             pose, why = history.placed_sweep(scan, self._health.max_pose_extrapolation_s)  # one per beam
         else:
