@@ -28,6 +28,7 @@ import numpy as np  # noqa: E402
 
 from drake_mpccbf import plant  # noqa: E402
 from drake_mpccbf.perception.lidar import Sweep  # noqa: E402
+from drake_mpccbf.perception.pose_history import PoseHistory  # noqa: E402
 from drake_mpccbf.perception.raycast import wall_segments  # noqa: E402
 from drake_mpccbf.perception.tracker import scan_points  # noqa: E402
 from drake_mpccbf.scenario import (  # noqa: E402
@@ -38,7 +39,6 @@ from drake_mpccbf.scenario import (  # noqa: E402
     true_obstacles,  # noqa: E402
 )
 from drake_mpccbf.simulation import simulate  # noqa: E402
-from drake_mpccbf.systems.estimator import PoseHistory  # noqa: E402
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded", "paper-static-walled", "crowded-walled")
 ENTRY_TOLERANCE = 1e-6  # [m^2] as in `compare`

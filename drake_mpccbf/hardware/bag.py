@@ -57,7 +57,7 @@ def write_run_bag(result, path: Path | str) -> Path:
     controller sample (the odometry, and the turtlebot3 plant's wheel speeds as its twist), /scan per sweep (with
     the LiDAR); what a HIL run would have recorded."""
     from drake_mpccbf.hardware import ros2_messages as msg
-    from drake_mpccbf.hardware.ros2_conversions import odometry_message, scan_message, twist_message
+    from drake_mpccbf.hardware.ros2_conversions import driver_stamp, odometry_message, scan_message, twist_message
     from drake_mpccbf.runs.folder import to_strict_json
 
     s = result.signals
@@ -74,11 +74,9 @@ def write_run_bag(result, path: Path | str) -> Path:
             }  # fmt: skip
             recorder.write("/drake_mpccbf/diagnostics", msg.String(to_strict_json(record)), t)
         arrivals = s.get("scan_arrival_s", s.get("scan_stamp", []))
-        plant_config = result.scenario.plant
-        driver = plant_config.scan_driver()
+        plant = result.scenario.plant
         for scan, arrival in zip(result.scans(), arrivals, strict=True):  # logged when it reached the estimator
-            header = scan.end + plant_config.lidar_stamp_delay_s if driver == "ld08" else scan.stamp  # as its driver
-            recorder.write("/scan", scan_message(scan, header, driver), float(arrival))
+            recorder.write("/scan", scan_message(scan, driver_stamp(scan, plant), plant.scan_driver()), float(arrival))
     finally:
         recorder.close()
     return Path(path)

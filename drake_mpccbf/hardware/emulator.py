@@ -32,7 +32,7 @@ from drake_mpccbf import plant
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant
 from drake_mpccbf.hardware.hil import PING_TOPIC, PONG_TOPIC, START_TOPIC
-from drake_mpccbf.hardware.ros2_conversions import command_of, odometry_message, scan_message
+from drake_mpccbf.hardware.ros2_conversions import command_of, driver_stamp, odometry_message, scan_message
 from drake_mpccbf.perception.lidar import TurningLidar
 from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.scenario import ODOM_PERIOD_S, PLANT_TICK_S, Scenario, true_obstacles
@@ -114,11 +114,8 @@ class TurtleBot3Emulator:
             alive = run_t <= self._lidar.fail_after_s + 1e-9
             for scan in lidar.tick(scenario_t, self.pose, obstacles, self._walls, starts, alive):
                 if self._rng.random() >= self.scan_drop:
-                    driver, shift = plant_config.scan_driver(), t - scenario_t  # to the emulator's clock
-                    header = scan.stamp  # ros: ranges[0]'s time; ld08: when the driver publishes, after the last beam
-                    if driver == "ld08":
-                        header = scan.end + plant_config.lidar_stamp_delay_s
-                    self._scan.write(scan_message(scan, self.clock_zero_s + header + shift, driver))
+                    header = self.clock_zero_s + driver_stamp(scan, plant_config) + (t - scenario_t)  # its clock
+                    self._scan.write(scan_message(scan, header, plant_config.scan_driver()))
             sample, _ = self.command.get()
             self._tick(np.zeros(2) if sample is None else command_of(sample))
             step += 1

@@ -9,7 +9,7 @@ import numpy as np
 from drake_mpccbf.dynamics import COMMAND_RESOLUTION
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.port_values import LaserScan
-from drake_mpccbf.scenario import RobotLimits
+from drake_mpccbf.scenario import PlantConfig, RobotLimits
 
 
 def quantise_command(u: np.ndarray, limits: RobotLimits) -> np.ndarray:
@@ -69,6 +69,12 @@ def pose_of(odometry: msg.Odometry) -> np.ndarray | None:
     if not np.all(np.isfinite(values)) or abs(np.linalg.norm(values[2:]) - 1.0) > 1e-3:
         return None
     return np.array([p.x, p.y, yaw_of(q)])
+
+
+def driver_stamp(scan: LaserScan, plant: PlantConfig) -> float:
+    """When the plant's LiDAR driver stamps ``scan`` [s, on the scan's clock]: ranges[0]'s time (``ros``), or
+    ``lidar_stamp_delay_s`` after its last beam, when the LDS-02's driver publishes it (``ld08``)."""
+    return scan.end + plant.lidar_stamp_delay_s if plant.scan_driver() == "ld08" else scan.stamp
 
 
 def scan_message(scan: LaserScan, t: float, driver: str = "ros") -> msg.LaserScan:

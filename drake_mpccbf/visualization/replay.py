@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatAnimation
 
+from drake_mpccbf.perception.pose_history import PoseHistory
 from drake_mpccbf.visualization.scene import AnimationSink, Scene, SceneFrame, lidar_points, top_view
 
 
@@ -27,14 +28,12 @@ def replay_frames(result) -> list[SceneFrame]:
     scans = result.scans()
     if not scans:
         return frames
-    heading = np.unwrap(s["pose"][:, 2])
+    history = PoseHistory(t, s["pose"])  # the true poses: each beam drawn from where it was taken
     arrivals = s.get("scan_arrival_s", s["scan_stamp"])
     for scan, arrival in zip(scans, arrivals, strict=True):
         k = int(np.clip(round(arrival / dt), 0, len(t) - 1))  # drawn when it reached the estimator
-        times = scan.beam_times()  # each beam from the true pose when it was taken (linear between samples)
-        poses = np.column_stack([np.interp(times, t, s["pose"][:, 0]), np.interp(times, t, s["pose"][:, 1]),
-                                 np.interp(times, t, heading)])  # fmt: skip
-        frames[k].lidar_points = lidar_points(scan, poses)
+        poses, _ = history.placed_sweep(scan, dt)
+        frames[k].lidar_points = lidar_points(scan, s["pose"][k] if poses is None else poses)
     latest = np.searchsorted(s["estimate_stamp"], t + 1e-9, side="right") - 1
     for k, e in enumerate(latest):
         if e >= 0:
