@@ -1,6 +1,7 @@
 """The viability kernel: the build against cases solvable by hand, the numpy query, and its use."""
 
 import dataclasses as dc
+import hashlib
 import json
 import os
 import subprocess
@@ -9,10 +10,12 @@ import sys
 import numpy as np
 import pytest
 
+from drake_mpccbf.cli import check_arguments, main
 from drake_mpccbf.scenario import load_scenario
 from drake_mpccbf.verification.invariance import INSIDE, OUTSIDE, kernel_class, one_step_feasible
 from drake_mpccbf.viability.build import discrete_margin
 from drake_mpccbf.viability.kernel import (
+    SHIPPED,
     W_RESOLUTION,
     BeyondTablesWarning,
     KernelSpec,
@@ -179,7 +182,7 @@ def test_one_step_infeasibility_is_decided_in_closed_form():
 def test_kernel_class_of_states(shipped):
     from drake_mpccbf.port_values import Obstacle, ObstacleList
 
-    far = ObstacleList(0.0, (Obstacle(np.array([3.0, 0.0]), 0.15),))
+    far = ObstacleList(0.0, (Obstacle(np.array([3.0, 0.0]), 0.15, np.zeros(2)),))
     assert kernel_class(shipped, np.zeros(3), far, np.array([0.45]))[0] == INSIDE
     charging = ObstacleList(0.0, (Obstacle(np.array([0.5, 0.0]), 0.15, np.array([-0.45, 0.0])),))
     assert kernel_class(shipped, np.zeros(3), charging, np.array([0.45]))[0] == OUTSIDE
@@ -197,8 +200,9 @@ def test_kernels_command_builds_caches_and_reports(tmp_path):
     assert report["key"] == spec.key() and (tmp_path / "cache" / "kernels" / f"{spec.key()}.npz").exists()
     assert len(report["speeds"]) == 11 and all(s["residual_m"] < 1e-4 for s in report["speeds"])
     assert report["interpolation_error_m"] > 0 and (out / "kernel_slices.png").stat().st_size > 10_000
-    tables = KernelTables.load(tmp_path / "cache" / "kernels" / f"{spec.key()}.npz")
+    tables = KernelTables.load(tmp_path / "cache" / "kernels" / f"{spec.key()}.npz", spec)
     assert tables.W.shape == (11, 17, 17, 12) and tables.inside_margin == pytest.approx(report["inside_margin_m"])
+    assert tables.build == report["build"] and tables.build["discrete_margin"]["rollouts"] == 60
     assert "inside the kernel means V >=" in run.stdout
 
 
@@ -252,3 +256,91 @@ def test_inconsistent_shapes_are_refused_and_bad_numbers_give_nan(shipped):
     np.testing.assert_allclose(np.diff(V), [-0.1, -0.1])  # one radius per pair, not the first for all
     values = viability_values(shipped, np.array([[np.nan, 0.0, 0.0], [0.5, 0.5, 0.0]]), [[1.0, 1.0]], [[0.1, 0.0]], 0.3)
     assert np.isnan(values.V[0, 0]) and np.all(np.isnan(values.gradient[0, 0])) and np.isfinite(values.V[1, 0])
+
+
+# ---------------------------------------------------------------- table files: they prove what they are
+
+SHIPPED_W_SHA256 = {  # of W as stored (uint16), as built: the files were re-written with their checksum, not rebuilt
+    "383ff0e9cec74ae1": "845ee419396d37cca46692c57cbe7836d469047499ab681b98fa2d0ef31dcfdd",
+    "88ef24b997335421": "15879c55e86c711b72bf89c6ef7134648eb9028f52abd4dfcc4d1b60952b8db0",
+}
+
+
+def test_shipped_tables_carry_their_spec_build_settings_and_a_checksum_that_verifies():
+    files = sorted(SHIPPED.glob("*.npz"))
+    assert sorted(f.stem for f in files) == sorted(SHIPPED_W_SHA256)
+    for path in files:
+        with np.load(path) as data:
+            assert {"spec", "build", "sha256"} <= set(data.files)
+            assert hashlib.sha256(data["W"].tobytes()).hexdigest() == SHIPPED_W_SHA256[path.stem]  # W unchanged
+        tables = KernelTables.load(path)  # checks the checksum
+        assert tables.spec.key() == path.stem and load_tables(tables.spec).spec == tables.spec
+        assert tables.build["solver"]["tolerance_m"] == 1e-4 and tables.build["discrete_margin"]["rollouts"] == 3000
+        assert tables.build["interpolation_error"]["speeds"] == [0.2, 0.4]
+
+
+def _cached_table(monkeypatch, tmp_path, spec: KernelSpec, content: bytes):
+    """``content`` written in a cache folder as the table file of ``spec``; its path."""
+    monkeypatch.setenv("DRAKE_MPCCBF_CACHE", str(tmp_path / "cache"))
+    path = tmp_path / "cache" / "kernels" / f"{spec.key()}.npz"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(content)
+    return path
+
+
+def _one_clear_error(path, spec: KernelSpec, what: str) -> str:
+    with pytest.raises(ValueError) as raised:
+        load_tables(spec)
+    message = str(raised.value)
+    assert isinstance(raised.value, KernelTablesMissing) and "\n" not in message
+    assert str(path) in message and what in message and "drake-mpccbf kernels" in message, message
+    return message
+
+
+def test_a_table_copied_under_a_slower_robots_key_is_refused(tmp_path, monkeypatch):
+    """The Burger's box table (0.22 m/s) named as a 0.15 m/s robot's: a larger kernel than that robot has."""
+    slower = KernelSpec.for_box(0.15, 2.0, dt=0.1)
+    path = _cached_table(monkeypatch, tmp_path, slower, (SHIPPED / "383ff0e9cec74ae1.npz").read_bytes())
+    _one_clear_error(path, slower, "built for another spec")
+
+
+def test_a_damaged_table_file_is_one_clear_error(tmp_path, monkeypatch):
+    shipped = (SHIPPED / "383ff0e9cec74ae1.npz").read_bytes()
+    flipped = bytearray(shipped)
+    flipped[len(shipped) // 2] ^= 0xFF
+    cases = {"truncated": shipped[: len(shipped) // 2], "random": np.random.default_rng(0).bytes(5000),
+             "one byte flipped": bytes(flipped)}  # fmt: skip
+    for k, (case, content) in enumerate(cases.items()):
+        spec = KernelSpec.for_box(0.15, 2.0 + 0.1 * k, dt=0.1)
+        path = _cached_table(monkeypatch, tmp_path, spec, content)
+        assert "damaged" in _one_clear_error(path, spec, ""), case
+
+
+def test_an_edited_table_is_caught_by_its_checksum(tmp_path, monkeypatch):
+    """A well-formed file whose W was changed after it was written: only the checksum can tell."""
+    spec = KernelSpec.for_box(0.15, 1.9, dt=0.1)
+    with np.load(SHIPPED / "383ff0e9cec74ae1.npz") as data:
+        entries = {name: data[name] for name in data.files}
+    entries["W"] = entries["W"] + np.uint16(500)  # 5 cm more kernel everywhere
+    entries["spec"] = np.asarray(json.dumps(dc.asdict(spec)))  # and the name's spec
+    path = _cached_table(monkeypatch, tmp_path, spec, b"")
+    np.savez_compressed(path, **entries)
+    _one_clear_error(path, spec, "sha256")
+
+
+def test_simulate_with_a_damaged_table_is_a_one_line_error(tmp_path, monkeypatch, capsys):
+    scenario = load_scenario("paper-static", ["robot.v_max=0.2"])
+    spec = spec_for(scenario.robot, scenario.controller.dt)
+    path = _cached_table(monkeypatch, tmp_path, spec, (SHIPPED / "383ff0e9cec74ae1.npz").read_bytes()[:1000])
+    argv = ["simulate", "--scenario", "paper-static", "--set", "robot.v_max=0.2", "--out", str(tmp_path / "out")]
+    assert main(argv) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and error.startswith("drake-mpccbf simulate: error:") and str(path) in error, error
+
+
+def test_kernels_refuses_a_grid_too_large_for_the_machine_before_any_work(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert check_arguments(["kernels", "--out", str(out), "--shape", "100000", "100000", "100000"]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "--shape 100000 100000 100000" in error and "GiB" in error, error
+    assert not out.exists()  # refused before the output folder was made

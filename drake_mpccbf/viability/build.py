@@ -24,15 +24,39 @@ Then, per table set:
 from __future__ import annotations
 
 import dataclasses as dc
+import math
+import os
 import time
+from importlib import metadata
+from pathlib import Path
 
 import numpy as np
 
 from drake_mpccbf.dynamics import unicycle_step
-from drake_mpccbf.viability.kernel import KernelSpec, KernelTables, input_grid, pair_values
+from drake_mpccbf.viability.kernel import INPUT_GRID, W_RESOLUTION, KernelSpec, KernelTables, input_grid, pair_values
 
+# What determines a table besides its spec (each file stores them: ``build_settings``).
+ACCURACY = "high"  # hj-reachability's scheme: WENO3 in space, third-order TVD Runge-Kutta in time
+STEP_S = 1.0  # [s] of horizon between two convergence checks
+TOLERANCE = 1e-4  # [m] W has converged when one more step changes it by less
+MAX_HORIZON_S = 120.0  # [s] stop there, converged or not (the residual says which)
+FINE_FACTOR = 1.5  # eps is measured against a grid this much finer in each axis
+FINE_SPEEDS = (0.2, 0.4)  # [m/s] the speeds whose eps is measured
+EPS_SAMPLES, EPS_SEED, EPS_DISTANCE = 20_000, 0, (0.25, 1.0)  # states where eps is measured; distance [m]
+ROLLOUTS, ROLLOUT_S, ROLLOUT_SEED = 3000, 20.0, 1  # the discrete check (delta): rollouts of this many seconds
+ROLLOUT_DISTANCE = (0.0, 1.5)  # [m] where the rollouts start, outside the keep-out circle
 MARGIN_LADDER = (0.0, 0.0025, 0.005, 0.01, 0.02, 0.04, 0.08)  # candidate delta [m]
 RADII = (0.25, 0.8)  # keep-out radii sampled by the discrete check [m]
+
+# Memory of a build, for `kernels` to refuse a grid the machine cannot hold before it starts. One speed's solve
+# peaks at ~170 B per grid point (float32: the value, its WENO stencils and upwind derivatives, three Runge-Kutta
+# stages; measured with hj-reachability 0.7, JAX 0.10 at 81x81x60 and 121x121x90) and runs on the finer grid of
+# eps; the tables are float64 with a few copies; the fixed part is the process with pydrake, JAX, matplotlib and
+# the compiled solver (a whole `kernels` run at 41x41x30 peaked at 707 MB).
+SOLVE_BYTES_PER_POINT = 200
+TABLE_COPIES = 4
+FIXED_BYTES = 700 * 2**20
+MEMORY_FRACTION = 0.5  # refuse a build estimated above this fraction of the machine's memory
 
 
 def _hj():
@@ -77,7 +101,7 @@ def _problem(spec: KernelSpec, speed: float, shape: tuple[int, int, int]):
 
     box = hj.sets.Box(np.array([-spec.box, -spec.box, -np.pi]), np.array([spec.box, spec.box, np.pi]))
     grid = hj.Grid.from_lattice_parameters_and_boundary_conditions(box, shape, periodic_dims=2)
-    settings = hj.SolverSettings.with_accuracy("high", hamiltonian_postprocessor=hj.solver.backwards_reachable_tube)
+    settings = hj.SolverSettings.with_accuracy(ACCURACY, hamiltonian_postprocessor=hj.solver.backwards_reachable_tube)
     return grid, RelativeUnicycle(), settings
 
 
@@ -85,8 +109,8 @@ def avoid_value(
     spec: KernelSpec,
     speed: float,
     shape: tuple[int, int, int] | None = None,
-    tolerance: float = 1e-4,
-    max_horizon_s: float = 120.0,
+    tolerance: float = TOLERANCE,
+    max_horizon_s: float = MAX_HORIZON_S,
 ) -> tuple[list[np.ndarray], np.ndarray, float, float]:
     """W for one obstacle speed [m/s]: (coordinate vectors, W (nx, ny, nt), residual [m], horizon [s])."""
     import jax.numpy as jnp
@@ -96,14 +120,61 @@ def avoid_value(
     values = jnp.linalg.norm(grid.states[..., :2], axis=-1)
     horizon, residual = 0.0, np.inf
     while residual >= tolerance and horizon < max_horizon_s:
-        stepped = hj.step(settings, dynamics, grid, -horizon, values, -horizon - 1.0, progress_bar=False)
+        stepped = hj.step(settings, dynamics, grid, -horizon, values, -horizon - STEP_S, progress_bar=False)
         residual = float(jnp.max(jnp.abs(stepped - values)))
-        values, horizon = stepped, horizon + 1.0
+        values, horizon = stepped, horizon + STEP_S
     return [np.asarray(c) for c in grid.coordinate_vectors], np.asarray(values, dtype=float), residual, horizon
 
 
+def build_settings(fine_speeds: tuple[float, ...] = FINE_SPEEDS, rollouts: int = ROLLOUTS) -> dict:
+    """What ``build_tables`` does besides the spec (eps measured at ``fine_speeds`` [m/s], delta from ``rollouts``),
+    JSON-ready: stored in each table file (``KernelTables.build``)."""
+    try:
+        version = metadata.version("hj-reachability")
+    except metadata.PackageNotFoundError:
+        version = None
+    return {
+        "solver": {"hj_reachability": version, "accuracy": ACCURACY, "postprocessor": "backwards_reachable_tube",
+                   "initial_value": "||p||", "step_s": STEP_S, "tolerance_m": TOLERANCE,
+                   "max_horizon_s": MAX_HORIZON_S},
+        "interpolation_error": {"fine_factor": FINE_FACTOR, "speeds": list(fine_speeds), "samples": EPS_SAMPLES,
+                                "seed": EPS_SEED, "distance_m": list(EPS_DISTANCE)},
+        "discrete_margin": {"rollouts": rollouts, "duration_s": ROLLOUT_S, "seed": ROLLOUT_SEED,
+                            "margin_ladder_m": list(MARGIN_LADDER), "radii_m": list(RADII),
+                            "distance_m": list(ROLLOUT_DISTANCE), "input_grid": list(INPUT_GRID)},
+        "quantum_m": W_RESOLUTION,
+    }  # fmt: skip
+
+
+def fine_shape(shape: tuple[int, int, int]) -> tuple[int, int, int]:
+    """The grid eps is measured against: ``FINE_FACTOR`` times as fine in each axis (theta periodic)."""
+    nx, ny, nt = shape
+    return tuple(int(round(FINE_FACTOR * (n - 1))) + 1 for n in (nx, ny)) + (int(round(FINE_FACTOR * nt)),)
+
+
+def memory_estimate(spec: KernelSpec) -> int:
+    """The peak memory of ``build_tables(spec)`` [bytes], from the sizes measured for ``SOLVE_BYTES_PER_POINT``."""
+    points, fine = math.prod(spec.shape), math.prod(fine_shape(spec.shape))  # the finer grid's solve is the peak
+    return FIXED_BYTES + SOLVE_BYTES_PER_POINT * fine + TABLE_COPIES * 8 * len(spec.speeds) * points
+
+
+def machine_memory() -> int | None:
+    """This machine's memory [bytes]: the physical memory, or the cgroup's limit where lower; None if unknown."""
+    sizes = []
+    try:
+        sizes.append(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        pass
+    for limit in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            sizes.append(int(Path(limit).read_text().strip()))
+        except (OSError, ValueError):  # absent, or "max"
+            pass
+    return min(sizes) if sizes else None
+
+
 def build_tables(
-    spec: KernelSpec, progress: bool = True, fine_speeds: tuple[float, ...] = (0.2, 0.4), rollouts: int = 3000
+    spec: KernelSpec, progress: bool = True, fine_speeds: tuple[float, ...] = FINE_SPEEDS, rollouts: int = ROLLOUTS
 ) -> tuple[KernelTables, dict]:
     """All of ``spec``'s tables with eps and delta measured (delta from ``rollouts`` sampled rollouts), and a
     report of the build (JSON-ready)."""
@@ -119,7 +190,8 @@ def build_tables(
         residuals.append(residual)
         horizons.append(horizon)
     bar.close()
-    tables = KernelTables(spec, *axes, np.array(W), np.array(residuals), np.array(horizons), 0.0, 0.0)
+    settings = build_settings(tuple(s for s in fine_speeds if s in spec.speeds), rollouts)
+    tables = KernelTables(spec, *axes, np.array(W), np.array(residuals), np.array(horizons), 0.0, 0.0, settings)
     say = tqdm.write if progress else (lambda _: None)
     say("measuring eps against a finer grid ...")
     eps = interpolation_error(tables, tuple(s for s in fine_speeds if s in spec.speeds))
@@ -138,6 +210,7 @@ def build_tables(
         "discrete_margin_m": delta,
         "rollouts": rollout_report,
         "inside_margin_m": tables.inside_margin,
+        "build": settings,
         "build_s": time.perf_counter() - started,
     }
     return tables, report
@@ -150,13 +223,14 @@ def _non_viable_fractions(tables: KernelTables, radius: float) -> list[float]:
     return [float(np.mean(safe & (w < radius))) for w in tables.W]
 
 
-def interpolation_error(tables: KernelTables, speeds: tuple[float, ...], samples: int = 20_000, seed: int = 0) -> float:
+def interpolation_error(
+    tables: KernelTables, speeds: tuple[float, ...], samples: int = EPS_SAMPLES, seed: int = EPS_SEED
+) -> float:
     """eps: max |W_grid - W_fine| [m] at sampled states 0.25-1.0 m from the obstacle, over ``speeds``."""
     spec, eps = tables.spec, 0.0
-    fine_shape = tuple(int(round(1.5 * (n - 1))) + 1 for n in spec.shape[:2]) + (int(round(1.5 * spec.shape[2])),)
-    fine = KernelSpec(spec.input_vertices, spec.dt, tuple(speeds), spec.box, fine_shape)
+    fine = KernelSpec(spec.input_vertices, spec.dt, tuple(speeds), spec.box, fine_shape(spec.shape))
     rng = np.random.default_rng(seed)
-    distance = rng.uniform(RADII[0], 1.0, samples)
+    distance = rng.uniform(*EPS_DISTANCE, samples)
     bearing = rng.uniform(-np.pi, np.pi, samples)
     p = distance[:, None] * np.column_stack([np.cos(bearing), np.sin(bearing)])
     theta = rng.uniform(-np.pi, np.pi, samples)
@@ -170,7 +244,7 @@ def interpolation_error(tables: KernelTables, speeds: tuple[float, ...], samples
 
 
 def discrete_margin(
-    tables: KernelTables, samples: int = 3000, duration_s: float = 20.0, seed: int = 1
+    tables: KernelTables, samples: int = ROLLOUTS, duration_s: float = ROLLOUT_S, seed: int = ROLLOUT_SEED
 ) -> tuple[float, dict]:
     """delta [m], and a report: per margin m, how many sampled rollouts started at V >= m left the safe set.
 
@@ -187,7 +261,7 @@ def discrete_margin(
     mids = [0.5 * (a + b) for a, b in zip(spec.speeds[:-1], spec.speeds[1:], strict=True)]
     speeds = rng.choice(np.array(list(spec.speeds) + mids), samples)
     radius = rng.uniform(*RADII, samples)
-    distance = radius + rng.uniform(0.0, 1.5, samples)
+    distance = radius + rng.uniform(*ROLLOUT_DISTANCE, samples)
     bearing = rng.uniform(-np.pi, np.pi, samples)
     z = np.column_stack([distance * np.cos(bearing), distance * np.sin(bearing), rng.uniform(-np.pi, np.pi, samples)])
     velocity = np.column_stack([speeds, np.zeros(samples)])

@@ -32,14 +32,20 @@ import json
 import math
 import os
 import warnings
+import zipfile
+from collections.abc import Mapping
 from pathlib import Path
 
-import numba
 import numpy as np
 
+from drake_mpccbf import cache
+
 TABLE_VERSION = 1  # bump when the meaning of a table changes: old files are then rebuilt, never reused
+FILE_FORMAT = 2  # a table file's layout: its spec, build settings and the sha256 of both and of its arrays
 SHIPPED = Path(__file__).with_name("tables")  # the default tables, built by `drake-mpccbf kernels`
 W_RESOLUTION = 1e-4  # [m] W is stored as uint16 multiples of this (W >= 0, at most the box's diagonal)
+INPUT_GRID = (5, 9)  # candidate inputs of the greedy policy: grid points in v and omega (``input_grid``)
+_ARRAYS = ("x", "y", "theta", "W", "residual", "horizon_s", "interpolation_error", "discrete_margin")
 
 
 @dc.dataclass(frozen=True)
@@ -84,6 +90,7 @@ class KernelTables:
       horizon_s: per speed, the horizon T at which W stopped changing [s].
       interpolation_error: eps, the bound on |V_grid - V_fine| [m] (all speeds).
       discrete_margin: delta, the shrink that makes the kernel hold for the discrete plant [m].
+      build: the settings the build used (JSON-ready; ``viability.build.build_settings``), stored with the file.
     """
 
     spec: KernelSpec
@@ -95,6 +102,7 @@ class KernelTables:
     horizon_s: np.ndarray
     interpolation_error: float
     discrete_margin: float
+    build: Mapping = dc.field(default_factory=dict)
 
     @property
     def inside_margin(self) -> float:
@@ -110,29 +118,59 @@ class KernelTables:
         return np.asarray(self.spec.speeds, dtype=float)
 
     def save(self, path: Path) -> Path:
-        """Write the tables as one compressed .npz, W quantised to ``W_RESOLUTION`` (0.1 mm, far below eps)."""
+        """Write the tables as one compressed .npz, W quantised to ``W_RESOLUTION`` (0.1 mm, far below eps), with
+        the spec, the build settings and a sha256 of all of it, which ``load`` checks. The file appears whole or
+        not at all (written beside it, then renamed)."""
+        path = Path(path)
+        top = float(np.max(self.W, initial=0.0))
+        if not top <= np.iinfo(np.uint16).max * W_RESOLUTION:
+            raise ValueError(f"W must be finite and at most {np.iinfo(np.uint16).max * W_RESOLUTION:.4f} m to be "
+                             f"stored; its largest value is {top} m (a smaller box)")  # fmt: skip
+        entries = {
+            "format": FILE_FORMAT, "table_version": TABLE_VERSION, "spec": json.dumps(dc.asdict(self.spec)),
+            "build": json.dumps(self.build, sort_keys=True), "x": self.x, "y": self.y, "theta": self.theta,
+            "W": np.round(np.clip(self.W, 0.0, None) / W_RESOLUTION).astype(np.uint16), "residual": self.residual,
+            "horizon_s": self.horizon_s, "interpolation_error": float(self.interpolation_error),
+            "discrete_margin": float(self.discrete_margin),
+        }  # fmt: skip
+        entries = {name: np.asarray(value) for name, value in entries.items()}
+        entries["sha256"] = np.asarray(_checksum(entries))
         path.parent.mkdir(parents=True, exist_ok=True)
-        quantised = np.round(np.clip(self.W, 0.0, None) / W_RESOLUTION).astype(np.uint16)
-        np.savez_compressed(
-            path, spec=json.dumps(dc.asdict(self.spec)), x=self.x, y=self.y, theta=self.theta,
-            W=quantised, residual=self.residual, horizon_s=self.horizon_s,
-            interpolation_error=self.interpolation_error, discrete_margin=self.discrete_margin,
-        )  # fmt: skip
+        partial = path.with_name(f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.part")  # open(): the umask's mode
+        try:
+            with open(partial, "xb") as file:
+                np.savez_compressed(file, **entries)
+            os.replace(partial, path)
+        finally:
+            partial.unlink(missing_ok=True)
         return path
 
     @staticmethod
-    def load(path: Path) -> KernelTables:
-        with np.load(path) as data:
-            raw = json.loads(str(data["spec"]))
-            spec = KernelSpec(
-                input_vertices=tuple(tuple(v) for v in raw["input_vertices"]), dt=raw["dt"],
-                speeds=tuple(raw["speeds"]), box=raw["box"], shape=tuple(raw["shape"]),
-            )  # fmt: skip
-            return KernelTables(
-                spec, data["x"].astype(float), data["y"].astype(float), data["theta"].astype(float),
-                data["W"] * W_RESOLUTION, data["residual"],
-                data["horizon_s"], float(data["interpolation_error"]), float(data["discrete_margin"]),
-            )  # fmt: skip
+    def load(path: Path, spec: KernelSpec | None = None) -> KernelTables:
+        """The tables in the file ``path``, checked: its sha256, its arrays against its own spec, and that spec
+        against ``spec`` when given. A damaged file, or one built for another spec, raises
+        ``KernelTablesInvalid`` (a ``ValueError``), whose message names the file and what is wrong."""
+        path = Path(path)
+        stored = _read_table_file(path)
+        try:
+            stored_spec, build = _checked(path, stored)
+            x, y, theta, residual, horizon_s = (
+                stored[n].astype(float) for n in ("x", "y", "theta", "residual", "horizon_s")
+            )
+            eps, delta = float(stored["interpolation_error"]), float(stored["discrete_margin"])
+        except KernelTablesInvalid:
+            raise
+        except (ValueError, TypeError, KeyError) as error:  # entries of the wrong kind in a well-formed archive
+            raise _invalid(path, f"its entries cannot be read ({type(error).__name__}: {error})") from error
+        if spec is not None and stored_spec != spec:
+            differences = "; ".join(
+                f"{f.name} {getattr(stored_spec, f.name)} (asked: {getattr(spec, f.name)})"
+                for f in dc.fields(KernelSpec)
+                if getattr(stored_spec, f.name) != getattr(spec, f.name)
+            )
+            raise _invalid(path, f"it was built for another spec, not the one its name stands for: {differences}")
+        W = stored["W"] * W_RESOLUTION
+        return KernelTables(stored_spec, x, y, theta, W, residual, horizon_s, eps, delta, build)
 
     @functools.cached_property
     def lipschitz(self) -> tuple[float, float]:
@@ -163,7 +201,7 @@ class KernelTables:
         return _w_and_gradient(self._lookup, _plain(p), _plain(theta), _plain(table, np.int64))
 
 
-def input_grid(spec: KernelSpec, count: tuple[int, int] = (5, 9)) -> np.ndarray:
+def input_grid(spec: KernelSpec, count: tuple[int, int] = INPUT_GRID) -> np.ndarray:
     """Candidate inputs (C, 2): the polygon's vertices and a grid over its bounding box, kept inside it."""
     vertices = np.asarray(spec.input_vertices, dtype=float)
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
@@ -189,8 +227,9 @@ def barrier_tables(controller, limits) -> KernelTables | None:
 
 
 def cache_folder() -> Path:
-    """Where built tables are cached: $DRAKE_MPCCBF_CACHE, else ~/.cache/drake_mpccbf [folder]."""
-    return Path(os.environ.get("DRAKE_MPCCBF_CACHE", Path.home() / ".cache" / "drake_mpccbf")) / "kernels"
+    """Where `drake-mpccbf kernels` caches the tables it builds: the ``kernels`` subfolder of
+    ``cache.cache_root()`` ($DRAKE_MPCCBF_CACHE, else $XDG_CACHE_HOME/drake_mpccbf, else ~/.cache/drake_mpccbf)."""
+    return cache.cache_folder("kernels")
 
 
 class BeyondTablesWarning(UserWarning):
@@ -201,13 +240,23 @@ class KernelTablesMissing(FileNotFoundError):
     """No tables for a spec: build them with `drake-mpccbf kernels`; the message says which."""
 
 
+class KernelTablesInvalid(KernelTablesMissing, ValueError):
+    """A table file that cannot serve: damaged, truncated, not a table, or built for another spec than its name
+    (key) says. The message names the file, what is wrong and how to rebuild it."""
+
+
 @functools.lru_cache(maxsize=8)
 def load_tables(spec: KernelSpec) -> KernelTables:
-    """The tables of ``spec``: shipped with the package, or cached by `drake-mpccbf kernels`."""
+    """The tables of ``spec``: shipped with the package, or cached by `drake-mpccbf kernels`; each file is checked
+    (``KernelTables.load``): a damaged one, or one built for another spec, raises ``KernelTablesInvalid``."""
     name = f"{spec.key()}.npz"
-    for folder in (SHIPPED, cache_folder()):
+    try:
+        folders = (SHIPPED, cache_folder())
+    except OSError:  # no cache folder can be named (no HOME): the shipped tables only
+        folders = (SHIPPED,)
+    for folder in folders:
         if (folder / name).exists():
-            return KernelTables.load(folder / name)
+            return KernelTables.load(folder / name, spec)
     raise KernelTablesMissing(
         f"no viability kernel tables for inputs {spec.input_vertices}, dt {spec.dt} s (key {spec.key()}): "
         "build them with `drake-mpccbf kernels` (needs the 'kernels' extra: pip install 'drake-mpccbf[kernels]')"
@@ -215,11 +264,74 @@ def load_tables(spec: KernelSpec) -> KernelTables:
 
 
 def find_tables(spec: KernelSpec) -> KernelTables | None:
-    """``load_tables(spec)``, or None where no tables were built for it."""
+    """``load_tables(spec)``, or None where no tables were built for it (a damaged file still raises)."""
     try:
         return load_tables(spec)
+    except KernelTablesInvalid:
+        raise
     except KernelTablesMissing:
         return None
+
+
+def _checksum(entries: Mapping[str, np.ndarray]) -> str:
+    """sha256 of a table file's entries (but its own): each one's name, dtype, shape and bytes, by name."""
+    digest = hashlib.sha256()
+    for name in sorted(set(entries) - {"sha256"}):
+        value = np.ascontiguousarray(entries[name])
+        digest.update(f"{name}\0{value.dtype.str}\0{value.shape}\0".encode())
+        digest.update(value.tobytes())
+    return digest.hexdigest()
+
+
+def _invalid(path: Path, what: str) -> KernelTablesInvalid:
+    how = (
+        "reinstall drake_mpccbf, or rebuild them with `drake-mpccbf kernels --package`"
+        if path.parent.resolve() == SHIPPED.resolve()
+        else "delete it, or rebuild it with `drake-mpccbf kernels`"
+    )
+    return KernelTablesInvalid(f"viability kernel tables {path}: {what}; {how}")
+
+
+def _read_table_file(path: Path) -> dict[str, np.ndarray]:
+    """Every entry of a table file, or ``KernelTablesInvalid`` where it cannot be read."""
+    if not path.is_file():
+        raise KernelTablesMissing(f"no viability kernel tables at {path}: build them with `drake-mpccbf kernels`")
+    if not zipfile.is_zipfile(path):
+        raise _invalid(path, "not an .npz archive (damaged, or another kind of file)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {name: data[name] for name in data.files}
+    except Exception as error:  # whatever a truncated or damaged archive makes zipfile, zlib or numpy raise
+        raise _invalid(path, f"cannot be read ({type(error).__name__}: {error}); damaged or truncated") from error
+
+
+def _checked(path: Path, stored: Mapping[str, np.ndarray]) -> tuple[KernelSpec, dict]:
+    """A table file's own spec and build settings, once its checksum and layout are checked (an entry of the wrong
+    kind raises ValueError, TypeError or KeyError)."""
+    if "sha256" not in stored or "format" not in stored:
+        raise _invalid(path, "it has no checksum (written by an older drake_mpccbf, or not a table file)")
+    if stored["format"].shape != () or int(stored["format"]) != FILE_FORMAT:
+        raise _invalid(path, f"file format {stored['format']}, this drake_mpccbf reads format {FILE_FORMAT}")
+    missing = sorted({"table_version", "spec", "build", *_ARRAYS} - set(stored))
+    if missing:
+        raise _invalid(path, f"it lacks {', '.join(missing)}")
+    if str(stored["sha256"]) != _checksum(stored):
+        raise _invalid(path, "its contents do not match its sha256 checksum (damaged or edited)")
+    if int(stored["table_version"]) != TABLE_VERSION:
+        raise _invalid(path, f"table version {stored['table_version']}, this drake_mpccbf needs {TABLE_VERSION}")
+    raw, build = json.loads(str(stored["spec"])), json.loads(str(stored["build"]))
+    spec = KernelSpec(
+        input_vertices=tuple(tuple(float(a) for a in v) for v in raw["input_vertices"]), dt=float(raw["dt"]),
+        speeds=tuple(float(s) for s in raw["speeds"]), box=float(raw["box"]), shape=tuple(int(n) for n in raw["shape"]),
+    )  # fmt: skip
+    S, (nx, ny, nt) = len(spec.speeds), spec.shape
+    expected = {"x": (nx,), "y": (ny,), "theta": (nt,), "W": (S, nx, ny, nt), "residual": (S,), "horizon_s": (S,),
+                "interpolation_error": (), "discrete_margin": ()}  # fmt: skip
+    wrong = [f"{name} {stored[name].shape} (its spec: {shape})" for name, shape in expected.items()
+             if stored[name].shape != shape]  # fmt: skip
+    if wrong or stored["W"].dtype != np.uint16:
+        raise _invalid(path, f"its arrays do not fit its spec: {', '.join(wrong) or 'W is not uint16'}")
+    return spec, build
 
 
 @dc.dataclass(frozen=True)
@@ -296,11 +408,12 @@ def _plain(a, dtype: type = np.float64) -> np.ndarray:
     return np.array(a, dtype=dtype, order="C")
 
 
-# The query is compiled (numba, cached on disk): the controller calls it every control step for every horizon
-# step and obstacle, where a numpy version's ~150 small array operations cost 0.3 ms on this machine.
+# The query is compiled (numba, cached on disk in the user's cache folder: drake_mpccbf/cache.py): the controller
+# calls it every control step for every horizon step and obstacle, where a numpy version's ~150 small array
+# operations cost 0.3 ms on this machine.
 
 
-@numba.njit(cache=True)
+@cache.compiled
 def _trilinear(lookup, px, py, theta, table):
     """W and its gradient (dW/dx, dW/dy, dW/dtheta) at one point of one table; see ``w_and_gradient``."""
     flat, nx, ny, nt, x0, y0, theta0, dx, dy, dtheta = lookup
@@ -325,7 +438,7 @@ def _trilinear(lookup, px, py, theta, table):
     return c0 + tx * (c1 - c0), d_dx, d_dy, ((1 - tx) * e0 + tx * e1) / dtheta
 
 
-@numba.njit(cache=True)
+@cache.compiled
 def _w_and_gradient(lookup, p, theta, table):
     w, gradient = np.empty(len(theta)), np.empty((len(theta), 3))
     for n in range(len(theta)):
@@ -333,7 +446,7 @@ def _w_and_gradient(lookup, p, theta, table):
     return w, gradient
 
 
-@numba.njit(cache=True)
+@cache.compiled
 def _pair_loop(lookup, speeds, z, centres, velocities, radii):
     """V = W - R and its world-frame gradient for every (pose k, obstacle m); see ``_values``."""
     K, M = z.shape[0], centres.shape[1]
