@@ -16,6 +16,8 @@ between samples (warm start, shifted-plan fallback, tracks, pose history)::
 from __future__ import annotations
 
 import math
+import numbers
+import warnings
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -24,10 +26,21 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import PassThrough
 
 from drake_mpccbf.diagram import add_autonomy
-from drake_mpccbf.port_values import NOT_OBSERVED, ControllerDiagnostics, LaserScan, ObstacleList
+from drake_mpccbf.port_values import (
+    NOT_OBSERVED,
+    ControllerDiagnostics,
+    EstimatorDiagnostics,
+    LaserScan,
+    ObstacleList,
+    finite_array,
+)
 from drake_mpccbf.scenario import Scenario, validate_scenario
 
 NO_SCAN = LaserScan(stamp=float("nan"))  # no new sweep arrived this step: the estimator keeps what it has
+
+
+class SensorWarning(UserWarning):
+    """The LiDAR's scans could not be judged, or one was refused (``Navigator`` shows it once)."""
 
 
 def build_autonomy(scenario: Scenario) -> Diagram:
@@ -68,6 +81,14 @@ def build_autonomy(scenario: Scenario) -> Diagram:
     return diagram
 
 
+def _pose_of(pose: object) -> np.ndarray:
+    """[x, y, theta] (3,) of finite real numbers, or a ValueError naming the pose."""
+    try:
+        return finite_array(pose, (3,), "pose")
+    except ValueError:
+        raise ValueError(f"pose must be [x, y, theta] of 3 finite numbers, got {pose!r:.80}") from None
+
+
 class Navigator:
     """The controller stack of ``scenario``, stepped from values (see the module docstring).
 
@@ -77,6 +98,10 @@ class Navigator:
     """
 
     def __init__(self, scenario: Scenario):
+        if not isinstance(scenario, Scenario):
+            raise TypeError(
+                f"Navigator needs a Scenario (load_scenario('paper-static') makes one), got {type(scenario).__name__}"
+            )
         validate_scenario(scenario)
         if scenario.perception == "lidar" and scenario.lidar.period < scenario.controller.dt:
             # The estimator would tick between two steps, on inputs that belong to the next one.
@@ -95,6 +120,7 @@ class Navigator:
         )
         self._samples = 0
         self._newest_scan = -math.inf
+        self._warned: set[str] = set()  # the kinds of SensorWarning shown
 
     def step(
         self,
@@ -121,14 +147,14 @@ class Navigator:
             the MPC's plan.
         Raises:
           ValueError: t off the controller's sample grid, a non-finite pose, a scan from the future or older
-            than the last one, or the input the scenario's perception does not take.
+            than the last one, obstacles stamped after t, or the input the scenario's perception does not take.
+            (A malformed scan or obstacle cannot be made: ``LaserScan`` and ``Obstacle`` check every field.)
         """
         expected = self._samples * self.dt
-        if not math.isclose(t, expected, rel_tol=0.0, abs_tol=1e-9 + 1e-9 * abs(expected)):
-            raise ValueError(f"step {self._samples} must be at t = {expected:.6g} s (every controller.dt), got {t}")
-        pose = np.asarray(pose, dtype=float)
-        if pose.shape != (3,) or not np.isfinite(pose).all():
-            raise ValueError(f"pose must be [x, y, theta] of 3 finite numbers, got {pose!r}")
+        number = not isinstance(t, bool) and isinstance(t, numbers.Real)
+        if not number or not math.isclose(t, expected, rel_tol=0.0, abs_tol=1e-9 + 1e-9 * abs(expected)):
+            raise ValueError(f"step {self._samples} must be at t = {expected:.6g} s (every controller.dt), got {t!r}")
+        pose = _pose_of(pose)
         self._check_sensor_input(t, scan, obstacles)
         if self._samples == 0:
             self._simulator.Initialize()
@@ -146,6 +172,7 @@ class Navigator:
         # previous pose.
         self._simulator.AdvancePendingEvents()
         self._samples += 1
+        self._warn_about_the_sensor()
         diagnostics = self.diagram.GetOutputPort("diagnostics").Eval(self._context)
         if not math.isclose(diagnostics.time, expected, rel_tol=0.0, abs_tol=1e-9 + 1e-9 * abs(expected)):
             raise RuntimeError(f"the controller sampled at {diagnostics.time} s, not at t = {expected} s")
@@ -155,6 +182,37 @@ class Navigator:
     def obstacles_seen(self) -> ObstacleList:
         """The obstacle list the controller works from (the LiDAR estimator's, or the one given)."""
         return self.diagram.GetOutputPort("obstacles_seen").Eval(self._context)
+
+    @property
+    def estimator_diagnostics(self) -> EstimatorDiagnostics | None:
+        """The LiDAR estimator's latest ``EstimatorDiagnostics`` (the scan's health, ages, counts); None with
+        ``perception: oracle``."""
+        if self._sensor != "scan":
+            return None
+        return self.diagram.GetOutputPort("estimator_diagnostics").Eval(self._context)
+
+    def _warn_about_the_sensor(self) -> None:
+        """Warn once per kind (``SensorWarning``) when a scan could not be judged or one was refused, as
+        ``simulate``'s summary does: a dead LiDAR looks like an empty world where nothing should be seen."""
+        if self._sensor != "scan" or len(self._warned) == 2:
+            return
+        report = self.estimator_diagnostics
+        if report.refused_scans and "refused" not in self._warned:
+            self._warned.add("refused")
+            warnings.warn(
+                f"a scan was refused at the door ({report.blind_reason}): the robot is blind until a healthy scan",
+                SensorWarning,
+                stacklevel=3,
+            )
+        if report.unverifiable_scans and "unverifiable" not in self._warned:
+            self._warned.add("unverifiable")
+            warnings.warn(
+                f"a scan could not be judged ({report.health.reason or 'nothing the sensor should see'}): with "
+                "no walls in range and nothing confirmed, a dead LiDAR looks like this empty world "
+                "(docs/sensor-health.md)",
+                SensorWarning,
+                stacklevel=3,
+            )
 
     def _check_sensor_input(self, t: float, scan: LaserScan | None, obstacles: ObstacleList | None) -> None:
         if self._sensor == "scan":
@@ -178,3 +236,5 @@ class Navigator:
             )
         if not isinstance(obstacles, ObstacleList):
             raise ValueError(f"obstacles must be an ObstacleList, got {type(obstacles).__name__}")
+        if obstacles.observed and obstacles.stamp > t + 1e-9:
+            raise ValueError(f"obstacles stamped {obstacles.stamp} s must not be after t = {t} s (ObstacleList.stamp)")

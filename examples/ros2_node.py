@@ -5,6 +5,8 @@
 
 The node samples at controller.dt (10 Hz) on its own clock: the newest odometry pose, the newest sweep if
 one arrived since the last sample (stamped on arrival, as ``hil`` does), one ``Navigator.step``, one Twist.
+Malformed odometry is dropped; a malformed /scan is refused (``LaserScan.refusal``): the robot stands still,
+blind, with the reason in ``diagnostics.fallback_reason``, and the node keeps running.
 ``drake-mpccbf hil`` does the same without ROS 2 installed (Cyclone DDS), with a watchdog and a bag.
 
 rclpy cannot be installed where this package is tested, so ``NavigatorNode`` takes the node as an argument:
@@ -15,7 +17,7 @@ from __future__ import annotations
 
 import argparse
 
-from drake_mpccbf import NO_SCAN, Navigator, load_scenario
+from drake_mpccbf import NO_SCAN, LaserScan, Navigator, load_scenario
 from drake_mpccbf.hardware import ros2_messages as wire
 from drake_mpccbf.hardware.rclpy_transport import from_ros, ros_class, to_ros
 from drake_mpccbf.hardware.ros2_conversions import pose_of, quantise_command, scan_of, twist_message
@@ -27,7 +29,7 @@ class NavigatorNode:
     def __init__(self, node, scenario, sensor_qos=10):
         self.scenario, self.navigator = scenario, Navigator(scenario)
         self.dt = scenario.controller.dt
-        self.pose, self.sweep, self.samples = None, None, 0
+        self.pose, self.sweep, self.samples, self.refused_scans = None, None, 0, 0
         node.create_subscription(ros_class(wire.Odometry), "/odom", self.on_odometry, 10)
         node.create_subscription(ros_class(wire.LaserScan), "/scan", self.on_scan, sensor_qos)  # best effort
         self.publisher = node.create_publisher(ros_class(wire.Twist), "/cmd_vel", 10)
@@ -47,7 +49,12 @@ class NavigatorNode:
         t = self.samples * self.dt
         scan, lidar = NO_SCAN, self.scenario.lidar
         if self.sweep is not None:
-            scan, self.sweep = scan_of(self.sweep, t, lidar.range_min, lidar.range_max), None
+            try:
+                scan = scan_of(self.sweep, t, lidar.range_min, lidar.range_max)
+            except ValueError as error:  # a malformed /scan: the robot goes blind and says why; the node lives on
+                scan = LaserScan.refusal(t, str(error))
+                self.refused_scans += 1
+            self.sweep = None
         command, diagnostics = self.navigator.step(t, self.pose, scan=scan)
         self.samples += 1
         self.publisher.publish(to_ros(twist_message(quantise_command(command, self.scenario.robot), False, t)))

@@ -39,9 +39,13 @@ def test_each_peer_finds_the_packages_solution(peer):
     c = scenario.controller
     z = np.array([0.8, 0.8, np.pi / 4])
     obstacles = ObstacleList(
-        1.0, (Obstacle(np.array([1.3, 1.3]), 0.15, np.array([-0.1, -0.1])), Obstacle(np.array([0.9, 1.4]), 0.1))
+        1.0,
+        (
+            Obstacle(np.array([1.3, 1.3]), 0.15, np.array([-0.1, -0.1])),
+            Obstacle(np.array([0.9, 1.4]), 0.1, np.zeros(2)),
+        ),
     )
-    radii = obstacles.keep_out_radii(c.safety_margin, c.uncertainty_sigmas)
+    radii = obstacles.keep_out_radii(c.safety_margin, c.uncertainty_sigmas, at=obstacles.stamp)
     reference = plan_reference(
         z, scenario.goal.as_array(), 1.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
     )

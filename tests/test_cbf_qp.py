@@ -46,7 +46,7 @@ def test_osqp_solution_matches_cvxpy(scenario, seed, wheel_speed_max):
             for a in rng.uniform(-np.pi, np.pi, 2)
         ),
     )
-    radii = obstacles.keep_out_radii(0.3)
+    radii = obstacles.keep_out_radii(0.3, at=obstacles.stamp)
     u_nom = np.array([0.22, rng.uniform(-1, 1)])
     solution = problem.solve(z, u_nom, obstacles, radii, 0.0)
     expected, status = cvxpy_reference(z, u_nom, obstacles, radii, 0.0, scenario)
@@ -83,7 +83,7 @@ def test_baseline_command_is_checked_with_its_own_barrier(scenario):
     )
     d = policy.step(0.0, z, reference, obstacles, previous=None)
     assert d.mode in ("qp", "fallback")
-    radii = obstacles.keep_out_radii(0.3, 3.0)
+    radii = obstacles.keep_out_radii(0.3, 3.0, at=obstacles.stamp)
     margin = dcbf_margins(z, d.command[None], obstacles, radii, 0.0, 0.1, 0.2, lookahead=0.1).min()
     assert margin >= -1e-6
 

@@ -18,7 +18,7 @@ def scan_of(obstacles, pose=(0.0, 0.0, 0.0), stamp=0.0, noise=0.0, **lidar):
 
 
 def circles(*specs):
-    return ObstacleList(0.0, tuple(Obstacle(np.array([x, y]), r) for x, y, r in specs))
+    return ObstacleList(0.0, tuple(Obstacle(np.array([x, y]), r, np.zeros(2)) for x, y, r in specs))
 
 
 def test_circle_fit_recovers_a_known_circle():
@@ -54,9 +54,7 @@ def test_wall_is_not_an_obstacle():
     assert detect_circles(scan, np.zeros(3), CONFIG) == []
 
 
-@pytest.mark.parametrize(
-    "bad", [np.nan, np.inf, -np.inf, -1.0, 0.05, 12.0], ids=["nan", "inf", "-inf", "negative", "below-min", "above-max"]
-)
+@pytest.mark.parametrize("bad", [np.nan, np.inf, 0.05, 12.0], ids=["nan", "inf", "below-min", "above-max"])
 def test_invalid_ranges_are_ignored(bad):
     scan = scan_of(circles((2.0, 0.0, 0.2)))
     ranges = scan.ranges.copy()
@@ -64,6 +62,14 @@ def test_invalid_ranges_are_ignored(bad):
     points, index, _ = scan_points(LaserScan(0.0, 0.0, scan.angle_increment, ranges), np.zeros(3))
     assert not np.any((index >= 100) & (index < 200)) and np.all(np.isfinite(points))
     assert len(detect_circles(LaserScan(0.0, 0.0, scan.angle_increment, ranges), np.zeros(3), CONFIG)) == 1
+
+
+@pytest.mark.parametrize("bad", [-np.inf, -1.0, -1e-9], ids=["-inf", "negative", "barely-negative"])
+def test_negative_ranges_are_refused_at_the_door(bad):
+    ranges = scan_of(circles((2.0, 0.0, 0.2))).ranges.copy()
+    ranges[100:200] = bad
+    with pytest.raises(ValueError, match=r"LaserScan.ranges must be >= 0 .* at beam 100 \(100 of"):
+        LaserScan(0.0, 0.0, 2 * np.pi / len(ranges), ranges)
 
 
 def test_empty_and_all_nan_scans():
@@ -95,7 +101,9 @@ def test_occluded_track_coasts():
     far = circles((3.0, 0.0, 0.2))
     for k in range(3):
         tracker.update(scan_of(far, stamp=0.2 * k), np.zeros(3))
-    blocker = ObstacleList(0.0, (Obstacle(np.array([3.0, 0.0]), 0.2), Obstacle(np.array([1.0, 0.0]), 0.3)))
+    blocker = ObstacleList(
+        0.0, (Obstacle(np.array([3.0, 0.0]), 0.2, np.zeros(2)), Obstacle(np.array([1.0, 0.0]), 0.3, np.zeros(2)))
+    )
     # The far obstacle is hidden behind the near one: no misses counted.
     for k in range(3, 8):
         out = tracker.update(scan_of(blocker, stamp=0.2 * k), np.zeros(3))
@@ -108,7 +116,9 @@ def test_a_hidden_tentative_track_does_not_coast():
     # fallback fled it into a real mover. It dies at its second scan without a detection, hidden or not.
     tracker = ObstacleTracker(EstimatorConfig(confirm_hits=3, max_misses=4))
     tracker.update(scan_of(circles((3.0, 0.0, 0.2)), stamp=0.0), np.zeros(3))
-    blocker = ObstacleList(0.0, (Obstacle(np.array([3.0, 0.0]), 0.2), Obstacle(np.array([1.0, 0.0]), 0.3)))
+    blocker = ObstacleList(
+        0.0, (Obstacle(np.array([3.0, 0.0]), 0.2, np.zeros(2)), Obstacle(np.array([1.0, 0.0]), 0.3, np.zeros(2)))
+    )
     far_track = [
         [o for o in tracker.update(scan_of(blocker, stamp=0.2 * k), np.zeros(3)).obstacles if o.p_WO[0] > 2.0]
         for k in (1, 2)
@@ -172,6 +182,6 @@ def test_position_std_is_the_root_of_the_largest_covariance_eigenvalue():
     for _ in range(20):
         root = rng.normal(size=(2, 2))
         covariance = root @ root.T
-        obstacle = Obstacle(np.zeros(2), 0.1, position_covariance=covariance)
+        obstacle = Obstacle(np.zeros(2), 0.1, np.zeros(2), position_covariance=covariance)
         assert obstacle.position_std() == pytest.approx(np.sqrt(np.linalg.eigvalsh(covariance).max()), rel=1e-12)
-    assert Obstacle(np.zeros(2), 0.1).position_std() == 0.0
+    assert Obstacle(np.zeros(2), 0.1, np.zeros(2)).position_std() == 0.0

@@ -12,7 +12,7 @@ LIMITS = RobotLimits()
 
 def test_brake_is_the_fallback_in_front_of_a_static_obstacle():
     z = np.array([0.0, 0.0, 0.0])
-    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.5, 0.0]), 0.0),))
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.5, 0.0]), 0.01, np.zeros(2)),))
     choice = choose_fallback(z, None, np.array([0.22, 0.0]), obstacles, np.array([0.46]), 0.0, 0.1, 0.2, LIMITS)
     # Driving on would violate the DCBF; braking keeps h constant.
     assert worst_margin(dcbf_margins(z, np.array([[0.22, 0.0]]), obstacles, np.array([0.46]), 0.0, 0.1, 0.2))[0] < 0
@@ -23,7 +23,7 @@ def test_brake_is_the_fallback_in_front_of_a_static_obstacle():
 def test_fallback_flees_a_charging_obstacle_when_braking_is_unsafe():
     z = np.array([0.0, 0.0, 0.0])
     # Obstacle ahead, charging at 0.2 m/s, right at the keep-out boundary.
-    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.46, 0.0]), 0.0, np.array([-0.2, 0.0])),))
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.46, 0.0]), 0.01, np.array([-0.2, 0.0])),))
     radii = np.array([0.45])
     brake = worst_margin(dcbf_margins(z, np.zeros((1, 2)), obstacles, radii, 0.0, 0.1, 0.2))[0]
     assert brake < 0
@@ -33,7 +33,7 @@ def test_fallback_flees_a_charging_obstacle_when_braking_is_unsafe():
 
 def test_least_unsafe_is_flagged_when_nothing_is_safe():
     z = np.array([0.0, 0.0, 0.0])
-    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.3, 0.0]), 0.0, np.array([-2.0, 0.0])),))
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.3, 0.0]), 0.01, np.array([-2.0, 0.0])),))
     choice = choose_fallback(z, None, np.zeros(2), obstacles, np.array([0.45]), 0.0, 0.1, 0.2, LIMITS)
     assert choice.source == "least_unsafe" and choice.margin < 0
 
@@ -42,7 +42,7 @@ def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
     scenario = load_scenario("paper-static")
     policy = MpcCbfPolicy(scenario)
     z = np.array([1.0, 1.0, np.pi / 4])  # 0.56 m from the obstacle centre, heading at it
-    obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15),))
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15, np.zeros(2)),))
     reference = plan_reference(  # a reference that ignores the obstacle, on purpose
         z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
     )
@@ -71,7 +71,7 @@ def test_fallback_prefers_the_shifted_previous_plan_and_keeps_shifting_it():
     scenario = load_scenario("paper-static")
     policy = MpcCbfPolicy(scenario)
     z = np.array([0.0, 0.0, 0.0])
-    obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15),))
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15, np.zeros(2)),))
     reference = plan_reference(  # a reference that ignores the obstacle, on purpose
         z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
     )
@@ -93,8 +93,8 @@ def test_least_unsafe_does_not_trade_one_obstacle_for_another():
     # Regression: a spurious track engulfing the robot cannot be satisfied; the fallback used to
     # maximise the worst margin and drove away from it, straight into the real obstacle ahead.
     z = np.array([0.0, 0.0, 0.0])
-    ghost = Obstacle(np.array([-0.05, -0.35]), 0.37)  # the robot is inside its keep-out circle
-    real = Obstacle(np.array([0.47, 0.0]), 0.0)  # just ahead, at the keep-out boundary
+    ghost = Obstacle(np.array([-0.05, -0.35]), 0.37, np.zeros(2))  # the robot is inside its keep-out circle
+    real = Obstacle(np.array([0.47, 0.0]), 0.01, np.zeros(2))  # just ahead, at the keep-out boundary
     obstacles = ObstacleList(0.0, (ghost, real))
     radii = np.array([0.67, 0.45])
     choice = choose_fallback(z, None, np.array([0.22, 0.0]), obstacles, radii, 0.0, 0.1, 0.2, LIMITS)
@@ -121,7 +121,7 @@ def test_least_unsafe_turns_away_from_an_obstacle_it_can_still_outrun():
 
 def test_escape_penetration_is_the_deepest_keep_out_depth_of_a_held_command():
     z = np.array([0.0, 0.0, 0.0])
-    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.5, 0.0]), 0.0),))
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.5, 0.0]), 0.01, np.zeros(2)),))
     commands = np.array([[0.2, 0.0], [-0.2, 0.0]])
     depth = escape_penetration(z, commands, obstacles, np.array([0.45]), 0.0, 0.1, steps=5)
     # Straight on for 0.5 s at 0.2 m/s ends 0.4 m from the centre: -h = 0.45^2 - 0.4^2; reversing never enters.

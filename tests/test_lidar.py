@@ -47,7 +47,9 @@ def test_scan_geometry_in_the_sensor_frame():
 
 
 def test_nearest_hit_occludes():
-    both = ObstacleList(0.0, (Obstacle(np.array([1.0, 0.0]), 0.2), Obstacle(np.array([3.0, 0.0]), 0.5)))
+    both = ObstacleList(
+        0.0, (Obstacle(np.array([1.0, 0.0]), 0.2, np.zeros(2)), Obstacle(np.array([3.0, 0.0]), 0.5, np.zeros(2)))
+    )
     scan = simulate_scan(np.zeros(3), both, *NO_WALLS, EXACT, 0.0)
     assert scan.ranges[0] == pytest.approx(0.8)
 

@@ -18,7 +18,7 @@ from drake_mpccbf.systems import Lidar2d, ObstacleField
 
 EXACT = LidarConfig(noise_std=0.0, vary_beam_count=False)
 NO_WALLS = (np.zeros((0, 2)), np.zeros((0, 2)))
-DISC = ObstacleList(0.0, (Obstacle(np.array([1.0, 0.5]), 0.2),))
+DISC = ObstacleList(0.0, (Obstacle(np.array([1.0, 0.5]), 0.2, np.zeros(2)),))
 
 
 def turning(t: float) -> np.ndarray:
@@ -194,7 +194,7 @@ def test_a_failing_sensor_loses_the_sweep_it_is_taking(fail_after_s, last_stamp)
 
 
 def test_the_sweep_settings_are_checked():
-    with pytest.raises(ScenarioError, match="plant.scan_latency_s.*>= 0"):
+    with pytest.raises(ScenarioError, match="plant.scan_latency_s.*must be in \\[0, 1.0\\]"):
         load_scenario("paper-static", ["plant.model=turtlebot3", "plant.scan_latency_s=-0.01"])
     with pytest.raises(ScenarioError, match="lidar.period.*multiple of the turtlebot3 plant's 0.01 s tick"):
         load_scenario("paper-static", ["plant.model=turtlebot3", "lidar.period=0.205"])

@@ -318,7 +318,7 @@ def _solve_toward_a_hard_turn(overrides):
         z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, none, np.zeros(0)
     )
     reference = dc.replace(reference, inputs=np.tile([0.22, -1.5], (c.horizon, 1)))  # a reference outside the set
-    return make_mpc_problem(scenario).solve(z, reference, none, keep_out_radii(none, c))
+    return make_mpc_problem(scenario).solve(z, reference, none, keep_out_radii(none, c, none.stamp))
 
 
 @pytest.mark.parametrize("solver", ["ipopt", "sqp"])
@@ -341,7 +341,7 @@ def test_the_cbf_qp_solves_within_the_wheel_limit_and_the_fallback_searches_it(o
     c, limits = scenario.controller, scenario.robot
     qp = CbfQpProblem(c, limits)
     z, u_nominal = np.zeros(3), np.array([0.22, 2.0])
-    obstacles = ObstacleList(0.0, () if obstacle is None else (Obstacle(np.array(obstacle), 0.15),))
+    obstacles = ObstacleList(0.0, () if obstacle is None else (Obstacle(np.array(obstacle), 0.15, np.zeros(2)),))
     radii = np.full(len(obstacles), 0.15 + c.safety_margin)
     solution = qp.solve(z, u_nominal, obstacles, radii, 0.0)
     assert solution.success
@@ -408,7 +408,9 @@ def test_a_drifting_robots_lidar_tracks_are_in_its_odometry_frame_and_its_bag_re
     track = s["estimates"][-1][np.isfinite(s["estimates"][-1][:, 0])][0, :2]
     obstacle = result.scenario.obstacles[0]
     seen = in_odometry_frame(
-        ObstacleList(0.0, (Obstacle(np.asarray(obstacle.position), obstacle.radius),)), s["pose"][k], s["odometry"][k]
+        ObstacleList(0.0, (Obstacle(np.asarray(obstacle.position), obstacle.radius, np.zeros(2)),)),
+        s["pose"][k],
+        s["odometry"][k],
     ).obstacles[0]
     assert np.linalg.norm(track - seen.p_WO) < 0.05  # where the robot sees it
     assert np.linalg.norm(track - np.asarray(obstacle.position)) > 0.2  # not where it is in the world

@@ -65,7 +65,7 @@ def test_controller_ports_and_first_command(scenario):
     controller = MpcCbfController(scenario)
     context = controller.CreateDefaultContext()
     z = np.array([0.0, 0.0, 0.0])
-    obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15),))
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15, np.zeros(2)),))
     reference = plan_reference(
         z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
     )

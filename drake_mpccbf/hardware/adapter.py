@@ -23,6 +23,10 @@ Safety: commands are clipped and truncated to 0.01 as the robot does. A watchdog
 Diagram, sends zero whenever odometry or scans are older than ``stale_after_s`` (0.5 s) or the Diagram has
 sent nothing for that long (a stalled loop); ``stop()`` sends zero (call it on Ctrl-C, SIGTERM and exit).
 Malformed or NaN odometry is dropped (and counted): the pose goes stale, so the watchdog stops the robot.
+A /scan message that ``LaserScan`` refuses (NaN or missing angles, an increment in degrees, negative ranges, a
+beam count that does not fit its angles, ...) becomes ``LaserScan.refusal``, counted by the field at fault in
+``refused_scans``: the estimator goes blind with the reason (the controller's ``fallback_reason`` names it), and
+the robot stands still until a healthy scan.
 """
 
 from __future__ import annotations
@@ -63,6 +67,7 @@ class TurtleBot3Adapter(LeafSystem):
         self.odometry, self.scans = Latest(), Latest()  # odometry holds the decoded pose (3,)
         self._motion: tuple[np.ndarray, np.ndarray, float] | None = None  # the latest pose, its twist and stamp
         self.rejected_odometry = 0
+        self.refused_scans: dict[str, int] = {}  # /scan messages refused at the door, counted by the field at fault
         self.scans_stamped_by_arrival = 0
         self.odometry_taken_as_it_came = 0  # poses not moved on: too old, or their header unbelievable
         self._judged_motion = None
@@ -142,7 +147,12 @@ class TurtleBot3Adapter(LeafSystem):
             stamp = max(context.get_time() - header_age, 0.0)
             plant_config = self._scenario.plant
             driver, delay = plant_config.scan_driver(), plant_config.lidar_stamp_delay_s
-            scan = scan_of(message, stamp, lidar.range_min, lidar.range_max, driver, delay)
+            try:
+                scan = scan_of(message, stamp, lidar.range_min, lidar.range_max, driver, delay)
+            except ValueError as error:  # the door: a malformed message never reaches the estimator as a scan
+                scan = LaserScan.refusal(stamp, str(error))
+                field = str(error).split(" ", 1)[0]  # "LaserScan.ranges": one count per field, not per message
+                self.refused_scans[field] = self.refused_scans.get(field, 0) + 1
             self._stamped_scan = (message, scan)
         output.set_value(self._stamped_scan[1])
 

@@ -107,8 +107,19 @@ def scan_of(
     ``driver`` (``scan_message``): with ``ld08`` the sensor turned clockwise, so ranges[0] was taken last,
     ``delay_s`` before the header, and beam i time_increment earlier than beam i - 1.
 
-    The message's own range_min/range_max are placeholders on the LDS-02; the real limits are passed in.
+    The message's own range_min/range_max are placeholders on the LDS-02; the real limits are passed in. A
+    message whose beam count does not fit its angle_min, angle_max and angle_increment (within one beam) is refused
+    (ValueError), as ``LaserScan`` refuses a malformed one.
     """
+    count, span = len(message.ranges), float(message.angle_max) - float(message.angle_min)
+    if count >= 2 and float(message.angle_increment) > 0 and math.isfinite(span):
+        listed = round(span / float(message.angle_increment)) + 1
+        if abs(listed - count) > 1:  # a message cut short (or padded): the missing sector would read as free
+            raise ValueError(
+                f"LaserScan.ranges must hold one range per beam from angle_min to angle_max: {count} ranges, but "
+                f"{listed} beams of {float(message.angle_increment):.4g} rad span [{float(message.angle_min):.4g}, "
+                f"{float(message.angle_max):.4g}] rad"
+            )
     increment = float(message.time_increment)
     if driver == "ld08":
         stamp, increment = stamp - delay_s, -abs(increment)

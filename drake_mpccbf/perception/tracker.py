@@ -215,6 +215,11 @@ class Track:
         self.covariance = (np.eye(4) - K @ H) @ self.covariance
 
 
+def _symmetric(block: np.ndarray) -> np.ndarray:
+    """A covariance block made exactly symmetric (the Kalman update leaves rounding asymmetry)."""
+    return 0.5 * (block + block.T)
+
+
 class ObstacleTracker:
     """Scan-by-scan estimator state and update (the system wraps one of these per context)."""
 
@@ -222,6 +227,7 @@ class ObstacleTracker:
         self.config = config
         self.tracks: list[Track] = []
         self.stamp = float("nan")  # [s] the tracks' time: the last scan's last beam (NaN before any scan)
+        self.measurement_std = config.measurement_std  # [m] the floor on a detection's centre std now
         self._next_id = 0
 
     def __deepcopy__(self, memo: dict) -> ObstacleTracker:
@@ -233,9 +239,17 @@ class ObstacleTracker:
         copied.tracks = [copy.copy(track) for track in self.tracks]
         return copied
 
-    def update(self, scan: LaserScan, pose: np.ndarray) -> ObstacleList:
-        """Fold one scan in, seen from pose (3,) or one pose per beam (B, 3); the tracks at its last beam."""
+    def update(self, scan: LaserScan, pose: np.ndarray, *, measured_noise: float = float("nan")) -> ObstacleList:
+        """Fold one scan in, seen from pose (3,) or one pose per beam (B, 3); the tracks at its last beam.
+
+        ``measured_noise``: the sensor's range noise measured in this scan about known surfaces [m]
+        (perception/health.py; NaN where it could not be): the largest measured so far, where it exceeds
+        ``estimator.measurement_std``, is the floor on a detection's centre std from then on, so a noisier sensor
+        than configured never gives a confident wrong track.
+        """
         config = self.config
+        if np.isfinite(measured_noise):  # a ratchet: one quiet scan does not make a noisy sensor trusted again
+            self.measurement_std = max(self.measurement_std, float(measured_noise))
         stamp = scan.end
         for track in self.tracks:
             track.predict(stamp, config.acceleration_std)
@@ -264,7 +278,10 @@ class ObstacleTracker:
                     p_WO=track.state[:2].copy(),
                     radius=track.radius,
                     v_WO=track.state[2:].copy(),
-                    position_covariance=track.covariance[:2, :2].copy(),
+                    position_covariance=_symmetric(track.covariance[:2, :2]),
+                    velocity_covariance=_symmetric(track.covariance[2:, 2:]),
+                    position_velocity_covariance=track.covariance[:2, 2:].copy(),
+                    acceleration_std=self.config.acceleration_std,
                     track_id=track.track_id,
                     confirmed=self._confirmed(track),
                 )
@@ -290,13 +307,13 @@ class ObstacleTracker:
             centre, _, rms = fit_circle(detection.points, radius=track.radius)
         track.radius_sum += detection.radius * len(detection.points)
         track.radius_points += len(detection.points)
-        track.correct(centre, max(self.config.measurement_std, rms), detection.time - stamp)
+        track.correct(centre, max(self.measurement_std, rms), detection.time - stamp)
         track.hits += 1
         track.misses = 0
         track.last_detected = stamp
 
     def _start_track(self, detection: Detection, stamp: float) -> None:
-        std = max(self.config.measurement_std, detection.rms)
+        std = max(self.measurement_std, detection.rms)
         covariance = np.diag([std**2, std**2, _INITIAL_VELOCITY_STD**2, _INITIAL_VELOCITY_STD**2])
         track = Track(
             self._next_id,

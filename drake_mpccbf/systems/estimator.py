@@ -104,6 +104,15 @@ class LidarObstacleEstimator(LeafSystem):
             state.get_mutable_abstract_state(self._diagnostics_index).set_value(report)
             return
         report = dc.replace(report, seen_stamp=scan.stamp, scan_age_s=t - scan.start)  # from its first beam
+        if scan.refused:
+            # The sensor sent something the door refused: it cannot vouch for anything now, as after an unhealthy
+            # scan; the tracker is not touched, and the last trusted view is kept, flagged blind.
+            blind = f"scan refused: {scan.refused}"
+            report = dc.replace(report, refused_scans=last.refused_scans + 1, blind_reason=blind)
+            previous = context.get_abstract_state(self._estimates_index).get_value()
+            state.get_mutable_abstract_state(self._estimates_index).set_value(dc.replace(previous, blind_reason=blind))
+            state.get_mutable_abstract_state(self._diagnostics_index).set_value(report)
+            return
         if self._config.undistort and scan.time_increment != 0:
             pose, why = history.placed_sweep(scan, self._health.max_pose_extrapolation_s)  # one per beam
         else:
@@ -117,7 +126,7 @@ class LidarObstacleEstimator(LeafSystem):
         confirmed = ObstacleList(tracks.stamp, tuple(o for o in tracks.obstacles if o.confirmed))
         health = judge_scan(scan, pose, self._wall_starts, self._wall_ends, confirmed, self._health)
         start = time.perf_counter()
-        estimates = tracker.update(scan, pose)
+        estimates = tracker.update(scan, pose, measured_noise=health.range_noise_m)
         if health.verdict == UNHEALTHY:
             blind = f"LiDAR unhealthy: {health.reason}"
         elif health.verdict == HEALTHY or health.valid_returns >= self._health.min_expected_beams:
@@ -131,6 +140,7 @@ class LidarObstacleEstimator(LeafSystem):
             blind_reason=blind,
             processing_time_s=time.perf_counter() - start,
             tracks=len(tracker.tracks),
+            measurement_std_m=tracker.measurement_std,
             unhealthy_scans=last.unhealthy_scans + (health.verdict == UNHEALTHY),
             unverifiable_scans=last.unverifiable_scans + (health.verdict == UNVERIFIABLE),
         )
