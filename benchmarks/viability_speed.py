@@ -102,7 +102,7 @@ def same_states(scenarios: int) -> dict:
             warm = None
             for z, t in zip(poses[:-1], stamps[:-1], strict=True):
                 obstacles = true_obstacles(scenario.obstacles, t)
-                radii = keep_out_radii(obstacles, c)
+                radii = keep_out_radii(obstacles, c, obstacles.stamp)
                 reference = plan_reference(
                     z, scenario.goal.as_array(), t, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
                 )

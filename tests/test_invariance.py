@@ -34,7 +34,7 @@ def test_sampler_distribution():
     )
     assert states.shape == (4000, 3) and near.sum() == 2000
     obstacles = true_obstacles(scenario.obstacles, 0.0)
-    radii = keep_out_radii(obstacles, scenario.controller)
+    radii = keep_out_radii(obstacles, scenario.controller, obstacles.stamp)
     h = keep_out_barrier(states[:, None, :2], obstacles.centres()[None], radii)
     assert np.all(h > 0)  # every sample is in the safe set
     w = scenario.workspace

@@ -31,7 +31,9 @@ def _solve(problem, scenario, z, obstacles, t=0.0):
         z, scenario.goal.as_array(), t, 0.1, scenario.controller.horizon, scenario.planner, scenario.robot,
         ObstacleList(0.0), np.zeros(0),
     )  # fmt: skip
-    return problem.solve(z, reference, obstacles, keep_out_radii(obstacles, scenario.controller)), reference
+    return problem.solve(
+        z, reference, obstacles, keep_out_radii(obstacles, scenario.controller, obstacles.stamp)
+    ), reference
 
 
 def test_solution_satisfies_dynamics_bounds_and_dcbf_with_moving_obstacles(scenario):
@@ -39,7 +41,11 @@ def test_solution_satisfies_dynamics_bounds_and_dcbf_with_moving_obstacles(scena
     z = np.array([0.8, 0.8, np.pi / 4])
     # One obstacle charging head-on, one static beside the path.
     obstacles = ObstacleList(
-        1.0, (Obstacle(np.array([1.6, 1.6]), 0.15, np.array([-0.1, -0.1])), Obstacle(np.array([0.9, 1.6]), 0.1))
+        1.0,
+        (
+            Obstacle(np.array([1.6, 1.6]), 0.15, np.array([-0.1, -0.1])),
+            Obstacle(np.array([0.9, 1.6]), 0.1, np.zeros(2)),
+        ),
     )
     solution, reference = _solve(problem, scenario, z, obstacles, t=1.0)
     assert solution.success, solution.status
@@ -70,7 +76,7 @@ def test_program_is_built_once(scenario):
     counts = (prog.num_vars(), len(prog.GetAllConstraints()), len(prog.GetAllCosts()))
     z = np.zeros(3)
     for k in range(5):
-        obstacles = ObstacleList(0.1 * k, (Obstacle(np.array([1.5, 1.5]), 0.15),))
+        obstacles = ObstacleList(0.1 * k, (Obstacle(np.array([1.5, 1.5]), 0.15, np.zeros(2)),))
         solution, _ = _solve(problem, scenario, z, obstacles, t=0.1 * k)
         z = unicycle_step(z, solution.inputs[0], 0.1)
         # The one obstacle keeps one slot's N rows; the empty slot's rows are out of the program, not rebuilt.
@@ -82,7 +88,7 @@ def test_program_is_built_once(scenario):
 def test_only_the_nearest_obstacles_fill_the_slots(scenario):
     keep_all = dc.replace(scenario.controller, drop_inactive_obstacles=False)
     problem = MpcCbfProblem(keep_all, scenario.robot, scenario.workspace)
-    far, near, mid = (Obstacle(np.array(p), 0.1) for p in ([3.5, 3.5], [0.8, 0.0], [0.0, 1.5]))
+    far, near, mid = (Obstacle(np.array(p), 0.1, np.zeros(2)) for p in ([3.5, 3.5], [0.8, 0.0], [0.0, 1.5]))
     obstacles = ObstacleList(0.0, (far, near, mid))
     solution, _ = _solve(problem, scenario, np.zeros(3), obstacles)
     assert solution.obstacle_slots.tolist() == [1, 2]
@@ -97,7 +103,7 @@ def test_a_feasible_reference_is_the_optimum_and_is_sent_without_a_solve(scenari
     shortcut = problem_type(accepting, scenario.robot, scenario.workspace)
     solved = problem_type(scenario.controller, scenario.robot, scenario.workspace)
     z = np.array([0.3, 0.1, 0.2])
-    beside = ObstacleList(0.0, (Obstacle(np.array([0.75, -0.3]), 0.1),))  # its DCBF rows are in, and hold
+    beside = ObstacleList(0.0, (Obstacle(np.array([0.75, -0.3]), 0.1, np.zeros(2)),))  # its DCBF rows are in, and hold
     sent, reference = _solve(shortcut, scenario, z, beside)
     assert sent.status == REFERENCE_FEASIBLE and sent.success and sent.cost == 0.0
     assert sent.obstacle_slots.tolist() == [0]

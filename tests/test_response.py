@@ -124,7 +124,7 @@ def test_the_policy_predicts_from_the_arrival_and_carries_the_robots_state():
     from drake_mpccbf.planning.reference import plan_reference
 
     obstacles = true_obstacles(scenario.obstacles, 0.0)
-    radii = keep_out_radii(obstacles, c)
+    radii = keep_out_radii(obstacles, c, obstacles.stamp)
     z = scenario.start.as_array()
     previous = ControllerDiagnostics(command=np.array([0.15, 0.3]), arrival_velocity=np.array([0.1, 0.0]))
     reference = plan_reference(z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot,

@@ -75,11 +75,11 @@ def test_every_mode_is_safe_on_the_whole_sweep(horizon, count):
 
 
 def _radii(scenario, obstacles):
-    return keep_out_radii(obstacles, scenario.controller)
+    return keep_out_radii(obstacles, scenario.controller, obstacles.stamp)
 
 
 def _step(scenario, z, obstacles, t=0.0):
-    radii = keep_out_radii(obstacles, scenario.controller)
+    radii = keep_out_radii(obstacles, scenario.controller, obstacles.stamp)
     c = scenario.controller
     return plan_reference(z, scenario.goal.as_array(), t, c.dt, c.horizon, scenario.planner, scenario.robot,
                           obstacles, radii)  # fmt: skip
@@ -91,7 +91,11 @@ def test_cold_sqp_converges_to_the_ipopt_solution(qp_solver):
     scenario = load_scenario("paper-dynamic", overrides)  # the same program: V's rows differ by linearisation point
     z = np.array([0.8, 0.8, np.pi / 4])
     obstacles = ObstacleList(
-        1.0, (Obstacle(np.array([1.3, 1.3]), 0.15, np.array([-0.1, -0.1])), Obstacle(np.array([0.9, 1.4]), 0.1))
+        1.0,
+        (
+            Obstacle(np.array([1.3, 1.3]), 0.15, np.array([-0.1, -0.1])),
+            Obstacle(np.array([0.9, 1.4]), 0.1, np.zeros(2)),
+        ),
     )
     reference = _step(scenario, z, obstacles, t=1.0)
     radii = _radii(scenario, obstacles)
@@ -113,7 +117,11 @@ def test_cold_sqp_converges_to_the_ipopt_solution_with_the_burgers_lag_and_error
     scenario = load_scenario("paper-dynamic", overrides)
     z, velocity = np.array([0.8, 0.8, np.pi / 4]), np.array([0.12, -0.6])  # moving and turning as u_0 arrives
     obstacles = ObstacleList(
-        1.0, (Obstacle(np.array([1.3, 1.3]), 0.15, np.array([-0.1, -0.1])), Obstacle(np.array([0.9, 1.4]), 0.1))
+        1.0,
+        (
+            Obstacle(np.array([1.3, 1.3]), 0.15, np.array([-0.1, -0.1])),
+            Obstacle(np.array([0.9, 1.4]), 0.1, np.zeros(2)),
+        ),
     )
     reference = _step(scenario, z, obstacles, t=1.0)
     radii = _radii(scenario, obstacles)
@@ -140,7 +148,7 @@ def test_the_sqp_first_row_keeps_its_model_error_margin():
         "paper-static", [*BURGER_COMPENSATED, "controller.solver=sqp", "controller.barrier=distance"]
     )
     c = scenario.controller
-    obstacle = Obstacle(np.array([0.55, 0.02]), 0.15)
+    obstacle = Obstacle(np.array([0.55, 0.02]), 0.15, np.zeros(2))
     obstacles = ObstacleList(0.0, (obstacle,))
     z, velocity = np.zeros(3), np.array([0.2, 0.0])
     error = ModelError(0.01, 0.02, 0.01, 0.03)
@@ -170,7 +178,7 @@ def test_sqp_first_input_satisfies_the_exact_dcbf():
     scenario = load_scenario("paper-static", ["controller.solver=sqp", "controller.sqp.cold_iterations=1"])
     problem = make_mpc_problem(scenario)
     assert isinstance(problem, MpcCbfSqpProblem)
-    obstacle = Obstacle(np.array([0.5, 0.02]), 0.15)
+    obstacle = Obstacle(np.array([0.5, 0.02]), 0.15, np.zeros(2))
     obstacles = ObstacleList(0.0, (obstacle,))
     z = np.array([0.0, 0.0, 0.0])
     solution = problem.solve(z, _step(scenario, z, obstacles), obstacles, _radii(scenario, obstacles))
@@ -227,7 +235,9 @@ def test_a_nearby_obstacle_can_bind():
 def test_dropping_inactive_obstacles_leaves_the_solution_unchanged(mode):
     base = sweep_scenario(20, 20, mode)
     z = np.array([1.2, 0.3, 0.3])
-    obstacles = ObstacleList(0.0, tuple(Obstacle(np.asarray(o.position), o.radius) for o in sweep_obstacles(20)))
+    obstacles = ObstacleList(
+        0.0, tuple(Obstacle(np.asarray(o.position), o.radius, np.zeros(2)) for o in sweep_obstacles(20))
+    )
     reference = _step(base, z, obstacles)
     kept = make_mpc_problem(base).solve(z, reference, obstacles, _radii(base, obstacles))
     every = dc.replace(base, controller=dc.replace(base.controller, drop_inactive_obstacles=False))
@@ -261,7 +271,7 @@ def test_sqp_keeps_a_safe_first_input_when_a_later_linearisation_fails():
 
     scenario = load_scenario("paper-static", ["controller.solver=sqp"])
     c, N = scenario.controller, scenario.controller.horizon
-    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.4, 0.0]), 0.05),))
+    obstacles = ObstacleList(0.0, (Obstacle(np.array([0.4, 0.0]), 0.05, np.zeros(2)),))
     states = np.zeros((N + 1, 3))
     states[:, 0] = 0.2 * np.arange(N + 1)
     reference = ReferenceTrajectory(0.1 * np.arange(N + 1), states, np.tile([0.22, 0.0], (N, 1)))

@@ -57,7 +57,7 @@ def test_every_solver_mode_keeps_the_viability_condition_on_its_first_step(solve
     c = scenario.controller
     z = np.array([0.6, 0.0, 0.0])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.0, -0.6]), 0.15, np.array([0.0, 0.3])),))  # crossing
-    radii = keep_out_radii(obstacles, c)
+    radii = keep_out_radii(obstacles, c, obstacles.stamp)
     reference = plan_reference(
         z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
     )
@@ -149,7 +149,7 @@ def test_with_the_viability_barrier_no_nearby_obstacle_is_dropped():
 
     scenario = load_scenario("paper-static")
     obstacles = ObstacleList(0.0, (Obstacle(np.array([-1.7, 0.0]), 0.2, np.array([0.5, 0.0])),))
-    radii = keep_out_radii(obstacles, scenario.controller)
+    radii = keep_out_radii(obstacles, scenario.controller, obstacles.stamp)
     c = scenario.controller
     reference = plan_reference(
         np.zeros(3), scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles,
@@ -173,7 +173,7 @@ def test_with_the_viability_barrier_a_kept_obstacle_whose_distance_rows_cannot_b
     c = scenario.controller
     z = np.array([0.3, 0.0, 0.0])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.6, 0.1]), 0.2, np.array([-0.3, 0.0])),))  # 1.3 m ahead
-    radii = keep_out_radii(obstacles, c)
+    radii = keep_out_radii(obstacles, c, obstacles.stamp)
     reference = plan_reference(
         z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
     )
@@ -199,7 +199,7 @@ def test_viability_one_step_feasibility_is_decided_on_a_dense_command_grid():
 
     scenario = load_scenario("paper-dynamic")
     obstacles = true_obstacles(scenario.obstacles, 0.0)
-    radii = keep_out_radii(obstacles, scenario.controller)
+    radii = keep_out_radii(obstacles, scenario.controller, obstacles.stamp)
     centres = obstacles.predicted_centres(np.array([0.0, 0.1]))
     tables = load_tables(spec_for(scenario.robot, 0.1))
 
@@ -229,7 +229,7 @@ def test_the_nlp_relinearises_about_standing_still_where_the_plans_rows_exclude_
     scenario = _with_barrier(campaign_scenario("mixed", 105, "oracle"), "viability")
     c, z = scenario.controller, np.array([0.46234938, -0.26864828, 0.39792252])
     obstacles = true_obstacles(scenario.obstacles, 39.9)
-    radii = keep_out_radii(obstacles, c)
+    radii = keep_out_radii(obstacles, c, obstacles.stamp)
     reference = plan_reference(z, scenario.goal.as_array(), 39.9, c.dt, c.horizon, scenario.planner,
                                scenario.robot, obstacles, radii)  # fmt: skip
     solution = make_mpc_problem(scenario).solve(z, reference, obstacles, radii)

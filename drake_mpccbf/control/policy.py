@@ -25,10 +25,19 @@ from drake_mpccbf.response import CommandResponse, ErrorModel, ModelError, predi
 from drake_mpccbf.scenario import ControllerConfig, Scenario
 from drake_mpccbf.viability.kernel import barrier_tables
 
+BLIND_PLAN_S = 30.0  # [s] how far ahead a blind robot's escapes are ranked: long enough for a slow mover to pass
 
-def keep_out_radii(obstacles: ObstacleList, config: ControllerConfig) -> np.ndarray:
-    """The controller's keep-out radii r_obs + r_s + k sigma, shape (M,) [m]."""
-    return obstacles.keep_out_radii(config.safety_margin, config.uncertainty_sigmas)
+
+def keep_out_radii(obstacles: ObstacleList, config: ControllerConfig, t: float) -> np.ndarray:
+    """The controller's keep-out radii r_obs + r_s + k sigma for the sample at t [s], shape (M,) [m].
+
+    sigma is each estimate's centre std predicted from its stamp (``Obstacle.position_covariance_at``) to the end
+    of the step the command decided at t is judged over: t + ``controller.response.latency_s`` + dt. So an old
+    estimate is kept out of by more, and a command that passes the check is judged against the keep-out the
+    obstacle may have grown to by the step's end. The planner, the MPC, the check and the fallback all use it.
+    """
+    end = t + config.response.latency_s + config.dt
+    return obstacles.keep_out_radii(config.safety_margin, config.uncertainty_sigmas, at=end)
 
 
 def blind_reason(t: float, obstacles: ObstacleList, max_age_s: float) -> str:
@@ -179,12 +188,18 @@ class SafePolicy:
     ) -> ControllerDiagnostics:
         """``step``'s decision for pose z at time t, judged at ``arrival``."""
         config, limits = self.scenario.controller, self.scenario.robot
+        problem = _non_finite_input(t, z, arrival)
+        if problem:  # never reaches a solver: stand still and say why
+            return ControllerDiagnostics(
+                time=t, pose=z, command=np.zeros(2), mode="blind", fallback_source="stand_still",
+                fallback_reason=f"bad input: {problem}",
+            )  # fmt: skip
         blind = blind_reason(t, obstacles, self.scenario.sensor_health.max_age_s)
         if blind:
             return self._blind_step(t, z, arrival, obstacles, blind)
         if not obstacles.observed:
             return ControllerDiagnostics(time=t, pose=z, command=np.zeros(2), mode="waiting")
-        radii = keep_out_radii(obstacles, config)
+        radii = keep_out_radii(obstacles, config, t)
         proposal = self.propose(arrival, obstacles, radii, previous)
         reference = arrival.reference
         common = dict(
@@ -241,16 +256,35 @@ class SafePolicy:
                 fallback_reason=reason,
             )  # fmt: skip
         config = self.scenario.controller
-        radii = keep_out_radii(last_view, config)
         steps = round(self.scenario.sensor_health.blind_escape_s / config.dt)
+
+        def radii_at(times: np.ndarray) -> np.ndarray:  # (T, M): the keep-out grows with the view's age
+            return last_view.keep_out_radii(config.safety_margin, config.uncertainty_sigmas, at=times)
+
         choice = blind_command(
-            arrival.z, last_view, radii, arrival.t, config.dt, self.scenario.robot, steps, arrival.response
-        )
-        h = keep_out_barrier(z[:2], last_view.centres(), radii)
+            arrival.z, last_view, radii_at, arrival.t, config.dt, self.scenario.robot, steps, arrival.response,
+            workspace=self.scenario.workspace, plan_s=BLIND_PLAN_S,
+        )  # fmt: skip
+        h = keep_out_barrier(z[:2], last_view.centres(), keep_out_radii(last_view, config, t))
         return ControllerDiagnostics(
             time=t, pose=z, command=choice.command, mode="blind", dcbf_margin=choice.margin, h=h,
             fallback_source=choice.source, fallback_reason=reason,
         )  # fmt: skip
+
+
+def _non_finite_input(t: float, z: np.ndarray, arrival: Arrival) -> str:
+    """What is not finite among the step's time, pose and reference ("" when all are). Obstacles and scans
+    cannot be (``port_values`` checks them when they are made); these come from ports and arithmetic."""
+    if not np.isfinite(t):
+        return f"time {t}"
+    if z.shape != (3,) or not np.isfinite(z).all():
+        return f"pose {z.tolist()}"
+    reference = arrival.reference
+    if not (np.isfinite(reference.states).all() and np.isfinite(reference.inputs).all()):
+        return "the planner's reference is not finite"
+    if not np.isfinite(arrival.z).all():
+        return "the predicted arrival pose is not finite"
+    return ""
 
 
 def model_error(scenario: Scenario) -> ErrorModel | None:

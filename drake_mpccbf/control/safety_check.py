@@ -37,7 +37,7 @@ from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_m
 from drake_mpccbf.dynamics import unicycle_step
 from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.response import CommandResponse, ModelError
-from drake_mpccbf.scenario import RobotLimits
+from drake_mpccbf.scenario import RobotLimits, Workspace
 from drake_mpccbf.viability.kernel import KernelTables, viability_values
 
 DCBF_TOLERANCE = 1e-6  # [m^2]; absorbs the solver's constraint tolerance
@@ -83,6 +83,7 @@ def held_command_barriers(
 ) -> np.ndarray:
     """The barrier against each obstacle while each command (C, 2) is held from pose z (3,) at time t [s].
 
+    ``keep_out_radii``: (M,) [m], or (steps + 1, M), one row per step (an estimate's keep-out grows with its age).
     Returns shape (steps + 1, C, M): row k is the barrier after k steps of dt, the obstacles predicted there;
     h [m^2], or with ``kernel`` the viability value V [m]. With ``lookahead`` l > 0 the distance barrier is
     taken at the look-ahead point with radius r + l (the CBF-QP baseline's barrier; it implies h >= 0 at the
@@ -104,11 +105,14 @@ def _barriers_along(
     """``held_command_barriers`` for the poses (K + 1, C, 3) it holds and the centres (K + 1, M, 2) then."""
     velocities = obstacles.velocities()
 
+    radii = np.asarray(keep_out_radii, dtype=float)
+
     def barrier(states: np.ndarray, k: int) -> np.ndarray:
+        radius = radii if radii.ndim == 1 else radii[k]
         if kernel is not None:
-            return viability_values(kernel, states, centres[k], velocities, keep_out_radii).V
+            return viability_values(kernel, states, centres[k], velocities, radius).V
         point = lookahead_point(states, lookahead)[:, None]
-        return keep_out_barrier(point, centres[k][None], keep_out_radii + lookahead)
+        return keep_out_barrier(point, centres[k][None], radius + lookahead)
 
     shape = (poses.shape[1], len(obstacles))
     h = [np.broadcast_to(barrier(poses[0][:1], 0), shape)]  # every candidate starts at the one pose z
@@ -295,29 +299,150 @@ def input_grid(limits: RobotLimits) -> np.ndarray:
 def blind_command(
     z: np.ndarray,
     last_view: ObstacleList,
-    keep_out_radii: np.ndarray,
+    keep_out_radii: np.ndarray | typing.Callable[[np.ndarray], np.ndarray],
     t: float,
     dt: float,
     limits: RobotLimits,
     steps: int,
     response: CommandResponse | None = None,
+    *,
+    workspace: Workspace | None,
+    plan_s: float,
 ) -> FallbackChoice:
     """What a robot that cannot trust its sensor sends: stand still, unless the last view says that is unsafe.
 
     Space the sensor no longer sees is unknown, so standing still is the one command whose safety does not
-    depend on it. Only when the last view (its obstacles predicted ``steps`` steps ahead; 0: never) has an
-    obstacle reaching the stopped robot's keep-out does the robot move: the grid command held with the least keep-out
-    penetration summed over those steps, the slowest among equals ("blind_escape"); else "stand_still".
-    The sum, not the deepest point, ranks the candidates: once inside, every command's deepest point is now.
+    depend on it. Only when the last view (its obstacles predicted ``steps`` steps of dt ahead; 0: never) has an
+    obstacle reaching the stopped robot's keep-out does the robot move ("blind_escape"; else "stand_still").
+    The candidates: each grid command held, and a turn in place to one of ``_HARBOUR_HEADINGS`` headings
+    followed by driving straight (the turns let the robot step off a mover's path sideways, which no command
+    held for long does). With ``workspace`` (None: anywhere) a candidate whose first step leaves it is dropped,
+    and the others are judged as stopping where they would leave it: a blind robot does not flee into space
+    nobody said was free. They are judged every dt over the ``steps`` steps, then every ``_PLAN_SAMPLE_S`` up to
+    ``plan_s`` seconds (0: the ``steps`` only), on exact arcs of eq. (1) (``response`` aside). The one sent keeps
+    the largest clearance from the obstacles' predicted mean paths over all of that (keep-out radii as now, to
+    the centimetre), then enters a grown keep-out circle last within the ``steps``, then has the least
+    penetration summed over them (once inside, every path's deepest point is now), then moves least. The grown
+    keep-out says when to move; the mean paths say where to: off a mover's path rather than back along it into
+    a corner it also reaches, and never across it to be behind it later.
+
+    ``keep_out_radii``: (M,) [m], or a callable of times (T,) [s] giving (T, M): the last view's keep-out grown
+    with its age (``ObstacleList.keep_out_radii``), so an obstacle that may have drifted from where it was last
+    seen counts as coming.
     """
-    commands = np.vstack([np.zeros(2), input_grid(limits)])
-    h = held_command_barriers(z, commands, last_view, keep_out_radii, t, dt, max(steps, 1), response=response)
-    penetration = np.maximum(-h[1 : steps + 1], 0.0).sum(axis=(0, 2))
-    i = 0
-    if penetration[0] > 0:
-        i = int(np.lexsort((np.abs(commands[:, 0]), penetration))[0])
-    margin = float(worst_margin(dcbf_residual(h[0], h[1], 1.0)[i : i + 1])[0])
-    return FallbackChoice(commands[i], "stand_still" if i == 0 else "blind_escape", margin)
+    radii_at = keep_out_radii if callable(keep_out_radii) else lambda times: np.broadcast_to(
+        keep_out_radii, (len(times), len(last_view))
+    )  # fmt: skip
+    stay = held_command_poses(z, np.zeros((1, 2)), dt, max(steps, 1), response)  # (K + 1, 1, 3): braking to rest
+    times = t + dt * np.arange(len(stay))
+    h_stay = _distance_barriers(stay[..., :2], last_view.predicted_centres(times), radii_at(times))
+    standing = FallbackChoice(
+        np.zeros(2), "stand_still", float(worst_margin(dcbf_residual(h_stay[0], h_stay[1], 1.0))[0])
+    )
+    if np.maximum(-h_stay[1 : steps + 1], 0.0).sum() <= 0:
+        return standing
+    held = input_grid(limits)
+    rate, speed = _turn_rate_and_speed(limits)
+    headings, turns = _harbour_headings(z)
+    firsts = np.vstack([np.zeros(2), held, _turn_commands(turns, rate, speed, dt)])
+    leads = np.unique(
+        np.r_[dt * np.arange(1, max(steps, 1) + 1), np.arange(_PLAN_SAMPLE_S, plan_s + 1e-9, _PLAN_SAMPLE_S)]
+    )
+    poses = np.concatenate(
+        [np.broadcast_to(stay[-1], (len(leads), 1, 3)), _arc_poses(z, held, leads),
+         _turn_then_drive(z, headings, turns, rate, speed, leads)],
+        axis=1,
+    )  # (T, C, 3); standing still is judged at rest  # fmt: skip
+    allowed = np.ones(len(firsts), dtype=bool)
+    if workspace is not None:
+        first_step = _arc_poses(z, firsts, np.array([dt]))[0]  # where each first command takes the robot
+        allowed = _inside(first_step, workspace)
+        allowed[0] = True
+        poses = _stopped_at_the_edge(np.concatenate([np.broadcast_to(z, (1, len(firsts), 3)), poses]), workspace)[1:]
+    centres, radii = last_view.predicted_centres(t + leads), radii_at(t + leads)
+    h = _distance_barriers(poses[..., :2], centres, radii)  # (T, C, M), the grown keep-out
+    soon = leads <= steps * dt + 1e-9
+    entered = (h[soon] < 0).any(axis=2)
+    entry = np.where(entered.any(axis=0), np.argmax(entered, axis=0), soon.sum())  # first sample inside, per C
+    penetration = np.maximum(-h[soon], 0.0).sum(axis=(0, 2))
+    gap = np.linalg.norm(poses[:, :, None, :2] - centres[:, None], axis=-1) - radii_at(np.array([t]))[0]
+    clearance = np.round(gap.min(axis=(0, 2)), 2)  # from the mean paths, to the centimetre: ties go to less travel
+    clearance[~allowed] = -np.inf
+    travel = np.linalg.norm(poses[-1, :, :2] - z[:2], axis=1)
+    i = int(np.lexsort((travel, penetration, -entry, -clearance))[0])
+    if i == 0:
+        return standing
+    one_step = _arc_poses(z, firsts[i : i + 1], leads[:1])  # the command sent, one step on: not stopped at an edge
+    h_one = _distance_barriers(one_step[..., :2], centres[:1], radii[:1])
+    return FallbackChoice(firsts[i], "blind_escape", float(worst_margin(dcbf_residual(h_stay[0], h_one[0], 1.0))[0]))
+
+
+_HARBOUR_HEADINGS = 16  # turn-then-drive escapes of a blind robot: this many headings around the turn
+_PLAN_SAMPLE_S = 0.5  # [s] a blind robot's escapes are judged this often beyond the trigger horizon
+
+
+def _distance_barriers(positions: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """h = ||p - c||^2 - R^2 [m^2] of positions (T, C, 2) against centres (T, M, 2) with radii (T, M): (T, C, M)."""
+    offset = positions[:, :, None, :] - centres[:, None, :, :]
+    return np.einsum("tcmi,tcmi->tcm", offset, offset) - np.asarray(radii)[:, None, :] ** 2
+
+
+def _arc_poses(z: np.ndarray, commands: np.ndarray, leads: np.ndarray) -> np.ndarray:
+    """Poses (T, C, 3) of each command (C, 2) held from z (3,) for each lead (T,) [s], on exact arcs of eq. (1)."""
+    v, omega = commands[None, :, 0], commands[None, :, 1]
+    tau = leads[:, None]
+    theta = z[2] + omega * tau
+    turning = np.abs(omega) > 1e-9
+    safe = np.where(turning, omega, 1.0)
+    x = np.where(turning, z[0] + v / safe * (np.sin(theta) - np.sin(z[2])), z[0] + v * tau * np.cos(z[2]))
+    y = np.where(turning, z[1] - v / safe * (np.cos(theta) - np.cos(z[2])), z[1] + v * tau * np.sin(z[2]))
+    return np.stack([x, y, theta], axis=-1)
+
+
+def _turn_rate_and_speed(limits: RobotLimits) -> tuple[float, float]:
+    """The top turn rate in place [rad/s] and the top straight speed [m/s] within ``limits``."""
+    rate = float(limits.clip(np.array([0.0, limits.omega_max]))[1])
+    return rate, float(limits.clip(np.array([limits.v_max, 0.0]))[0])
+
+
+def _harbour_headings(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ``_HARBOUR_HEADINGS`` world headings (H,) [rad] and the shortest turn from z's heading to each (H,)."""
+    headings = np.linspace(-np.pi, np.pi, _HARBOUR_HEADINGS, endpoint=False)
+    return headings, np.angle(np.exp(1j * (headings - z[2])))
+
+
+def _turn_commands(turns: np.ndarray, rate: float, speed: float, dt: float) -> np.ndarray:
+    """The first command (H, 2) of each turn-then-drive escape: turn toward its heading, or drive once facing it."""
+    facing = np.abs(turns) <= 1e-9
+    return np.column_stack([np.where(facing, speed, 0.0), np.where(facing, 0.0, np.clip(turns / dt, -rate, rate))])
+
+
+def _turn_then_drive(
+    z: np.ndarray, headings: np.ndarray, turns: np.ndarray, rate: float, speed: float, leads: np.ndarray
+) -> np.ndarray:
+    """Poses (T, H, 3) at each lead (T,) [s]: turn in place by ``turns`` at ``rate`` toward each heading, then
+    drive straight along it at ``speed``."""
+    turning_s = np.abs(turns) / rate  # (H,)
+    tau = leads[:, None]
+    theta = np.where(tau < turning_s, z[2] + np.sign(turns) * rate * tau, headings)
+    run = speed * np.maximum(tau - turning_s, 0.0)
+    return np.stack([z[0] + run * np.cos(headings), z[1] + run * np.sin(headings), theta], axis=-1)
+
+
+def _inside(poses: np.ndarray, workspace: Workspace) -> np.ndarray:
+    """Whether each pose (..., 3)'s position lies in the workspace box, shape (...)."""
+    x, y = poses[..., 0], poses[..., 1]
+    return (x >= workspace.x_min) & (x <= workspace.x_max) & (y >= workspace.y_min) & (y <= workspace.y_max)
+
+
+def _stopped_at_the_edge(poses: np.ndarray, workspace: Workspace) -> np.ndarray:
+    """Held-command poses (K + 1, C, 3) with each command stopped at its last pose inside the workspace box."""
+    left = np.cumsum(~_inside(poses, workspace), axis=0) > 0  # from the first step outside on
+    last_inside = np.maximum(np.argmax(left, axis=0) - 1, 0)  # (C,), used only where some step is outside
+    stopped = poses.copy()
+    for c in np.flatnonzero(left.any(axis=0)):
+        stopped[left[:, c], c] = poses[last_inside[c], c]
+    return stopped
 
 
 def choose_fallback(

@@ -47,6 +47,6 @@ class ReferencePlanner(LeafSystem):
                 s.planner,
                 s.robot,
                 obstacles,
-                keep_out_radii(obstacles, s.controller),
+                keep_out_radii(obstacles, s.controller, context.get_time()),
             )
         )

@@ -89,7 +89,7 @@ def sample_safe_states(
     circle are redrawn.
     """
     obstacles = true_obstacles(scenario.obstacles, 0.0)
-    radii = keep_out_radii(obstacles, scenario.controller)
+    radii = keep_out_radii(obstacles, scenario.controller, 0.0)
     w = scenario.workspace
     near_count = int(round(boundary_fraction * count)) if len(obstacles) else 0
     states, near = [], []
@@ -301,7 +301,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray, hidden: np.ndarray | 
     start = c.response.latency_s if turtlebot3 else 0.0  # when the command takes over, by the controller's model
     centres = obstacles.predicted_centres(np.array([start, start + c.dt]))
     at_start = true_obstacles(scenario.obstacles, start)
-    radii = keep_out_radii(obstacles, c)
+    radii = keep_out_radii(obstacles, c, 0.0)
     tables = find_tables(spec_for(scenario.robot, c.dt))
     results = []
     for i, z_sample in enumerate(states):
@@ -438,7 +438,7 @@ def verify_configuration(
     hidden = sample_hidden_states(rng, samples, scenario) if turtlebot3 else None
     tables = find_tables(spec_for(scenario.robot, scenario.controller.dt))
     truth = true_obstacles(scenario.obstacles, 0.0)
-    start_classes = [kernel_class(tables, s, truth, keep_out_radii(truth, scenario.controller))[0] for s in starts]
+    start_classes = [kernel_class(tables, s, truth, keep_out_radii(truth, scenario.controller, 0.0))[0] for s in starts]
     chunks = max(1, min(64, samples // 50))
     one_step: list[OneStepResult] = []
     closed: list[dict] = []
