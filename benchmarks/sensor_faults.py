@@ -22,10 +22,10 @@ import numpy as np
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded")
 FAULTS = {
     "none": [],
-    "dropout 0.9": ["lidar.dropout_probability=0.9"],
-    "dropout 0.99": ["lidar.dropout_probability=0.99"],
-    "dropout 0.999": ["lidar.dropout_probability=0.999"],
-    "noise 0.1 m": ["lidar.noise_std=0.1"],
+    "dropout 0.9": ["lidar.dropout_probability=0.9", "lidar.fault_injection=true"],
+    "dropout 0.99": ["lidar.dropout_probability=0.99", "lidar.fault_injection=true"],
+    "dropout 0.999": ["lidar.dropout_probability=0.999", "lidar.fault_injection=true"],
+    "noise 0.1 m": ["lidar.noise_std=0.1", "lidar.fault_injection=true"],
     "dead at 8 s": ["lidar.fail_after_s=8"],
 }
 # Each switch off beside on, in the rooms and under the faults: the health check's thresholds passing every

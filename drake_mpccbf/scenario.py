@@ -9,6 +9,7 @@ checks the values (``validate_scenario``).
 """
 
 import dataclasses as dc  # no "from __future__ import annotations": yaml_load_typed reads field types
+import functools
 import math
 import numbers
 import re
@@ -123,6 +124,9 @@ def tick_offsets(period: float) -> list[float]:
 
 
 ODOM_PERIOD_S = 0.05  # /odom's period [s]: the emulator's 20 Hz, and the estimator's pose samples under a sweep
+# The plant's times are bounded before work: the simulated plant holds a command queue and a tick history as long
+# as they are, so an unbounded one (1e6 s) exhausts memory rather than being refused.
+PLANT_TIME_BOUNDS_S = {"command_latency_s": 1.0, "wheel_lag_s": 2.0, "scan_latency_s": 1.0}
 
 
 @dc.dataclass
@@ -246,6 +250,10 @@ class LidarConfig:
     dropout_probability: float = 0.0  # chance a beam with a hit reads NaN anyway
     fail_after_s: float = math.inf  # no sweep after this time [s] (a dead sensor); .inf: never
     seed: int = 0
+    # A sensor noisier than estimator.measurement_std, or losing so many beams that an obstacle may be confirmed
+    # only inside its keep-out, is refused before work; true simulates one on purpose (a fault study: the health
+    # monitor must catch it, docs/sensor-health.md). Every summary records it.
+    fault_injection: bool = False
 
 
 @dc.dataclass
@@ -452,6 +460,11 @@ def parse_scenario(text: str, overrides: typing.Sequence[str] = ()) -> Scenario:
     for override in overrides:
         _apply_override(data, override)
     _check_schema(data, Scenario, "")
+    missing = [key for key in ("start", "goal") if key not in data]
+    if missing:  # their defaults coincide: a file cut short would "arrive" at once
+        raise ScenarioError(
+            f"'{missing[0]}' is missing: a scenario sets both the start and the goal (a truncated file?)"
+        )
     scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(data))
     validate_scenario(scenario)
     return scenario
@@ -633,20 +646,25 @@ def _number_problem(value: typing.Any, infinity_allowed: bool) -> str | None:
 
 
 def _check_lidar_detection(s: Scenario) -> None:
-    """Reject a LiDAR that confirms some obstacle only inside its keep-out circle (plus one step's travel).
+    """Reject a LiDAR that may confirm some obstacle only inside its keep-out circle (plus one step's travel).
 
     At least ``beams`` = lidar.beams (less lidar.beam_count_spread when the count varies) hit the turn,
     ``spacing`` = 2 pi / beams apart; an obstacle of radius r at centre distance d gets at least
-    floor(2 asin(r / d) / spacing) of them. It is detected (estimator.min_points beams, surface within
-    lidar.range_max) from d_det = min(r / sin(min_points spacing / 2), range_max + r) and confirmed
-    estimator.confirm_hits scans (each lidar.period) later, the gap closing at up to v_max + |velocity|.
-    The confirmed distance must leave the keep-out radius r + safety_margin plus the stopping distance
-    v_max dt of the kinematic robot. Dropouts and noise are faults for the sensor-health monitor.
+    n(d) = floor(2 asin(r / d) / spacing) of them while its surface is within lidar.range_max. A scan detects it
+    when estimator.min_points of those return, each lost with lidar.dropout_probability p (independently): with
+    chance P(Binomial(n(d), 1 - p) >= min_points). Scans come every lidar.period, the gap closing by
+    (v_max + |velocity|) lidar.period between two, from the farthest distance d_det at which n(d) >= min_points.
+    A track is confirmed at estimator.confirm_hits detections and a tentative one dies at its second scan in a row
+    without one (``_confirmation_probability``). A confirmation counts if it comes while the gap, one more scan's
+    closing later, still leaves the keep-out radius r + safety_margin plus the stopping distance v_max dt. The
+    chance of that must be at least ``DETECTION_CONFIDENCE``. With p = 0 this is the deterministic rule:
+    confirmed at d_det - (v_max + |velocity|) confirm_hits period. Range noise is bounded by ``_check_lidar_noise``.
     """
     if s.perception != "lidar":
         return
     li, e, c, v_max = s.lidar, s.estimator, s.controller, s.robot.v_max
     beams = li.beams - (li.beam_count_spread if li.vary_beam_count else 0)
+    spacing = 2.0 * math.pi / beams
     half_angle = e.min_points * math.pi / beams  # half the angle min_points beams span
     confirm_s = e.confirm_hits * li.period
     stopping = v_max * c.dt
@@ -655,6 +673,7 @@ def _check_lidar_detection(s: Scenario) -> None:
         f"from {fewest} = {beams} beams, lidar.range_max, estimator.min_points, "
         "estimator.confirm_hits x lidar.period, robot.v_max, controller.safety_margin, controller.dt"
     )
+    returns = 1.0 - li.dropout_probability
     for i, o in enumerate(s.obstacles):
         r, speed = o.radius, math.hypot(*o.velocity)
         if half_angle >= math.pi / 2:
@@ -664,8 +683,9 @@ def _check_lidar_detection(s: Scenario) -> None:
             )
         by_beams, by_range = r / math.sin(half_angle), li.range_max + r
         detected = min(by_beams, by_range)
-        confirmed = detected - (v_max + speed) * confirm_s
+        closing = (v_max + speed) * li.period
         keep_out = r + c.safety_margin
+        confirmed = detected - (v_max + speed) * confirm_s
         if not confirmed >= keep_out + stopping:
             key, what = ("lidar.range_max", "too short") if by_range < by_beams else ("lidar.beams", "too few")
             raise ScenarioError(
@@ -674,6 +694,93 @@ def _check_lidar_detection(s: Scenario) -> None:
                 f"confirmation), inside its keep-out {keep_out:.2f} m + stopping {stopping:.3f} m "
                 f"({sources}, obstacles.{i})"
             )
+        if returns == 1.0 or li.fault_injection:
+            continue
+        chances: list[float] = []
+        gap = detected
+        while gap - closing >= keep_out + stopping - 1e-12 and len(chances) < _MOST_SCANS:
+            n = min(beams, math.floor(2.0 * math.asin(min(r / gap, 1.0)) / spacing + 1e-9))
+            chances.append(_detection_chance(n, e.min_points, returns) if gap - r <= li.range_max else 0.0)
+            gap -= closing
+        probability = _confirmation_probability(chances, e.confirm_hits)
+        if probability < DETECTION_CONFIDENCE:
+            raise ScenarioError(
+                f"'lidar.dropout_probability' ({li.dropout_probability}) is too high for obstacles.{i}: it is "
+                f"confirmed before its keep-out {keep_out:.2f} m + stopping {stopping:.3f} m with probability "
+                f"{probability:.4f} < {DETECTION_CONFIDENCE} ({len(chances)} scans from {detected:.2f} m, each "
+                f"detecting it when estimator.min_points ({e.min_points}) of its beams return; {sources}, "
+                f"obstacles.{i}; lidar.fault_injection: true simulates such a sensor on purpose)"
+            )
+
+
+DETECTION_CONFIDENCE = 0.999  # the chance, per obstacle, that the LiDAR confirms it before its keep-out is reached
+_FIT_NOISE_ROOM = 1.5  # a circle fit's RMS is about the range noise: max_fit_rms must leave 50 % of room
+_WALL_NOISE_ROOM = 1.5  # the measured wall noise scatters about noise_std: max_range_noise must leave 50 % of room
+
+
+def _check_lidar_noise(s: Scenario) -> None:
+    """Refuse a simulated LiDAR noisier than the estimator and the health check are set for.
+
+    The estimator takes ``estimator.measurement_std`` as the floor on a detection's centre std: a noisier
+    sensor would make a confident wrong track. A circle fit worse than ``estimator.max_fit_rms`` is dropped: a
+    noise near it loses detections. The health check calls a room's scan unhealthy when its wall noise exceeds
+    ``sensor_health.max_range_noise``: a sensor that noisy would leave the robot blind for ever.
+    """
+    if s.perception != "lidar" or s.lidar.fault_injection:
+        return
+    noise, e, h = s.lidar.noise_std, s.estimator, s.sensor_health
+    _require(
+        noise <= e.measurement_std,
+        "lidar.noise_std",
+        f"must be <= estimator.measurement_std ({e.measurement_std} m), the noise the estimator's tracks assume; "
+        f"got {noise} (raise estimator.measurement_std with it; lidar.fault_injection: true simulates such a sensor "
+        "on purpose)",
+    )
+    _require(
+        _FIT_NOISE_ROOM * noise <= e.max_fit_rms,
+        "lidar.noise_std",
+        f"must be <= estimator.max_fit_rms / {_FIT_NOISE_ROOM:g} ({e.max_fit_rms / _FIT_NOISE_ROOM:.4g} m), or "
+        f"circle fits of obstacles are dropped as bad; got {noise}",
+    )
+    _require(
+        not s.all_walls() or _WALL_NOISE_ROOM * noise <= h.max_range_noise,
+        "lidar.noise_std",
+        f"must be <= sensor_health.max_range_noise / {_WALL_NOISE_ROOM:g} "
+        f"({h.max_range_noise / _WALL_NOISE_ROOM:.4g} m) in a room, or its scans read as unhealthy and the robot "
+        f"never moves; got {noise}",
+    )
+
+
+def _confirmation_probability(detections: list[float], confirm_hits: int) -> float:
+    """The chance that a track is confirmed within the scans whose detection chances are ``detections``.
+
+    A track starts at a detection, is confirmed at ``confirm_hits`` detections, and dies (a tentative track, as
+    perception/tracker.py) at its second scan in a row without one; with no track, a scan without a detection
+    only waits. A Markov chain over (hits, misses in a row).
+    """
+    alive = {(0, 0): 1.0}  # (hits, misses in a row) -> probability
+    confirmed = 0.0
+    for q in detections:
+        step: dict[tuple[int, int], float] = {}
+        for (hits, misses), p in alive.items():
+            seen = (hits + 1, 0)
+            if seen[0] >= confirm_hits:
+                confirmed += p * q
+            else:
+                step[seen] = step.get(seen, 0.0) + p * q
+            unseen = (0, 0) if hits == 0 or misses + 1 >= 2 else (hits, misses + 1)
+            step[unseen] = step.get(unseen, 0.0) + p * (1.0 - q)
+        alive = step
+    return confirmed
+
+
+_MOST_SCANS = 2000  # scans judged per approach: fewer only lowers the chance (so the check stays conservative)
+
+
+@functools.cache
+def _detection_chance(n: int, k: int, p: float) -> float:
+    """P(Binomial(n, p) >= k): a scan with n beams on the obstacle, each returning with chance p, detects it."""
+    return sum(math.comb(n, i) * p**i * (1.0 - p) ** (n - i) for i in range(k, n + 1)) if n >= k else 0.0
 
 
 def _check_plant(plant: PlantConfig, dt: float, lidar: LidarConfig) -> None:
@@ -686,12 +793,19 @@ def _check_plant(plant: PlantConfig, dt: float, lidar: LidarConfig) -> None:
         f"must be a positive multiple of the turtlebot3 plant's {PLANT_TICK_S} s tick, got {dt}",
     )
     _require(
-        plant.command_latency_s >= 0 and whole_ticks(plant.command_latency_s) is not None,
+        plant.command_latency_s > PLANT_TIME_BOUNDS_S["command_latency_s"]  # refused below, with its bound
+        or (plant.command_latency_s >= 0 and whole_ticks(plant.command_latency_s) is not None),
         "plant.command_latency_s",
         f"must be >= 0 and a multiple of the plant's {PLANT_TICK_S} s tick, got {plant.command_latency_s}",
     )
-    _require(plant.wheel_lag_s >= 0, "plant.wheel_lag_s", f"must be >= 0, got {plant.wheel_lag_s}")
-    _require(plant.scan_latency_s >= 0, "plant.scan_latency_s", f"must be >= 0, got {plant.scan_latency_s}")
+    for key, longest in PLANT_TIME_BOUNDS_S.items():
+        value = getattr(plant, key)
+        _require(
+            0 <= value <= longest,
+            f"plant.{key}",
+            f"must be in [0, {longest}] s (a TurtleBot3's is tens of milliseconds; beyond this it is not a robot "
+            f"that can be driven at 10 Hz), got {value}",
+        )
     _require(
         plant.lidar_driver in LIDAR_DRIVERS,
         "plant.lidar_driver",
@@ -738,9 +852,34 @@ def _check_plant(plant: PlantConfig, dt: float, lidar: LidarConfig) -> None:
     )
 
 
+def _check_types(node: typing.Any, schema: typing.Any, path: str) -> None:
+    """Raise ScenarioError naming the first field of the dataclass tree ``node`` whose value is not of its type
+    (a Scenario built or changed in Python, which no YAML check has seen)."""
+    where = path or "<scenario>"
+    if dc.is_dataclass(schema):
+        if not isinstance(node, schema):
+            raise ScenarioError(f"'{where}' must be a {schema.__name__}, got {_shown(node)}")
+        for name, field_type in _fields(schema).items():
+            _check_types(getattr(node, name), field_type, f"{path}.{name}" if path else name)
+    elif typing.get_origin(schema) is list:
+        if not isinstance(node, list):
+            raise ScenarioError(f"'{where}' must be a list, got {_shown(node)}")
+        for index, item in enumerate(node):
+            _check_types(item, _list_item_type(schema), f"{path}.{index}")
+    else:
+        _check_schema(node.item() if isinstance(node, np.generic) else node, schema, path)
+
+
+# Sizes beyond these build arrays no machine holds (a horizon of 1600 already takes 1.7 GB and 9 s).
+SIZE_BOUNDS = {"controller.horizon": 200, "controller.max_obstacles": 100, "lidar.beams": 100_000}
+
+
 def validate_scenario(scenario: Scenario) -> None:
     """Check the values of a scenario; raise ScenarioError naming the key."""
     s = scenario
+    if not isinstance(s, Scenario):
+        raise ScenarioError(f"a Scenario is needed (load_scenario(name) makes one), got {_shown(s)}")
+    _check_types(s, Scenario, "")
     _check_numbers(s)  # first: a NaN or an infinity is named where it is, not by a check that trips over it
     _require(s.robot.v_max > 0, "robot.v_max", f"must be > 0, got {s.robot.v_max}")
     _require(s.robot.omega_max > 0, "robot.omega_max", f"must be > 0, got {s.robot.omega_max}")
@@ -751,6 +890,10 @@ def validate_scenario(scenario: Scenario) -> None:
     c = s.controller
     _require(c.dt > 0, "controller.dt", f"must be > 0, got {c.dt}")
     _check_plant(s.plant, c.dt, s.lidar)
+    for key, largest in SIZE_BOUNDS.items():
+        section, name = key.split(".")
+        value = getattr(getattr(s, section), name)
+        _require(value <= largest, key, f"must be <= {largest} (the arrays it sizes would not fit), got {value}")
     _require(c.horizon >= 1, "controller.horizon", f"(N) must be >= 1, got {c.horizon}")
     _require(0 < c.gamma <= 1, "controller.gamma", f"must be in (0, 1], got {c.gamma}")
     _require(c.safety_margin >= 0, "controller.safety_margin", f"must be >= 0, got {c.safety_margin}")
@@ -812,7 +955,7 @@ def validate_scenario(scenario: Scenario) -> None:
     for i, o in enumerate(s.obstacles):
         _require(len(o.position) == 2, f"obstacles.{i}.position", f"must be [x, y], got {o.position}")
         _require(len(o.velocity) == 2, f"obstacles.{i}.velocity", f"must be [vx, vy], got {o.velocity}")
-        _require(o.radius >= 0, f"obstacles.{i}.radius", f"must be >= 0, got {o.radius}")
+        _require(o.radius > 0, f"obstacles.{i}.radius", f"must be > 0, got {o.radius}")
     for key, pose in (("start", s.start), ("goal", s.goal)):
         _require(
             w.x_min <= pose.x <= w.x_max and w.y_min <= pose.y <= w.y_max,
@@ -890,6 +1033,7 @@ def validate_scenario(scenario: Scenario) -> None:
     _require(h.blind_escape_s >= 0, "sensor_health.blind_escape_s", f"must be >= 0, got {h.blind_escape_s}")
     _require(s.workspace.wall_offset > 0, "workspace.wall_offset", f"must be > 0, got {s.workspace.wall_offset}")
     _require(s.time_limit_s > 0, "time_limit_s", f"must be > 0, got {s.time_limit_s}")
+    _check_lidar_noise(s)
     _check_lidar_detection(s)
 
 

@@ -79,7 +79,7 @@ BASE = scenario_text("paper-static")
         (["controller.state_weights=[1, 1]"], "'controller.state_weights' must have 3 entries"),
         (["robot.v_max=0"], "'robot.v_max' must be > 0"),
         (["robot.omega_max=-1"], "'robot.omega_max' must be > 0"),
-        (["obstacles.0.radius=-0.15"], "'obstacles.0.radius' must be >= 0"),
+        (["obstacles.0.radius=-0.15"], "'obstacles.0.radius' must be > 0"),
         (["obstacles.0.position=[1]"], "'obstacles.0.position' must be [x, y]"),
         (["goal.x=1.6", "goal.y=1.6"], "'goal' lies inside the keep-out circle of static obstacles.0"),
         (["start.x=1.4", "start.y=1.4"], "'start' lies inside the keep-out circle of obstacles.0"),
@@ -256,8 +256,13 @@ def test_lidar_that_cannot_see_in_time_is_rejected(name, overrides, message):
 
 def test_lidar_rule_holds_only_for_lidar_perception():
     assert load_scenario("paper-static", ["lidar.range_max=0.3", "perception=oracle"]).lidar.range_max == 0.3
-    # Dropouts and noise are run-time faults for the sensor-health monitor, not a static check.
-    load_scenario("paper-static", ["lidar.dropout_probability=0.9", "lidar.noise_std=0.2"])
+    # Dropouts and noise a LiDAR cannot work with are refused; simulated on purpose, they are faults for the
+    # sensor-health monitor to catch.
+    with pytest.raises(ScenarioError, match="'lidar.noise_std'"):
+        load_scenario("paper-static", ["lidar.dropout_probability=0.9", "lidar.noise_std=0.2"])
+    faulty = ["lidar.dropout_probability=0.9", "lidar.noise_std=0.2"]
+    load_scenario("paper-static", [*faulty, "lidar.fault_injection=true"])
+    load_scenario("paper-static", [*faulty, "perception=oracle"])
     # Just enough: detected at 0.3 + 0.15 m, confirmed after 0.6 s at 0.22 m/s: 0.318 m >= 0.15 + 0.05 + 0.022 m.
     load_scenario("paper-static", ["lidar.range_max=0.3", "controller.safety_margin=0.05"])
 

@@ -215,16 +215,29 @@ def test_estimates_age_with_the_controller_clock(policy):
 
 def test_a_blind_robot_escapes_an_obstacle_its_last_view_sees_coming():
     charging = one(0.7, 0.0, 0.15, v=(-0.1, 0.0))  # keep-out 0.45 m: reaches the stopped robot in 2.5 s
-    choice = blind_command(np.zeros(3), charging, np.array([0.45]), 0.0, 0.1, RobotLimits(), steps=30)
+    choice = blind_command(
+        np.zeros(3), charging, np.array([0.45]), 0.0, 0.1, RobotLimits(), steps=30, workspace=None, plan_s=0.0
+    )
     assert choice.source == "blind_escape" and choice.command[0] < 0  # backs away, along its heading
     far = one(3.0, 0.0, 0.15, v=(-0.1, 0.0))
-    assert blind_command(np.zeros(3), far, np.array([0.45]), 0.0, 0.1, RobotLimits(), steps=30).source == "stand_still"
-    never = blind_command(np.zeros(3), charging, np.array([0.45]), 0.0, 0.1, RobotLimits(), steps=0)
+    assert (
+        blind_command(
+            np.zeros(3), far, np.array([0.45]), 0.0, 0.1, RobotLimits(), steps=30, workspace=None, plan_s=0.0
+        ).source
+        == "stand_still"
+    )
+    never = blind_command(
+        np.zeros(3), charging, np.array([0.45]), 0.0, 0.1, RobotLimits(), steps=0, workspace=None, plan_s=0.0
+    )
     assert never.source == "stand_still"  # sensor_health.blind_escape_s: 0
 
 
 def test_a_blind_start_in_a_room_never_moves_and_says_why():
-    s = simulate(load_scenario("paper-static-walled", ["lidar.dropout_probability=0.9", "time_limit_s=5"])).summary
+    s = simulate(
+        load_scenario(
+            "paper-static-walled", ["lidar.dropout_probability=0.9", "lidar.fault_injection=true", "time_limit_s=5"]
+        )
+    ).summary
     assert not s["reached"] and s["max_abs_v"] == 0.0 and s["blind_steps"] >= 45
     assert s["stop_reason"].startswith("time limit (5 s): blind since 0.") and "LiDAR unhealthy" in s["stop_reason"]
     assert s["sensor"]["unhealthy_scans"] == s["sensor"]["scans_judged"] > 0
@@ -239,7 +252,9 @@ def test_a_lidar_that_dies_mid_run_leaves_the_robot_out_of_the_keep_out():
 
 def test_an_open_world_dead_lidar_is_reported_not_hidden():
     """The documented limit: with no walls and nothing tracked, a dead LiDAR looks like an empty world."""
-    s = simulate(load_scenario("paper-static", ["lidar.dropout_probability=0.99"])).summary
+    s = simulate(
+        load_scenario("paper-static", ["lidar.dropout_probability=0.99", "lidar.fault_injection=true"])
+    ).summary
     assert s["sensor"]["unverifiable_scans"] == s["sensor"]["scans_judged"]
     assert "could not be judged" in s["sensor"]["warning"]
     assert s["collided"] and s["min_body_gap_m"] < 0  # and the summary says so, beside "reached"
@@ -255,13 +270,6 @@ def test_more_obstacles_than_controller_slots_run_safely():
     assert s["reached"] and s["min_h"] >= 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="open: since the planner modulates around the nearest guard circle last (session 9) this run takes "
-    "another path, on which the obstacle at (1.11, -0.13), half behind two others, is confirmed as a 0.30 m "
-    "circle moving at 0.86 m/s; judged where that predicts it, 18 of 26 beams return (69 % < 70 %): one false "
-    "alarm, 2 blind steps, the goal still reached at 26.6 s",
-)
 def test_a_partly_hidden_static_obstacle_with_a_wrong_velocity_is_no_sensor_fault():
     """Campaign static #98: an obstacle half behind another was fitted too large (0.27 m for 0.18 m) with a
     spurious 0.37 m/s. Judged where that velocity predicted it, its beams "missed", a false alarm that stopped
@@ -275,7 +283,11 @@ def test_a_partly_hidden_static_obstacle_with_a_wrong_velocity_is_no_sensor_faul
 def test_the_run_report_says_why_the_goal_was_not_reached_and_shades_blindness(tmp_path):
     from drake_mpccbf.runs.result import write_run_folder
 
-    result = simulate(load_scenario("paper-static-walled", ["lidar.dropout_probability=0.99", "time_limit_s=3"]))
+    result = simulate(
+        load_scenario(
+            "paper-static-walled", ["lidar.dropout_probability=0.99", "lidar.fault_injection=true", "time_limit_s=3"]
+        )
+    )
     write_run_folder(result, tmp_path)
     page = (tmp_path / "report.html").read_text()
     assert "did not reach the goal: time limit (3 s): blind since 0.2 s (LiDAR unhealthy" in page

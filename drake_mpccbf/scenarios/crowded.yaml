@@ -83,6 +83,7 @@ lidar:                      # LDS-02-like
   dropout_probability: 0.0  # chance a beam that hits reads NaN anyway (fault injection)
   fail_after_s: .inf        # [s] no sweep after this time (a dead sensor); .inf: never
   seed: 0
+  fault_injection: false    # true: a sensor noisier or lossier than the estimator is set for, on purpose
 estimator:
   cluster_gap: 0.1          # [m]
   min_points: 4
