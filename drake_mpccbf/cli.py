@@ -1,8 +1,9 @@
 """The ``drake-mpccbf`` command line.
 
 Each command runs in two steps. Its ``prepare`` step checks the arguments, loads the inputs (scenarios, a
-counterexamples file) and prepares the output folder (see ``runs.folder.prepare_output_folder``), and returns
-the work; only then does the work start. A problem found by argument parsing or by ``prepare`` exits 2 with
+counterexamples file, a bag), checks what the work will reach (a Dask scheduler, a network interface and peers,
+a port) and prepares the output folder (see ``runs.folder.prepare_output_folder``), and returns the work; only
+then does the work start. A problem found by argument parsing or by ``prepare`` exits 2 with
 one line on stderr that names the option (``drake-mpccbf COMMAND: error: ...``), never a traceback.
 ``check_arguments`` (``main(argv, dry_run=True)``) stops after the prepare step.
 """
@@ -10,11 +11,16 @@ one line on stderr that names the option (``drake-mpccbf COMMAND: error: ...``),
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses as dc
+import importlib.util
+import ipaddress
 import math
 import os
+import socket
 import sys
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import yaml
@@ -44,6 +50,13 @@ from drake_mpccbf.scenario import (
 
 PROG = "drake-mpccbf"
 Work = Callable[[], int]
+# Bounds on the sizes a command is asked for: past them a run would take days or exhaust the machine's memory
+# (verify keeps every sample's result: ~1 KB each; a campaign's list of runs is made before the first starts).
+MAX_SAMPLES = 10_000_000
+MAX_ROLLOUTS = 100_000
+MAX_ROLLOUT_S = 3600.0  # [s] of simulated time per rollout
+MAX_SCENARIOS_PER_FAMILY = 10_000
+WORKERS_PER_CPU = 4  # local processes beyond this many per CPU only share the CPUs, each with its own memory
 
 # What loading a user's scenario text and overrides can raise besides ScenarioError (YAML the schema check
 # does not catch, pydrake's typed loader): all of it is a problem of that input.
@@ -93,11 +106,13 @@ def _float(text: str) -> float:
     return value
 
 
-def _positive_float(finite: bool = True) -> Callable[[str], float]:
+def _positive_float(finite: bool = True, high: float | None = None) -> Callable[[str], float]:
     def parse(text: str) -> float:
         value = _float(text)
         if not value > 0 or (finite and math.isinf(value)):
             raise argparse.ArgumentTypeError(f"must be {'finite and ' if finite else ''}> 0, got {text!r}")
+        if high is not None and value > high:
+            raise argparse.ArgumentTypeError(f"must be at most {high:g}, got {text!r}")
         return value
 
     return parse
@@ -111,6 +126,17 @@ def _non_negative_float(finite: bool = True) -> Callable[[str], float]:
         return value
 
     return parse
+
+
+def _workers(text: str) -> int:
+    """Local worker processes: 1 to WORKERS_PER_CPU per CPU this process may use."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    value = _int_at_least(1)(text)
+    if value > WORKERS_PER_CPU * cpus:
+        raise argparse.ArgumentTypeError(
+            f"must be in 1..{WORKERS_PER_CPU * cpus} ({WORKERS_PER_CPU} per CPU; this machine has {cpus}), got {value}"
+        )
+    return value
 
 
 def _probability(text: str) -> float:
@@ -197,14 +223,64 @@ def _check_domain_id() -> None:
         raise UsageError(f"environment: {error}") from error
 
 
+def _check_interface(name: str) -> None:
+    """UsageError naming --interface unless ``name`` is a network interface of this machine."""
+    try:
+        socket.if_nametoindex(name)
+    except (OSError, ValueError, UnicodeError):
+        names = ", ".join(sorted(n for _, n in socket.if_nameindex()))
+        raise UsageError(f"--interface {name!r}: no such network interface on this machine ({names})") from None
+
+
+def _check_peer(text: str) -> None:
+    """UsageError naming --peer unless ``text`` is an IPv4 address or a name this machine resolves to one, with
+    an optional :PORT, as Cyclone's Peer address takes it. The configuration ``--interface`` writes is IPv4 (udp):
+    Cyclone aborts the process on an IPv6 peer there."""
+    host, _, port = text.partition(":") if text.count(":") == 1 else (text, "", "")
+    if ":" in host or host.startswith("["):
+        raise UsageError(f"--peer {text!r}: an IPv6 address; DDS over --interface runs on IPv4: give an IPv4 address")
+    if text.endswith(":") or (port and not (port.isdigit() and 0 < int(port) < 65536)):
+        raise UsageError(f"--peer {text!r}: the port must be in 1..65535")
+    try:
+        ipaddress.IPv4Address(host)
+        return
+    except ValueError:
+        pass
+    try:
+        socket.getaddrinfo(host, None, socket.AF_INET)
+    except (OSError, UnicodeError, ValueError) as error:
+        reason = getattr(error, "strerror", None) or str(error)
+        raise UsageError(f"--peer {text!r}: not an IPv4 address, nor a name this machine resolves ({reason})") from None
+
+
 def _dds_config(args: argparse.Namespace) -> str | None:
     from drake_mpccbf.hardware.dds import loopback_config, network_config
 
+    if args.peer and not args.interface:
+        raise UsageError("--peer needs --interface: the network interface to reach the peers on")
+    if args.interface:
+        _check_interface(args.interface)
+    for peer in args.peer:
+        _check_peer(peer)
     if args.interface == "lo" and not args.peer:
         return loopback_config()
     if args.interface:
         return network_config(args.interface, args.peer)
     return None  # CYCLONEDDS_URI, or Cyclone's default
+
+
+def _check_meshcat_port(args: argparse.Namespace) -> None:
+    """UsageError naming --meshcat-port when ``--meshcat`` is to serve on a port that is already taken."""
+    if not args.meshcat or args.meshcat_port is None:
+        return
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        try:
+            probe.bind(("127.0.0.1", args.meshcat_port))
+        except OSError as error:
+            raise UsageError(
+                f"--meshcat-port {args.meshcat_port}: cannot serve on it ({error.strerror or error}); "
+                "choose another port, or leave it out for the first free one from 7000"
+            ) from None
 
 
 def _meshcat(args: argparse.Namespace):
@@ -223,6 +299,7 @@ def _meshcat(args: argparse.Namespace):
 
 def _simulate(args: argparse.Namespace) -> Work:
     scenario = _load_scenario(args.scenario, args.set)
+    _check_meshcat_port(args)
     out = prepare_output_folder(args.out, RUN_ARTEFACTS, args.force)
 
     def work() -> int:
@@ -284,7 +361,30 @@ def _verify(args: argparse.Namespace) -> Work:
 
 
 def _kernels(args: argparse.Namespace) -> Work:
+    from drake_mpccbf.cache import ENVIRONMENT, why_unwritable
+    from drake_mpccbf.viability.build import MEMORY_FRACTION, machine_memory, memory_estimate
+    from drake_mpccbf.viability.kernel import SHIPPED, cache_folder, spec_for
+
     scenario = _load_scenario(args.scenario, args.set, tables=False)  # building them is the point
+    spec = spec_for(scenario.robot, scenario.controller.dt)
+    if args.shape:
+        spec = dc.replace(spec, shape=tuple(args.shape))
+    need, memory = memory_estimate(spec), machine_memory()
+    if memory is not None and need > MEMORY_FRACTION * memory:
+        raise UsageError(
+            f"--shape {' '.join(map(str, spec.shape))}: the build would need about {need / 2**30:.3g} GiB (the "
+            f"JAX solve on the finer grid eps is measured on, and {len(spec.speeds)} tables), more than "
+            f"{MEMORY_FRACTION:.0%} of this machine's {memory / 2**30:.3g} GiB; choose a coarser grid"
+        )
+    try:
+        folder = SHIPPED if args.package else cache_folder()
+    except OSError as error:
+        raise UsageError(f"the kernel cache: {error}") from error
+    reason = why_unwritable(folder)
+    if reason is not None:
+        how = "install the package where you can write" if args.package else f"set {ENVIRONMENT} to a writable folder"
+        raise UsageError(f"the tables' folder {folder} cannot be written ({reason}): {how}")
+    target = folder / f"{spec.key()}.npz"
     out = prepare_output_folder(args.out, KERNEL_ARTEFACTS, args.force)
     try:
         import hj_reachability  # noqa: F401
@@ -293,12 +393,6 @@ def _kernels(args: argparse.Namespace) -> Work:
         raise UsageError(
             f"building kernels needs the 'kernels' extra ({error}): pip install 'drake-mpccbf[kernels]'"
         ) from error
-    from drake_mpccbf.viability.kernel import SHIPPED, cache_folder, spec_for
-
-    spec = spec_for(scenario.robot, scenario.controller.dt)
-    if args.shape:
-        spec = dc.replace(spec, shape=tuple(args.shape))
-    target = (SHIPPED if args.package else cache_folder()) / f"{spec.key()}.npz"
 
     def work() -> int:
         from drake_mpccbf.viability.build import build_tables
@@ -354,7 +448,16 @@ def _emulator(args: argparse.Namespace) -> Work:
 def _hil(args: argparse.Namespace) -> Work:
     scenario = _load_scenario(args.scenario, args.set)
     _check_domain_id()
+    if args.transport == "rclpy":
+        if args.interface or args.peer:
+            raise UsageError("--interface and --peer set up Cyclone DDS: with --transport rclpy, ROS 2's RMW does")
+        if importlib.util.find_spec("rclpy") is None:
+            raise UsageError(
+                "--transport rclpy: rclpy is not importable: source ROS 2 (e.g. /opt/ros/jazzy/setup.bash) or use "
+                "the default transport, cyclonedds"
+            )
     config = _dds_config(args)
+    _check_meshcat_port(args)
     out = prepare_output_folder(args.out, HIL_ARTEFACTS, args.force)
 
     def work() -> int:
@@ -413,7 +516,13 @@ def _replay(args: argparse.Namespace) -> Work:
 
 
 def _compare(args: argparse.Namespace) -> Work:
-    from drake_mpccbf.verification.campaign import CONTROLLERS, FAMILIES, with_controller
+    from drake_mpccbf.verification.campaign import (
+        CONTROLLERS,
+        FAMILIES,
+        SchedulerError,
+        check_scheduler,
+        with_controller,
+    )
 
     families = args.family or list(FAMILIES)
     unknown = [f for f in families if f not in FAMILIES]
@@ -431,6 +540,11 @@ def _compare(args: argparse.Namespace) -> Work:
         except ScenarioError as error:
             raise UsageError(f"{label}: {error}") from error
         _with_kernel_tables(with_controller(base, controller), label)
+    if args.scheduler is not None:
+        try:
+            check_scheduler(args.scheduler)
+        except SchedulerError as error:
+            raise UsageError(f"--scheduler: {error}") from error
     out = prepare_output_folder(args.out, COMPARE_ARTEFACTS, args.force)
 
     def work() -> int:
@@ -439,7 +553,10 @@ def _compare(args: argparse.Namespace) -> Work:
         specs = campaign_specs(args.scenarios_per_family, families, args.perception, controllers, args.seed, args.set)
         print(f"{len(specs)} runs ({', '.join(controllers)}) on "
               f"{args.scheduler or f'{args.workers} local processes'}", flush=True)  # fmt: skip
-        rows = run_campaign(specs, args.workers, args.scheduler, progress=not args.quiet)
+        try:
+            rows = run_campaign(specs, args.workers, args.scheduler, progress=not args.quiet)
+        except SchedulerError as error:  # it answered the checks' probe, then not the client
+            return _fail("compare", f"--scheduler: {error}")
         write_comparison(rows, out)
         print((out / "comparison.md").read_text())
         return 0
@@ -457,17 +574,20 @@ def _scenarios(args: argparse.Namespace) -> Work:
 
 
 def _fit_plant(args: argparse.Namespace) -> Work:
-    from drake_mpccbf.hardware.plant_fit import PlantFitError, fit_bag
+    from drake_mpccbf.hardware.bag import BagError
+    from drake_mpccbf.hardware.plant_fit import PlantFitError, fit_recorded_run, read_recorded_run
 
-    if not os.path.isfile(args.bag):
-        raise UsageError(f"bag {args.bag!r} not found")
     scenario = _load_scenario(args.scenario, args.set)
+    try:
+        recorded = read_recorded_run(args.bag)
+    except (BagError, PlantFitError) as error:
+        raise UsageError(f"bag {error}") from error
 
     def work() -> int:
         try:
-            fit = fit_bag(args.bag, scenario.plant)
+            fit = fit_recorded_run(recorded, scenario.plant)
         except PlantFitError as error:
-            return _fail("fit-plant", error)
+            return _fail("fit-plant", f"bag {args.bag!r}: {error}")
         print(to_strict_json({**dc.asdict(fit), "set": " ".join(f"--set {o}" for o in fit.overrides())}, indent=2))
         return 0
 
@@ -515,7 +635,7 @@ def build_parser() -> argparse.ArgumentParser:
         command.add_argument("--meshcat", action="store_true", help="draw the run live in Meshcat on localhost")
         command.add_argument(
             "--meshcat-port",
-            type=_int_at_least(1, 65535),
+            type=_int_at_least(1024, 65535),  # Meshcat refuses the privileged ports
             default=None,
             help="Meshcat's port (default: first free from 7000)",
         )
@@ -530,14 +650,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     verify.add_argument("--out", required=True, help="output folder")
     verify.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    verify.add_argument("--samples", type=_int_at_least(1), default=10_000, help="one-step samples per configuration")
-    verify.add_argument("--rollouts", type=_int_at_least(0), default=200, help="closed-loop rollouts per configuration")
-    verify.add_argument("--rollout-s", type=_positive_float(), default=10.0, help="duration of each rollout [s]")
     verify.add_argument(
-        "--stability-samples", type=_int_at_least(0), default=1000, help="samples of the cost-decrease check"
+        "--samples", type=_int_at_least(1, MAX_SAMPLES), default=10_000, help="one-step samples per configuration"
+    )
+    verify.add_argument(
+        "--rollouts", type=_int_at_least(0, MAX_ROLLOUTS), default=200, help="closed-loop rollouts per configuration"
+    )
+    verify.add_argument(
+        "--rollout-s", type=_positive_float(high=MAX_ROLLOUT_S), default=10.0, help="duration of each rollout [s]"
+    )
+    verify.add_argument(
+        "--stability-samples",
+        type=_int_at_least(0, MAX_SAMPLES),
+        default=1000,
+        help="samples of the cost-decrease check",
     )
     verify.add_argument("--seed", type=_int_at_least(0), default=0)
-    verify.add_argument("--workers", type=_int_at_least(1), default=2)
+    verify.add_argument("--workers", type=_workers, default=2, help="local processes (at most 4 per CPU)")
     verify.add_argument("--quiet", action="store_true")
     force(verify)
     verify.set_defaults(prepare=_verify)
@@ -545,7 +674,10 @@ def build_parser() -> argparse.ArgumentParser:
     compare = commands.add_parser("compare", help="MPC-CBF vs CBF-QP on random scenario families")
     compare.add_argument("--out", required=True, help="output folder (comparison.csv, comparison.md, figures)")
     compare.add_argument(
-        "--scenarios-per-family", type=_int_at_least(1), default=125, help="per family and perception mode"
+        "--scenarios-per-family",
+        type=_int_at_least(1, MAX_SCENARIOS_PER_FAMILY),
+        default=125,
+        help="per family and perception mode",
     )
     compare.add_argument("--family", action="append", help="static, crossing, head_on, fast, mixed (default: all)")
     compare.add_argument(
@@ -561,7 +693,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--set", action="append", default=[], metavar="KEY=VALUE",
         help="override the paper-static scenario every campaign scenario is built on (e.g. plant.model=turtlebot3)",
     )  # fmt: skip
-    compare.add_argument("--workers", type=_int_at_least(1), default=2, help="local processes")
+    compare.add_argument("--workers", type=_workers, default=2, help="local processes (at most 4 per CPU)")
     compare.add_argument(
         "--scheduler", type=_text, help="a Dask scheduler address (tcp://host:port); runs there instead"
     )
@@ -576,7 +708,11 @@ def build_parser() -> argparse.ArgumentParser:
     kernels.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     kernels.add_argument("--out", required=True, help="folder for kernels.json and kernel_slices.png")
     kernels.add_argument(
-        "--shape", nargs=3, type=_int_at_least(5), metavar=("NX", "NY", "NTHETA"), help="grid (default 61 61 41)"
+        "--shape",
+        nargs=3,
+        type=_int_at_least(5),
+        metavar=("NX", "NY", "NTHETA"),
+        help="grid (default 61 61 41); refused where the build would need over half the machine's memory",
     )
     kernels.add_argument(
         "--rollouts", type=_int_at_least(10), default=3000, help="sampled rollouts of the discrete check (delta)"
@@ -659,9 +795,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _fail(command: str, error: BaseException) -> int:
+def _fail(command: str, error: BaseException | str) -> int:
     print(f"{PROG} {command}: error: {one_line(str(error))}", file=sys.stderr)
     return 2
+
+
+@contextlib.contextmanager
+def _warnings_as_lines(command: str) -> Iterator[None]:
+    """Within: this package's warnings show as one line, ``PROG COMMAND: warning: ...``, without the file and line
+    of the code that raised them (they say nothing to a user); other warnings as usual."""
+    with warnings.catch_warnings():
+        show = warnings.showwarning
+
+        def line(message, category, filename, lineno, file=None, source=None):
+            if category.__module__.split(".")[0] != "drake_mpccbf":
+                return show(message, category, filename, lineno, file, source)
+            print(f"{PROG} {command}: warning: {one_line(str(message))}", file=file or sys.stderr, flush=True)
+
+        warnings.showwarning = line
+        yield
 
 
 def main(argv: list[str] | None = None, dry_run: bool = False) -> int:
@@ -671,16 +823,17 @@ def main(argv: list[str] | None = None, dry_run: bool = False) -> int:
     inputs and prepares the output folder, deleting a previous run's outputs with ``--force``); 0 if they pass.
     """
     args = build_parser().parse_args(argv)
-    try:
-        work = args.prepare(args)
-    except (UsageError, ScenarioError, OutputFolderError, OSError) as error:
-        return _fail(args.command, error)
-    if dry_run:
-        return 0
-    try:
-        return work()
-    except (ScenarioError, OutputFolderError) as error:
-        return _fail(args.command, error)
+    with _warnings_as_lines(args.command):
+        try:
+            work = args.prepare(args)
+        except (UsageError, ScenarioError, OutputFolderError, OSError) as error:
+            return _fail(args.command, error)
+        if dry_run:
+            return 0
+        try:
+            return work()
+        except (ScenarioError, OutputFolderError) as error:
+            return _fail(args.command, error)
 
 
 def check_arguments(argv: list[str]) -> int:

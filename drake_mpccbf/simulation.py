@@ -1,10 +1,13 @@
 """Run a scenario's closed loop with Drake's Simulator, recorded by ``runs.recorder.LoopRecorder``.
 
 The run stops when ||z_k - z_f|| < goal_tolerance (heading error wrapped), as in Algorithm 1, or at the
-time limit; the last sample's command is zero (the robot stops there).
+time limit; the last sample's command is zero (the robot stops there). A run in which an obstacle was beyond the
+viability kernel's tables warns once (``BeyondTablesWarning``), with the count of such steps.
 """
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 from pydrake.geometry import Meshcat
@@ -17,6 +20,7 @@ from drake_mpccbf.dynamics import pose_error
 from drake_mpccbf.runs.recorder import LoopRecorder
 from drake_mpccbf.runs.result import RunResult
 from drake_mpccbf.scenario import Scenario
+from drake_mpccbf.viability.kernel import BeyondTablesWarning
 
 
 def simulate(
@@ -28,7 +32,8 @@ def simulate(
 ) -> RunResult:
     """Simulate ``scenario`` until the goal is reached or the time limit.
 
-    ``policy``: see build_closed_loop. ``meshcat``: draw the loop there live, paced to wall-clock time.
+    ``policy``: see build_closed_loop. ``meshcat``: draw the loop there live, paced to wall-clock time. Warns
+    ``BeyondTablesWarning`` once if an obstacle was beyond the kernel tables (summary: ``beyond_tables_steps``).
     """
     loop = build_closed_loop(scenario, policy, meshcat)
     simulator = Simulator(loop.diagram)
@@ -58,6 +63,10 @@ def simulate(
         return EventStatus.Succeeded()
 
     simulator.set_monitor(monitor)
-    simulator.Initialize()
-    simulator.AdvanceTo(scenario.time_limit_s)
+    with recorder.counting_beyond_tables():
+        simulator.Initialize()
+        simulator.AdvanceTo(scenario.time_limit_s)
+    message = recorder.beyond_tables_warning(name)
+    if message:
+        warnings.warn(message, BeyondTablesWarning, stacklevel=2)
     return recorder.result(name)

@@ -37,3 +37,19 @@ def rosidl_stand_ins(monkeypatch):
                 type(name.rstrip("_"), (), {"__slots__": [f.name for f in dataclasses.fields(wire)]}),
             )
             monkeypatch.setitem(sys.modules, f"{package}.msg", module)
+
+
+@pytest.fixture
+def loopback_names_only(monkeypatch):
+    """Name resolution that knows only this machine's loopback: no test asks a name server, and a generated
+    --peer or --scheduler text that happens to be a name or a public address reaches nothing."""
+    import socket
+
+    resolve = socket.getaddrinfo
+
+    def getaddrinfo(host, *args, **kwargs):
+        if host not in ("localhost", "127.0.0.1"):
+            raise socket.gaierror(socket.EAI_NONAME, "Name or service not known")
+        return resolve(host, *args, **kwargs)
+
+    monkeypatch.setattr(socket, "getaddrinfo", getaddrinfo)

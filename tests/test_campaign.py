@@ -97,7 +97,7 @@ def test_crossing_84_with_lidar_outruns_the_obstacle_it_runs_ahead_of():
     # it entered the keep-out circle (min h -0.008 m^2 after 21 fallback steps).
     row = run_spec(RunSpec("crossing", 84, "lidar", "mpc_cbf"))
     assert row["success"] and row["min_h"] >= 0.0
-    assert row["fallback_steps"] <= 5
+    assert row["fallback_steps"] <= 10  # 3 with the estimates' keep-out fixed at their stamp, 9 grown with age
 
 
 def test_mixed_24_on_the_burger_with_lidar_is_not_driven_into_a_mover_by_a_phantom():
@@ -124,3 +124,49 @@ def test_a_drifting_run_that_stops_at_the_goal_by_its_odometry_is_no_timeout():
              "plant.gyro_bias_rad_s=0.004", "goal_tolerance=0.05")  # fmt: skip
     row = run_spec(RunSpec("static", 1, "oracle", "mpc_cbf", overrides=drift))
     assert not row["reached"] and row["success"] and not row["timeout"] and not row["deadlock"]
+
+
+def test_an_unreachable_scheduler_is_refused_in_seconds_before_any_run():
+    import socket
+    import time
+
+    from drake_mpccbf.verification import campaign
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{probe.getsockname()[1]}"  # closed again: nothing listens there
+    started = time.monotonic()
+    with pytest.raises(campaign.SchedulerError, match="Connection refused"):
+        run_campaign([RunSpec("static", 0, "oracle", "mpc_cbf")], scheduler=address, progress=False)
+    assert time.monotonic() - started < 5.0  # the Dask client waited 30 s
+
+
+def test_a_run_counts_the_steps_beyond_the_kernel_tables_and_leaves_the_saying_to_the_campaign(monkeypatch):
+    import warnings
+
+    from drake_mpccbf.scenario import load_scenario
+    from drake_mpccbf.verification import campaign
+    from drake_mpccbf.viability.kernel import BeyondTablesWarning
+
+    fast = load_scenario("paper-dynamic", ["perception=oracle", "obstacles.0.velocity=[-0.6,-0.6]", "time_limit_s=1"])
+    monkeypatch.setattr(campaign, "campaign_scenario", lambda *args: fast)  # faster than the tables' 0.5 m/s
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        row = run_spec(RunSpec("fast", 0, "oracle", "cbvf_qp"))
+    assert row["beyond_tables_steps"] == row["steps"] == 10
+    assert [w for w in caught if issubclass(w.category, BeyondTablesWarning)] == []  # a worker prints nothing
+
+
+def test_a_campaign_says_once_how_many_runs_met_an_obstacle_beyond_the_tables(monkeypatch):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from drake_mpccbf.verification import campaign
+    from drake_mpccbf.viability.kernel import BeyondTablesWarning
+
+    monkeypatch.setattr(campaign, "ProcessPoolExecutor", ThreadPoolExecutor)
+    monkeypatch.setattr(campaign, "run_spec", lambda spec: {"index": spec.index, "beyond_tables_steps": spec.index})
+    with pytest.warns(BeyondTablesWarning) as caught:
+        rows = run_campaign([RunSpec("fast", i, "lidar", "cbvf_qp") for i in range(4)], workers=2, progress=False)
+    said = [str(w.message) for w in caught if issubclass(w.category, BeyondTablesWarning)]
+    assert len(said) == 1 and "in 3 of 4 runs, at 6 steps in all" in said[0], said
+    assert [row["index"] for row in rows] == [0, 1, 2, 3]

@@ -384,6 +384,12 @@ def test_replay_of_a_counterexample_with_non_finite_saved_values_prints_strict_j
         ("--stability-samples", "-1"),
         ("--workers", "0"),
         ("--seed", "-1"),
+        # sizes that would run for days or exhaust the memory
+        ("--samples", "100000000"),
+        ("--stability-samples", "100000000"),
+        ("--rollouts", "1000000"),
+        ("--rollout-s", "1e300"),
+        ("--workers", "100000"),
     ],
 )
 def test_verify_argument_ranges(tmp_path, capsys, no_work, option, value):
@@ -394,7 +400,14 @@ def test_verify_argument_ranges(tmp_path, capsys, no_work, option, value):
 
 @pytest.mark.parametrize(
     "option, value",
-    [("--scenarios-per-family", "0"), ("--scenarios-per-family", "-3"), ("--workers", "0"), ("--seed", "-1")],
+    [
+        ("--scenarios-per-family", "0"),
+        ("--scenarios-per-family", "-3"),
+        ("--scenarios-per-family", "1000000"),  # 44 million runs, listed before the first starts
+        ("--workers", "0"),
+        ("--workers", "100000"),  # as many processes, each with its own copy of the controller
+        ("--seed", "-1"),
+    ],
 )
 def test_compare_bad_arguments_write_nothing(tmp_path, capsys, no_work, option, value):
     out = tmp_path / "out"
@@ -445,6 +458,7 @@ def test_emulator_report_that_cannot_be_written_is_refused_before_the_run(tmp_pa
         ("--meshcat-port", "0"),
         ("--meshcat-port", "65536"),
         ("--meshcat-port", "-1"),
+        ("--meshcat-port", "80"),  # Meshcat refuses the privileged ports
         ("--interface", ""),
         ("--peer", '1.2.3.4"/><x'),
     ],
@@ -492,3 +506,206 @@ def test_compare_checks_its_overrides_with_every_controller_it_runs(tmp_path, ca
             "--set", "controller.barrier=distance", "--set", "robot.v_max=0.3"]  # fmt: skip
     assert_refused(capsys, argv, "--controller mpc_cbf_viability", "no viability kernel tables")
     assert not (tmp_path / "c").exists()
+
+
+# ------------------------------------------------------------------ what a command will reach: checked first
+
+
+def _free_loopback_port() -> int:
+    """A loopback port nothing listens on (bound once, then closed)."""
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def test_compare_refuses_a_scheduler_nothing_listens_at_within_seconds(tmp_path, capsys, no_work):
+    import time
+
+    address = f"tcp://127.0.0.1:{_free_loopback_port()}"
+    out = tmp_path / "c"
+    started = time.monotonic()
+    argv = ["compare", "--out", str(out), "--scenarios-per-family", "1", "--scheduler", address]
+    assert_refused(capsys, argv, "--scheduler", address, "Connection refused")
+    assert time.monotonic() - started < 5.0  # the Dask client waited 30 s, then raised a traceback
+    assert not out.exists()
+
+
+def test_compare_refuses_a_port_where_no_dask_scheduler_answers(tmp_path, capsys, no_work):
+    import socket
+    import time
+
+    with socket.create_server(("127.0.0.1", 0)) as silent:  # accepts (the kernel's backlog), never answers
+        address = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
+        started = time.monotonic()
+        argv = ["compare", "--out", str(tmp_path / "c"), "--scheduler", address]
+        assert_refused(capsys, argv, "--scheduler", address, "no Dask scheduler answered")
+        assert time.monotonic() - started < 8.0  # a Dask client waits for ever here
+    assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize("address, needle", [("tcp://h", "tcp://HOST:PORT"), ("ucx://1.2.3.4:5", "protocol 'ucx'")])
+def test_compare_refuses_what_is_no_scheduler_address(tmp_path, capsys, no_work, address, needle):
+    assert_refused(capsys, ["compare", "--out", str(tmp_path / "c"), "--scheduler", address], "--scheduler", needle)
+
+
+ROBOT_LINKS = {
+    "hil": ["hil", "--scenario", "paper-static", "--discovery-timeout", "1"],
+    "turtlebot3-emulator": ["turtlebot3-emulator", "--scenario", "paper-static", "--duration", "1"],
+}
+
+
+@pytest.mark.parametrize("command", list(ROBOT_LINKS))
+@pytest.mark.parametrize(
+    "network, needles",
+    [
+        (["--interface", "nosuch0", "--peer", "127.0.0.2"], ["--interface 'nosuch0'", "no such network interface"]),
+        (["--peer", "127.0.0.2"], ["--peer needs --interface"]),  # was silently dropped
+        (["--interface", "lo", "--peer", "no-such-robot"], ["--peer 'no-such-robot'", "resolves"]),
+        (["--interface", "lo", "--peer", "192.168.1.300"], ["--peer '192.168.1.300'"]),
+        (["--interface", "lo", "--peer", "127.0.0.1:0"], ["--peer", "port"]),
+        (["--interface", "lo", "--peer", "[::1]:7400"], ["--peer", "IPv6"]),  # Cyclone aborted the process
+    ],
+)
+def test_robot_links_check_the_interface_and_peers_before_any_dds(
+    loopback_names_only, tmp_path, capsys, no_work, monkeypatch, command, network, needles
+):
+    extra = ["--out", str(tmp_path / "h")] if command == "hil" else []
+    assert_refused(capsys, ROBOT_LINKS[command] + extra + network, *needles)
+    assert not (tmp_path / "h").exists()
+
+
+def test_robot_links_accept_an_interface_and_peers_that_exist(tmp_path, monkeypatch, loopback_names_only):
+    hil = ROBOT_LINKS["hil"] + ["--out", str(tmp_path / "h"), "--interface", "lo"]
+    assert check_arguments(hil + ["--peer", "127.0.0.1", "--peer", "localhost", "--peer", "127.0.0.1:7400"]) == 0
+    assert check_arguments(ROBOT_LINKS["turtlebot3-emulator"] + ["--interface", "lo"]) == 0
+
+
+def test_hil_with_rclpy_checks_that_it_can_be_imported(tmp_path, capsys, no_work, monkeypatch):
+    import importlib.util
+
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "rclpy" else find_spec(name, *a))
+    argv = ["hil", "--scenario", "paper-static", "--out", str(tmp_path / "h"), "--transport", "rclpy"]
+    assert_refused(capsys, argv, "--transport rclpy", "not importable")
+    assert_refused(capsys, argv + ["--interface", "lo"], "--interface", "--transport rclpy")
+    assert not (tmp_path / "h").exists()
+
+
+@pytest.mark.parametrize("command", ["simulate", "hil"])
+def test_a_meshcat_port_in_use_is_refused_before_the_run(tmp_path, capsys, no_work, command):
+    import socket
+
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        port = str(taken.getsockname()[1])
+        argv = [command, "--scenario", "paper-static", "--out", str(tmp_path / "r"), "--meshcat"]
+        argv += ["--meshcat-port", port]
+        assert_refused(capsys, argv, f"--meshcat-port {port}", "in use")
+    assert not (tmp_path / "r").exists()
+
+
+# ------------------------------------------------------------------ fit-plant: the bag is read before the fit
+
+
+def _bag(path, stamped: bool = False, seconds: float = 3.0):
+    """A ROS 2 bag of a turtlebot3 run (simulated): /cmd_vel (TwistStamped if ``stamped``) and /odom."""
+    from drake_mpccbf.hardware.bag import BagRecorder
+    from drake_mpccbf.hardware.ros2_conversions import odometry_message, twist_message
+    from drake_mpccbf.scenario import load_scenario
+    from drake_mpccbf.simulation import simulate
+
+    run = simulate(load_scenario("paper-static", ["plant.model=turtlebot3", f"time_limit_s={seconds}"]))
+    s, recorder = run.signals, BagRecorder(path, stamped=stamped)
+    for k, t in enumerate(s["t"]):
+        recorder.write("/odom", odometry_message(s["pose"][k], s["velocity"][k], t), t)
+        recorder.write("/cmd_vel", twist_message(s["command"][k], stamped, t), t)
+    recorder.close()
+    return path
+
+
+@pytest.fixture(scope="module")
+def bag_bytes(tmp_path_factory) -> bytes:
+    return _bag(tmp_path_factory.mktemp("bag") / "run.mcap").read_bytes()
+
+
+def _damaged(data: bytes) -> bytes:
+    """``data`` with 16 bytes flipped in the middle of its first chunk of messages."""
+    import io
+
+    from mcap.reader import make_reader
+
+    chunk = make_reader(io.BytesIO(data)).get_summary().chunk_indexes[0]
+    middle, damaged = chunk.chunk_start_offset + chunk.chunk_length // 2, bytearray(data)
+    damaged[middle : middle + 16] = bytes(b ^ 0xFF for b in data[middle : middle + 16])
+    return bytes(damaged)
+
+
+@pytest.mark.parametrize(
+    "make, needle",
+    [
+        (lambda data: b"", "is empty"),
+        (lambda data: b"hello, not a bag\n", "is not an MCAP file"),
+        (lambda data: data[: len(data) // 2], "is truncated"),  # a recording killed before its footer
+        (lambda data: data[:-1], "is truncated"),
+        (lambda data: data[:8], "is truncated"),  # the magic bytes alone
+        (_damaged, "cannot be read as a ROS 2 bag"),  # a chunk that fails its CRC
+    ],
+)
+def test_fit_plant_refuses_a_bag_that_is_no_whole_mcap_file(tmp_path, capsys, bag_bytes, make, needle):
+    path = tmp_path / "run.mcap"
+    path.write_bytes(make(bag_bytes))
+    assert_refused(capsys, ["fit-plant", str(path)], "fit-plant: error: bag", str(path), needle)
+    assert check_arguments(["fit-plant", str(path)]) == 2  # found by the checks, before the fit
+    capsys.readouterr()
+
+
+def test_fit_plant_refuses_a_folder_and_a_bag_without_the_topics(tmp_path, capsys):
+    from drake_mpccbf.hardware.bag import BagRecorder
+
+    assert_refused(capsys, ["fit-plant", str(tmp_path)], "is a folder", ".mcap")
+    BagRecorder(tmp_path / "nothing.mcap").close()
+    assert_refused(capsys, ["fit-plant", str(tmp_path / "nothing.mcap")], "no /cmd_vel messages")
+
+
+def test_fit_plant_reads_a_jazzy_bag(tmp_path, capsys, bag_bytes):
+    # A TwistStamped /cmd_vel (hil --jazzy) decodes as the bag reader's own class: the fit read .linear of it.
+    assert main(["fit-plant", str(_bag(tmp_path / "jazzy.mcap", stamped=True))]) == 0
+    jazzy = strict_loads(capsys.readouterr().out)
+    (tmp_path / "humble.mcap").write_bytes(bag_bytes)
+    assert main(["fit-plant", str(tmp_path / "humble.mcap")]) == 0
+    assert jazzy == strict_loads(capsys.readouterr().out)
+
+
+# ------------------------------------------------------------------ what a run says about itself
+
+
+@pytest.mark.parametrize("scenario", ["paper-dynamic", "crowded"])
+def test_summary_names_the_scenario_that_ran(tmp_path, scenario):
+    out = tmp_path / "run"
+    args = ["simulate", "--scenario", scenario, "--out", str(out), "--quiet", "--no-figures"]
+    main(args + ["--set", "time_limit_s=0.5", "--set", "plant.model=turtlebot3"])  # odometry, velocity recorded
+    assert strict_loads((out / "summary.json").read_text())["scenario"] == scenario  # was "velocity"
+
+
+FAST_OBSTACLE = ["--set", "perception=oracle", "--set", "obstacles.0.velocity=[-0.6,-0.6]"]  # tables: to 0.5 m/s
+
+
+def test_an_obstacle_beyond_the_kernel_tables_is_counted_and_said_once(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["simulate", "--scenario", "paper-dynamic", "--out", str(out), "--quiet", "--no-figures"]
+    main(args + FAST_OBSTACLE + ["--set", "time_limit_s=1"])
+    summary = strict_loads((out / "summary.json").read_text())
+    assert summary["beyond_tables_steps"] == 10 == summary["steps"]  # every decision met it
+    lines = [line for line in capsys.readouterr().err.splitlines() if "kernel tables" in line]
+    assert len(lines) == 1, lines  # was once per place in the package that queries the kernel
+    assert lines[0].startswith("drake-mpccbf simulate: warning: paper-dynamic: ") and "at 10 of 10 steps" in lines[0]
+    assert ".py" not in lines[0] and "/" not in lines[0].split("m/s")[0]  # no file of the package named
+
+
+def test_a_run_within_the_kernel_tables_counts_none(tmp_path, capsys):
+    out = tmp_path / "run"
+    main(["simulate", "--scenario", "paper-dynamic", "--out", str(out), "--quiet", "--no-figures",
+          "--set", "perception=oracle", "--set", "time_limit_s=1"])  # fmt: skip
+    assert strict_loads((out / "summary.json").read_text())["beyond_tables_steps"] == 0
+    assert "warning" not in capsys.readouterr().err

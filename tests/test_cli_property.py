@@ -4,6 +4,7 @@ step run (``check_arguments``), not the work."""
 
 import json
 import os
+import socket
 from pathlib import Path
 
 from hypothesis import HealthCheck, event, given, settings
@@ -167,6 +168,7 @@ COMMANDS = {
         "--force": FLAG,
     },
     "replay": {"counterexamples": paths, "--index": numbers(ints)},
+    "fit-plant": {"bag": paths, "--scenario": scenarios, "--set": overrides},
     "show-scenario": {"scenario": scenarios, "--set": overrides},
     "turtlebot3-emulator": {
         "--scenario": scenarios,
@@ -194,7 +196,7 @@ COMMANDS = {
         "--force": FLAG,
     },
 }
-REQUIRED = {"--scenario", "--out", "counterexamples", "scenario"}  # of the commands that have them
+REQUIRED = {"--scenario", "--out", "counterexamples", "scenario", "bag"}  # of the commands that have them
 
 
 def _value(value, laid: dict[str, str]) -> str:
@@ -263,7 +265,9 @@ def _json_files(root: Path) -> dict[Path, float]:
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(line=command_lines())
-def test_every_argument_list_passes_the_checks_or_exits_2_with_one_line(line, tmp_path, capsys, monkeypatch):
+def test_every_argument_list_passes_the_checks_or_exits_2_with_one_line(
+    line, tmp_path, capsys, monkeypatch, loopback_names_only
+):
     work = tmp_path / "work"
     work.mkdir(exist_ok=True)
     monkeypatch.chdir(work)  # relative generated paths land here
@@ -294,12 +298,17 @@ def test_every_argument_list_passes_the_checks_or_exits_2_with_one_line(line, tm
 
 
 def test_checks_accept_good_argument_lists(tmp_path, monkeypatch):
+    from drake_mpccbf.verification import campaign
+
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("ROS_DOMAIN_ID", raising=False)
     laid = _layout(tmp_path / "laid")
     assert check_arguments(["simulate", "--scenario", "paper-static", "--out", "run"]) == 0
     assert check_arguments(["verify", "--out", "v", "--samples", "1", "--rollouts", "0", "--rollout-s", "1e-3"]) == 0
-    assert check_arguments(["compare", "--out", "c", "--family", "static", "--scheduler", "tcp://h:1"]) == 0
+    monkeypatch.setattr(campaign, "_dask_identity", lambda address, timeout_s: {"type": "Scheduler"})
+    with socket.create_server(("127.0.0.1", 0)) as scheduler:  # a port that accepts, said to be a scheduler
+        address = f"tcp://127.0.0.1:{scheduler.getsockname()[1]}"
+        assert check_arguments(["compare", "--out", "c", "--family", "static", "--scheduler", address]) == 0
     assert check_arguments(["replay", laid["good.json"], "--index", "1"]) == 0
     assert check_arguments(["replay", laid["lenient.json"]]) == 0  # older files may hold Infinity: read leniently
     assert check_arguments(["show-scenario", laid["scenario.yaml"]]) == 0

@@ -115,7 +115,7 @@ def test_rclpy_conversion_round_trips_every_field(rosidl_stand_ins):
     assert type(ros).__name__ == "Odometry" and type(ros.pose.pose.orientation).__name__ == "Quaternion"
     assert ros.header.frame_id == "odom" and ros.pose.pose.position.y == 2.0
     assert from_ros(ros, msg.Odometry) == odometry
-    scan = scan_message(LaserScan(angle_increment=0.5, ranges=np.array([1.0, 2.0])), 1.0)
+    scan = scan_message(LaserScan(angle_min=0.0, angle_increment=0.5, ranges=np.array([1.0, 2.0])), 1.0)
     assert from_ros(to_ros(scan), msg.LaserScan).ranges == [1.0, 2.0]
     stamped = twist_message([0.1, 0.2], stamped=True, t=2.0)
     assert from_ros(to_ros(stamped), msg.TwistStamped) == stamped
@@ -130,7 +130,7 @@ def test_hil_says_when_rclpy_is_missing(tmp_path, capsys):
         pytest.skip("rclpy is installed here")
     except ImportError:
         pass
-    assert main(["hil", "--scenario", "paper-static", "--out", str(tmp_path), "--transport", "rclpy"]) == 3
+    assert main(["hil", "--scenario", "paper-static", "--out", str(tmp_path), "--transport", "rclpy"]) == 2
     assert "rclpy is not importable" in capsys.readouterr().err
 
 
@@ -171,7 +171,9 @@ def test_hil_sends_the_checked_command_simulate_sends(mode):
     adapter = TurtleBot3Adapter(load_scenario("paper-static"), participant)
     try:
         adapter.odometry.put(np.zeros(3))
-        adapter.scans.put(scan_message(LaserScan(stamp=0.0, ranges=np.full(4, np.nan)), 0.0))
+        adapter.scans.put(
+            scan_message(LaserScan(stamp=0.0, angle_min=0.0, angle_increment=np.pi / 2, ranges=np.full(4, np.nan)), 0.0)
+        )
         context = adapter.CreateDefaultContext()
         command = np.array([-0.11, 0.71])
         adapter.GetInputPort("command").FixValue(context, command)
@@ -278,7 +280,9 @@ def test_the_adapter_stamps_a_scan_with_its_header_not_its_arrival():
     try:
         context = adapter.CreateDefaultContext()
         context.SetTime(5.0)
-        sweep = LaserScan(ranges=np.full(360, 2.0), angle_increment=2 * np.pi / 360, time_increment=0.2 / 360)
+        sweep = LaserScan(
+            angle_min=0.0, ranges=np.full(360, 2.0), angle_increment=2 * np.pi / 360, time_increment=0.2 / 360
+        )
         adapter.scans.put(scan_message(sweep, time.time() - 0.23))
         scan = adapter.GetOutputPort("scan").Eval(context)
         assert scan.stamp == pytest.approx(5.0 - 0.23, abs=0.01) and scan.time_increment == pytest.approx(0.2 / 360)

@@ -2,6 +2,7 @@
 
 import shutil
 import tempfile
+import time
 
 import numpy as np
 import pytest
@@ -20,6 +21,8 @@ CHROMIUM_FLAGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
 ]  # fmt: skip
+REPLAY_NAMES = ("robot", "footprint", "heading", "obstacles", "keep_out", "prediction", "reference", "lidar")
+RENDER_TIMEOUT_S = 90.0  # a loaded machine renders the first frames late: wait for them, not for a fixed time
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +59,12 @@ def test_replay_frames_carry_each_scan_once(short_run):
     assert frames[-1].predicted_states.shape == (9, 3)
 
 
+def _robot_blue(shot) -> int:
+    """How many pixels of a screenshot (a PNG file) have the robot's blue."""
+    pixels = np.asarray(Image.open(shot).convert("RGB"), dtype=float)
+    return int(((pixels[..., 2] > 150) & (pixels[..., 0] < 120)).sum())
+
+
 def test_replay_renders_in_headless_chromium(short_run, tmp_path):
     from playwright.sync_api import sync_playwright
 
@@ -71,23 +80,32 @@ def test_replay_renders_in_headless_chromium(short_run, tmp_path):
             viewport={"width": 800, "height": 600},
         )
         page = browser.new_page()
+        page.set_default_timeout(RENDER_TIMEOUT_S * 1e3)  # loading the page (some MB) too
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.goto(path.as_uri())
-        page.wait_for_function("() => typeof viewer !== 'undefined' && viewer.scene.getObjectByName('drake_mpccbf')")
-        page.wait_for_timeout(500)
-        names = page.evaluate(
-            "() => { const out = []; viewer.scene.getObjectByName('drake_mpccbf').traverse(o => out.push(o.name));"
-            " return out; }"
-        )
-        page.screenshot(path=str(tmp_path / "shot.png"))
+        # The page's script fills the scene in and then loads the animation: wait for both ...
+        names = page.wait_for_function(
+            "names => { const root = typeof viewer !== 'undefined' && viewer.scene.getObjectByName('drake_mpccbf');"
+            " if (!root || !(viewer.animator.duration > 0)) return false;"
+            " const seen = new Set(); root.traverse(o => seen.add(o.name));"
+            " return names.every(n => seen.has(n)) && [...seen]; }",
+            arg=list(REPLAY_NAMES),
+        ).json_value()
+        # ... hold it at its start (it plays on by itself: the robot's shade, 0.9 opaque, changes with the floor
+        # under it), and wait until a rendered frame shows the robot there.
+        page.evaluate("() => { viewer.animator.pause(); viewer.animator.seek(0); }")
+        shot, deadline = tmp_path / "shot.png", time.monotonic() + RENDER_TIMEOUT_S
+        page.screenshot(path=str(shot))
+        while _robot_blue(shot) <= 50 and time.monotonic() < deadline:
+            page.wait_for_timeout(100)
+            page.screenshot(path=str(shot))
         browser.close()
     assert errors == []
-    for name in ("robot", "footprint", "heading", "obstacles", "keep_out", "prediction", "reference", "lidar"):
+    for name in REPLAY_NAMES:
         assert name in names, name
-    pixels = np.asarray(Image.open(tmp_path / "shot.png").convert("RGB"), dtype=float)
+    pixels = np.asarray(Image.open(shot).convert("RGB"), dtype=float)
     assert pixels.std() > 5.0  # not a blank page
-    robot_blue = (pixels[..., 2] > 150) & (pixels[..., 0] < 120)
-    assert robot_blue.sum() > 50  # the robot's footprint is on screen
+    assert _robot_blue(shot) > 50  # the robot's footprint is on screen
 
 
 def test_animation_has_one_frame_per_interval_and_moves(short_run, tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from pathlib import Path
@@ -17,6 +18,12 @@ TOPICS = {
     "/scan": "sensor_msgs/msg/LaserScan",
     "/drake_mpccbf/diagnostics": "std_msgs/msg/String",  # one JSON object per controller sample
 }
+MCAP_MAGIC = b"\x89MCAP0\r\n"  # an MCAP file starts and ends with it
+_FOOTER_SIZE = 29  # the footer record before the closing magic: opcode, length, three fields [bytes]
+
+
+class BagError(ValueError):
+    """A file that is no complete, readable ROS 2 MCAP bag; the message names the file and says what is wrong."""
 
 
 class BagRecorder:
@@ -82,17 +89,44 @@ def write_run_bag(result, path: Path | str) -> Path:
     return Path(path)
 
 
+def check_bag(path: Path | str) -> None:
+    """Raise BagError unless ``path`` is a whole MCAP file: a file, not empty, with MCAP's magic bytes at its start
+    and, after the footer, at its end (a recording that stopped before writing its footer is truncated)."""
+    where = repr(os.fspath(path))
+    if os.path.isdir(path):
+        raise BagError(f"{where} is a folder, not an MCAP file (a ros2 bag folder holds one: give its .mcap)")
+    if not os.path.exists(path):
+        raise BagError(f"{where} not found")
+    size = os.path.getsize(path)
+    if size == 0:
+        raise BagError(f"{where} is empty")
+    with open(path, "rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+        f.seek(max(0, size - len(MCAP_MAGIC)))
+        tail = f.read()
+    if head != MCAP_MAGIC:
+        raise BagError(f"{where} is not an MCAP file (it does not start with MCAP's magic bytes)")
+    if size < 2 * len(MCAP_MAGIC) + _FOOTER_SIZE or tail != MCAP_MAGIC:
+        raise BagError(f"{where} is truncated: it ends before MCAP's footer (a recording that was not stopped cleanly)")
+
+
 def read_bag(path: Path | str) -> dict[str, list[tuple[float, object]]]:
-    """Every message of a ROS 2 MCAP bag, decoded: {topic: [(log time [s], message), ...]}."""
+    """Every message of a ROS 2 MCAP bag, decoded: {topic: [(log time [s], message), ...]}.
+
+    Raises BagError for a file that is not a whole MCAP file (``check_bag``) or whose records or messages cannot
+    be read (a damaged chunk fails its CRC, a message that is not ROS 2 CDR its decoding)."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
+    check_bag(path)
     topics: dict[str, list] = {}
-    with open(path, "rb") as f:
-        for _, channel, message, decoded in make_reader(
-            f, decoder_factories=[DecoderFactory()]
-        ).iter_decoded_messages():
-            topics.setdefault(channel.topic, []).append((message.log_time * 1e-9, decoded))
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+            for _, channel, message, decoded in reader.iter_decoded_messages():
+                topics.setdefault(channel.topic, []).append((message.log_time * 1e-9, decoded))
+    except Exception as error:  # a damaged file fails in the reader, the decompressor or the CDR decoder alike
+        raise BagError(f"{os.fspath(path)!r} cannot be read as a ROS 2 bag: {type(error).__name__}: {error}") from error
     return topics
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses as dc
 import signal
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +41,7 @@ from drake_mpccbf.runs.recorder import LoopRecorder
 from drake_mpccbf.runs.result import write_run_folder
 from drake_mpccbf.scenario import ODOM_PERIOD_S, Scenario, true_obstacles
 from drake_mpccbf.systems import ObstacleField
+from drake_mpccbf.viability.kernel import BeyondTablesWarning
 
 PING_TOPIC, PONG_TOPIC = "/drake_mpccbf/ping", "/drake_mpccbf/pong"
 START_TOPIC = "/drake_mpccbf/start"
@@ -124,6 +126,7 @@ def _run_with(participant, scenario: Scenario, out: Path, options: HilOptions) -
             signal.signal(s, handler)
     summary["round_trip_ms"] = _timing_ms(pongs)
     summary["odometry_rejected"] = adapter.rejected_odometry
+    summary["scans_refused"] = dict(adapter.refused_scans)  # by reason: the robot was blind after each
     summary["scans_stamped_by_arrival"] = adapter.scans_stamped_by_arrival  # headers the clock cannot have made
     summary["odometry_taken_as_it_came"] = adapter.odometry_taken_as_it_came
     summary["zero_commands"] = adapter.zero_reasons
@@ -229,7 +232,9 @@ def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: P
     simulator.set_monitor(monitor)
     print(f"running {scenario.description} against the robot, paced to wall-clock time", flush=True)
     print("warming up the controller ...", flush=True)
-    outcome["warm_up_s"] = warm_up(scenario, adapter.odometry.get()[0])
+    with warnings.catch_warnings():  # a throwaway Navigator's queries: not the run's
+        warnings.simplefilter("ignore", BeyondTablesWarning)
+        outcome["warm_up_s"] = warm_up(scenario, adapter.odometry.get()[0])
     start.write(msg.String(repr(time.monotonic())))
     sent = time.monotonic()
     # False with a real robot (no reader matched, nothing to acknowledge), None where the transport cannot tell.
@@ -238,8 +243,11 @@ def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: P
     # The emulator starts its clock at its next 10 ms tick: start the Diagram's after it, so that the /odom of
     # time t_k (every 50 ms on its clock) has arrived when the controller samples at t_k, not 50 ms before.
     time.sleep(max(0.0, sent + START_LEAD_S - time.monotonic()))  # the acknowledgement's wait included
-    simulator.Initialize()  # the realtime pacing starts here
-    simulator.AdvanceTo(scenario.time_limit_s)
+    with loop.counting_beyond_tables():
+        simulator.Initialize()  # the realtime pacing starts here
+        simulator.AdvanceTo(scenario.time_limit_s)
+    if message := loop.beyond_tables_warning(scenario.description):
+        warnings.warn(message, BeyondTablesWarning, stacklevel=4)  # at run_hil's caller
     result = loop.result(scenario.description)
     write_run_folder(result, out, figures=False)  # signals.npz and scenario.yaml beside the bag
     s, intervals = result.summary, np.diff(sample_wall)

@@ -15,6 +15,7 @@ what the controller lives with: the command's way to the motors and the odometry
 from __future__ import annotations
 
 import dataclasses as dc
+import os
 from pathlib import Path
 
 import numpy as np
@@ -100,19 +101,41 @@ def fit_plant(
     return PlantFit(round(best[0], 6), round(best[1], 6), best[2], baseline, int(len(seen)))
 
 
-def fit_bag(path: Path | str, config: PlantConfig) -> PlantFit:
-    """``fit_plant`` on a run's bag (``run.mcap`` of ``hil``, or of a real robot's ``ros2 bag``)."""
-    topics = read_bag(path)
+@dc.dataclass(frozen=True)
+class RecordedRun:
+    """What the fit reads from a bag: /cmd_vel and /odom's twist by their log times."""
+
+    command_times: np.ndarray  # (C,) [s]
+    commands: np.ndarray  # (C, 2) [m/s, rad/s]
+    odometry_times: np.ndarray  # (O,) [s]
+    twists: np.ndarray  # (O, 2) [v, omega] [m/s, rad/s]
+
+
+def read_recorded_run(path: Path | str) -> RecordedRun:
+    """The /cmd_vel and /odom messages of a bag. Raises ``bag.BagError`` for a file that is no whole, readable
+    ROS 2 MCAP bag and PlantFitError for one without either topic; both messages name the file."""
+    topics, where = read_bag(path), repr(os.fspath(path))
     for topic in ("/cmd_vel", "/odom"):
         if not topics.get(topic):
-            raise PlantFitError(f"{path}: no {topic} messages (found: {', '.join(sorted(topics)) or 'none'})")
-    commands = topics["/cmd_vel"]
-    odometry = topics["/odom"]
-    twist = [(m.twist.twist.linear.x, m.twist.twist.angular.z) for _, m in odometry]
-    return fit_plant(
-        np.array([t for t, _ in commands]),
-        np.array([command_of(m) for _, m in commands]),
-        np.array([t for t, _ in odometry]),
-        np.array(twist),
-        config,
-    )
+            raise PlantFitError(f"{where}: no {topic} messages (found: {', '.join(sorted(topics)) or 'none'})")
+    commands, odometry = topics["/cmd_vel"], topics["/odom"]
+    try:
+        return RecordedRun(
+            np.array([t for t, _ in commands], dtype=float),
+            # A decoded TwistStamped is the bag reader's own class, not ros2_messages': unwrap it by its field.
+            np.array([command_of(getattr(m, "twist", m)) for _, m in commands], dtype=float).reshape(-1, 2),
+            np.array([t for t, _ in odometry], dtype=float),
+            np.array([(m.twist.twist.linear.x, m.twist.twist.angular.z) for _, m in odometry], dtype=float),
+        )
+    except AttributeError as error:  # a topic of that name with another message type
+        raise PlantFitError(f"{where}: /cmd_vel or /odom is not of the TurtleBot3's message type ({error})") from error
+
+
+def fit_bag(path: Path | str, config: PlantConfig) -> PlantFit:
+    """``fit_plant`` on a run's bag (``run.mcap`` of ``hil``, or of a real robot's ``ros2 bag``)."""
+    return fit_recorded_run(read_recorded_run(path), config)
+
+
+def fit_recorded_run(run: RecordedRun, config: PlantConfig) -> PlantFit:
+    """``fit_plant`` on what ``read_recorded_run`` read."""
+    return fit_plant(run.command_times, run.commands, run.odometry_times, run.twists, config)

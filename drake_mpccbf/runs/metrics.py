@@ -181,6 +181,8 @@ def run_summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -
     summary = {
         "scenario": name,
         "perception": scenario.perception,
+        # A sensor worse than the estimator and the detection check accept, simulated on purpose.
+        "lidar_fault_injection": scenario.perception == "lidar" and scenario.lidar.fault_injection,
         "reached": reached,
         "time_to_goal_s": float(t[-1]) if reached else None,
         "final_error": _error_components(error),

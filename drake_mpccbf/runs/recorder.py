@@ -8,10 +8,17 @@ between them where the turtlebot3 plant, a sweeping LiDAR or the estimator
 tick, where it takes only the scans and the estimator's reports. The true obstacles are the scenario's, moved on the
 Diagram's clock (in a HIL run against the emulator, that is the truth).
 ``LoopRecorder.result`` turns the samples into the run's signals and its
-summary (``runs.metrics.run_summary``).
+summary (``runs.metrics.run_summary``). While the loop runs inside
+``LoopRecorder.counting_beyond_tables``, the viability kernel's
+``BeyondTablesWarning`` is not shown at every query but counted per sample
+(the summary's ``beyond_tables_steps``), for the run to say once.
 """
 
 from __future__ import annotations
+
+import contextlib
+import warnings
+from collections.abc import Iterator
 
 import numpy as np
 from pydrake.systems.framework import Context, LeafSystem, OutputPort
@@ -62,6 +69,9 @@ class LoopRecorder:
         self._estimates: dict[float, tuple[object, object]] = {}
         self._reports: dict[float, object] = {}  # the estimator's diagnostics after each judged scan
         self._ages = {"scan": [0.0], "estimate": [0.0]}  # the oldest scan and estimate the loop ran on [s]
+        self._step = 0  # the sample whose updates run now: the last one recorded
+        self._beyond_tables: set[int] = set()  # samples at which an obstacle was beyond the kernel tables
+        self._beyond_tables_text = ""  # the kernel's first warning
 
     def _eval(self, name: str, root: Context):
         if name not in self._contexts:
@@ -86,6 +96,7 @@ class LoopRecorder:
                     self._estimates[report.scan_stamp] = (estimate, report)
         if abs(t / dt - round(t / dt)) > 1e-9:
             return None
+        self._step = round(t / dt)
         pose = np.array(self._eval("pose", root), dtype=float)
         self._samples.append((t, pose, true_obstacles(self.scenario.obstacles, t)))
         for name, samples in self._by_sample.items():
@@ -103,15 +114,48 @@ class LoopRecorder:
     def result(self, name: str = "") -> RunResult:
         """The run so far: its signals and summary."""
         signals = _signals(self.scenario, self._samples, self._diagnostics)
-        for name, samples in self._by_sample.items():
+        for signal, samples in self._by_sample.items():
             if samples:
-                signals[name] = np.array([samples[round(t / self.scenario.controller.dt)] for t in signals["t"]])
+                signals[signal] = np.array([samples[round(t / self.scenario.controller.dt)] for t in signals["t"]])
         signals.update(_perception_signals(self._scans, self._estimates))
         signals.update(_health_signals(self._reports))
         summary = run_summary(self.scenario, name, signals)
         if "scan" in self._ports:
             summary["sensor"] = sensor_summary(signals, self._reports, self._ages)
+        summary["beyond_tables_steps"] = len(self._beyond_tables)
         return RunResult(self.scenario, signals, summary)
+
+    @contextlib.contextmanager
+    def counting_beyond_tables(self) -> Iterator[None]:
+        """Run the loop inside this: a ``BeyondTablesWarning`` is then not shown but counts the sample being
+        decided (the summary's ``beyond_tables_steps``); ``beyond_tables_warning`` is the run's one line for it.
+        Other warnings are shown as usual."""
+        from drake_mpccbf.viability.kernel import BeyondTablesWarning
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", BeyondTablesWarning)  # each one reaches the hook, not one per place
+            show = warnings.showwarning
+
+            def count(message, category, filename, lineno, file=None, line=None):
+                if issubclass(category, BeyondTablesWarning):
+                    self._beyond_tables.add(self._step)
+                    self._beyond_tables_text = self._beyond_tables_text or str(message)
+                else:
+                    show(message, category, filename, lineno, file, line)
+
+            warnings.showwarning = count
+            yield
+
+    def beyond_tables_warning(self, name: str = "") -> str:
+        """The run's one line about the samples at which an obstacle was beyond the kernel tables; '' if none."""
+        if not self._beyond_tables:
+            return ""
+        steps = len({round(t / self.scenario.controller.dt) for t, _, _ in self._samples}) - 1  # as the summary's
+        return (
+            f"{name or self.scenario.description}: an obstacle was beyond the kernel tables at "
+            f"{len(self._beyond_tables)} of {steps} steps (summary.json: beyond_tables_steps): "
+            f"{self._beyond_tables_text}"
+        )
 
 
 def _health_signals(reports: dict) -> dict[str, np.ndarray]:
@@ -185,7 +229,9 @@ def _signals(scenario: Scenario, samples, diagnostics) -> dict[str, np.ndarray]:
     for row, i in enumerate(indices):
         obstacles = by_index[i][2]
         signals["obstacles_true"][row, :, :2] = obstacles.centres()
-        signals["obstacles_true"][row, :, 2] = obstacles.keep_out_radii(scenario.controller.safety_margin)
+        signals["obstacles_true"][row, :, 2] = obstacles.keep_out_radii(
+            scenario.controller.safety_margin, at=obstacles.stamp
+        )
         d = diagnostics.get(i)
         if d is None or row == K - 1:
             continue

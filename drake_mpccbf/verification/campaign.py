@@ -25,11 +25,14 @@ Each row also says whether the run started inside the kernel of every obstacle (
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import dataclasses as dc
 import math
+import socket
+import warnings
 from collections.abc import Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +67,13 @@ DEADLOCK_MOVE_M = 0.05
 MIN_BODY_GAP_M = 0.1  # obstacles stay this far apart, surface to surface: solid bodies, which the LiDAR can separate
 TIME_LIMIT_S = 40.0
 TIMING_COLUMNS = ("solve_time_median_ms", "solve_time_p95_ms")  # wall-clock: differ between runs
+SCHEDULER_PROTOCOLS = ("tcp", "tls", "ws", "wss")  # Dask's, over TCP: what the probe can reach
+PROBE_TIMEOUT_S = 3.0  # [s] for the scheduler's port to accept a TCP connection, and then to say what it is
+CONNECT_TIMEOUT_S = 10.0  # [s] for the Dask client to connect once the probe passed (Dask's default: 30 s)
+
+
+class SchedulerError(OSError):
+    """No Dask scheduler can be reached at the address given; the message names it and says why."""
 
 
 @dc.dataclass(frozen=True)
@@ -205,7 +215,17 @@ def with_controller(scenario: Scenario, controller: str) -> Scenario:
 
 
 def run_spec(spec: RunSpec) -> dict:
-    """Simulate one run; its row of comparison.csv."""
+    """Simulate one run; its row of comparison.csv. It shows no ``BeyondTablesWarning`` (a worker's would show
+    once per process, among the others'): the row counts the run's steps beyond the kernel tables
+    (``beyond_tables_steps``), and ``run_campaign`` says it once."""
+    from drake_mpccbf.viability.kernel import BeyondTablesWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BeyondTablesWarning)
+        return _run_row(spec)
+
+
+def _run_row(spec: RunSpec) -> dict:
     from drake_mpccbf.simulation import simulate
 
     scenario = with_controller(
@@ -238,6 +258,7 @@ def run_spec(spec: RunSpec) -> dict:
         "path_length_m": float(np.sum(np.linalg.norm(np.diff(pose[:, :2], axis=0), axis=1))),
         "control_effort": float(np.sum((command / limits) ** 2) * dt),  # integral of normalised ||u||^2 [s]
         "fallback_steps": s["fallback_steps"],
+        "beyond_tables_steps": s["beyond_tables_steps"],
         "escape_found": _escape_before_entry(scenario, signals) if s["min_h"] < -DCBF_TOLERANCE else None,
         "steps": s["steps"],
         "solve_time_median_ms": s["solve_time_ms"]["median"],
@@ -272,17 +293,83 @@ def start_in_kernel(scenario: Scenario) -> bool:
 
     truth = true_obstacles(scenario.obstacles, 0.0)
     tables = find_tables(spec_for(scenario.robot, scenario.controller.dt))
-    where, _ = kernel_class(tables, scenario.start.as_array(), truth, keep_out_radii(truth, scenario.controller))
+    where, _ = kernel_class(tables, scenario.start.as_array(), truth, keep_out_radii(truth, scenario.controller, 0.0))
     return where == INSIDE
+
+
+def scheduler_endpoint(address: str) -> tuple[str, int]:
+    """The host and port of a Dask scheduler address, ``PROTOCOL://HOST:PORT`` (tcp if no protocol; an IPv6 host
+    in brackets); SchedulerError if it is not one."""
+    protocol, separator, location = address.strip().partition("://")
+    if not separator:
+        protocol, location = "tcp", address.strip()
+    if protocol not in SCHEDULER_PROTOCOLS:
+        raise SchedulerError(
+            f"{address!r}: protocol {protocol!r} is not one of {', '.join(SCHEDULER_PROTOCOLS)} (tcp://HOST:PORT)"
+        )
+    host, _, port = location.rpartition(":")
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise SchedulerError(f"{address!r} is not a scheduler address: give tcp://HOST:PORT (PORT in 1..65535)")
+    return host, int(port)
+
+
+def check_scheduler(address: str, timeout_s: float = PROBE_TIMEOUT_S) -> None:
+    """Raise SchedulerError unless ``address`` (see ``scheduler_endpoint``) accepts a TCP connection within
+    ``timeout_s`` [s] and, over tcp, a Dask scheduler answers there within ``timeout_s`` more. A Dask client
+    waits 30 s for a port that refuses, and for ever for one that accepts and never answers."""
+    host, port = scheduler_endpoint(address)
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except socket.gaierror as error:
+        raise SchedulerError(f"{address!r}: cannot resolve host {host!r} ({error.strerror})") from error
+    except TimeoutError as error:
+        raise SchedulerError(f"no Dask scheduler at {address!r}: no answer within {timeout_s:g} s") from error
+    except OSError as error:
+        reason = error.strerror or str(error) or type(error).__name__
+        raise SchedulerError(f"no Dask scheduler at {address!r}: {reason}") from error
+    if not address.strip().startswith(("tls://", "ws://", "wss://")):  # those need the client's security set-up
+        kind = _dask_identity(address, timeout_s).get("type")
+        if kind != "Scheduler":
+            raise SchedulerError(f"{address!r} is a Dask {kind or 'server of unknown kind'}, not a scheduler")
+
+
+def _dask_identity(address: str, timeout_s: float) -> dict:
+    """What the Dask server at ``address`` says it is (its ``identity``), asked within ``timeout_s`` [s]."""
+    from distributed.core import rpc
+
+    async def ask() -> dict:
+        async with rpc(address, timeout=timeout_s) as remote:
+            return await remote.identity()
+
+    with ThreadPoolExecutor(1) as pool:  # an event loop of its own, whatever loop the caller runs
+        try:
+            return pool.submit(asyncio.run, asyncio.wait_for(ask(), timeout_s)).result()
+        except Exception as error:  # timed out, closed, or spoke something else: whatever it is, no scheduler
+            if isinstance(error, TimeoutError):
+                reason = f"no answer within {timeout_s:g} s"
+            elif isinstance(error, OSError):
+                reason = f"{type(error).__name__}: {error}".rstrip(": ")
+            else:
+                reason = f"it answered something else ({type(error).__name__})"
+            raise SchedulerError(
+                f"something accepts connections at {address!r}, but no Dask scheduler answered: {reason}"
+            ) from error
 
 
 def run_campaign(
     specs: list[RunSpec], workers: int = 2, scheduler: str | None = None, progress: bool = True
 ) -> list[dict]:
-    """Run every spec on local processes, or on the Dask scheduler at ``scheduler``; rows in spec order."""
+    """Run every spec on local processes, or on the Dask scheduler at ``scheduler``; rows in spec order.
+
+    Raises SchedulerError, before any run, when no scheduler answers at ``scheduler``. Warns
+    ``BeyondTablesWarning`` once if an obstacle was beyond the kernel tables in any run (its row's
+    ``beyond_tables_steps``)."""
     rows: dict[int, dict] = {}
-    bar = _bar(len(specs), progress)
     if scheduler is None:
+        bar = _bar(len(specs), progress)
         with ProcessPoolExecutor(workers) as pool:
             futures = {pool.submit(run_spec, spec): i for i, spec in enumerate(specs)}
             for future in as_completed(futures):
@@ -292,14 +379,32 @@ def run_campaign(
         from distributed import Client
         from distributed import as_completed as dask_completed
 
-        with Client(scheduler) as client:
+        check_scheduler(scheduler)
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except OSError as error:  # the port accepts, but no Dask scheduler answers there
+            raise SchedulerError(f"no Dask scheduler answered at {scheduler!r}: {error}") from error
+        bar = _bar(len(specs), progress)
+        with client:
             futures = client.map(run_spec, specs, pure=False)
             index = {future.key: i for i, future in enumerate(futures)}
             for future in dask_completed(futures):
                 rows[index[future.key]] = future.result()
                 bar.update()
     bar.close()
-    return [rows[i] for i in range(len(specs))]
+    ordered = [rows[i] for i in range(len(specs))]
+    beyond = [row["beyond_tables_steps"] for row in ordered if row["beyond_tables_steps"]]
+    if beyond:
+        from drake_mpccbf.viability.kernel import BeyondTablesWarning
+
+        warnings.warn(
+            f"an obstacle was beyond the kernel tables' top speed in {len(beyond)} of {len(ordered)} runs, at "
+            f"{sum(beyond)} steps in all (comparison.csv: beyond_tables_steps): there its barrier was the safe "
+            "set's ||p|| - R, not a kernel",
+            BeyondTablesWarning,
+            stacklevel=2,
+        )
+    return ordered
 
 
 def _bar(total: int, enabled: bool):
