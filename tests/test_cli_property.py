@@ -26,7 +26,10 @@ def _layout(root: Path) -> dict[str, str]:
         (previous / name).write_text("old\n")
     (root / "binary.yaml").write_bytes(b"\x00\xff\xfe\x80")
     (root / "broken.yaml").write_text("controller: [\n")
-    (root / "scenario.yaml").write_text("description: a copy\ncontroller:\n  horizon: 5\n")
+    (root / "scenario.yaml").write_text(
+        "description: a copy\nstart: {x: 0.0, y: 0.0, theta: 0.0}\ngoal: {x: 3.0, y: 3.0, theta: 0.0}\n"
+        "controller:\n  horizon: 5\n"
+    )
     inputs = {
         "good.json": json.dumps([GOOD_COUNTEREXAMPLE, GOOD_COUNTEREXAMPLE]),
         "lenient.json": '[{"scenario": "paper-static", "overrides": [], "state": [0, 0, 0], "margin": Infinity}]',

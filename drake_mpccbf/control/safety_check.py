@@ -355,7 +355,7 @@ def blind_command(
     )  # (T, C, 3); standing still is judged at rest  # fmt: skip
     allowed = np.ones(len(firsts), dtype=bool)
     if workspace is not None:
-        first_step = _arc_poses(z, firsts, np.array([dt]))[0]  # where each first command takes the robot
+        first_step = unicycle_step(np.broadcast_to(z, firsts.shape[:1] + (3,)), firsts, dt)  # eq. (1), the plant
         allowed = _inside(first_step, workspace)
         allowed[0] = True
         poses = _stopped_at_the_edge(np.concatenate([np.broadcast_to(z, (1, len(firsts), 3)), poses]), workspace)[1:]
