@@ -20,6 +20,7 @@ one raises at once.
 from __future__ import annotations
 
 import dataclasses as dc
+import functools
 import math
 import numbers
 import typing
@@ -27,17 +28,22 @@ import typing
 import numpy as np
 
 
+@functools.cache
+def _field_names(cls: type) -> tuple[str, ...]:
+    return tuple(field.name for field in dc.fields(cls))
+
+
 class SharedValue:
     """Mixin for a frozen dataclass whose fields are never changed after construction."""
 
     def __post_init__(self) -> None:
-        for field in dc.fields(self):
-            value = getattr(self, field.name)
+        for name in _field_names(type(self)):
+            value = getattr(self, name)
             # A read-only view of someone's writeable buffer could still change under us: copy it too.
             if isinstance(value, np.ndarray) and (value.flags.writeable or value.base is not None):
                 value = value.copy()
                 value.flags.writeable = False
-                object.__setattr__(self, field.name, value)
+                object.__setattr__(self, name, value)
 
     def __copy__(self) -> SharedValue:
         return self
@@ -149,12 +155,13 @@ _NO_COVARIANCE.flags.writeable = False
 
 def _check_covariance(P: np.ndarray, Pv: np.ndarray, C: np.ndarray) -> None:
     """A ValueError unless (P, Pv, C) form a symmetric positive semi-definite covariance of (p_WO, v_WO)."""
-    joint = np.block([[P, C], [C.T, Pv]])
+    joint = np.empty((4, 4))
+    joint[:2, :2], joint[:2, 2:], joint[2:, :2], joint[2:, 2:] = P, C, C.T, Pv
     scale = max(np.abs(joint).max(), 1e-12)
     if (
         (np.diag(joint) < 0).any()
-        or not np.allclose(joint, joint.T, rtol=0.0, atol=1e-12 + 1e-9 * scale)
-        or np.linalg.eigvalsh(0.5 * (joint + joint.T)).min() < -1e-9 * scale
+        or np.abs(joint - joint.T).max() > 1e-12 + 1e-9 * scale
+        or np.linalg.eigvalsh(joint).min() < -1e-9 * scale  # eigvalsh reads one triangle: symmetric was checked
     ):
         raise ValueError(
             "Obstacle.position_covariance, velocity_covariance and position_velocity_covariance must form a "

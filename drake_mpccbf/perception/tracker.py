@@ -229,6 +229,7 @@ class ObstacleTracker:
         self.stamp = float("nan")  # [s] the tracks' time: the last scan's last beam (NaN before any scan)
         self.measurement_std = config.measurement_std  # [m] the floor on a detection's centre std now
         self._next_id = 0
+        self._published: ObstacleList | None = None
 
     def __deepcopy__(self, memo: dict) -> ObstacleTracker:
         """A copy with tracks of its own (Drake clones the tracker with its state at every update).
@@ -267,10 +268,16 @@ class ObstacleTracker:
                 self._start_track(detection, stamp)
         self.tracks = [track for track in self.tracks if self._alive(track, stamp)]
         self.stamp = stamp
+        self._published = None
         return self.published()
 
     def published(self) -> ObstacleList:
-        """Every track, confirmed or tentative, as an ObstacleList at the tracks' time."""
+        """Every track, confirmed or tentative, as an ObstacleList at the tracks' time (made once per update)."""
+        if self._published is None:
+            self._published = self._publish()
+        return self._published
+
+    def _publish(self) -> ObstacleList:
         return ObstacleList(
             stamp=self.stamp,
             obstacles=tuple(
