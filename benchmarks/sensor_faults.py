@@ -18,6 +18,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from results_header import results_header
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded")
 FAULTS = {
@@ -161,7 +162,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     summary = [{k: v for k, v in r.items() if k not in ("t", "mode", "h_min")} for r in rows]
     (out / "sensor_faults.json").write_text(json.dumps(summary, indent=2) + "\n")
-    (out / "sensor_faults.md").write_text(table(rows))
+    (out / "sensor_faults.md").write_text(f"# Sensor faults against ground truth\n\n{results_header()}\n{table(rows)}")
     timeline([r for r in rows if r["variant"] == "as shipped"], out / "timeline.png")
     print(table(rows))
     print(f"{len(rows)} runs in {time.perf_counter() - start:.0f} s; written to {out}")
