@@ -108,33 +108,29 @@ class Obstacle(SharedValue):
             _check_covariance(self.position_covariance, self.velocity_covariance, self.position_velocity_covariance)
         super().__post_init__()
 
-    def position_covariance_at(self, age: float) -> np.ndarray:
-        """The centre's covariance predicted ``age`` >= 0 seconds past the stamp, shape (2, 2) [m^2].
+    def position_covariance_at(self, age: float | np.ndarray) -> np.ndarray:
+        """The centre's covariance predicted ``age`` seconds past the stamp (earlier: the stamp's), shape (2, 2)
+        [m^2], or (..., 2, 2) for ages of any shape.
 
         The constant-velocity model with white-noise acceleration q = ``acceleration_std``^2, as a Kalman
         prediction: P + age (C + C^T) + age^2 P_v + q age^3 / 3 I.
         """
-        if age <= 0.0:
-            return self.position_covariance
-        cross = self.position_velocity_covariance
-        growth = age * (cross + cross.T) + age**2 * self.velocity_covariance
-        return self.position_covariance + growth + (self.acceleration_std**2 * age**3 / 3.0) * np.eye(2)
-
-    def position_std_at(self, ages: np.ndarray) -> np.ndarray:
-        """``position_std`` at each of ``ages`` (any shape) >= 0 [s], vectorised: the same shape [m]."""
-        ages = np.maximum(np.asarray(ages, dtype=float), 0.0)
+        ages = np.maximum(np.asarray(age, dtype=float), 0.0)[..., None, None]
         P, C, Pv = self.position_covariance, self.position_velocity_covariance, self.velocity_covariance
         growth = self.acceleration_std**2 * ages**3 / 3.0
-        a = P[0, 0] + 2 * ages * C[0, 0] + ages**2 * Pv[0, 0] + growth
-        c = P[1, 1] + 2 * ages * C[1, 1] + ages**2 * Pv[1, 1] + growth
-        b = P[0, 1] + ages * (C[0, 1] + C[1, 0]) + ages**2 * Pv[0, 1]
-        return np.sqrt(np.maximum(0.5 * (a + c) + np.hypot(0.5 * (a - c), b), 0.0))
+        return P + ages * (C + C.T) + ages**2 * Pv + growth * np.eye(2)
+
+    def position_std_at(self, ages: np.ndarray) -> np.ndarray:
+        """The largest standard deviation of the centre estimate at each of ``ages`` (any shape) [s] past the
+        stamp, vectorised: the same shape [m]."""
+        covariance = self.position_covariance_at(ages)
+        a, b, c = covariance[..., 0, 0], covariance[..., 0, 1], covariance[..., 1, 1]
+        largest_eigenvalue = 0.5 * (a + c) + np.hypot(0.5 * (a - c), b)  # of the symmetric 2 x 2 covariance
+        return np.sqrt(np.maximum(largest_eigenvalue, 0.0))
 
     def position_std(self, age: float = 0.0) -> float:
         """The largest standard deviation of the centre estimate, ``age`` seconds past the stamp [m]."""
-        (a, b), (_, c) = self.position_covariance_at(age)
-        largest_eigenvalue = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)  # of the symmetric 2 x 2 covariance
-        return math.sqrt(max(largest_eigenvalue, 0.0))
+        return float(self.position_std_at(age))
 
 
 # Physical bounds far beyond any robot's world, so that no arithmetic on a value that passed overflows (a radius

@@ -109,8 +109,7 @@ class LidarObstacleEstimator(LeafSystem):
             # scan; the tracker is not touched, and the last trusted view is kept, flagged blind.
             blind = f"scan refused: {scan.refused}"
             report = dc.replace(report, refused_scans=last.refused_scans + 1, blind_reason=blind)
-            previous = context.get_abstract_state(self._estimates_index).get_value()
-            state.get_mutable_abstract_state(self._estimates_index).set_value(dc.replace(previous, blind_reason=blind))
+            state.get_mutable_abstract_state(self._estimates_index).set_value(self._last_view(context, blind))
             state.get_mutable_abstract_state(self._diagnostics_index).set_value(report)
             return
         if self._config.undistort and scan.time_increment != 0:
@@ -148,7 +147,11 @@ class LidarObstacleEstimator(LeafSystem):
         if blind:
             # The tracker folds the scan in all the same, so a track that went dark (a false one too) is deleted in
             # time; the controller keeps the last trusted view meanwhile.
-            previous = context.get_abstract_state(self._estimates_index).get_value()
-            estimates = dc.replace(previous, blind_reason=blind)
+            estimates = self._last_view(context, blind)
         state.get_mutable_abstract_state(self._estimates_index).set_value(estimates)
         state.get_mutable_abstract_state(self._diagnostics_index).set_value(report)
+
+    def _last_view(self, context: Context, blind_reason: str) -> ObstacleList:
+        """The last trusted obstacle view, flagged with why the sensor cannot vouch for more now."""
+        previous = context.get_abstract_state(self._estimates_index).get_value()
+        return dc.replace(previous, blind_reason=blind_reason)
