@@ -160,8 +160,8 @@ def test_the_readme_library_snippet_runs_as_written_and_reaches_the_goal():
 
 
 def test_accumulated_time_still_samples_on_the_grid():
-    """t += dt drifts below k dt (0.6 -> 0.5999999999999999): before, that step left the controller's event
-    undone and returned the previous sample's command, a step late from then on (review of session 5)."""
+    """t += dt drifts below k dt (0.6 -> 0.5999999999999999): such a step must still run the controller's
+    event at the grid time, or it returns the previous sample's command, a step late from then on."""
     scenario = load_scenario("paper-static", ["perception=oracle"])
     navigator, pose, t = Navigator(scenario), np.zeros(3), 0.0
     for k in range(12):

@@ -55,9 +55,9 @@ def test_goal_in_a_guard_band_is_reached_without_heading_chatter():
 
 def test_the_scalar_planner_is_bit_for_bit_the_numpy_one_it_replaced():
     """guidance_flow, _avoidance_weight, meeting_centres and unicycle_step were rewritten in scalar arithmetic
-    for speed (session 8); their outputs on 1,600 seeded inputs are the numpy versions', frozen as hex floats.
-    guidance_flow's were frozen again in session 9, when it began to modulate around the nearest circle last
-    (140 of its 400 cases, all with several obstacles, changed; the others are still the numpy version's)."""
+    for speed; their outputs on 1,600 seeded inputs are the numpy versions', frozen as hex floats.
+    guidance_flow's were frozen again when it began to modulate around the nearest circle last (140 of its 400
+    cases, all with several obstacles, changed; the others are still the numpy version's)."""
     import json
     from pathlib import Path
 

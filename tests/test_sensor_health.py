@@ -101,8 +101,8 @@ def open_world_reasons(first, later, steps=7, **lidar):
 
 
 def test_a_lidar_that_goes_dark_in_front_of_a_tracked_obstacle_stays_caught():
-    """Before, the tracker dropped the dark track after max_misses scans, the scans became unverifiable and
-    were believed again: the robot drove on in an empty world (review of session 5)."""
+    """The tracker drops the dark track after max_misses scans and the scans become unverifiable: without the
+    latch they would be believed again, and the robot would drive on in an empty world."""
     obstacle = one(1.5, 0.5, 0.3)
     reasons = open_world_reasons(obstacle, obstacle, dropout_probability=0.999)
     assert all(r.startswith("LiDAR unhealthy") for r in reasons)
@@ -115,7 +115,7 @@ def test_a_false_track_does_not_blind_a_working_lidar_for_good():
 
 
 def test_zero_readings_are_no_returns():
-    """Drivers write 0 for "no return": a scan of zeros in a room was judged healthy (review of session 5)."""
+    """Drivers write 0 for "no return": a scan of zeros in a room must not be judged healthy."""
     scan = sweep()
     zeros = dc.replace(scan, ranges=np.zeros(len(scan.ranges)))
     assert judge_scan(zeros, POSE, *ROOM, EMPTY, HEALTH).verdict == UNHEALTHY
