@@ -2,8 +2,9 @@
 
 For a change that must not change behaviour (a move of files, a refactor): snapshot before and after, then
 compare. A snapshot holds the summaries and signals of the shipped paper scenarios and crowded (LiDAR and
-oracle, with and without a room), the closed-loop target matrix, ``verify`` at its defaults and a small
-``compare`` campaign; about 2.5 minutes on 2 cores. To snapshot an older commit, check it out with
+oracle, with and without a room, on the ideal plant and on the Burger with ``BURGER_COMPENSATED``), the
+closed-loop target matrix, ``verify`` at its defaults and a small ``compare`` campaign; about 4 minutes on
+2 cores. To snapshot an older commit, check it out with
 ``git worktree add /tmp/base REV`` and run this file with ``PYTHONPATH=/tmp/base``.
 
 python benchmarks/behaviour_snapshot.py snapshot OUT
@@ -21,9 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from drake_mpccbf.cli import main as cli
+from drake_mpccbf.scenario import BURGER_COMPENSATED
 from drake_mpccbf.verification.target_matrix import default_matrix, run_matrix
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded", "paper-dynamic-walled")
+BURGER_SCENARIOS = ("paper-static", "paper-dynamic", "crowded")  # with BURGER_COMPENSATED
 TIMING = ("time_ms", "time_per_scan", "solve_time", "estimator_time")  # wall-clock fields differ
 
 
@@ -33,6 +36,12 @@ def snapshot(out: Path) -> None:
             print(f"simulate {name} ({perception})", flush=True)
             cli(["simulate", "--scenario", name, "--set", f"perception={perception}", "--no-figures", "--quiet"]
                 + ["--out", str(out / f"sim-{name}-{perception}")])  # fmt: skip
+    burger = [arg for override in BURGER_COMPENSATED for arg in ("--set", override)]
+    for name in BURGER_SCENARIOS:
+        for perception in ("lidar", "oracle"):
+            print(f"simulate {name} ({perception}, Burger compensated)", flush=True)
+            cli(["simulate", "--scenario", name, "--set", f"perception={perception}", *burger, "--no-figures"]
+                + ["--quiet", "--out", str(out / f"burger-{name}-{perception}")])  # fmt: skip
     print("compare (6 runs per family and perception mode)", flush=True)
     cli(["compare", "--out", str(out / "compare"), "--scenarios-per-family", "6", "--quiet"])
     print("target matrix", flush=True)
