@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_mpccbf.cli import main as cli
-from drake_mpccbf.scenario import BURGER_COMPENSATED
+from drake_mpccbf.config import BURGER_COMPENSATED
 from drake_mpccbf.verification.target_matrix import default_matrix, run_matrix
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded", "paper-dynamic-walled")

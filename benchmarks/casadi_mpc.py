@@ -8,7 +8,7 @@ mpc/nlp.py poses it: the targets and obstacles come from
 ``mpc_step_data`` (with ``drop_inactive_obstacles`` off, as a CasADi user
 would write it: every one of the M obstacles is a parameter with its N
 DCBF rows), the DCBF rows are ``barriers.dcbf_quadratic_form`` and the
-dynamics are the transcription below of ``dynamics.unicycle_step``
+dynamics are the transcription below of ``kinematics.unicycle_step``
 (tests/test_casadi_peers.py checks both against the package's functions).
 
 - ``OptiIpopt``: Opti + IPOPT, multiple shooting, shifted primal warm start
@@ -31,15 +31,15 @@ import casadi as ca
 import numpy as np
 
 from drake_mpccbf.barriers import dcbf_quadratic_form
+from drake_mpccbf.config import ControllerConfig, RobotLimits, Workspace
 from drake_mpccbf.mpc.nlp import IPOPT_SETTINGS
 from drake_mpccbf.mpc.problem import MpcSolution, MpcStepData, mpc_step_data
-from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
 
 IPOPT_OPTIONS = IPOPT_SETTINGS  # the same termination as the package (spral_scaling: Drake's SPRAL only)
 
 
 def unicycle_step_casadi(z: ca.SX, u: ca.SX, dt: float) -> ca.SX:
-    """``dynamics.unicycle_step`` on CasADi column vectors z (3), u (2)."""
+    """``kinematics.unicycle_step`` on CasADi column vectors z (3), u (2)."""
     return z + dt * ca.vertcat(u[0] * ca.cos(z[2]), u[0] * ca.sin(z[2]), u[1])
 
 

@@ -50,7 +50,7 @@ def keep_out_at_the_stamp():
 
 
 def run(case: tuple[str, float, str]) -> dict:
-    from drake_mpccbf.scenario import load_scenario
+    from drake_mpccbf.config import load_scenario
     from drake_mpccbf.simulation import simulate
 
     name, fail, variant = case

@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 
 import drake_mpccbf.hardware
+from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario
 from drake_mpccbf.hardware.bag import odometry_track
 from drake_mpccbf.runs.metrics import path_deviation
-from drake_mpccbf.scenario import BURGER_COMPENSATED, load_scenario
 from drake_mpccbf.simulation import simulate
 
 LOOPBACK = Path(drake_mpccbf.hardware.__file__).with_name("cyclonedds-loopback.xml")

@@ -5,7 +5,7 @@ python benchmarks/lidar_sweep.py [--out docs/results/plant/lidar_sweep.json]
 The LDS-02 takes one scan over 0.2 s while the robot drives and turns (up to 2.6 rad/s on the Burger: a third
 of a turn within one scan). The turtlebot3 plant models it (``plant.lidar_sweep``, ``plant.scan_latency_s``);
 the estimator places each beam with the pose its history gives for that beam's time (``estimator.undistort``).
-Every run is the Burger with the controller's full compensation (``scenario.BURGER_COMPENSATED``) and LiDAR
+Every run is the Burger with the controller's full compensation (``config.BURGER_COMPENSATED``) and LiDAR
 perception, on the paper scenarios and ``crowded``, in the open and in a room (whose walls the sensor-health check
 expects); the figures are by ground truth: the estimates' centre and
 velocity RMSE against the true obstacles at the estimates' stamps, false tracks, the closed loop's outcome. Also
@@ -26,19 +26,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drake_mpccbf import plant  # noqa: E402
+from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario  # noqa: E402
 from drake_mpccbf.perception.lidar import Sweep  # noqa: E402
 from drake_mpccbf.perception.pose_history import PoseHistory  # noqa: E402
 from drake_mpccbf.perception.raycast import wall_segments  # noqa: E402
 from drake_mpccbf.perception.tracker import scan_points  # noqa: E402
-from drake_mpccbf.scenario import (  # noqa: E402
-    BURGER_COMPENSATED,
-    ODOM_PERIOD_S,
-    PLANT_TICK_S,
-    load_scenario,
-    true_obstacles,  # noqa: E402
-)
+from drake_mpccbf.robot.clock import ODOM_PERIOD_S, PLANT_TICK_S  # noqa: E402
+from drake_mpccbf.robot.kinematics import WHEEL_SEPARATION_M  # noqa: E402
+from drake_mpccbf.robot.model import wheel_limit_speed  # noqa: E402
 from drake_mpccbf.simulation import simulate  # noqa: E402
+from drake_mpccbf.truth import true_obstacles  # noqa: E402
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded", "paper-static-walled", "crowded-walled")
 ENTRY_TOLERANCE = 1e-6  # [m^2] as in `compare`
@@ -101,7 +98,7 @@ def sweep_figure(path: Path) -> None:
     """crowded in a room, the robot turning in place at its start at the Burger's top rate: one scan's points
     placed with the first beam's pose, and undistorted with a 20 Hz pose history, over the true obstacles."""
     scenario = load_scenario("crowded", ["lidar.noise_std=0.0", "workspace.walled=true"])
-    rate = plant.wheel_limit_speed(scenario.plant) / (plant.WHEEL_SEPARATION_M / 2)  # [rad/s] one wheel each way
+    rate = wheel_limit_speed(scenario.plant) / (WHEEL_SEPARATION_M / 2)  # [rad/s] one wheel each way
     start = scenario.start.as_array()
 
     def pose(t: float) -> np.ndarray:

@@ -12,7 +12,7 @@ import argparse
 import sys
 from concurrent.futures import ProcessPoolExecutor
 
-from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.simulation import simulate
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded")

@@ -26,8 +26,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drake_mpccbf import plant  # noqa: E402
-from drake_mpccbf.scenario import BURGER_COMPENSATED, load_scenario  # noqa: E402
+from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario  # noqa: E402
+from drake_mpccbf.robot import limits  # noqa: E402
+from drake_mpccbf.robot.kinematics import WHEEL_SEPARATION_M  # noqa: E402
+from drake_mpccbf.robot.model import wheel_limit_speed, within_wheel_limits  # noqa: E402
 from drake_mpccbf.simulation import simulate  # noqa: E402
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded")
@@ -93,15 +95,13 @@ def input_sets_figure(path: Path) -> None:
     """The ideal box, the firmware's box and the wheel-limit polygon, with one ideal run's commands."""
     scenario = load_scenario("paper-dynamic")
     commands = simulate(scenario).signals["command"]
-    inside = plant.within_wheel_limits(commands, scenario.plant)
-    r, c = scenario.robot, plant.wheel_limit_speed(scenario.plant)
+    inside = within_wheel_limits(commands, scenario.plant)
+    r, c = scenario.robot, wheel_limit_speed(scenario.plant)
     fig, ax = plt.subplots(figsize=(6, 4.5))
     box = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1], [1, 1]])
     ax.plot(*(box * [r.omega_max, r.v_max]).T, "k--", label=f"ideal box ({r.v_max}, {r.omega_max})")
-    ax.plot(*(box * [plant.FIRMWARE_OMEGA_MAX, plant.FIRMWARE_V_MAX]).T, "b:", label="firmware clamp (0.2108, 2.635)")
-    diamond = np.array(
-        [[0, c], [c / (plant.WHEEL_SEPARATION_M / 2), 0], [0, -c], [-c / (plant.WHEEL_SEPARATION_M / 2), 0]]
-    )
+    ax.plot(*(box * [limits.FIRMWARE_OMEGA_MAX, limits.FIRMWARE_V_MAX]).T, "b:", label="firmware clamp (0.2108, 2.635)")
+    diamond = np.array([[0, c], [c / (WHEEL_SEPARATION_M / 2), 0], [0, -c], [-c / (WHEEL_SEPARATION_M / 2), 0]])
     ax.fill(
         diamond[:, 0], diamond[:, 1], color="tab:green", alpha=0.25, label="applied as sent: |v| + 0.08 |ω| ≤ 0.2097"
     )

@@ -45,7 +45,7 @@ MODES = ("mpc", "fallback", "blind", "waiting")  # timeline colours, in this ord
 
 def run_case(case: tuple[str, bool, str, str]) -> dict:
     """One run: (scenario, walled, fault, variant) -> its row, with the per-sample modes and h for the timeline."""
-    from drake_mpccbf.scenario import load_scenario
+    from drake_mpccbf.config import load_scenario
     from drake_mpccbf.simulation import simulate
 
     name, walled, fault, variant = case

@@ -36,9 +36,9 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from casadi_mpc import PEERS  # noqa: E402
 
+from drake_mpccbf.config import load_scenario  # noqa: E402
 from drake_mpccbf.control.policy import MpcCbfPolicy  # noqa: E402
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE  # noqa: E402
-from drake_mpccbf.scenario import load_scenario  # noqa: E402
 from drake_mpccbf.simulation import simulate  # noqa: E402
 from drake_mpccbf.verification.solver_sweep import HORIZONS, OBSTACLE_COUNTS, sweep_scenario  # noqa: E402
 

@@ -23,11 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem, make_policy
 from drake_mpccbf.mpc.problem import shifted_plan
 from drake_mpccbf.planning.reference import plan_reference
-from drake_mpccbf.scenario import load_scenario, true_obstacles
 from drake_mpccbf.simulation import simulate
+from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.verification.campaign import campaign_scenario
 from drake_mpccbf.viability.kernel import load_tables, spec_for, viability_values
 

@@ -29,10 +29,10 @@ _EXPORTS = {
     "ControllerDiagnostics": "drake_mpccbf.port_values",
     "EstimatorDiagnostics": "drake_mpccbf.port_values",
     "ReferenceTrajectory": "drake_mpccbf.port_values",
-    "Scenario": "drake_mpccbf.scenario",
-    "ScenarioError": "drake_mpccbf.scenario",
-    "load_scenario": "drake_mpccbf.scenario",
-    "parse_scenario": "drake_mpccbf.scenario",
+    "Scenario": "drake_mpccbf.config.schema",
+    "ScenarioError": "drake_mpccbf.errors",
+    "load_scenario": "drake_mpccbf.config.loading",
+    "parse_scenario": "drake_mpccbf.config.loading",
     "RunResult": "drake_mpccbf.runs.result",
     "simulate": "drake_mpccbf.simulation",
     "write_run_folder": "drake_mpccbf.runs.result",
@@ -58,6 +58,9 @@ __all__ = [
 ]
 
 if typing.TYPE_CHECKING:
+    from drake_mpccbf.config.loading import load_scenario, parse_scenario
+    from drake_mpccbf.config.schema import Scenario
+    from drake_mpccbf.errors import ScenarioError
     from drake_mpccbf.navigator import NO_SCAN, Navigator, build_autonomy
     from drake_mpccbf.port_values import (
         NOT_OBSERVED,
@@ -69,7 +72,6 @@ if typing.TYPE_CHECKING:
         ReferenceTrajectory,
     )
     from drake_mpccbf.runs.result import RunResult, write_run_folder
-    from drake_mpccbf.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
     from drake_mpccbf.simulation import simulate
 
 

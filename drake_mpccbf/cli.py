@@ -25,6 +25,10 @@ from collections.abc import Callable, Iterator
 import numpy as np
 import yaml
 
+from drake_mpccbf.config.loading import dump_scenario, load_scenario, parse_scenario, scenario_text, shipped_scenarios
+from drake_mpccbf.config.schema import Scenario
+from drake_mpccbf.config.validation import validate_scenario
+from drake_mpccbf.errors import ScenarioError
 from drake_mpccbf.runs.folder import (
     COMPARE_ARTEFACTS,
     HIL_ARTEFACTS,
@@ -36,16 +40,6 @@ from drake_mpccbf.runs.folder import (
     prepare_output_folder,
     to_strict_json,
     write_json,
-)
-from drake_mpccbf.scenario import (
-    Scenario,
-    ScenarioError,
-    dump_scenario,
-    load_scenario,
-    parse_scenario,
-    scenario_text,
-    shipped_scenarios,
-    validate_scenario,
 )
 
 PROG = "drake-mpccbf"

@@ -8,8 +8,9 @@ import math
 from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 
+from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import SafePolicy
-from drake_mpccbf.scenario import ODOM_PERIOD_S, Scenario
+from drake_mpccbf.robot.clock import ODOM_PERIOD_S
 from drake_mpccbf.systems import (
     DifferentialDriveRobot,
     Lidar2d,

@@ -25,6 +25,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import PassThrough
 
+from drake_mpccbf.config.schema import Scenario
+from drake_mpccbf.config.validation import validate_scenario
 from drake_mpccbf.diagram import add_autonomy
 from drake_mpccbf.port_values import (
     NOT_OBSERVED,
@@ -34,7 +36,6 @@ from drake_mpccbf.port_values import (
     ObstacleList,
     finite_array,
 )
-from drake_mpccbf.scenario import Scenario, validate_scenario
 
 NO_SCAN = LaserScan(stamp=float("nan"))  # no new sweep arrived this step: the estimator keeps what it has
 

@@ -14,12 +14,12 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import EventStatus
 
+from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import SafePolicy
 from drake_mpccbf.diagram import build_closed_loop
-from drake_mpccbf.dynamics import pose_error
+from drake_mpccbf.robot.kinematics import pose_error
 from drake_mpccbf.runs.recorder import LoopRecorder
 from drake_mpccbf.runs.result import RunResult
-from drake_mpccbf.scenario import Scenario
 from drake_mpccbf.viability.kernel import BeyondTablesWarning
 
 
@@ -42,7 +42,8 @@ def simulate(
     scan = None if loop.lidar is None else loop.lidar.GetOutputPort("scan")
     robot = loop.robot
     odometry = robot.GetOutputPort("odometry") if scenario.plant.odometry_drifts() else None
-    velocity = robot.GetOutputPort("velocity") if robot.HasOutputPort("velocity") else None
+    # The turtlebot3's wheel speeds are recorded as /odom's twist; the ideal robot's twist is its command.
+    velocity = robot.GetOutputPort("velocity") if scenario.plant.model == "turtlebot3" else None
     recorder = LoopRecorder(
         scenario, robot.GetOutputPort("pose"), loop.controller, scan, loop.estimator, odometry, velocity
     )

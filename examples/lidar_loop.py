@@ -10,10 +10,10 @@ The estimator tracks the obstacles and judges each sweep's health, as in ``drake
 import numpy as np
 
 from drake_mpccbf import NO_SCAN, Navigator, load_scenario
-from drake_mpccbf.dynamics import pose_error, unicycle_step
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
-from drake_mpccbf.scenario import true_obstacles
+from drake_mpccbf.robot.kinematics import pose_error, unicycle_step
+from drake_mpccbf.truth import true_obstacles
 
 scenario = load_scenario("paper-static-walled")
 navigator = Navigator(scenario)

@@ -9,7 +9,7 @@ obstacle is the paper's, moving head-on at 0.1 m/s. Exits 0 when the goal is rea
 import numpy as np
 
 from drake_mpccbf import Navigator, Obstacle, ObstacleList, load_scenario
-from drake_mpccbf.dynamics import pose_error
+from drake_mpccbf.robot.kinematics import pose_error
 
 scenario = load_scenario("paper-dynamic", ["perception=oracle"])
 navigator = Navigator(scenario)  # the planner, the MPC-CBF, its safety check and fallback

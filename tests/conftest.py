@@ -2,7 +2,7 @@ import functools
 
 import pytest
 
-from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.simulation import simulate
 
 

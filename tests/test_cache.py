@@ -21,7 +21,7 @@ WARNING = "cannot write the cache folder"  # the CacheWarning's text (the CLI sh
 QUERY = """
 import json
 import numpy as np
-from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.viability import kernel
 tables = kernel.load_tables(kernel.spec_for(load_scenario("paper-static").robot, 0.1))
 kernel.pair_values(tables, np.zeros((1, 3)), np.ones((1, 2)), np.zeros((1, 2)), np.full(1, 0.3))
@@ -109,7 +109,7 @@ def test_a_user_who_can_write_neither_home_nor_the_package_can_simulate():
         os.chown(out, NOBODY, NOBODY)
         as_nobody = [setpriv, f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups"]
         env = _environment(HOME=str(home))
-        probe = _run([*as_nobody, sys.executable, "-c", "import drake_mpccbf.scenario"], env, cwd=top)
+        probe = _run([*as_nobody, sys.executable, "-c", "import drake_mpccbf.config"], env, cwd=top)
         if probe.returncode != 0:
             pytest.skip(f"uid {NOBODY} cannot import drake_mpccbf here: {probe.stderr.strip().splitlines()[-1:]}")
         run = _run([*as_nobody, *_cli("simulate", "--scenario", "paper-static", "--out", str(out / "run"),

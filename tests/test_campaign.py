@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.cli import main
-from drake_mpccbf.scenario import BURGER_COMPENSATED
+from drake_mpccbf.config import BURGER_COMPENSATED
 from drake_mpccbf.verification.campaign import (
     CONTROLLERS,
     FAMILIES,
@@ -144,7 +144,7 @@ def test_an_unreachable_scheduler_is_refused_in_seconds_before_any_run():
 def test_a_run_counts_the_steps_beyond_the_kernel_tables_and_leaves_the_saying_to_the_campaign(monkeypatch):
     import warnings
 
-    from drake_mpccbf.scenario import load_scenario
+    from drake_mpccbf.config import load_scenario
     from drake_mpccbf.verification import campaign
     from drake_mpccbf.viability.kernel import BeyondTablesWarning
 

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.barriers import dcbf_quadratic_form, dcbf_residual, keep_out_barrier
-from drake_mpccbf.dynamics import unicycle_step
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
-from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.robot.kinematics import unicycle_step
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
 from casadi_mpc import PEERS, dcbf_row_casadi, unicycle_step_casadi  # noqa: E402

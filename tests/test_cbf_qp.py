@@ -4,11 +4,11 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.control.cbf_qp import CbfQpProblem, linearised_dcbf_rows
 from drake_mpccbf.control.policy import CbfQpPolicy
 from drake_mpccbf.control.safety_check import dcbf_margins, lookahead_point
 from drake_mpccbf.port_values import Obstacle, ObstacleList
-from drake_mpccbf.scenario import load_scenario
 
 
 @pytest.fixture

@@ -610,9 +610,9 @@ def test_a_meshcat_port_in_use_is_refused_before_the_run(tmp_path, capsys, no_wo
 
 def _bag(path, stamped: bool = False, seconds: float = 3.0):
     """A ROS 2 bag of a turtlebot3 run (simulated): /cmd_vel (TwistStamped if ``stamped``) and /odom."""
+    from drake_mpccbf.config import load_scenario
     from drake_mpccbf.hardware.bag import BagRecorder
     from drake_mpccbf.hardware.ros2_conversions import odometry_message, twist_message
-    from drake_mpccbf.scenario import load_scenario
     from drake_mpccbf.simulation import simulate
 
     run = simulate(load_scenario("paper-static", ["plant.model=turtlebot3", f"time_limit_s={seconds}"]))

@@ -4,10 +4,10 @@ keep-out circle by ground truth, a mover walking into it included (docs/sensor-h
 import numpy as np
 import pytest
 
+from drake_mpccbf.config import RobotLimits, Workspace, load_scenario
 from drake_mpccbf.control.safety_check import blind_command
-from drake_mpccbf.dynamics import unicycle_step
 from drake_mpccbf.port_values import Obstacle, ObstacleList
-from drake_mpccbf.scenario import RobotLimits, Workspace, load_scenario
+from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.simulation import simulate
 
 

@@ -1,7 +1,14 @@
 import numpy as np
 import pytest
 
-from drake_mpccbf.dynamics import pose_error, rollout, saturate, unicycle_step, unicycle_step_jacobians, wrap_angle
+from drake_mpccbf.robot.kinematics import (
+    pose_error,
+    rollout,
+    saturate,
+    unicycle_step,
+    unicycle_step_jacobians,
+    wrap_angle,
+)
 
 
 def test_step_matches_eq_1():

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from drake_mpccbf.config import EstimatorConfig, LidarConfig
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.tracker import ObstacleTracker, cluster_points, detect_circles, fit_circle, scan_points
 from drake_mpccbf.port_values import LaserScan, Obstacle, ObstacleList
-from drake_mpccbf.scenario import EstimatorConfig, LidarConfig
 from drake_mpccbf.systems import LidarObstacleEstimator
 
 NO_WALLS = (np.zeros((0, 2)), np.zeros((0, 2)))
@@ -46,8 +46,8 @@ def test_two_obstacles_close_together_stay_apart():
 
 
 def test_wall_is_not_an_obstacle():
+    from drake_mpccbf.config import WallConfig
     from drake_mpccbf.perception.raycast import wall_segments
-    from drake_mpccbf.scenario import WallConfig
 
     walls = wall_segments([WallConfig(points=[[2.0, -3.0], [2.0, 3.0]])])
     scan = simulate_scan(np.zeros(3), ObstacleList(0.0), *walls, LidarConfig(vary_beam_count=False), 0.0)

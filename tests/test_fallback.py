@@ -1,11 +1,11 @@
 import numpy as np
 
+from drake_mpccbf.config import RobotLimits, load_scenario
 from drake_mpccbf.control.policy import MpcCbfPolicy
 from drake_mpccbf.control.safety_check import choose_fallback, dcbf_margins, escape_penetration, worst_margin
 from drake_mpccbf.mpc.problem import MpcSolution
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
-from drake_mpccbf.scenario import RobotLimits, load_scenario
 
 LIMITS = RobotLimits()
 

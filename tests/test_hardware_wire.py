@@ -6,6 +6,7 @@ import time
 import numpy as np
 import pytest
 
+from drake_mpccbf.config import RobotLimits
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, domain_id, network_config
 from drake_mpccbf.hardware.ros2_conversions import (
@@ -18,7 +19,6 @@ from drake_mpccbf.hardware.ros2_conversions import (
     yaw_of,
 )
 from drake_mpccbf.port_values import LaserScan
-from drake_mpccbf.scenario import RobotLimits
 
 
 def test_commands_are_clipped_then_truncated_toward_zero_like_the_robot():
@@ -31,9 +31,9 @@ def test_commands_are_clipped_then_truncated_toward_zero_like_the_robot():
 
 
 def test_the_robot_applies_the_step_the_adapter_sends():
-    """The node casts 100 x to an integer (plant.node_command): 0.29 x 100 is 28.999..., so a plain 0.29 was
+    """The node casts 100 x to an integer (limits.node_command): 0.29 x 100 is 28.999..., so a plain 0.29 was
     applied as 0.28; 1.16, 2.05, 2.07 and 2.32 rad/s too. Every step of the input box now arrives as sent."""
-    from drake_mpccbf.plant import node_command
+    from drake_mpccbf.robot.limits import node_command
 
     limits = RobotLimits(v_max=0.22, omega_max=2.84)
     for k in range(-284, 285):
@@ -163,9 +163,9 @@ def test_hil_sends_the_checked_command_simulate_sends(mode):
     fallback (reversing, here) is the safe command, and it is what simulate applies."""
     from pydrake.systems.analysis import Simulator
 
+    from drake_mpccbf.config import load_scenario
     from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
     from drake_mpccbf.port_values import ControllerDiagnostics
-    from drake_mpccbf.scenario import load_scenario
 
     participant = _RecordingParticipant()
     adapter = TurtleBot3Adapter(load_scenario("paper-static"), participant)
@@ -219,11 +219,12 @@ def test_the_emulator_starts_its_clock_with_the_run_and_reports_the_pose_before_
     the faults counted from there. Each /odom is the pose at its stamp, before that tick's command moves it."""
     import threading
 
+    from drake_mpccbf.config import load_scenario
     from drake_mpccbf.hardware.emulator import TurtleBot3Emulator
     from drake_mpccbf.hardware.hil import START_TOPIC
     from drake_mpccbf.perception.lidar import simulate_scan
     from drake_mpccbf.perception.raycast import wall_segments
-    from drake_mpccbf.scenario import load_scenario, true_obstacles
+    from drake_mpccbf.truth import true_obstacles
 
     scenario = load_scenario("paper-dynamic", ["lidar.dropout_probability=0"])
     wire = _Wire()
@@ -273,8 +274,8 @@ def test_the_adapter_stamps_a_scan_with_its_header_not_its_arrival():
     """sensor_msgs/LaserScan's stamp is its first beam's time: a sweep that took 0.2 s and arrived 0.03 s after
     its last beam was taken 0.23 s before it arrived. The adapter used to stamp scans by their arrival. A header
     the clock cannot have made (in the future: an unsynchronised robot) falls back to the arrival, counted."""
+    from drake_mpccbf.config import load_scenario
     from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
-    from drake_mpccbf.scenario import load_scenario
 
     adapter = TurtleBot3Adapter(load_scenario("paper-static"), _RecordingParticipant())
     try:
@@ -299,8 +300,8 @@ def test_the_adapter_stamps_a_scan_with_its_header_not_its_arrival():
 def test_the_emulated_burger_sends_each_sweep_after_it_ends_stamped_at_its_first_beam():
     """The turtlebot3 plant's LDS-02 turns: a scan carries its time_increment, is stamped (ROS time) at its first
     beam and sent plant.scan_latency_s after its last; the ideal plant's is taken and sent at once."""
+    from drake_mpccbf.config import load_scenario
     from drake_mpccbf.hardware.emulator import TurtleBot3Emulator
-    from drake_mpccbf.scenario import load_scenario
 
     for model in ("turtlebot3", "ideal"):
         wire = _Wire()
@@ -320,8 +321,8 @@ def test_the_adapter_moves_the_odometry_on_to_now_with_its_twist():
     """/odom comes every 50 ms: the pose the Diagram read was up to 50 ms old, and the estimator's pose history
     placed it that much too late (a sweeping scan was undistorted with the wrong poses). A header the clock cannot
     have made leaves the pose as it came."""
+    from drake_mpccbf.config import load_scenario
     from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
-    from drake_mpccbf.scenario import load_scenario
 
     adapter = TurtleBot3Adapter(load_scenario("paper-static"), _RecordingParticipant())
     try:

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import drake_mpccbf.hardware
+from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario
 from drake_mpccbf.hardware.bag import odometry_track, read_bag
 from drake_mpccbf.runs.folder import HIL_ARTEFACTS
 from drake_mpccbf.runs.metrics import path_deviation
-from drake_mpccbf.scenario import BURGER_COMPENSATED, load_scenario
 from drake_mpccbf.simulation import simulate
 
 LOOPBACK = Path(drake_mpccbf.hardware.__file__).with_name("cyclonedds-loopback.xml")
@@ -210,7 +210,7 @@ def test_a_failing_hil_run_ends_instead_of_hanging_at_exit(tmp_path):
     script = tmp_path / "failing.py"
     script.write_text(
         f"""from drake_mpccbf.hardware import hil
-from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.config import load_scenario
 
 def failing_loop(*args, **kwargs):
     raise RuntimeError("the control loop failed")

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from drake_mpccbf.config import EstimatorConfig, ScenarioError, load_scenario
 from drake_mpccbf.control.policy import make_policy
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.ros2_conversions import scan_message
@@ -18,7 +19,7 @@ from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.perception.tracker import ObstacleTracker
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import LaserScan, Obstacle, ObstacleList
-from drake_mpccbf.scenario import EstimatorConfig, ScenarioError, load_scenario, true_obstacles
+from drake_mpccbf.truth import true_obstacles
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 RING = 2 * np.pi / 360

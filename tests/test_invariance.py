@@ -6,8 +6,9 @@ from scipy.stats import binom, kstest
 
 from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.cli import main
+from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario
 from drake_mpccbf.control.policy import keep_out_radii
-from drake_mpccbf.scenario import BURGER_COMPENSATED, load_scenario, true_obstacles
+from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.verification.invariance import (
     check_cost_decrease,
     check_one_step,

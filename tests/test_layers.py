@@ -21,7 +21,7 @@ def _lint_imports(config: pathlib.Path) -> subprocess.CompletedProcess:
 def test_no_import_runs_against_the_layer_map():
     result = _lint_imports(ROOT / "pyproject.toml")
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "1 kept, 0 broken" in result.stdout
+    assert "2 kept, 0 broken" in result.stdout
 
 
 def test_the_layer_map_catches_an_import_back_up(tmp_path):
@@ -34,3 +34,20 @@ def test_the_layer_map_catches_an_import_back_up(tmp_path):
     config.write_text(swapped)
     result = _lint_imports(config)
     assert result.returncode != 0 and "drake_mpccbf.diagram -> drake_mpccbf.systems" in result.stdout, result.stdout
+
+
+def test_the_plant_contract_catches_a_controller_import(tmp_path):
+    """The controller's forbidden modules widened to the robot's model, which it does import, must fail."""
+    text = (ROOT / "pyproject.toml").read_text()
+    widened = text.replace(
+        'forbidden_modules = ["drake_mpccbf.robot.plant"]',
+        'forbidden_modules = ["drake_mpccbf.robot.plant", "drake_mpccbf.robot.model"]',
+    )
+    if widened == text:
+        pytest.fail("the plant contract in pyproject.toml changed: update this test's widening")
+    config = tmp_path / "pyproject.toml"
+    config.write_text(widened)
+    result = _lint_imports(config)
+    assert result.returncode != 0 and "drake_mpccbf.control.policy -> drake_mpccbf.robot.model" in result.stdout, (
+        result.stdout
+    )

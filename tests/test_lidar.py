@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from drake_mpccbf.config import LidarConfig, WallConfig
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import ray_circle_distances, ray_segment_distances, wall_segments
 from drake_mpccbf.port_values import LaserScan, Obstacle, ObstacleList
-from drake_mpccbf.scenario import LidarConfig, WallConfig
 from drake_mpccbf.systems import Lidar2d
 
 NO_WALLS = (np.zeros((0, 2)), np.zeros((0, 2)))

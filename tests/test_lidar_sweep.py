@@ -8,12 +8,12 @@ import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from drake_mpccbf.config import BURGER_COMPENSATED, EstimatorConfig, LidarConfig, ScenarioError, load_scenario
 from drake_mpccbf.perception.lidar import Sweep, simulate_scan
 from drake_mpccbf.perception.pose_history import PoseHistory
 from drake_mpccbf.perception.raycast import ray_circle_distances, ray_segment_distances
 from drake_mpccbf.perception.tracker import ObstacleTracker, Track, detect_circles
 from drake_mpccbf.port_values import LaserScan, Obstacle, ObstacleList
-from drake_mpccbf.scenario import BURGER_COMPENSATED, EstimatorConfig, LidarConfig, ScenarioError, load_scenario
 from drake_mpccbf.systems import Lidar2d, ObstacleField
 
 EXACT = LidarConfig(noise_std=0.0, vary_beam_count=False)

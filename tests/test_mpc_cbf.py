@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.control.policy import keep_out_radii
-from drake_mpccbf.dynamics import unicycle_step
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import REFERENCE_FEASIBLE
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
-from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.robot.kinematics import unicycle_step
 
 
 @pytest.fixture

@@ -10,11 +10,11 @@ import pytest
 
 import drake_mpccbf
 from drake_mpccbf import NO_SCAN, NOT_OBSERVED, Navigator, ObstacleList, build_autonomy, load_scenario, simulate
-from drake_mpccbf.dynamics import pose_error, unicycle_step
 from drake_mpccbf.hardware import ros2_messages as wire
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
-from drake_mpccbf.scenario import true_obstacles
+from drake_mpccbf.robot.kinematics import pose_error, unicycle_step
+from drake_mpccbf.truth import true_obstacles
 
 EXAMPLES = Path(__file__).parents[1] / "examples"
 

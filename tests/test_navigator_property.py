@@ -254,7 +254,7 @@ def _sweeps_of_a_room() -> list[LaserScan]:
     """Six real sweeps of paper-static-walled, 0.2 s apart, from its start: the estimator confirms its obstacle."""
     from drake_mpccbf.perception.lidar import simulate_scan
     from drake_mpccbf.perception.raycast import wall_segments
-    from drake_mpccbf.scenario import true_obstacles
+    from drake_mpccbf.truth import true_obstacles
 
     room = load_scenario("paper-static-walled")
     walls, pose = wall_segments(room.all_walls()), room.start.as_array()

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.diagram import build_closed_loop
-from drake_mpccbf.scenario import load_scenario
 from drake_mpccbf.verification.target_matrix import target_failures
 
 

@@ -63,8 +63,8 @@ def test_the_scalar_planner_is_bit_for_bit_the_numpy_one_it_replaced():
 
     from planner_cases import cases
 
-    from drake_mpccbf.dynamics import unicycle_step
     from drake_mpccbf.planning.reference import _avoidance_weight
+    from drake_mpccbf.robot.kinematics import unicycle_step
 
     frozen = json.loads((Path(__file__).parent / "data" / "planner_reference.json").read_text())
     functions = {
@@ -106,8 +106,8 @@ def test_on_the_nearest_guard_circle_the_flow_is_tangent_or_outward(seed, count)
 def test_a_command_the_burger_would_truncate_to_nothing_turns_to_the_goal_heading_instead():
     # Campaign head_on #6 on the turtlebot3 plant: 2 cm from the goal, 1.68 rad off its heading, the law's
     # (0.0095 m/s, -0.0009 rad/s) truncated to zero by the ROS 2 node: the robot stood there for good.
+    from drake_mpccbf.config import PlannerConfig, RobotLimits
     from drake_mpccbf.planning.reference import go_to_pose_command
-    from drake_mpccbf.scenario import PlannerConfig, RobotLimits
 
     u = go_to_pose_command(np.array([2.4958, 0.0196, -1.6795]), np.array([2.5, 0.0, 0.0]), PlannerConfig(),
                            RobotLimits(wheel_speed_max=0.2097))  # fmt: skip

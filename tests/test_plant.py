@@ -1,4 +1,4 @@
-"""The turtlebot3 plant: the Burger's firmware limits, its motors' refusal, lag and latency (drake_mpccbf.plant)."""
+"""The turtlebot3 plant: the Burger's firmware limits, its motors' refusal, lag and latency (drake_mpccbf.robot)."""
 
 import dataclasses as dc
 
@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from drake_mpccbf import plant
-from drake_mpccbf.scenario import (
+from drake_mpccbf.config import (
     BURGER_COMPENSATED,
     PlantConfig,
     RobotLimits,
@@ -15,6 +14,8 @@ from drake_mpccbf.scenario import (
     load_scenario,
     validate_scenario,
 )
+from drake_mpccbf.robot import limits, plant
+from drake_mpccbf.robot.model import wheel_limit_speed, within_wheel_limits
 from drake_mpccbf.systems import DifferentialDriveRobot
 from drake_mpccbf.viability.kernel import KernelSpec, spec_for
 
@@ -22,9 +23,9 @@ BURGER = PlantConfig(model="turtlebot3")
 
 
 def test_firmware_limits_are_the_burgers():
-    assert plant.FIRMWARE_V_MAX == pytest.approx(0.2108, abs=1e-4)  # 0.033 m x 2 pi x 61 rpm / 60 s
-    assert plant.FIRMWARE_OMEGA_MAX == pytest.approx(2.635, abs=1e-3)  # over the 0.080 m turning radius
-    assert plant.wheel_limit_speed(BURGER) == pytest.approx(265 / 1263.632956882)  # 0.2097 m/s
+    assert limits.FIRMWARE_V_MAX == pytest.approx(0.2108, abs=1e-4)  # 0.033 m x 2 pi x 61 rpm / 60 s
+    assert limits.FIRMWARE_OMEGA_MAX == pytest.approx(2.635, abs=1e-3)  # over the 0.080 m turning radius
+    assert wheel_limit_speed(BURGER) == pytest.approx(265 / 1263.632956882)  # 0.2097 m/s
 
 
 def test_a_wheel_goal_over_the_velocity_limit_is_refused_and_the_previous_goal_kept():
@@ -42,7 +43,7 @@ def test_a_wheel_goal_over_the_velocity_limit_is_refused_and_the_previous_goal_k
 
 
 def test_the_node_truncates_as_a_cast_of_100_u_does():
-    np.testing.assert_allclose(plant.node_command([[0.29, -2.55], [0.0199, 0.03], [np.nan, 1.0]]),
+    np.testing.assert_allclose(limits.node_command([[0.29, -2.55], [0.0199, 0.03], [np.nan, 1.0]]),
                                [[0.28, -2.54], [0.01, 0.03], [0.0, 1.0]], atol=1e-15)  # fmt: skip
 
 
@@ -50,17 +51,17 @@ def test_the_wheel_limits_are_the_polygon_after_the_nodes_truncation():
     commands = np.array(
         [[0.2097, 0.0], [0.0, 2.62], [0.1, 1.3], [0.22, 0.0], [0.1, 1.4], [0.0, 2.7], [-0.2, -0.1], [0.215, 0.0]]
     )
-    inside = plant.within_wheel_limits(commands, BURGER)
+    inside = within_wheel_limits(commands, BURGER)
     assert inside.tolist() == [True, True, True, False, False, False, True, True]  # 0.215 is sent as 0.21
     # The exact test agrees with the firmware and motors on every command of a grid over the ideal box.
     v, omega = np.meshgrid(np.linspace(-0.22, 0.22, 45), np.linspace(-2.84, 2.84, 41))
     grid = np.column_stack([v.ravel(), omega.ravel()])
     goals = np.array([plant.firmware_wheel_goals(u, np.full(2, np.nan), BURGER) for u in grid])
-    clamped = (np.abs(plant.node_command(grid)) > [plant.FIRMWARE_V_MAX, plant.FIRMWARE_OMEGA_MAX]).any(axis=1)
+    clamped = (np.abs(limits.node_command(grid)) > [limits.FIRMWARE_V_MAX, limits.FIRMWARE_OMEGA_MAX]).any(axis=1)
     applied = ~np.isnan(goals).any(axis=1) & ~clamped
-    np.testing.assert_array_equal(plant.within_wheel_limits(grid, BURGER), applied)
+    np.testing.assert_array_equal(within_wheel_limits(grid, BURGER), applied)
     # And the polygon is sufficient: every command in it is applied as sent.
-    polygon = np.abs(grid[:, 0]) + 0.08 * np.abs(grid[:, 1]) <= plant.wheel_limit_speed(BURGER)
+    polygon = np.abs(grid[:, 0]) + 0.08 * np.abs(grid[:, 1]) <= wheel_limit_speed(BURGER)
     assert np.all(applied[polygon]) and 0 < polygon.sum() < applied.sum()
 
 
@@ -71,7 +72,7 @@ def test_commands_reach_the_wheels_after_the_latency_and_with_the_lag():
     for _ in range(60):
         state = plant.turtlebot3_tick(state, [0.1, 0.0], config)
         speeds.append(plant.wheel_speeds_of(state)[0])
-    goal = 126 / plant.UNITS_PER_M_S  # 0.1 m/s is 126.36 units, truncated
+    goal = 126 / limits.UNITS_PER_M_S  # 0.1 m/s is 126.36 units, truncated
     assert speeds[5] == 0.0 and speeds[6] > 0.0  # 5 ticks in flight, then the firmware's next 20 ms sample
     # First order from the tick the goal was set (tick 6): 1 - exp(-k dt / tau) of the goal, k ticks later.
     for k in (1, 10, 50):
@@ -166,7 +167,7 @@ def test_the_odometry_counts_what_the_wheels_turn_and_takes_the_imus_drifting_he
     for heading, seen in (("imu", True), ("wheels", False)):
         state = _drive(dc.replace(left, odometry_heading=heading), [[0.15, 0.0]] * 5)
         turned = plant.pose_of(state)[2] - 0.4
-        wheel = np.trunc(0.15 * plant.UNITS_PER_M_S) / plant.UNITS_PER_M_S  # as the motors hold it
+        wheel = np.trunc(0.15 * limits.UNITS_PER_M_S) / limits.UNITS_PER_M_S  # as the motors hold it
         moving = 5.0 - BURGER.command_latency_s - BURGER.wheel_lag_s  # less the latency and the lag's lost travel
         assert turned == pytest.approx(0.05 * wheel / 0.16 * moving, rel=0.01)  # (w_r - 0.95 w_l) / L
         assert plant.odometry_of(state)[2] - 0.4 == pytest.approx(turned if seen else 0.0, abs=1e-12)
@@ -338,8 +339,8 @@ def test_the_cbf_qp_solves_within_the_wheel_limit_and_the_fallback_searches_it(o
     from drake_mpccbf.port_values import Obstacle, ObstacleList
 
     scenario = load_scenario("paper-static", ["robot.wheel_speed_max=0.2097", "controller.barrier=distance"])
-    c, limits = scenario.controller, scenario.robot
-    qp = CbfQpProblem(c, limits)
+    c, robot = scenario.controller, scenario.robot
+    qp = CbfQpProblem(c, robot)
     z, u_nominal = np.zeros(3), np.array([0.22, 2.0])
     obstacles = ObstacleList(0.0, () if obstacle is None else (Obstacle(np.array(obstacle), 0.15, np.zeros(2)),))
     radii = np.full(len(obstacles), 0.15 + c.safety_margin)
@@ -349,17 +350,17 @@ def test_the_cbf_qp_solves_within_the_wheel_limit_and_the_fallback_searches_it(o
     grid = np.column_stack([v.ravel(), omega.ravel()])
     centres = obstacles.predicted_centres(np.array([0.0, c.dt]))
     A, b = linearised_dcbf_rows(z, centres[0], centres[1], radii, c.dt, c.gamma, c.cbf_qp.lookahead)
-    feasible = limits.contains(grid, tolerance=0.0) & np.all(grid @ A.T >= b, axis=1)
-    assert 0 < feasible.sum() <= limits.contains(grid, tolerance=0.0).sum()
+    feasible = robot.contains(grid, tolerance=0.0) & np.all(grid @ A.T >= b, axis=1)
+    assert 0 < feasible.sum() <= robot.contains(grid, tolerance=0.0).sum()
     weights = np.asarray(c.cbf_qp.weights)
     best = np.min(np.sum(weights * (grid[feasible] - u_nominal) ** 2, axis=1))
     u = solution.command
-    assert limits.contains(u, tolerance=1e-6) and np.all(A @ u >= b - 1e-6)  # feasible, to OSQP's tolerance
+    assert robot.contains(u, tolerance=1e-6) and np.all(A @ u >= b - 1e-6)  # feasible, to OSQP's tolerance
     assert np.sum(weights * (u - u_nominal) ** 2) <= best + 1e-6  # and no feasible grid point does better
     assert abs(u[0]) + 0.08 * abs(u[1]) == pytest.approx(0.2097, abs=1e-5)  # on the wheel limit
-    assert not np.allclose(solution.command, limits.clip(u_nominal), atol=1e-2)
-    grid = input_grid(limits)
-    assert np.all(limits.contains(grid)) and len(grid) == len(np.unique(grid, axis=0)) == 73
+    assert not np.allclose(solution.command, robot.clip(u_nominal), atol=1e-2)
+    grid = input_grid(robot)
+    assert np.all(robot.contains(grid)) and len(grid) == len(np.unique(grid, axis=0)) == 73
 
 
 def test_planning_within_the_wheel_limit_drives_the_burger_to_the_goal_with_every_command_applied():

@@ -32,13 +32,14 @@ import pytest
 
 from drake_mpccbf import NO_SCAN, NOT_OBSERVED, LaserScan, Navigator, Obstacle, ObstacleList, load_scenario
 from drake_mpccbf.cli import check_arguments
+from drake_mpccbf.config import ScenarioError
 from drake_mpccbf.control.policy import make_policy
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
-from drake_mpccbf.dynamics import pose_error, unicycle_step
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.port_values import ReferenceTrajectory
-from drake_mpccbf.scenario import ScenarioError, true_obstacles
+from drake_mpccbf.robot.kinematics import pose_error, unicycle_step
+from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.viability import kernel
 
 pytestmark = [
@@ -53,7 +54,7 @@ B = 360  # beams of a good sweep
 INC = TURN / B
 OMIT = object()  # a field left out of the constructor call
 ZERO_POSE = np.zeros(3)
-SHIPPED_SCENARIO = Path(__file__).parents[1] / "drake_mpccbf" / "scenarios" / "paper-static.yaml"
+SHIPPED_SCENARIO = Path(__file__).parents[1] / "drake_mpccbf" / "config" / "scenarios" / "paper-static.yaml"
 
 
 def case(name, *values, bug=None):

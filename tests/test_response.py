@@ -1,4 +1,4 @@
-"""The controller's model of the robot's answer (drake_mpccbf.response) and the bound on what it leaves out."""
+"""The controller's model of the robot's answer (drake_mpccbf.robot.model) and the bound on what it leaves out."""
 
 import dataclasses as dc
 
@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 from hypothesis import strategies as st
 
-from drake_mpccbf import plant
+from drake_mpccbf.config import RobotLimits, ScenarioError, load_scenario
 from drake_mpccbf.control.policy import make_policy
-from drake_mpccbf.dynamics import wrap_angle
 from drake_mpccbf.port_values import ControllerDiagnostics
-from drake_mpccbf.response import CommandResponse, predict_arrival, rollout_with_response
-from drake_mpccbf.scenario import RobotLimits, ScenarioError, load_scenario, true_obstacles
+from drake_mpccbf.robot import plant
+from drake_mpccbf.robot.kinematics import wrap_angle
+from drake_mpccbf.robot.model import CommandResponse, error_model, predict_arrival, rollout_with_response
+from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.verification.invariance import sample_input_set
 
 BURGER = [
@@ -55,7 +56,7 @@ def test_the_burger_stays_within_the_derived_bound_of_the_prediction(seed, phase
          "controller.response.bound_error=true", f"plant.wheel_slip={slip}", "plant.gyro_bias_rad_s=0.005"],
     )  # fmt: skip
     c, p = scenario.controller, scenario.plant
-    model = plant.error_model(p, c, scenario.robot)
+    model = error_model(p, c.response, scenario.robot, dt=c.dt)
     rng = np.random.default_rng(seed)
     state = plant.turtlebot3_state(p, np.zeros(3), np.zeros(2), np.zeros(2), phase)
     previous, arrival_velocity, pending = np.zeros(2), np.zeros(2), np.zeros(2)
@@ -86,10 +87,10 @@ def test_the_bound_is_refused_where_it_does_not_hold():
         scenario = dc.replace(base, controller=dc.replace(base.controller, response=dc.replace(
             base.controller.response, bound_error=True, **{key: value})))  # fmt: skip
         with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")):
-            plant.error_model(scenario.plant, scenario.controller, scenario.robot)
+            error_model(scenario.plant, scenario.controller.response, scenario.robot, dt=scenario.controller.dt)
     boxed = dc.replace(base, robot=RobotLimits())
     with pytest.raises(ScenarioError, match="robot.wheel_speed_max' must be at most the motors' 0.2097 m/s"):
-        plant.error_model(boxed.plant, boxed.controller, boxed.robot)
+        error_model(boxed.plant, boxed.controller.response, boxed.robot, dt=boxed.controller.dt)
     # A faster motor register, or another wheel separation: some corner of the input set is clamped or refused.
     for overrides, message in (
         (["plant.velocity_limit=337", "robot.wheel_speed_max=0.2666"], "is clamped or refused by this plant"),
@@ -97,17 +98,17 @@ def test_the_bound_is_refused_where_it_does_not_hold():
     ):
         other = load_scenario("paper-static", [*BURGER, *overrides])
         with pytest.raises(ScenarioError, match=message):
-            plant.error_model(other.plant, other.controller, other.robot)
+            error_model(other.plant, other.controller.response, other.robot, dt=other.controller.dt)
     ideal = load_scenario("paper-static", ["controller.response.lag_s=0.1"])
     with pytest.raises(ScenarioError, match="the ideal plant answers at once"):
-        plant.error_model(ideal.plant, ideal.controller, ideal.robot)
+        error_model(ideal.plant, ideal.controller.response, ideal.robot, dt=ideal.controller.dt)
     exact = load_scenario("paper-static", [])
-    assert plant.error_model(exact.plant, exact.controller, exact.robot) is None
+    assert error_model(exact.plant, exact.controller.response, exact.robot, dt=exact.controller.dt) is None
 
 
 def test_a_smooth_command_has_a_smaller_bound_than_a_reversal():
     scenario = load_scenario("paper-static", [*BURGER, "controller.response.bound_error=true"])
-    model = plant.error_model(scenario.plant, scenario.controller, scenario.robot)
+    model = error_model(scenario.plant, scenario.controller.response, scenario.robot, dt=scenario.controller.dt)
     hold, reverse = model.bounds(np.zeros(2), np.zeros(2)), model.bounds(np.zeros(2), model.span)
     assert hold.step_position < 0.6 * reverse.step_position and hold.next_heading < 0.2 * reverse.next_heading
     # A change's error is still pending at the next sample, less what the lag has let through by then.

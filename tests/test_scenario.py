@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import yaml
 
-from drake_mpccbf.scenario import (
+from drake_mpccbf.config import (
     Scenario,
     ScenarioError,
     dump_scenario,

@@ -9,7 +9,7 @@ import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from drake_mpccbf.scenario import (
+from drake_mpccbf.config import (
     Scenario,
     ScenarioError,
     dump_scenario,

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from drake_mpccbf.config import EstimatorConfig, LidarConfig, RobotLimits, SensorHealthConfig, Workspace, load_scenario
 from drake_mpccbf.control.policy import MpcCbfPolicy
 from drake_mpccbf.control.safety_check import blind_command
 from drake_mpccbf.perception.health import judge_scan
@@ -19,14 +20,6 @@ from drake_mpccbf.port_values import (
     Obstacle,
     ObstacleList,
     ReferenceTrajectory,
-)
-from drake_mpccbf.scenario import (
-    EstimatorConfig,
-    LidarConfig,
-    RobotLimits,
-    SensorHealthConfig,
-    Workspace,
-    load_scenario,
 )
 from drake_mpccbf.simulation import simulate
 from drake_mpccbf.systems import Lidar2d, LidarObstacleEstimator

@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin
+from drake_mpccbf.config import BURGER_COMPENSATED, ScenarioError, load_scenario, validate_scenario
 from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
-from drake_mpccbf.dynamics import rollout, unicycle_step
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import dcbf_can_bind
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem, _raise_eigenvalues
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
-from drake_mpccbf.response import CommandResponse, ModelError, rollout_with_response
-from drake_mpccbf.scenario import BURGER_COMPENSATED, ScenarioError, load_scenario, validate_scenario
+from drake_mpccbf.robot.kinematics import rollout, unicycle_step
+from drake_mpccbf.robot.model import CommandResponse, ModelError, rollout_with_response
 from drake_mpccbf.simulation import simulate
 from drake_mpccbf.verification.solver_sweep import sweep_obstacles, sweep_scenario
 from drake_mpccbf.verification.target_matrix import target_failures
@@ -265,9 +265,9 @@ def test_sqp_keeps_a_safe_first_input_when_a_later_linearisation_fails():
     # A reference driven straight into an obstacle: the first QPs solve, a later one does not. Before, that
     # discarded the step (a fallback); now the last QP's solution is kept, and its first input keeps eq. (19).
     from drake_mpccbf.barriers import dcbf_residual
-    from drake_mpccbf.dynamics import unicycle_step
     from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
     from drake_mpccbf.port_values import ReferenceTrajectory
+    from drake_mpccbf.robot.kinematics import unicycle_step
 
     scenario = load_scenario("paper-static", ["controller.solver=sqp"])
     c, N = scenario.controller, scenario.controller.horizon

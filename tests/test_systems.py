@@ -1,11 +1,13 @@
+import dataclasses as dc
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.mpc.problem import REFERENCE_FEASIBLE
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import ControllerDiagnostics, Obstacle, ObstacleList, ReferenceTrajectory
-from drake_mpccbf.scenario import load_scenario
 from drake_mpccbf.systems import DifferentialDriveRobot, MpcCbfController, ObstacleField, ReferencePlanner
 
 
@@ -23,6 +25,23 @@ def test_robot_ports_and_saturated_update(scenario):
     simulator = Simulator(robot, context)
     simulator.AdvanceTo(0.05)  # the update at t=0 has run
     np.testing.assert_allclose(robot.GetOutputPort("pose").Eval(context), [1.022, 2.0, 0.284])
+
+
+@pytest.mark.parametrize("model", ["ideal", "turtlebot3"])
+def test_robot_has_the_same_ports_for_both_plants(scenario, model):
+    """pose, odometry and velocity on both plants; the ideal robot's velocity is the command its last step
+    applied, saturated to the box (not cut by the wheel limit), and zero before its first step."""
+    plant = dc.replace(scenario.plant, model=model)
+    robot = DifferentialDriveRobot(dc.replace(scenario.robot, wheel_speed_max=0.2), 0.1, (1.0, 2.0, 0.0), plant)
+    names = [robot.get_output_port(i).get_name() for i in range(robot.num_output_ports())]
+    assert names == ["pose", "odometry", "velocity"]
+    assert [robot.GetOutputPort(name).size() for name in names] == [3, 3, 2]
+    if model == "ideal":
+        context = robot.CreateDefaultContext()
+        np.testing.assert_array_equal(robot.GetOutputPort("velocity").Eval(context), [0.0, 0.0])
+        robot.GetInputPort("command").FixValue(context, [1.0, -10.0])  # beyond both limits
+        Simulator(robot, context).AdvanceTo(0.05)  # the update at t=0 has run
+        np.testing.assert_array_equal(robot.GetOutputPort("velocity").Eval(context), [0.22, -2.84])
 
 
 def test_robot_wraps_heading(scenario):

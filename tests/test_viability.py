@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.cli import check_arguments, main
-from drake_mpccbf.scenario import load_scenario
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.verification.invariance import INSIDE, OUTSIDE, kernel_class, one_step_feasible
 from drake_mpccbf.viability.build import discrete_margin
 from drake_mpccbf.viability.kernel import (
@@ -209,7 +209,7 @@ def test_kernels_command_builds_caches_and_reports(tmp_path):
 def test_no_jax_in_the_controllers_path():
     """Simulating with the viability barrier never imports JAX (the query is numpy and numba)."""
     code = (
-        "import sys; from drake_mpccbf.scenario import load_scenario; from drake_mpccbf.simulation import simulate;"
+        "import sys; from drake_mpccbf.config import load_scenario; from drake_mpccbf.simulation import simulate;"
         "simulate(load_scenario('paper-static', ['controller.barrier=viability', 'time_limit_s=1']));"
         "assert 'jax' not in sys.modules and 'hj_reachability' not in sys.modules, 'JAX imported'"
     )

@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.barriers import dcbf_residual
+from drake_mpccbf.config import ScenarioError, load_scenario, parse_scenario
 from drake_mpccbf.control.cbf_qp import linearised_dcbf_rows
 from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem
-from drake_mpccbf.dynamics import unicycle_step
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
-from drake_mpccbf.scenario import ScenarioError, load_scenario, parse_scenario, true_obstacles
+from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.simulation import simulate
+from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.verification.campaign import CONTROLLERS, campaign_scenario, campaign_specs
 from drake_mpccbf.verification.escape import joint_escape_exists
 from drake_mpccbf.verification.invariance import verify_configuration

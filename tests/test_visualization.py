@@ -10,8 +10,8 @@ from PIL import Image
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.diagram import build_closed_loop
-from drake_mpccbf.scenario import load_scenario
 from drake_mpccbf.simulation import simulate
 from drake_mpccbf.visualization.animation import SIM_SECONDS_PER_FRAME, write_animation
 from drake_mpccbf.visualization.replay import replay_frames, write_replay

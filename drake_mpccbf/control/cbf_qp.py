@@ -22,7 +22,7 @@ look-ahead point is needed (weakly: the robot turns at up to 2.84 rad/s, so W
 depends little on its heading).
 
 With ``controller.response`` the filter runs from where the robot will be when its command arrives, and its
-rows constrain the mean velocity the lag lets through (drake_mpccbf.response).
+rows constrain the mean velocity the lag lets through (drake_mpccbf.robot.model).
 
 The OSQP problem is set up once with a fixed sparsity pattern; each step
 updates q, the values of A and the bounds. Unused obstacle rows get l = -inf.
@@ -38,10 +38,11 @@ import osqp
 import scipy.sparse as sp
 
 from drake_mpccbf.barriers import keep_out_barrier, keep_out_barrier_gradient, robust_dcbf_margin
+from drake_mpccbf.config.schema import ControllerConfig
 from drake_mpccbf.control.safety_check import lookahead_point
 from drake_mpccbf.port_values import ObstacleList
-from drake_mpccbf.response import CommandResponse, ModelError, mean_weight
-from drake_mpccbf.scenario import ControllerConfig, RobotLimits
+from drake_mpccbf.robot.limits import RobotLimits
+from drake_mpccbf.robot.model import CommandResponse, ModelError, mean_weight
 from drake_mpccbf.viability.kernel import KernelTables, barrier_tables, viability_values
 
 
@@ -127,7 +128,7 @@ class CbfQpProblem:
         """The filtered command at pose z (3,) and time t [s] for the nominal input (2,).
 
         With ``response`` (the velocity s as the command takes over, and the lag) the rows constrain the mean
-        velocity the lag lets through, (1 - b) u + b s (``response.mean_weight``), not u itself; with ``error``
+        velocity the lag lets through, (1 - b) u + b s (``model.mean_weight``), not u itself; with ``error``
         (the model's misses for any command) they keep (19) for every pose within them."""
         c = self.config
         M = self._M

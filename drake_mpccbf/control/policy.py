@@ -14,15 +14,21 @@ import typing
 import numpy as np
 
 from drake_mpccbf.barriers import keep_out_barrier
+from drake_mpccbf.config.schema import ControllerConfig, Scenario
 from drake_mpccbf.control.cbf_qp import CbfQpProblem
 from drake_mpccbf.control.safety_check import blind_command, choose_fallback, one_step_check
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import MpcProblem, shifted_plan
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
-from drake_mpccbf.plant import error_model
 from drake_mpccbf.port_values import ControllerDiagnostics, ObstacleList, ReferenceTrajectory
-from drake_mpccbf.response import CommandResponse, ErrorModel, ModelError, predict_arrival, rollout_with_response
-from drake_mpccbf.scenario import ControllerConfig, Scenario
+from drake_mpccbf.robot.model import (
+    CommandResponse,
+    ErrorModel,
+    ModelError,
+    error_model,
+    predict_arrival,
+    rollout_with_response,
+)
 from drake_mpccbf.viability.kernel import barrier_tables
 
 BLIND_PLAN_S = 30.0  # [s] how far ahead a blind robot's escapes are ranked: long enough for a slow mover to pass
@@ -127,7 +133,7 @@ class SafePolicy:
 
         With ``controller.response`` zero: now, at z, the planner's reference (eq. (1)). Otherwise the robot
         answers the previous command (``previous.command``, at rest without one) until the new one arrives
-        ``latency_s`` later (``response.predict_arrival``); the reference's inputs are rolled out again from
+        ``latency_s`` later (``model.predict_arrival``); the reference's inputs are rolled out again from
         there through the lag, its times shifted by the latency. With ``bound_error`` the misses follow from the
         changes of command still pending (``previous.pending_error``) and the candidate's change.
         """
@@ -289,11 +295,11 @@ def _non_finite_input(t: float, z: np.ndarray, arrival: Arrival) -> str:
 
 def model_error(scenario: Scenario) -> ErrorModel | None:
     """The bound on the controller's model error that ``controller.response.bound_error`` asks to keep (19)
-    within (``plant.error_model``), or None (also where the model is exact). Raises ScenarioError where the
+    within (``model.error_model``), or None (also where the model is exact). Raises ScenarioError where the
     bound does not cover the scenario's plant and controller."""
     if not scenario.controller.response.bound_error:
         return None
-    return error_model(scenario.plant, scenario.controller, scenario.robot)
+    return error_model(scenario.plant, scenario.controller.response, scenario.robot, dt=scenario.controller.dt)
 
 
 def make_mpc_problem(scenario: Scenario) -> MpcProblem:

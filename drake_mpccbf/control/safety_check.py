@@ -34,10 +34,11 @@ import typing
 import numpy as np
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin
-from drake_mpccbf.dynamics import unicycle_step
+from drake_mpccbf.config.schema import Workspace
 from drake_mpccbf.port_values import ObstacleList
-from drake_mpccbf.response import CommandResponse, ModelError
-from drake_mpccbf.scenario import RobotLimits, Workspace
+from drake_mpccbf.robot.kinematics import unicycle_step
+from drake_mpccbf.robot.limits import RobotLimits
+from drake_mpccbf.robot.model import CommandResponse, ModelError
 from drake_mpccbf.viability.kernel import KernelTables, viability_values
 
 DCBF_TOLERANCE = 1e-6  # [m^2]; absorbs the solver's constraint tolerance
@@ -57,7 +58,7 @@ def held_command_poses(
 ) -> np.ndarray:
     """The poses (steps + 1, C, 3) while each command (C, 2) is held from pose z (3,), every dt [s]. With
     ``response`` (the robot's velocity as the command takes over, and its lag) the pose follows the mean
-    velocity the lag lets through (drake_mpccbf.response); without it, the command at once: eq. (1)."""
+    velocity the lag lets through (drake_mpccbf.robot.model); without it, the command at once: eq. (1)."""
     states = np.broadcast_to(np.asarray(z, dtype=float), (len(commands), 3))
     poses = [states]
     for _ in range(steps):

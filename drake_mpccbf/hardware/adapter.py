@@ -38,12 +38,12 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, EventStatus, LeafSystem
 
-from drake_mpccbf.dynamics import unicycle_step, wrap_angle
+from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant, acknowledged
 from drake_mpccbf.hardware.ros2_conversions import pose_of, quantise_command, scan_of, twist_message
 from drake_mpccbf.port_values import ControllerDiagnostics, LaserScan
-from drake_mpccbf.scenario import Scenario
+from drake_mpccbf.robot.kinematics import unicycle_step, wrap_angle
 
 STALE_AFTER_S = 0.5
 MAX_POSE_LEAD_S = 0.1  # [s] the odometry is moved on by its twist only when at most this old

@@ -1,7 +1,7 @@
 """A TurtleBot3 Burger on the wire: what ``drake-mpccbf turtlebot3-emulator`` runs, as a separate process.
 
 It subscribes to ``/cmd_vel`` (Twist, or TwistStamped in Jazzy mode) and drives the scenario's plant
-(``drake_mpccbf.plant``, the code ``simulate`` runs: ``ideal``, or ``turtlebot3`` with its firmware, motors and
+(``drake_mpccbf.robot.plant``, the code ``simulate`` runs: ``ideal``, or ``turtlebot3`` with its firmware, motors and
 latency) one ``PLANT_TICK_S`` (10 ms) of wall-clock time at a time. Like the robot, it keeps driving with the
 last command it received: stopping is the sender's job.
 
@@ -28,14 +28,16 @@ import time
 
 import numpy as np
 
-from drake_mpccbf import plant
+from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant
 from drake_mpccbf.hardware.hil import PING_TOPIC, PONG_TOPIC, START_TOPIC
 from drake_mpccbf.hardware.ros2_conversions import command_of, driver_stamp, odometry_message, scan_message
 from drake_mpccbf.perception.lidar import TurningLidar
 from drake_mpccbf.perception.raycast import wall_segments
-from drake_mpccbf.scenario import ODOM_PERIOD_S, PLANT_TICK_S, Scenario, true_obstacles
+from drake_mpccbf.robot import plant
+from drake_mpccbf.robot.clock import ODOM_PERIOD_S, PLANT_TICK_S
+from drake_mpccbf.truth import true_obstacles
 
 
 class TurtleBot3Emulator:

@@ -26,8 +26,8 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 
+from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.diagram import add_autonomy, add_live_view
-from drake_mpccbf.dynamics import pose_error
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
 from drake_mpccbf.hardware.bag import BagRecorder
@@ -35,12 +35,14 @@ from drake_mpccbf.hardware.dds import RELIABLE, Ros2Participant, acknowledged
 from drake_mpccbf.navigator import Navigator
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
+from drake_mpccbf.robot.clock import ODOM_PERIOD_S
+from drake_mpccbf.robot.kinematics import pose_error
 from drake_mpccbf.runs.folder import to_strict_json, write_json
 from drake_mpccbf.runs.metrics import percentiles_ms
 from drake_mpccbf.runs.recorder import LoopRecorder
 from drake_mpccbf.runs.result import write_run_folder
-from drake_mpccbf.scenario import ODOM_PERIOD_S, Scenario, true_obstacles
 from drake_mpccbf.systems import ObstacleField
+from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.viability.kernel import BeyondTablesWarning
 
 PING_TOPIC, PONG_TOPIC = "/drake_mpccbf/ping", "/drake_mpccbf/pong"

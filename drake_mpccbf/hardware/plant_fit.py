@@ -20,10 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_mpccbf import plant
 from drake_mpccbf.hardware.bag import read_bag
 from drake_mpccbf.hardware.ros2_conversions import command_of
-from drake_mpccbf.scenario import PLANT_TICK_S, PlantConfig
+from drake_mpccbf.robot import plant
+from drake_mpccbf.robot.clock import PLANT_TICK_S
+from drake_mpccbf.robot.kinematics import WHEEL_SEPARATION_M
+from drake_mpccbf.robot.plant import PlantConfig
 
 MAX_LATENCY_S = 0.3
 MAX_LAG_S = 0.5
@@ -79,7 +81,7 @@ def fit_plant(
         )
     if not np.any(np.abs(sent) >= 0.01):
         raise PlantFitError("every command is below 0.01 (the robot's resolution): the robot never moved")
-    half = 0.5 * plant.WHEEL_SEPARATION_M
+    half = 0.5 * WHEEL_SEPARATION_M
     measured = np.column_stack([twists[:, 0] - half * twists[:, 1], twists[:, 0] + half * twists[:, 1]])[usable]
     seen = seen[usable]
     lags = np.arange(0.0, MAX_LAG_S + 1e-9, LAG_STEP_S)

@@ -6,10 +6,11 @@ import math
 
 import numpy as np
 
-from drake_mpccbf.dynamics import COMMAND_RESOLUTION
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.port_values import LaserScan
-from drake_mpccbf.scenario import PlantConfig, RobotLimits
+from drake_mpccbf.robot.kinematics import COMMAND_RESOLUTION
+from drake_mpccbf.robot.limits import RobotLimits
+from drake_mpccbf.robot.plant import PlantConfig
 
 
 def quantise_command(u: np.ndarray, limits: RobotLimits) -> np.ndarray:

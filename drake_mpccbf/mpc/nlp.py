@@ -1,9 +1,9 @@
 """The ``ipopt`` and ``snopt`` solver modes: eq. (20)-(26) as one MathematicalProgram.
 
 Decision variables: states Z (N + 1, 3) and inputs U (N, 2); with a response lag
-(``controller.response.lag_s``, drake_mpccbf.response) the state is augmented with the body velocity
+(``controller.response.lag_s``, drake_mpccbf.robot.model) the state is augmented with the body velocity
 S (N + 1, 2): S_0 pinned to the velocity as u_0 takes over, S_{k+1} = a S_k + (1 - a) U_k, and the pose
-step integrates the mean velocity (1 - b) U_k + b S_k (a = ``response.decay``, b = ``response.mean_weight``
+step integrates the mean velocity (1 - b) U_k + b S_k (a = ``model.decay``, b = ``model.mean_weight``
 over dt). The obstacle
 data the DCBF needs (predicted centres C (N + 1, M, 2) and squared keep-out
 radii rho (M,)) are *parameters*: variables pinned by bounding boxes, which
@@ -19,7 +19,7 @@ The program is built once; each step only updates
 then warm-starts from the shifted previous solution and solves with IPOPT (with the viability barrier, once
 more where V's rows made the program infeasible: see ``solve``).
 The dynamics (eq. 21) are symbolic expressions built by
-``dynamics.unicycle_step``; every DCBF row (eq. 26) is a QuadraticConstraint
+``kinematics.unicycle_step``; every DCBF row (eq. 26) is a QuadraticConstraint
 with the constant coefficients of ``barriers.dcbf_quadratic_form``. Both are
 evaluated in C++, with no Python callback in the solver loop.
 
@@ -49,7 +49,7 @@ from pydrake.solvers import (
 )
 
 from drake_mpccbf.barriers import dcbf_quadratic_form
-from drake_mpccbf.dynamics import unicycle_step
+from drake_mpccbf.config.schema import ControllerConfig, Workspace
 from drake_mpccbf.mpc.problem import (
     MpcSolution,
     MpcStepData,
@@ -59,8 +59,9 @@ from drake_mpccbf.mpc.problem import (
     workspace_bounds,
 )
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
-from drake_mpccbf.response import CommandResponse, ModelError, decay, mean_weight, rollout_with_response
-from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
+from drake_mpccbf.robot.kinematics import unicycle_step
+from drake_mpccbf.robot.limits import RobotLimits
+from drake_mpccbf.robot.model import CommandResponse, ModelError, decay, mean_weight, rollout_with_response
 from drake_mpccbf.viability.kernel import barrier_tables
 
 # IPOPT stops at the first iterate that is feasible to 1e-8 with complementarity 1e-7 and an optimality

@@ -18,10 +18,11 @@ import typing
 import numpy as np
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin
-from drake_mpccbf.dynamics import unicycle_step, wrap_angle
+from drake_mpccbf.config.schema import ControllerConfig, Workspace
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
-from drake_mpccbf.response import CommandResponse, ModelError, rollout_with_response
-from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
+from drake_mpccbf.robot.kinematics import unicycle_step, wrap_angle
+from drake_mpccbf.robot.limits import RobotLimits
+from drake_mpccbf.robot.model import CommandResponse, ModelError, rollout_with_response
 from drake_mpccbf.viability.kernel import KernelTables, viability_values
 
 REFERENCE_FEASIBLE = "reference feasible"  # the status of a step that sent the planner's reference without a solve
@@ -73,7 +74,7 @@ class MpcStepData:
         (K,); the solver leaves the others out. All true with the distance barrier, whose other obstacles are
         not kept at all.
       velocity: the robot's body velocity [v, omega] as u_0 takes over, shape (2,) [m/s, rad/s]; it matters
-        only with ``controller.response.lag_s`` > 0 (drake_mpccbf.response).
+        only with ``controller.response.lag_s`` > 0 (drake_mpccbf.robot.model).
       first_row_bounds: the lower bounds of each obstacle's first DCBF row on h, shape (K,) [m^2]: 0, or with a
         model error bound what keeps (19) for every pose within it (``barriers.robust_dcbf_margin``).
       first_row_bound_V: the same for the first rows on V [m] (viability barrier).

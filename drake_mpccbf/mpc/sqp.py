@@ -48,7 +48,7 @@ import scipy.sparse as sp
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, keep_out_barrier_gradient
-from drake_mpccbf.dynamics import unicycle_step, unicycle_step_jacobians
+from drake_mpccbf.config.schema import ControllerConfig, Workspace
 from drake_mpccbf.mpc.problem import (
     MpcSolution,
     MpcStepData,
@@ -59,8 +59,9 @@ from drake_mpccbf.mpc.problem import (
     workspace_bounds,
 )
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
-from drake_mpccbf.response import CommandResponse, ModelError, decay, mean_weight, rollout_with_response
-from drake_mpccbf.scenario import ControllerConfig, RobotLimits, Workspace
+from drake_mpccbf.robot.kinematics import unicycle_step, unicycle_step_jacobians
+from drake_mpccbf.robot.limits import RobotLimits
+from drake_mpccbf.robot.model import CommandResponse, ModelError, decay, mean_weight, rollout_with_response
 from drake_mpccbf.viability.kernel import barrier_tables
 
 _ROW0_BACKOFF = 1e-4  # [m^2] row 0 is tightened by this, above the QP solver's feasibility tolerance

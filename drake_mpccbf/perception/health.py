@@ -27,10 +27,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from drake_mpccbf.config.schema import SensorHealthConfig
 from drake_mpccbf.perception.raycast import ray_circle_distances, ray_segment_distances
 from drake_mpccbf.perception.tracker import beam_poses
 from drake_mpccbf.port_values import HEALTHY, UNHEALTHY, UNVERIFIABLE, LaserScan, ObstacleList, ScanHealth
-from drake_mpccbf.scenario import SensorHealthConfig
 
 _NOISE_WINDOW = 3.0  # wall residuals within this many range tolerances enter the noise estimate
 _MIN_NOISE_SAMPLES = 20  # fewer wall returns: the noise is not judged

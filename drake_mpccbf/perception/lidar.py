@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 
-from drake_mpccbf.dynamics import wrap_angle
+from drake_mpccbf.config.schema import LidarConfig
 from drake_mpccbf.perception.raycast import ray_circle_distances, ray_segment_distances
 from drake_mpccbf.port_values import LaserScan, ObstacleList
-from drake_mpccbf.scenario import LidarConfig
+from drake_mpccbf.robot.kinematics import wrap_angle
 
 
 def scan_rng(config: LidarConfig, stamp: float) -> np.random.Generator:

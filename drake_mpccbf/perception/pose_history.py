@@ -7,8 +7,8 @@ import dataclasses as dc
 
 import numpy as np
 
-from drake_mpccbf.dynamics import wrap_angle
 from drake_mpccbf.port_values import LaserScan, SharedValue
+from drake_mpccbf.robot.kinematics import wrap_angle
 
 
 @dc.dataclass(frozen=True)

@@ -37,8 +37,8 @@ import dataclasses as dc
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from drake_mpccbf.config.schema import EstimatorConfig
 from drake_mpccbf.port_values import LaserScan, Obstacle, ObstacleList
-from drake_mpccbf.scenario import EstimatorConfig
 
 _FAR_GAP_FACTOR = 2.5  # beams: neighbouring points of one far surface are this many beam spacings apart at most
 _GAUSS_NEWTON_STEPS = 4  # from the algebraic fit, a few steps reach micrometres

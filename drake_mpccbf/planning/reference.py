@@ -53,10 +53,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from drake_mpccbf.dynamics import COMMAND_RESOLUTION, unicycle_step, wrap_angle
+from drake_mpccbf.config.schema import PlannerConfig
 from drake_mpccbf.planning.routing import first_waypoint
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
-from drake_mpccbf.scenario import PlannerConfig, RobotLimits
+from drake_mpccbf.robot.kinematics import COMMAND_RESOLUTION, unicycle_step, wrap_angle
+from drake_mpccbf.robot.limits import RobotLimits
 
 _STATIC_SPEED = 0.03  # [m/s] obstacles slower than this are routed around (routing.py); above LiDAR velocity noise
 _HEAD_ON = 0.35  # |tangential| / |flow| (about sin 20 deg) below which the side is chosen from ahead

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from drake_mpccbf.barriers import clearance, keep_out_barrier
-from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M, pose_error
-from drake_mpccbf.plant import within_wheel_limits
+from drake_mpccbf.config.schema import ObstacleConfig, Scenario
 from drake_mpccbf.port_values import HEALTHY, UNHEALTHY, UNVERIFIABLE
-from drake_mpccbf.scenario import ObstacleConfig, Scenario, true_obstacles
+from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M, pose_error
+from drake_mpccbf.robot.model import within_wheel_limits
+from drake_mpccbf.truth import true_obstacles
 
 
 def barrier_history(pose: np.ndarray, obstacles_true: np.ndarray) -> np.ndarray:
@@ -201,7 +202,7 @@ def run_summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -
         "max_abs_v": float(np.abs(command[:, 0]).max()),
         "max_abs_omega": float(np.abs(command[:, 1]).max()),
         "plant": scenario.plant.model,
-        # What the real Burger would not apply as sent (plant.within_wheel_limits), whatever the plant simulated.
+        # What the real Burger would not apply as sent (model.within_wheel_limits), whatever the plant simulated.
         "commands_outside_wheel_limits": int(np.sum(~within_wheel_limits(command, scenario.plant))),
         "min_dcbf_margin": float(np.nanmin(signals["dcbf_margin"])) if len(t) > 1 else None,
         "solve_time_ms": percentiles_ms(signals["solve_time_s"]),

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_mpccbf.config.loading import dump_scenario
+from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.port_values import LaserScan
 from drake_mpccbf.runs.folder import write_json
-from drake_mpccbf.scenario import Scenario, dump_scenario
 
 
 @dc.dataclass

@@ -6,9 +6,9 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
+from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import CbfQpPolicy, MpcCbfPolicy, SafePolicy
 from drake_mpccbf.port_values import NOT_OBSERVED, ControllerDiagnostics, ReferenceTrajectory
-from drake_mpccbf.scenario import Scenario
 
 
 class SafetyController(LeafSystem):

@@ -11,6 +11,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
 
+from drake_mpccbf.config.schema import EstimatorConfig, SensorHealthConfig, WallConfig
 from drake_mpccbf.perception.health import judge_scan
 from drake_mpccbf.perception.pose_history import PoseHistory
 from drake_mpccbf.perception.raycast import wall_segments
@@ -23,13 +24,7 @@ from drake_mpccbf.port_values import (
     LaserScan,
     ObstacleList,
 )
-from drake_mpccbf.scenario import (
-    EstimatorConfig,
-    SensorHealthConfig,
-    WallConfig,
-    tick_offsets,
-    whole_ticks,
-)
+from drake_mpccbf.robot.clock import tick_offsets, whole_ticks
 
 
 class LidarObstacleEstimator(LeafSystem):
@@ -69,7 +64,7 @@ class LidarObstacleEstimator(LeafSystem):
         sample_s: float | None = None,
     ):
         """``sample_s``: the controller's dt; when ``period`` is whole ticks of it, the events are declared as the
-        robot's ticks are (``scenario.tick_offsets``), so a pose is sampled at the very time the robot ticks,
+        robot's ticks are (``clock.tick_offsets``), so a pose is sampled at the very time the robot ticks,
         before it moves on (k x 0.05 is not always 0.05 + j x 0.1 in floating point)."""
         super().__init__()
         self._history_s = history_s

@@ -7,10 +7,11 @@ import copy
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
 
+from drake_mpccbf.config.schema import LidarConfig, WallConfig
 from drake_mpccbf.perception.lidar import TurningLidar, simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.port_values import NOT_OBSERVED, LaserScan
-from drake_mpccbf.scenario import PLANT_TICK_S, LidarConfig, WallConfig, tick_offsets, whole_ticks
+from drake_mpccbf.robot.clock import PLANT_TICK_S, tick_offsets, whole_ticks
 
 
 class Lidar2d(LeafSystem):
@@ -40,7 +41,7 @@ class Lidar2d(LeafSystem):
         sample_s: float = 0.1,
         clockwise: bool = False,
     ):
-        """``sample_s`` [s]: the period of the ticks' events (``scenario.tick_offsets``), the robot's dt, so the
+        """``sample_s`` [s]: the period of the ticks' events (``clock.tick_offsets``), the robot's dt, so the
         LiDAR ticks at the robot's own tick times; ``config.period`` is a multiple of PLANT_TICK_S. ``clockwise``:
         the sensor takes its beams from the last listed to the first (``perception.lidar.Sweep``)."""
         super().__init__()

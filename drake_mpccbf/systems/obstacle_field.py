@@ -5,8 +5,9 @@ from __future__ import annotations
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem
 
+from drake_mpccbf.config.schema import ObstacleConfig
 from drake_mpccbf.port_values import NOT_OBSERVED
-from drake_mpccbf.scenario import ObstacleConfig, true_obstacles
+from drake_mpccbf.truth import true_obstacles
 
 
 class ObstacleField(LeafSystem):

@@ -6,10 +6,10 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem
 
+from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import keep_out_radii
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import NOT_OBSERVED, ReferenceTrajectory
-from drake_mpccbf.scenario import Scenario
 
 
 class ReferencePlanner(LeafSystem):

@@ -1,12 +1,14 @@
-"""The simulated TurtleBot3 Burger: ``plant.model`` ideal (eq. (1)) or turtlebot3 (drake_mpccbf.plant)."""
+"""The simulated TurtleBot3 Burger: ``plant.model`` ideal (eq. (1)) or turtlebot3 (drake_mpccbf.robot.plant)."""
 
 from __future__ import annotations
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
-from drake_mpccbf import plant as robot_plant
-from drake_mpccbf.scenario import PLANT_TICK_S, PlantConfig, RobotLimits, tick_offsets
+from drake_mpccbf.robot import plant as robot_plant
+from drake_mpccbf.robot.clock import PLANT_TICK_S, tick_offsets
+from drake_mpccbf.robot.limits import RobotLimits
+from drake_mpccbf.robot.plant import PlantConfig
 
 
 class DifferentialDriveRobot(LeafSystem):
@@ -18,14 +20,17 @@ class DifferentialDriveRobot(LeafSystem):
       pose: [x, y, theta], shape (3,) [m, m, rad], theta wrapped to [-pi, pi): where the robot is (ground truth).
       odometry: [x, y, theta], shape (3,): where it says it is (/odom); the pose, but for a turtlebot3 plant
         with wheel slip or a gyro bias (``plant.odometry_of``).
-      velocity (turtlebot3 only): [v, omega], shape (2,) [m/s, rad/s], of the wheels' speeds now (/odom's twist).
+      velocity: [v, omega], shape (2,) [m/s, rad/s]: the body velocity now (/odom's twist). ``turtlebot3``: of
+        the wheels' speeds. ``ideal``: the command held at the last sample as the step applies it
+        (``plant.ideal_velocity``: saturated to the box |v| <= v_max, |omega| <= omega_max, not cut by a wheel
+        limit; NaN as 0); zero before the first sample.
 
-    State: ``ideal``, the pose, updated by a periodic discrete update at dt; the update at t_k applies the
-    command held at t_k, z_{k+1} = step(z_k, u_k) with u_k saturated to the input box. ``turtlebot3``, the
-    plant's state vector (``plant.initial_state``: the pose, the wheels' speeds and goals, the odometry, the
-    commands in flight), updated every PLANT_TICK_S by a tick of the firmware, motors and latency, and the
-    command latched at the last sample: from t_k on, dt / PLANT_TICK_S ticks send the command held at t_k (the
-    outputs move between the samples, as the robot does, for the LiDAR's sweep).
+    State: ``ideal``, the pose and that velocity, updated by a periodic discrete update at dt; the update at t_k
+    applies the command held at t_k, z_{k+1} = step(z_k, u_k) with u_k saturated to the input box.
+    ``turtlebot3``, the plant's state vector (``plant.initial_state``: the pose, the wheels' speeds and goals, the
+    odometry, the commands in flight), updated every PLANT_TICK_S by a tick of the firmware, motors and latency,
+    and the command latched at the last sample: from t_k on, dt / PLANT_TICK_S ticks send the command held at t_k
+    (the outputs move between the samples, as the robot does, for the LiDAR's sweep).
     """
 
     def __init__(
@@ -44,8 +49,10 @@ class DifferentialDriveRobot(LeafSystem):
         pose = np.asarray(initial_pose, dtype=float)
         if self._plant.model == "ideal":
             self._state_index = self.DeclareDiscreteState(BasicVector(pose))
+            self._velocity_index = self.DeclareDiscreteState(2)
             self.DeclareStateOutputPort("pose", self._state_index)
             self.DeclareStateOutputPort("odometry", self._state_index)
+            self.DeclareStateOutputPort("velocity", self._velocity_index)
             self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self.UpdatePose)
         else:
             self._state_index = self.DeclareDiscreteState(BasicVector(robot_plant.initial_state(self._plant, pose)))
@@ -61,11 +68,11 @@ class DifferentialDriveRobot(LeafSystem):
                 self.DeclarePeriodicDiscreteUpdateEvent(dt, offset, self.UpdatePlant)
 
     def UpdatePose(self, context: Context, next_state: DiscreteValues) -> None:
-        """ideal: one step of eq. (1) under the command held at t_k."""
+        """ideal: one step of eq. (1) under the command held at t_k, and the velocity it moves with until t_k+1."""
         z = context.get_discrete_state(self._state_index).value()
-        next_state.set_value(
-            self._state_index, robot_plant.ideal_step(z, self._command_port.Eval(context), self._limits, self._dt)
-        )
+        command = self._command_port.Eval(context)
+        next_state.set_value(self._state_index, robot_plant.ideal_step(z, command, self._limits, self._dt))
+        next_state.set_value(self._velocity_index, robot_plant.ideal_velocity(command, self._limits))
 
     def UpdatePlant(self, context: Context, next_state: DiscreteValues) -> None:
         """turtlebot3: one tick of the plant, sending the command latched at the last sample t_k."""

@@ -38,18 +38,14 @@ from pathlib import Path
 import numpy as np
 
 from drake_mpccbf.barriers import clearance
+from drake_mpccbf.config.loading import load_scenario
+from drake_mpccbf.config.schema import ObstacleConfig, Pose, Scenario
+from drake_mpccbf.config.validation import validate_scenario
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
-from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M
+from drake_mpccbf.errors import ScenarioError
+from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M
 from drake_mpccbf.runs.metrics import arrived as run_arrived
-from drake_mpccbf.scenario import (
-    ObstacleConfig,
-    Pose,
-    Scenario,
-    ScenarioError,
-    load_scenario,
-    true_obstacles,
-    validate_scenario,
-)
+from drake_mpccbf.truth import true_obstacles
 
 FAMILIES = ("static", "crossing", "head_on", "fast", "mixed")
 # name -> (controller.kind, controller.barrier, horizon N or None for the scenario's)

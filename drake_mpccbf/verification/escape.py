@@ -16,8 +16,8 @@ from collections.abc import Callable
 import numpy as np
 
 from drake_mpccbf.control.safety_check import input_grid
-from drake_mpccbf.dynamics import unicycle_step
-from drake_mpccbf.scenario import RobotLimits
+from drake_mpccbf.robot.kinematics import unicycle_step
+from drake_mpccbf.robot.limits import RobotLimits
 
 
 def joint_escape_exists(

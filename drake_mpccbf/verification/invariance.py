@@ -44,20 +44,16 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import beta
 
-from drake_mpccbf import plant
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+from drake_mpccbf.config.loading import dump_scenario, load_scenario, parse_scenario
+from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import keep_out_radii, make_policy
-from drake_mpccbf.dynamics import unicycle_step
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import ControllerDiagnostics
-from drake_mpccbf.response import decay, mean_weight
-from drake_mpccbf.scenario import (
-    Scenario,
-    dump_scenario,
-    load_scenario,
-    parse_scenario,
-    true_obstacles,
-)
+from drake_mpccbf.robot import plant
+from drake_mpccbf.robot.kinematics import unicycle_step
+from drake_mpccbf.robot.model import decay, mean_weight
+from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.viability.kernel import KernelTables, find_tables, input_grid, spec_for, viability_values
 
 TOLERANCE = 1e-6  # [m^2] on the one-step condition (solver tolerance)
@@ -152,7 +148,7 @@ def plant_one_step(scenario: Scenario, z: np.ndarray, hidden: np.ndarray | None,
     body velocity [v, omega] (2,) at the first: the span over which the controller promises (19).
 
     Ideal plant: z itself, then eq. (1). Turtlebot3 plant (``hidden``: a row of ``sample_hidden_states``): its
-    own poses (drake_mpccbf.plant, between its ticks where the instants fall there), the command held throughout.
+    own poses (drake_mpccbf.robot.plant, between its ticks where the instants fall there), the command held throughout.
     """
     c = scenario.controller
     if scenario.plant.model != "turtlebot3":
@@ -358,7 +354,7 @@ def check_cost_decrease(scenario: Scenario, states: np.ndarray) -> dict:
     V(z) = ||z - z_f||^2_Q is reported beside it, since its decrease is what
     convergence to the goal needs (the heading error wrapped).
     """
-    from drake_mpccbf.dynamics import pose_error
+    from drake_mpccbf.robot.kinematics import pose_error
 
     clear = dc.replace(scenario, obstacles=[], perception="oracle")
     policy = make_policy(clear)
@@ -486,7 +482,7 @@ def verify_configuration(
         "scenario": name,
         "overrides": overrides,
         "seed": seed,
-        # Both the one-step check and the rollouts run the scenario's plant (drake_mpccbf.plant).
+        # Both the one-step check and the rollouts run the scenario's plant (drake_mpccbf.robot.plant).
         "plant": {
             "one_step": scenario.plant.model,
             "rollouts": scenario.plant.model,

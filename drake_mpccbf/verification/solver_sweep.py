@@ -16,7 +16,9 @@ import dataclasses as dc
 
 import numpy as np
 
-from drake_mpccbf.scenario import ObstacleConfig, Pose, Scenario, load_scenario, validate_scenario
+from drake_mpccbf.config.loading import load_scenario
+from drake_mpccbf.config.schema import ObstacleConfig, Pose, Scenario
+from drake_mpccbf.config.validation import validate_scenario
 
 HORIZONS = (8, 20, 50)
 OBSTACLE_COUNTS = (1, 5, 20)

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_mpccbf.dynamics import unicycle_step
+from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.viability.kernel import INPUT_GRID, W_RESOLUTION, KernelSpec, KernelTables, input_grid, pair_values
 
 # What determines a table besides its spec (each file stores them: ``build_settings``).

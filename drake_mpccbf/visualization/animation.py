@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M  # noqa: E402
+from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M  # noqa: E402
 from drake_mpccbf.visualization.replay import replay_frames  # noqa: E402
 from drake_mpccbf.visualization.scene import SceneFrame  # noqa: E402
 

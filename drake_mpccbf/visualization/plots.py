@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drake_mpccbf.dynamics import pose_error  # noqa: E402
+from drake_mpccbf.robot.kinematics import pose_error  # noqa: E402
 
 _SNAPSHOTS = 5  # instants at which moving obstacles and the robot are drawn
 
@@ -134,7 +134,7 @@ def _shade_blind(ax, sig: dict) -> None:
 
 def _estimates(result, path: Path) -> Path:
     """Published tracks against the true obstacles: x, y, radius and speed over time."""
-    from drake_mpccbf.scenario import true_obstacles
+    from drake_mpccbf.truth import true_obstacles
 
     s, sig = result.scenario, result.signals
     stamps, estimates = sig["estimate_stamp"], sig["estimates"]

@@ -18,10 +18,10 @@ import numpy as np
 from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatAnimation, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 
-from drake_mpccbf.dynamics import FOOTPRINT_RADIUS_M
+from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.perception.tracker import scan_points
 from drake_mpccbf.port_values import LaserScan
-from drake_mpccbf.scenario import Scenario
+from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M
 
 ROBOT_HEIGHT_M = 0.19
 LIDAR_POINTS = 90  # beams drawn per scan (evenly spaced)

@@ -3,23 +3,52 @@
 A command sent at t arrives ``latency_s`` later; from then on the body velocity s = [v, omega] follows it to
 first order with time constant ``lag_s``. Over a time T under the command u, from s:
 
-    s(T) = u + (s - u) e^{-T / lag}                          (``velocity_after``)
-    mean velocity over T = u + (s - u) (lag / T)(1 - e^{-T / lag})   (``mean_velocity``)
+    s(T) = u + (s - u) e^{-T / lag}                                  (``decay``)
+    mean velocity over T = u + (s - u) (lag / T)(1 - e^{-T / lag})   (``mean_weight``)
 
-and the pose step (``dynamics.unicycle_step``) integrates the mean velocity. The turtlebot3 plant's wheels
+and the pose step (``kinematics.unicycle_step``) integrates the mean velocity. The turtlebot3 plant's wheels
 each follow their goals with one time constant, and v, omega are linear in the wheel speeds, so within the
-wheel limits (no goal refused or clamped) v and omega follow the command exactly so (drake_mpccbf.plant).
-With ``lag_s = 0`` the velocity is the command at once: eq. (1).
+wheel limits (no goal refused or clamped) v and omega follow the command exactly so (drake_mpccbf.robot.plant).
+With ``lag_s = 0`` the velocity is the command at once: eq. (1). ``ResponseConfig`` (a scenario's
+``controller.response``) sets the model; ``within_wheel_limits`` says which commands reach the Burger's wheels as
+sent, and ``error_model`` bounds what the model leaves out of its answer.
 """
 
-from __future__ import annotations
-
-import dataclasses as dc
+import dataclasses as dc  # no "from __future__ import annotations": yaml_load_typed reads field types
 import math
+import typing
 
 import numpy as np
 
-from drake_mpccbf.dynamics import unicycle_step
+from drake_mpccbf.errors import ScenarioError
+from drake_mpccbf.robot.clock import FIRMWARE_PERIOD_TICKS, PLANT_TICK_S
+from drake_mpccbf.robot.kinematics import COMMAND_RESOLUTION, WHEEL_SEPARATION_M, unicycle_step
+from drake_mpccbf.robot.limits import (
+    FIRMWARE_OMEGA_MAX,
+    FIRMWARE_V_MAX,
+    UNITS_PER_M_S,
+    RobotLimits,
+    node_command,
+    requested_goals,
+)
+
+if typing.TYPE_CHECKING:
+    from drake_mpccbf.robot.plant import PlantConfig
+
+
+@dc.dataclass
+class ResponseConfig:
+    """The controller's model of the robot's answer to a command; zeros: eq. (1).
+
+    With a lag the MPC's state is augmented with the body velocity, and its first step starts where the robot
+    will be when the command arrives. Set them to the robot's (``plant``'s, or ``drake-mpccbf fit-plant``'s).
+    ``bound_error`` then also covers what the model leaves out (truncation, the firmware's loop, one Euler step
+    per span), with the bound derived in docs/plant.md.
+    """
+
+    latency_s: float = 0.0  # command sent -> it takes over [s]; at most controller.dt
+    lag_s: float = 0.0  # first-order time constant of [v, omega] toward the command [s]
+    bound_error: bool = False  # keep the first step's (19) for every pose the model may miss (error_model)
 
 
 def decay(lag_s: float, duration_s: float) -> float:
@@ -45,7 +74,7 @@ class CommandResponse:
     velocity: np.ndarray
     lag_s: float
 
-    def step(self, commands: np.ndarray, duration_s: float) -> tuple[np.ndarray, CommandResponse]:
+    def step(self, commands: np.ndarray, duration_s: float) -> tuple[np.ndarray, "CommandResponse"]:
         """The mean velocity (..., 2) under ``commands`` (..., 2) over ``duration_s``, and the response after it."""
         commands = np.asarray(commands, dtype=float)
         gap = np.asarray(self.velocity, dtype=float) - commands
@@ -92,8 +121,8 @@ class ModelError:
 
 @dc.dataclass(frozen=True)
 class ErrorModel:
-    """The terms of the bound on what the controller's model leaves out (``plant.error_model`` builds it from the
-    plant and the controller; docs/plant.md derives it).
+    """The terms of the bound on what the controller's model leaves out (``error_model`` builds it from the
+    plant and the controller's model; docs/plant.md derives it).
 
     Attributes:
       truncation: how far the velocity applied can be from the command at any time, [v, omega] [m/s, rad/s].
@@ -183,3 +212,88 @@ def predict_arrival(
     _, now = previous.step(previous_command, dt - latency_s)
     mean, arrival = now.step(previous_command, latency_s)
     return unicycle_step(np.asarray(z, dtype=float), mean, latency_s), arrival
+
+
+def wheel_limit_speed(config: "PlantConfig") -> float:
+    """The largest wheel speed [m/s] the motors accept: |v| + (L / 2) |omega| must stay under it."""
+    return config.velocity_limit / UNITS_PER_M_S
+
+
+def within_wheel_limits(commands: np.ndarray, config: "PlantConfig") -> np.ndarray:
+    """Whether each command [v, omega] (..., 2), truncated by the node, reaches the wheels neither clamped by the
+    firmware nor refused by the motors, shape (...). The polygon |v| + (L / 2) |omega| <= ``wheel_limit_speed``
+    is sufficient; the truncation lets a little more through (0.215 m/s becomes 0.21, 265 units)."""
+    node = node_command(commands)
+    unclamped = (np.abs(node[..., 0]) <= FIRMWARE_V_MAX) & (np.abs(node[..., 1]) <= FIRMWARE_OMEGA_MAX)
+    return unclamped & np.all(np.abs(requested_goals(node)) <= config.velocity_limit, axis=-1)
+
+
+def error_model(plant: "PlantConfig", response: ResponseConfig, limits: RobotLimits, *, dt: float) -> ErrorModel | None:
+    """The terms of the bound on how far ``plant`` can be from the prediction of the controller's model
+    ``response``, for the input set ``limits`` and the sample period ``dt`` [s] (``ErrorModel``; derived in
+    docs/plant.md, checked against the plant in tests/test_response.py); None for the ideal plant and a controller
+    without a response model, which is exact.
+
+    For turtlebot3 it needs every command within the wheel limits, the controller's lag the plant's and its
+    latency between the plant's and that plus the firmware's loop. The velocity [v, omega] the model integrates
+    then differs from the plant's by
+
+    - the truncation: under q = 0.01 (the node) + one Dynamixel unit per wheel, at every instant;
+    - the wheels' slip: each wheel makes |slip| w_max less or more over the ground than it turns (w_max the
+      input set's wheel speed), so v by max |slip| w_max and omega by 2 max |slip| w_max / L, at every instant
+      (added to q; the gyro's bias is in the odometry only, and the pose at a sample is exact in its frame);
+    - one pulse per command change Du whose integral is at most |Du| ``timing``: the firmware takes a command
+      0-10 ms after it arrives (set the latency halfway: 5 ms either way), and the plant's trapezoid over a
+      tick lags the exact response by (tick / 2) coth(tick / 2 lag) - lag (under 0.1 ms; half a tick at lag 0);
+      of a pulse whose change took over by ``latest`` after its sample, a part e^{-(dt - latest) / lag} is still
+      to come at the next sample (``fresh``), and a part e^{-dt / lag} of what is pending then one more dt later
+      (``carry``).
+
+    Raises ScenarioError for a configuration the bound does not cover.
+    """
+    if plant.model != "turtlebot3":
+        if response.latency_s or response.lag_s:
+            raise ScenarioError("'controller.response': the ideal plant answers at once; a latency or lag it "
+                                "does not have is a model error the bound does not cover")  # fmt: skip
+        return None
+    if abs(response.lag_s - plant.wheel_lag_s) > 1e-12:
+        raise ScenarioError(f"'controller.response.lag_s' must be the plant's wheel lag ({plant.wheel_lag_s} s) "
+                            f"for controller.response.bound_error, got {response.lag_s}")  # fmt: skip
+    gap = (FIRMWARE_PERIOD_TICKS - 1) * PLANT_TICK_S  # a command waits at most this for the firmware's loop
+    earliest, latest = plant.command_latency_s, plant.command_latency_s + gap
+    if not earliest - 1e-12 <= response.latency_s <= latest + 1e-12:
+        raise ScenarioError(f"'controller.response.latency_s' must be within [{earliest:g}, {latest:g}] s (the "
+                            f"plant's latency to it plus the firmware's loop) for controller.response.bound_error, "
+                            f"got {response.latency_s}")  # fmt: skip
+    wheel_limit = wheel_limit_speed(plant)
+    if limits.wheel_speed_max > wheel_limit + 1e-12:
+        raise ScenarioError(f"'robot.wheel_speed_max' must be at most the motors' {wheel_limit:.4f} m/s for "
+                            f"controller.response.bound_error: a refused command is no small error; got "
+                            f"{limits.wheel_speed_max}")  # fmt: skip
+    if abs(limits.wheel_separation - WHEEL_SEPARATION_M) > 1e-12:
+        raise ScenarioError(f"'robot.wheel_separation' must be the Burger's {WHEEL_SEPARATION_M} m for "
+                            f"controller.response.bound_error, got {limits.wheel_separation}")  # fmt: skip
+    outside = ~within_wheel_limits(limits.input_vertices(), plant)
+    if outside.any():
+        raise ScenarioError(f"'robot': the input set's corner {limits.input_vertices()[outside][0].tolist()} is "
+                            "clamped or refused by this plant's firmware or motors: controller.response."
+                            "bound_error needs every command to reach the wheels")  # fmt: skip
+    lag, tick = response.lag_s, PLANT_TICK_S
+    v_max, omega_max = np.abs(limits.input_vertices()).max(axis=0)
+    unit = 1.0 / UNITS_PER_M_S
+    slip = max(abs(s) for s in plant.wheel_slip) * limits.wheel_speed_max
+    trapezoid = 0.5 * tick / math.tanh(0.5 * tick / lag) - lag if lag > 0 else 0.5 * tick
+    return ErrorModel(
+        truncation=(
+            COMMAND_RESOLUTION + unit + slip,
+            COMMAND_RESOLUTION + 2.0 * (unit + slip) / WHEEL_SEPARATION_M,
+        ),
+        timing=max(response.latency_s - earliest, latest - response.latency_s) + trapezoid,
+        carry=decay(lag, dt),
+        fresh=decay(lag, dt - latest) if dt > latest else 1.0,
+        latency_s=response.latency_s,
+        dt=dt,
+        new_after_s=min(response.latency_s, earliest),
+        v_max=float(v_max),
+        omega_max=float(omega_max),
+    )

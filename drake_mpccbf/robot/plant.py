@@ -1,7 +1,8 @@
 """The robot that ``simulate`` and the emulator drive: ``ideal``, or the TurtleBot3 Burger as it really is.
 
-``ideal`` is eq. (1) with the command applied at once within the input box. ``turtlebot3`` follows a
-``/cmd_vel`` command down the Burger's own chain, stepped every ``PLANT_TICK_S`` (10 ms):
+``PlantConfig`` (a scenario's ``plant``) picks the model and sets its parameters. ``ideal`` is eq. (1) with the
+command applied at once within the input box. ``turtlebot3`` follows a ``/cmd_vel`` command down the Burger's own
+chain, stepped every ``PLANT_TICK_S`` (10 ms):
 
 1. **Latency.** The firmware has the command ``command_latency_s`` after it was sent (Wi-Fi, the ROS 2 node,
    the serial link). An assumption: no figure is published.
@@ -19,7 +20,7 @@
    (``over_limit: reject``); ``clamp`` is the kinder reading. The firmware's 337 is the Waffle's XM430 limit.
 5. **The wheels** follow their goals with a first-order lag (``wheel_lag_s``, an assumption).
 6. **The pose** integrates the wheels' speeds over the ground, v = (w_l + w_r) / 2 and omega = (w_r - w_l) / L,
-   with ``dynamics.unicycle_step`` over each tick, at the mean of the tick's first and last speeds. Over the
+   with ``kinematics.unicycle_step`` over each tick, at the mean of the tick's first and last speeds. Over the
    ground each wheel makes (1 - ``wheel_slip``) of what it turns (an assumption).
 7. **The odometry** (what /odom reports: ROBOTIS-GIT/turtlebot3 ``turtlebot3_node/src/odometry.cpp``) integrates
    what the wheels turn, slip included, with its heading from the IMU (``odometry.use_imu: true`` in the
@@ -28,62 +29,87 @@
    midpoint; this plant steps the odometry like the pose, so that without slip and bias both are one.
 
 So the commands that reach the wheels unchanged form the polygon |v| + (L / 2) |omega| <= 0.2097 m/s
-(``wheel_limit_speed``): at full speed the Burger cannot turn, and 0.22 m/s is out of reach.
+(``model.wheel_limit_speed``): at full speed the Burger cannot turn, and 0.22 m/s is out of reach.
 
 The state is one flat vector, so a Drake system can keep it as discrete state:
 [x, y, theta, w_l, w_r, goal_l, goal_r, tick, the odometry's x, y, theta, then the commands in flight, oldest
 first (2 per tick of latency)] ([m, m, rad, m/s, m/s, units, units, -, m, m, rad, m/s and rad/s]).
 """
 
-from __future__ import annotations
-
+import dataclasses as dc  # no "from __future__ import annotations": yaml_load_typed reads field types
 import math
 
 import numpy as np
 
-from drake_mpccbf.dynamics import COMMAND_RESOLUTION, WHEEL_SEPARATION_M, saturate, unicycle_step, wrap_angle
-from drake_mpccbf.response import ErrorModel, decay
-from drake_mpccbf.scenario import PLANT_TICK_S, ControllerConfig, PlantConfig, RobotLimits, ScenarioError, whole_ticks
+from drake_mpccbf.robot.clock import FIRMWARE_PERIOD_TICKS, PLANT_TICK_S, whole_ticks
+from drake_mpccbf.robot.kinematics import WHEEL_SEPARATION_M, saturate, unicycle_step, wrap_angle
+from drake_mpccbf.robot.limits import UNITS_PER_M_S, RobotLimits, node_command, requested_goals
 
-WHEEL_RADIUS_M = 0.033  # burger_info.wheel_radius
-TURNING_RADIUS_M = 0.080  # burger_info.turning_radius
-MOTOR_RPM = 61  # TurtleBot3Core::begin, the Burger's model_motor_rpm
-UNITS_PER_M_S = 1263.632956882  # VELOCITY_CONSTANT_VALUE: Dynamixel velocity units (0.229 rpm) per m/s at the wheel
-FIRMWARE_WHEEL_CLAMP = 337  # LIMIT_X_MAX_VELOCITY [units]
-FIRMWARE_PERIOD_TICKS = 2  # INTERVAL_MS_TO_CONTROL_MOTOR = 20 ms, in PLANT_TICK_S
-FIRMWARE_V_MAX = WHEEL_RADIUS_M * 2 * math.pi * MOTOR_RPM / 60  # 0.2108 m/s
-FIRMWARE_OMEGA_MAX = FIRMWARE_V_MAX / TURNING_RADIUS_M  # 2.635 rad/s
+PLANT_MODELS = ("ideal", "turtlebot3")
+OVER_LIMIT_RULES = ("reject", "clamp")
+LIDAR_DRIVERS = ("ros", "ld08")
+ODOMETRY_HEADINGS = ("imu", "wheels")
+WHEEL_SLIP_MAX = 0.5  # |slip| beyond this is no wheel rolling on a floor
+
+
+@dc.dataclass
+class PlantConfig:
+    """The robot that ``simulate`` and the emulator drive (the plants below).
+
+    ``ideal``: eq. (1), the command applied at once and exactly within ``robot``'s box (the paper's setting).
+    ``turtlebot3``: the Burger as its ROS 2 node, OpenCR firmware and XL430 motors make it; the limits are the
+    firmware's and the motors' (docs/plant.md), the parameters below are assumptions (not published).
+    """
+
+    model: str = "ideal"  # "ideal" or "turtlebot3"
+    command_latency_s: float = 0.05  # /cmd_vel sent -> the firmware has it [s]; a multiple of PLANT_TICK_S
+    wheel_lag_s: float = 0.1  # first-order time constant of each wheel's speed toward its goal [s]
+    over_limit: str = "reject"  # a wheel goal above the motor's Velocity Limit: "reject" (kept) or "clamp"
+    velocity_limit: int = 265  # the XL430-W250's Velocity Limit register [0.229 rpm], its default
+    # The odometry (turtlebot3 only; assumptions, docs/plant.md). wheel_slip [left, right]: the share of each
+    # wheel's turned distance it does not make over the ground (slip, or a tyre under the nominal 0.033 m radius;
+    # negative: over it); the odometry counts it all. gyro_bias_rad_s: the IMU's yaw-rate bias, which the
+    # odometry's heading integrates with odometry_heading "imu" (the Burger's odometry.use_imu: true), not
+    # with "wheels" (the heading from the wheels' difference).
+    wheel_slip: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])
+    gyro_bias_rad_s: float = 0.0
+    odometry_heading: str = "imu"
+    # The LiDAR (turtlebot3 only). lidar_sweep: each beam is taken from where the robot is as the sensor turns
+    # (one sweep per lidar.period, the LDS-02's about 5 Hz); false: the whole scan at one instant.
+    # scan_latency_s: the sweep's last beam -> the scan reaches the estimator (driver, DDS, Wi-Fi; an assumption).
+    # lidar_driver: how /scan lists and stamps its beams. "ros": sensor_msgs' convention, the sensor turning
+    # counter-clockwise in the order of ranges, stamped at its first beam. "ld08": ROBOTIS' LDS-02 driver, the
+    # sensor turning clockwise with ranges listed counter-clockwise (ranges[0] taken last), stamped when the
+    # driver publishes, lidar_stamp_delay_s after the last beam (its 10 ms poll: half of it on average, an
+    # assumption; the rest of scan_latency_s is the transport). docs/plant.md.
+    lidar_sweep: bool = True
+    scan_latency_s: float = 0.03
+    lidar_driver: str = "ros"
+    lidar_stamp_delay_s: float = 0.005
+
+    def odometry_drifts(self) -> bool:
+        """Whether the odometry can leave the true pose (the turtlebot3 plant with slip, or a gyro bias it uses)."""
+        gyro = self.odometry_heading == "imu" and self.gyro_bias_rad_s != 0.0
+        return self.model == "turtlebot3" and (any(s != 0.0 for s in self.wheel_slip) or gyro)
+
+    def scan_timing(self, lidar_period: float) -> tuple[float, float]:
+        """(sweep duration, latency) [s] of the plant's scans: the turtlebot3's sweep takes a scan period and
+        reaches the estimator ``scan_latency_s`` after its last beam; the ideal plant's is one instant, at once."""
+        if self.model != "turtlebot3":
+            return 0.0, 0.0
+        return (lidar_period if self.lidar_sweep else 0.0), self.scan_latency_s
+
+    def scan_driver(self) -> str:
+        """How the plant's /scan lists and stamps its beams: ``lidar_driver`` on the turtlebot3 plant; the ideal
+        plant's scan, one instant, is the convention's (``ros``)."""
+        return self.lidar_driver if self.model == "turtlebot3" else "ros"
+
+    def lidar_turns_clockwise(self) -> bool:
+        """Whether the plant's LiDAR takes its beams clockwise, from the last listed to the first (``ld08``)."""
+        return self.scan_driver() == "ld08"
+
+
 _POSE, _WHEELS, _GOALS, _TICK, _ODOMETRY, _IN_FLIGHT = slice(0, 3), slice(3, 5), slice(5, 7), 7, slice(8, 11), 11
-
-
-def wheel_limit_speed(config: PlantConfig) -> float:
-    """The largest wheel speed [m/s] the motors accept: |v| + (L / 2) |omega| must stay under it."""
-    return config.velocity_limit / UNITS_PER_M_S
-
-
-def node_command(commands: np.ndarray) -> np.ndarray:
-    """[v, omega] (..., 2) as the TurtleBot3's ROS 2 node hands them to the OpenCR: ``static_cast<int32_t>`` of
-    100 u, then times 0.01 in the firmware, so truncated toward zero (0.29 becomes 0.28: 0.29 x 100 is
-    28.999...); NaN as 0."""
-    u = np.nan_to_num(np.asarray(commands, dtype=float), nan=0.0)
-    return np.trunc(u * 100.0) * 0.01
-
-
-def _requested_goals(node: np.ndarray) -> np.ndarray:
-    """The firmware's wheel goals [units] (..., 2) for node commands (..., 2), before the motors' limit."""
-    v = np.clip(node[..., 0], -FIRMWARE_V_MAX, FIRMWARE_V_MAX)
-    half = 0.5 * WHEEL_SEPARATION_M * np.clip(node[..., 1], -FIRMWARE_OMEGA_MAX, FIRMWARE_OMEGA_MAX)
-    wheels = np.stack([v - half, v + half], axis=-1)
-    return np.trunc(np.clip(wheels * UNITS_PER_M_S, -FIRMWARE_WHEEL_CLAMP, FIRMWARE_WHEEL_CLAMP))
-
-
-def within_wheel_limits(commands: np.ndarray, config: PlantConfig) -> np.ndarray:
-    """Whether each command [v, omega] (..., 2), truncated by the node, reaches the wheels neither clamped by the
-    firmware nor refused by the motors, shape (...). The polygon |v| + (L / 2) |omega| <= ``wheel_limit_speed``
-    is sufficient; the truncation lets a little more through (0.215 m/s becomes 0.21, 265 units)."""
-    node = node_command(commands)
-    unclamped = (np.abs(node[..., 0]) <= FIRMWARE_V_MAX) & (np.abs(node[..., 1]) <= FIRMWARE_OMEGA_MAX)
-    return unclamped & np.all(np.abs(_requested_goals(node)) <= config.velocity_limit, axis=-1)
 
 
 def latency_ticks(config: PlantConfig) -> int:
@@ -146,7 +172,7 @@ def firmware_wheel_goals(command: np.ndarray, previous: np.ndarray, config: Plan
     ``previous`` (2,) are the goals they held: a goal over the Velocity Limit is refused, so it stays
     (``over_limit: reject``), or is cut to the limit (``clamp``).
     """
-    goals = _requested_goals(node_command(command))
+    goals = requested_goals(node_command(command))
     over = np.abs(goals) > config.velocity_limit
     if config.over_limit == "clamp":
         return np.where(over, np.sign(goals) * config.velocity_limit, goals)
@@ -212,77 +238,6 @@ def _moved(pose: np.ndarray, velocity: np.ndarray, duration_s: float) -> np.ndar
     pose = unicycle_step(pose, velocity, duration_s)
     pose[2] = wrap_angle(pose[2])
     return pose
-
-
-def error_model(config: PlantConfig, controller: ControllerConfig, limits: RobotLimits) -> ErrorModel | None:
-    """The terms of the bound on how far this plant can be from the controller's prediction
-    (``response.ErrorModel``; derived in docs/plant.md, checked against the plant in tests/test_response.py); None
-    for the ideal plant and a controller without a response model, which is exact.
-
-    For turtlebot3 it needs every command within the wheel limits, the controller's lag the plant's and its
-    latency between the plant's and that plus the firmware's loop. The velocity [v, omega] the model integrates
-    then differs from the plant's by
-
-    - the truncation: under q = 0.01 (the node) + one Dynamixel unit per wheel, at every instant;
-    - the wheels' slip: each wheel makes |slip| w_max less or more over the ground than it turns (w_max the
-      input set's wheel speed), so v by max |slip| w_max and omega by 2 max |slip| w_max / L, at every instant
-      (added to q; the gyro's bias is in the odometry only, and the pose at a sample is exact in its frame);
-    - one pulse per command change Du whose integral is at most |Du| ``timing``: the firmware takes a command
-      0-10 ms after it arrives (set the latency halfway: 5 ms either way), and the plant's trapezoid over a
-      tick lags the exact response by (tick / 2) coth(tick / 2 lag) - lag (under 0.1 ms; half a tick at lag 0);
-      of a pulse whose change took over by ``latest`` after its sample, a part e^{-(dt - latest) / lag} is still
-      to come at the next sample (``fresh``), and a part e^{-dt / lag} of what is pending then one more dt later
-      (``carry``).
-
-    Raises ScenarioError for a configuration the bound does not cover.
-    """
-    response = controller.response
-    if config.model != "turtlebot3":
-        if response.latency_s or response.lag_s:
-            raise ScenarioError("'controller.response': the ideal plant answers at once; a latency or lag it "
-                                "does not have is a model error the bound does not cover")  # fmt: skip
-        return None
-    if abs(response.lag_s - config.wheel_lag_s) > 1e-12:
-        raise ScenarioError(f"'controller.response.lag_s' must be the plant's wheel lag ({config.wheel_lag_s} s) "
-                            f"for controller.response.bound_error, got {response.lag_s}")  # fmt: skip
-    gap = (FIRMWARE_PERIOD_TICKS - 1) * PLANT_TICK_S  # a command waits at most this for the firmware's loop
-    earliest, latest = config.command_latency_s, config.command_latency_s + gap
-    if not earliest - 1e-12 <= response.latency_s <= latest + 1e-12:
-        raise ScenarioError(f"'controller.response.latency_s' must be within [{earliest:g}, {latest:g}] s (the "
-                            f"plant's latency to it plus the firmware's loop) for controller.response.bound_error, "
-                            f"got {response.latency_s}")  # fmt: skip
-    wheel_limit = wheel_limit_speed(config)
-    if limits.wheel_speed_max > wheel_limit + 1e-12:
-        raise ScenarioError(f"'robot.wheel_speed_max' must be at most the motors' {wheel_limit:.4f} m/s for "
-                            f"controller.response.bound_error: a refused command is no small error; got "
-                            f"{limits.wheel_speed_max}")  # fmt: skip
-    if abs(limits.wheel_separation - WHEEL_SEPARATION_M) > 1e-12:
-        raise ScenarioError(f"'robot.wheel_separation' must be the Burger's {WHEEL_SEPARATION_M} m for "
-                            f"controller.response.bound_error, got {limits.wheel_separation}")  # fmt: skip
-    outside = ~within_wheel_limits(limits.input_vertices(), config)
-    if outside.any():
-        raise ScenarioError(f"'robot': the input set's corner {limits.input_vertices()[outside][0].tolist()} is "
-                            "clamped or refused by this plant's firmware or motors: controller.response."
-                            "bound_error needs every command to reach the wheels")  # fmt: skip
-    dt, lag, tick = controller.dt, response.lag_s, PLANT_TICK_S
-    v_max, omega_max = np.abs(limits.input_vertices()).max(axis=0)
-    unit = 1.0 / UNITS_PER_M_S
-    slip = max(abs(s) for s in config.wheel_slip) * limits.wheel_speed_max
-    trapezoid = 0.5 * tick / math.tanh(0.5 * tick / lag) - lag if lag > 0 else 0.5 * tick
-    return ErrorModel(
-        truncation=(
-            COMMAND_RESOLUTION + unit + slip,
-            COMMAND_RESOLUTION + 2.0 * (unit + slip) / WHEEL_SEPARATION_M,
-        ),
-        timing=max(response.latency_s - earliest, latest - response.latency_s) + trapezoid,
-        carry=decay(lag, dt),
-        fresh=decay(lag, dt - latest) if dt > latest else 1.0,
-        latency_s=response.latency_s,
-        dt=dt,
-        new_after_s=min(response.latency_s, earliest),
-        v_max=float(v_max),
-        omega_max=float(omega_max),
-    )
 
 
 def ideal_velocity(command: np.ndarray, limits: RobotLimits) -> np.ndarray:
