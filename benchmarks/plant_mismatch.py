@@ -147,7 +147,7 @@ def cell(row: dict, errors: bool = False) -> str:
 
 
 def markdown(rows: list[dict]) -> str:
-    """The two tables of docs/plant.md: what the mismatch costs, and what each compensation buys."""
+    """The two tables of docs/design/robot.md: what the mismatch costs, and what each compensation buys."""
     by = {(r["scenario"], r["perception"], r["variant"]): r for r in rows}
     out = []
     for title, columns, errors in (

@@ -5,7 +5,7 @@
 For every run it reports whether the goal was reached and why not, min h against the true obstacles, the
 keep-out entries the robot's own motion caused and its moves toward an obstacle while inside a keep-out
 (runs.metrics.own_motion_violations), collisions of the footprint, and the sensor's verdicts. Writes
-``sensor_faults.json``, ``sensor_faults.md`` (the table in docs/sensor-health.md) and ``timeline.png``
+``sensor_faults.json``, ``sensor_faults.md`` (the table in docs/design/sensor-health.md) and ``timeline.png``
 (what the controller did at every sample of every run).
 """
 

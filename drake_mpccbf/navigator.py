@@ -139,7 +139,7 @@ class Navigator:
           scan: with ``perception: lidar``, required: the newest sweep (its ``stamp`` <= t, newer than the
             last one given), or ``NO_SCAN`` when none arrived since the last step. A sweep taken over time (its
             ``time_increment`` not 0; ``LaserScan``) is undistorted with the poses given at the steps,
-            linear between them: 0.1 s apart, coarser than a robot's odometry (docs/plant.md measures it).
+            linear between them: 0.1 s apart, coarser than a robot's odometry (docs/design/robot.md measures it).
           obstacles: with ``perception: oracle``, required: what is known at t: ``ObstacleList(stamp, (...))``,
             ``ObstacleList(stamp)`` (looked, nothing there) or ``NOT_OBSERVED`` (not known yet: the robot waits).
         Returns:
@@ -210,7 +210,7 @@ class Navigator:
             warnings.warn(
                 f"a scan could not be judged ({report.health.reason or 'nothing the sensor should see'}): with "
                 "no walls in range and nothing confirmed, a dead LiDAR looks like this empty world "
-                "(docs/sensor-health.md)",
+                "(docs/design/sensor-health.md)",
                 SensorWarning,
                 stacklevel=3,
             )

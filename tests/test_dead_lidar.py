@@ -1,5 +1,5 @@
 """The LiDAR dies mid-run: the last view's keep-out grows with its age, and the blind robot keeps out of every
-keep-out circle by ground truth, a mover walking into it included (docs/sensor-health.md)."""
+keep-out circle by ground truth, a mover walking into it included (docs/design/sensor-health.md)."""
 
 import numpy as np
 import pytest

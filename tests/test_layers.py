@@ -1,4 +1,4 @@
-"""The layer map of pyproject.toml ([tool.importlinter], drawn in docs/architecture.md) holds."""
+"""The layer map of pyproject.toml ([tool.importlinter], drawn in docs/design/architecture.md) holds."""
 
 import pathlib
 import shutil

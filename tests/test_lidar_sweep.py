@@ -63,7 +63,7 @@ def test_a_sweep_takes_each_beam_at_its_own_time():
 
 def test_a_clockwise_sweep_lists_its_beams_against_the_turn_and_is_undistorted_all_the_same():
     """The LDS-02 turns clockwise and its driver lists the beams counter-clockwise: ranges[0] is taken last and
-    stamps the scan, beam i a time_increment before beam i - 1 (docs/plant.md)."""
+    stamps the scan, beam i a time_increment before beam i - 1 (docs/design/robot.md)."""
     scan = swept(clockwise=True)
     last = 1.0 + 0.2 * 359 / 360
     assert scan.stamp == pytest.approx(last) and scan.time_increment == pytest.approx(-0.2 / 360)
@@ -214,7 +214,7 @@ BURGER = list(BURGER_COMPENSATED)
 
 def test_undistortion_halves_the_estimators_error_on_the_burger():
     """paper-dynamic on the Burger with its sweeping LiDAR, by ground truth: the estimates are about as good as
-    an instant scan's with undistortion, and several times worse without (docs/plant.md has the table)."""
+    an instant scan's with undistortion, and several times worse without (docs/design/robot.md has the table)."""
     from drake_mpccbf.simulation import simulate
 
     def rmse(*extra: str) -> float:

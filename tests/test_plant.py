@@ -365,7 +365,7 @@ def test_the_cbf_qp_solves_within_the_wheel_limit_and_the_fallback_searches_it(o
 
 def test_planning_within_the_wheel_limit_drives_the_burger_to_the_goal_with_every_command_applied():
     """The mismatch's first fix: paper-dynamic on the turtlebot3 plant, which stood and was run into with the
-    shipped controller's commands (docs/plant.md), is reached, clear, with no command refused or clamped."""
+    shipped controller's commands (docs/design/robot.md), is reached, clear, with no command refused or clamped."""
     from drake_mpccbf.simulation import simulate
 
     scenario = load_scenario("paper-dynamic", ["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097"])

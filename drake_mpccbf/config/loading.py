@@ -25,8 +25,8 @@ BURGER_COMPENSATED = (
     "controller.response.latency_s=0.055",  # and the command's latency
     "controller.response.bound_error=true",  # keep the first step's condition within the prediction's bound
 )
-"""Overrides: the turtlebot3 plant at its defaults, with the controller's full compensation for it (docs/plant.md);
-``load_scenario(name, [*BURGER_COMPENSATED, ...])``, or ``--set`` each on the command line."""
+"""Overrides: the turtlebot3 plant at its defaults, with the controller's full compensation for it
+(docs/design/robot.md); ``load_scenario(name, [*BURGER_COMPENSATED, ...])``, or ``--set`` each on the command line."""
 
 
 _SCENARIO_PACKAGE = "drake_mpccbf.config.scenarios"

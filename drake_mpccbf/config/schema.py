@@ -86,7 +86,7 @@ class LidarConfig:
     seed: int = 0
     # A sensor noisier than estimator.measurement_std, or losing so many beams that an obstacle may be confirmed
     # only inside its keep-out, is refused before work; true simulates one on purpose (a fault study: the health
-    # monitor must catch it, docs/sensor-health.md). Every summary records it.
+    # monitor must catch it, docs/design/sensor-health.md). Every summary records it.
     fault_injection: bool = False
 
 

@@ -77,7 +77,8 @@ IPOPT_SETTINGS = {
     "acceptable_dual_inf_tol": 1e-3,
     "max_iter": 300,
     # The adaptive barrier update's probing oracle: one extra back-solve per iteration instead of the quality
-    # function's search (20-25 % less time per solve on this problem, the same closed loops; docs/performance.md).
+    # function's search (20-25 % less time per solve on this problem, the same closed loops;
+    # docs/results/performance.md).
     "mu_oracle": "probing",
 }
 
@@ -307,7 +308,7 @@ class MpcCbfProblem:
 
 
 def _nlp_solver(config: ControllerConfig) -> tuple[IpoptSolver | SnoptSolver, SolverOptions]:
-    """IPOPT (the default) or SNOPT, with the options of docs/performance.md."""
+    """IPOPT (the default) or SNOPT, with the options of docs/results/performance.md."""
     options = SolverOptions()
     if config.solver == "snopt":
         solver = SnoptSolver()

@@ -20,7 +20,7 @@ beyond that surface (a shorter return is something in front, which is fine).
   that dies in front of a tracked obstacle stays caught after the tracker has
   dropped that obstacle's track. In an open world with nothing tracked, an
   empty world and a dead sensor give the same scan; the package then takes the
-  scan at its word (docs/sensor-health.md says so plainly).
+  scan at its word (docs/design/sensor-health.md says so plainly).
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ class RobotLimits:
     """Actuator limits of the differential-drive robot (TurtleBot3 Burger): the input set the controller plans in.
 
     The box |v| <= v_max, |omega| <= omega_max, cut by the wheel limit |v| + (wheel_separation / 2) |omega| <=
-    wheel_speed_max (each wheel's speed v -+ omega L / 2; the real Burger's is 0.2097 m/s, docs/plant.md).
+    wheel_speed_max (each wheel's speed v -+ omega L / 2; the real Burger's is 0.2097 m/s, docs/design/robot.md).
     """
 
     v_max: float = 0.22  # |v| bound [m/s]

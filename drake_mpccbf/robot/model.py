@@ -43,7 +43,7 @@ class ResponseConfig:
     With a lag the MPC's state is augmented with the body velocity, and its first step starts where the robot
     will be when the command arrives. Set them to the robot's (``plant``'s, or ``drake-mpccbf fit-plant``'s).
     ``bound_error`` then also covers what the model leaves out (truncation, the firmware's loop, one Euler step
-    per span), with the bound derived in docs/plant.md.
+    per span), with the bound derived in docs/design/robot.md.
     """
 
     latency_s: float = 0.0  # command sent -> it takes over [s]; at most controller.dt
@@ -122,7 +122,7 @@ class ModelError:
 @dc.dataclass(frozen=True)
 class ErrorModel:
     """The terms of the bound on what the controller's model leaves out (``error_model`` builds it from the
-    plant and the controller's model; docs/plant.md derives it).
+    plant and the controller's model; docs/design/robot.md derives it).
 
     Attributes:
       truncation: how far the velocity applied can be from the command at any time, [v, omega] [m/s, rad/s].
@@ -231,8 +231,8 @@ def within_wheel_limits(commands: np.ndarray, config: "PlantConfig") -> np.ndarr
 def error_model(plant: "PlantConfig", response: ResponseConfig, limits: RobotLimits, *, dt: float) -> ErrorModel | None:
     """The terms of the bound on how far ``plant`` can be from the prediction of the controller's model
     ``response``, for the input set ``limits`` and the sample period ``dt`` [s] (``ErrorModel``; derived in
-    docs/plant.md, checked against the plant in tests/test_response.py); None for the ideal plant and a controller
-    without a response model, which is exact.
+    docs/design/robot.md, checked against the plant in tests/test_response.py); None for the ideal plant and a
+    controller without a response model, which is exact.
 
     For turtlebot3 it needs every command within the wheel limits, the controller's lag the plant's and its
     latency between the plant's and that plus the firmware's loop. The velocity [v, omega] the model integrates

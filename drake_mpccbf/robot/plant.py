@@ -58,7 +58,7 @@ class PlantConfig:
 
     ``ideal``: eq. (1), the command applied at once and exactly within ``robot``'s box (the paper's setting).
     ``turtlebot3``: the Burger as its ROS 2 node, OpenCR firmware and XL430 motors make it; the limits are the
-    firmware's and the motors' (docs/plant.md), the parameters below are assumptions (not published).
+    firmware's and the motors' (docs/design/robot.md), the parameters below are assumptions (not published).
     """
 
     model: str = "ideal"  # "ideal" or "turtlebot3"
@@ -66,7 +66,7 @@ class PlantConfig:
     wheel_lag_s: float = 0.1  # first-order time constant of each wheel's speed toward its goal [s]
     over_limit: str = "reject"  # a wheel goal above the motor's Velocity Limit: "reject" (kept) or "clamp"
     velocity_limit: int = 265  # the XL430-W250's Velocity Limit register [0.229 rpm], its default
-    # The odometry (turtlebot3 only; assumptions, docs/plant.md). wheel_slip [left, right]: the share of each
+    # The odometry (turtlebot3 only; assumptions, docs/design/robot.md). wheel_slip [left, right]: the share of each
     # wheel's turned distance it does not make over the ground (slip, or a tyre under the nominal 0.033 m radius;
     # negative: over it); the odometry counts it all. gyro_bias_rad_s: the IMU's yaw-rate bias, which the
     # odometry's heading integrates with odometry_heading "imu" (the Burger's odometry.use_imu: true), not
@@ -81,7 +81,7 @@ class PlantConfig:
     # counter-clockwise in the order of ranges, stamped at its first beam. "ld08": ROBOTIS' LDS-02 driver, the
     # sensor turning clockwise with ranges listed counter-clockwise (ranges[0] taken last), stamped when the
     # driver publishes, lidar_stamp_delay_s after the last beam (its 10 ms poll: half of it on average, an
-    # assumption; the rest of scan_latency_s is the transport). docs/plant.md.
+    # assumption; the rest of scan_latency_s is the transport). docs/design/robot.md.
     lidar_sweep: bool = True
     scan_latency_s: float = 0.03
     lidar_driver: str = "ros"

@@ -161,7 +161,7 @@ def sensor_summary(signals: dict, reports: dict, ages: dict) -> dict:
         "warning": (
             f"{unverifiable} of {len(verdicts)} scans could not be judged: nothing the "
             "sensor should see (no walls in range, nothing confirmed), so a dead LiDAR would look like this "
-            "empty world (docs/sensor-health.md)"
+            "empty world (docs/design/sensor-health.md)"
             if unverifiable
             else ""
         ),

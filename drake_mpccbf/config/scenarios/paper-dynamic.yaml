@@ -1,12 +1,12 @@
 # Paper Sec. 3.4: obstacle from (3, 3) at 0.1 m/s heading -3pi/4, head-on toward the robot.
-# Every parameter is written out; see README.md "Writing a scenario" for the meaning of each key.
+# Every parameter is written out; see docs/guide/scenarios.md for the meaning of each key.
 description: "Paper Sec. 3.4: obstacle from (3, 3) at 0.1 m/s heading -3pi/4, head-on toward the robot."
 robot:                      # TurtleBot3 Burger (paper Table 1)
   v_max: 0.22               # [m/s]
   omega_max: 2.84           # [rad/s]
-  wheel_speed_max: .inf     # [m/s] |v| + (L/2)|omega| <= it; the real Burger's wheels: 0.2097 (docs/plant.md)
+  wheel_speed_max: .inf     # [m/s] |v| + (L/2)|omega| <= it; the real Burger's wheels: 0.2097 (docs/design/robot.md)
   wheel_separation: 0.16    # L [m]
-plant:                      # the robot simulated (docs/plant.md)
+plant:                      # the robot simulated (docs/design/robot.md)
   model: ideal              # eq. (1), the command applied at once (paper); turtlebot3: the Burger's firmware and motors
   command_latency_s: 0.05   # [s] turtlebot3: command sent -> firmware (an assumption)
   wheel_lag_s: 0.1          # [s] turtlebot3: first-order lag of each wheel (an assumption)
@@ -35,7 +35,7 @@ controller:
   max_obstacles: 3          # DCBF rows reserved per step (the nearest obstacles are kept)
   drop_inactive_obstacles: true  # leave out obstacles whose DCBF rows cannot bind within the horizon
   accept_feasible_reference: true  # a reference that already meets every constraint is the optimum (cost 0): no solve
-  solver: ipopt             # ipopt (default), snopt, or sqp (docs/performance.md)
+  solver: ipopt             # ipopt (default), snopt, or sqp (docs/results/performance.md)
   sqp:                      # used when solver: sqp
     iterations: 1           # QPs per warm-started step (1: real-time iteration)
     cold_iterations: 20     # the most QPs without a previous plan
@@ -44,11 +44,11 @@ controller:
     hessian_floor: 1.0e-6   # eigenvalue floor of the convexified Lagrangian Hessian blocks
   max_solve_time_s: 0.5     # [s] IPOPT's max_cpu_time; a slower solve falls back
   kind: mpc_cbf             # mpc_cbf, or cbf_qp: the OSQP CBF-QP baseline (same planner, same checks)
-  barrier: viability        # viability: the kernel's V = W - R (docs/viability.md); distance: h = |p - c|^2 - R^2
+  barrier: viability        # viability: the kernel's V = W - R (docs/design/viability.md); distance: h = |p - c|^2 - R^2
   cbf_qp:
     lookahead: 0.1          # [m] the baseline's barrier point ahead of the robot centre
     weights: [1.0, 0.02]    # W diagonal on [v, omega] - nominal (steering is cheap)
-  response:                 # the controller's model of the robot's answer (docs/plant.md); zeros: eq. (1), the paper
+  response:                 # the controller's model of the robot's answer (docs/design/robot.md); zeros: eq. (1), the paper
     latency_s: 0.0          # [s] command sent -> it takes over, <= dt; the Burger: plant.command_latency_s + 0.005
     lag_s: 0.0              # [s] first-order lag of [v, omega]; the Burger: plant.wheel_lag_s
     bound_error: false      # keep the first step's condition for every pose the model may miss (turtlebot3 plant)
@@ -90,7 +90,7 @@ estimator:
   acceleration_std: 0.05    # [m/s^2]
   measurement_std: 0.01     # [m]
   undistort: true           # each beam placed with the pose when it was taken (a turning sensor on a moving robot)
-sensor_health:              # what a healthy LiDAR must show (docs/sensor-health.md)
+sensor_health:              # what a healthy LiDAR must show (docs/design/sensor-health.md)
   min_return_fraction: 0.7  # of the beams that should return (walls, confirmed tracks)
   min_expected_beams: 5     # fewer: the scan cannot be judged (an open world with nothing tracked)
   range_tolerance: 0.1      # [m] a return beyond the surface it should hit, by more than this, is missing
