@@ -54,6 +54,12 @@ WORKERS_PER_CPU = 4  # local processes beyond this many per CPU only share the C
 
 # What loading a user's scenario text and overrides can raise besides ScenarioError (YAML the schema check
 # does not catch, pydrake's typed loader): all of it is a problem of that input.
+# The optional extras (pyproject.toml) and the modules each brings; a verb that needs one checks for it first.
+EXTRAS = {
+    "hardware": ("cyclonedds", "mcap", "mcap_ros2"),  # hil, turtlebot3-emulator, fit-plant, simulate --bag
+    "cluster": ("distributed",),  # compare --scheduler (Dask)
+    "kernels": ("hj_reachability", "jax"),  # kernels (the JAX level-set solve)
+}
 _SCENARIO_PROBLEMS = (ScenarioError, yaml.YAMLError, ValueError, TypeError, RuntimeError, RecursionError)
 
 
@@ -291,8 +297,20 @@ def _meshcat(args: argparse.Namespace):
 # ---------------------------------------------------------------- commands: prepare (checks), then work
 
 
+def _require_extra(extra: str, what: str) -> None:
+    """Refuse ``what`` before any work when a module of the optional ``extra`` is not installed."""
+    missing = [name for name in EXTRAS[extra] if importlib.util.find_spec(name) is None]
+    if missing:
+        raise UsageError(
+            f"{what} needs the '{extra}' extra ({missing[0]} is not installed): pip install '.[{extra}]' in a "
+            "checkout of drake_mpccbf (the test command's '.[test]' installs every extra)"
+        )
+
+
 def _simulate(args: argparse.Namespace) -> Work:
     scenario = _load_scenario(args.scenario, args.set)
+    if args.bag:
+        _require_extra("hardware", "--bag")
     _check_meshcat_port(args)
     out = prepare_output_folder(args.out, RUN_ARTEFACTS, args.force)
 
@@ -355,6 +373,7 @@ def _verify(args: argparse.Namespace) -> Work:
 
 
 def _kernels(args: argparse.Namespace) -> Work:
+    _require_extra("kernels", "kernels")
     from drake_mpccbf.cache import ENVIRONMENT, why_unwritable
     from drake_mpccbf.viability.build import MEMORY_FRACTION, machine_memory, memory_estimate
     from drake_mpccbf.viability.kernel import SHIPPED, cache_folder, spec_for
@@ -380,13 +399,6 @@ def _kernels(args: argparse.Namespace) -> Work:
         raise UsageError(f"the tables' folder {folder} cannot be written ({reason}): {how}")
     target = folder / f"{spec.key()}.npz"
     out = prepare_output_folder(args.out, KERNEL_ARTEFACTS, args.force)
-    try:
-        import hj_reachability  # noqa: F401
-        import tqdm  # noqa: F401
-    except ImportError as error:
-        raise UsageError(
-            f"building kernels needs the 'kernels' extra ({error}): pip install 'drake-mpccbf[kernels]'"
-        ) from error
 
     def work() -> int:
         from drake_mpccbf.viability.build import build_tables
@@ -409,6 +421,7 @@ def _kernels(args: argparse.Namespace) -> Work:
 
 
 def _emulator(args: argparse.Namespace) -> Work:
+    _require_extra("hardware", "turtlebot3-emulator")
     scenario = _load_scenario(args.scenario, args.set)
     _check_domain_id()
     config = _dds_config(args)
@@ -440,6 +453,7 @@ def _emulator(args: argparse.Namespace) -> Work:
 
 
 def _hil(args: argparse.Namespace) -> Work:
+    _require_extra("hardware", "hil")
     scenario = _load_scenario(args.scenario, args.set)
     _check_domain_id()
     if args.transport == "rclpy":
@@ -535,6 +549,7 @@ def _compare(args: argparse.Namespace) -> Work:
             raise UsageError(f"{label}: {error}") from error
         _with_kernel_tables(with_controller(base, controller), label)
     if args.scheduler is not None:
+        _require_extra("cluster", "--scheduler")
         try:
             check_scheduler(args.scheduler)
         except SchedulerError as error:
@@ -568,6 +583,7 @@ def _scenarios(args: argparse.Namespace) -> Work:
 
 
 def _fit_plant(args: argparse.Namespace) -> Work:
+    _require_extra("hardware", "fit-plant")
     from drake_mpccbf.hardware.bag import BagError
     from drake_mpccbf.hardware.plant_fit import PlantFitError, fit_recorded_run, read_recorded_run
 

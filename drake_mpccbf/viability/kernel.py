@@ -259,7 +259,7 @@ def load_tables(spec: KernelSpec) -> KernelTables:
             return KernelTables.load(folder / name, spec)
     raise KernelTablesMissing(
         f"no viability kernel tables for inputs {spec.input_vertices}, dt {spec.dt} s (key {spec.key()}): "
-        "build them with `drake-mpccbf kernels` (needs the 'kernels' extra: pip install 'drake-mpccbf[kernels]')"
+        "build them with `drake-mpccbf kernels` (needs the 'kernels' extra: pip install '.[kernels]' in a checkout)"
     )
 
 
