@@ -17,7 +17,7 @@ from drake_mpccbf.config import (
 from drake_mpccbf.robot import limits, plant
 from drake_mpccbf.robot.model import wheel_limit_speed, within_wheel_limits
 from drake_mpccbf.systems import DifferentialDriveRobot
-from drake_mpccbf.viability.kernel import KernelSpec, spec_for
+from drake_mpccbf.viability.kernel import spec_for
 
 BURGER = PlantConfig(model="turtlebot3")
 
@@ -71,7 +71,7 @@ def test_commands_reach_the_wheels_after_the_latency_and_with_the_lag():
     speeds = []
     for _ in range(60):
         state = plant.turtlebot3_tick(state, [0.1, 0.0], config)
-        speeds.append(plant.wheel_speeds_of(state)[0])
+        speeds.append(plant.body_velocity_of(state)[0])  # both wheels alike: v is each one's speed
     goal = 126 / limits.UNITS_PER_M_S  # 0.1 m/s is 126.36 units, truncated
     assert speeds[5] == 0.0 and speeds[6] > 0.0  # 5 ticks in flight, then the firmware's next 20 ms sample
     # First order from the tick the goal was set (tick 6): 1 - exp(-k dt / tau) of the goal, k ticks later.
@@ -245,10 +245,10 @@ def _recorded_run(path, config, seconds=20.0):
 
 
 def test_fit_plant_recovers_the_latency_and_lag_of_a_recorded_run(tmp_path):
-    from drake_mpccbf.hardware.plant_fit import fit_bag
+    from drake_mpccbf.hardware.plant_fit import fit_recorded_run, read_recorded_run
 
     truth = dc.replace(BURGER, command_latency_s=0.07, wheel_lag_s=0.12)
-    fit = fit_bag(_recorded_run(tmp_path / "run.mcap", truth), BURGER)
+    fit = fit_recorded_run(read_recorded_run(_recorded_run(tmp_path / "run.mcap", truth)), BURGER)
     assert fit.command_latency_s == pytest.approx(0.07) and fit.wheel_lag_s == pytest.approx(0.12, abs=0.005)
     assert fit.rms_wheel_speed_m_s < 1e-9 < 0.01 < fit.rms_without_lag_m_s  # noiseless: the plant itself
     assert fit.overrides() == ["plant.command_latency_s=0.07", "plant.wheel_lag_s=0.12"]
@@ -258,12 +258,12 @@ def test_fit_plant_recovers_the_plant_of_a_simulated_runs_bag(tmp_path):
     """`simulate --bag` writes the turtlebot3 plant's wheel speeds as /odom's twist, as the robot's node does, so
     the fit calibrates against a simulated run too; it wrote the command, which fitted no lag at all."""
     from drake_mpccbf.hardware.bag import write_run_bag
-    from drake_mpccbf.hardware.plant_fit import fit_bag
+    from drake_mpccbf.hardware.plant_fit import fit_recorded_run, read_recorded_run
     from drake_mpccbf.simulation import simulate
 
     truth = ["plant.model=turtlebot3", "plant.command_latency_s=0.07", "plant.wheel_lag_s=0.12", "time_limit_s=10"]
     result = simulate(load_scenario("paper-dynamic", truth))
-    fit = fit_bag(write_run_bag(result, tmp_path / "run.mcap"), BURGER)
+    fit = fit_recorded_run(read_recorded_run(write_run_bag(result, tmp_path / "run.mcap")), BURGER)
     assert (fit.command_latency_s, fit.wheel_lag_s) == pytest.approx((0.07, 0.12)) and fit.rms_wheel_speed_m_s < 1e-9
 
 
@@ -292,7 +292,7 @@ def test_the_input_set_is_the_box_cut_by_the_wheel_limit():
 
     box = RobotLimits()
     np.testing.assert_array_equal(box.input_vertices(), [[0.22, 2.84], [-0.22, 2.84], [-0.22, -2.84], [0.22, -2.84]])
-    assert spec_for(box, 0.1) == KernelSpec.for_box(0.22, 2.84, dt=0.1)  # the shipped box tables keep their key
+    assert spec_for(box, 0.1).key() == "383ff0e9cec74ae1"  # the shipped box tables keep their key
     np.testing.assert_allclose(
         BURGER_LIMITS.input_vertices(), [[0.0, -2.62125], [0.2097, 0.0], [0.0, 2.62125], [-0.2097, 0.0]]
     )

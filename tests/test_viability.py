@@ -12,6 +12,7 @@ import pytest
 
 from drake_mpccbf.cli import check_arguments, main
 from drake_mpccbf.config import load_scenario
+from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.verification.invariance import INSIDE, OUTSIDE, kernel_class, one_step_feasible
 from drake_mpccbf.viability.build import discrete_margin
 from drake_mpccbf.viability.kernel import (
@@ -31,12 +32,19 @@ from drake_mpccbf.viability.kernel import (
 LIMITS = load_scenario("paper-static").robot
 
 
+def _box_spec(v_max: float, omega_max: float) -> KernelSpec:
+    """The tables' spec for the input box |v| <= v_max, |omega| <= omega_max at dt 0.1 s."""
+    return spec_for(RobotLimits(v_max=v_max, omega_max=omega_max), 0.1)
+
+
 BUILD_COARSE = """
+import dataclasses as dc
 import sys
 import numpy as np
 from drake_mpccbf.viability.build import avoid_value
-from drake_mpccbf.viability.kernel import KernelSpec, KernelTables
-spec = KernelSpec.for_box(0.22, 2.84, speeds=(0.0, 0.4), box=2.0, shape=(33, 33, 24))
+from drake_mpccbf.robot.limits import RobotLimits
+from drake_mpccbf.viability.kernel import KernelSpec, KernelTables, spec_for
+spec = dc.replace(spec_for(RobotLimits(), 0.1), speeds=(0.0, 0.4), box=2.0, shape=(33, 33, 24))
 built = [avoid_value(spec, s) for s in spec.speeds]
 W, residual, horizon = (np.array([b[i] for b in built]) for i in (1, 2, 3))
 KernelTables(spec, *built[0][0], W, residual, horizon, 0.0, 0.0).save(__import__("pathlib").Path(sys.argv[1]))
@@ -56,7 +64,7 @@ def coarse(tmp_path_factory):
     path = tmp_path_factory.mktemp("coarse") / "tables.npz"
     _in_a_subprocess(BUILD_COARSE, str(path))
     tables = KernelTables.load(path)
-    assert tables.spec.input_vertices == KernelSpec.for_box(LIMITS.v_max, LIMITS.omega_max).input_vertices
+    assert tables.spec.input_vertices == spec_for(LIMITS, 0.1).input_vertices
     return tables
 
 
@@ -149,7 +157,7 @@ def test_V_is_continuous_at_the_edge_of_the_grid(shipped):
 
 
 def test_missing_tables_say_how_to_build_them():
-    spec = KernelSpec.for_box(0.21, 2.6, dt=0.1)
+    spec = _box_spec(0.21, 2.6)
     with pytest.raises(KernelTablesMissing, match="drake-mpccbf kernels"):
         load_tables(spec)
 
@@ -299,7 +307,7 @@ def _one_clear_error(path, spec: KernelSpec, what: str) -> str:
 
 def test_a_table_copied_under_a_slower_robots_key_is_refused(tmp_path, monkeypatch):
     """The Burger's box table (0.22 m/s) named as a 0.15 m/s robot's: a larger kernel than that robot has."""
-    slower = KernelSpec.for_box(0.15, 2.0, dt=0.1)
+    slower = _box_spec(0.15, 2.0)
     path = _cached_table(monkeypatch, tmp_path, slower, (SHIPPED / "383ff0e9cec74ae1.npz").read_bytes())
     _one_clear_error(path, slower, "built for another spec")
 
@@ -311,14 +319,14 @@ def test_a_damaged_table_file_is_one_clear_error(tmp_path, monkeypatch):
     cases = {"truncated": shipped[: len(shipped) // 2], "random": np.random.default_rng(0).bytes(5000),
              "one byte flipped": bytes(flipped)}  # fmt: skip
     for k, (case, content) in enumerate(cases.items()):
-        spec = KernelSpec.for_box(0.15, 2.0 + 0.1 * k, dt=0.1)
+        spec = _box_spec(0.15, 2.0 + 0.1 * k)
         path = _cached_table(monkeypatch, tmp_path, spec, content)
         assert "damaged" in _one_clear_error(path, spec, ""), case
 
 
 def test_an_edited_table_is_caught_by_its_checksum(tmp_path, monkeypatch):
     """A well-formed file whose W was changed after it was written: only the checksum can tell."""
-    spec = KernelSpec.for_box(0.15, 1.9, dt=0.1)
+    spec = _box_spec(0.15, 1.9)
     with np.load(SHIPPED / "383ff0e9cec74ae1.npz") as data:
         entries = {name: data[name] for name in data.files}
     entries["W"] = entries["W"] + np.uint16(500)  # 5 cm more kernel everywhere

@@ -133,11 +133,6 @@ def read_recorded_run(path: Path | str) -> RecordedRun:
         raise PlantFitError(f"{where}: /cmd_vel or /odom is not of the TurtleBot3's message type ({error})") from error
 
 
-def fit_bag(path: Path | str, config: PlantConfig) -> PlantFit:
-    """``fit_plant`` on a run's bag (``run.mcap`` of ``hil``, or of a real robot's ``ros2 bag``)."""
-    return fit_recorded_run(read_recorded_run(path), config)
-
-
 def fit_recorded_run(run: RecordedRun, config: PlantConfig) -> PlantFit:
     """``fit_plant`` on what ``read_recorded_run`` read."""
     return fit_plant(run.command_times, run.commands, run.odometry_times, run.twists, config)

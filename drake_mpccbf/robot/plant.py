@@ -150,11 +150,6 @@ def odometry_of(state: np.ndarray) -> np.ndarray:
     return np.asarray(state)[_ODOMETRY]
 
 
-def wheel_speeds_of(state: np.ndarray) -> np.ndarray:
-    """[w_l, w_r] (2,) [m/s] of a state vector."""
-    return np.asarray(state)[_WHEELS]
-
-
 def body_velocity(wheel_speeds: np.ndarray) -> np.ndarray:
     """[v, omega] (2,) [m/s, rad/s] of wheel speeds [w_l, w_r] (2,) [m/s]."""
     left, right = wheel_speeds

@@ -66,12 +66,6 @@ class KernelSpec:
     box: float = 3.0
     shape: tuple[int, int, int] = (61, 61, 41)
 
-    @staticmethod
-    def for_box(v_max: float, omega_max: float, **kwargs) -> KernelSpec:
-        """The spec for the input box |v| <= v_max, |omega| <= omega_max (a 4-vertex polygon)."""
-        vertices = ((v_max, omega_max), (-v_max, omega_max), (-v_max, -omega_max), (v_max, -omega_max))
-        return KernelSpec(input_vertices=vertices, **kwargs)
-
     def key(self) -> str:
         """A short hash of the spec and the table version."""
         text = json.dumps([TABLE_VERSION, dc.asdict(self)], sort_keys=True)
