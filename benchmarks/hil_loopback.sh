@@ -1,5 +1,5 @@
 #!/usr/bin/env sh
-# One HIL run (issue 5): the TurtleBot3 emulator and `drake-mpccbf hil` as two processes over Cyclone DDS on
+# One HIL run: the TurtleBot3 emulator and `drake-mpccbf hil` as two processes over Cyclone DDS on
 # loopback, inside a private network namespace (root: `unshare -n`), as tests/test_hil.py does.
 # Usage: sudo benchmarks/hil_loopback.sh [SCENARIO] [OUT]   -> OUT/summary.json, OUT/run.mcap
 set -eu

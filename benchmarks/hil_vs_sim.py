@@ -1,4 +1,4 @@
-"""HIL against simulation (issue 16): `hil` against the emulator and `simulate`, on the same scenario and plant.
+"""HIL against simulation: `hil` against the emulator and `simulate`, on the same scenario and plant.
 
 sudo python benchmarks/hil_vs_sim.py [--out docs/results/plant/hil_vs_sim.json] [--plant burger|ideal|both]
 

@@ -1,4 +1,4 @@
-"""What the figures, animation, replay and report cost: `simulate` with them against without (issue 6).
+"""What the figures, animation, replay and report cost: `simulate` with them against without.
 
 Runs the paper-dynamic scenario (LiDAR) `--repeats` times each way, interleaved, in one process, and prints
 the median wall-clock times, their ratio and the replay's size. Usage: python benchmarks/run_outputs.py

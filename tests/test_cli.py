@@ -561,7 +561,7 @@ ROBOT_LINKS = {
     "network, needles",
     [
         (["--interface", "nosuch0", "--peer", "127.0.0.2"], ["--interface 'nosuch0'", "no such network interface"]),
-        (["--peer", "127.0.0.2"], ["--peer needs --interface"]),  # was silently dropped
+        (["--peer", "127.0.0.2"], ["--peer needs --interface"]),  # not silently dropped
         (["--interface", "lo", "--peer", "no-such-robot"], ["--peer 'no-such-robot'", "resolves"]),
         (["--interface", "lo", "--peer", "192.168.1.300"], ["--peer '192.168.1.300'"]),
         (["--interface", "lo", "--peer", "127.0.0.1:0"], ["--peer", "port"]),
@@ -685,7 +685,7 @@ def test_summary_names_the_scenario_that_ran(tmp_path, scenario):
     out = tmp_path / "run"
     args = ["simulate", "--scenario", scenario, "--out", str(out), "--quiet", "--no-figures"]
     main(args + ["--set", "time_limit_s=0.5", "--set", "plant.model=turtlebot3"])  # odometry, velocity recorded
-    assert strict_loads((out / "summary.json").read_text())["scenario"] == scenario  # was "velocity"
+    assert strict_loads((out / "summary.json").read_text())["scenario"] == scenario  # its name, not a signal
 
 
 FAST_OBSTACLE = ["--set", "perception=oracle", "--set", "obstacles.0.velocity=[-0.6,-0.6]"]  # tables: to 0.5 m/s
@@ -698,7 +698,7 @@ def test_an_obstacle_beyond_the_kernel_tables_is_counted_and_said_once(tmp_path,
     summary = strict_loads((out / "summary.json").read_text())
     assert summary["beyond_tables_steps"] == 10 == summary["steps"]  # every decision met it
     lines = [line for line in capsys.readouterr().err.splitlines() if "kernel tables" in line]
-    assert len(lines) == 1, lines  # was once per place in the package that queries the kernel
+    assert len(lines) == 1, lines  # once, not once per place that queries the kernel
     assert lines[0].startswith("drake-mpccbf simulate: warning: paper-dynamic: ") and "at 10 of 10 steps" in lines[0]
     assert ".py" not in lines[0] and "/" not in lines[0].split("m/s")[0]  # no file of the package named
 

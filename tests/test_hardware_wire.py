@@ -272,7 +272,7 @@ def test_an_acknowledgement_that_times_out_is_false_not_an_error():
 
 def test_the_adapter_stamps_a_scan_with_its_header_not_its_arrival():
     """sensor_msgs/LaserScan's stamp is its first beam's time: a sweep that took 0.2 s and arrived 0.03 s after
-    its last beam was taken 0.23 s before it arrived. The adapter used to stamp scans by their arrival. A header
+    its last beam was taken 0.23 s before it arrived: stamped by its arrival it would be placed 0.23 s late. A header
     the clock cannot have made (in the future: an unsynchronised robot) falls back to the arrival, counted."""
     from drake_mpccbf.config import load_scenario
     from drake_mpccbf.hardware.adapter import TurtleBot3Adapter

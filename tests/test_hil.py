@@ -205,8 +205,8 @@ def test_the_emulated_lidar_sees_the_obstacles_on_the_run_clock(tmp_path):
 
 
 def test_a_failing_hil_run_ends_instead_of_hanging_at_exit(tmp_path):
-    """An exception in the control loop used to leave Cyclone's entities for the interpreter's exit, where a
-    reader's listener blocked on the GIL and the deletion waited for it: the process never ended."""
+    """An exception in the control loop closes Cyclone's entities before the interpreter's exit: left to the exit,
+    a reader's listener blocks on the GIL while the deletion waits for it, and the process never ends."""
     script = tmp_path / "failing.py"
     script.write_text(
         f"""from drake_mpccbf.hardware import hil

@@ -186,7 +186,7 @@ def test_the_lidar_system_sends_a_sweep_after_it_ends_and_its_latency():
 @pytest.mark.parametrize(("fail_after_s", "last_stamp"), [(0.3, 0.0), (0.6, 0.4)])
 def test_a_failing_sensor_loses_the_sweep_it_is_taking(fail_after_s, last_stamp):
     """At 0.3 s the sweep from 0.2 s is lost. At 0.6 s the sweep from 0.4 s has just ended: it arrives (the tick
-    at 6 x 0.1 = 0.6000000000000001 s used to count as after the failure and lose it)."""
+    at 6 x 0.1 = 0.6000000000000001 s is not after the failure at 0.6 s)."""
     diagram, lidar, simulator = _lidar_diagram(sweep_s=0.2, latency_s=0.0, fail_after_s=fail_after_s)
     simulator.AdvanceTo(1.5)
     scan = lidar.GetOutputPort("scan").Eval(lidar.GetMyContextFromRoot(simulator.get_context()))

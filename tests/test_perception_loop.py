@@ -76,8 +76,8 @@ def _polyline_crosses_segment(path: np.ndarray, a: np.ndarray, b: np.ndarray) ->
 
 @pytest.mark.parametrize("heading", [0.0, 0.6])
 def test_no_blind_start_next_to_an_obstacle(heading):
-    # Regression: the robot used to drive until the estimator confirmed the track (about 0.6 s)
-    # and entered the keep-out circle when it started within a few cm of it, facing the obstacle.
+    # A robot that drove before the estimator confirmed the track (about 0.6 s) would enter the keep-out circle
+    # when it starts within a few cm of it, facing the obstacle: it waits for the first estimate.
     from drake_mpccbf.simulation import simulate
 
     scenario = load_scenario(

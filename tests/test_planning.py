@@ -41,8 +41,8 @@ def test_oncoming_obstacle_is_passed_not_backed_away_from():
 
 
 def test_chasing_obstacle_seen_by_lidar_is_kept_at_a_distance():
-    # Before the guard circle grew with the obstacle's speed, the robot fled just outside the keep-out of this
-    # crossing obstacle until it could no longer keep the DCBF (25 fallbacks, keep-out entered; campaign crossing #45).
+    # With a guard circle that does not grow with the obstacle's speed, the robot flees just outside the keep-out
+    # of this crossing obstacle until it can no longer keep the DCBF (25 fallbacks, keep-out entered).
     row = run_spec(RunSpec("crossing", 45, "lidar", "mpc_cbf"))
     assert row["success"]  # reached with h >= 0 throughout (18 fallback steps remain, each safe)
 

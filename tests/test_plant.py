@@ -80,8 +80,8 @@ def test_commands_reach_the_wheels_after_the_latency_and_with_the_lag():
 
 
 def test_the_drake_system_runs_the_plants_code_a_tick_at_a_time():
-    """The pose moves between the controller's samples too, as the robot does (the LiDAR's sweep casts from it);
-    it used to jump once per sample."""
+    """The pose moves between the controller's samples too, as the robot does (the LiDAR's sweep casts from it),
+    not once per sample."""
     scenario = load_scenario("paper-static")
     robot = DifferentialDriveRobot(scenario.robot, 0.1, (1.0, 2.0, 0.5), BURGER)
     context = robot.CreateDefaultContext()
