@@ -5,6 +5,35 @@ import pytest
 from drake_mpccbf.config import load_scenario
 from drake_mpccbf.simulation import simulate
 
+# The fast tier, run before a commit with `pytest -m fast -n 2` (under a minute on 2 cores): pure maths, the port
+# values and their checks, the configuration, and single systems and solvers; no closed loop, no campaign.
+FAST_MODULES = {
+    "test_barriers",
+    "test_dynamics",
+    "test_values",
+    "test_response",
+    "test_fallback",
+    "test_cbf_qp",
+    "test_mpc_cbf",
+    "test_planning",
+    "test_routing",
+    "test_lidar",
+    "test_estimator",
+    "test_systems",
+    "test_scenario",
+    "test_input_checks",
+    "test_red_team",
+    "test_hardware_wire",
+    "test_layers",
+}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark the tests of FAST_MODULES ``fast``."""
+    for item in items:
+        if item.module.__name__.rpartition(".")[2] in FAST_MODULES and not item.get_closest_marker("slow"):
+            item.add_marker(pytest.mark.fast)
+
 
 @functools.cache
 def _run(name: str, overrides: tuple[str, ...]):
