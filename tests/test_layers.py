@@ -51,3 +51,19 @@ def test_the_plant_contract_catches_a_controller_import(tmp_path):
     assert result.returncode != 0 and "drake_mpccbf.control.policy -> drake_mpccbf.robot.model" in result.stdout, (
         result.stdout
     )
+
+
+def test_the_plant_contract_counts_imports_through_other_modules(tmp_path):
+    """The controller reaches robot.plant_config only through config.schema and robot.model: forbidding it must
+    fail, so an import of the simulator by way of another module is caught too."""
+    text = (ROOT / "pyproject.toml").read_text()
+    moved = text.replace(
+        'forbidden_modules = ["drake_mpccbf.robot.plant"]', 'forbidden_modules = ["drake_mpccbf.robot.plant_config"]'
+    )
+    if moved == text:
+        pytest.fail("the plant contract in pyproject.toml changed: update this test's replacement")
+    config = tmp_path / "pyproject.toml"
+    config.write_text(moved)
+    result = _lint_imports(config)
+    assert result.returncode != 0, result.stdout
+    assert "drake_mpccbf.config.schema -> drake_mpccbf.robot.plant_config" in result.stdout, result.stdout

@@ -26,7 +26,7 @@ from drake_mpccbf.config.validation import validate_scenario
 from drake_mpccbf.errors import ScenarioError
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import ResponseConfig
-from drake_mpccbf.robot.plant import PlantConfig
+from drake_mpccbf.robot.plant_config import PlantConfig
 
 __all__ = [
     "BURGER_COMPENSATED",

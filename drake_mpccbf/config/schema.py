@@ -17,7 +17,7 @@ import numpy as np
 from drake_mpccbf.errors import ScenarioError
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import ResponseConfig
-from drake_mpccbf.robot.plant import PlantConfig
+from drake_mpccbf.robot.plant_config import PlantConfig
 
 
 @dc.dataclass

@@ -26,7 +26,7 @@ from drake_mpccbf.config.schema import (
 )
 from drake_mpccbf.errors import ScenarioError
 from drake_mpccbf.robot.clock import PLANT_TICK_S, PLANT_TIME_BOUNDS_S, whole_ticks
-from drake_mpccbf.robot.plant import (
+from drake_mpccbf.robot.plant_config import (
     LIDAR_DRIVERS,
     ODOMETRY_HEADINGS,
     OVER_LIMIT_RULES,

@@ -25,7 +25,7 @@ from drake_mpccbf.hardware.ros2_conversions import command_of
 from drake_mpccbf.robot import plant
 from drake_mpccbf.robot.clock import PLANT_TICK_S
 from drake_mpccbf.robot.kinematics import WHEEL_SEPARATION_M
-from drake_mpccbf.robot.plant import PlantConfig
+from drake_mpccbf.robot.plant_config import PlantConfig
 
 MAX_LATENCY_S = 0.3
 MAX_LAG_S = 0.5

@@ -10,7 +10,7 @@ from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.port_values import LaserScan
 from drake_mpccbf.robot.kinematics import COMMAND_RESOLUTION
 from drake_mpccbf.robot.limits import RobotLimits
-from drake_mpccbf.robot.plant import PlantConfig
+from drake_mpccbf.robot.plant_config import PlantConfig
 
 
 def quantise_command(u: np.ndarray, limits: RobotLimits) -> np.ndarray:

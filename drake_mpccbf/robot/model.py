@@ -16,7 +16,6 @@ sent, and ``error_model`` bounds what the model leaves out of its answer.
 
 import dataclasses as dc  # no "from __future__ import annotations": yaml_load_typed reads field types
 import math
-import typing
 
 import numpy as np
 
@@ -31,9 +30,7 @@ from drake_mpccbf.robot.limits import (
     node_command,
     requested_goals,
 )
-
-if typing.TYPE_CHECKING:
-    from drake_mpccbf.robot.plant import PlantConfig
+from drake_mpccbf.robot.plant_config import PlantConfig
 
 
 @dc.dataclass
@@ -214,12 +211,12 @@ def predict_arrival(
     return unicycle_step(np.asarray(z, dtype=float), mean, latency_s), arrival
 
 
-def wheel_limit_speed(config: "PlantConfig") -> float:
+def wheel_limit_speed(config: PlantConfig) -> float:
     """The largest wheel speed [m/s] the motors accept: |v| + (L / 2) |omega| must stay under it."""
     return config.velocity_limit / UNITS_PER_M_S
 
 
-def within_wheel_limits(commands: np.ndarray, config: "PlantConfig") -> np.ndarray:
+def within_wheel_limits(commands: np.ndarray, config: PlantConfig) -> np.ndarray:
     """Whether each command [v, omega] (..., 2), truncated by the node, reaches the wheels neither clamped by the
     firmware nor refused by the motors, shape (...). The polygon |v| + (L / 2) |omega| <= ``wheel_limit_speed``
     is sufficient; the truncation lets a little more through (0.215 m/s becomes 0.21, 265 units)."""
@@ -228,7 +225,7 @@ def within_wheel_limits(commands: np.ndarray, config: "PlantConfig") -> np.ndarr
     return unclamped & np.all(np.abs(requested_goals(node)) <= config.velocity_limit, axis=-1)
 
 
-def error_model(plant: "PlantConfig", response: ResponseConfig, limits: RobotLimits, *, dt: float) -> ErrorModel | None:
+def error_model(plant: PlantConfig, response: ResponseConfig, limits: RobotLimits, *, dt: float) -> ErrorModel | None:
     """The terms of the bound on how far ``plant`` can be from the prediction of the controller's model
     ``response``, for the input set ``limits`` and the sample period ``dt`` [s] (``ErrorModel``; derived in
     docs/design/robot.md, checked against the plant in tests/test_response.py); None for the ideal plant and a

@@ -8,7 +8,7 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Leaf
 from drake_mpccbf.robot import plant as robot_plant
 from drake_mpccbf.robot.clock import PLANT_TICK_S, tick_offsets
 from drake_mpccbf.robot.limits import RobotLimits
-from drake_mpccbf.robot.plant import PlantConfig
+from drake_mpccbf.robot.plant_config import PlantConfig
 
 
 class DifferentialDriveRobot(LeafSystem):
