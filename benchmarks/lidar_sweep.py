@@ -108,7 +108,7 @@ def sweep_figure(path: Path) -> None:
     sweep, previous = Sweep(scenario.lidar, 0.0, scenario.lidar.period), None
     for k in range(round(scenario.lidar.period / PLANT_TICK_S) + 1):
         t = k * PLANT_TICK_S
-        sweep.cast(pose(t), obstacles, *walls, t, previous)
+        sweep.cast(pose(t), obstacles, walls, until=t, previous=previous)
         previous = (t, pose(t))
     scan = sweep.scan()
     history = PoseHistory()

@@ -105,7 +105,15 @@ def same_states(scenarios: int) -> dict:
                 obstacles = true_obstacles(scenario.obstacles, t)
                 radii = keep_out_radii(obstacles, c, obstacles.stamp)
                 reference = plan_reference(
-                    z, scenario.goal.as_array(), t, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
+                    z,
+                    scenario.goal.as_array(),
+                    t,
+                    obstacles,
+                    radii,
+                    dt=c.dt,
+                    horizon=c.horizon,
+                    gains=scenario.planner,
+                    limits=scenario.robot,
                 )
                 solution = problem.solve(z, reference, obstacles, radii, warm)
                 times[barrier].append(solution.solve_time_s)

@@ -49,15 +49,26 @@ def add_autonomy(
     pose: OutputPort,
     scan: OutputPort | None,
     true_obstacles: OutputPort | None,
+    *,
     policy: SafePolicy | None = None,
     pose_period: float = math.inf,
 ) -> tuple[ReferencePlanner, SafetyController, LidarObstacleEstimator | None, OutputPort]:
     """Add what runs on the robot's computer: the estimator (given a ``scan``), the planner and the controller.
 
-    Without a scan, ``true_obstacles`` feed the planner and the controller (oracle perception). Returns the
-    planner, the controller, the estimator (or None) and the obstacle port they read. The estimator samples
-    the pose every ``pose_period`` [s] (how often it changes: the odometry's period; a sweeping LiDAR's scans
-    are undistorted with these samples), and at least every ``controller.dt`` and ``lidar.period``.
+    Args:
+      builder: the diagram's builder.
+      scenario: the scenario the systems are made for.
+      pose: the port of the robot's pose [x, y, theta] (3,) as it knows it (its odometry).
+      scan: the port of its ``LaserScan``; None: oracle perception.
+      true_obstacles: without a scan, the port of the true ``ObstacleList``, which then feeds the planner and
+        the controller.
+      policy: replaces the controller's own (``policy.make_policy``).
+      pose_period: how often the pose changes [s] (the odometry's period; a sweeping LiDAR's scans are
+        undistorted with these samples): the estimator samples it that often, and at least every
+        ``controller.dt`` and ``lidar.period``.
+
+    Returns:
+      The planner, the controller, the estimator (None without a scan) and the obstacle port they read.
     """
     planner = builder.AddNamedSystem("planner", ReferencePlanner(scenario))
     controller = builder.AddNamedSystem("controller", make_controller(scenario, policy))
@@ -90,13 +101,28 @@ def add_live_view(
     builder: DiagramBuilder,
     scenario: Scenario,
     meshcat: Meshcat,
+    *,
     pose: OutputPort,
     true_obstacles: OutputPort,
     controller: SafetyController,
     scan: OutputPort | None,
     seen: OutputPort,
 ) -> MeshcatLiveView:
-    """Add a ``MeshcatLiveView`` of the loop (the scan and the estimates ``seen`` with the LiDAR only)."""
+    """Add a ``MeshcatLiveView`` of the loop.
+
+    Args:
+      builder: the diagram's builder.
+      scenario: the scenario drawn.
+      meshcat: where it is drawn.
+      pose: the port of the robot's pose (3,), drawn.
+      true_obstacles: the port of the true ``ObstacleList``.
+      controller: the controller, whose diagnostics (prediction, reference) are drawn.
+      scan: the port of the ``LaserScan``; None: oracle perception, no scan or estimates drawn.
+      seen: the port of the estimates (``add_autonomy``'s obstacle port), drawn with a scan.
+
+    Returns:
+      The view.
+    """
     view = builder.AddNamedSystem("meshcat_view", MeshcatLiveView(scenario, meshcat))
     builder.Connect(pose, view.GetInputPort("pose"))
     builder.Connect(true_obstacles, view.GetInputPort("obstacles_true"))
@@ -152,14 +178,20 @@ def build_closed_loop(
         builder.Connect(odometry, frame.GetInputPort("odometry"))
         oracle = frame.GetOutputPort("obstacles_O")
     planner, controller, estimator, seen = add_autonomy(
-        builder, scenario, odometry, scan, oracle, policy, odometry_period(scenario)
+        builder, scenario, odometry, scan, oracle, policy=policy, pose_period=odometry_period(scenario)
     )
     builder.Connect(controller.GetOutputPort("command"), robot.GetInputPort("command"))
     if meshcat is not None:
         add_live_view(
-            builder, scenario, meshcat, robot.GetOutputPort("pose"), obstacles.GetOutputPort("obstacles_W"),
-            controller, scan, seen,
-        )  # fmt: skip
+            builder,
+            scenario,
+            meshcat,
+            pose=robot.GetOutputPort("pose"),
+            true_obstacles=obstacles.GetOutputPort("obstacles_W"),
+            controller=controller,
+            scan=scan,
+            seen=seen,
+        )
     diagram = builder.Build()
     diagram.set_name("mpc_cbf_closed_loop")
     return ClosedLoop(diagram, robot, obstacles, planner, controller, lidar, estimator)

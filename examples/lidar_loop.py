@@ -23,7 +23,11 @@ for k in range(int(60 / dt)):
     t = k * dt
     command, diagnostics = navigator.step(t, pose, scan=scan)
     # Your driver: a sweep taken now (5 Hz, stamped t) is handed over at the next sample, as simulate does.
-    scan = NO_SCAN if k % 2 else simulate_scan(pose, true_obstacles(scenario.obstacles, t), *walls, scenario.lidar, t)
+    scan = (
+        NO_SCAN
+        if k % 2
+        else simulate_scan(pose, true_obstacles(scenario.obstacles, t), walls, config=scenario.lidar, stamp=t)
+    )
     pose = unicycle_step(pose, command, dt)
     if np.linalg.norm(pose_error(pose, goal)) < scenario.goal_tolerance:
         break

@@ -50,7 +50,7 @@ class NavigatorNode:
         scan, lidar = NO_SCAN, self.scenario.lidar
         if self.sweep is not None:
             try:
-                scan = scan_of(self.sweep, t, lidar.range_min, lidar.range_max)
+                scan = scan_of(self.sweep, t, range_min=lidar.range_min, range_max=lidar.range_max)
             except ValueError as error:  # a malformed /scan: the robot goes blind and says why; the node lives on
                 scan = LaserScan.refusal(t, str(error))
                 self.refused_scans += 1

@@ -47,7 +47,15 @@ def test_each_peer_finds_the_packages_solution(peer):
     )
     radii = obstacles.keep_out_radii(c.safety_margin, c.uncertainty_sigmas, at=obstacles.stamp)
     reference = plan_reference(
-        z, scenario.goal.as_array(), 1.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
+        z,
+        scenario.goal.as_array(),
+        1.0,
+        obstacles,
+        radii,
+        dt=c.dt,
+        horizon=c.horizon,
+        gains=scenario.planner,
+        limits=scenario.robot,
     )
     ours = MpcCbfProblem(c, scenario.robot, scenario.workspace).solve(z, reference, obstacles, radii)
     problem = PEERS[peer](c, scenario.robot, scenario.workspace)

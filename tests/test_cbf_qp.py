@@ -79,7 +79,15 @@ def test_baseline_command_is_checked_with_its_own_barrier(scenario):
     from drake_mpccbf.planning.reference import plan_reference
 
     reference = plan_reference(  # a reference that ignores the obstacle, on purpose
-        z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
+        z,
+        scenario.goal.as_array(),
+        0.0,
+        ObstacleList(0.0),
+        np.zeros(0),
+        dt=0.1,
+        horizon=8,
+        gains=scenario.planner,
+        limits=scenario.robot,
     )
     d = policy.step(0.0, z, reference, obstacles, previous=None)
     assert d.mode in ("qp", "fallback")

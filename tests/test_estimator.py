@@ -14,7 +14,7 @@ CONFIG = EstimatorConfig()
 
 def scan_of(obstacles, pose=(0.0, 0.0, 0.0), stamp=0.0, noise=0.0, **lidar):
     config = LidarConfig(noise_std=noise, vary_beam_count=lidar.pop("vary", False), **lidar)
-    return simulate_scan(np.asarray(pose, float), obstacles, *NO_WALLS, config, stamp)
+    return simulate_scan(np.asarray(pose, float), obstacles, NO_WALLS, config=config, stamp=stamp)
 
 
 def circles(*specs):
@@ -50,7 +50,7 @@ def test_wall_is_not_an_obstacle():
     from drake_mpccbf.perception.raycast import wall_segments
 
     walls = wall_segments([WallConfig(points=[[2.0, -3.0], [2.0, 3.0]])])
-    scan = simulate_scan(np.zeros(3), ObstacleList(0.0), *walls, LidarConfig(vary_beam_count=False), 0.0)
+    scan = simulate_scan(np.zeros(3), ObstacleList(0.0), walls, config=LidarConfig(vary_beam_count=False), stamp=0.0)
     assert detect_circles(scan, np.zeros(3), CONFIG) == []
 
 

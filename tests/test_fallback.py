@@ -44,7 +44,15 @@ def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
     z = np.array([1.0, 1.0, np.pi / 4])  # 0.56 m from the obstacle centre, heading at it
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15, np.zeros(2)),))
     reference = plan_reference(  # a reference that ignores the obstacle, on purpose
-        z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
+        z,
+        scenario.goal.as_array(),
+        0.0,
+        ObstacleList(0.0),
+        np.zeros(0),
+        dt=0.1,
+        horizon=8,
+        gains=scenario.planner,
+        limits=scenario.robot,
     )
 
     def failing_solve(z0, reference, obstacles, radii, warm_start=None, velocity=None, error=None):
@@ -73,7 +81,15 @@ def test_fallback_prefers_the_shifted_previous_plan_and_keeps_shifting_it():
     z = np.array([0.0, 0.0, 0.0])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15, np.zeros(2)),))
     reference = plan_reference(  # a reference that ignores the obstacle, on purpose
-        z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
+        z,
+        scenario.goal.as_array(),
+        0.0,
+        ObstacleList(0.0),
+        np.zeros(0),
+        dt=0.1,
+        horizon=8,
+        gains=scenario.planner,
+        limits=scenario.robot,
     )
     first = policy.step(0.0, z, reference, obstacles, previous=None)
     assert first.mode == "mpc" and first.planned_inputs.shape == (8, 2)

@@ -247,7 +247,11 @@ def test_the_emulator_starts_its_clock_with_the_run_and_reports_the_pose_before_
     x = after[0].pose.pose.position.x
     pose = np.array([x, after[0].pose.pose.position.y, 0.0])
     expected = simulate_scan(
-        pose, true_obstacles(scenario.obstacles, 0.0), *wall_segments(scenario.all_walls()), scenario.lidar, 0.0
+        pose,
+        true_obstacles(scenario.obstacles, 0.0),
+        wall_segments(scenario.all_walls()),
+        config=scenario.lidar,
+        stamp=0.0,
     )
     np.testing.assert_allclose(np.asarray(scans[0].ranges, dtype=float), expected.ranges, atol=1e-5)
 

@@ -100,9 +100,16 @@ def test_a_policy_stands_still_on_a_non_finite_pose_and_never_solves():
     c = scenario.controller
     obstacles = true_obstacles(scenario.obstacles, 0.0)
     reference = plan_reference(
-        np.zeros(3), scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot,
-        obstacles, obstacles.keep_out_radii(c.safety_margin, at=0.0),
-    )  # fmt: skip
+        np.zeros(3),
+        scenario.goal.as_array(),
+        0.0,
+        obstacles,
+        obstacles.keep_out_radii(c.safety_margin, at=0.0),
+        dt=c.dt,
+        horizon=c.horizon,
+        gains=scenario.planner,
+        limits=scenario.robot,
+    )
     decision = policy.step(0.0, np.array([0.0, math.nan, 0.0]), reference, obstacles, None)
     assert decision.mode == "blind" and not decision.command.any()
     assert decision.fallback_reason.startswith("bad input: pose")
@@ -114,7 +121,7 @@ def test_a_refused_scan_leaves_the_robot_blind_with_the_reason_until_a_healthy_o
     pose = scenario.start.as_array()
 
     def sweep(t):
-        return simulate_scan(pose, true_obstacles(scenario.obstacles, t), *walls, scenario.lidar, t)
+        return simulate_scan(pose, true_obstacles(scenario.obstacles, t), walls, config=scenario.lidar, stamp=t)
 
     modes = []
     with warnings.catch_warnings(record=True) as shown:
@@ -157,7 +164,9 @@ def test_the_ros2_node_survives_a_malformed_scan_and_stands_still(rosidl_stand_i
     walls = wall_segments(scenario.all_walls())
     for k in range(10):
         node.odom(to_ros(odometry_message(pose, np.zeros(2), 0.1 * k)))
-        sweep = simulate_scan(pose, true_obstacles(scenario.obstacles, 0.1 * k), *walls, scenario.lidar, 0.1 * k)
+        sweep = simulate_scan(
+            pose, true_obstacles(scenario.obstacles, 0.1 * k), walls, config=scenario.lidar, stamp=0.1 * k
+        )
         message = scan_message(sweep, 0.1 * k)
         if k >= 5:
             message.angle_increment = math.nan  # the driver goes bad
@@ -219,7 +228,7 @@ def test_tracks_carry_their_velocity_uncertainty_and_a_measured_noise_raises_it(
     truth = ObstacleList(0.0, (Obstacle(np.array([1.5, 0.3]), 0.15, np.zeros(2)),))
     quiet, noisy = ObstacleTracker(EstimatorConfig()), ObstacleTracker(EstimatorConfig())
     for k in range(5):
-        scan = simulate_scan(np.zeros(3), truth, *wall_segments([]), scenario.lidar, 0.2 * k)
+        scan = simulate_scan(np.zeros(3), truth, wall_segments([]), config=scenario.lidar, stamp=0.2 * k)
         calm = quiet.update(scan, np.zeros(3))
         loud = noisy.update(scan, np.zeros(3), measured_noise=0.03)
     assert noisy.measurement_std == 0.03 and quiet.measurement_std == 0.01
@@ -255,10 +264,10 @@ def test_a_scan_message_cut_short_is_refused_not_read_as_free_space():
     from drake_mpccbf.hardware.ros2_conversions import scan_of
 
     message = scan_message(ring(np.full(360, 2.0)), 0.0)
-    assert len(scan_of(message, 0.0, 0.16, 8.0).ranges) == 360
+    assert len(scan_of(message, 0.0, range_min=0.16, range_max=8.0).ranges) == 360
     message.ranges = message.ranges[:180]  # half the turn lost on the way
     with pytest.raises(ValueError, match="LaserScan.ranges must hold one range per beam .* 180 ranges, but 360"):
-        scan_of(message, 0.0, 0.16, 8.0)
+        scan_of(message, 0.0, range_min=0.16, range_max=8.0)
 
 
 def test_a_one_beam_scan_needs_its_increment_too():

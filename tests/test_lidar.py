@@ -37,7 +37,7 @@ def test_closed_polygon_has_all_edges():
 
 
 def test_scan_geometry_in_the_sensor_frame():
-    scan = simulate_scan(np.array([0.0, 0.0, np.pi / 2]), one_circle(0.0, 2.0, 0.25), *NO_WALLS, EXACT, 0.0)
+    scan = simulate_scan(np.array([0.0, 0.0, np.pi / 2]), one_circle(0.0, 2.0, 0.25), NO_WALLS, config=EXACT, stamp=0.0)
     assert isinstance(scan, LaserScan) and len(scan.ranges) == 360
     assert scan.angle_increment == pytest.approx(2 * np.pi / 360)
     # The obstacle is straight ahead of a robot facing +y: beam 0.
@@ -50,14 +50,14 @@ def test_nearest_hit_occludes():
     both = ObstacleList(
         0.0, (Obstacle(np.array([1.0, 0.0]), 0.2, np.zeros(2)), Obstacle(np.array([3.0, 0.0]), 0.5, np.zeros(2)))
     )
-    scan = simulate_scan(np.zeros(3), both, *NO_WALLS, EXACT, 0.0)
+    scan = simulate_scan(np.zeros(3), both, NO_WALLS, config=EXACT, stamp=0.0)
     assert scan.ranges[0] == pytest.approx(0.8)
 
 
 def test_range_limits_read_nan():
-    near = simulate_scan(np.zeros(3), one_circle(0.25, 0.0, 0.15), *NO_WALLS, EXACT, 0.0)
+    near = simulate_scan(np.zeros(3), one_circle(0.25, 0.0, 0.15), NO_WALLS, config=EXACT, stamp=0.0)
     assert np.isnan(near.ranges[0])  # 0.10 m < range_min
-    far = simulate_scan(np.zeros(3), one_circle(9.0, 0.0, 0.5), *NO_WALLS, EXACT, 0.0)
+    far = simulate_scan(np.zeros(3), one_circle(9.0, 0.0, 0.5), NO_WALLS, config=EXACT, stamp=0.0)
     assert np.isnan(far.ranges[0])  # 8.5 m > range_max
 
 
@@ -65,17 +65,21 @@ def test_walls_return_and_noise_statistics():
     walls = wall_segments([WallConfig(points=[[2.0, -5.0], [2.0, 5.0]])])
     config = LidarConfig(noise_std=0.01, vary_beam_count=False)
     errors = [
-        simulate_scan(np.zeros(3), ObstacleList(0.0), *walls, config, 0.2 * k).ranges[0] - 2.0 for k in range(200)
+        simulate_scan(np.zeros(3), ObstacleList(0.0), walls, config=config, stamp=0.2 * k).ranges[0] - 2.0
+        for k in range(200)
     ]
     assert abs(np.mean(errors)) < 0.003 and np.std(errors) == pytest.approx(0.01, rel=0.15)
 
 
 def test_beam_count_varies_between_sweeps_and_repeats_per_seed():
     config = LidarConfig(vary_beam_count=True, beam_count_spread=10)
-    counts = {len(simulate_scan(np.zeros(3), ObstacleList(0.0), *NO_WALLS, config, 0.2 * k).ranges) for k in range(30)}
+    counts = {
+        len(simulate_scan(np.zeros(3), ObstacleList(0.0), NO_WALLS, config=config, stamp=0.2 * k).ranges)
+        for k in range(30)
+    }
     assert len(counts) > 3 and min(counts) >= 350 and max(counts) <= 360
-    a = simulate_scan(np.zeros(3), one_circle(1, 0, 0.2), *NO_WALLS, config, 0.4)
-    b = simulate_scan(np.zeros(3), one_circle(1, 0, 0.2), *NO_WALLS, config, 0.4)
+    a = simulate_scan(np.zeros(3), one_circle(1, 0, 0.2), NO_WALLS, config=config, stamp=0.4)
+    b = simulate_scan(np.zeros(3), one_circle(1, 0, 0.2), NO_WALLS, config=config, stamp=0.4)
     np.testing.assert_array_equal(a.ranges, b.ranges)
 
 

@@ -31,7 +31,7 @@ def swept(start: float = 1.0, tick: float = 0.01, clockwise: bool = False) -> La
     sweep, previous = Sweep(EXACT, start, 0.2, clockwise), None
     for k in range(21):
         t = start + k * tick
-        sweep.cast(turning(t), DISC, *NO_WALLS, t, previous)
+        sweep.cast(turning(t), DISC, NO_WALLS, until=t, previous=previous)
         previous = (t, turning(t))
     assert sweep.done
     return sweep.scan()
@@ -102,17 +102,17 @@ def test_the_ld08_drivers_message_is_read_back_to_each_beams_time():
     assert message.time_increment > 0 and message.header.stamp.sec + message.header.stamp.nanosec * 1e-9 == (
         pytest.approx(published)
     )
-    back = scan_of(message, published, scan.range_min, scan.range_max, "ld08", delay)
+    back = scan_of(message, published, range_min=scan.range_min, range_max=scan.range_max, driver="ld08", delay_s=delay)
     np.testing.assert_allclose(back.beam_times(), scan.beam_times(), atol=1e-6)
     np.testing.assert_array_equal(back.ranges, scan.ranges)
-    misread = scan_of(message, published, scan.range_min, scan.range_max)
+    misread = scan_of(message, published, range_min=scan.range_min, range_max=scan.range_max)
     assert np.max(np.abs(misread.beam_times() - scan.beam_times())) > 0.2
 
 
 def test_a_zero_length_sweep_is_the_instant_scan():
     sweep = Sweep(LidarConfig(), 0.4)
-    sweep.cast(np.array([0.1, 0.2, 0.3]), DISC, *NO_WALLS)
-    at_once = simulate_scan(np.array([0.1, 0.2, 0.3]), DISC, *NO_WALLS, LidarConfig(), 0.4)
+    sweep.cast(np.array([0.1, 0.2, 0.3]), DISC, NO_WALLS)
+    at_once = simulate_scan(np.array([0.1, 0.2, 0.3]), DISC, NO_WALLS, config=LidarConfig(), stamp=0.4)
     np.testing.assert_array_equal(sweep.scan().ranges, at_once.ranges)
     assert at_once.time_increment == 0.0 and at_once.end == 0.4
 

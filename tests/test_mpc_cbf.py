@@ -28,9 +28,16 @@ def scenario():
 
 def _solve(problem, scenario, z, obstacles, t=0.0):
     reference = plan_reference(  # a reference that ignores the obstacles, on purpose
-        z, scenario.goal.as_array(), t, 0.1, scenario.controller.horizon, scenario.planner, scenario.robot,
-        ObstacleList(0.0), np.zeros(0),
-    )  # fmt: skip
+        z,
+        scenario.goal.as_array(),
+        t,
+        ObstacleList(0.0),
+        np.zeros(0),
+        dt=0.1,
+        horizon=scenario.controller.horizon,
+        gains=scenario.planner,
+        limits=scenario.robot,
+    )
     return problem.solve(
         z, reference, obstacles, keep_out_radii(obstacles, scenario.controller, obstacles.stamp)
     ), reference

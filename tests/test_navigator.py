@@ -41,7 +41,9 @@ def test_an_outside_loop_with_lidar_reproduces_simulate(name):
         command, diagnostics = navigator.step(t, pose, scan=scan)
         assert diagnostics.time == pytest.approx(t) and np.array_equal(diagnostics.pose, pose)  # no stale command
         scan = (
-            NO_SCAN if k % 2 else simulate_scan(pose, true_obstacles(scenario.obstacles, t), *walls, scenario.lidar, t)
+            NO_SCAN
+            if k % 2
+            else simulate_scan(pose, true_obstacles(scenario.obstacles, t), walls, config=scenario.lidar, stamp=t)
         )
         pose = unicycle_step(pose, command, 0.1)
     np.testing.assert_allclose(poses, reference, atol=1e-9)
@@ -74,8 +76,9 @@ def test_not_observed_waits_and_looked_and_empty_drives():
         (lambda n: n.step(0.0, np.zeros(3), obstacles=ObstacleList(0.0)), "perception: lidar: pass scan="),
         (lambda n: n.step(0.0, np.zeros(3), scan=[1.0, 2.0]), "scan must be a LaserScan"),
         (
-            lambda n: n.step(0.0, np.zeros(3), scan=simulate_scan(np.zeros(3), NOT_OBSERVED, *wall_segments([]),
-                                                                  load_scenario("paper-static").lidar, 0.5)),
+            lambda n: n.step(0.0, np.zeros(3), scan=simulate_scan(np.zeros(3), NOT_OBSERVED, wall_segments([]),
+                                                                  config=load_scenario("paper-static").lidar,
+                                                                  stamp=0.5)),
             "not after t = 0.0 s",
         ),
     ],
@@ -136,7 +139,9 @@ def test_the_ros2_node_example_drives_a_robot_up_to_rclpy(rosidl_stand_ins):
     for k in range(400):
         node.callbacks["/odom"](to_ros(odometry_message(pose, np.zeros(2), 0.1 * k)))
         if k % 2 == 1:
-            sweep = simulate_scan(pose, true_obstacles(scenario.obstacles, 0.1 * k), *walls, scenario.lidar, 0.1 * k)
+            sweep = simulate_scan(
+                pose, true_obstacles(scenario.obstacles, 0.1 * k), walls, config=scenario.lidar, stamp=0.1 * k
+            )
             node.callbacks["/scan"](to_ros(scan_message(sweep, 0.1 * k)))
         node.timer()
         twist = from_ros(node.published[-1], wire.Twist)

@@ -258,8 +258,10 @@ def _sweeps_of_a_room() -> list[LaserScan]:
 
     room = load_scenario("paper-static-walled")
     walls, pose = wall_segments(room.all_walls()), room.start.as_array()
-    return [simulate_scan(pose, true_obstacles(room.obstacles, 2 * k * DT), *walls, room.lidar, 2 * k * DT)
-            for k in range(6)]  # fmt: skip
+    return [
+        simulate_scan(pose, true_obstacles(room.obstacles, 2 * k * DT), walls, config=room.lidar, stamp=2 * k * DT)
+        for k in range(6)
+    ]
 
 
 ROOM, ROOM_SWEEPS = load_scenario("paper-static-walled"), _sweeps_of_a_room()

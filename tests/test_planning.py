@@ -70,7 +70,7 @@ def test_the_scalar_planner_is_bit_for_bit_the_numpy_one_it_replaced():
     functions = {
         "flow": lambda p, goal, c, r, heading: guidance_flow(p, goal, c, r, heading=heading),
         "weight": lambda *args: np.array([_avoidance_weight(*args)]),
-        "meeting": meeting_centres,
+        "meeting": lambda p, c, v, r, speed, lead: meeting_centres(p, c, v, r, robot_speed=speed, max_lead_s=lead),
         "step": unicycle_step,
     }
     for (kind, args), expected in zip(cases(), frozen, strict=True):

@@ -316,7 +316,15 @@ def _solve_toward_a_hard_turn(overrides):
     z = np.array([0.0, 0.0, 1.2])  # the goal (3, 3) 0.4 rad to the right: the box's optimum is fast and turning
     none = ObstacleList(0.0, ())
     reference = plan_reference(
-        z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, none, np.zeros(0)
+        z,
+        scenario.goal.as_array(),
+        0.0,
+        none,
+        np.zeros(0),
+        dt=c.dt,
+        horizon=c.horizon,
+        gains=scenario.planner,
+        limits=scenario.robot,
     )
     reference = dc.replace(reference, inputs=np.tile([0.22, -1.5], (c.horizon, 1)))  # a reference outside the set
     return make_mpc_problem(scenario).solve(z, reference, none, keep_out_radii(none, c, none.stamp))

@@ -1210,7 +1210,7 @@ def test_lidar_sweeps_from_a_users_loop_are_never_entered(name, overrides):
     def sensor(k, t, pose):
         handed = held.pop("scan", NO_SCAN)
         if k % 2 == 0:
-            held["scan"] = simulate_scan(pose, true_obstacles(s.obstacles, t), *walls, s.lidar, t)
+            held["scan"] = simulate_scan(pose, true_obstacles(s.obstacles, t), walls, config=s.lidar, stamp=t)
         return {"scan": handed}
 
     poses, reached = _closed_loop(s, sensor)
@@ -1228,7 +1228,7 @@ def test_a_clockwise_sweep_listed_against_the_turn_is_never_entered():
     def sensor(k, t, pose):
         handed = held.pop("scan", NO_SCAN)
         if k % 2 == 0:
-            instant = simulate_scan(pose, true_obstacles(s.obstacles, t), *walls, s.lidar, t)
+            instant = simulate_scan(pose, true_obstacles(s.obstacles, t), walls, config=s.lidar, stamp=t)
             held["scan"] = dc.replace(instant, time_increment=-1e-6)
         return {"scan": handed}
 

@@ -128,8 +128,17 @@ def test_the_policy_predicts_from_the_arrival_and_carries_the_robots_state():
     radii = keep_out_radii(obstacles, c, obstacles.stamp)
     z = scenario.start.as_array()
     previous = ControllerDiagnostics(command=np.array([0.15, 0.3]), arrival_velocity=np.array([0.1, 0.0]))
-    reference = plan_reference(z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot,
-                               obstacles, radii)  # fmt: skip
+    reference = plan_reference(
+        z,
+        scenario.goal.as_array(),
+        0.0,
+        obstacles,
+        radii,
+        dt=c.dt,
+        horizon=c.horizon,
+        gains=scenario.planner,
+        limits=scenario.robot,
+    )
     decision = policy.step(0.0, z, reference, obstacles, previous)
     pose, response = predict_arrival(z, previous.command, previous.arrival_velocity, 0.1, 0.055, c.dt)
     np.testing.assert_allclose(decision.predicted_states[0], pose, atol=1e-12)

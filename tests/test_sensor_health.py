@@ -32,7 +32,7 @@ EMPTY = ObstacleList(0.0)
 
 
 def sweep(obstacles=EMPTY, walls=ROOM, pose=POSE, stamp=0.0, **lidar):
-    return simulate_scan(pose, obstacles, *walls, LidarConfig(**lidar), stamp)
+    return simulate_scan(pose, obstacles, walls, config=LidarConfig(**lidar), stamp=stamp)
 
 
 def one(x, y, r=0.15, v=(0.0, 0.0), stamp=0.0):
@@ -40,38 +40,42 @@ def one(x, y, r=0.15, v=(0.0, 0.0), stamp=0.0):
 
 
 def test_a_good_scan_in_a_room_is_healthy_with_its_noise_measured():
-    health = judge_scan(sweep(noise_std=0.01), POSE, *ROOM, EMPTY, HEALTH)
+    health = judge_scan(sweep(noise_std=0.01), POSE, ROOM, EMPTY, config=HEALTH)
     assert health.verdict == HEALTHY and health.reason == ""
     assert health.expected_beams >= 340 and health.returned_beams == health.expected_beams
     assert health.range_noise_m == pytest.approx(0.01, rel=0.25)
 
 
 def test_an_unknown_obstacle_in_front_of_a_wall_is_no_fault():
-    health = judge_scan(sweep(one(1.2, 0.4, 0.4)), POSE, *ROOM, EMPTY, HEALTH)
+    health = judge_scan(sweep(one(1.2, 0.4, 0.4)), POSE, ROOM, EMPTY, config=HEALTH)
     assert health.verdict == HEALTHY
 
 
 @pytest.mark.parametrize("dropout", [0.9, 0.99, 0.999])
 def test_dropout_in_a_room_is_unhealthy(dropout):
-    health = judge_scan(sweep(dropout_probability=dropout), POSE, *ROOM, EMPTY, HEALTH)
+    health = judge_scan(sweep(dropout_probability=dropout), POSE, ROOM, EMPTY, config=HEALTH)
     assert health.verdict == UNHEALTHY
     assert "beams that should return did" in health.reason and health.returned_beams < 0.2 * health.expected_beams
 
 
 def test_noisy_ranges_in_a_room_are_unhealthy():
-    health = judge_scan(sweep(noise_std=0.1), POSE, *ROOM, EMPTY, HEALTH)
+    health = judge_scan(sweep(noise_std=0.1), POSE, ROOM, EMPTY, config=HEALTH)
     assert health.verdict == UNHEALTHY and "range noise 0.1" in health.reason
 
 
 def test_an_open_world_with_nothing_tracked_cannot_be_judged():
-    dead = judge_scan(sweep(one(2.0, 0.5), walls=NO_WALLS, dropout_probability=0.999), POSE, *NO_WALLS, EMPTY, HEALTH)
+    dead = judge_scan(
+        sweep(one(2.0, 0.5), walls=NO_WALLS, dropout_probability=0.999), POSE, NO_WALLS, EMPTY, config=HEALTH
+    )
     assert dead.verdict == UNVERIFIABLE and dead.healthy  # taken at its word: the documented limit
 
 
 def test_a_confirmed_track_that_goes_dark_makes_an_open_world_scan_unhealthy():
     obstacle = one(1.5, 0.5, 0.3)
-    seen = judge_scan(sweep(obstacle, walls=NO_WALLS), POSE, *NO_WALLS, obstacle, HEALTH)
-    dark = judge_scan(sweep(obstacle, walls=NO_WALLS, dropout_probability=0.99), POSE, *NO_WALLS, obstacle, HEALTH)
+    seen = judge_scan(sweep(obstacle, walls=NO_WALLS), POSE, NO_WALLS, obstacle, config=HEALTH)
+    dark = judge_scan(
+        sweep(obstacle, walls=NO_WALLS, dropout_probability=0.99), POSE, NO_WALLS, obstacle, config=HEALTH
+    )
     assert seen.verdict == HEALTHY and seen.expected_beams >= HEALTH.min_expected_beams
     assert dark.verdict == UNHEALTHY
 
@@ -111,19 +115,19 @@ def test_zero_readings_are_no_returns():
     """Drivers write 0 for "no return": a scan of zeros in a room must not be judged healthy."""
     scan = sweep()
     zeros = dc.replace(scan, ranges=np.zeros(len(scan.ranges)))
-    assert judge_scan(zeros, POSE, *ROOM, EMPTY, HEALTH).verdict == UNHEALTHY
+    assert judge_scan(zeros, POSE, ROOM, EMPTY, config=HEALTH).verdict == UNHEALTHY
 
 
 def test_readings_that_do_not_show_the_room_are_unhealthy():
     scan = sweep()
     constant = dc.replace(scan, ranges=np.full(len(scan.ranges), 1.0))  # a stuck sensor, every beam at 1 m
-    health = judge_scan(constant, POSE, *ROOM, EMPTY, HEALTH)
+    health = judge_scan(constant, POSE, ROOM, EMPTY, config=HEALTH)
     assert health.verdict == UNHEALTHY and "off the walls" in health.reason
 
 
 def test_a_scan_without_beams_is_unhealthy():
     scan = LaserScan(stamp=0.0, angle_increment=0.1, ranges=np.zeros(0))
-    assert judge_scan(scan, POSE, *ROOM, EMPTY, HEALTH).verdict == UNHEALTHY
+    assert judge_scan(scan, POSE, ROOM, EMPTY, config=HEALTH).verdict == UNHEALTHY
 
 
 def estimator_in_room(**health):

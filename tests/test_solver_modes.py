@@ -81,8 +81,17 @@ def _radii(scenario, obstacles):
 def _step(scenario, z, obstacles, t=0.0):
     radii = keep_out_radii(obstacles, scenario.controller, obstacles.stamp)
     c = scenario.controller
-    return plan_reference(z, scenario.goal.as_array(), t, c.dt, c.horizon, scenario.planner, scenario.robot,
-                          obstacles, radii)  # fmt: skip
+    return plan_reference(
+        z,
+        scenario.goal.as_array(),
+        t,
+        obstacles,
+        radii,
+        dt=c.dt,
+        horizon=c.horizon,
+        gains=scenario.planner,
+        limits=scenario.robot,
+    )
 
 
 @pytest.mark.parametrize("qp_solver", ["osqp", "clarabel"])  # a persistent OSQP workspace; Clarabel via Drake
@@ -293,8 +302,17 @@ def test_a_robot_outside_the_workspace_box_is_brought_back_not_left_infeasible(s
     c, w = scenario.controller, scenario.workspace
     z0 = np.array([1.0, w.y_min - 0.45, np.pi / 2])
     obstacles = ObstacleList(0.0)  # seen at t = 0: no obstacle
-    reference = plan_reference(z0, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner,
-                               scenario.robot, obstacles, np.zeros(0))  # fmt: skip
+    reference = plan_reference(
+        z0,
+        scenario.goal.as_array(),
+        0.0,
+        obstacles,
+        np.zeros(0),
+        dt=c.dt,
+        horizon=c.horizon,
+        gains=scenario.planner,
+        limits=scenario.robot,
+    )
     solution = make_mpc_problem(scenario).solve(z0, reference, obstacles, np.zeros(0))
     assert solution.success, solution.status
     assert np.all(solution.states[:, 1] >= z0[1] - 1e-6) and solution.states[-1, 1] > z0[1]

@@ -86,7 +86,15 @@ def test_controller_ports_and_first_command(scenario):
     z = np.array([0.0, 0.0, 0.0])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15, np.zeros(2)),))
     reference = plan_reference(
-        z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
+        z,
+        scenario.goal.as_array(),
+        0.0,
+        ObstacleList(0.0),
+        np.zeros(0),
+        dt=0.1,
+        horizon=8,
+        gains=scenario.planner,
+        limits=scenario.robot,
     )
     controller.GetInputPort("pose").FixValue(context, z)
     controller.GetInputPort("reference").FixValue(context, reference)

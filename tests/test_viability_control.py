@@ -60,7 +60,15 @@ def test_every_solver_mode_keeps_the_viability_condition_on_its_first_step(solve
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.0, -0.6]), 0.15, np.array([0.0, 0.3])),))  # crossing
     radii = keep_out_radii(obstacles, c, obstacles.stamp)
     reference = plan_reference(
-        z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
+        z,
+        scenario.goal.as_array(),
+        0.0,
+        obstacles,
+        radii,
+        dt=c.dt,
+        horizon=c.horizon,
+        gains=scenario.planner,
+        limits=scenario.robot,
     )
     solution = make_mpc_problem(scenario).solve(z, reference, obstacles, radii)
     assert solution.success, solution.status
@@ -153,9 +161,16 @@ def test_with_the_viability_barrier_no_nearby_obstacle_is_dropped():
     radii = keep_out_radii(obstacles, scenario.controller, obstacles.stamp)
     c = scenario.controller
     reference = plan_reference(
-        np.zeros(3), scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles,
+        np.zeros(3),
+        scenario.goal.as_array(),
+        0.0,
+        obstacles,
         radii,
-    )  # fmt: skip
+        dt=c.dt,
+        horizon=c.horizon,
+        gains=scenario.planner,
+        limits=scenario.robot,
+    )
     for barrier, kept in (("distance", 0), ("viability", 1)):
         config = dc.replace(c, barrier=barrier)
         data = mpc_step_data(np.zeros(3), reference, obstacles, radii, config, scenario.robot)
@@ -176,7 +191,15 @@ def test_with_the_viability_barrier_a_kept_obstacle_whose_distance_rows_cannot_b
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.6, 0.1]), 0.2, np.array([-0.3, 0.0])),))  # 1.3 m ahead
     radii = keep_out_radii(obstacles, c, obstacles.stamp)
     reference = plan_reference(
-        z, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles, radii
+        z,
+        scenario.goal.as_array(),
+        0.0,
+        obstacles,
+        radii,
+        dt=c.dt,
+        horizon=c.horizon,
+        gains=scenario.planner,
+        limits=scenario.robot,
     )
     data = mpc_step_data(z, reference, obstacles, radii, c, scenario.robot)
     assert data.slots.tolist() == [0] and data.distance_rows.tolist() == [False]
@@ -231,7 +254,16 @@ def test_the_nlp_relinearises_about_standing_still_where_the_plans_rows_exclude_
     c, z = scenario.controller, np.array([0.46234938, -0.26864828, 0.39792252])
     obstacles = true_obstacles(scenario.obstacles, 39.9)
     radii = keep_out_radii(obstacles, c, obstacles.stamp)
-    reference = plan_reference(z, scenario.goal.as_array(), 39.9, c.dt, c.horizon, scenario.planner,
-                               scenario.robot, obstacles, radii)  # fmt: skip
+    reference = plan_reference(
+        z,
+        scenario.goal.as_array(),
+        39.9,
+        obstacles,
+        radii,
+        dt=c.dt,
+        horizon=c.horizon,
+        gains=scenario.planner,
+        limits=scenario.robot,
+    )
     solution = make_mpc_problem(scenario).solve(z, reference, obstacles, radii)
     assert solution.success, solution.status

@@ -148,7 +148,9 @@ class TurtleBot3Adapter(LeafSystem):
             plant_config = self._scenario.plant
             driver, delay = plant_config.scan_driver(), plant_config.lidar_stamp_delay_s
             try:
-                scan = scan_of(message, stamp, lidar.range_min, lidar.range_max, driver, delay)
+                scan = scan_of(
+                    message, stamp, range_min=lidar.range_min, range_max=lidar.range_max, driver=driver, delay_s=delay
+                )
             except ValueError as error:  # the door: a malformed message never reaches the estimator as a scan
                 scan = LaserScan.refusal(stamp, str(error))
                 field = str(error).split(" ", 1)[0]  # "LaserScan.ranges": one count per field, not per message

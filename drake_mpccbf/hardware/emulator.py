@@ -114,7 +114,7 @@ class TurtleBot3Emulator:
                 next_scan += self._lidar.period
             obstacles = true_obstacles(self.scenario.obstacles, scenario_t)
             alive = run_t <= self._lidar.fail_after_s + 1e-9
-            for scan in lidar.tick(scenario_t, self.pose, obstacles, self._walls, starts, alive):
+            for scan in lidar.tick(scenario_t, self.pose, obstacles, self._walls, starts=starts, alive=alive):
                 if self._rng.random() >= self.scan_drop:
                     header = self.clock_zero_s + driver_stamp(scan, plant_config) + (t - scenario_t)  # its clock
                     self._scan.write(scan_message(scan, header, plant_config.scan_driver()))

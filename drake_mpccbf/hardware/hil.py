@@ -155,7 +155,9 @@ def warm_up(scenario: Scenario, pose: np.ndarray) -> float:
     walls, dt = wall_segments(scenario.all_walls()), scenario.controller.dt
     for k in range(round(WARM_UP_S / dt) + 1):
         if scenario.perception == "lidar":
-            navigator.step(k * dt, pose, scan=simulate_scan(pose, obstacles, *walls, scenario.lidar, k * dt))
+            navigator.step(
+                k * dt, pose, scan=simulate_scan(pose, obstacles, walls, config=scenario.lidar, stamp=k * dt)
+            )
         else:
             navigator.step(k * dt, pose, obstacles=obstacles)
     return time.perf_counter() - started
@@ -195,11 +197,11 @@ def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: P
             builder,
             scenario,
             options.meshcat,
-            pose,
-            field.GetOutputPort("obstacles_W"),
-            controller,
-            None if oracle else scan,
-            seen,
+            pose=pose,
+            true_obstacles=field.GetOutputPort("obstacles_W"),
+            controller=controller,
+            scan=None if oracle else scan,
+            seen=seen,
         )
     diagram = builder.Build()
     simulator = Simulator(diagram)

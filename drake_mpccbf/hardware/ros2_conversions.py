@@ -99,18 +99,29 @@ def scan_message(scan: LaserScan, t: float, driver: str = "ros") -> msg.LaserSca
 def scan_of(
     message: msg.LaserScan,
     stamp: float,
+    *,
     range_min: float,
     range_max: float,
     driver: str = "ros",
     delay_s: float = 0.0,
 ) -> LaserScan:
-    """The package's LaserScan of a message whose header is ``stamp`` [s] on the Diagram's clock, sent by
-    ``driver`` (``scan_message``): with ``ld08`` the sensor turned clockwise, so ranges[0] was taken last,
-    ``delay_s`` before the header, and beam i time_increment earlier than beam i - 1.
+    """The package's LaserScan of a /scan message.
 
     The message's own range_min/range_max are placeholders on the LDS-02; the real limits are passed in. A
     message whose beam count does not fit its angle_min, angle_max and angle_increment (within one beam) is refused
     (ValueError), as ``LaserScan`` refuses a malformed one.
+
+    Args:
+      message: the message.
+      stamp: its header's stamp [s] on the Diagram's clock.
+      range_min: the sensor's shortest valid range [m].
+      range_max: its longest [m].
+      driver: who sent it (``scan_message``): ``ros``, the convention; ``ld08``, the sensor turned clockwise,
+        so ranges[0] was taken last, ``delay_s`` before the header, and beam i time_increment before beam i - 1.
+      delay_s: with ``ld08``, the last beam -> the header's stamp [s].
+
+    Returns:
+      The scan.
     """
     count, span = len(message.ranges), float(message.angle_max) - float(message.angle_min)
     if count >= 2 and float(message.angle_increment) > 0 and math.isfinite(span):

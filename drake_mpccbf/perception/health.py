@@ -41,13 +41,12 @@ _MAX_OFF_WALL_FRACTION = 0.5  # more wall returns than this off the walls: the s
 def judge_scan(
     scan: LaserScan,
     pose: np.ndarray,
-    wall_starts: np.ndarray,
-    wall_ends: np.ndarray,
+    walls: tuple[np.ndarray, np.ndarray],
     confirmed: ObstacleList,
+    *,
     config: SensorHealthConfig,
 ) -> ScanHealth:
-    """Judge ``scan`` seen from pose (3,) or one pose per beam (B, 3), against walls (S, 2), (S, 2) and
-    ``confirmed`` tracks.
+    """Judge a scan against the walls and the confirmed tracks: did the beams that should return?
 
     ``confirmed``'s obstacles are predicted to the scan's last beam. A track's beams
     are those through its *core*: the disc midway between where it was
@@ -55,6 +54,16 @@ def judge_scan(
     the predicted move, so it lies inside the obstacle at either place. An
     estimate a little off, or a wrong velocity (a partly hidden static
     obstacle's fit can jump), then still expects only beams that must hit it.
+
+    Args:
+      scan: the scan.
+      pose: the sensor's pose (3,), or one per beam (B, 3) [m, m, rad].
+      walls: the walls' segments, starts (S, 2) and ends (S, 2) [m] (``raycast.wall_segments``).
+      confirmed: the confirmed tracks.
+      config: what a healthy scan must show.
+
+    Returns:
+      The verdict, with the counts and the range noise it rests on.
     """
     ranges = np.asarray(scan.ranges, dtype=float)
     if len(ranges) == 0:
@@ -64,7 +73,7 @@ def judge_scan(
     angles = poses[:, 2] + scan.angles()
     directions = np.column_stack([np.cos(angles), np.sin(angles)])
     origin = poses[:, :2]
-    wall = ray_segment_distances(origin, directions, wall_starts, wall_ends)
+    wall = ray_segment_distances(origin, directions, *walls)
     track = np.full(len(ranges), np.inf)
     if len(confirmed):
         was, now = confirmed.centres(), confirmed.predicted_centres(np.array([scan.end]))[0]

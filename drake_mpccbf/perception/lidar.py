@@ -63,13 +63,21 @@ class Sweep:
         self,
         pose: np.ndarray,
         obstacles: ObstacleList,
-        wall_starts: np.ndarray,
-        wall_ends: np.ndarray,
+        walls: tuple[np.ndarray, np.ndarray],
+        *,
         until: float = math.inf,
         previous: tuple[float, np.ndarray] | None = None,
     ) -> None:
-        """Take the beams due by ``until`` [s] against the obstacles and walls as they are, from pose (3,) at
-        ``until``; with ``previous`` (its time [s], pose (3,)), each beam from the pose interpolated between."""
+        """Take the beams due by ``until`` against the obstacles and walls as they are.
+
+        Args:
+          pose: the sensor's pose [x, y, theta] (3,) [m, m, rad] at ``until``.
+          obstacles: the obstacles as they are.
+          walls: the walls' segments, starts (S, 2) and ends (S, 2) [m] (``raycast.wall_segments``).
+          until: the time [s] up to which beams are due; inf: every beam.
+          previous: (its time [s], pose (3,)) of the last cast: each beam is then taken from the pose
+            interpolated between it and ``pose``.
+        """
         beams = len(self._distances)
         due = beams
         if self.time_increment > 0 and until < math.inf:
@@ -89,7 +97,7 @@ class Sweep:
         origins = poses[:, :2]
         self._distances[index] = np.minimum(
             ray_circle_distances(origins, directions, obstacles.centres(), obstacles.radii()),
-            ray_segment_distances(origins, directions, wall_starts, wall_ends),
+            ray_segment_distances(origins, directions, *walls),
         )
         self._cast = due
 
@@ -120,14 +128,25 @@ class Sweep:
 def simulate_scan(
     pose: np.ndarray,
     obstacles: ObstacleList,
-    wall_starts: np.ndarray,
-    wall_ends: np.ndarray,
+    walls: tuple[np.ndarray, np.ndarray],
+    *,
     config: LidarConfig,
     stamp: float,
 ) -> LaserScan:
-    """One sweep taken at one instant from the sensor at pose (3,): nearest hit per beam, noise, range limits."""
+    """One sweep taken at one instant: the nearest hit per beam, with noise, range limits and dropouts.
+
+    Args:
+      pose: the sensor's pose [x, y, theta] (3,) [m, m, rad].
+      obstacles: the obstacles at ``stamp``.
+      walls: the walls' segments, starts (S, 2) and ends (S, 2) [m] (``raycast.wall_segments``).
+      config: the sensor.
+      stamp: the sweep's time [s]; it also seeds the sweep's noise.
+
+    Returns:
+      The scan, as the sensor reports it.
+    """
     sweep = Sweep(config, stamp)
-    sweep.cast(pose, obstacles, wall_starts, wall_ends)
+    sweep.cast(pose, obstacles, walls)
     return sweep.scan()
 
 
@@ -163,11 +182,23 @@ class TurningLidar:
         pose: np.ndarray,
         obstacles: ObstacleList,
         walls: tuple[np.ndarray, np.ndarray],
+        *,
         starts: bool,
         alive: bool = True,
     ) -> list[LaserScan]:
-        """One tick at t [s] from pose (3,): ``starts``, a sweep begins now; not ``alive``, the sensor has failed.
-        Returns the scans that arrive by t, oldest first."""
+        """One tick of the turning sensor.
+
+        Args:
+          t: the tick's time [s].
+          pose: the sensor's pose [x, y, theta] (3,) [m, m, rad] at ``t``.
+          obstacles: the obstacles at ``t``.
+          walls: the walls' segments, starts (S, 2) and ends (S, 2) [m] (``raycast.wall_segments``).
+          starts: a sweep begins now.
+          alive: false once the sensor has failed: it takes no beam, and loses the sweep it was taking.
+
+        Returns:
+          The scans that arrive by ``t``, oldest first.
+        """
         pose = np.array(pose, dtype=float)
         if not alive:
             self.sweep = None
@@ -182,7 +213,7 @@ class TurningLidar:
         return arrived
 
     def _take(self, t: float, pose: np.ndarray, obstacles: ObstacleList, walls) -> None:
-        self.sweep.cast(pose, obstacles, *walls, t, self.previous)
+        self.sweep.cast(pose, obstacles, walls, until=t, previous=self.previous)
         if self.sweep.done:
             scan = self.sweep.scan()
             self.in_flight.append((scan.end + self.latency_s, scan))

@@ -169,14 +169,25 @@ def reference_command(
     goal: np.ndarray,
     centres: np.ndarray,
     guard_radii: np.ndarray,
+    *,
     gains: PlannerConfig,
     limits: RobotLimits,
     waypoint: Callable[[], np.ndarray] | None = None,
 ) -> np.ndarray:
-    """The planner's command [v, omega] (2,) at pose z (3,), obstacles at (M, 2) with guard radii (M,).
+    """The planner's command at pose ``z``: the go-to-pose law, blended near obstacles with the guidance flow.
 
-    Near obstacles the guidance flow heads for ``waypoint()`` (2,) [m] (routing.py; default: the goal),
-    called only there.
+    Args:
+      z: the pose [x, y, theta] (3,) [m, m, rad].
+      goal: the goal pose (3,) [m, m, rad].
+      centres: obstacle centres (M, 2) [m], where the robot would meet them.
+      guard_radii: their guard radii (M,) [m].
+      gains: the planner's gains.
+      limits: the input set the command is scaled into.
+      waypoint: near obstacles the flow heads for ``waypoint()`` (2,) [m] (routing.py), called only there;
+        default: the goal.
+
+    Returns:
+      The command [v, omega] (2,) [m/s, rad/s].
     """
     u_goal = go_to_pose_command(z, goal, gains, limits)
     weight = _avoidance_weight(z[:2], goal[:2], centres, guard_radii, gains.guard_distance)
@@ -196,13 +207,24 @@ def meeting_centres(
     centres: np.ndarray,
     velocities: np.ndarray,
     guard_radii: np.ndarray,
+    *,
     robot_speed: float,
     max_lead_s: float,
 ) -> np.ndarray:
-    """Obstacle centres (M, 2) [m] predicted to when a robot at p (2,) could reach their guard circles.
+    """Obstacle centres predicted to when a robot at ``p`` could reach their guard circles.
 
-    The lead is gap / (robot_speed + approach speed), in [0, max_lead_s] [s];
-    velocities (M, 2) [m/s], guard_radii (M,) [m]. Static obstacles stay put.
+    The lead is gap / (robot_speed + approach speed), in [0, max_lead_s]. Static obstacles stay put.
+
+    Args:
+      p: the robot's position (2,) [m].
+      centres: obstacle centres (M, 2) [m] now.
+      velocities: their velocities (M, 2) [m/s].
+      guard_radii: their guard radii (M,) [m].
+      robot_speed: the robot's top speed [m/s].
+      max_lead_s: the longest lead [s].
+
+    Returns:
+      The centres (M, 2) [m] where the robot would meet the obstacles.
     """
     offsets = np.asarray(centres, dtype=float) - p
     distances = np.hypot(offsets[:, 0], offsets[:, 1]).tolist()  # numpy's hypot (C's), not math.hypot: bit for bit
@@ -226,20 +248,34 @@ def plan_reference(
     z0: np.ndarray,
     goal: np.ndarray,
     t0: float,
+    obstacles: ObstacleList,
+    keep_out_radii: np.ndarray,
+    *,
     dt: float,
     horizon: int,
     gains: PlannerConfig,
     limits: RobotLimits,
-    obstacles: ObstacleList,
-    keep_out_radii: np.ndarray,
 ) -> ReferenceTrajectory:
-    """Roll the planner out for ``horizon`` steps of dt from pose z0 at time t0.
+    """Roll the planner out for ``horizon`` steps of ``dt`` from pose ``z0`` at time ``t0``.
 
-    ``keep_out_radii`` (M,) [m] are the controller's keep-out radii of
-    ``obstacles`` (``control.policy.keep_out_radii``); both are required, since a
-    planner that guards zero radii leads the robot into the keep-out. The
-    guard circles add ``gains.guard_margin`` and, for a moving obstacle, the
+    The guard circles are the keep-out circles grown by ``gains.guard_margin`` and, for a moving obstacle, by the
     distance it covers in ``gains.guard_growth_s``.
+
+    Args:
+      z0: the pose [x, y, theta] (3,) [m, m, rad] at ``t0``.
+      goal: the goal pose (3,) [m, m, rad].
+      t0: the time of the first step [s].
+      obstacles: the obstacles the planner avoids (M of them).
+      keep_out_radii: the controller's keep-out radii (M,) [m] of ``obstacles``
+        (``control.policy.keep_out_radii``); required, since a planner that guards zero radii leads the robot
+        into the keep-out.
+      dt: the step [s].
+      horizon: the number of steps N.
+      gains: the planner's gains.
+      limits: the input set the commands are scaled into.
+
+    Returns:
+      The reference at t0 + k dt, k = 0..N: states (N + 1, 3), inputs (N, 2).
     """
     if len(keep_out_radii) != len(obstacles):
         raise ValueError(f"keep_out_radii has {len(keep_out_radii)} entries for {len(obstacles)} obstacles")
@@ -271,8 +307,15 @@ def plan_reference(
         meeting = centres[k]
         if moving:  # a static obstacle is met where it is
             meeting = meeting_centres(
-                states[k, :2], centres[k], velocities, guard_radii, limits.speed_max(), gains.meeting_lead_max_s
+                states[k, :2],
+                centres[k],
+                velocities,
+                guard_radii,
+                robot_speed=limits.speed_max(),
+                max_lead_s=gains.meeting_lead_max_s,
             )
-        inputs[k] = reference_command(states[k], goal, meeting, guard_radii, gains, limits, waypoint)
+        inputs[k] = reference_command(
+            states[k], goal, meeting, guard_radii, gains=gains, limits=limits, waypoint=waypoint
+        )
         states[k + 1] = unicycle_step(states[k], inputs[k], dt)
     return ReferenceTrajectory(times=times, states=states, inputs=inputs)

@@ -70,7 +70,7 @@ class LidarObstacleEstimator(LeafSystem):
         self._history_s = history_s
         self._config = config
         self._health = health or SensorHealthConfig()
-        self._wall_starts, self._wall_ends = wall_segments(walls)
+        self._walls = wall_segments(walls)
         self._scan_port = self.DeclareAbstractInputPort("scan", AbstractValue.Make(LaserScan(stamp=float("nan"))))
         self._pose_port = self.DeclareVectorInputPort("pose", 3)
         self._tracker_index = self.DeclareAbstractState(AbstractValue.Make(ObstacleTracker(config)))
@@ -118,7 +118,7 @@ class LidarObstacleEstimator(LeafSystem):
         tracker = copy.deepcopy(context.get_abstract_state(self._tracker_index).get_value())
         tracks = tracker.published()
         confirmed = ObstacleList(tracks.stamp, tuple(o for o in tracks.obstacles if o.confirmed))
-        health = judge_scan(scan, pose, self._wall_starts, self._wall_ends, confirmed, self._health)
+        health = judge_scan(scan, pose, self._walls, confirmed, config=self._health)
         start = time.perf_counter()
         estimates = tracker.update(scan, pose, measured_noise=health.range_noise_m)
         if health.verdict == UNHEALTHY:

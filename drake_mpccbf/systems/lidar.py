@@ -69,9 +69,9 @@ class Lidar2d(LeafSystem):
         scan = simulate_scan(
             self._pose_port.Eval(context),
             self._obstacles_port.Eval(context),
-            *self._walls,
-            self._config,
-            context.get_time(),
+            self._walls,
+            config=self._config,
+            stamp=context.get_time(),
         )
         state.get_mutable_abstract_state(self._scan_index).set_value(scan)
 
@@ -81,7 +81,7 @@ class Lidar2d(LeafSystem):
         starts = round(t / PLANT_TICK_S) % self._ticks_per_sweep == 0
         alive = t <= self._config.fail_after_s + 1e-9
         pose, obstacles = self._pose_port.Eval(context), self._obstacles_port.Eval(context)
-        arrived = lidar.tick(t, pose, obstacles, self._walls, starts, alive)
+        arrived = lidar.tick(t, pose, obstacles, self._walls, starts=starts, alive=alive)
         if arrived:
             state.get_mutable_abstract_state(self._scan_index).set_value(arrived[-1])
         state.get_mutable_abstract_state(self._turning_index).set_value(lidar)

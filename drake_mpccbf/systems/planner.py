@@ -42,11 +42,11 @@ class ReferencePlanner(LeafSystem):
                 self._pose_port.Eval(context),
                 s.goal.as_array(),
                 context.get_time(),
-                s.controller.dt,
-                s.controller.horizon,
-                s.planner,
-                s.robot,
                 obstacles,
                 keep_out_radii(obstacles, s.controller, context.get_time()),
+                dt=s.controller.dt,
+                horizon=s.controller.horizon,
+                gains=s.planner,
+                limits=s.robot,
             )
         )

@@ -302,9 +302,16 @@ def check_one_step(scenario: Scenario, states: np.ndarray, hidden: np.ndarray | 
     results = []
     for i, z_sample in enumerate(states):
         reference = plan_reference(
-            z_sample, scenario.goal.as_array(), 0.0, c.dt, c.horizon, scenario.planner, scenario.robot, obstacles,
+            z_sample,
+            scenario.goal.as_array(),
+            0.0,
+            obstacles,
             radii,
-        )  # fmt: skip
+            dt=c.dt,
+            horizon=c.horizon,
+            gains=scenario.planner,
+            limits=scenario.robot,
+        )
         previous = None  # each sample on its own
         if turtlebot3:
             previous = known_history(scenario, hidden[i])
@@ -364,7 +371,9 @@ def check_cost_decrease(scenario: Scenario, states: np.ndarray) -> dict:
     obstacles = true_obstacles([], 0.0)
 
     def decide(t: float, pose: np.ndarray):
-        reference = plan_reference(pose, goal, t, c.dt, c.horizon, clear.planner, clear.robot, obstacles, np.zeros(0))
+        reference = plan_reference(
+            pose, goal, t, obstacles, np.zeros(0), dt=c.dt, horizon=c.horizon, gains=clear.planner, limits=clear.robot
+        )
         return policy.step(t, pose, reference, obstacles, previous=None)
 
     cost_ok = value_ok = 0
