@@ -67,7 +67,7 @@ class _CasadiPeer:
 
     def _step(self, z0, reference, obstacles, radii) -> tuple[MpcStepData, np.ndarray, np.ndarray]:
         """The step's data, its centres padded to (N + 1, M, 2) [m] and squared radii to (M,) [m^2]."""
-        data = mpc_step_data(z0, reference, obstacles, radii, self.config, self.limits)
+        data = mpc_step_data(z0, reference, obstacles, radii, config=self.config, limits=self.limits)
         K = len(data.slots)
         centres = np.broadcast_to(data.z0[:2] + self._dummy_offset, (self._N + 1, self._M, 2)).copy()
         centres[:, :K] = data.centres
@@ -180,7 +180,7 @@ class NlpsolIpopt(_CasadiMpc):
     def _options(self, controller):
         return {"print_time": False, "ipopt": dict(IPOPT_OPTIONS, max_cpu_time=controller.max_solve_time_s)}
 
-    def solve(self, z0, reference, obstacles, radii, warm_start=None, velocity=None, error=None) -> MpcSolution:
+    def solve(self, z0, reference, obstacles, radii, *, warm_start=None, velocity=None, error=None) -> MpcSolution:
         _refuse_response(velocity, error)
         p, data = self._parameter_vector(z0, reference, obstacles, radii)
         x0 = self._stage_vector(*self._guess(data, warm_start))
@@ -236,9 +236,9 @@ class RtiHpipm(NlpsolIpopt):
             "qpsol_options": dict(self.stages, print_time=False, error_on_fail=False),  # a failed QP: fallback
         }
 
-    def solve(self, z0, reference, obstacles, radii, warm_start=None, velocity=None, error=None) -> MpcSolution:
+    def solve(self, z0, reference, obstacles, radii, *, warm_start=None, velocity=None, error=None) -> MpcSolution:
         _refuse_response(velocity, error)
-        solution = super().solve(z0, reference, obstacles, radii, warm_start)
+        solution = super().solve(z0, reference, obstacles, radii, warm_start=warm_start)
         # One iteration ends at max_iter: success means the QP solved.
         ok = solution.status in ("Maximum_Iterations_Exceeded", "Solve_Succeeded")
         return dc.replace(solution, success=ok)
@@ -280,7 +280,7 @@ class OptiIpopt(_CasadiPeer):
         opti.solver("ipopt", {"print_time": False}, dict(IPOPT_OPTIONS, max_cpu_time=controller.max_solve_time_s))
         self._opti, self._Z, self._U = opti, Z, U
 
-    def solve(self, z0, reference, obstacles, radii, warm_start=None, velocity=None, error=None) -> MpcSolution:
+    def solve(self, z0, reference, obstacles, radii, *, warm_start=None, velocity=None, error=None) -> MpcSolution:
         _refuse_response(velocity, error)
         data, centres, rho = self._step(z0, reference, obstacles, radii)
         opti = self._opti

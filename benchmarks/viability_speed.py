@@ -115,7 +115,7 @@ def same_states(scenarios: int) -> dict:
                     gains=scenario.planner,
                     limits=scenario.robot,
                 )
-                solution = problem.solve(z, reference, obstacles, radii, warm)
+                solution = problem.solve(z, reference, obstacles, radii, warm_start=warm)
                 times[barrier].append(solution.solve_time_s)
                 warm = shifted_plan(solution.states, solution.inputs, c.dt) if solution.success else None
     d, v = np.array(times["distance"]), np.array(times["viability"])

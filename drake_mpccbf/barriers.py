@@ -58,18 +58,27 @@ def robust_dcbf_margin(
     relative_motion: np.ndarray,
     distance_next: np.ndarray,
     gamma: float,
+    *,
     arrival_error: np.ndarray | float,
     step_error: np.ndarray | float,
 ) -> np.ndarray:
-    """How much the predicted residual h(p_1, c_1) - (1 - gamma) h(p_0, c_0) must exceed 0 [m^2] for (19) to hold
-    for the true positions too: p_0 missed by at most ``arrival_error`` [m], the step p_1 - p_0 by at most
-    ``step_error`` [m].
+    """How much the predicted residual h(p_1, c_1) - (1 - gamma) h(p_0, c_0) must exceed 0 for (19) to hold for
+    the true positions too, p_0 and the step p_1 - p_0 each missed by at most a bound.
 
-    ``distance_now`` = ||p_0 - c_0||, ``relative_motion`` = ||(p_1 - p_0) - (c_1 - c_0)||, ``distance_next`` =
-    ||p_1 - c_1|| [m] (each may be an upper bound). A common shift e of both positions changes the residual by
-    2 e . (gamma (p_0 - c_0) + (p_1 - p_0) - (c_1 - c_0)) + gamma |e|^2, and a miss f of the step changes
-    ||p_1 - c_1||^2 by at least -2 ||p_1 + e - c_1|| |f|: so 2 e_0 (gamma d_0 + m) + 2 (d_1 + e_0) e_step.
-    Shapes broadcast.
+    A common shift e of both positions changes the residual by 2 e . (gamma (p_0 - c_0) + (p_1 - p_0) - (c_1 -
+    c_0)) + gamma |e|^2, and a miss f of the step changes ||p_1 - c_1||^2 by at least -2 ||p_1 + e - c_1|| |f|: so
+    2 e_0 (gamma d_0 + m) + 2 (d_1 + e_0) e_step. Shapes broadcast.
+
+    Args:
+      distance_now: d_0 = ||p_0 - c_0|| [m], or an upper bound.
+      relative_motion: m = ||(p_1 - p_0) - (c_1 - c_0)|| [m], or an upper bound.
+      distance_next: d_1 = ||p_1 - c_1|| [m], or an upper bound.
+      gamma: the decay rate of (19).
+      arrival_error: e_0, how far p_0 may be missed [m].
+      step_error: e_step, how far the step p_1 - p_0 may be missed [m].
+
+    Returns:
+      The margin [m^2], in the arguments' broadcast shape.
     """
     e0, step = np.asarray(arrival_error), np.asarray(step_error)
     return (

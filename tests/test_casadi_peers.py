@@ -62,7 +62,7 @@ def test_each_peer_finds_the_packages_solution(peer):
     theirs = problem.solve(z, reference, obstacles, radii)
     if peer == "rti_hpipm":  # one QP from the reference: iterate it to convergence on the shifted-free guess
         for _ in range(15):
-            theirs = problem.solve(z, reference, obstacles, radii, (theirs.states, theirs.inputs))
+            theirs = problem.solve(z, reference, obstacles, radii, warm_start=(theirs.states, theirs.inputs))
     assert ours.success and theirs.success, theirs.status
     np.testing.assert_allclose(theirs.inputs, ours.inputs, atol=5e-3)
     assert theirs.cost == pytest.approx(ours.cost, rel=5e-3, abs=1e-6)

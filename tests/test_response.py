@@ -62,7 +62,7 @@ def test_the_burger_stays_within_the_derived_bound_of_the_prediction(seed, phase
     previous, arrival_velocity, pending = np.zeros(2), np.zeros(2), np.zeros(2)
     for command in sample_input_set(rng, steps, scenario):
         z = plant.pose_of(state)
-        pose, response = predict_arrival(z, previous, arrival_velocity, lag, latency, c.dt)
+        pose, response = predict_arrival(z, previous, arrival_velocity, lag_s=lag, latency_s=latency, dt=c.dt)
         predicted_next = rollout_with_response(pose, response, command[None], c.dt)[0][1]
         bound = model.bounds(pending, command - previous)
         at_arrival = plant.turtlebot3_pose_at(state, command, p, latency)  # between ticks at 55 ms
@@ -140,7 +140,9 @@ def test_the_policy_predicts_from_the_arrival_and_carries_the_robots_state():
         limits=scenario.robot,
     )
     decision = policy.step(0.0, z, reference, obstacles, previous)
-    pose, response = predict_arrival(z, previous.command, previous.arrival_velocity, 0.1, 0.055, c.dt)
+    pose, response = predict_arrival(
+        z, previous.command, previous.arrival_velocity, lag_s=0.1, latency_s=0.055, dt=c.dt
+    )
     np.testing.assert_allclose(decision.predicted_states[0], pose, atol=1e-12)
     np.testing.assert_allclose(decision.arrival_velocity, response.velocity)
     model = policy.error_model

@@ -169,7 +169,12 @@ def test_the_sqp_first_row_keeps_its_model_error_margin():
     z1 = rollout_with_response(z, CommandResponse(velocity, c.response.lag_s), solution.inputs[:1], c.dt)[0][1]
     distance, later = np.linalg.norm(obstacle.p_WO - z[:2]), np.linalg.norm(obstacle.p_WO - z1[:2])
     margin = robust_dcbf_margin(
-        distance, np.linalg.norm(z1[:2] - z[:2]), later, c.gamma, error.arrival_position, error.step_position
+        distance,
+        np.linalg.norm(z1[:2] - z[:2]),
+        later,
+        c.gamma,
+        arrival_error=error.arrival_position,
+        step_error=error.step_position,
     )
     residual = dcbf_residual(
         keep_out_barrier(z[:2], obstacle.p_WO, r), keep_out_barrier(z1[:2], obstacle.p_WO, r), c.gamma
@@ -221,7 +226,10 @@ def test_dcbf_cannot_bind_where_the_check_says_so():
         speed = np.linalg.norm(velocity)
         if np.linalg.norm(centre - p0) <= radius:
             continue
-        if dcbf_can_bind(p0, centres[:, None], np.array([radius]), np.array([speed]), dt, v_max, gamma)[0]:
+        (binds,) = dcbf_can_bind(
+            p0, centres[:, None], np.array([radius]), np.array([speed]), dt=dt, v_max=v_max, gamma=gamma
+        )
+        if binds:
             continue
         for _ in range(20):  # plans at full speed toward the obstacle, and random ones
             headings = rng.uniform(-np.pi, np.pi, size=N)
@@ -237,7 +245,7 @@ def test_dcbf_cannot_bind_where_the_check_says_so():
 
 def test_a_nearby_obstacle_can_bind():
     centres = np.tile([[0.45, 0.0]], (9, 1))[:, None]
-    assert dcbf_can_bind(np.zeros(2), centres, np.array([0.4]), np.array([0.0]), 0.1, 0.22, 0.2)[0]
+    assert dcbf_can_bind(np.zeros(2), centres, np.array([0.4]), np.array([0.0]), dt=0.1, v_max=0.22, gamma=0.2)[0]
 
 
 @pytest.mark.parametrize("mode", ["ipopt", "sqp"])

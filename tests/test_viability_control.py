@@ -173,7 +173,7 @@ def test_with_the_viability_barrier_no_nearby_obstacle_is_dropped():
     )
     for barrier, kept in (("distance", 0), ("viability", 1)):
         config = dc.replace(c, barrier=barrier)
-        data = mpc_step_data(np.zeros(3), reference, obstacles, radii, config, scenario.robot)
+        data = mpc_step_data(np.zeros(3), reference, obstacles, radii, config=config, limits=scenario.robot)
         assert len(data.slots) == kept, barrier
 
 
@@ -201,7 +201,7 @@ def test_with_the_viability_barrier_a_kept_obstacle_whose_distance_rows_cannot_b
         gains=scenario.planner,
         limits=scenario.robot,
     )
-    data = mpc_step_data(z, reference, obstacles, radii, c, scenario.robot)
+    data = mpc_step_data(z, reference, obstacles, radii, config=c, limits=scenario.robot)
     assert data.slots.tolist() == [0] and data.distance_rows.tolist() == [False]
     dropping = make_mpc_problem(scenario)
     every = make_mpc_problem(_with_barrier(scenario, "viability", drop_inactive_obstacles=False))

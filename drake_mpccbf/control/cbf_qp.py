@@ -171,4 +171,7 @@ class CbfQpProblem:
         motion = c.dt * (
             self.limits.speed_max() + lookahead * self.limits.omega_max + np.linalg.norm(velocities, axis=-1)
         )
-        return robust_dcbf_margin(distance, motion, distance + motion, c.gamma, *error.at_lookahead(lookahead))
+        arrival_error, step_error = error.at_lookahead(lookahead)
+        return robust_dcbf_margin(
+            distance, motion, distance + motion, c.gamma, arrival_error=arrival_error, step_error=step_error
+        )

@@ -152,7 +152,7 @@ class SafePolicy:
             worst = model.bounds(pending, model.span)
         if latency == 0 and lag == 0:
             return Arrival(t, z, reference, None, error_of, worst, command, pending)
-        pose, response = predict_arrival(z, command, velocity, lag, latency, c.dt)
+        pose, response = predict_arrival(z, command, velocity, lag_s=lag, latency_s=latency, dt=c.dt)
         states = rollout_with_response(pose, response, reference.inputs, c.dt)[0]
         shifted = ReferenceTrajectory(reference.times + latency, states, reference.inputs)
         return Arrival(t + latency, pose, shifted, response, error_of, worst, command, pending)
@@ -326,7 +326,13 @@ class MpcCbfPolicy(SafePolicy):
             warm_start = shifted_plan(previous.predicted_states, previous.planned_inputs, config.dt)
         velocity = None if arrival.response is None else arrival.response.velocity
         solution = self.problem.solve(
-            arrival.z, arrival.reference, obstacles, radii, warm_start, velocity, arrival.worst_error
+            arrival.z,
+            arrival.reference,
+            obstacles,
+            radii,
+            warm_start=warm_start,
+            velocity=velocity,
+            error=arrival.worst_error,
         )
         return Proposal(
             command=solution.inputs[0] if solution.success else None,

@@ -144,8 +144,8 @@ def _robust_margins(
         np.linalg.norm((later - now) - (centres[1] - centres[0])[None], axis=-1),
         np.linalg.norm(later - centres[1][None], axis=-1),
         gamma,
-        arrival,
-        step,
+        arrival_error=arrival,
+        step_error=step,
     )
 
 

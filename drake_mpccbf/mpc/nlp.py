@@ -200,23 +200,28 @@ class MpcCbfProblem:
         reference: ReferenceTrajectory,
         obstacles: ObstacleList,
         radii: np.ndarray,
+        *,
         warm_start: tuple[np.ndarray, np.ndarray] | None = None,
         velocity: np.ndarray | None = None,
         error: ModelError | None = None,
     ) -> MpcSolution:
-        """Solve from pose z0 (3,) toward ``reference`` around ``obstacles``.
-
-        The reference's times give the prediction instants t + k dt; moving
-        obstacles are predicted at those instants (constant velocity).
-        ``warm_start`` is an initial guess (states (N + 1, 3), inputs (N, 2)),
-        typically ``shifted_plan`` of the previous solution; without it the
-        reference is the guess. ``velocity`` (2,): the body velocity as u_0
-        takes over (None: at rest), pinning S_0 with a response lag. ``error``
-        (with ``bound_error``): the model's misses for any first command.
-        """
+        """Solve from pose z0 (3,) toward ``reference`` around ``obstacles``: the arguments and the result of
+        ``problem.MpcProblem.solve``. ``velocity`` pins S_0 with a response lag; ``error`` needs ``bound_error``."""
         started = time.perf_counter()
-        data = mpc_step_data(z0, reference, obstacles, radii, self.config, self.limits, velocity, error, self._kernel)
-        shortcut = reference_shortcut(data, self.config, self.limits, self.workspace, started, self._kernel)
+        data = mpc_step_data(
+            z0,
+            reference,
+            obstacles,
+            radii,
+            config=self.config,
+            limits=self.limits,
+            velocity=velocity,
+            error=error,
+            kernel=self._kernel,
+        )
+        shortcut = reference_shortcut(
+            data, self.config, limits=self.limits, workspace=self.workspace, started=started, kernel=self._kernel
+        )
         if shortcut is not None:
             return shortcut
         self._initial_state.evaluator().set_bounds(data.z0, data.z0)

@@ -103,21 +103,34 @@ def mpc_step_data(
     reference: ReferenceTrajectory,
     obstacles: ObstacleList,
     radii: np.ndarray,
+    *,
     config: ControllerConfig,
     limits: RobotLimits,
     velocity: np.ndarray | None = None,
     error: ModelError | None = None,
     kernel: KernelTables | None = None,
 ) -> MpcStepData:
-    """The targets and the obstacles one solve constrains; ``radii`` (M,) [m] are the obstacles' keep-out radii,
-    ``velocity`` (2,) the robot's body velocity as u_0 takes over (None: at rest); with ``error`` (the model's
-    misses for any command) the first rows' lower bounds keep (19) for every pose within them
-    (``barriers.robust_dcbf_margin``; ``kernel``: the viability barrier's tables, for V's).
+    """The targets and the obstacles one solve constrains.
 
     The nearest ``max_obstacles`` obstacles are kept. With ``drop_inactive_obstacles``, the distance rows that
     cannot bind anywhere within the horizon's reach (see ``dcbf_can_bind``) are left out: the optimum is the
     same with or without them. With the distance barrier such an obstacle is left out; with the viability
     barrier it stays, for its V rows (the bound is on h, not on V), without its distance rows.
+
+    Args:
+      z0: the measured pose, shape (3,).
+      reference: the planner's reference; its times are the prediction instants.
+      obstacles: the obstacles, predicted at constant velocity.
+      radii: their keep-out radii, shape (M,) [m].
+      config: the controller's settings (horizon, dt, gamma, max_obstacles, drop_inactive_obstacles, barrier).
+      limits: the input set.
+      velocity: the robot's body velocity [v, omega] as u_0 takes over, shape (2,) (None: at rest).
+      error: the model's misses for any command: the first rows' lower bounds then keep (19) for every pose
+        within them (``barriers.robust_dcbf_margin``).
+      kernel: the viability barrier's tables, for the first rows' bound on V.
+
+    Returns:
+      The step's ``MpcStepData``. Raises ValueError where ``radii`` is not (M,).
     """
     z0 = np.asarray(z0, dtype=float)
     target = np.array(reference.states, dtype=float)
@@ -135,14 +148,26 @@ def mpc_step_data(
         distance = np.linalg.norm(centres[0] - z0[:2], axis=-1)
         motion = config.dt * (limits.speed_max() + speeds)
         first_row_bounds = robust_dcbf_margin(
-            distance, motion, distance + motion, config.gamma, error.arrival_position, error.step_position
+            distance,
+            motion,
+            distance + motion,
+            config.gamma,
+            arrival_error=error.arrival_position,
+            step_error=error.step_position,
         )
         if kernel is not None:
             first_row_bound_V = float(error.viability_margin(kernel.lipschitz, config.gamma))
     binding = np.ones(len(slots), dtype=bool)
     if config.drop_inactive_obstacles and len(slots):
         binding = dcbf_can_bind(
-            z0[:2], centres, radii[slots], speeds, config.dt, limits.v_max, config.gamma, first_row_bounds
+            z0[:2],
+            centres,
+            radii[slots],
+            speeds,
+            dt=config.dt,
+            v_max=limits.v_max,
+            gamma=config.gamma,
+            first_row_bounds=first_row_bounds,
         )
         if config.barrier == "distance":
             keep = binding
@@ -172,18 +197,14 @@ def dcbf_can_bind(
     centres: np.ndarray,
     radii: np.ndarray,
     speeds: np.ndarray,
+    *,
     dt: float,
     v_max: float,
     gamma: float,
     first_row_bounds: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Whether an obstacle's DCBF rows can be active somewhere in the horizon, shape (K,).
+    """Whether an obstacle's DCBF rows can be active somewhere in the horizon.
 
-    ``first_row_bounds`` (K,) [m^2] raise the first row's bound from 0 (``mpc_step_data``'s model error
-    margins); the first row then binds where the slack below reaches it.
-
-    p0 (2,) is the robot's position, centres (N + 1, K, 2) the predicted
-    centres, radii (K,) the keep-out radii, speeds (K,) the obstacles' speeds.
     After k steps the robot is within k dt v_max of p0, so its distance to
     centre k is at least d_k = |c_k - p0| - k dt v_max. One step changes the
     distance by at most delta = dt (v_max + speed), so h by at most
@@ -191,6 +212,20 @@ def dcbf_can_bind(
     gamma (d^2 - r^2) <= 2 d delta + 3 delta^2 (with margin) for some
     d >= d_k. The difference of the two sides is a parabola in d with its
     vertex at delta / gamma, so checking d = max(d_k, delta / gamma) decides.
+
+    Args:
+      p0: the robot's position, shape (2,) [m].
+      centres: the obstacles' predicted centres at each step, shape (N + 1, K, 2) [m].
+      radii: their keep-out radii, shape (K,) [m].
+      speeds: their speeds, shape (K,) [m/s].
+      dt: the step [s].
+      v_max: the robot's top speed [m/s].
+      gamma: the decay rate of (19).
+      first_row_bounds: what the first row's bound is raised by from 0, shape (K,) [m^2] (``mpc_step_data``'s
+        model error margins); the first row then binds where the slack reaches it. None: 0.
+
+    Returns:
+      Whether each obstacle's rows can bind, shape (K,).
     """
     steps = np.arange(centres.shape[0])[:, None]
     distance = np.linalg.norm(centres - np.asarray(p0)[None, None], axis=-1) - steps * dt * v_max
@@ -214,6 +249,7 @@ def workspace_bounds(workspace: Workspace, z0: np.ndarray | None, horizon: int) 
 
 def reference_is_feasible(
     data: MpcStepData,
+    *,
     limits: RobotLimits,
     workspace: Workspace,
     dt: float,
@@ -227,9 +263,20 @@ def reference_is_feasible(
     deviation from it, so its value 0 there is the least there is, and no
     solver is needed (``controller.accept_feasible_reference``). The planner
     rolls the reference out with ``unicycle_step`` from z0 and saturated inputs
-    (with a response lag ``lag_s`` [s], the policy rolls it out again with the lag: ``rollout_with_response``),
-    so only the workspace box (``workspace_bounds``) and the DCBF rows (eq. 26) can fail. With ``kernel``
-    (the viability barrier) the DCBF rows on V must hold too, with the exact V.
+    (with a response lag, the policy rolls it out again with the lag: ``rollout_with_response``),
+    so only the workspace box (``workspace_bounds``) and the DCBF rows (eq. 26) can fail.
+
+    Args:
+      data: the step's data, with the reference as its targets.
+      limits: the input set.
+      workspace: the workspace box.
+      dt: the step [s].
+      gamma: the decay rate of (19).
+      kernel: the viability barrier's tables: the DCBF rows on V must hold too, with the exact V.
+      lag_s: the response lag [s] the reference's poses follow (0: eq. (1)).
+
+    Returns:
+      Whether the reference is feasible.
     """
     states, inputs = data.target_states, data.target_inputs
     means = inputs
@@ -257,17 +304,38 @@ def reference_is_feasible(
 def reference_shortcut(
     data: MpcStepData,
     config: ControllerConfig,
+    *,
     limits: RobotLimits,
     workspace: Workspace,
     started: float,
     kernel: KernelTables | None = None,
 ) -> MpcSolution | None:
     """The reference as the solution, where ``config.accept_feasible_reference`` and ``reference_is_feasible``
-    allow it; None where the solver must run. ``started`` is the solve's perf_counter()."""
-    if not (
-        config.accept_feasible_reference
-        and reference_is_feasible(data, limits, workspace, config.dt, config.gamma, kernel, config.response.lag_s)
-    ):
+    allow it.
+
+    Args:
+      data: the step's data.
+      config: the controller's settings.
+      limits: the input set.
+      workspace: the workspace box.
+      started: the solve's ``time.perf_counter()`` [s], for its solve time.
+      kernel: the viability barrier's tables (None: the distance barrier).
+
+    Returns:
+      The reference as an ``MpcSolution``, or None where the solver must run.
+    """
+    if not config.accept_feasible_reference:
+        return None
+    feasible = reference_is_feasible(
+        data,
+        limits=limits,
+        workspace=workspace,
+        dt=config.dt,
+        gamma=config.gamma,
+        kernel=kernel,
+        lag_s=config.response.lag_s,
+    )
+    if not feasible:
         return None
     return MpcSolution(
         success=True,
@@ -313,13 +381,25 @@ class MpcProblem(typing.Protocol):
         reference: ReferenceTrajectory,
         obstacles: ObstacleList,
         radii: np.ndarray,
+        *,
         warm_start: tuple[np.ndarray, np.ndarray] | None = None,
         velocity: np.ndarray | None = None,
         error: ModelError | None = None,
     ) -> MpcSolution:
-        """Solve from pose z0 (3,) toward ``reference`` around ``obstacles``, whose keep-out radii are ``radii``
-        (M,) [m]. ``warm_start`` is an initial guess (states (N + 1, 3), inputs (N, 2)), typically
-        ``shifted_plan`` of the previous solution; without it the reference is the guess. ``velocity`` (2,) is
-        the robot's body velocity as u_0 takes over (None: at rest), used with a response lag; ``error`` the
-        model's misses for any first command, which the first DCBF rows then keep (19) within."""
+        """Solve from pose z0 toward ``reference`` around ``obstacles``.
+
+        Args:
+          z0: the pose the first input takes over at, shape (3,).
+          reference: the planner's reference; its times are the prediction instants t + k dt.
+          obstacles: the obstacles, predicted at those instants at constant velocity.
+          radii: their keep-out radii, shape (M,) [m].
+          warm_start: an initial guess (states (N + 1, 3), inputs (N, 2)), typically ``shifted_plan`` of the
+            previous solution; None: the reference is the guess.
+          velocity: the robot's body velocity [v, omega] as u_0 takes over, shape (2,) (None: at rest), used
+            with a response lag.
+          error: the model's misses for any first command, which the first DCBF rows then keep (19) within.
+
+        Returns:
+          The solution.
+        """
         ...

@@ -211,16 +211,30 @@ class MpcCbfSqpProblem:
         reference: ReferenceTrajectory,
         obstacles: ObstacleList,
         radii: np.ndarray,
+        *,
         warm_start: tuple[np.ndarray, np.ndarray] | None = None,
         velocity: np.ndarray | None = None,
         error: ModelError | None = None,
     ) -> MpcSolution:
-        """Solve from pose z0 (3,) toward ``reference`` around ``obstacles`` (see ``MpcCbfProblem.solve``):
-        ``velocity`` (2,) pins S_0 with a response lag, ``error`` raises the first rows' bounds."""
+        """Solve from pose z0 (3,) toward ``reference`` around ``obstacles``: the arguments and the result of
+        ``problem.MpcProblem.solve``. ``velocity`` pins S_0 with a response lag; ``error`` raises the first rows'
+        bounds."""
         started = time.perf_counter()
-        data = mpc_step_data(z0, reference, obstacles, radii, self.config, self.limits, velocity, error, self._kernel)
+        data = mpc_step_data(
+            z0,
+            reference,
+            obstacles,
+            radii,
+            config=self.config,
+            limits=self.limits,
+            velocity=velocity,
+            error=error,
+            kernel=self._kernel,
+        )
         ids = [obstacles.obstacles[i].track_id for i in data.slots]
-        shortcut = reference_shortcut(data, self.config, self.limits, self.workspace, started, self._kernel)
+        shortcut = reference_shortcut(
+            data, self.config, limits=self.limits, workspace=self.workspace, started=started, kernel=self._kernel
+        )
         if shortcut is not None:
             # The optimum with no constraint active: every multiplier is zero.
             self._carry_over(
@@ -249,7 +263,7 @@ class MpcCbfSqpProblem:
             used += 1
             p_values, q = self._linearise(data, target, states, inputs, velocities, nu, mu)
             x_guess = np.concatenate([states.ravel(), inputs.ravel(), velocities.ravel()])
-            result = self._qp.solve(p_values, q, self._a_values, self._lower, self._upper, x_guess)
+            result = self._qp.solve(p_values, q, self._a_values, lower=self._lower, upper=self._upper, x_guess=x_guess)
             if not result.success:
                 if solved:
                     break  # keep the last QP's solution: its first input keeps eq. (19) (module docstring)
@@ -463,9 +477,20 @@ class _OsqpWorkspace:
             polishing=True,
             max_iter=20000,
             warm_starting=True,
-        )  # fmt: skip; polishing: the exact active set
+        )  # polishing: the exact active set
 
-    def solve(self, p_values, q, a_values, lower, upper, x_guess) -> _QpResult:
+    def solve(
+        self,
+        p_values: np.ndarray,
+        q: np.ndarray,
+        a_values: np.ndarray,
+        *,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        x_guess: np.ndarray,
+    ) -> _QpResult:
+        """Solve the QP with P's values ``p_values`` (its pattern's order), q, A's values ``a_values`` and the
+        row bounds ``lower``, ``upper``, warm-started at ``x_guess`` (n,)."""
         self._solver.update(
             Px=self._P.data_in_order(p_values), q=q, Ax=self._A.data_in_order(a_values), l=lower, u=upper
         )
@@ -489,7 +514,17 @@ class _ClarabelProgram:
         for key, value in {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9}.items():
             self._options.SetOption(self._solver.solver_id(), key, value)
 
-    def solve(self, p_values, q, a_values, lower, upper, x_guess) -> _QpResult:
+    def solve(
+        self,
+        p_values: np.ndarray,
+        q: np.ndarray,
+        a_values: np.ndarray,
+        *,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        x_guess: np.ndarray,
+    ) -> _QpResult:
+        """As ``_OsqpWorkspace.solve``; an interior point method takes no guess."""
         upper_triangle = self._P.with_values(p_values).toarray()
         hessian = upper_triangle + upper_triangle.T - np.diag(np.diag(upper_triangle))
         self._cost.evaluator().UpdateCoefficients(hessian, q, 0.0, is_convex=True)
@@ -497,9 +532,11 @@ class _ClarabelProgram:
         result = self._solver.Solve(self._prog, None, self._options)
         # Drake's multipliers are >= 0 on active lower bounds: the negative of OSQP's sign.
         return _QpResult(
-            result.is_success(), result.get_solution_result().name, result.GetSolution(self._x),
+            result.is_success(),
+            result.get_solution_result().name,
+            result.GetSolution(self._x),
             -result.GetDualSolution(self._rows),
-        )  # fmt: skip
+        )
 
 
 def _qp_backend(name: str, P: _FixedPattern, A: _FixedPattern, lower, upper) -> _OsqpWorkspace | _ClarabelProgram:

@@ -195,15 +195,25 @@ def predict_arrival(
     z: np.ndarray,
     previous_command: np.ndarray,
     previous_arrival_velocity: np.ndarray,
+    *,
     lag_s: float,
     latency_s: float,
     dt: float,
 ) -> tuple[np.ndarray, CommandResponse]:
-    """Where the robot measured at pose z (3,) will be when the command sent now arrives, ``latency_s`` later.
+    """Where the robot measured at pose z will be when the command sent now arrives, ``latency_s`` later.
 
-    Until then it answers the previous command (2,), sent dt [s] ago, which arrived with the velocity
-    ``previous_arrival_velocity`` (2,) (both zero for a robot at rest). Returns the pose (3,) and the response
-    at the new command's arrival. Needs latency_s <= dt: one command in flight.
+    Until then it answers the previous command, sent dt ago. Needs latency_s <= dt: one command in flight.
+
+    Args:
+      z: the pose measured now, shape (3,).
+      previous_command: the command sent dt ago, [v, omega] (2,) [m/s, rad/s] (zero for a robot at rest).
+      previous_arrival_velocity: the body velocity it took over with, (2,) [m/s, rad/s] (zero at rest).
+      lag_s: the first-order lag of the velocity toward the command [s].
+      latency_s: how long a command takes to take over [s].
+      dt: the sample period [s].
+
+    Returns:
+      The pose (3,) and the response (velocity and lag) at the new command's arrival.
     """
     previous = CommandResponse(np.asarray(previous_arrival_velocity, dtype=float), lag_s)
     _, now = previous.step(previous_command, dt - latency_s)
