@@ -7,8 +7,8 @@ The public API (typed; units in the docstrings):
 - ``build_autonomy``: the same stack as a Drake ``Diagram``, for your own block diagram.
 - ``load_scenario``, ``parse_scenario``, ``Scenario``, ``ScenarioError``: configuration.
 - ``simulate``: a whole closed-loop run (``RunResult``); ``write_run_folder``.
-- Values on the ports (``port_values``): ``Obstacle``, ``ObstacleList``, ``LaserScan``, ``ReferenceTrajectory``,
-  ``ControllerDiagnostics``, ``EstimatorDiagnostics``.
+- Values on the ports: ``Obstacle``, ``ObstacleList``, ``LaserScan``, ``ReferenceTrajectory``,
+  ``EstimatorDiagnostics`` (``port_values``); ``ControllerDiagnostics`` (``controller_values``).
 
 Names load on first use, so ``import drake_mpccbf`` stays cheap.
 """
@@ -26,7 +26,7 @@ _EXPORTS = {
     "Obstacle": "drake_mpccbf.port_values",
     "ObstacleList": "drake_mpccbf.port_values",
     "LaserScan": "drake_mpccbf.port_values",
-    "ControllerDiagnostics": "drake_mpccbf.port_values",
+    "ControllerDiagnostics": "drake_mpccbf.controller_values",
     "EstimatorDiagnostics": "drake_mpccbf.port_values",
     "ReferenceTrajectory": "drake_mpccbf.port_values",
     "Scenario": "drake_mpccbf.config.schema",
@@ -60,11 +60,11 @@ __all__ = [
 if typing.TYPE_CHECKING:
     from drake_mpccbf.config.loading import load_scenario, parse_scenario
     from drake_mpccbf.config.schema import Scenario
+    from drake_mpccbf.controller_values import ControllerDiagnostics
     from drake_mpccbf.errors import ScenarioError
     from drake_mpccbf.navigator import NO_SCAN, Navigator, build_autonomy
     from drake_mpccbf.port_values import (
         NOT_OBSERVED,
-        ControllerDiagnostics,
         EstimatorDiagnostics,
         LaserScan,
         Obstacle,

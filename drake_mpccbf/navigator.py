@@ -27,10 +27,10 @@ from pydrake.systems.primitives import PassThrough
 
 from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.config.validation import validate_scenario
+from drake_mpccbf.controller_values import ControllerDiagnostics
 from drake_mpccbf.diagram import add_autonomy
 from drake_mpccbf.port_values import (
     NOT_OBSERVED,
-    ControllerDiagnostics,
     EstimatorDiagnostics,
     LaserScan,
     ObstacleList,

@@ -5,8 +5,10 @@ Every value here is a frozen dataclass built on ``SharedValue``:
 - ``ObstacleList`` (of ``Obstacle``): the ``obstacles_W`` ports, from ground truth or the estimator;
 - ``LaserScan``: the ``scan`` ports, shaped like sensor_msgs/LaserScan;
 - ``ReferenceTrajectory``: the planner's ``reference`` port;
-- ``ControllerDiagnostics``: the controller's ``diagnostics`` port;
 - ``EstimatorDiagnostics`` (with its ``ScanHealth``): the estimator's ``diagnostics`` port.
+
+The controller's own values (its ``diagnostics`` port) are in ``controller_values``, built on the same
+``SharedValue``.
 
 pydrake clones a Python object held in a ``Value`` with ``copy.deepcopy``,
 and Drake clones state often: every discrete or unrestricted update copies
@@ -447,61 +449,6 @@ class ReferenceTrajectory(SharedValue):
     times: np.ndarray
     states: np.ndarray
     inputs: np.ndarray
-
-
-@dc.dataclass(frozen=True)
-class ControllerDiagnostics(SharedValue):
-    """What the controller decided at one sample, and why.
-
-    Attributes:
-      time: sample time t_k [s]; NaN before the first sample.
-      pose: the pose the decision was made for, shape (3,).
-      command: the command sent, [v, omega] (2,) [m/s, rad/s].
-      mode: "mpc" (the MPC's first input), "qp" (the CBF-QP baseline's command),
-        "fallback", "waiting" (standing still: no obstacle estimate yet), "blind"
-        (standing still: the sensor is unhealthy or the estimate too old, see
-        ``blind_reason``), or "idle" (no sample yet).
-      solver_status: the solver's result code.
-      solve_time_s: wall-clock time of the solve [s].
-      cost: optimal MPC cost (NaN when the solve failed).
-      predicted_states: the MPC's predicted poses, shape (N + 1, 3).
-      reference_states: the planner's reference poses it tracked, shape (N + 1, 3).
-      planned_inputs: the inputs still planned from this sample on, shape (N', 2):
-        the MPC's plan, or what is left of the last MPC plan after a fallback.
-      h: barrier value per obstacle seen, at ``pose``, shape (M,) [m^2].
-      dcbf_margin: worst DCBF residual of the command sent [m^2; m with the viability barrier] (>= 0 is safe).
-      fallback_source: which fallback was sent ("" when mode is "mpc").
-      fallback_reason: why the MPC's command was not sent (in mode "blind": why the robot is blind).
-      arrival_velocity: the body velocity [v, omega] (2,) [m/s, rad/s] predicted for when ``command`` takes
-        over (``controller.response``; zero without a response model): the next sample starts from it.
-      pending_error: the bound on the velocity error's integral [m, rad] (2,) that the changes of command so far
-        may still cause after the next sample (``ErrorModel.pending_next``; zero without ``bound_error``).
-    """
-
-    time: float = float("nan")
-    pose: np.ndarray = dc.field(default_factory=lambda: np.full(3, np.nan))
-    command: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
-    mode: str = "idle"
-    solver_status: str = ""
-    solve_time_s: float = float("nan")
-    cost: float = float("nan")
-    predicted_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
-    reference_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
-    planned_inputs: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 2)))
-    h: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
-    dcbf_margin: float = float("inf")
-    fallback_source: str = ""
-    fallback_reason: str = ""
-    arrival_velocity: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
-    pending_error: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
-
-    @property
-    def is_fallback(self) -> bool:
-        return self.mode == "fallback"
-
-    @property
-    def is_blind(self) -> bool:
-        return self.mode == "blind"
 
 
 @dc.dataclass(frozen=True)

@@ -164,8 +164,8 @@ def test_hil_sends_the_checked_command_simulate_sends(mode):
     from pydrake.systems.analysis import Simulator
 
     from drake_mpccbf.config import load_scenario
+    from drake_mpccbf.controller_values import ControllerDiagnostics
     from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
-    from drake_mpccbf.port_values import ControllerDiagnostics
 
     participant = _RecordingParticipant()
     adapter = TurtleBot3Adapter(load_scenario("paper-static"), participant)

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from drake_mpccbf.config import RobotLimits, ScenarioError, load_scenario
 from drake_mpccbf.control.policy import make_policy
-from drake_mpccbf.port_values import ControllerDiagnostics
+from drake_mpccbf.controller_values import ControllerDiagnostics
 from drake_mpccbf.robot import plant
 from drake_mpccbf.robot.kinematics import wrap_angle
 from drake_mpccbf.robot.model import CommandResponse, error_model, predict_arrival, rollout_with_response

@@ -5,9 +5,10 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from drake_mpccbf.config import load_scenario
+from drake_mpccbf.controller_values import ControllerDiagnostics
 from drake_mpccbf.mpc.problem import REFERENCE_FEASIBLE
 from drake_mpccbf.planning.reference import plan_reference
-from drake_mpccbf.port_values import ControllerDiagnostics, Obstacle, ObstacleList, ReferenceTrajectory
+from drake_mpccbf.port_values import Obstacle, ObstacleList, ReferenceTrajectory
 from drake_mpccbf.systems import DifferentialDriveRobot, MpcCbfController, ObstacleField, ReferencePlanner
 
 

@@ -3,7 +3,8 @@ import copy
 import numpy as np
 import pytest
 
-from drake_mpccbf.port_values import ControllerDiagnostics, Obstacle, ObstacleList
+from drake_mpccbf.controller_values import ControllerDiagnostics
+from drake_mpccbf.port_values import Obstacle, ObstacleList
 
 
 def test_shared_values_are_not_copied_and_cannot_be_written():

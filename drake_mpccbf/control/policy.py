@@ -17,10 +17,11 @@ from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.config.schema import ControllerConfig, Scenario
 from drake_mpccbf.control.cbf_qp import CbfQpProblem
 from drake_mpccbf.control.safety_check import blind_command, choose_fallback, one_step_check
+from drake_mpccbf.controller_values import ControllerDiagnostics
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import MpcProblem, shifted_plan
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
-from drake_mpccbf.port_values import ControllerDiagnostics, ObstacleList, ReferenceTrajectory
+from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.robot.model import (
     CommandResponse,
     ErrorModel,

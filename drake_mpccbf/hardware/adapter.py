@@ -39,10 +39,11 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, EventStatus, LeafSystem
 
 from drake_mpccbf.config.schema import Scenario
+from drake_mpccbf.controller_values import ControllerDiagnostics
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant, acknowledged
 from drake_mpccbf.hardware.ros2_conversions import pose_of, quantise_command, scan_of, twist_message
-from drake_mpccbf.port_values import ControllerDiagnostics, LaserScan
+from drake_mpccbf.port_values import LaserScan
 from drake_mpccbf.robot.kinematics import unicycle_step, wrap_angle
 
 STALE_AFTER_S = 0.5

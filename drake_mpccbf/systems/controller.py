@@ -8,7 +8,8 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import CbfQpPolicy, MpcCbfPolicy, SafePolicy
-from drake_mpccbf.port_values import NOT_OBSERVED, ControllerDiagnostics, ReferenceTrajectory
+from drake_mpccbf.controller_values import ControllerDiagnostics
+from drake_mpccbf.port_values import NOT_OBSERVED, ReferenceTrajectory
 
 
 class SafetyController(LeafSystem):

@@ -8,8 +8,9 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Context, EventStatus, LeafSystem
 
 from drake_mpccbf.config.schema import Scenario
+from drake_mpccbf.controller_values import ControllerDiagnostics
 from drake_mpccbf.perception.pose_history import PoseHistory
-from drake_mpccbf.port_values import NOT_OBSERVED, ControllerDiagnostics, LaserScan
+from drake_mpccbf.port_values import NOT_OBSERVED, LaserScan
 from drake_mpccbf.visualization.scene import LiveSink, Scene, SceneFrame, lidar_points, top_view
 
 

@@ -48,8 +48,8 @@ from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
 from drake_mpccbf.config.loading import dump_scenario, load_scenario, parse_scenario
 from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import keep_out_radii, make_policy
+from drake_mpccbf.controller_values import ControllerDiagnostics
 from drake_mpccbf.planning.reference import plan_reference
-from drake_mpccbf.port_values import ControllerDiagnostics
 from drake_mpccbf.robot import plant
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.model import decay, mean_weight
