@@ -1,6 +1,11 @@
-"""The controller's values: ``ControllerDiagnostics``, on the controller's ``diagnostics`` port.
+"""The controller's values, kept apart by who reads them.
 
-A frozen dataclass built on ``port_values.SharedValue``, so Drake's clones share it.
+- ``ControllerDiagnostics``: what it decided at a sample, and why, for people and the recorder: the
+  controller's ``diagnostics`` port;
+- ``ControllerMemory``: what the next sample needs of this one (the command in flight, the velocity it
+  arrives with, the pending model error, the plan): the controller system's state, never an output.
+
+Frozen dataclasses built on ``port_values.SharedValue``, so Drake's clones share them.
 """
 
 from __future__ import annotations
@@ -29,16 +34,10 @@ class ControllerDiagnostics(SharedValue):
       cost: optimal MPC cost (NaN when the solve failed).
       predicted_states: the MPC's predicted poses, shape (N + 1, 3).
       reference_states: the planner's reference poses it tracked, shape (N + 1, 3).
-      planned_inputs: the inputs still planned from this sample on, shape (N', 2):
-        the MPC's plan, or what is left of the last MPC plan after a fallback.
       h: barrier value per obstacle seen, at ``pose``, shape (M,) [m^2].
       dcbf_margin: worst DCBF residual of the command sent [m^2; m with the viability barrier] (>= 0 is safe).
       fallback_source: which fallback was sent ("" when mode is "mpc").
       fallback_reason: why the MPC's command was not sent (in mode "blind": why the robot is blind).
-      arrival_velocity: the body velocity [v, omega] (2,) [m/s, rad/s] predicted for when ``command`` takes
-        over (``controller.response``; zero without a response model): the next sample starts from it.
-      pending_error: the bound on the velocity error's integral [m, rad] (2,) that the changes of command so far
-        may still cause after the next sample (``ErrorModel.pending_next``; zero without ``bound_error``).
     """
 
     time: float = float("nan")
@@ -50,13 +49,10 @@ class ControllerDiagnostics(SharedValue):
     cost: float = float("nan")
     predicted_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
     reference_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
-    planned_inputs: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 2)))
     h: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
     dcbf_margin: float = float("inf")
     fallback_source: str = ""
     fallback_reason: str = ""
-    arrival_velocity: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
-    pending_error: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
 
     @property
     def is_fallback(self) -> bool:
@@ -65,3 +61,31 @@ class ControllerDiagnostics(SharedValue):
     @property
     def is_blind(self) -> bool:
         return self.mode == "blind"
+
+
+@dc.dataclass(frozen=True)
+class ControllerMemory(SharedValue):
+    """What one sample leaves the next: ``SafePolicy.step`` takes it and returns the next one.
+
+    The default, ``ControllerMemory()``, is a robot at rest with no plan: the first sample's, or a sample's
+    decided on its own.
+
+    Attributes:
+      command: the command in flight, [v, omega] (2,) [m/s, rad/s]: the last one sent, which the robot answers
+        until the next one takes over.
+      arrival_velocity: the body velocity [v, omega] (2,) [m/s, rad/s] predicted for when ``command`` takes
+        over (``controller.response``; zero without a response model): the next sample starts from it.
+      pending_error: the bound on the velocity error's integral [m, rad] (2,) that the changes of command so far
+        may still cause after the next sample (``ErrorModel.pending_next``; zero without ``bound_error``).
+      planned_inputs: the inputs still planned from the last sample on, shape (N', 2): the MPC's plan, or what is
+        left of the last MPC plan after a fallback. Row 1 is the next sample's shifted-plan fallback.
+      predicted_states: the MPC's predicted poses of the last sample, shape (N + 1, 3), or (0, 3).
+      plan_mode: the last sample's mode: a plan of mode "mpc" warm-starts the next solve.
+    """
+
+    command: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+    arrival_velocity: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+    pending_error: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+    planned_inputs: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 2)))
+    predicted_states: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
+    plan_mode: str = "idle"

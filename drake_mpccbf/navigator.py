@@ -4,7 +4,8 @@
 ``build_autonomy``: LiDAR obstacle estimator with its sensor-health check, reference planner, MPC-CBF or
 CBF-QP with its safety check and fallback) and hides what makes that easy to get wrong: the Drake stepping
 (the events at t are processed at t, so the command answers the pose given at t) and the state handed back
-between samples (warm start, shifted-plan fallback, tracks, pose history)::
+between samples (the controller's memory: command in flight, warm start, shifted-plan fallback; the
+estimator's tracks and pose history)::
 
     navigator = Navigator(load_scenario("paper-static"))
     command, diagnostics = navigator.step(t, pose, scan=scan)        # perception: lidar
@@ -54,7 +55,7 @@ def build_autonomy(scenario: Scenario) -> Diagram:
     Output ports:
       command: [v, omega], shape (2,) [m/s, rad/s], held between the controller's samples (every
         ``controller.dt``, from t = 0).
-      diagnostics: ``ControllerDiagnostics`` of the latest sample (mode, reason, plan, solver status).
+      diagnostics: ``ControllerDiagnostics`` of the latest sample (mode, reason, prediction, solver status).
       obstacles_seen: the ``ObstacleList`` the controller works from (the estimator's, or the input).
       estimator_diagnostics (LiDAR only): ``EstimatorDiagnostics`` (the latest scan's health, ages, counts).
     """
@@ -145,7 +146,7 @@ class Navigator:
         Returns:
           command: [v, omega], shape (2,) [m/s, rad/s], checked (see ``control.policy.SafePolicy``).
           diagnostics: ``ControllerDiagnostics``: mode ("mpc", "qp", "fallback", "blind", "waiting"), reason,
-            the MPC's plan.
+            the MPC's prediction.
         Raises:
           ValueError: t off the controller's sample grid, a non-finite pose, a scan from the future or older
             than the last one, obstacles stamped after t, or the input the scenario's perception does not take.

@@ -8,6 +8,7 @@ from drake_mpccbf.config import load_scenario
 from drake_mpccbf.control.cbf_qp import CbfQpProblem, linearised_dcbf_rows
 from drake_mpccbf.control.policy import CbfQpPolicy
 from drake_mpccbf.control.safety_check import dcbf_margins, lookahead_point
+from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.port_values import Obstacle, ObstacleList
 
 
@@ -89,7 +90,7 @@ def test_baseline_command_is_checked_with_its_own_barrier(scenario):
         gains=scenario.planner,
         limits=scenario.robot,
     )
-    d = policy.step(0.0, z, reference, obstacles, previous=None)
+    d, _ = policy.step(0.0, z, reference, obstacles, memory=ControllerMemory())
     assert d.mode in ("qp", "fallback")
     radii = obstacles.keep_out_radii(0.3, 3.0, at=obstacles.stamp)
     margin = dcbf_margins(z, d.command[None], obstacles, radii, 0.0, 0.1, 0.2, lookahead=0.1).min()

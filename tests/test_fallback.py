@@ -3,6 +3,7 @@ import numpy as np
 from drake_mpccbf.config import RobotLimits, load_scenario
 from drake_mpccbf.control.policy import MpcCbfPolicy
 from drake_mpccbf.control.safety_check import choose_fallback, dcbf_margins, escape_penetration, worst_margin
+from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.mpc.problem import MpcSolution
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
@@ -67,7 +68,7 @@ def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
         )
 
     policy.problem.solve = failing_solve
-    diagnostics = policy.step(0.0, z, reference, obstacles, previous=None)
+    diagnostics, _ = policy.step(0.0, z, reference, obstacles, memory=ControllerMemory())
     assert diagnostics.mode == "fallback" and diagnostics.is_fallback
     assert "kInfeasibleConstraints" in diagnostics.fallback_reason
     assert diagnostics.dcbf_margin >= 0
@@ -91,18 +92,20 @@ def test_fallback_prefers_the_shifted_previous_plan_and_keeps_shifting_it():
         gains=scenario.planner,
         limits=scenario.robot,
     )
-    first = policy.step(0.0, z, reference, obstacles, previous=None)
-    assert first.mode == "mpc" and first.planned_inputs.shape == (8, 2)
+    first, memory = policy.step(0.0, z, reference, obstacles, memory=ControllerMemory())
+    plan = memory.planned_inputs
+    assert first.mode == memory.plan_mode == "mpc" and plan.shape == (8, 2)
 
     policy.problem.solve = lambda *args, **kwargs: MpcSolution(
         False, "kIterationLimit", np.zeros((9, 3)), np.zeros((8, 2)), np.nan, 1e-3, np.zeros(1, int)
     )
-    second = policy.step(0.1, z, reference, obstacles, previous=first)
+    second, memory = policy.step(0.1, z, reference, obstacles, memory=memory)
     assert second.fallback_source == "shifted_plan"
-    np.testing.assert_allclose(second.command, first.planned_inputs[1])
-    third = policy.step(0.2, z, reference, obstacles, previous=second)
-    np.testing.assert_allclose(third.command, first.planned_inputs[2])
-    assert third.planned_inputs.shape == (6, 2)
+    np.testing.assert_allclose(second.command, plan[1])
+    np.testing.assert_allclose(memory.command, plan[1])  # in flight
+    third, memory = policy.step(0.2, z, reference, obstacles, memory=memory)
+    np.testing.assert_allclose(third.command, plan[2])
+    np.testing.assert_array_equal(memory.planned_inputs, plan[2:])
 
 
 def test_least_unsafe_does_not_trade_one_obstacle_for_another():

@@ -11,6 +11,7 @@ import pytest
 
 from drake_mpccbf.config import EstimatorConfig, ScenarioError, load_scenario
 from drake_mpccbf.control.policy import make_policy
+from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.ros2_conversions import scan_message
 from drake_mpccbf.navigator import NO_SCAN, Navigator, SensorWarning
@@ -110,7 +111,7 @@ def test_a_policy_stands_still_on_a_non_finite_pose_and_never_solves():
         gains=scenario.planner,
         limits=scenario.robot,
     )
-    decision = policy.step(0.0, np.array([0.0, math.nan, 0.0]), reference, obstacles, None)
+    decision, _ = policy.step(0.0, np.array([0.0, math.nan, 0.0]), reference, obstacles, memory=ControllerMemory())
     assert decision.mode == "blind" and not decision.command.any()
     assert decision.fallback_reason.startswith("bad input: pose")
 

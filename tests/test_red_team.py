@@ -35,6 +35,7 @@ from drake_mpccbf.cli import check_arguments
 from drake_mpccbf.config import ScenarioError
 from drake_mpccbf.control.policy import make_policy
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
+from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.port_values import ReferenceTrajectory
@@ -605,7 +606,9 @@ def _reference(scenario_, nan_at=None):
 )
 def test_the_policy_stands_still_on_non_finite_inputs(t, pose, nan_at, reason):
     s = scenario("oracle")
-    decision = make_policy(s).step(t, np.array(pose), _reference(s, nan_at), ObstacleList(0.0, (GOOD,)), None)
+    decision, _ = make_policy(s).step(
+        t, np.array(pose), _reference(s, nan_at), ObstacleList(0.0, (GOOD,)), memory=ControllerMemory()
+    )
     assert decision.mode == "blind" and not decision.command.any()
     assert decision.fallback_reason.startswith(reason), decision.fallback_reason
 

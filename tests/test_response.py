@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from drake_mpccbf.config import RobotLimits, ScenarioError, load_scenario
 from drake_mpccbf.control.policy import make_policy
-from drake_mpccbf.controller_values import ControllerDiagnostics
+from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.robot import plant
 from drake_mpccbf.robot.kinematics import wrap_angle
 from drake_mpccbf.robot.model import CommandResponse, error_model, predict_arrival, rollout_with_response
@@ -127,7 +127,7 @@ def test_the_policy_predicts_from_the_arrival_and_carries_the_robots_state():
     obstacles = true_obstacles(scenario.obstacles, 0.0)
     radii = keep_out_radii(obstacles, c, obstacles.stamp)
     z = scenario.start.as_array()
-    previous = ControllerDiagnostics(command=np.array([0.15, 0.3]), arrival_velocity=np.array([0.1, 0.0]))
+    previous = ControllerMemory(command=np.array([0.15, 0.3]), arrival_velocity=np.array([0.1, 0.0]))
     reference = plan_reference(
         z,
         scenario.goal.as_array(),
@@ -139,16 +139,17 @@ def test_the_policy_predicts_from_the_arrival_and_carries_the_robots_state():
         gains=scenario.planner,
         limits=scenario.robot,
     )
-    decision = policy.step(0.0, z, reference, obstacles, previous)
+    decision, memory = policy.step(0.0, z, reference, obstacles, memory=previous)
     pose, response = predict_arrival(
         z, previous.command, previous.arrival_velocity, lag_s=0.1, latency_s=0.055, dt=c.dt
     )
     np.testing.assert_allclose(decision.predicted_states[0], pose, atol=1e-12)
-    np.testing.assert_allclose(decision.arrival_velocity, response.velocity)
+    np.testing.assert_allclose(memory.arrival_velocity, response.velocity)
+    np.testing.assert_array_equal(memory.command, decision.command)
     model = policy.error_model
     np.testing.assert_allclose(
-        decision.pending_error, model.pending_next(np.zeros(2), decision.command - previous.command)
+        memory.pending_error, model.pending_next(np.zeros(2), decision.command - previous.command)
     )
     # The plan is the lagged robot's: its poses follow its inputs through the lag from the arrival velocity.
-    states = rollout_with_response(pose, response, decision.planned_inputs, c.dt)[0]
+    states = rollout_with_response(pose, response, memory.planned_inputs, c.dt)[0]
     np.testing.assert_allclose(decision.predicted_states, states, atol=1e-6)

@@ -9,6 +9,7 @@ from pydrake.systems.analysis import Simulator
 from drake_mpccbf.config import EstimatorConfig, LidarConfig, RobotLimits, SensorHealthConfig, Workspace, load_scenario
 from drake_mpccbf.control.policy import MpcCbfPolicy
 from drake_mpccbf.control.safety_check import blind_command
+from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.perception.health import judge_scan
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
@@ -198,15 +199,15 @@ def policy():
 
 def test_a_blind_controller_stands_still(policy):
     view = dc.replace(one(2.0, 0.0), blind_reason="LiDAR unhealthy: 3 of 300 beams")
-    d = policy.step(0.0, np.zeros(3), REFERENCE, view, previous=None)
+    d, _ = policy.step(0.0, np.zeros(3), REFERENCE, view, memory=ControllerMemory())
     assert d.mode == "blind" and d.fallback_source == "stand_still" and d.fallback_reason == view.blind_reason
     np.testing.assert_array_equal(d.command, [0.0, 0.0])
 
 
 def test_estimates_age_with_the_controller_clock(policy):
-    d = policy.step(3.0, np.zeros(3), REFERENCE, one(2.0, 0.0, stamp=2.0), previous=None)
+    d, _ = policy.step(3.0, np.zeros(3), REFERENCE, one(2.0, 0.0, stamp=2.0), memory=ControllerMemory())
     assert d.mode == "blind" and "1.00 s old" in d.fallback_reason
-    fresh = policy.step(3.0, np.zeros(3), REFERENCE, one(2.0, 0.0, stamp=2.8), previous=None)
+    fresh, _ = policy.step(3.0, np.zeros(3), REFERENCE, one(2.0, 0.0, stamp=2.8), memory=ControllerMemory())
     assert fresh.mode == "mpc"
 
 

@@ -5,7 +5,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from drake_mpccbf.config import load_scenario
-from drake_mpccbf.controller_values import ControllerDiagnostics
+from drake_mpccbf.controller_values import ControllerDiagnostics, ControllerMemory
 from drake_mpccbf.mpc.problem import REFERENCE_FEASIBLE
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList, ReferenceTrajectory
@@ -114,6 +114,28 @@ def test_controller_ports_and_first_command(scenario):
     np.testing.assert_allclose(diagnostics.h, [1.5**2 * 2 - 0.45**2])
     np.testing.assert_allclose(command, diagnostics.command)
     np.testing.assert_allclose(command, reference.inputs[0])
+
+
+def test_the_controller_keeps_its_memory_in_a_state_of_its_own(scenario):
+    controller = MpcCbfController(scenario)
+    context = controller.CreateDefaultContext()
+    z = np.array([0.0, 0.0, 0.0])
+    reference = plan_reference(
+        z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
+    )
+    controller.GetInputPort("pose").FixValue(context, z)
+    controller.GetInputPort("reference").FixValue(context, reference)
+    controller.GetInputPort("obstacles_W").FixValue(context, ObstacleList(0.0))
+    memory = context.get_abstract_state(controller._memory_index).get_value
+    at_rest = memory()
+    assert at_rest.plan_mode == "idle" and not at_rest.command.any() and at_rest.planned_inputs.shape == (0, 2)
+    Simulator(controller, context).AdvanceTo(0.05)
+    diagnostics = controller.GetOutputPort("diagnostics").Eval(context)
+    assert isinstance(memory(), ControllerMemory) and memory().plan_mode == diagnostics.mode == "mpc"
+    np.testing.assert_array_equal(memory().command, diagnostics.command)  # in flight
+    np.testing.assert_array_equal(memory().planned_inputs, reference.inputs)  # the reference was the optimum
+    np.testing.assert_array_equal(memory().predicted_states, diagnostics.predicted_states)
+    assert not hasattr(diagnostics, "planned_inputs")  # the diagnostics port shows no memory
 
 
 def test_baseline_controller_has_the_same_ports(scenario):

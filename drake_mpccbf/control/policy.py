@@ -17,7 +17,7 @@ from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.config.schema import ControllerConfig, Scenario
 from drake_mpccbf.control.cbf_qp import CbfQpProblem
 from drake_mpccbf.control.safety_check import blind_command, choose_fallback, one_step_check
-from drake_mpccbf.controller_values import ControllerDiagnostics
+from drake_mpccbf.controller_values import ControllerDiagnostics, ControllerMemory
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import MpcProblem, shifted_plan
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
@@ -101,9 +101,9 @@ class Arrival:
 class SafePolicy:
     """Propose, check, fall back. Subclasses implement ``propose``.
 
-    A policy keeps no state between samples: what carries over (the plan used
-    as warm start and as the shifted-plan fallback) is in the previous
-    ``ControllerDiagnostics``, which the controller system keeps in its context.
+    A policy keeps no state between samples: what carries over (the command in flight, the plan used as warm
+    start and as the shifted-plan fallback) is the ``ControllerMemory`` that ``step`` takes and returns, which
+    the controller system keeps in its state.
     """
 
     mode = "proposal"  # the diagnostics' mode when the proposal is sent
@@ -122,27 +122,24 @@ class SafePolicy:
         arrival: Arrival,
         obstacles: ObstacleList,
         radii: np.ndarray,
-        previous: ControllerDiagnostics | None,
+        memory: ControllerMemory,
     ) -> Proposal:
-        """The controller's command for the robot at ``arrival`` (where and when the command takes over)."""
+        """The controller's command for the robot at ``arrival`` (where and when the command takes over), given
+        the last sample's ``memory``."""
         raise NotImplementedError
 
-    def arrival(
-        self, t: float, z: np.ndarray, reference: ReferenceTrajectory, previous: ControllerDiagnostics | None
-    ) -> Arrival:
+    def arrival(self, t: float, z: np.ndarray, reference: ReferenceTrajectory, memory: ControllerMemory) -> Arrival:
         """When and where the command decided now at pose z (3,) takes over, and the model's misses.
 
         With ``controller.response`` zero: now, at z, the planner's reference (eq. (1)). Otherwise the robot
-        answers the previous command (``previous.command``, at rest without one) until the new one arrives
-        ``latency_s`` later (``model.predict_arrival``); the reference's inputs are rolled out again from
-        there through the lag, its times shifted by the latency. With ``bound_error`` the misses follow from the
-        changes of command still pending (``previous.pending_error``) and the candidate's change.
+        answers the command in flight (``memory.command``) until the new one arrives ``latency_s`` later
+        (``model.predict_arrival``); the reference's inputs are rolled out again from there through the lag, its
+        times shifted by the latency. With ``bound_error`` the misses follow from the changes of command still
+        pending (``memory.pending_error``) and the candidate's change.
         """
         c = self.scenario.controller
         latency, lag = c.response.latency_s, c.response.lag_s
-        command, velocity, pending = np.zeros(2), np.zeros(2), np.zeros(2)
-        if previous is not None:
-            command, velocity, pending = previous.command, previous.arrival_velocity, previous.pending_error
+        command, velocity, pending = memory.command, memory.arrival_velocity, memory.pending_error
         error_of = worst = None
         if self.error_model is not None:
             model = self.error_model
@@ -164,26 +161,38 @@ class SafePolicy:
         z: np.ndarray,
         reference: ReferenceTrajectory,
         obstacles: ObstacleList,
-        previous: ControllerDiagnostics | None,
-    ) -> ControllerDiagnostics:
-        """The checked command for pose z (3,) at time t [s].
+        *,
+        memory: ControllerMemory,
+    ) -> tuple[ControllerDiagnostics, ControllerMemory]:
+        """The checked command for pose z at time t, and what the next sample needs of it.
 
-        ``previous`` is the decision this policy returned at the previous sample (None at the first, or to
-        decide a sample on its own): it carries the plan used as warm start and as the shifted-plan fallback,
-        and for a response model the command still in flight, the velocity it took over with and the pending
-        model error (None: a robot at rest). It is required because leaving it out silently drops them;
-        ``Navigator`` and the controller system hand it back themselves.
+        Args:
+          t: the sample's time [s].
+          z: the pose [x, y, theta] (3,) [m, m, rad].
+          reference: the planner's reference from z.
+          obstacles: the obstacle view the command is checked against.
+          memory: what the last sample returned; ``ControllerMemory()`` (a robot at rest, no plan) at the first,
+            or to decide a sample on its own. ``Navigator`` and the controller system hand it back themselves.
+        Returns:
+          diagnostics: the command sent, its mode, and why (``ControllerDiagnostics``).
+          memory: the next sample's: this command in flight, the velocity it arrives with, the pending model
+            error and the plan left for the warm start and the shifted-plan fallback.
         """
         z = np.asarray(z, dtype=float)
-        arrival = self.arrival(t, z, reference, previous)
-        decision = self._decide(t, z, arrival, obstacles, previous)
-        carried = {}
-        if arrival.response is not None:
-            carried["arrival_velocity"] = np.asarray(arrival.response.velocity, dtype=float)
+        arrival = self.arrival(t, z, reference, memory)
+        decision, plan = self._decide(t, z, arrival, obstacles, memory)
+        velocity = np.zeros(2) if arrival.response is None else np.asarray(arrival.response.velocity, dtype=float)
+        pending = np.zeros(2)
         if self.error_model is not None:
-            change = decision.command - arrival.in_flight
-            carried["pending_error"] = self.error_model.pending_next(arrival.pending_error, change)
-        return dc.replace(decision, **carried) if carried else decision
+            pending = self.error_model.pending_next(arrival.pending_error, decision.command - arrival.in_flight)
+        return decision, ControllerMemory(
+            command=decision.command,
+            arrival_velocity=velocity,
+            pending_error=pending,
+            planned_inputs=plan,
+            predicted_states=decision.predicted_states,
+            plan_mode=decision.mode,
+        )
 
     def _decide(
         self,
@@ -191,23 +200,28 @@ class SafePolicy:
         z: np.ndarray,
         arrival: Arrival,
         obstacles: ObstacleList,
-        previous: ControllerDiagnostics | None,
-    ) -> ControllerDiagnostics:
-        """``step``'s decision for pose z at time t, judged at ``arrival``."""
+        memory: ControllerMemory,
+    ) -> tuple[ControllerDiagnostics, np.ndarray]:
+        """``step``'s decision for pose z at time t, judged at ``arrival``, and the inputs still planned (N', 2)."""
         config, limits = self.scenario.controller, self.scenario.robot
         problem = _non_finite_input(t, z, arrival)
         if problem:  # never reaches a solver: stand still and say why
-            return ControllerDiagnostics(
-                time=t, pose=z, command=np.zeros(2), mode="blind", fallback_source="stand_still",
+            decision = ControllerDiagnostics(
+                time=t,
+                pose=z,
+                command=np.zeros(2),
+                mode="blind",
+                fallback_source="stand_still",
                 fallback_reason=f"bad input: {problem}",
-            )  # fmt: skip
+            )
+            return decision, np.zeros((0, 2))
         blind = blind_reason(t, obstacles, self.scenario.sensor_health.max_age_s)
         if blind:
-            return self._blind_step(t, z, arrival, obstacles, blind)
+            return self._blind_step(t, z, arrival, obstacles, blind), np.zeros((0, 2))
         if not obstacles.observed:
-            return ControllerDiagnostics(time=t, pose=z, command=np.zeros(2), mode="waiting")
+            return ControllerDiagnostics(time=t, pose=z, command=np.zeros(2), mode="waiting"), np.zeros((0, 2))
         radii = keep_out_radii(obstacles, config, t)
-        proposal = self.propose(arrival, obstacles, radii, previous)
+        proposal = self.propose(arrival, obstacles, radii, memory)
         reference = arrival.reference
         common = dict(
             time=t,
@@ -227,30 +241,30 @@ class SafePolicy:
             )  # fmt: skip
             margin = float(check.margins[0])
             if check.passes[0]:
-                return ControllerDiagnostics(
-                    command=command, mode=self.mode, cost=proposal.cost, dcbf_margin=margin,
-                    planned_inputs=proposal.planned_inputs, **common,
-                )  # fmt: skip
+                accepted = ControllerDiagnostics(
+                    command=command, mode=self.mode, cost=proposal.cost, dcbf_margin=margin, **common
+                )
+                return accepted, proposal.planned_inputs
             reason = f"proposed command fails the DCBF check (margin {margin:.3g})"
             if check.passes_barrier[0]:
                 reason = "proposed command meets the DCBF check on V but not on h"
         else:
             reason = f"solver returned {proposal.solver_status}"
-        remaining = np.zeros((0, 2)) if previous is None else previous.planned_inputs[1:]
+        remaining = memory.planned_inputs[1:]
         choice = choose_fallback(
             arrival.z, remaining[0] if len(remaining) else None, reference.inputs[0], obstacles, radii, arrival.t,
             config.dt, config.gamma, limits, self.lookahead, self.kernel, self.also_distance, arrival.response,
             arrival.error_of,
         )  # fmt: skip
-        return ControllerDiagnostics(
+        fallback = ControllerDiagnostics(
             command=choice.command,
             mode="fallback",
             dcbf_margin=choice.margin,
             fallback_source=choice.source,
             fallback_reason=reason,
-            planned_inputs=remaining,
             **common,
         )
+        return fallback, remaining
 
     def _blind_step(
         self, t: float, z: np.ndarray, arrival: Arrival, last_view: ObstacleList, reason: str
@@ -320,11 +334,11 @@ class MpcCbfPolicy(SafePolicy):
         super().__init__(scenario)
         self.problem = problem or make_mpc_problem(scenario)
 
-    def propose(self, arrival, obstacles, radii, previous) -> Proposal:
+    def propose(self, arrival, obstacles, radii, memory) -> Proposal:
         config = self.scenario.controller
         warm_start = None
-        if previous is not None and previous.mode == "mpc" and previous.planned_inputs.shape == (config.horizon, 2):
-            warm_start = shifted_plan(previous.predicted_states, previous.planned_inputs, config.dt)
+        if memory.plan_mode == "mpc" and memory.planned_inputs.shape == (config.horizon, 2):
+            warm_start = shifted_plan(memory.predicted_states, memory.planned_inputs, config.dt)
         velocity = None if arrival.response is None else arrival.response.velocity
         solution = self.problem.solve(
             arrival.z,
@@ -356,7 +370,7 @@ class CbfQpPolicy(SafePolicy):
         self.problem = CbfQpProblem(scenario.controller, scenario.robot)
         self.lookahead = scenario.controller.cbf_qp.lookahead
 
-    def propose(self, arrival, obstacles, radii, previous) -> Proposal:
+    def propose(self, arrival, obstacles, radii, memory) -> Proposal:
         solution = self.problem.solve(
             arrival.z, arrival.reference.inputs[0], obstacles, radii, arrival.t, arrival.response, arrival.worst_error
         )

@@ -8,7 +8,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import CbfQpPolicy, MpcCbfPolicy, SafePolicy
-from drake_mpccbf.controller_values import ControllerDiagnostics
+from drake_mpccbf.controller_values import ControllerDiagnostics, ControllerMemory
 from drake_mpccbf.port_values import NOT_OBSERVED, ReferenceTrajectory
 
 
@@ -28,8 +28,10 @@ class SafetyController(LeafSystem):
     robot's update at t_k already applies the command computed from z_k: a
     zero-order hold without an extra sample of delay, as in Algorithm 1.
 
-    Everything that carries over between samples (the plan used as warm
-    start and as fallback) is in the diagnostics state, in the context.
+    What carries over between samples (``ControllerMemory``: the command in
+    flight, the plan used as warm start and as fallback) is an abstract state
+    of its own, updated with the command and never output; the diagnostics
+    state holds only what the ``diagnostics`` port shows.
     """
 
     def __init__(self, scenario: Scenario, policy: SafePolicy):
@@ -42,20 +44,22 @@ class SafetyController(LeafSystem):
         self._obstacles_port = self.DeclareAbstractInputPort("obstacles_W", AbstractValue.Make(NOT_OBSERVED))
         self._command_index = self.DeclareDiscreteState(BasicVector(np.zeros(2)))
         self._diagnostics_index = self.DeclareAbstractState(AbstractValue.Make(ControllerDiagnostics()))
+        self._memory_index = self.DeclareAbstractState(AbstractValue.Make(ControllerMemory()))
         self.DeclareStateOutputPort("command", self._command_index)
         self.DeclareStateOutputPort("diagnostics", self._diagnostics_index)
         self.DeclarePeriodicUnrestrictedUpdateEvent(dt, 0.0, self.UpdateCommand)
 
     def UpdateCommand(self, context: Context, state: State) -> None:
-        diagnostics = self.policy.step(
+        diagnostics, memory = self.policy.step(
             context.get_time(),
             self._pose_port.Eval(context),
             self._reference_port.Eval(context),
             self._obstacles_port.Eval(context),
-            context.get_abstract_state(self._diagnostics_index).get_value(),
+            memory=context.get_abstract_state(self._memory_index).get_value(),
         )
         state.get_mutable_discrete_state(self._command_index).set_value(diagnostics.command)
         state.get_mutable_abstract_state(self._diagnostics_index).set_value(diagnostics)
+        state.get_mutable_abstract_state(self._memory_index).set_value(memory)
 
 
 class MpcCbfController(SafetyController):

@@ -48,7 +48,7 @@ from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
 from drake_mpccbf.config.loading import dump_scenario, load_scenario, parse_scenario
 from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import keep_out_radii, make_policy
-from drake_mpccbf.controller_values import ControllerDiagnostics
+from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.robot import plant
 from drake_mpccbf.robot.kinematics import unicycle_step
@@ -132,14 +132,15 @@ def sample_hidden_states(rng: np.random.Generator, count: int, scenario: Scenari
     return np.column_stack([previous, velocity, rng.integers(0, 2, count)])
 
 
-def known_history(scenario: Scenario, hidden: np.ndarray) -> ControllerDiagnostics:
-    """The previous decision that tells the controller a hidden state (a row of ``sample_hidden_states``)
-    exactly: its command, and the velocity it took over with that its lag turns into the velocity now."""
+def known_history(scenario: Scenario, hidden: np.ndarray) -> ControllerMemory:
+    """The controller memory that tells the controller a hidden state (a row of ``sample_hidden_states``)
+    exactly: the command in flight, and the velocity it took over with that its lag turns into the velocity now
+    (no plan, no pending model error)."""
     c = scenario.controller
     previous, velocity = hidden[:2], hidden[2:4]
     remaining = decay(c.response.lag_s, c.dt - c.response.latency_s)  # of the gap to the command, still there now
     arrived = previous + (velocity - previous) / remaining if remaining > 0 else velocity
-    return ControllerDiagnostics(command=previous, arrival_velocity=arrived)
+    return ControllerMemory(command=previous, arrival_velocity=arrived)
 
 
 def plant_one_step(scenario: Scenario, z: np.ndarray, hidden: np.ndarray | None, command: np.ndarray):
@@ -285,7 +286,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray, hidden: np.ndarray | 
     """One controller step and one true plant step from each state (t = 0, true obstacles).
 
     On the turtlebot3 plant each state comes with its hidden state (``hidden`` (n, 5), ``sample_hidden_states``;
-    required), which the controller is told as its previous command and arrival velocity, and the condition is
+    required), which the controller is told as its memory (``known_history``), and the condition is
     checked from when the command takes over to one dt later (``plant_one_step``): the first span it decides.
     """
     policy = make_policy(scenario)
@@ -312,10 +313,8 @@ def check_one_step(scenario: Scenario, states: np.ndarray, hidden: np.ndarray | 
             gains=scenario.planner,
             limits=scenario.robot,
         )
-        previous = None  # each sample on its own
-        if turtlebot3:
-            previous = known_history(scenario, hidden[i])
-        decision = policy.step(0.0, z_sample, reference, obstacles, previous=previous)
+        memory = known_history(scenario, hidden[i]) if turtlebot3 else ControllerMemory()  # each sample on its own
+        decision, _ = policy.step(0.0, z_sample, reference, obstacles, memory=memory)
         z, z1, velocity = plant_one_step(scenario, z_sample, hidden[i] if turtlebot3 else None, decision.command)
         h0 = keep_out_barrier(z[:2], centres[0], radii)
         h1 = keep_out_barrier(z1[:2], centres[1], radii)
@@ -374,7 +373,7 @@ def check_cost_decrease(scenario: Scenario, states: np.ndarray) -> dict:
         reference = plan_reference(
             pose, goal, t, obstacles, np.zeros(0), dt=c.dt, horizon=c.horizon, gains=clear.planner, limits=clear.robot
         )
-        return policy.step(t, pose, reference, obstacles, previous=None)
+        return policy.step(t, pose, reference, obstacles, memory=ControllerMemory())[0]
 
     cost_ok = value_ok = 0
     for z in states:
