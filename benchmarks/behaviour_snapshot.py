@@ -45,9 +45,15 @@ def snapshot(out: Path) -> None:
     print("compare (6 runs per family and perception mode)", flush=True)
     cli(["compare", "--out", str(out / "compare"), "--scenarios-per-family", "6", "--quiet"])
     print("target matrix", flush=True)
-    (out / "targets.json").write_text(json.dumps(run_matrix(default_matrix(), 2), indent=1))  # old checkouts too
+    targets = [_as_json(result) for result in run_matrix(default_matrix(), 2)]
+    (out / "targets.json").write_text(json.dumps(targets, indent=1))
     print("verify", flush=True)
     cli(["verify", "--out", str(out / "verify"), "--quiet"])
+
+
+def _as_json(result) -> dict:
+    """A target result as JSON data: its ``to_json()``; an older checkout's is a dict already."""
+    return result.to_json() if hasattr(result, "to_json") else result
 
 
 def _untimed(value):

@@ -24,20 +24,20 @@ def main() -> None:
     print("| " + " | ".join(columns) + " |")
     print("|" + "---|" * len(columns))
     for r in results:
-        c, e, st = r["case"], r["final_error"], r["solve_time_ms"]
-        t_goal = r["time_to_goal_s"] or float("nan")
+        c, s, e, st = r.case, r.summary, r.summary.final_error, r.summary.solve_time_ms
+        t_goal = s.time_to_goal_s or float("nan")
         print(
-            f"| {c['scenario']} | {c['horizon']} | {c['heading']:+.3f} | {r['reached']} | {t_goal:.1f} | "
-            f"{e['x']:.4f} | {e['y']:.4f} | {e['theta']:.4f} | {r['min_h']:.4f} | {r['fallback_steps']} | "
-            f"{st['median']:.1f}/{st['p95']:.1f}/{st['max']:.1f} | {'; '.join(r['failures']) or '-'} |"
+            f"| {c.scenario} | {c.horizon} | {c.heading:+.3f} | {s.reached} | {t_goal:.1f} | "
+            f"{e.x:.4f} | {e.y:.4f} | {e.theta:.4f} | {s.min_h:.4f} | {s.fallback_steps} | "
+            f"{st.median:.1f}/{st.p95:.1f}/{st.max:.1f} | {'; '.join(r.failures) or '-'} |"
         )
-    failed = sum(bool(r["failures"]) for r in results)
+    failed = sum(bool(r.failures) for r in results)
     for n in (8, 20):
-        med = [r["solve_time_ms"]["median"] for r in results if r["case"]["horizon"] == n]
+        med = [r.summary.solve_time_ms.median for r in results if r.case.horizon == n]
         print(f"N = {n}: median of per-run median solve times {np.median(med):.1f} ms")
     print(f"{len(results) - failed}/{len(results)} cases meet every target")
     with open(args.out, "w") as f:
-        json.dump(results, f, indent=2)
+        json.dump([r.to_json() for r in results], f, indent=2)
 
 
 if __name__ == "__main__":

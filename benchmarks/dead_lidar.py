@@ -62,9 +62,9 @@ def run(case: tuple[str, float, str]) -> dict:
         result = simulate(scenario, name=name)
     s, mode = result.summary, result.signals["mode"]
     return {
-        "scenario": name, "dead_at_s": fail, "variant": variant, "min_h": s["min_h"],
-        "min_body_gap_m": s["min_body_gap_m"], "collided": s["collided"], "entered": bool(s["min_h"] < 0),
-        "own_motion_entries": s["keep_out_entries_by_own_motion"], "blind_steps": s["blind_steps"],
+        "scenario": name, "dead_at_s": fail, "variant": variant, "min_h": s.min_h,
+        "min_body_gap_m": s.min_body_gap_m, "collided": s.collided, "entered": bool(s.min_h < 0),
+        "own_motion_entries": s.keep_out_entries_by_own_motion, "blind_steps": s.blind_steps,
         "moving_blind_steps": int(((mode == "blind") & (abs(result.signals["command"][:, 0]) > 0)).sum()),
         "wall_s": round(time.perf_counter() - start, 1),
     }  # fmt: skip

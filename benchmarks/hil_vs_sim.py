@@ -26,7 +26,9 @@ import numpy as np
 import drake_mpccbf.hardware
 from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario
 from drake_mpccbf.hardware.bag import odometry_track
+from drake_mpccbf.hardware.hil import HilSummary
 from drake_mpccbf.runs.metrics import path_deviation
+from drake_mpccbf.runs.summary import RunSummary
 from drake_mpccbf.simulation import simulate
 
 LOOPBACK = Path(drake_mpccbf.hardware.__file__).with_name("cyclonedds-loopback.xml")
@@ -38,7 +40,7 @@ PERCEPTION = ("oracle", "lidar")
 TARGET_M = 0.05
 
 
-def run_hil(name: str, overrides: list[str], folder: Path) -> tuple[dict, dict]:
+def run_hil(name: str, overrides: list[str], folder: Path) -> tuple[HilSummary, dict]:
     """One HIL run against the emulator in a private network namespace: (the HIL summary, the emulator report)."""
     sets = " ".join(f"--set {o}" for o in [*overrides])
     script = folder / "run.sh"
@@ -55,7 +57,8 @@ kill -TERM $EMU; wait $EMU
     summary_path = folder / "run" / "summary.json"
     if not summary_path.exists():
         raise RuntimeError(f"hil wrote no summary: {(folder / 'hil.err').read_text()[-2000:]}")
-    return json.loads(summary_path.read_text()), json.loads((folder / "emulator.json").read_text())
+    summary = HilSummary.from_json(json.loads(summary_path.read_text()))
+    return summary, json.loads((folder / "emulator.json").read_text())
 
 
 def one_case(name: str, perception: str, plant: str, folder: Path) -> dict:
@@ -63,16 +66,16 @@ def one_case(name: str, perception: str, plant: str, folder: Path) -> dict:
     sim = simulate(load_scenario(name, overrides), name)
     started = time.perf_counter()
     summary, emulator = run_hil(name, overrides, folder)
-    if emulator["run_start_s"] is None or not summary["start_acknowledged"]:
-        raise RuntimeError(f"the emulator did not hear the run start: {emulator}, {summary['start_acknowledged']}")
+    if emulator["run_start_s"] is None or not summary.start_acknowledged:
+        raise RuntimeError(f"the emulator did not hear the run start: {emulator}, {summary.start_acknowledged}")
     t, poses = odometry_track(folder / "run" / "run.mcap", emulator["clock_zero_s"] + emulator["run_start_s"])
     t_sim = sim.signals["t"]
-    end = min(float(t_sim[-1]), float(summary["time_s"]))
+    end = min(float(t_sim[-1]), float(summary.time_s))
     keep = (t >= 0.0) & (t <= end)
     reported = sim.signals.get("odometry", sim.signals["pose"])  # /odom is the odometry, as the emulator's
     deviation = path_deviation(t[keep], poses[keep], t_sim, reported)
     worst = int(np.argmax(deviation))
-    s = sim.summary
+    s, hil = sim.summary, summary.run
     return {
         "scenario": name,
         "perception": perception,
@@ -85,20 +88,30 @@ def one_case(name: str, perception: str, plant: str, folder: Path) -> dict:
         "deviation_p95_m": float(np.percentile(deviation, 95)),
         "deviation_max_at_s": float(t[keep][worst]),
         "within_target": bool(deviation.max() <= TARGET_M),
-        "simulate": {k: s[k] for k in ("reached", "min_h", "fallback_steps", "blind_steps")}
-        | {"time_s": float(t_sim[-1]), "estimator_rmse_m": _estimator_rmse(s)},
-        "hil": {k: summary[k] for k in ("reached", "min_h", "fallback_steps", "blind_steps", "time_s")}
-        | {"loop_jitter_ms": summary["loop_jitter_ms"], "round_trip_ms": summary["round_trip_ms"]}
-        | {"estimator_rmse_m": _estimator_rmse(summary)},
+        "simulate": _outcome(s) | {"time_s": float(t_sim[-1]), "estimator_rmse_m": _estimator_rmse(s)},
+        "hil": _outcome(hil)
+        | {"time_s": summary.time_s}
+        | {"loop_jitter_ms": summary.loop_jitter_ms.to_json(), "round_trip_ms": summary.round_trip_ms.to_json()}
+        | {"estimator_rmse_m": _estimator_rmse(hil)},
         "run_start_on_emulator_clock_s": emulator["run_start_s"],
-        "warm_up_s": summary["warm_up_s"],
+        "warm_up_s": summary.warm_up_s,
         "wall_s": time.perf_counter() - started,
     }
 
 
-def _estimator_rmse(summary: dict) -> float | None:
+def _outcome(summary: RunSummary) -> dict:
+    """A run's outcome by ground truth, for the report."""
+    return {
+        "reached": summary.reached,
+        "min_h": summary.min_h,
+        "fallback_steps": summary.fallback_steps,
+        "blind_steps": summary.blind_steps,
+    }
+
+
+def _estimator_rmse(summary: RunSummary) -> float | None:
     """The LiDAR estimates' centre RMSE [m] by ground truth (None with the oracle)."""
-    return summary.get("estimator", {}).get("position_rmse_m")
+    return summary.estimator.position_rmse_m if summary.estimator else None
 
 
 def _cm(value: float | None) -> str:

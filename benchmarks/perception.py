@@ -13,12 +13,13 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 
 from drake_mpccbf.config import load_scenario
+from drake_mpccbf.runs.summary import RunSummary
 from drake_mpccbf.simulation import simulate
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded")
 
 
-def run(case: tuple[str, tuple[str, ...]]) -> tuple[str, tuple[str, ...], dict]:
+def run(case: tuple[str, tuple[str, ...]]) -> tuple[str, tuple[str, ...], RunSummary]:
     name, overrides = case
     return name, overrides, simulate(load_scenario(name, overrides), name=name).summary
 
@@ -47,17 +48,19 @@ def main() -> None:
           "pos RMSE [m] | radius err [m] | vel RMSE [m/s] | scan median/p95 [ms] |")  # fmt: skip
     print("|" + "---|" * 11)
     for name, overrides, s in results:
-        e = s.get("estimator")
+        e = s.estimator
 
-        def f(key, e=e):
-            return "-" if not e or e[key] is None else f"{e[key]:.4f}"
+        def f(value: float | None) -> str:
+            return "-" if value is None else f"{value:.4f}"
 
-        timing = "-" if not e else f"{e['time_per_scan_ms']['median']:.2f}/{e['time_per_scan_ms']['p95']:.2f}"
-        t_goal = s["time_to_goal_s"] or float("nan")
+        timing = "-" if e is None else f"{e.time_per_scan_ms.median:.2f}/{e.time_per_scan_ms.p95:.2f}"
+        errors = (
+            "- | - | -" if e is None else " | ".join(map(f, (e.position_rmse_m, e.radius_error_m, e.velocity_rmse_mps)))
+        )
+        t_goal = s.time_to_goal_s or float("nan")
         print(
-            f"| {name} | {', '.join(overrides)} | {s['reached']} | {t_goal:.1f} | {s['min_h']:.4f} | "
-            f"{s['min_clearance_m']:.4f} | {s['fallback_steps']} | {f('position_rmse_m')} | {f('radius_error_m')} | "
-            f"{f('velocity_rmse_mps')} | {timing} |"
+            f"| {name} | {', '.join(overrides)} | {s.reached} | {t_goal:.1f} | {s.min_h:.4f} | "
+            f"{s.min_clearance_m:.4f} | {s.fallback_steps} | {errors} | {timing} |"
         )
 
 

@@ -52,24 +52,24 @@ def run_case(case: tuple[str, bool, str, str]) -> dict:
     start = time.perf_counter()
     result = simulate(load_scenario(name + ("-walled" if walled else ""), FAULTS[fault] + VARIANTS[variant]))
     s = result.summary
-    sensor = s["sensor"]
+    sensor = s.sensor
     return {
         "scenario": name,
         "room": walled,
         "fault": fault,
         "variant": variant,
-        "reached": s["reached"],
-        "stop_reason": s["stop_reason"],
-        "min_h": s["min_h"],
-        "own_motion_entries": s["keep_out_entries_by_own_motion"],
-        "moves_toward_inside": s["moves_toward_obstacle_inside_keep_out"],
-        "collided": s["collided"],
-        "min_body_gap_m": s["min_body_gap_m"],
-        "blind_steps": s["blind_steps"],
-        "steps": s["steps"],
-        "healthy_scans": sensor["healthy_scans"],
-        "unhealthy_scans": sensor["unhealthy_scans"],
-        "unverifiable_scans": sensor["unverifiable_scans"],
+        "reached": s.reached,
+        "stop_reason": s.stop_reason,
+        "min_h": s.min_h,
+        "own_motion_entries": s.keep_out_entries_by_own_motion,
+        "moves_toward_inside": s.moves_toward_obstacle_inside_keep_out,
+        "collided": s.collided,
+        "min_body_gap_m": s.min_body_gap_m,
+        "blind_steps": s.blind_steps,
+        "steps": s.steps,
+        "healthy_scans": sensor.healthy_scans,
+        "unhealthy_scans": sensor.unhealthy_scans,
+        "unverifiable_scans": sensor.unverifiable_scans,
         "wall_s": time.perf_counter() - start,
         "t": result.signals["t"].tolist(),
         "mode": result.signals["mode"].tolist(),

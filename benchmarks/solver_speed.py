@@ -69,17 +69,15 @@ def run_closed_loop(scenario, implementation: str) -> dict:
         "p95_ms": float(np.percentile(warm, 95)),
         "p99_ms": float(np.percentile(warm, 99)),
         "max_ms": float(np.max(warm)),
-        "steps": int(s["steps"]),
-        "reached": bool(s["reached"]),
-        "time_to_goal_s": s["time_to_goal_s"],
-        "min_h": float(s["min_h"]),
-        "fallback_steps": int(s["fallback_steps"]),
-        "min_dcbf_margin": float(s["min_dcbf_margin"]),
-        "safe": bool(
-            s["reached"] and s["min_h"] >= 0 and s["fallback_steps"] == 0 and s["min_dcbf_margin"] >= -DCBF_TOLERANCE
-        ),
+        "steps": s.steps,
+        "reached": s.reached,
+        "time_to_goal_s": s.time_to_goal_s,
+        "min_h": float(s.min_h),
+        "fallback_steps": s.fallback_steps,
+        "min_dcbf_margin": float(s.min_dcbf_margin),
+        "safe": bool(s.reached and s.min_h >= 0 and s.fallback_steps == 0 and s.min_dcbf_margin >= -DCBF_TOLERANCE),
         "wall_s": wall,
-        "real_time_factor": float(s["steps"] * scenario.controller.dt / wall),
+        "real_time_factor": float(s.steps * scenario.controller.dt / wall),
     }
 
 

@@ -73,7 +73,7 @@ def closed_loop(scenarios: int) -> dict:
             scenario = dc.replace(scenario, controller=controller)
             result = simulate(scenario, policy=timed_policy(scenario, step))
             solve.extend(result.signals["solve_time_s"][np.isfinite(result.signals["solve_time_s"])])
-            outcomes.append(result.summary["min_h"] >= 0)
+            outcomes.append(result.summary.min_h >= 0)
         rows[barrier] = {
             "solver_ms": {"median": 1e3 * float(np.median(solve)), "p95": 1e3 * float(np.percentile(solve, 95))},
             "control_step_ms": {"median": 1e3 * float(np.median(step)), "p95": 1e3 * float(np.percentile(step, 95))},

@@ -315,7 +315,6 @@ def _simulate(args: argparse.Namespace) -> Work:
     out = prepare_output_folder(args.out, RUN_ARTEFACTS, args.force)
 
     def work() -> int:
-        from drake_mpccbf.runs.metrics import arrived
         from drake_mpccbf.runs.result import write_run_folder
         from drake_mpccbf.simulation import simulate
 
@@ -332,9 +331,9 @@ def _simulate(args: argparse.Namespace) -> Work:
 
             write_run_bag(result, out / "run.mcap")
         s = result.summary
-        print(to_strict_json(s, indent=2))
+        print(to_strict_json(s.to_json(), indent=2))
         print(f"run folder: {out}")
-        return 0 if arrived(s) and (s["min_h"] is None or s["min_h"] >= 0) else 1
+        return 0 if s.arrived and (s.min_h is None or s.min_h >= 0) else 1
 
     return work
 
@@ -486,8 +485,8 @@ def _hil(args: argparse.Namespace) -> Work:
         except KeyboardInterrupt as stop:
             print(f"drake-mpccbf hil: {stop}", file=sys.stderr)
             return 130
-        print(to_strict_json(s, indent=2))
-        return 0 if s["reached"] and (s["min_h_static"] is None or s["min_h_static"] >= 0) else 1
+        print(to_strict_json(s.to_json(), indent=2))
+        return 0 if s.run.reached and (s.run.min_h is None or s.run.min_h >= 0) else 1
 
     return work
 

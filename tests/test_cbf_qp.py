@@ -100,5 +100,5 @@ def test_baseline_command_is_checked_with_its_own_barrier(scenario):
 @pytest.mark.parametrize("name", ["paper-static", "paper-dynamic"])
 def test_baseline_closed_loop(run_scenario, name):
     s = run_scenario(name, "controller.kind=cbf_qp").summary
-    assert s["reached"] and s["min_h"] >= 0
-    assert s["solve_time_ms"]["median"] < 5.0
+    assert s.reached and s.min_h >= 0
+    assert s.solve_time_ms.median < 5.0

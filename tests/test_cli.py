@@ -1,5 +1,6 @@
 import json
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -299,7 +300,10 @@ def test_emulator_report_is_strict_json_and_drop_beams_reaches_the_emulator(tmp_
 
 
 def test_hil_prints_strict_json(tmp_path, capsys, monkeypatch):
-    summary = {"reached": True, "min_h_static": math.inf, "loop_jitter_ms": {"median": math.nan}}
+    summary = SimpleNamespace(
+        run=SimpleNamespace(reached=True, min_h=math.inf),
+        to_json=lambda: {"reached": True, "min_h_static": math.inf, "loop_jitter_ms": {"median": math.nan}},
+    )
     monkeypatch.setattr("drake_mpccbf.hardware.hil.run_hil", lambda scenario, out, options: summary)
     assert main(["hil", "--scenario", "paper-static", "--out", str(tmp_path / "hil")]) == 0
     assert strict_loads(capsys.readouterr().out) == {

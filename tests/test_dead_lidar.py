@@ -21,8 +21,8 @@ def test_a_lidar_dead_at_2_s_leaves_no_robot_in_the_movers_way():
     was made, the robot stood for 57 s and the mover passed 1.8 cm from its body (min h -0.128 m^2)."""
     result = _dead_at("paper-dynamic", 2.0)
     s = result.summary
-    assert np.all(result.signals["h_true"] >= 0) and s["min_body_gap_m"] > 0.5
-    assert "stale estimate" in s["stop_reason"]
+    assert np.all(result.signals["h_true"] >= 0) and s.min_body_gap_m > 0.5
+    assert "stale estimate" in s.stop_reason
     pose = result.signals["pose"]
     w = load_scenario("paper-dynamic").workspace
     assert np.all(
@@ -36,7 +36,7 @@ def test_a_lidar_dead_at_2_s_leaves_no_robot_in_the_movers_way():
 @pytest.mark.parametrize("name", ["paper-dynamic", "crowded", "paper-dynamic-walled", "crowded-walled"])
 def test_a_dead_lidar_never_leaves_the_robot_inside_a_keep_out(name, fail_s):
     result = _dead_at(name, fail_s)
-    assert np.all(result.signals["h_true"] >= 0), result.summary["min_h"]
+    assert np.all(result.signals["h_true"] >= 0), result.summary.min_h
 
 
 def test_a_blind_robot_in_a_movers_path_steps_off_it_rather_than_backing_into_a_corner():

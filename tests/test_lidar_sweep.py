@@ -219,8 +219,8 @@ def test_undistortion_halves_the_estimators_error_on_the_burger():
 
     def rmse(*extra: str) -> float:
         summary = simulate(load_scenario("paper-dynamic", ["perception=lidar", *BURGER, *extra])).summary
-        assert summary["reached"] and summary["min_h"] > 0
-        return summary["estimator"]["position_rmse_m"]
+        assert summary.reached and summary.min_h > 0
+        return summary.estimator.position_rmse_m
 
     undistorted, distorted = rmse(), rmse("estimator.undistort=false")
     assert undistorted < 0.012 and distorted > 2 * undistorted, (undistorted, distorted)
@@ -232,8 +232,8 @@ def test_the_burger_with_the_lds02_driver_is_undistorted_as_well():
     from drake_mpccbf.simulation import simulate
 
     summary = simulate(load_scenario("paper-dynamic", ["perception=lidar", *BURGER, "plant.lidar_driver=ld08"])).summary
-    assert summary["reached"] and summary["min_h"] > 0
-    assert summary["estimator"]["position_rmse_m"] < 0.012
+    assert summary.reached and summary.min_h > 0
+    assert summary.estimator.position_rmse_m < 0.012
 
 
 def test_the_estimator_samples_the_pose_before_the_robot_ticks_on():

@@ -23,7 +23,7 @@ NOISY = ("lidar.noise_std=0.03", "estimator.measurement_std=0.03", "estimator.ma
 def test_paper_scenarios_are_safe_with_perception(run_scenario, name, sensor):
     result = run_scenario(name, *sensor)
     s = result.summary
-    assert s["perception"] == "lidar"
+    assert s.perception == "lidar"
     failures = target_failures(s, name, 0.22, 2.84, tight=False)
     if sensor == NOISY:  # its 3 sigma keep-out varies by centimetres scan to scan: the MPC falls back, safely
         failures = [f for f in failures if not f.endswith("fallback steps in the static scenario")]
@@ -32,9 +32,9 @@ def test_paper_scenarios_are_safe_with_perception(run_scenario, name, sensor):
 
 
 def test_estimator_accuracy_on_the_moving_obstacle(run_scenario):
-    e = run_scenario("paper-dynamic", "lidar.noise_std=0.01").summary["estimator"]
-    assert e["position_rmse_m"] <= 0.02 and e["radius_error_m"] <= 0.02 and e["velocity_rmse_mps"] <= 0.03
-    assert e["detection_rate"] > 0.95 and e["samples"] > 100
+    e = run_scenario("paper-dynamic", "lidar.noise_std=0.01").summary.estimator
+    assert e.position_rmse_m <= 0.02 and e.radius_error_m <= 0.02 and e.velocity_rmse_mps <= 0.03
+    assert e.detection_rate > 0.95 and e.samples > 100
 
 
 def test_run_folder_keeps_scans_and_estimates(run_scenario):
@@ -53,7 +53,7 @@ def test_crowded_scenario_completes_with_perception(run_scenario):
     assert len(moving) >= 2
     result = run_scenario("crowded")
     s = result.summary
-    assert s["reached"] and s["min_h"] >= 0 and np.all(result.signals["h_true"] >= 0)
+    assert s.reached and s.min_h >= 0 and np.all(result.signals["h_true"] >= 0)
     # Both moving obstacles' paths cross the robot's path.
     path = result.signals["pose"][:, :2]
     t_end = result.signals["t"][-1]
@@ -85,5 +85,5 @@ def test_no_blind_start_next_to_an_obstacle(heading):
     )
     result = simulate(scenario)
     assert result.signals["h_true"][0, 0] < 0.03  # starts 2 cm outside the keep-out circle
-    assert result.summary["min_h"] >= 0
+    assert result.summary.min_h >= 0
     np.testing.assert_allclose(result.signals["command"][0], [0.0, 0.0])  # waits for the first estimate

@@ -378,7 +378,7 @@ def test_planning_within_the_wheel_limit_drives_the_burger_to_the_goal_with_ever
 
     scenario = load_scenario("paper-dynamic", ["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097"])
     summary = simulate(scenario).summary
-    assert summary["reached"] and summary["min_h"] > 0 and summary["commands_outside_wheel_limits"] == 0
+    assert summary.reached and summary.min_h > 0 and summary.commands_outside_wheel_limits == 0
 
 
 def test_a_drifting_burger_stops_where_its_odometry_says_and_is_judged_by_the_truth():
@@ -391,12 +391,12 @@ def test_a_drifting_burger_stops_where_its_odometry_says_and_is_judged_by_the_tr
         *BURGER_COMPENSATED, "goal_tolerance=0.05", "plant.wheel_slip=[0.02, 0.0]", "plant.gyro_bias_rad_s=0.003",
     ]  # fmt: skip
     s = simulate(load_scenario("paper-static", overrides)).summary
-    odometry = s["odometry"]
-    assert odometry["reached"] and not s["reached"] and s["stop_reason"].startswith("goal reached by odometry")
-    assert 0.05 < odometry["final_drift_m"] < 0.3 and odometry["final_heading_drift_rad"] > 0.05
-    miss = np.hypot(s["final_error"]["x"], s["final_error"]["y"])
-    assert abs(miss - odometry["final_drift_m"]) < 0.05  # the miss is the drift, within the goal tolerance
-    assert s["min_h"] > 0 and s["keep_out_entries_by_own_motion"] == 0 and s["commands_outside_wheel_limits"] == 0
+    odometry = s.odometry
+    assert odometry.reached and not s.reached and s.stop_reason.startswith("goal reached by odometry")
+    assert 0.05 < odometry.final_drift_m < 0.3 and odometry.final_heading_drift_rad > 0.05
+    miss = np.hypot(s.final_error.x, s.final_error.y)
+    assert abs(miss - odometry.final_drift_m) < 0.05  # the miss is the drift, within the goal tolerance
+    assert s.min_h > 0 and s.keep_out_entries_by_own_motion == 0 and s.commands_outside_wheel_limits == 0
 
 
 def test_a_drifting_robots_lidar_tracks_are_in_its_odometry_frame_and_its_bag_reports_the_odometry(tmp_path):

@@ -236,16 +236,16 @@ def test_a_blind_start_in_a_room_never_moves_and_says_why():
             "paper-static-walled", ["lidar.dropout_probability=0.9", "lidar.fault_injection=true", "time_limit_s=5"]
         )
     ).summary
-    assert not s["reached"] and s["max_abs_v"] == 0.0 and s["blind_steps"] >= 45
-    assert s["stop_reason"].startswith("time limit (5 s): blind since 0.") and "LiDAR unhealthy" in s["stop_reason"]
-    assert s["sensor"]["unhealthy_scans"] == s["sensor"]["scans_judged"] > 0
-    assert s["blind_reasons"] == {"LiDAR unhealthy": s["blind_steps"]}
+    assert not s.reached and s.max_abs_v == 0.0 and s.blind_steps >= 45
+    assert s.stop_reason.startswith("time limit (5 s): blind since 0.") and "LiDAR unhealthy" in s.stop_reason
+    assert s.sensor.unhealthy_scans == s.sensor.scans_judged > 0
+    assert s.blind_reasons == {"LiDAR unhealthy": s.blind_steps}
 
 
 def test_a_lidar_that_dies_mid_run_leaves_the_robot_out_of_the_keep_out():
     s = simulate(load_scenario("paper-dynamic-walled", ["lidar.fail_after_s=8", "time_limit_s=30"])).summary
-    assert s["min_h"] > 0 and s["keep_out_entries_by_own_motion"] == 0
-    assert "stale estimate" in s["stop_reason"] and s["sensor"]["max_estimate_age_s"] > 20
+    assert s.min_h > 0 and s.keep_out_entries_by_own_motion == 0
+    assert "stale estimate" in s.stop_reason and s.sensor.max_estimate_age_s > 20
 
 
 def test_an_open_world_dead_lidar_is_reported_not_hidden():
@@ -253,9 +253,9 @@ def test_an_open_world_dead_lidar_is_reported_not_hidden():
     s = simulate(
         load_scenario("paper-static", ["lidar.dropout_probability=0.99", "lidar.fault_injection=true"])
     ).summary
-    assert s["sensor"]["unverifiable_scans"] == s["sensor"]["scans_judged"]
-    assert "could not be judged" in s["sensor"]["warning"]
-    assert s["collided"] and s["min_body_gap_m"] < 0  # and the summary says so, beside "reached"
+    assert s.sensor.unverifiable_scans == s.sensor.scans_judged
+    assert "could not be judged" in s.sensor.warning
+    assert s.collided and s.min_body_gap_m < 0  # and the summary says so, beside "reached"
 
 
 def test_more_obstacles_than_controller_slots_run_safely():
@@ -265,7 +265,7 @@ def test_more_obstacles_than_controller_slots_run_safely():
          "{position: [0.5, 2.5], radius: 0.15}, {position: [2.5, 0.5], radius: 0.15}]"],
     )  # fmt: skip
     s = simulate(scenario).summary
-    assert s["reached"] and s["min_h"] >= 0
+    assert s.reached and s.min_h >= 0
 
 
 def test_a_partly_hidden_static_obstacle_with_a_wrong_velocity_is_no_sensor_fault():
@@ -275,7 +275,7 @@ def test_a_partly_hidden_static_obstacle_with_a_wrong_velocity_is_no_sensor_faul
     from drake_mpccbf.verification.campaign import campaign_scenario
 
     s = simulate(campaign_scenario("static", 98, "lidar", 0)).summary
-    assert s["sensor"]["unhealthy_scans"] == 0 and s["blind_steps"] == 0 and s["reached"]
+    assert s.sensor.unhealthy_scans == 0 and s.blind_steps == 0 and s.reached
 
 
 def test_the_run_report_says_why_the_goal_was_not_reached_and_shades_blindness(tmp_path):

@@ -44,8 +44,8 @@ def test_every_mode_meets_the_paper_targets_with_lidar(name, mode, accept):
     scenario = load_scenario(name, overrides)
     summary = simulate(scenario).summary
     assert target_failures(summary, name, scenario.robot.v_max, scenario.robot.omega_max, tight=True) == []
-    assert summary["fallback_steps"] == 0
-    assert summary["min_dcbf_margin"] >= -DCBF_TOLERANCE
+    assert summary.fallback_steps == 0
+    assert summary.min_dcbf_margin >= -DCBF_TOLERANCE
 
 
 @pytest.mark.parametrize("horizon,count", [(8, 1), (20, 5), (8, 20)])
@@ -54,13 +54,13 @@ def test_every_mode_gives_the_same_outcome_on_the_sweep(horizon, count):
     for mode in MODES:
         result = simulate(sweep_scenario(horizon, count, mode))
         s = result.summary
-        assert s["reached"] and s["min_h"] >= 0 and s["fallback_steps"] == 0, (mode, s)
+        assert s.reached and s.min_h >= 0 and s.fallback_steps == 0, (mode, s)
         assert np.min(_true_dcbf_residuals(result)) >= -DCBF_TOLERANCE, mode
         outcomes[mode] = s
-    times = [s["time_to_goal_s"] for s in outcomes.values()]
+    times = [s.time_to_goal_s for s in outcomes.values()]
     assert max(times) - min(times) <= 0.5, outcomes  # [s]
     for s in outcomes.values():
-        assert s["final_error_norm"] < s["goal_tolerance"]
+        assert s.final_error_norm < s.goal_tolerance
 
 
 @pytest.mark.slow
@@ -70,7 +70,7 @@ def test_every_mode_is_safe_on_the_whole_sweep(horizon, count):
     for mode in MODES:
         result = simulate(sweep_scenario(horizon, count, mode))
         s = result.summary
-        assert s["reached"] and s["min_h"] >= 0 and s["fallback_steps"] == 0, (mode, s)
+        assert s.reached and s.min_h >= 0 and s.fallback_steps == 0, (mode, s)
         assert np.min(_true_dcbf_residuals(result)) >= -DCBF_TOLERANCE, mode
 
 
@@ -338,8 +338,8 @@ def test_the_sqp_mode_drives_the_compensated_burger_as_ipopt_does():
     }
     for run in runs.values():
         s = run.summary
-        assert s["reached"] and s["min_h"] > 0 and s["commands_outside_wheel_limits"] == 0
-        assert max(abs(s["final_error"][k]) for k in ("x", "y", "theta")) <= 0.05
+        assert s.reached and s.min_h > 0 and s.commands_outside_wheel_limits == 0
+        assert max(s.final_error.x, s.final_error.y, s.final_error.theta) <= 0.05
     ipopt, sqp = (runs[m].signals["pose"][:, :2] for m in ("ipopt", "sqp"))
     steps = min(len(ipopt), len(sqp))
     assert np.max(np.linalg.norm(ipopt[:steps] - sqp[:steps], axis=1)) < 0.01

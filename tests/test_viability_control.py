@@ -42,12 +42,12 @@ def test_fast_crossing_the_distance_barrier_enters_and_the_viability_barrier_avo
     distance = simulate(_with_barrier(scenario, "distance"))
     viability = simulate(_with_barrier(scenario, "viability"))
     assert np.min(distance.signals["h_true"]) < -0.05
-    assert np.min(viability.signals["h_true"]) >= 0.0 and viability.summary["reached"]
+    assert np.min(viability.signals["h_true"]) >= 0.0 and viability.summary.reached
 
 
 def test_two_overlapping_keep_out_circles_are_passed_with_the_viability_barrier():
     result = simulate(_with_barrier(parse_scenario(OVERLAPPING), "viability"))
-    assert result.summary["reached"] and result.summary["min_h"] >= 0 and not result.summary["collided"]
+    assert result.summary.reached and result.summary.min_h >= 0 and not result.summary.collided
 
 
 @pytest.mark.parametrize("solver", ["ipopt", "sqp"])

@@ -41,6 +41,7 @@ from drake_mpccbf.runs.folder import to_strict_json, write_json
 from drake_mpccbf.runs.metrics import percentiles_ms
 from drake_mpccbf.runs.recorder import LoopRecorder
 from drake_mpccbf.runs.result import write_run_folder
+from drake_mpccbf.runs.summary import RunSummary
 from drake_mpccbf.systems import ObstacleField
 from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.viability.kernel import BeyondTablesWarning
@@ -70,6 +71,94 @@ class HilOptions:
     transport: str = "cyclonedds"  # or "rclpy" (a ROS 2 install; untested here, see rclpy_transport.py)
 
 
+@dc.dataclass(frozen=True, kw_only=True)
+class LoopTiming:
+    """Durations of a HIL run [ms]: how many, their median, p99 and max (NaN for none)."""
+
+    samples: int
+    median: float
+    p99: float
+    max: float
+
+    @classmethod
+    def of(cls, seconds: np.ndarray) -> LoopTiming:
+        """The timing of durations (n,) [s]."""
+        median, p99, top = percentiles_ms(seconds, tail=99)
+        return cls(samples=len(seconds), median=median, p99=p99, max=top)
+
+    def to_json(self) -> dict:
+        return dc.asdict(self)
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class HilSummary:
+    """A HIL run's summary.json: the run summary of ``simulate`` (judged against the scenario's obstacles on the
+    Diagram's clock) and what the link to the robot did."""
+
+    run: RunSummary
+    domain_id: int  # ROS_DOMAIN_ID
+    stamped: bool  # /cmd_vel as TwistStamped (Jazzy)
+    lost: str  # why the robot was lost ("" if it was not)
+    warm_up_s: float  # [s] wall time of the controller's warm-up
+    start_acknowledged: bool  # the emulator acknowledged /drake_mpccbf/start
+    time_s: float  # [s] on the Diagram's clock at the last sample
+    final_pose: tuple[float, float, float]  # [m, m, rad] by the adapter's odometry
+    last_blind_reason: str
+    loop_interval_ms: LoopTiming  # between the controller's samples, wall clock
+    loop_jitter_ms: LoopTiming  # |interval - dt|
+    round_trip_ms: LoopTiming  # of /drake_mpccbf/ping, where the robot answers it
+    odometry_rejected: int
+    scans_refused: dict[str, int]  # by the field at fault: the robot was blind after each
+    scans_stamped_by_arrival: int  # headers the clock cannot have made
+    odometry_taken_as_it_came: int
+    zero_commands: dict[str, int]  # zero velocity sent, by cause
+    bag_path: str
+    bag_messages: dict[str, int]  # by topic
+
+    def to_json(self) -> dict:
+        """The summary.json mapping: the run's keys after ``scenario``, ``domain_id`` and ``stamped``, then the
+        link's (``min_h_static``: the run's ``min_h``)."""
+        run = self.run.to_json()
+        return {
+            "scenario": run["scenario"],
+            "domain_id": self.domain_id,
+            "stamped": self.stamped,
+            **run,
+            "lost": self.lost,
+            "warm_up_s": self.warm_up_s,
+            "start_acknowledged": self.start_acknowledged,
+            "time_s": self.time_s,
+            "final_pose": list(self.final_pose),
+            "min_h_static": self.run.min_h,
+            "last_blind_reason": self.last_blind_reason,
+            "loop_interval_ms": self.loop_interval_ms.to_json(),
+            "loop_jitter_ms": self.loop_jitter_ms.to_json(),
+            "round_trip_ms": self.round_trip_ms.to_json(),
+            "odometry_rejected": self.odometry_rejected,
+            "scans_refused": dict(self.scans_refused),
+            "scans_stamped_by_arrival": self.scans_stamped_by_arrival,
+            "odometry_taken_as_it_came": self.odometry_taken_as_it_came,
+            "zero_commands": dict(self.zero_commands),
+            "bag": {"path": self.bag_path, "messages": dict(self.bag_messages)},
+        }
+
+    @classmethod
+    def from_json(cls, data: dict) -> HilSummary:
+        """The summary of a HIL run's summary.json mapping (its nulls as None)."""
+        timing = ("loop_interval_ms", "loop_jitter_ms", "round_trip_ms")
+        plain = ("domain_id", "stamped", "lost", "warm_up_s", "start_acknowledged", "time_s", "last_blind_reason")
+        plain += ("odometry_rejected", "scans_refused", "scans_stamped_by_arrival", "odometry_taken_as_it_came")
+        return cls(
+            run=RunSummary.from_json(data),
+            final_pose=tuple(data["final_pose"]),
+            zero_commands=data["zero_commands"],
+            bag_path=data["bag"]["path"],
+            bag_messages=data["bag"]["messages"],
+            **{name: data[name] for name in plain},
+            **{name: LoopTiming(**data[name]) for name in timing},
+        )
+
+
 def _wait(condition, timeout_s: float, what: str, hint: str = "") -> None:
     print(f"waiting for {what} ...", flush=True)
     deadline = time.monotonic() + timeout_s
@@ -79,7 +168,7 @@ def _wait(condition, timeout_s: float, what: str, hint: str = "") -> None:
         time.sleep(0.02)
 
 
-def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None = None) -> dict:
+def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None = None) -> HilSummary:
     """Run ``scenario``'s controller against the robot; write the run folder; return the summary."""
     options = options or HilOptions()
     out = Path(out_dir)
@@ -91,7 +180,7 @@ def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None 
         participant.close()  # last: after the final zero, and with the signal handlers restored
 
 
-def _run_with(participant, scenario: Scenario, out: Path, options: HilOptions) -> dict:
+def _run_with(participant, scenario: Scenario, out: Path, options: HilOptions) -> HilSummary:
     recorder = BagRecorder(out / "run.mcap", stamped=options.stamped)
     adapter = TurtleBot3Adapter(scenario, participant, options.stamped, recorder=recorder)
     pongs: list[float] = []
@@ -105,7 +194,6 @@ def _run_with(participant, scenario: Scenario, out: Path, options: HilOptions) -
         adapter.send(np.zeros(2), f"signal {signal.Signals(number).name}")
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
-    summary: dict = {"scenario": scenario.description, "domain_id": participant.domain_id, "stamped": options.stamped}
     try:
         cmd_type = "geometry_msgs/msg/TwistStamped" if options.stamped else "geometry_msgs/msg/Twist"
         _wait(
@@ -120,24 +208,30 @@ def _run_with(participant, scenario: Scenario, out: Path, options: HilOptions) -
         deadline = time.monotonic() + START_MATCH_TIMEOUT_S
         while not start.get_matched_subscriptions() and time.monotonic() < deadline:
             time.sleep(0.02)
-        summary.update(_run_loop(scenario, adapter, recorder, (ping, start), options, interrupted, out))
+        loop = _run_loop(scenario, adapter, recorder, (ping, start), options, interrupted, out)
     finally:
         adapter.stop()
         recorder.close()
         for s, handler in previous.items():  # before run_hil closes the participant the handlers write on
             signal.signal(s, handler)
-    summary["round_trip_ms"] = _timing_ms(pongs)
-    summary["odometry_rejected"] = adapter.rejected_odometry
-    summary["scans_refused"] = dict(adapter.refused_scans)  # by reason: the robot was blind after each
-    summary["scans_stamped_by_arrival"] = adapter.scans_stamped_by_arrival  # headers the clock cannot have made
-    summary["odometry_taken_as_it_came"] = adapter.odometry_taken_as_it_came
-    summary["zero_commands"] = adapter.zero_reasons
-    summary["bag"] = {"path": str(out / "run.mcap"), "messages": recorder.counts}
-    write_json(out / "summary.json", summary)  # strict JSON: NaN and infinities as null
+    summary = HilSummary(
+        **loop,
+        domain_id=participant.domain_id,
+        stamped=options.stamped,
+        round_trip_ms=LoopTiming.of(pongs),
+        odometry_rejected=adapter.rejected_odometry,
+        scans_refused=dict(adapter.refused_scans),
+        scans_stamped_by_arrival=adapter.scans_stamped_by_arrival,
+        odometry_taken_as_it_came=adapter.odometry_taken_as_it_came,
+        zero_commands=adapter.zero_reasons,
+        bag_path=str(out / "run.mcap"),
+        bag_messages=recorder.counts,
+    )
+    write_json(out / "summary.json", summary.to_json())  # strict JSON: NaN and infinities as null
     if interrupted:
         raise KeyboardInterrupt(f"stopped by {signal.Signals(interrupted[0]).name}; zero velocity sent")
-    if summary.get("lost"):
-        raise HilError(summary["lost"] + "; zero velocity sent")
+    if summary.lost:
+        raise HilError(summary.lost + "; zero velocity sent")
     return summary
 
 
@@ -180,6 +274,7 @@ def _participant(options: HilOptions):
 
 
 def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: Path) -> dict:
+    """Run the Diagram against the robot; the fields of its ``HilSummary`` the loop measures (``run`` and on)."""
     ping, start = writers
     builder = DiagramBuilder()
     builder.AddNamedSystem("turtlebot3", adapter)
@@ -254,19 +349,18 @@ def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: P
         warnings.warn(message, BeyondTablesWarning, stacklevel=4)  # at run_hil's caller
     result = loop.result(scenario.description)
     write_run_folder(result, out, figures=False)  # signals.npz and scenario.yaml beside the bag
-    s, intervals = result.summary, np.diff(sample_wall)
+    intervals = np.diff(sample_wall)
     blind = result.signals["reason"][result.signals["mode"] == "blind"]
     return {
-        **s,
+        "run": result.summary,
         "lost": outcome.get("lost", ""),
         "warm_up_s": outcome["warm_up_s"],
         "start_acknowledged": outcome["start_acknowledged"],
         "time_s": float(result.signals["t"][-1]),
-        "final_pose": [float(v) for v in result.signals["pose"][-1]],
-        "min_h_static": s["min_h"],
+        "final_pose": tuple(float(v) for v in result.signals["pose"][-1]),
         "last_blind_reason": str(blind[-1]) if len(blind) else "",
-        "loop_interval_ms": _timing_ms(intervals),
-        "loop_jitter_ms": _timing_ms(np.abs(intervals - dt)),
+        "loop_interval_ms": LoopTiming.of(intervals),
+        "loop_jitter_ms": LoopTiming.of(np.abs(intervals - dt)),
     }
 
 
@@ -276,8 +370,3 @@ def _diagnostics_record(d) -> dict:
         "solve_time_ms": 1e3 * d.solve_time_s, "dcbf_margin": d.dcbf_margin, "fallback_reason": d.fallback_reason,
         "fallback_source": d.fallback_source,
     }  # fmt: skip
-
-
-def _timing_ms(seconds) -> dict:
-    """Sample count, median, p99 and max [ms] of durations in seconds."""
-    return {"samples": len(seconds), **percentiles_ms(seconds, tail=99)}

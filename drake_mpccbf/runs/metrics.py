@@ -9,6 +9,15 @@ from drake_mpccbf.config.schema import ObstacleConfig, Scenario
 from drake_mpccbf.port_values import HEALTHY, UNHEALTHY, UNVERIFIABLE
 from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M, pose_error
 from drake_mpccbf.robot.model import within_wheel_limits
+from drake_mpccbf.runs.summary import (
+    EstimatorAccuracy,
+    OdometrySummary,
+    PoseError,
+    RunSummary,
+    ScanTimes,
+    SensorSummary,
+    SolveTimes,
+)
 from drake_mpccbf.truth import true_obstacles
 
 
@@ -30,25 +39,28 @@ def body_gap_history(pose: np.ndarray, centres: np.ndarray, obstacle_radii: np.n
     return clearance(pose[:, None, :2], centres, np.asarray(obstacle_radii) + FOOTPRINT_RADIUS_M)
 
 
-def own_motion_violations(pose: np.ndarray, obstacles_true: np.ndarray, tolerance: float = 1e-6) -> dict[str, int]:
+def own_motion_violations(pose: np.ndarray, obstacles_true: np.ndarray, *, tolerance: float = 1e-6) -> tuple[int, int]:
     """Steps at which the robot's own motion, not the obstacles', broke a keep-out circle, by ground truth.
 
-    pose (K, 3), obstacles_true (K, M, 3) [x, y, keep-out r]. At step k the obstacles are held where they are
-    at t_k, so only the robot's move from p_k to p_{k+1} counts:
-      keep_out_entries_by_own_motion: h(p_{k+1}) < min(0, h(p_k)): the move ends inside, deeper than it began;
-      moves_toward_obstacle_inside_keep_out: h(p_k) < 0 and the move has a component toward the centre.
-    A moving obstacle that walks into a robot standing still counts in neither. ``tolerance`` [m^2] absorbs
-    rounding.
+    At step k the obstacles are held where they are at t_k, so only the robot's move from p_k to p_{k+1}
+    counts. A moving obstacle that walks into a robot standing still counts in neither number.
+
+    Args:
+        pose: (K, 3) the true poses.
+        obstacles_true: (K, M, 3) [x, y, keep-out r] of each true obstacle.
+        tolerance: [m^2] absorbs rounding.
+
+    Returns:
+        The keep-out entries by own motion, h(p_{k+1}) < min(0, h(p_k)) (the move ends inside, deeper than it
+        began), and the moves toward an obstacle inside its keep-out, h(p_k) < 0 and the move has a component
+        toward the centre.
     """
     p0, p1 = pose[:-1, None, :2], pose[1:, None, :2]
     centres, radii = obstacles_true[:-1, :, :2], obstacles_true[:-1, :, 2]
     h0, h1 = keep_out_barrier(p0, centres, radii), keep_out_barrier(p1, centres, radii)
     entries = (h1 < np.minimum(0.0, h0) - tolerance).any(axis=1)
     toward = np.einsum("kmd,kmd->km", np.broadcast_to(p1 - p0, centres.shape), centres - p0) > tolerance
-    return {
-        "keep_out_entries_by_own_motion": int(entries.sum()),
-        "moves_toward_obstacle_inside_keep_out": int(((h0 < 0) & toward).any(axis=1).sum()),
-    }
+    return int(entries.sum()), int(((h0 < 0) & toward).any(axis=1).sum())
 
 
 def reason_counts(reasons) -> dict[str, int]:
@@ -57,13 +69,13 @@ def reason_counts(reasons) -> dict[str, int]:
     return {str(kind): int(count) for kind, count in zip(kinds, counts, strict=True)}
 
 
-def percentiles_ms(seconds: np.ndarray, tail: int = 95) -> dict[str, float]:
-    """Median, p``tail`` and max of durations given in seconds, in milliseconds (non-finite ones left out)."""
+def percentiles_ms(seconds: np.ndarray, *, tail: int = 95) -> tuple[float, float, float]:
+    """The median, p``tail`` and max [ms] of durations (n,) [s], non-finite ones left out; NaN for none."""
     ms = 1e3 * np.asarray(seconds, dtype=float)
     ms = ms[np.isfinite(ms)]
     if ms.size == 0:
-        return {"median": float("nan"), f"p{tail}": float("nan"), "max": float("nan")}
-    return {"median": float(np.median(ms)), f"p{tail}": float(np.percentile(ms, tail)), "max": float(ms.max())}
+        return float("nan"), float("nan"), float("nan")
+    return float(np.median(ms)), float(np.percentile(ms, tail)), float(ms.max())
 
 
 ESTIMATE_FIELDS = ("x", "y", "radius", "vx", "vy", "position_std", "confirmed")  # last axis of ``estimates``
@@ -85,15 +97,27 @@ def estimator_accuracy(
     stamps: np.ndarray,
     estimates: np.ndarray,
     configs: list[ObstacleConfig],
+    processing_s: np.ndarray,
+    *,
     settle_s: float = 1.0,
     gate_m: float = 0.5,
-) -> dict:
-    """Estimates (E, T, 7) at stamps (E,) against the true obstacles.
+) -> EstimatorAccuracy:
+    """The estimates against the true obstacles, and the estimator's time per scan.
 
-    Each true obstacle is matched, per scan, to the nearest confirmed track
-    within ``gate_m``; errors count from ``settle_s`` after its first match.
-    Returns RMS errors, the detection rate after the first match, and the
-    number of confirmed track-scans matched to no true obstacle.
+    Each true obstacle is matched, per scan, to the nearest confirmed track within ``gate_m``; errors count
+    from ``settle_s`` after its first match.
+
+    Args:
+        stamps: (E,) the estimates' stamps [s].
+        estimates: (E, T, 7) tracks per estimate, ``ESTIMATE_FIELDS`` on the last axis, NaN-padded.
+        configs: the scenario's obstacles (the truth).
+        processing_s: (E,) the estimator's time for each [s].
+        settle_s: [s] after an obstacle's first match, before its errors count.
+        gate_m: [m] the farthest a track matches a true obstacle.
+
+    Returns:
+        RMS errors, the detection rate after the first match, the confirmed track-scans matched to no true
+        obstacle, and the time per scan.
     """
     position, radius, velocity = [], [], []
     first_match = np.full(len(configs), np.nan)
@@ -128,50 +152,72 @@ def estimator_accuracy(
     def rms(values):
         return float(np.sqrt(np.mean(np.square(values)))) if values else None
 
-    return {
-        "position_rmse_m": rms(position),
-        "radius_error_m": rms(radius),
-        "velocity_rmse_mps": rms(velocity),
-        "samples": len(position),
-        "detection_rate": float(matched.sum() / expected.sum()) if expected.sum() else None,
-        "false_track_scans": false_tracks,
-        "first_detection_s": [None if np.isnan(t) else float(t) for t in first_match],
-    }
+    median, p95, _ = percentiles_ms(processing_s)
+    return EstimatorAccuracy(
+        position_rmse_m=rms(position),
+        radius_error_m=rms(radius),
+        velocity_rmse_mps=rms(velocity),
+        samples=len(position),
+        detection_rate=float(matched.sum() / expected.sum()) if expected.sum() else None,
+        false_track_scans=false_tracks,
+        first_detection_s=tuple(None if np.isnan(t) else float(t) for t in first_match),
+        time_per_scan_ms=ScanTimes(median=median, p95=p95),
+    )
 
 
-def sensor_summary(signals: dict, reports: dict, ages: dict) -> dict:
-    """What the LiDAR's health was over the run (see perception/health.py)."""
+def sensor_summary(signals: dict, reports: dict, ages: dict) -> SensorSummary:
+    """What the LiDAR's health was over the run (see perception/health.py).
+
+    Args:
+        signals: the run's signals with its ``health_*`` ones (``runs.recorder``).
+        reports: the estimator's diagnostics by scan stamp [s].
+        ages: "scan" and "estimate": the ages [s] of the scans and estimates the controller ran on.
+    """
     verdicts = signals.get("health_verdict", np.zeros(0, dtype=str))
     expected = signals.get("health_expected_beams", np.zeros(0))
     judged = expected > 0
     fraction = signals["health_returned_beams"][judged] / expected[judged] if judged.any() else np.zeros(0)
     last = reports[max(reports)] if reports else None
     unverifiable = int(np.sum(verdicts == UNVERIFIABLE))
-    return {
-        "scans_judged": len(verdicts),
-        "healthy_scans": int(np.sum(verdicts == HEALTHY)),
-        "unhealthy_scans": int(np.sum(verdicts == UNHEALTHY)),
-        "unverifiable_scans": unverifiable,
-        "unplaced_scans": last.unplaced_scans if last else 0,
-        "last_unplaced_reason": last.unplaced_reason if last else "",
-        "returned_fraction_median": float(np.median(fraction)) if fraction.size else None,
-        "range_noise_median_m": float(np.nanmedian(signals["health_range_noise_m"]))
-        if np.isfinite(signals.get("health_range_noise_m", np.zeros(0))).any()
-        else None,
-        "warning": (
+    noise = signals.get("health_range_noise_m", np.zeros(0))
+    return SensorSummary(
+        scans_judged=len(verdicts),
+        healthy_scans=int(np.sum(verdicts == HEALTHY)),
+        unhealthy_scans=int(np.sum(verdicts == UNHEALTHY)),
+        unverifiable_scans=unverifiable,
+        unplaced_scans=last.unplaced_scans if last else 0,
+        last_unplaced_reason=last.unplaced_reason if last else "",
+        returned_fraction_median=float(np.median(fraction)) if fraction.size else None,
+        range_noise_median_m=float(np.nanmedian(noise)) if np.isfinite(noise).any() else None,
+        warning=(
             f"{unverifiable} of {len(verdicts)} scans could not be judged: nothing the "
             "sensor should see (no walls in range, nothing confirmed), so a dead LiDAR would look like this "
             "empty world (docs/design/sensor-health.md)"
             if unverifiable
             else ""
         ),
-        "max_scan_age_s": float(np.nanmax(ages["scan"])),
-        "max_estimate_age_s": float(np.nanmax(ages["estimate"])),
-    }
+        max_scan_age_s=float(np.nanmax(ages["scan"])),
+        max_estimate_age_s=float(np.nanmax(ages["estimate"])),
+    )
 
 
-def run_summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -> dict:
-    """The summary.json of a run from its signals (``runs.recorder``), judged by ground truth."""
+def run_summary(
+    scenario: Scenario,
+    name: str,
+    signals: dict[str, np.ndarray],
+    *,
+    sensor: SensorSummary | None = None,
+    beyond_tables_steps: int = 0,
+) -> RunSummary:
+    """The summary of a run from its signals (``runs.recorder``), judged by ground truth.
+
+    Args:
+        scenario: the scenario that ran.
+        name: the run's name.
+        signals: the run's signals.
+        sensor: the LiDAR's health over the run (``sensor_summary``); None without the LiDAR.
+        beyond_tables_steps: steps at which an obstacle was beyond the viability kernel's tables.
+    """
     t, pose, command = signals["t"], signals["pose"], signals["command"]
     error = pose_error(pose[-1], scenario.goal.as_array())
     reached = bool(np.linalg.norm(error) < scenario.goal_tolerance)
@@ -179,78 +225,76 @@ def run_summary(scenario: Scenario, name: str, signals: dict[str, np.ndarray]) -
     gaps = clearance_history(pose, signals["obstacles_true"])
     body_gap = body_gap_history(pose, signals["obstacles_true"][..., :2], [o.radius for o in scenario.obstacles])
     odometry = odometry_summary(scenario, signals) if "odometry" in signals else None
-    summary = {
-        "scenario": name,
-        "perception": scenario.perception,
-        # A sensor worse than the estimator and the detection check accept, simulated on purpose.
-        "lidar_fault_injection": scenario.perception == "lidar" and scenario.lidar.fault_injection,
-        "reached": reached,
-        "time_to_goal_s": float(t[-1]) if reached else None,
-        "final_error": _error_components(error),
-        "final_error_norm": float(np.linalg.norm(error)),
-        "goal_tolerance": scenario.goal_tolerance,
-        "min_h": float(h.min()) if h.size else None,
-        "min_clearance_m": float(gaps.min()) if gaps.size else None,
-        "min_body_gap_m": float(body_gap.min()) if body_gap.size else None,
-        "collided": bool(body_gap.size and body_gap.min() < 0),
-        **own_motion_violations(pose, signals["obstacles_true"]),
-        "stop_reason": stop_reason(scenario, signals, reached, odometry),
-        "fallback_steps": int(signals["fallback"].sum()),
-        "blind_steps": int(np.sum(signals["mode"] == "blind")),
-        "blind_reasons": reason_counts(signals["reason"][signals["mode"] == "blind"]),
-        "steps": int(len(t) - 1),
-        "max_abs_v": float(np.abs(command[:, 0]).max()),
-        "max_abs_omega": float(np.abs(command[:, 1]).max()),
-        "plant": scenario.plant.model,
-        # What the real Burger would not apply as sent (model.within_wheel_limits), whatever the plant simulated.
-        "commands_outside_wheel_limits": int(np.sum(~within_wheel_limits(command, scenario.plant))),
-        "min_dcbf_margin": float(np.nanmin(signals["dcbf_margin"])) if len(t) > 1 else None,
-        "solve_time_ms": percentiles_ms(signals["solve_time_s"]),
-        "solver": scenario.controller.solver,
-        "horizon": scenario.controller.horizon,
-    }
-    if odometry is not None:
-        summary["odometry"] = odometry
+    entries, toward = own_motion_violations(pose, signals["obstacles_true"])
+    estimator = None
     if "estimates" in signals:
-        accuracy = estimator_accuracy(signals["estimate_stamp"], signals["estimates"], scenario.obstacles)
-        timing = percentiles_ms(signals["estimator_time_s"])
-        accuracy["time_per_scan_ms"] = {"median": timing["median"], "p95": timing["p95"]}
-        summary["estimator"] = accuracy
-    return summary
+        estimator = estimator_accuracy(
+            signals["estimate_stamp"], signals["estimates"], scenario.obstacles, signals["estimator_time_s"]
+        )
+    return RunSummary(
+        scenario=name,
+        perception=scenario.perception,
+        lidar_fault_injection=scenario.perception == "lidar" and scenario.lidar.fault_injection,
+        reached=reached,
+        time_to_goal_s=float(t[-1]) if reached else None,
+        final_error=_error_components(error),
+        final_error_norm=float(np.linalg.norm(error)),
+        goal_tolerance=scenario.goal_tolerance,
+        min_h=float(h.min()) if h.size else None,
+        min_clearance_m=float(gaps.min()) if gaps.size else None,
+        min_body_gap_m=float(body_gap.min()) if body_gap.size else None,
+        collided=bool(body_gap.size and body_gap.min() < 0),
+        keep_out_entries_by_own_motion=entries,
+        moves_toward_obstacle_inside_keep_out=toward,
+        stop_reason=stop_reason(scenario, signals, reached, odometry),
+        fallback_steps=int(signals["fallback"].sum()),
+        blind_steps=int(np.sum(signals["mode"] == "blind")),
+        blind_reasons=reason_counts(signals["reason"][signals["mode"] == "blind"]),
+        steps=int(len(t) - 1),
+        max_abs_v=float(np.abs(command[:, 0]).max()),
+        max_abs_omega=float(np.abs(command[:, 1]).max()),
+        plant=scenario.plant.model,
+        # What the real Burger would not apply as sent (model.within_wheel_limits), whatever the plant simulated.
+        commands_outside_wheel_limits=int(np.sum(~within_wheel_limits(command, scenario.plant))),
+        min_dcbf_margin=float(np.nanmin(signals["dcbf_margin"])) if len(t) > 1 else None,
+        solve_time_ms=SolveTimes(*percentiles_ms(signals["solve_time_s"])),
+        solver=scenario.controller.solver,
+        horizon=scenario.controller.horizon,
+        odometry=odometry,
+        estimator=estimator,
+        sensor=sensor,
+        beyond_tables_steps=beyond_tables_steps,
+    )
 
 
-def _error_components(error: np.ndarray) -> dict[str, float]:
-    return {"x": float(abs(error[0])), "y": float(abs(error[1])), "theta": float(abs(error[2]))}
+def _error_components(error: np.ndarray) -> PoseError:
+    return PoseError(float(abs(error[0])), float(abs(error[1])), float(abs(error[2])))
 
 
-def odometry_summary(scenario: Scenario, signals: dict[str, np.ndarray]) -> dict:
+def odometry_summary(scenario: Scenario, signals: dict[str, np.ndarray]) -> OdometrySummary:
     """What the robot believed (its odometry) beside the truth: the final error by odometry, whether it believed
     it reached the goal, and how far the odometry had drifted from the true pose (position [m], heading [rad])."""
     odometry, pose = signals["odometry"], signals["pose"]
     error = pose_error(odometry[-1], scenario.goal.as_array())
     drift = np.linalg.norm(odometry[:, :2] - pose[:, :2], axis=1)
     heading = np.abs(np.angle(np.exp(1j * (odometry[:, 2] - pose[:, 2]))))
-    return {
-        "reached": bool(np.linalg.norm(error) < scenario.goal_tolerance),
-        "final_error": _error_components(error),
-        "final_drift_m": float(drift[-1]),
-        "max_drift_m": float(drift.max()),
-        "final_heading_drift_rad": float(heading[-1]),
-    }
+    return OdometrySummary(
+        reached=bool(np.linalg.norm(error) < scenario.goal_tolerance),
+        final_error=_error_components(error),
+        final_drift_m=float(drift[-1]),
+        max_drift_m=float(drift.max()),
+        final_heading_drift_rad=float(heading[-1]),
+    )
 
 
-def arrived(summary: dict) -> bool:
-    """Whether the robot reached the goal as far as it can know: by its odometry when that drifts (the run's
-    ``odometry`` block), else by ground truth (``reached``)."""
-    return summary["odometry"]["reached"] if "odometry" in summary else summary["reached"]
-
-
-def stop_reason(scenario: Scenario, signals: dict[str, np.ndarray], reached: bool, odometry: dict | None = None) -> str:
+def stop_reason(
+    scenario: Scenario, signals: dict[str, np.ndarray], reached: bool, odometry: OdometrySummary | None = None
+) -> str:
     """Why the run ended: the goal, the goal by the robot's odometry (``odometry_summary``; the truth missed it),
     or the time limit and what the robot was doing then."""
     if reached:
         return "goal reached"
-    if odometry is not None and odometry["reached"]:
+    if odometry is not None and odometry.reached:
         truth = pose_error(signals["pose"][-1], scenario.goal.as_array())
         return f"goal reached by odometry ({np.hypot(*truth[:2]):.3f} m from the goal by ground truth)"
     mode, reason, t = signals["mode"], signals["reason"], signals["t"]

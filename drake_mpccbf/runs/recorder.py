@@ -121,10 +121,8 @@ class LoopRecorder:
                 signals[signal] = np.array([samples[round(t / self.scenario.controller.dt)] for t in signals["t"]])
         signals.update(_perception_signals(self._scans, self._estimates))
         signals.update(_health_signals(self._reports))
-        summary = run_summary(self.scenario, name, signals)
-        if "scan" in self._ports:
-            summary["sensor"] = sensor_summary(signals, self._reports, self._ages)
-        summary["beyond_tables_steps"] = len(self._beyond_tables)
+        sensor = sensor_summary(signals, self._reports, self._ages) if "scan" in self._ports else None
+        summary = run_summary(self.scenario, name, signals, sensor=sensor, beyond_tables_steps=len(self._beyond_tables))
         return RunResult(self.scenario, signals, summary)
 
     @contextlib.contextmanager

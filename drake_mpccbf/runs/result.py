@@ -11,6 +11,7 @@ from drake_mpccbf.config.loading import dump_scenario
 from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.port_values import LaserScan
 from drake_mpccbf.runs.folder import write_json
+from drake_mpccbf.runs.summary import RunSummary
 
 
 @dc.dataclass
@@ -19,7 +20,7 @@ class RunResult:
 
     scenario: Scenario
     signals: dict[str, np.ndarray]
-    summary: dict
+    summary: RunSummary
 
     def scans(self) -> list[LaserScan]:
         """The sweeps of the run, rebuilt from its ``scan_*`` signals (empty without the LiDAR)."""
@@ -44,7 +45,7 @@ def write_run_folder(result: RunResult, out_dir: Path | str, figures: bool = Tru
     animation.gif, replay.html (Meshcat, offline) and report.html to out_dir."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "summary.json", result.summary)  # strict JSON: NaN and infinities as null
+    write_json(out / "summary.json", result.summary.to_json())  # strict JSON: NaN and infinities as null
     np.savez_compressed(out / "signals.npz", **result.signals)
     (out / "scenario.yaml").write_text(dump_scenario(result.scenario))
     if figures:

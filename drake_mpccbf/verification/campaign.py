@@ -44,7 +44,6 @@ from drake_mpccbf.config.validation import validate_scenario
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
 from drake_mpccbf.errors import ScenarioError
 from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M
-from drake_mpccbf.runs.metrics import arrived as run_arrived
 from drake_mpccbf.truth import true_obstacles
 
 FAMILIES = ("static", "crossing", "head_on", "fast", "mixed")
@@ -234,7 +233,7 @@ def _run_row(spec: RunSpec) -> dict:
     recent = pose[t >= t[-1] - DEADLOCK_WINDOW_S, :2]
     moved = float(np.linalg.norm(recent[-1] - recent[0])) if len(recent) else 0.0
     limits = np.array([scenario.robot.v_max, scenario.robot.omega_max])
-    arrived = run_arrived(s)  # a drifting robot stops where its odometry says: arrived, missed by ground truth
+    arrived = s.arrived  # a drifting robot stops where its odometry says: arrived, missed by ground truth
     return {
         **dc.asdict(spec),
         "plant": scenario.plant.model,
@@ -242,23 +241,23 @@ def _run_row(spec: RunSpec) -> dict:
         "max_obstacle_speed": float(max(np.linalg.norm(o.velocity) for o in scenario.obstacles)),
         "start_in_kernel": start_in_kernel(scenario),
         "moving_obstacles": sum(bool(np.any(o.velocity)) for o in scenario.obstacles),
-        "reached": s["reached"],
-        "success": bool(arrived and s["min_h"] >= -DCBF_TOLERANCE),
-        "violation": bool(s["min_h"] < -DCBF_TOLERANCE),
-        "collision": s["collided"],
+        "reached": s.reached,
+        "success": bool(arrived and s.min_h >= -DCBF_TOLERANCE),
+        "violation": bool(s.min_h < -DCBF_TOLERANCE),
+        "collision": s.collided,
         "timeout": not arrived,
         "deadlock": bool(not arrived and moved < DEADLOCK_MOVE_M),
-        "min_h": s["min_h"],
-        "min_clearance_m": s["min_clearance_m"],
-        "time_to_goal_s": s["time_to_goal_s"],
+        "min_h": s.min_h,
+        "min_clearance_m": s.min_clearance_m,
+        "time_to_goal_s": s.time_to_goal_s,
         "path_length_m": float(np.sum(np.linalg.norm(np.diff(pose[:, :2], axis=0), axis=1))),
         "control_effort": float(np.sum((command / limits) ** 2) * dt),  # integral of normalised ||u||^2 [s]
-        "fallback_steps": s["fallback_steps"],
-        "beyond_tables_steps": s["beyond_tables_steps"],
-        "escape_found": _escape_before_entry(scenario, signals) if s["min_h"] < -DCBF_TOLERANCE else None,
-        "steps": s["steps"],
-        "solve_time_median_ms": s["solve_time_ms"]["median"],
-        "solve_time_p95_ms": s["solve_time_ms"]["p95"],
+        "fallback_steps": s.fallback_steps,
+        "beyond_tables_steps": s.beyond_tables_steps,
+        "escape_found": _escape_before_entry(scenario, signals) if s.min_h < -DCBF_TOLERANCE else None,
+        "steps": s.steps,
+        "solve_time_median_ms": s.solve_time_ms.median,
+        "solve_time_p95_ms": s.solve_time_ms.p95,
     }
 
 

@@ -399,9 +399,9 @@ def rollout_min_h(scenario: Scenario, start: np.ndarray, duration_s: float) -> d
     summary = simulate(run).summary
     return {
         "start": [float(v) for v in start],
-        "min_h": summary["min_h"],
-        "fallback_steps": summary["fallback_steps"],
-        "blind_steps": summary["blind_steps"],
+        "min_h": summary.min_h,
+        "fallback_steps": summary.fallback_steps,
+        "blind_steps": summary.blind_steps,
     }
 
 

@@ -15,6 +15,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from drake_mpccbf.config.loading import load_scenario
+from drake_mpccbf.runs.summary import RunSummary
 from drake_mpccbf.simulation import simulate
 
 PAPER_SIMULATION_ERRORS = {"x": 0.0824, "y": 0.0698, "theta": 0.0883}  # [m, m, rad], paper abstract
@@ -40,33 +41,55 @@ class TargetCase:
         ]
 
 
-def target_failures(summary: dict, scenario_name: str, v_max: float, omega_max: float, tight: bool) -> list[str]:
-    """The targets a run's summary misses (empty when all are met)."""
+@dc.dataclass(frozen=True)
+class TargetResult:
+    """One case's run: its summary and the targets it misses (none: every target met)."""
+
+    case: TargetCase
+    summary: RunSummary
+    failures: tuple[str, ...]
+
+    def to_json(self) -> dict:
+        """The summary's mapping with ``case`` and ``failures`` after it."""
+        return {**self.summary.to_json(), "case": dc.asdict(self.case), "failures": list(self.failures)}
+
+
+def target_failures(
+    summary: RunSummary, scenario_name: str, v_max: float, omega_max: float, *, tight: bool
+) -> list[str]:
+    """The targets a run's summary misses (empty when all are met).
+
+    Args:
+        summary: the run's summary.
+        scenario_name: the scenario that ran; paper-static allows no fallback.
+        v_max: [m/s] the speed limit.
+        omega_max: [rad/s] the turn-rate limit.
+        tight: also hold each final error component below the paper's simulation errors.
+    """
     failures = []
-    if not summary["reached"]:
-        failures.append(f"goal not reached (final error norm {summary['final_error_norm']:.3f})")
-    if summary["min_h"] is not None and summary["min_h"] < 0:
-        failures.append(f"min_h = {summary['min_h']:.3g} < 0")
-    if summary["max_abs_v"] > v_max + LIMIT_SLACK or summary["max_abs_omega"] > omega_max + LIMIT_SLACK:
+    if not summary.reached:
+        failures.append(f"goal not reached (final error norm {summary.final_error_norm:.3f})")
+    if summary.min_h is not None and summary.min_h < 0:
+        failures.append(f"min_h = {summary.min_h:.3g} < 0")
+    if summary.max_abs_v > v_max + LIMIT_SLACK or summary.max_abs_omega > omega_max + LIMIT_SLACK:
         failures.append("input limits exceeded")
-    if scenario_name == "paper-static" and summary["fallback_steps"]:
-        failures.append(f"{summary['fallback_steps']} fallback steps in the static scenario")
+    if scenario_name == "paper-static" and summary.fallback_steps:
+        failures.append(f"{summary.fallback_steps} fallback steps in the static scenario")
     if tight:
         for key, bound in PAPER_SIMULATION_ERRORS.items():
-            if summary["final_error"][key] >= bound:
-                failures.append(f"final error {key} = {summary['final_error'][key]:.4f} >= paper's {bound}")
+            error = getattr(summary.final_error, key)
+            if error >= bound:
+                failures.append(f"final error {key} = {error:.4f} >= paper's {bound}")
     return failures
 
 
-def run_case(case: TargetCase) -> dict:
-    """Simulate one case; its summary plus ``failures``."""
+def run_case(case: TargetCase) -> TargetResult:
+    """Simulate one case; its summary and the targets it misses."""
     scenario = load_scenario(case.scenario, case.overrides())
     summary = simulate(scenario, name=case.scenario).summary
-    summary["case"] = dc.asdict(case)
-    summary["failures"] = target_failures(
-        summary, case.scenario, scenario.robot.v_max, scenario.robot.omega_max, case.goal_tolerance <= 0.05
-    )
-    return summary
+    tight = case.goal_tolerance <= 0.05
+    failures = target_failures(summary, case.scenario, scenario.robot.v_max, scenario.robot.omega_max, tight=tight)
+    return TargetResult(case, summary, tuple(failures))
 
 
 def default_matrix() -> list[TargetCase]:
@@ -80,17 +103,17 @@ def default_matrix() -> list[TargetCase]:
     ]
 
 
-def run_matrix(cases: list[TargetCase], workers: int = 2, progress: bool = True) -> list[dict]:
+def run_matrix(cases: list[TargetCase], workers: int = 2, progress: bool = True) -> list[TargetResult]:
     """Run cases in parallel processes; results in case order, a progress line per case on stderr."""
     results = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
         for i, result in enumerate(pool.map(run_case, cases), start=1):
             results.append(result)
             if progress:
-                c = result["case"]
-                verdict = "ok" if not result["failures"] else "; ".join(result["failures"])
+                c = result.case
+                verdict = "ok" if not result.failures else "; ".join(result.failures)
                 print(
-                    f"[{i}/{len(cases)}] {c['scenario']} N={c['horizon']} theta0={c['heading']:+.2f}: {verdict}",
+                    f"[{i}/{len(cases)}] {c.scenario} N={c.horizon} theta0={c.heading:+.2f}: {verdict}",
                     file=sys.stderr,
                     flush=True,
                 )

@@ -74,7 +74,7 @@ def write_animation(result, path: Path | str, frames: list[SceneFrame] | None = 
         x, y, theta = f.pose
         robot.center = (x, y)
         heading.set_data([x, x + 0.2 * np.cos(theta)], [y, y + 0.2 * np.sin(theta)])
-        title.set_text(f"{result.summary.get('scenario') or 'run'}   t = {t[k]:5.1f} s")
+        title.set_text(f"{result.summary.scenario or 'run'}   t = {t[k]:5.1f} s")
 
     moving = [*bodies, *keep_outs, *estimates, path_line, prediction, reference, points, robot, heading, title]
     for artist in moving:

@@ -158,10 +158,11 @@ def _estimates(result, path: Path) -> Path:
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="upper right")
-    e = result.summary.get("estimator", {})
+    e = result.summary.estimator
+    position = (e.position_rmse_m if e else None) or float("nan")
+    velocity = (e.velocity_rmse_mps if e else None) or float("nan")
     axes[0].set_title(
-        f"LiDAR estimates vs truth: position RMSE {e.get('position_rmse_m') or float('nan'):.3f} m, "
-        f"velocity RMSE {e.get('velocity_rmse_mps') or float('nan'):.3f} m/s",
+        f"LiDAR estimates vs truth: position RMSE {position:.3f} m, velocity RMSE {velocity:.3f} m/s",
         fontsize=9,
     )
     axes[-1].set_xlabel("t [s]")

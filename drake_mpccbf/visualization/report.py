@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import html
+import typing
 from pathlib import Path
+
+if typing.TYPE_CHECKING:
+    from drake_mpccbf.runs.summary import RunSummary
 
 _STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }
@@ -46,22 +50,22 @@ def _flatten(summary: dict, prefix: str = "") -> list[dict]:
     return rows
 
 
-def write_run_report(summary: dict, out_dir: Path | str) -> Path:
+def write_run_report(summary: RunSummary, out_dir: Path | str) -> Path:
     """report.html in a run folder: the verdict, the summary table, the animation, the figures, the replay link."""
     out = Path(out_dir)
-    safe = summary["min_h"] is None or summary["min_h"] >= 0
+    safe = summary.min_h is None or summary.min_h >= 0
     reached = (
-        f"reached the goal in {summary['time_to_goal_s']:.1f} s"
-        if summary["reached"]
-        else f"<span class=bad>did not reach the goal: {html.escape(summary.get('stop_reason', ''))}</span>"
+        f"reached the goal in {summary.time_to_goal_s:.1f} s"
+        if summary.reached
+        else f"<span class=bad>did not reach the goal: {html.escape(summary.stop_reason)}</span>"
     )
-    touched = " <span class=bad>The robot's footprint touched an obstacle.</span>" if summary.get("collided") else ""
-    blind = f", {summary['blind_steps']} blind" if summary.get("blind_steps") else ""
-    warning = summary.get("sensor", {}).get("warning", "")
+    touched = " <span class=bad>The robot's footprint touched an obstacle.</span>" if summary.collided else ""
+    blind = f", {summary.blind_steps} blind" if summary.blind_steps else ""
+    warning = summary.sensor.warning if summary.sensor is not None else ""
     verdict = (
         f"<p>{reached}; "
         f"{'h &ge; 0 throughout' if safe else '<span class=bad>entered a keep-out circle</span>'}; "
-        f"{summary['fallback_steps']} fallback steps{blind}.{touched}</p>"
+        f"{summary.fallback_steps} fallback steps{blind}.{touched}</p>"
         + (f"<p class=note>Sensor health: {html.escape(warning)}</p>" if warning else "")
     )
     parts = [verdict]
@@ -69,7 +73,7 @@ def write_run_report(summary: dict, out_dir: Path | str) -> Path:
         parts.append("<p><a href='replay.html'>Open the 3-D replay</a> (Meshcat, works offline).</p>")
     if (out / "animation.gif").exists():
         parts.append("<p><img src='animation.gif' alt='animation of the run'></p>")
-    parts.append("<h2>Summary</h2>" + _table(_flatten(summary)))
+    parts.append("<h2>Summary</h2>" + _table(_flatten(summary.to_json())))
     figures = [p.name for p in sorted(out.glob("*.png"))]
     if figures:
         parts.append(
@@ -80,7 +84,7 @@ def write_run_report(summary: dict, out_dir: Path | str) -> Path:
         "<code>drake-mpccbf simulate --scenario scenario.yaml</code>).</p>"
     )
     path = out / "report.html"
-    path.write_text(_page(f"Run {summary.get('scenario') or out.name}", "\n".join(parts)))
+    path.write_text(_page(f"Run {summary.scenario or out.name}", "\n".join(parts)))
     return path
 
 
