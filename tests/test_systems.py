@@ -121,7 +121,15 @@ def test_the_controller_keeps_its_memory_in_a_state_of_its_own(scenario):
     context = controller.CreateDefaultContext()
     z = np.array([0.0, 0.0, 0.0])
     reference = plan_reference(
-        z, scenario.goal.as_array(), 0.0, 0.1, 8, scenario.planner, scenario.robot, ObstacleList(0.0), np.zeros(0)
+        z,
+        scenario.goal.as_array(),
+        0.0,
+        ObstacleList(0.0),
+        np.zeros(0),
+        dt=0.1,
+        horizon=8,
+        gains=scenario.planner,
+        limits=scenario.robot,
     )
     controller.GetInputPort("pose").FixValue(context, z)
     controller.GetInputPort("reference").FixValue(context, reference)
