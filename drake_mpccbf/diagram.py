@@ -70,7 +70,9 @@ def add_autonomy(
     Returns:
       The planner, the controller, the estimator (None without a scan) and the obstacle port they read.
     """
-    planner = builder.AddNamedSystem("planner", ReferencePlanner(scenario))
+    planner = builder.AddNamedSystem(
+        "planner", ReferencePlanner(scenario.planner, scenario.robot, scenario.controller, goal=scenario.goal)
+    )
     controller = builder.AddNamedSystem("controller", make_controller(scenario, policy))
     builder.Connect(pose, planner.GetInputPort("pose"))
     builder.Connect(pose, controller.GetInputPort("pose"))
@@ -83,8 +85,8 @@ def add_autonomy(
             LidarObstacleEstimator(
                 scenario.estimator,
                 period,
-                scenario.sensor_health,
-                scenario.all_walls(),
+                health=scenario.sensor_health,
+                walls=scenario.all_walls(),
                 sample_s=scenario.controller.dt,
             ),
         )
@@ -159,8 +161,8 @@ def build_closed_loop(
             Lidar2d(
                 scenario.lidar,
                 scenario.all_walls(),
-                sweep_s,
-                latency_s,
+                sweep_s=sweep_s,
+                latency_s=latency_s,
                 sample_s=scenario.controller.dt,
                 clockwise=scenario.plant.lidar_turns_clockwise(),
             ),

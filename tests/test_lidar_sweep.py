@@ -161,7 +161,7 @@ def _lidar_diagram(sweep_s: float, latency_s: float, fail_after_s: float = math.
     builder = DiagramBuilder()
     scenario = load_scenario("paper-static")
     config = LidarConfig(fail_after_s=fail_after_s)
-    lidar = builder.AddSystem(Lidar2d(config, scenario.all_walls(), sweep_s, latency_s, sample_s=0.1))
+    lidar = builder.AddSystem(Lidar2d(config, scenario.all_walls(), sweep_s=sweep_s, latency_s=latency_s, sample_s=0.1))
     field = builder.AddSystem(ObstacleField(scenario.obstacles))
     builder.Connect(field.GetOutputPort("obstacles_W"), lidar.GetInputPort("obstacles_W"))
     builder.ExportInput(lidar.GetInputPort("pose"), "pose")

@@ -133,7 +133,9 @@ def test_a_scan_without_beams_is_unhealthy():
 
 def estimator_in_room(**health):
     walls = Workspace(walled=True).room_walls()
-    estimator = LidarObstacleEstimator(EstimatorConfig(confirm_hits=1), 0.1, SensorHealthConfig(**health), walls)
+    estimator = LidarObstacleEstimator(
+        EstimatorConfig(confirm_hits=1), 0.1, health=SensorHealthConfig(**health), walls=walls
+    )
     context = estimator.CreateDefaultContext()
     estimator.GetInputPort("pose").FixValue(context, POSE)
     return estimator, context, Simulator(estimator, context)

@@ -65,7 +65,7 @@ def test_obstacle_field_moves_at_constant_velocity():
 
 
 def test_planner_reference_is_time_indexed_and_feasible(scenario):
-    planner = ReferencePlanner(scenario)
+    planner = ReferencePlanner(scenario.planner, scenario.robot, scenario.controller, goal=scenario.goal)
     context = planner.CreateDefaultContext()
     context.SetTime(2.0)
     planner.GetInputPort("pose").FixValue(context, [0.0, 0.0, 0.0])

@@ -58,6 +58,7 @@ class LidarObstacleEstimator(LeafSystem):
         self,
         config: EstimatorConfig,
         period: float,
+        *,
         health: SensorHealthConfig | None = None,
         walls: typing.Sequence[WallConfig] = (),
         history_s: float = 2.0,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import typing
 
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem, State
@@ -35,7 +36,8 @@ class Lidar2d(LeafSystem):
     def __init__(
         self,
         config: LidarConfig,
-        walls: list[WallConfig] = (),
+        walls: typing.Sequence[WallConfig] = (),
+        *,
         sweep_s: float = 0.0,
         latency_s: float = 0.0,
         sample_s: float = 0.1,

@@ -6,10 +6,11 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import Context, LeafSystem
 
-from drake_mpccbf.config.schema import Scenario
+from drake_mpccbf.config.schema import ControllerConfig, PlannerConfig, Pose
 from drake_mpccbf.control.policy import keep_out_radii
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import NOT_OBSERVED, ReferenceTrajectory
+from drake_mpccbf.robot.limits import RobotLimits
 
 
 class ReferencePlanner(LeafSystem):
@@ -26,27 +27,30 @@ class ReferencePlanner(LeafSystem):
     time, evaluated when the controller samples it.
     """
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, gains: PlannerConfig, limits: RobotLimits, controller: ControllerConfig, *, goal: Pose):
+        """``gains``: the planning law's; ``limits``: the input set it plans in; ``controller``: whose dt and
+        horizon N the reference spans and whose keep-out circles (``control.policy.keep_out_radii``) it guards."""
         super().__init__()
-        self._scenario = scenario
+        self._gains, self._limits, self._controller = gains, limits, controller
+        self._goal = goal.as_array()
         self._pose_port = self.DeclareVectorInputPort("pose", 3)
         self._obstacles_port = self.DeclareAbstractInputPort("obstacles_W", AbstractValue.Make(NOT_OBSERVED))
         empty = ReferenceTrajectory(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 2)))
         self.DeclareAbstractOutputPort("reference", lambda: AbstractValue.Make(empty), self.CalcReference)
 
     def CalcReference(self, context: Context, output: AbstractValue) -> None:
-        s = self._scenario
+        t, c = context.get_time(), self._controller
         obstacles = self._obstacles_port.Eval(context)
         output.set_value(
             plan_reference(
                 self._pose_port.Eval(context),
-                s.goal.as_array(),
-                context.get_time(),
+                self._goal,
+                t,
                 obstacles,
-                keep_out_radii(obstacles, s.controller, context.get_time()),
-                dt=s.controller.dt,
-                horizon=s.controller.horizon,
-                gains=s.planner,
-                limits=s.robot,
+                keep_out_radii(obstacles, c, t),
+                dt=c.dt,
+                horizon=c.horizon,
+                gains=self._gains,
+                limits=self._limits,
             )
         )
