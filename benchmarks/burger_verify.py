@@ -17,6 +17,7 @@ from pathlib import Path
 
 from drake_mpccbf.runs.folder import write_json
 from drake_mpccbf.verification.invariance import verify_configuration
+from drake_mpccbf.verification.invariance_report import KernelReport
 
 POLYGON = ["robot.wheel_speed_max=0.2097"]
 PREDICTED = ["controller.response.lag_s=0.1", "controller.response.latency_s=0.055"]
@@ -50,14 +51,15 @@ def main() -> None:
     for name, overrides in CONFIGURATIONS.items():
         for scenario in SCENARIOS:
             started = time.perf_counter()
-            r = verify_configuration(scenario, overrides, args.samples, 0, 1.0, 0, 2, progress=False)
-            reports[f"{name} / {scenario}"] = {k: v for k, v in r.items() if k != "worst"}
-            kernel = r["kernel"]
-            infeasible = kernel.get("one_step_infeasible_samples", "-") if isinstance(kernel, dict) else "-"
+            r = verify_configuration(
+                scenario, overrides, samples=args.samples, rollouts=0, rollout_s=1.0, seed=0, workers=2, progress=False
+            )
+            reports[f"{name} / {scenario}"] = r.to_json()
+            infeasible = r.kernel.one_step_infeasible_samples if isinstance(r.kernel, KernelReport) else "-"
             lines.append(
-                f"| {name} | {scenario} | {r['samples']} | {r['fallbacks']} | {r['violations']} | "
-                f"{r['violations_when_feasible']} | {r['violations'] - r['distance_violations']} | {infeasible} | "
-                f"{r['min_margin']:.4f} |"
+                f"| {name} | {scenario} | {r.samples} | {r.fallbacks} | {r.violations} | "
+                f"{r.violations_when_feasible} | {r.violations - r.distance_violations} | {infeasible} | "
+                f"{r.min_margin:.4f} |"
             )
             print(lines[-1], f"({time.perf_counter() - started:.0f} s)", flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)

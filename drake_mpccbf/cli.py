@@ -347,26 +347,31 @@ def _verify(args: argparse.Namespace) -> Work:
     def work() -> int:
         from drake_mpccbf.verification.invariance import verify_configuration, write_invariance_report
 
-        configurations = []
+        reports = []
         for name in names:
-            configurations.append(
-                verify_configuration(
-                    name, args.set, args.samples, args.rollouts, args.rollout_s, args.seed, args.workers,
-                    progress=not args.quiet, stability_samples=args.stability_samples,
-                )
-            )  # fmt: skip
-            c = configurations[-1]
+            c = verify_configuration(
+                name,
+                args.set,
+                samples=args.samples,
+                rollouts=args.rollouts,
+                rollout_s=args.rollout_s,
+                seed=args.seed,
+                workers=args.workers,
+                progress=not args.quiet,
+                stability_samples=args.stability_samples,
+            )
+            reports.append(c)
             print(
-                f"{name}: {c['samples']} samples, {c['feasible']} feasible, {c['fallbacks']} fallbacks, "
-                f"{c['violations']} violations ({c['violations_when_feasible']} when feasible), "
-                f"95% upper bound {c['violation_upper_bound_95']:.2e}; closed loop: {c['closed_loop']['rollouts']} "
-                f"rollouts, {c['closed_loop']['violations']} violations",
+                f"{name}: {c.samples} samples, {c.feasible} feasible, {c.fallbacks} fallbacks, "
+                f"{c.violations} violations ({c.violations_when_feasible} when feasible), "
+                f"95% upper bound {c.violation_upper_bound_95:.2e}; closed loop: {c.closed_loop.rollouts} "
+                f"rollouts, {c.closed_loop.violations} violations",
                 flush=True,
             )
-        write_invariance_report(configurations, out)
+        write_invariance_report(reports, out)
         print(f"report: {out / 'invariance.json'}")
         print(f"replay a counterexample: drake-mpccbf replay {out / 'counterexamples.json'} --index 0")
-        return 0 if all(c["violations_when_feasible"] == 0 for c in configurations) else 1
+        return 0 if all(c.violations_when_feasible == 0 for c in reports) else 1
 
     return work
 

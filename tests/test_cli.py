@@ -259,13 +259,51 @@ def test_summary_json_and_stdout_are_strict_json_without_obstacles(tmp_path, cap
 
 
 def test_invariance_report_is_strict_json(tmp_path):
-    from drake_mpccbf.verification.invariance import write_invariance_report
+    from drake_mpccbf.robot.model import ResponseConfig
+    from drake_mpccbf.verification.invariance import OneStepResult, write_invariance_report
+    from drake_mpccbf.verification.invariance_report import (
+        ClosedLoopReport,
+        InvarianceReport,
+        KernelUnavailable,
+        PlantReport,
+    )
 
-    worst = {"state": [0.0, 0.0, 0.0], "mode": "mpc", "margin": math.inf, "h_next": math.nan, "violation": False}
-    configuration = {"scenario": "paper-static", "overrides": [], "min_margin": np.float64("inf"), "worst": [worst]}
-    write_invariance_report([configuration], tmp_path)
-    assert strict_loads((tmp_path / "invariance.json").read_text())["paper-static"]["min_margin"] is None
-    assert strict_loads((tmp_path / "counterexamples.json").read_text())[0]["margin"] is None
+    worst = OneStepResult(state=[0.0, 0.0, 0.0], mode="mpc", margin=math.inf, h_next=math.nan)
+    report = InvarianceReport(
+        scenario="paper-static",
+        overrides=(),
+        seed=0,
+        plant=PlantReport(
+            one_step="ideal", rollouts="ideal", hidden_state="none", controller_response=ResponseConfig()
+        ),
+        samples=1,
+        near_boundary_samples=0,
+        feasible=1,
+        fallbacks=0,
+        violations=0,
+        violations_when_feasible=0,
+        distance_violations=0,
+        violation_upper_bound_95=0.95,
+        min_margin=np.float64("inf"),
+        closed_loop=ClosedLoopReport(
+            rollouts=0,
+            duration_s=1.0,
+            violations=0,
+            violation_upper_bound_95=None,
+            min_h=None,
+            fallback_steps=0,
+            blind_steps=0,
+        ),  # fmt: skip
+        stability=None,
+        kernel=KernelUnavailable("no tables"),
+        worst=(worst,),
+    )
+    write_invariance_report([report], tmp_path)
+    written = strict_loads((tmp_path / "invariance.json").read_text())["paper-static"]
+    assert written["min_margin"] is None and written["kernel"] == {"unavailable": "no tables"}
+    (counterexample,) = strict_loads((tmp_path / "counterexamples.json").read_text())
+    assert counterexample["margin"] is None and counterexample["h_next"] is None and counterexample["v_margin"] is None
+    assert counterexample["scenario"] == "paper-static" and counterexample["violation"] is False
 
 
 def test_emulator_report_is_strict_json_and_drop_beams_reaches_the_emulator(tmp_path, capsys, monkeypatch):

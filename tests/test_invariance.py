@@ -71,8 +71,20 @@ def test_cost_decrease_check_away_from_obstacles():
     scenario = load_scenario("paper-static")
     states = np.column_stack([np.random.default_rng(2).uniform(-1, 4, (10, 2)), np.zeros(10)])
     result = check_cost_decrease(scenario, states)
-    assert result["samples"] == 10 and 0 <= result["cost_decrease_fraction"] <= 1
-    assert result["goal_distance_decrease_fraction"] >= 0.8
+    assert result.samples == 10 and 0 <= result.cost_decrease_fraction <= 1
+    assert result.goal_distance_decrease_fraction >= 0.8
+
+
+REPORT_KEYS = [  # an entry of invariance.json
+    "scenario", "overrides", "seed", "plant", "samples", "near_boundary_samples", "feasible", "fallbacks",
+    "violations", "violations_when_feasible", "distance_violations", "violation_upper_bound_95", "min_margin",
+    "closed_loop", "stability", "kernel",
+]  # fmt: skip
+KERNEL_KEYS = [
+    "interpolation_error_m", "discrete_margin_m", "inside_margin_m", "samples", "undecided_fraction",
+    "one_step_infeasible_samples", "viability_infeasible_samples", "violations", "violations_inside_kernel",
+    "unexplained_violations", "viability_condition_violations", "rollouts_lidar", "rollouts_oracle",
+]  # fmt: skip
 
 
 def test_verify_cli_writes_report_and_counterexamples_replay(tmp_path, capsys):
@@ -80,11 +92,20 @@ def test_verify_cli_writes_report_and_counterexamples_replay(tmp_path, capsys):
     args += ["--rollout-s", "2", "--stability-samples", "4", "--quiet"]
     assert main(args) == 0
     report = json.loads((tmp_path / "invariance.json").read_text())["paper-static"]
-    for key in ("samples", "feasible", "fallbacks", "violations", "violation_upper_bound_95"):
-        assert key in report
+    assert list(report) == REPORT_KEYS and list(report["kernel"]) == KERNEL_KEYS
+    assert list(report["plant"]) == ["one_step", "rollouts", "hidden_state", "controller_response"]
+    assert list(report["stability"]) == ["samples", "cost_decrease_fraction", "goal_distance_decrease_fraction"]
     assert report["samples"] == 20 and report["violations_when_feasible"] == 0
     assert report["closed_loop"]["rollouts"] == 2
+    by_cause = report["kernel"]["violations"]
+    assert list(by_cause) == ["infeasible", "feasible"] and list(by_cause["feasible"]) == [
+        "inside",
+        "outside",
+        "undecided",
+    ]
     counterexamples = json.loads((tmp_path / "counterexamples.json").read_text())
+    assert len(counterexamples) == 10 and list(counterexamples[0])[:2] == ["scenario", "overrides"]
+    assert list(counterexamples[0])[-1] == "violation"
     capsys.readouterr()
     assert main(["replay", str(tmp_path / "counterexamples.json"), "--index", "0"]) == 0
     replayed = json.loads(capsys.readouterr().out)["replayed"]
@@ -94,14 +115,15 @@ def test_verify_cli_writes_report_and_counterexamples_replay(tmp_path, capsys):
 def test_verify_on_the_burger_samples_its_hidden_state_and_the_compensated_controller_keeps_every_promise():
     from drake_mpccbf.verification.invariance import verify_configuration
 
-    plain = verify_configuration("paper-dynamic", BURGER_COMPENSATED[:2], 300, 0, 1.0, 0, 1, progress=False)
-    compensated = verify_configuration("paper-dynamic", BURGER_COMPENSATED, 300, 0, 1.0, 0, 1, progress=False)
-    assert compensated["plant"]["one_step"] == "turtlebot3" and "sampled" in compensated["plant"]["hidden_state"]
-    assert compensated["plant"]["controller_response"]["bound_error"] is True
+    sizes = {"samples": 300, "rollouts": 0, "rollout_s": 1.0, "seed": 0, "workers": 1, "progress": False}
+    plain = verify_configuration("paper-dynamic", BURGER_COMPENSATED[:2], **sizes)
+    compensated = verify_configuration("paper-dynamic", BURGER_COMPENSATED, **sizes)
+    assert compensated.plant.one_step == "turtlebot3" and "sampled" in compensated.plant.hidden_state
+    assert compensated.plant.controller_response.bound_error is True
     # The controller planning for the ideal robot breaks its one-step promise on the Burger; predicting the lag
     # and the latency, and keeping the promise within the derived bound, it keeps it wherever it solved.
-    assert plain["violations_when_feasible"] > 0
-    assert compensated["violations_when_feasible"] == 0
+    assert plain.violations_when_feasible > 0
+    assert compensated.violations_when_feasible == 0
 
 
 def test_the_burgers_one_step_check_needs_its_hidden_state():

@@ -121,13 +121,16 @@ def test_mixed_family_has_touching_keep_outs_and_the_horizon_variant_only_where_
 
 
 def test_verify_tells_unavoidable_violations_from_the_controllers():
-    report = verify_configuration("paper-dynamic", [], 300, 2, 2.0, 0, 1, progress=False)
-    kernel = report["kernel"]
-    assert sum(kernel["samples"].values()) == 300
-    assert kernel["violations_inside_kernel"] == 0 and kernel["unexplained_violations"] == 0
-    total = sum(n for causes in kernel["violations"].values() for n in causes.values())
-    assert total == report["violations"]
-    assert kernel["rollouts_oracle"]["rollouts"] == 2 and kernel["rollouts_lidar"]["rollouts"] == 2
+    report = verify_configuration(
+        "paper-dynamic", [], samples=300, rollouts=2, rollout_s=2.0, seed=0, workers=1, progress=False
+    )
+    kernel = report.kernel
+    assert kernel.samples.inside + kernel.samples.outside + kernel.samples.undecided == 300
+    assert kernel.violations_inside_kernel == 0 and kernel.unexplained_violations == 0
+    by_cause = kernel.violations
+    total = sum(dc.astuple(by_cause.infeasible)) + sum(dc.astuple(by_cause.feasible))
+    assert total == report.violations
+    assert kernel.rollouts_oracle.rollouts == 2 and kernel.rollouts_lidar.rollouts == 2
 
 
 def test_viability_without_tables_for_the_robot_is_refused_before_any_work(capsys, tmp_path):

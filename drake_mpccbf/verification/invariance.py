@@ -54,6 +54,17 @@ from drake_mpccbf.robot import plant
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.model import decay, mean_weight
 from drake_mpccbf.truth import true_obstacles
+from drake_mpccbf.verification.invariance_report import (
+    ClosedLoopReport,
+    CostDecrease,
+    InvarianceReport,
+    KernelCounts,
+    KernelReport,
+    KernelUnavailable,
+    PlantReport,
+    RolloutsByKernel,
+    ViolationsByCause,
+)
 from drake_mpccbf.viability.kernel import KernelTables, find_tables, input_grid, spec_for, viability_values
 
 TOLERANCE = 1e-6  # [m^2] on the one-step condition (solver tolerance)
@@ -350,7 +361,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray, hidden: np.ndarray | 
     return results
 
 
-def check_cost_decrease(scenario: Scenario, states: np.ndarray) -> dict:
+def check_cost_decrease(scenario: Scenario, states: np.ndarray) -> CostDecrease:
     """Away from obstacles: does the MPC's optimal cost decrease along the closed loop?
 
     For each state z, solve at z, apply the command to the plant, solve at z+,
@@ -384,11 +395,28 @@ def check_cost_decrease(scenario: Scenario, states: np.ndarray) -> dict:
         e0, e1 = pose_error(z, goal), pose_error(z1, goal)
         value_ok += bool(e1 @ (Q * e1) <= e0 @ (Q * e0) + TOLERANCE)
     n = len(states)
-    return {"samples": n, "cost_decrease_fraction": cost_ok / n, "goal_distance_decrease_fraction": value_ok / n}
+    return CostDecrease(samples=n, cost_decrease_fraction=cost_ok / n, goal_distance_decrease_fraction=value_ok / n)
 
 
-def rollout_min_h(scenario: Scenario, start: np.ndarray, duration_s: float) -> dict:
-    """A closed-loop run of the Diagram from ``start`` for ``duration_s``: its min h, fallbacks and blind steps."""
+@dc.dataclass(frozen=True, kw_only=True)
+class Rollout:
+    """A closed-loop run from a sampled start (``rollout_min_h``)."""
+
+    start: tuple[float, float, float]  # [m, m, rad]
+    min_h: float | None  # [m^2] over the run; None without obstacles
+    fallback_steps: int
+    blind_steps: int
+    kernel: str = UNDECIDED  # where the start lies against the kernel (``kernel_class``), as verify classes it
+
+    @property
+    def violation(self) -> bool:
+        """The run entered a keep-out circle."""
+        return self.min_h is not None and self.min_h < 0
+
+
+def rollout_min_h(scenario: Scenario, start: np.ndarray, duration_s: float) -> Rollout:
+    """A closed-loop run of the Diagram from ``start`` (3,) for ``duration_s`` [s]: its min h, fallbacks and blind
+    steps."""
     from drake_mpccbf.simulation import simulate
 
     run = dc.replace(
@@ -397,12 +425,12 @@ def rollout_min_h(scenario: Scenario, start: np.ndarray, duration_s: float) -> d
         time_limit_s=duration_s,
     )
     summary = simulate(run).summary
-    return {
-        "start": [float(v) for v in start],
-        "min_h": summary.min_h,
-        "fallback_steps": summary.fallback_steps,
-        "blind_steps": summary.blind_steps,
-    }
+    return Rollout(
+        start=tuple(float(v) for v in start),
+        min_h=summary.min_h,
+        fallback_steps=summary.fallback_steps,
+        blind_steps=summary.blind_steps,
+    )
 
 
 def _one_step_chunk(args: tuple[str, np.ndarray, np.ndarray | None]) -> list[OneStepResult]:
@@ -410,12 +438,12 @@ def _one_step_chunk(args: tuple[str, np.ndarray, np.ndarray | None]) -> list[One
     return check_one_step(parse_scenario(text), states, hidden)
 
 
-def _cost_chunk(args: tuple[str, np.ndarray]) -> dict:
+def _cost_chunk(args: tuple[str, np.ndarray]) -> CostDecrease:
     text, states = args
     return check_cost_decrease(parse_scenario(text), states)
 
 
-def _rollout_chunk(args: tuple[str, np.ndarray, float]) -> list[dict]:
+def _rollout_chunk(args: tuple[str, np.ndarray, float]) -> list[Rollout]:
     text, starts, duration = args
     scenario = parse_scenario(text)
     return [rollout_min_h(scenario, start, duration) for start in starts]
@@ -424,6 +452,7 @@ def _rollout_chunk(args: tuple[str, np.ndarray, float]) -> list[dict]:
 def verify_configuration(
     name: str,
     overrides: list[str],
+    *,
     samples: int,
     rollouts: int,
     rollout_s: float,
@@ -431,8 +460,20 @@ def verify_configuration(
     workers: int,
     progress: bool = True,
     stability_samples: int = 0,
-) -> dict:
-    """The one-step and closed-loop checks of one scenario (obstacle configuration)."""
+) -> InvarianceReport:
+    """The one-step and closed-loop checks of one scenario (obstacle configuration).
+
+    Args:
+        name: a shipped scenario name or a YAML path.
+        overrides: KEY=VALUE on it.
+        samples: one-step samples.
+        rollouts: closed-loop rollouts from sampled safe starts.
+        rollout_s: [s] each rollout's duration.
+        seed: of the samples.
+        workers: local processes.
+        progress: show progress bars.
+        stability_samples: samples of the cost-decrease check away from obstacles (0: none).
+    """
     scenario = load_scenario(name, overrides)
     text = dump_scenario(scenario)
     rng = np.random.default_rng(seed)
@@ -445,8 +486,8 @@ def verify_configuration(
     start_classes = [kernel_class(tables, s, truth, keep_out_radii(truth, scenario.controller, 0.0))[0] for s in starts]
     chunks = max(1, min(64, samples // 50))
     one_step: list[OneStepResult] = []
-    closed: list[dict] = []
-    oracle: list[dict] = []  # with the LiDAR: the same rollouts with oracle perception
+    closed: list[Rollout] = []
+    oracle: list[Rollout] = []  # with the LiDAR: the same rollouts with oracle perception
     with ProcessPoolExecutor(workers) as pool:
         parts = np.array_split(np.arange(samples), chunks)
         jobs = [(text, states[part], None if hidden is None else hidden[part]) for part in parts]
@@ -464,15 +505,12 @@ def verify_configuration(
             )
             jobs = [(text, part) for part in np.array_split(clear_states, 2 * workers)]
             parts = list(_progress(pool.map(_cost_chunk, jobs), len(jobs), f"{name}: cost decrease", progress))
-            n = sum(p["samples"] for p in parts)
-            stability = {
-                "samples": n,
-                "cost_decrease_fraction": sum(p["cost_decrease_fraction"] * p["samples"] for p in parts) / n,
-                "goal_distance_decrease_fraction": sum(
-                    p["goal_distance_decrease_fraction"] * p["samples"] for p in parts
-                )
-                / n,
-            }
+            n = sum(p.samples for p in parts)
+            stability = CostDecrease(
+                samples=n,
+                cost_decrease_fraction=sum(p.cost_decrease_fraction * p.samples for p in parts) / n,
+                goal_distance_decrease_fraction=sum(p.goal_distance_decrease_fraction * p.samples for p in parts) / n,
+            )
         runs = [(text, closed, "rollouts")]
         if scenario.perception == "lidar":  # the same starts with oracle perception: the kernel's own claim
             runs.append((dump_scenario(dc.replace(scenario, perception="oracle")), oracle, "oracle rollouts"))
@@ -480,21 +518,20 @@ def verify_configuration(
             jobs = [(run_text, part, rollout_s) for part in np.array_split(starts, min(rollouts, 4 * workers))]
             for part in _progress(pool.map(_rollout_chunk, jobs), len(jobs), f"{name}: {label}", progress):
                 results.extend(part)
-            for rollout, where in zip(results, start_classes, strict=True):
-                rollout["kernel"] = where
+            results[:] = [dc.replace(r, kernel=where) for r, where in zip(results, start_classes, strict=True)]
     feasible = [r for r in one_step if r.mode != "fallback"]
     violations = sum(r.any_violation for r in one_step)  # of (19) on h, and with the viability barrier on V
-    closed_violations = sum(r["min_h"] is not None and r["min_h"] < 0 for r in closed)
+    closed_violations = sum(r.violation for r in closed)
     worst = sorted(one_step, key=lambda r: (not r.any_violation, r.margin))[:COUNTEREXAMPLES_KEPT]
-    return {
-        "scenario": name,
-        "overrides": overrides,
-        "seed": seed,
+    return InvarianceReport(
+        scenario=name,
+        overrides=tuple(overrides),
+        seed=seed,
         # Both the one-step check and the rollouts run the scenario's plant (drake_mpccbf.robot.plant).
-        "plant": {
-            "one_step": scenario.plant.model,
-            "rollouts": scenario.plant.model,
-            "hidden_state": (
+        plant=PlantReport(
+            one_step=scenario.plant.model,
+            rollouts=scenario.plant.model,
+            hidden_state=(
                 "sampled: the previous command (in flight, and the motors' goals) and the velocity now, each "
                 "uniform over the controller's input set, and the firmware loop's phase; a controller with a "
                 "response model is told them; the condition is checked from the command's arrival by its model "
@@ -502,77 +539,79 @@ def verify_configuration(
             )
             if turtlebot3
             else "none (eq. 1)",
-            "controller_response": dc.asdict(scenario.controller.response),
-        },
-        "samples": len(one_step),
-        "near_boundary_samples": int(near.sum()),
-        "feasible": len(feasible),
-        "fallbacks": len(one_step) - len(feasible),
-        "violations": int(violations),
-        "violations_when_feasible": int(sum(r.any_violation for r in feasible)),
-        "distance_violations": int(sum(r.violation for r in one_step)),  # of (19) on h alone
-        "violation_upper_bound_95": clopper_pearson_upper(int(violations), len(one_step)),
-        "min_margin": float(min(r.margin for r in one_step)),
-        "closed_loop": {
-            "rollouts": len(closed),
-            "duration_s": rollout_s,
-            "violations": int(closed_violations),
-            "violation_upper_bound_95": clopper_pearson_upper(int(closed_violations), len(closed)) if closed else None,
-            "min_h": min((r["min_h"] for r in closed if r["min_h"] is not None), default=None),
-            "fallback_steps": int(sum(r["fallback_steps"] for r in closed)),
-            "blind_steps": int(sum(r["blind_steps"] for r in closed)),
-        },
-        "stability": stability,
-        "kernel": _kernel_report(tables, one_step, closed, oracle, scenario),
-        "worst": [dc.asdict(r) | {"violation": r.any_violation} for r in worst],
-    }
+            controller_response=scenario.controller.response,
+        ),
+        samples=len(one_step),
+        near_boundary_samples=int(near.sum()),
+        feasible=len(feasible),
+        fallbacks=len(one_step) - len(feasible),
+        violations=int(violations),
+        violations_when_feasible=int(sum(r.any_violation for r in feasible)),
+        distance_violations=int(sum(r.violation for r in one_step)),  # of (19) on h alone
+        violation_upper_bound_95=clopper_pearson_upper(int(violations), len(one_step)),
+        min_margin=float(min(r.margin for r in one_step)),
+        closed_loop=ClosedLoopReport(
+            rollouts=len(closed),
+            duration_s=rollout_s,
+            violations=int(closed_violations),
+            violation_upper_bound_95=clopper_pearson_upper(int(closed_violations), len(closed)) if closed else None,
+            min_h=min((r.min_h for r in closed if r.min_h is not None), default=None),
+            fallback_steps=int(sum(r.fallback_steps for r in closed)),
+            blind_steps=int(sum(r.blind_steps for r in closed)),
+        ),
+        stability=stability,
+        kernel=_kernel_report(tables, one_step, closed, oracle, scenario),
+        worst=tuple(worst),
+    )
 
 
 def _kernel_report(
-    tables, one_step: list[OneStepResult], closed: list[dict], oracle: list[dict], scenario: Scenario
-) -> dict:
+    tables, one_step: list[OneStepResult], closed: list[Rollout], oracle: list[Rollout], scenario: Scenario
+) -> KernelReport | KernelUnavailable:
     """The samples and violations by cause: one-step infeasible or not, inside, outside or undecided."""
     if tables is None:
         spec = spec_for(scenario.robot, scenario.controller.dt)
-        return {"unavailable": f"no kernel tables for inputs {spec.input_vertices}, dt {spec.dt} s: build them "
-                "with `drake-mpccbf kernels --scenario ...`"}  # fmt: skip
-    classes = (INSIDE, OUTSIDE, UNDECIDED)
-    by_cause = {
-        ("infeasible" if infeasible else "feasible"): {
-            where: sum(r.any_violation and r.kernel == where and r.infeasible == infeasible for r in one_step)
-            for where in classes
-        }
-        for infeasible in (True, False)
-    }
+        return KernelUnavailable(
+            f"no kernel tables for inputs {spec.input_vertices}, dt {spec.dt} s: build them with "
+            "`drake-mpccbf kernels --scenario ...`"
+        )
 
-    def started_inside(rollouts: list[dict]) -> dict:
-        inside = [r for r in rollouts if r.get("kernel") == INSIDE]
-        return {
-            "rollouts": len(rollouts),
-            "started_inside": len(inside),
-            "violations_started_inside": sum(r["min_h"] is not None and r["min_h"] < 0 for r in inside),
-            "violations": sum(r["min_h"] is not None and r["min_h"] < 0 for r in rollouts),
-        }
+    def by_class(counted) -> KernelCounts:
+        inside, outside, undecided = (
+            sum(counted(r, where) for r in one_step) for where in (INSIDE, OUTSIDE, UNDECIDED)
+        )
+        return KernelCounts(inside=inside, outside=outside, undecided=undecided)
 
-    return {
-        "interpolation_error_m": tables.interpolation_error,
-        "discrete_margin_m": tables.discrete_margin,
-        "inside_margin_m": tables.inside_margin,
-        "samples": {where: sum(r.kernel == where for r in one_step) for where in classes},
-        "undecided_fraction": sum(r.kernel == UNDECIDED for r in one_step) / max(len(one_step), 1),
-        "one_step_infeasible_samples": sum(r.infeasible for r in one_step),
-        "viability_infeasible_samples": sum(r.viability_infeasible for r in one_step)
-        if scenario.controller.barrier == "viability"
-        else None,
-        "violations": by_cause,
-        "violations_inside_kernel": sum(r.any_violation and r.kernel == INSIDE for r in one_step),
-        "unexplained_violations": by_cause["feasible"][INSIDE] + by_cause["feasible"][UNDECIDED],
-        "viability_condition_violations": sum(r.v_violation for r in one_step)
-        if scenario.controller.barrier == "viability"
-        else None,
-        "rollouts_lidar": started_inside(closed) if scenario.perception == "lidar" else None,
-        "rollouts_oracle": started_inside(oracle if scenario.perception == "lidar" else closed),
-    }
+    def violations(infeasible: bool) -> KernelCounts:
+        return by_class(lambda r, where: r.any_violation and r.kernel == where and r.infeasible == infeasible)
+
+    by_cause = ViolationsByCause(infeasible=violations(True), feasible=violations(False))
+
+    def started_inside(rollouts: list[Rollout]) -> RolloutsByKernel:
+        inside = [r for r in rollouts if r.kernel == INSIDE]
+        return RolloutsByKernel(
+            rollouts=len(rollouts),
+            started_inside=len(inside),
+            violations_started_inside=sum(r.violation for r in inside),
+            violations=sum(r.violation for r in rollouts),
+        )
+
+    viability = scenario.controller.barrier == "viability"
+    return KernelReport(
+        interpolation_error_m=tables.interpolation_error,
+        discrete_margin_m=tables.discrete_margin,
+        inside_margin_m=tables.inside_margin,
+        samples=by_class(lambda r, where: r.kernel == where),
+        undecided_fraction=sum(r.kernel == UNDECIDED for r in one_step) / max(len(one_step), 1),
+        one_step_infeasible_samples=sum(r.infeasible for r in one_step),
+        viability_infeasible_samples=sum(r.viability_infeasible for r in one_step) if viability else None,
+        violations=by_cause,
+        violations_inside_kernel=sum(r.any_violation and r.kernel == INSIDE for r in one_step),
+        unexplained_violations=by_cause.feasible.inside + by_cause.feasible.undecided,
+        viability_condition_violations=sum(r.v_violation for r in one_step) if viability else None,
+        rollouts_lidar=started_inside(closed) if scenario.perception == "lidar" else None,
+        rollouts_oracle=started_inside(oracle if scenario.perception == "lidar" else closed),
+    )
 
 
 def _progress(iterable, total: int, label: str, enabled: bool):
@@ -583,19 +622,15 @@ def _progress(iterable, total: int, label: str, enabled: bool):
     return tqdm(iterable, total=total, desc=label, unit="chunk")
 
 
-def write_invariance_report(configurations: list[dict], out_dir: Path | str) -> Path:
-    """invariance.json and counterexamples.json (each worst case replayable) in out_dir, strict JSON (NaN and
-    infinities as null)."""
+def write_invariance_report(reports: list[InvarianceReport], out_dir: Path | str) -> Path:
+    """invariance.json (each configuration's report, by scenario) and counterexamples.json (each worst case
+    replayable) in out_dir, strict JSON (NaN and infinities as null)."""
     from drake_mpccbf.runs.folder import write_json
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    report = {c["scenario"]: {k: v for k, v in c.items() if k != "worst"} for c in configurations}
-    write_json(out / "invariance.json", report)
-    counterexamples = [
-        {"scenario": c["scenario"], "overrides": c["overrides"], **w} for c in configurations for w in c["worst"]
-    ]
-    write_json(out / "counterexamples.json", counterexamples)
+    write_json(out / "invariance.json", {report.scenario: report.to_json() for report in reports})
+    write_json(out / "counterexamples.json", [entry for report in reports for entry in report.counterexamples()])
     return out
 
 

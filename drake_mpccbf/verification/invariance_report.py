@@ -1,0 +1,166 @@
+"""What ``verify`` found for one obstacle configuration, as typed values: its entry of invariance.json.
+
+``invariance.verify_configuration`` fills an ``InvarianceReport``; ``to_json`` gives the entry's keys in the
+file's order (non-finite numbers stay; ``runs.folder.write_json`` writes them as null) and ``counterexamples``
+the entries of counterexamples.json.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import typing
+
+from drake_mpccbf.robot.model import ResponseConfig
+
+if typing.TYPE_CHECKING:
+    from drake_mpccbf.verification.invariance import OneStepResult
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class PlantReport:
+    """The plant the checks ran and what the controller was told of it."""
+
+    one_step: str  # the plant model of the one-step check
+    rollouts: str  # the plant model of the closed-loop rollouts
+    hidden_state: str  # how the plant's state beside the pose was sampled
+    controller_response: ResponseConfig  # the controller's model of the robot's response
+
+    def to_json(self) -> dict:
+        return dc.asdict(self)
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class ClosedLoopReport:
+    """The closed-loop rollouts from sampled safe starts."""
+
+    rollouts: int
+    duration_s: float  # [s] of each
+    violations: int  # rollouts whose min h went below 0
+    violation_upper_bound_95: float | None  # Clopper-Pearson, 95 %; None without rollouts
+    min_h: float | None  # [m^2] over every rollout; None without one
+    fallback_steps: int
+    blind_steps: int
+
+    def to_json(self) -> dict:
+        return dc.asdict(self)
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class CostDecrease:
+    """Away from obstacles, the share of sampled states at which the MPC's optimal cost, and the goal-based
+    V(z) = ||z - z_f||^2_Q, did not increase over one closed-loop step (``invariance.check_cost_decrease``)."""
+
+    samples: int
+    cost_decrease_fraction: float
+    goal_distance_decrease_fraction: float
+
+    def to_json(self) -> dict:
+        return dc.asdict(self)
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class KernelCounts:
+    """A count per class of a state against the viability kernel (``invariance.kernel_class``)."""
+
+    inside: int
+    outside: int
+    undecided: int
+
+    def to_json(self) -> dict:
+        return dc.asdict(self)
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class ViolationsByCause:
+    """The one-step violations at states where no admissible command meets the condition, and where one does."""
+
+    infeasible: KernelCounts
+    feasible: KernelCounts
+
+    def to_json(self) -> dict:
+        return dc.asdict(self)
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class RolloutsByKernel:
+    """Rollouts, those started inside the kernel of every obstacle, and their keep-out entries."""
+
+    rollouts: int
+    started_inside: int
+    violations_started_inside: int
+    violations: int
+
+    def to_json(self) -> dict:
+        return dc.asdict(self)
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class KernelReport:
+    """The samples and violations by cause: one-step infeasible or not; inside the kernel, outside, undecided."""
+
+    interpolation_error_m: float  # eps of the tables [m]
+    discrete_margin_m: float  # delta [m]
+    inside_margin_m: float  # inside the kernel: min V >= this [m]
+    samples: KernelCounts
+    undecided_fraction: float
+    one_step_infeasible_samples: int
+    viability_infeasible_samples: int | None  # None unless controller.barrier is viability
+    violations: ViolationsByCause
+    violations_inside_kernel: int
+    unexplained_violations: int  # feasible, and inside the kernel or undecided: the controller's fault
+    viability_condition_violations: int | None  # of (19) on V; None unless controller.barrier is viability
+    rollouts_lidar: RolloutsByKernel | None  # None unless perception is lidar
+    rollouts_oracle: RolloutsByKernel  # with the LiDAR: the same starts with oracle perception
+
+    def to_json(self) -> dict:
+        return dc.asdict(self)
+
+
+@dc.dataclass(frozen=True)
+class KernelUnavailable:
+    """No kernel tables exist for the robot's limits and dt: the samples were not classified."""
+
+    reason: str
+
+    def to_json(self) -> dict:
+        return {"unavailable": self.reason}
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class InvarianceReport:
+    """The one-step and closed-loop checks of one scenario (module docstring of ``invariance``)."""
+
+    scenario: str  # a shipped scenario name or a YAML path
+    overrides: tuple[str, ...]  # KEY=VALUE on it
+    seed: int
+    plant: PlantReport
+    samples: int  # one-step samples
+    near_boundary_samples: int
+    feasible: int  # samples the controller decided without a fallback
+    fallbacks: int
+    violations: int  # of (19) on h, and with the viability barrier on V
+    violations_when_feasible: int
+    distance_violations: int  # of (19) on h alone
+    violation_upper_bound_95: float  # Clopper-Pearson on the violations, 95 %
+    min_margin: float  # [m^2] the smallest one-step margin on h
+    closed_loop: ClosedLoopReport
+    stability: CostDecrease | None  # None without stability samples
+    kernel: KernelReport | KernelUnavailable
+    worst: tuple[OneStepResult, ...]  # violations first, then the smallest margins
+
+    def to_json(self) -> dict:
+        """The configuration's entry of invariance.json: every field but ``worst``, in order."""
+        data = {}
+        for field in dc.fields(self):
+            value = getattr(self, field.name)
+            if field.name != "worst":
+                data[field.name] = value.to_json() if hasattr(value, "to_json") else value
+        data["overrides"] = list(self.overrides)
+        return data
+
+    def counterexamples(self) -> list[dict]:
+        """The entries of counterexamples.json: each worst case with what ``invariance.replay`` needs."""
+        return [
+            {"scenario": self.scenario, "overrides": list(self.overrides), **dc.asdict(w), "violation": w.any_violation}
+            for w in self.worst
+        ]
