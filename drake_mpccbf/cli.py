@@ -6,6 +6,9 @@ a port) and prepares the output folder (see ``runs.folder.prepare_output_folder`
 then does the work start. A problem found by argument parsing or by ``prepare`` exits 2 with
 one line on stderr that names the option (``drake-mpccbf COMMAND: error: ...``), never a traceback.
 ``check_arguments`` (``main(argv, dry_run=True)``) stops after the prepare step.
+
+Over 500 lines: the parser of the twelve verbs and each verb's prepare step sit in one module so that every
+refusal a verb can give reads beside the option it names.
 """
 
 from __future__ import annotations

@@ -23,6 +23,9 @@ P and A keep one sparsity pattern for good; each QP updates their values and the
 updated in place; ``clarabel`` solves the same matrices through Drake's
 ``MathematicalProgram`` with Clarabel.
 
+Over 500 lines: the solver, the fixed sparsity patterns it updates in place and its two QP back ends (one
+OSQP workspace, or Clarabel through ``MathematicalProgram``) are one concept.
+
 Warm-started from the previous plan and multipliers, one iteration per step
 (``sqp.iterations = 1``) is a real-time iteration; a cold start iterates to
 convergence (at most ``sqp.cold_iterations``). An infeasible QP is re-linearised

@@ -21,6 +21,9 @@ Controllers (``CONTROLLERS``): ``mpc_cbf`` and ``cbf_qp`` with the distance barr
 and ``cbvf_qp`` (the CBF-QP on the viability kernel's V) with ``controller.barrier: viability``, and in
 ``fast`` and ``mixed`` also ``mpc_cbf_viability_n20``, the viability MPC-CBF with N = 20 (``HORIZON_FAMILIES``).
 Each row also says whether the run started inside the kernel of every obstacle (``start_in_kernel``).
+
+Over 500 lines: the families' generators, the runs on local processes or Dask, and the aggregate table with its
+figures share the run specs and rows.
 """
 
 from __future__ import annotations

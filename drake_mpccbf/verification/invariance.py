@@ -32,6 +32,9 @@ configurations outside the distribution sampled; safety between samples
 (the plant is the discrete model); robustness to model mismatch. The check
 runs with the true obstacles (the controller's one-step guarantee); the
 estimator's error enters only in closed-loop rollouts with perception.
+
+Over 500 lines: the sampling, the one-step check with its feasibility classes, the rollouts and the replay of a
+counterexample are one procedure over the same samples; its report is ``invariance_report``.
 """
 
 from __future__ import annotations
