@@ -9,7 +9,8 @@ mpc/nlp.py poses it: the targets and obstacles come from
 would write it: every one of the M obstacles is a parameter with its N
 DCBF rows), the DCBF rows are ``barriers.dcbf_quadratic_form`` and the
 dynamics are the transcription below of ``kinematics.unicycle_step``
-(tests/test_casadi_peers.py checks both against the package's functions).
+(``python benchmarks/casadi_mpc.py --check`` checks both, and each peer's optimum, against the package;
+tests/test_casadi_peers.py runs it).
 
 - ``OptiIpopt``: Opti + IPOPT, multiple shooting, shifted primal warm start
   (what the paper's code looks like).
@@ -319,3 +320,68 @@ def _refuse_response(velocity, error) -> None:
     """The CasADi peers are eq. (1) only: no response lag, no model error bound."""
     if (velocity is not None and np.any(velocity)) or error is not None:
         raise ValueError("the CasADi peers model neither a response lag nor a model error bound")
+
+
+def check_peers() -> list[str]:
+    """What differs between the package and its CasADi peers (empty: none): the dynamics and DCBF rows on 20
+    random points, and each peer's optimum on a two-obstacle step of paper-dynamic (distance barrier)."""
+    from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
+    from drake_mpccbf.config import load_scenario
+    from drake_mpccbf.mpc.nlp import MpcCbfProblem
+    from drake_mpccbf.planning.reference import plan_reference
+    from drake_mpccbf.port_values import Obstacle, ObstacleList
+    from drake_mpccbf.robot.kinematics import unicycle_step
+
+    problems = []
+    rng = np.random.default_rng(0)
+    z, u, y = ca.SX.sym("z", 3), ca.SX.sym("u", 2), ca.SX.sym("y", 9)
+    step = ca.Function("step", [z, u], [unicycle_step_casadi(z, u, 0.1)])
+    Q, b = dcbf_quadratic_form(0.2)
+    row = ca.Function("row", [y], [dcbf_row_casadi(Q, b, y)])
+    for _ in range(20):
+        zk, uk = rng.normal(size=3), rng.normal(size=2)
+        if not np.allclose(np.asarray(step(zk, uk)).ravel(), unicycle_step(zk, uk, 0.1), rtol=0, atol=1e-12):
+            problems.append(f"dynamics differ at z {zk}, u {uk}")
+        (p, p_next, c, c_next), r = (rng.normal(size=2) for _ in range(4)), 0.4
+        expected = dcbf_residual(keep_out_barrier(p, c, r), keep_out_barrier(p_next, c_next, r), 0.2)
+        if abs(float(row(np.r_[p, p_next, c, c_next, r * r])) - expected) > 1e-12:
+            problems.append(f"DCBF row differs at p {p}")
+    scenario = load_scenario("paper-dynamic", ["controller.max_obstacles=2", "controller.barrier=distance"])
+    config = scenario.controller
+    z0 = np.array([0.8, 0.8, np.pi / 4])
+    obstacles = ObstacleList(
+        1.0,
+        (
+            Obstacle(np.array([1.3, 1.3]), 0.15, np.array([-0.1, -0.1])),
+            Obstacle(np.array([0.9, 1.4]), 0.1, np.zeros(2)),
+        ),
+    )
+    radii = obstacles.keep_out_radii(config.safety_margin, config.uncertainty_sigmas, at=obstacles.stamp)
+    reference = plan_reference(
+        z0, scenario.goal.as_array(), 1.0, obstacles, radii, dt=config.dt, horizon=config.horizon,
+        gains=scenario.planner, limits=scenario.robot,
+    )  # fmt: skip
+    ours = MpcCbfProblem(config, scenario.robot, scenario.workspace).solve(z0, reference, obstacles, radii)
+    for name, peer in sorted(PEERS.items()):
+        problem = peer(config, scenario.robot, scenario.workspace)
+        theirs = problem.solve(z0, reference, obstacles, radii)
+        if name == "rti_hpipm":  # one QP per call: iterate it to convergence
+            for _ in range(15):
+                theirs = problem.solve(z0, reference, obstacles, radii, warm_start=(theirs.states, theirs.inputs))
+        if not (ours.success and theirs.success):
+            problems.append(f"{name}: {theirs.status}")
+        elif not np.allclose(theirs.inputs, ours.inputs, rtol=0, atol=5e-3):
+            problems.append(f"{name}: inputs differ by {np.abs(theirs.inputs - ours.inputs).max():.2g}")
+        elif abs(theirs.cost - ours.cost) > max(5e-3 * abs(ours.cost), 1e-6):
+            problems.append(f"{name}: cost {theirs.cost} against {ours.cost}")
+    return problems
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] != ["--check"]:
+        sys.exit("usage: python benchmarks/casadi_mpc.py --check   (the peers solve the package's problem)")
+    found = check_peers()
+    print("\n".join(found) or "the CasADi peers solve the package's problem")
+    sys.exit(1 if found else 0)
