@@ -7,7 +7,7 @@ import pytest
 from drake_mpccbf.config import load_scenario
 from drake_mpccbf.control.cbf_qp import CbfQpProblem, linearised_dcbf_rows
 from drake_mpccbf.control.policy import CbfQpPolicy
-from drake_mpccbf.control.safety_check import dcbf_margins, lookahead_point
+from drake_mpccbf.control.safety_check import SafetyContext, lookahead_point
 from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.port_values import Obstacle, ObstacleList
 
@@ -17,10 +17,23 @@ def scenario():
     return load_scenario("paper-dynamic", ["controller.kind=cbf_qp", "controller.barrier=distance"])  # as cvxpy's
 
 
-def cvxpy_reference(z, u_nom, obstacles, radii, t, scenario):
+def qp_context(scenario, obstacles, radii, t=0.0):
+    """The step at time t [s] as the CBF-QP judges it: the scenario's dt, gamma, input set and look-ahead."""
     c = scenario.controller
-    centres = obstacles.predicted_centres(np.array([t, t + c.dt]))
-    A, b = linearised_dcbf_rows(z, centres[0], centres[1], radii, c.dt, c.gamma, c.cbf_qp.lookahead)
+    return SafetyContext(
+        obstacles=obstacles,
+        radii=radii,
+        t=t,
+        dt=c.dt,
+        gamma=c.gamma,
+        limits=scenario.robot,
+        lookahead=c.cbf_qp.lookahead,
+    )
+
+
+def cvxpy_reference(z, u_nom, context, scenario):
+    A, b = linearised_dcbf_rows(context, z)
+    c = scenario.controller
     u = cp.Variable(2)
     W = np.diag(c.cbf_qp.weights)
     limits = np.array([scenario.robot.v_max, scenario.robot.omega_max])
@@ -49,8 +62,9 @@ def test_osqp_solution_matches_cvxpy(scenario, seed, wheel_speed_max):
     )
     radii = obstacles.keep_out_radii(0.3, at=obstacles.stamp)
     u_nom = np.array([0.22, rng.uniform(-1, 1)])
-    solution = problem.solve(z, u_nom, obstacles, radii, 0.0)
-    expected, status = cvxpy_reference(z, u_nom, obstacles, radii, 0.0, scenario)
+    context = qp_context(scenario, obstacles, radii)
+    solution = problem.solve(context, z, u_nom)
+    expected, status = cvxpy_reference(z, u_nom, context, scenario)
     assert status == "optimal" and solution.success
     np.testing.assert_allclose(solution.command, expected, atol=1e-4)
 
@@ -58,9 +72,10 @@ def test_osqp_solution_matches_cvxpy(scenario, seed, wheel_speed_max):
 def test_lookahead_lets_the_filter_steer(scenario):
     # Head-on: at the centre (l = 0) omega does not enter the constraint, with l > 0 it does.
     z = np.array([0.0, 0.0, 0.0])
-    centres = np.array([[1.0, 0.0]])
-    A0, _ = linearised_dcbf_rows(z, centres, centres, np.array([0.45]), 0.1, 0.2, 0.0)
-    A1, _ = linearised_dcbf_rows(z + [0, 0.01, 0], centres, centres, np.array([0.45]), 0.1, 0.2, 0.1)
+    ahead = ObstacleList(0.0, (Obstacle(np.array([1.0, 0.0]), 0.15, np.zeros(2)),))
+    at_centre = SafetyContext(obstacles=ahead, radii=np.array([0.45]), t=0.0, dt=0.1, gamma=0.2, limits=scenario.robot)
+    A0, _ = linearised_dcbf_rows(at_centre, z)
+    A1, _ = linearised_dcbf_rows(dc.replace(at_centre, lookahead=0.1), z + [0, 0.01, 0])
     assert A0[0, 1] == 0.0 and A1[0, 1] != 0.0
 
 
@@ -93,7 +108,7 @@ def test_baseline_command_is_checked_with_its_own_barrier(scenario):
     d, _ = policy.step(0.0, z, reference, obstacles, memory=ControllerMemory())
     assert d.mode in ("qp", "fallback")
     radii = obstacles.keep_out_radii(0.3, 3.0, at=obstacles.stamp)
-    margin = dcbf_margins(z, d.command[None], obstacles, radii, 0.0, 0.1, 0.2, lookahead=0.1).min()
+    margin = qp_context(scenario, obstacles, radii).check(z, d.command[None]).residuals.min()
     assert margin >= -1e-6
 
 

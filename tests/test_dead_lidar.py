@@ -5,10 +5,21 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.config import RobotLimits, Workspace, load_scenario
-from drake_mpccbf.control.safety_check import blind_command
+from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.simulation import simulate
+
+
+def _blind_at(t: float, view: ObstacleList) -> SafetyContext:
+    """What a blind robot judges at time t [s] of its last ``view``: dt 0.1 s, the default input set."""
+    radii = view.keep_out_radii(0.3, 3.0, at=t)
+    return SafetyContext(obstacles=view, radii=radii, t=t, dt=0.1, gamma=0.2, limits=RobotLimits())
+
+
+def _grown(view: ObstacleList):
+    """The view's keep-out (T, M) [m] at times (T,) [s]: 0.3 m beyond r_obs plus 3 sigma, sigma growing with age."""
+    return lambda times: view.keep_out_radii(0.3, 3.0, at=times)
 
 
 def _dead_at(name: str, fail_s: float):
@@ -49,11 +60,10 @@ def test_a_blind_robot_in_a_movers_path_steps_off_it_rather_than_backing_into_a_
     z = np.array([-0.5, -0.5, np.pi / 4])  # facing the mover, the workspace corner (-1, -1) behind
     workspace = Workspace(x_min=-1.0, x_max=4.0, y_min=-1.0, y_max=4.0)
 
-    def radii(times):
-        return view.keep_out_radii(0.3, 3.0, at=times)
-
     def escape(plan_s):
-        return blind_command(z, view, radii, 30.0, 0.1, RobotLimits(), 30, workspace=workspace, plan_s=plan_s)
+        return _blind_at(30.0, view).blind_command(
+            z, steps=30, plan_s=plan_s, workspace=workspace, radii_at=_grown(view)
+        )
 
     turning, backing = escape(30.0), escape(0.0)
     assert turning.source == backing.source == "blind_escape"
@@ -70,8 +80,9 @@ def test_a_blind_escape_never_sends_a_command_that_leaves_the_workspace():
     for _ in range(300):
         z = np.r_[rng.uniform(-1.0, 4.0, 2), rng.uniform(-np.pi, np.pi)]
         z[rng.integers(2)] = rng.choice([-1.0, 4.0])  # on an edge
-        choice = blind_command(z, view, lambda times: view.keep_out_radii(0.3, 3.0, at=times), 20.0, 0.1,
-                               RobotLimits(), 30, workspace=workspace, plan_s=30.0)  # fmt: skip
+        choice = _blind_at(20.0, view).blind_command(
+            z, steps=30, plan_s=30.0, workspace=workspace, radii_at=_grown(view)
+        )
         after = unicycle_step(z, choice.command, 0.1)
         inside = workspace.x_min <= after[0] <= workspace.x_max and workspace.y_min <= after[1] <= workspace.y_max
         assert inside or choice.source == "stand_still", (z, choice)

@@ -343,7 +343,7 @@ def test_the_cbf_qp_solves_within_the_wheel_limit_and_the_fallback_searches_it(o
     """The QP's optimum is the weighted projection onto {DCBF rows} within the polygon (brute force on a fine
     grid), not the box's optimum scaled onto the polygon's edge (what clip alone would give)."""
     from drake_mpccbf.control.cbf_qp import CbfQpProblem, linearised_dcbf_rows
-    from drake_mpccbf.control.safety_check import input_grid
+    from drake_mpccbf.control.safety_check import SafetyContext, input_grid
     from drake_mpccbf.port_values import Obstacle, ObstacleList
 
     scenario = load_scenario("paper-static", ["robot.wheel_speed_max=0.2097", "controller.barrier=distance"])
@@ -352,12 +352,14 @@ def test_the_cbf_qp_solves_within_the_wheel_limit_and_the_fallback_searches_it(o
     z, u_nominal = np.zeros(3), np.array([0.22, 2.0])
     obstacles = ObstacleList(0.0, () if obstacle is None else (Obstacle(np.array(obstacle), 0.15, np.zeros(2)),))
     radii = np.full(len(obstacles), 0.15 + c.safety_margin)
-    solution = qp.solve(z, u_nominal, obstacles, radii, 0.0)
+    context = SafetyContext(
+        obstacles=obstacles, radii=radii, t=0.0, dt=c.dt, gamma=c.gamma, limits=robot, lookahead=c.cbf_qp.lookahead
+    )
+    solution = qp.solve(context, z, u_nominal)
     assert solution.success
     v, omega = np.meshgrid(np.linspace(-0.2097, 0.2097, 801), np.linspace(-2.62125, 2.62125, 801))
     grid = np.column_stack([v.ravel(), omega.ravel()])
-    centres = obstacles.predicted_centres(np.array([0.0, c.dt]))
-    A, b = linearised_dcbf_rows(z, centres[0], centres[1], radii, c.dt, c.gamma, c.cbf_qp.lookahead)
+    A, b = linearised_dcbf_rows(context, z)
     feasible = robot.contains(grid, tolerance=0.0) & np.all(grid @ A.T >= b, axis=1)
     assert 0 < feasible.sum() <= robot.contains(grid, tolerance=0.0).sum()
     weights = np.asarray(c.cbf_qp.weights)

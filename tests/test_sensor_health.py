@@ -8,7 +8,7 @@ from pydrake.systems.analysis import Simulator
 
 from drake_mpccbf.config import EstimatorConfig, LidarConfig, RobotLimits, SensorHealthConfig, Workspace, load_scenario
 from drake_mpccbf.control.policy import MpcCbfPolicy
-from drake_mpccbf.control.safety_check import blind_command
+from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.perception.health import judge_scan
 from drake_mpccbf.perception.lidar import simulate_scan
@@ -214,21 +214,15 @@ def test_estimates_age_with_the_controller_clock(policy):
 
 
 def test_a_blind_robot_escapes_an_obstacle_its_last_view_sees_coming():
-    charging = one(0.7, 0.0, 0.15, v=(-0.1, 0.0))  # keep-out 0.45 m: reaches the stopped robot in 2.5 s
-    choice = blind_command(
-        np.zeros(3), charging, np.array([0.45]), 0.0, 0.1, RobotLimits(), steps=30, workspace=None, plan_s=0.0
-    )
+    def last_view(view: ObstacleList) -> SafetyContext:  # its keep-out 0.45 m, held; dt 0.1 s
+        return SafetyContext(obstacles=view, radii=np.array([0.45]), t=0.0, dt=0.1, gamma=0.2, limits=RobotLimits())
+
+    charging = last_view(one(0.7, 0.0, 0.15, v=(-0.1, 0.0)))  # reaches the stopped robot in 2.5 s
+    choice = charging.blind_command(np.zeros(3), steps=30, plan_s=0.0, workspace=None)
     assert choice.source == "blind_escape" and choice.command[0] < 0  # backs away, along its heading
-    far = one(3.0, 0.0, 0.15, v=(-0.1, 0.0))
-    assert (
-        blind_command(
-            np.zeros(3), far, np.array([0.45]), 0.0, 0.1, RobotLimits(), steps=30, workspace=None, plan_s=0.0
-        ).source
-        == "stand_still"
-    )
-    never = blind_command(
-        np.zeros(3), charging, np.array([0.45]), 0.0, 0.1, RobotLimits(), steps=0, workspace=None, plan_s=0.0
-    )
+    far = last_view(one(3.0, 0.0, 0.15, v=(-0.1, 0.0)))
+    assert far.blind_command(np.zeros(3), steps=30, plan_s=0.0, workspace=None).source == "stand_still"
+    never = charging.blind_command(np.zeros(3), steps=0, plan_s=0.0, workspace=None)
     assert never.source == "stand_still"  # sensor_health.blind_escape_s: 0
 
 

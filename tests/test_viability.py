@@ -12,7 +12,10 @@ import pytest
 
 from drake_mpccbf.cli import check_arguments, main
 from drake_mpccbf.config import load_scenario
+from drake_mpccbf.control.safety_check import SafetyContext
+from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.robot.limits import RobotLimits
+from drake_mpccbf.robot.model import CommandResponse
 from drake_mpccbf.verification.invariance import INSIDE, OUTSIDE, kernel_class, one_step_feasible
 from drake_mpccbf.viability.build import discrete_margin
 from drake_mpccbf.viability.kernel import (
@@ -177,19 +180,27 @@ def test_input_grid_keeps_a_polygon_inside_itself():
 
 
 def test_one_step_infeasibility_is_decided_in_closed_form():
-    radius, gamma, dt = np.array([0.45]), 0.2, 0.1
+    def truth(velocity) -> SafetyContext:  # an obstacle at the origin, its keep-out 0.45 m; the robot at 0.22 m/s
+        obstacles = ObstacleList(0.0, (Obstacle(np.zeros(2), 0.15, np.array(velocity)),))
+        return SafetyContext(
+            obstacles=obstacles, radii=np.array([0.45]), t=0.0, dt=0.1, gamma=0.2, limits=RobotLimits()
+        )
+
     z = np.array([0.46, 0.0, 0.0])  # 1 cm outside the keep-out circle, facing away from the obstacle
-    static = np.zeros((1, 2))
-    assert one_step_feasible(z, static, static, radius, dt, gamma, 0.22)  # braking keeps h
-    charging_next = np.array([[0.05, 0.0]])  # it moves 5 cm toward the robot in one step; the robot 2.2 cm
-    assert not one_step_feasible(z, static, charging_next, radius, dt, gamma, 0.22)
+    assert one_step_feasible(truth([0.0, 0.0]), z)  # braking keeps h
+    charging = truth([0.5, 0.0])  # it moves 5 cm toward the robot in one step; the robot 2.2 cm
+    assert not one_step_feasible(charging, z)
     side = np.array([0.0, 0.46, 0.0])  # the robot facing across the obstacle's path cannot gain distance
-    assert not one_step_feasible(side, static, np.array([[0.0, 0.05]]), radius, dt, gamma, 0.22)
+    assert not one_step_feasible(truth([0.0, 0.5]), side)
+    # Facing the obstacle 1 cm out, braking keeps h; with a 0.2 s lag from 0.22 m/s forward the step's mean speed
+    # is at least 0.126 m/s whatever the command, and no command keeps it.
+    facing = np.array([0.46, 0.0, np.pi])
+    assert one_step_feasible(truth([0.0, 0.0]), facing)
+    lagged = dc.replace(truth([0.0, 0.0]), response=CommandResponse(np.array([0.22, 0.0]), 0.2))
+    assert not one_step_feasible(lagged, facing)
 
 
 def test_kernel_class_of_states(shipped):
-    from drake_mpccbf.port_values import Obstacle, ObstacleList
-
     far = ObstacleList(0.0, (Obstacle(np.array([3.0, 0.0]), 0.15, np.zeros(2)),))
     assert kernel_class(shipped, np.zeros(3), far, np.array([0.45]))[0] == INSIDE
     charging = ObstacleList(0.0, (Obstacle(np.array([0.5, 0.0]), 0.15, np.array([-0.45, 0.0])),))

@@ -10,6 +10,7 @@ from drake_mpccbf.barriers import dcbf_residual
 from drake_mpccbf.config import ScenarioError, load_scenario, parse_scenario
 from drake_mpccbf.control.cbf_qp import linearised_dcbf_rows
 from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem
+from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.robot.kinematics import unicycle_step
@@ -83,10 +84,18 @@ def test_every_solver_mode_keeps_the_viability_condition_on_its_first_step(solve
 def test_cbvf_qp_rows_steer_through_dV_dtheta():
     tables = load_tables(spec_for(load_scenario("paper-static").robot, 0.1))
     z = np.array([0.0, 0.0, 0.0])
-    centres = np.array([[0.0, -0.75]])  # 0.4 m/s toward the robot's side: where V depends on the heading
-    A, _ = linearised_dcbf_rows(
-        z, centres, centres + [0.0, 0.04], np.array([0.45]), 0.1, 0.2, 0.0, tables, np.array([[0.0, 0.4]])
+    # An obstacle coming at 0.4 m/s toward the robot's side: where V depends on the heading.
+    beside = Obstacle(np.array([0.0, -0.75]), 0.15, np.array([0.0, 0.4]))
+    context = SafetyContext(
+        obstacles=ObstacleList(0.0, (beside,)),
+        radii=np.array([0.45]),
+        t=0.0,
+        dt=0.1,
+        gamma=0.2,
+        limits=load_scenario("paper-static").robot,
+        kernel=tables,
     )
+    A, _ = linearised_dcbf_rows(context, z)
     assert A.shape == (1, 2) and abs(A[0, 1]) > 1e-5  # omega enters without a look-ahead point
 
 
@@ -96,16 +105,24 @@ def test_an_unknown_barrier_is_refused_with_its_key():
 
 
 def test_escape_search_finds_a_free_way_and_none_inside_a_closing_pincer():
-    limits = load_scenario("paper-static").robot
-    radii = np.array([0.45, 0.45])
-    far = np.array([[3.0, 3.0], [-3.0, -3.0]])
-    assert joint_escape_exists(np.zeros(3), 0.0, lambda t: np.broadcast_to(far, (len(t), 2, 2)), radii, limits, 0.1)
+    def truth(*obstacles: Obstacle) -> SafetyContext:
+        return SafetyContext(
+            obstacles=ObstacleList(0.0, obstacles),
+            radii=np.array([0.45, 0.45]),
+            t=0.0,
+            dt=0.1,
+            gamma=0.2,
+            limits=load_scenario("paper-static").robot,
+        )
 
-    def pincer(times):  # two obstacles closing on the robot from both sides at 0.4 m/s, faster than it
-        gap = np.maximum(0.5 - 0.4 * np.asarray(times), 0.0)[:, None]
-        return np.stack([np.hstack([gap, np.zeros_like(gap)]), np.hstack([-gap, np.zeros_like(gap)])], axis=1)
-
-    assert not joint_escape_exists(np.zeros(3), 0.0, pincer, radii, limits, 0.1)
+    far = truth(Obstacle(np.array([3.0, 3.0]), 0.15, np.zeros(2)), Obstacle(np.array([-3.0, -3.0]), 0.15, np.zeros(2)))
+    assert joint_escape_exists(far, np.zeros(3))
+    # Two obstacles closing on the robot from both sides at 0.4 m/s, faster than it: they meet on it at 1.25 s.
+    pincer = truth(
+        Obstacle(np.array([0.5, 0.0]), 0.15, np.array([-0.4, 0.0])),
+        Obstacle(np.array([-0.5, 0.0]), 0.15, np.array([0.4, 0.0])),
+    )
+    assert not joint_escape_exists(pincer, np.zeros(3))
 
 
 def test_mixed_family_has_touching_keep_outs_and_the_horizon_variant_only_where_asked():
@@ -226,13 +243,18 @@ def test_viability_one_step_feasibility_is_decided_on_a_dense_command_grid():
 
     scenario = load_scenario("paper-dynamic")
     obstacles = true_obstacles(scenario.obstacles, 0.0)
-    radii = keep_out_radii(obstacles, scenario.controller, obstacles.stamp)
-    centres = obstacles.predicted_centres(np.array([0.0, 0.1]))
-    tables = load_tables(spec_for(scenario.robot, 0.1))
+    truth = SafetyContext(
+        obstacles=obstacles,
+        radii=keep_out_radii(obstacles, scenario.controller, obstacles.stamp),
+        t=0.0,
+        dt=0.1,
+        gamma=scenario.controller.gamma,
+        limits=scenario.robot,
+        kernel=load_tables(spec_for(scenario.robot, 0.1)),
+    )
 
     def feasible(z):
-        return viability_step_feasible(tables, np.array(z), centres[0], centres[1], obstacles.velocities(), radii,
-                                       0.1, scenario.controller.gamma)  # fmt: skip
+        return viability_step_feasible(truth, np.array(z))
 
     assert not feasible([2.559691204749917, 3.1150383055558906, 1.4778656481845829])
     assert feasible([0.3, 0.3, 0.0])

@@ -39,11 +39,10 @@ import scipy.sparse as sp
 
 from drake_mpccbf.barriers import keep_out_barrier, keep_out_barrier_gradient, robust_dcbf_margin
 from drake_mpccbf.config.schema import ControllerConfig
-from drake_mpccbf.control.safety_check import lookahead_point
-from drake_mpccbf.port_values import ObstacleList
+from drake_mpccbf.control.safety_check import SafetyContext, lookahead_point
 from drake_mpccbf.robot.limits import RobotLimits
-from drake_mpccbf.robot.model import CommandResponse, ModelError, mean_weight
-from drake_mpccbf.viability.kernel import KernelTables, barrier_tables, viability_values
+from drake_mpccbf.robot.model import ModelError, mean_weight
+from drake_mpccbf.viability.kernel import viability_values
 
 
 @dc.dataclass(frozen=True)
@@ -56,28 +55,27 @@ class QpSolution:
     solve_time_s: float
 
 
-def linearised_dcbf_rows(
-    z: np.ndarray,
-    centres_now: np.ndarray,
-    centres_next: np.ndarray,
-    keep_out_radii: np.ndarray,
-    dt: float,
-    gamma: float,
-    lookahead: float,
-    kernel: KernelTables | None = None,
-    velocities: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The rows A u >= b of the linearised look-ahead DCBF: A (M, 2), b (M,).
+def linearised_dcbf_rows(context: SafetyContext, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rows A u >= b of the linearised look-ahead DCBF against each of the context's obstacles, taken at its t
+    and t + dt; with ``context.kernel`` the rows on V at the centre instead.
 
-    With ``kernel`` (and the obstacles' ``velocities`` (M, 2) [m/s]): the rows on V at the centre instead.
+    Args:
+      context: the step: its obstacles and keep-out radii, t, dt, gamma, look-ahead and barrier.
+      z: the pose at ``context.t``, shape (3,).
+
+    Returns:
+      A (M, 2) and b (M,) [m^2 on h; m on V].
     """
-    if kernel is not None:
-        now = viability_values(kernel, z[None], centres_now, velocities, keep_out_radii)
-        ahead = viability_values(kernel, z[None], centres_next, velocities, keep_out_radii)
+    centres_now, centres_next = context.obstacles.predicted_centres(np.array([context.t, context.t + context.dt]))
+    radii, dt, gamma, lookahead = context.radii, context.dt, context.gamma, context.lookahead
+    if context.kernel is not None:
+        velocities = context.obstacles.velocities()
+        now = viability_values(context.kernel, z[None], centres_now, velocities, radii)
+        ahead = viability_values(context.kernel, z[None], centres_next, velocities, radii)
         G = np.array([[np.cos(z[2]), 0.0], [np.sin(z[2]), 0.0], [0.0, 1.0]])
         return dt * ahead.gradient[0] @ G, (1.0 - gamma) * now.V[0] - ahead.V[0]
     p = lookahead_point(z, lookahead)
-    radii = keep_out_radii + lookahead
+    radii = radii + lookahead
     theta = z[2]
     J = np.array([[np.cos(theta), -lookahead * np.sin(theta)], [np.sin(theta), lookahead * np.cos(theta)]])
     A = dt * keep_out_barrier_gradient(p, centres_next) @ J
@@ -85,16 +83,31 @@ def linearised_dcbf_rows(
     return A, b
 
 
+def _robust_margins(context: SafetyContext, z: np.ndarray, error: ModelError) -> np.ndarray:
+    """What each row's right side grows by to keep (19) for every pose within the model's misses ``error``:
+    ``barriers.robust_dcbf_margin`` at the look-ahead point, with upper bounds on the step's relative motion
+    and the next distance, or V's spread (the CBVF-QP); shape (M,)."""
+    if context.kernel is not None:
+        return np.full(len(context.radii), float(error.viability_margin(context.kernel.lipschitz, context.gamma)))
+    lookahead, limits = context.lookahead, context.limits
+    centres_now = context.obstacles.predicted_centres(np.array([context.t, context.t + context.dt]))[0]
+    distance = np.linalg.norm(centres_now - lookahead_point(z, lookahead), axis=-1)
+    speeds = np.linalg.norm(context.obstacles.velocities(), axis=-1)
+    motion = context.dt * (limits.speed_max() + lookahead * limits.omega_max + speeds)
+    arrival_error, step_error = error.at_lookahead(lookahead)
+    return robust_dcbf_margin(
+        distance, motion, distance + motion, context.gamma, arrival_error=arrival_error, step_error=step_error
+    )
+
+
 class CbfQpProblem:
     """The QP above for up to ``max_obstacles`` obstacles, set up once."""
 
     def __init__(self, controller: ControllerConfig, limits: RobotLimits):
-        self.config = controller
         self.limits = limits
         M = controller.max_obstacles
         self._M = M
         self._W = np.asarray(controller.cbf_qp.weights, dtype=float)
-        self._kernel = barrier_tables(controller, limits)
         # A = [DCBF rows (M, 2); I (2, 2); the wheel limit G (W, 2)] in CSC with every entry stored, so the
         # pattern never changes when values do.
         G, g = limits.wheel_rows()
@@ -110,44 +123,39 @@ class CbfQpProblem:
         self._lower = np.r_[np.full(M, -np.inf), -self._u_max, np.full(W, -np.inf)]
         self._upper = np.r_[np.full(M, np.inf), self._u_max, g]
         self._solver = osqp.OSQP()
-        self._solver.setup(
-            P, np.zeros(2), A, self._lower, self._upper,
-            verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=False, warm_starting=True,
-        )  # fmt: skip
+        options = dict(verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=False, warm_starting=True)
+        self._solver.setup(P, np.zeros(2), A, self._lower, self._upper, **options)
 
     def solve(
-        self,
-        z: np.ndarray,
-        u_nominal: np.ndarray,
-        obstacles: ObstacleList,
-        keep_out_radii: np.ndarray,
-        t: float,
-        response: CommandResponse | None = None,
-        error: ModelError | None = None,
+        self, context: SafetyContext, z: np.ndarray, u_nominal: np.ndarray, *, error: ModelError | None = None
     ) -> QpSolution:
-        """The filtered command at pose z (3,) and time t [s] for the nominal input (2,).
+        """The filtered command: the nearest ``controller.max_obstacles`` obstacles' rows, constraining with
+        ``context.response`` (the velocity s as the command takes over, and the lag) the mean velocity the lag
+        lets through, (1 - b) u + b s (``model.mean_weight``), not u itself.
 
-        With ``response`` (the velocity s as the command takes over, and the lag) the rows constrain the mean
-        velocity the lag lets through, (1 - b) u + b s (``model.mean_weight``), not u itself; with ``error``
-        (the model's misses for any command) they keep (19) for every pose within them."""
-        c = self.config
-        M = self._M
-        nearest = obstacles.nearest(z, keep_out_radii, M)
-        centres = obstacles.predicted_centres(np.array([t, t + c.dt]))[:, nearest]
-        A_rows, b = linearised_dcbf_rows(
-            z, centres[0], centres[1], keep_out_radii[nearest], c.dt, c.gamma, c.cbf_qp.lookahead, self._kernel,
-            obstacles.velocities()[nearest],
-        )  # fmt: skip
-        if response is not None:
-            weight = mean_weight(response.lag_s, c.dt)
-            A_rows, b = (1.0 - weight) * A_rows, b - weight * A_rows @ response.velocity
+        Args:
+          context: the step judged: its obstacles and keep-out radii, t, dt, gamma, look-ahead, barrier and
+            response.
+          z: the pose at ``context.t``, shape (3,).
+          u_nominal: the input to filter, shape (2,) [m/s, rad/s].
+          error: the model's misses for any command: the rows then keep (19) for every pose within them.
+
+        Returns:
+          The solve's outcome and command.
+        """
+        near = context.nearest(z, self._M)
+        A_rows, b = linearised_dcbf_rows(near, z)
+        if near.response is not None:
+            weight = mean_weight(near.response.lag_s, near.dt)
+            A_rows, b = (1.0 - weight) * A_rows, b - weight * A_rows @ near.response.velocity
         if error is not None:
-            b = b + self._robust_margins(z, centres, keep_out_radii[nearest], obstacles.velocities()[nearest], error)
+            b = b + _robust_margins(near, z, error)
+        rows = len(b)
         data = self._A_data.copy()
-        data[: len(nearest)] = A_rows[:, 0]
-        data[self._omega_column : self._omega_column + len(nearest)] = A_rows[:, 1]
+        data[:rows] = A_rows[:, 0]
+        data[self._omega_column : self._omega_column + rows] = A_rows[:, 1]
         lower = self._lower.copy()
-        lower[: len(nearest)] = b
+        lower[:rows] = b
         start = time.perf_counter()
         self._solver.update(q=-2.0 * self._W * u_nominal, Ax=data, l=lower, u=self._upper)
         result = self._solver.solve(raise_error=False)  # a failed QP is handled by the fallback
@@ -156,22 +164,3 @@ class CbfQpProblem:
         success = status.startswith("solved") and "inaccurate" not in status
         command = self.limits.clip(result.x) if success else np.full(2, np.nan)
         return QpSolution(success, status, command, elapsed)
-
-    def _robust_margins(
-        self, z: np.ndarray, centres: np.ndarray, radii: np.ndarray, velocities: np.ndarray, error: ModelError
-    ) -> np.ndarray:
-        """What each row's right side grows by to keep (19) for every pose within the model's misses ``error``:
-        ``barriers.robust_dcbf_margin`` at the look-ahead point, with upper bounds on the step's relative motion
-        and the next distance (centres (2, M, 2) now and one dt later), or V's spread (the CBVF-QP)."""
-        c = self.config
-        if self._kernel is not None:
-            return np.full(len(radii), float(error.viability_margin(self._kernel.lipschitz, c.gamma)))
-        lookahead = c.cbf_qp.lookahead
-        distance = np.linalg.norm(centres[0] - lookahead_point(z, lookahead), axis=-1)
-        motion = c.dt * (
-            self.limits.speed_max() + lookahead * self.limits.omega_max + np.linalg.norm(velocities, axis=-1)
-        )
-        arrival_error, step_error = error.at_lookahead(lookahead)
-        return robust_dcbf_margin(
-            distance, motion, distance + motion, c.gamma, arrival_error=arrival_error, step_error=step_error
-        )

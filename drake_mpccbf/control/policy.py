@@ -16,7 +16,7 @@ import numpy as np
 from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.config.schema import ControllerConfig, Scenario
 from drake_mpccbf.control.cbf_qp import CbfQpProblem
-from drake_mpccbf.control.safety_check import blind_command, choose_fallback, one_step_check
+from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.controller_values import ControllerDiagnostics, ControllerMemory
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import MpcProblem, shifted_plan
@@ -107,7 +107,7 @@ class SafePolicy:
     """
 
     mode = "proposal"  # the diagnostics' mode when the proposal is sent
-    lookahead = 0.0  # where the barrier of the safety check is taken (see safety_check.dcbf_margins)
+    lookahead = 0.0  # where the barrier of the safety check is taken (see safety_check.SafetyContext)
     keeps_distance_rows = True  # the proposal meets (19) on h as well as on V (the MPC-CBF keeps h's rows)
 
     def __init__(self, scenario: Scenario):
@@ -222,6 +222,7 @@ class SafePolicy:
             return ControllerDiagnostics(time=t, pose=z, command=np.zeros(2), mode="waiting"), np.zeros((0, 2))
         radii = keep_out_radii(obstacles, config, t)
         proposal = self.propose(arrival, obstacles, radii, memory)
+        safety = self._safety_context(arrival, obstacles, radii)
         reference = arrival.reference
         common = dict(
             time=t,
@@ -234,11 +235,7 @@ class SafePolicy:
         )
         if proposal.command is not None:
             command = limits.clip(proposal.command)
-            error = None if arrival.error_of is None else arrival.error_of(command[None])
-            check = one_step_check(
-                arrival.z, command[None], obstacles, radii, arrival.t, config.dt, config.gamma, self.lookahead,
-                self.kernel, self.also_distance, arrival.response, error,
-            )  # fmt: skip
+            check = safety.check(arrival.z, command[None])
             margin = float(check.margins[0])
             if check.passes[0]:
                 accepted = ControllerDiagnostics(
@@ -251,11 +248,9 @@ class SafePolicy:
         else:
             reason = f"solver returned {proposal.solver_status}"
         remaining = memory.planned_inputs[1:]
-        choice = choose_fallback(
-            arrival.z, remaining[0] if len(remaining) else None, reference.inputs[0], obstacles, radii, arrival.t,
-            config.dt, config.gamma, limits, self.lookahead, self.kernel, self.also_distance, arrival.response,
-            arrival.error_of,
-        )  # fmt: skip
+        choice = safety.fallback(
+            arrival.z, shifted_plan=remaining[0] if len(remaining) else None, reference_input=reference.inputs[0]
+        )
         fallback = ControllerDiagnostics(
             command=choice.command,
             mode="fallback",
@@ -269,8 +264,8 @@ class SafePolicy:
     def _blind_step(
         self, t: float, z: np.ndarray, arrival: Arrival, last_view: ObstacleList, reason: str
     ) -> ControllerDiagnostics:
-        """Stand still, or escape an obstacle the last view sees coming (safety_check.blind_command), judged at
-        ``arrival``."""
+        """Stand still, or escape an obstacle the last view sees coming (``SafetyContext.blind_command``), judged
+        at ``arrival``."""
         if not last_view.observed:
             return ControllerDiagnostics(
                 time=t, pose=z, command=np.zeros(2), mode="blind", fallback_source="stand_still",
@@ -282,15 +277,33 @@ class SafePolicy:
         def radii_at(times: np.ndarray) -> np.ndarray:  # (T, M): the keep-out grows with the view's age
             return last_view.keep_out_radii(config.safety_margin, config.uncertainty_sigmas, at=times)
 
-        choice = blind_command(
-            arrival.z, last_view, radii_at, arrival.t, config.dt, self.scenario.robot, steps, arrival.response,
-            workspace=self.scenario.workspace, plan_s=BLIND_PLAN_S,
-        )  # fmt: skip
-        h = keep_out_barrier(z[:2], last_view.centres(), keep_out_radii(last_view, config, t))
+        safety = self._safety_context(arrival, last_view, keep_out_radii(last_view, config, t))
+        choice = safety.blind_command(
+            arrival.z, steps=steps, plan_s=BLIND_PLAN_S, workspace=self.scenario.workspace, radii_at=radii_at
+        )
+        h = keep_out_barrier(z[:2], last_view.centres(), safety.radii)
         return ControllerDiagnostics(
             time=t, pose=z, command=choice.command, mode="blind", dcbf_margin=choice.margin, h=h,
             fallback_source=choice.source, fallback_reason=reason,
         )  # fmt: skip
+
+    def _safety_context(self, arrival: Arrival, obstacles: ObstacleList, radii: np.ndarray) -> SafetyContext:
+        """What the step's safety judgements share: ``obstacles`` with keep-out radii ``radii`` (M,) [m], judged
+        at ``arrival`` with this policy's barrier, its look-ahead and the model's response and misses."""
+        config = self.scenario.controller
+        return SafetyContext(
+            obstacles=obstacles,
+            radii=radii,
+            t=arrival.t,
+            dt=config.dt,
+            gamma=config.gamma,
+            limits=self.scenario.robot,
+            lookahead=self.lookahead,
+            kernel=self.kernel,
+            also_distance=self.also_distance,
+            response=arrival.response,
+            error_of=arrival.error_of,
+        )
 
 
 def _non_finite_input(t: float, z: np.ndarray, arrival: Arrival) -> str:
@@ -371,9 +384,8 @@ class CbfQpPolicy(SafePolicy):
         self.lookahead = scenario.controller.cbf_qp.lookahead
 
     def propose(self, arrival, obstacles, radii, memory) -> Proposal:
-        solution = self.problem.solve(
-            arrival.z, arrival.reference.inputs[0], obstacles, radii, arrival.t, arrival.response, arrival.worst_error
-        )
+        safety = self._safety_context(arrival, obstacles, radii)
+        solution = self.problem.solve(safety, arrival.z, arrival.reference.inputs[0], error=arrival.worst_error)
         return Proposal(
             command=solution.command if solution.success else None,
             solver_status=solution.status,

@@ -1,4 +1,4 @@
-"""The one-step safety check every command passes, and the safe fallback.
+"""The one-step safety check every command passes, and the safe fallback, judged in one ``SafetyContext``.
 
 No command leaves the controller unchecked: the command u for pose z is
 propagated one step with the plant model (with ``controller.response``, from
@@ -24,6 +24,10 @@ greedy policy, whose sampled rollouts stay safe from inside the kernel. A
 controller that keeps the distance rows beside V's (the MPC-CBF) checks (19)
 on h as well (``also_distance``): its command then keeps both promises, the
 distance barrier's and the kernel's, wherever some candidate can.
+
+What every judgement of one control step shares (the obstacles and their keep-out radii, the time and pose
+judged, the step, gamma, the input set, the barrier, the response and the model error) is one
+``SafetyContext``, made once per step; the judgements are its methods.
 """
 
 from __future__ import annotations
@@ -70,125 +74,9 @@ def held_command_poses(
     return np.array(poses)
 
 
-def held_command_barriers(
-    z: np.ndarray,
-    commands: np.ndarray,
-    obstacles: ObstacleList,
-    keep_out_radii: np.ndarray,
-    t: float,
-    dt: float,
-    steps: int,
-    lookahead: float = 0.0,
-    kernel: KernelTables | None = None,
-    response: CommandResponse | None = None,
-) -> np.ndarray:
-    """The barrier against each obstacle while each command (C, 2) is held from pose z (3,) at time t [s].
-
-    ``keep_out_radii``: (M,) [m], or (steps + 1, M), one row per step (an estimate's keep-out grows with its age).
-    Returns shape (steps + 1, C, M): row k is the barrier after k steps of dt, the obstacles predicted there;
-    h [m^2], or with ``kernel`` the viability value V [m]. With ``lookahead`` l > 0 the distance barrier is
-    taken at the look-ahead point with radius r + l (the CBF-QP baseline's barrier; it implies h >= 0 at the
-    centre). ``response``: see ``held_command_poses``.
-    """
-    poses = held_command_poses(z, commands, dt, steps, response)
-    centres = obstacles.predicted_centres(t + dt * np.arange(steps + 1))  # (steps + 1, M, 2)
-    return _barriers_along(poses, centres, obstacles, keep_out_radii, lookahead, kernel)
-
-
-def _barriers_along(
-    poses: np.ndarray,
-    centres: np.ndarray,
-    obstacles: ObstacleList,
-    keep_out_radii: np.ndarray,
-    lookahead: float,
-    kernel: KernelTables | None,
-) -> np.ndarray:
-    """``held_command_barriers`` for the poses (K + 1, C, 3) it holds and the centres (K + 1, M, 2) then."""
-    velocities = obstacles.velocities()
-
-    radii = np.asarray(keep_out_radii, dtype=float)
-
-    def barrier(states: np.ndarray, k: int) -> np.ndarray:
-        radius = radii if radii.ndim == 1 else radii[k]
-        if kernel is not None:
-            return viability_values(kernel, states, centres[k], velocities, radius).V
-        point = lookahead_point(states, lookahead)[:, None]
-        return keep_out_barrier(point, centres[k][None], radius + lookahead)
-
-    shape = (poses.shape[1], len(obstacles))
-    h = [np.broadcast_to(barrier(poses[0][:1], 0), shape)]  # every candidate starts at the one pose z
-    h.extend(barrier(poses[k], k) for k in range(1, len(poses)))
-    return np.array(h)
-
-
-def _robust_margins(
-    poses: np.ndarray,
-    centres: np.ndarray,
-    gamma: float,
-    error: ModelError,
-    lookahead: float,
-    kernel: KernelTables | None,
-) -> np.ndarray:
-    """What each command's (19) residual (C, M) must exceed for it to hold for every pose the model may miss by
-    ``error`` (one bound per command, ``ErrorModel.bounds``) [m^2; m on V], for the poses (2, C, 3) now and one
-    step later and the centres (2, M, 2) then: ``barriers.robust_dcbf_margin`` at the barrier's point (the
-    look-ahead point misses by l times the heading's miss more), or with ``kernel`` V's spread."""
-    shape = (poses.shape[1], centres.shape[1])
-    if kernel is not None:
-        margin = np.asarray(error.viability_margin(kernel.lipschitz, gamma), dtype=float)
-        return np.broadcast_to(margin.reshape(-1, 1) if margin.ndim else margin, shape)
-    now, later = (lookahead_point(poses[k], lookahead)[:, None] for k in (0, 1))  # (C, 1, 2)
-    arrival, step = (np.reshape(miss, (-1, 1)) for miss in error.at_lookahead(lookahead))
-    return robust_dcbf_margin(
-        np.linalg.norm(now - centres[0][None], axis=-1),
-        np.linalg.norm((later - now) - (centres[1] - centres[0])[None], axis=-1),
-        np.linalg.norm(later - centres[1][None], axis=-1),
-        gamma,
-        arrival_error=arrival,
-        step_error=step,
-    )
-
-
-def _one_step(
-    poses: np.ndarray,
-    centres: np.ndarray,
-    obstacles: ObstacleList,
-    keep_out_radii: np.ndarray,
-    gamma: float,
-    lookahead: float,
-    kernel: KernelTables | None,
-    error: ModelError | None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The barrier (2, C, M) and (19)'s residual (C, M), less ``_robust_margins`` with ``error``, for the poses
-    (2, C, 3) and centres (2, M, 2) now and one step later."""
-    barrier = _barriers_along(poses, centres, obstacles, keep_out_radii, lookahead, kernel)
-    residual = dcbf_residual(barrier[0], barrier[1], gamma)
-    if error is not None:
-        residual = residual - _robust_margins(poses, centres, gamma, error, lookahead, kernel)
-    return barrier, residual
-
-
-def dcbf_margins(
-    z: np.ndarray,
-    commands: np.ndarray,
-    obstacles: ObstacleList,
-    keep_out_radii: np.ndarray,
-    t: float,
-    dt: float,
-    gamma: float,
-    lookahead: float = 0.0,
-    kernel: KernelTables | None = None,
-    response: CommandResponse | None = None,
-    error: ModelError | None = None,
-) -> np.ndarray:
-    """DCBF residual of each command (C, 2) at pose z (3,) against each obstacle -> (C, M) [m^2, or m on V].
-
-    ``lookahead``, ``kernel``, ``response``: see ``held_command_barriers``; with ``error``, what is left for the
-    worst pose the model may miss (``one_step_check``).
-    """
-    poses = held_command_poses(z, commands, dt, 1, response)
-    centres = obstacles.predicted_centres(np.array([t, t + dt]))
-    return _one_step(poses, centres, obstacles, keep_out_radii, gamma, lookahead, kernel, error)[1]
+def worst_margin(margins: np.ndarray) -> np.ndarray:
+    """Worst case over obstacles of (C, M) margins -> (C,); +inf with no obstacle."""
+    return margins.min(axis=1, initial=np.inf)
 
 
 @dc.dataclass(frozen=True)
@@ -214,59 +102,6 @@ class OneStepCheck:
         return worst_margin(self.residuals)
 
 
-def one_step_check(
-    z: np.ndarray,
-    commands: np.ndarray,
-    obstacles: ObstacleList,
-    keep_out_radii: np.ndarray,
-    t: float,
-    dt: float,
-    gamma: float,
-    lookahead: float = 0.0,
-    kernel: KernelTables | None = None,
-    also_distance: bool = False,
-    response: CommandResponse | None = None,
-    error: ModelError | None = None,
-) -> OneStepCheck:
-    """Check (19) for each command (C, 2) at pose z (3,): on h, or with ``kernel`` on V, and with ``kernel``
-    and ``also_distance`` on h too (a controller that keeps h's rows beside V's). See ``held_command_barriers``;
-    with ``error`` (one bound per command) the residuals are what is left after ``_robust_margins``: (19) for
-    every pose the model may miss."""
-    poses = held_command_poses(z, commands, dt, 1, response)  # once, for V, h and the bound alike
-    centres = obstacles.predicted_centres(np.array([t, t + dt]))
-    barrier, residuals = _one_step(poses, centres, obstacles, keep_out_radii, gamma, lookahead, kernel, error)
-    passes_barrier = worst_margin(residuals) >= -DCBF_TOLERANCE
-    passes = passes_barrier
-    if kernel is not None and also_distance:
-        _, on_h = _one_step(poses, centres, obstacles, keep_out_radii, gamma, lookahead, None, error)
-        passes = passes_barrier & (worst_margin(on_h) >= -DCBF_TOLERANCE)
-    return OneStepCheck(barrier, residuals, passes, passes_barrier)
-
-
-def worst_margin(margins: np.ndarray) -> np.ndarray:
-    """Worst case over obstacles of (C, M) margins -> (C,); +inf with no obstacle."""
-    return margins.min(axis=1, initial=np.inf)
-
-
-def escape_penetration(
-    z: np.ndarray,
-    commands: np.ndarray,
-    obstacles: ObstacleList,
-    keep_out_radii: np.ndarray,
-    t: float,
-    dt: float,
-    lookahead: float = 0.0,
-    steps: int = ESCAPE_STEPS,
-    response: CommandResponse | None = None,
-) -> np.ndarray:
-    """How deep each command (C, 2), held for ``steps`` steps from pose z (3,), gets into the keep-out circles.
-
-    Returns the deepest -h over the steps, at least 0, summed over obstacles, shape (C,) [m^2].
-    """
-    h = held_command_barriers(z, commands, obstacles, keep_out_radii, t, dt, steps, lookahead, response=response)
-    return np.maximum(-h[1:], 0.0).max(axis=0).sum(axis=1)
-
-
 @dc.dataclass(frozen=True)
 class FallbackChoice:
     """The command chosen when the MPC's own command cannot be sent."""
@@ -274,6 +109,293 @@ class FallbackChoice:
     command: np.ndarray  # (2,) [m/s, rad/s]
     source: str  # "shifted_plan", "brake", "grid", "least_unsafe" or (viability) "max_viability"
     margin: float  # worst DCBF residual of the command [m^2; m on V]
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class SafetyContext:
+    """What every safety judgement of one control step shares, with the judgements as methods.
+
+    ``SafePolicy`` makes one per step, for the pose and time its command takes over; ``verify`` makes one of the
+    ground truth.
+
+    Attributes:
+      obstacles: the obstacles judged against, predicted at constant velocity from their stamp.
+      radii: their keep-out radii, shape (M,) [m].
+      t: the time of the pose judged [s]: when the command takes over.
+      dt: the step [s].
+      gamma: the decay rate of the discrete CBF condition (19).
+      limits: the input set.
+      lookahead: the distance barrier is taken l [m] ahead of the robot's centre, with radius r + l (the
+        CBF-QP baseline's barrier; it implies h >= 0 at the centre); 0: at the centre.
+      kernel: the viability kernel's tables: the barrier is V [m] instead of h [m^2]; None: h.
+      also_distance: with ``kernel``, a command passes only if (19) holds on h as well (a controller that keeps
+        h's rows beside V's).
+      response: the robot's velocity as the command takes over, and its lag (None: eq. (1), the command at
+        once); the poses judged follow it (``held_command_poses``).
+      error_of: the model's misses for candidate commands (C, 2) (``ErrorModel.bounds``), within which (19)
+        must hold for every pose; None: the model is exact.
+    """
+
+    obstacles: ObstacleList
+    radii: np.ndarray
+    t: float
+    dt: float
+    gamma: float
+    limits: RobotLimits
+    lookahead: float = 0.0
+    kernel: KernelTables | None = None
+    also_distance: bool = False
+    response: CommandResponse | None = None
+    error_of: typing.Callable[[np.ndarray], ModelError] | None = None
+
+    def __post_init__(self) -> None:
+        radii = np.asarray(self.radii, dtype=float)
+        if radii.shape != (len(self.obstacles),):
+            raise ValueError(f"SafetyContext.radii has shape {radii.shape} for {len(self.obstacles)} obstacles")
+        object.__setattr__(self, "radii", radii)
+
+    def nearest(self, z: np.ndarray, count: int) -> SafetyContext:
+        """This context with only the ``count`` obstacles whose keep-out circles are nearest pose z.
+
+        Args:
+          z: the pose, shape (3,) (its position counts).
+          count: how many obstacles to keep.
+
+        Returns:
+          The context, its obstacles and radii nearest first.
+        """
+        slots = self.obstacles.nearest(z, self.radii, count)
+        kept = dc.replace(self.obstacles, obstacles=tuple(self.obstacles.obstacles[i] for i in slots))
+        return dc.replace(self, obstacles=kept, radii=self.radii[slots])
+
+    def check(self, z: np.ndarray, commands: np.ndarray) -> OneStepCheck:
+        """Check (19) for each command at pose z: on h, or with ``kernel`` on V, and with ``kernel`` and
+        ``also_distance`` on h too. With ``error_of`` the residuals are what is left after the margins the model's
+        misses for these commands ask (``_robust_margins``): (19) for every pose the model may miss.
+
+        Args:
+          z: the pose when the commands take over, shape (3,).
+          commands: the candidate commands [v, omega], shape (C, 2) [m/s, rad/s].
+
+        Returns:
+          The barrier, residuals and verdicts per command.
+        """
+        poses = held_command_poses(z, commands, self.dt, 1, self.response)  # once, for V, h and the bound alike
+        centres = self.obstacles.predicted_centres(np.array([self.t, self.t + self.dt]))
+        error = None if self.error_of is None else self.error_of(commands)
+        barrier, residuals = self._one_step(poses, centres, error, self.kernel)
+        passes_barrier = worst_margin(residuals) >= -DCBF_TOLERANCE
+        passes = passes_barrier
+        if self.kernel is not None and self.also_distance:
+            _, on_h = self._one_step(poses, centres, error, None)
+            passes = passes_barrier & (worst_margin(on_h) >= -DCBF_TOLERANCE)
+        return OneStepCheck(barrier, residuals, passes, passes_barrier)
+
+    def barriers_held(self, z: np.ndarray, commands: np.ndarray, *, steps: int) -> np.ndarray:
+        """The distance barrier h against each obstacle while each command is held from pose z, the obstacles
+        predicted at each step; taken at the look-ahead point with radius r + l (``lookahead``), the kernel's V
+        aside.
+
+        Args:
+          z: the pose at ``t``, shape (3,).
+          commands: the commands held, shape (C, 2) [m/s, rad/s].
+          steps: how many steps of dt they are held.
+
+        Returns:
+          h [m^2], shape (steps + 1, C, M): row k after k steps.
+        """
+        poses = held_command_poses(z, commands, self.dt, steps, self.response)
+        centres = self.obstacles.predicted_centres(self.t + self.dt * np.arange(steps + 1))  # (steps + 1, M, 2)
+        return self._barriers(poses, centres, None)
+
+    def escape_penetration(self, z: np.ndarray, commands: np.ndarray, *, steps: int = ESCAPE_STEPS) -> np.ndarray:
+        """How deep each command, held from pose z, gets into the keep-out circles.
+
+        Args:
+          z: the pose at ``t``, shape (3,).
+          commands: the commands held, shape (C, 2) [m/s, rad/s].
+          steps: how many steps of dt they are held.
+
+        Returns:
+          The deepest -h over the steps, at least 0, summed over obstacles, shape (C,) [m^2].
+        """
+        h = self.barriers_held(z, commands, steps=steps)
+        return np.maximum(-h[1:], 0.0).max(axis=0).sum(axis=1)
+
+    def fallback(
+        self, z: np.ndarray, *, shifted_plan: np.ndarray | None, reference_input: np.ndarray
+    ) -> FallbackChoice:
+        """The first safe command at pose z among the candidates (see the module docstring); with ``kernel``
+        and ``also_distance``, safe means (19) holds on V and on h.
+
+        Args:
+          z: the pose at ``t``, shape (3,).
+          shifted_plan: the shifted previous plan's first input, shape (2,), the first candidate (None: no plan).
+          reference_input: the planner's input, shape (2,): the grid is tried nearest it first.
+
+        Returns:
+          The command, where it came from and its worst residual.
+        """
+        limits = self.limits
+        named = [("brake", np.zeros(2))]
+        if shifted_plan is not None:
+            named.insert(0, ("shifted_plan", limits.clip(shifted_plan)))
+        grid = input_grid(limits)
+        scale = np.array([limits.v_max, limits.omega_max])
+        grid = grid[np.argsort(np.linalg.norm((grid - reference_input) / scale, axis=1), kind="stable")]
+        commands = np.vstack([u for _, u in named] + [grid])
+        sources = [name for name, _ in named] + ["grid"] * len(grid)
+        check = self.check(z, commands)
+        margins = check.margins
+        safe = np.flatnonzero(check.passes)
+        if len(safe):
+            i = int(safe[0])
+            return FallbackChoice(commands[i], sources[i], float(margins[i]))
+        if self.kernel is not None:  # the kernel's greedy policy: the largest worst V one step later
+            i = int(np.argmax(check.barrier[1].min(axis=1, initial=np.inf)))
+            return FallbackChoice(commands[i], "max_viability", float(margins[i]))
+        depth = self.escape_penetration(z, commands)
+        violation = np.sum(np.maximum(-check.residuals, 0.0), axis=1)
+        i = int(np.lexsort((violation, depth))[0])
+        return FallbackChoice(commands[i], "least_unsafe", float(margins[i]))
+
+    def blind_command(
+        self,
+        z: np.ndarray,
+        *,
+        steps: int,
+        plan_s: float,
+        workspace: Workspace | None,
+        radii_at: typing.Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> FallbackChoice:
+        """What a robot that cannot trust its sensor sends: stand still, unless its last view (``obstacles``)
+        says that is unsafe.
+
+        Space the sensor no longer sees is unknown, so standing still is the one command whose safety does not
+        depend on it. Only when the last view (its obstacles predicted ``steps`` steps of dt ahead; 0: never) has
+        an obstacle reaching the stopped robot's keep-out does the robot move ("blind_escape"; else
+        "stand_still"). The candidates: each grid command held, and a turn in place to one of
+        ``_HARBOUR_HEADINGS`` headings followed by driving straight (the turns let the robot step off a mover's
+        path sideways, which no command held for long does). With a workspace a candidate whose first step leaves
+        it is dropped, and the others are judged as stopping where they would leave it: a blind robot does not
+        flee into space nobody said was free. They are judged every dt over the ``steps`` steps, then every
+        ``_PLAN_SAMPLE_S`` up to ``plan_s``, on exact arcs of eq. (1) (``response`` aside). The one sent keeps
+        the largest clearance from the obstacles' predicted mean paths over all of that (keep-out radii as at
+        ``t``, to the centimetre), then enters a grown keep-out circle last within the ``steps``, then has the
+        least penetration summed over them (once inside, every path's deepest point is now), then moves least.
+        The grown keep-out says when to move; the mean paths say where to: off a mover's path rather than back
+        along it into a corner it also reaches, and never across it to be behind it later.
+
+        Args:
+          z: the pose at ``t``, shape (3,).
+          steps: the trigger horizon, in steps of dt (0: never move).
+          plan_s: how far ahead the escapes are ranked [s] (0: the ``steps`` only).
+          workspace: the box the robot must stay in (None: anywhere).
+          radii_at: the keep-out radii (T, M) [m] at times (T,) [s]: the last view's keep-out grown with its age
+            (``ObstacleList.keep_out_radii``), so an obstacle that may have drifted from where it was last seen
+            counts as coming; None: ``radii`` at every time.
+
+        Returns:
+          The command, "stand_still" or "blind_escape", and its one-step residual with gamma 1 [m^2].
+        """
+        keep_out = self._radii_held if radii_at is None else radii_at
+        last_view, t, dt, limits = self.obstacles, self.t, self.dt, self.limits
+        stay = held_command_poses(z, np.zeros((1, 2)), dt, max(steps, 1), self.response)  # (K + 1, 1, 3), braking
+        times = t + dt * np.arange(len(stay))
+        h_stay = _distance_barriers(stay[..., :2], last_view.predicted_centres(times), keep_out(times))
+        standing = FallbackChoice(
+            np.zeros(2), "stand_still", float(worst_margin(dcbf_residual(h_stay[0], h_stay[1], 1.0))[0])
+        )
+        if np.maximum(-h_stay[1 : steps + 1], 0.0).sum() <= 0:
+            return standing
+        held = input_grid(limits)
+        rate, speed = _turn_rate_and_speed(limits)
+        headings, turns = _harbour_headings(z)
+        firsts = np.vstack([np.zeros(2), held, _turn_commands(turns, rate, speed, dt)])
+        leads = np.unique(
+            np.r_[dt * np.arange(1, max(steps, 1) + 1), np.arange(_PLAN_SAMPLE_S, plan_s + 1e-9, _PLAN_SAMPLE_S)]
+        )
+        at_rest = np.broadcast_to(stay[-1], (len(leads), 1, 3))  # standing still is judged at rest
+        poses = np.concatenate(
+            [at_rest, _arc_poses(z, held, leads), _turn_then_drive(z, headings, turns, rate, speed, leads)], axis=1
+        )  # (T, C, 3)
+        allowed = np.ones(len(firsts), dtype=bool)
+        if workspace is not None:
+            first_step = unicycle_step(np.broadcast_to(z, firsts.shape[:1] + (3,)), firsts, dt)  # eq. (1), the plant
+            allowed = _inside(first_step, workspace)
+            allowed[0] = True
+            poses = _stopped_at_the_edge(np.concatenate([np.broadcast_to(z, (1, len(firsts), 3)), poses]), workspace)
+            poses = poses[1:]
+        centres, radii = last_view.predicted_centres(t + leads), keep_out(t + leads)
+        h = _distance_barriers(poses[..., :2], centres, radii)  # (T, C, M), the grown keep-out
+        soon = leads <= steps * dt + 1e-9
+        entered = (h[soon] < 0).any(axis=2)
+        entry = np.where(entered.any(axis=0), np.argmax(entered, axis=0), soon.sum())  # first sample inside, per C
+        penetration = np.maximum(-h[soon], 0.0).sum(axis=(0, 2))
+        gap = np.linalg.norm(poses[:, :, None, :2] - centres[:, None], axis=-1) - keep_out(np.array([t]))[0]
+        clearance = np.round(gap.min(axis=(0, 2)), 2)  # from the mean paths, to the centimetre: ties go to less travel
+        clearance[~allowed] = -np.inf
+        travel = np.linalg.norm(poses[-1, :, :2] - z[:2], axis=1)
+        i = int(np.lexsort((travel, penetration, -entry, -clearance))[0])
+        if i == 0:
+            return standing
+        one_step = _arc_poses(z, firsts[i : i + 1], leads[:1])  # the command sent, one step on: not stopped at an edge
+        h_one = _distance_barriers(one_step[..., :2], centres[:1], radii[:1])
+        margin = float(worst_margin(dcbf_residual(h_stay[0], h_one[0], 1.0))[0])
+        return FallbackChoice(firsts[i], "blind_escape", margin)
+
+    def _radii_held(self, times: np.ndarray) -> np.ndarray:
+        """``radii`` at each of the times (T,) [s]: (T, M) [m]."""
+        return np.broadcast_to(self.radii, (len(times), len(self.obstacles)))
+
+    def _barriers(self, poses: np.ndarray, centres: np.ndarray, kernel: KernelTables | None) -> np.ndarray:
+        """The barrier (K + 1, C, M) of the poses (K + 1, C, 3) against the centres (K + 1, M, 2) then: h at the
+        barrier's point (``lookahead``) [m^2], or with ``kernel`` V [m]."""
+        velocities = self.obstacles.velocities()
+
+        def barrier(states: np.ndarray, k: int) -> np.ndarray:
+            if kernel is not None:
+                return viability_values(kernel, states, centres[k], velocities, self.radii).V
+            point = lookahead_point(states, self.lookahead)[:, None]
+            return keep_out_barrier(point, centres[k][None], self.radii + self.lookahead)
+
+        shape = (poses.shape[1], len(self.obstacles))
+        h = [np.broadcast_to(barrier(poses[0][:1], 0), shape)]  # every candidate starts at the one pose z
+        h.extend(barrier(poses[k], k) for k in range(1, len(poses)))
+        return np.array(h)
+
+    def _robust_margins(
+        self, poses: np.ndarray, centres: np.ndarray, error: ModelError, kernel: KernelTables | None
+    ) -> np.ndarray:
+        """What each command's (19) residual (C, M) must exceed for it to hold for every pose the model may miss
+        by ``error`` (one bound per command, ``ErrorModel.bounds``) [m^2; m on V], for the poses (2, C, 3) now
+        and one step later and the centres (2, M, 2) then: ``barriers.robust_dcbf_margin`` at the barrier's
+        point (the look-ahead point misses by l times the heading's miss more), or with ``kernel`` V's spread."""
+        shape = (poses.shape[1], centres.shape[1])
+        if kernel is not None:
+            margin = np.asarray(error.viability_margin(kernel.lipschitz, self.gamma), dtype=float)
+            return np.broadcast_to(margin.reshape(-1, 1) if margin.ndim else margin, shape)
+        now, later = (lookahead_point(poses[k], self.lookahead)[:, None] for k in (0, 1))  # (C, 1, 2)
+        arrival, step = (np.reshape(miss, (-1, 1)) for miss in error.at_lookahead(self.lookahead))
+        return robust_dcbf_margin(
+            np.linalg.norm(now - centres[0][None], axis=-1),
+            np.linalg.norm((later - now) - (centres[1] - centres[0])[None], axis=-1),
+            np.linalg.norm(later - centres[1][None], axis=-1),
+            self.gamma,
+            arrival_error=arrival,
+            step_error=step,
+        )
+
+    def _one_step(
+        self, poses: np.ndarray, centres: np.ndarray, error: ModelError | None, kernel: KernelTables | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The barrier (2, C, M) and (19)'s residual (C, M), less ``_robust_margins`` with ``error``, for the
+        poses (2, C, 3) and centres (2, M, 2) now and one step later; on V with ``kernel``, else on h."""
+        barrier = self._barriers(poses, centres, kernel)
+        residual = dcbf_residual(barrier[0], barrier[1], self.gamma)
+        if error is not None:
+            residual = residual - self._robust_margins(poses, centres, error, kernel)
+        return barrier, residual
 
 
 def input_grid(limits: RobotLimits) -> np.ndarray:
@@ -295,87 +417,6 @@ def input_grid(limits: RobotLimits) -> np.ndarray:
     grid = grid[limits.contains(grid)]
     new = ~np.any(np.all(np.abs(vertices[:, None] - grid[None]) < 1e-12, axis=2), axis=1)  # vertices off the grid
     return np.vstack([grid, vertices[new]])
-
-
-def blind_command(
-    z: np.ndarray,
-    last_view: ObstacleList,
-    keep_out_radii: np.ndarray | typing.Callable[[np.ndarray], np.ndarray],
-    t: float,
-    dt: float,
-    limits: RobotLimits,
-    steps: int,
-    response: CommandResponse | None = None,
-    *,
-    workspace: Workspace | None,
-    plan_s: float,
-) -> FallbackChoice:
-    """What a robot that cannot trust its sensor sends: stand still, unless the last view says that is unsafe.
-
-    Space the sensor no longer sees is unknown, so standing still is the one command whose safety does not
-    depend on it. Only when the last view (its obstacles predicted ``steps`` steps of dt ahead; 0: never) has an
-    obstacle reaching the stopped robot's keep-out does the robot move ("blind_escape"; else "stand_still").
-    The candidates: each grid command held, and a turn in place to one of ``_HARBOUR_HEADINGS`` headings
-    followed by driving straight (the turns let the robot step off a mover's path sideways, which no command
-    held for long does). With ``workspace`` (None: anywhere) a candidate whose first step leaves it is dropped,
-    and the others are judged as stopping where they would leave it: a blind robot does not flee into space
-    nobody said was free. They are judged every dt over the ``steps`` steps, then every ``_PLAN_SAMPLE_S`` up to
-    ``plan_s`` seconds (0: the ``steps`` only), on exact arcs of eq. (1) (``response`` aside). The one sent keeps
-    the largest clearance from the obstacles' predicted mean paths over all of that (keep-out radii as now, to
-    the centimetre), then enters a grown keep-out circle last within the ``steps``, then has the least
-    penetration summed over them (once inside, every path's deepest point is now), then moves least. The grown
-    keep-out says when to move; the mean paths say where to: off a mover's path rather than back along it into
-    a corner it also reaches, and never across it to be behind it later.
-
-    ``keep_out_radii``: (M,) [m], or a callable of times (T,) [s] giving (T, M): the last view's keep-out grown
-    with its age (``ObstacleList.keep_out_radii``), so an obstacle that may have drifted from where it was last
-    seen counts as coming.
-    """
-    radii_at = keep_out_radii if callable(keep_out_radii) else lambda times: np.broadcast_to(
-        keep_out_radii, (len(times), len(last_view))
-    )  # fmt: skip
-    stay = held_command_poses(z, np.zeros((1, 2)), dt, max(steps, 1), response)  # (K + 1, 1, 3): braking to rest
-    times = t + dt * np.arange(len(stay))
-    h_stay = _distance_barriers(stay[..., :2], last_view.predicted_centres(times), radii_at(times))
-    standing = FallbackChoice(
-        np.zeros(2), "stand_still", float(worst_margin(dcbf_residual(h_stay[0], h_stay[1], 1.0))[0])
-    )
-    if np.maximum(-h_stay[1 : steps + 1], 0.0).sum() <= 0:
-        return standing
-    held = input_grid(limits)
-    rate, speed = _turn_rate_and_speed(limits)
-    headings, turns = _harbour_headings(z)
-    firsts = np.vstack([np.zeros(2), held, _turn_commands(turns, rate, speed, dt)])
-    leads = np.unique(
-        np.r_[dt * np.arange(1, max(steps, 1) + 1), np.arange(_PLAN_SAMPLE_S, plan_s + 1e-9, _PLAN_SAMPLE_S)]
-    )
-    poses = np.concatenate(
-        [np.broadcast_to(stay[-1], (len(leads), 1, 3)), _arc_poses(z, held, leads),
-         _turn_then_drive(z, headings, turns, rate, speed, leads)],
-        axis=1,
-    )  # (T, C, 3); standing still is judged at rest  # fmt: skip
-    allowed = np.ones(len(firsts), dtype=bool)
-    if workspace is not None:
-        first_step = unicycle_step(np.broadcast_to(z, firsts.shape[:1] + (3,)), firsts, dt)  # eq. (1), the plant
-        allowed = _inside(first_step, workspace)
-        allowed[0] = True
-        poses = _stopped_at_the_edge(np.concatenate([np.broadcast_to(z, (1, len(firsts), 3)), poses]), workspace)[1:]
-    centres, radii = last_view.predicted_centres(t + leads), radii_at(t + leads)
-    h = _distance_barriers(poses[..., :2], centres, radii)  # (T, C, M), the grown keep-out
-    soon = leads <= steps * dt + 1e-9
-    entered = (h[soon] < 0).any(axis=2)
-    entry = np.where(entered.any(axis=0), np.argmax(entered, axis=0), soon.sum())  # first sample inside, per C
-    penetration = np.maximum(-h[soon], 0.0).sum(axis=(0, 2))
-    gap = np.linalg.norm(poses[:, :, None, :2] - centres[:, None], axis=-1) - radii_at(np.array([t]))[0]
-    clearance = np.round(gap.min(axis=(0, 2)), 2)  # from the mean paths, to the centimetre: ties go to less travel
-    clearance[~allowed] = -np.inf
-    travel = np.linalg.norm(poses[-1, :, :2] - z[:2], axis=1)
-    i = int(np.lexsort((travel, penetration, -entry, -clearance))[0])
-    if i == 0:
-        return standing
-    one_step = _arc_poses(z, firsts[i : i + 1], leads[:1])  # the command sent, one step on: not stopped at an edge
-    h_one = _distance_barriers(one_step[..., :2], centres[:1], radii[:1])
-    return FallbackChoice(firsts[i], "blind_escape", float(worst_margin(dcbf_residual(h_stay[0], h_one[0], 1.0))[0]))
 
 
 _HARBOUR_HEADINGS = 16  # turn-then-drive escapes of a blind robot: this many headings around the turn
@@ -444,48 +485,3 @@ def _stopped_at_the_edge(poses: np.ndarray, workspace: Workspace) -> np.ndarray:
     for c in np.flatnonzero(left.any(axis=0)):
         stopped[left[:, c], c] = poses[last_inside[c], c]
     return stopped
-
-
-def choose_fallback(
-    z: np.ndarray,
-    shifted_plan: np.ndarray | None,
-    reference_input: np.ndarray,
-    obstacles: ObstacleList,
-    keep_out_radii: np.ndarray,
-    t: float,
-    dt: float,
-    gamma: float,
-    limits: RobotLimits,
-    lookahead: float = 0.0,
-    kernel: KernelTables | None = None,
-    also_distance: bool = False,
-    response: CommandResponse | None = None,
-    error_of: typing.Callable[[np.ndarray], ModelError] | None = None,
-) -> FallbackChoice:
-    """The first safe command among the candidates (see module docstring); with ``kernel`` and
-    ``also_distance``, safe means (19) holds on V and on h. ``response``: see ``held_command_poses``;
-    ``error_of`` gives the model's misses for the candidates (C, 2), which (19) must then hold within."""
-    named = [("brake", np.zeros(2))]
-    if shifted_plan is not None:
-        named.insert(0, ("shifted_plan", limits.clip(shifted_plan)))
-    grid = input_grid(limits)
-    scale = np.array([limits.v_max, limits.omega_max])
-    grid = grid[np.argsort(np.linalg.norm((grid - reference_input) / scale, axis=1), kind="stable")]
-    commands = np.vstack([u for _, u in named] + [grid])
-    sources = [name for name, _ in named] + ["grid"] * len(grid)
-    check = one_step_check(
-        z, commands, obstacles, keep_out_radii, t, dt, gamma, lookahead, kernel, also_distance, response,
-        None if error_of is None else error_of(commands),
-    )  # fmt: skip
-    margins = check.margins
-    safe = np.flatnonzero(check.passes)
-    if len(safe):
-        i = int(safe[0])
-        return FallbackChoice(commands[i], sources[i], float(margins[i]))
-    if kernel is not None:  # the kernel's greedy policy: the largest worst V one step later
-        i = int(np.argmax(check.barrier[1].min(axis=1, initial=np.inf)))
-        return FallbackChoice(commands[i], "max_viability", float(margins[i]))
-    depth = escape_penetration(z, commands, obstacles, keep_out_radii, t, dt, lookahead, response=response)
-    violation = np.sum(np.maximum(-check.residuals, 0.0), axis=1)
-    i = int(np.lexsort((violation, depth))[0])
-    return FallbackChoice(commands[i], "least_unsafe", float(margins[i]))

@@ -44,7 +44,7 @@ from drake_mpccbf.barriers import clearance
 from drake_mpccbf.config.loading import load_scenario
 from drake_mpccbf.config.schema import ObstacleConfig, Pose, Scenario
 from drake_mpccbf.config.validation import validate_scenario
-from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
+from drake_mpccbf.control.safety_check import DCBF_TOLERANCE, SafetyContext
 from drake_mpccbf.errors import ScenarioError
 from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M
 from drake_mpccbf.truth import true_obstacles
@@ -273,13 +273,15 @@ def _escape_before_entry(scenario: Scenario, signals: dict) -> bool | None:
 
     entered = np.flatnonzero(np.min(signals["h_true"], axis=1) < -DCBF_TOLERANCE)
     last_safe = max(int(entered[0]) - 1, 0)
-    positions = np.array([o.position for o in scenario.obstacles], dtype=float)
-    velocities = np.array([o.velocity for o in scenario.obstacles], dtype=float)
-    return joint_escape_exists(
-        signals["pose"][last_safe], float(signals["t"][last_safe]),
-        lambda times: positions[None] + np.asarray(times)[:, None, None] * velocities[None],
-        signals["obstacles_true"][0, :, 2], scenario.robot, scenario.controller.dt,
-    )  # fmt: skip
+    truth = SafetyContext(
+        obstacles=true_obstacles(scenario.obstacles, 0.0),
+        radii=signals["obstacles_true"][0, :, 2],
+        t=float(signals["t"][last_safe]),
+        dt=scenario.controller.dt,
+        gamma=scenario.controller.gamma,
+        limits=scenario.robot,
+    )
+    return joint_escape_exists(truth, signals["pose"][last_safe])
 
 
 def start_in_kernel(scenario: Scenario) -> bool:

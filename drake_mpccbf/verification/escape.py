@@ -11,35 +11,34 @@ searched, which is evidence, not proof, that none exists.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
-from drake_mpccbf.control.safety_check import input_grid
+from drake_mpccbf.control.safety_check import SafetyContext, input_grid
 from drake_mpccbf.robot.kinematics import unicycle_step
-from drake_mpccbf.robot.limits import RobotLimits
 
 
 def joint_escape_exists(
-    z: np.ndarray,
-    t: float,
-    centres_at: Callable[[np.ndarray], np.ndarray],
-    radii: np.ndarray,
-    limits: RobotLimits,
-    dt: float,
-    horizon_s: float = 6.0,
-    segment_s: float = 0.5,
-    beam: int = 300,
+    truth: SafetyContext, z: np.ndarray, *, horizon_s: float = 6.0, segment_s: float = 0.5, beam: int = 300
 ) -> bool:
-    """Whether some held-command sequence from pose z (3,) at time t [s] stays out of every keep-out.
+    """Whether some held-command sequence from pose z stays out of every keep-out.
 
-    ``centres_at(times (K,)) -> (K, M, 2)``: the true obstacle centres [m]; ``radii`` (M,) keep-out radii [m].
+    Args:
+      truth: the true obstacles (predicted at constant velocity), their keep-out radii, the time of z, the
+        step and the input set; the barrier and the response play no part.
+      z: the robot's pose at ``truth.t``, shape (3,).
+      horizon_s: how long the sequence must stay out [s].
+      segment_s: how long each command of it is held [s].
+      beam: how many sequences go on after each segment.
+
+    Returns:
+      Whether such a sequence was found.
     """
-    commands = input_grid(limits)
+    commands = input_grid(truth.limits)
+    dt = truth.dt
     per_segment = max(1, round(segment_s / dt))
     states = np.asarray(z, dtype=float)[None]
     worst = np.full(1, np.inf)
-    clock = t
+    clock = truth.t
     for _ in range(max(1, round(horizon_s / segment_s))):
         states = np.repeat(states, len(commands), axis=0)
         held = np.tile(commands, (len(worst), 1))
@@ -47,8 +46,8 @@ def joint_escape_exists(
         for _ in range(per_segment):
             clock += dt
             states = unicycle_step(states, held, dt)
-            centres = centres_at(np.array([clock]))[0]  # (M, 2)
-            gaps = np.linalg.norm(states[:, None, :2] - centres[None], axis=2) - radii[None]
+            centres = truth.obstacles.predicted_centres(np.array([clock]))[0]  # (M, 2)
+            gaps = np.linalg.norm(states[:, None, :2] - centres[None], axis=2) - truth.radii[None]
             worst = np.minimum(worst, gaps.min(axis=1, initial=np.inf))
         alive = worst >= 0.0
         if not alive.any():

@@ -51,11 +51,12 @@ from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
 from drake_mpccbf.config.loading import dump_scenario, load_scenario, parse_scenario
 from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import keep_out_radii, make_policy
+from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.robot import plant
 from drake_mpccbf.robot.kinematics import unicycle_step
-from drake_mpccbf.robot.model import decay, mean_weight
+from drake_mpccbf.robot.model import CommandResponse, decay, mean_weight
 from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.verification.invariance_report import (
     ClosedLoopReport,
@@ -68,7 +69,7 @@ from drake_mpccbf.verification.invariance_report import (
     RolloutsByKernel,
     ViolationsByCause,
 )
-from drake_mpccbf.viability.kernel import KernelTables, find_tables, input_grid, spec_for, viability_values
+from drake_mpccbf.viability.kernel import find_tables, input_grid, spec_for, viability_values
 
 TOLERANCE = 1e-6  # [m^2] on the one-step condition (solver tolerance)
 COUNTEREXAMPLES_KEPT = 10
@@ -215,27 +216,33 @@ class OneStepResult:
         return self.one_step_infeasible or self.viability_infeasible
 
 
-def one_step_feasible(
-    z: np.ndarray,
-    centres_now: np.ndarray,
-    centres_next: np.ndarray,
-    radii: np.ndarray,
-    dt: float,
-    gamma: float,
-    v_max: float,
-    v_min: float | None = None,
-) -> bool:
-    """Whether some admissible command meets the distance condition at pose z (3,) against every obstacle.
+def one_step_feasible(truth: SafetyContext, z: np.ndarray) -> bool:
+    """Whether some admissible command meets the distance condition at pose z against every obstacle.
 
     Exact: with ``unicycle_step`` the next position is p + dt v [cos th, sin th] whatever omega, so each
     obstacle's residual is a convex quadratic in v and holds outside an interval; the joint feasible set is a
-    union of intervals whose ends are among v_min (default -v_max), v_max and the quadratics' roots, so checking
-    those decides. (With a lag, v is the step's mean speed, which the plant's lag confines to an interval.)
+    union of intervals whose ends are among the speeds' bounds and the quadratics' roots, so checking those
+    decides. With ``truth.response`` (the plant's velocity at the arrival and its lag) v is the step's mean
+    speed, (1 - w) u_v + w s_v for a command's u_v within the input set's top speed (``model.mean_weight``).
+
+    Args:
+      truth: the step judged: the true obstacles at ``truth.t`` and one dt later, their keep-out radii, gamma,
+        the input set, and the plant's response (None: eq. (1)).
+      z: the pose when the command takes over, shape (3,).
+
+    Returns:
+      Whether a speed within the bounds meets (19) on h against every obstacle.
     """
-    v_min = -v_max if v_min is None else v_min
-    direction = dt * np.array([np.cos(z[2]), np.sin(z[2])])
+    speed = truth.limits.speed_max()
+    v_min, v_max = -speed, speed
+    if truth.response is not None:
+        weight, v = mean_weight(truth.response.lag_s, truth.dt), truth.response.velocity[0]
+        v_min, v_max = -(1 - weight) * speed + weight * v, (1 - weight) * speed + weight * v
+    centres_now, centres_next = truth.obstacles.predicted_centres(np.array([truth.t, truth.t + truth.dt]))
+    radii = truth.radii
+    direction = truth.dt * np.array([np.cos(z[2]), np.sin(z[2])])
     d = z[:2] - centres_next  # (M, 2)
-    rhs = (1.0 - gamma) * keep_out_barrier(z[:2], centres_now, radii)
+    rhs = (1.0 - truth.gamma) * keep_out_barrier(z[:2], centres_now, radii)
     # h(v) - rhs = a v^2 + b v + c
     a = float(direction @ direction)
     b = 2.0 * d @ direction
@@ -254,23 +261,27 @@ def one_step_feasible(
 FEASIBILITY_GRID = (41, 41)  # commands along v and omega over the input set, for viability_step_feasible
 
 
-def viability_step_feasible(
-    tables: KernelTables,
-    z: np.ndarray,
-    centres_now: np.ndarray,
-    centres_next: np.ndarray,
-    velocities: np.ndarray,
-    radii: np.ndarray,
-    dt: float,
-    gamma: float,
-    velocity: np.ndarray | None = None,
-    weight: float = 0.0,
-) -> bool:
-    """Whether some command of a dense grid over the tables' input set (``FEASIBILITY_GRID`` and the polygon's
-    vertices) meets (19) on V and on h at pose z (3,) against every obstacle. Sampled: V is a table. With a
-    lag, the step moves with the mean velocity (1 - weight) u + weight ``velocity`` (2,) instead of u."""
+def viability_step_feasible(truth: SafetyContext, z: np.ndarray) -> bool:
+    """Whether some command of a dense grid over the kernel tables' input set (``FEASIBILITY_GRID`` and the
+    polygon's vertices) meets (19) on V and on h at pose z against every obstacle. Sampled: V is a table.
+
+    Args:
+      truth: the step judged, with ``truth.kernel`` the tables: the true obstacles at ``truth.t`` and one dt
+        later, their keep-out radii, gamma, and the plant's response (None: eq. (1)), with which the step
+        moves with the mean velocity (1 - w) u + w s (``model.mean_weight``) instead of u.
+      z: the pose when the command takes over, shape (3,).
+
+    Returns:
+      Whether some grid command meets both conditions against every obstacle.
+    """
+    tables, dt, gamma, radii = truth.kernel, truth.dt, truth.gamma, truth.radii
     commands = input_grid(tables.spec, FEASIBILITY_GRID)
-    applied = commands if velocity is None else (1.0 - weight) * commands + weight * np.asarray(velocity)
+    applied = commands
+    if truth.response is not None:
+        weight = mean_weight(truth.response.lag_s, dt)
+        applied = (1.0 - weight) * commands + weight * np.asarray(truth.response.velocity)
+    centres_now, centres_next = truth.obstacles.predicted_centres(np.array([truth.t, truth.t + dt]))
+    velocities = truth.obstacles.velocities()
     z1 = unicycle_step(np.broadcast_to(z, (len(commands), 3)), applied, dt)
     V0 = viability_values(tables, z[None], centres_now, velocities, radii).V  # (1, M)
     V1 = viability_values(tables, z1, centres_next, velocities, radii).V  # (C, M)
@@ -314,6 +325,15 @@ def check_one_step(scenario: Scenario, states: np.ndarray, hidden: np.ndarray | 
     at_start = true_obstacles(scenario.obstacles, start)
     radii = keep_out_radii(obstacles, c, 0.0)
     tables = find_tables(spec_for(scenario.robot, c.dt))
+    truth = SafetyContext(
+        obstacles=obstacles,
+        radii=radii,
+        t=start,
+        dt=c.dt,
+        gamma=c.gamma,
+        limits=scenario.robot,
+        kernel=tables if c.barrier == "viability" else None,
+    )
     results = []
     for i, z_sample in enumerate(states):
         reference = plan_reference(
@@ -333,17 +353,14 @@ def check_one_step(scenario: Scenario, states: np.ndarray, hidden: np.ndarray | 
         h0 = keep_out_barrier(z[:2], centres[0], radii)
         h1 = keep_out_barrier(z1[:2], centres[1], radii)
         where, V0 = kernel_class(tables, z, at_start, radii)
-        # The plant's lag lets through the mean velocity (1 - w) u + w s from its velocity s at the arrival.
-        weight = mean_weight(scenario.plant.wheel_lag_s, c.dt) if turtlebot3 else 0.0
+        judged = truth
+        if turtlebot3:  # its lag lets through the mean velocity (1 - w) u + w s from its velocity s at the arrival
+            judged = dc.replace(truth, response=CommandResponse(velocity, scenario.plant.wheel_lag_s))
         v_margin, v_infeasible = float("inf"), False
         if c.barrier == "viability" and len(obstacles):
             V1 = viability_values(tables, z1[None], centres[1], obstacles.velocities(), radii).V[0]
             v_margin = float(np.min(dcbf_residual(V0, V1, c.gamma)))
-            v_infeasible = not viability_step_feasible(
-                tables, z, centres[0], centres[1], obstacles.velocities(), radii, c.dt, c.gamma, velocity, weight
-            )
-        speed = scenario.robot.speed_max()
-        v_min, v_max = -(1 - weight) * speed + weight * velocity[0], (1 - weight) * speed + weight * velocity[0]
+            v_infeasible = not viability_step_feasible(judged, z)
         # On the turtlebot3 plant the arrival comes after the previous command's last motion: a sample already
         # inside a keep-out circle then is beyond any command now.
         inside_at_arrival = bool(len(h0) and np.min(h0) < 0.0)
@@ -353,8 +370,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray, hidden: np.ndarray | 
                 mode=decision.mode,
                 margin=float(np.min(dcbf_residual(h0, h1, c.gamma), initial=np.inf)),
                 h_next=float(np.min(h1, initial=np.inf)),
-                one_step_infeasible=inside_at_arrival
-                or not one_step_feasible(z, centres[0], centres[1], radii, c.dt, c.gamma, v_max, v_min),
+                one_step_infeasible=inside_at_arrival or not one_step_feasible(judged, z),
                 kernel=where,
                 v_margin=v_margin,
                 viability_infeasible=v_infeasible,
