@@ -1,3 +1,5 @@
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -42,7 +44,7 @@ def test_families_are_seeded_and_shaped():
 
 
 def _without_timing(rows):
-    return [{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in rows]
+    return [{k: v for k, v in row.to_json().items() if k not in TIMING_COLUMNS} for row in rows]
 
 
 SMALL = ("mpc_cbf", "cbvf_qp")
@@ -75,10 +77,11 @@ def test_same_results_on_a_dask_local_cluster(small_campaign):
 def test_aggregate_rates(small_campaign):
     _, rows = small_campaign
     table = aggregate(rows)
-    assert {(t["family"], t["controller"]) for t in table} == {(f, c) for f in ("crossing", "fast") for c in SMALL}
+    assert {(t.family, t.controller) for t in table} == {(f, c) for f in ("crossing", "fast") for c in SMALL}
     assert set(SMALL) <= set(CONTROLLERS)
-    for entry in table:
-        assert entry["runs"] == 1 and 0.0 <= entry["success_rate"] <= 1.0
+    for entry, row in zip(table, sorted(rows, key=lambda r: (r.spec.family, r.spec.controller)), strict=True):
+        assert entry.runs == 1 and entry.success_rate == float(row.success)
+        assert entry.min_clearance_m == row.min_clearance_m and entry.fallback_steps == row.fallback_steps
 
 
 def test_compare_cli_writes_tables_and_figures(tmp_path, capsys):
@@ -96,8 +99,8 @@ def test_crossing_84_with_lidar_outruns_the_obstacle_it_runs_ahead_of():
     # Regression: the one-step least-unsafe fallback kept turning the robot across the obstacle's path and
     # it entered the keep-out circle (min h -0.008 m^2 after 21 fallback steps).
     row = run_spec(RunSpec("crossing", 84, "lidar", "mpc_cbf"))
-    assert row["success"] and row["min_h"] >= 0.0
-    assert row["fallback_steps"] <= 10  # 3 with the estimates' keep-out fixed at their stamp, 9 grown with age
+    assert row.success and row.min_h >= 0.0
+    assert row.fallback_steps <= 10  # 3 with the estimates' keep-out fixed at their stamp, 9 grown with age
 
 
 def test_mixed_24_on_the_burger_with_lidar_is_not_driven_into_a_mover_by_a_phantom():
@@ -105,7 +108,7 @@ def test_mixed_24_on_the_burger_with_lidar_is_not_driven_into_a_mover_by_a_phant
     # growing by 3 sigma at 1.5 m/s until it held the robot; the kernel fallback fled it into a real mover
     # (min h -0.145, collided). A hidden tentative track now dies at its second scan without a detection.
     row = run_spec(RunSpec("mixed", 24, "lidar", "mpc_cbf_viability", overrides=BURGER_COMPENSATED))
-    assert not row["collision"] and row["min_h"] >= 0.0 and row["reached"]
+    assert not row.collision and row.min_h >= 0.0 and row.reached
 
 
 def test_a_campaign_on_another_plant_draws_the_same_scenarios():
@@ -123,7 +126,7 @@ def test_a_drifting_run_that_stops_at_the_goal_by_its_odometry_is_no_timeout():
     drift = ("plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", "plant.wheel_slip=[0.03, 0.0]",
              "plant.gyro_bias_rad_s=0.004", "goal_tolerance=0.05")  # fmt: skip
     row = run_spec(RunSpec("static", 1, "oracle", "mpc_cbf", overrides=drift))
-    assert not row["reached"] and row["success"] and not row["timeout"] and not row["deadlock"]
+    assert not row.reached and row.success and not row.timeout and not row.deadlock
 
 
 def test_an_unreachable_scheduler_is_refused_in_seconds_before_any_run():
@@ -153,7 +156,7 @@ def test_a_run_counts_the_steps_beyond_the_kernel_tables_and_leaves_the_saying_t
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         row = run_spec(RunSpec("fast", 0, "oracle", "cbvf_qp"))
-    assert row["beyond_tables_steps"] == row["steps"] == 10
+    assert row.beyond_tables_steps == row.steps == 10
     assert [w for w in caught if issubclass(w.category, BeyondTablesWarning)] == []  # a worker prints nothing
 
 
@@ -164,9 +167,9 @@ def test_a_campaign_says_once_how_many_runs_met_an_obstacle_beyond_the_tables(mo
     from drake_mpccbf.viability.kernel import BeyondTablesWarning
 
     monkeypatch.setattr(campaign, "ProcessPoolExecutor", ThreadPoolExecutor)
-    monkeypatch.setattr(campaign, "run_spec", lambda spec: {"index": spec.index, "beyond_tables_steps": spec.index})
+    monkeypatch.setattr(campaign, "run_spec", lambda spec: SimpleNamespace(spec=spec, beyond_tables_steps=spec.index))
     with pytest.warns(BeyondTablesWarning) as caught:
         rows = run_campaign([RunSpec("fast", i, "lidar", "cbvf_qp") for i in range(4)], workers=2, progress=False)
     said = [str(w.message) for w in caught if issubclass(w.category, BeyondTablesWarning)]
     assert len(said) == 1 and "in 3 of 4 runs, at 6 steps in all" in said[0], said
-    assert [row["index"] for row in rows] == [0, 1, 2, 3]
+    assert [row.spec.index for row in rows] == [0, 1, 2, 3]

@@ -37,20 +37,20 @@ def test_oncoming_obstacle_is_passed_not_backed_away_from():
     # Before the heading hysteresis and the meeting lead, the robot backed away in front of this obstacle
     # until the time limit (campaign head_on #7).
     row = run_spec(RunSpec("head_on", 7, "oracle", "mpc_cbf"))
-    assert row["success"] and row["fallback_steps"] == 0
+    assert row.success and row.fallback_steps == 0
 
 
 def test_chasing_obstacle_seen_by_lidar_is_kept_at_a_distance():
     # With a guard circle that does not grow with the obstacle's speed, the robot flees just outside the keep-out
     # of this crossing obstacle until it can no longer keep the DCBF (25 fallbacks, keep-out entered).
     row = run_spec(RunSpec("crossing", 45, "lidar", "mpc_cbf"))
-    assert row["success"]  # reached with h >= 0 throughout (18 fallback steps remain, each safe)
+    assert row.success  # reached with h >= 0 throughout (18 fallback steps remain, each safe)
 
 
 def test_goal_in_a_guard_band_is_reached_without_heading_chatter():
     # The goal lay on a static obstacle's guard circle: the flow kept the robot, at the goal position, turning
     # back and forth at +-pi until the time limit (campaign static #13, LiDAR). The guard now ends short of it.
-    assert run_spec(RunSpec("static", 13, "lidar", "mpc_cbf"))["success"]
+    assert run_spec(RunSpec("static", 13, "lidar", "mpc_cbf")).success
 
 
 def test_the_scalar_planner_is_bit_for_bit_the_numpy_one_it_replaced():

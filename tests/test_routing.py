@@ -32,7 +32,7 @@ def test_enclosed_goal_falls_back_to_the_goal():
 
 def test_obstacle_cluster_is_passed_not_stalled_at():
     # Before the route, the robot stalled at the saddle of the guidance flow among these circles (static #0).
-    assert run_spec(RunSpec("static", 0, "oracle", "mpc_cbf"))["success"]
+    assert run_spec(RunSpec("static", 0, "oracle", "mpc_cbf")).success
 
 
 def test_a_start_inside_guard_circles_is_not_routed_through_their_closed_gap():
@@ -46,4 +46,4 @@ def test_a_start_inside_guard_circles_is_not_routed_through_their_closed_gap():
     outside = np.linalg.norm(centres - start, axis=1) > keep_out  # (the look-ahead point is inside #1's keep-out)
     waypoint = first_waypoint(start, [2.5, 0.0], centres, guard, keep_out)
     assert np.all(_segments_miss(start[None], waypoint[None], centres[outside], keep_out[outside]))
-    assert run_spec(RunSpec("mixed", 90, "oracle", "mpc_cbf"))["reached"]
+    assert run_spec(RunSpec("mixed", 90, "oracle", "mpc_cbf")).reached

@@ -48,6 +48,7 @@ from drake_mpccbf.control.safety_check import DCBF_TOLERANCE, SafetyContext
 from drake_mpccbf.errors import ScenarioError
 from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M
 from drake_mpccbf.truth import true_obstacles
+from drake_mpccbf.verification.campaign_results import CampaignGroup, CampaignRow
 
 FAMILIES = ("static", "crossing", "head_on", "fast", "mixed")
 # name -> (controller.kind, controller.barrier, horizon N or None for the scenario's)
@@ -212,7 +213,7 @@ def with_controller(scenario: Scenario, controller: str) -> Scenario:
     return dc.replace(scenario, controller=config if horizon is None else dc.replace(config, horizon=horizon))
 
 
-def run_spec(spec: RunSpec) -> dict:
+def run_spec(spec: RunSpec) -> CampaignRow:
     """Simulate one run; its row of comparison.csv. It shows no ``BeyondTablesWarning`` (a worker's would show
     once per process, among the others'): the row counts the run's steps beyond the kernel tables
     (``beyond_tables_steps``), and ``run_campaign`` says it once."""
@@ -223,7 +224,7 @@ def run_spec(spec: RunSpec) -> dict:
         return _run_row(spec)
 
 
-def _run_row(spec: RunSpec) -> dict:
+def _run_row(spec: RunSpec) -> CampaignRow:
     from drake_mpccbf.simulation import simulate
 
     scenario = with_controller(
@@ -237,31 +238,31 @@ def _run_row(spec: RunSpec) -> dict:
     moved = float(np.linalg.norm(recent[-1] - recent[0])) if len(recent) else 0.0
     limits = np.array([scenario.robot.v_max, scenario.robot.omega_max])
     arrived = s.arrived  # a drifting robot stops where its odometry says: arrived, missed by ground truth
-    return {
-        **dc.asdict(spec),
-        "plant": scenario.plant.model,
-        "obstacles": len(scenario.obstacles),
-        "max_obstacle_speed": float(max(np.linalg.norm(o.velocity) for o in scenario.obstacles)),
-        "start_in_kernel": start_in_kernel(scenario),
-        "moving_obstacles": sum(bool(np.any(o.velocity)) for o in scenario.obstacles),
-        "reached": s.reached,
-        "success": bool(arrived and s.min_h >= -DCBF_TOLERANCE),
-        "violation": bool(s.min_h < -DCBF_TOLERANCE),
-        "collision": s.collided,
-        "timeout": not arrived,
-        "deadlock": bool(not arrived and moved < DEADLOCK_MOVE_M),
-        "min_h": s.min_h,
-        "min_clearance_m": s.min_clearance_m,
-        "time_to_goal_s": s.time_to_goal_s,
-        "path_length_m": float(np.sum(np.linalg.norm(np.diff(pose[:, :2], axis=0), axis=1))),
-        "control_effort": float(np.sum((command / limits) ** 2) * dt),  # integral of normalised ||u||^2 [s]
-        "fallback_steps": s.fallback_steps,
-        "beyond_tables_steps": s.beyond_tables_steps,
-        "escape_found": _escape_before_entry(scenario, signals) if s.min_h < -DCBF_TOLERANCE else None,
-        "steps": s.steps,
-        "solve_time_median_ms": s.solve_time_ms.median,
-        "solve_time_p95_ms": s.solve_time_ms.p95,
-    }
+    return CampaignRow(
+        spec=spec,
+        plant=scenario.plant.model,
+        obstacles=len(scenario.obstacles),
+        max_obstacle_speed=float(max(np.linalg.norm(o.velocity) for o in scenario.obstacles)),
+        start_in_kernel=start_in_kernel(scenario),
+        moving_obstacles=sum(bool(np.any(o.velocity)) for o in scenario.obstacles),
+        reached=s.reached,
+        success=bool(arrived and s.min_h >= -DCBF_TOLERANCE),
+        violation=bool(s.min_h < -DCBF_TOLERANCE),
+        collision=s.collided,
+        timeout=not arrived,
+        deadlock=bool(not arrived and moved < DEADLOCK_MOVE_M),
+        min_h=s.min_h,
+        min_clearance_m=s.min_clearance_m,
+        time_to_goal_s=s.time_to_goal_s,
+        path_length_m=float(np.sum(np.linalg.norm(np.diff(pose[:, :2], axis=0), axis=1))),
+        control_effort=float(np.sum((command / limits) ** 2) * dt),  # integral of normalised ||u||^2 [s]
+        fallback_steps=s.fallback_steps,
+        beyond_tables_steps=s.beyond_tables_steps,
+        escape_found=_escape_before_entry(scenario, signals) if s.min_h < -DCBF_TOLERANCE else None,
+        steps=s.steps,
+        solve_time_median_ms=s.solve_time_ms.median,
+        solve_time_p95_ms=s.solve_time_ms.p95,
+    )
 
 
 def _escape_before_entry(scenario: Scenario, signals: dict) -> bool | None:
@@ -361,13 +362,13 @@ def _dask_identity(address: str, timeout_s: float) -> dict:
 
 def run_campaign(
     specs: list[RunSpec], workers: int = 2, scheduler: str | None = None, progress: bool = True
-) -> list[dict]:
+) -> list[CampaignRow]:
     """Run every spec on local processes, or on the Dask scheduler at ``scheduler``; rows in spec order.
 
     Raises SchedulerError, before any run, when no scheduler answers at ``scheduler``. Warns
     ``BeyondTablesWarning`` once if an obstacle was beyond the kernel tables in any run (its row's
     ``beyond_tables_steps``)."""
-    rows: dict[int, dict] = {}
+    rows: dict[int, CampaignRow] = {}
     if scheduler is None:
         bar = _bar(len(specs), progress)
         with ProcessPoolExecutor(workers) as pool:
@@ -393,7 +394,7 @@ def run_campaign(
                 bar.update()
     bar.close()
     ordered = [rows[i] for i in range(len(specs))]
-    beyond = [row["beyond_tables_steps"] for row in ordered if row["beyond_tables_steps"]]
+    beyond = [row.beyond_tables_steps for row in ordered if row.beyond_tables_steps]
     if beyond:
         from drake_mpccbf.viability.kernel import BeyondTablesWarning
 
@@ -413,66 +414,68 @@ def _bar(total: int, enabled: bool):
     return tqdm(total=total, desc="campaign", unit="run", disable=not enabled)
 
 
-def aggregate(rows: list[dict]) -> list[dict]:
-    """Per controller, family and perception: rates, medians and totals."""
-    groups: dict[tuple, list[dict]] = {}
+def aggregate(rows: list[CampaignRow]) -> list[CampaignGroup]:
+    """Per controller, family and perception: rates, medians and totals, sorted by family, perception and
+    controller."""
+    groups: dict[tuple, list[CampaignRow]] = {}
     for row in rows:
-        groups.setdefault((row["family"], row["perception"], row["controller"]), []).append(row)
+        groups.setdefault((row.spec.family, row.spec.perception, row.spec.controller), []).append(row)
     table = []
     for (family, perception, controller), group in sorted(groups.items()):
-
-        def rate(key, group=group):
-            return float(np.mean([r[key] for r in group]))
-
-        def median(key, group=group):
-            values = [r[key] for r in group if r[key] is not None]
-            return float(np.median(values)) if values else float("nan")
-
         table.append(
-            {
-                "family": family,
-                "perception": perception,
-                "controller": controller,
-                "runs": len(group),
-                "success_rate": rate("success"),
-                "collision_rate": rate("collision"),
-                "violation_rate": rate("violation"),
-                "timeout_rate": rate("timeout"),
-                "deadlock_rate": rate("deadlock"),
-                "min_clearance_m": float(min(r["min_clearance_m"] for r in group)),
-                "median_clearance_m": median("min_clearance_m"),
-                "median_time_to_goal_s": median("time_to_goal_s"),
-                "median_path_length_m": median("path_length_m"),
-                "median_control_effort": median("control_effort"),
-                "fallback_steps": int(sum(r["fallback_steps"] for r in group)),
-                "started_in_kernel": int(sum(r["start_in_kernel"] for r in group)),
-                # runs with one obstacle, moving, started inside its kernel: these must never enter its keep-out
-                "one_mover_runs_in_kernel": int(sum(_one_mover_in_kernel(r) for r in group)),
-                "one_mover_entries_in_kernel": int(sum(_one_mover_in_kernel(r) and r["violation"] for r in group)),
-                # entries among several obstacles, and those after which the escape search found a joint escape
-                "multi_obstacle_entries": int(sum(r["escape_found"] is not None for r in group)),
-                "entries_with_an_escape": int(sum(r["escape_found"] is True for r in group)),
-                "median_step_ms": median("solve_time_median_ms"),
-            }
+            CampaignGroup(
+                family=family,
+                perception=perception,
+                controller=controller,
+                runs=len(group),
+                success_rate=_rate([r.success for r in group]),
+                collision_rate=_rate([r.collision for r in group]),
+                violation_rate=_rate([r.violation for r in group]),
+                timeout_rate=_rate([r.timeout for r in group]),
+                deadlock_rate=_rate([r.deadlock for r in group]),
+                min_clearance_m=float(min(r.min_clearance_m for r in group)),
+                median_clearance_m=_median([r.min_clearance_m for r in group]),
+                median_time_to_goal_s=_median([r.time_to_goal_s for r in group]),
+                median_path_length_m=_median([r.path_length_m for r in group]),
+                median_control_effort=_median([r.control_effort for r in group]),
+                fallback_steps=int(sum(r.fallback_steps for r in group)),
+                started_in_kernel=int(sum(r.start_in_kernel for r in group)),
+                one_mover_runs_in_kernel=int(sum(_one_mover_in_kernel(r) for r in group)),
+                one_mover_entries_in_kernel=int(sum(_one_mover_in_kernel(r) and r.violation for r in group)),
+                multi_obstacle_entries=int(sum(r.escape_found is not None for r in group)),
+                entries_with_an_escape=int(sum(r.escape_found is True for r in group)),
+                median_step_ms=_median([r.solve_time_median_ms for r in group]),
+            )
         )
     return table
 
 
-def _one_mover_in_kernel(row: dict) -> bool:
-    return bool(row["obstacles"] == 1 and row["moving_obstacles"] == 1 and row["start_in_kernel"])
+def _rate(flags: list[bool]) -> float:
+    return float(np.mean(flags))
 
 
-def write_comparison(rows: list[dict], out_dir: Path | str, figures: bool = True) -> Path:
+def _median(values: list[float | None]) -> float:
+    """The median of the values that are not None; NaN if none is."""
+    present = [v for v in values if v is not None]
+    return float(np.median(present)) if present else float("nan")
+
+
+def _one_mover_in_kernel(row: CampaignRow) -> bool:
+    """One obstacle, moving, and the start inside its kernel."""
+    return bool(row.obstacles == 1 and row.moving_obstacles == 1 and row.start_in_kernel)
+
+
+def write_comparison(rows: list[CampaignRow], out_dir: Path | str, figures: bool = True) -> Path:
     """comparison.csv (every run), comparison.md (the aggregate table), figures and report.html in out_dir."""
     if not rows:
         raise ValueError("write_comparison: no runs to write")  # before any file: an empty comparison.csv misleads
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "comparison.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(f, fieldnames=list(rows[0].to_json()))
         writer.writeheader()
-        writer.writerows(rows)
-    table = aggregate(rows)
+        writer.writerows(row.to_json() for row in rows)
+    table = [group.to_json() for group in aggregate(rows)]
     columns = list(table[0])
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for entry in table:
@@ -494,7 +497,7 @@ def write_comparison(rows: list[dict], out_dir: Path | str, figures: bool = True
     return out
 
 
-def _figures(rows: list[dict], out: Path) -> None:
+def _figures(rows: list[CampaignRow], out: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -503,8 +506,8 @@ def _figures(rows: list[dict], out: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     bins = np.array([0.0, 0.075, 0.125, 0.2, 0.3, 0.45])
     for controller in CONTROLLERS:
-        speeds = np.array([r["max_obstacle_speed"] for r in rows if r["controller"] == controller])
-        success = np.array([r["success"] for r in rows if r["controller"] == controller], dtype=float)
+        speeds = np.array([r.max_obstacle_speed for r in rows if r.spec.controller == controller])
+        success = np.array([r.success for r in rows if r.spec.controller == controller], dtype=float)
         which = np.digitize(speeds, bins) - 1
         centres, rates = [], []
         for b in range(len(bins) - 1):
@@ -528,7 +531,7 @@ def _figures(rows: list[dict], out: Path) -> None:
     labels, data = [], []
     for family in FAMILIES:
         for controller in CONTROLLERS:
-            values = [r["min_clearance_m"] for r in rows if r["family"] == family and r["controller"] == controller]
+            values = [r.min_clearance_m for r in rows if r.spec.family == family and r.spec.controller == controller]
             if values:
                 labels.append(f"{family}\n{controller}")
                 data.append(values)

@@ -1,0 +1,77 @@
+"""What a comparison campaign found, as typed values: a run's row of comparison.csv, a line of comparison.md.
+
+``campaign.run_spec`` gives a ``CampaignRow``, ``campaign.aggregate`` a ``CampaignGroup`` per family,
+perception and controller; ``to_json`` gives each one's columns in the file's order.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import typing
+
+if typing.TYPE_CHECKING:
+    from drake_mpccbf.verification.campaign import RunSpec
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class CampaignRow:
+    """One run of a campaign, judged by ground truth (module docstring of ``campaign``)."""
+
+    spec: RunSpec  # its columns first: family, index, perception, controller, seed, overrides
+    plant: str
+    obstacles: int
+    max_obstacle_speed: float  # [m/s]
+    start_in_kernel: bool  # the start lies inside the kernel of every obstacle
+    moving_obstacles: int
+    reached: bool  # by ground truth
+    success: bool  # arrived (by the odometry, when it drifts), and h >= -DCBF_TOLERANCE throughout
+    violation: bool  # a keep-out circle was entered
+    collision: bool  # the footprint touched an obstacle
+    timeout: bool  # not arrived
+    deadlock: bool  # not arrived, and moved less than DEADLOCK_MOVE_M in the last DEADLOCK_WINDOW_S
+    min_h: float | None  # [m^2]
+    min_clearance_m: float | None
+    time_to_goal_s: float | None
+    path_length_m: float
+    control_effort: float  # integral of the normalised ||u||^2 [s]
+    fallback_steps: int
+    beyond_tables_steps: int  # steps with an obstacle beyond the kernel tables' top speed
+    escape_found: bool | None  # after an entry among several obstacles, a joint escape existed; None otherwise
+    steps: int
+    solve_time_median_ms: float  # wall clock
+    solve_time_p95_ms: float
+
+    def to_json(self) -> dict:
+        """The row of comparison.csv: the spec's columns, then the rest in order."""
+        rest = {field.name: getattr(self, field.name) for field in dc.fields(self) if field.name != "spec"}
+        return {**dc.asdict(self.spec), **rest}
+
+
+@dc.dataclass(frozen=True, kw_only=True)
+class CampaignGroup:
+    """The runs of one family, perception mode and controller: a line of comparison.md."""
+
+    family: str
+    perception: str
+    controller: str
+    runs: int
+    success_rate: float
+    collision_rate: float
+    violation_rate: float
+    timeout_rate: float
+    deadlock_rate: float
+    min_clearance_m: float
+    median_clearance_m: float  # medians: NaN where no run has the value
+    median_time_to_goal_s: float
+    median_path_length_m: float
+    median_control_effort: float
+    fallback_steps: int
+    started_in_kernel: int
+    one_mover_runs_in_kernel: int  # one obstacle, moving, the start inside its kernel: these must never enter
+    one_mover_entries_in_kernel: int
+    multi_obstacle_entries: int  # entries among several obstacles
+    entries_with_an_escape: int  # of those, the ones after which the escape search found a joint escape
+    median_step_ms: float  # per-step controller solve, wall clock
+
+    def to_json(self) -> dict:
+        return dc.asdict(self)
