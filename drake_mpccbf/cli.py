@@ -566,7 +566,14 @@ def _compare(args: argparse.Namespace) -> Work:
     def work() -> int:
         from drake_mpccbf.verification.campaign import campaign_specs, run_campaign, write_comparison
 
-        specs = campaign_specs(args.scenarios_per_family, families, args.perception, controllers, args.seed, args.set)
+        specs = campaign_specs(
+            args.scenarios_per_family,
+            families=families,
+            perceptions=args.perception,
+            controllers=controllers,
+            seed=args.seed,
+            overrides=args.set,
+        )
         print(f"{len(specs)} runs ({', '.join(controllers)}) on "
               f"{args.scheduler or f'{args.workers} local processes'}", flush=True)  # fmt: skip
         try:
@@ -824,9 +831,10 @@ def _warnings_as_lines(command: str) -> Iterator[None]:
     with warnings.catch_warnings():
         show = warnings.showwarning
 
-        def line(message, category, filename, lineno, file=None, source=None):
+        def line(message, category, *where):  # where: showwarning's filename, lineno and (optional) file, line
             if category.__module__.split(".")[0] != "drake_mpccbf":
-                return show(message, category, filename, lineno, file, source)
+                return show(message, category, *where)
+            file = where[2] if len(where) > 2 else None
             print(f"{PROG} {command}: warning: {one_line(str(message))}", file=file or sys.stderr, flush=True)
 
         warnings.showwarning = line

@@ -116,7 +116,9 @@ def test_a_campaign_on_another_plant_draws_the_same_scenarios():
     default, burger = campaign_scenario("mixed", 7, "oracle"), campaign_scenario("mixed", 7, "oracle", 0, overrides)
     assert burger.plant.model == "turtlebot3" and burger.robot.wheel_speed_max == 0.2097
     assert burger.obstacles == default.obstacles and burger.start == default.start
-    (spec,) = campaign_specs(1, ["static"], ["oracle"], ["mpc_cbf"], 0, overrides)
+    (spec,) = campaign_specs(
+        1, families=["static"], perceptions=["oracle"], controllers=["mpc_cbf"], overrides=overrides
+    )
     assert spec.overrides == overrides
 
 

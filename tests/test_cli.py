@@ -745,6 +745,25 @@ def test_an_obstacle_beyond_the_kernel_tables_is_counted_and_said_once(tmp_path,
     assert ".py" not in lines[0] and "/" not in lines[0].split("m/s")[0]  # no file of the package named
 
 
+def test_the_warning_hook_takes_showwarnings_arguments(capsys):
+    """The warnings module calls ``showwarning`` with six positional arguments, a caller may give four; the
+    package's warnings become one line, others pass to the hook that was there before, unchanged."""
+    import warnings
+
+    from drake_mpccbf.cli import _warnings_as_lines
+    from drake_mpccbf.viability.kernel import BeyondTablesWarning
+
+    seen = []
+    with warnings.catch_warnings():
+        warnings.showwarning = lambda *arguments: seen.append(arguments)
+        with _warnings_as_lines("simulate"):
+            warnings.showwarning("fast\nobstacle", BeyondTablesWarning, "kernel.py", 1, None, None)
+            warnings.showwarning("fast obstacle", BeyondTablesWarning, "kernel.py", 1)
+            warnings.showwarning("other", UserWarning, "elsewhere.py", 2, None, "source")
+    assert capsys.readouterr().err == "drake-mpccbf simulate: warning: fast obstacle\n" * 2
+    assert seen == [("other", UserWarning, "elsewhere.py", 2, None, "source")]
+
+
 def test_a_run_within_the_kernel_tables_counts_none(tmp_path, capsys):
     out = tmp_path / "run"
     main(["simulate", "--scenario", "paper-dynamic", "--out", str(out), "--quiet", "--no-figures",

@@ -132,7 +132,7 @@ def test_mixed_family_has_touching_keep_outs_and_the_horizon_variant_only_where_
         reach = first.radius + second.radius + 2 * scenario.controller.safety_margin
         assert np.linalg.norm(np.subtract(first.position, second.position)) <= reach  # keep-outs touch or overlap
         assert sum(bool(np.any(o.velocity)) for o in scenario.obstacles) == 2
-    specs = campaign_specs(1, ("static", "mixed"), ("oracle",))
+    specs = campaign_specs(1, families=("static", "mixed"), perceptions=("oracle",))
     assert {s.controller for s in specs if s.family == "mixed"} == set(CONTROLLERS)
     assert "mpc_cbf_viability_n20" not in {s.controller for s in specs if s.family == "static"}
 

@@ -136,12 +136,12 @@ class LoopRecorder:
             warnings.simplefilter("always", BeyondTablesWarning)  # each one reaches the hook, not one per place
             show = warnings.showwarning
 
-            def count(message, category, filename, lineno, file=None, line=None):
+            def count(message, category, *where):  # where: showwarning's filename, lineno, file and line
                 if issubclass(category, BeyondTablesWarning):
                     self._beyond_tables.add(self._step)
                     self._beyond_tables_text = self._beyond_tables_text or str(message)
                 else:
-                    show(message, category, filename, lineno, file, line)
+                    show(message, category, *where)
 
             warnings.showwarning = count
             yield

@@ -188,13 +188,23 @@ def _velocity(speed: float, angle: float) -> list[float]:
 
 def campaign_specs(
     scenarios_per_family: int,
+    *,
     families: Iterable[str] = FAMILIES,
     perceptions: Iterable[str] = ("oracle", "lidar"),
     controllers: Iterable[str] = tuple(CONTROLLERS),
     seed: int = 0,
     overrides: Iterable[str] = (),
 ) -> list[RunSpec]:
-    """Every run of a campaign, in a fixed order (the N = 20 variant only in ``HORIZON_FAMILIES``)."""
+    """Every run of a campaign, in a fixed order (the N = 20 variant only in ``HORIZON_FAMILIES``).
+
+    Args:
+        scenarios_per_family: scenarios of each family, per perception mode.
+        families: of ``FAMILIES``.
+        perceptions: "oracle", "lidar".
+        controllers: keys of ``CONTROLLERS``.
+        seed: of every scenario's draw.
+        overrides: KEY=VALUE on paper-static, the base of every scenario.
+    """
     overrides = tuple(overrides)
     return [
         RunSpec(family, index, perception, controller, seed, overrides)
