@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from drake_mpccbf.runs.folder import write_json
+from drake_mpccbf.runs.provenance import results_header
 from drake_mpccbf.verification.invariance import verify_configuration
 from drake_mpccbf.verification.invariance_report import KernelReport
 
@@ -64,7 +65,8 @@ def main() -> None:
             print(lines[-1], f"({time.perf_counter() - started:.0f} s)", flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_json(args.out, reports)
-    args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    title = "# `verify` on the Burger: the one-step check with the plant's hidden state"
+    args.out.with_suffix(".md").write_text(f"{title}\n\n{results_header()}\n" + "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

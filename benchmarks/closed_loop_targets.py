@@ -10,6 +10,7 @@ import json
 
 import numpy as np
 
+from drake_mpccbf.runs.provenance import results_header
 from drake_mpccbf.verification.target_matrix import default_matrix, run_matrix
 
 
@@ -19,6 +20,7 @@ def main() -> None:
     parser.add_argument("--out", default="targets.json")
     args = parser.parse_args()
     results = run_matrix(default_matrix(), args.workers)
+    print(f"# Closed-loop target matrix\n\n{results_header()}")
     columns = ["scenario", "N", "theta0 [rad]", "reached", "t_goal [s]", "e_x [m]", "e_y [m]", "e_theta [rad]"]
     columns += ["min h", "fallbacks", "solve median/p95/max [ms]", "failures"]
     print("| " + " | ".join(columns) + " |")

@@ -24,7 +24,8 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
-from results_header import results_header
+
+from drake_mpccbf.runs.provenance import results_header
 
 SCENARIOS = ("paper-dynamic", "crowded", "paper-dynamic-walled", "crowded-walled")
 FAILS_S = (1.0, 2.0, 4.0, 8.0)

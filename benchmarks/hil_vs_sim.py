@@ -28,6 +28,7 @@ from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario
 from drake_mpccbf.hardware.bag import odometry_track
 from drake_mpccbf.hardware.hil import HilSummary
 from drake_mpccbf.runs.metrics import path_deviation
+from drake_mpccbf.runs.provenance import results_header
 from drake_mpccbf.runs.summary import RunSummary
 from drake_mpccbf.simulation import simulate
 
@@ -160,7 +161,7 @@ def main() -> None:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(rows, indent=2) + "\n")
-    out.with_suffix(".md").write_text(markdown(rows))
+    out.with_suffix(".md").write_text(f"# HIL against the simulation\n\n{results_header()}\n{markdown(rows)}")
     print(markdown(rows))
 
 

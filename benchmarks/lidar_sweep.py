@@ -34,6 +34,7 @@ from drake_mpccbf.perception.tracker import scan_points  # noqa: E402
 from drake_mpccbf.robot.clock import ODOM_PERIOD_S, PLANT_TICK_S  # noqa: E402
 from drake_mpccbf.robot.kinematics import WHEEL_SEPARATION_M  # noqa: E402
 from drake_mpccbf.robot.model import wheel_limit_speed  # noqa: E402
+from drake_mpccbf.runs.provenance import results_header  # noqa: E402
 from drake_mpccbf.simulation import simulate  # noqa: E402
 from drake_mpccbf.truth import true_obstacles  # noqa: E402
 
@@ -150,7 +151,8 @@ def main() -> None:
     report = {"variants": VARIANTS, "runs": rows, "wall_time_s": time.perf_counter() - started}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
-    args.out.with_suffix(".md").write_text(markdown(rows))
+    title = "# The LiDAR's sweep and undistortion on the compensated Burger"
+    args.out.with_suffix(".md").write_text(f"{title}\n\n{results_header()}\n{markdown(rows)}")
     sweep_figure(args.out.with_suffix(".png"))
     print(markdown(rows))
 

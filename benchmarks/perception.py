@@ -13,6 +13,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 
 from drake_mpccbf.config import load_scenario
+from drake_mpccbf.runs.provenance import results_header
 from drake_mpccbf.runs.summary import RunSummary
 from drake_mpccbf.simulation import simulate
 
@@ -44,6 +45,7 @@ def main() -> None:
         for i, result in enumerate(pool.map(run, todo), start=1):
             results.append(result)
             print(f"[{i}/{len(todo)}] {result[0]} {', '.join(result[1])}", file=sys.stderr, flush=True)
+    print(f"# Perception: safety and estimator accuracy\n\n{results_header()}")
     print("| scenario | settings | reached | t_goal [s] | min h [m^2] | min clearance [m] | fallbacks | "
           "pos RMSE [m] | radius err [m] | vel RMSE [m/s] | scan median/p95 [ms] |")  # fmt: skip
     print("|" + "---|" * 11)

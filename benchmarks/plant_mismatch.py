@@ -30,6 +30,7 @@ from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario  # noqa: E402
 from drake_mpccbf.robot import limits  # noqa: E402
 from drake_mpccbf.robot.kinematics import WHEEL_SEPARATION_M  # noqa: E402
 from drake_mpccbf.robot.model import wheel_limit_speed, within_wheel_limits  # noqa: E402
+from drake_mpccbf.runs.provenance import results_header  # noqa: E402
 from drake_mpccbf.simulation import simulate  # noqa: E402
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded")
@@ -204,7 +205,8 @@ def main() -> None:
     report = {"variants": VARIANTS, "runs": rows, "wall_time_s": time.perf_counter() - started}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))
-    args.out.with_suffix(".md").write_text(markdown(rows))
+    title = "# The Burger: the cost of the mismatch and what each compensation buys"
+    args.out.with_suffix(".md").write_text(f"{title}\n\n{results_header()}\n{markdown(rows)}")
     input_sets_figure(args.out.parent / "input_sets.png")
 
 

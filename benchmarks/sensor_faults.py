@@ -18,7 +18,8 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
-from results_header import results_header
+
+from drake_mpccbf.runs.provenance import results_header
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded")
 FAULTS = {

@@ -39,6 +39,7 @@ from casadi_mpc import PEERS  # noqa: E402
 from drake_mpccbf.config import load_scenario  # noqa: E402
 from drake_mpccbf.control.policy import MpcCbfPolicy  # noqa: E402
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE  # noqa: E402
+from drake_mpccbf.runs.provenance import results_header  # noqa: E402
 from drake_mpccbf.simulation import simulate  # noqa: E402
 from drake_mpccbf.verification.solver_sweep import HORIZONS, OBSTACLE_COUNTS, sweep_scenario  # noqa: E402
 
@@ -215,7 +216,8 @@ def main() -> None:
                 "fallback_steps",
             ],  # fmt: skip
         )
-    (args.out / "tables.md").write_text(text + "\n")
+    title = "# Solver speed: the tables of the solver benchmark"
+    (args.out / "tables.md").write_text(f"{title}\n\n{results_header()}\n{text}\n")
     plot(rows, args.out / "time_vs_horizon.png")
     print(text)
 
