@@ -580,7 +580,7 @@ def _compare(args: argparse.Namespace) -> Work:
             rows = run_campaign(specs, args.workers, args.scheduler, progress=not args.quiet)
         except SchedulerError as error:  # it answered the checks' probe, then not the client
             return _fail("compare", f"--scheduler: {error}")
-        write_comparison(rows, out)
+        write_comparison(rows, out, argv=args.command_line)
         print((out / "comparison.md").read_text())
         return 0
 
@@ -847,7 +847,9 @@ def main(argv: list[str] | None = None, dry_run: bool = False) -> int:
     ``dry_run``: stop after the checks (argument parsing and the command's prepare step, which loads the
     inputs and prepares the output folder, deleting a previous run's outputs with ``--force``); 0 if they pass.
     """
+    argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
+    args.command_line = [PROG, *argv]  # as typed: the header of the results pages a command writes
     with _warnings_as_lines(args.command):
         try:
             work = args.prepare(args)

@@ -88,7 +88,13 @@ def test_compare_cli_writes_tables_and_figures(tmp_path, capsys):
     args = ["compare", "--out", str(tmp_path), "--scenarios-per-family", "1", "--family", "head_on"]
     assert main(args + ["--perception", "oracle", "--workers", "1", "--quiet"]) == 0
     assert (tmp_path / "comparison.csv").read_text().count("\n") == 5  # header + 4 controllers (N = 20: fast, mixed)
-    assert "| head_on | oracle | mpc_cbf | 1 |" in (tmp_path / "comparison.md").read_text()
+    page = (tmp_path / "comparison.md").read_text()
+    assert "| head_on | oracle | mpc_cbf | 1 |" in page
+    title, blank, date, commit, machine, command, blank_after = page.splitlines()[:7]
+    assert (title, blank, blank_after) == ("# MPC-CBF vs CBF-QP: 4 runs", "", "")
+    assert date.startswith("- date: ") and date.endswith(" UTC") and commit.startswith("- commit: ")
+    assert machine.startswith("- machine: ") and "cores, Python" in machine
+    assert command == f"- command: `drake-mpccbf {' '.join(args)} --perception oracle --workers 1 --quiet`"
     for figure in ("success_vs_speed.png", "clearance.png"):
         assert (tmp_path / figure).read_bytes()[:4] == b"\x89PNG"
     report = (tmp_path / "report.html").read_text()

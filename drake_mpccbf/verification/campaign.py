@@ -34,7 +34,7 @@ import dataclasses as dc
 import math
 import socket
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from pathlib import Path
 
@@ -47,6 +47,7 @@ from drake_mpccbf.config.validation import validate_scenario
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE, SafetyContext
 from drake_mpccbf.errors import ScenarioError
 from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M
+from drake_mpccbf.runs.provenance import results_header
 from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.verification.campaign_results import CampaignGroup, CampaignRow
 
@@ -475,8 +476,18 @@ def _one_mover_in_kernel(row: CampaignRow) -> bool:
     return bool(row.obstacles == 1 and row.moving_obstacles == 1 and row.start_in_kernel)
 
 
-def write_comparison(rows: list[CampaignRow], out_dir: Path | str, figures: bool = True) -> Path:
-    """comparison.csv (every run), comparison.md (the aggregate table), figures and report.html in out_dir."""
+def write_comparison(
+    rows: list[CampaignRow], out_dir: Path | str, *, figures: bool = True, argv: Sequence[str] | None = None
+) -> Path:
+    """comparison.csv (every run), comparison.md (the aggregate table), figures and report.html in out_dir.
+
+    Args:
+        rows: the campaign's runs.
+        out_dir: the folder to write to.
+        figures: also the figures and report.html.
+        argv: the command that ran the campaign, for comparison.md's header (``runs.provenance``; default: this
+            process's command line).
+    """
     if not rows:
         raise ValueError("write_comparison: no runs to write")  # before any file: an empty comparison.csv misleads
     out = Path(out_dir)
@@ -492,7 +503,7 @@ def write_comparison(rows: list[CampaignRow], out_dir: Path | str, figures: bool
         cells = [f"{v:.3f}" if isinstance(v, float) else str(v) for v in entry.values()]
         lines.append("| " + " | ".join(cells) + " |")
     (out / "comparison.md").write_text(
-        f"# MPC-CBF vs CBF-QP: {len(rows)} runs\n\n"
+        f"# MPC-CBF vs CBF-QP: {len(rows)} runs\n\n{results_header(argv=argv)}\n"
         f"success: reached with h >= -{DCBF_TOLERANCE:g} m^2 (the solver tolerance) throughout; "
         f"collision: the robot's footprint (radius {FOOTPRINT_RADIUS_M} m) touched an obstacle; "
         "violation: the keep-out circle was entered; "
