@@ -57,7 +57,7 @@ class OdometrySummary:
     final_heading_drift_rad: float  # heading of the odometry from the true heading at the stop [rad]
 
     def to_json(self) -> dict:
-        return {**dc.asdict(self), "final_error": self.final_error.to_json()}
+        return dc.asdict(self)
 
     @classmethod
     def from_json(cls, data: Mapping) -> OdometrySummary:
@@ -79,11 +79,7 @@ class EstimatorAccuracy:
     time_per_scan_ms: ScanTimes
 
     def to_json(self) -> dict:
-        return {
-            **dc.asdict(self),
-            "first_detection_s": list(self.first_detection_s),
-            "time_per_scan_ms": self.time_per_scan_ms.to_json(),
-        }
+        return {**dc.asdict(self), "first_detection_s": list(self.first_detection_s)}
 
     @classmethod
     def from_json(cls, data: Mapping) -> EstimatorAccuracy:
