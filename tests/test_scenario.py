@@ -40,6 +40,23 @@ def test_shipped_files_hold_every_parameter(name):
         assert set(obstacle) == {"position", "radius", "velocity"}
 
 
+def _leaves(tree: dict, prefix: str = "") -> dict:
+    """Every key path of a YAML tree to its value (a list whole)."""
+    out = {}
+    for key, value in tree.items():
+        out.update(_leaves(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}": value})
+    return out
+
+
+def test_where_the_shipped_scenarios_agree_they_use_the_defaults():
+    shipped = [_leaves(yaml.safe_load(dump_scenario(load_scenario(n)))) for n in ("paper-static", "paper-dynamic")]
+    shipped.append(_leaves(yaml.safe_load(dump_scenario(load_scenario("crowded")))))
+    defaults = _leaves(yaml.safe_load(dump_scenario(Scenario())))
+    agreed = {key: value for key, value in shipped[0].items() if all(s[key] == value for s in shipped[1:])}
+    assert {key: value for key, value in agreed.items() if defaults[key] != value} == {}
+    assert Scenario().controller.barrier == "viability" and Scenario().controller.max_obstacles == 8
+
+
 def test_paper_values():
     static, dynamic = load_scenario("paper-static"), load_scenario("paper-dynamic")
     assert (static.robot.v_max, static.robot.omega_max) == (0.22, 2.84)

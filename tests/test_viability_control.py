@@ -161,6 +161,25 @@ def test_viability_without_tables_for_the_robot_is_refused_before_any_work(capsy
     assert not (tmp_path / "run" / "summary.json").exists()
 
 
+def test_a_scenario_from_scratch_gets_the_viability_barrier_and_without_tables_is_refused(capsys, tmp_path):
+    """A file that names no barrier gets the default, the viability kernel's; for a robot whose limits have no
+    tables, simulate refuses before any work and names `drake-mpccbf kernels`, and so does the library."""
+    from drake_mpccbf.cli import main
+    from drake_mpccbf.control.policy import make_policy
+    from drake_mpccbf.viability.kernel import KernelTablesMissing
+
+    mine = tmp_path / "mine.yaml"
+    mine.write_text("start: {x: 0, y: 0, theta: 0}\ngoal: {x: 2, y: 0, theta: 0}\nrobot: {v_max: 0.3}\n")
+    scenario = parse_scenario(mine.read_text())
+    assert scenario.controller.barrier == "viability"
+    assert main(["simulate", "--scenario", str(mine), "--out", str(tmp_path / "run")]) == 2
+    error = capsys.readouterr().err
+    assert "controller.barrier: viability" in error and "drake-mpccbf kernels" in error, error
+    assert not (tmp_path / "run" / "summary.json").exists()
+    with pytest.raises(KernelTablesMissing, match="drake-mpccbf kernels"):
+        make_policy(scenario)
+
+
 def test_kernels_builds_the_tables_a_viability_scenario_lacks_instead_of_asking_for_them(tmp_path):
     """Regression: `kernels --scenario paper-static --set robot.wheel_speed_max=...` refused with "no viability
     kernel tables ... build them with `drake-mpccbf kernels`", since the shipped scenarios use that barrier."""

@@ -170,7 +170,7 @@ class ControllerConfig:
     sqp: SqpConfig = dc.field(default_factory=SqpConfig)
     max_solve_time_s: float = 0.5  # wall-clock cap per solve [s]
     kind: str = "mpc_cbf"  # "mpc_cbf", or "cbf_qp" for the OSQP CBF-QP baseline
-    barrier: str = "distance"  # distance: h = ||p - c||^2 - R^2; viability: the kernel's V (viability/kernel.py)
+    barrier: str = "viability"  # viability: the kernel's V (viability/kernel.py); distance: h = ||p - c||^2 - R^2
     cbf_qp: CbfQpConfig = dc.field(default_factory=CbfQpConfig)
     response: ResponseConfig = dc.field(default_factory=ResponseConfig)  # predict the robot's latency and lag
 
