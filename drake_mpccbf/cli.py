@@ -28,7 +28,8 @@ from collections.abc import Callable, Iterator
 import numpy as np
 import yaml
 
-from drake_mpccbf.config.loading import dump_scenario, load_scenario, parse_scenario, scenario_text, shipped_scenarios
+from drake_mpccbf.config.loading import load_scenario, parse_scenario, scenario_text, shipped_scenarios
+from drake_mpccbf.config.parameters import commented_scenario
 from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.config.validation import validate_scenario
 from drake_mpccbf.errors import ScenarioError
@@ -622,7 +623,7 @@ def _show_scenario(args: argparse.Namespace) -> Work:
     scenario: Scenario = _load_scenario(args.scenario, args.set, label="scenario")
 
     def work() -> int:
-        sys.stdout.write(dump_scenario(scenario))
+        sys.stdout.write(commented_scenario(scenario))
         return 0
 
     return work
@@ -766,7 +767,7 @@ def build_parser() -> argparse.ArgumentParser:
     listing = commands.add_parser("scenarios", help="list the shipped scenarios")
     listing.set_defaults(prepare=_scenarios)
 
-    show = commands.add_parser("show-scenario", help="print the full YAML of a scenario")
+    show = commands.add_parser("show-scenario", help="print the full YAML of a scenario, each key explained")
     show.add_argument("scenario", type=_text, help="a shipped scenario name or a YAML path")
     show.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     show.set_defaults(prepare=_show_scenario)

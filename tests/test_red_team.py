@@ -55,7 +55,15 @@ B = 360  # beams of a good sweep
 INC = TURN / B
 OMIT = object()  # a field left out of the constructor call
 ZERO_POSE = np.zeros(3)
-SHIPPED_SCENARIO = Path(__file__).parents[1] / "drake_mpccbf" / "config" / "scenarios" / "paper-static.yaml"
+USERS_SCENARIO = """\
+# The paper's static obstacle, as a user writes it: a delta on the defaults.
+description: "Paper Sec. 3.3, my copy."
+controller: {max_obstacles: 3}  # the paper's: one obstacle
+obstacles:
+  - {position: [1.5, 1.5], radius: 0.15}
+start: {x: 0.0, y: 0.0, theta: 0.0}
+goal: {x: 3.0, y: 3.0, theta: 0.0}
+"""
 
 
 def case(name, *values, bug=None):
@@ -921,7 +929,7 @@ def refused(capsys, argv, *needles) -> str:
 @pytest.fixture
 def files(tmp_path):
     """Hostile input files: {tmp}/NAME in an argument list is this folder's file NAME."""
-    text = SHIPPED_SCENARIO.read_text()
+    text = USERS_SCENARIO
     contents = {
         "binary.yaml": b"\x89PNG\r\n\x1a\n\x00\x00\xff",
         "cut-in-the-goal.yaml": text[: text.index("\ngoal:") + 12].encode(),  # inside goal: {x: ...}

@@ -4,6 +4,11 @@ A ``Scenario`` holds every parameter of one run: robot limits, plant, controller
 obstacles, LiDAR, estimator, start and goal. ``RobotLimits``, ``PlantConfig`` and ``ResponseConfig`` are the
 robot's (drake_mpccbf.robot). ``check_schema`` names the first key of a YAML tree (dicts and lists) that does not
 fit the schema, ``check_types`` the first field of a dataclass tree whose value is not of its type.
+
+The defaults are the shipped scenarios' values; a scenario is a delta on them. The schema is the only place a
+parameter is explained: each field's trailing comment says what it is, ending with its unit in brackets where it
+has one, and comment lines right above a field add detail. config/parameters.py reads them into the parameter
+table of docs/guide/scenarios.md and the comments of ``drake-mpccbf show-scenario``.
 """
 
 import dataclasses as dc  # no "from __future__ import annotations": yaml_load_typed reads field types
@@ -22,11 +27,11 @@ from drake_mpccbf.robot.plant_config import PlantConfig
 
 @dc.dataclass
 class Pose:
-    """A planar pose in the world frame W."""
+    """A planar pose in the world frame W (on a real robot: its odometry frame, ``odom``)."""
 
-    x: float = 0.0  # [m]
-    y: float = 0.0  # [m]
-    theta: float = 0.0  # heading [rad]
+    x: float = 0.0  # position along the x axis [m]
+    y: float = 0.0  # position along the y axis [m]
+    theta: float = 0.0  # heading, counter-clockwise from the x axis [rad]
 
     def as_array(self) -> np.ndarray:
         """The pose as ``[x, y, theta]``, shape (3,)."""
@@ -35,14 +40,15 @@ class Pose:
 
 @dc.dataclass
 class Workspace:
-    """The operational set Z of eq. (23): a box on the robot position [m]."""
+    """The operational set Z of eq. (23): a box the MPC keeps the robot's predicted positions in."""
 
-    x_min: float = -1.0
-    x_max: float = 4.0
-    y_min: float = -1.0
-    y_max: float = 4.0
-    walled: bool = False  # a room: the LiDAR sees closed walls ``wall_offset`` outside this box
-    wall_offset: float = 0.5  # [m]
+    x_min: float = -1.0  # the box's lower x bound [m]
+    x_max: float = 4.0  # its upper x bound [m]
+    y_min: float = -1.0  # its lower y bound [m]
+    y_max: float = 4.0  # its upper y bound [m]
+    # Walls are what a scan's health is judged by (docs/design/sensor-health.md): give a scenario its room's.
+    walled: bool = False  # a room: the LiDAR sees closed walls wall_offset outside the box
+    wall_offset: float = 0.5  # how far outside the box the room's walls stand [m]
 
     def room_walls(self) -> list["WallConfig"]:
         """The room's walls (a closed rectangle ``wall_offset`` outside the box), or none when not walled."""
@@ -55,68 +61,70 @@ class Workspace:
 
 @dc.dataclass
 class ObstacleConfig:
-    """A circular obstacle moving at constant velocity (zero for static)."""
+    """A circular obstacle moving at constant velocity."""
 
-    position: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])  # at t=0 [m]
+    position: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])  # its centre [x, y] at t = 0 [m]
     radius: float = 0.15  # r_obs [m]
-    velocity: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])  # [m/s]
+    velocity: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])  # [vx, vy]; zero: static [m/s]
 
 
 @dc.dataclass
 class WallConfig:
-    """A wall the LiDAR sees: a polyline through ``points`` (closed: a polygon)."""
+    """A wall the LiDAR sees: a polyline (the controller avoids obstacles, and keeps to the workspace)."""
 
-    points: list[list[float]] = dc.field(default_factory=list)  # [[x, y], ...] [m]
-    closed: bool = False
+    points: list[list[float]] = dc.field(default_factory=list)  # its vertices [[x, y], ...] [m]
+    closed: bool = False  # the last vertex joins the first: a polygon
 
 
 @dc.dataclass
 class LidarConfig:
-    """A 2-D LiDAR like the LDS-02, at the robot's centre."""
+    """The simulated 2-D LiDAR, like the Burger's LDS-02, at the robot's centre."""
 
     beams: int = 360  # beams per full turn
-    range_min: float = 0.16  # closer returns read NaN, as on the LDS-02 [m]
-    range_max: float = 8.0  # [m]
-    period: float = 0.2  # scan period [s] (LDS-02: about 5 Hz)
-    noise_std: float = 0.01  # Gaussian range noise [m]
-    vary_beam_count: bool = True  # draw the beam count per sweep, as the real sensor does
-    beam_count_spread: int = 10  # beams per sweep in [beams - spread, beams]
-    dropout_probability: float = 0.0  # chance a beam with a hit reads NaN anyway
-    fail_after_s: float = math.inf  # no sweep after this time [s] (a dead sensor); .inf: never
-    seed: int = 0
+    range_min: float = 0.16  # closer surfaces read NaN, as on the LDS-02 [m]
+    range_max: float = 8.0  # farther ones read NaN [m]
+    period: float = 0.2  # one sweep per period (the LDS-02: about 5 Hz) [s]
+    noise_std: float = 0.01  # Gaussian range noise, one standard deviation [m]
+    vary_beam_count: bool = True  # draw each sweep's beam count, as the real sensor does
+    beam_count_spread: int = 10  # a sweep has between beams - spread and beams beams
+    dropout_probability: float = 0.0  # chance that a beam that hits reads NaN anyway (fault injection)
+    fail_after_s: float = math.inf  # no sweep after this time (a dead sensor); .inf: never [s]
+    seed: int = 0  # seeds the noise, the beam counts and the dropouts
     # A sensor noisier than estimator.measurement_std, or losing so many beams that an obstacle may be confirmed
-    # only inside its keep-out, is refused before work; true simulates one on purpose (a fault study: the health
-    # monitor must catch it, docs/design/sensor-health.md). Every summary records it.
-    fault_injection: bool = False
+    # only inside its keep-out, is refused before any work; with fault_injection it is simulated on purpose, a
+    # fault the health monitor must catch (docs/design/sensor-health.md). Every summary records it.
+    fault_injection: bool = False  # simulate a sensor worse than the checks accept, on purpose
 
 
 @dc.dataclass
 class EstimatorConfig:
-    """Clustering, circle fitting and tracking of the LiDAR obstacle estimator."""
+    """The LiDAR obstacle estimator: clustering, circle fitting and tracking (perception/tracker.py)."""
 
-    cluster_gap: float = 0.1  # [m] a larger jump between neighbouring points splits clusters
+    cluster_gap: float = 0.1  # a larger jump between neighbouring points splits clusters [m]
     min_points: int = 4  # smaller clusters are dropped
-    max_radius: float = 0.6  # [m] larger fitted circles (walls) are dropped
-    max_fit_rms: float = 0.03  # [m] worse circle fits are dropped
-    gate: float = 0.4  # [m] association distance between a track and a detection
+    max_radius: float = 0.6  # larger fitted circles (walls) are dropped [m]
+    max_fit_rms: float = 0.03  # worse circle fits are dropped [m]
+    gate: float = 0.4  # association distance between a track and a detection [m]
     confirm_hits: int = 3  # detections before a track is published
-    max_misses: int = 4  # missed scans (while visible) before a track is deleted
-    acceleration_std: float = 0.05  # [m/s^2] process noise of the constant-velocity filter
-    measurement_std: float = 0.01  # [m] floor on a detection's centre standard deviation
+    max_misses: int = 4  # scans that miss a visible track before it is deleted
+    acceleration_std: float = 0.05  # process noise of the constant-velocity filter [m/s^2]
+    measurement_std: float = 0.01  # floor on a detection's centre standard deviation [m]
+    # A turning sensor on a moving robot takes each beam from another pose.
     undistort: bool = True  # place each beam of a sweep with the pose when it was taken (false: the first beam's)
 
 
 @dc.dataclass
 class SensorHealthConfig:
-    """What a healthy LiDAR must show, and how old the controller's view may be (perception/health.py)."""
+    """What a healthy LiDAR must show, and how old the controller's view may be (docs/design/sensor-health.md)."""
 
-    min_return_fraction: float = 0.7  # of the beams that should return (walls, confirmed tracks), this many must
-    min_expected_beams: int = 5  # with fewer beams that should return, a scan cannot be judged (open world)
-    range_tolerance: float = 0.1  # [m] a return this far beyond the surface it should hit counts as missing
-    max_range_noise: float = 0.02  # [m] robust std of wall returns about the expected range
-    max_age_s: float = 0.5  # [s] obstacle estimates older than this leave the controller blind
-    max_pose_extrapolation_s: float = 0.1  # [s] a scan newer than the pose history is placed this far at most
-    blind_escape_s: float = 3.0  # [s] blind, it moves only if its last view sees an obstacle reach it sooner
+    min_return_fraction: float = 0.7  # of the beams that should return (walls, confirmed tracks), the share that must
+    min_expected_beams: int = 5  # with fewer beams that should return, a scan cannot be judged (an empty world)
+    range_tolerance: float = 0.1  # a return this far beyond the surface it should hit counts as missing [m]
+    max_range_noise: float = 0.02  # robust std of wall returns about their expected range [m]
+    max_age_s: float = 0.5  # obstacle estimates older than this leave the controller blind: it stands still [s]
+    max_pose_extrapolation_s: float = 0.1  # a scan newer than the pose history is placed this far ahead at most [s]
+    # Blind, the robot stands still, unless its last view has an obstacle reaching it within blind_escape_s.
+    blind_escape_s: float = 3.0  # blind, it moves only for an obstacle that would reach it sooner; 0: never [s]
 
 
 QP_SOLVERS = ("osqp", "clarabel")
@@ -124,21 +132,21 @@ QP_SOLVERS = ("osqp", "clarabel")
 
 @dc.dataclass
 class SqpConfig:
-    """The ``sqp`` solver mode: sequential QPs on the exact Hessian made convex (mpc/sqp.py)."""
+    """The ``sqp`` solver mode (``controller.solver: sqp``): sequential QPs on the exact Hessian made convex."""
 
-    iterations: int = 1  # QP iterations per warm-started step (1 = real-time iteration)
-    cold_iterations: int = 20  # the most iterations without a warm start; stops when the step is < tolerance
-    tolerance: float = 1e-6  # max |step| of a converged cold start [m, rad, m/s, rad/s]
+    iterations: int = 1  # QPs per warm-started step (1: the real-time iteration)
+    cold_iterations: int = 20  # the most QPs without a previous plan
+    tolerance: float = 1e-6  # a cold start stops when no variable moves more than this [m, rad, m/s, rad/s]
     qp_solver: str = "osqp"  # osqp (one persistent workspace) or clarabel (through MathematicalProgram)
-    hessian_floor: float = 1e-6  # eigenvalues of the Lagrangian's Hessian blocks are raised to this
+    hessian_floor: float = 1e-6  # eigenvalue floor of the convexified Lagrangian Hessian blocks
 
 
 @dc.dataclass
 class CbfQpConfig:
-    """The CBF-QP baseline: min (u - u_nom)' W (u - u_nom) s.t. the linearised look-ahead DCBF."""
+    """The CBF-QP baseline (``controller.kind: cbf_qp``): min (u - u_nom)' W (u - u_nom) s.t. the look-ahead DCBF."""
 
     lookahead: float = 0.1  # l: the barrier is taken at p + l [cos th, sin th], radius + l [m]
-    weights: list[float] = dc.field(default_factory=lambda: [1.0, 0.02])  # W diagonal on [v, omega]
+    weights: list[float] = dc.field(default_factory=lambda: [1.0, 0.02])  # W's diagonal, on u - u_nom (steering cheap)
 
 
 SUPPORTED_SOLVERS = ("ipopt", "snopt", "sqp")
@@ -148,44 +156,44 @@ BARRIERS = ("distance", "viability")
 
 @dc.dataclass
 class ControllerConfig:
-    """MPC-CBF tuning, eq. (20)-(26).
+    """The MPC-CBF's tuning, eq. (20)-(26) of the paper: the cost's weights, the DCBF, the solver."""
 
-    Weights are the diagonals of Q (on [x, y, theta] error), R (on the
-    deviation of [v, omega] from the planner's reference input) and the
-    terminal weight P (on the error at step N).
-    """
-
-    dt: float = 0.1  # sample period [s]
-    horizon: int = 8  # N
-    state_weights: list[float] = dc.field(default_factory=lambda: [10.0, 10.0, 1.0])
-    input_weights: list[float] = dc.field(default_factory=lambda: [1.0, 0.05])
-    terminal_weights: list[float] = dc.field(default_factory=lambda: [50.0, 50.0, 5.0])
-    gamma: float = 0.2  # DCBF decay rate, 0 < gamma <= 1
-    safety_margin: float = 0.3  # r_s added to every obstacle radius [m]
-    uncertainty_sigmas: float = 3.0  # keep-out grows by this many std of an estimate's centre
-    max_obstacles: int = 8  # CBF rows reserved per step; the program is built once
-    drop_inactive_obstacles: bool = True  # leave out obstacles whose DCBF rows cannot bind (mpc.problem.dcbf_can_bind)
-    accept_feasible_reference: bool = True  # a reference that meets eq. (21)-(26) is the optimum: no solve
-    solver: str = "ipopt"  # ipopt (default), snopt (same program), or sqp (see SqpConfig)
+    dt: float = 0.1  # sample period (the paper's) [s]
+    horizon: int = 8  # N, the steps the MPC looks ahead (the paper's)
+    # The weights are diagonals; the paper gives none. Q weighs the position error 10x the heading error, so the
+    # robot tracks the planner's path first; R weighs the deviation from the planner's reference input, omega
+    # lightly, so the MPC may steer hard to avoid; P = 5 Q makes the terminal state dominate the stage costs.
+    state_weights: list[float] = dc.field(default_factory=lambda: [10.0, 10.0, 1.0])  # Q, on the x, y, theta errors
+    input_weights: list[float] = dc.field(default_factory=lambda: [1.0, 0.05])  # R, on v, omega less the reference
+    terminal_weights: list[float] = dc.field(default_factory=lambda: [50.0, 50.0, 5.0])  # P, on the errors at step N
+    gamma: float = 0.2  # DCBF decay rate in (0, 1]: h may shrink by at most this share per step
+    safety_margin: float = 0.3  # r_s (the paper's safety radius): keep-out radius = r_obs + r_s [m]
+    uncertainty_sigmas: float = 3.0  # the keep-out grows by this many standard deviations of an estimate's centre
+    max_obstacles: int = 8  # DCBF rows reserved per step (the program is built once): the nearest obstacles fill them
+    drop_inactive_obstacles: bool = True  # leave out obstacles whose DCBF rows cannot bind within the horizon
+    accept_feasible_reference: bool = True  # a reference that meets every constraint is the optimum (cost 0): no solve
+    solver: str = "ipopt"  # ipopt, snopt (the same program) or sqp (docs/results/performance.md)
     sqp: SqpConfig = dc.field(default_factory=SqpConfig)
-    max_solve_time_s: float = 0.5  # wall-clock cap per solve [s]
-    kind: str = "mpc_cbf"  # "mpc_cbf", or "cbf_qp" for the OSQP CBF-QP baseline
-    barrier: str = "viability"  # viability: the kernel's V (viability/kernel.py); distance: h = ||p - c||^2 - R^2
+    max_solve_time_s: float = 0.5  # the solver's time cap (IPOPT's max_cpu_time): a slower solve falls back [s]
+    kind: str = "mpc_cbf"  # mpc_cbf, or cbf_qp: the CBF-QP baseline (the same planner and checks)
+    # viability: the viability kernel's V = W - R (docs/design/viability.md); its tables ship for the Burger's box
+    # and wheel-limit polygon at dt = 0.1 s, others are built with `drake-mpccbf kernels`.
+    barrier: str = "viability"  # viability, or distance: the paper's h = ||p - c||^2 - R^2
     cbf_qp: CbfQpConfig = dc.field(default_factory=CbfQpConfig)
-    response: ResponseConfig = dc.field(default_factory=ResponseConfig)  # predict the robot's latency and lag
+    response: ResponseConfig = dc.field(default_factory=ResponseConfig)
 
 
 @dc.dataclass
 class PlannerConfig:
-    """Gains of the reference planner's go-to-pose law (see planning/reference.py)."""
+    """The reference planner: its go-to-pose law's gains and its obstacle guidance (planning/reference.py)."""
 
     k_rho: float = 0.5  # distance gain [1/s]
     k_alpha: float = 1.5  # bearing gain [1/s]
     k_beta: float = 1.0  # final-heading gain [-]
-    guard_margin: float = 0.15  # guard circle = keep-out circle + this [m]
+    guard_margin: float = 0.15  # the guard circle is the keep-out circle grown by this [m]
     guard_distance: float = 0.6  # avoidance starts this far outside the guard circle [m]
-    guard_growth_s: float = 2.0  # a moving obstacle's guard circle grows by what it covers in this [s] (<= 0.3 m)
-    meeting_lead_max_s: float = 3.0  # moving obstacles are avoided where the robot would meet them, <= this ahead [s]
+    guard_growth_s: float = 2.0  # a moving obstacle's guard grows by what it covers in this, 0.3 m at most [s]
+    meeting_lead_max_s: float = 3.0  # a moving obstacle is avoided where the robot would meet it, this far ahead [s]
 
 
 PERCEPTION_MODES = ("lidar", "oracle")
@@ -193,23 +201,23 @@ PERCEPTION_MODES = ("lidar", "oracle")
 
 @dc.dataclass
 class Scenario:
-    """Everything one closed-loop run needs."""
+    """Everything one closed-loop run depends on."""
 
-    description: str = ""
+    description: str = ""  # what the scenario is, in one line
     robot: RobotLimits = dc.field(default_factory=RobotLimits)
     plant: PlantConfig = dc.field(default_factory=PlantConfig)
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
     planner: PlannerConfig = dc.field(default_factory=PlannerConfig)
     workspace: Workspace = dc.field(default_factory=Workspace)
-    obstacles: list[ObstacleConfig] = dc.field(default_factory=list)
-    walls: list[WallConfig] = dc.field(default_factory=list)
-    perception: str = "lidar"  # "lidar" (LiDAR -> estimator) or "oracle" (true obstacles)
+    obstacles: list[ObstacleConfig] = dc.field(default_factory=list)  # circles moving at constant velocity
+    walls: list[WallConfig] = dc.field(default_factory=list)  # polylines the LiDAR sees
+    perception: str = "lidar"  # lidar: LiDAR -> estimator -> controller; oracle: the true obstacles
     lidar: LidarConfig = dc.field(default_factory=LidarConfig)
     estimator: EstimatorConfig = dc.field(default_factory=EstimatorConfig)
     sensor_health: SensorHealthConfig = dc.field(default_factory=SensorHealthConfig)
-    start: Pose = dc.field(default_factory=Pose)
-    goal: Pose = dc.field(default_factory=Pose)
-    goal_tolerance: float = 0.15  # ||z - z_f|| that counts as reached [m, rad]
+    start: Pose = dc.field(default_factory=Pose)  # the robot's pose at t = 0
+    goal: Pose = dc.field(default_factory=Pose)  # the pose to reach
+    goal_tolerance: float = 0.15  # ||z - z_goal|| (heading wrapped) that counts as reached (Algorithm 1) [m, rad]
     time_limit_s: float = 60.0  # simulated time after which the run stops [s]
 
     def all_walls(self) -> list[WallConfig]:

@@ -22,10 +22,11 @@ class RobotLimits:
     wheel_speed_max (each wheel's speed v -+ omega L / 2; the real Burger's is 0.2097 m/s, docs/design/robot.md).
     """
 
-    v_max: float = 0.22  # |v| bound [m/s]
-    omega_max: float = 2.84  # |omega| bound [rad/s]
-    wheel_speed_max: float = math.inf  # [m/s] bound on each wheel's speed; .inf: none (the paper's box)
-    wheel_separation: float = WHEEL_SEPARATION_M  # L [m] (Burger)
+    v_max: float = 0.22  # |v| bound (the paper's Table 1) [m/s]
+    omega_max: float = 2.84  # |omega| bound (the paper's Table 1) [rad/s]
+    # The real Burger's wheels: 0.2097 m/s, its motors' Velocity Limit (docs/design/robot.md).
+    wheel_speed_max: float = math.inf  # bound on each wheel's speed |v| + (L / 2) |omega|; .inf: none [m/s]
+    wheel_separation: float = WHEEL_SEPARATION_M  # L, the Burger's [m]
 
     def wheel_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """The wheel limit as rows G u <= g on u = [v, omega]: G (4, 2), g (4,); none (0 rows) without one, or

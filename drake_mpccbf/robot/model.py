@@ -43,9 +43,9 @@ class ResponseConfig:
     per span), with the bound derived in docs/design/robot.md.
     """
 
-    latency_s: float = 0.0  # command sent -> it takes over [s]; at most controller.dt
-    lag_s: float = 0.0  # first-order time constant of [v, omega] toward the command [s]
-    bound_error: bool = False  # keep the first step's (19) for every pose the model may miss (error_model)
+    latency_s: float = 0.0  # command sent -> it takes over, at most controller.dt (the Burger: 0.055) [s]
+    lag_s: float = 0.0  # first-order time constant of [v, omega] toward the command (the Burger: 0.1) [s]
+    bound_error: bool = False  # keep the first step's condition (19) for every pose the model may miss
 
 
 def decay(lag_s: float, duration_s: float) -> float:

@@ -15,38 +15,32 @@ WHEEL_SLIP_MAX = 0.5  # |slip| beyond this is no wheel rolling on a floor
 
 @dc.dataclass
 class PlantConfig:
-    """The robot that ``simulate`` and the emulator drive (drake_mpccbf.robot.plant).
+    """The robot that ``simulate`` and the emulator drive; every key but ``model`` is the turtlebot3 plant's.
 
     ``ideal``: eq. (1), the command applied at once and exactly within ``robot``'s box (the paper's setting).
-    ``turtlebot3``: the Burger as its ROS 2 node, OpenCR firmware and XL430 motors make it; the limits are the
-    firmware's and the motors' (docs/design/robot.md), the parameters below are assumptions (not published).
+    ``turtlebot3``: the Burger as its ROS 2 node, OpenCR firmware and XL430 motors make it (drake_mpccbf.robot.plant);
+    its limits are the firmware's and the motors' (docs/design/robot.md), its times and the odometry's errors are
+    assumptions, not published figures.
     """
 
-    model: str = "ideal"  # "ideal" or "turtlebot3"
-    command_latency_s: float = 0.05  # /cmd_vel sent -> the firmware has it [s]; a multiple of PLANT_TICK_S
+    model: str = "ideal"  # ideal: eq. (1), the paper's; turtlebot3: the Burger's node, firmware and motors
+    command_latency_s: float = 0.05  # /cmd_vel sent -> the firmware has it, in whole 10 ms ticks [s]
     wheel_lag_s: float = 0.1  # first-order time constant of each wheel's speed toward its goal [s]
-    over_limit: str = "reject"  # a wheel goal above the motor's Velocity Limit: "reject" (kept) or "clamp"
-    velocity_limit: int = 265  # the XL430-W250's Velocity Limit register [0.229 rpm], its default
-    # The odometry (turtlebot3 only; assumptions, docs/design/robot.md). wheel_slip [left, right]: the share of each
-    # wheel's turned distance it does not make over the ground (slip, or a tyre under the nominal 0.033 m radius;
-    # negative: over it); the odometry counts it all. gyro_bias_rad_s: the IMU's yaw-rate bias, which the
-    # odometry's heading integrates with odometry_heading "imu" (the Burger's odometry.use_imu: true), not
-    # with "wheels" (the heading from the wheels' difference).
-    wheel_slip: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])
-    gyro_bias_rad_s: float = 0.0
-    odometry_heading: str = "imu"
-    # The LiDAR (turtlebot3 only). lidar_sweep: each beam is taken from where the robot is as the sensor turns
-    # (one sweep per lidar.period, the LDS-02's about 5 Hz); false: the whole scan at one instant.
-    # scan_latency_s: the sweep's last beam -> the scan reaches the estimator (driver, DDS, Wi-Fi; an assumption).
-    # lidar_driver: how /scan lists and stamps its beams. "ros": sensor_msgs' convention, the sensor turning
-    # counter-clockwise in the order of ranges, stamped at its first beam. "ld08": ROBOTIS' LDS-02 driver, the
-    # sensor turning clockwise with ranges listed counter-clockwise (ranges[0] taken last), stamped when the
-    # driver publishes, lidar_stamp_delay_s after the last beam (its 10 ms poll: half of it on average, an
-    # assumption; the rest of scan_latency_s is the transport). docs/design/robot.md.
-    lidar_sweep: bool = True
-    scan_latency_s: float = 0.03
-    lidar_driver: str = "ros"
-    lidar_stamp_delay_s: float = 0.005
+    over_limit: str = "reject"  # a wheel goal over the motor's Velocity Limit: reject (the last kept) or clamp
+    velocity_limit: int = 265  # the XL430-W250's Velocity Limit register, its default [0.229 rpm]
+    # Over the ground: slip, or a tyre under the nominal 0.033 m radius (negative: over it); the odometry counts
+    # every turn.
+    wheel_slip: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])  # [left, right]: share of a turn not made
+    gyro_bias_rad_s: float = 0.0  # the IMU's yaw-rate bias, in the odometry's heading with imu [rad/s]
+    odometry_heading: str = "imu"  # the odometry's heading: imu (the Burger's use_imu: true) or wheels
+    lidar_sweep: bool = True  # each beam taken from where the robot is as the LDS-02 turns (false: all at once)
+    scan_latency_s: float = 0.03  # the sweep's last beam -> the estimator has the scan (driver, DDS, Wi-Fi) [s]
+    # ros: sensor_msgs' convention, the sensor turning counter-clockwise in the order of ranges, stamped at its
+    # first beam. ld08: ROBOTIS' LDS-02 driver, the sensor turning clockwise with ranges listed counter-clockwise
+    # (ranges[0] taken last), stamped when the driver publishes.
+    lidar_driver: str = "ros"  # how /scan lists and stamps its beams: ros or ld08
+    # Half the driver's 10 ms poll, on average; the rest of scan_latency_s is the transport.
+    lidar_stamp_delay_s: float = 0.005  # with ld08: the last beam -> the driver's stamp [s]
 
     def odometry_drifts(self) -> bool:
         """Whether the odometry can leave the true pose (the turtlebot3 plant with slip, or a gyro bias it uses)."""
