@@ -23,21 +23,48 @@ def test_paper_scenarios_are_shipped():
 
 
 @pytest.mark.parametrize("name", ["paper-static", "paper-dynamic", "crowded"])
-def test_shipped_files_hold_every_parameter(name):
-    written = yaml.safe_load(scenario_text(name))
-    full = yaml.safe_load(dump_scenario(Scenario()))
+def test_a_shipped_scenario_is_its_delta_on_the_defaults(name):
+    """Every key a shipped scenario writes differs from the default, but start and goal, which every scenario
+    writes (their defaults coincide: a file cut short would arrive at once); lists count whole."""
+    delta = _leaves(yaml.safe_load(scenario_text(name)))
+    defaults = _leaves(yaml.safe_load(dump_scenario(Scenario())))
+    assert {"description", "obstacles", "goal.x"} <= set(delta)
+    assert [
+        key for key, value in delta.items() if value == defaults[key] and key.split(".")[0] not in ("start", "goal")
+    ] == []
+    assert load_scenario(name) == parse_scenario(yaml.safe_dump(yaml.safe_load(scenario_text(name))))
 
-    def keys(d, prefix=""):
-        out = set()
-        for k, v in d.items():
-            out.add(prefix + k)
-            if isinstance(v, dict):
-                out |= keys(v, prefix + k + ".")
-        return out
 
-    assert keys(full) - {"obstacles", "walls"} <= keys(written)
-    for obstacle in written["obstacles"]:
-        assert set(obstacle) == {"position", "radius", "velocity"}
+def test_the_walled_variant_is_its_scenario_in_a_room():
+    plain, walled = load_scenario("crowded"), load_scenario("crowded-walled")
+    assert walled.workspace.walled and walled.description == plain.description + " In a room: walls 0.5 m outside."
+    assert dc.replace(walled, workspace=plain.workspace, description=plain.description) == plain
+
+
+def test_a_users_file_is_a_delta_on_the_defaults(tmp_path):
+    mine = tmp_path / "mine.yaml"
+    mine.write_text("start: {x: 0, y: 0, theta: 0}\ngoal: {x: 2, y: 0, theta: 0}\ncontroller: {horizon: 12}\n")
+    scenario = load_scenario(str(mine))
+    defaults = Scenario()
+    assert scenario == dc.replace(
+        defaults, goal=dc.replace(defaults.goal, x=2.0), controller=dc.replace(defaults.controller, horizon=12)
+    )
+
+
+def test_an_override_is_a_delta_of_one_key_laid_on_the_same_way():
+    base = load_scenario("crowded")
+    # A mapping is laid on key by key: the keys it leaves out keep the scenario's values.
+    sqp = load_scenario("crowded", ["controller.sqp={iterations: 2}"]).controller.sqp
+    assert sqp == dc.replace(base.controller.sqp, iterations=2)
+    workspace = load_scenario("crowded", ["workspace={walled: true}"]).workspace
+    assert workspace == dc.replace(base.workspace, walled=True) and workspace.x_max == 5.0
+    # A list is replaced whole; an entry by index changes only that key of that entry.
+    one = load_scenario("crowded", ["obstacles=[{position: [2.0, 0.5]}]"]).obstacles
+    assert one == [dc.replace(base.obstacles[0], position=[2.0, 0.5], radius=0.15)]
+    changed = load_scenario("crowded", ["obstacles.6.velocity=[0.05, 0]"]).obstacles
+    assert changed == [*base.obstacles[:6], dc.replace(base.obstacles[6], velocity=[0.05, 0.0]), base.obstacles[7]]
+    # In order: a later override is laid on the earlier ones.
+    assert load_scenario("crowded", ["controller.horizon=12", "controller.horizon=14"]).controller.horizon == 14
 
 
 def _leaves(tree: dict, prefix: str = "") -> dict:

@@ -1,11 +1,16 @@
-"""Loading a scenario: a shipped name or a YAML path, ``dotted.key=value`` overrides, checked, then validated.
+"""Loading a scenario: deltas laid on the schema's defaults, then checked and validated.
 
-Shipped scenarios live in ``drake_mpccbf/config/scenarios/<name>.yaml`` (and ``NAME-walled``, each in a room).
-``load_scenario`` takes a shipped name or a path, applies the overrides, checks the YAML against the schema
-(unknown keys and wrong types are errors that name the key) and then checks the values (``validate_scenario``).
+Every scenario is a delta on the defaults of ``Scenario`` (config/schema.py), as in Drake's hardware_sim: a
+shipped one is a named entry of ``drake_mpccbf/config/scenarios.yaml`` (``NAME-walled`` is NAME in a room), a
+user's is a YAML file. ``yaml_load_typed(schema=Scenario, data=delta, defaults=scenario)`` lays a delta on: the
+keys it sets replace the ones below, a list whole, and the others stay. A ``dotted.key=value`` override is a
+delta of one key, laid on the same way. Each delta is checked against the schema first (unknown keys and wrong
+types are errors that name the key), the result last (``validate_scenario``).
 """
 
+import copy
 import dataclasses as dc
+import functools
 import re
 import typing
 from importlib import resources
@@ -14,7 +19,7 @@ from pathlib import Path
 import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
-from drake_mpccbf.config.schema import Scenario, check_schema, field_types, list_item_type, shown, type_name
+from drake_mpccbf.config.schema import Scenario, Workspace, check_schema, field_types, list_item_type, shown, type_name
 from drake_mpccbf.config.validation import validate_scenario
 from drake_mpccbf.errors import ScenarioError
 
@@ -28,23 +33,35 @@ BURGER_COMPENSATED = (
 """Overrides: the turtlebot3 plant at its defaults, with the controller's full compensation for it
 (docs/design/robot.md); ``load_scenario(name, [*BURGER_COMPENSATED, ...])``, or ``--set`` each on the command line."""
 
-
-_SCENARIO_PACKAGE = "drake_mpccbf.config.scenarios"
 WALLED_SUFFIX = "-walled"  # every shipped scenario has a variant in a room: NAME-walled
+_REQUIRED = ("start", "goal")  # their defaults coincide: a document cut short would "arrive" at once
 
 
-def _scenario_files() -> list[str]:
-    folder = resources.files(_SCENARIO_PACKAGE)
-    return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
+@functools.cache
+def _shipped() -> dict[str, dict]:
+    """The shipped scenarios' deltas by name (scenarios.yaml)."""
+    return yaml.safe_load(resources.files("drake_mpccbf.config").joinpath("scenarios.yaml").read_text())
 
 
 def shipped_scenarios() -> list[str]:
-    """Names of the scenarios shipped with the package, sorted: each file's, and its ``-walled`` variant."""
-    return sorted(name + suffix for name in _scenario_files() for suffix in ("", WALLED_SUFFIX))
+    """Names of the scenarios shipped with the package, sorted: each of scenarios.yaml, and its ``-walled`` variant."""
+    return sorted(name + suffix for name in _shipped() for suffix in ("", WALLED_SUFFIX))
+
+
+def _shipped_delta(name: str) -> dict:
+    base = name.removesuffix(WALLED_SUFFIX)
+    if base not in _shipped():
+        raise ScenarioError(f"unknown scenario '{name}'; shipped scenarios: {', '.join(shipped_scenarios())}")
+    delta = copy.deepcopy(_shipped()[base])
+    if base != name:
+        offset = delta.get("workspace", {}).get("wall_offset", Workspace().wall_offset)
+        delta.setdefault("workspace", {})["walled"] = True
+        delta["description"] = f"{delta['description']} In a room: walls {offset} m outside."
+    return delta
 
 
 def scenario_text(name_or_path: str) -> str:
-    """The YAML text of a shipped scenario name or of a file path.
+    """The YAML text of a scenario's delta: a shipped scenario name's, or a file's.
 
     ``NAME-walled`` is shipped scenario NAME with ``workspace.walled: true``: the same run inside a room.
     """
@@ -56,48 +73,57 @@ def scenario_text(name_or_path: str) -> str:
             return path.read_text()
         except (UnicodeDecodeError, OSError) as error:
             raise ScenarioError(f"scenario file {name_or_path} cannot be read as text: {error}") from error
-    base = name_or_path.removesuffix(WALLED_SUFFIX)
-    if base not in _scenario_files():
-        known = ", ".join(shipped_scenarios())
-        raise ScenarioError(f"unknown scenario '{name_or_path}'; shipped scenarios: {known}")
-    text = resources.files(_SCENARIO_PACKAGE).joinpath(f"{base}.yaml").read_text()
-    if base == name_or_path:
-        return text
-    data = yaml.safe_load(text)
-    data["workspace"]["walled"] = True
-    data["description"] = f"{data['description']} In a room: walls {data['workspace']['wall_offset']} m outside."
-    return yaml.safe_dump(data, sort_keys=False)
+    return yaml.safe_dump(_shipped_delta(name_or_path), sort_keys=False, width=1_000_000)
 
 
 def load_scenario(name_or_path: str, overrides: typing.Sequence[str] = ()) -> Scenario:
-    """Load, override and validate a scenario.
+    """Load a scenario, lay the overrides on it, and validate it.
 
     Args:
-      name_or_path: a shipped scenario name (see ``shipped_scenarios``) or a YAML path.
-      overrides: ``"dotted.key=value"`` strings; the value is parsed as YAML,
-        list entries are addressed by index (``obstacles.0.radius=0.2``).
+      name_or_path: a shipped scenario name (see ``shipped_scenarios``) or a YAML file's path: its delta on the
+        schema's defaults.
+      overrides: ``"dotted.key=value"`` strings, each a delta of one key laid on in order; the value is parsed
+        as YAML, list entries are addressed by index (``obstacles.0.radius=0.2``).
+
+    Returns:
+      The validated scenario.
     """
     return parse_scenario(scenario_text(name_or_path), overrides)
 
 
 def parse_scenario(text: str, overrides: typing.Sequence[str] = ()) -> Scenario:
-    """Parse YAML text into a validated ``Scenario`` (see ``load_scenario``)."""
-    data = _load_yaml(text, lambda problem: f"scenario is not valid YAML: {problem}")
-    if data is None or data == {}:
+    """Lay the YAML delta ``text`` on the schema's defaults, then each override, and validate the scenario.
+
+    Args:
+      text: the scenario's YAML: a mapping of Scenario keys, which must set ``start`` and ``goal``.
+      overrides: ``"dotted.key=value"`` strings (see ``load_scenario``).
+
+    Returns:
+      The validated scenario.
+    """
+    delta = _load_yaml(text, lambda problem: f"scenario is not valid YAML: {problem}")
+    if delta is None or delta == {}:
         raise ScenarioError("scenario is empty: the document sets no keys (write at least the start and the goal)")
-    if not isinstance(data, dict):
-        raise ScenarioError(f"scenario must be a mapping of Scenario keys, got {shown(data)}")
-    for override in overrides:
-        _apply_override(data, override)
-    check_schema(data, Scenario, "")
-    missing = [key for key in ("start", "goal") if key not in data]
-    if missing:  # their defaults coincide: a file cut short would "arrive" at once
+    if not isinstance(delta, dict):
+        raise ScenarioError(f"scenario must be a mapping of Scenario keys, got {shown(delta)}")
+    check_schema(delta, Scenario, "")
+    missing = [key for key in _REQUIRED if key not in delta]
+    if missing:
         raise ScenarioError(
             f"'{missing[0]}' is missing: a scenario sets both the start and the goal (a truncated file?)"
         )
-    scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(data))
+    scenario = _laid(delta, Scenario())
+    for override in overrides:
+        delta = _override_delta(override, scenario)
+        check_schema(delta, Scenario, "")
+        scenario = _laid(delta, scenario)
     validate_scenario(scenario)
     return scenario
+
+
+def _laid(delta: dict, scenario: Scenario) -> Scenario:
+    """``scenario`` (a copy) with ``delta``, a YAML tree that fits the schema, laid on."""
+    return yaml_load_typed(schema=Scenario, data=yaml.safe_dump(delta), defaults=scenario)
 
 
 # What PyYAML's safe loader raises besides YAMLError: ValueError from tagged scalars (!!float abc,
@@ -126,7 +152,9 @@ def dump_scenario(scenario: Scenario) -> str:
     return yaml_dump_typed(scenario)
 
 
-def _apply_override(data: dict, override: str) -> None:
+def _override_delta(override: str, scenario: Scenario) -> dict:
+    """The delta of ``"dotted.key=value"`` on ``scenario``: the key's path of mappings down to the value, or to
+    the first list on the way, which a delta replaces whole: that list as it is with the entry changed."""
     key, sep, value_text = override.partition("=")
     if not sep or not key:
         raise ScenarioError(f"override '{override}' is not of the form dotted.key=value")
@@ -134,8 +162,10 @@ def _apply_override(data: dict, override: str) -> None:
         value_text, lambda problem: f"override '{key}': the value {shown(value_text)} is not valid YAML ({problem})"
     )
     parts = key.split(".")
-    node: typing.Any = data
+    tree = yaml.safe_load(yaml_dump_typed(scenario))  # every key, as YAML
+    node: typing.Any = tree
     schema: typing.Any = Scenario
+    whole = len(parts)  # the delta's depth: the key's, or that of the first list on its path
     for depth, part in enumerate(parts):
         path = ".".join(parts[: depth + 1])
         parent = ".".join(parts[:depth])
@@ -148,6 +178,7 @@ def _apply_override(data: dict, override: str) -> None:
             if int(part) >= len(node):
                 raise ScenarioError(f"override key '{path}': index out of range (length {len(node)})")
             slot, schema = int(part), list_item_type(schema)
+            whole = min(whole, depth)
         elif dc.is_dataclass(schema):
             if not isinstance(node, dict):
                 raise ScenarioError(f"override key '{path}': '{parent}' is not a mapping")
@@ -155,11 +186,13 @@ def _apply_override(data: dict, override: str) -> None:
             if part not in fields:
                 raise ScenarioError(f"override key '{path}' is unknown; known keys there: {', '.join(fields)}")
             slot, schema = part, fields[part]
-            if depth < len(parts) - 1 and part not in node:
-                node[part] = [] if typing.get_origin(schema) is list else {}
         else:
             raise ScenarioError(f"override key '{path}': '{parent}' is a {type_name(schema)}, it has no keys")
         if depth == len(parts) - 1:
             node[slot] = value
         else:
             node = node[slot]
+    delta = functools.reduce(lambda node, part: node[part], parts[:whole], tree)
+    for part in reversed(parts[:whole]):
+        delta = {part: delta}
+    return delta
