@@ -1,4 +1,4 @@
-"""The values that flow on the systems' abstract ports, and the immutability they share.
+"""The values that flow on the systems' abstract ports, the immutability they share, and their labels.
 
 Every value here is a frozen dataclass built on ``SharedValue``:
 
@@ -17,11 +17,16 @@ third of a closed-loop step's Python time. ``SharedValue`` makes copies
 share the object instead, and makes its array fields read-only (copying any
 that someone else could still write), so that sharing is safe: writing into
 one raises at once.
+
+Labels among the fields (a scan's ``Verdict``; the controller's ``Mode`` and ``FallbackSource``) are
+``Label`` enums: each member is its text, so comparisons, f-strings, JSON and numpy arrays see the same
+string as ``.value``.
 """
 
 from __future__ import annotations
 
 import dataclasses as dc
+import enum
 import functools
 import math
 import numbers
@@ -33,6 +38,13 @@ import numpy as np
 @functools.cache
 def _field_names(cls: type) -> tuple[str, ...]:
     return tuple(field.name for field in dc.fields(cls))
+
+
+class Label(str, enum.Enum):
+    """An enum of names: each member is a ``str`` equal to its value, and prints and stores as it."""
+
+    def __str__(self) -> str:
+        return self.value
 
 
 class SharedValue:
@@ -404,16 +416,22 @@ class LaserScan(SharedValue):
 
 _LONGEST_SWEEP_S = 1.0  # [s] a 2-D LiDAR turns at 1 Hz or faster (the LDS-02: 5 Hz)
 
-HEALTHY, UNHEALTHY, UNVERIFIABLE = "healthy", "unhealthy", "unverifiable"
+
+class Verdict(Label):
+    """The health check's verdict on a scan (perception/health.py)."""
+
+    HEALTHY = "healthy"  # the scan shows what the sensor should see: folded in
+    UNHEALTHY = "unhealthy"  # it does not: the robot is blind
+    UNVERIFIABLE = "unverifiable"  # too little should return to judge it by: taken at its word
 
 
 @dc.dataclass(frozen=True)
 class ScanHealth(SharedValue):
-    """The verdict on one scan (see module docstring).
+    """The verdict on one scan (perception/health.py).
 
     Attributes:
       stamp: the scan's stamp [s].
-      verdict: "healthy", "unhealthy" or "unverifiable".
+      verdict: ``Verdict.HEALTHY``, ``UNHEALTHY`` or ``UNVERIFIABLE``.
       reason: why, in words ("" when healthy).
       expected_beams: beams that should return (walls and confirmed tracks in range).
       returned_beams: of those, the ones that did.
@@ -422,7 +440,7 @@ class ScanHealth(SharedValue):
     """
 
     stamp: float = float("nan")
-    verdict: str = UNVERIFIABLE
+    verdict: Verdict = Verdict.UNVERIFIABLE
     reason: str = ""
     expected_beams: int = 0
     returned_beams: int = 0
@@ -432,7 +450,7 @@ class ScanHealth(SharedValue):
     @property
     def healthy(self) -> bool:
         """False only when the scan is known to be bad (unverifiable scans are taken at their word)."""
-        return self.verdict != UNHEALTHY
+        return self.verdict != Verdict.UNHEALTHY
 
 
 @dc.dataclass(frozen=True)

@@ -13,15 +13,7 @@ from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.perception.health import judge_scan
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
-from drake_mpccbf.port_values import (
-    HEALTHY,
-    UNHEALTHY,
-    UNVERIFIABLE,
-    LaserScan,
-    Obstacle,
-    ObstacleList,
-    ReferenceTrajectory,
-)
+from drake_mpccbf.port_values import LaserScan, Obstacle, ObstacleList, ReferenceTrajectory, Verdict
 from drake_mpccbf.simulation import simulate
 from drake_mpccbf.systems import Lidar2d, LidarObstacleEstimator
 
@@ -42,33 +34,33 @@ def one(x, y, r=0.15, v=(0.0, 0.0), stamp=0.0):
 
 def test_a_good_scan_in_a_room_is_healthy_with_its_noise_measured():
     health = judge_scan(sweep(noise_std=0.01), POSE, ROOM, EMPTY, config=HEALTH)
-    assert health.verdict == HEALTHY and health.reason == ""
+    assert health.verdict == Verdict.HEALTHY and health.reason == ""
     assert health.expected_beams >= 340 and health.returned_beams == health.expected_beams
     assert health.range_noise_m == pytest.approx(0.01, rel=0.25)
 
 
 def test_an_unknown_obstacle_in_front_of_a_wall_is_no_fault():
     health = judge_scan(sweep(one(1.2, 0.4, 0.4)), POSE, ROOM, EMPTY, config=HEALTH)
-    assert health.verdict == HEALTHY
+    assert health.verdict == Verdict.HEALTHY
 
 
 @pytest.mark.parametrize("dropout", [0.9, 0.99, 0.999])
 def test_dropout_in_a_room_is_unhealthy(dropout):
     health = judge_scan(sweep(dropout_probability=dropout), POSE, ROOM, EMPTY, config=HEALTH)
-    assert health.verdict == UNHEALTHY
+    assert health.verdict == Verdict.UNHEALTHY
     assert "beams that should return did" in health.reason and health.returned_beams < 0.2 * health.expected_beams
 
 
 def test_noisy_ranges_in_a_room_are_unhealthy():
     health = judge_scan(sweep(noise_std=0.1), POSE, ROOM, EMPTY, config=HEALTH)
-    assert health.verdict == UNHEALTHY and "range noise 0.1" in health.reason
+    assert health.verdict == Verdict.UNHEALTHY and "range noise 0.1" in health.reason
 
 
 def test_an_open_world_with_nothing_tracked_cannot_be_judged():
     dead = judge_scan(
         sweep(one(2.0, 0.5), walls=NO_WALLS, dropout_probability=0.999), POSE, NO_WALLS, EMPTY, config=HEALTH
     )
-    assert dead.verdict == UNVERIFIABLE and dead.healthy  # taken at its word: the documented limit
+    assert dead.verdict == Verdict.UNVERIFIABLE and dead.healthy  # taken at its word: the documented limit
 
 
 def test_a_confirmed_track_that_goes_dark_makes_an_open_world_scan_unhealthy():
@@ -77,8 +69,8 @@ def test_a_confirmed_track_that_goes_dark_makes_an_open_world_scan_unhealthy():
     dark = judge_scan(
         sweep(obstacle, walls=NO_WALLS, dropout_probability=0.99), POSE, NO_WALLS, obstacle, config=HEALTH
     )
-    assert seen.verdict == HEALTHY and seen.expected_beams >= HEALTH.min_expected_beams
-    assert dark.verdict == UNHEALTHY
+    assert seen.verdict == Verdict.HEALTHY and seen.expected_beams >= HEALTH.min_expected_beams
+    assert dark.verdict == Verdict.UNHEALTHY
 
 
 def open_world_reasons(first, later, steps=7, **lidar):
@@ -116,19 +108,19 @@ def test_zero_readings_are_no_returns():
     """Drivers write 0 for "no return": a scan of zeros in a room must not be judged healthy."""
     scan = sweep()
     zeros = dc.replace(scan, ranges=np.zeros(len(scan.ranges)))
-    assert judge_scan(zeros, POSE, ROOM, EMPTY, config=HEALTH).verdict == UNHEALTHY
+    assert judge_scan(zeros, POSE, ROOM, EMPTY, config=HEALTH).verdict == Verdict.UNHEALTHY
 
 
 def test_readings_that_do_not_show_the_room_are_unhealthy():
     scan = sweep()
     constant = dc.replace(scan, ranges=np.full(len(scan.ranges), 1.0))  # a stuck sensor, every beam at 1 m
     health = judge_scan(constant, POSE, ROOM, EMPTY, config=HEALTH)
-    assert health.verdict == UNHEALTHY and "off the walls" in health.reason
+    assert health.verdict == Verdict.UNHEALTHY and "off the walls" in health.reason
 
 
 def test_a_scan_without_beams_is_unhealthy():
     scan = LaserScan(stamp=0.0, angle_increment=0.1, ranges=np.zeros(0))
-    assert judge_scan(scan, POSE, ROOM, EMPTY, config=HEALTH).verdict == UNHEALTHY
+    assert judge_scan(scan, POSE, ROOM, EMPTY, config=HEALTH).verdict == Verdict.UNHEALTHY
 
 
 def estimator_in_room(**health):
@@ -153,7 +145,7 @@ def test_an_unhealthy_scan_keeps_the_last_healthy_view_and_says_why():
     blind = estimator.GetOutputPort("obstacles_W").Eval(context)
     report = estimator.GetOutputPort("diagnostics").Eval(context)
     assert blind.blind_reason.startswith("LiDAR unhealthy") and len(blind) == 1 and blind.stamp == 0.0
-    assert report.health.verdict == UNHEALTHY and report.unhealthy_scans == 1
+    assert report.health.verdict == Verdict.UNHEALTHY and report.unhealthy_scans == 1
 
 
 def test_stepping_to_exactly_the_scan_time_loses_no_scan():

@@ -17,7 +17,7 @@ from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.config.schema import ControllerConfig, Scenario
 from drake_mpccbf.control.cbf_qp import CbfQpProblem
 from drake_mpccbf.control.safety_check import SafetyContext
-from drake_mpccbf.controller_values import ControllerDiagnostics, ControllerMemory
+from drake_mpccbf.controller_values import ControllerDiagnostics, ControllerMemory, Mode
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import MpcProblem, shifted_plan
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
@@ -106,7 +106,7 @@ class SafePolicy:
     the controller system keeps in its state.
     """
 
-    mode = "proposal"  # the diagnostics' mode when the proposal is sent
+    mode = Mode.PROPOSAL  # the diagnostics' mode when the proposal is sent
     lookahead = 0.0  # where the barrier of the safety check is taken (see safety_check.SafetyContext)
     keeps_distance_rows = True  # the proposal meets (19) on h as well as on V (the MPC-CBF keeps h's rows)
 
@@ -341,7 +341,7 @@ def make_mpc_problem(scenario: Scenario) -> MpcProblem:
 class MpcCbfPolicy(SafePolicy):
     """The MPC-CBF of eq. (20)-(26), warm-started from the previous plan."""
 
-    mode = "mpc"
+    mode = Mode.MPC
 
     def __init__(self, scenario: Scenario, problem: MpcProblem | None = None):
         super().__init__(scenario)
@@ -350,7 +350,7 @@ class MpcCbfPolicy(SafePolicy):
     def propose(self, arrival, obstacles, radii, memory) -> Proposal:
         config = self.scenario.controller
         warm_start = None
-        if memory.plan_mode == "mpc" and memory.planned_inputs.shape == (config.horizon, 2):
+        if memory.plan_mode == Mode.MPC and memory.planned_inputs.shape == (config.horizon, 2):
             warm_start = shifted_plan(memory.predicted_states, memory.planned_inputs, config.dt)
         velocity = None if arrival.response is None else arrival.response.velocity
         solution = self.problem.solve(
@@ -375,7 +375,7 @@ class MpcCbfPolicy(SafePolicy):
 class CbfQpPolicy(SafePolicy):
     """The OSQP CBF-QP baseline (control/cbf_qp.py) filtering the planner's first reference input."""
 
-    mode = "qp"
+    mode = Mode.QP
     keeps_distance_rows = False  # the CBVF-QP has V's rows only
 
     def __init__(self, scenario: Scenario):

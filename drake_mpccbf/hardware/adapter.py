@@ -39,7 +39,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, EventStatus, LeafSystem
 
 from drake_mpccbf.config.schema import Scenario
-from drake_mpccbf.controller_values import ControllerDiagnostics
+from drake_mpccbf.controller_values import ControllerDiagnostics, Mode
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant, acknowledged
 from drake_mpccbf.hardware.ros2_conversions import pose_of, quantise_command, scan_of, twist_message
@@ -190,7 +190,7 @@ class TurtleBot3Adapter(LeafSystem):
             return EventStatus.Succeeded()
         reason = self.stale()
         if not reason and self._diagnostics_port.HasValue(context):
-            if self._diagnostics_port.Eval(context).mode == "idle":
+            if self._diagnostics_port.Eval(context).mode == Mode.IDLE:
                 reason = "controller idle"
         self.send(self._command_port.Eval(context), reason)
         return EventStatus.Succeeded()

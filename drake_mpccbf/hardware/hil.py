@@ -27,6 +27,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 
 from drake_mpccbf.config.schema import Scenario
+from drake_mpccbf.controller_values import Mode
 from drake_mpccbf.diagram import add_autonomy, add_live_view
 from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
@@ -350,7 +351,7 @@ def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: P
     result = loop.result(scenario.description)
     write_run_folder(result, out, figures=False)  # signals.npz and scenario.yaml beside the bag
     intervals = np.diff(sample_wall)
-    blind = result.signals["reason"][result.signals["mode"] == "blind"]
+    blind = result.signals["reason"][result.signals["mode"] == Mode.BLIND]
     return {
         "run": result.summary,
         "lost": outcome.get("lost", ""),
@@ -366,7 +367,12 @@ def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: P
 
 def _diagnostics_record(d) -> dict:
     return {
-        "time": d.time, "mode": d.mode, "command": [float(v) for v in d.command], "solver_status": d.solver_status,
-        "solve_time_ms": 1e3 * d.solve_time_s, "dcbf_margin": d.dcbf_margin, "fallback_reason": d.fallback_reason,
-        "fallback_source": d.fallback_source,
-    }  # fmt: skip
+        "time": d.time,
+        "mode": d.mode.value,
+        "command": [float(v) for v in d.command],
+        "solver_status": d.solver_status,
+        "solve_time_ms": 1e3 * d.solve_time_s,
+        "dcbf_margin": d.dcbf_margin,
+        "fallback_reason": d.fallback_reason,
+        "fallback_source": d.fallback_source.value,
+    }

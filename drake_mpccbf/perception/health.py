@@ -30,7 +30,7 @@ import numpy as np
 from drake_mpccbf.config.schema import SensorHealthConfig
 from drake_mpccbf.perception.raycast import ray_circle_distances, ray_segment_distances
 from drake_mpccbf.perception.tracker import beam_poses
-from drake_mpccbf.port_values import HEALTHY, UNHEALTHY, UNVERIFIABLE, LaserScan, ObstacleList, ScanHealth
+from drake_mpccbf.port_values import LaserScan, ObstacleList, ScanHealth, Verdict
 
 _NOISE_WINDOW = 3.0  # wall residuals within this many range tolerances enter the noise estimate
 _MIN_NOISE_SAMPLES = 20  # fewer wall returns: the noise is not judged
@@ -67,7 +67,7 @@ def judge_scan(
     """
     ranges = np.asarray(scan.ranges, dtype=float)
     if len(ranges) == 0:
-        return ScanHealth(scan.stamp, UNHEALTHY, "the scan has no beams")
+        return ScanHealth(scan.stamp, Verdict.UNHEALTHY, "the scan has no beams")
     tol = config.range_tolerance
     poses = beam_poses(scan, pose)
     angles = poses[:, 2] + scan.angles()
@@ -95,22 +95,22 @@ def judge_scan(
     noise, off_wall = _wall_noise(ranges, wall, on_wall, tol)
     if count < config.min_expected_beams:
         reason = f"only {count} beams should return (fewer than {config.min_expected_beams}): nothing to judge by"
-        return ScanHealth(scan.stamp, UNVERIFIABLE, reason, count, hits, noise, alive)
+        return ScanHealth(scan.stamp, Verdict.UNVERIFIABLE, reason, count, hits, noise, alive)
     if hits < config.min_return_fraction * count:
         reason = (
             f"{hits} of {count} beams that should return did ({hits / count:.0%} < {config.min_return_fraction:.0%})"
         )
-        return ScanHealth(scan.stamp, UNHEALTHY, reason, count, hits, noise, alive)
+        return ScanHealth(scan.stamp, Verdict.UNHEALTHY, reason, count, hits, noise, alive)
     if wall_readings >= _MIN_NOISE_SAMPLES and off_wall > _MAX_OFF_WALL_FRACTION * wall_readings:
         reason = (
             f"{off_wall} of {wall_readings} wall returns are more than {_NOISE_WINDOW * tol:.2f} m off the "
             "walls (a faulty sensor, or a pose that does not match the room)"
         )
-        return ScanHealth(scan.stamp, UNHEALTHY, reason, count, hits, noise, alive)
+        return ScanHealth(scan.stamp, Verdict.UNHEALTHY, reason, count, hits, noise, alive)
     if noise > config.max_range_noise:
         reason = f"range noise {noise:.3f} m > {config.max_range_noise:.3f} m about the walls"
-        return ScanHealth(scan.stamp, UNHEALTHY, reason, count, hits, noise, alive)
-    return ScanHealth(scan.stamp, HEALTHY, "", count, hits, noise, alive)
+        return ScanHealth(scan.stamp, Verdict.UNHEALTHY, reason, count, hits, noise, alive)
+    return ScanHealth(scan.stamp, Verdict.HEALTHY, "", count, hits, noise, alive)
 
 
 def _wall_noise(ranges: np.ndarray, wall: np.ndarray, on_wall: np.ndarray, tol: float) -> tuple[float, int]:

@@ -6,7 +6,8 @@ import numpy as np
 
 from drake_mpccbf.barriers import clearance, keep_out_barrier
 from drake_mpccbf.config.schema import ObstacleConfig, Scenario
-from drake_mpccbf.port_values import HEALTHY, UNHEALTHY, UNVERIFIABLE
+from drake_mpccbf.controller_values import Mode
+from drake_mpccbf.port_values import Verdict
 from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M, pose_error
 from drake_mpccbf.robot.model import within_wheel_limits
 from drake_mpccbf.runs.summary import (
@@ -178,12 +179,12 @@ def sensor_summary(signals: dict, reports: dict, ages: dict) -> SensorSummary:
     judged = expected > 0
     fraction = signals["health_returned_beams"][judged] / expected[judged] if judged.any() else np.zeros(0)
     last = reports[max(reports)] if reports else None
-    unverifiable = int(np.sum(verdicts == UNVERIFIABLE))
+    unverifiable = int(np.sum(verdicts == Verdict.UNVERIFIABLE))
     noise = signals.get("health_range_noise_m", np.zeros(0))
     return SensorSummary(
         scans_judged=len(verdicts),
-        healthy_scans=int(np.sum(verdicts == HEALTHY)),
-        unhealthy_scans=int(np.sum(verdicts == UNHEALTHY)),
+        healthy_scans=int(np.sum(verdicts == Verdict.HEALTHY)),
+        unhealthy_scans=int(np.sum(verdicts == Verdict.UNHEALTHY)),
         unverifiable_scans=unverifiable,
         unplaced_scans=last.unplaced_scans if last else 0,
         last_unplaced_reason=last.unplaced_reason if last else "",
@@ -248,8 +249,8 @@ def run_summary(
         moves_toward_obstacle_inside_keep_out=toward,
         stop_reason=stop_reason(scenario, signals, reached, odometry),
         fallback_steps=int(signals["fallback"].sum()),
-        blind_steps=int(np.sum(signals["mode"] == "blind")),
-        blind_reasons=reason_counts(signals["reason"][signals["mode"] == "blind"]),
+        blind_steps=int(np.sum(signals["mode"] == Mode.BLIND)),
+        blind_reasons=reason_counts(signals["reason"][signals["mode"] == Mode.BLIND]),
         steps=int(len(t) - 1),
         max_abs_v=float(np.abs(command[:, 0]).max()),
         max_abs_omega=float(np.abs(command[:, 1]).max()),
@@ -302,11 +303,11 @@ def stop_reason(
     last = int(np.flatnonzero(mode != "")[-1]) if (mode != "").any() else None
     if last is None:
         return why
-    if mode[last] in ("blind", "waiting"):
+    if mode[last] in (Mode.BLIND, Mode.WAITING):
         since = last
         while since > 0 and mode[since - 1] == mode[last]:
             since -= 1
-        what = "blind" if mode[last] == "blind" else "waiting for a first obstacle estimate"
+        what = "blind" if mode[last] == Mode.BLIND else "waiting for a first obstacle estimate"
         why += f": {what} since {t[since]:.1f} s"
         if reason[last]:
             why += f" ({reason[last]})"

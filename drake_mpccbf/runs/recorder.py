@@ -24,7 +24,7 @@ import numpy as np
 from pydrake.systems.framework import Context, LeafSystem, OutputPort
 
 from drake_mpccbf.config.schema import Scenario
-from drake_mpccbf.controller_values import ControllerDiagnostics
+from drake_mpccbf.controller_values import ControllerDiagnostics, Mode
 from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.runs.metrics import ESTIMATE_FIELDS, barrier_history, run_summary, sensor_summary
 from drake_mpccbf.runs.result import RunResult
@@ -106,7 +106,7 @@ class LoopRecorder:
                 samples[round(t / dt)] = np.array(self._eval(name, root), dtype=float)
         known = self._by_sample["odometry"].get(round(t / dt), pose)
         latest = self._eval("diagnostics", root)
-        if latest.mode != "idle":
+        if latest.mode != Mode.IDLE:
             self._diagnostics[round(latest.time / dt)] = latest
         if "scan" in self._ports and np.isfinite(report.scan_stamp):  # what the controller ran on
             self._ages["scan"].append(report.scan_age_s)
@@ -165,7 +165,7 @@ def _health_signals(reports: dict) -> dict[str, np.ndarray]:
     ordered = [reports[k] for k in sorted(reports)]
     return {
         "health_stamp": np.array([r.scan_stamp for r in ordered]),
-        "health_verdict": np.array([r.health.verdict for r in ordered]),
+        "health_verdict": np.array([r.health.verdict.value for r in ordered]),
         "health_expected_beams": np.array([r.health.expected_beams for r in ordered]),
         "health_returned_beams": np.array([r.health.returned_beams for r in ordered]),
         "health_range_noise_m": np.array([r.health.range_noise_m for r in ordered]),
@@ -237,7 +237,7 @@ def _signals(scenario: Scenario, samples, diagnostics) -> dict[str, np.ndarray]:
             continue
         signals["command"][row] = d.command
         signals["fallback"][row] = d.is_fallback
-        signals["mode"][row] = d.mode
+        signals["mode"][row] = d.mode.value
         signals["reason"][row] = d.fallback_reason
         signals["solve_time_s"][row] = d.solve_time_s
         signals["dcbf_margin"][row] = d.dcbf_margin

@@ -16,14 +16,7 @@ from drake_mpccbf.perception.health import judge_scan
 from drake_mpccbf.perception.pose_history import PoseHistory
 from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.perception.tracker import ObstacleTracker
-from drake_mpccbf.port_values import (
-    HEALTHY,
-    UNHEALTHY,
-    UNVERIFIABLE,
-    EstimatorDiagnostics,
-    LaserScan,
-    ObstacleList,
-)
+from drake_mpccbf.port_values import EstimatorDiagnostics, LaserScan, ObstacleList, Verdict
 from drake_mpccbf.robot.clock import tick_offsets, whole_ticks
 
 
@@ -122,9 +115,9 @@ class LidarObstacleEstimator(LeafSystem):
         health = judge_scan(scan, pose, self._walls, confirmed, config=self._health)
         start = time.perf_counter()
         estimates = tracker.update(scan, pose, measured_noise=health.range_noise_m)
-        if health.verdict == UNHEALTHY:
+        if health.verdict == Verdict.UNHEALTHY:
             blind = f"LiDAR unhealthy: {health.reason}"
-        elif health.verdict == HEALTHY or health.valid_returns >= self._health.min_expected_beams:
+        elif health.verdict == Verdict.HEALTHY or health.valid_returns >= self._health.min_expected_beams:
             blind = ""
         else:
             blind = last.blind_reason  # nothing to judge by: a sensor caught failing stays caught
@@ -136,8 +129,8 @@ class LidarObstacleEstimator(LeafSystem):
             processing_time_s=time.perf_counter() - start,
             tracks=len(tracker.tracks),
             measurement_std_m=tracker.measurement_std,
-            unhealthy_scans=last.unhealthy_scans + (health.verdict == UNHEALTHY),
-            unverifiable_scans=last.unverifiable_scans + (health.verdict == UNVERIFIABLE),
+            unhealthy_scans=last.unhealthy_scans + (health.verdict == Verdict.UNHEALTHY),
+            unverifiable_scans=last.unverifiable_scans + (health.verdict == Verdict.UNVERIFIABLE),
         )
         state.get_mutable_abstract_state(self._tracker_index).set_value(tracker)
         if blind:

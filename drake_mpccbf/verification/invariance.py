@@ -52,7 +52,7 @@ from drake_mpccbf.config.loading import dump_scenario, load_scenario, parse_scen
 from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import keep_out_radii, make_policy
 from drake_mpccbf.control.safety_check import SafetyContext
-from drake_mpccbf.controller_values import ControllerMemory
+from drake_mpccbf.controller_values import ControllerMemory, Mode
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.robot import plant
 from drake_mpccbf.robot.kinematics import unicycle_step
@@ -367,7 +367,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray, hidden: np.ndarray | 
         results.append(
             OneStepResult(
                 state=[float(v) for v in z_sample],
-                mode=decision.mode,
+                mode=decision.mode.value,
                 margin=float(np.min(dcbf_residual(h0, h1, c.gamma), initial=np.inf)),
                 h_next=float(np.min(h1, initial=np.inf)),
                 one_step_infeasible=inside_at_arrival or not one_step_feasible(judged, z),
@@ -538,7 +538,7 @@ def verify_configuration(
             for part in _progress(pool.map(_rollout_chunk, jobs), len(jobs), f"{name}: {label}", progress):
                 results.extend(part)
             results[:] = [dc.replace(r, kernel=where) for r, where in zip(results, start_classes, strict=True)]
-    feasible = [r for r in one_step if r.mode != "fallback"]
+    feasible = [r for r in one_step if r.mode != Mode.FALLBACK]
     violations = sum(r.any_violation for r in one_step)  # of (19) on h, and with the viability barrier on V
     closed_violations = sum(r.violation for r in closed)
     worst = sorted(one_step, key=lambda r: (not r.any_violation, r.margin))[:COUNTEREXAMPLES_KEPT]

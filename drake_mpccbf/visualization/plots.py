@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from drake_mpccbf.controller_values import Mode  # noqa: E402
 from drake_mpccbf.robot.kinematics import pose_error  # noqa: E402
 
 _SNAPSHOTS = 5  # instants at which moving obstacles and the robot are drawn
@@ -123,7 +124,7 @@ def _barrier(result, path: Path) -> Path:
 
 def _shade_blind(ax, sig: dict) -> None:
     """Shade the samples at which the controller was blind (it stood still or escaped on its last view)."""
-    blind = sig["mode"] == "blind"
+    blind = sig["mode"] == Mode.BLIND
     if not blind.any():
         return
     edges = np.flatnonzero(np.diff(np.r_[0, blind.astype(int), 0]))  # starts and ends of the blind stretches
