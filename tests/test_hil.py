@@ -116,6 +116,26 @@ def test_controller_sigterm_leaves_the_robot_with_a_zero_twist(tmp_path):
     assert result["emulator"]["last_command"] == [0.0, 0.0]
 
 
+def test_sigterm_before_the_first_sample_exits_130_with_a_summary_and_a_zero_twist(tmp_path):
+    # The signal comes while the controller warms up, before the Diagram takes its first sample.
+    between = f"until grep -q 'warming up' {tmp_path}/hil.log 2>/dev/null; do sleep 0.02; done; kill -TERM $HIL"
+    result = run_in_netns(tmp_path, "--scenario paper-static", "--scenario paper-static", between)
+    assert result["hil_code"] == 130 and "SIGTERM" in result["hil_err"]
+    assert "Traceback" not in result["hil_err"]
+    assert result["summary"]["steps"] == 0 and not result["summary"]["reached"]
+    assert result["emulator"]["last_command"] == [0.0, 0.0]
+
+
+def test_sigterm_during_discovery_exits_130_before_the_run(tmp_path):
+    # A Jazzy reader never matches the Humble emulator: the signal comes while hil waits for /cmd_vel's reader.
+    between = (
+        f"until grep -q 'waiting for a subscriber' {tmp_path}/hil.log 2>/dev/null; do sleep 0.02; done; kill -TERM $HIL"
+    )
+    result = run_in_netns(tmp_path, "--scenario paper-static", "--scenario paper-static --jazzy", between)
+    assert result["hil_code"] == 130 and "SIGTERM before the run started" in result["hil_err"]
+    assert "Traceback" not in result["hil_err"] and result["summary"] is None
+
+
 def test_twenty_percent_of_scans_dropped_still_reaches_the_goal_safely(tmp_path):
     result = run_in_netns(tmp_path, "--scenario paper-static --drop-scans 0.2", "--scenario paper-static")
     s = result["summary"]

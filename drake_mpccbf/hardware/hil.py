@@ -209,7 +209,13 @@ def _run_with(participant, scenario: Scenario, out: Path, options: HilOptions) -
         deadline = time.monotonic() + START_MATCH_TIMEOUT_S
         while not start.get_matched_subscriptions() and time.monotonic() < deadline:
             time.sleep(0.02)
-        loop = _run_loop(scenario, adapter, recorder, (ping, start), options, interrupted, out)
+        if interrupted:  # before the robot's first data: no run to record
+            raise KeyboardInterrupt(
+                f"stopped by {signal.Signals(interrupted[0]).name} before the run started; zero velocity sent"
+            )
+        loop = _run_loop(
+            scenario, adapter, recorder, writers=(ping, start), options=options, interrupted=interrupted, out=out
+        )
     finally:
         adapter.stop()
         recorder.close()
@@ -274,7 +280,7 @@ def _participant(options: HilOptions):
         ) from error
 
 
-def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: Path) -> dict:
+def _run_loop(scenario, adapter, recorder, *, writers, options, interrupted, out: Path) -> dict:
     """Run the Diagram against the robot; the fields of its ``HilSummary`` the loop measures (``run`` and on)."""
     ping, start = writers
     builder = DiagramBuilder()
@@ -309,9 +315,9 @@ def _run_loop(scenario, adapter, recorder, writers, options, interrupted, out: P
     last_logged = [float("nan")]
 
     def monitor(context):
+        sampled = loop.record(context)  # first: a run stopped at its first sample still has that sample
         if interrupted:
             return EventStatus.ReachedTermination(diagram, "signal")
-        sampled = loop.record(context)
         if sampled is None:  # between the controller's samples (the estimator's pose samples)
             return EventStatus.Succeeded()
         pose, d = sampled
