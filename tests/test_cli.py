@@ -13,6 +13,7 @@ import drake_mpccbf.simulation  # noqa: F401
 import drake_mpccbf.verification.campaign  # noqa: F401
 import drake_mpccbf.verification.invariance  # noqa: F401
 from drake_mpccbf.cli import check_arguments, main
+from drake_mpccbf.controller_values import Mode
 from drake_mpccbf.runs.folder import (
     COMPARE_ARTEFACTS,
     HIL_ARTEFACTS,
@@ -268,7 +269,7 @@ def test_invariance_report_is_strict_json(tmp_path):
         PlantReport,
     )
 
-    worst = OneStepResult(state=[0.0, 0.0, 0.0], mode="mpc", margin=math.inf, h_next=math.nan)
+    worst = OneStepResult(state=[0.0, 0.0, 0.0], mode=Mode.MPC, margin=math.inf, h_next=math.nan)
     report = InvarianceReport(
         scenario="paper-static",
         overrides=(),

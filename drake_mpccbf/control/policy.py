@@ -17,7 +17,7 @@ from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.config.schema import ControllerConfig, Scenario
 from drake_mpccbf.control.cbf_qp import CbfQpProblem
 from drake_mpccbf.control.safety_check import SafetyContext
-from drake_mpccbf.controller_values import ControllerDiagnostics, ControllerMemory, Mode
+from drake_mpccbf.controller_values import ControllerDiagnostics, ControllerMemory, FallbackSource, Mode
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import MpcProblem, shifted_plan
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
@@ -210,8 +210,8 @@ class SafePolicy:
                 time=t,
                 pose=z,
                 command=np.zeros(2),
-                mode="blind",
-                fallback_source="stand_still",
+                mode=Mode.BLIND,
+                fallback_source=FallbackSource.STAND_STILL,
                 fallback_reason=f"bad input: {problem}",
             )
             return decision, np.zeros((0, 2))
@@ -219,7 +219,7 @@ class SafePolicy:
         if blind:
             return self._blind_step(t, z, arrival, obstacles, blind), np.zeros((0, 2))
         if not obstacles.observed:
-            return ControllerDiagnostics(time=t, pose=z, command=np.zeros(2), mode="waiting"), np.zeros((0, 2))
+            return ControllerDiagnostics(time=t, pose=z, command=np.zeros(2), mode=Mode.WAITING), np.zeros((0, 2))
         radii = keep_out_radii(obstacles, config, t)
         proposal = self.propose(arrival, obstacles, radii, memory)
         safety = self._safety_context(arrival, obstacles, radii)
@@ -253,7 +253,7 @@ class SafePolicy:
         )
         fallback = ControllerDiagnostics(
             command=choice.command,
-            mode="fallback",
+            mode=Mode.FALLBACK,
             dcbf_margin=choice.margin,
             fallback_source=choice.source,
             fallback_reason=reason,
@@ -268,7 +268,7 @@ class SafePolicy:
         at ``arrival``."""
         if not last_view.observed:
             return ControllerDiagnostics(
-                time=t, pose=z, command=np.zeros(2), mode="blind", fallback_source="stand_still",
+                time=t, pose=z, command=np.zeros(2), mode=Mode.BLIND, fallback_source=FallbackSource.STAND_STILL,
                 fallback_reason=reason,
             )  # fmt: skip
         config = self.scenario.controller
@@ -283,7 +283,7 @@ class SafePolicy:
         )
         h = keep_out_barrier(z[:2], last_view.centres(), safety.radii)
         return ControllerDiagnostics(
-            time=t, pose=z, command=choice.command, mode="blind", dcbf_margin=choice.margin, h=h,
+            time=t, pose=z, command=choice.command, mode=Mode.BLIND, dcbf_margin=choice.margin, h=h,
             fallback_source=choice.source, fallback_reason=reason,
         )  # fmt: skip
 

@@ -39,6 +39,7 @@ import numpy as np
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin
 from drake_mpccbf.config.schema import Workspace
+from drake_mpccbf.controller_values import FallbackSource
 from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.limits import RobotLimits
@@ -107,7 +108,7 @@ class FallbackChoice:
     """The command chosen when the MPC's own command cannot be sent."""
 
     command: np.ndarray  # (2,) [m/s, rad/s]
-    source: str  # "shifted_plan", "brake", "grid", "least_unsafe" or (viability) "max_viability"
+    source: FallbackSource  # SHIFTED_PLAN, BRAKE, GRID, LEAST_UNSAFE, (viability) MAX_VIABILITY; blind: below
     margin: float  # worst DCBF residual of the command [m^2; m on V]
 
 
@@ -237,14 +238,14 @@ class SafetyContext:
           The command, where it came from and its worst residual.
         """
         limits = self.limits
-        named = [("brake", np.zeros(2))]
+        named = [(FallbackSource.BRAKE, np.zeros(2))]
         if shifted_plan is not None:
-            named.insert(0, ("shifted_plan", limits.clip(shifted_plan)))
+            named.insert(0, (FallbackSource.SHIFTED_PLAN, limits.clip(shifted_plan)))
         grid = input_grid(limits)
         scale = np.array([limits.v_max, limits.omega_max])
         grid = grid[np.argsort(np.linalg.norm((grid - reference_input) / scale, axis=1), kind="stable")]
         commands = np.vstack([u for _, u in named] + [grid])
-        sources = [name for name, _ in named] + ["grid"] * len(grid)
+        sources = [name for name, _ in named] + [FallbackSource.GRID] * len(grid)
         check = self.check(z, commands)
         margins = check.margins
         safe = np.flatnonzero(check.passes)
@@ -253,11 +254,11 @@ class SafetyContext:
             return FallbackChoice(commands[i], sources[i], float(margins[i]))
         if self.kernel is not None:  # the kernel's greedy policy: the largest worst V one step later
             i = int(np.argmax(check.barrier[1].min(axis=1, initial=np.inf)))
-            return FallbackChoice(commands[i], "max_viability", float(margins[i]))
+            return FallbackChoice(commands[i], FallbackSource.MAX_VIABILITY, float(margins[i]))
         depth = self.escape_penetration(z, commands)
         violation = np.sum(np.maximum(-check.residuals, 0.0), axis=1)
         i = int(np.lexsort((violation, depth))[0])
-        return FallbackChoice(commands[i], "least_unsafe", float(margins[i]))
+        return FallbackChoice(commands[i], FallbackSource.LEAST_UNSAFE, float(margins[i]))
 
     def blind_command(
         self,
@@ -273,8 +274,8 @@ class SafetyContext:
 
         Space the sensor no longer sees is unknown, so standing still is the one command whose safety does not
         depend on it. Only when the last view (its obstacles predicted ``steps`` steps of dt ahead; 0: never) has
-        an obstacle reaching the stopped robot's keep-out does the robot move ("blind_escape"; else
-        "stand_still"). The candidates: each grid command held, and a turn in place to one of
+        an obstacle reaching the stopped robot's keep-out does the robot move (``BLIND_ESCAPE``; else
+        ``STAND_STILL``). The candidates: each grid command held, and a turn in place to one of
         ``_HARBOUR_HEADINGS`` headings followed by driving straight (the turns let the robot step off a mover's
         path sideways, which no command held for long does). With a workspace a candidate whose first step leaves
         it is dropped, and the others are judged as stopping where they would leave it: a blind robot does not
@@ -296,7 +297,7 @@ class SafetyContext:
             counts as coming; None: ``radii`` at every time.
 
         Returns:
-          The command, "stand_still" or "blind_escape", and its one-step residual with gamma 1 [m^2].
+          The command, ``STAND_STILL`` or ``BLIND_ESCAPE``, and its one-step residual with gamma 1 [m^2].
         """
         keep_out = self._radii_held if radii_at is None else radii_at
         last_view, t, dt, limits = self.obstacles, self.t, self.dt, self.limits
@@ -304,7 +305,7 @@ class SafetyContext:
         times = t + dt * np.arange(len(stay))
         h_stay = _distance_barriers(stay[..., :2], last_view.predicted_centres(times), keep_out(times))
         standing = FallbackChoice(
-            np.zeros(2), "stand_still", float(worst_margin(dcbf_residual(h_stay[0], h_stay[1], 1.0))[0])
+            np.zeros(2), FallbackSource.STAND_STILL, float(worst_margin(dcbf_residual(h_stay[0], h_stay[1], 1.0))[0])
         )
         if np.maximum(-h_stay[1 : steps + 1], 0.0).sum() <= 0:
             return standing
@@ -342,7 +343,7 @@ class SafetyContext:
         one_step = _arc_poses(z, firsts[i : i + 1], leads[:1])  # the command sent, one step on: not stopped at an edge
         h_one = _distance_barriers(one_step[..., :2], centres[:1], radii[:1])
         margin = float(worst_margin(dcbf_residual(h_stay[0], h_one[0], 1.0))[0])
-        return FallbackChoice(firsts[i], "blind_escape", margin)
+        return FallbackChoice(firsts[i], FallbackSource.BLIND_ESCAPE, margin)
 
     def _radii_held(self, times: np.ndarray) -> np.ndarray:
         """``radii`` at each of the times (T,) [s]: (T, M) [m]."""

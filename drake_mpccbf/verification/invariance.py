@@ -188,7 +188,7 @@ class OneStepResult:
     """
 
     state: list[float]
-    mode: str
+    mode: Mode  # what the controller sent
     margin: float  # min over obstacles of h(z1) - (1 - gamma) h(z0) [m^2]
     h_next: float  # min over obstacles of h(z1) [m^2]
     one_step_infeasible: bool = False  # no admissible command meets the distance condition (closed form)
@@ -367,7 +367,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray, hidden: np.ndarray | 
         results.append(
             OneStepResult(
                 state=[float(v) for v in z_sample],
-                mode=decision.mode.value,
+                mode=decision.mode,
                 margin=float(np.min(dcbf_residual(h0, h1, c.gamma), initial=np.inf)),
                 h_next=float(np.min(h1, initial=np.inf)),
                 one_step_infeasible=inside_at_arrival or not one_step_feasible(judged, z),
