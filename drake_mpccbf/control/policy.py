@@ -117,15 +117,9 @@ class SafePolicy:
         self.also_distance = self.kernel is not None and self.keeps_distance_rows  # check (19) on h beside V
         self.error_model = model_error(scenario)
 
-    def propose(
-        self,
-        arrival: Arrival,
-        obstacles: ObstacleList,
-        radii: np.ndarray,
-        memory: ControllerMemory,
-    ) -> Proposal:
+    def propose(self, arrival: Arrival, safety: SafetyContext, memory: ControllerMemory) -> Proposal:
         """The controller's command for the robot at ``arrival`` (where and when the command takes over), given
-        the last sample's ``memory``."""
+        the step's ``safety`` context (the obstacles and their keep-out radii) and the last sample's ``memory``."""
         raise NotImplementedError
 
     def arrival(self, t: float, z: np.ndarray, reference: ReferenceTrajectory, memory: ControllerMemory) -> Arrival:
@@ -221,8 +215,8 @@ class SafePolicy:
         if not obstacles.observed:
             return ControllerDiagnostics(time=t, pose=z, command=np.zeros(2), mode=Mode.WAITING), np.zeros((0, 2))
         radii = keep_out_radii(obstacles, config, t)
-        proposal = self.propose(arrival, obstacles, radii, memory)
         safety = self._safety_context(arrival, obstacles, radii)
+        proposal = self.propose(arrival, safety, memory)
         reference = arrival.reference
         common = dict(
             time=t,
@@ -347,7 +341,7 @@ class MpcCbfPolicy(SafePolicy):
         super().__init__(scenario)
         self.problem = problem or make_mpc_problem(scenario)
 
-    def propose(self, arrival, obstacles, radii, memory) -> Proposal:
+    def propose(self, arrival: Arrival, safety: SafetyContext, memory: ControllerMemory) -> Proposal:
         config = self.scenario.controller
         warm_start = None
         if memory.plan_mode == Mode.MPC and memory.planned_inputs.shape == (config.horizon, 2):
@@ -356,8 +350,8 @@ class MpcCbfPolicy(SafePolicy):
         solution = self.problem.solve(
             arrival.z,
             arrival.reference,
-            obstacles,
-            radii,
+            safety.obstacles,
+            safety.radii,
             warm_start=warm_start,
             velocity=velocity,
             error=arrival.worst_error,
@@ -383,8 +377,7 @@ class CbfQpPolicy(SafePolicy):
         self.problem = CbfQpProblem(scenario.controller, scenario.robot)
         self.lookahead = scenario.controller.cbf_qp.lookahead
 
-    def propose(self, arrival, obstacles, radii, memory) -> Proposal:
-        safety = self._safety_context(arrival, obstacles, radii)
+    def propose(self, arrival: Arrival, safety: SafetyContext, memory: ControllerMemory) -> Proposal:
         solution = self.problem.solve(safety, arrival.z, arrival.reference.inputs[0], error=arrival.worst_error)
         return Proposal(
             command=solution.command if solution.success else None,
