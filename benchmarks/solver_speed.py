@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from casadi_mpc import PEERS  # noqa: E402
 
 from drake_mpccbf.config import load_scenario  # noqa: E402
-from drake_mpccbf.control.policy import MpcCbfPolicy  # noqa: E402
+from drake_mpccbf.control.policy import make_policy  # noqa: E402
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE  # noqa: E402
 from drake_mpccbf.runs.provenance import results_header  # noqa: E402
 from drake_mpccbf.simulation import simulate  # noqa: E402
@@ -55,7 +55,7 @@ def run_closed_loop(scenario, implementation: str) -> dict:
         policy = None
     else:
         peer = PEERS[implementation.split()[1]](scenario.controller, scenario.robot, scenario.workspace)
-        policy = MpcCbfPolicy(scenario, peer)
+        policy = make_policy(scenario, problem=peer)
     start = time.perf_counter()
     result = simulate(scenario, policy=policy)
     wall = time.perf_counter() - start

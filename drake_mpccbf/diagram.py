@@ -32,7 +32,7 @@ class ClosedLoop:
     robot: DifferentialDriveRobot
     obstacles: ObstacleField
     planner: ReferencePlanner
-    controller: SafetyController  # MpcCbfController or CbfQpController
+    controller: SafetyController  # running the MPC-CBF or the CBF-QP policy
     lidar: Lidar2d | None = None  # None with oracle perception
     estimator: LidarObstacleEstimator | None = None
 
@@ -73,7 +73,7 @@ def add_autonomy(
     planner = builder.AddNamedSystem(
         "planner", ReferencePlanner(scenario.planner, scenario.robot, scenario.controller, goal=scenario.goal)
     )
-    controller = builder.AddNamedSystem("controller", make_controller(scenario, policy))
+    controller = builder.AddNamedSystem("controller", make_controller(scenario, policy=policy))
     builder.Connect(pose, planner.GetInputPort("pose"))
     builder.Connect(pose, controller.GetInputPort("pose"))
     estimator = None

@@ -6,7 +6,7 @@ import pytest
 
 from drake_mpccbf.config import load_scenario
 from drake_mpccbf.control.cbf_qp import CbfQpProblem, linearised_dcbf_rows
-from drake_mpccbf.control.policy import CbfQpPolicy
+from drake_mpccbf.control.policy import make_policy
 from drake_mpccbf.control.safety_check import SafetyContext, lookahead_point
 from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.port_values import Obstacle, ObstacleList
@@ -89,7 +89,7 @@ def test_lookahead_barrier_implies_centre_safety():
 
 
 def test_baseline_command_is_checked_with_its_own_barrier(scenario):
-    policy = CbfQpPolicy(scenario)
+    policy = make_policy(scenario)
     z = np.array([1.0, 1.0, np.pi / 4])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.6, 1.6]), 0.15, np.array([-0.07, -0.07])),))
     from drake_mpccbf.planning.reference import plan_reference

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.config import RobotLimits, load_scenario
-from drake_mpccbf.control.policy import MpcCbfPolicy
+from drake_mpccbf.control.policy import make_policy
 from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.mpc.problem import MpcSolution
@@ -52,7 +52,7 @@ def test_least_unsafe_is_flagged_when_nothing_is_safe():
 
 def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
     scenario = load_scenario("paper-static")
-    policy = MpcCbfPolicy(scenario)
+    policy = make_policy(scenario)
     z = np.array([1.0, 1.0, np.pi / 4])  # 0.56 m from the obstacle centre, heading at it
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15, np.zeros(2)),))
     reference = plan_reference(  # a reference that ignores the obstacle, on purpose
@@ -89,7 +89,7 @@ def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
 
 def test_fallback_prefers_the_shifted_previous_plan_and_keeps_shifting_it():
     scenario = load_scenario("paper-static")
-    policy = MpcCbfPolicy(scenario)
+    policy = make_policy(scenario)
     z = np.array([0.0, 0.0, 0.0])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15, np.zeros(2)),))
     reference = plan_reference(  # a reference that ignores the obstacle, on purpose

@@ -7,7 +7,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from drake_mpccbf.config import EstimatorConfig, LidarConfig, RobotLimits, SensorHealthConfig, Workspace, load_scenario
-from drake_mpccbf.control.policy import MpcCbfPolicy
+from drake_mpccbf.control.policy import make_policy
 from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.perception.health import judge_scan
@@ -188,7 +188,7 @@ REFERENCE = ReferenceTrajectory(np.zeros(9), np.tile([0.0, 0.0, 0.0], (9, 1)), n
 
 @pytest.fixture(scope="module")
 def policy():
-    return MpcCbfPolicy(load_scenario("paper-static"))
+    return make_policy(load_scenario("paper-static"))
 
 
 def test_a_blind_controller_stands_still(policy):

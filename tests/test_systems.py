@@ -5,11 +5,12 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from drake_mpccbf.config import load_scenario
+from drake_mpccbf.control.policy import CbfQpPolicy, MpcCbfPolicy
 from drake_mpccbf.controller_values import ControllerDiagnostics, ControllerMemory
 from drake_mpccbf.mpc.problem import REFERENCE_FEASIBLE
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList, ReferenceTrajectory
-from drake_mpccbf.systems import DifferentialDriveRobot, MpcCbfController, ObstacleField, ReferencePlanner
+from drake_mpccbf.systems import DifferentialDriveRobot, ObstacleField, ReferencePlanner, make_controller
 
 
 @pytest.fixture
@@ -82,7 +83,7 @@ def test_planner_reference_is_time_indexed_and_feasible(scenario):
 
 
 def test_controller_ports_and_first_command(scenario):
-    controller = MpcCbfController(scenario)
+    controller = make_controller(scenario)
     context = controller.CreateDefaultContext()
     z = np.array([0.0, 0.0, 0.0])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15, np.zeros(2)),))
@@ -117,7 +118,7 @@ def test_controller_ports_and_first_command(scenario):
 
 
 def test_the_controller_keeps_its_memory_in_a_state_of_its_own(scenario):
-    controller = MpcCbfController(scenario)
+    controller = make_controller(scenario)
     context = controller.CreateDefaultContext()
     z = np.array([0.0, 0.0, 0.0])
     reference = plan_reference(
@@ -147,17 +148,15 @@ def test_the_controller_keeps_its_memory_in_a_state_of_its_own(scenario):
 
 
 def test_baseline_controller_has_the_same_ports(scenario):
-    from drake_mpccbf.systems import CbfQpController, make_controller
-
     def ports(system):
         inputs = [system.get_input_port(i).get_name() for i in range(system.num_input_ports())]
         outputs = [system.get_output_port(i).get_name() for i in range(system.num_output_ports())]
         return inputs, outputs
 
     baseline = make_controller(load_scenario("paper-static", ["controller.kind=cbf_qp"]))
-    assert isinstance(baseline, CbfQpController)
-    assert ports(baseline) == ports(MpcCbfController(scenario))
-    assert isinstance(make_controller(scenario), MpcCbfController)
+    mpc = make_controller(scenario)
+    assert isinstance(baseline.policy, CbfQpPolicy) and isinstance(mpc.policy, MpcCbfPolicy)
+    assert ports(baseline) == ports(mpc)
 
 
 def test_the_oracle_in_the_odometry_frame_keeps_each_obstacle_where_it_is_relative_to_the_robot():

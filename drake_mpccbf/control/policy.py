@@ -14,7 +14,7 @@ import typing
 import numpy as np
 
 from drake_mpccbf.barriers import keep_out_barrier
-from drake_mpccbf.config.schema import ControllerConfig, Scenario
+from drake_mpccbf.config.schema import ControllerConfig, Scenario, SensorHealthConfig, Workspace
 from drake_mpccbf.control.cbf_qp import CbfQpProblem
 from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.controller_values import ControllerDiagnostics, ControllerMemory, FallbackSource, Mode
@@ -22,6 +22,7 @@ from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import MpcProblem, shifted_plan
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
+from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import (
     CommandResponse,
     ErrorModel,
@@ -110,12 +111,26 @@ class SafePolicy:
     lookahead = 0.0  # where the barrier of the safety check is taken (see safety_check.SafetyContext)
     keeps_distance_rows = True  # the proposal meets (19) on h as well as on V (the MPC-CBF keeps h's rows)
 
-    def __init__(self, scenario: Scenario):
-        self.scenario = scenario
-        c = scenario.controller
-        self.kernel = barrier_tables(c, scenario.robot)
+    def __init__(
+        self,
+        *,
+        controller: ControllerConfig,
+        limits: RobotLimits,
+        workspace: Workspace,
+        sensor_health: SensorHealthConfig,
+        error_model: ErrorModel | None = None,
+    ):
+        """Args:
+        controller: the controller's configuration (sample period, barrier, gamma, response model, ...).
+        limits: the robot's input set.
+        workspace: where the blind escape may drive.
+        sensor_health: how old an estimate may be, and how long the blind escape plans.
+        error_model: the bound on the model error that (19) is kept within (``model_error``), or None.
+        """
+        self.controller, self.limits, self.workspace, self.sensor_health = controller, limits, workspace, sensor_health
+        self.kernel = barrier_tables(controller, limits)
         self.also_distance = self.kernel is not None and self.keeps_distance_rows  # check (19) on h beside V
-        self.error_model = model_error(scenario)
+        self.error_model = error_model
 
     def propose(self, arrival: Arrival, safety: SafetyContext, memory: ControllerMemory) -> Proposal:
         """The controller's command for the robot at ``arrival`` (where and when the command takes over), given
@@ -131,7 +146,7 @@ class SafePolicy:
         times shifted by the latency. With ``bound_error`` the misses follow from the changes of command still
         pending (``memory.pending_error``) and the candidate's change.
         """
-        c = self.scenario.controller
+        c = self.controller
         latency, lag = c.response.latency_s, c.response.lag_s
         command, velocity, pending = memory.command, memory.arrival_velocity, memory.pending_error
         error_of = worst = None
@@ -197,7 +212,7 @@ class SafePolicy:
         memory: ControllerMemory,
     ) -> tuple[ControllerDiagnostics, np.ndarray]:
         """``step``'s decision for pose z at time t, judged at ``arrival``, and the inputs still planned (N', 2)."""
-        config, limits = self.scenario.controller, self.scenario.robot
+        config, limits = self.controller, self.limits
         problem = _non_finite_input(t, z, arrival)
         if problem:  # never reaches a solver: stand still and say why
             decision = ControllerDiagnostics(
@@ -209,7 +224,7 @@ class SafePolicy:
                 fallback_reason=f"bad input: {problem}",
             )
             return decision, np.zeros((0, 2))
-        blind = blind_reason(t, obstacles, self.scenario.sensor_health.max_age_s)
+        blind = blind_reason(t, obstacles, self.sensor_health.max_age_s)
         if blind:
             return self._blind_step(t, z, arrival, obstacles, blind), np.zeros((0, 2))
         if not obstacles.observed:
@@ -265,15 +280,15 @@ class SafePolicy:
                 time=t, pose=z, command=np.zeros(2), mode=Mode.BLIND, fallback_source=FallbackSource.STAND_STILL,
                 fallback_reason=reason,
             )  # fmt: skip
-        config = self.scenario.controller
-        steps = round(self.scenario.sensor_health.blind_escape_s / config.dt)
+        config = self.controller
+        steps = round(self.sensor_health.blind_escape_s / config.dt)
 
         def radii_at(times: np.ndarray) -> np.ndarray:  # (T, M): the keep-out grows with the view's age
             return last_view.keep_out_radii(config.safety_margin, config.uncertainty_sigmas, at=times)
 
         safety = self._safety_context(arrival, last_view, keep_out_radii(last_view, config, t))
         choice = safety.blind_command(
-            arrival.z, steps=steps, plan_s=BLIND_PLAN_S, workspace=self.scenario.workspace, radii_at=radii_at
+            arrival.z, steps=steps, plan_s=BLIND_PLAN_S, workspace=self.workspace, radii_at=radii_at
         )
         h = keep_out_barrier(z[:2], last_view.centres(), safety.radii)
         return ControllerDiagnostics(
@@ -284,14 +299,14 @@ class SafePolicy:
     def _safety_context(self, arrival: Arrival, obstacles: ObstacleList, radii: np.ndarray) -> SafetyContext:
         """What the step's safety judgements share: ``obstacles`` with keep-out radii ``radii`` (M,) [m], judged
         at ``arrival`` with this policy's barrier, its look-ahead and the model's response and misses."""
-        config = self.scenario.controller
+        config = self.controller
         return SafetyContext(
             obstacles=obstacles,
             radii=radii,
             t=arrival.t,
             dt=config.dt,
             gamma=config.gamma,
-            limits=self.scenario.robot,
+            limits=self.limits,
             lookahead=self.lookahead,
             kernel=self.kernel,
             also_distance=self.also_distance,
@@ -337,12 +352,13 @@ class MpcCbfPolicy(SafePolicy):
 
     mode = Mode.MPC
 
-    def __init__(self, scenario: Scenario, problem: MpcProblem | None = None):
-        super().__init__(scenario)
-        self.problem = problem or make_mpc_problem(scenario)
+    def __init__(self, *, problem: MpcProblem, **parts):
+        """Args: problem: the solver of eq. (20)-(26) (``make_mpc_problem``); parts: ``SafePolicy``'s keywords."""
+        super().__init__(**parts)
+        self.problem = problem
 
     def propose(self, arrival: Arrival, safety: SafetyContext, memory: ControllerMemory) -> Proposal:
-        config = self.scenario.controller
+        config = self.controller
         warm_start = None
         if memory.plan_mode == Mode.MPC and memory.planned_inputs.shape == (config.horizon, 2):
             warm_start = shifted_plan(memory.predicted_states, memory.planned_inputs, config.dt)
@@ -372,10 +388,11 @@ class CbfQpPolicy(SafePolicy):
     mode = Mode.QP
     keeps_distance_rows = False  # the CBVF-QP has V's rows only
 
-    def __init__(self, scenario: Scenario):
-        super().__init__(scenario)
-        self.problem = CbfQpProblem(scenario.controller, scenario.robot)
-        self.lookahead = scenario.controller.cbf_qp.lookahead
+    def __init__(self, **parts):
+        """Args: parts: ``SafePolicy``'s keywords."""
+        super().__init__(**parts)
+        self.problem = CbfQpProblem(self.controller, self.limits)
+        self.lookahead = self.controller.cbf_qp.lookahead
 
     def propose(self, arrival: Arrival, safety: SafetyContext, memory: ControllerMemory) -> Proposal:
         solution = self.problem.solve(safety, arrival.z, arrival.reference.inputs[0], error=arrival.worst_error)
@@ -386,6 +403,16 @@ class CbfQpPolicy(SafePolicy):
         )
 
 
-def make_policy(scenario: Scenario) -> SafePolicy:
-    """The policy that ``controller.kind`` names (and, for mpc_cbf, ``controller.solver``)."""
-    return {"mpc_cbf": MpcCbfPolicy, "cbf_qp": CbfQpPolicy}[scenario.controller.kind](scenario)
+def make_policy(scenario: Scenario, *, problem: MpcProblem | None = None) -> SafePolicy:
+    """The policy that ``controller.kind`` names, built from ``scenario``'s parts: for mpc_cbf, on ``problem``
+    (default: the solver ``controller.solver`` names, ``make_mpc_problem``)."""
+    parts = dict(
+        controller=scenario.controller,
+        limits=scenario.robot,
+        workspace=scenario.workspace,
+        sensor_health=scenario.sensor_health,
+        error_model=model_error(scenario),
+    )
+    if scenario.controller.kind == "cbf_qp":
+        return CbfQpPolicy(**parts)
+    return MpcCbfPolicy(problem=problem or make_mpc_problem(scenario), **parts)

@@ -1,6 +1,6 @@
 """Drake LeafSystems of the closed loop."""
 
-from drake_mpccbf.systems.controller import CbfQpController, MpcCbfController, SafetyController, make_controller
+from drake_mpccbf.systems.controller import SafetyController, make_controller
 from drake_mpccbf.systems.estimator import LidarObstacleEstimator
 from drake_mpccbf.systems.lidar import Lidar2d
 from drake_mpccbf.systems.meshcat_view import MeshcatLiveView
@@ -10,12 +10,10 @@ from drake_mpccbf.systems.planner import ReferencePlanner
 from drake_mpccbf.systems.robot import DifferentialDriveRobot
 
 __all__ = [
-    "CbfQpController",
     "DifferentialDriveRobot",
     "Lidar2d",
     "LidarObstacleEstimator",
     "MeshcatLiveView",
-    "MpcCbfController",
     "ObstacleField",
     "OdometryFrameObstacles",
     "ReferencePlanner",

@@ -1,4 +1,4 @@
-"""The MPC-CBF controller as a periodic discrete system."""
+"""The controller as a periodic discrete system: the MPC-CBF, or the CBF-QP baseline."""
 
 from __future__ import annotations
 
@@ -7,13 +7,14 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from drake_mpccbf.config.schema import Scenario
-from drake_mpccbf.control.policy import CbfQpPolicy, MpcCbfPolicy, SafePolicy
+from drake_mpccbf.control.policy import SafePolicy, make_policy
 from drake_mpccbf.controller_values import ControllerDiagnostics, ControllerMemory
 from drake_mpccbf.port_values import NOT_OBSERVED, ReferenceTrajectory
 
 
 class SafetyController(LeafSystem):
-    """A policy (control/policy.py) run every dt; every command is checked (see control/safety_check.py).
+    """A policy (control/policy.py) run every ``controller.dt`` of its configuration; every command is checked
+    (see control/safety_check.py). ``make_controller`` builds the one a scenario names.
 
     Input ports:
       pose: [x, y, theta], shape (3,) [m, m, rad].
@@ -34,10 +35,10 @@ class SafetyController(LeafSystem):
     state holds only what the ``diagnostics`` port shows.
     """
 
-    def __init__(self, scenario: Scenario, policy: SafePolicy):
+    def __init__(self, policy: SafePolicy):
         super().__init__()
         self.policy = policy
-        dt = scenario.controller.dt
+        dt = policy.controller.dt
         self._pose_port = self.DeclareVectorInputPort("pose", 3)
         empty = ReferenceTrajectory(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 2)))
         self._reference_port = self.DeclareAbstractInputPort("reference", AbstractValue.Make(empty))
@@ -62,22 +63,7 @@ class SafetyController(LeafSystem):
         state.get_mutable_abstract_state(self._memory_index).set_value(memory)
 
 
-class MpcCbfController(SafetyController):
-    """The MPC-CBF of eq. (20)-(26), with the ports of ``SafetyController``."""
-
-    def __init__(self, scenario: Scenario):
-        super().__init__(scenario, MpcCbfPolicy(scenario))
-
-
-class CbfQpController(SafetyController):
-    """The OSQP CBF-QP baseline (control/cbf_qp.py), with the same ports as ``MpcCbfController``."""
-
-    def __init__(self, scenario: Scenario):
-        super().__init__(scenario, CbfQpPolicy(scenario))
-
-
-def make_controller(scenario: Scenario, policy: SafePolicy | None = None) -> SafetyController:
-    """The controller system that ``controller.kind`` names, or one running ``policy``."""
-    if policy is not None:
-        return SafetyController(scenario, policy)
-    return {"mpc_cbf": MpcCbfController, "cbf_qp": CbfQpController}[scenario.controller.kind](scenario)
+def make_controller(scenario: Scenario, *, policy: SafePolicy | None = None) -> SafetyController:
+    """The controller system of ``scenario``: the policy ``controller.kind`` names (``make_policy``), or
+    ``policy``."""
+    return SafetyController(policy if policy is not None else make_policy(scenario))
