@@ -172,6 +172,8 @@ class ControllerConfig:
     max_obstacles: int = 8  # DCBF rows reserved per step (the program is built once): the nearest obstacles fill them
     drop_inactive_obstacles: bool = True  # leave out obstacles whose DCBF rows cannot bind within the horizon
     accept_feasible_reference: bool = True  # a reference that meets every constraint is the optimum (cost 0): no solve
+    # ipopt: the NLP by interior point; snopt: the same NLP by SQP with a quasi-Newton Hessian; sqp: one convex QP
+    # per warm step on the exact Hessian (docs/design/control.md).
     solver: str = "ipopt"  # ipopt, snopt (the same program) or sqp (docs/results/performance.md)
     sqp: SqpConfig = dc.field(default_factory=SqpConfig)
     max_solve_time_s: float = 0.5  # the solver's time cap (IPOPT's max_cpu_time): a slower solve falls back [s]

@@ -23,9 +23,13 @@ class PlantConfig:
     assumptions, not published figures.
     """
 
+    # The turtlebot3 plant's limits are the firmware's and the motors'; its times and odometry errors are
+    # assumptions, not published figures.
     model: str = "ideal"  # ideal: eq. (1), the paper's; turtlebot3: the Burger's node, firmware and motors
     command_latency_s: float = 0.05  # /cmd_vel sent -> the firmware has it, in whole 10 ms ticks [s]
     wheel_lag_s: float = 0.1  # first-order time constant of each wheel's speed toward its goal [s]
+    # reject: what the XL430 does, refusing the goal and keeping its previous one; clamp: a firmware that clamps
+    # the goal to the register.
     over_limit: str = "reject"  # a wheel goal over the motor's Velocity Limit: reject (the last kept) or clamp
     velocity_limit: int = 265  # the XL430-W250's Velocity Limit register, its default [0.229 rpm]
     # Over the ground: slip, or a tyre under the nominal 0.033 m radius (negative: over it); the odometry counts
