@@ -45,7 +45,7 @@ def snapshot(out: Path) -> None:
     print("compare (6 runs per family and perception mode)", flush=True)
     cli(["compare", "--out", str(out / "compare"), "--scenarios-per-family", "6", "--quiet"])
     print("target matrix", flush=True)
-    targets = [_as_json(result) for result in run_matrix(default_matrix(), 2)]
+    targets = [_as_json(result) for result in run_matrix(default_matrix(), workers=2)]
     (out / "targets.json").write_text(json.dumps(targets, indent=1))
     print("verify", flush=True)
     cli(["verify", "--out", str(out / "verify"), "--quiet"])

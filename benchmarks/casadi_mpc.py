@@ -346,7 +346,7 @@ def check_peers() -> list[str]:
         expected = dcbf_residual(keep_out_barrier(p, c, r), keep_out_barrier(p_next, c_next, r), 0.2)
         if abs(float(row(np.r_[p, p_next, c, c_next, r * r])) - expected) > 1e-12:
             problems.append(f"DCBF row differs at p {p}")
-    scenario = load_scenario("paper-dynamic", ["controller.max_obstacles=2", "controller.barrier=distance"])
+    scenario = load_scenario("paper-dynamic", overrides=["controller.max_obstacles=2", "controller.barrier=distance"])
     config = scenario.controller
     z0 = np.array([0.8, 0.8, np.pi / 4])
     obstacles = ObstacleList(
@@ -356,7 +356,9 @@ def check_peers() -> list[str]:
             Obstacle(np.array([0.9, 1.4]), 0.1, np.zeros(2)),
         ),
     )
-    radii = obstacles.keep_out_radii(config.safety_margin, config.uncertainty_sigmas, at=obstacles.stamp)
+    radii = obstacles.keep_out_radii(
+        config.safety_margin, uncertainty_sigmas=config.uncertainty_sigmas, at=obstacles.stamp
+    )
     reference = plan_reference(
         z0, scenario.goal.as_array(), 1.0, obstacles, radii, dt=config.dt, horizon=config.horizon,
         gains=scenario.planner, limits=scenario.robot,

@@ -19,7 +19,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", default="targets.json")
     args = parser.parse_args()
-    results = run_matrix(default_matrix(), args.workers)
+    results = run_matrix(default_matrix(), workers=args.workers)
     print(f"# Closed-loop target matrix\n\n{results_header()}")
     columns = ["scenario", "N", "theta0 [rad]", "reached", "t_goal [s]", "e_x [m]", "e_y [m]", "e_theta [rad]"]
     columns += ["min h", "fallbacks", "solve median/p95/max [ms]", "failures"]

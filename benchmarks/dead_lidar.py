@@ -57,7 +57,9 @@ def run(case: tuple[str, float, str]) -> dict:
     name, fail, variant = case
     warnings.simplefilter("ignore")
     limit = 90.0 if name.startswith("crowded") else 60.0
-    scenario = load_scenario(name, [f"lidar.fail_after_s={fail}", f"time_limit_s={limit}", *VARIANTS[variant]])
+    scenario = load_scenario(
+        name, overrides=[f"lidar.fail_after_s={fail}", f"time_limit_s={limit}", *VARIANTS[variant]]
+    )
     start = time.perf_counter()
     with keep_out_at_the_stamp() if variant == "keep-out at the stamp" else contextlib.nullcontext():
         result = simulate(scenario, name=name)

@@ -64,12 +64,14 @@ kill -TERM $EMU; wait $EMU
 
 def one_case(name: str, perception: str, plant: str, folder: Path) -> dict:
     overrides = [*PLANTS[plant], f"perception={perception}"]
-    sim = simulate(load_scenario(name, overrides), name)
+    sim = simulate(load_scenario(name, overrides=overrides), name=name)
     started = time.perf_counter()
     summary, emulator = run_hil(name, overrides, folder)
     if emulator["run_start_s"] is None or not summary.start_acknowledged:
         raise RuntimeError(f"the emulator did not hear the run start: {emulator}, {summary.start_acknowledged}")
-    t, poses = odometry_track(folder / "run" / "run.mcap", emulator["clock_zero_s"] + emulator["run_start_s"])
+    t, poses = odometry_track(
+        folder / "run" / "run.mcap", clock_start_s=emulator["clock_zero_s"] + emulator["run_start_s"]
+    )
     t_sim = sim.signals["t"]
     end = min(float(t_sim[-1]), float(summary.time_s))
     keep = (t >= 0.0) & (t <= end)

@@ -55,9 +55,9 @@ VARIANTS = {  # name -> overrides on top of the compensated Burger
 def one_run(job: tuple[str, str]) -> dict:
     """Simulate (scenario, variant) with the LiDAR; the ground-truth figures."""
     name, variant = job
-    scenario = load_scenario(name, [*BURGER_COMPENSATED, "perception=lidar", *VARIANTS[variant]])
+    scenario = load_scenario(name, overrides=[*BURGER_COMPENSATED, "perception=lidar", *VARIANTS[variant]])
     started = time.perf_counter()
-    summary = simulate(scenario, name).summary
+    summary = simulate(scenario, name=name).summary
     return {
         "scenario": name,
         "variant": variant,
@@ -98,7 +98,7 @@ def markdown(rows: list[dict]) -> str:
 def sweep_figure(path: Path) -> None:
     """crowded in a room, the robot turning in place at its start at the Burger's top rate: one scan's points
     placed with the first beam's pose, and undistorted with a 20 Hz pose history, over the true obstacles."""
-    scenario = load_scenario("crowded", ["lidar.noise_std=0.0", "workspace.walled=true"])
+    scenario = load_scenario("crowded", overrides=["lidar.noise_std=0.0", "workspace.walled=true"])
     rate = wheel_limit_speed(scenario.plant) / (WHEEL_SEPARATION_M / 2)  # [rad/s] one wheel each way
     start = scenario.start.as_array()
 
@@ -106,7 +106,7 @@ def sweep_figure(path: Path) -> None:
         return start + [0.0, 0.0, rate * t]
 
     walls, obstacles = wall_segments(scenario.all_walls()), true_obstacles(scenario.obstacles, 0.0)
-    sweep, previous = Sweep(scenario.lidar, 0.0, scenario.lidar.period), None
+    sweep, previous = Sweep(scenario.lidar, 0.0, duration_s=scenario.lidar.period), None
     for k in range(round(scenario.lidar.period / PLANT_TICK_S) + 1):
         t = k * PLANT_TICK_S
         sweep.cast(pose(t), obstacles, walls, until=t, previous=previous)

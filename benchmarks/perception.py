@@ -22,7 +22,7 @@ SCENARIOS = ("paper-static", "paper-dynamic", "crowded")
 
 def run(case: tuple[str, tuple[str, ...]]) -> tuple[str, tuple[str, ...], RunSummary]:
     name, overrides = case
-    return name, overrides, simulate(load_scenario(name, overrides), name=name).summary
+    return name, overrides, simulate(load_scenario(name, overrides=overrides), name=name).summary
 
 
 def cases() -> list[tuple[str, tuple[str, ...]]]:

@@ -70,8 +70,8 @@ VARIANTS |= {f"drift: {k}": v for k, v in DRIFT.items()}
 def one_run(job: tuple[str, str, str]) -> dict:
     """Simulate (scenario, perception, variant); the summary's ground-truth figures."""
     name, perception, variant = job
-    scenario = load_scenario(name, [f"perception={perception}", *VARIANTS[variant]])
-    summary = simulate(scenario, name).summary
+    scenario = load_scenario(name, overrides=[f"perception={perception}", *VARIANTS[variant]])
+    summary = simulate(scenario, name=name).summary
     return {
         "scenario": name,
         "perception": perception,

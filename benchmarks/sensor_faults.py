@@ -51,7 +51,7 @@ def run_case(case: tuple[str, bool, str, str]) -> dict:
 
     name, walled, fault, variant = case
     start = time.perf_counter()
-    result = simulate(load_scenario(name + ("-walled" if walled else ""), FAULTS[fault] + VARIANTS[variant]))
+    result = simulate(load_scenario(name + ("-walled" if walled else ""), overrides=FAULTS[fault] + VARIANTS[variant]))
     s = result.summary
     sensor = s.sensor
     return {

@@ -117,7 +117,7 @@ def paper_runs(repeats: int = 3) -> list[dict]:
     perception (LiDAR) and the feasible-reference shortcut; IPOPT also with every step solved; the CBF-QP step."""
     out = []
     for name in ("paper-static", "paper-dynamic"):
-        base = load_scenario(name, ["controller.barrier=distance"])  # the program the CasADi peers implement
+        base = load_scenario(name, overrides=["controller.barrier=distance"])  # the program the CasADi peers implement
         variants = [(f"drake {m}", _with_controller(base, solver=m)) for m in DRAKE_MODES]
         variants += [
             ("drake ipopt, every step solved", _with_controller(base, solver="ipopt", accept_feasible_reference=False)),

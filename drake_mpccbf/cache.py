@@ -42,13 +42,13 @@ def cache_folder(*parts: str) -> Path:
     return cache_root().joinpath(*parts)
 
 
-def writable(folder: Path | None = None) -> bool:
+def writable(*, folder: Path | None = None) -> bool:
     """Whether ``folder`` (default: the cache folder) can be written: created if missing, then a file made and
     deleted in it (the only check that also holds for root, and on a read-only mount)."""
-    return why_unwritable(folder) is None
+    return why_unwritable(folder=folder) is None
 
 
-def why_unwritable(folder: Path | None = None) -> str | None:
+def why_unwritable(*, folder: Path | None = None) -> str | None:
     """None where ``writable(folder)``, else why not (the error met)."""
     try:
         folder = cache_root() if folder is None else folder
@@ -67,7 +67,7 @@ def _numba_folder() -> Path | None:
         folder = cache_folder("numba")
     except OSError as error:
         return _in_memory("(none)", str(error), stacklevel=4)
-    reason = why_unwritable(folder)
+    reason = why_unwritable(folder=folder)
     return folder if reason is None else _in_memory(str(folder), reason, stacklevel=4)
 
 

@@ -187,7 +187,7 @@ def _load_scenario(
     if not overrides:
         return _with_kernel_tables(base, label) if tables else base
     try:
-        scenario = parse_scenario(text, overrides)
+        scenario = parse_scenario(text, overrides=overrides)
     except _SCENARIO_PROBLEMS as error:
         raise UsageError(f"{overrides_label}: {_problem(error)}") from error
     return _with_kernel_tables(scenario, overrides_label) if tables else scenario
@@ -401,7 +401,7 @@ def _kernels(args: argparse.Namespace) -> Work:
         folder = SHIPPED if args.package else cache_folder()
     except OSError as error:
         raise UsageError(f"the kernel cache: {error}") from error
-    reason = why_unwritable(folder)
+    reason = why_unwritable(folder=folder)
     if reason is not None:
         how = "install the package where you can write" if args.package else f"set {ENVIRONMENT} to a writable folder"
         raise UsageError(f"the tables' folder {folder} cannot be written ({reason}): {how}")
@@ -439,16 +439,21 @@ def _emulator(args: argparse.Namespace) -> Work:
         from drake_mpccbf.hardware.dds import Ros2Participant
         from drake_mpccbf.hardware.emulator import TurtleBot3Emulator
 
-        participant = Ros2Participant(config)
+        participant = Ros2Participant(config=config)
         robot = TurtleBot3Emulator(
-            scenario, participant, args.jazzy, args.drop_scans, args.nan_odometry_after, beam_drop=args.drop_beams
+            scenario,
+            participant,
+            stamped=args.jazzy,
+            scan_drop=args.drop_scans,
+            nan_odometry_after_s=args.nan_odometry_after,
+            beam_drop=args.drop_beams,
         )
         kind = "TwistStamped (Jazzy)" if args.jazzy else "Twist (Humble)"
         print(
             f"TurtleBot3 emulator on ROS_DOMAIN_ID {participant.domain_id}: /cmd_vel {kind}, /odom, /scan", flush=True
         )
         try:
-            robot.run(args.duration)
+            robot.run(duration_s=args.duration)
         finally:
             participant.close()
         report = robot.report()
@@ -487,7 +492,7 @@ def _hil(args: argparse.Namespace) -> Work:
             transport=args.transport,
         )
         try:
-            s = run_hil(scenario, out, options)
+            s = run_hil(scenario, out, options=options)
         except HilError as error:
             print(f"drake-mpccbf hil: {error}", file=sys.stderr)
             return 3
@@ -578,7 +583,7 @@ def _compare(args: argparse.Namespace) -> Work:
         print(f"{len(specs)} runs ({', '.join(controllers)}) on "
               f"{args.scheduler or f'{args.workers} local processes'}", flush=True)  # fmt: skip
         try:
-            rows = run_campaign(specs, args.workers, args.scheduler, progress=not args.quiet)
+            rows = run_campaign(specs, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
         except SchedulerError as error:  # it answered the checks' probe, then not the client
             return _fail("compare", f"--scheduler: {error}")
         write_comparison(rows, out, argv=args.command_line)
@@ -842,7 +847,7 @@ def _warnings_as_lines(command: str) -> Iterator[None]:
         yield
 
 
-def main(argv: list[str] | None = None, dry_run: bool = False) -> int:
+def main(argv: list[str] | None = None, *, dry_run: bool = False) -> int:
     """Entry point; returns the process exit code.
 
     ``dry_run``: stop after the checks (argument parsing and the command's prepare step, which loads the

@@ -136,7 +136,7 @@ def add_live_view(
 
 
 def build_closed_loop(
-    scenario: Scenario, policy: SafePolicy | None = None, meshcat: Meshcat | None = None
+    scenario: Scenario, *, policy: SafePolicy | None = None, meshcat: Meshcat | None = None
 ) -> ClosedLoop:
     """The closed loop: robot, obstacle field, LiDAR, estimator, planner and controller in one Diagram.
 
@@ -150,7 +150,9 @@ def build_closed_loop(
     builder = DiagramBuilder()
     robot = builder.AddNamedSystem(
         "robot",
-        DifferentialDriveRobot(scenario.robot, scenario.controller.dt, scenario.start.as_array(), scenario.plant),
+        DifferentialDriveRobot(
+            scenario.robot, scenario.controller.dt, initial_pose=scenario.start.as_array(), plant=scenario.plant
+        ),
     )
     obstacles = builder.AddNamedSystem("obstacle_field", ObstacleField(scenario.obstacles))
     lidar = None
@@ -160,7 +162,7 @@ def build_closed_loop(
             "lidar",
             Lidar2d(
                 scenario.lidar,
-                scenario.all_walls(),
+                walls=scenario.all_walls(),
                 sweep_s=sweep_s,
                 latency_s=latency_s,
                 sample_s=scenario.controller.dt,

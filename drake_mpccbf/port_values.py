@@ -142,7 +142,7 @@ class Obstacle(SharedValue):
         largest_eigenvalue = 0.5 * (a + c) + np.hypot(0.5 * (a - c), b)  # of the symmetric 2 x 2 covariance
         return np.sqrt(np.maximum(largest_eigenvalue, 0.0))
 
-    def position_std(self, age: float = 0.0) -> float:
+    def position_std(self, *, age: float = 0.0) -> float:
         """The largest standard deviation of the centre estimate, ``age`` seconds past the stamp [m]."""
         return float(self.position_std_at(age))
 
@@ -256,7 +256,7 @@ class ObstacleList(SharedValue):
         return np.array([o.radius for o in self.obstacles], dtype=float)
 
     def keep_out_radii(
-        self, safety_margin: float, uncertainty_sigmas: float = 0.0, *, at: float | np.ndarray
+        self, safety_margin: float, *, uncertainty_sigmas: float = 0.0, at: float | np.ndarray
     ) -> np.ndarray:
         """Keep-out radius r_obs + r_s + k sigma of every obstacle at time(s) ``at`` [s]: shape (M,) for one time,
         (T, M) for times (T,) [m].

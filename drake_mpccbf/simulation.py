@@ -25,6 +25,7 @@ from drake_mpccbf.viability.kernel import BeyondTablesWarning
 
 def simulate(
     scenario: Scenario,
+    *,
     name: str = "",
     progress: bool = False,
     policy: SafePolicy | None = None,
@@ -35,7 +36,7 @@ def simulate(
     ``policy``: see build_closed_loop. ``meshcat``: draw the loop there live, paced to wall-clock time. Warns
     ``BeyondTablesWarning`` once if an obstacle was beyond the kernel tables (summary: ``beyond_tables_steps``).
     """
-    loop = build_closed_loop(scenario, policy, meshcat)
+    loop = build_closed_loop(scenario, policy=policy, meshcat=meshcat)
     simulator = Simulator(loop.diagram)
     if meshcat is not None:
         simulator.set_target_realtime_rate(1.0)
@@ -45,7 +46,13 @@ def simulate(
     # The turtlebot3's wheel speeds are recorded as /odom's twist; the ideal robot's twist is its command.
     velocity = robot.GetOutputPort("velocity") if scenario.plant.model == "turtlebot3" else None
     recorder = LoopRecorder(
-        scenario, robot.GetOutputPort("pose"), loop.controller, scan, loop.estimator, odometry, velocity
+        scenario,
+        robot.GetOutputPort("pose"),
+        loop.controller,
+        scan=scan,
+        estimator=loop.estimator,
+        odometry=odometry,
+        velocity=velocity,
     )
     goal = scenario.goal.as_array()
     reported = [0.0]
@@ -67,7 +74,7 @@ def simulate(
     with recorder.counting_beyond_tables():
         simulator.Initialize()
         simulator.AdvanceTo(scenario.time_limit_s)
-    message = recorder.beyond_tables_warning(name)
+    message = recorder.beyond_tables_warning(name=name)
     if message:
         warnings.warn(message, BeyondTablesWarning, stacklevel=2)
-    return recorder.result(name)
+    return recorder.result(name=name)

@@ -11,7 +11,7 @@ import numpy as np
 from drake_mpccbf import Navigator, Obstacle, ObstacleList, load_scenario
 from drake_mpccbf.robot.kinematics import pose_error
 
-scenario = load_scenario("paper-dynamic", ["perception=oracle"])
+scenario = load_scenario("paper-dynamic", overrides=["perception=oracle"])
 navigator = Navigator(scenario)  # the planner, the MPC-CBF, its safety check and fallback
 dt, goal = scenario.controller.dt, scenario.goal.as_array()
 pose, speeds = np.zeros(3), np.zeros(2)  # your robot: [x, y, theta] [m, rad], [v, omega] [m/s, rad/s]

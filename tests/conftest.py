@@ -37,7 +37,7 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 @functools.cache
 def _run(name: str, overrides: tuple[str, ...]):
-    return simulate(load_scenario(name, overrides), name=name)
+    return simulate(load_scenario(name, overrides=overrides), name=name)
 
 
 @pytest.fixture(scope="session")

@@ -119,7 +119,10 @@ def test_mixed_24_on_the_burger_with_lidar_is_not_driven_into_a_mover_by_a_phant
 
 def test_a_campaign_on_another_plant_draws_the_same_scenarios():
     overrides = ("plant.model=turtlebot3", "robot.wheel_speed_max=0.2097")
-    default, burger = campaign_scenario("mixed", 7, "oracle"), campaign_scenario("mixed", 7, "oracle", 0, overrides)
+    default, burger = (
+        campaign_scenario("mixed", 7, "oracle"),
+        campaign_scenario("mixed", 7, "oracle", seed=0, overrides=overrides),
+    )
     assert burger.plant.model == "turtlebot3" and burger.robot.wheel_speed_max == 0.2097
     assert burger.obstacles == default.obstacles and burger.start == default.start
     (spec,) = campaign_specs(
@@ -159,8 +162,10 @@ def test_a_run_counts_the_steps_beyond_the_kernel_tables_and_leaves_the_saying_t
     from drake_mpccbf.verification import campaign
     from drake_mpccbf.viability.kernel import BeyondTablesWarning
 
-    fast = load_scenario("paper-dynamic", ["perception=oracle", "obstacles.0.velocity=[-0.6,-0.6]", "time_limit_s=1"])
-    monkeypatch.setattr(campaign, "campaign_scenario", lambda *args: fast)  # faster than the tables' 0.5 m/s
+    fast = load_scenario(
+        "paper-dynamic", overrides=["perception=oracle", "obstacles.0.velocity=[-0.6,-0.6]", "time_limit_s=1"]
+    )
+    monkeypatch.setattr(campaign, "campaign_scenario", lambda *args, **kwargs: fast)  # faster than the tables' 0.5 m/s
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         row = run_spec(RunSpec("fast", 0, "oracle", "cbvf_qp"))

@@ -14,7 +14,8 @@ from drake_mpccbf.port_values import Obstacle, ObstacleList
 
 @pytest.fixture
 def scenario():
-    return load_scenario("paper-dynamic", ["controller.kind=cbf_qp", "controller.barrier=distance"])  # as cvxpy's
+    # as cvxpy's
+    return load_scenario("paper-dynamic", overrides=["controller.kind=cbf_qp", "controller.barrier=distance"])
 
 
 def qp_context(scenario, obstacles, radii, t=0.0):
@@ -48,7 +49,7 @@ def cvxpy_reference(z, u_nom, context, scenario):
 @pytest.mark.parametrize("seed", range(20))
 def test_osqp_solution_matches_cvxpy(scenario, seed, wheel_speed_max):
     scenario = dc.replace(
-        scenario, robot=load_scenario("paper-dynamic", [f"robot.wheel_speed_max={wheel_speed_max}"]).robot
+        scenario, robot=load_scenario("paper-dynamic", overrides=[f"robot.wheel_speed_max={wheel_speed_max}"]).robot
     )
     rng = np.random.default_rng(seed)
     problem = CbfQpProblem(scenario.controller, scenario.robot)
@@ -107,7 +108,7 @@ def test_baseline_command_is_checked_with_its_own_barrier(scenario):
     )
     d, _ = policy.step(0.0, z, reference, obstacles, memory=ControllerMemory())
     assert d.mode in ("qp", "fallback")
-    radii = obstacles.keep_out_radii(0.3, 3.0, at=obstacles.stamp)
+    radii = obstacles.keep_out_radii(0.3, uncertainty_sigmas=3.0, at=obstacles.stamp)
     margin = qp_context(scenario, obstacles, radii).check(z, d.command[None]).residuals.min()
     assert margin >= -1e-6
 

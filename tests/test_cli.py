@@ -658,11 +658,11 @@ def _bag(path, stamped: bool = False, seconds: float = 3.0):
     from drake_mpccbf.hardware.ros2_conversions import odometry_message, twist_message
     from drake_mpccbf.simulation import simulate
 
-    run = simulate(load_scenario("paper-static", ["plant.model=turtlebot3", f"time_limit_s={seconds}"]))
+    run = simulate(load_scenario("paper-static", overrides=["plant.model=turtlebot3", f"time_limit_s={seconds}"]))
     s, recorder = run.signals, BagRecorder(path, stamped=stamped)
     for k, t in enumerate(s["t"]):
-        recorder.write("/odom", odometry_message(s["pose"][k], s["velocity"][k], t), t)
-        recorder.write("/cmd_vel", twist_message(s["command"][k], stamped, t), t)
+        recorder.write("/odom", odometry_message(s["pose"][k], s["velocity"][k], t), log_time_s=t)
+        recorder.write("/cmd_vel", twist_message(s["command"][k], stamped, t), log_time_s=t)
     recorder.close()
     return path
 

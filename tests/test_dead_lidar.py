@@ -13,18 +13,18 @@ from drake_mpccbf.simulation import simulate
 
 def _blind_at(t: float, view: ObstacleList) -> SafetyContext:
     """What a blind robot judges at time t [s] of its last ``view``: dt 0.1 s, the default input set."""
-    radii = view.keep_out_radii(0.3, 3.0, at=t)
+    radii = view.keep_out_radii(0.3, uncertainty_sigmas=3.0, at=t)
     return SafetyContext(obstacles=view, radii=radii, t=t, dt=0.1, gamma=0.2, limits=RobotLimits())
 
 
 def _grown(view: ObstacleList):
     """The view's keep-out (T, M) [m] at times (T,) [s]: 0.3 m beyond r_obs plus 3 sigma, sigma growing with age."""
-    return lambda times: view.keep_out_radii(0.3, 3.0, at=times)
+    return lambda times: view.keep_out_radii(0.3, uncertainty_sigmas=3.0, at=times)
 
 
 def _dead_at(name: str, fail_s: float):
     limit = 90.0 if name.startswith("crowded") else 60.0
-    return simulate(load_scenario(name, [f"lidar.fail_after_s={fail_s}", f"time_limit_s={limit}"]), name=name)
+    return simulate(load_scenario(name, overrides=[f"lidar.fail_after_s={fail_s}", f"time_limit_s={limit}"]), name=name)
 
 
 def test_a_lidar_dead_at_2_s_leaves_no_robot_in_the_movers_way():

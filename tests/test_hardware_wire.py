@@ -226,12 +226,12 @@ def test_the_emulator_starts_its_clock_with_the_run_and_reports_the_pose_before_
     from drake_mpccbf.perception.raycast import wall_segments
     from drake_mpccbf.truth import true_obstacles
 
-    scenario = load_scenario("paper-dynamic", ["lidar.dropout_probability=0"])
+    scenario = load_scenario("paper-dynamic", overrides=["lidar.dropout_probability=0"])
     wire = _Wire()
     emulator = TurtleBot3Emulator(scenario, wire, nan_odometry_after_s=0.1)
     wire.deliver["/cmd_vel"](msg.Twist(linear=msg.Vector3(0.2, 0.0, 0.0)))  # driving from the first tick
     threading.Timer(0.137, lambda: wire.deliver[START_TOPIC](msg.String("start"))).start()
-    emulator.run(0.8)
+    emulator.run(duration_s=0.8)
     start = emulator.run_start_s + emulator.clock_zero_s  # on the stamps' clock (ROS time)
     assert 0.13 < emulator.run_start_s < 0.6  # the tick after it arrived (0.14 on an idle machine)
     odometry = wire.sent["/odom"]
@@ -309,9 +309,9 @@ def test_the_emulated_burger_sends_each_sweep_after_it_ends_stamped_at_its_first
 
     for model in ("turtlebot3", "ideal"):
         wire = _Wire()
-        scenario = load_scenario("paper-static", [f"plant.model={model}", "lidar.vary_beam_count=false"])
+        scenario = load_scenario("paper-static", overrides=[f"plant.model={model}", "lidar.vary_beam_count=false"])
         emulator = TurtleBot3Emulator(scenario, wire)
-        emulator.run(0.75)
+        emulator.run(duration_s=0.75)
         scans = wire.sent["/scan"]
         assert [round(_stamp(m) - emulator.clock_zero_s, 3) for m in scans][:3] == [0.0, 0.2, 0.4]
         lag = np.median([at - _stamp(m) for m, at in zip(scans, wire.sent_at["/scan"], strict=True)])

@@ -196,8 +196,8 @@ def test_hil_on_the_burger_follows_the_simulated_path_on_one_clock(tmp_path):
     assert result["hil_code"] == 1, result["hil_err"]  # not reached in 8 s: timed out, nothing else
     assert result["summary"]["stop_reason"].startswith("time limit") and result["summary"]["warm_up_s"] > 0
     start = result["emulator"]["run_start_s"] or 0.0
-    t, poses = odometry_track(tmp_path / "run" / "run.mcap", result["emulator"]["clock_zero_s"] + start)
-    sim = simulate(load_scenario("paper-dynamic", overrides))
+    t, poses = odometry_track(tmp_path / "run" / "run.mcap", clock_start_s=result["emulator"]["clock_zero_s"] + start)
+    sim = simulate(load_scenario("paper-dynamic", overrides=overrides))
     keep = (t >= 0) & (t <= sim.signals["t"][-1])
     deviation = path_deviation(t[keep], poses[keep], sim.signals["t"], sim.signals["pose"])
     assert keep.sum() > 150 and np.linalg.norm(poses[-1, :2]) > 1.0  # 20 Hz over 8 s, and it drove

@@ -83,7 +83,7 @@ def test_an_obstacle_has_no_silent_static_default():
 
 @pytest.fixture(scope="module")
 def oracle_navigator():
-    return Navigator(load_scenario("paper-static", ["perception=oracle"]))
+    return Navigator(load_scenario("paper-static", overrides=["perception=oracle"]))
 
 
 def test_obstacles_from_the_future_are_refused_and_leave_the_navigator_as_it_was(oracle_navigator):
@@ -95,7 +95,7 @@ def test_obstacles_from_the_future_are_refused_and_leave_the_navigator_as_it_was
 
 
 def test_a_policy_stands_still_on_a_non_finite_pose_and_never_solves():
-    scenario = load_scenario("paper-static", ["perception=oracle"])
+    scenario = load_scenario("paper-static", overrides=["perception=oracle"])
     policy = make_policy(scenario)
     policy.propose = lambda *args: pytest.fail("a non-finite pose reached the solver")
     c = scenario.controller
@@ -193,18 +193,19 @@ def test_the_ros2_node_survives_a_malformed_scan_and_stands_still(rosidl_stand_i
 )
 def test_a_sensor_or_plant_that_cannot_work_is_refused_before_work(overrides, key):
     with pytest.raises(ScenarioError, match=f"'{key}'"):
-        load_scenario("paper-dynamic-walled", overrides)
+        load_scenario("paper-dynamic-walled", overrides=overrides)
 
 
 def test_a_noisy_lidar_is_accepted_once_the_estimator_and_the_room_are_set_for_it():
     scenario = load_scenario(
-        "paper-dynamic", ["lidar.noise_std=0.03", "estimator.measurement_std=0.03", "estimator.max_fit_rms=0.045"]
+        "paper-dynamic",
+        overrides=["lidar.noise_std=0.03", "estimator.measurement_std=0.03", "estimator.max_fit_rms=0.045"],
     )
     assert scenario.lidar.noise_std == 0.03
     with pytest.raises(ScenarioError, match="sensor_health.max_range_noise"):  # a room would read as unhealthy
         load_scenario(
             "paper-dynamic-walled",
-            ["lidar.noise_std=0.03", "estimator.measurement_std=0.03", "estimator.max_fit_rms=0.045"],
+            overrides=["lidar.noise_std=0.03", "estimator.measurement_std=0.03", "estimator.max_fit_rms=0.045"],
         )
 
 
@@ -216,12 +217,12 @@ def test_an_estimates_uncertainty_grows_with_its_age_as_a_kalman_prediction():
     G = np.array([[age**3 / 3, age**2 / 2], [age**2 / 2, age]]) * q**2
     predicted = F @ np.block([[P, C], [C.T, Pv]]) @ F.T + np.kron(G, np.eye(2))
     np.testing.assert_allclose(obstacle.position_covariance_at(age), predicted[:2, :2], rtol=1e-12)
-    stds = [obstacle.position_std(a) for a in (0.0, 0.5, 1.0, 2.0)]
+    stds = [obstacle.position_std(age=a) for a in (0.0, 0.5, 1.0, 2.0)]
     assert stds == sorted(stds) and stds[0] == pytest.approx(np.sqrt(2e-4))
     seen = ObstacleList(10.0, (obstacle,))
-    radii = [seen.keep_out_radii(0.3, 3.0, at=t)[0] for t in (9.0, 10.0, 11.0, 12.0)]
+    radii = [seen.keep_out_radii(0.3, uncertainty_sigmas=3.0, at=t)[0] for t in (9.0, 10.0, 11.0, 12.0)]
     assert radii[0] == radii[1] < radii[2] < radii[3]  # never shrinks below its stamp's
-    assert radii[3] == pytest.approx(0.15 + 0.3 + 3.0 * obstacle.position_std(2.0))
+    assert radii[3] == pytest.approx(0.15 + 0.3 + 3.0 * obstacle.position_std(age=2.0))
 
 
 def test_tracks_carry_their_velocity_uncertainty_and_a_measured_noise_raises_it():
@@ -236,7 +237,7 @@ def test_tracks_carry_their_velocity_uncertainty_and_a_measured_noise_raises_it(
     assert loud.obstacles[0].position_std() > 2 * calm.obstacles[0].position_std()
     track = calm.obstacles[0]
     assert track.velocity_covariance[0, 0] > 0 and track.acceleration_std == EstimatorConfig().acceleration_std
-    assert track.position_std(1.0) > track.position_std()
+    assert track.position_std(age=1.0) > track.position_std()
 
 
 def test_the_adapter_refuses_a_malformed_scan_message_and_counts_it():

@@ -51,7 +51,7 @@ def test_sampler_distribution():
 
 
 def test_one_step_check_has_no_violation_on_feasible_solves():
-    scenario = load_scenario("paper-dynamic", ["perception=oracle"])
+    scenario = load_scenario("paper-dynamic", overrides=["perception=oracle"])
     states, _ = sample_safe_states(np.random.default_rng(1), 40, scenario)
     results = check_one_step(scenario, states)
     assert len(results) == 40
@@ -61,7 +61,8 @@ def test_one_step_check_has_no_violation_on_feasible_solves():
 def test_one_step_check_flags_a_violation():
     # An obstacle charging at 1 m/s from right beside the robot: nothing keeps the DCBF.
     scenario = load_scenario(
-        "paper-static", ["obstacles.0.velocity=[-1.0, 0.0]", "obstacles.0.position=[0.5, 0.0]", "start.x=-0.5"]
+        "paper-static",
+        overrides=["obstacles.0.velocity=[-1.0, 0.0]", "obstacles.0.position=[0.5, 0.0]", "start.x=-0.5"],
     )
     (result,) = check_one_step(scenario, np.array([[0.0, 0.0, 0.0]]))
     assert result.mode == "fallback" and result.violation and result.margin < 0
@@ -127,6 +128,6 @@ def test_verify_on_the_burger_samples_its_hidden_state_and_the_compensated_contr
 
 
 def test_the_burgers_one_step_check_needs_its_hidden_state():
-    scenario = load_scenario("paper-dynamic", BURGER_COMPENSATED)
+    scenario = load_scenario("paper-dynamic", overrides=BURGER_COMPENSATED)
     with pytest.raises(ValueError, match="needs a hidden state per sample"):
         check_one_step(scenario, np.array([[0.0, 0.0, 0.0]]))

@@ -28,7 +28,7 @@ def turning(t: float) -> np.ndarray:
 
 def swept(start: float = 1.0, tick: float = 0.01, clockwise: bool = False) -> LaserScan:
     """One 0.2 s sweep from ``turning``, taken tick by tick as the Lidar2d system takes it."""
-    sweep, previous = Sweep(EXACT, start, 0.2, clockwise), None
+    sweep, previous = Sweep(EXACT, start, duration_s=0.2, clockwise=clockwise), None
     for k in range(21):
         t = start + k * tick
         sweep.cast(turning(t), DISC, NO_WALLS, until=t, previous=previous)
@@ -98,7 +98,7 @@ def test_the_ld08_drivers_message_is_read_back_to_each_beams_time():
 
     scan, delay = swept(clockwise=True), 0.005
     published = scan.end + delay
-    message = scan_message(scan, published, "ld08")
+    message = scan_message(scan, published, driver="ld08")
     assert message.time_increment > 0 and message.header.stamp.sec + message.header.stamp.nanosec * 1e-9 == (
         pytest.approx(published)
     )
@@ -161,7 +161,9 @@ def _lidar_diagram(sweep_s: float, latency_s: float, fail_after_s: float = math.
     builder = DiagramBuilder()
     scenario = load_scenario("paper-static")
     config = LidarConfig(fail_after_s=fail_after_s)
-    lidar = builder.AddSystem(Lidar2d(config, scenario.all_walls(), sweep_s=sweep_s, latency_s=latency_s, sample_s=0.1))
+    lidar = builder.AddSystem(
+        Lidar2d(config, walls=scenario.all_walls(), sweep_s=sweep_s, latency_s=latency_s, sample_s=0.1)
+    )
     field = builder.AddSystem(ObstacleField(scenario.obstacles))
     builder.Connect(field.GetOutputPort("obstacles_W"), lidar.GetInputPort("obstacles_W"))
     builder.ExportInput(lidar.GetInputPort("pose"), "pose")
@@ -195,17 +197,19 @@ def test_a_failing_sensor_loses_the_sweep_it_is_taking(fail_after_s, last_stamp)
 
 def test_the_sweep_settings_are_checked():
     with pytest.raises(ScenarioError, match="plant.scan_latency_s.*must be in \\[0, 1.0\\]"):
-        load_scenario("paper-static", ["plant.model=turtlebot3", "plant.scan_latency_s=-0.01"])
+        load_scenario("paper-static", overrides=["plant.model=turtlebot3", "plant.scan_latency_s=-0.01"])
     with pytest.raises(ScenarioError, match="lidar.period.*multiple of the turtlebot3 plant's 0.01 s tick"):
-        load_scenario("paper-static", ["plant.model=turtlebot3", "lidar.period=0.205"])
-    load_scenario("paper-static", ["lidar.period=0.205"])  # the ideal plant's scan is taken at once
+        load_scenario("paper-static", overrides=["plant.model=turtlebot3", "lidar.period=0.205"])
+    load_scenario("paper-static", overrides=["lidar.period=0.205"])  # the ideal plant's scan is taken at once
     with pytest.raises(ScenarioError, match=r"max_age_s.*\+ plant.scan_latency_s \(0.5 s\)"):
-        load_scenario("paper-static", ["plant.model=turtlebot3", "plant.scan_latency_s=0.2"])  # blind every scan
+        # blind every scan
+        load_scenario("paper-static", overrides=["plant.model=turtlebot3", "plant.scan_latency_s=0.2"])
     instant = ["plant.model=turtlebot3", "plant.lidar_sweep=false", "plant.scan_latency_s=0", "lidar.period=0.205"]
-    load_scenario("paper-static", instant)  # nor the Burger's, when it neither sweeps nor arrives late
+    load_scenario("paper-static", overrides=instant)  # nor the Burger's, when it neither sweeps nor arrives late
     with pytest.raises(ScenarioError, match=r"lidar_stamp_delay_s.*\[0, plant.scan_latency_s \(0.03 s\)\]"):
         load_scenario(
-            "paper-static", ["plant.model=turtlebot3", "plant.lidar_driver=ld08", "plant.lidar_stamp_delay_s=0.05"]
+            "paper-static",
+            overrides=["plant.model=turtlebot3", "plant.lidar_driver=ld08", "plant.lidar_stamp_delay_s=0.05"],
         )
 
 
@@ -218,7 +222,7 @@ def test_undistortion_halves_the_estimators_error_on_the_burger():
     from drake_mpccbf.simulation import simulate
 
     def rmse(*extra: str) -> float:
-        summary = simulate(load_scenario("paper-dynamic", ["perception=lidar", *BURGER, *extra])).summary
+        summary = simulate(load_scenario("paper-dynamic", overrides=["perception=lidar", *BURGER, *extra])).summary
         assert summary.reached and summary.min_h > 0
         return summary.estimator.position_rmse_m
 
@@ -231,7 +235,9 @@ def test_the_burger_with_the_lds02_driver_is_undistorted_as_well():
     the convention's counter-clockwise one."""
     from drake_mpccbf.simulation import simulate
 
-    summary = simulate(load_scenario("paper-dynamic", ["perception=lidar", *BURGER, "plant.lidar_driver=ld08"])).summary
+    summary = simulate(
+        load_scenario("paper-dynamic", overrides=["perception=lidar", *BURGER, "plant.lidar_driver=ld08"])
+    ).summary
     assert summary.reached and summary.min_h > 0
     assert summary.estimator.position_rmse_m < 0.012
 
@@ -242,7 +248,7 @@ def test_the_estimator_samples_the_pose_before_the_robot_ticks_on():
     so its history held the pose 10 ms later than its time: 5 of the first 32 mid-sample poses."""
     from drake_mpccbf.diagram import build_closed_loop
 
-    loop = build_closed_loop(load_scenario("paper-dynamic", [*BURGER, "perception=lidar"]))
+    loop = build_closed_loop(load_scenario("paper-dynamic", overrides=[*BURGER, "perception=lidar"]))
     simulator = Simulator(loop.diagram)
     robot = loop.robot.GetMyContextFromRoot(simulator.get_context())
     truth = {0: loop.robot.GetOutputPort("odometry").Eval(robot).copy()}
@@ -263,7 +269,7 @@ def test_a_run_records_each_scan_with_its_timing_and_its_bag_logs_it_on_arrival(
     from drake_mpccbf.simulation import simulate
 
     for plant, lag in (("turtlebot3", 0.23), ("ideal", 0.0)):
-        result = simulate(load_scenario("paper-static", [f"plant.model={plant}", "time_limit_s=2"]))
+        result = simulate(load_scenario("paper-static", overrides=[f"plant.model={plant}", "time_limit_s=2"]))
         s = result.signals
         np.testing.assert_allclose(s["scan_arrival_s"] - s["scan_stamp"], lag, atol=1e-9)
         scans = result.scans()

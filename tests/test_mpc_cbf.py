@@ -23,7 +23,7 @@ def scenario():
         "controller.accept_feasible_reference=false",
         "controller.barrier=distance",
     ]
-    return load_scenario("paper-dynamic", overrides)
+    return load_scenario("paper-dynamic", overrides=overrides)
 
 
 def _solve(problem, scenario, z, obstacles, t=0.0):

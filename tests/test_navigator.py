@@ -50,7 +50,7 @@ def test_an_outside_loop_with_lidar_reproduces_simulate(name):
 
 
 def test_an_outside_loop_with_its_own_obstacles_reproduces_simulate():
-    scenario = load_scenario("paper-dynamic", ["perception=oracle"])
+    scenario = load_scenario("paper-dynamic", overrides=["perception=oracle"])
     signals = simulate(scenario).signals
     navigator, pose = Navigator(scenario), scenario.start.as_array()
     for k in range(len(signals["t"]) - 1):
@@ -60,7 +60,7 @@ def test_an_outside_loop_with_its_own_obstacles_reproduces_simulate():
 
 
 def test_not_observed_waits_and_looked_and_empty_drives():
-    scenario = load_scenario("paper-static", ["perception=oracle"])
+    scenario = load_scenario("paper-static", overrides=["perception=oracle"])
     waiting = Navigator(scenario).step(0.0, np.zeros(3), obstacles=NOT_OBSERVED)
     assert waiting[1].mode == "waiting" and not waiting[0].any()
     driving = Navigator(scenario).step(0.0, np.zeros(3), obstacles=ObstacleList(0.0))
@@ -94,7 +94,7 @@ def test_build_autonomy_documents_its_ports():
     outputs = {lidar.get_output_port(i).get_name() for i in range(lidar.num_output_ports())}
     assert names == {"pose", "scan"}
     assert outputs == {"command", "diagnostics", "obstacles_seen", "estimator_diagnostics"}
-    oracle = build_autonomy(load_scenario("paper-static", ["perception=oracle"]))
+    oracle = build_autonomy(load_scenario("paper-static", overrides=["perception=oracle"]))
     assert {oracle.get_input_port(i).get_name() for i in range(oracle.num_input_ports())} == {"pose", "obstacles_W"}
 
 
@@ -167,7 +167,7 @@ def test_the_readme_library_snippet_runs_as_written_and_reaches_the_goal():
 def test_accumulated_time_still_samples_on_the_grid():
     """t += dt drifts below k dt (0.6 -> 0.5999999999999999): such a step must still run the controller's
     event at the grid time, or it returns the previous sample's command, a step late from then on."""
-    scenario = load_scenario("paper-static", ["perception=oracle"])
+    scenario = load_scenario("paper-static", overrides=["perception=oracle"])
     navigator, pose, t = Navigator(scenario), np.zeros(3), 0.0
     for k in range(12):
         command, diagnostics = navigator.step(t, pose, obstacles=true_obstacles(scenario.obstacles, t))
@@ -178,4 +178,4 @@ def test_accumulated_time_still_samples_on_the_grid():
 
 def test_a_lidar_faster_than_the_controller_is_refused():
     with pytest.raises(ValueError, match=r"Navigator needs lidar.period >= controller.dt \(0.1\), got 0.05"):
-        Navigator(load_scenario("paper-static", ["lidar.period=0.05"]))
+        Navigator(load_scenario("paper-static", overrides=["lidar.period=0.05"]))

@@ -32,8 +32,8 @@ pytestmark = [
 
 SCENARIOS = {
     "lidar": load_scenario("paper-static"),
-    "oracle": load_scenario("paper-static", ["perception=oracle"]),
-    "oracle cbf_qp": load_scenario("paper-static", ["perception=oracle", "controller.kind=cbf_qp"]),
+    "oracle": load_scenario("paper-static", overrides=["perception=oracle"]),
+    "oracle cbf_qp": load_scenario("paper-static", overrides=["perception=oracle", "controller.kind=cbf_qp"]),
 }
 DT = 0.1
 MODES = {"mpc", "qp", "fallback", "blind", "waiting"}

@@ -64,7 +64,7 @@ def test_the_table_needs_its_markers():
 
 @pytest.mark.parametrize("name", shipped_scenarios())
 def test_show_scenario_prints_every_key_explained_and_loads_back(name):
-    scenario = load_scenario(name, ["walls=[{points: [[1, -0.5], [1, 0.5]]}]"])
+    scenario = load_scenario(name, overrides=["walls=[{points: [[1, -0.5], [1, 0.5]]}]"])
     text = commented_scenario(scenario)
     assert parse_scenario(text) == scenario
     lines = text.splitlines()

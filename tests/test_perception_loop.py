@@ -11,7 +11,7 @@ from drake_mpccbf.verification.target_matrix import target_failures
 def test_default_diagram_closes_the_loop_through_the_lidar():
     loop = build_closed_loop(load_scenario("paper-static"))
     assert loop.lidar is not None and loop.estimator is not None
-    oracle = build_closed_loop(load_scenario("paper-static", ["perception=oracle"]))
+    oracle = build_closed_loop(load_scenario("paper-static", overrides=["perception=oracle"]))
     assert oracle.lidar is None and oracle.estimator is None
 
 
@@ -81,7 +81,7 @@ def test_no_blind_start_next_to_an_obstacle(heading):
     from drake_mpccbf.simulation import simulate
 
     scenario = load_scenario(
-        "paper-static", ["start.x=1.03", "start.y=1.5", f"start.theta={heading}", "time_limit_s=3"]
+        "paper-static", overrides=["start.x=1.03", "start.y=1.5", f"start.theta={heading}", "time_limit_s=3"]
     )
     result = simulate(scenario)
     assert result.signals["h_true"][0, 0] < 0.03  # starts 2 cm outside the keep-out circle

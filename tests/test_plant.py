@@ -83,7 +83,7 @@ def test_the_drake_system_runs_the_plants_code_a_tick_at_a_time():
     """The pose moves between the controller's samples too, as the robot does (the LiDAR's sweep casts from it),
     not once per sample."""
     scenario = load_scenario("paper-static")
-    robot = DifferentialDriveRobot(scenario.robot, 0.1, (1.0, 2.0, 0.5), BURGER)
+    robot = DifferentialDriveRobot(scenario.robot, 0.1, initial_pose=(1.0, 2.0, 0.5), plant=BURGER)
     context = robot.CreateDefaultContext()
     robot.GetInputPort("command").FixValue(context, [0.15, 0.5])
     simulator = Simulator(robot, context)
@@ -98,7 +98,9 @@ def test_from_rest_a_022_command_leaves_the_burger_standing_unless_the_motors_cl
     scenario = load_scenario("paper-static")
     final = {}
     for rule in ("reject", "clamp"):
-        robot = DifferentialDriveRobot(scenario.robot, 0.1, (0.0, 0.0, 0.0), dc.replace(BURGER, over_limit=rule))
+        robot = DifferentialDriveRobot(
+            scenario.robot, 0.1, initial_pose=(0.0, 0.0, 0.0), plant=dc.replace(BURGER, over_limit=rule)
+        )
         context = robot.CreateDefaultContext()
         robot.GetInputPort("command").FixValue(context, [0.22, 0.0])
         Simulator(robot, context).AdvanceTo(2.0)
@@ -132,9 +134,9 @@ def test_bad_plant_settings_are_named(key, value, message):
 def test_the_ideal_robot_refuses_odometry_errors_it_does_not_model():
     for key in ("plant.wheel_slip=[0.01, 0.0]", "plant.gyro_bias_rad_s=0.001"):
         with pytest.raises(ScenarioError, match="turtlebot3 plant only"):
-            load_scenario("paper-static", [key])
+            load_scenario("paper-static", overrides=[key])
     with pytest.raises(ScenarioError, match="gyro_bias_rad_s' does nothing with plant.odometry_heading: wheels"):
-        load_scenario("paper-static", ["plant.model=turtlebot3", "plant.gyro_bias_rad_s=0.001",
+        load_scenario("paper-static", overrides=["plant.model=turtlebot3", "plant.gyro_bias_rad_s=0.001",
                                        "plant.odometry_heading=wheels"])  # fmt: skip
 
 
@@ -176,8 +178,8 @@ def test_the_odometry_counts_what_the_wheels_turn_and_takes_the_imus_drifting_he
 def test_a_controller_period_off_the_plants_tick_is_refused():
     for dt in ("0.105", "1.0e-12"):
         with pytest.raises(ScenarioError, match=r"controller\.dt.*0\.01 s tick"):
-            load_scenario("paper-static", ["plant.model=turtlebot3", f"controller.dt={dt}"])
-    load_scenario("paper-static", ["controller.dt=0.105"])  # the ideal plant takes any dt
+            load_scenario("paper-static", overrides=["plant.model=turtlebot3", f"controller.dt={dt}"])
+    load_scenario("paper-static", overrides=["controller.dt=0.105"])  # the ideal plant takes any dt
     with pytest.raises(ValueError, match="not a positive multiple"):
         plant.turtlebot3_hold(plant.initial_state(BURGER, np.zeros(3)), np.zeros(2), BURGER, 0.015)
 
@@ -185,7 +187,7 @@ def test_a_controller_period_off_the_plants_tick_is_refused():
 class _Loopback:
     """A participant that records nothing: the emulator's plant is stepped by hand."""
 
-    def reader(self, *args):
+    def reader(self, *args, **kwargs):
         return None
 
     def writer(self, *args):
@@ -200,7 +202,7 @@ def test_the_emulator_ticks_the_scenarios_plant(model):
     from drake_mpccbf.hardware.emulator import TurtleBot3Emulator
 
     drift = ["plant.wheel_slip=[0.03, 0.0]", "plant.gyro_bias_rad_s=0.01"] if "drifting" in model else []
-    scenario = load_scenario("paper-static", [f"plant.model={model.split()[0]}", "start.theta=0.3", *drift])
+    scenario = load_scenario("paper-static", overrides=[f"plant.model={model.split()[0]}", "start.theta=0.3", *drift])
     emulator = TurtleBot3Emulator(scenario, _Loopback())
     commands = [np.array([0.15, 0.6])] * 30 + [np.array([np.nan, 0.2])] * 5
     for command in commands:
@@ -236,9 +238,11 @@ def _recorded_run(path, config, seconds=20.0):
         if k % 10 == 0:
             v = rng.uniform(-0.15, 0.15)
             command = np.array([v, rng.uniform(-1, 1) * (0.2 - abs(v)) / 0.08])
-            recorder.write("/cmd_vel", twist_message(command, False, t), t)
+            recorder.write("/cmd_vel", twist_message(command, False, t), log_time_s=t)
         if k % 5 == 0:
-            recorder.write("/odom", odometry_message(plant.pose_of(state), plant.body_velocity_of(state), t), t)
+            recorder.write(
+                "/odom", odometry_message(plant.pose_of(state), plant.body_velocity_of(state), t), log_time_s=t
+            )
         state = plant.turtlebot3_tick(state, command, config)
     recorder.close()
     return path
@@ -262,7 +266,7 @@ def test_fit_plant_recovers_the_plant_of_a_simulated_runs_bag(tmp_path):
     from drake_mpccbf.simulation import simulate
 
     truth = ["plant.model=turtlebot3", "plant.command_latency_s=0.07", "plant.wheel_lag_s=0.12", "time_limit_s=10"]
-    result = simulate(load_scenario("paper-dynamic", truth))
+    result = simulate(load_scenario("paper-dynamic", overrides=truth))
     fit = fit_recorded_run(read_recorded_run(write_run_bag(result, tmp_path / "run.mcap")), BURGER)
     assert (fit.command_latency_s, fit.wheel_lag_s) == pytest.approx((0.07, 0.12)) and fit.rms_wheel_speed_m_s < 1e-9
 
@@ -276,7 +280,7 @@ def test_fit_plant_cli_prints_the_overrides_and_names_a_missing_topic(tmp_path, 
     assert main(["fit-plant", str(run)]) == 0
     assert "--set plant.command_latency_s=0 --set plant.wheel_lag_s=0.05" in capsys.readouterr().out
     commands_only = BagRecorder(tmp_path / "commands.mcap")
-    commands_only.write("/cmd_vel", twist_message(np.array([0.1, 0.0]), False, 0.0), 0.0)
+    commands_only.write("/cmd_vel", twist_message(np.array([0.1, 0.0]), False, 0.0), log_time_s=0.0)
     commands_only.close()
     assert main(["fit-plant", str(tmp_path / "commands.mcap")]) == 2
     assert "no /odom messages" in capsys.readouterr().err
@@ -311,7 +315,7 @@ def _solve_toward_a_hard_turn(overrides):
     from drake_mpccbf.planning.reference import plan_reference
     from drake_mpccbf.port_values import ObstacleList
 
-    scenario = load_scenario("paper-static", ["robot.wheel_speed_max=0.2097", *overrides])
+    scenario = load_scenario("paper-static", overrides=["robot.wheel_speed_max=0.2097", *overrides])
     c = scenario.controller
     z = np.array([0.0, 0.0, 1.2])  # the goal (3, 3) 0.4 rad to the right: the box's optimum is fast and turning
     none = ObstacleList(0.0, ())
@@ -346,7 +350,7 @@ def test_the_cbf_qp_solves_within_the_wheel_limit_and_the_fallback_searches_it(o
     from drake_mpccbf.control.safety_check import SafetyContext, input_grid
     from drake_mpccbf.port_values import Obstacle, ObstacleList
 
-    scenario = load_scenario("paper-static", ["robot.wheel_speed_max=0.2097", "controller.barrier=distance"])
+    scenario = load_scenario("paper-static", overrides=["robot.wheel_speed_max=0.2097", "controller.barrier=distance"])
     c, robot = scenario.controller, scenario.robot
     qp = CbfQpProblem(c, robot)
     z, u_nominal = np.zeros(3), np.array([0.22, 2.0])
@@ -378,7 +382,7 @@ def test_planning_within_the_wheel_limit_drives_the_burger_to_the_goal_with_ever
     shipped controller's commands (docs/design/robot.md), is reached, clear, with no command refused or clamped."""
     from drake_mpccbf.simulation import simulate
 
-    scenario = load_scenario("paper-dynamic", ["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097"])
+    scenario = load_scenario("paper-dynamic", overrides=["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097"])
     summary = simulate(scenario).summary
     assert summary.reached and summary.min_h > 0 and summary.commands_outside_wheel_limits == 0
 
@@ -392,7 +396,7 @@ def test_a_drifting_burger_stops_where_its_odometry_says_and_is_judged_by_the_tr
     overrides = [
         *BURGER_COMPENSATED, "goal_tolerance=0.05", "plant.wheel_slip=[0.02, 0.0]", "plant.gyro_bias_rad_s=0.003",
     ]  # fmt: skip
-    s = simulate(load_scenario("paper-static", overrides)).summary
+    s = simulate(load_scenario("paper-static", overrides=overrides)).summary
     odometry = s.odometry
     assert odometry.reached and not s.reached and s.stop_reason.startswith("goal reached by odometry")
     assert 0.05 < odometry.final_drift_m < 0.3 and odometry.final_heading_drift_rad > 0.05
@@ -412,7 +416,7 @@ def test_a_drifting_robots_lidar_tracks_are_in_its_odometry_frame_and_its_bag_re
     from drake_mpccbf.systems.odometry_frame import in_odometry_frame
 
     overrides = ["plant.model=turtlebot3", "perception=lidar", "plant.gyro_bias_rad_s=0.02", "time_limit_s=12"]
-    result = simulate(load_scenario("paper-static", overrides))
+    result = simulate(load_scenario("paper-static", overrides=overrides))
     s = result.signals
     k = int(np.searchsorted(s["t"], s["estimate_stamp"][-1]))  # the sample of the last estimate
     assert abs(s["odometry"][k, 2] - s["pose"][k, 2]) > 0.2  # the heading has drifted by 0.02 rad/s x 12 s

@@ -91,7 +91,7 @@ def psd(*diagonal, off=0.0):
 @functools.cache
 def scenario(perception: str, *overrides: str):
     """paper-static with ``perception`` (lidar or oracle) and ``overrides``, loaded once."""
-    return load_scenario("paper-static", [f"perception={perception}", *overrides])
+    return load_scenario("paper-static", overrides=[f"perception={perception}", *overrides])
 
 
 def assert_runs(command, diagnostics, perception="oracle"):
@@ -801,7 +801,7 @@ SCENARIO_REFUSED = [  # (id, overrides, key named)
 @pytest.mark.parametrize("overrides, key", SCENARIO_REFUSED)
 def test_a_bad_scenario_value_is_refused_naming_the_key(overrides, key):
     with pytest.raises(ScenarioError, match=re.escape(key)):
-        load_scenario("paper-static", overrides)
+        load_scenario("paper-static", overrides=overrides)
 
 
 @pytest.mark.parametrize("overrides, key", SCENARIO_REFUSED)
@@ -843,7 +843,7 @@ def _value(scenario_, dotted):
 
 @pytest.mark.parametrize("overrides, applied", SCENARIO_ACCEPTED)
 def test_a_valid_edge_scenario_value_is_accepted(overrides, applied):
-    assert _value(load_scenario("paper-static", overrides), applied[0]) == applied[1]
+    assert _value(load_scenario("paper-static", overrides=overrides), applied[0]) == applied[1]
 
 
 SCENARIO_TYPE_BUG = (
@@ -1128,7 +1128,7 @@ TABLE_FILES = [  # (id, content of the cached table file or None for none, needl
 @pytest.mark.parametrize("content, needles", TABLE_FILES)
 def test_missing_or_damaged_kernel_tables_are_one_line(kernel_cache, tmp_path, capsys, content, needles):
     if content is not None:
-        spec = kernel.spec_for(load_scenario("paper-static", [SLOW_ROBOT]).robot, 0.1)
+        spec = kernel.spec_for(load_scenario("paper-static", overrides=[SLOW_ROBOT]).robot, 0.1)
         kernel_cache.mkdir(parents=True)
         (kernel_cache / f"{spec.key()}.npz").write_bytes(content())
     refused(capsys, ["simulate", "--scenario", "paper-static", "--out", str(tmp_path / "run"), "--set", SLOW_ROBOT],
@@ -1137,7 +1137,7 @@ def test_missing_or_damaged_kernel_tables_are_one_line(kernel_cache, tmp_path, c
 
 @pytest.mark.parametrize("content", [case(p.id, p.values[0]) for p in TABLE_FILES[1:]])
 def test_a_damaged_kernel_table_file_is_a_value_error_naming_the_file(kernel_cache, content):
-    spec = kernel.spec_for(load_scenario("paper-static", [SLOW_ROBOT]).robot, 0.1)
+    spec = kernel.spec_for(load_scenario("paper-static", overrides=[SLOW_ROBOT]).robot, 0.1)
     kernel_cache.mkdir(parents=True)
     path = kernel_cache / f"{spec.key()}.npz"
     path.write_bytes(content())
@@ -1191,7 +1191,7 @@ def _assert_outside_every_keep_out(scenario_, poses):
     ],
 )
 def test_oracle_obstacles_given_with_their_velocity_are_never_entered(name, age_steps):
-    s = load_scenario(name, ["perception=oracle"])
+    s = load_scenario(name, overrides=["perception=oracle"])
     dt = s.controller.dt
 
     def sensor(k, t, pose):
@@ -1215,7 +1215,7 @@ def test_oracle_obstacles_given_with_their_velocity_are_never_entered(name, age_
 )
 def test_lidar_sweeps_from_a_users_loop_are_never_entered(name, overrides):
     """Sweeps made as examples/lidar_loop.py makes them (5 Hz, handed over at the next sample)."""
-    s = load_scenario(name, overrides)
+    s = load_scenario(name, overrides=overrides)
     walls, held = wall_segments(s.all_walls()), {}
 
     def sensor(k, t, pose):

@@ -51,14 +51,14 @@ def test_the_burger_stays_within_the_derived_bound_of_the_prediction(seed, phase
     carried as the policy carries them), in position and heading."""
     scenario = load_scenario(
         "paper-static",
-        ["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", f"plant.wheel_lag_s={lag}",
+        overrides=["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", f"plant.wheel_lag_s={lag}",
          f"controller.response.lag_s={lag}", f"controller.response.latency_s={latency}",
          "controller.response.bound_error=true", f"plant.wheel_slip={slip}", "plant.gyro_bias_rad_s=0.005"],
     )  # fmt: skip
     c, p = scenario.controller, scenario.plant
     model = error_model(p, c.response, scenario.robot, dt=c.dt)
     rng = np.random.default_rng(seed)
-    state = plant.turtlebot3_state(p, np.zeros(3), np.zeros(2), np.zeros(2), phase)
+    state = plant.turtlebot3_state(p, np.zeros(3), np.zeros(2), np.zeros(2), tick=phase)
     previous, arrival_velocity, pending = np.zeros(2), np.zeros(2), np.zeros(2)
     for command in sample_input_set(rng, steps, scenario):
         z = plant.pose_of(state)
@@ -79,7 +79,7 @@ def test_the_burger_stays_within_the_derived_bound_of_the_prediction(seed, phase
 
 
 def test_the_bound_is_refused_where_it_does_not_hold():
-    base = load_scenario("paper-static", BURGER)
+    base = load_scenario("paper-static", overrides=BURGER)
     for key, value, message in (
         ("lag_s", 0.2, "must be the plant's wheel lag"),
         ("latency_s", 0.04, "must be within [0.05, 0.06] s"),
@@ -96,18 +96,18 @@ def test_the_bound_is_refused_where_it_does_not_hold():
         (["plant.velocity_limit=337", "robot.wheel_speed_max=0.2666"], "is clamped or refused by this plant"),
         (["robot.wheel_separation=0.1"], "'robot.wheel_separation' must be the Burger's 0.16 m"),
     ):
-        other = load_scenario("paper-static", [*BURGER, *overrides])
+        other = load_scenario("paper-static", overrides=[*BURGER, *overrides])
         with pytest.raises(ScenarioError, match=message):
             error_model(other.plant, other.controller.response, other.robot, dt=other.controller.dt)
-    ideal = load_scenario("paper-static", ["controller.response.lag_s=0.1"])
+    ideal = load_scenario("paper-static", overrides=["controller.response.lag_s=0.1"])
     with pytest.raises(ScenarioError, match="the ideal plant answers at once"):
         error_model(ideal.plant, ideal.controller.response, ideal.robot, dt=ideal.controller.dt)
-    exact = load_scenario("paper-static", [])
+    exact = load_scenario("paper-static", overrides=[])
     assert error_model(exact.plant, exact.controller.response, exact.robot, dt=exact.controller.dt) is None
 
 
 def test_a_smooth_command_has_a_smaller_bound_than_a_reversal():
-    scenario = load_scenario("paper-static", [*BURGER, "controller.response.bound_error=true"])
+    scenario = load_scenario("paper-static", overrides=[*BURGER, "controller.response.bound_error=true"])
     model = error_model(scenario.plant, scenario.controller.response, scenario.robot, dt=scenario.controller.dt)
     hold, reverse = model.bounds(np.zeros(2), np.zeros(2)), model.bounds(np.zeros(2), model.span)
     assert hold.step_position < 0.6 * reverse.step_position and hold.next_heading < 0.2 * reverse.next_heading
@@ -118,7 +118,9 @@ def test_a_smooth_command_has_a_smaller_bound_than_a_reversal():
 
 
 def test_the_policy_predicts_from_the_arrival_and_carries_the_robots_state():
-    scenario = load_scenario("paper-static", [*BURGER, "perception=oracle", "controller.response.bound_error=true"])
+    scenario = load_scenario(
+        "paper-static", overrides=[*BURGER, "perception=oracle", "controller.response.bound_error=true"]
+    )
     policy = make_policy(scenario)
     c = scenario.controller
     from drake_mpccbf.control.policy import keep_out_radii

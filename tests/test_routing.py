@@ -44,6 +44,6 @@ def test_a_start_inside_guard_circles_is_not_routed_through_their_closed_gap():
     start = np.array([0.257, -0.104])
     assert np.all(np.linalg.norm(centres[:2] - start, axis=1) < guard[:2])  # inside two guard circles
     outside = np.linalg.norm(centres - start, axis=1) > keep_out  # (the look-ahead point is inside #1's keep-out)
-    waypoint = first_waypoint(start, [2.5, 0.0], centres, guard, keep_out)
+    waypoint = first_waypoint(start, [2.5, 0.0], centres, guard, inner_radii=keep_out)
     assert np.all(_segments_miss(start[None], waypoint[None], centres[outside], keep_out[outside]))
     assert run_spec(RunSpec("mixed", 90, "oracle", "mpc_cbf")).reached

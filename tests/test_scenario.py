@@ -54,17 +54,19 @@ def test_a_users_file_is_a_delta_on_the_defaults(tmp_path):
 def test_an_override_is_a_delta_of_one_key_laid_on_the_same_way():
     base = load_scenario("crowded")
     # A mapping is laid on key by key: the keys it leaves out keep the scenario's values.
-    sqp = load_scenario("crowded", ["controller.sqp={iterations: 2}"]).controller.sqp
+    sqp = load_scenario("crowded", overrides=["controller.sqp={iterations: 2}"]).controller.sqp
     assert sqp == dc.replace(base.controller.sqp, iterations=2)
-    workspace = load_scenario("crowded", ["workspace={walled: true}"]).workspace
+    workspace = load_scenario("crowded", overrides=["workspace={walled: true}"]).workspace
     assert workspace == dc.replace(base.workspace, walled=True) and workspace.x_max == 5.0
     # A list is replaced whole; an entry by index changes only that key of that entry.
-    one = load_scenario("crowded", ["obstacles=[{position: [2.0, 0.5]}]"]).obstacles
+    one = load_scenario("crowded", overrides=["obstacles=[{position: [2.0, 0.5]}]"]).obstacles
     assert one == [dc.replace(base.obstacles[0], position=[2.0, 0.5], radius=0.15)]
-    changed = load_scenario("crowded", ["obstacles.6.velocity=[0.05, 0]"]).obstacles
+    changed = load_scenario("crowded", overrides=["obstacles.6.velocity=[0.05, 0]"]).obstacles
     assert changed == [*base.obstacles[:6], dc.replace(base.obstacles[6], velocity=[0.05, 0.0]), base.obstacles[7]]
     # In order: a later override is laid on the earlier ones.
-    assert load_scenario("crowded", ["controller.horizon=12", "controller.horizon=14"]).controller.horizon == 14
+    assert (
+        load_scenario("crowded", overrides=["controller.horizon=12", "controller.horizon=14"]).controller.horizon == 14
+    )
 
 
 def _leaves(tree: dict, prefix: str = "") -> dict:
@@ -101,7 +103,7 @@ def test_show_round_trips():
 
 
 def test_overrides():
-    s = load_scenario("paper-static", ["controller.horizon=20", "obstacles.0.radius=0.2", "start.theta=-1.5"])
+    s = load_scenario("paper-static", overrides=["controller.horizon=20", "obstacles.0.radius=0.2", "start.theta=-1.5"])
     assert s.controller.horizon == 20 and s.obstacles[0].radius == 0.2 and s.start.theta == -1.5
 
 
@@ -134,7 +136,7 @@ BASE = scenario_text("paper-static")
 )
 def test_bad_configuration_names_the_key(overrides, message):
     with pytest.raises(ScenarioError) as error:
-        parse_scenario(BASE, overrides)
+        parse_scenario(BASE, overrides=overrides)
     assert message in str(error.value)
 
 
@@ -180,12 +182,12 @@ def test_unknown_scenario_and_missing_file():
 )
 def test_every_number_is_finite_and_named(overrides, message):
     with pytest.raises(ScenarioError, match=re.escape(message)):
-        parse_scenario(BASE, overrides)
+        parse_scenario(BASE, overrides=overrides)
 
 
 def test_only_the_fault_time_may_be_infinite():
-    assert load_scenario("paper-static", ["lidar.fail_after_s=.inf"]).lidar.fail_after_s == math.inf
-    assert load_scenario("paper-static", ["lidar.fail_after_s=12.5"]).lidar.fail_after_s == 12.5
+    assert load_scenario("paper-static", overrides=["lidar.fail_after_s=.inf"]).lidar.fail_after_s == math.inf
+    assert load_scenario("paper-static", overrides=["lidar.fail_after_s=12.5"]).lidar.fail_after_s == 12.5
 
 
 def test_numbers_are_checked_in_scenarios_built_in_python():
@@ -233,13 +235,13 @@ def test_empty_non_mapping_or_broken_document(text, message):
 )
 def test_bad_override_is_a_scenario_error(override, message):
     with pytest.raises(ScenarioError, match=re.escape(message)):
-        load_scenario("paper-static", [override])
+        load_scenario("paper-static", overrides=[override])
 
 
 def test_more_obstacles_than_controller_slots():
     # The controller keeps the nearest max_obstacles obstacles in its slots: more obstacles are fine.
     three = "obstacles=[{position: [1.5, 1.5]}, {position: [3.0, 0.5]}, {position: [0.5, 3.0]}]"
-    scenario = load_scenario("paper-static", ["controller.max_obstacles=1", three])
+    scenario = load_scenario("paper-static", overrides=["controller.max_obstacles=1", three])
     assert len(scenario.obstacles) == 3 > scenario.controller.max_obstacles
     validate_scenario(scenario)
 
@@ -295,20 +297,20 @@ def test_shipped_scenarios_validate(name):
 )
 def test_lidar_that_cannot_see_in_time_is_rejected(name, overrides, message):
     with pytest.raises(ScenarioError, match=re.escape(message)):
-        load_scenario(name, overrides)
+        load_scenario(name, overrides=overrides)
 
 
 def test_lidar_rule_holds_only_for_lidar_perception():
-    assert load_scenario("paper-static", ["lidar.range_max=0.3", "perception=oracle"]).lidar.range_max == 0.3
+    assert load_scenario("paper-static", overrides=["lidar.range_max=0.3", "perception=oracle"]).lidar.range_max == 0.3
     # Dropouts and noise a LiDAR cannot work with are refused; simulated on purpose, they are faults for the
     # sensor-health monitor to catch.
     with pytest.raises(ScenarioError, match="'lidar.noise_std'"):
-        load_scenario("paper-static", ["lidar.dropout_probability=0.9", "lidar.noise_std=0.2"])
+        load_scenario("paper-static", overrides=["lidar.dropout_probability=0.9", "lidar.noise_std=0.2"])
     faulty = ["lidar.dropout_probability=0.9", "lidar.noise_std=0.2"]
-    load_scenario("paper-static", [*faulty, "lidar.fault_injection=true"])
-    load_scenario("paper-static", [*faulty, "perception=oracle"])
+    load_scenario("paper-static", overrides=[*faulty, "lidar.fault_injection=true"])
+    load_scenario("paper-static", overrides=[*faulty, "perception=oracle"])
     # Just enough: detected at 0.3 + 0.15 m, confirmed after 0.6 s at 0.22 m/s: 0.318 m >= 0.15 + 0.05 + 0.022 m.
-    load_scenario("paper-static", ["lidar.range_max=0.3", "controller.safety_margin=0.05"])
+    load_scenario("paper-static", overrides=["lidar.range_max=0.3", "controller.safety_margin=0.05"])
 
 
 @pytest.mark.parametrize(
@@ -325,9 +327,9 @@ def test_lidar_rule_holds_only_for_lidar_perception():
 )
 def test_sensor_health_and_room_values_are_checked(override, message):
     with pytest.raises(ScenarioError, match=re.escape(message)):
-        load_scenario("paper-static", [override])
+        load_scenario("paper-static", overrides=[override])
 
 
 def test_an_exponent_yaml_reads_as_text_gets_a_hint():
     with pytest.raises(ScenarioError, match=re.escape("YAML reads 1e9 as text: write it with a point")):
-        load_scenario("paper-static", ["sensor_health.max_age_s=1e9"])
+        load_scenario("paper-static", overrides=["sensor_health.max_age_s=1e9"])

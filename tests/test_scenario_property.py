@@ -189,7 +189,7 @@ def _assert_valid_and_round_trips(scenario: Scenario) -> None:
 def test_overrides_give_a_valid_scenario_or_name_the_key(data, name):
     sets = data.draw(overrides(name), label="overrides")
     try:
-        scenario = load_scenario(name, sets)
+        scenario = load_scenario(name, overrides=sets)
     except ScenarioError as error:
         message = str(error)
         tops = {override.partition("=")[0].split(".")[0] for override in sets}

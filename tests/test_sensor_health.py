@@ -221,7 +221,8 @@ def test_a_blind_robot_escapes_an_obstacle_its_last_view_sees_coming():
 def test_a_blind_start_in_a_room_never_moves_and_says_why():
     s = simulate(
         load_scenario(
-            "paper-static-walled", ["lidar.dropout_probability=0.9", "lidar.fault_injection=true", "time_limit_s=5"]
+            "paper-static-walled",
+            overrides=["lidar.dropout_probability=0.9", "lidar.fault_injection=true", "time_limit_s=5"],
         )
     ).summary
     assert not s.reached and s.max_abs_v == 0.0 and s.blind_steps >= 45
@@ -231,7 +232,7 @@ def test_a_blind_start_in_a_room_never_moves_and_says_why():
 
 
 def test_a_lidar_that_dies_mid_run_leaves_the_robot_out_of_the_keep_out():
-    s = simulate(load_scenario("paper-dynamic-walled", ["lidar.fail_after_s=8", "time_limit_s=30"])).summary
+    s = simulate(load_scenario("paper-dynamic-walled", overrides=["lidar.fail_after_s=8", "time_limit_s=30"])).summary
     assert s.min_h > 0 and s.keep_out_entries_by_own_motion == 0
     assert "stale estimate" in s.stop_reason and s.sensor.max_estimate_age_s > 20
 
@@ -239,7 +240,7 @@ def test_a_lidar_that_dies_mid_run_leaves_the_robot_out_of_the_keep_out():
 def test_an_open_world_dead_lidar_is_reported_not_hidden():
     """The documented limit: with no walls and nothing tracked, a dead LiDAR looks like an empty world."""
     s = simulate(
-        load_scenario("paper-static", ["lidar.dropout_probability=0.99", "lidar.fault_injection=true"])
+        load_scenario("paper-static", overrides=["lidar.dropout_probability=0.99", "lidar.fault_injection=true"])
     ).summary
     assert s.sensor.unverifiable_scans == s.sensor.scans_judged
     assert "could not be judged" in s.sensor.warning
@@ -249,9 +250,13 @@ def test_an_open_world_dead_lidar_is_reported_not_hidden():
 def test_more_obstacles_than_controller_slots_run_safely():
     scenario = load_scenario(
         "paper-static",
-        ["perception=oracle", "controller.max_obstacles=1", "obstacles=[{position: [1.5, 1.5], radius: 0.15}, "
-         "{position: [0.5, 2.5], radius: 0.15}, {position: [2.5, 0.5], radius: 0.15}]"],
-    )  # fmt: skip
+        overrides=[
+            "perception=oracle",
+            "controller.max_obstacles=1",
+            "obstacles=[{position: [1.5, 1.5], radius: 0.15}, {position: [0.5, 2.5], radius: 0.15}, "
+            "{position: [2.5, 0.5], radius: 0.15}]",
+        ],
+    )
     s = simulate(scenario).summary
     assert s.reached and s.min_h >= 0
 
@@ -262,7 +267,7 @@ def test_a_partly_hidden_static_obstacle_with_a_wrong_velocity_is_no_sensor_faul
     the robot. A track's core now lies inside the obstacle both where it was and where it is predicted."""
     from drake_mpccbf.verification.campaign import campaign_scenario
 
-    s = simulate(campaign_scenario("static", 98, "lidar", 0)).summary
+    s = simulate(campaign_scenario("static", 98, "lidar", seed=0)).summary
     assert s.sensor.unhealthy_scans == 0 and s.blind_steps == 0 and s.reached
 
 
@@ -271,7 +276,8 @@ def test_the_run_report_says_why_the_goal_was_not_reached_and_shades_blindness(t
 
     result = simulate(
         load_scenario(
-            "paper-static-walled", ["lidar.dropout_probability=0.99", "lidar.fault_injection=true", "time_limit_s=3"]
+            "paper-static-walled",
+            overrides=["lidar.dropout_probability=0.99", "lidar.fault_injection=true", "time_limit_s=3"],
         )
     )
     write_run_folder(result, tmp_path)

@@ -41,7 +41,7 @@ def _true_dcbf_residuals(result):
 @pytest.mark.parametrize("name", ["paper-static", "paper-dynamic"])
 def test_every_mode_meets_the_paper_targets_with_lidar(name, mode, accept):
     overrides = ["goal_tolerance=0.05", f"controller.solver={mode}", f"controller.accept_feasible_reference={accept}"]
-    scenario = load_scenario(name, overrides)
+    scenario = load_scenario(name, overrides=overrides)
     summary = simulate(scenario).summary
     assert target_failures(summary, name, scenario.robot.v_max, scenario.robot.omega_max, tight=True) == []
     assert summary.fallback_steps == 0
@@ -52,7 +52,7 @@ def test_every_mode_meets_the_paper_targets_with_lidar(name, mode, accept):
 def test_every_mode_gives_the_same_outcome_on_the_sweep(horizon, count):
     outcomes = {}
     for mode in MODES:
-        result = simulate(sweep_scenario(horizon, count, mode))
+        result = simulate(sweep_scenario(horizon, count, solver=mode))
         s = result.summary
         assert s.reached and s.min_h >= 0 and s.fallback_steps == 0, (mode, s)
         assert np.min(_true_dcbf_residuals(result)) >= -DCBF_TOLERANCE, mode
@@ -68,7 +68,7 @@ def test_every_mode_gives_the_same_outcome_on_the_sweep(horizon, count):
 @pytest.mark.parametrize("count", [1, 5, 20])
 def test_every_mode_is_safe_on_the_whole_sweep(horizon, count):
     for mode in MODES:
-        result = simulate(sweep_scenario(horizon, count, mode))
+        result = simulate(sweep_scenario(horizon, count, solver=mode))
         s = result.summary
         assert s.reached and s.min_h >= 0 and s.fallback_steps == 0, (mode, s)
         assert np.min(_true_dcbf_residuals(result)) >= -DCBF_TOLERANCE, mode
@@ -97,7 +97,8 @@ def _step(scenario, z, obstacles, t=0.0):
 @pytest.mark.parametrize("qp_solver", ["osqp", "clarabel"])  # a persistent OSQP workspace; Clarabel via Drake
 def test_cold_sqp_converges_to_the_ipopt_solution(qp_solver):
     overrides = ["controller.max_obstacles=2", f"controller.sqp.qp_solver={qp_solver}", "controller.barrier=distance"]
-    scenario = load_scenario("paper-dynamic", overrides)  # the same program: V's rows differ by linearisation point
+    # the same program: V's rows differ by linearisation point
+    scenario = load_scenario("paper-dynamic", overrides=overrides)
     z = np.array([0.8, 0.8, np.pi / 4])
     obstacles = ObstacleList(
         1.0,
@@ -123,7 +124,7 @@ def test_cold_sqp_converges_to_the_ipopt_solution_with_the_burgers_lag_and_error
     """The same program with the response lag's velocities S and the first rows' margins: the sqp mode took
     neither before (validate_scenario refused them)."""
     overrides = [*BURGER_COMPENSATED, "controller.max_obstacles=2", f"controller.barrier={barrier}"]
-    scenario = load_scenario("paper-dynamic", overrides)
+    scenario = load_scenario("paper-dynamic", overrides=overrides)
     z, velocity = np.array([0.8, 0.8, np.pi / 4]), np.array([0.12, -0.6])  # moving and turning as u_0 arrives
     obstacles = ObstacleList(
         1.0,
@@ -154,7 +155,7 @@ def test_the_sqp_first_row_keeps_its_model_error_margin():
     """With a model error the first command keeps (19) by the margin ``robust_dcbf_margin`` asks (the lag's
     rollout from the arrival velocity), as the NLP's does."""
     scenario = load_scenario(
-        "paper-static", [*BURGER_COMPENSATED, "controller.solver=sqp", "controller.barrier=distance"]
+        "paper-static", overrides=[*BURGER_COMPENSATED, "controller.solver=sqp", "controller.barrier=distance"]
     )
     c = scenario.controller
     obstacle = Obstacle(np.array([0.55, 0.02]), 0.15, np.zeros(2))
@@ -189,7 +190,7 @@ def test_the_sqp_first_row_keeps_its_model_error_margin():
 
 def test_sqp_first_input_satisfies_the_exact_dcbf():
     """The linearised first row is conservative: the first input meets eq. (19) exactly, even after one QP."""
-    scenario = load_scenario("paper-static", ["controller.solver=sqp", "controller.sqp.cold_iterations=1"])
+    scenario = load_scenario("paper-static", overrides=["controller.solver=sqp", "controller.sqp.cold_iterations=1"])
     problem = make_mpc_problem(scenario)
     assert isinstance(problem, MpcCbfSqpProblem)
     obstacle = Obstacle(np.array([0.5, 0.02]), 0.15, np.zeros(2))
@@ -250,7 +251,7 @@ def test_a_nearby_obstacle_can_bind():
 
 @pytest.mark.parametrize("mode", ["ipopt", "sqp"])
 def test_dropping_inactive_obstacles_leaves_the_solution_unchanged(mode):
-    base = sweep_scenario(20, 20, mode)
+    base = sweep_scenario(20, 20, solver=mode)
     z = np.array([1.2, 0.3, 0.3])
     obstacles = ObstacleList(
         0.0, tuple(Obstacle(np.asarray(o.position), o.radius, np.zeros(2)) for o in sweep_obstacles(20))
@@ -286,7 +287,7 @@ def test_sqp_keeps_a_safe_first_input_when_a_later_linearisation_fails():
     from drake_mpccbf.port_values import ReferenceTrajectory
     from drake_mpccbf.robot.kinematics import unicycle_step
 
-    scenario = load_scenario("paper-static", ["controller.solver=sqp"])
+    scenario = load_scenario("paper-static", overrides=["controller.solver=sqp"])
     c, N = scenario.controller, scenario.controller.horizon
     obstacles = ObstacleList(0.0, (Obstacle(np.array([0.4, 0.0]), 0.05, np.zeros(2)),))
     states = np.zeros((N + 1, 3))
@@ -332,7 +333,9 @@ def test_the_sqp_mode_drives_the_compensated_burger_as_ipopt_does():
     ipopt's path."""
     runs = {
         solver: simulate(
-            load_scenario("paper-dynamic", [*BURGER_COMPENSATED, "goal_tolerance=0.05", f"controller.solver={solver}"])
+            load_scenario(
+                "paper-dynamic", overrides=[*BURGER_COMPENSATED, "goal_tolerance=0.05", f"controller.solver={solver}"]
+            )
         )
         for solver in ("ipopt", "sqp")
     }

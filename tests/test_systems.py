@@ -19,7 +19,7 @@ def scenario():
 
 
 def test_robot_ports_and_saturated_update(scenario):
-    robot = DifferentialDriveRobot(scenario.robot, 0.1, (1.0, 2.0, 0.0))
+    robot = DifferentialDriveRobot(scenario.robot, 0.1, initial_pose=(1.0, 2.0, 0.0))
     assert robot.GetInputPort("command").size() == 2 and robot.GetOutputPort("pose").size() == 3
     context = robot.CreateDefaultContext()
     np.testing.assert_allclose(robot.GetOutputPort("pose").Eval(context), [1.0, 2.0, 0.0])
@@ -34,7 +34,9 @@ def test_robot_has_the_same_ports_for_both_plants(scenario, model):
     """pose, odometry and velocity on both plants; the ideal robot's velocity is the command its last step
     applied, saturated to the box (not cut by the wheel limit), and zero before its first step."""
     plant = dc.replace(scenario.plant, model=model)
-    robot = DifferentialDriveRobot(dc.replace(scenario.robot, wheel_speed_max=0.2), 0.1, (1.0, 2.0, 0.0), plant)
+    robot = DifferentialDriveRobot(
+        dc.replace(scenario.robot, wheel_speed_max=0.2), 0.1, initial_pose=(1.0, 2.0, 0.0), plant=plant
+    )
     names = [robot.get_output_port(i).get_name() for i in range(robot.num_output_ports())]
     assert names == ["pose", "odometry", "velocity"]
     assert [robot.GetOutputPort(name).size() for name in names] == [3, 3, 2]
@@ -47,7 +49,7 @@ def test_robot_has_the_same_ports_for_both_plants(scenario, model):
 
 
 def test_robot_wraps_heading(scenario):
-    robot = DifferentialDriveRobot(scenario.robot, 0.1, (0.0, 0.0, 3.1))
+    robot = DifferentialDriveRobot(scenario.robot, 0.1, initial_pose=(0.0, 0.0, 3.1))
     context = robot.CreateDefaultContext()
     robot.GetInputPort("command").FixValue(context, [0.0, 2.0])
     Simulator(robot, context).AdvanceTo(0.05)
@@ -153,7 +155,7 @@ def test_baseline_controller_has_the_same_ports(scenario):
         outputs = [system.get_output_port(i).get_name() for i in range(system.num_output_ports())]
         return inputs, outputs
 
-    baseline = make_controller(load_scenario("paper-static", ["controller.kind=cbf_qp"]))
+    baseline = make_controller(load_scenario("paper-static", overrides=["controller.kind=cbf_qp"]))
     mpc = make_controller(scenario)
     assert isinstance(baseline.policy, CbfQpPolicy) and isinstance(mpc.policy, MpcCbfPolicy)
     assert ports(baseline) == ports(mpc)

@@ -219,7 +219,7 @@ def test_kernels_command_builds_caches_and_reports(tmp_path):
     assert report["key"] == spec.key() and (tmp_path / "cache" / "kernels" / f"{spec.key()}.npz").exists()
     assert len(report["speeds"]) == 11 and all(s["residual_m"] < 1e-4 for s in report["speeds"])
     assert report["interpolation_error_m"] > 0 and (out / "kernel_slices.png").stat().st_size > 10_000
-    tables = KernelTables.load(tmp_path / "cache" / "kernels" / f"{spec.key()}.npz", spec)
+    tables = KernelTables.load(tmp_path / "cache" / "kernels" / f"{spec.key()}.npz", spec=spec)
     assert tables.W.shape == (11, 17, 17, 12) and tables.inside_margin == pytest.approx(report["inside_margin_m"])
     assert tables.build == report["build"] and tables.build["discrete_margin"]["rollouts"] == 60
     assert "inside the kernel means V >=" in run.stdout
@@ -229,7 +229,7 @@ def test_no_jax_in_the_controllers_path():
     """Simulating with the viability barrier never imports JAX (the query is numpy and numba)."""
     code = (
         "import sys; from drake_mpccbf.config import load_scenario; from drake_mpccbf.simulation import simulate;"
-        "simulate(load_scenario('paper-static', ['controller.barrier=viability', 'time_limit_s=1']));"
+        "simulate(load_scenario('paper-static', overrides=['controller.barrier=viability', 'time_limit_s=1']));"
         "assert 'jax' not in sys.modules and 'hj_reachability' not in sys.modules, 'JAX imported'"
     )
     _in_a_subprocess(code)
@@ -348,7 +348,7 @@ def test_an_edited_table_is_caught_by_its_checksum(tmp_path, monkeypatch):
 
 
 def test_simulate_with_a_damaged_table_is_a_one_line_error(tmp_path, monkeypatch, capsys):
-    scenario = load_scenario("paper-static", ["robot.v_max=0.2"])
+    scenario = load_scenario("paper-static", overrides=["robot.v_max=0.2"])
     spec = spec_for(scenario.robot, scenario.controller.dt)
     path = _cached_table(monkeypatch, tmp_path, spec, (SHIPPED / "383ff0e9cec74ae1.npz").read_bytes()[:1000])
     argv = ["simulate", "--scenario", "paper-static", "--set", "robot.v_max=0.2", "--out", str(tmp_path / "out")]

@@ -54,7 +54,9 @@ def test_two_overlapping_keep_out_circles_are_passed_with_the_viability_barrier(
 @pytest.mark.parametrize("solver", ["ipopt", "sqp"])
 def test_every_solver_mode_keeps_the_viability_condition_on_its_first_step(solver):
     scenario = _with_barrier(
-        load_scenario("paper-static", [f"controller.solver={solver}"]), "viability", accept_feasible_reference=False
+        load_scenario("paper-static", overrides=[f"controller.solver={solver}"]),
+        "viability",
+        accept_feasible_reference=False,
     )
     c = scenario.controller
     z = np.array([0.6, 0.0, 0.0])
@@ -101,7 +103,7 @@ def test_cbvf_qp_rows_steer_through_dV_dtheta():
 
 def test_an_unknown_barrier_is_refused_with_its_key():
     with pytest.raises(ScenarioError, match="controller.barrier"):
-        load_scenario("paper-static", ["controller.barrier=sdf"])
+        load_scenario("paper-static", overrides=["controller.barrier=sdf"])
 
 
 def test_escape_search_finds_a_free_way_and_none_inside_a_closing_pincer():
@@ -223,7 +225,9 @@ def test_with_the_viability_barrier_a_kept_obstacle_whose_distance_rows_cannot_b
     from drake_mpccbf.mpc.problem import mpc_step_data
 
     scenario = _with_barrier(
-        load_scenario("paper-static", [f"controller.solver={solver}"]), "viability", accept_feasible_reference=False
+        load_scenario("paper-static", overrides=[f"controller.solver={solver}"]),
+        "viability",
+        accept_feasible_reference=False,
     )
     c = scenario.controller
     z = np.array([0.3, 0.0, 0.0])
@@ -284,7 +288,7 @@ def test_with_the_viability_barrier_the_mpc_cbf_keeps_the_distance_condition_too
     fallback sent a command meeting V's condition but not h's, though one meeting both existed."""
     from drake_mpccbf.verification.invariance import check_one_step
 
-    scenario = load_scenario("paper-dynamic", ["controller.barrier=viability"])
+    scenario = load_scenario("paper-dynamic", overrides=["controller.barrier=viability"])
     (result,) = check_one_step(scenario, np.array([[2.789820586331358, 2.560089561390481, -0.33538302021526345]]))
     assert not result.infeasible and result.mode == "fallback"
     assert not result.violation and not result.v_violation

@@ -27,7 +27,7 @@ RENDER_TIMEOUT_S = 90.0  # a loaded machine renders the first frames late: wait 
 
 @pytest.fixture(scope="module")
 def short_run():
-    return simulate(load_scenario("paper-dynamic", ["time_limit_s=12"]), name="paper-dynamic")
+    return simulate(load_scenario("paper-dynamic", overrides=["time_limit_s=12"]), name="paper-dynamic")
 
 
 def test_live_view_follows_the_robot():

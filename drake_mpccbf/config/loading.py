@@ -31,7 +31,8 @@ BURGER_COMPENSATED = (
     "controller.response.bound_error=true",  # keep the first step's condition within the prediction's bound
 )
 """Overrides: the turtlebot3 plant at its defaults, with the controller's full compensation for it
-(docs/design/robot.md); ``load_scenario(name, [*BURGER_COMPENSATED, ...])``, or ``--set`` each on the command line."""
+(docs/design/robot.md); ``load_scenario(name, overrides=[*BURGER_COMPENSATED, ...])``, or ``--set`` each on the
+command line."""
 
 WALLED_SUFFIX = "-walled"  # every shipped scenario has a variant in a room: NAME-walled
 _REQUIRED = ("start", "goal")  # their defaults coincide: a document cut short would "arrive" at once
@@ -76,7 +77,7 @@ def scenario_text(name_or_path: str) -> str:
     return yaml.safe_dump(_shipped_delta(name_or_path), sort_keys=False, width=1_000_000)
 
 
-def load_scenario(name_or_path: str, overrides: typing.Sequence[str] = ()) -> Scenario:
+def load_scenario(name_or_path: str, *, overrides: typing.Sequence[str] = ()) -> Scenario:
     """Load a scenario, lay the overrides on it, and validate it.
 
     Args:
@@ -88,10 +89,10 @@ def load_scenario(name_or_path: str, overrides: typing.Sequence[str] = ()) -> Sc
     Returns:
       The validated scenario.
     """
-    return parse_scenario(scenario_text(name_or_path), overrides)
+    return parse_scenario(scenario_text(name_or_path), overrides=overrides)
 
 
-def parse_scenario(text: str, overrides: typing.Sequence[str] = ()) -> Scenario:
+def parse_scenario(text: str, *, overrides: typing.Sequence[str] = ()) -> Scenario:
     """Lay the YAML delta ``text`` on the schema's defaults, then each override, and validate the scenario.
 
     Args:

@@ -45,7 +45,7 @@ def keep_out_radii(obstacles: ObstacleList, config: ControllerConfig, t: float) 
     obstacle may have grown to by the step's end. The planner, the MPC, the check and the fallback all use it.
     """
     end = t + config.response.latency_s + config.dt
-    return obstacles.keep_out_radii(config.safety_margin, config.uncertainty_sigmas, at=end)
+    return obstacles.keep_out_radii(config.safety_margin, uncertainty_sigmas=config.uncertainty_sigmas, at=end)
 
 
 def blind_reason(t: float, obstacles: ObstacleList, max_age_s: float) -> str:
@@ -284,7 +284,9 @@ class SafePolicy:
         steps = round(self.sensor_health.blind_escape_s / config.dt)
 
         def radii_at(times: np.ndarray) -> np.ndarray:  # (T, M): the keep-out grows with the view's age
-            return last_view.keep_out_radii(config.safety_margin, config.uncertainty_sigmas, at=times)
+            return last_view.keep_out_radii(
+                config.safety_margin, uncertainty_sigmas=config.uncertainty_sigmas, at=times
+            )
 
         safety = self._safety_context(arrival, last_view, keep_out_radii(last_view, config, t))
         choice = safety.blind_command(

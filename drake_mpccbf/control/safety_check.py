@@ -59,7 +59,7 @@ def lookahead_point(z: np.ndarray, lookahead: float) -> np.ndarray:
 
 
 def held_command_poses(
-    z: np.ndarray, commands: np.ndarray, dt: float, steps: int, response: CommandResponse | None = None
+    z: np.ndarray, commands: np.ndarray, dt: float, steps: int, *, response: CommandResponse | None = None
 ) -> np.ndarray:
     """The poses (steps + 1, C, 3) while each command (C, 2) is held from pose z (3,), every dt [s]. With
     ``response`` (the robot's velocity as the command takes over, and its lag) the pose follows the mean
@@ -181,7 +181,8 @@ class SafetyContext:
         Returns:
           The barrier, residuals and verdicts per command.
         """
-        poses = held_command_poses(z, commands, self.dt, 1, self.response)  # once, for V, h and the bound alike
+        # once, for V, h and the bound alike
+        poses = held_command_poses(z, commands, self.dt, 1, response=self.response)
         centres = self.obstacles.predicted_centres(np.array([self.t, self.t + self.dt]))
         error = None if self.error_of is None else self.error_of(commands)
         barrier, residuals = self._one_step(poses, centres, error, self.kernel)
@@ -205,7 +206,7 @@ class SafetyContext:
         Returns:
           h [m^2], shape (steps + 1, C, M): row k after k steps.
         """
-        poses = held_command_poses(z, commands, self.dt, steps, self.response)
+        poses = held_command_poses(z, commands, self.dt, steps, response=self.response)
         centres = self.obstacles.predicted_centres(self.t + self.dt * np.arange(steps + 1))  # (steps + 1, M, 2)
         return self._barriers(poses, centres, None)
 
@@ -301,7 +302,8 @@ class SafetyContext:
         """
         keep_out = self._radii_held if radii_at is None else radii_at
         last_view, t, dt, limits = self.obstacles, self.t, self.dt, self.limits
-        stay = held_command_poses(z, np.zeros((1, 2)), dt, max(steps, 1), self.response)  # (K + 1, 1, 3), braking
+        # (K + 1, 1, 3), braking
+        stay = held_command_poses(z, np.zeros((1, 2)), dt, max(steps, 1), response=self.response)
         times = t + dt * np.arange(len(stay))
         h_stay = _distance_barriers(stay[..., :2], last_view.predicted_centres(times), keep_out(times))
         standing = FallbackChoice(

@@ -58,6 +58,7 @@ class TurtleBot3Adapter(LeafSystem):
         self,
         scenario: Scenario,
         participant: Ros2Participant,
+        *,
         stamped: bool = False,
         stale_after_s: float = STALE_AFTER_S,
         recorder=None,
@@ -74,8 +75,8 @@ class TurtleBot3Adapter(LeafSystem):
         self._judged_motion = None
         self._stamped_scan: tuple[object, LaserScan] | None = None  # the latest message and its LaserScan
         self._writer = participant.writer("/cmd_vel", msg.TwistStamped if stamped else msg.Twist, RELIABLE)
-        participant.reader("/odom", msg.Odometry, RELIABLE, self._on_odometry)
-        participant.reader("/scan", msg.LaserScan, SENSOR_DATA, self._on_scan)
+        participant.reader("/odom", msg.Odometry, RELIABLE, on_sample=self._on_odometry)
+        participant.reader("/scan", msg.LaserScan, SENSOR_DATA, on_sample=self._on_scan)
         self._send_lock = threading.Lock()
         self._last_send = time.monotonic()
         self.zero_reasons: dict[str, int] = {}  # why zero was sent, counted by cause
@@ -170,7 +171,7 @@ class TurtleBot3Adapter(LeafSystem):
                 return f"{name} is {age:.2f} s old"
         return ""
 
-    def send(self, u: np.ndarray, reason: str = "") -> np.ndarray:
+    def send(self, u: np.ndarray, *, reason: str = "") -> np.ndarray:
         """Publish [v, omega] (clipped, truncated); zero when ``reason`` says why."""
         command = np.zeros(2) if reason else quantise_command(u, self._scenario.robot)
         t = time.monotonic()
@@ -192,7 +193,7 @@ class TurtleBot3Adapter(LeafSystem):
         if not reason and self._diagnostics_port.HasValue(context):
             if self._diagnostics_port.Eval(context).mode == Mode.IDLE:
                 reason = "controller idle"
-        self.send(self._command_port.Eval(context), reason)
+        self.send(self._command_port.Eval(context), reason=reason)
         return EventStatus.Succeeded()
 
     def _watch(self) -> None:
@@ -201,14 +202,14 @@ class TurtleBot3Adapter(LeafSystem):
                 quiet = time.monotonic() - self._last_send
             reason = self.stale()
             if reason and quiet > 0.1:
-                self.send(np.zeros(2), reason)
+                self.send(np.zeros(2), reason=reason)
             elif quiet > self._stale_after:
-                self.send(np.zeros(2), f"control loop is {quiet:.2f} s silent")
+                self.send(np.zeros(2), reason=f"control loop is {quiet:.2f} s silent")
 
     def stop(self) -> None:
         """Stop the watchdog and send zero (idempotent)."""
         if not self._stop.is_set():
             self._stop.set()
             self._watchdog.join(timeout=1.0)
-            self.send(np.zeros(2), "stopped")
+            self.send(np.zeros(2), reason="stopped")
             acknowledged(self._writer, STALE_AFTER_S)  # the last zero is delivered before the writer goes

@@ -32,7 +32,7 @@ class BagRecorder:
     ``stamped``: /cmd_vel carries geometry_msgs/msg/TwistStamped (Jazzy).
     """
 
-    def __init__(self, path: Path | str, stamped: bool = False):
+    def __init__(self, path: Path | str, *, stamped: bool = False):
         self.path = Path(path)
         self._file = open(self.path, "wb")
         self._writer = Writer(self._file)
@@ -42,7 +42,7 @@ class BagRecorder:
         self.counts = dict.fromkeys(topics, 0)
         self._closed = False
 
-    def write(self, topic: str, message, log_time_s: float | None = None) -> None:
+    def write(self, topic: str, message, *, log_time_s: float | None = None) -> None:
         """Record ``message``, logged now (or at ``log_time_s`` [s], e.g. simulated time)."""
         log_time = time.time_ns() if log_time_s is None else int(round(log_time_s * 1e9))
         with self._lock:
@@ -73,17 +73,21 @@ def write_run_bag(result, path: Path | str) -> Path:
     recorder = BagRecorder(path)
     try:
         for k, t in enumerate(s["t"]):
-            recorder.write("/odom", odometry_message(reported[k], twist[k], t), t)
-            recorder.write("/cmd_vel", twist_message(s["command"][k], False, t), t)
+            recorder.write("/odom", odometry_message(reported[k], twist[k], t), log_time_s=t)
+            recorder.write("/cmd_vel", twist_message(s["command"][k], False, t), log_time_s=t)
             record = {
                 "time": float(t), "mode": str(s["mode"][k]), "fallback": bool(s["fallback"][k]),
                 "dcbf_margin": float(s["dcbf_margin"][k]), "reason": str(s["reason"][k]),
             }  # fmt: skip
-            recorder.write("/drake_mpccbf/diagnostics", msg.String(to_strict_json(record)), t)
+            recorder.write("/drake_mpccbf/diagnostics", msg.String(to_strict_json(record)), log_time_s=t)
         arrivals = s.get("scan_arrival_s", s.get("scan_stamp", []))
         plant = result.scenario.plant
         for scan, arrival in zip(result.scans(), arrivals, strict=True):  # logged when it reached the estimator
-            recorder.write("/scan", scan_message(scan, driver_stamp(scan, plant), plant.scan_driver()), float(arrival))
+            recorder.write(
+                "/scan",
+                scan_message(scan, driver_stamp(scan, plant), driver=plant.scan_driver()),
+                log_time_s=float(arrival),
+            )
     finally:
         recorder.close()
     return Path(path)
@@ -130,7 +134,7 @@ def read_bag(path: Path | str) -> dict[str, list[tuple[float, object]]]:
     return topics
 
 
-def odometry_track(path: Path | str, clock_start_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def odometry_track(path: Path | str, *, clock_start_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The bag's valid /odom poses by their header stamps: times [s] (n,) on a clock started at ``clock_start_s``
     of the stamps' (the emulator's ``clock_zero_s + run_start_s``), and poses [x, y, theta] (n, 3), in stamp order."""
     from drake_mpccbf.hardware.ros2_conversions import pose_of

@@ -91,7 +91,7 @@ class Ros2Participant:
     own (``CYCLONEDDS_URI``).
     """
 
-    def __init__(self, config: str | None = None, domain: int | None = None):
+    def __init__(self, *, config: str | None = None, domain: int | None = None):
         self.domain_id = domain_id() if domain is None else domain
         self._domain = Domain(self.domain_id, config) if config else None  # must outlive the participant
         self.participant = DomainParticipant(self.domain_id)
@@ -113,7 +113,7 @@ class Ros2Participant:
         topic = self._keep(Topic(self.participant, topic_name(ros_topic), message_type))
         return self._keep(DataWriter(self.participant, topic, qos=qos))
 
-    def reader(self, ros_topic: str, message_type, qos: Qos, on_sample=None) -> DataReader:
+    def reader(self, ros_topic: str, message_type, qos: Qos, *, on_sample=None) -> DataReader:
         """A reader; ``on_sample(sample)`` is called from Cyclone's thread for every valid sample."""
         topic = self._keep(Topic(self.participant, topic_name(ros_topic), message_type))
         listener = None

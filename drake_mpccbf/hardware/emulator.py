@@ -47,6 +47,7 @@ class TurtleBot3Emulator:
         self,
         scenario: Scenario,
         participant: Ros2Participant,
+        *,
         stamped: bool = False,
         scan_drop: float = 0.0,
         nan_odometry_after_s: float = float("inf"),
@@ -64,13 +65,13 @@ class TurtleBot3Emulator:
         self.velocity = np.zeros(2)
         self._state = plant.initial_state(scenario.plant, self.pose)  # the turtlebot3 plant's
         self.command = Latest()
-        participant.reader("/cmd_vel", msg.TwistStamped if stamped else msg.Twist, RELIABLE, self.command.put)
+        participant.reader("/cmd_vel", msg.TwistStamped if stamped else msg.Twist, RELIABLE, on_sample=self.command.put)
         self._odom = participant.writer("/odom", msg.Odometry, RELIABLE)
         self._scan = participant.writer("/scan", msg.LaserScan, SENSOR_DATA)
         pong = participant.writer(PONG_TOPIC, msg.String, RELIABLE)
-        participant.reader(PING_TOPIC, msg.String, RELIABLE, pong.write)  # answer the HIL's pings at once
+        participant.reader(PING_TOPIC, msg.String, RELIABLE, on_sample=pong.write)  # answer the HIL's pings at once
         self.run_start = Latest()  # when a HIL run's clock started: the scenario's t = 0 from then on
-        participant.reader(START_TOPIC, msg.String, RELIABLE, self.run_start.put)
+        participant.reader(START_TOPIC, msg.String, RELIABLE, on_sample=self.run_start.put)
         self.run_start_s: float | None = None  # [s] on the emulator's clock, of the latest run that said it starts
         self._starts_seen = 0
         self._walls = wall_segments(scenario.all_walls())
@@ -81,7 +82,7 @@ class TurtleBot3Emulator:
     def stop(self, *_) -> None:
         self._stop = True
 
-    def run(self, duration_s: float = float("inf")) -> None:
+    def run(self, *, duration_s: float = float("inf")) -> None:
         """Step in wall-clock time; SIGTERM/SIGINT end the loop (main thread only)."""
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, self.stop)
@@ -89,7 +90,7 @@ class TurtleBot3Emulator:
         self.clock_zero_s = time.time()  # the stamps are ROS time, as a robot's: this clock, from here
         plant_config = self.scenario.plant
         lidar = TurningLidar(
-            self._lidar, *plant_config.scan_timing(self._lidar.period), plant_config.lidar_turns_clockwise()
+            self._lidar, *plant_config.scan_timing(self._lidar.period), clockwise=plant_config.lidar_turns_clockwise()
         )
         next_odom = next_scan = 0.0
         step = 0
@@ -101,7 +102,8 @@ class TurtleBot3Emulator:
                 # To the tick: the obstacles start over with the run, and /odom and /scan at its clock's multiples.
                 self._starts_seen, self.run_start_s = self.run_start.count, t
                 next_odom = next_scan = t
-                lidar = TurningLidar(lidar.config, lidar.sweep_s, lidar.latency_s, lidar.clockwise)  # starts over
+                # starts over
+                lidar = TurningLidar(lidar.config, lidar.sweep_s, lidar.latency_s, clockwise=lidar.clockwise)
             # The scenario's clock: the run's, or the emulator's before any run; faults count from a run's start.
             scenario_t = t if self.run_start_s is None else t - self.run_start_s
             run_t = -math.inf if self.run_start_s is None else scenario_t
@@ -117,7 +119,7 @@ class TurtleBot3Emulator:
             for scan in lidar.tick(scenario_t, self.pose, obstacles, self._walls, starts=starts, alive=alive):
                 if self._rng.random() >= self.scan_drop:
                     header = self.clock_zero_s + driver_stamp(scan, plant_config) + (t - scenario_t)  # its clock
-                    self._scan.write(scan_message(scan, header, plant_config.scan_driver()))
+                    self._scan.write(scan_message(scan, header, driver=plant_config.scan_driver()))
             sample, _ = self.command.get()
             self._tick(np.zeros(2) if sample is None else command_of(sample))
             step += 1

@@ -169,7 +169,7 @@ def _wait(condition, timeout_s: float, what: str, hint: str = "") -> None:
         time.sleep(0.02)
 
 
-def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None = None) -> HilSummary:
+def run_hil(scenario: Scenario, out_dir: Path | str, *, options: HilOptions | None = None) -> HilSummary:
     """Run ``scenario``'s controller against the robot; write the run folder; return the summary."""
     options = options or HilOptions()
     out = Path(out_dir)
@@ -183,16 +183,18 @@ def run_hil(scenario: Scenario, out_dir: Path | str, options: HilOptions | None 
 
 def _run_with(participant, scenario: Scenario, out: Path, options: HilOptions) -> HilSummary:
     recorder = BagRecorder(out / "run.mcap", stamped=options.stamped)
-    adapter = TurtleBot3Adapter(scenario, participant, options.stamped, recorder=recorder)
+    adapter = TurtleBot3Adapter(scenario, participant, stamped=options.stamped, recorder=recorder)
     pongs: list[float] = []
     ping = participant.writer(PING_TOPIC, msg.String, RELIABLE)
     start = participant.writer(START_TOPIC, msg.String, RELIABLE)
-    participant.reader(PONG_TOPIC, msg.String, RELIABLE, lambda m: pongs.append(time.monotonic() - float(m.data)))
+    participant.reader(
+        PONG_TOPIC, msg.String, RELIABLE, on_sample=lambda m: pongs.append(time.monotonic() - float(m.data))
+    )
     interrupted: list[int] = []
 
     def on_signal(number, _frame):
         interrupted.append(number)
-        adapter.send(np.zeros(2), f"signal {signal.Signals(number).name}")
+        adapter.send(np.zeros(2), reason=f"signal {signal.Signals(number).name}")
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
@@ -266,7 +268,7 @@ def warm_up(scenario: Scenario, pose: np.ndarray) -> float:
 
 def _participant(options: HilOptions):
     if options.transport == "cyclonedds":
-        return Ros2Participant(options.dds_config)
+        return Ros2Participant(config=options.dds_config)
     if options.transport != "rclpy":
         raise HilError(f"unknown transport '{options.transport}'; transports: cyclonedds, rclpy")
     try:
@@ -308,7 +310,7 @@ def _run_loop(scenario, adapter, recorder, *, writers, options, interrupted, out
     diagram = builder.Build()
     simulator = Simulator(diagram)
     simulator.set_target_realtime_rate(1.0)
-    loop = LoopRecorder(scenario, pose, controller, None if oracle else scan, estimator)
+    loop = LoopRecorder(scenario, pose, controller, scan=None if oracle else scan, estimator=estimator)
     goal, dt = scenario.goal.as_array(), scenario.controller.dt
     sample_wall: list[float] = []
     outcome: dict = {}
@@ -352,9 +354,9 @@ def _run_loop(scenario, adapter, recorder, *, writers, options, interrupted, out
     with loop.counting_beyond_tables():
         simulator.Initialize()  # the realtime pacing starts here
         simulator.AdvanceTo(scenario.time_limit_s)
-    if message := loop.beyond_tables_warning(scenario.description):
+    if message := loop.beyond_tables_warning(name=scenario.description):
         warnings.warn(message, BeyondTablesWarning, stacklevel=4)  # at run_hil's caller
-    result = loop.result(scenario.description)
+    result = loop.result(name=scenario.description)
     write_run_folder(result, out, figures=False)  # signals.npz and scenario.yaml beside the bag
     intervals = np.diff(sample_wall)
     blind = result.signals["reason"][result.signals["mode"] == Mode.BLIND]

@@ -20,14 +20,14 @@ def ros_class(message_type) -> type:
     return getattr(importlib.import_module(f"{package}.msg"), name.rstrip("_"))
 
 
-def to_ros(value, ros_type: type | None = None):
+def to_ros(value, *, ros_type: type | None = None):
     """A wire dataclass as an rclpy message (recursively); other values unchanged (sequences as lists)."""
     if not dc.is_dataclass(value):
         return list(value) if isinstance(value, tuple | list) else value
     message = (ros_type or ros_class(type(value)))()
     for f in dc.fields(value):
         nested = _dataclass_of(f)
-        setattr(message, f.name, to_ros(getattr(value, f.name), ros_class(nested) if nested else None))
+        setattr(message, f.name, to_ros(getattr(value, f.name), ros_type=ros_class(nested) if nested else None))
     return message
 
 
@@ -54,7 +54,7 @@ def _dataclass_of(f: dc.Field) -> type | None:
 class RclpyParticipant:
     """Writers and readers on an rclpy node, spun in a background thread (``Ros2Participant``'s interface)."""
 
-    def __init__(self, node_name: str = "drake_mpccbf"):
+    def __init__(self, *, node_name: str = "drake_mpccbf"):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -77,7 +77,7 @@ class RclpyParticipant:
         publisher = self._node.create_publisher(ros_class(message_type), ros_topic, _ros_qos(qos))
         return _Writer(publisher)
 
-    def reader(self, ros_topic: str, message_type, qos, on_sample=None):
+    def reader(self, ros_topic: str, message_type, qos, *, on_sample=None):
         def callback(message):
             if on_sample is not None:
                 on_sample(from_ros(message, message_type))

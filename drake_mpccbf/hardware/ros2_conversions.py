@@ -26,7 +26,7 @@ def quantise_command(u: np.ndarray, limits: RobotLimits) -> np.ndarray:
     return np.where(short, np.nextafter(sent, np.where(steps < 0, -np.inf, np.inf)), sent)
 
 
-def twist_message(u: np.ndarray, stamped: bool, t: float, frame_id: str = "base_link"):
+def twist_message(u: np.ndarray, stamped: bool, t: float, *, frame_id: str = "base_link"):
     """A geometry_msgs/Twist (Humble) or TwistStamped (Jazzy) of [v, omega]."""
     twist = msg.Twist(linear=msg.Vector3(float(u[0]), 0.0, 0.0), angular=msg.Vector3(0.0, 0.0, float(u[1])))
     if stamped:
@@ -78,7 +78,7 @@ def driver_stamp(scan: LaserScan, plant: PlantConfig) -> float:
     return scan.end + plant.lidar_stamp_delay_s if plant.scan_driver() == "ld08" else scan.stamp
 
 
-def scan_message(scan: LaserScan, t: float, driver: str = "ros") -> msg.LaserScan:
+def scan_message(scan: LaserScan, t: float, *, driver: str = "ros") -> msg.LaserScan:
     """sensor_msgs/LaserScan in frame base_scan, stamped ``t`` [s], as ``driver`` (``PlantConfig.scan_driver``)
     sends it: ``ros``, t is ranges[0]'s time; ``ld08``, the publication's, and time_increment positive whichever
     way the sensor turned (ROBOTIS' ld08_driver). NaN bins kept, as the LDS-02 sends them."""

@@ -87,7 +87,7 @@ class MpcCbfProblem:
     """Eq. (20)-(26), built once, updated and solved each control step with IPOPT or SNOPT."""
 
     def __init__(
-        self, controller: ControllerConfig, limits: RobotLimits, workspace: Workspace, bound_error: bool = False
+        self, controller: ControllerConfig, limits: RobotLimits, workspace: Workspace, *, bound_error: bool = False
     ):
         """``bound_error``: the first DCBF rows get a lower bound each solve (``solve``'s ``error``)."""
         self.config = controller

@@ -31,7 +31,7 @@ class Sweep:
     ``scan_rng``.
     """
 
-    def __init__(self, config: LidarConfig, stamp: float, duration_s: float = 0.0, clockwise: bool = False):
+    def __init__(self, config: LidarConfig, stamp: float, *, duration_s: float = 0.0, clockwise: bool = False):
         """``stamp`` [s]: when the sweep starts; ``clockwise``: the sensor turns clockwise, taking the beams from
         the last listed to the first (the LDS-02), so the scan's stamp, its first listed beam's, is its end."""
         rng = scan_rng(config, stamp)
@@ -160,7 +160,7 @@ class TurningLidar:
     the sweep it was taking is lost.
     """
 
-    def __init__(self, config: LidarConfig, sweep_s: float, latency_s: float, clockwise: bool = False):
+    def __init__(self, config: LidarConfig, sweep_s: float, latency_s: float, *, clockwise: bool = False):
         """``sweep_s`` [s]: how long a sweep takes, at most ``config.period`` (0: at one instant); ``clockwise``:
         see ``Sweep``."""
         if not 0.0 <= sweep_s <= config.period + 1e-12:
@@ -205,7 +205,7 @@ class TurningLidar:
         elif self.sweep is not None:
             self._take(t, pose, obstacles, walls)  # it ends as the next one starts
         if starts and alive:
-            self.sweep = Sweep(self.config, t, self.sweep_s, self.clockwise)
+            self.sweep = Sweep(self.config, t, duration_s=self.sweep_s, clockwise=self.clockwise)
             self._take(t, pose, obstacles, walls)
         self.previous = (t, pose)
         arrived = [scan for when, scan in self.in_flight if when <= t + 1e-9]

@@ -57,7 +57,7 @@ class PoseHistory(SharedValue):
             [np.interp(beams, times, poses[:, i]) for i in (0, 1)] + [np.interp(beams, times, heading)]
         ), ""
 
-    def pose_at(self, t: float, tolerance_s: float = 1e-9) -> np.ndarray | None:
+    def pose_at(self, t: float, *, tolerance_s: float = 1e-9) -> np.ndarray | None:
         """The pose at time t, linearly interpolated (heading along the short arc); None outside."""
         if len(self.times) == 0 or t < self.times[0] - tolerance_s or t > self.times[-1] + tolerance_s:
             return None

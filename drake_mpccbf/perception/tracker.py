@@ -101,7 +101,7 @@ def cluster_points(points: np.ndarray, ranges: np.ndarray, angle_increment: floa
     return clusters
 
 
-def fit_circle(points: np.ndarray, radius: float | None = None) -> tuple[np.ndarray, float, float]:
+def fit_circle(points: np.ndarray, *, radius: float | None = None) -> tuple[np.ndarray, float, float]:
     """Least-squares circle through points (P, 2): centre (2,), radius, RMS residual [m].
 
     An algebraic (Kasa) fit, then Gauss-Newton on ||p - c|| - r. With ``radius``
@@ -206,7 +206,7 @@ class Track:
         self.covariance = F @ self.covariance @ F.T + Q
         self.stamp = stamp
 
-    def correct(self, centre: np.ndarray, std: float, lead_s: float = 0.0) -> None:
+    def correct(self, centre: np.ndarray, std: float, *, lead_s: float = 0.0) -> None:
         """Fold in a centre (2,) [m] measured ``lead_s`` [s] after the state's stamp (negative: before it)."""
         H = np.hstack([np.eye(2), lead_s * np.eye(2)])
         S = H @ self.covariance @ H.T + std**2 * np.eye(2)
@@ -314,7 +314,7 @@ class ObstacleTracker:
             centre, _, rms = fit_circle(detection.points, radius=track.radius)
         track.radius_sum += detection.radius * len(detection.points)
         track.radius_points += len(detection.points)
-        track.correct(centre, max(self.measurement_std, rms), detection.time - stamp)
+        track.correct(centre, max(self.measurement_std, rms), lead_s=detection.time - stamp)
         track.hits += 1
         track.misses = 0
         track.last_detected = stamp

@@ -97,7 +97,7 @@ def _scale_into_limits(u: np.ndarray, limits: RobotLimits) -> np.ndarray:
 
 
 def guidance_flow(
-    p: np.ndarray, goal_xy: np.ndarray, centres: np.ndarray, guard_radii: np.ndarray, heading: float | None = None
+    p: np.ndarray, goal_xy: np.ndarray, centres: np.ndarray, guard_radii: np.ndarray, *, heading: float | None = None
 ) -> np.ndarray:
     """Unit direction (2,) from p (2,) toward goal_xy, modulated around circles (M, 2), (M,) [m].
 
@@ -299,7 +299,11 @@ def plan_reference(
     # The route, found once per plan and only if some step comes near an obstacle.
     waypoint = functools.cache(
         lambda: first_waypoint(
-            _point_ahead(z0[:2], z0[2]), goal[:2], centres[0][static], guard_radii[static], keep_out_radii[static]
+            _point_ahead(z0[:2], z0[2]),
+            goal[:2],
+            centres[0][static],
+            guard_radii[static],
+            inner_radii=keep_out_radii[static],
         )
     )
     moving = bool(np.any(velocities))

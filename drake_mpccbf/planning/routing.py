@@ -39,7 +39,12 @@ def _segments_miss(a: np.ndarray, b: np.ndarray, centres: np.ndarray, radii: np.
 
 
 def first_waypoint(
-    start: np.ndarray, goal: np.ndarray, centres: np.ndarray, radii: np.ndarray, inner_radii: np.ndarray | None = None
+    start: np.ndarray,
+    goal: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    *,
+    inner_radii: np.ndarray | None = None,
 ) -> np.ndarray:
     """The first point (2,) [m] of the shortest route from start (2,) to goal (2,) around circles (M, 2), (M,).
 

@@ -54,7 +54,7 @@ class RobotLimits:
         polygon = np.round(polygon, 12) + 0.0  # a clean, stable key for the kernel tables (and no -0.0)
         return polygon[np.any(polygon != np.roll(polygon, 1, axis=0), axis=1)]  # no repeated vertex
 
-    def contains(self, u: np.ndarray, tolerance: float = 1e-9) -> np.ndarray:
+    def contains(self, u: np.ndarray, *, tolerance: float = 1e-9) -> np.ndarray:
         """Whether each input [v, omega] (..., 2) is in the input set, shape (...)."""
         u = np.asarray(u, dtype=float)
         G, g = self.wheel_rows()

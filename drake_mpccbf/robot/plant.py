@@ -61,7 +61,7 @@ def initial_state(config: PlantConfig, pose: np.ndarray) -> np.ndarray:
 
 
 def turtlebot3_state(
-    config: PlantConfig, pose: np.ndarray, velocity: np.ndarray, command: np.ndarray, tick: int = 0
+    config: PlantConfig, pose: np.ndarray, velocity: np.ndarray, command: np.ndarray, *, tick: int = 0
 ) -> np.ndarray:
     """The turtlebot3 plant at ``pose`` (3,) moving at body velocity [v, omega] (2,), under ``command`` (2,):
     its motors hold that command's goals and it fills the commands in flight (the controller has held it for at
@@ -128,7 +128,7 @@ def goals_of(state: np.ndarray) -> np.ndarray:
 
 
 def wheels_follow(
-    speeds: np.ndarray, goals: np.ndarray, lag_s: float | np.ndarray, duration_s: float = PLANT_TICK_S
+    speeds: np.ndarray, goals: np.ndarray, lag_s: float | np.ndarray, *, duration_s: float = PLANT_TICK_S
 ) -> np.ndarray:
     """Wheel speeds [m/s] (..., 2) ``duration_s`` (one PLANT_TICK_S) later, toward ``goals`` [units] (2,) with
     first-order time constant ``lag_s`` [s] (a float, or an array that broadcasts against ``speeds``; 0: at
@@ -140,7 +140,7 @@ def wheels_follow(
 
 
 def turtlebot3_tick(
-    state: np.ndarray, command: np.ndarray, config: PlantConfig, duration_s: float = PLANT_TICK_S
+    state: np.ndarray, command: np.ndarray, config: PlantConfig, *, duration_s: float = PLANT_TICK_S
 ) -> np.ndarray:
     """The turtlebot3 plant one PLANT_TICK_S later, with ``command`` [v, omega] (2,) sent during this tick.
 
@@ -149,7 +149,7 @@ def turtlebot3_tick(
     """
     state = firmware_tick(state, command, config)
     wheels_before = state[_WHEELS].copy()
-    state[_WHEELS] = wheels_follow(wheels_before, state[_GOALS], config.wheel_lag_s, duration_s)
+    state[_WHEELS] = wheels_follow(wheels_before, state[_GOALS], config.wheel_lag_s, duration_s=duration_s)
     # The wheels speed up within the tick: the pose steps with the mean of their speeds at its ends (the
     # trapezoid), within 0.1 ms of the exact first-order response's travel, not a tick's lead.
     turned = 0.5 * (body_velocity(wheels_before) + body_velocity(state[_WHEELS]))
@@ -190,7 +190,7 @@ def turtlebot3_state_at(state: np.ndarray, command: np.ndarray, config: PlantCon
     if ticks:
         state = turtlebot3_hold(state, command, config, ticks * PLANT_TICK_S)
     rest = duration_s - ticks * PLANT_TICK_S
-    return turtlebot3_tick(state, command, config, rest) if rest > 1e-12 else np.array(state, dtype=float)
+    return turtlebot3_tick(state, command, config, duration_s=rest) if rest > 1e-12 else np.array(state, dtype=float)
 
 
 def turtlebot3_pose_at(state: np.ndarray, command: np.ndarray, config: PlantConfig, duration_s: float) -> np.ndarray:

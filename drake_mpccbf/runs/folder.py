@@ -50,7 +50,7 @@ class OutputFolderError(ValueError):
 
 
 def prepare_output_folder(
-    path: str | os.PathLike, artefacts: Sequence[str], force: bool, option: str = "--out"
+    path: str | os.PathLike, artefacts: Sequence[str], force: bool, *, option: str = "--out"
 ) -> Path:
     """Create the folder ``path`` and check it can take a new run; return it.
 
@@ -135,12 +135,12 @@ def strict(data):
     return data
 
 
-def to_strict_json(data, indent: int | None = None) -> str:
+def to_strict_json(data, *, indent: int | None = None) -> str:
     """JSON text of ``data`` without NaN or Infinity (they become null); see ``strict``."""
     return json.dumps(strict(data), indent=indent, allow_nan=False)
 
 
-def write_json(path: str | os.PathLike, data, indent: int | None = 2) -> Path:
+def write_json(path: str | os.PathLike, data, *, indent: int | None = 2) -> Path:
     """Write ``data`` as strict JSON (see ``to_strict_json``) and a newline to ``path``."""
     target = Path(path)
     target.write_text(to_strict_json(data, indent=indent) + "\n")

@@ -247,7 +247,7 @@ def run_summary(
         collided=bool(body_gap.size and body_gap.min() < 0),
         keep_out_entries_by_own_motion=entries,
         moves_toward_obstacle_inside_keep_out=toward,
-        stop_reason=stop_reason(scenario, signals, reached, odometry),
+        stop_reason=stop_reason(scenario, signals, reached, odometry=odometry),
         fallback_steps=int(signals["fallback"].sum()),
         blind_steps=int(np.sum(signals["mode"] == Mode.BLIND)),
         blind_reasons=reason_counts(signals["reason"][signals["mode"] == Mode.BLIND]),
@@ -289,7 +289,7 @@ def odometry_summary(scenario: Scenario, signals: dict[str, np.ndarray]) -> Odom
 
 
 def stop_reason(
-    scenario: Scenario, signals: dict[str, np.ndarray], reached: bool, odometry: OdometrySummary | None = None
+    scenario: Scenario, signals: dict[str, np.ndarray], reached: bool, *, odometry: OdometrySummary | None = None
 ) -> str:
     """Why the run ended: the goal, the goal by the robot's odometry (``odometry_summary``; the truth missed it),
     or the time limit and what the robot was doing then."""

@@ -46,6 +46,7 @@ class LoopRecorder:
         scenario: Scenario,
         pose: OutputPort,
         controller: LeafSystem,
+        *,
         scan: OutputPort | None = None,
         estimator: LeafSystem | None = None,
         odometry: OutputPort | None = None,
@@ -113,7 +114,7 @@ class LoopRecorder:
             self._ages["estimate"].append(t - estimate.stamp)
         return known, latest
 
-    def result(self, name: str = "") -> RunResult:
+    def result(self, *, name: str = "") -> RunResult:
         """The run so far: its signals and summary."""
         signals = _signals(self.scenario, self._samples, self._diagnostics)
         for signal, samples in self._by_sample.items():
@@ -146,7 +147,7 @@ class LoopRecorder:
             warnings.showwarning = count
             yield
 
-    def beyond_tables_warning(self, name: str = "") -> str:
+    def beyond_tables_warning(self, *, name: str = "") -> str:
         """The run's one line about the samples at which an obstacle was beyond the kernel tables; '' if none."""
         if not self._beyond_tables:
             return ""

@@ -40,7 +40,7 @@ class RunResult:
         ]
 
 
-def write_run_folder(result: RunResult, out_dir: Path | str, figures: bool = True) -> Path:
+def write_run_folder(result: RunResult, out_dir: Path | str, *, figures: bool = True) -> Path:
     """Write summary.json, signals.npz, scenario.yaml and, with ``figures``, the PNG figures,
     animation.gif, replay.html (Meshcat, offline) and report.html to out_dir."""
     out = Path(out_dir)
@@ -56,7 +56,7 @@ def write_run_folder(result: RunResult, out_dir: Path | str, figures: bool = Tru
 
         frames = replay_frames(result)
         save_run_figures(result, out)
-        write_animation(result, out / "animation.gif", frames)
-        write_replay(result, out / "replay.html", frames)
+        write_animation(result, out / "animation.gif", frames=frames)
+        write_replay(result, out / "replay.html", frames=frames)
         write_run_report(result.summary, out)
     return out

@@ -36,8 +36,8 @@ class Lidar2d(LeafSystem):
     def __init__(
         self,
         config: LidarConfig,
-        walls: typing.Sequence[WallConfig] = (),
         *,
+        walls: typing.Sequence[WallConfig] = (),
         sweep_s: float = 0.0,
         latency_s: float = 0.0,
         sample_s: float = 0.1,
@@ -57,7 +57,7 @@ class Lidar2d(LeafSystem):
             self.DeclarePeriodicUnrestrictedUpdateEvent(config.period, 0.0, self.UpdateScan)
         else:
             self._turning_index = self.DeclareAbstractState(
-                AbstractValue.Make(TurningLidar(config, sweep_s, latency_s, clockwise))
+                AbstractValue.Make(TurningLidar(config, sweep_s, latency_s, clockwise=clockwise))
             )
             self._ticks_per_sweep = whole_ticks(config.period) or 0
             if self._ticks_per_sweep < 1:

@@ -37,6 +37,7 @@ class DifferentialDriveRobot(LeafSystem):
         self,
         limits: RobotLimits,
         dt: float,
+        *,
         initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
         plant: PlantConfig | None = None,
     ) -> None:

@@ -89,7 +89,7 @@ class RunSpec:
 
 
 def campaign_scenario(
-    family: str, index: int, perception: str, seed: int = 0, overrides: Iterable[str] = ()
+    family: str, index: int, perception: str, *, seed: int = 0, overrides: Iterable[str] = ()
 ) -> Scenario:
     """The scenario of (family, index), the same for every controller and perception mode; ``overrides``
     (KEY=VALUE) change the paper-static scenario it is built on (its plant, robot, controller's response), not
@@ -97,7 +97,7 @@ def campaign_scenario(
     if family not in FAMILIES:
         raise ValueError(f"unknown family '{family}'; families: {', '.join(FAMILIES)}")
     rng = np.random.default_rng([seed, FAMILIES.index(family), index])
-    base = load_scenario("paper-static", list(overrides))
+    base = load_scenario("paper-static", overrides=list(overrides))
     for _ in range(1000):
         obstacles = _draw_obstacles(family, rng)
         if _min_body_gap(obstacles, TIME_LIMIT_S) < MIN_BODY_GAP_M:
@@ -239,7 +239,8 @@ def _run_row(spec: RunSpec) -> CampaignRow:
     from drake_mpccbf.simulation import simulate
 
     scenario = with_controller(
-        campaign_scenario(spec.family, spec.index, spec.perception, spec.seed, spec.overrides), spec.controller
+        campaign_scenario(spec.family, spec.index, spec.perception, seed=spec.seed, overrides=spec.overrides),
+        spec.controller,
     )
     result = simulate(scenario, name=f"{spec.family}-{spec.index}")
     s, signals = result.summary, result.signals
@@ -327,7 +328,7 @@ def scheduler_endpoint(address: str) -> tuple[str, int]:
     return host, int(port)
 
 
-def check_scheduler(address: str, timeout_s: float = PROBE_TIMEOUT_S) -> None:
+def check_scheduler(address: str, *, timeout_s: float = PROBE_TIMEOUT_S) -> None:
     """Raise SchedulerError unless ``address`` (see ``scheduler_endpoint``) accepts a TCP connection within
     ``timeout_s`` [s] and, over tcp, a Dask scheduler answers there within ``timeout_s`` more. A Dask client
     waits 30 s for a port that refuses, and for ever for one that accepts and never answers."""
@@ -372,7 +373,7 @@ def _dask_identity(address: str, timeout_s: float) -> dict:
 
 
 def run_campaign(
-    specs: list[RunSpec], workers: int = 2, scheduler: str | None = None, progress: bool = True
+    specs: list[RunSpec], *, workers: int = 2, scheduler: str | None = None, progress: bool = True
 ) -> list[CampaignRow]:
     """Run every spec on local processes, or on the Dask scheduler at ``scheduler``; rows in spec order.
 

@@ -75,7 +75,7 @@ TOLERANCE = 1e-6  # [m^2] on the one-step condition (solver tolerance)
 COUNTEREXAMPLES_KEPT = 10
 
 
-def clopper_pearson_upper(violations: int, samples: int, confidence: float = 0.95) -> float:
+def clopper_pearson_upper(violations: int, samples: int, *, confidence: float = 0.95) -> float:
     """One-sided exact upper confidence bound on a binomial probability."""
     if samples <= 0:
         raise ValueError("samples must be > 0")
@@ -88,6 +88,7 @@ def sample_safe_states(
     rng: np.random.Generator,
     count: int,
     scenario: Scenario,
+    *,
     boundary_fraction: float = 0.5,
     boundary_width: float = 0.3,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -170,7 +171,7 @@ def plant_one_step(scenario: Scenario, z: np.ndarray, hidden: np.ndarray | None,
     if scenario.plant.model != "turtlebot3":
         return z, unicycle_step(z, command, c.dt), np.asarray(command, dtype=float)
     latency = c.response.latency_s
-    state = plant.turtlebot3_state(scenario.plant, z, hidden[2:4], hidden[:2], int(hidden[4]))
+    state = plant.turtlebot3_state(scenario.plant, z, hidden[2:4], hidden[:2], tick=int(hidden[4]))
     at_arrival = plant.turtlebot3_state_at(state, command, scenario.plant, latency)
     after = plant.turtlebot3_pose_at(state, command, scenario.plant, latency + c.dt)
     return plant.pose_of(at_arrival).copy(), after, plant.body_velocity_of(at_arrival)
@@ -275,7 +276,7 @@ def viability_step_feasible(truth: SafetyContext, z: np.ndarray) -> bool:
       Whether some grid command meets both conditions against every obstacle.
     """
     tables, dt, gamma, radii = truth.kernel, truth.dt, truth.gamma, truth.radii
-    commands = input_grid(tables.spec, FEASIBILITY_GRID)
+    commands = input_grid(tables.spec, count=FEASIBILITY_GRID)
     applied = commands
     if truth.response is not None:
         weight = mean_weight(truth.response.lag_s, dt)
@@ -307,7 +308,7 @@ def kernel_class(tables, z: np.ndarray, obstacles, radii: np.ndarray) -> tuple[s
     return (OUTSIDE if worst <= -tables.interpolation_error else UNDECIDED), V
 
 
-def check_one_step(scenario: Scenario, states: np.ndarray, hidden: np.ndarray | None = None) -> list[OneStepResult]:
+def check_one_step(scenario: Scenario, states: np.ndarray, *, hidden: np.ndarray | None = None) -> list[OneStepResult]:
     """One controller step and one true plant step from each state (t = 0, true obstacles).
 
     On the turtlebot3 plant each state comes with its hidden state (``hidden`` (n, 5), ``sample_hidden_states``;
@@ -454,7 +455,7 @@ def rollout_min_h(scenario: Scenario, start: np.ndarray, duration_s: float) -> R
 
 def _one_step_chunk(args: tuple[str, np.ndarray, np.ndarray | None]) -> list[OneStepResult]:
     text, states, hidden = args
-    return check_one_step(parse_scenario(text), states, hidden)
+    return check_one_step(parse_scenario(text), states, hidden=hidden)
 
 
 def _cost_chunk(args: tuple[str, np.ndarray]) -> CostDecrease:
@@ -493,7 +494,7 @@ def verify_configuration(
         progress: show progress bars.
         stability_samples: samples of the cost-decrease check away from obstacles (0: none).
     """
-    scenario = load_scenario(name, overrides)
+    scenario = load_scenario(name, overrides=overrides)
     text = dump_scenario(scenario)
     rng = np.random.default_rng(seed)
     states, near = sample_safe_states(rng, samples, scenario)
@@ -683,11 +684,11 @@ def read_counterexamples(path: Path | str) -> list[dict]:
     if not entries:
         raise CounterexampleError(f"{str(path)!r} holds no counterexamples (an empty list)")
     for index, entry in enumerate(entries):
-        check_counterexample(entry, f"{str(path)!r} entry {index}")
+        check_counterexample(entry, where=f"{str(path)!r} entry {index}")
     return entries
 
 
-def check_counterexample(counterexample, where: str = "counterexample") -> None:
+def check_counterexample(counterexample, *, where: str = "counterexample") -> None:
     """Raise CounterexampleError unless ``counterexample`` has what ``replay`` needs: ``scenario`` (a name or
     path), ``overrides`` (a list of strings) and ``state`` ([x, y, theta], finite numbers)."""
     if not isinstance(counterexample, dict):
@@ -716,11 +717,11 @@ def _finite_number(value) -> bool:
 def replay(counterexample: dict) -> OneStepResult:
     """Re-run the one-step check of a saved counterexample (see ``check_counterexample`` for its keys)."""
     check_counterexample(counterexample)
-    scenario = load_scenario(counterexample["scenario"], counterexample["overrides"])
+    scenario = load_scenario(counterexample["scenario"], overrides=counterexample["overrides"])
     hidden = counterexample.get("hidden") or None
     if scenario.plant.model == "turtlebot3" and (
         not isinstance(hidden, list) or len(hidden) != 5 or not all(_finite_number(v) for v in hidden)
     ):
         raise CounterexampleError(f"a turtlebot3 counterexample needs key 'hidden' (5 finite numbers), got {hidden!r}")
     hidden = None if hidden is None else np.array([hidden], dtype=float)
-    return check_one_step(scenario, np.array([counterexample["state"]], dtype=float), hidden)[0]
+    return check_one_step(scenario, np.array([counterexample["state"]], dtype=float), hidden=hidden)[0]

@@ -46,7 +46,7 @@ def sweep_obstacles(count: int) -> list[ObstacleConfig]:
     return [ObstacleConfig([float(x), float(y)], OBSTACLE_RADIUS_M) for x, y in centres]
 
 
-def sweep_scenario(horizon: int, obstacle_count: int, solver: str = "ipopt") -> Scenario:
+def sweep_scenario(horizon: int, obstacle_count: int, *, solver: str = "ipopt") -> Scenario:
     """The sweep's scenario for horizon N and M obstacles, solved by ``solver``."""
     base = load_scenario("paper-static")
     obstacles = sweep_obstacles(obstacle_count)

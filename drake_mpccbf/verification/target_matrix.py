@@ -85,7 +85,7 @@ def target_failures(
 
 def run_case(case: TargetCase) -> TargetResult:
     """Simulate one case; its summary and the targets it misses."""
-    scenario = load_scenario(case.scenario, case.overrides())
+    scenario = load_scenario(case.scenario, overrides=case.overrides())
     summary = simulate(scenario, name=case.scenario).summary
     tight = case.goal_tolerance <= 0.05
     failures = target_failures(summary, case.scenario, scenario.robot.v_max, scenario.robot.omega_max, tight=tight)
@@ -103,7 +103,7 @@ def default_matrix() -> list[TargetCase]:
     ]
 
 
-def run_matrix(cases: list[TargetCase], workers: int = 2, progress: bool = True) -> list[TargetResult]:
+def run_matrix(cases: list[TargetCase], *, workers: int = 2, progress: bool = True) -> list[TargetResult]:
     """Run cases in parallel processes; results in case order, a progress line per case on stderr."""
     results = []
     with ProcessPoolExecutor(max_workers=workers) as pool:

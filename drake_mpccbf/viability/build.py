@@ -108,6 +108,7 @@ def _problem(spec: KernelSpec, speed: float, shape: tuple[int, int, int]):
 def avoid_value(
     spec: KernelSpec,
     speed: float,
+    *,
     shape: tuple[int, int, int] | None = None,
     tolerance: float = TOLERANCE,
     max_horizon_s: float = MAX_HORIZON_S,
@@ -126,7 +127,7 @@ def avoid_value(
     return [np.asarray(c) for c in grid.coordinate_vectors], np.asarray(values, dtype=float), residual, horizon
 
 
-def build_settings(fine_speeds: tuple[float, ...] = FINE_SPEEDS, rollouts: int = ROLLOUTS) -> dict:
+def build_settings(*, fine_speeds: tuple[float, ...] = FINE_SPEEDS, rollouts: int = ROLLOUTS) -> dict:
     """What ``build_tables`` does besides the spec (eps measured at ``fine_speeds`` [m/s], delta from ``rollouts``),
     JSON-ready: stored in each table file (``KernelTables.build``)."""
     try:
@@ -174,7 +175,7 @@ def machine_memory() -> int | None:
 
 
 def build_tables(
-    spec: KernelSpec, progress: bool = True, fine_speeds: tuple[float, ...] = FINE_SPEEDS, rollouts: int = ROLLOUTS
+    spec: KernelSpec, *, progress: bool = True, fine_speeds: tuple[float, ...] = FINE_SPEEDS, rollouts: int = ROLLOUTS
 ) -> tuple[KernelTables, dict]:
     """All of ``spec``'s tables with eps and delta measured (delta from ``rollouts`` sampled rollouts), and a
     report of the build (JSON-ready)."""
@@ -190,7 +191,7 @@ def build_tables(
         residuals.append(residual)
         horizons.append(horizon)
     bar.close()
-    settings = build_settings(tuple(s for s in fine_speeds if s in spec.speeds), rollouts)
+    settings = build_settings(fine_speeds=tuple(s for s in fine_speeds if s in spec.speeds), rollouts=rollouts)
     tables = KernelTables(spec, *axes, np.array(W), np.array(residuals), np.array(horizons), 0.0, 0.0, settings)
     say = tqdm.write if progress else (lambda _: None)
     say("measuring eps against a finer grid ...")
@@ -224,7 +225,7 @@ def _non_viable_fractions(tables: KernelTables, radius: float) -> list[float]:
 
 
 def interpolation_error(
-    tables: KernelTables, speeds: tuple[float, ...], samples: int = EPS_SAMPLES, seed: int = EPS_SEED
+    tables: KernelTables, speeds: tuple[float, ...], *, samples: int = EPS_SAMPLES, seed: int = EPS_SEED
 ) -> float:
     """eps: max |W_grid - W_fine| [m] at sampled states 0.25-1.0 m from the obstacle, over ``speeds``."""
     spec, eps = tables.spec, 0.0
@@ -244,7 +245,7 @@ def interpolation_error(
 
 
 def discrete_margin(
-    tables: KernelTables, samples: int = ROLLOUTS, duration_s: float = ROLLOUT_S, seed: int = ROLLOUT_SEED
+    tables: KernelTables, *, samples: int = ROLLOUTS, duration_s: float = ROLLOUT_S, seed: int = ROLLOUT_SEED
 ) -> tuple[float, dict]:
     """delta [m], and a report: per margin m, how many sampled rollouts started at V >= m left the safe set.
 

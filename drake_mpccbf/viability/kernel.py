@@ -140,7 +140,7 @@ class KernelTables:
         return path
 
     @staticmethod
-    def load(path: Path, spec: KernelSpec | None = None) -> KernelTables:
+    def load(path: Path, *, spec: KernelSpec | None = None) -> KernelTables:
         """The tables in the file ``path``, checked: its sha256, its arrays against its own spec, and that spec
         against ``spec`` when given. A damaged file, or one built for another spec, raises
         ``KernelTablesInvalid`` (a ``ValueError``), whose message names the file and what is wrong."""
@@ -195,7 +195,7 @@ class KernelTables:
         return _w_and_gradient(self._lookup, _plain(p), _plain(theta), _plain(table, np.int64))
 
 
-def input_grid(spec: KernelSpec, count: tuple[int, int] = INPUT_GRID) -> np.ndarray:
+def input_grid(spec: KernelSpec, *, count: tuple[int, int] = INPUT_GRID) -> np.ndarray:
     """Candidate inputs (C, 2): the polygon's vertices and a grid over its bounding box, kept inside it."""
     vertices = np.asarray(spec.input_vertices, dtype=float)
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
@@ -250,7 +250,7 @@ def load_tables(spec: KernelSpec) -> KernelTables:
         folders = (SHIPPED,)
     for folder in folders:
         if (folder / name).exists():
-            return KernelTables.load(folder / name, spec)
+            return KernelTables.load(folder / name, spec=spec)
     raise KernelTablesMissing(
         f"no viability kernel tables for inputs {spec.input_vertices}, dt {spec.dt} s (key {spec.key()}): "
         "build them with `drake-mpccbf kernels` (needs the 'kernels' extra: pip install '.[kernels]' in a checkout)"

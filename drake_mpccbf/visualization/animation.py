@@ -23,7 +23,7 @@ PLAYBACK_FPS = 10
 SIM_SECONDS_PER_FRAME = 0.4  # 4x real time at PLAYBACK_FPS
 
 
-def write_animation(result, path: Path | str, frames: list[SceneFrame] | None = None) -> Path:
+def write_animation(result, path: Path | str, *, frames: list[SceneFrame] | None = None) -> Path:
     """Write the GIF of a ``RunResult`` to ``path``: robot, obstacles, keep-out, prediction, LiDAR, estimates.
 
     ``frames``: its ``replay_frames``, if already made.

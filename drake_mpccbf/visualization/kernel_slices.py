@@ -16,7 +16,7 @@ HEADINGS = (0.0, np.pi / 2, np.pi)  # robot heading relative to the obstacle's v
 
 
 def plot_kernel_slices(
-    tables: KernelTables, path: Path, radius: float = 0.45, speeds: tuple[float, ...] = (0.0, 0.2, 0.3, 0.4)
+    tables: KernelTables, path: Path, *, radius: float = 0.45, speeds: tuple[float, ...] = (0.0, 0.2, 0.3, 0.4)
 ) -> Path:
     """kernel_slices.png: V = W - R on the (x, y) plane of the obstacle's frame (obstacle at the origin,
     moving along +x), one panel per speed and heading; V = 0 (the kernel's edge) in black, the distance

@@ -41,7 +41,7 @@ def replay_frames(result) -> list[SceneFrame]:
     return frames
 
 
-def write_replay(result, path: Path | str, frames: list[SceneFrame] | None = None) -> Path:
+def write_replay(result, path: Path | str, *, frames: list[SceneFrame] | None = None) -> Path:
     """Write the replay of a ``RunResult`` to ``path`` (HTML; opens offline, plays at real time).
 
     ``frames``: its ``replay_frames``, if already made.
