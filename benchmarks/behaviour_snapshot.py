@@ -34,14 +34,18 @@ def snapshot(out: Path) -> None:
     for name in SCENARIOS:
         for perception in ("lidar", "oracle"):
             print(f"simulate {name} ({perception})", flush=True)
-            cli(["simulate", "--scenario", name, "--set", f"perception={perception}", "--no-figures", "--quiet"]
-                + ["--out", str(out / f"sim-{name}-{perception}")])  # fmt: skip
+            cli(
+                ["simulate", "--scenario", name, "--set", f"perception={perception}", "--no-figures", "--quiet"]
+                + ["--out", str(out / f"sim-{name}-{perception}")]
+            )
     burger = [arg for override in BURGER_COMPENSATED for arg in ("--set", override)]
     for name in BURGER_SCENARIOS:
         for perception in ("lidar", "oracle"):
             print(f"simulate {name} ({perception}, Burger compensated)", flush=True)
-            cli(["simulate", "--scenario", name, "--set", f"perception={perception}", *burger, "--no-figures"]
-                + ["--quiet", "--out", str(out / f"burger-{name}-{perception}")])  # fmt: skip
+            cli(
+                ["simulate", "--scenario", name, "--set", f"perception={perception}", *burger, "--no-figures"]
+                + ["--quiet", "--out", str(out / f"burger-{name}-{perception}")]
+            )
     print("compare (6 runs per family and perception mode)", flush=True)
     cli(["compare", "--out", str(out / "compare"), "--scenarios-per-family", "6", "--quiet"])
     print("target matrix", flush=True)

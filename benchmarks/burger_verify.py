@@ -28,16 +28,26 @@ CONFIGURATIONS = {
     "turtlebot3, polygon": ["plant.model=turtlebot3", *POLYGON],
     "turtlebot3, polygon, predicted": ["plant.model=turtlebot3", *POLYGON, *PREDICTED],
     "turtlebot3, polygon, predicted, bounded": [
-        "plant.model=turtlebot3", *POLYGON, *PREDICTED, "controller.response.bound_error=true",
+        "plant.model=turtlebot3",
+        *POLYGON,
+        *PREDICTED,
+        "controller.response.bound_error=true",
     ],
     "the same, solver sqp": [
-        "plant.model=turtlebot3", *POLYGON, *PREDICTED, "controller.response.bound_error=true", "controller.solver=sqp",
+        "plant.model=turtlebot3",
+        *POLYGON,
+        *PREDICTED,
+        "controller.response.bound_error=true",
+        "controller.solver=sqp",
     ],
     "the same, wheels slipping 2 % (the bound knows it)": [
-        "plant.model=turtlebot3", *POLYGON, *PREDICTED, "controller.response.bound_error=true",
+        "plant.model=turtlebot3",
+        *POLYGON,
+        *PREDICTED,
+        "controller.response.bound_error=true",
         "plant.wheel_slip=[0.02, -0.02]",
     ],
-}  # fmt: skip
+}
 SCENARIOS = ("paper-static", "paper-dynamic")
 
 
@@ -47,8 +57,11 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("docs/results/plant/verify.json"))
     args = parser.parse_args()
     reports, lines = {}, []
-    lines += ["| configuration | scenario | samples | fallbacks | violations | when feasible | of which on V only |"
-              " one-step infeasible | min margin on h [m²] |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [
+        "| configuration | scenario | samples | fallbacks | violations | when feasible | of which on V only |"
+        " one-step infeasible | min margin on h [m²] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for name, overrides in CONFIGURATIONS.items():
         for scenario in SCENARIOS:
             started = time.perf_counter()

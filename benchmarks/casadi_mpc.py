@@ -360,9 +360,16 @@ def check_peers() -> list[str]:
         config.safety_margin, uncertainty_sigmas=config.uncertainty_sigmas, at=obstacles.stamp
     )
     reference = plan_reference(
-        z0, scenario.goal.as_array(), 1.0, obstacles, radii, dt=config.dt, horizon=config.horizon,
-        gains=scenario.planner, limits=scenario.robot,
-    )  # fmt: skip
+        z0,
+        scenario.goal.as_array(),
+        1.0,
+        obstacles,
+        radii,
+        dt=config.dt,
+        horizon=config.horizon,
+        gains=scenario.planner,
+        limits=scenario.robot,
+    )
     ours = MpcCbfProblem(config, scenario.robot, scenario.workspace).solve(z0, reference, obstacles, radii)
     for name, peer in sorted(PEERS.items()):
         problem = peer(config, scenario.robot, scenario.workspace)

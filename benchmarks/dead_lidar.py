@@ -65,12 +65,18 @@ def run(case: tuple[str, float, str]) -> dict:
         result = simulate(scenario, name=name)
     s, mode = result.summary, result.signals["mode"]
     return {
-        "scenario": name, "dead_at_s": fail, "variant": variant, "min_h": s.min_h,
-        "min_body_gap_m": s.min_body_gap_m, "collided": s.collided, "entered": bool(s.min_h < 0),
-        "own_motion_entries": s.keep_out_entries_by_own_motion, "blind_steps": s.blind_steps,
+        "scenario": name,
+        "dead_at_s": fail,
+        "variant": variant,
+        "min_h": s.min_h,
+        "min_body_gap_m": s.min_body_gap_m,
+        "collided": s.collided,
+        "entered": bool(s.min_h < 0),
+        "own_motion_entries": s.keep_out_entries_by_own_motion,
+        "blind_steps": s.blind_steps,
         "moving_blind_steps": int(((mode == "blind") & (abs(result.signals["command"][:, 0]) > 0)).sum()),
         "wall_s": round(time.perf_counter() - start, 1),
-    }  # fmt: skip
+    }
 
 
 def table(rows: list[dict]) -> str:
@@ -98,8 +104,11 @@ def main() -> None:
         rows = []
         for k, row in enumerate(pool.map(run, cases), 1):
             rows.append(row)
-            print(f"[{k}/{len(cases)}] {row['scenario']} dead at {row['dead_at_s']:g} s, {row['variant']}: "
-                  f"min h {row['min_h']:.3f}", flush=True)  # fmt: skip
+            print(
+                f"[{k}/{len(cases)}] {row['scenario']} dead at {row['dead_at_s']:g} s, {row['variant']}: "
+                f"min h {row['min_h']:.3f}",
+                flush=True,
+            )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "dead_lidar.json").write_text(json.dumps(rows, indent=1))
     entered = {v: sum(r["entered"] for r in rows if r["variant"] == v) for v in VARIANTS}

@@ -158,8 +158,11 @@ def main() -> None:
                     print(f"{plant} {name} {perception} ...", flush=True)
                     rows.append(one_case(name, perception, plant, folder))
                     r = rows[-1]
-                    print(f"  max deviation {100 * r['deviation_max_m']:.1f} cm at {r['deviation_max_at_s']:.1f} s, "
-                          f"median {100 * r['deviation_median_m']:.1f} cm", flush=True)  # fmt: skip
+                    print(
+                        f"  max deviation {100 * r['deviation_max_m']:.1f} cm at {r['deviation_max_at_s']:.1f} s, "
+                        f"median {100 * r['deviation_median_m']:.1f} cm",
+                        flush=True,
+                    )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(rows, indent=2) + "\n")

@@ -146,8 +146,11 @@ def main() -> None:
         for row in pool.map(one_run, jobs):
             rows.append(row)
             e = row["estimator"]
-            print(f"{row['scenario']:14s} {row['variant']:40s} centre RMSE {100 * e['position_rmse_m']:.2f} cm, "
-                  f"reached {row['reached']}, min h {row['min_h']:.3f}", flush=True)  # fmt: skip
+            print(
+                f"{row['scenario']:14s} {row['variant']:40s} centre RMSE {100 * e['position_rmse_m']:.2f} cm, "
+                f"reached {row['reached']}, min h {row['min_h']:.3f}",
+                flush=True,
+            )
     report = {"variants": VARIANTS, "runs": rows, "wall_time_s": time.perf_counter() - started}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))

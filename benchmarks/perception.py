@@ -46,8 +46,10 @@ def main() -> None:
             results.append(result)
             print(f"[{i}/{len(todo)}] {result[0]} {', '.join(result[1])}", file=sys.stderr, flush=True)
     print(f"# Perception: safety and estimator accuracy\n\n{results_header()}")
-    print("| scenario | settings | reached | t_goal [s] | min h [m^2] | min clearance [m] | fallbacks | "
-          "pos RMSE [m] | radius err [m] | vel RMSE [m/s] | scan median/p95 [ms] |")  # fmt: skip
+    print(
+        "| scenario | settings | reached | t_goal [s] | min h [m^2] | min clearance [m] | fallbacks | "
+        "pos RMSE [m] | radius err [m] | vel RMSE [m/s] | scan median/p95 [ms] |"
+    )
     print("|" + "---|" * 11)
     for name, overrides, s in results:
         e = s.estimator

@@ -48,22 +48,27 @@ VARIANTS = {  # name -> scenario overrides
     "ideal, planned in the polygon": ["robot.wheel_speed_max=0.2097"],
     # The second: it predicts the latency (halfway through the firmware's 10 ms wait) and the lag.
     "turtlebot3, polygon, predicted": [
-        "plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", "controller.response.lag_s=0.1",
+        "plant.model=turtlebot3",
+        "robot.wheel_speed_max=0.2097",
+        "controller.response.lag_s=0.1",
         "controller.response.latency_s=0.055",
     ],
     # The third: it keeps the first step's condition for every pose within the derived bound of its prediction.
     "turtlebot3, polygon, predicted, bounded": list(BURGER_COMPENSATED),
     "the same, goal tolerance 0.05": [*BURGER_COMPENSATED, "goal_tolerance=0.05"],
     "the same (tolerance 0.05), solver sqp": [*BURGER_COMPENSATED, "goal_tolerance=0.05", "controller.solver=sqp"],
-}  # fmt: skip
+}
 FULL = VARIANTS["the same, goal tolerance 0.05"]
 DRIFT = {  # odometry errors (assumptions: plant.wheel_slip, plant.gyro_bias_rad_s), with the full compensation
     "slip 1 % (left)": [*FULL, "plant.wheel_slip=[0.01, 0.0]"],
     "gyro bias 0.002 rad/s": [*FULL, "plant.gyro_bias_rad_s=0.002"],
     "slip 2 % (left), gyro 0.005 rad/s": [*FULL, "plant.wheel_slip=[0.02, 0.0]", "plant.gyro_bias_rad_s=0.005"],
-    "slip 2 % (left), heading from the wheels": [*FULL, "plant.wheel_slip=[0.02, 0.0]",
-                                                 "plant.odometry_heading=wheels"],
-}  # fmt: skip
+    "slip 2 % (left), heading from the wheels": [
+        *FULL,
+        "plant.wheel_slip=[0.02, 0.0]",
+        "plant.odometry_heading=wheels",
+    ],
+}
 VARIANTS |= {f"drift: {k}": v for k, v in DRIFT.items()}
 
 
@@ -107,8 +112,13 @@ def input_sets_figure(path: Path) -> None:
         diamond[:, 0], diamond[:, 1], color="tab:green", alpha=0.25, label="applied as sent: |v| + 0.08 |ω| ≤ 0.2097"
     )
     ax.scatter(commands[inside, 1], commands[inside, 0], s=6, color="tab:green", label="commands inside")
-    ax.scatter(commands[~inside, 1], commands[~inside, 0], s=6, color="tab:red",
-               label=f"commands outside ({(~inside).sum()} of {len(commands)})")  # fmt: skip
+    ax.scatter(
+        commands[~inside, 1],
+        commands[~inside, 0],
+        s=6,
+        color="tab:red",
+        label=f"commands outside ({(~inside).sum()} of {len(commands)})",
+    )
     ax.set_xlabel("ω [rad/s]")
     ax.set_ylabel("v [m/s]")
     ax.set_title("paper-dynamic, the shipped controller: what a Burger applies")
@@ -155,8 +165,12 @@ def markdown(rows: list[dict]) -> str:
         ("The cost of the mismatch (the shipped controller)", MISMATCH_COLUMNS, False),
         ("The compensations, one at a time (final error by ground truth: x, y, theta)", COMPENSATION_COLUMNS, True),
     ):
-        out += [f"### {title}", "", "| scenario | perception | " + " | ".join(columns) + " |",
-                "|---|---|" + "---|" * len(columns)]  # fmt: skip
+        out += [
+            f"### {title}",
+            "",
+            "| scenario | perception | " + " | ".join(columns) + " |",
+            "|---|---|" + "---|" * len(columns),
+        ]
         for name in SCENARIOS:
             for perception in PERCEPTION:
                 cells = [cell(by[(name, perception, v)], errors) for v in columns]
@@ -199,9 +213,12 @@ def main() -> None:
         rows = []
         for row in pool.map(one_run, jobs):
             rows.append(row)
-            print(f"{row['scenario']:14s} {row['perception']:6s} {row['variant']:40s} reached {row['reached']!s:5s} "
-                  f"t {row['time_to_goal_s']}  min h {row['min_h']:.3f}  outside {row['commands_outside_wheel_limits']}"
-                  f"/{row['steps'] + 1}", flush=True)  # fmt: skip
+            print(
+                f"{row['scenario']:14s} {row['perception']:6s} {row['variant']:40s} reached {row['reached']!s:5s} "
+                f"t {row['time_to_goal_s']}  min h {row['min_h']:.3f}  outside {row['commands_outside_wheel_limits']}"
+                f"/{row['steps'] + 1}",
+                flush=True,
+            )
     report = {"variants": VARIANTS, "runs": rows, "wall_time_s": time.perf_counter() - started}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2))

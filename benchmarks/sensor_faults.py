@@ -117,8 +117,15 @@ def timeline(rows: list[dict], path: Path) -> None:
     dt = rows[0]["t"][1] - rows[0]["t"][0]
     fig, ax = plt.subplots(figsize=(11, 0.22 * len(rows) + 1.5))
     colours = ["#4c78a8", "#f58518", "#e45756", "#bab0ac"]
-    ax.imshow(codes, aspect="auto", interpolation="nearest", cmap=ListedColormap(colours), vmin=-0.5, vmax=3.5,
-              extent=(0, horizon * dt, len(rows) - 0.5, -0.5))  # fmt: skip
+    ax.imshow(
+        codes,
+        aspect="auto",
+        interpolation="nearest",
+        cmap=ListedColormap(colours),
+        vmin=-0.5,
+        vmax=3.5,
+        extent=(0, horizon * dt, len(rows) - 0.5, -0.5),
+    )
     for i, r in enumerate(rows):
         inside = np.flatnonzero(np.asarray(r["h_min"]) < 0)
         ax.plot(np.asarray(r["t"])[inside], np.full(len(inside), i), "k.", markersize=2)
@@ -156,9 +163,11 @@ def main() -> None:
     with ProcessPoolExecutor(args.workers) as pool:
         for i, row in enumerate(pool.map(run_case, cases), 1):
             rows.append(row)
-            print(f"[{i}/{len(cases)}] {_label(row)}: "
-                  f"reached {row['reached']}, min h {row['min_h']:.3f}, own-motion entries {row['own_motion_entries']}",
-                  flush=True)  # fmt: skip
+            print(
+                f"[{i}/{len(cases)}] {_label(row)}: "
+                f"reached {row['reached']}, min h {row['min_h']:.3f}, own-motion entries {row['own_motion_entries']}",
+                flush=True,
+            )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     summary = [{k: v for k, v in r.items() if k not in ("t", "mode", "h_min")} for r in rows]

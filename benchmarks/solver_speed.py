@@ -199,8 +199,20 @@ def main() -> None:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    columns = ["N", "M", "implementation", "cold_ms", "median_ms", "p95_ms", "p99_ms", "max_ms", "safe",
-               "fallback_steps", "min_h", "time_to_goal_s"]  # fmt: skip
+    columns = [
+        "N",
+        "M",
+        "implementation",
+        "cold_ms",
+        "median_ms",
+        "p95_ms",
+        "p99_ms",
+        "max_ms",
+        "safe",
+        "fallback_steps",
+        "min_h",
+        "time_to_goal_s",
+    ]
     text = "## Sweep\n\n" + table(rows, columns) + "\n\n## Ratios (medians)\n\n" + table(summary, list(summary[0]))
     if paper:
         text += "\n\n## Paper scenarios (LiDAR perception)\n\n" + table(
@@ -214,7 +226,7 @@ def main() -> None:
                 "reached",
                 "min_h",
                 "fallback_steps",
-            ],  # fmt: skip
+            ],
         )
     title = "# Solver speed: the tables of the solver benchmark"
     (args.out / "tables.md").write_text(f"{title}\n\n{results_header()}\n{text}\n")

@@ -580,8 +580,10 @@ def _compare(args: argparse.Namespace) -> Work:
             seed=args.seed,
             overrides=args.set,
         )
-        print(f"{len(specs)} runs ({', '.join(controllers)}) on "
-              f"{args.scheduler or f'{args.workers} local processes'}", flush=True)  # fmt: skip
+        print(
+            f"{len(specs)} runs ({', '.join(controllers)}) on {args.scheduler or f'{args.workers} local processes'}",
+            flush=True,
+        )
         try:
             rows = run_campaign(specs, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
         except SchedulerError as error:  # it answered the checks' probe, then not the client
@@ -720,9 +722,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     compare.add_argument("--seed", type=_int_at_least(0), default=0)
     compare.add_argument(
-        "--set", action="append", default=[], metavar="KEY=VALUE",
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
         help="override the paper-static scenario every campaign scenario is built on (e.g. plant.model=turtlebot3)",
-    )  # fmt: skip
+    )
     compare.add_argument("--workers", type=_workers, default=2, help="local processes (at most 4 per CPU)")
     compare.add_argument(
         "--scheduler", type=_text, help="a Dask scheduler address (tcp://host:port); runs there instead"

@@ -110,14 +110,22 @@ class Obstacle(SharedValue):
             if not np.abs(array).max() <= largest:  # false for NaN too
                 finite_array(array, shape, f"Obstacle.{name}")  # names a NaN or an infinity
                 raise ValueError(f"Obstacle.{name} must be at most {largest:g} {unit} in size, got {array.tolist()}")
-        _require_number(self.radius, "Obstacle.radius", f"must be finite, > 0 and <= {_LARGEST_RADIUS_M:g} [m]",
-                        lambda r: 0 < r <= _LARGEST_RADIUS_M)  # fmt: skip
-        _require_number(self.acceleration_std, "Obstacle.acceleration_std",
-                        f"must be finite, >= 0 and <= {_LARGEST_ACCELERATION:g} [m/s^2]",
-                        lambda a: 0 <= a <= _LARGEST_ACCELERATION)  # fmt: skip
+        _require_number(
+            self.radius,
+            "Obstacle.radius",
+            f"must be finite, > 0 and <= {_LARGEST_RADIUS_M:g} [m]",
+            lambda r: 0 < r <= _LARGEST_RADIUS_M,
+        )
+        _require_number(
+            self.acceleration_std,
+            "Obstacle.acceleration_std",
+            f"must be finite, >= 0 and <= {_LARGEST_ACCELERATION:g} [m/s^2]",
+            lambda a: 0 <= a <= _LARGEST_ACCELERATION,
+        )
         if not isinstance(self.track_id, numbers.Integral) or not isinstance(self.confirmed, (bool, np.bool_)):
-            raise ValueError(f"Obstacle.track_id must be an int and confirmed a bool, got {self.track_id!r}, "
-                             f"{self.confirmed!r}")  # fmt: skip
+            raise ValueError(
+                f"Obstacle.track_id must be an int and confirmed a bool, got {self.track_id!r}, {self.confirmed!r}"
+            )
         if not truth:
             _check_covariance(self.position_covariance, self.velocity_covariance, self.position_velocity_covariance)
         super().__post_init__()
@@ -153,9 +161,12 @@ _LARGEST_RADIUS_M = 1.0e3
 _LARGEST_ACCELERATION = 1.0e3  # [m/s^2]
 _LARGEST_STAMP_S = 1.0e10  # about 300 years
 _OBSTACLE_ARRAYS = {  # name: (shape, largest |entry|, unit)
-    "p_WO": ((2,), 1.0e6, "m"), "v_WO": ((2,), 1.0e3, "m/s"), "position_covariance": ((2, 2), 1.0e6, "m^2"),
-    "velocity_covariance": ((2, 2), 1.0e6, "m^2/s^2"), "position_velocity_covariance": ((2, 2), 1.0e6, "m^2/s"),
-}  # fmt: skip
+    "p_WO": ((2,), 1.0e6, "m"),
+    "v_WO": ((2,), 1.0e3, "m/s"),
+    "position_covariance": ((2, 2), 1.0e6, "m^2"),
+    "velocity_covariance": ((2, 2), 1.0e6, "m^2/s^2"),
+    "position_velocity_covariance": ((2, 2), 1.0e6, "m^2/s"),
+}
 
 
 _COVARIANCES = ("position_covariance", "velocity_covariance", "position_velocity_covariance")
@@ -228,9 +239,12 @@ class ObstacleList(SharedValue):
 
     def __post_init__(self) -> None:
         if not _is_nan(self.stamp):
-            _require_number(self.stamp, "ObstacleList.stamp",
-                            f"must be a finite time within +-{_LARGEST_STAMP_S:g} s (NaN: NOT_OBSERVED)",
-                            lambda t: abs(t) <= _LARGEST_STAMP_S)  # fmt: skip
+            _require_number(
+                self.stamp,
+                "ObstacleList.stamp",
+                f"must be a finite time within +-{_LARGEST_STAMP_S:g} s (NaN: NOT_OBSERVED)",
+                lambda t: abs(t) <= _LARGEST_STAMP_S,
+            )
         if not isinstance(self.obstacles, tuple) or not all(isinstance(o, Obstacle) for o in self.obstacles):
             raise ValueError(f"ObstacleList.obstacles must be a tuple of Obstacle, got {self.obstacles!r}")
         if _is_nan(self.stamp) and self.obstacles:
@@ -344,22 +358,37 @@ class LaserScan(SharedValue):
                 raise ValueError("LaserScan.stamp must be finite for a scan with beams or a refusal (NaN: NO_SCAN)")
             super().__post_init__()
             return
-        _require_number(self.stamp, "LaserScan.stamp", f"must be a finite time within +-{_LARGEST_STAMP_S:g} s",
-                        lambda t: abs(t) <= _LARGEST_STAMP_S)  # fmt: skip
+        _require_number(
+            self.stamp,
+            "LaserScan.stamp",
+            f"must be a finite time within +-{_LARGEST_STAMP_S:g} s",
+            lambda t: abs(t) <= _LARGEST_STAMP_S,
+        )
         if self.refused and beams:
             raise ValueError("LaserScan.refused: a refused scan has no beams")
         _require_number(self.range_min, "LaserScan.range_min", "must be finite and >= 0 [m]", lambda r: r >= 0)
-        _require_number(self.range_max, "LaserScan.range_max", f"must be finite and > range_min ({self.range_min}) [m]",
-                        lambda r: r > self.range_min)  # fmt: skip
+        _require_number(
+            self.range_max,
+            "LaserScan.range_max",
+            f"must be finite and > range_min ({self.range_min}) [m]",
+            lambda r: r > self.range_min,
+        )
         _require_number(self.scan_time, "LaserScan.scan_time", "must be finite and >= 0 [s]", lambda t: t >= 0)
         _require_number(self.time_increment, "LaserScan.time_increment", "must be finite [s]", _any)
         if beams >= 1:
-            _require_number(self.angle_min, "LaserScan.angle_min",
-                            "is required: the first beam's angle, in radians within one turn of 0 [rad]",
-                            lambda a: abs(a) <= 2.0 * math.pi * (1.0 + 1e-6))  # fmt: skip
+            _require_number(
+                self.angle_min,
+                "LaserScan.angle_min",
+                "is required: the first beam's angle, in radians within one turn of 0 [rad]",
+                lambda a: abs(a) <= 2.0 * math.pi * (1.0 + 1e-6),
+            )
         if beams >= 1:  # a single beam's increment is used too (the estimator's bearing to a track)
-            _require_number(self.angle_increment, "LaserScan.angle_increment",
-                            "is required: the angle between beams, finite and > 0 [rad]", lambda a: a > 0)  # fmt: skip
+            _require_number(
+                self.angle_increment,
+                "LaserScan.angle_increment",
+                "is required: the angle between beams, finite and > 0 [rad]",
+                lambda a: a > 0,
+            )
         if beams >= 2:
             span = self.angle_increment * (beams - 1)
             if span > 2.0 * math.pi * (1.0 + 1e-6):

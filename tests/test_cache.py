@@ -45,9 +45,18 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-c", "import sys; from drake_mpccbf.cli import main; sys.exit(main(sys.argv[1:]))", *args]
 
 
+def _one_second_run(out: Path) -> list[str]:
+    """The command line simulating paper-static for 1 s into ``out``, quietly and without figures."""
+    settings = ["--set", "time_limit_s=1", "--no-figures", "--quiet"]
+    return _cli("simulate", "--scenario", "paper-static", "--out", str(out), *settings)
+
+
 def _compiled_files_in_package() -> dict[Path, tuple[int, int]]:
-    return {p: (p.stat().st_mtime_ns, p.stat().st_size) for ext in ("nbi", "nbc") for p in
-            PACKAGE_VIABILITY.rglob(f"*.{ext}")}  # fmt: skip
+    return {
+        p: (p.stat().st_mtime_ns, p.stat().st_size)
+        for ext in ("nbi", "nbc")
+        for p in PACKAGE_VIABILITY.rglob(f"*.{ext}")
+    }
 
 
 def test_compiled_code_is_cached_in_the_cache_folder_never_in_the_package(tmp_path):
@@ -72,8 +81,7 @@ def test_an_unwritable_cache_compiles_in_memory_with_one_warning(tmp_path):
     env = _environment(DRAKE_MPCCBF_CACHE=str(folder))
     show = _run(_cli("show-scenario", "paper-static"), env)
     assert show.returncode == 0 and "barrier: viability" in show.stdout, show.stderr[-2000:]
-    run = _run(_cli("simulate", "--scenario", "paper-static", "--out", str(tmp_path / "run"),
-                    "--set", "time_limit_s=1", "--no-figures", "--quiet"), env)  # fmt: skip
+    run = _run(_one_second_run(tmp_path / "run"), env)
     assert run.returncode in (0, 1) and "Traceback" not in run.stderr, run.stderr[-2000:]
     assert (tmp_path / "run" / "summary.json").exists()
     for result in (show, run):
@@ -112,8 +120,7 @@ def test_a_user_who_can_write_neither_home_nor_the_package_can_simulate():
         probe = _run([*as_nobody, sys.executable, "-c", "import drake_mpccbf.config"], env, cwd=top)
         if probe.returncode != 0:
             pytest.skip(f"uid {NOBODY} cannot import drake_mpccbf here: {probe.stderr.strip().splitlines()[-1:]}")
-        run = _run([*as_nobody, *_cli("simulate", "--scenario", "paper-static", "--out", str(out / "run"),
-                                      "--set", "time_limit_s=1", "--no-figures", "--quiet")], env, cwd=top)  # fmt: skip
+        run = _run([*as_nobody, *_one_second_run(out / "run")], env, cwd=top)
         assert run.returncode in (0, 1) and "Traceback" not in run.stderr, run.stderr[-2000:]
         assert (out / "run" / "summary.json").exists()
         assert run.stderr.count(WARNING) == 1 and str(home / ".cache" / "drake_mpccbf") in run.stderr, run.stderr

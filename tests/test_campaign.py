@@ -134,8 +134,13 @@ def test_a_campaign_on_another_plant_draws_the_same_scenarios():
 def test_a_drifting_run_that_stops_at_the_goal_by_its_odometry_is_no_timeout():
     """The robot can only stop where its odometry says the goal is: that run arrived (by ground truth it missed
     by the drift, which ``reached`` still says). It was counted as a timeout, and as a deadlock when it stood."""
-    drift = ("plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", "plant.wheel_slip=[0.03, 0.0]",
-             "plant.gyro_bias_rad_s=0.004", "goal_tolerance=0.05")  # fmt: skip
+    drift = (
+        "plant.model=turtlebot3",
+        "robot.wheel_speed_max=0.2097",
+        "plant.wheel_slip=[0.03, 0.0]",
+        "plant.gyro_bias_rad_s=0.004",
+        "goal_tolerance=0.05",
+    )
     row = run_spec(RunSpec("static", 1, "oracle", "mpc_cbf", overrides=drift))
     assert not row.reached and row.success and not row.timeout and not row.deadlock
 

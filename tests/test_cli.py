@@ -294,7 +294,7 @@ def test_invariance_report_is_strict_json(tmp_path):
             min_h=None,
             fallback_steps=0,
             blind_steps=0,
-        ),  # fmt: skip
+        ),
         stability=None,
         kernel=KernelUnavailable("no tables"),
         worst=(worst,),
@@ -406,8 +406,10 @@ def test_replay_bad_inputs_are_one_line(tmp_path, capsys, no_work, content, extr
 
 
 def test_replay_of_a_counterexample_with_non_finite_saved_values_prints_strict_json(tmp_path, capsys):
-    path = _counterexamples(tmp_path, '[{"scenario": "paper-static", "overrides": [], "state": [0, 0, 0], '
-                                      '"margin": Infinity, "h_next": NaN}]')  # fmt: skip
+    path = _counterexamples(
+        tmp_path,
+        '[{"scenario": "paper-static", "overrides": [], "state": [0, 0, 0], "margin": Infinity, "h_next": NaN}]',
+    )
     assert main(["replay", path]) == 0
     printed = strict_loads(capsys.readouterr().out)
     assert printed["saved"]["margin"] is None and printed["replayed"]["mode"]
@@ -528,12 +530,16 @@ def test_argparse_errors_are_one_line_without_usage(capsys):
     [
         (["controller.response.latency_s=0.2"], "'controller.response.latency_s' must be in [0, controller.dt"),
         (
-            ["plant.model=turtlebot3", "controller.response.lag_s=0.1", "controller.response.latency_s=0.055",
-             "controller.response.bound_error=true"],
+            [
+                "plant.model=turtlebot3",
+                "controller.response.lag_s=0.1",
+                "controller.response.latency_s=0.055",
+                "controller.response.bound_error=true",
+            ],
             "'robot.wheel_speed_max' must be at most the motors' 0.2097 m/s",
         ),
     ],
-)  # fmt: skip
+)
 def test_a_response_model_the_controller_cannot_keep_is_refused(tmp_path, capsys, overrides, needle):
     argv = ["simulate", "--scenario", "paper-static", "--out", str(tmp_path / "run")]
     for override in overrides:
@@ -545,8 +551,8 @@ def test_a_response_model_the_controller_cannot_keep_is_refused(tmp_path, capsys
 def test_compare_checks_its_overrides_with_every_controller_it_runs(tmp_path, capsys):
     # No kernel tables for a 0.3 m/s robot: valid for the distance barrier the overrides name, not for the
     # viability controller's runs (they failed in the workers, after the distance runs had taken their time).
-    argv = ["compare", "--out", str(tmp_path / "c"), "--controller", "mpc_cbf", "--controller", "mpc_cbf_viability",
-            "--set", "controller.barrier=distance", "--set", "robot.v_max=0.3"]  # fmt: skip
+    argv = ["compare", "--out", str(tmp_path / "c"), "--controller", "mpc_cbf", "--controller", "mpc_cbf_viability"]
+    argv += ["--set", "controller.barrier=distance", "--set", "robot.v_max=0.3"]
     assert_refused(capsys, argv, "--controller mpc_cbf_viability", "no viability kernel tables")
     assert not (tmp_path / "c").exists()
 
@@ -767,7 +773,7 @@ def test_the_warning_hook_takes_showwarnings_arguments(capsys):
 
 def test_a_run_within_the_kernel_tables_counts_none(tmp_path, capsys):
     out = tmp_path / "run"
-    main(["simulate", "--scenario", "paper-dynamic", "--out", str(out), "--quiet", "--no-figures",
-          "--set", "perception=oracle", "--set", "time_limit_s=1"])  # fmt: skip
+    argv = ["simulate", "--scenario", "paper-dynamic", "--out", str(out), "--quiet", "--no-figures"]
+    main(argv + ["--set", "perception=oracle", "--set", "time_limit_s=1"])
     assert strict_loads((out / "summary.json").read_text())["beyond_tables_steps"] == 0
     assert "warning" not in capsys.readouterr().err

@@ -54,8 +54,14 @@ def test_a_blind_robot_in_a_movers_path_steps_off_it_rather_than_backing_into_a_
     """A mover comes straight down the diagonal toward the robot, whose back is to the workspace corner the mover
     also reaches; the view is 30 s old, so its grown keep-out already reaches the robot. The escape turns off the
     path (judged 30 s ahead); judged over the 3 s trigger horizon alone, it backs up along the path."""
-    mover = Obstacle(np.array([2.0, 2.0]), 0.15, 0.1 * np.array([-1.0, -1.0]) / np.sqrt(2),
-                     np.eye(2) * 1e-4, np.eye(2) * 1e-4, acceleration_std=0.05)  # fmt: skip
+    mover = Obstacle(
+        np.array([2.0, 2.0]),
+        0.15,
+        0.1 * np.array([-1.0, -1.0]) / np.sqrt(2),
+        np.eye(2) * 1e-4,
+        np.eye(2) * 1e-4,
+        acceleration_std=0.05,
+    )
     view = ObstacleList(0.0, (mover,))
     z = np.array([-0.5, -0.5, np.pi / 4])  # facing the mover, the workspace corner (-1, -1) behind
     workspace = Workspace(x_min=-1.0, x_max=4.0, y_min=-1.0, y_max=4.0)
@@ -74,8 +80,9 @@ def test_a_blind_robot_in_a_movers_path_steps_off_it_rather_than_backing_into_a_
 def test_a_blind_escape_never_sends_a_command_that_leaves_the_workspace():
     rng = np.random.default_rng(3)
     workspace = Workspace(x_min=-1.0, x_max=4.0, y_min=-1.0, y_max=4.0)
-    mover = Obstacle(np.array([1.5, 1.5]), 0.15, np.array([0.0, 0.0]), np.eye(2) * 1e-3, np.eye(2) * 1e-2,
-                     acceleration_std=0.05)  # fmt: skip
+    mover = Obstacle(
+        np.array([1.5, 1.5]), 0.15, np.array([0.0, 0.0]), np.eye(2) * 1e-3, np.eye(2) * 1e-2, acceleration_std=0.05
+    )
     view = ObstacleList(0.0, (mover,))
     for _ in range(300):
         z = np.r_[rng.uniform(-1.0, 4.0, 2), rng.uniform(-np.pi, np.pi)]

@@ -77,15 +77,38 @@ def test_cost_decrease_check_away_from_obstacles():
 
 
 REPORT_KEYS = [  # an entry of invariance.json
-    "scenario", "overrides", "seed", "plant", "samples", "near_boundary_samples", "feasible", "fallbacks",
-    "violations", "violations_when_feasible", "distance_violations", "violation_upper_bound_95", "min_margin",
-    "closed_loop", "stability", "kernel",
-]  # fmt: skip
+    "scenario",
+    "overrides",
+    "seed",
+    "plant",
+    "samples",
+    "near_boundary_samples",
+    "feasible",
+    "fallbacks",
+    "violations",
+    "violations_when_feasible",
+    "distance_violations",
+    "violation_upper_bound_95",
+    "min_margin",
+    "closed_loop",
+    "stability",
+    "kernel",
+]
 KERNEL_KEYS = [
-    "interpolation_error_m", "discrete_margin_m", "inside_margin_m", "samples", "undecided_fraction",
-    "one_step_infeasible_samples", "viability_infeasible_samples", "violations", "violations_inside_kernel",
-    "unexplained_violations", "viability_condition_violations", "rollouts_lidar", "rollouts_oracle",
-]  # fmt: skip
+    "interpolation_error_m",
+    "discrete_margin_m",
+    "inside_margin_m",
+    "samples",
+    "undecided_fraction",
+    "one_step_infeasible_samples",
+    "viability_infeasible_samples",
+    "violations",
+    "violations_inside_kernel",
+    "unexplained_violations",
+    "viability_condition_violations",
+    "rollouts_lidar",
+    "rollouts_oracle",
+]
 
 
 def test_verify_cli_writes_report_and_counterexamples_replay(tmp_path, capsys):

@@ -76,13 +76,17 @@ def test_not_observed_waits_and_looked_and_empty_drives():
         (lambda n: n.step(0.0, np.zeros(3), obstacles=ObstacleList(0.0)), "perception: lidar: pass scan="),
         (lambda n: n.step(0.0, np.zeros(3), scan=[1.0, 2.0]), "scan must be a LaserScan"),
         (
-            lambda n: n.step(0.0, np.zeros(3), scan=simulate_scan(np.zeros(3), NOT_OBSERVED, wall_segments([]),
-                                                                  config=load_scenario("paper-static").lidar,
-                                                                  stamp=0.5)),
+            lambda n: n.step(
+                0.0,
+                np.zeros(3),
+                scan=simulate_scan(
+                    np.zeros(3), NOT_OBSERVED, wall_segments([]), config=load_scenario("paper-static").lidar, stamp=0.5
+                ),
+            ),
             "not after t = 0.0 s",
         ),
     ],
-)  # fmt: skip
+)
 def test_bad_steps_are_clear_errors(call, message):
     with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("(", r"\(")):
         call(Navigator(load_scenario("paper-static")))

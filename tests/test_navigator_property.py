@@ -111,8 +111,9 @@ def obstacles(draw) -> dict:
         matrix = matrices(wild)
         fields["position_covariance"] = draw(matrix)
         fields["velocity_covariance"] = draw(matrix)
-        fields["position_velocity_covariance"] = draw(st.one_of(st.just(np.zeros((2, 2))), matrix) if wild else
-                                                      st.just(np.zeros((2, 2))))  # fmt: skip
+        fields["position_velocity_covariance"] = draw(
+            st.one_of(st.just(np.zeros((2, 2))), matrix) if wild else st.just(np.zeros((2, 2)))
+        )
         accelerations = st.floats(0.0, 1.0)
         fields["acceleration_std"] = draw(st.one_of(accelerations, ANY) if wild else accelerations)
     return fields

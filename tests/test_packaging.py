@@ -17,8 +17,12 @@ def test_no_package_file_matches_an_ignore_rule():
     # --no-index: judge the rules themselves, also for files that are tracked already
     result = subprocess.run(
         ["git", "check-ignore", "--no-index", "--verbose", "--stdin"],
-        cwd=ROOT, input="\n".join(files), capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+        cwd=ROOT,
+        input="\n".join(files),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 1 and not result.stdout, f"ignored package files:\n{result.stdout}"
 
 

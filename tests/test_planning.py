@@ -109,6 +109,10 @@ def test_a_command_the_burger_would_truncate_to_nothing_turns_to_the_goal_headin
     from drake_mpccbf.config import PlannerConfig, RobotLimits
     from drake_mpccbf.planning.reference import go_to_pose_command
 
-    u = go_to_pose_command(np.array([2.4958, 0.0196, -1.6795]), np.array([2.5, 0.0, 0.0]), PlannerConfig(),
-                           RobotLimits(wheel_speed_max=0.2097))  # fmt: skip
+    u = go_to_pose_command(
+        np.array([2.4958, 0.0196, -1.6795]),
+        np.array([2.5, 0.0, 0.0]),
+        PlannerConfig(),
+        RobotLimits(wheel_speed_max=0.2097),
+    )
     assert u[0] == 0.0 and u[1] > 1.0  # turns toward the goal heading

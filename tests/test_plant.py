@@ -43,8 +43,11 @@ def test_a_wheel_goal_over_the_velocity_limit_is_refused_and_the_previous_goal_k
 
 
 def test_the_node_truncates_as_a_cast_of_100_u_does():
-    np.testing.assert_allclose(limits.node_command([[0.29, -2.55], [0.0199, 0.03], [np.nan, 1.0]]),
-                               [[0.28, -2.54], [0.01, 0.03], [0.0, 1.0]], atol=1e-15)  # fmt: skip
+    np.testing.assert_allclose(
+        limits.node_command([[0.29, -2.55], [0.0199, 0.03], [np.nan, 1.0]]),
+        [[0.28, -2.54], [0.01, 0.03], [0.0, 1.0]],
+        atol=1e-15,
+    )
 
 
 def test_the_wheel_limits_are_the_polygon_after_the_nodes_truncation():
@@ -136,8 +139,10 @@ def test_the_ideal_robot_refuses_odometry_errors_it_does_not_model():
         with pytest.raises(ScenarioError, match="turtlebot3 plant only"):
             load_scenario("paper-static", overrides=[key])
     with pytest.raises(ScenarioError, match="gyro_bias_rad_s' does nothing with plant.odometry_heading: wheels"):
-        load_scenario("paper-static", overrides=["plant.model=turtlebot3", "plant.gyro_bias_rad_s=0.001",
-                                       "plant.odometry_heading=wheels"])  # fmt: skip
+        load_scenario(
+            "paper-static",
+            overrides=["plant.model=turtlebot3", "plant.gyro_bias_rad_s=0.001", "plant.odometry_heading=wheels"],
+        )
 
 
 def _drive(config, commands, ticks_each=100):
@@ -394,8 +399,11 @@ def test_a_drifting_burger_stops_where_its_odometry_says_and_is_judged_by_the_tr
     from drake_mpccbf.simulation import simulate
 
     overrides = [
-        *BURGER_COMPENSATED, "goal_tolerance=0.05", "plant.wheel_slip=[0.02, 0.0]", "plant.gyro_bias_rad_s=0.003",
-    ]  # fmt: skip
+        *BURGER_COMPENSATED,
+        "goal_tolerance=0.05",
+        "plant.wheel_slip=[0.02, 0.0]",
+        "plant.gyro_bias_rad_s=0.003",
+    ]
     s = simulate(load_scenario("paper-static", overrides=overrides)).summary
     odometry = s.odometry
     assert odometry.reached and not s.reached and s.stop_reason.startswith("goal reached by odometry")

@@ -173,7 +173,7 @@ SCAN_REFUSED = [  # (id, fields, field named)
     case("stamp None", dict(stamp=None), "LaserScan.stamp"),
     case("stamp a bool", dict(stamp=True), "LaserScan.stamp"),
     case("refused with beams", dict(refused="bad CRC"), "LaserScan.refused"),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize("fields, field", SCAN_REFUSED)
@@ -278,29 +278,43 @@ OBSTACLE_REFUSED = [  # (id, fields, field named)
     case("position covariance NaN", dict(position_covariance=psd(NAN, 1.0)), "Obstacle.position_covariance"),
     case("position covariance +inf", dict(position_covariance=psd(INF, 1.0)), "Obstacle.position_covariance"),
     case("position covariance negative", dict(position_covariance=psd(1.0, -1.0)), "Obstacle.position_covariance"),
-    case("position covariance asymmetric", dict(position_covariance=np.array([[1.0, 0.5], [0.0, 1.0]])),
-         "Obstacle.position_covariance"),
-    case("position covariance indefinite", dict(position_covariance=psd(1.0, 1.0, off=2.0)),
-         "Obstacle.position_covariance"),
+    case(
+        "position covariance asymmetric",
+        dict(position_covariance=np.array([[1.0, 0.5], [0.0, 1.0]])),
+        "Obstacle.position_covariance",
+    ),
+    case(
+        "position covariance indefinite",
+        dict(position_covariance=psd(1.0, 1.0, off=2.0)),
+        "Obstacle.position_covariance",
+    ),
     case("position covariance 3 x 3", dict(position_covariance=np.eye(3)), "Obstacle.position_covariance"),
     case("position covariance a vector", dict(position_covariance=[1.0, 1.0]), "Obstacle.position_covariance"),
     case("position covariance a string", dict(position_covariance="I"), "Obstacle.position_covariance"),
     case("velocity covariance NaN", dict(velocity_covariance=psd(NAN, NAN)), "Obstacle.velocity_covariance"),
     case("velocity covariance -inf", dict(velocity_covariance=psd(-INF, 1.0)), "Obstacle.velocity_covariance"),
     case("velocity covariance negative", dict(velocity_covariance=psd(-1e-3, 1e-3)), "velocity_covariance"),
-    case("cross covariance +inf", dict(position_velocity_covariance=psd(INF, 0.0)),
-         "Obstacle.position_velocity_covariance"),
-    case("cross covariance without variances", dict(position_velocity_covariance=psd(0.1, 0.1)),
-         "Obstacle.position_covariance"),
-    case("cross covariance too large", dict(position_covariance=np.eye(2), velocity_covariance=np.eye(2),
-                                            position_velocity_covariance=10 * np.eye(2)),
-         "Obstacle.position_covariance"),
+    case(
+        "cross covariance +inf",
+        dict(position_velocity_covariance=psd(INF, 0.0)),
+        "Obstacle.position_velocity_covariance",
+    ),
+    case(
+        "cross covariance without variances",
+        dict(position_velocity_covariance=psd(0.1, 0.1)),
+        "Obstacle.position_covariance",
+    ),
+    case(
+        "cross covariance too large",
+        dict(position_covariance=np.eye(2), velocity_covariance=np.eye(2), position_velocity_covariance=10 * np.eye(2)),
+        "Obstacle.position_covariance",
+    ),
     case("acceleration_std NaN", dict(acceleration_std=NAN), "Obstacle.acceleration_std"),
     case("acceleration_std negative", dict(acceleration_std=-0.05), "Obstacle.acceleration_std"),
     case("acceleration_std +inf", dict(acceleration_std=INF), "Obstacle.acceleration_std"),
     case("acceleration_std a string", dict(acceleration_std="0.05"), "Obstacle.acceleration_std"),
     case("position covariance 1e308", dict(position_covariance=np.eye(2) * 1e308), "Obstacle.position_covariance"),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize("fields, field", OBSTACLE_REFUSED)
@@ -329,14 +343,18 @@ OBSTACLE_LIST_REFUSED = [  # (id, make, field named)
     case("obstacles one Obstacle", lambda: ObstacleList(0.0, GOOD), "ObstacleList.obstacles"),
     case("obstacles None", lambda: ObstacleList(0.0, None), "ObstacleList.obstacles"),
     case("obstacles a generator", lambda: ObstacleList(0.0, (o for o in [GOOD])), "ObstacleList.obstacles"),
-    case("obstacles holding a dict", lambda: ObstacleList(0.0, ({"p_WO": [1.5, 1.5], "radius": 0.15},)),
-         "ObstacleList.obstacles"),
+    case(
+        "obstacles holding a dict",
+        lambda: ObstacleList(0.0, ({"p_WO": [1.5, 1.5], "radius": 0.15},)),
+        "ObstacleList.obstacles",
+    ),
     case("obstacles holding a string", lambda: ObstacleList(0.0, (GOOD, "chair")), "ObstacleList.obstacles"),
-    case("obstacles holding an array", lambda: ObstacleList(0.0, (np.array([1.5, 1.5, 0.15]),)),
-         "ObstacleList.obstacles"),
+    case(
+        "obstacles holding an array", lambda: ObstacleList(0.0, (np.array([1.5, 1.5, 0.15]),)), "ObstacleList.obstacles"
+    ),
     case("blind_reason None", lambda: ObstacleList(0.0, (), blind_reason=None), "ObstacleList.blind_reason"),
     case("blind_reason a bool", lambda: ObstacleList(0.0, (), blind_reason=True), "ObstacleList.blind_reason"),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize("make, field", OBSTACLE_LIST_REFUSED)
@@ -354,13 +372,19 @@ OBSTACLE_ACCEPTED = [  # (id, fields): valid edge values of an obstacle, run thr
     case("moving", dict(v_WO=[-0.1, -0.1])),
     case("fast", dict(v_WO=[-2.0, 0.0])),
     case("position covariance", dict(position_covariance=psd(0.01, 0.02, off=0.005))),
-    case("full covariance", dict(position_covariance=psd(0.01, 0.01), velocity_covariance=psd(0.04, 0.04),
-                                 position_velocity_covariance=psd(0.01, 0.01))),
+    case(
+        "full covariance",
+        dict(
+            position_covariance=psd(0.01, 0.01),
+            velocity_covariance=psd(0.04, 0.04),
+            position_velocity_covariance=psd(0.01, 0.01),
+        ),
+    ),
     case("singular covariance", dict(position_covariance=psd(0.01, 0.0))),
     case("acceleration_std", dict(acceleration_std=0.5)),
     case("unconfirmed track", dict(confirmed=False, track_id=7)),
     case("far away", dict(p_WO=[1e6, -1e6])),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize("fields", OBSTACLE_ACCEPTED)
@@ -407,14 +431,23 @@ VIEW_BUG = (
     [
         case("a scan's ranges, written after", lambda a: scan(ranges=a), lambda v: v.ranges, -5.0),
         case("an obstacle's centre, written after", lambda a: obstacle(p_WO=a[:2]), lambda v: v.p_WO, NAN),
-        case("a read-only view of a scan's ranges", lambda a: scan(ranges=_read_only_view(a)), lambda v: v.ranges,
-             -5.0),
-        case("a read-only view of an obstacle's centre", lambda a: obstacle(p_WO=_read_only_view(a[:2])),
-             lambda v: v.p_WO, NAN),
-        case("a read-only view of a covariance", lambda a: obstacle(position_covariance=_read_only_view(
-            a[:4].reshape(2, 2))), lambda v: v.position_covariance, NAN),
+        case(
+            "a read-only view of a scan's ranges", lambda a: scan(ranges=_read_only_view(a)), lambda v: v.ranges, -5.0
+        ),
+        case(
+            "a read-only view of an obstacle's centre",
+            lambda a: obstacle(p_WO=_read_only_view(a[:2])),
+            lambda v: v.p_WO,
+            NAN,
+        ),
+        case(
+            "a read-only view of a covariance",
+            lambda a: obstacle(position_covariance=_read_only_view(a[:4].reshape(2, 2))),
+            lambda v: v.position_covariance,
+            NAN,
+        ),
     ],
-)  # fmt: skip
+)
 def test_a_value_cannot_be_changed_after_the_door(make, read, bad):
     """What passed the checks stays as checked: writing into the caller's array, or into the value's own, does not
     reach it."""
@@ -457,8 +490,15 @@ def navigators():
     return RefusingNavigators()
 
 
-SENSOR_MSGS_LIKE = types.SimpleNamespace(angle_min=-math.pi, angle_increment=INC, ranges=[2.0] * B, range_min=0.16,
-                                         range_max=8.0, time_increment=0.0, scan_time=0.2)  # fmt: skip
+SENSOR_MSGS_LIKE = types.SimpleNamespace(
+    angle_min=-math.pi,
+    angle_increment=INC,
+    ranges=[2.0] * B,
+    range_min=0.16,
+    range_max=8.0,
+    time_increment=0.0,
+    scan_time=0.2,
+)
 SCAN0 = {"scan": NO_SCAN}
 SEEN0 = {"obstacles": ObstacleList(0.0)}
 NAMES_T = re.compile(r"\bt\b")  # the word t: the step's time
@@ -519,20 +559,41 @@ STEP_REFUSED = [  # (id, perception, t, pose, inputs, message)
     case("obstacles a tuple", "oracle", 0.0, ZERO_POSE, {"obstacles": (GOOD,)}, "obstacles must be an ObstacleList"),
     case("obstacles a list", "oracle", 0.0, ZERO_POSE, {"obstacles": [GOOD]}, "obstacles must be an ObstacleList"),
     case("obstacles one Obstacle", "oracle", 0.0, ZERO_POSE, {"obstacles": GOOD}, "obstacles must be an ObstacleList"),
-    case("obstacles a dict", "oracle", 0.0, ZERO_POSE, {"obstacles": {"stamp": 0.0}},
-         "obstacles must be an ObstacleList"),
-    case("obstacles a LaserScan", "oracle", 0.0, ZERO_POSE, {"obstacles": NO_SCAN},
-         "obstacles must be an ObstacleList"),
-    case("obstacles an array", "oracle", 0.0, ZERO_POSE, {"obstacles": np.array([[1.5, 1.5, 0.15]])},
-         "obstacles must be an ObstacleList"),
+    case(
+        "obstacles a dict", "oracle", 0.0, ZERO_POSE, {"obstacles": {"stamp": 0.0}}, "obstacles must be an ObstacleList"
+    ),
+    case(
+        "obstacles a LaserScan", "oracle", 0.0, ZERO_POSE, {"obstacles": NO_SCAN}, "obstacles must be an ObstacleList"
+    ),
+    case(
+        "obstacles an array",
+        "oracle",
+        0.0,
+        ZERO_POSE,
+        {"obstacles": np.array([[1.5, 1.5, 0.15]])},
+        "obstacles must be an ObstacleList",
+    ),
     case("list from the future", "oracle", 0.0, ZERO_POSE, {"obstacles": ObstacleList(0.5)}, "obstacles stamped"),
-    case("list from the future, with obstacles", "oracle", 0.0, ZERO_POSE, {"obstacles": ObstacleList(0.5, (GOOD,))},
-         "obstacles stamped"),
-    case("list a microsecond ahead", "oracle", 0.0, ZERO_POSE, {"obstacles": ObstacleList(1e-6, (GOOD,))},
-         "obstacles stamped"),
-    case("list stamped in ms", "oracle", 0.0, ZERO_POSE, {"obstacles": ObstacleList(100.0, (GOOD,))},
-         "obstacles stamped"),
-]  # fmt: skip
+    case(
+        "list from the future, with obstacles",
+        "oracle",
+        0.0,
+        ZERO_POSE,
+        {"obstacles": ObstacleList(0.5, (GOOD,))},
+        "obstacles stamped",
+    ),
+    case(
+        "list a microsecond ahead",
+        "oracle",
+        0.0,
+        ZERO_POSE,
+        {"obstacles": ObstacleList(1e-6, (GOOD,))},
+        "obstacles stamped",
+    ),
+    case(
+        "list stamped in ms", "oracle", 0.0, ZERO_POSE, {"obstacles": ObstacleList(100.0, (GOOD,))}, "obstacles stamped"
+    ),
+]
 
 
 @pytest.mark.parametrize("perception, t, pose, inputs, message", STEP_REFUSED)
@@ -548,9 +609,13 @@ SEQUENCE_REFUSED = [  # (id, perception, inputs of the steps at t = 0, dt, ..., 
     case("the newest then a late one", "lidar", [NO_SCAN, scan(stamp=0.1), scan(stamp=0.05)], "scan stamped"),
     case("a refusal older than the last", "lidar", [scan(stamp=0.0), LaserScan.refusal(-1.0, "x")], "scan stamped"),
     case("a scan ahead of the second step", "lidar", [NO_SCAN, scan(stamp=0.15)], "scan stamped"),
-    case("a list ahead of the second step", "oracle", [ObstacleList(0.0), ObstacleList(0.15, (GOOD,))],
-         "obstacles stamped"),
-]  # fmt: skip
+    case(
+        "a list ahead of the second step",
+        "oracle",
+        [ObstacleList(0.0), ObstacleList(0.15, (GOOD,))],
+        "obstacles stamped",
+    ),
+]
 
 
 @pytest.mark.parametrize("perception, inputs, message", SEQUENCE_REFUSED)
@@ -566,10 +631,14 @@ REFUSED_THEN_TAKEN = [  # (id, perception, refused step: (late [s], pose, inputs
     case("t off grid", "lidar", (0.05, ZERO_POSE, SCAN0), NO_SCAN),
     case("NaN pose", "oracle", (0.0, [NAN, 0.0, 0.0], SEEN0), ObstacleList(0.0)),
     case("a future scan, then the scan of t", "lidar", (0.0, ZERO_POSE, {"scan": scan(stamp=0.5)}), scan()),
-    case("a future list, then the list of t", "oracle", (0.0, ZERO_POSE, {"obstacles": ObstacleList(0.5)}),
-         ObstacleList(0.0)),
+    case(
+        "a future list, then the list of t",
+        "oracle",
+        (0.0, ZERO_POSE, {"obstacles": ObstacleList(0.5)}),
+        ObstacleList(0.0),
+    ),
     case("the wrong input", "lidar", (0.0, ZERO_POSE, SEEN0), NO_SCAN),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize("perception, refused, taken", REFUSED_THEN_TAKEN)
@@ -741,8 +810,11 @@ SCENARIO_REFUSED = [  # (id, overrides, key named)
     case("velocity_limit zero", ["plant.velocity_limit=0"], "plant.velocity_limit"),
     case("lidar noise above the estimator's", ["lidar.noise_std=0.02"], "lidar.noise_std"),
     case("lidar noise a bit above", ["lidar.noise_std=0.0101"], "lidar.noise_std"),
-    case("lidar noise above the fit's room", ["lidar.noise_std=0.05", "estimator.measurement_std=0.05"],
-         "lidar.noise_std"),
+    case(
+        "lidar noise above the fit's room",
+        ["lidar.noise_std=0.05", "estimator.measurement_std=0.05"],
+        "lidar.noise_std",
+    ),
     case("lidar noise negative", ["lidar.noise_std=-0.01"], "lidar.noise_std"),
     case("lidar noise NaN", ["lidar.noise_std=.nan"], "lidar.noise_std"),
     case("dropout 0.97", ["lidar.dropout_probability=0.97"], "lidar.dropout_probability"),
@@ -764,8 +836,7 @@ SCENARIO_REFUSED = [  # (id, overrides, key named)
     case("min_points 2", ["estimator.min_points=2"], "estimator.min_points"),
     case("measurement_std zero", ["estimator.measurement_std=0.0"], "estimator.measurement_std"),
     case("max_age below a period", ["sensor_health.max_age_s=0.3"], "sensor_health.max_age_s"),
-    case("min_return_fraction above 1", ["sensor_health.min_return_fraction=1.5"],
-         "sensor_health.min_return_fraction"),
+    case("min_return_fraction above 1", ["sensor_health.min_return_fraction=1.5"], "sensor_health.min_return_fraction"),
     case("obstacle radius zero", ["obstacles.0.radius=0"], "obstacles.0.radius"),
     case("obstacle radius negative", ["obstacles.0.radius=-0.15"], "obstacles.0.radius"),
     case("obstacle radius NaN", ["obstacles.0.radius=.nan"], "obstacles.0.radius"),
@@ -795,7 +866,7 @@ SCENARIO_REFUSED = [  # (id, overrides, key named)
     case("no =", ["robot.v_max"], "robot.v_max"),
     case("no key", ["=0.2"], "=0.2"),
     case("value not YAML", ["robot.v_max=["], "robot.v_max"),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize("overrides, key", SCENARIO_REFUSED)
@@ -816,11 +887,17 @@ SCENARIO_ACCEPTED = [  # (id, overrides, (key, value) applied)
     case("dropout 0.5", ["lidar.dropout_probability=0.5"], ("lidar.dropout_probability", 0.5)),
     case("noise equal to the estimator's", ["lidar.noise_std=0.01"], ("lidar.noise_std", 0.01)),
     case("noise zero", ["lidar.noise_std=0.0"], ("lidar.noise_std", 0.0)),
-    case("noisy LiDAR, noisier estimator", ["lidar.noise_std=0.015", "estimator.measurement_std=0.015"],
-         ("lidar.noise_std", 0.015)),
+    case(
+        "noisy LiDAR, noisier estimator",
+        ["lidar.noise_std=0.015", "estimator.measurement_std=0.015"],
+        ("lidar.noise_std", 0.015),
+    ),
     case("noise irrelevant with oracle", ["perception=oracle", "lidar.noise_std=0.05"], ("lidar.noise_std", 0.05)),
-    case("dropout irrelevant with oracle", ["perception=oracle", "lidar.dropout_probability=0.99"],
-         ("lidar.dropout_probability", 0.99)),
+    case(
+        "dropout irrelevant with oracle",
+        ["perception=oracle", "lidar.dropout_probability=0.99"],
+        ("lidar.dropout_probability", 0.99),
+    ),
     case("wheel_lag zero", ["plant.wheel_lag_s=0.0"], ("plant.wheel_lag_s", 0.0)),
     case("wheel_lag at its bound", ["plant.wheel_lag_s=2.0"], ("plant.wheel_lag_s", 2.0)),
     case("command_latency at its bound", ["plant.model=turtlebot3", f"{LATENCY}=1.0"], (LATENCY, 1.0)),
@@ -831,7 +908,7 @@ SCENARIO_ACCEPTED = [  # (id, overrides, (key, value) applied)
     case("horizon 1", ["controller.horizon=1"], ("controller.horizon", 1)),
     case("gamma 1", ["controller.gamma=1.0"], ("controller.gamma", 1.0)),
     case("an int for a float", ["robot.v_max=1"], ("robot.v_max", 1.0)),
-]  # fmt: skip
+]
 
 
 def _value(scenario_, dotted):
@@ -885,7 +962,7 @@ SCENARIO_OBJECT_REFUSED = [  # (id, change to a loaded paper-static, key named)
     case("seed a string", _set("lidar.seed", "abc"), "lidar.seed"),
     case("obstacles None", _set("obstacles", None), "obstacles"),
     case("lidar None", _set("lidar", None), "lidar"),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize("change, key", SCENARIO_OBJECT_REFUSED)
@@ -986,8 +1063,11 @@ OPTIONS_REFUSED = [  # (id, argv, needles)
     case("unknown controller", [*COMPARE, "--controller", "pid"], ["--controller", "pid"]),
     case("empty controller", [*COMPARE, "--controller", ""], ["--controller"]),
     case("unknown perception", [*COMPARE, "--perception", "sonar"], ["--perception"]),
-    case("compare bad --set", [*COMPARE, "--family", "static", "--set", "plant.wheel_lag_s=-1.0"],
-         ["--set", "plant.wheel_lag_s"]),
+    case(
+        "compare bad --set",
+        [*COMPARE, "--family", "static", "--set", "plant.wheel_lag_s=-1.0"],
+        ["--set", "plant.wheel_lag_s"],
+    ),
     case("empty scheduler", [*COMPARE, "--scheduler", ""], ["--scheduler"]),
     case("shape too coarse", [*KERNELS, "--shape", "1", "2", "3"], ["--shape"]),
     case("shape one axis too coarse", [*KERNELS, "--shape", "61", "61", "4"], ["--shape"]),
@@ -998,27 +1078,51 @@ OPTIONS_REFUSED = [  # (id, argv, needles)
     case("shape beyond memory", [*KERNELS, "--shape", "100000", "100000", "1000"], ["--shape", "GiB"]),
     case("kernel rollouts too few", [*KERNELS, "--rollouts", "5"], ["--rollouts"]),
     case("kernels bad --set", [*KERNELS, "--set", "robot.v_max=.nan"], ["--set", "robot.v_max"]),
-    case("missing scenario file", ["simulate", "--scenario", "{tmp}/missing.yaml", "--out", "{tmp}/run"],
-         ["--scenario", "not found"]),
+    case(
+        "missing scenario file",
+        ["simulate", "--scenario", "{tmp}/missing.yaml", "--out", "{tmp}/run"],
+        ["--scenario", "not found"],
+    ),
     case("scenario a folder", ["simulate", "--scenario", "{tmp}/folder.yaml", "--out", "{tmp}/run"], ["--scenario"]),
     case("scenario not text", ["simulate", "--scenario", "{tmp}/binary.yaml", "--out", "{tmp}/run"], ["--scenario"]),
-    case("scenario cut in its goal", ["simulate", "--scenario", "{tmp}/cut-in-the-goal.yaml", "--out", "{tmp}/run"],
-         ["--scenario", "not valid YAML"]),
-    case("scenario cut mid-line", ["simulate", "--scenario", "{tmp}/cut-mid-line.yaml", "--out", "{tmp}/run"],
-         ["--scenario", "not valid YAML"]),
-    case("scenario cut before its goal", ["simulate", "--scenario", "{tmp}/cut-before-goal.yaml", "--out",
-                                          "{tmp}/run"], ["--scenario", "goal"]),
-    case("scenario cut in a comment", ["simulate", "--scenario", "{tmp}/cut-in-a-comment.yaml", "--out",
-                                       "{tmp}/run"], ["--scenario", "goal"]),
+    case(
+        "scenario cut in its goal",
+        ["simulate", "--scenario", "{tmp}/cut-in-the-goal.yaml", "--out", "{tmp}/run"],
+        ["--scenario", "not valid YAML"],
+    ),
+    case(
+        "scenario cut mid-line",
+        ["simulate", "--scenario", "{tmp}/cut-mid-line.yaml", "--out", "{tmp}/run"],
+        ["--scenario", "not valid YAML"],
+    ),
+    case(
+        "scenario cut before its goal",
+        ["simulate", "--scenario", "{tmp}/cut-before-goal.yaml", "--out", "{tmp}/run"],
+        ["--scenario", "goal"],
+    ),
+    case(
+        "scenario cut in a comment",
+        ["simulate", "--scenario", "{tmp}/cut-in-a-comment.yaml", "--out", "{tmp}/run"],
+        ["--scenario", "goal"],
+    ),
     case("scenario empty", ["simulate", "--scenario", "{tmp}/empty.yaml", "--out", "{tmp}/run"], ["--scenario"]),
-    case("scenario only comments", ["simulate", "--scenario", "{tmp}/comments.yaml", "--out", "{tmp}/run"],
-         ["--scenario"]),
+    case(
+        "scenario only comments",
+        ["simulate", "--scenario", "{tmp}/comments.yaml", "--out", "{tmp}/run"],
+        ["--scenario"],
+    ),
     case("scenario a list", ["simulate", "--scenario", "{tmp}/list.yaml", "--out", "{tmp}/run"], ["--scenario"]),
     case("scenario a scalar", ["simulate", "--scenario", "{tmp}/scalar.yaml", "--out", "{tmp}/run"], ["--scenario"]),
-    case("scenario with tabs", ["simulate", "--scenario", "{tmp}/tabs.yaml", "--out", "{tmp}/run"],
-         ["--scenario", "not valid YAML"]),
-    case("scenario unknown key", ["simulate", "--scenario", "{tmp}/unknown.yaml", "--out", "{tmp}/run"],
-         ["--scenario", "colour"]),
+    case(
+        "scenario with tabs",
+        ["simulate", "--scenario", "{tmp}/tabs.yaml", "--out", "{tmp}/run"],
+        ["--scenario", "not valid YAML"],
+    ),
+    case(
+        "scenario unknown key",
+        ["simulate", "--scenario", "{tmp}/unknown.yaml", "--out", "{tmp}/run"],
+        ["--scenario", "colour"],
+    ),
     case("scenario unknown name", ["simulate", "--scenario", "paper-statik", "--out", "{tmp}/run"], ["--scenario"]),
     case("scenario empty name", ["simulate", "--scenario", "", "--out", "{tmp}/run"], ["--scenario"]),
     case("scenario missing", ["simulate", "--out", "{tmp}/run"], ["--scenario"]),
@@ -1036,15 +1140,24 @@ OPTIONS_REFUSED = [  # (id, argv, needles)
     case("replay index negative", ["replay", "{tmp}/counterexamples.json", "--index=-1"], ["--index"]),
     case("fit-plant missing bag", ["fit-plant", "{tmp}/missing.mcap"], ["bag"]),
     case("fit-plant not a bag", ["fit-plant", "{tmp}/bag.mcap"], ["bag"]),
-    case("emulator drop-scans 1.5", ["turtlebot3-emulator", "--scenario", "paper-static", "--drop-scans", "1.5"],
-         ["--drop-scans"]),
-    case("emulator bad --set", ["turtlebot3-emulator", "--scenario", "paper-static", "--set",
-                                "lidar.dropout_probability=1.0"], ["--set", "lidar.dropout_probability"]),
-    case("hil discovery-timeout NaN", ["hil", "--scenario", "paper-static", "--out", "{tmp}/run",
-                                       "--discovery-timeout", "nan"], ["--discovery-timeout"]),
+    case(
+        "emulator drop-scans 1.5",
+        ["turtlebot3-emulator", "--scenario", "paper-static", "--drop-scans", "1.5"],
+        ["--drop-scans"],
+    ),
+    case(
+        "emulator bad --set",
+        ["turtlebot3-emulator", "--scenario", "paper-static", "--set", "lidar.dropout_probability=1.0"],
+        ["--set", "lidar.dropout_probability"],
+    ),
+    case(
+        "hil discovery-timeout NaN",
+        ["hil", "--scenario", "paper-static", "--out", "{tmp}/run", "--discovery-timeout", "nan"],
+        ["--discovery-timeout"],
+    ),
     case("unknown command", ["drive"], ["drake-mpccbf: error:"]),
     case("unknown option", [*SIM, "--speed", "fast"], ["--speed"]),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize("argv, needles", OPTIONS_REFUSED)
@@ -1073,10 +1186,13 @@ def test_good_arguments_pass_the_checks(files, capsys, argv):
     [
         case("bad --set", [*SIM, "--set", "lidar.noise_std=0.05"], "lidar.noise_std"),
         case("bad option", [*VERIFY, "--samples", "0"], "--samples"),
-        case("truncated scenario", ["simulate", "--scenario", "{tmp}/cut-mid-line.yaml", "--out", "{tmp}/run"],
-             "--scenario"),
+        case(
+            "truncated scenario",
+            ["simulate", "--scenario", "{tmp}/cut-mid-line.yaml", "--out", "{tmp}/run"],
+            "--scenario",
+        ),
     ],
-)  # fmt: skip
+)
 def test_the_installed_command_exits_2_with_one_line(files, argv, needle):
     """The real process, as a user runs it: no traceback from anything the checks raise."""
     script = shutil.which("drake-mpccbf", path=str(Path(sys.executable).parent))
@@ -1131,8 +1247,12 @@ def test_missing_or_damaged_kernel_tables_are_one_line(kernel_cache, tmp_path, c
         spec = kernel.spec_for(load_scenario("paper-static", overrides=[SLOW_ROBOT]).robot, 0.1)
         kernel_cache.mkdir(parents=True)
         (kernel_cache / f"{spec.key()}.npz").write_bytes(content())
-    refused(capsys, ["simulate", "--scenario", "paper-static", "--out", str(tmp_path / "run"), "--set", SLOW_ROBOT],
-            "--set", *needles)  # fmt: skip
+    refused(
+        capsys,
+        ["simulate", "--scenario", "paper-static", "--out", str(tmp_path / "run"), "--set", SLOW_ROBOT],
+        "--set",
+        *needles,
+    )
 
 
 @pytest.mark.parametrize("content", [case(p.id, p.values[0]) for p in TABLE_FILES[1:]])

@@ -51,10 +51,17 @@ def test_the_burger_stays_within_the_derived_bound_of_the_prediction(seed, phase
     carried as the policy carries them), in position and heading."""
     scenario = load_scenario(
         "paper-static",
-        overrides=["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097", f"plant.wheel_lag_s={lag}",
-         f"controller.response.lag_s={lag}", f"controller.response.latency_s={latency}",
-         "controller.response.bound_error=true", f"plant.wheel_slip={slip}", "plant.gyro_bias_rad_s=0.005"],
-    )  # fmt: skip
+        overrides=[
+            "plant.model=turtlebot3",
+            "robot.wheel_speed_max=0.2097",
+            f"plant.wheel_lag_s={lag}",
+            f"controller.response.lag_s={lag}",
+            f"controller.response.latency_s={latency}",
+            "controller.response.bound_error=true",
+            f"plant.wheel_slip={slip}",
+            "plant.gyro_bias_rad_s=0.005",
+        ],
+    )
     c, p = scenario.controller, scenario.plant
     model = error_model(p, c.response, scenario.robot, dt=c.dt)
     rng = np.random.default_rng(seed)
@@ -84,8 +91,12 @@ def test_the_bound_is_refused_where_it_does_not_hold():
         ("lag_s", 0.2, "must be the plant's wheel lag"),
         ("latency_s", 0.04, "must be within [0.05, 0.06] s"),
     ):
-        scenario = dc.replace(base, controller=dc.replace(base.controller, response=dc.replace(
-            base.controller.response, bound_error=True, **{key: value})))  # fmt: skip
+        scenario = dc.replace(
+            base,
+            controller=dc.replace(
+                base.controller, response=dc.replace(base.controller.response, bound_error=True, **{key: value})
+            ),
+        )
         with pytest.raises(ScenarioError, match=message.replace("[", r"\[").replace("]", r"\]")):
             error_model(scenario.plant, scenario.controller.response, scenario.robot, dt=scenario.controller.dt)
     boxed = dc.replace(base, robot=RobotLimits())

@@ -8,21 +8,57 @@ from drake_mpccbf.runs.folder import to_strict_json
 from drake_mpccbf.runs.summary import OdometrySummary, PoseError, RunSummary
 
 KEYS = [  # docs/guide/run-folder.md
-    "scenario", "perception", "lidar_fault_injection", "reached", "time_to_goal_s", "final_error",
-    "final_error_norm", "goal_tolerance", "min_h", "min_clearance_m", "min_body_gap_m", "collided",
-    "keep_out_entries_by_own_motion", "moves_toward_obstacle_inside_keep_out", "stop_reason", "fallback_steps",
-    "blind_steps", "blind_reasons", "steps", "max_abs_v", "max_abs_omega", "plant", "commands_outside_wheel_limits",
-    "min_dcbf_margin", "solve_time_ms", "solver", "horizon",
-]  # fmt: skip
+    "scenario",
+    "perception",
+    "lidar_fault_injection",
+    "reached",
+    "time_to_goal_s",
+    "final_error",
+    "final_error_norm",
+    "goal_tolerance",
+    "min_h",
+    "min_clearance_m",
+    "min_body_gap_m",
+    "collided",
+    "keep_out_entries_by_own_motion",
+    "moves_toward_obstacle_inside_keep_out",
+    "stop_reason",
+    "fallback_steps",
+    "blind_steps",
+    "blind_reasons",
+    "steps",
+    "max_abs_v",
+    "max_abs_omega",
+    "plant",
+    "commands_outside_wheel_limits",
+    "min_dcbf_margin",
+    "solve_time_ms",
+    "solver",
+    "horizon",
+]
 ESTIMATOR_KEYS = [
-    "position_rmse_m", "radius_error_m", "velocity_rmse_mps", "samples", "detection_rate", "false_track_scans",
-    "first_detection_s", "time_per_scan_ms",
-]  # fmt: skip
+    "position_rmse_m",
+    "radius_error_m",
+    "velocity_rmse_mps",
+    "samples",
+    "detection_rate",
+    "false_track_scans",
+    "first_detection_s",
+    "time_per_scan_ms",
+]
 SENSOR_KEYS = [
-    "scans_judged", "healthy_scans", "unhealthy_scans", "unverifiable_scans", "unplaced_scans",
-    "last_unplaced_reason", "returned_fraction_median", "range_noise_median_m", "warning", "max_scan_age_s",
+    "scans_judged",
+    "healthy_scans",
+    "unhealthy_scans",
+    "unverifiable_scans",
+    "unplaced_scans",
+    "last_unplaced_reason",
+    "returned_fraction_median",
+    "range_noise_median_m",
+    "warning",
+    "max_scan_age_s",
     "max_estimate_age_s",
-]  # fmt: skip
+]
 DRIFT = OdometrySummary(
     reached=True,
     final_error=PoseError(0.01, 0.02, 0.03),
@@ -99,10 +135,23 @@ def test_a_hil_summary_is_the_run_summary_and_the_link(run_scenario):
     )
     data = hil.to_json()
     link = [
-        "lost", "warm_up_s", "start_acknowledged", "time_s", "final_pose", "min_h_static", "last_blind_reason",
-        "loop_interval_ms", "loop_jitter_ms", "round_trip_ms", "odometry_rejected", "scans_refused",
-        "scans_stamped_by_arrival", "odometry_taken_as_it_came", "zero_commands", "bag",
-    ]  # fmt: skip
+        "lost",
+        "warm_up_s",
+        "start_acknowledged",
+        "time_s",
+        "final_pose",
+        "min_h_static",
+        "last_blind_reason",
+        "loop_interval_ms",
+        "loop_jitter_ms",
+        "round_trip_ms",
+        "odometry_rejected",
+        "scans_refused",
+        "scans_stamped_by_arrival",
+        "odometry_taken_as_it_came",
+        "zero_commands",
+        "bag",
+    ]
     run_keys = [*KEYS[1:], "estimator", "sensor", "beyond_tables_steps"]
     assert list(data) == ["scenario", "domain_id", "stamped", *run_keys, *link]
     assert data["min_h_static"] == run.min_h and data["bag"] == {"path": "run/run.mcap", "messages": {"/cmd_vel": 277}}

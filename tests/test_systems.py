@@ -185,8 +185,9 @@ def test_the_oracle_in_the_odometry_frame_keeps_each_obstacle_where_it_is_relati
         np.testing.assert_allclose(velocity_in_body, body(true.v_WO, np.r_[0.0, 0.0, pose[2]]), atol=1e-12)
         turn_to_body = [np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]]) for a in (odometry[2], pose[2])]
         seen_in_body = turn_to_body[0] @ moved.position_covariance @ turn_to_body[0].T
-        np.testing.assert_allclose(seen_in_body, turn_to_body[1] @ true.position_covariance @ turn_to_body[1].T,
-                                   atol=1e-12)  # fmt: skip
+        np.testing.assert_allclose(
+            seen_in_body, turn_to_body[1] @ true.position_covariance @ turn_to_body[1].T, atol=1e-12
+        )
         assert moved.radius == true.radius
     same = in_odometry_frame(world, pose, pose)
     for true, moved in zip(world.obstacles, same.obstacles, strict=True):

@@ -142,8 +142,10 @@ def test_world_frame_query_rotates_with_the_obstacle(shipped):
 
 def test_between_speeds_the_query_takes_the_smaller_value_and_above_the_top_the_safe_set(shipped):
     z = np.array([[0.7, 0.0, np.pi]])
-    values = {s: pair_values(shipped, z, np.zeros((1, 2)), np.array([[s, 0.0]]), np.array([0.45]))[0][0]
-              for s in (0.3, 0.325, 0.35)}  # fmt: skip
+    values = {
+        s: pair_values(shipped, z, np.zeros((1, 2)), np.array([[s, 0.0]]), np.array([0.45]))[0][0]
+        for s in (0.3, 0.325, 0.35)
+    }
     assert values[0.325] == pytest.approx(min(values[0.3], values[0.35]))
     with pytest.warns(BeyondTablesWarning, match="faster than the kernel tables' top speed"):
         V, _, beyond = pair_values(shipped, z, np.zeros((1, 2)), np.array([[0.9, 0.0]]), np.array([0.45]))
@@ -210,10 +212,9 @@ def test_kernel_class_of_states(shipped):
 def test_kernels_command_builds_caches_and_reports(tmp_path):
     env = dict(os.environ, DRAKE_MPCCBF_CACHE=str(tmp_path / "cache"))
     out = tmp_path / "out"
-    run = _in_a_subprocess(
-        "import sys; from drake_mpccbf.cli import main; sys.exit(main(sys.argv[1:]))",
-        "kernels", "--out", str(out), "--shape", "17", "17", "12", "--rollouts", "60", "--quiet", env=env,
-    )  # fmt: skip
+    cli = "import sys; from drake_mpccbf.cli import main; sys.exit(main(sys.argv[1:]))"
+    argv = ["kernels", "--out", str(out), "--shape", "17", "17", "12", "--rollouts", "60", "--quiet"]
+    run = _in_a_subprocess(cli, *argv, env=env)
     report = json.loads((out / "kernels.json").read_text())
     spec = dc.replace(spec_for(LIMITS, 0.1), shape=(17, 17, 12))
     assert report["key"] == spec.key() and (tmp_path / "cache" / "kernels" / f"{spec.key()}.npz").exists()
@@ -250,8 +251,9 @@ def test_poses_against_obstacles_and_pairs_give_the_same_values(shipped):
     np.testing.assert_array_equal(values.V, V.reshape(7, 4))
     np.testing.assert_array_equal(values.gradient, gradient.reshape(7, 4, 3))
     shared = viability_values(shipped, z, centres[0], velocities, radii)  # centres (M, 2) serve every pose
-    np.testing.assert_array_equal(shared.V, viability_values(shipped, z, np.broadcast_to(centres[0], (7, 4, 2)),
-                                                             velocities, radii).V)  # fmt: skip
+    np.testing.assert_array_equal(
+        shared.V, viability_values(shipped, z, np.broadcast_to(centres[0], (7, 4, 2)), velocities, radii).V
+    )
 
 
 def test_no_obstacle_gives_empty_values(shipped):
@@ -327,8 +329,11 @@ def test_a_damaged_table_file_is_one_clear_error(tmp_path, monkeypatch):
     shipped = (SHIPPED / "383ff0e9cec74ae1.npz").read_bytes()
     flipped = bytearray(shipped)
     flipped[len(shipped) // 2] ^= 0xFF
-    cases = {"truncated": shipped[: len(shipped) // 2], "random": np.random.default_rng(0).bytes(5000),
-             "one byte flipped": bytes(flipped)}  # fmt: skip
+    cases = {
+        "truncated": shipped[: len(shipped) // 2],
+        "random": np.random.default_rng(0).bytes(5000),
+        "one byte flipped": bytes(flipped),
+    }
     for k, (case, content) in enumerate(cases.items()):
         spec = _box_spec(0.15, 2.0 + 0.1 * k)
         path = _cached_table(monkeypatch, tmp_path, spec, content)

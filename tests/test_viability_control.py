@@ -155,8 +155,8 @@ def test_verify_tells_unavoidable_violations_from_the_controllers():
 def test_viability_without_tables_for_the_robot_is_refused_before_any_work(capsys, tmp_path):
     from drake_mpccbf.cli import main
 
-    code = main(["simulate", "--scenario", "paper-static", "--out", str(tmp_path / "run"), "--set",
-                 "controller.barrier=viability", "--set", "controller.dt=0.05"])  # fmt: skip
+    argv = ["simulate", "--scenario", "paper-static", "--out", str(tmp_path / "run")]
+    code = main(argv + ["--set", "controller.barrier=viability", "--set", "controller.dt=0.05"])
     assert code == 2
     error = capsys.readouterr().err
     assert "controller.barrier: viability" in error and "drake-mpccbf kernels" in error

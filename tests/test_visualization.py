@@ -18,9 +18,14 @@ from drake_mpccbf.visualization.replay import replay_frames, write_replay
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_FLAGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-]  # fmt: skip
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 REPLAY_NAMES = ("robot", "footprint", "heading", "obstacles", "keep_out", "prediction", "reference", "lidar")
 RENDER_TIMEOUT_S = 90.0  # a loaded machine renders the first frames late: wait for them, not for a fixed time
 

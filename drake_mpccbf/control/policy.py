@@ -277,9 +277,13 @@ class SafePolicy:
         at ``arrival``."""
         if not last_view.observed:
             return ControllerDiagnostics(
-                time=t, pose=z, command=np.zeros(2), mode=Mode.BLIND, fallback_source=FallbackSource.STAND_STILL,
+                time=t,
+                pose=z,
+                command=np.zeros(2),
+                mode=Mode.BLIND,
+                fallback_source=FallbackSource.STAND_STILL,
                 fallback_reason=reason,
-            )  # fmt: skip
+            )
         config = self.controller
         steps = round(self.sensor_health.blind_escape_s / config.dt)
 
@@ -294,9 +298,15 @@ class SafePolicy:
         )
         h = keep_out_barrier(z[:2], last_view.centres(), safety.radii)
         return ControllerDiagnostics(
-            time=t, pose=z, command=choice.command, mode=Mode.BLIND, dcbf_margin=choice.margin, h=h,
-            fallback_source=choice.source, fallback_reason=reason,
-        )  # fmt: skip
+            time=t,
+            pose=z,
+            command=choice.command,
+            mode=Mode.BLIND,
+            dcbf_margin=choice.margin,
+            h=h,
+            fallback_source=choice.source,
+            fallback_reason=reason,
+        )
 
     def _safety_context(self, arrival: Arrival, obstacles: ObstacleList, radii: np.ndarray) -> SafetyContext:
         """What the step's safety judgements share: ``obstacles`` with keep-out radii ``radii`` (M,) [m], judged

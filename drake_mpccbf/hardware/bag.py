@@ -76,9 +76,12 @@ def write_run_bag(result, path: Path | str) -> Path:
             recorder.write("/odom", odometry_message(reported[k], twist[k], t), log_time_s=t)
             recorder.write("/cmd_vel", twist_message(s["command"][k], False, t), log_time_s=t)
             record = {
-                "time": float(t), "mode": str(s["mode"][k]), "fallback": bool(s["fallback"][k]),
-                "dcbf_margin": float(s["dcbf_margin"][k]), "reason": str(s["reason"][k]),
-            }  # fmt: skip
+                "time": float(t),
+                "mode": str(s["mode"][k]),
+                "fallback": bool(s["fallback"][k]),
+                "dcbf_margin": float(s["dcbf_margin"][k]),
+                "reason": str(s["reason"][k]),
+            }
             recorder.write("/drake_mpccbf/diagnostics", msg.String(to_strict_json(record)), log_time_s=t)
         arrivals = s.get("scan_arrival_s", s.get("scan_stamp", []))
         plant = result.scenario.plant

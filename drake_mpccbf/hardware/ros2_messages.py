@@ -160,15 +160,24 @@ _DEPENDENCIES = {
     "std_msgs/Header": ["builtin_interfaces/Time"],
     "geometry_msgs/Twist": ["geometry_msgs/Vector3"],
     "geometry_msgs/TwistStamped": [
-        "std_msgs/Header", "builtin_interfaces/Time", "geometry_msgs/Twist", "geometry_msgs/Vector3",
+        "std_msgs/Header",
+        "builtin_interfaces/Time",
+        "geometry_msgs/Twist",
+        "geometry_msgs/Vector3",
     ],
     "nav_msgs/Odometry": [
-        "std_msgs/Header", "builtin_interfaces/Time", "geometry_msgs/PoseWithCovariance", "geometry_msgs/Pose",
-        "geometry_msgs/Point", "geometry_msgs/Quaternion", "geometry_msgs/TwistWithCovariance",
-        "geometry_msgs/Twist", "geometry_msgs/Vector3",
+        "std_msgs/Header",
+        "builtin_interfaces/Time",
+        "geometry_msgs/PoseWithCovariance",
+        "geometry_msgs/Pose",
+        "geometry_msgs/Point",
+        "geometry_msgs/Quaternion",
+        "geometry_msgs/TwistWithCovariance",
+        "geometry_msgs/Twist",
+        "geometry_msgs/Vector3",
     ],
     "sensor_msgs/LaserScan": ["std_msgs/Header", "builtin_interfaces/Time"],
-}  # fmt: skip
+}
 
 
 def msg_definition(datatype: str) -> str:

@@ -122,10 +122,15 @@ class MpcCbfSqpProblem:
         )
         cols = np.concatenate(
             [
-                pin_cols, dyn_cols, np.tile(dcbf_cols.ravel(), M), box_cols, np.tile(v_cols.ravel(), slots_on_V),
-                wheel_cols, lag_cols,
+                pin_cols,
+                dyn_cols,
+                np.tile(dcbf_cols.ravel(), M),
+                box_cols,
+                np.tile(v_cols.ravel(), slots_on_V),
+                wheel_cols,
+                lag_cols,
             ]
-        )  # fmt: skip
+        )
         row_count = first_lag_row + (2 * (N + 1) if self._lag > 0 else 0)
         self._A = _FixedPattern(rows, cols, shape=(row_count, n))
         self._a_values = np.ones(len(rows))
@@ -156,7 +161,7 @@ class MpcCbfSqpProblem:
                 np.tile(controller.input_weights, N),
                 np.zeros(velocities),
             ]
-        )  # fmt: skip; S has no cost
+        )  # S has no cost
         # P, upper triangle: the diagonal, and the pairs of each stage's block, where the dynamics' curvature
         # couples (theta_k, v_k), or with a lag (theta_k, v_k, s_v,k).
         block = [z_index[:-1, 2], u_index[:, 0]] + ([self._s_index[:-1, 0]] if self._lag > 0 else [])
@@ -351,14 +356,11 @@ class MpcCbfSqpProblem:
         def on_inputs(column: np.ndarray) -> list[np.ndarray]:  # dz/dm -> the entries on u_k [and s_k]
             return [-(1.0 - b) * column] + ([-b * column] if lagged else [])
 
-        self._a_values[self._dyn_entries] = np.concatenate(
-            [
-                ones, -A[:, 0, [0]], -A[:, 0, [2]], *on_inputs(B[:, 0, [0]]),
-                ones, -A[:, 1, [1]], -A[:, 1, [2]], *on_inputs(B[:, 1, [0]]),
-                ones, -A[:, 2, [2]], *on_inputs(B[:, 2, [1]]),
-            ],
-            axis=1,
-        ).ravel()  # fmt: skip
+        # Each step's x, y and theta rows, in ``_dynamics_pattern``'s order.
+        x_row = [ones, -A[:, 0, [0]], -A[:, 0, [2]], *on_inputs(B[:, 0, [0]])]
+        y_row = [ones, -A[:, 1, [1]], -A[:, 1, [2]], *on_inputs(B[:, 1, [0]])]
+        theta_row = [ones, -A[:, 2, [2]], *on_inputs(B[:, 2, [1]])]
+        self._a_values[self._dyn_entries] = np.concatenate(x_row + y_row + theta_row, axis=1).ravel()
         offset = unicycle_step(z, m, dt) - np.einsum("kij,kj->ki", A, z) - np.einsum("kij,kj->ki", B, m)
         self._lower[self._dynamics_rows] = self._upper[self._dynamics_rows] = offset.ravel()
 

@@ -260,31 +260,43 @@ def error_model(plant: PlantConfig, response: ResponseConfig, limits: RobotLimit
     """
     if plant.model != "turtlebot3":
         if response.latency_s or response.lag_s:
-            raise ScenarioError("'controller.response': the ideal plant answers at once; a latency or lag it "
-                                "does not have is a model error the bound does not cover")  # fmt: skip
+            raise ScenarioError(
+                "'controller.response': the ideal plant answers at once; a latency or lag it "
+                "does not have is a model error the bound does not cover"
+            )
         return None
     if abs(response.lag_s - plant.wheel_lag_s) > 1e-12:
-        raise ScenarioError(f"'controller.response.lag_s' must be the plant's wheel lag ({plant.wheel_lag_s} s) "
-                            f"for controller.response.bound_error, got {response.lag_s}")  # fmt: skip
+        raise ScenarioError(
+            f"'controller.response.lag_s' must be the plant's wheel lag ({plant.wheel_lag_s} s) "
+            f"for controller.response.bound_error, got {response.lag_s}"
+        )
     gap = (FIRMWARE_PERIOD_TICKS - 1) * PLANT_TICK_S  # a command waits at most this for the firmware's loop
     earliest, latest = plant.command_latency_s, plant.command_latency_s + gap
     if not earliest - 1e-12 <= response.latency_s <= latest + 1e-12:
-        raise ScenarioError(f"'controller.response.latency_s' must be within [{earliest:g}, {latest:g}] s (the "
-                            f"plant's latency to it plus the firmware's loop) for controller.response.bound_error, "
-                            f"got {response.latency_s}")  # fmt: skip
+        raise ScenarioError(
+            f"'controller.response.latency_s' must be within [{earliest:g}, {latest:g}] s (the "
+            f"plant's latency to it plus the firmware's loop) for controller.response.bound_error, "
+            f"got {response.latency_s}"
+        )
     wheel_limit = wheel_limit_speed(plant)
     if limits.wheel_speed_max > wheel_limit + 1e-12:
-        raise ScenarioError(f"'robot.wheel_speed_max' must be at most the motors' {wheel_limit:.4f} m/s for "
-                            f"controller.response.bound_error: a refused command is no small error; got "
-                            f"{limits.wheel_speed_max}")  # fmt: skip
+        raise ScenarioError(
+            f"'robot.wheel_speed_max' must be at most the motors' {wheel_limit:.4f} m/s for "
+            f"controller.response.bound_error: a refused command is no small error; got "
+            f"{limits.wheel_speed_max}"
+        )
     if abs(limits.wheel_separation - WHEEL_SEPARATION_M) > 1e-12:
-        raise ScenarioError(f"'robot.wheel_separation' must be the Burger's {WHEEL_SEPARATION_M} m for "
-                            f"controller.response.bound_error, got {limits.wheel_separation}")  # fmt: skip
+        raise ScenarioError(
+            f"'robot.wheel_separation' must be the Burger's {WHEEL_SEPARATION_M} m for "
+            f"controller.response.bound_error, got {limits.wheel_separation}"
+        )
     outside = ~within_wheel_limits(limits.input_vertices(), plant)
     if outside.any():
-        raise ScenarioError(f"'robot': the input set's corner {limits.input_vertices()[outside][0].tolist()} is "
-                            "clamped or refused by this plant's firmware or motors: controller.response."
-                            "bound_error needs every command to reach the wheels")  # fmt: skip
+        raise ScenarioError(
+            f"'robot': the input set's corner {limits.input_vertices()[outside][0].tolist()} is "
+            "clamped or refused by this plant's firmware or motors: controller.response."
+            "bound_error needs every command to reach the wheels"
+        )
     lag, tick = response.lag_s, PLANT_TICK_S
     v_max, omega_max = np.abs(limits.input_vertices()).max(axis=0)
     unit = 1.0 / UNITS_PER_M_S

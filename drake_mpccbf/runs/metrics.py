@@ -88,8 +88,10 @@ def path_deviation(t: np.ndarray, xy: np.ndarray, t_reference: np.ndarray, xy_re
     ascending. Raises ValueError for a time outside the reference's span."""
     t, t_reference = np.asarray(t, dtype=float), np.asarray(t_reference, dtype=float)
     if len(t) and (t.min() < t_reference[0] - 1e-9 or t.max() > t_reference[-1] + 1e-9):
-        raise ValueError(f"times [{t.min():.3f}, {t.max():.3f}] s leave the reference's "
-                         f"[{t_reference[0]:.3f}, {t_reference[-1]:.3f}] s")  # fmt: skip
+        raise ValueError(
+            f"times [{t.min():.3f}, {t.max():.3f}] s leave the reference's "
+            f"[{t_reference[0]:.3f}, {t_reference[-1]:.3f}] s"
+        )
     reference = np.stack([np.interp(t, t_reference, np.asarray(xy_reference)[:, i]) for i in range(2)], axis=-1)
     return np.linalg.norm(np.asarray(xy, dtype=float)[:, :2] - reference, axis=-1)
 

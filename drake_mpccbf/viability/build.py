@@ -135,16 +135,33 @@ def build_settings(*, fine_speeds: tuple[float, ...] = FINE_SPEEDS, rollouts: in
     except metadata.PackageNotFoundError:
         version = None
     return {
-        "solver": {"hj_reachability": version, "accuracy": ACCURACY, "postprocessor": "backwards_reachable_tube",
-                   "initial_value": "||p||", "step_s": STEP_S, "tolerance_m": TOLERANCE,
-                   "max_horizon_s": MAX_HORIZON_S},
-        "interpolation_error": {"fine_factor": FINE_FACTOR, "speeds": list(fine_speeds), "samples": EPS_SAMPLES,
-                                "seed": EPS_SEED, "distance_m": list(EPS_DISTANCE)},
-        "discrete_margin": {"rollouts": rollouts, "duration_s": ROLLOUT_S, "seed": ROLLOUT_SEED,
-                            "margin_ladder_m": list(MARGIN_LADDER), "radii_m": list(RADII),
-                            "distance_m": list(ROLLOUT_DISTANCE), "input_grid": list(INPUT_GRID)},
+        "solver": {
+            "hj_reachability": version,
+            "accuracy": ACCURACY,
+            "postprocessor": "backwards_reachable_tube",
+            "initial_value": "||p||",
+            "step_s": STEP_S,
+            "tolerance_m": TOLERANCE,
+            "max_horizon_s": MAX_HORIZON_S,
+        },
+        "interpolation_error": {
+            "fine_factor": FINE_FACTOR,
+            "speeds": list(fine_speeds),
+            "samples": EPS_SAMPLES,
+            "seed": EPS_SEED,
+            "distance_m": list(EPS_DISTANCE),
+        },
+        "discrete_margin": {
+            "rollouts": rollouts,
+            "duration_s": ROLLOUT_S,
+            "seed": ROLLOUT_SEED,
+            "margin_ladder_m": list(MARGIN_LADDER),
+            "radii_m": list(RADII),
+            "distance_m": list(ROLLOUT_DISTANCE),
+            "input_grid": list(INPUT_GRID),
+        },
         "quantum_m": W_RESOLUTION,
-    }  # fmt: skip
+    }
 
 
 def fine_shape(shape: tuple[int, int, int]) -> tuple[int, int, int]:

@@ -118,15 +118,24 @@ class KernelTables:
         path = Path(path)
         top = float(np.max(self.W, initial=0.0))
         if not top <= np.iinfo(np.uint16).max * W_RESOLUTION:
-            raise ValueError(f"W must be finite and at most {np.iinfo(np.uint16).max * W_RESOLUTION:.4f} m to be "
-                             f"stored; its largest value is {top} m (a smaller box)")  # fmt: skip
+            raise ValueError(
+                f"W must be finite and at most {np.iinfo(np.uint16).max * W_RESOLUTION:.4f} m to be "
+                f"stored; its largest value is {top} m (a smaller box)"
+            )
         entries = {
-            "format": FILE_FORMAT, "table_version": TABLE_VERSION, "spec": json.dumps(dc.asdict(self.spec)),
-            "build": json.dumps(self.build, sort_keys=True), "x": self.x, "y": self.y, "theta": self.theta,
-            "W": np.round(np.clip(self.W, 0.0, None) / W_RESOLUTION).astype(np.uint16), "residual": self.residual,
-            "horizon_s": self.horizon_s, "interpolation_error": float(self.interpolation_error),
+            "format": FILE_FORMAT,
+            "table_version": TABLE_VERSION,
+            "spec": json.dumps(dc.asdict(self.spec)),
+            "build": json.dumps(self.build, sort_keys=True),
+            "x": self.x,
+            "y": self.y,
+            "theta": self.theta,
+            "W": np.round(np.clip(self.W, 0.0, None) / W_RESOLUTION).astype(np.uint16),
+            "residual": self.residual,
+            "horizon_s": self.horizon_s,
+            "interpolation_error": float(self.interpolation_error),
             "discrete_margin": float(self.discrete_margin),
-        }  # fmt: skip
+        }
         entries = {name: np.asarray(value) for name, value in entries.items()}
         entries["sha256"] = np.asarray(_checksum(entries))
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -315,14 +324,28 @@ def _checked(path: Path, stored: Mapping[str, np.ndarray]) -> tuple[KernelSpec, 
         raise _invalid(path, f"table version {stored['table_version']}, this drake_mpccbf needs {TABLE_VERSION}")
     raw, build = json.loads(str(stored["spec"])), json.loads(str(stored["build"]))
     spec = KernelSpec(
-        input_vertices=tuple(tuple(float(a) for a in v) for v in raw["input_vertices"]), dt=float(raw["dt"]),
-        speeds=tuple(float(s) for s in raw["speeds"]), box=float(raw["box"]), shape=tuple(int(n) for n in raw["shape"]),
-    )  # fmt: skip
+        input_vertices=tuple(tuple(float(a) for a in v) for v in raw["input_vertices"]),
+        dt=float(raw["dt"]),
+        speeds=tuple(float(s) for s in raw["speeds"]),
+        box=float(raw["box"]),
+        shape=tuple(int(n) for n in raw["shape"]),
+    )
     S, (nx, ny, nt) = len(spec.speeds), spec.shape
-    expected = {"x": (nx,), "y": (ny,), "theta": (nt,), "W": (S, nx, ny, nt), "residual": (S,), "horizon_s": (S,),
-                "interpolation_error": (), "discrete_margin": ()}  # fmt: skip
-    wrong = [f"{name} {stored[name].shape} (its spec: {shape})" for name, shape in expected.items()
-             if stored[name].shape != shape]  # fmt: skip
+    expected = {
+        "x": (nx,),
+        "y": (ny,),
+        "theta": (nt,),
+        "W": (S, nx, ny, nt),
+        "residual": (S,),
+        "horizon_s": (S,),
+        "interpolation_error": (),
+        "discrete_margin": (),
+    }
+    wrong = [
+        f"{name} {stored[name].shape} (its spec: {shape})"
+        for name, shape in expected.items()
+        if stored[name].shape != shape
+    ]
     if wrong or stored["W"].dtype != np.uint16:
         raise _invalid(path, f"its arrays do not fit its spec: {', '.join(wrong) or 'W is not uint16'}")
     return spec, build
@@ -357,8 +380,9 @@ def viability_values(
     radii = _plain(np.broadcast_to(radii, (M,)))
     centres = centres.reshape(1, M, 2) if centres.ndim <= 2 else centres  # (M, 2): shared by every pose
     if centres.ndim != 3 or centres.shape[0] not in (1, K) or centres.shape[1:] != (M, 2):
-        raise ValueError(f"centres must be (M, 2) or (K, M, 2) for K = {K} poses, M = {M} obstacles; got "
-                         f"{np.shape(centres)}")  # fmt: skip
+        raise ValueError(
+            f"centres must be (M, 2) or (K, M, 2) for K = {K} poses, M = {M} obstacles; got {np.shape(centres)}"
+        )
     V, gradient, beyond = _values(tables, z, centres, velocities, radii.reshape(1, M))
     return ViabilityValues(V, gradient, beyond.any(axis=0), tables.inside_margin)
 
