@@ -290,10 +290,11 @@ def _run_loop(scenario, adapter, recorder, *, writers, options, interrupted, out
     pose, scan = adapter.GetOutputPort("pose"), adapter.GetOutputPort("scan")
     field = builder.AddNamedSystem("scenario_obstacles", ObstacleField(scenario.obstacles))
     oracle = scenario.perception == "oracle"
+    # A real LDS-02 sweeps whatever the scenario's plant: its scans are undistorted with /odom's every pose.
+    obstacles = field.GetOutputPort("obstacles_W")
     _, controller, estimator, seen = add_autonomy(
-        builder, scenario, pose, None if oracle else scan, field.GetOutputPort("obstacles_W"),
-        pose_period=ODOM_PERIOD_S,  # a real LDS-02 sweeps whatever the scenario's plant: /odom's every pose
-    )  # fmt: skip
+        builder, scenario, pose, None if oracle else scan, obstacles, pose_period=ODOM_PERIOD_S
+    )
     builder.Connect(controller.GetOutputPort("command"), adapter.GetInputPort("command"))
     builder.Connect(controller.GetOutputPort("diagnostics"), adapter.GetInputPort("diagnostics"))
     if options.meshcat is not None:  # the obstacles drawn as "true" are where the scenario says
