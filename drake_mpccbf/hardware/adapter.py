@@ -41,6 +41,7 @@ from pydrake.systems.framework import BasicVector, Context, EventStatus, LeafSys
 from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.controller_values import ControllerDiagnostics, Mode
 from drake_mpccbf.hardware import ros2_messages as msg
+from drake_mpccbf.hardware.bag import BagRecorder
 from drake_mpccbf.hardware.dds import RELIABLE, SENSOR_DATA, Latest, Ros2Participant, acknowledged
 from drake_mpccbf.hardware.ros2_conversions import pose_of, quantise_command, scan_of, twist_message
 from drake_mpccbf.port_values import LaserScan
@@ -61,11 +62,11 @@ class TurtleBot3Adapter(LeafSystem):
         *,
         stamped: bool = False,
         stale_after_s: float = STALE_AFTER_S,
-        recorder=None,
+        recorder: BagRecorder | None = None,
     ):
         super().__init__()
         self._scenario, self._stamped, self._stale_after = scenario, stamped, stale_after_s
-        self._recorder = recorder  # bag.BagRecorder or None
+        self._recorder = recorder
         self.odometry, self.scans = Latest(), Latest()  # odometry holds the decoded pose (3,)
         self._motion: tuple[np.ndarray, np.ndarray, float] | None = None  # the latest pose, its twist and stamp
         self.rejected_odometry = 0

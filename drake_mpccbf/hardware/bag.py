@@ -5,12 +5,16 @@ from __future__ import annotations
 import os
 import threading
 import time
+import typing
 from pathlib import Path
 
 import numpy as np
 from mcap_ros2.writer import Writer
 
 from drake_mpccbf.hardware.ros2_messages import msg_definition
+
+if typing.TYPE_CHECKING:
+    from drake_mpccbf.runs.result import RunResult
 
 TOPICS = {
     "/cmd_vel": "geometry_msgs/msg/Twist",
@@ -42,7 +46,7 @@ class BagRecorder:
         self.counts = dict.fromkeys(topics, 0)
         self._closed = False
 
-    def write(self, topic: str, message, *, log_time_s: float | None = None) -> None:
+    def write(self, topic: str, message: object, *, log_time_s: float | None = None) -> None:
         """Record ``message``, logged now (or at ``log_time_s`` [s], e.g. simulated time)."""
         log_time = time.time_ns() if log_time_s is None else int(round(log_time_s * 1e9))
         with self._lock:
@@ -59,7 +63,7 @@ class BagRecorder:
                 self._file.close()
 
 
-def write_run_bag(result, path: Path | str) -> Path:
+def write_run_bag(result: RunResult, path: Path | str) -> Path:
     """The bag of a simulated run (``RunResult``), on the simulation's clock: /cmd_vel, /odom at every
     controller sample (the odometry, and the turtlebot3 plant's wheel speeds as its twist), /scan per sweep (with
     the LiDAR); what a HIL run would have recorded."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+from collections.abc import Callable
 from importlib import resources
 
 from cyclonedds.core import Listener
@@ -62,7 +63,7 @@ class Latest:
         self._lock = threading.Lock()
         self._sample, self._arrival, self.count = None, float("-inf"), 0
 
-    def put(self, sample) -> None:
+    def put(self, sample: object) -> None:
         with self._lock:
             self._sample, self._arrival = sample, time.monotonic()
             self.count += 1
@@ -73,7 +74,7 @@ class Latest:
             return self._sample, time.monotonic() - self._arrival
 
 
-def acknowledged(writer, timeout_s: float) -> bool | None:
+def acknowledged(writer: DataWriter, timeout_s: float) -> bool | None:
     """Whether every matched reliable reader acknowledged what ``writer`` wrote, waiting up to ``timeout_s``; None
     where the transport cannot tell (rclpy's). A reader that went away mid-wait is a timeout, not an error."""
     if not hasattr(writer, "wait_for_acks"):
@@ -109,11 +110,13 @@ class Ros2Participant:
         self._entities.clear()
         self.participant.__del__()
 
-    def writer(self, ros_topic: str, message_type, qos: Qos) -> DataWriter:
+    def writer(self, ros_topic: str, message_type: type, qos: Qos) -> DataWriter:
         topic = self._keep(Topic(self.participant, topic_name(ros_topic), message_type))
         return self._keep(DataWriter(self.participant, topic, qos=qos))
 
-    def reader(self, ros_topic: str, message_type, qos: Qos, *, on_sample=None) -> DataReader:
+    def reader(
+        self, ros_topic: str, message_type: type, qos: Qos, *, on_sample: Callable[[object], None] | None = None
+    ) -> DataReader:
         """A reader; ``on_sample(sample)`` is called from Cyclone's thread for every valid sample."""
         topic = self._keep(Topic(self.participant, topic_name(ros_topic), message_type))
         listener = None

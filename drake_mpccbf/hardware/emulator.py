@@ -79,7 +79,7 @@ class TurtleBot3Emulator:
         self._rng = np.random.default_rng(scenario.lidar.seed)
         self._stop = False
 
-    def stop(self, *_) -> None:
+    def stop(self, *_: object) -> None:  # also a signal handler: (signal number, frame)
         self._stop = True
 
     def run(self, *, duration_s: float = float("inf")) -> None:

@@ -10,17 +10,22 @@ from __future__ import annotations
 import dataclasses as dc
 import importlib
 import threading
+import typing
+from collections.abc import Callable
 
 from drake_mpccbf.hardware.dds import RELIABLE, domain_id
 
+if typing.TYPE_CHECKING:
+    from cyclonedds.qos import Qos
 
-def ros_class(message_type) -> type:
+
+def ros_class(message_type: type) -> type:
     """The rclpy message class of a wire dataclass: ``geometry_msgs::msg::dds_::Twist_`` -> geometry_msgs.msg.Twist."""
     package, _, _, name = message_type.__idl_typename__.split("::")
     return getattr(importlib.import_module(f"{package}.msg"), name.rstrip("_"))
 
 
-def to_ros(value, *, ros_type: type | None = None):
+def to_ros(value: object, *, ros_type: type | None = None) -> object:
     """A wire dataclass as an rclpy message (recursively); other values unchanged (sequences as lists)."""
     if not dc.is_dataclass(value):
         return list(value) if isinstance(value, tuple | list) else value
@@ -31,7 +36,7 @@ def to_ros(value, *, ros_type: type | None = None):
     return message
 
 
-def from_ros(message, message_type):
+def from_ros(message: object, message_type: type) -> object:
     """An rclpy message as the wire dataclass ``message_type`` (recursively)."""
     values = {}
     for f in dc.fields(message_type):
@@ -73,11 +78,13 @@ class RclpyParticipant:
             self._node.destroy_node()
             self._node = None
 
-    def writer(self, ros_topic: str, message_type, qos):
+    def writer(self, ros_topic: str, message_type: type, qos: Qos) -> _Writer:
         publisher = self._node.create_publisher(ros_class(message_type), ros_topic, _ros_qos(qos))
         return _Writer(publisher)
 
-    def reader(self, ros_topic: str, message_type, qos, *, on_sample=None):
+    def reader(
+        self, ros_topic: str, message_type: type, qos: Qos, *, on_sample: Callable[[object], None] | None = None
+    ) -> object:
         def callback(message):
             if on_sample is not None:
                 on_sample(from_ros(message, message_type))

@@ -26,7 +26,9 @@ def quantise_command(u: np.ndarray, limits: RobotLimits) -> np.ndarray:
     return np.where(short, np.nextafter(sent, np.where(steps < 0, -np.inf, np.inf)), sent)
 
 
-def twist_message(u: np.ndarray, stamped: bool, t: float, *, frame_id: str = "base_link"):
+def twist_message(
+    u: np.ndarray, stamped: bool, t: float, *, frame_id: str = "base_link"
+) -> msg.Twist | msg.TwistStamped:
     """A geometry_msgs/Twist (Humble) or TwistStamped (Jazzy) of [v, omega]."""
     twist = msg.Twist(linear=msg.Vector3(float(u[0]), 0.0, 0.0), angular=msg.Vector3(0.0, 0.0, float(u[1])))
     if stamped:
@@ -34,7 +36,7 @@ def twist_message(u: np.ndarray, stamped: bool, t: float, *, frame_id: str = "ba
     return twist
 
 
-def command_of(message) -> np.ndarray:
+def command_of(message: msg.Twist | msg.TwistStamped) -> np.ndarray:
     """[v, omega] (2,) of a Twist or TwistStamped."""
     twist = message.twist if isinstance(message, msg.TwistStamped) else message
     return np.array([twist.linear.x, twist.angular.z])

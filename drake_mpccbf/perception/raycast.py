@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+
+from drake_mpccbf.config.schema import WallConfig
 
 
 def ray_circle_distances(
@@ -41,7 +45,7 @@ def ray_segment_distances(
     return np.where(hit, distance, np.inf).min(axis=1, initial=np.inf)
 
 
-def wall_segments(walls) -> tuple[np.ndarray, np.ndarray]:
+def wall_segments(walls: Sequence[WallConfig]) -> tuple[np.ndarray, np.ndarray]:
     """Segment end points (S, 2), (S, 2) of ``WallConfig`` polylines."""
     starts, ends = [], []
     for wall in walls:

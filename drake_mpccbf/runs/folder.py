@@ -116,7 +116,7 @@ def _reason(error: BaseException) -> str:
     return str(error)
 
 
-def strict(data):
+def strict(data: object) -> object:
     """``data`` with every non-finite float (Python or numpy, also inside arrays, lists and dicts) as None and
     numpy scalars and arrays as Python numbers and lists."""
     if isinstance(data, dict):
@@ -135,12 +135,12 @@ def strict(data):
     return data
 
 
-def to_strict_json(data, *, indent: int | None = None) -> str:
+def to_strict_json(data: object, *, indent: int | None = None) -> str:
     """JSON text of ``data`` without NaN or Infinity (they become null); see ``strict``."""
     return json.dumps(strict(data), indent=indent, allow_nan=False)
 
 
-def write_json(path: str | os.PathLike, data, *, indent: int | None = 2) -> Path:
+def write_json(path: str | os.PathLike, data: object, *, indent: int | None = 2) -> Path:
     """Write ``data`` as strict JSON (see ``to_strict_json``) and a newline to ``path``."""
     target = Path(path)
     target.write_text(to_strict_json(data, indent=indent) + "\n")

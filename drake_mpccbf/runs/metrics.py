@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 from drake_mpccbf.barriers import clearance, keep_out_barrier
@@ -64,7 +66,7 @@ def own_motion_violations(pose: np.ndarray, obstacles_true: np.ndarray, *, toler
     return int(entries.sum()), int(((h0 < 0) & toward).any(axis=1).sum())
 
 
-def reason_counts(reasons) -> dict[str, int]:
+def reason_counts(reasons: Iterable[str]) -> dict[str, int]:
     """How many samples each kind of reason covers: a reason's kind is its text before the first colon."""
     kinds, counts = np.unique([str(reason).split(":")[0] for reason in reasons], return_counts=True)
     return {str(kind): int(count) for kind, count in zip(kinds, counts, strict=True)}

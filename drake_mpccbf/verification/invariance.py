@@ -54,6 +54,7 @@ from drake_mpccbf.control.policy import keep_out_radii, make_policy
 from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.controller_values import ControllerMemory, Mode
 from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.robot import plant
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.model import CommandResponse, decay, mean_weight
@@ -69,7 +70,7 @@ from drake_mpccbf.verification.invariance_report import (
     RolloutsByKernel,
     ViolationsByCause,
 )
-from drake_mpccbf.viability.kernel import find_tables, input_grid, spec_for, viability_values
+from drake_mpccbf.viability.kernel import KernelTables, find_tables, input_grid, spec_for, viability_values
 
 TOLERANCE = 1e-6  # [m^2] on the one-step condition (solver tolerance)
 COUNTEREXAMPLES_KEPT = 10
@@ -159,7 +160,9 @@ def known_history(scenario: Scenario, hidden: np.ndarray) -> ControllerMemory:
     return ControllerMemory(command=previous, arrival_velocity=arrived)
 
 
-def plant_one_step(scenario: Scenario, z: np.ndarray, hidden: np.ndarray | None, command: np.ndarray):
+def plant_one_step(
+    scenario: Scenario, z: np.ndarray, hidden: np.ndarray | None, command: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The true pose (3,) when ``command`` (2,), sent at t = 0 from pose z (3,), takes over by the controller's
     model (``controller.response.latency_s`` later), the true pose (3,) one dt after that, and the robot's true
     body velocity [v, omega] (2,) at the first: the span over which the controller promises (19).
@@ -292,7 +295,9 @@ def viability_step_feasible(truth: SafetyContext, z: np.ndarray) -> bool:
     return bool(np.any(np.all(meets, axis=1)))
 
 
-def kernel_class(tables, z: np.ndarray, obstacles, radii: np.ndarray) -> tuple[str, np.ndarray]:
+def kernel_class(
+    tables: KernelTables, z: np.ndarray, obstacles: ObstacleList, radii: np.ndarray
+) -> tuple[str, np.ndarray]:
     """Where pose z (3,) lies against the kernels of ``obstacles`` (min over them), and V (M,) [m].
 
     Undecided, with V NaN, where no tables were built for the robot's limits and dt (``tables`` None)."""
@@ -688,7 +693,7 @@ def read_counterexamples(path: Path | str) -> list[dict]:
     return entries
 
 
-def check_counterexample(counterexample, *, where: str = "counterexample") -> None:
+def check_counterexample(counterexample: object, *, where: str = "counterexample") -> None:
     """Raise CounterexampleError unless ``counterexample`` has what ``replay`` needs: ``scenario`` (a name or
     path), ``overrides`` (a list of strings) and ``state`` ([x, y, theta], finite numbers)."""
     if not isinstance(counterexample, dict):

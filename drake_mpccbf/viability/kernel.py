@@ -31,6 +31,7 @@ import hashlib
 import json
 import math
 import os
+import typing
 import warnings
 import zipfile
 from collections.abc import Mapping
@@ -39,6 +40,10 @@ from pathlib import Path
 import numpy as np
 
 from drake_mpccbf import cache
+
+if typing.TYPE_CHECKING:
+    from drake_mpccbf.config.schema import ControllerConfig
+    from drake_mpccbf.robot.limits import RobotLimits
 
 TABLE_VERSION = 1  # bump when the meaning of a table changes: old files are then rebuilt, never reused
 FILE_FORMAT = 2  # a table file's layout: its spec, build settings and the sha256 of both and of its arrays
@@ -218,12 +223,12 @@ def input_grid(spec: KernelSpec, *, count: tuple[int, int] = INPUT_GRID) -> np.n
     return np.vstack([vertices, grid[inside]])
 
 
-def spec_for(limits, dt: float) -> KernelSpec:
+def spec_for(limits: RobotLimits, dt: float) -> KernelSpec:
     """The spec of the tables for a robot's ``RobotLimits`` (its input polygon) and sample period dt [s]."""
     return KernelSpec(input_vertices=tuple(tuple(vertex) for vertex in limits.input_vertices().tolist()), dt=dt)
 
 
-def barrier_tables(controller, limits) -> KernelTables | None:
+def barrier_tables(controller: ControllerConfig, limits: RobotLimits) -> KernelTables | None:
     """The tables a controller's barrier needs: ``load_tables`` for ``controller.barrier: viability`` (its
     ``ControllerConfig``, the robot's ``RobotLimits``), None for the distance barrier."""
     return load_tables(spec_for(limits, controller.dt)) if controller.barrier == "viability" else None

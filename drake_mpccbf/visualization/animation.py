@@ -6,6 +6,7 @@ only the moving artists (blitting), about 10x faster than redrawing the figure.
 
 from __future__ import annotations
 
+import typing
 from pathlib import Path
 
 import matplotlib
@@ -19,11 +20,14 @@ from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M  # noqa: E402
 from drake_mpccbf.visualization.replay import replay_frames  # noqa: E402
 from drake_mpccbf.visualization.scene import SceneFrame  # noqa: E402
 
+if typing.TYPE_CHECKING:
+    from drake_mpccbf.runs.result import RunResult
+
 PLAYBACK_FPS = 10
 SIM_SECONDS_PER_FRAME = 0.4  # 4x real time at PLAYBACK_FPS
 
 
-def write_animation(result, path: Path | str, *, frames: list[SceneFrame] | None = None) -> Path:
+def write_animation(result: RunResult, path: Path | str, *, frames: list[SceneFrame] | None = None) -> Path:
     """Write the GIF of a ``RunResult`` to ``path``: robot, obstacles, keep-out, prediction, LiDAR, estimates.
 
     ``frames``: its ``replay_frames``, if already made.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import typing
 from pathlib import Path
 
 import matplotlib
@@ -13,10 +14,13 @@ import numpy as np  # noqa: E402
 from drake_mpccbf.controller_values import Mode  # noqa: E402
 from drake_mpccbf.robot.kinematics import pose_error  # noqa: E402
 
+if typing.TYPE_CHECKING:
+    from drake_mpccbf.runs.result import RunResult
+
 _SNAPSHOTS = 5  # instants at which moving obstacles and the robot are drawn
 
 
-def save_run_figures(result, out_dir: Path) -> list[Path]:
+def save_run_figures(result: RunResult, out_dir: Path) -> list[Path]:
     """trajectory.png, errors.png, inputs.png, barrier.png (and estimator.png with LiDAR) in out_dir."""
     paths = [
         _trajectory(result, out_dir / "trajectory.png"),

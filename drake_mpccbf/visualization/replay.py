@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +12,11 @@ from pydrake.geometry import Meshcat, MeshcatAnimation
 from drake_mpccbf.perception.pose_history import PoseHistory
 from drake_mpccbf.visualization.scene import AnimationSink, Scene, SceneFrame, lidar_points, top_view
 
+if typing.TYPE_CHECKING:
+    from drake_mpccbf.runs.result import RunResult
 
-def replay_frames(result) -> list[SceneFrame]:
+
+def replay_frames(result: RunResult) -> list[SceneFrame]:
     """One ``SceneFrame`` per sample of a ``RunResult`` (LiDAR points only on the sample of a new scan)."""
     s, dt = result.signals, result.scenario.controller.dt
     t = s["t"]
@@ -41,7 +45,7 @@ def replay_frames(result) -> list[SceneFrame]:
     return frames
 
 
-def write_replay(result, path: Path | str, *, frames: list[SceneFrame] | None = None) -> Path:
+def write_replay(result: RunResult, path: Path | str, *, frames: list[SceneFrame] | None = None) -> Path:
     """Write the replay of a ``RunResult`` to ``path`` (HTML; opens offline, plays at real time).
 
     ``frames``: its ``replay_frames``, if already made.

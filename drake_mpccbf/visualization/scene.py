@@ -59,7 +59,7 @@ class LiveSink:
     def transform(self, path: str, X: RigidTransform) -> None:
         self.meshcat.SetTransform(path, X)
 
-    def property(self, path: str, name: str, value) -> None:
+    def property(self, path: str, name: str, value: object) -> None:
         self.meshcat.SetProperty(path, name, value)
 
 
@@ -72,7 +72,7 @@ class AnimationSink:
     def transform(self, path: str, X: RigidTransform) -> None:
         self.animation.SetTransform(self.frame, path, X)
 
-    def property(self, path: str, name: str, value) -> None:
+    def property(self, path: str, name: str, value: object) -> None:
         self.animation.SetProperty(self.frame, path, name, value)
 
 
@@ -128,7 +128,7 @@ class Scene:
             sink.property(path, "visible", visible)
             self._shown[path] = visible
 
-    def place(self, frame: SceneFrame, sink) -> None:
+    def place(self, frame: SceneFrame, sink: LiveSink | AnimationSink) -> None:
         """Place every object for ``frame`` through ``sink`` (``LiveSink`` or ``AnimationSink``)."""
         x, y, theta = frame.pose
         sink.transform(self._path("robot"), RigidTransform(RotationMatrix.MakeZRotation(theta), [x, y, 0.0]))
