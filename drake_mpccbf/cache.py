@@ -42,14 +42,10 @@ def cache_folder(*parts: str) -> Path:
     return cache_root().joinpath(*parts)
 
 
-def writable(*, folder: Path | None = None) -> bool:
-    """Whether ``folder`` (default: the cache folder) can be written: created if missing, then a file made and
-    deleted in it (the only check that also holds for root, and on a read-only mount)."""
-    return why_unwritable(folder=folder) is None
-
-
 def why_unwritable(*, folder: Path | None = None) -> str | None:
-    """None where ``writable(folder)``, else why not (the error met)."""
+    """None where ``folder`` (default: the cache folder) can be written, else why not (the error met): it is
+    created if missing, then a file made and deleted in it (the only check that also holds for root, and on a
+    read-only mount)."""
     try:
         folder = cache_root() if folder is None else folder
         folder.mkdir(parents=True, exist_ok=True)
