@@ -183,3 +183,30 @@ def test_accumulated_time_still_samples_on_the_grid():
 def test_a_lidar_faster_than_the_controller_is_refused():
     with pytest.raises(ValueError, match=r"Navigator needs lidar.period >= controller.dt \(0.1\), got 0.05"):
         Navigator(load_scenario("paper-static", overrides=["lidar.period=0.05"]))
+
+
+FIRST_SOLVE = """
+import numba.core.dispatcher as dispatcher
+from drake_mpccbf import Navigator, load_scenario
+from drake_mpccbf.truth import true_obstacles
+from drake_mpccbf.viability import kernel
+
+scenario = load_scenario("paper-static", overrides=["perception=oracle", "controller.accept_feasible_reference=false"])
+navigator = Navigator(scenario)
+late = []  # what the first step still compiles or reads
+compile_for_args = dispatcher.Dispatcher._compile_for_args
+def counted(self, *args, **kwargs):
+    late.append(self.py_func.__name__)
+    return compile_for_args(self, *args, **kwargs)
+dispatcher.Dispatcher._compile_for_args = counted
+kernel.KernelTables.load = staticmethod(lambda *args, **kwargs: late.append("a table read"))
+_, diagnostics = navigator.step(0.0, scenario.start.as_array(), obstacles=true_obstacles(scenario.obstacles, 0.0))
+print(diagnostics.mode, diagnostics.solver_status, late)
+"""
+
+
+def test_the_first_solving_step_compiles_and_reads_nothing():
+    # In a fresh process: construction loads (or compiles) the kernel query and reads the tables, not the loop.
+    done = subprocess.run([sys.executable, "-c", FIRST_SOLVE], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["mpc", "kSolutionFound", "[]"]

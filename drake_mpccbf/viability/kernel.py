@@ -264,11 +264,19 @@ def load_tables(spec: KernelSpec) -> KernelTables:
         folders = (SHIPPED,)
     for folder in folders:
         if (folder / name).exists():
-            return KernelTables.load(folder / name, spec=spec)
+            return _ready(KernelTables.load(folder / name, spec=spec))
     raise KernelTablesMissing(
         f"no viability kernel tables for inputs {spec.input_vertices}, dt {spec.dt} s (key {spec.key()}): "
         "build them with `drake-mpccbf kernels` (needs the 'kernels' extra: pip install '.[kernels]' in a checkout)"
     )
+
+
+def _ready(tables: KernelTables) -> KernelTables:
+    """``tables`` with their first query done: the compiled query loaded from the cache (compiled, once per machine,
+    where it is not there yet: seconds) and the lookup grid built, so that the control loop's first step pays for
+    neither (0.25 s with a warm cache, 2.5 s without, on a 2-core x86 machine)."""
+    _values(tables, np.zeros((1, 3)), np.full((1, 1, 2), 1.0), np.zeros((1, 1, 2)), np.full((1, 1), 0.5))
+    return tables
 
 
 def find_tables(spec: KernelSpec) -> KernelTables | None:
