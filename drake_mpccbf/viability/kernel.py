@@ -273,9 +273,11 @@ def load_tables(spec: KernelSpec) -> KernelTables:
 
 def _ready(tables: KernelTables) -> KernelTables:
     """``tables`` with their first query done: the compiled query loaded from the cache (compiled, once per machine,
-    where it is not there yet: seconds) and the lookup grid built, so that the control loop's first step pays for
-    neither (0.25 s with a warm cache, 2.5 s without, on a 2-core x86 machine)."""
+    where it is not there yet: seconds), the lookup grid built and the slope bounds the error bound uses
+    (``lipschitz``) computed, so that the control loop's first step pays for none of them (0.25 s with a warm
+    cache, 2.5 s without, on a 2-core x86 machine; the slopes 0.06 s)."""
     _values(tables, np.zeros((1, 3)), np.full((1, 1, 2), 1.0), np.zeros((1, 1, 2)), np.full((1, 1), 0.5))
+    _ = tables.lipschitz  # a cached property: computed here, once
     return tables
 
 
