@@ -3,11 +3,12 @@
     python benchmarks/first_step.py [--out docs/results/first-step.md] [--repeats 3]
 
 Each case runs in a new Python process: import the package, build a ``Navigator`` (timed: everything loaded or
-compiled on first use belongs here), then step it from the scenario's start on the ideal plant (eq. (1)) with
-the true obstacles until the first step whose controller called its solver (not a ``waiting`` step, not the
-feasible-reference shortcut), and time that step and every one before it. Two caches: *warm* (the user's
-cache folder as it is) and *fresh install* (an empty ``$DRAKE_MPCCBF_CACHE``: the compiled kernel query is
-compiled again). The medians of ``--repeats`` processes are written, with the results header.
+compiled on first use belongs here), then step it from the scenario's start on the ideal plant (eq. (1)) with the
+true obstacles (with the LiDAR: a simulated sweep per step, not timed) until the first step whose controller
+called its solver (not a ``waiting`` step, not the feasible-reference shortcut), and time that step and every one
+before it. Two caches: *warm* (the user's cache folder as it is) and *fresh install* (an empty
+``$DRAKE_MPCCBF_CACHE``: the compiled kernel query is compiled again). The medians of ``--repeats`` processes are
+written, with the results header.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ CASES = {
     "paper-static, CBVF-QP": ("paper-static", [*SOLVING, "controller.kind=cbf_qp"]),
     "paper-static, Burger compensated": ("paper-static", [*SOLVING, *BURGER_COMPENSATED]),
     "crowded, shipped (shortcut on)": ("crowded", []),
+    "paper-static, LiDAR, Burger compensated": ("paper-static", ["perception=lidar", *SOLVING, *BURGER_COMPENSATED]),
 }
 
 ONE_PROCESS = """
@@ -38,6 +40,8 @@ import json, sys, time
 started = time.perf_counter()
 from drake_mpccbf import Navigator, load_scenario
 from drake_mpccbf.mpc.problem import REFERENCE_FEASIBLE
+from drake_mpccbf.perception.lidar import simulate_scan
+from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.truth import true_obstacles
 imported = time.perf_counter()
@@ -45,9 +49,12 @@ scenario = load_scenario(sys.argv[1], overrides=["perception=oracle", *sys.argv[
 navigator = Navigator(scenario)
 built = time.perf_counter()
 z, dt, before = scenario.start.as_array(), scenario.controller.dt, [0.0]
+walls, lidar = wall_segments(scenario.all_walls()), scenario.perception == "lidar"
 for k in range(round(scenario.time_limit_s / dt)):
+    truth = true_obstacles(scenario.obstacles, k * dt)
+    seen = {"scan": simulate_scan(z, truth, walls, config=scenario.lidar, stamp=k * dt)} if lidar else {}
     tick = time.perf_counter()
-    command, d = navigator.step(k * dt, z, obstacles=true_obstacles(scenario.obstacles, k * dt))
+    command, d = navigator.step(k * dt, z, **(seen or {"obstacles": truth}))
     step = time.perf_counter() - tick
     if d.mode in ("mpc", "qp") and d.solver_status not in ("", REFERENCE_FEASIBLE):
         break
