@@ -134,8 +134,8 @@ def test_bad_plant_settings_are_named(key, value, message):
         validate_scenario(bad)
 
 
-def test_the_ideal_robot_refuses_odometry_errors_it_does_not_model():
-    for key in ("plant.wheel_slip=[0.01, 0.0]", "plant.gyro_bias_rad_s=0.001"):
+def test_the_ideal_robot_refuses_odometry_errors_and_a_lidar_driver_it_does_not_model():
+    for key in ("plant.wheel_slip=[0.01, 0.0]", "plant.gyro_bias_rad_s=0.001", "plant.lidar_driver=ld08"):
         with pytest.raises(ScenarioError, match="turtlebot3 plant only"):
             load_scenario("paper-static", overrides=[key])
     with pytest.raises(ScenarioError, match="gyro_bias_rad_s' does nothing with plant.odometry_heading: wheels"):

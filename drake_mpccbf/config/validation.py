@@ -246,6 +246,12 @@ def _check_plant(plant: PlantConfig, dt: float, lidar: LidarConfig) -> None:
         f"must be one of {', '.join(LIDAR_DRIVERS)}, got '{plant.lidar_driver}'",
     )
     _require(
+        plant.lidar_driver == "ros" or plant.model == "turtlebot3",
+        "plant.lidar_driver",
+        f"'{plant.lidar_driver}' is modelled by the turtlebot3 plant only: the ideal robot's scan is one instant, "
+        "listed as ROS lists it (set plant.model: turtlebot3)",
+    )
+    _require(
         plant.scan_driver() != "ld08" or 0 <= plant.lidar_stamp_delay_s <= plant.scan_latency_s,
         "plant.lidar_stamp_delay_s",
         f"must be in [0, plant.scan_latency_s ({plant.scan_latency_s} s)]: the driver stamps a scan before it is "
