@@ -120,12 +120,14 @@ class SafePolicy:
         sensor_health: SensorHealthConfig,
         error_model: ErrorModel | None = None,
     ):
-        """Args:
-        controller: the controller's configuration (sample period, barrier, gamma, response model, ...).
-        limits: the robot's input set.
-        workspace: where the blind escape may drive.
-        sensor_health: how old an estimate may be, and how long the blind escape plans.
-        error_model: the bound on the model error that (19) is kept within (``model_error``), or None.
+        """A policy from the parts of a scenario it reads (``make_policy`` takes them from one).
+
+        Args:
+          controller: the controller's configuration (sample period, barrier, gamma, response model, ...).
+          limits: the robot's input set.
+          workspace: where the blind escape may drive.
+          sensor_health: how old an estimate may be, and how long the blind escape plans.
+          error_model: the bound on the model error that (19) is kept within (``model_error``), or None.
         """
         self.controller, self.limits, self.workspace, self.sensor_health = controller, limits, workspace, sensor_health
         self.kernel = barrier_tables(controller, limits)
@@ -365,7 +367,8 @@ class MpcCbfPolicy(SafePolicy):
     mode = Mode.MPC
 
     def __init__(self, *, problem: MpcProblem, **parts):
-        """Args: problem: the solver of eq. (20)-(26) (``make_mpc_problem``); parts: ``SafePolicy``'s keywords."""
+        """The MPC-CBF on ``problem``, the solver of eq. (20)-(26) (``make_mpc_problem``); ``parts``:
+        ``SafePolicy``'s keywords."""
         super().__init__(**parts)
         self.problem = problem
 
@@ -401,7 +404,7 @@ class CbfQpPolicy(SafePolicy):
     keeps_distance_rows = False  # the CBVF-QP has V's rows only
 
     def __init__(self, **parts):
-        """Args: parts: ``SafePolicy``'s keywords."""
+        """The CBF-QP baseline; ``parts``: ``SafePolicy``'s keywords."""
         super().__init__(**parts)
         self.problem = CbfQpProblem(self.controller, self.limits)
         self.lookahead = self.controller.cbf_qp.lookahead
