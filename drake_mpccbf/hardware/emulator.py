@@ -102,7 +102,7 @@ class TurtleBot3Emulator:
                 # To the tick: the obstacles start over with the run, and /odom and /scan at its clock's multiples.
                 self._starts_seen, self.run_start_s = self.run_start.count, t
                 next_odom = next_scan = t
-                # starts over
+                # The LiDAR starts its sweep over too.
                 lidar = TurningLidar(lidar.config, lidar.sweep_s, lidar.latency_s, clockwise=lidar.clockwise)
             # The scenario's clock: the run's, or the emulator's before any run; faults count from a run's start.
             scenario_t = t if self.run_start_s is None else t - self.run_start_s
