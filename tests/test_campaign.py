@@ -102,17 +102,17 @@ def test_compare_cli_writes_tables_and_figures(tmp_path, capsys):
 
 
 def test_crossing_84_with_lidar_outruns_the_obstacle_it_runs_ahead_of():
-    # Regression: the one-step least-unsafe fallback kept turning the robot across the obstacle's path and
-    # it entered the keep-out circle (min h -0.008 m^2 after 21 fallback steps).
+    # A one-step least-unsafe fallback would keep turning the robot across the obstacle's path, into the
+    # keep-out circle (min h -0.008 m^2 after 21 fallback steps).
     row = run_spec(RunSpec("crossing", 84, "lidar", "mpc_cbf"))
     assert row.success and row.min_h >= 0.0
     assert row.fallback_steps <= 10  # 3 with the estimates' keep-out fixed at their stamp, 9 grown with age
 
 
 def test_mixed_24_on_the_burger_with_lidar_is_not_driven_into_a_mover_by_a_phantom():
-    # Regression: a tentative track (a fit across two statics, r 0.58 m) coasted hidden for 3 s, its keep-out
-    # growing by 3 sigma at 1.5 m/s until it held the robot; the kernel fallback fled it into a real mover
-    # (min h -0.145, collided). A hidden tentative track now dies at its second scan without a detection.
+    # A tentative track (a fit across two statics, r 0.58 m) coasted hidden for 3 s would grow its keep-out by
+    # 3 sigma at 1.5 m/s until it held the robot, and the kernel fallback would flee it into a real mover
+    # (min h -0.145, a collision). A hidden tentative track dies at its second scan without a detection.
     row = run_spec(RunSpec("mixed", 24, "lidar", "mpc_cbf_viability", overrides=BURGER_COMPENSATED))
     assert not row.collision and row.min_h >= 0.0 and row.reached
 
@@ -133,7 +133,7 @@ def test_a_campaign_on_another_plant_draws_the_same_scenarios():
 
 def test_a_drifting_run_that_stops_at_the_goal_by_its_odometry_is_no_timeout():
     """The robot can only stop where its odometry says the goal is: that run arrived (by ground truth it missed
-    by the drift, which ``reached`` still says). It was counted as a timeout, and as a deadlock when it stood."""
+    by the drift, which ``reached`` still says): neither a timeout nor, where it stands, a deadlock."""
     drift = (
         "plant.model=turtlebot3",
         "robot.wheel_speed_max=0.2097",

@@ -550,7 +550,8 @@ def test_a_response_model_the_controller_cannot_keep_is_refused(tmp_path, capsys
 
 def test_compare_checks_its_overrides_with_every_controller_it_runs(tmp_path, capsys):
     # No kernel tables for a 0.3 m/s robot: valid for the distance barrier the overrides name, not for the
-    # viability controller's runs (they failed in the workers, after the distance runs had taken their time).
+    # viability controller's runs, refused before any run starts rather than failing in the workers after the
+    # distance runs have taken their time.
     argv = ["compare", "--out", str(tmp_path / "c"), "--controller", "mpc_cbf", "--controller", "mpc_cbf_viability"]
     argv += ["--set", "controller.barrier=distance", "--set", "robot.v_max=0.3"]
     assert_refused(capsys, argv, "--controller mpc_cbf_viability", "no viability kernel tables")

@@ -29,7 +29,7 @@ def _dead_at(name: str, fail_s: float):
 
 def test_a_lidar_dead_at_2_s_leaves_no_robot_in_the_movers_way():
     """paper-dynamic: the last estimate's heading is a few degrees off; with its keep-out held as sure as when it
-    was made, the robot stood for 57 s and the mover passed 1.8 cm from its body (min h -0.128 m^2)."""
+    was made, the robot would stand for 57 s and the mover pass 1.8 cm from its body (min h -0.128 m^2)."""
     result = _dead_at("paper-dynamic", 2.0)
     s = result.summary
     assert np.all(result.signals["h_true"] >= 0) and s.min_body_gap_m > 0.5

@@ -111,9 +111,9 @@ def test_occluded_track_coasts():
 
 
 def test_a_hidden_tentative_track_does_not_coast():
-    # A track seen once has only the prior on its velocity (0.5 m/s std): coasting it while hidden grew its
-    # keep-out by 3 sigma = 1.5 m/s until it swallowed the robot (campaign mixed #24 on the Burger), and the
-    # fallback fled it into a real mover. It dies at its second scan without a detection, hidden or not.
+    # A track seen once has only the prior on its velocity (0.5 m/s std): coasted while hidden, its keep-out would
+    # grow by 3 sigma = 1.5 m/s until it swallowed the robot (campaign mixed #24 on the Burger), and the fallback
+    # would flee it into a real mover. It dies at its second scan without a detection, hidden or not.
     tracker = ObstacleTracker(EstimatorConfig(confirm_hits=3, max_misses=4))
     tracker.update(scan_of(circles((3.0, 0.0, 0.2)), stamp=0.0), np.zeros(3))
     blocker = ObstacleList(

@@ -120,8 +120,8 @@ def test_fallback_prefers_the_shifted_previous_plan_and_keeps_shifting_it():
 
 
 def test_least_unsafe_does_not_trade_one_obstacle_for_another():
-    # Regression: a spurious track engulfing the robot cannot be satisfied; the fallback used to
-    # maximise the worst margin and drove away from it, straight into the real obstacle ahead.
+    # A spurious track engulfing the robot cannot be satisfied: a fallback that maximised the worst margin
+    # would drive away from it, straight into the real obstacle ahead, whose condition must keep holding.
     z = np.array([0.0, 0.0, 0.0])
     ghost = Obstacle(np.array([-0.05, -0.35]), 0.37, np.zeros(2))  # the robot is inside its keep-out circle
     real = Obstacle(np.array([0.47, 0.0]), 0.01, np.zeros(2))  # just ahead, at the keep-out boundary
@@ -134,10 +134,10 @@ def test_least_unsafe_does_not_trade_one_obstacle_for_another():
 
 
 def test_least_unsafe_turns_away_from_an_obstacle_it_can_still_outrun():
-    # Regression (campaign crossing #84, LiDAR, t = 7.2 s): the robot runs ahead of an obstacle that moves
-    # the same way, on its keep-out boundary, and no command is safe for one step. The least one-step
-    # violation was the previous plan's right turn, across the obstacle's path: held, it led into the
-    # keep-out circle. Judged over ESCAPE_STEPS, the fallback turns left, away, and outruns it.
+    # Campaign crossing #84, LiDAR, t = 7.2 s: the robot runs ahead of an obstacle that moves the same way,
+    # on its keep-out boundary, and no command is safe for one step. The least one-step violation is the
+    # previous plan's right turn, across the obstacle's path, which held leads into the keep-out circle.
+    # Judged over ESCAPE_STEPS, the fallback turns left, away, and outruns it.
     z = np.array([0.7193, 1.1259, 0.6778])
     obstacle = Obstacle(np.array([0.8003, 0.5971]), 0.1818, np.array([-0.0246, 0.1334]))
     safety = context(ObstacleList(7.0, (obstacle,)), [0.5054], t=7.2)

@@ -31,8 +31,8 @@ def test_commands_are_clipped_then_truncated_toward_zero_like_the_robot():
 
 
 def test_the_robot_applies_the_step_the_adapter_sends():
-    """The node casts 100 x to an integer (limits.node_command): 0.29 x 100 is 28.999..., so a plain 0.29 was
-    applied as 0.28; 1.16, 2.05, 2.07 and 2.32 rad/s too. Every step of the input box now arrives as sent."""
+    """The node casts 100 x to an integer (limits.node_command): 0.29 x 100 is 28.999..., so a plain 0.29 would
+    be applied as 0.28 (1.16, 2.05, 2.07 and 2.32 rad/s too). Every step of the input box arrives as sent."""
     from drake_mpccbf.robot.limits import node_command
 
     limits = RobotLimits(v_max=0.22, omega_max=2.84)
@@ -159,8 +159,8 @@ class _RecordingParticipant:
 
 @pytest.mark.parametrize("mode", ["fallback", "blind"])
 def test_hil_sends_the_checked_command_simulate_sends(mode):
-    """Before, the adapter sent zero on every fallback sample: next to an approaching obstacle the checked
-    fallback (reversing, here) is the safe command, and it is what simulate applies."""
+    """On a fallback or blind sample the adapter sends the checked fallback command, as simulate applies it, not
+    zero: next to an approaching obstacle that command (reversing, here) is the safe one."""
     from pydrake.systems.analysis import Simulator
 
     from drake_mpccbf.config import load_scenario
@@ -322,9 +322,9 @@ def test_the_emulated_burger_sends_each_sweep_after_it_ends_stamped_at_its_first
 
 
 def test_the_adapter_moves_the_odometry_on_to_now_with_its_twist():
-    """/odom comes every 50 ms: the pose the Diagram read was up to 50 ms old, and the estimator's pose history
-    placed it that much too late (a sweeping scan was undistorted with the wrong poses). A header the clock cannot
-    have made leaves the pose as it came."""
+    """/odom comes every 50 ms: left as it came, the pose the Diagram reads would be up to 50 ms old, and the
+    estimator's pose history would place it that much too late (a sweeping scan undistorted with the wrong poses).
+    A header the clock cannot have made leaves the pose as it came."""
     from drake_mpccbf.config import load_scenario
     from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
 

@@ -187,9 +187,10 @@ BURGER = list(BURGER_COMPENSATED)  # the turtlebot3 plant at its defaults, with 
 
 def test_hil_on_the_burger_follows_the_simulated_path_on_one_clock(tmp_path):
     """The emulator and `simulate` run one plant, and the HIL run's clock starts the emulator's: the HIL path
-    (the emulator's /odom by its stamps) stays near the simulated one at the same times. Before the warm-up the
-    first sample came 0.5 s late (the process's first solve), 10 cm behind; before /drake_mpccbf/start the
-    obstacles moved on a clock started seconds earlier. The 5 cm target is measured in benchmarks/hil_vs_sim.py."""
+    (the emulator's /odom by its stamps) stays near the simulated one at the same times. Without the warm-up the
+    first sample would come 0.5 s late (the process's first solve), 10 cm behind; without /drake_mpccbf/start the
+    obstacles would move on a clock started seconds earlier. The 5 cm target is measured in
+    benchmarks/hil_vs_sim.py."""
     overrides = [*BURGER, "perception=oracle", "time_limit_s=8"]
     sets = "--scenario paper-dynamic " + " ".join(f"--set {o}" for o in overrides)
     result = run_in_netns(tmp_path, sets, sets)
@@ -209,7 +210,8 @@ def test_hil_on_the_burger_follows_the_simulated_path_on_one_clock(tmp_path):
 def test_the_emulated_lidar_sees_the_obstacles_on_the_run_clock(tmp_path):
     """paper-dynamic's movers, seen by the emulated LiDAR, estimated where the run judges them (the scenario's
     obstacles on the Diagram's clock): the emulator's obstacles start with the run, not with the emulator, which
-    is started first, as a robot is. Before, the mover was 0.3 m (3 s at 0.1 m/s) from where the run judged it."""
+    is started first, as a robot is: started with the emulator, the mover would be 0.3 m (3 s at 0.1 m/s) from
+    where the run judges it."""
     sets = "--scenario paper-dynamic --set time_limit_s=8"
     result = run_in_netns(tmp_path, sets, sets, hil_after_s=3.0)
     assert result["hil_code"] == 1, result["hil_err"]
@@ -218,8 +220,8 @@ def test_the_emulated_lidar_sees_the_obstacles_on_the_run_clock(tmp_path):
     # The run began seconds into the emulator's clock (hil starts 3 s after the emulator, less the emulator's own
     # start-up; 2.93 s on a loaded machine), so obstacles moving from the emulator's start would be far off.
     assert result["emulator"]["run_start_s"] > 1.5
-    # The run is recorded at the controller's samples, not at the estimator's 50 ms pose samples, which used to
-    # overwrite every other one (t = 0.05, 0.1, 0.25, 0.3, ...).
+    # The run is recorded at the controller's samples only: the estimator's 50 ms pose samples must not overwrite
+    # every other one (t = 0.05, 0.1, 0.25, 0.3, ...).
     t = np.load(tmp_path / "run" / "signals.npz")["t"]
     np.testing.assert_allclose(t, 0.1 * np.arange(len(t)), atol=1e-9)
 

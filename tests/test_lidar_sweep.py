@@ -263,8 +263,8 @@ def test_the_estimator_samples_the_pose_before_the_robot_ticks_on():
 
 
 def test_a_run_records_each_scan_with_its_timing_and_its_bag_logs_it_on_arrival(tmp_path):
-    """A recorded sweep was rebuilt as a scan taken at once, and the simulated bag logged it at its first beam,
-    0.23 s before it could have arrived."""
+    """A run records each sweep with its timing, not as a scan taken at once, and the simulated bag logs it when it
+    arrives, not at its first beam, 0.23 s before it could have arrived."""
     from drake_mpccbf.hardware.bag import read_bag, write_run_bag
     from drake_mpccbf.simulation import simulate
 

@@ -34,8 +34,8 @@ def test_meeting_centres_lead_an_oncoming_obstacle_and_leave_static_ones():
 
 
 def test_oncoming_obstacle_is_passed_not_backed_away_from():
-    # Before the heading hysteresis and the meeting lead, the robot backed away in front of this obstacle
-    # until the time limit (campaign head_on #7).
+    # Campaign head_on #7: without the heading hysteresis and the meeting lead, the robot would back away in front
+    # of this obstacle until the time limit.
     row = run_spec(RunSpec("head_on", 7, "oracle", "mpc_cbf"))
     assert row.success and row.fallback_steps == 0
 
@@ -48,16 +48,16 @@ def test_chasing_obstacle_seen_by_lidar_is_kept_at_a_distance():
 
 
 def test_goal_in_a_guard_band_is_reached_without_heading_chatter():
-    # The goal lay on a static obstacle's guard circle: the flow kept the robot, at the goal position, turning
-    # back and forth at +-pi until the time limit (campaign static #13, LiDAR). The guard now ends short of it.
+    # Campaign static #13, LiDAR: the goal lies on a static obstacle's guard circle. The guard ends short of the
+    # goal: guarded there, the flow would keep the robot, at the goal position, turning back and forth at +-pi
+    # until the time limit.
     assert run_spec(RunSpec("static", 13, "lidar", "mpc_cbf")).success
 
 
-def test_the_scalar_planner_is_bit_for_bit_the_numpy_one_it_replaced():
-    """guidance_flow, _avoidance_weight, meeting_centres and unicycle_step were rewritten in scalar arithmetic
-    for speed; their outputs on 1,600 seeded inputs are the numpy versions', frozen as hex floats.
-    guidance_flow's were frozen again when it began to modulate around the nearest circle last (140 of its 400
-    cases, all with several obstacles, changed; the others are still the numpy version's)."""
+def test_the_scalar_planner_functions_give_their_frozen_outputs_bit_for_bit():
+    """guidance_flow, _avoidance_weight, meeting_centres and unicycle_step are scalar arithmetic, for speed; their
+    outputs on 1,600 seeded inputs are pinned bit for bit (hex floats in tests/data/planner_reference.json), so any
+    change of that arithmetic, even of the order of its operations, shows here."""
     import json
     from pathlib import Path
 
@@ -79,9 +79,9 @@ def test_the_scalar_planner_is_bit_for_bit_the_numpy_one_it_replaced():
 
 
 def test_the_flow_never_leads_into_the_guard_circle_the_robot_is_on():
-    # crowded, oracle, within the wheel limits: the robot stood for good at (0.62, 1.70) on the guard circle of
-    # the obstacle at (0.6, 2.2), the flow pointing 62 degrees into it, bent back by the farther circles ahead
-    # that were modulated after it.
+    # crowded, oracle, within the wheel limits, at (0.62, 1.70) on the guard circle of the obstacle at (0.6, 2.2):
+    # modulated by the farther circles ahead after this one, the flow would point 62 degrees into it and the robot
+    # would stand there for good. The nearest circle is modulated last.
     centres = np.array([[1.2, 0.9], [0.6, 2.2], [2.3, 2.0], [2.8, 0.7], [1.9, 3.4], [3.4, 3.0], [3.5, 1.6]])
     guard = np.array([0.6, 0.65, 0.65, 0.6, 0.6, 0.6, 0.8])
     p = np.array([0.616, 1.696])
@@ -105,7 +105,8 @@ def test_on_the_nearest_guard_circle_the_flow_is_tangent_or_outward(seed, count)
 
 def test_a_command_the_burger_would_truncate_to_nothing_turns_to_the_goal_heading_instead():
     # Campaign head_on #6 on the turtlebot3 plant: 2 cm from the goal, 1.68 rad off its heading, the law's
-    # (0.0095 m/s, -0.0009 rad/s) truncated to zero by the ROS 2 node: the robot stood there for good.
+    # (0.0095 m/s, -0.0009 rad/s) is truncated to zero by the ROS 2 node: sent, it would leave the robot standing
+    # there for good.
     from drake_mpccbf.config import PlannerConfig, RobotLimits
     from drake_mpccbf.planning.reference import go_to_pose_command
 

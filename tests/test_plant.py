@@ -383,8 +383,9 @@ def test_the_cbf_qp_solves_within_the_wheel_limit_and_the_fallback_searches_it(o
 
 
 def test_planning_within_the_wheel_limit_drives_the_burger_to_the_goal_with_every_command_applied():
-    """The mismatch's first fix: paper-dynamic on the turtlebot3 plant, which stood and was run into with the
-    shipped controller's commands (docs/design/robot.md), is reached, clear, with no command refused or clamped."""
+    """paper-dynamic on the turtlebot3 plant, where a controller planning for the ideal robot sends commands the
+    Burger refuses and can leave it standing to be run into (docs/design/robot.md), is reached, clear, with no
+    command refused or clamped when the controller plans within the wheel limit."""
     from drake_mpccbf.simulation import simulate
 
     scenario = load_scenario("paper-dynamic", overrides=["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097"])

@@ -31,14 +31,14 @@ def test_enclosed_goal_falls_back_to_the_goal():
 
 
 def test_obstacle_cluster_is_passed_not_stalled_at():
-    # Before the route, the robot stalled at the saddle of the guidance flow among these circles (static #0).
+    # Campaign static #0: the guidance flow alone has a saddle among these circles, where the robot would stall.
     assert run_spec(RunSpec("static", 0, "oracle", "mpc_cbf")).success
 
 
 def test_a_start_inside_guard_circles_is_not_routed_through_their_closed_gap():
-    """Regression (mixed #90): from inside the guard circles of two obstacles whose keep-outs overlap, the route
-    left those circles out and ran through the overlap; the robot stood before the closed gap until time ran out.
-    Such a circle now blocks the start's edges by its keep-out circle."""
+    """Campaign mixed #90: from inside the guard circles of two obstacles whose keep-outs overlap, a route that
+    left those circles out would run through the overlap, and the robot would stand before the closed gap until
+    time ran out. Such a circle blocks the start's edges by its keep-out circle."""
     centres = np.array([[0.813, -0.084], [0.229, -0.535], [0.754, 0.354]])
     keep_out, guard = np.array([0.432, 0.459, 0.447]), np.array([0.582, 0.609, 0.597])
     start = np.array([0.257, -0.104])

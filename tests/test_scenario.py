@@ -165,7 +165,7 @@ def test_unknown_scenario_and_missing_file():
         (["obstacles.0.velocity=[.nan, 0]"], "'obstacles.0.velocity' must be finite, got [nan, 0.0]"),
         (["obstacles.0.velocity=[-.inf, 0]"], "'obstacles.0.velocity' must be finite, got [-inf, 0.0]"),
         (["obstacles.0.position=[.inf, 1.5]"], "'obstacles.0.position' must be finite, got [inf, 1.5]"),
-        # These two were rejected before, but blamed 'start' (the keep-out check ran first).
+        # These two name the obstacle, not 'start': the finiteness check runs before the keep-out check.
         (["obstacles.0.position=[.nan, 1.5]"], "'obstacles.0.position' must be finite, got [nan, 1.5]"),
         (["obstacles.0.radius=.inf"], "'obstacles.0.radius' must be finite, got inf"),
         (["time_limit_s=.inf"], "'time_limit_s' must be finite, got inf"),

@@ -150,8 +150,8 @@ def test_an_unhealthy_scan_keeps_the_last_healthy_view_and_says_why():
 
 def test_stepping_to_exactly_the_scan_time_loses_no_scan():
     """An outside loop that fixes the scan stamped t_k and advances to exactly t_k: the estimator's update at t_k
-    runs only at the next advance, after the pose history's newest entry. Before, every scan was dropped
-    silently and the estimate stayed frozen at t = 0."""
+    runs only at the next advance, after the pose history's newest entry. No scan is lost: dropped silently,
+    they would leave the estimate frozen at t = 0."""
     estimator, context, simulator = estimator_in_room()
     stamps = []
     for k in range(6):
@@ -262,9 +262,9 @@ def test_more_obstacles_than_controller_slots_run_safely():
 
 
 def test_a_partly_hidden_static_obstacle_with_a_wrong_velocity_is_no_sensor_fault():
-    """Campaign static #98: an obstacle half behind another was fitted too large (0.27 m for 0.18 m) with a
-    spurious 0.37 m/s. Judged where that velocity predicted it, its beams "missed", a false alarm that stopped
-    the robot. A track's core now lies inside the obstacle both where it was and where it is predicted."""
+    """Campaign static #98: an obstacle half behind another is fitted too large (0.27 m for 0.18 m) with a
+    spurious 0.37 m/s. Judged only where that velocity predicts it, its beams would "miss", a false alarm that
+    stops the robot; a track's core lies inside the obstacle both where it was and where it is predicted."""
     from drake_mpccbf.verification.campaign import campaign_scenario
 
     s = simulate(campaign_scenario("static", 98, "lidar", seed=0)).summary

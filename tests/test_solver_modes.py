@@ -280,8 +280,8 @@ def test_bad_solver_settings_are_named():
 
 
 def test_sqp_keeps_a_safe_first_input_when_a_later_linearisation_fails():
-    # A reference driven straight into an obstacle: the first QPs solve, a later one does not. Before, that
-    # discarded the step (a fallback); now the last QP's solution is kept, and its first input keeps eq. (19).
+    # A reference driven straight into an obstacle: the first QPs solve, a later one does not. The last solved
+    # QP's solution is kept rather than the step discarded (a fallback), and its first input keeps eq. (19).
     from drake_mpccbf.barriers import dcbf_residual
     from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
     from drake_mpccbf.port_values import ReferenceTrajectory
@@ -304,9 +304,9 @@ def test_sqp_keeps_a_safe_first_input_when_a_later_linearisation_fails():
 
 @pytest.mark.parametrize("solver", ["ipopt", "sqp"])
 def test_a_robot_outside_the_workspace_box_is_brought_back_not_left_infeasible(solver):
-    """Regression (mixed #62): fallback commands had taken the robot 0.45 m past the box's edge; every solve
-    from there was infeasible (the box bounded p_1), so the robot stood there until time ran out. The box now
-    grows to hold the robot's position, and the plan heads back."""
+    """Campaign mixed #62: fallback commands can take the robot 0.45 m past the box's edge. The box grows to hold
+    the robot's position, and the plan heads back; a box that bounded p_1 would leave every solve from there
+    infeasible, and the robot standing until time ran out."""
     scenario = _with_solver(load_scenario("paper-static"), solver)
     c, w = scenario.controller, scenario.workspace
     z0 = np.array([1.0, w.y_min - 0.45, np.pi / 2])

@@ -153,8 +153,8 @@ def test_between_speeds_the_query_takes_the_smaller_value_and_above_the_top_the_
 
 
 def test_V_is_continuous_at_the_edge_of_the_grid(shipped):
-    """Regression: outside the box V was ||p|| - R, 1.7 m above the table 3 m ahead of a 0.5 m/s obstacle, so
-    every command failed the condition on V at the edge. Now W is taken at the box's nearest point."""
+    """Outside the box W is taken at the box's nearest point: V = ||p|| - R there would be 1.7 m above the table
+    3 m ahead of a 0.5 m/s obstacle, and every command would fail the condition on V at the edge."""
     z = np.array([[2.999, 0.0, 0.0], [3.001, 0.0, 0.0], [3.5, 0.0, 0.0]])
     V, gradient, _ = pair_values(shipped, z, np.zeros((3, 2)), np.tile([0.5, 0.0], (3, 1)), np.full(3, 0.5))
     assert abs(V[0] - V[1]) < 0.01 and V[2] == pytest.approx(V[1])
@@ -257,7 +257,8 @@ def test_poses_against_obstacles_and_pairs_give_the_same_values(shipped):
 
 
 def test_no_obstacle_gives_empty_values(shipped):
-    """Regression: the compiled query's reshape failed with no obstacle (the MPC's step with an empty view)."""
+    """No obstacle (the MPC's step with an empty view) gives empty values, not a failed reshape in the compiled
+    query."""
     for centres in (np.zeros((0, 2)), np.zeros((5, 0, 2))):
         values = viability_values(shipped, np.zeros((5, 3)), centres, np.zeros((0, 2)), np.zeros(0))
         assert values.V.shape == (5, 0) and values.gradient.shape == (5, 0, 3) and values.beyond_tables.shape == (0,)
@@ -281,7 +282,7 @@ def test_inconsistent_shapes_are_refused_and_bad_numbers_give_nan(shipped):
 
 # ---------------------------------------------------------------- table files: they prove what they are
 
-SHIPPED_W_SHA256 = {  # of W as stored (uint16), as built: the files were re-written with their checksum, not rebuilt
+SHIPPED_W_SHA256 = {  # of W as stored (uint16) in the shipped files, as built
     "383ff0e9cec74ae1": "845ee419396d37cca46692c57cbe7836d469047499ab681b98fa2d0ef31dcfdd",
     "88ef24b997335421": "15879c55e86c711b72bf89c6ef7134648eb9028f52abd4dfcc4d1b60952b8db0",
 }

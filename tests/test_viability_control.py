@@ -183,8 +183,9 @@ def test_a_scenario_from_scratch_gets_the_viability_barrier_and_without_tables_i
 
 
 def test_kernels_builds_the_tables_a_viability_scenario_lacks_instead_of_asking_for_them(tmp_path):
-    """Regression: `kernels --scenario paper-static --set robot.wheel_speed_max=...` refused with "no viability
-    kernel tables ... build them with `drake-mpccbf kernels`", since the shipped scenarios use that barrier."""
+    """`kernels` builds the tables a scenario lacks: `kernels --scenario paper-static --set
+    robot.wheel_speed_max=...` (the shipped scenarios use the viability barrier) must not refuse with "no viability
+    kernel tables ... build them with `drake-mpccbf kernels`"; a run of that scenario still needs them."""
     from drake_mpccbf.cli import check_arguments
 
     argv = ["--scenario", "paper-static", "--set", "robot.wheel_speed_max=0.3", "--out", str(tmp_path / "k")]
@@ -193,8 +194,8 @@ def test_kernels_builds_the_tables_a_viability_scenario_lacks_instead_of_asking_
 
 
 def test_with_the_viability_barrier_no_nearby_obstacle_is_dropped():
-    """Regression: dcbf_can_bind bounds the distance rows only; an obstacle closing in at 0.5 m/s from 1.7 m was
-    left out of the program although the V condition already failed for standing still."""
+    """dcbf_can_bind bounds the distance rows only: an obstacle closing in at 0.5 m/s from 1.7 m, whose V
+    condition already fails for standing still, must stay in the program."""
     from drake_mpccbf.mpc.problem import mpc_step_data
 
     scenario = load_scenario("paper-static")
@@ -221,7 +222,7 @@ def test_with_the_viability_barrier_no_nearby_obstacle_is_dropped():
 @pytest.mark.parametrize("solver", ["ipopt", "sqp"])
 def test_with_the_viability_barrier_a_kept_obstacle_whose_distance_rows_cannot_bind_has_only_its_v_rows(solver):
     """The obstacle stays for V's rows, its distance rows (which dcbf_can_bind proves inactive) leave the
-    program: fewer rows, the same optimum. Keeping them was about 18 % of the viability program's solve time."""
+    program: fewer rows, the same optimum. Keeping them would cost about 18 % of the viability program's solve time."""
     from drake_mpccbf.mpc.problem import mpc_step_data
 
     scenario = _with_barrier(
@@ -284,8 +285,8 @@ def test_viability_one_step_feasibility_is_decided_on_a_dense_command_grid():
 
 
 def test_with_the_viability_barrier_the_mpc_cbf_keeps_the_distance_condition_too():
-    """Regression: the check held the MPC-CBF's commands to (19) on V only, so at this paper-dynamic pose the
-    fallback sent a command meeting V's condition but not h's, though one meeting both existed."""
+    """The check holds the MPC-CBF's commands to (19) on h as well as on V: at this paper-dynamic pose a command
+    meeting V's condition but not h's exists, and so does one meeting both, which the fallback sends."""
     from drake_mpccbf.verification.invariance import check_one_step
 
     scenario = load_scenario("paper-dynamic", overrides=["controller.barrier=viability"])
@@ -295,9 +296,9 @@ def test_with_the_viability_barrier_the_mpc_cbf_keeps_the_distance_condition_too
 
 
 def test_the_nlp_relinearises_about_standing_still_where_the_plans_rows_exclude_every_plan():
-    """Regression (mixed #105): pinched 2 mm and 11 mm from two obstacles' kernel edges, V's rows linearised
-    about the reference (into the closed gap) left IPOPT no feasible plan, though holding the pose keeps every
-    exact condition; the robot was in fallback for 336 of 400 steps."""
+    """Campaign mixed #105: pinched 2 mm and 11 mm from two obstacles' kernel edges, V's rows linearised about
+    the reference (into the closed gap) leave IPOPT no feasible plan, though holding the pose keeps every exact
+    condition; kept so, the robot would be in fallback for 336 of 400 steps."""
     scenario = _with_barrier(campaign_scenario("mixed", 105, "oracle"), "viability")
     c, z = scenario.controller, np.array([0.46234938, -0.26864828, 0.39792252])
     obstacles = true_obstacles(scenario.obstacles, 39.9)
