@@ -1,4 +1,4 @@
-"""Inputs of the planner's scalar functions, drawn from a fixed seed (tests/test_planning.py pins their outputs)."""
+"""Inputs of the planner's scalar functions, drawn from a fixed seed (test_reference_planner.py pins their outputs)."""
 
 import numpy as np
 

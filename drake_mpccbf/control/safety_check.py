@@ -11,7 +11,7 @@ candidate that, held for ``ESCAPE_STEPS`` steps, gets least deep into the
 keep-out circles (deepest -h, summed over obstacles; ties broken by the total
 one-step DCBF violation) is sent and flagged unsafe. Looking ahead matters:
 the command that loses least in one step can keep turning the robot into the
-path of an obstacle it could still outrun (tests/test_fallback.py). Summing
+path of an obstacle it could still outrun (tests/test_safety_check.py). Summing
 over obstacles matters too: maximising only the worst margin would let one
 obstacle that cannot be satisfied (a spurious track around the robot, say)
 push the robot into another.

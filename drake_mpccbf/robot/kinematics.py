@@ -27,7 +27,7 @@ def unicycle_step(z: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
     u = np.asarray(u)
     if z.shape == (3,) and u.shape == (2,) and z.dtype == np.float64 and u.dtype == np.float64 and math.isfinite(z[2]):
         # One float pose (the planner's roll-out, N times a step): scalar math, the same operations bit for bit
-        # (tests/test_planning.py pins them); an infinite heading takes numpy's path, which gives NaN.
+        # (tests/test_reference_planner.py pins them); an infinite heading takes numpy's path, which gives NaN.
         (x, y, theta), (v, omega), dt = z.tolist(), u.tolist(), float(dt)
         return np.array([x + dt * (v * math.cos(theta)), y + dt * (v * math.sin(theta)), theta + dt * omega])
     theta, v, omega = z[..., 2], u[..., 0], u[..., 1]

@@ -238,7 +238,7 @@ def within_wheel_limits(commands: np.ndarray, config: PlantConfig) -> np.ndarray
 def error_model(plant: PlantConfig, response: ResponseConfig, limits: RobotLimits, *, dt: float) -> ErrorModel | None:
     """The terms of the bound on how far ``plant`` can be from the prediction of the controller's model
     ``response``, for the input set ``limits`` and the sample period ``dt`` [s] (``ErrorModel``; derived in
-    docs/design/robot.md, checked against the plant in tests/test_response.py); None for the ideal plant and a
+    docs/design/robot.md, checked against the plant in tests/test_robot_model.py); None for the ideal plant and a
     controller without a response model, which is exact.
 
     For turtlebot3 it needs every command within the wheel limits, the controller's lag the plant's and its
