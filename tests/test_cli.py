@@ -758,13 +758,13 @@ def test_the_warning_hook_takes_showwarnings_arguments(capsys):
     package's warnings become one line, others pass to the hook that was there before, unchanged."""
     import warnings
 
-    from drake_mpccbf.cli import _warnings_as_lines
+    from drake_mpccbf.cli.messages import warnings_as_lines
     from drake_mpccbf.viability.kernel import BeyondTablesWarning
 
     seen = []
     with warnings.catch_warnings():
         warnings.showwarning = lambda *arguments: seen.append(arguments)
-        with _warnings_as_lines("simulate"):
+        with warnings_as_lines("simulate"):
             warnings.showwarning("fast\nobstacle", BeyondTablesWarning, "kernel.py", 1, None, None)
             warnings.showwarning("fast obstacle", BeyondTablesWarning, "kernel.py", 1)
             warnings.showwarning("other", UserWarning, "elsewhere.py", 2, None, "source")

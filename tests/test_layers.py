@@ -21,7 +21,7 @@ def _lint_imports(config: pathlib.Path) -> subprocess.CompletedProcess:
 def test_no_import_runs_against_the_layer_map():
     result = _lint_imports(ROOT / "pyproject.toml")
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "2 kept, 0 broken" in result.stdout
+    assert "3 kept, 0 broken" in result.stdout
 
 
 def test_the_layer_map_catches_an_import_back_up(tmp_path):

@@ -78,13 +78,14 @@ def test_every_runtime_dependency_is_imported_by_the_package():
 def test_a_command_without_its_extra_names_the_extra_before_any_work(argv, extra, tmp_path, monkeypatch, capsys):
     import importlib.util
 
-    from drake_mpccbf import cli
+    from drake_mpccbf.cli import main
+    from drake_mpccbf.cli.checks import EXTRAS
 
     real = importlib.util.find_spec
-    missing = set(cli.EXTRAS[extra])
+    missing = set(EXTRAS[extra])
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name in missing else real(name, *a))
     out = tmp_path / "out"
-    assert cli.main([arg.replace("{out}", str(out)) for arg in argv]) == 2
+    assert main([arg.replace("{out}", str(out)) for arg in argv]) == 2
     error = capsys.readouterr().err
     assert f"needs the '{extra}' extra" in error and f"pip install '.[{extra}]'" in error, error
     assert not out.exists()
