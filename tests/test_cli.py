@@ -261,11 +261,12 @@ def test_summary_json_and_stdout_are_strict_json_without_obstacles(tmp_path, cap
 
 def test_invariance_report_is_strict_json(tmp_path):
     from drake_mpccbf.robot.model import ResponseConfig
-    from drake_mpccbf.verification.invariance import OneStepResult, write_invariance_report
+    from drake_mpccbf.verification.invariance import write_invariance_report
     from drake_mpccbf.verification.invariance_report import (
         ClosedLoopReport,
         InvarianceReport,
         KernelUnavailable,
+        OneStepResult,
         PlantReport,
     )
 

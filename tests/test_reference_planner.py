@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.planning.reference import guidance_flow, meeting_centres
-from drake_mpccbf.verification.campaign import RunSpec, run_spec
+from drake_mpccbf.verification.campaign import run_spec
+from drake_mpccbf.verification.campaign_results import RunSpec
 
 GOAL = np.array([3.0, 0.0])
 CENTRE = np.array([[1.0, 0.0]])

@@ -1,7 +1,8 @@
 import numpy as np
 
 from drake_mpccbf.planning.routing import _segments_miss, first_waypoint
-from drake_mpccbf.verification.campaign import RunSpec, run_spec
+from drake_mpccbf.verification.campaign import run_spec
+from drake_mpccbf.verification.campaign_results import RunSpec
 
 
 def test_free_way_goes_straight_to_the_goal():

@@ -16,7 +16,8 @@ from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import CommandResponse
-from drake_mpccbf.verification.invariance import INSIDE, OUTSIDE, kernel_class, one_step_feasible
+from drake_mpccbf.verification.invariance import kernel_class, one_step_feasible
+from drake_mpccbf.verification.invariance_report import INSIDE, OUTSIDE
 from drake_mpccbf.viability.build import discrete_margin
 from drake_mpccbf.viability.kernel import (
     SHIPPED,

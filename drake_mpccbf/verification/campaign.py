@@ -49,7 +49,7 @@ from drake_mpccbf.errors import ScenarioError
 from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M
 from drake_mpccbf.runs.provenance import results_header
 from drake_mpccbf.truth import true_obstacles
-from drake_mpccbf.verification.campaign_results import CampaignGroup, CampaignRow
+from drake_mpccbf.verification.campaign_results import CampaignGroup, CampaignRow, RunSpec
 
 FAMILIES = ("static", "crossing", "head_on", "fast", "mixed")
 # name -> (controller.kind, controller.barrier, horizon N or None for the scenario's)
@@ -74,18 +74,6 @@ CONNECT_TIMEOUT_S = 10.0  # [s] for the Dask client to connect once the probe pa
 
 class SchedulerError(OSError):
     """No Dask scheduler can be reached at the address given; the message names it and says why."""
-
-
-@dc.dataclass(frozen=True)
-class RunSpec:
-    """One run of a campaign."""
-
-    family: str
-    index: int
-    perception: str  # "lidar" or "oracle"
-    controller: str  # a key of CONTROLLERS
-    seed: int = 0
-    overrides: tuple[str, ...] = ()  # KEY=VALUE on paper-static, the base of every scenario (the plant, say)
 
 
 def campaign_scenario(
@@ -301,7 +289,8 @@ def start_in_kernel(scenario: Scenario) -> bool:
     """Whether the start lies inside the kernel of every obstacle (min V >= eps + delta), by ground truth
     (False where no tables exist for the robot: undecided)."""
     from drake_mpccbf.control.policy import keep_out_radii
-    from drake_mpccbf.verification.invariance import INSIDE, kernel_class
+    from drake_mpccbf.verification.invariance import kernel_class
+    from drake_mpccbf.verification.invariance_report import INSIDE
     from drake_mpccbf.viability.kernel import find_tables, spec_for
 
     truth = true_obstacles(scenario.obstacles, 0.0)

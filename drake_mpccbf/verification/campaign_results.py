@@ -1,4 +1,5 @@
-"""What a comparison campaign found, as typed values: a run's row of comparison.csv, a line of comparison.md.
+"""What a comparison campaign found, as typed values: a run's spec, its row of comparison.csv, a line of
+comparison.md.
 
 ``campaign.run_spec`` gives a ``CampaignRow``, ``campaign.aggregate`` a ``CampaignGroup`` per family,
 perception and controller; ``to_json`` gives each one's columns in the file's order.
@@ -7,10 +8,18 @@ perception and controller; ``to_json`` gives each one's columns in the file's or
 from __future__ import annotations
 
 import dataclasses as dc
-import typing
 
-if typing.TYPE_CHECKING:
-    from drake_mpccbf.verification.campaign import RunSpec
+
+@dc.dataclass(frozen=True)
+class RunSpec:
+    """One run of a campaign."""
+
+    family: str
+    index: int
+    perception: str  # "lidar" or "oracle"
+    controller: str  # a key of campaign.CONTROLLERS
+    seed: int = 0
+    overrides: tuple[str, ...] = ()  # KEY=VALUE on paper-static, the base of every scenario (the plant, say)
 
 
 @dc.dataclass(frozen=True, kw_only=True)

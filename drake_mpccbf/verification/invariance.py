@@ -60,19 +60,23 @@ from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.model import CommandResponse, decay, mean_weight
 from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.verification.invariance_report import (
+    INSIDE,
+    OUTSIDE,
+    TOLERANCE,
+    UNDECIDED,
     ClosedLoopReport,
     CostDecrease,
     InvarianceReport,
     KernelCounts,
     KernelReport,
     KernelUnavailable,
+    OneStepResult,
     PlantReport,
     RolloutsByKernel,
     ViolationsByCause,
 )
 from drake_mpccbf.viability.kernel import KernelTables, find_tables, input_grid, spec_for, viability_values
 
-TOLERANCE = 1e-6  # [m^2] on the one-step condition (solver tolerance)
 COUNTEREXAMPLES_KEPT = 10
 
 
@@ -178,46 +182,6 @@ def plant_one_step(
     at_arrival = plant.turtlebot3_state_at(state, command, scenario.plant, latency)
     after = plant.turtlebot3_pose_at(state, command, scenario.plant, latency + c.dt)
     return plant.pose_of(at_arrival).copy(), after, plant.body_velocity_of(at_arrival)
-
-
-INSIDE, OUTSIDE, UNDECIDED = "inside", "outside", "undecided"  # where a state lies against the kernel
-
-
-@dc.dataclass(frozen=True)
-class OneStepResult:
-    """The one-step check of one sampled state.
-
-    A violation is the distance condition's: h(z1) < (1 - gamma) h(z0) - tolerance or h(z1) < 0, for any
-    obstacle. With ``controller.barrier: viability`` the condition on V is checked too (``v_margin``).
-    """
-
-    state: list[float]
-    mode: Mode  # what the controller sent
-    margin: float  # min over obstacles of h(z1) - (1 - gamma) h(z0) [m^2]
-    h_next: float  # min over obstacles of h(z1) [m^2]
-    one_step_infeasible: bool = False  # no admissible command meets the distance condition (closed form)
-    kernel: str = UNDECIDED  # inside (min V >= eps + delta), outside (min V <= -eps) or undecided
-    v_margin: float = float("inf")  # min over obstacles of V(z1) - (1 - gamma) V(z0) [m] (viability barrier)
-    viability_infeasible: bool = False  # no command of the dense grid meets (19) on V and h (viability barrier)
-    hidden: list[float] = dc.field(default_factory=list)  # the turtlebot3 plant's (sample_hidden_states); [] ideal
-
-    @property
-    def violation(self) -> bool:
-        return self.margin < -TOLERANCE or self.h_next < 0.0
-
-    @property
-    def v_violation(self) -> bool:
-        return self.v_margin < -TOLERANCE
-
-    @property
-    def any_violation(self) -> bool:
-        """Of the conditions the controller promises: (19) on h, and with the viability barrier on V too."""
-        return self.violation or self.v_violation
-
-    @property
-    def infeasible(self) -> bool:
-        """No admissible command meets the promised conditions: h's exactly, h's and V's on the dense grid."""
-        return self.one_step_infeasible or self.viability_infeasible
 
 
 def one_step_feasible(truth: SafetyContext, z: np.ndarray) -> bool:

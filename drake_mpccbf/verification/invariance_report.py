@@ -1,4 +1,5 @@
-"""What ``verify`` found for one obstacle configuration, as typed values: its entry of invariance.json.
+"""What ``verify`` found for one obstacle configuration, as typed values: its entry of invariance.json, and the
+one-step check of each sampled state (``OneStepResult``).
 
 ``invariance.verify_configuration`` fills an ``InvarianceReport``; ``to_json`` gives the entry's keys in the
 file's order (non-finite numbers stay; ``runs.folder.write_json`` writes them as null) and ``counterexamples``
@@ -8,12 +9,49 @@ the entries of counterexamples.json.
 from __future__ import annotations
 
 import dataclasses as dc
-import typing
 
+from drake_mpccbf.controller_values import Mode
 from drake_mpccbf.robot.model import ResponseConfig
 
-if typing.TYPE_CHECKING:
-    from drake_mpccbf.verification.invariance import OneStepResult
+TOLERANCE = 1e-6  # [m^2] on the one-step condition (solver tolerance)
+INSIDE, OUTSIDE, UNDECIDED = "inside", "outside", "undecided"  # where a state lies against the kernel
+
+
+@dc.dataclass(frozen=True)
+class OneStepResult:
+    """The one-step check of one sampled state.
+
+    A violation is the distance condition's: h(z1) < (1 - gamma) h(z0) - tolerance or h(z1) < 0, for any
+    obstacle. With ``controller.barrier: viability`` the condition on V is checked too (``v_margin``).
+    """
+
+    state: list[float]
+    mode: Mode  # what the controller sent
+    margin: float  # min over obstacles of h(z1) - (1 - gamma) h(z0) [m^2]
+    h_next: float  # min over obstacles of h(z1) [m^2]
+    one_step_infeasible: bool = False  # no admissible command meets the distance condition (closed form)
+    kernel: str = UNDECIDED  # inside (min V >= eps + delta), outside (min V <= -eps) or undecided
+    v_margin: float = float("inf")  # min over obstacles of V(z1) - (1 - gamma) V(z0) [m] (viability barrier)
+    viability_infeasible: bool = False  # no command of the dense grid meets (19) on V and h (viability barrier)
+    hidden: list[float] = dc.field(default_factory=list)  # the turtlebot3 plant's (sample_hidden_states); [] ideal
+
+    @property
+    def violation(self) -> bool:
+        return self.margin < -TOLERANCE or self.h_next < 0.0
+
+    @property
+    def v_violation(self) -> bool:
+        return self.v_margin < -TOLERANCE
+
+    @property
+    def any_violation(self) -> bool:
+        """Of the conditions the controller promises: (19) on h, and with the viability barrier on V too."""
+        return self.violation or self.v_violation
+
+    @property
+    def infeasible(self) -> bool:
+        """No admissible command meets the promised conditions: h's exactly, h's and V's on the dense grid."""
+        return self.one_step_infeasible or self.viability_infeasible
 
 
 @dc.dataclass(frozen=True, kw_only=True)
