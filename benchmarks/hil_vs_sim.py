@@ -27,9 +27,9 @@ import drake_mpccbf.hardware
 from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario
 from drake_mpccbf.hardware.bag import odometry_track
 from drake_mpccbf.hardware.hil import HilSummary
+from drake_mpccbf.run_values import RunSummary
 from drake_mpccbf.runs.metrics import path_deviation
 from drake_mpccbf.runs.provenance import results_header
-from drake_mpccbf.runs.summary import RunSummary
 from drake_mpccbf.simulation import simulate
 
 LOOPBACK = Path(drake_mpccbf.hardware.__file__).with_name("cyclonedds-loopback.xml")

@@ -13,8 +13,8 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 
 from drake_mpccbf.config import load_scenario
+from drake_mpccbf.run_values import RunSummary
 from drake_mpccbf.runs.provenance import results_header
-from drake_mpccbf.runs.summary import RunSummary
 from drake_mpccbf.simulation import simulate
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded")

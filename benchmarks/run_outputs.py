@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from drake_mpccbf.config import load_scenario
-from drake_mpccbf.runs.result import write_run_folder
+from drake_mpccbf.runs.folder import write_run_folder
 from drake_mpccbf.simulation import simulate
 
 

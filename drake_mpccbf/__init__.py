@@ -33,9 +33,9 @@ _EXPORTS = {
     "ScenarioError": "drake_mpccbf.errors",
     "load_scenario": "drake_mpccbf.config.loading",
     "parse_scenario": "drake_mpccbf.config.loading",
-    "RunResult": "drake_mpccbf.runs.result",
+    "RunResult": "drake_mpccbf.run_values",
     "simulate": "drake_mpccbf.simulation",
-    "write_run_folder": "drake_mpccbf.runs.result",
+    "write_run_folder": "drake_mpccbf.runs.folder",
 }
 __all__ = [
     "ControllerDiagnostics",
@@ -71,7 +71,8 @@ if typing.TYPE_CHECKING:
         ObstacleList,
         ReferenceTrajectory,
     )
-    from drake_mpccbf.runs.result import RunResult, write_run_folder
+    from drake_mpccbf.run_values import RunResult
+    from drake_mpccbf.runs.folder import write_run_folder
     from drake_mpccbf.simulation import simulate
 
 

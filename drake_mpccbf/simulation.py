@@ -18,8 +18,8 @@ from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import SafePolicy
 from drake_mpccbf.diagram import build_closed_loop
 from drake_mpccbf.robot.kinematics import pose_error
+from drake_mpccbf.run_values import RunResult
 from drake_mpccbf.runs.recorder import LoopRecorder
-from drake_mpccbf.runs.result import RunResult
 from drake_mpccbf.viability.kernel import BeyondTablesWarning
 
 

@@ -272,7 +272,7 @@ def test_a_partly_hidden_static_obstacle_with_a_wrong_velocity_is_no_sensor_faul
 
 
 def test_the_run_report_says_why_the_goal_was_not_reached_and_shades_blindness(tmp_path):
-    from drake_mpccbf.runs.result import write_run_folder
+    from drake_mpccbf.runs.folder import write_run_folder
 
     result = simulate(
         load_scenario(

@@ -4,8 +4,8 @@ import dataclasses as dc
 import json
 
 from drake_mpccbf.hardware.hil import HilSummary, LoopTiming
+from drake_mpccbf.run_values import OdometrySummary, PoseError, RunSummary
 from drake_mpccbf.runs.folder import to_strict_json
-from drake_mpccbf.runs.summary import OdometrySummary, PoseError, RunSummary
 
 KEYS = [  # docs/guide/run-folder.md
     "scenario",

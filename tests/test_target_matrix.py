@@ -5,7 +5,7 @@ import dataclasses as dc
 import numpy as np
 import pytest
 
-from drake_mpccbf.runs.summary import PoseError
+from drake_mpccbf.run_values import PoseError
 from drake_mpccbf.verification.target_matrix import TargetCase, default_matrix, run_case, target_failures
 
 PAPER = ["paper-static", "paper-dynamic"]

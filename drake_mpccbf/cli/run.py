@@ -40,7 +40,7 @@ def prepare_simulate(args: argparse.Namespace) -> Work:
     out = prepare_output_folder(args.out, RUN_ARTEFACTS, args.force)
 
     def work() -> int:
-        from drake_mpccbf.runs.result import write_run_folder
+        from drake_mpccbf.runs.folder import write_run_folder
         from drake_mpccbf.simulation import simulate
 
         name = args.scenario

@@ -5,16 +5,13 @@ from __future__ import annotations
 import os
 import threading
 import time
-import typing
 from pathlib import Path
 
 import numpy as np
 from mcap_ros2.writer import Writer
 
 from drake_mpccbf.hardware.ros2_messages import msg_definition
-
-if typing.TYPE_CHECKING:
-    from drake_mpccbf.runs.result import RunResult
+from drake_mpccbf.run_values import RunResult
 
 TOPICS = {
     "/cmd_vel": "geometry_msgs/msg/Twist",

@@ -38,11 +38,10 @@ from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.robot.clock import ODOM_PERIOD_S
 from drake_mpccbf.robot.kinematics import pose_error
-from drake_mpccbf.runs.folder import to_strict_json, write_json
+from drake_mpccbf.run_values import RunSummary
+from drake_mpccbf.runs.folder import to_strict_json, write_json, write_run_folder
 from drake_mpccbf.runs.metrics import percentiles_ms
 from drake_mpccbf.runs.recorder import LoopRecorder
-from drake_mpccbf.runs.result import write_run_folder
-from drake_mpccbf.runs.summary import RunSummary
 from drake_mpccbf.systems import ObstacleField
 from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.viability.kernel import BeyondTablesWarning

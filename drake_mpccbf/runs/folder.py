@@ -4,7 +4,7 @@
 (by creating and deleting a probe file: permission bits say nothing when running as root) and that it holds
 no artefact of an earlier run; with ``force`` it deletes those artefacts (only the files the command writes,
 never others) so that no old one survives beside the new run's. ``write_json`` writes strict JSON: non-finite
-numbers become null, as strict parsers reject NaN and Infinity.
+numbers become null, as strict parsers reject NaN and Infinity. ``write_run_folder`` writes a run's folder.
 """
 
 from __future__ import annotations
@@ -18,8 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_mpccbf.config.loading import dump_scenario
+from drake_mpccbf.run_values import RunResult
+
 # What each command writes into its output folder (so what a previous run may have left there).
-RUN_ARTEFACTS = (  # simulate: runs.result.write_run_folder, visualization.plots.save_run_figures, --bag
+RUN_ARTEFACTS = (  # simulate: write_run_folder, visualization.plots.save_run_figures, --bag
     "summary.json",
     "signals.npz",
     "scenario.yaml",
@@ -145,3 +148,25 @@ def write_json(path: str | os.PathLike, data: object, *, indent: int | None = 2)
     target = Path(path)
     target.write_text(to_strict_json(data, indent=indent) + "\n")
     return target
+
+
+def write_run_folder(result: RunResult, out_dir: Path | str, *, figures: bool = True) -> Path:
+    """Write summary.json, signals.npz, scenario.yaml and, with ``figures``, the PNG figures,
+    animation.gif, replay.html (Meshcat, offline) and report.html to out_dir."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "summary.json", result.summary.to_json())  # strict JSON: NaN and infinities as null
+    np.savez_compressed(out / "signals.npz", **result.signals)
+    (out / "scenario.yaml").write_text(dump_scenario(result.scenario))
+    if figures:
+        from drake_mpccbf.visualization.animation import write_animation
+        from drake_mpccbf.visualization.plots import save_run_figures
+        from drake_mpccbf.visualization.replay import replay_frames, write_replay
+        from drake_mpccbf.visualization.report import write_run_report
+
+        frames = replay_frames(result)
+        save_run_figures(result, out)
+        write_animation(result, out / "animation.gif", frames=frames)
+        write_replay(result, out / "replay.html", frames=frames)
+        write_run_report(result.summary, out)
+    return out

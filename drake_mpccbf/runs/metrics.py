@@ -12,7 +12,7 @@ from drake_mpccbf.controller_values import Mode
 from drake_mpccbf.port_values import Verdict
 from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M, pose_error
 from drake_mpccbf.robot.model import within_wheel_limits
-from drake_mpccbf.runs.summary import (
+from drake_mpccbf.run_values import (
     EstimatorAccuracy,
     OdometrySummary,
     PoseError,

@@ -26,8 +26,8 @@ from pydrake.systems.framework import Context, LeafSystem, OutputPort
 from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.controller_values import ControllerDiagnostics, Mode
 from drake_mpccbf.port_values import ObstacleList
+from drake_mpccbf.run_values import RunResult
 from drake_mpccbf.runs.metrics import ESTIMATE_FIELDS, barrier_history, run_summary, sensor_summary
-from drake_mpccbf.runs.result import RunResult
 from drake_mpccbf.truth import true_obstacles
 
 

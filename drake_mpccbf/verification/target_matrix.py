@@ -15,7 +15,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from drake_mpccbf.config.loading import load_scenario
-from drake_mpccbf.runs.summary import RunSummary
+from drake_mpccbf.run_values import RunSummary
 from drake_mpccbf.simulation import simulate
 
 PAPER_SIMULATION_ERRORS = {"x": 0.0824, "y": 0.0698, "theta": 0.0883}  # [m, m, rad], paper abstract

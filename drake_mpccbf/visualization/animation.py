@@ -6,7 +6,6 @@ only the moving artists (blitting), about 10x faster than redrawing the figure.
 
 from __future__ import annotations
 
-import typing
 from pathlib import Path
 
 import matplotlib
@@ -17,11 +16,9 @@ import numpy as np  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M  # noqa: E402
+from drake_mpccbf.run_values import RunResult  # noqa: E402
 from drake_mpccbf.visualization.replay import replay_frames  # noqa: E402
 from drake_mpccbf.visualization.scene import SceneFrame  # noqa: E402
-
-if typing.TYPE_CHECKING:
-    from drake_mpccbf.runs.result import RunResult
 
 PLAYBACK_FPS = 10
 SIM_SECONDS_PER_FRAME = 0.4  # 4x real time at PLAYBACK_FPS

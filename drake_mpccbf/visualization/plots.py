@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import typing
 from pathlib import Path
 
 import matplotlib
@@ -13,9 +12,7 @@ import numpy as np  # noqa: E402
 
 from drake_mpccbf.controller_values import Mode  # noqa: E402
 from drake_mpccbf.robot.kinematics import pose_error  # noqa: E402
-
-if typing.TYPE_CHECKING:
-    from drake_mpccbf.runs.result import RunResult
+from drake_mpccbf.run_values import RunResult  # noqa: E402
 
 _SNAPSHOTS = 5  # instants at which moving obstacles and the robot are drawn
 

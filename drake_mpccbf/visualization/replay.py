@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 import logging
-import typing
 from pathlib import Path
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatAnimation
 
 from drake_mpccbf.perception.pose_history import PoseHistory
+from drake_mpccbf.run_values import RunResult
 from drake_mpccbf.visualization.scene import AnimationSink, Scene, SceneFrame, lidar_points, top_view
-
-if typing.TYPE_CHECKING:
-    from drake_mpccbf.runs.result import RunResult
 
 
 def replay_frames(result: RunResult) -> list[SceneFrame]:

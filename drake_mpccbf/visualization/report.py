@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import html
-import typing
 from pathlib import Path
 
-if typing.TYPE_CHECKING:
-    from drake_mpccbf.runs.summary import RunSummary
+from drake_mpccbf.run_values import RunSummary
 
 _STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }

@@ -1,14 +1,21 @@
-"""A run's summary, ``summary.json``, as typed values (docs/guide/run-folder.md lists every key).
+"""A finished run as typed values: its summary (``RunSummary``, summary.json) and its result (``RunResult``:
+the scenario, the recorded signals and the summary).
 
 ``runs.metrics.run_summary`` judges a run by ground truth into a ``RunSummary``; ``to_json`` gives the file's
 keys in its order (non-finite numbers stay; ``runs.folder.write_json`` writes them as null). ``from_json``
-reads a written file back, its nulls as None.
+reads a written file back, its nulls as None (docs/guide/run-folder.md lists every key). The figures
+(``visualization``), the recorder and the run folder (``runs``) all take these values, so they sit below both.
 """
 
 from __future__ import annotations
 
 import dataclasses as dc
 from collections.abc import Mapping
+
+import numpy as np
+
+from drake_mpccbf.config.schema import Scenario
+from drake_mpccbf.port_values import LaserScan
 
 
 @dc.dataclass(frozen=True)
@@ -182,3 +189,29 @@ class RunSummary:
 
 # The blocks left out of summary.json when absent.
 _BLOCKS = {"odometry": OdometrySummary, "estimator": EstimatorAccuracy, "sensor": SensorSummary}
+
+
+@dc.dataclass
+class RunResult:
+    """A finished run: its logged signals (see ``signals``) and its summary."""
+
+    scenario: Scenario
+    signals: dict[str, np.ndarray]
+    summary: RunSummary
+
+    def scans(self) -> list[LaserScan]:
+        """The sweeps of the run, rebuilt from its ``scan_*`` signals (empty without the LiDAR)."""
+        s, lidar = self.signals, self.scenario.lidar
+        return [
+            LaserScan(
+                stamp=float(stamp),
+                angle_min=float(s["scan_angle_min"][i]),
+                angle_increment=float(s["scan_angle_increment"][i]),
+                ranges=s["scan_ranges"][i, : s["scan_beams"][i]],
+                range_min=lidar.range_min,
+                range_max=lidar.range_max,
+                scan_time=lidar.period,
+                time_increment=float(s["scan_time_increment"][i]) if "scan_time_increment" in s else 0.0,
+            )
+            for i, stamp in enumerate(s.get("scan_stamp", []))
+        ]
