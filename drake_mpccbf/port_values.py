@@ -21,6 +21,9 @@ one raises at once.
 Labels among the fields (a scan's ``Verdict``; the controller's ``Mode`` and ``FallbackSource``) are
 ``Label`` enums: each member is its text, so comparisons, f-strings, JSON and numpy arrays see the same
 string as ``.value``.
+
+Over 500 lines: each value's checks at the door (what a field accepts, and the error naming it) sit beside the
+field, so that one module holds what may cross a port.
 """
 
 from __future__ import annotations

@@ -21,6 +21,9 @@ Speeds between two tables take the smaller W of the two (the conservative neighb
 speeds between tables to check it). Above the top speed there is no kernel: the query returns the safe set's
 value ||p|| - R, flags it (``beyond_tables``) and warns once. Outside the grid's box W is taken at the nearest
 point of the box (continuous at the edge).
+
+Over 500 lines: the tables' file (saved, checked, loaded), where they are found, and their compiled query, which
+must agree on the grid's layout, stay in one module.
 """
 
 from __future__ import annotations
