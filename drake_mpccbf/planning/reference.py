@@ -115,7 +115,7 @@ def guidance_flow(
     circles = list(zip(range(len(centres)), centres.tolist(), np.asarray(guard_radii).tolist(), strict=True))
     # Nearest guard circle last: each modulation bends the flow of the ones before it, so the one the robot is
     # on must have the last word (tangent there). In index order a farther circle ahead could bend the flow back
-    # into a nearer one, and the robot stood on that circle for good (crowded, tests/test_reference_planner.py).
+    # into a nearer one, and the robot would stand on that circle for good (crowded, tests/test_reference_planner.py).
     circles.sort(key=lambda c: math.hypot(px - c[1][0], py - c[1][1]) - c[2], reverse=True)
     for j, (cx, cy), radius in circles:
         ox, oy = px - cx, py - cy
