@@ -10,7 +10,6 @@ from drake_mpccbf.config import ControllerConfig, PlantConfig, load_scenario, pa
 from drake_mpccbf.config.parameters import (
     BEGIN,
     END,
-    Explanation,
     commented_scenario,
     explanations,
     parameters,
@@ -49,7 +48,8 @@ def test_every_parameter_is_explained():
 
 def test_a_fields_comment_gives_its_summary_and_unit_and_the_lines_above_its_detail():
     controller = explanations(ControllerConfig)
-    assert controller["dt"] == Explanation("sample period (the paper's)", "s")
+    assert controller["dt"].summary == "sample period (the paper's)" and controller["dt"].unit == "s"
+    assert controller["dt"].detail.startswith("The one period of the loop: the controller samples")
     assert controller["horizon"].unit == "" and controller["state_weights"].detail.startswith("The weights are")
     assert explanations(PlantConfig)["velocity_limit"].unit == "0.229 rpm"
     row = {row.key: row for row in parameters()}["controller.barrier"]

@@ -158,6 +158,9 @@ BARRIERS = ("distance", "viability")
 class ControllerConfig:
     """The MPC-CBF's tuning, eq. (20)-(26) of the paper: the cost's weights, the DCBF, the solver."""
 
+    # The one period of the loop: the controller samples and commands every dt, the ideal plant (eq. (1)) steps
+    # by dt with the command held, the planner's reference and the MPC's horizon are spaced by it. The turtlebot3
+    # plant ticks every 10 ms inside it (robot.clock).
     dt: float = 0.1  # sample period (the paper's) [s]
     horizon: int = 8  # N, the steps the MPC looks ahead (the paper's)
     # The weights are diagonals; the paper gives none. Q weighs the position error 10x the heading error, so the
