@@ -19,7 +19,7 @@ import typing
 
 import numpy as np
 
-from drake_mpccbf.errors import ScenarioError
+from drake_mpccbf.errors import ScenarioError, require
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import ResponseConfig
 from drake_mpccbf.robot.plant_config import PlantConfig
@@ -50,6 +50,12 @@ class Workspace:
     walled: bool = False  # a room: the LiDAR sees closed walls wall_offset outside the box
     wall_offset: float = 0.5  # how far outside the box the room's walls stand [m]
 
+    def check(self, key: str) -> None:
+        """Raise ScenarioError naming ``key``.field for an empty box or a wall offset that is not positive."""
+        require(self.x_min < self.x_max, f"{key}.x_max", f"must be > {key}.x_min ({self.x_min}), got {self.x_max}")
+        require(self.y_min < self.y_max, f"{key}.y_max", f"must be > {key}.y_min ({self.y_min}), got {self.y_max}")
+        require(self.wall_offset > 0, f"{key}.wall_offset", f"must be > 0, got {self.wall_offset}")
+
     def room_walls(self) -> list["WallConfig"]:
         """The room's walls (a closed rectangle ``wall_offset`` outside the box), or none when not walled."""
         if not self.walled:
@@ -67,6 +73,13 @@ class ObstacleConfig:
     radius: float = 0.15  # r_obs [m]
     velocity: list[float] = dc.field(default_factory=lambda: [0.0, 0.0])  # [vx, vy]; zero: static [m/s]
 
+    def check(self, key: str) -> None:
+        """Raise ScenarioError naming ``key``.field for a position or velocity that is no 2-vector, or a radius
+        that is not positive."""
+        require(len(self.position) == 2, f"{key}.position", f"must be [x, y], got {self.position}")
+        require(len(self.velocity) == 2, f"{key}.velocity", f"must be [vx, vy], got {self.velocity}")
+        require(self.radius > 0, f"{key}.radius", f"must be > 0, got {self.radius}")
+
 
 @dc.dataclass
 class WallConfig:
@@ -74,6 +87,11 @@ class WallConfig:
 
     points: list[list[float]] = dc.field(default_factory=list)  # its vertices [[x, y], ...] [m]
     closed: bool = False  # the last vertex joins the first: a polygon
+
+    def check(self, key: str) -> None:
+        """Raise ScenarioError naming ``key``.points unless they are two or more [x, y]."""
+        require(len(self.points) >= 2, f"{key}.points", "needs at least 2 points")
+        require(all(len(p) == 2 for p in self.points), f"{key}.points", "entries must be [x, y]")
 
 
 @dc.dataclass
@@ -95,6 +113,25 @@ class LidarConfig:
     # fault the health monitor must catch (docs/design/sensor-health.md). Every summary records it.
     fault_injection: bool = False  # simulate a sensor worse than the checks accept, on purpose
 
+    def check(self, key: str) -> None:
+        """Raise ScenarioError naming ``key``.field for a value out of its range."""
+        require(
+            self.beams <= MAX_BEAMS,
+            f"{key}.beams",
+            f"must be <= {MAX_BEAMS} (the arrays it sizes would not fit), got {self.beams}",
+        )
+        require(self.beams >= 8, f"{key}.beams", f"must be >= 8, got {self.beams}")
+        require(self.range_min >= 0, f"{key}.range_min", f"must be >= 0, got {self.range_min}")
+        require(
+            self.range_min < self.range_max, f"{key}.range_max", f"must be > {key}.range_min >= 0, got {self.range_max}"
+        )
+        require(self.period > 0, f"{key}.period", f"must be > 0, got {self.period}")
+        require(self.noise_std >= 0, f"{key}.noise_std", f"must be >= 0, got {self.noise_std}")
+        require(0 <= self.beam_count_spread < self.beams, f"{key}.beam_count_spread", f"must be in [0, {key}.beams)")
+        require(0 <= self.dropout_probability < 1, f"{key}.dropout_probability", "must be in [0, 1)")
+        require(self.fail_after_s >= 0, f"{key}.fail_after_s", f"must be >= 0 (.inf: never), got {self.fail_after_s}")
+        require(self.seed >= 0, f"{key}.seed", f"must be >= 0 (a numpy seed), got {self.seed}")
+
 
 @dc.dataclass
 class EstimatorConfig:
@@ -112,6 +149,14 @@ class EstimatorConfig:
     # A turning sensor on a moving robot takes each beam from another pose.
     undistort: bool = True  # place each beam of a sweep with the pose when it was taken (false: the first beam's)
 
+    def check(self, key: str) -> None:
+        """Raise ScenarioError naming ``key``.field for a value out of its range."""
+        for name in ("cluster_gap", "max_radius", "max_fit_rms", "gate", "acceleration_std", "measurement_std"):
+            require(getattr(self, name) > 0, f"{key}.{name}", f"must be > 0, got {getattr(self, name)}")
+        for name in ("min_points", "confirm_hits", "max_misses"):
+            require(getattr(self, name) >= 1, f"{key}.{name}", f"must be >= 1, got {getattr(self, name)}")
+        require(self.min_points >= 3, f"{key}.min_points", f"must be >= 3 to fit a circle, got {self.min_points}")
+
 
 @dc.dataclass
 class SensorHealthConfig:
@@ -125,6 +170,25 @@ class SensorHealthConfig:
     max_pose_extrapolation_s: float = 0.1  # a scan newer than the pose history is placed this far ahead at most [s]
     # Blind, the robot stands still, unless its last view has an obstacle reaching it within blind_escape_s.
     blind_escape_s: float = 3.0  # blind, it moves only for an obstacle that would reach it sooner; 0: never [s]
+
+    def check(self, key: str) -> None:
+        """Raise ScenarioError naming ``key``.field for a value out of its range."""
+        require(
+            0 <= self.min_return_fraction <= 1,
+            f"{key}.min_return_fraction",
+            f"must be in [0, 1], got {self.min_return_fraction}",
+        )
+        require(
+            self.min_expected_beams >= 1, f"{key}.min_expected_beams", f"must be >= 1, got {self.min_expected_beams}"
+        )
+        for name in ("range_tolerance", "max_range_noise", "max_age_s"):
+            require(getattr(self, name) > 0, f"{key}.{name}", f"must be > 0, got {getattr(self, name)}")
+        require(
+            self.max_pose_extrapolation_s >= 0,
+            f"{key}.max_pose_extrapolation_s",
+            f"must be >= 0, got {self.max_pose_extrapolation_s}",
+        )
+        require(self.blind_escape_s >= 0, f"{key}.blind_escape_s", f"must be >= 0, got {self.blind_escape_s}")
 
 
 QP_SOLVERS = ("osqp", "clarabel")
@@ -140,6 +204,22 @@ class SqpConfig:
     qp_solver: str = "osqp"  # osqp (one persistent workspace) or clarabel (through MathematicalProgram)
     hessian_floor: float = 1e-6  # eigenvalue floor of the convexified Lagrangian Hessian blocks
 
+    def check(self, key: str) -> None:
+        """Raise ScenarioError naming ``key``.field for a value out of its range."""
+        require(self.iterations >= 1, f"{key}.iterations", f"must be >= 1, got {self.iterations}")
+        require(
+            self.cold_iterations >= self.iterations,
+            f"{key}.cold_iterations",
+            f"must be >= {key}.iterations ({self.iterations}), got {self.cold_iterations}",
+        )
+        require(self.tolerance > 0, f"{key}.tolerance", f"must be > 0, got {self.tolerance}")
+        require(self.hessian_floor > 0, f"{key}.hessian_floor", f"must be > 0, got {self.hessian_floor}")
+        require(
+            self.qp_solver in QP_SOLVERS,
+            f"{key}.qp_solver",
+            f"must be one of {', '.join(QP_SOLVERS)}, got '{self.qp_solver}'",
+        )
+
 
 @dc.dataclass
 class CbfQpConfig:
@@ -148,8 +228,19 @@ class CbfQpConfig:
     lookahead: float = 0.1  # l: the barrier is taken at p + l [cos th, sin th], radius + l [m]
     weights: list[float] = dc.field(default_factory=lambda: [1.0, 0.02])  # W's diagonal, on u - u_nom (steering cheap)
 
+    def check(self, key: str) -> None:
+        """Raise ScenarioError naming ``key``.field for a negative look-ahead or weights that are not two > 0."""
+        require(self.lookahead >= 0, f"{key}.lookahead", f"must be >= 0, got {self.lookahead}")
+        require(
+            len(self.weights) == 2 and min(self.weights) > 0,
+            f"{key}.weights",
+            f"must be 2 entries > 0, got {self.weights}",
+        )
+
 
 SUPPORTED_SOLVERS = ("ipopt", "snopt", "sqp")
+# Sizes beyond these build arrays no machine holds (a horizon of 1600 already takes 1.7 GB and 9 s).
+MAX_HORIZON, MAX_OBSTACLES, MAX_BEAMS = 200, 100, 100_000
 CONTROLLER_KINDS = ("mpc_cbf", "cbf_qp")
 BARRIERS = ("distance", "viability")
 
@@ -187,6 +278,51 @@ class ControllerConfig:
     cbf_qp: CbfQpConfig = dc.field(default_factory=CbfQpConfig)
     response: ResponseConfig = dc.field(default_factory=ResponseConfig)
 
+    def check(self, key: str) -> None:
+        """Raise ScenarioError naming ``key``.field for a value out of its range (its sections' too)."""
+        require(self.dt > 0, f"{key}.dt", f"must be > 0, got {self.dt}")
+        for name, largest in (("horizon", MAX_HORIZON), ("max_obstacles", MAX_OBSTACLES)):
+            value = getattr(self, name)
+            require(
+                value <= largest,
+                f"{key}.{name}",
+                f"must be <= {largest} (the arrays it sizes would not fit), got {value}",
+            )
+        require(self.horizon >= 1, f"{key}.horizon", f"(N) must be >= 1, got {self.horizon}")
+        require(0 < self.gamma <= 1, f"{key}.gamma", f"must be in (0, 1], got {self.gamma}")
+        require(self.safety_margin >= 0, f"{key}.safety_margin", f"must be >= 0, got {self.safety_margin}")
+        require(self.max_obstacles >= 1, f"{key}.max_obstacles", f"must be >= 1, got {self.max_obstacles}")
+        require(self.max_solve_time_s > 0, f"{key}.max_solve_time_s", f"must be > 0, got {self.max_solve_time_s}")
+        require(
+            self.solver in SUPPORTED_SOLVERS,
+            f"{key}.solver",
+            f"must be one of {', '.join(SUPPORTED_SOLVERS)}, got '{self.solver}'",
+        )
+        self.sqp.check(f"{key}.sqp")
+        require(
+            self.kind in CONTROLLER_KINDS,
+            f"{key}.kind",
+            f"must be one of {', '.join(CONTROLLER_KINDS)}, got '{self.kind}'",
+        )
+        require(
+            self.barrier in BARRIERS, f"{key}.barrier", f"must be one of {', '.join(BARRIERS)}, got '{self.barrier}'"
+        )
+        require(
+            0 <= self.response.latency_s <= self.dt,
+            f"{key}.response.latency_s",
+            f"must be in [0, {key}.dt ({self.dt} s)]: one command in flight; got {self.response.latency_s}",
+        )
+        self.response.check(f"{key}.response")
+        self.cbf_qp.check(f"{key}.cbf_qp")
+        for name, size in (("state_weights", 3), ("input_weights", 2), ("terminal_weights", 3)):
+            weights = getattr(self, name)
+            require(len(weights) == size, f"{key}.{name}", f"must have {size} entries, got {len(weights)}")
+            require(all(w >= 0 for w in weights), f"{key}.{name}", f"entries must be >= 0, got {weights}")
+        require(min(self.input_weights) > 0, f"{key}.input_weights", "entries must be > 0 (R positive definite)")
+        require(
+            self.uncertainty_sigmas >= 0, f"{key}.uncertainty_sigmas", f"must be >= 0, got {self.uncertainty_sigmas}"
+        )
+
 
 @dc.dataclass
 class PlannerConfig:
@@ -199,6 +335,14 @@ class PlannerConfig:
     guard_distance: float = 0.6  # avoidance starts this far outside the guard circle [m]
     guard_growth_s: float = 2.0  # a moving obstacle's guard grows by what it covers in this, 0.3 m at most [s]
     meeting_lead_max_s: float = 3.0  # a moving obstacle is avoided where the robot would meet it, this far ahead [s]
+
+    def check(self, key: str) -> None:
+        """Raise ScenarioError naming ``key``.field for a gain or distance that is not positive, or a negative
+        margin or time."""
+        for name in ("k_rho", "k_alpha", "k_beta", "guard_distance"):
+            require(getattr(self, name) > 0, f"{key}.{name}", f"must be > 0, got {getattr(self, name)}")
+        for name in ("guard_margin", "guard_growth_s", "meeting_lead_max_s"):
+            require(getattr(self, name) >= 0, f"{key}.{name}", f"must be >= 0, got {getattr(self, name)}")
 
 
 PERCEPTION_MODES = ("lidar", "oracle")

@@ -1,7 +1,10 @@
 """Validating a scenario: ``validate_scenario`` refuses a ``Scenario`` that cannot be run, naming the key.
 
-It checks the fields' types and numbers (finite, 64-bit), each value's range, the plant's times on its 10 ms
-tick, sizes that fit in memory, and a LiDAR that confirms every obstacle before its keep-out is reached (with
+It checks the fields' types and numbers (finite, 64-bit) over the whole tree, then has each section check its
+own values (each config dataclass's ``check``, beside its fields: ranges, sizes that fit in memory, the names a
+key takes), and then the rules that tie sections together, which live here: the plant's times on its 10 ms tick
+with the controller's period and the LiDAR's, the start and goal against the workspace and the obstacles, the
+estimates' age against the LiDAR, and a LiDAR that confirms every obstacle before its keep-out is reached (with
 ``DETECTION_CONFIDENCE`` under beam dropout) and is no noisier than the estimator and the health check expect.
 """
 
@@ -14,26 +17,13 @@ import typing
 import numpy as np
 
 from drake_mpccbf.config.schema import (
-    BARRIERS,
-    CONTROLLER_KINDS,
     PERCEPTION_MODES,
-    QP_SOLVERS,
-    SUPPORTED_SOLVERS,
-    LidarConfig,
     Scenario,
     check_types,
     shown,
 )
 from drake_mpccbf.errors import ScenarioError
-from drake_mpccbf.robot.clock import PLANT_TICK_S, PLANT_TIME_BOUNDS_S, whole_ticks
-from drake_mpccbf.robot.plant_config import (
-    LIDAR_DRIVERS,
-    ODOMETRY_HEADINGS,
-    OVER_LIMIT_RULES,
-    PLANT_MODELS,
-    WHEEL_SLIP_MAX,
-    PlantConfig,
-)
+from drake_mpccbf.robot.clock import PLANT_TICK_S, whole_ticks
 
 
 def _require(condition: bool, key: str, message: str) -> None:
@@ -217,167 +207,38 @@ def _detection_chance(n: int, k: int, p: float) -> float:
     return sum(math.comb(n, i) * p**i * (1.0 - p) ** (n - i) for i in range(k, n + 1)) if n >= k else 0.0
 
 
-def _check_plant(plant: PlantConfig, dt: float, lidar: LidarConfig) -> None:
-    _require(
-        plant.model in PLANT_MODELS, "plant.model", f"must be one of {', '.join(PLANT_MODELS)}, got '{plant.model}'"
-    )
-    _require(
-        plant.model == "ideal" or (whole_ticks(dt) or 0) >= 1,
-        "controller.dt",
-        f"must be a positive multiple of the turtlebot3 plant's {PLANT_TICK_S} s tick, got {dt}",
-    )
-    _require(
-        plant.command_latency_s > PLANT_TIME_BOUNDS_S["command_latency_s"]  # refused below, with its bound
-        or (plant.command_latency_s >= 0 and whole_ticks(plant.command_latency_s) is not None),
-        "plant.command_latency_s",
-        f"must be >= 0 and a multiple of the plant's {PLANT_TICK_S} s tick, got {plant.command_latency_s}",
-    )
-    for key, longest in PLANT_TIME_BOUNDS_S.items():
-        value = getattr(plant, key)
-        _require(
-            0 <= value <= longest,
-            f"plant.{key}",
-            f"must be in [0, {longest}] s (a TurtleBot3's is tens of milliseconds; beyond this it is not a robot "
-            f"that can be driven at 10 Hz), got {value}",
-        )
-    _require(
-        plant.lidar_driver in LIDAR_DRIVERS,
-        "plant.lidar_driver",
-        f"must be one of {', '.join(LIDAR_DRIVERS)}, got '{plant.lidar_driver}'",
-    )
-    _require(
-        plant.lidar_driver == "ros" or plant.model == "turtlebot3",
-        "plant.lidar_driver",
-        f"'{plant.lidar_driver}' is modelled by the turtlebot3 plant only: the ideal robot's scan is one instant, "
-        "listed as ROS lists it (set plant.model: turtlebot3)",
-    )
-    _require(
-        plant.scan_driver() != "ld08" or 0 <= plant.lidar_stamp_delay_s <= plant.scan_latency_s,
-        "plant.lidar_stamp_delay_s",
-        f"must be in [0, plant.scan_latency_s ({plant.scan_latency_s} s)]: the driver stamps a scan before it is "
-        f"received; got {plant.lidar_stamp_delay_s}",
-    )
-    _require(
-        plant.scan_timing(lidar.period) == (0.0, 0.0) or (whole_ticks(lidar.period) or 0) >= 1,
-        "lidar.period",
-        f"must be a positive multiple of the turtlebot3 plant's {PLANT_TICK_S} s tick (its LiDAR sweeps in ticks), "
-        f"got {lidar.period}",
-    )
-    _require(
-        plant.over_limit in OVER_LIMIT_RULES,
-        "plant.over_limit",
-        f"must be one of {', '.join(OVER_LIMIT_RULES)}, got '{plant.over_limit}'",
-    )
-    _require(plant.velocity_limit > 0, "plant.velocity_limit", f"must be > 0, got {plant.velocity_limit}")
-    _require(
-        len(plant.wheel_slip) == 2 and all(abs(s) < WHEEL_SLIP_MAX for s in plant.wheel_slip),
-        "plant.wheel_slip",
-        f"must be [left, right], each in (-{WHEEL_SLIP_MAX}, {WHEEL_SLIP_MAX}), got {plant.wheel_slip}",
-    )
-    _require(
-        plant.odometry_heading in ODOMETRY_HEADINGS,
-        "plant.odometry_heading",
-        f"must be one of {', '.join(ODOMETRY_HEADINGS)}, got '{plant.odometry_heading}'",
-    )
-    _require(
-        plant.gyro_bias_rad_s == 0.0 or plant.odometry_heading == "imu",
-        "plant.gyro_bias_rad_s",
-        "does nothing with plant.odometry_heading: wheels (the heading does not come from the gyro); set it to 0",
-    )
-    _require(
-        plant.model == "turtlebot3" or (not any(plant.wheel_slip) and plant.gyro_bias_rad_s == 0.0),
-        "plant.wheel_slip" if any(plant.wheel_slip) else "plant.gyro_bias_rad_s",
-        "is modelled by the turtlebot3 plant only: the ideal robot's odometry is its pose (set plant.model: "
-        "turtlebot3)",
-    )
-
-
-# Sizes beyond these build arrays no machine holds (a horizon of 1600 already takes 1.7 GB and 9 s).
-SIZE_BOUNDS = {"controller.horizon": 200, "controller.max_obstacles": 100, "lidar.beams": 100_000}
-
-
 def validate_scenario(scenario: Scenario) -> None:
-    """Check the values of a scenario; raise ScenarioError naming the key."""
+    """Check the values of a scenario; raise ScenarioError naming the key.
+
+    Each section checks its own fields (its ``check``, beside them in the schema); the rules here tie sections
+    together: the plant's tick with the controller's period and the LiDAR's, the start and goal with the
+    workspace and the obstacles, the estimates' age with the LiDAR, and a LiDAR that detects every obstacle in time.
+    """
     s = scenario
     if not isinstance(s, Scenario):
         raise ScenarioError(f"a Scenario is needed (load_scenario(name) makes one), got {shown(s)}")
     check_types(s, Scenario, "")
     _check_numbers(s)  # first: a NaN or an infinity is named where it is, not by a check that trips over it
-    _require(s.robot.v_max > 0, "robot.v_max", f"must be > 0, got {s.robot.v_max}")
-    _require(s.robot.omega_max > 0, "robot.omega_max", f"must be > 0, got {s.robot.omega_max}")
-    _require(
-        s.robot.wheel_speed_max > 0, "robot.wheel_speed_max", f"must be > 0 (.inf: none), got {s.robot.wheel_speed_max}"
-    )
-    _require(s.robot.wheel_separation > 0, "robot.wheel_separation", f"must be > 0, got {s.robot.wheel_separation}")
+    s.robot.check("robot")
     c = s.controller
-    _require(c.dt > 0, "controller.dt", f"must be > 0, got {c.dt}")
-    _check_plant(s.plant, c.dt, s.lidar)
-    for key, largest in SIZE_BOUNDS.items():
-        section, name = key.split(".")
-        value = getattr(getattr(s, section), name)
-        _require(value <= largest, key, f"must be <= {largest} (the arrays it sizes would not fit), got {value}")
-    _require(c.horizon >= 1, "controller.horizon", f"(N) must be >= 1, got {c.horizon}")
-    _require(0 < c.gamma <= 1, "controller.gamma", f"must be in (0, 1], got {c.gamma}")
-    _require(c.safety_margin >= 0, "controller.safety_margin", f"must be >= 0, got {c.safety_margin}")
-    _require(c.max_obstacles >= 1, "controller.max_obstacles", f"must be >= 1, got {c.max_obstacles}")
-    _require(c.max_solve_time_s > 0, "controller.max_solve_time_s", f"must be > 0, got {c.max_solve_time_s}")
+    c.check("controller")
+    s.plant.check("plant")
     _require(
-        c.solver in SUPPORTED_SOLVERS,
-        "controller.solver",
-        f"must be one of {', '.join(SUPPORTED_SOLVERS)}, got '{c.solver}'",
-    )
-    _require(c.sqp.iterations >= 1, "controller.sqp.iterations", f"must be >= 1, got {c.sqp.iterations}")
-    _require(
-        c.sqp.cold_iterations >= c.sqp.iterations,
-        "controller.sqp.cold_iterations",
-        f"must be >= controller.sqp.iterations ({c.sqp.iterations}), got {c.sqp.cold_iterations}",
-    )
-    _require(c.sqp.tolerance > 0, "controller.sqp.tolerance", f"must be > 0, got {c.sqp.tolerance}")
-    _require(c.sqp.hessian_floor > 0, "controller.sqp.hessian_floor", f"must be > 0, got {c.sqp.hessian_floor}")
-    _require(
-        c.sqp.qp_solver in QP_SOLVERS,
-        "controller.sqp.qp_solver",
-        f"must be one of {', '.join(QP_SOLVERS)}, got '{c.sqp.qp_solver}'",
+        s.plant.model == "ideal" or (whole_ticks(c.dt) or 0) >= 1,
+        "controller.dt",
+        f"must be a positive multiple of the turtlebot3 plant's {PLANT_TICK_S} s tick, got {c.dt}",
     )
     _require(
-        c.kind in CONTROLLER_KINDS, "controller.kind", f"must be one of {', '.join(CONTROLLER_KINDS)}, got '{c.kind}'"
+        s.plant.scan_timing(s.lidar.period) == (0.0, 0.0) or (whole_ticks(s.lidar.period) or 0) >= 1,
+        "lidar.period",
+        f"must be a positive multiple of the turtlebot3 plant's {PLANT_TICK_S} s tick (its LiDAR sweeps in ticks), "
+        f"got {s.lidar.period}",
     )
-    _require(c.barrier in BARRIERS, "controller.barrier", f"must be one of {', '.join(BARRIERS)}, got '{c.barrier}'")
-    r = c.response
-    _require(
-        0 <= r.latency_s <= c.dt,
-        "controller.response.latency_s",
-        f"must be in [0, controller.dt ({c.dt} s)]: one command in flight; got {r.latency_s}",
-    )
-    _require(r.lag_s >= 0, "controller.response.lag_s", f"must be >= 0, got {r.lag_s}")
-    _require(c.cbf_qp.lookahead >= 0, "controller.cbf_qp.lookahead", f"must be >= 0, got {c.cbf_qp.lookahead}")
-    _require(
-        len(c.cbf_qp.weights) == 2 and min(c.cbf_qp.weights) > 0,
-        "controller.cbf_qp.weights",
-        f"must be 2 entries > 0, got {c.cbf_qp.weights}",
-    )
-    for key, weights, size in (
-        ("controller.state_weights", c.state_weights, 3),
-        ("controller.input_weights", c.input_weights, 2),
-        ("controller.terminal_weights", c.terminal_weights, 3),
-    ):
-        _require(len(weights) == size, key, f"must have {size} entries, got {len(weights)}")
-        _require(all(w >= 0 for w in weights), key, f"entries must be >= 0, got {weights}")
-    _require(min(c.input_weights) > 0, "controller.input_weights", "entries must be > 0 (R positive definite)")
-    for key in ("k_rho", "k_alpha", "k_beta", "guard_distance"):
-        gain = getattr(s.planner, key)
-        _require(gain > 0, f"planner.{key}", f"must be > 0, got {gain}")
-    _require(s.planner.guard_margin >= 0, "planner.guard_margin", f"must be >= 0, got {s.planner.guard_margin}")
-    for key in ("guard_growth_s", "meeting_lead_max_s"):
-        value = getattr(s.planner, key)
-        _require(value >= 0, f"planner.{key}", f"must be >= 0, got {value}")
+    s.planner.check("planner")
     w = s.workspace
-    _require(w.x_min < w.x_max, "workspace.x_max", f"must be > workspace.x_min ({w.x_min}), got {w.x_max}")
-    _require(w.y_min < w.y_max, "workspace.y_max", f"must be > workspace.y_min ({w.y_min}), got {w.y_max}")
+    w.check("workspace")
     for i, o in enumerate(s.obstacles):
-        _require(len(o.position) == 2, f"obstacles.{i}.position", f"must be [x, y], got {o.position}")
-        _require(len(o.velocity) == 2, f"obstacles.{i}.velocity", f"must be [vx, vy], got {o.velocity}")
-        _require(o.radius > 0, f"obstacles.{i}.radius", f"must be > 0, got {o.radius}")
+        o.check(f"obstacles.{i}")
     for key, pose in (("start", s.start), ("goal", s.goal)):
         _require(
             w.x_min <= pose.x <= w.x_max and w.y_min <= pose.y <= w.y_max,
@@ -406,36 +267,13 @@ def validate_scenario(scenario: Scenario) -> None:
         "perception",
         f"must be one of {', '.join(PERCEPTION_MODES)}, got '{s.perception}'",
     )
-    _require(c.uncertainty_sigmas >= 0, "controller.uncertainty_sigmas", f"must be >= 0, got {c.uncertainty_sigmas}")
-    li = s.lidar
-    _require(li.beams >= 8, "lidar.beams", f"must be >= 8, got {li.beams}")
-    _require(li.range_min >= 0, "lidar.range_min", f"must be >= 0, got {li.range_min}")
-    _require(li.range_min < li.range_max, "lidar.range_max", f"must be > lidar.range_min >= 0, got {li.range_max}")
-    _require(li.period > 0, "lidar.period", f"must be > 0, got {li.period}")
-    _require(li.noise_std >= 0, "lidar.noise_std", f"must be >= 0, got {li.noise_std}")
-    _require(0 <= li.beam_count_spread < li.beams, "lidar.beam_count_spread", "must be in [0, lidar.beams)")
-    _require(0 <= li.dropout_probability < 1, "lidar.dropout_probability", "must be in [0, 1)")
-    _require(li.fail_after_s >= 0, "lidar.fail_after_s", f"must be >= 0 (.inf: never), got {li.fail_after_s}")
-    _require(li.seed >= 0, "lidar.seed", f"must be >= 0 (a numpy seed), got {li.seed}")
-    e = s.estimator
-    for key in ("cluster_gap", "max_radius", "max_fit_rms", "gate", "acceleration_std", "measurement_std"):
-        _require(getattr(e, key) > 0, f"estimator.{key}", f"must be > 0, got {getattr(e, key)}")
-    for key in ("min_points", "confirm_hits", "max_misses"):
-        _require(getattr(e, key) >= 1, f"estimator.{key}", f"must be >= 1, got {getattr(e, key)}")
-    _require(e.min_points >= 3, "estimator.min_points", f"must be >= 3 to fit a circle, got {e.min_points}")
+    s.lidar.check("lidar")
+    s.estimator.check("estimator")
     for i, wall in enumerate(s.walls):
-        _require(len(wall.points) >= 2, f"walls.{i}.points", "needs at least 2 points")
-        _require(all(len(p) == 2 for p in wall.points), f"walls.{i}.points", "entries must be [x, y]")
+        wall.check(f"walls.{i}")
     _require(s.goal_tolerance > 0, "goal_tolerance", f"must be > 0, got {s.goal_tolerance}")
     h = s.sensor_health
-    _require(
-        0 <= h.min_return_fraction <= 1,
-        "sensor_health.min_return_fraction",
-        f"must be in [0, 1], got {h.min_return_fraction}",
-    )
-    _require(h.min_expected_beams >= 1, "sensor_health.min_expected_beams", f"must be >= 1, got {h.min_expected_beams}")
-    for key in ("range_tolerance", "max_range_noise", "max_age_s"):
-        _require(getattr(h, key) > 0, f"sensor_health.{key}", f"must be > 0, got {getattr(h, key)}")
+    h.check("sensor_health")
     if s.perception == "lidar":
         # A scan waits up to one period (a turning one's estimate is held at its last beam, which arrives
         # plant.scan_latency_s later), and its estimate reaches the controller a dt later.
@@ -447,13 +285,6 @@ def validate_scenario(scenario: Scenario) -> None:
             f"must exceed lidar.period + controller.dt{' + plant.scan_latency_s' if latency else ''} ({oldest:g} s), "
             f"the age of every estimate at its oldest, or a working LiDAR leaves the robot blind; got {h.max_age_s}",
         )
-    _require(
-        h.max_pose_extrapolation_s >= 0,
-        "sensor_health.max_pose_extrapolation_s",
-        f"must be >= 0, got {h.max_pose_extrapolation_s}",
-    )
-    _require(h.blind_escape_s >= 0, "sensor_health.blind_escape_s", f"must be >= 0, got {h.blind_escape_s}")
-    _require(s.workspace.wall_offset > 0, "workspace.wall_offset", f"must be > 0, got {s.workspace.wall_offset}")
     _require(s.time_limit_s > 0, "time_limit_s", f"must be > 0, got {s.time_limit_s}")
     _check_lidar_noise(s)
     _check_lidar_detection(s)

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from drake_mpccbf.errors import require
 from drake_mpccbf.robot.kinematics import WHEEL_SEPARATION_M, saturate
 
 
@@ -27,6 +28,13 @@ class RobotLimits:
     # The real Burger's wheels: 0.2097 m/s, its motors' Velocity Limit (docs/design/robot.md).
     wheel_speed_max: float = math.inf  # bound on each wheel's speed |v| + (L / 2) |omega|; .inf: none [m/s]
     wheel_separation: float = WHEEL_SEPARATION_M  # L, the Burger's [m]
+
+    def check(self, key: str) -> None:
+        """Raise ScenarioError naming ``key``.field for a limit that is not positive."""
+        for name in ("v_max", "omega_max", "wheel_speed_max", "wheel_separation"):
+            value = getattr(self, name)
+            extra = " (.inf: none)" if name == "wheel_speed_max" else ""
+            require(value > 0, f"{key}.{name}", f"must be > 0{extra}, got {value}")
 
     def wheel_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """The wheel limit as rows G u <= g on u = [v, omega]: G (4, 2), g (4,); none (0 rows) without one, or

@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from drake_mpccbf.errors import ScenarioError
+from drake_mpccbf.errors import ScenarioError, require
 from drake_mpccbf.robot.clock import FIRMWARE_PERIOD_TICKS, PLANT_TICK_S
 from drake_mpccbf.robot.kinematics import COMMAND_RESOLUTION, WHEEL_SEPARATION_M, unicycle_step
 from drake_mpccbf.robot.limits import (
@@ -46,6 +46,11 @@ class ResponseConfig:
     latency_s: float = 0.0  # command sent -> it takes over, at most controller.dt (the Burger: 0.055) [s]
     lag_s: float = 0.0  # first-order time constant of [v, omega] toward the command (the Burger: 0.1) [s]
     bound_error: bool = False  # keep the first step's condition (19) for every pose the model may miss
+
+    def check(self, key: str) -> None:
+        """Raise ScenarioError naming ``key``.lag_s for a negative lag (the latency's bound, controller.dt, is the
+        controller's check)."""
+        require(self.lag_s >= 0, f"{key}.lag_s", f"must be >= 0, got {self.lag_s}")
 
 
 def decay(lag_s: float, duration_s: float) -> float:

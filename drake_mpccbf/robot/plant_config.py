@@ -6,6 +6,9 @@ reads this configuration without importing the simulator.
 
 import dataclasses as dc  # no "from __future__ import annotations": yaml_load_typed reads field types
 
+from drake_mpccbf.errors import require
+from drake_mpccbf.robot.clock import PLANT_TICK_S, PLANT_TIME_BOUNDS_S, whole_ticks
+
 PLANT_MODELS = ("ideal", "turtlebot3")
 OVER_LIMIT_RULES = ("reject", "clamp")
 LIDAR_DRIVERS = ("ros", "ld08")
@@ -45,6 +48,71 @@ class PlantConfig:
     lidar_driver: str = "ros"  # how /scan lists and stamps its beams: ros or ld08
     # Half the driver's 10 ms poll, on average; the rest of scan_latency_s is the transport.
     lidar_stamp_delay_s: float = 0.005  # with ld08: the last beam -> the driver's stamp [s]
+
+    def check(self, key: str) -> None:
+        """Raise ScenarioError naming ``key``.field for a value out of its range, or one the model does not have
+        (the times on the plant's tick with the controller's period and the LiDAR's are the scenario's check)."""
+        require(
+            self.model in PLANT_MODELS, f"{key}.model", f"must be one of {', '.join(PLANT_MODELS)}, got '{self.model}'"
+        )
+        require(
+            self.command_latency_s > PLANT_TIME_BOUNDS_S["command_latency_s"]  # refused below, with its bound
+            or (self.command_latency_s >= 0 and whole_ticks(self.command_latency_s) is not None),
+            f"{key}.command_latency_s",
+            f"must be >= 0 and a multiple of the plant's {PLANT_TICK_S} s tick, got {self.command_latency_s}",
+        )
+        for name, longest in PLANT_TIME_BOUNDS_S.items():
+            value = getattr(self, name)
+            require(
+                0 <= value <= longest,
+                f"{key}.{name}",
+                f"must be in [0, {longest}] s (a TurtleBot3's is tens of milliseconds; beyond this it is not a robot "
+                f"that can be driven at 10 Hz), got {value}",
+            )
+        require(
+            self.lidar_driver in LIDAR_DRIVERS,
+            f"{key}.lidar_driver",
+            f"must be one of {', '.join(LIDAR_DRIVERS)}, got '{self.lidar_driver}'",
+        )
+        require(
+            self.lidar_driver == "ros" or self.model == "turtlebot3",
+            f"{key}.lidar_driver",
+            f"'{self.lidar_driver}' is modelled by the turtlebot3 plant only: the ideal robot's scan is one instant, "
+            f"listed as ROS lists it (set {key}.model: turtlebot3)",
+        )
+        require(
+            self.scan_driver() != "ld08" or 0 <= self.lidar_stamp_delay_s <= self.scan_latency_s,
+            f"{key}.lidar_stamp_delay_s",
+            f"must be in [0, {key}.scan_latency_s ({self.scan_latency_s} s)]: the driver stamps a scan before it is "
+            f"received; got {self.lidar_stamp_delay_s}",
+        )
+        require(
+            self.over_limit in OVER_LIMIT_RULES,
+            f"{key}.over_limit",
+            f"must be one of {', '.join(OVER_LIMIT_RULES)}, got '{self.over_limit}'",
+        )
+        require(self.velocity_limit > 0, f"{key}.velocity_limit", f"must be > 0, got {self.velocity_limit}")
+        require(
+            len(self.wheel_slip) == 2 and all(abs(s) < WHEEL_SLIP_MAX for s in self.wheel_slip),
+            f"{key}.wheel_slip",
+            f"must be [left, right], each in (-{WHEEL_SLIP_MAX}, {WHEEL_SLIP_MAX}), got {self.wheel_slip}",
+        )
+        require(
+            self.odometry_heading in ODOMETRY_HEADINGS,
+            f"{key}.odometry_heading",
+            f"must be one of {', '.join(ODOMETRY_HEADINGS)}, got '{self.odometry_heading}'",
+        )
+        require(
+            self.gyro_bias_rad_s == 0.0 or self.odometry_heading == "imu",
+            f"{key}.gyro_bias_rad_s",
+            f"does nothing with {key}.odometry_heading: wheels (the heading does not come from the gyro); set it to 0",
+        )
+        require(
+            self.model == "turtlebot3" or (not any(self.wheel_slip) and self.gyro_bias_rad_s == 0.0),
+            f"{key}.wheel_slip" if any(self.wheel_slip) else f"{key}.gyro_bias_rad_s",
+            f"is modelled by the turtlebot3 plant only: the ideal robot's odometry is its pose (set {key}.model: "
+            "turtlebot3)",
+        )
 
     def odometry_drifts(self) -> bool:
         """Whether the odometry can leave the true pose (the turtlebot3 plant with slip, or a gyro bias it uses)."""
