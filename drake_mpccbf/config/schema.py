@@ -1,4 +1,5 @@
-"""The scenario's schema: the dataclasses ``yaml_load_typed`` reads a scenario into, and the checks of a tree's types.
+"""The scenario's schema: the dataclasses ``yaml_load_typed`` reads a scenario into, each with the ``check`` of its
+own values, and the checks of a tree's types.
 
 A ``Scenario`` holds every parameter of one run: robot limits, plant, controller and planner tuning, workspace,
 obstacles, LiDAR, estimator, start and goal. ``RobotLimits``, ``PlantConfig`` and ``ResponseConfig`` are the
