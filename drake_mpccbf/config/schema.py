@@ -116,11 +116,7 @@ class LidarConfig:
 
     def check(self, key: str) -> None:
         """Raise ScenarioError naming ``key``.field for a value out of its range."""
-        require(
-            self.beams <= MAX_BEAMS,
-            f"{key}.beams",
-            f"must be <= {MAX_BEAMS} (the arrays it sizes would not fit), got {self.beams}",
-        )
+        _require_fits(self.beams, MAX_BEAMS, f"{key}.beams")
         require(self.beams >= 8, f"{key}.beams", f"must be >= 8, got {self.beams}")
         require(self.range_min >= 0, f"{key}.range_min", f"must be >= 0, got {self.range_min}")
         require(
@@ -242,6 +238,13 @@ class CbfQpConfig:
 SUPPORTED_SOLVERS = ("ipopt", "snopt", "sqp")
 # Sizes beyond these build arrays no machine holds (a horizon of 1600 already takes 1.7 GB and 9 s).
 MAX_HORIZON, MAX_OBSTACLES, MAX_BEAMS = 200, 100, 100_000
+
+
+def _require_fits(size: int, largest: int, key: str) -> None:
+    """Refuse a size beyond ``largest``: the arrays it sizes would not fit in memory."""
+    require(size <= largest, key, f"must be <= {largest} (the arrays it sizes would not fit), got {size}")
+
+
 CONTROLLER_KINDS = ("mpc_cbf", "cbf_qp")
 BARRIERS = ("distance", "viability")
 
@@ -282,13 +285,8 @@ class ControllerConfig:
     def check(self, key: str) -> None:
         """Raise ScenarioError naming ``key``.field for a value out of its range (its sections' too)."""
         require(self.dt > 0, f"{key}.dt", f"must be > 0, got {self.dt}")
-        for name, largest in (("horizon", MAX_HORIZON), ("max_obstacles", MAX_OBSTACLES)):
-            value = getattr(self, name)
-            require(
-                value <= largest,
-                f"{key}.{name}",
-                f"must be <= {largest} (the arrays it sizes would not fit), got {value}",
-            )
+        _require_fits(self.horizon, MAX_HORIZON, f"{key}.horizon")
+        _require_fits(self.max_obstacles, MAX_OBSTACLES, f"{key}.max_obstacles")
         require(self.horizon >= 1, f"{key}.horizon", f"(N) must be >= 1, got {self.horizon}")
         require(0 < self.gamma <= 1, f"{key}.gamma", f"must be in (0, 1], got {self.gamma}")
         require(self.safety_margin >= 0, f"{key}.safety_margin", f"must be >= 0, got {self.safety_margin}")

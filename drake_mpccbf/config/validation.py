@@ -22,14 +22,8 @@ from drake_mpccbf.config.schema import (
     check_types,
     shown,
 )
-from drake_mpccbf.errors import ScenarioError
+from drake_mpccbf.errors import ScenarioError, require
 from drake_mpccbf.robot.clock import PLANT_TICK_S, whole_ticks
-
-
-def _require(condition: bool, key: str, message: str) -> None:
-    if not condition:
-        raise ScenarioError(f"'{key}' {message}")
-
 
 # Floats that may be +inf; every other float must be finite.
 _INFINITY_ALLOWED = {"lidar.fail_after_s": "or .inf (never)", "robot.wheel_speed_max": "or .inf (no wheel limit)"}
@@ -153,20 +147,20 @@ def _check_lidar_noise(s: Scenario) -> None:
     if s.perception != "lidar" or s.lidar.fault_injection:
         return
     noise, e, h = s.lidar.noise_std, s.estimator, s.sensor_health
-    _require(
+    require(
         noise <= e.measurement_std,
         "lidar.noise_std",
         f"must be <= estimator.measurement_std ({e.measurement_std} m), the noise the estimator's tracks assume; "
         f"got {noise} (raise estimator.measurement_std with it; lidar.fault_injection: true simulates such a sensor "
         "on purpose)",
     )
-    _require(
+    require(
         _FIT_NOISE_ROOM * noise <= e.max_fit_rms,
         "lidar.noise_std",
         f"must be <= estimator.max_fit_rms / {_FIT_NOISE_ROOM:g} ({e.max_fit_rms / _FIT_NOISE_ROOM:.4g} m), or "
         f"circle fits of obstacles are dropped as bad; got {noise}",
     )
-    _require(
+    require(
         not s.all_walls() or _WALL_NOISE_ROOM * noise <= h.max_range_noise,
         "lidar.noise_std",
         f"must be <= sensor_health.max_range_noise / {_WALL_NOISE_ROOM:g} "
@@ -223,12 +217,12 @@ def validate_scenario(scenario: Scenario) -> None:
     c = s.controller
     c.check("controller")
     s.plant.check("plant")
-    _require(
+    require(
         s.plant.model == "ideal" or (whole_ticks(c.dt) or 0) >= 1,
         "controller.dt",
         f"must be a positive multiple of the turtlebot3 plant's {PLANT_TICK_S} s tick, got {c.dt}",
     )
-    _require(
+    require(
         s.plant.scan_timing(s.lidar.period) == (0.0, 0.0) or (whole_ticks(s.lidar.period) or 0) >= 1,
         "lidar.period",
         f"must be a positive multiple of the turtlebot3 plant's {PLANT_TICK_S} s tick (its LiDAR sweeps in ticks), "
@@ -240,7 +234,7 @@ def validate_scenario(scenario: Scenario) -> None:
     for i, o in enumerate(s.obstacles):
         o.check(f"obstacles.{i}")
     for key, pose in (("start", s.start), ("goal", s.goal)):
-        _require(
+        require(
             w.x_min <= pose.x <= w.x_max and w.y_min <= pose.y <= w.y_max,
             key,
             f"({pose.x}, {pose.y}) lies outside the workspace",
@@ -248,7 +242,7 @@ def validate_scenario(scenario: Scenario) -> None:
     for i, o in enumerate(s.obstacles):
         keep_out = o.radius + c.safety_margin
         start_gap = math.dist((s.start.x, s.start.y), o.position)
-        _require(
+        require(
             start_gap > keep_out,
             "start",
             f"lies inside the keep-out circle of obstacles.{i} "
@@ -256,13 +250,13 @@ def validate_scenario(scenario: Scenario) -> None:
         )
         if not any(o.velocity):
             goal_gap = math.dist((s.goal.x, s.goal.y), o.position)
-            _require(
+            require(
                 goal_gap > keep_out,
                 "goal",
                 f"lies inside the keep-out circle of static obstacles.{i} "
                 f"(distance {goal_gap:.3f} m <= {keep_out:.3f} m = radius + controller.safety_margin)",
             )
-    _require(
+    require(
         s.perception in PERCEPTION_MODES,
         "perception",
         f"must be one of {', '.join(PERCEPTION_MODES)}, got '{s.perception}'",
@@ -271,7 +265,7 @@ def validate_scenario(scenario: Scenario) -> None:
     s.estimator.check("estimator")
     for i, wall in enumerate(s.walls):
         wall.check(f"walls.{i}")
-    _require(s.goal_tolerance > 0, "goal_tolerance", f"must be > 0, got {s.goal_tolerance}")
+    require(s.goal_tolerance > 0, "goal_tolerance", f"must be > 0, got {s.goal_tolerance}")
     h = s.sensor_health
     h.check("sensor_health")
     if s.perception == "lidar":
@@ -279,12 +273,12 @@ def validate_scenario(scenario: Scenario) -> None:
         # plant.scan_latency_s later), and its estimate reaches the controller a dt later.
         latency = s.plant.scan_timing(s.lidar.period)[1]
         oldest = s.lidar.period + latency + c.dt
-        _require(
+        require(
             h.max_age_s > oldest + 1e-9,
             "sensor_health.max_age_s",
             f"must exceed lidar.period + controller.dt{' + plant.scan_latency_s' if latency else ''} ({oldest:g} s), "
             f"the age of every estimate at its oldest, or a working LiDAR leaves the robot blind; got {h.max_age_s}",
         )
-    _require(s.time_limit_s > 0, "time_limit_s", f"must be > 0, got {s.time_limit_s}")
+    require(s.time_limit_s > 0, "time_limit_s", f"must be > 0, got {s.time_limit_s}")
     _check_lidar_noise(s)
     _check_lidar_detection(s)
