@@ -289,8 +289,8 @@ def _run_loop(scenario, adapter, recorder, *, writers, options, interrupted, out
     pose, scan = adapter.GetOutputPort("pose"), adapter.GetOutputPort("scan")
     field = builder.AddNamedSystem("scenario_obstacles", ObstacleField(scenario.obstacles))
     oracle = scenario.perception == "oracle"
-    # A real LDS-02 sweeps whatever the scenario's plant: its scans are undistorted with /odom's every pose.
     obstacles = field.GetOutputPort("obstacles_W")
+    # A real LDS-02 sweeps whatever the scenario's plant: its scans are undistorted with /odom's every pose.
     _, controller, estimator, seen = add_autonomy(
         builder, scenario, pose, None if oracle else scan, obstacles, pose_period=ODOM_PERIOD_S
     )
@@ -302,7 +302,7 @@ def _run_loop(scenario, adapter, recorder, *, writers, options, interrupted, out
             scenario,
             options.meshcat,
             pose=pose,
-            true_obstacles=field.GetOutputPort("obstacles_W"),
+            true_obstacles=obstacles,
             controller=controller,
             scan=None if oracle else scan,
             seen=seen,
