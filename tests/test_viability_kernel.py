@@ -20,6 +20,7 @@ from drake_mpccbf.verification.invariance import kernel_class, one_step_feasible
 from drake_mpccbf.verification.invariance_report import INSIDE, OUTSIDE
 from drake_mpccbf.viability.build import discrete_margin
 from drake_mpccbf.viability.kernel import (
+    BEYOND_PENALTY_S,
     SHIPPED,
     W_RESOLUTION,
     BeyondTablesWarning,
@@ -141,7 +142,7 @@ def test_world_frame_query_rotates_with_the_obstacle(shipped):
     np.testing.assert_allclose(V, V_turned, atol=1e-9)
 
 
-def test_between_speeds_the_query_takes_the_smaller_value_and_above_the_top_the_safe_set(shipped):
+def test_between_speeds_the_query_takes_the_smaller_value_and_above_the_top_the_top_table_less_a_penalty(shipped):
     z = np.array([[0.7, 0.0, np.pi]])
     values = {
         s: pair_values(shipped, z, np.zeros((1, 2)), np.array([[s, 0.0]]), np.array([0.45]))[0][0]
@@ -150,7 +151,8 @@ def test_between_speeds_the_query_takes_the_smaller_value_and_above_the_top_the_
     assert values[0.325] == pytest.approx(min(values[0.3], values[0.35]))
     with pytest.warns(BeyondTablesWarning, match="faster than the kernel tables' top speed"):
         V, _, beyond = pair_values(shipped, z, np.zeros((1, 2)), np.array([[0.9, 0.0]]), np.array([0.45]))
-    assert beyond[0] and V[0] == pytest.approx(0.7 - 0.45)
+    top = pair_values(shipped, z, np.zeros((1, 2)), np.array([[0.5, 0.0]]), np.array([0.45]))[0][0]
+    assert beyond[0] and V[0] == pytest.approx(top - BEYOND_PENALTY_S * 0.4)
 
 
 def test_V_is_continuous_at_the_edge_of_the_grid(shipped):

@@ -401,8 +401,8 @@ def run_campaign(
 
         warnings.warn(
             f"an obstacle was beyond the kernel tables' top speed in {len(beyond)} of {len(ordered)} runs, at "
-            f"{sum(beyond)} steps in all (comparison.csv: beyond_tables_steps): there its barrier was the safe "
-            "set's ||p|| - R, not a kernel",
+            f"{sum(beyond)} steps in all (comparison.csv: beyond_tables_steps): there its barrier was the top "
+            "table's V less a penalty for the excess speed, not a kernel",
             BeyondTablesWarning,
             stacklevel=2,
         )

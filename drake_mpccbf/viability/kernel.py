@@ -18,9 +18,10 @@ kernel invariant for the discrete plant ``unicycle_step`` with dt, found by samp
 change of W over one more second of horizon). "Inside the kernel" means V >= eps + delta.
 
 Speeds between two tables take the smaller W of the two (the conservative neighbour; the build samples the
-speeds between tables to check it). Above the top speed there is no kernel: the query returns the safe set's
-value ||p|| - R, flags it (``beyond_tables``) and warns once. Outside the grid's box W is taken at the nearest
-point of the box (continuous at the edge).
+speeds between tables to check it). Above the top speed there is no table: the query takes the top table's W less
+``BEYOND_PENALTY_S`` per m/s of excess speed (a stated rule, not a kernel: continuous at the top speed, and a faster
+obstacle never makes a state look safer), flags it (``beyond_tables``) and warns once. Outside the grid's box W is
+taken at the nearest point of the box (continuous at the edge).
 
 Over 500 lines: the tables' file (saved, checked, loaded), where they are found, and their compiled query, which
 must agree on the grid's layout, stay in one module.
@@ -53,6 +54,7 @@ FILE_FORMAT = 2  # a table file's layout: its spec, build settings and the sha25
 SHIPPED = Path(__file__).with_name("tables")  # the default tables, built by `drake-mpccbf kernels`
 W_RESOLUTION = 1e-4  # [m] W is stored as uint16 multiples of this (W >= 0, at most the box's diagonal)
 INPUT_GRID = (5, 9)  # candidate inputs of the greedy policy: grid points in v and omega (``input_grid``)
+BEYOND_PENALTY_S = 2.0  # [s] above the top table's speed, W loses this much per m/s of excess speed
 _ARRAYS = ("x", "y", "theta", "W", "residual", "horizon_s", "interpolation_error", "discrete_margin")
 
 
@@ -244,7 +246,8 @@ def cache_folder() -> Path:
 
 
 class BeyondTablesWarning(UserWarning):
-    """An obstacle is faster than the top table: it gets the safe set's value, not a kernel's (shown once)."""
+    """An obstacle is faster than the top table: it gets the top table's value less a penalty, not a kernel's
+    (shown once)."""
 
 
 class KernelTablesMissing(FileNotFoundError):
@@ -376,7 +379,7 @@ class ViabilityValues:
     Attributes:
       V: W - R, shape (K, M) [m]; >= ``inside_margin`` is inside the kernel.
       gradient: dV/dz with respect to the robot's (x, y, theta), shape (K, M, 3) [1, 1, m/rad].
-      beyond_tables: obstacles faster than the top table (V is then the safe set's ||p|| - R), shape (M,).
+      beyond_tables: obstacles faster than the top table (V is then the top table's, less a penalty), shape (M,).
       inside_margin: eps + delta of the tables [m].
     """
 
@@ -430,7 +433,8 @@ def _values(
     if beyond.any():
         warnings.warn(  # one text, so Python shows it once per place, however many speeds
             f"an obstacle is faster than the kernel tables' top speed ({tables.top_speed:.2f} m/s): its barrier "
-            "is the safe set's ||p|| - R, not a kernel (with the LiDAR: a fresh track's velocity, often)",
+            f"is the top table's V less {BEYOND_PENALTY_S:g} m per m/s above it, not a kernel (with the LiDAR: a "
+            "fresh track's velocity, often)",
             BeyondTablesWarning,
             stacklevel=3,
         )
@@ -483,6 +487,33 @@ def _w_and_gradient(lookup, p, theta, table):
 
 
 @cache.compiled
+def _pair_value(lookup, speeds, x, y, theta, cx, cy, vx, vy, radius):
+    """V = W - R of one robot pose (x, y, theta) against one obstacle (centre, velocity, keep-out radius), its
+    world-frame gradient (dV/dx, dV/dy, dV/dtheta) and whether the obstacle is beyond the top table."""
+    inputs = (vx, vy, radius, x, y, theta, cx, cy)
+    if not np.all(np.isfinite(np.array(inputs))):
+        return np.nan, np.nan, np.nan, np.nan, False  # a bad input gives NaN, never a table read at an arbitrary index
+    speed, phi = np.hypot(vx, vy), np.arctan2(vy, vx)  # phi = 0 for a static obstacle
+    cos, sin = np.cos(phi), np.sin(phi)
+    dx, dy = x - cx, y - cy  # world frame
+    px, py, rel = cos * dx + sin * dy, cos * dy - sin * dx, theta - phi  # the obstacle's frame
+    beyond = speed > speeds[-1] + 1e-9
+    if beyond:  # the top table, less BEYOND_PENALTY_S per m/s above it: never safer than at the top speed
+        w, gx, gy, gt = _trilinear(lookup, px, py, rel, len(speeds) - 1)
+        w -= BEYOND_PENALTY_S * (speed - speeds[-1])
+    else:
+        upper = min(np.searchsorted(speeds, speed - 1e-9), len(speeds) - 1)
+        lower = max(upper - 1, 0) if speeds[upper] > speed + 1e-9 else upper
+        w, gx, gy, gt = _trilinear(lookup, px, py, rel, lower)
+        if upper != lower:  # off a table's speed: the smaller W of the two neighbours (conservative)
+            w_up, gx_up, gy_up, gt_up = _trilinear(lookup, px, py, rel, upper)
+            if w_up < w:
+                w, gx, gy, gt = w_up, gx_up, gy_up, gt_up
+    # Back to the world frame: dW/d(x, y) = R(phi) dW/dp; dW/dtheta is unchanged.
+    return w - radius, cos * gx - sin * gy, sin * gx + cos * gy, gt, beyond
+
+
+@cache.compiled
 def _pair_loop(lookup, speeds, z, centres, velocities, radii):
     """V = W - R and its world-frame gradient for every (pose k, obstacle m); see ``_values``."""
     K, M = z.shape[0], centres.shape[1]
@@ -491,29 +522,16 @@ def _pair_loop(lookup, speeds, z, centres, velocities, radii):
         for m in range(M):
             # A leading 1 serves every k (the wrappers check the leading sizes are 1 or K).
             kc, kv, kr = min(k, centres.shape[0] - 1), min(k, velocities.shape[0] - 1), min(k, radii.shape[0] - 1)
-            vx, vy, radius = velocities[kv, m, 0], velocities[kv, m, 1], radii[kr, m]
-            inputs = (vx, vy, radius, z[k, 0], z[k, 1], z[k, 2], centres[kc, m, 0], centres[kc, m, 1])
-            if not np.all(np.isfinite(np.array(inputs))):
-                V[k, m] = np.nan  # a bad input gives NaN, never a table read at an arbitrary index
-                gradient[k, m, 0] = gradient[k, m, 1] = gradient[k, m, 2] = np.nan
-                continue
-            speed, phi = np.hypot(vx, vy), np.arctan2(vy, vx)  # phi = 0 for a static obstacle
-            cos, sin = np.cos(phi), np.sin(phi)
-            dx, dy = z[k, 0] - centres[kc, m, 0], z[k, 1] - centres[kc, m, 1]  # world frame
-            px, py, theta = cos * dx + sin * dy, cos * dy - sin * dx, z[k, 2] - phi  # the obstacle's frame
-            if speed > speeds[-1] + 1e-9:  # beyond the tables: the safe set's ||p|| - R
-                beyond[k, m] = True
-                w = np.hypot(px, py)
-                gx, gy, gt = px / max(w, 1e-12), py / max(w, 1e-12), 0.0
-            else:
-                upper = min(np.searchsorted(speeds, speed - 1e-9), len(speeds) - 1)
-                lower = max(upper - 1, 0) if speeds[upper] > speed + 1e-9 else upper
-                w, gx, gy, gt = _trilinear(lookup, px, py, theta, lower)
-                if upper != lower:  # off a table's speed: the smaller W of the two neighbours (conservative)
-                    w_up, gx_up, gy_up, gt_up = _trilinear(lookup, px, py, theta, upper)
-                    if w_up < w:
-                        w, gx, gy, gt = w_up, gx_up, gy_up, gt_up
-            V[k, m] = w - radius
-            # Back to the world frame: dW/d(x, y) = R(phi) dW/dp; dW/dtheta is unchanged.
-            gradient[k, m, 0], gradient[k, m, 1], gradient[k, m, 2] = cos * gx - sin * gy, sin * gx + cos * gy, gt
+            V[k, m], gradient[k, m, 0], gradient[k, m, 1], gradient[k, m, 2], beyond[k, m] = _pair_value(
+                lookup,
+                speeds,
+                z[k, 0],
+                z[k, 1],
+                z[k, 2],
+                centres[kc, m, 0],
+                centres[kc, m, 1],
+                velocities[kv, m, 0],
+                velocities[kv, m, 1],
+                radii[kr, m],
+            )
     return V, gradient, beyond
