@@ -37,7 +37,7 @@ class FallbackSource(Label):
     SHIFTED_PLAN = "shifted_plan"  # the last MPC plan's next input
     BRAKE = "brake"  # zero
     GRID = "grid"  # a command of the grid over the input set, nearest the reference first
-    MAX_VIABILITY = "max_viability"  # none passed: the largest worst V one step later (viability barrier)
+    KERNEL_ESCAPE = "kernel_escape"  # none passed: the viability kernel's escape policy (viability barrier)
     LEAST_UNSAFE = "least_unsafe"  # none passed: the least unsafe candidate
     STAND_STILL = "stand_still"  # blind, or a bad input: zero
     BLIND_ESCAPE = "blind_escape"  # blind: away from an obstacle the last view sees coming

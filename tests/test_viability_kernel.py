@@ -286,8 +286,8 @@ def test_inconsistent_shapes_are_refused_and_bad_numbers_give_nan(shipped):
 # ---------------------------------------------------------------- table files: they prove what they are
 
 SHIPPED_W_SHA256 = {  # of W as stored (uint16) in the shipped files, as built
-    "383ff0e9cec74ae1": "845ee419396d37cca46692c57cbe7836d469047499ab681b98fa2d0ef31dcfdd",
-    "88ef24b997335421": "15879c55e86c711b72bf89c6ef7134648eb9028f52abd4dfcc4d1b60952b8db0",
+    "af7334c5a1013123": "845ee419396d37cca46692c57cbe7836d469047499ab681b98fa2d0ef31dcfdd",
+    "ae4f158cae061038": "15879c55e86c711b72bf89c6ef7134648eb9028f52abd4dfcc4d1b60952b8db0",
 }
 
 
@@ -300,7 +300,8 @@ def test_shipped_tables_carry_their_spec_build_settings_and_a_checksum_that_veri
             assert hashlib.sha256(data["W"].tobytes()).hexdigest() == SHIPPED_W_SHA256[path.stem]  # W unchanged
         tables = KernelTables.load(path)  # checks the checksum
         assert tables.spec.key() == path.stem and load_tables(tables.spec).spec == tables.spec
-        assert tables.build["solver"]["tolerance_m"] == 1e-4 and tables.build["discrete_margin"]["rollouts"] == 3000
+        assert tables.build["solver"]["tolerance_m"] == 1e-4 and tables.build["discrete_margin"]["rollouts"] == 8000
+        assert tables.build["discrete_margin"]["policy"] == "escape"  # delta is the fallback's
         assert tables.build["interpolation_error"]["speeds"] == [0.2, 0.4]
 
 
@@ -325,12 +326,12 @@ def _one_clear_error(path, spec: KernelSpec, what: str) -> str:
 def test_a_table_copied_under_a_slower_robots_key_is_refused(tmp_path, monkeypatch):
     """The Burger's box table (0.22 m/s) named as a 0.15 m/s robot's: a larger kernel than that robot has."""
     slower = _box_spec(0.15, 2.0)
-    path = _cached_table(monkeypatch, tmp_path, slower, (SHIPPED / "383ff0e9cec74ae1.npz").read_bytes())
+    path = _cached_table(monkeypatch, tmp_path, slower, (SHIPPED / "af7334c5a1013123.npz").read_bytes())
     _one_clear_error(path, slower, "built for another spec")
 
 
 def test_a_damaged_table_file_is_one_clear_error(tmp_path, monkeypatch):
-    shipped = (SHIPPED / "383ff0e9cec74ae1.npz").read_bytes()
+    shipped = (SHIPPED / "af7334c5a1013123.npz").read_bytes()
     flipped = bytearray(shipped)
     flipped[len(shipped) // 2] ^= 0xFF
     cases = {
@@ -347,7 +348,7 @@ def test_a_damaged_table_file_is_one_clear_error(tmp_path, monkeypatch):
 def test_an_edited_table_is_caught_by_its_checksum(tmp_path, monkeypatch):
     """A well-formed file whose W was changed after it was written: only the checksum can tell."""
     spec = _box_spec(0.15, 1.9)
-    with np.load(SHIPPED / "383ff0e9cec74ae1.npz") as data:
+    with np.load(SHIPPED / "af7334c5a1013123.npz") as data:
         entries = {name: data[name] for name in data.files}
     entries["W"] = entries["W"] + np.uint16(500)  # 5 cm more kernel everywhere
     entries["spec"] = np.asarray(json.dumps(dc.asdict(spec)))  # and the name's spec
@@ -359,7 +360,7 @@ def test_an_edited_table_is_caught_by_its_checksum(tmp_path, monkeypatch):
 def test_simulate_with_a_damaged_table_is_a_one_line_error(tmp_path, monkeypatch, capsys):
     scenario = load_scenario("paper-static", overrides=["robot.v_max=0.2"])
     spec = spec_for(scenario.robot, scenario.controller.dt)
-    path = _cached_table(monkeypatch, tmp_path, spec, (SHIPPED / "383ff0e9cec74ae1.npz").read_bytes()[:1000])
+    path = _cached_table(monkeypatch, tmp_path, spec, (SHIPPED / "af7334c5a1013123.npz").read_bytes()[:1000])
     argv = ["simulate", "--scenario", "paper-static", "--set", "robot.v_max=0.2", "--out", str(tmp_path / "out")]
     assert main(argv) == 2
     error = capsys.readouterr().err

@@ -11,6 +11,7 @@ from drake_mpccbf.cli.arguments import add_force_option, int_at_least, single_li
 from drake_mpccbf.cli.checks import Work, load_checked_scenario, require_extra
 from drake_mpccbf.cli.messages import UsageError
 from drake_mpccbf.runs.folder import KERNEL_ARTEFACTS, prepare_output_folder, write_json
+from drake_mpccbf.viability.build import ROLLOUTS
 
 
 def add_kernels(verbs: argparse._SubParsersAction) -> None:
@@ -29,7 +30,7 @@ def add_kernels(verbs: argparse._SubParsersAction) -> None:
         help="grid (default 61 61 41); refused where the build would need over half the machine's memory",
     )
     kernels.add_argument(
-        "--rollouts", type=int_at_least(10), default=3000, help="sampled rollouts of the discrete check (delta)"
+        "--rollouts", type=int_at_least(10), default=ROLLOUTS, help="sampled rollouts of the discrete check (delta)"
     )
     kernels.add_argument(
         "--package", action="store_true", help="write the tables into the package (maintainers), not the cache"

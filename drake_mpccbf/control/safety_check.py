@@ -19,8 +19,8 @@ push the robot into another.
 With ``controller.barrier: viability`` (``kernel`` given) the barrier is the
 viability kernel's V = W - R [m] (viability/kernel.py) instead of
 h = ||p - c||^2 - R^2 [m^2]: the same check (19) on V, and when nothing passes
-the candidate with the largest worst V one step later, the kernel's own
-greedy policy, whose sampled rollouts stay safe from inside the kernel. A
+the kernel's escape policy (``kernel_escape``), the policy its margin delta is
+measured with. A
 controller that keeps the distance rows beside V's (the MPC-CBF) checks (19)
 on h as well (``also_distance``): its command then keeps both promises, the
 distance barrier's and the kernel's, wherever some candidate can.
@@ -44,7 +44,8 @@ from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import CommandResponse, ModelError
-from drake_mpccbf.viability.kernel import KernelTables, viability_values
+from drake_mpccbf.viability.kernel import KernelTables, escape_scores, viability_values
+from drake_mpccbf.viability.kernel import input_grid as kernel_input_grid
 
 DCBF_TOLERANCE = 1e-6  # [m^2]; absorbs the solver's constraint tolerance
 _GRID_V = 5  # fallback grid size along v
@@ -108,7 +109,7 @@ class FallbackChoice:
     """The command chosen when the MPC's own command cannot be sent."""
 
     command: np.ndarray  # (2,) [m/s, rad/s]
-    source: FallbackSource  # SHIFTED_PLAN, BRAKE, GRID, LEAST_UNSAFE, (viability) MAX_VIABILITY; blind: below
+    source: FallbackSource  # SHIFTED_PLAN, BRAKE, GRID, LEAST_UNSAFE, (viability) KERNEL_ESCAPE; blind: below
     margin: float  # worst DCBF residual of the command [m^2; m on V]
 
 
@@ -253,13 +254,32 @@ class SafetyContext:
         if len(safe):
             i = int(safe[0])
             return FallbackChoice(commands[i], sources[i], float(margins[i]))
-        if self.kernel is not None:  # the kernel's greedy policy: the largest worst V one step later
-            i = int(np.argmax(check.barrier[1].min(axis=1, initial=np.inf)))
-            return FallbackChoice(commands[i], FallbackSource.MAX_VIABILITY, float(margins[i]))
+        if self.kernel is not None:
+            return self.kernel_escape(z)
         depth = self.escape_penetration(z, commands)
         violation = np.sum(np.maximum(-check.residuals, 0.0), axis=1)
         i = int(np.lexsort((violation, depth))[0])
         return FallbackChoice(commands[i], FallbackSource.LEAST_UNSAFE, float(margins[i]))
+
+    def kernel_escape(self, z: np.ndarray) -> FallbackChoice:
+        """The viability kernel's escape policy at pose z (``viability.kernel.escape_scores``): among the kernel's
+        own input grid, the command whose best continuation keeps the largest margin; its first step as
+        ``check`` predicts it (``response``), the continuation on eq. (1).
+
+        Args:
+          z: the pose at ``t``, shape (3,).
+
+        Returns:
+          The command, ``KERNEL_ESCAPE``, and its worst one-step residual.
+        """
+        commands = kernel_input_grid(self.kernel.spec)
+        firsts = held_command_poses(z, commands, self.dt, 1, response=self.response)[1]
+        centres = self.obstacles.predicted_centres(np.array([self.t + self.dt]))[0]
+        scores = escape_scores(self.kernel, firsts, centres, self.obstacles.velocities(), self.radii)
+        i = int(np.argmax(scores))
+        return FallbackChoice(
+            commands[i], FallbackSource.KERNEL_ESCAPE, float(self.check(z, commands[i : i + 1]).margins[0])
+        )
 
     def blind_command(
         self,

@@ -16,9 +16,12 @@ Then, per table set:
 - eps (``interpolation_error``): |W_grid - W_fine| against a grid 1.5 times as fine, at sampled states whose
   distance to the obstacle is within the keep-out radii this package uses ([0.25, 1.0] m);
 - delta (``discrete_margin``): the smallest of a ladder of margins m for which every sampled rollout of the
-  discrete plant (``unicycle_step`` with dt, inputs held, the kernel's greedy policy) started at V >= m stays
-  out of the keep-out circle (V = W - R, R drawn in [0.25, 0.8] m); speeds between tables are sampled too,
-  since the query takes the conservative neighbour there.
+  discrete plant (eq. (1) with dt, inputs held, the kernel's escape policy) started at V >= m stays out of the
+  keep-out circle (V = W - R, R drawn in [0.25, 0.8] m); speeds between tables are sampled too, since the query
+  takes the conservative neighbour there, and half the states lie on the ridge dead ahead of the obstacle.
+
+Both are sampled, not proven: delta says that no sampled state with V >= delta led the escape policy into the
+keep-out circle.
 """
 
 from __future__ import annotations
@@ -30,10 +33,20 @@ import time
 from importlib import metadata
 from pathlib import Path
 
+import numba
 import numpy as np
 
-from drake_mpccbf.robot.kinematics import unicycle_step
-from drake_mpccbf.viability.kernel import INPUT_GRID, W_RESOLUTION, KernelSpec, KernelTables, input_grid, pair_values
+from drake_mpccbf import cache
+from drake_mpccbf.viability.kernel import (
+    ESCAPE_HOLD_STEPS,
+    INPUT_GRID,
+    W_RESOLUTION,
+    KernelSpec,
+    KernelTables,
+    _escape_scores,
+    input_grid,
+    pair_values,
+)
 
 # What determines a table besides its spec (each file stores them: ``build_settings``).
 ACCURACY = "high"  # hj-reachability's scheme: WENO3 in space, third-order TVD Runge-Kutta in time
@@ -43,9 +56,13 @@ MAX_HORIZON_S = 120.0  # [s] stop there, converged or not (the residual says whi
 FINE_FACTOR = 1.5  # eps is measured against a grid this much finer in each axis
 FINE_SPEEDS = (0.2, 0.4)  # [m/s] the speeds whose eps is measured
 EPS_SAMPLES, EPS_SEED, EPS_DISTANCE = 20_000, 0, (0.25, 1.0)  # states where eps is measured; distance [m]
-ROLLOUTS, ROLLOUT_S, ROLLOUT_SEED = 3000, 20.0, 1  # the discrete check (delta): rollouts of this many seconds
+ROLLOUTS, ROLLOUT_S, ROLLOUT_SEED = 8000, 20.0, 1  # the discrete check (delta): rollouts of this many seconds
 ROLLOUT_DISTANCE = (0.0, 1.5)  # [m] where the rollouts start, outside the keep-out circle
-MARGIN_LADDER = (0.0, 0.0025, 0.005, 0.01, 0.02, 0.04, 0.08)  # candidate delta [m]
+MARGIN_LADDER = (0.0, 0.0025, 0.005, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1, 0.12, 0.16)  # candidate delta [m]
+PASSED_M = 0.05  # [m] a rollout ends once the robot is this far behind its obstacle's keep-out circle
+RIDGE_BAND = (0.0, 0.1)  # [m] the V of the ridge states the discrete check draws
+RIDGE_ROUNDS = 50  # of drawing 4 x samples candidates
+RIDGE_AHEAD = (0.0, 1.0)  # [m] how far ahead of the keep-out circle they lie
 RADII = (0.25, 0.8)  # keep-out radii sampled by the discrete check [m]
 
 # Memory of a build, for `kernels` to refuse a grid the machine cannot hold before it starts. One speed's solve
@@ -159,6 +176,11 @@ def build_settings(*, fine_speeds: tuple[float, ...] = FINE_SPEEDS, rollouts: in
             "radii_m": list(RADII),
             "distance_m": list(ROLLOUT_DISTANCE),
             "input_grid": list(INPUT_GRID),
+            "policy": "escape",
+            "escape_hold_steps": ESCAPE_HOLD_STEPS,
+            "ridge_fraction": 0.5,
+            "ridge_band_m": list(RIDGE_BAND),
+            "ridge_ahead_m": list(RIDGE_AHEAD),
         },
         "quantum_m": W_RESOLUTION,
     }
@@ -261,6 +283,88 @@ def interpolation_error(
     return eps
 
 
+def ridge_states(
+    tables: KernelTables, *, samples: int, seed: int, speeds: np.ndarray | None = None, band: tuple = RIDGE_BAND
+) -> np.ndarray:
+    """States on the ridge dead ahead of a moving obstacle, where the escape must choose a side: in the obstacle's
+    frame (at the origin, moving along +x), the robot ``RIDGE_AHEAD`` [m] ahead of the keep-out circle and within
+    0.4 (R + 0.3) of its path, any heading, with V in ``band`` [m]. Shape (samples, 5): x, y, theta, R [m],
+    obstacle speed [m/s] (drawn from ``speeds``; default: the tables' speeds above 0 and midway between them).
+    Fewer where ``RIDGE_ROUNDS`` rounds of drawing find fewer (none without a moving speed)."""
+    spec, rng = tables.spec, np.random.default_rng(seed)
+    if speeds is None:
+        table_speeds = np.asarray(spec.speeds)
+        speeds = np.r_[table_speeds[table_speeds > 0], 0.5 * (table_speeds[:-1] + table_speeds[1:])]
+    found, count = [np.zeros((0, 5))], 0
+    for _ in range(RIDGE_ROUNDS if len(speeds) else 0):
+        if count >= samples:
+            break
+        n = 4 * samples
+        s, R = rng.choice(np.asarray(speeds, dtype=float), n), rng.uniform(*RADII, n)
+        z = np.column_stack(
+            [R + rng.uniform(*RIDGE_AHEAD, n), rng.uniform(-0.4, 0.4, n) * (R + 0.3), rng.uniform(-np.pi, np.pi, n)]
+        )
+        V, _, _ = pair_values(tables, z, np.zeros((n, 2)), np.column_stack([s, np.zeros(n)]), R)
+        keep = (V >= band[0]) & (V < band[1])
+        found.append(np.column_stack([z, R, s])[keep])
+        count += int(keep.sum())
+    return np.vstack(found)[:samples]
+
+
+def escape_rollouts(
+    tables: KernelTables,
+    z: np.ndarray,
+    centres: np.ndarray,
+    velocities: np.ndarray,
+    radii: np.ndarray,
+    *,
+    duration_s: float,
+    hold_steps: int = ESCAPE_HOLD_STEPS,
+) -> np.ndarray:
+    """The deepest approach to the keep-out circle [m] (min over the steps of ||p - c|| - R; < 0: entered) of P
+    robots each alone with one obstacle at constant velocity, under the kernel's escape policy
+    (``kernel.escape_scores``) on the discrete plant (eq. (1), dt, commands held) for ``duration_s``, or until
+    the obstacle has passed (the robot ``PASSED_M`` behind its keep-out circle). ``hold_steps`` 0 is the
+    one-step greedy policy: the largest V one step later.
+
+    z (P, 3), centres (P, 2) [m], velocities (P, 2) [m/s], radii (P,) [m] -> (P,) [m].
+    """
+    P = len(z)
+    arrays = [
+        np.ascontiguousarray(np.broadcast_to(a, shape), dtype=float)
+        for a, shape in ((z, (P, 3)), (centres, (P, 2)), (velocities, (P, 2)), (radii, (P,)))
+    ]
+    commands = np.ascontiguousarray(input_grid(tables.spec))
+    steps = round(duration_s / tables.spec.dt)
+    return _escape_rollouts(tables._lookup, tables.speeds_array, *arrays, commands, tables.spec.dt, hold_steps, steps)
+
+
+@cache.compiled(parallel=True)
+def _escape_rollouts(lookup, speeds, z, centres, velocities, radii, commands, dt, hold, steps):
+    P, C = z.shape[0], commands.shape[0]
+    worst = np.full(P, np.inf)
+    for n in numba.prange(P):
+        x, y, theta, cx, cy = z[n, 0], z[n, 1], z[n, 2], centres[n, 0], centres[n, 1]
+        vx, vy = velocities[n, 0], velocities[n, 1]
+        firsts, centre = np.empty((C, 3)), np.empty((1, 2))
+        for _ in range(steps):
+            for a in range(C):
+                v, omega = commands[a, 0], commands[a, 1]
+                firsts[a, 0], firsts[a, 1] = x + dt * (v * np.cos(theta)), y + dt * (v * np.sin(theta))
+                firsts[a, 2] = theta + dt * omega
+            cx, cy = cx + dt * vx, cy + dt * vy
+            centre[0, 0], centre[0, 1] = cx, cy
+            scores = _escape_scores(
+                lookup, speeds, firsts, commands, centre, velocities[n : n + 1], radii[n : n + 1], dt, hold
+            )
+            best = np.argmax(scores)
+            x, y, theta = firsts[best, 0], firsts[best, 1], firsts[best, 2]
+            worst[n] = min(worst[n], np.hypot(x - cx, y - cy) - radii[n])
+            if (x - cx) * vx + (y - cy) * vy < -(radii[n] + PASSED_M) * np.hypot(vx, vy):
+                break  # behind the obstacle, which moves away from the robot for good
+    return worst
+
+
 def discrete_margin(
     tables: KernelTables, *, samples: int = ROLLOUTS, duration_s: float = ROLLOUT_S, seed: int = ROLLOUT_SEED
 ) -> tuple[float, dict]:
@@ -269,36 +373,39 @@ def discrete_margin(
     Every level set {V >= m} is itself a continuous-time kernel (of radius R + m), so one-step invariance
     cannot hold for any m on a sampled plant: near its boundary the best held input loses up to ~0.02 m of V in
     a step. What must hold is viability: from V >= delta the discrete plant, holding each input for dt, stays
-    out of the keep-out circle for good. Each sample is rolled out for ``duration_s`` with the kernel's own
-    greedy policy (the input of ``input_grid`` with the largest V one step later), obstacle at constant
-    velocity; the distance is checked at every sample. States are drawn 0 - 1.5 m outside the keep-out circle,
-    at the table speeds and midway between them (where the query takes the conservative neighbour).
+    out of the keep-out circle for good. Each sample is rolled out for ``duration_s`` with the kernel's escape
+    policy (``escape_rollouts``), the fallback's, obstacle at constant velocity; the distance is checked at every
+    sample. Half the states are drawn 0 - 1.5 m outside the keep-out circle, at the table speeds and midway
+    between them (where the query takes the conservative neighbour); half on the ridge dead ahead of a moving
+    obstacle (``ridge_states``), where a policy must choose a side.
     """
     spec = tables.spec
     rng = np.random.default_rng(seed)
+    around, ahead = samples - samples // 2, samples // 2
     mids = [0.5 * (a + b) for a, b in zip(spec.speeds[:-1], spec.speeds[1:], strict=True)]
-    speeds = rng.choice(np.array(list(spec.speeds) + mids), samples)
-    radius = rng.uniform(*RADII, samples)
-    distance = radius + rng.uniform(*ROLLOUT_DISTANCE, samples)
-    bearing = rng.uniform(-np.pi, np.pi, samples)
-    z = np.column_stack([distance * np.cos(bearing), distance * np.sin(bearing), rng.uniform(-np.pi, np.pi, samples)])
-    velocity = np.column_stack([speeds, np.zeros(samples)])
+    speeds = rng.choice(np.array(list(spec.speeds) + mids), around)
+    radius = rng.uniform(*RADII, around)
+    distance = radius + rng.uniform(*ROLLOUT_DISTANCE, around)
+    bearing = rng.uniform(-np.pi, np.pi, around)
+    z = np.column_stack([distance * np.cos(bearing), distance * np.sin(bearing), rng.uniform(-np.pi, np.pi, around)])
+    ridge = ridge_states(tables, samples=ahead, seed=seed)
+    z, radius = np.vstack([z, ridge[:, :3]]), np.r_[radius, ridge[:, 3]]
+    velocity = np.column_stack([np.r_[speeds, ridge[:, 4]], np.zeros(samples)])
     start, _, _ = pair_values(tables, z, np.zeros((samples, 2)), velocity, radius)
-    inputs = input_grid(spec)
-    centre, worst = np.zeros((samples, 2)), distance - radius
-    for _ in range(round(duration_s / spec.dt)):
-        centre_next = centre + velocity * spec.dt
-        candidates = [unicycle_step(z, np.broadcast_to(u, (samples, 2)), spec.dt) for u in inputs]
-        values = np.array([pair_values(tables, c, centre_next, velocity, radius)[0] for c in candidates])
-        z, centre = np.array(candidates)[np.argmax(values, axis=0), np.arange(samples)], centre_next
-        worst = np.minimum(worst, np.linalg.norm(z[:, :2] - centre, axis=1) - radius)
+    worst = escape_rollouts(tables, z, np.zeros((samples, 2)), velocity, radius, duration_s=duration_s)
+    worst = np.minimum(worst, np.linalg.norm(z[:, :2], axis=1) - radius)
     failures = {m: int(np.sum((start >= m) & (worst < 0.0))) for m in MARGIN_LADDER}
+    on_ridge = np.arange(samples) >= around
     delta = next((m for m in MARGIN_LADDER if failures[m] == 0), float("inf"))
     outside = start < -tables.interpolation_error
     return delta, {
         "samples": samples,
+        "ridge_samples": ahead,
         "duration_s": duration_s,
         "left_safe_set_from_V_at_least": {str(m): n for m, n in failures.items()},
+        "left_from_the_ridge_from_V_at_least": {
+            str(m): int(np.sum(on_ridge & (start >= m) & (worst < 0.0))) for m in MARGIN_LADDER
+        },
         "started_outside": int(outside.sum()),  # the check is not vacuous: these mostly do leave
         "started_outside_and_left": int(np.sum(outside & (worst < 0.0))),
     }

@@ -23,6 +23,12 @@ speeds between tables to check it). Above the top speed there is no table: the q
 obstacle never makes a state look safer), flags it (``beyond_tables``) and warns once. Outside the grid's box W is
 taken at the nearest point of the box (continuous at the edge).
 
+The escape policy (``escape_scores``) is the fallback's when no command passes the one-step check, and the policy
+delta is measured with: it sends the first command whose best continuation (one command held for
+``ESCAPE_HOLD_STEPS`` steps) keeps the largest of min(keep-out margin on the way, V at the end). The one-step greedy
+choice (the largest V one step later) is myopic where the tables are coarse: dead ahead of an obstacle faster than
+the robot it flees straight, losing V every step, where turning first would escape.
+
 Over 500 lines: the tables' file (saved, checked, loaded), where they are found, and their compiled query, which
 must agree on the grid's layout, stay in one module.
 """
@@ -49,11 +55,12 @@ if typing.TYPE_CHECKING:
     from drake_mpccbf.config.schema import ControllerConfig
     from drake_mpccbf.robot.limits import RobotLimits
 
-TABLE_VERSION = 1  # bump when the meaning of a table changes: old files are then rebuilt, never reused
+TABLE_VERSION = 2  # bump when the meaning of a table changes: old files are then rebuilt, never reused
 FILE_FORMAT = 2  # a table file's layout: its spec, build settings and the sha256 of both and of its arrays
 SHIPPED = Path(__file__).with_name("tables")  # the default tables, built by `drake-mpccbf kernels`
 W_RESOLUTION = 1e-4  # [m] W is stored as uint16 multiples of this (W >= 0, at most the box's diagonal)
-INPUT_GRID = (5, 9)  # candidate inputs of the greedy policy: grid points in v and omega (``input_grid``)
+INPUT_GRID = (5, 9)  # candidate inputs of the escape policy: grid points in v and omega (``input_grid``)
+ESCAPE_HOLD_STEPS = 5  # the escape policy looks this many steps past its first command, one command held
 BEYOND_PENALTY_S = 2.0  # [s] above the top table's speed, W loses this much per m/s of excess speed
 _ARRAYS = ("x", "y", "theta", "W", "residual", "horizon_s", "interpolation_error", "discrete_margin")
 
@@ -215,7 +222,8 @@ class KernelTables:
 
 
 def input_grid(spec: KernelSpec, *, count: tuple[int, int] = INPUT_GRID) -> np.ndarray:
-    """Candidate inputs (C, 2): the polygon's vertices and a grid over its bounding box, kept inside it."""
+    """Candidate inputs (C, 2): the polygon's vertices and the points of a grid over its bounding box inside it
+    (a vertex on the grid once)."""
     vertices = np.asarray(spec.input_vertices, dtype=float)
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     v, w = np.meshgrid(np.linspace(lo[0], hi[0], count[0]), np.linspace(lo[1], hi[1], count[1]), indexing="ij")
@@ -225,7 +233,40 @@ def input_grid(spec: KernelSpec, *, count: tuple[int, int] = INPUT_GRID) -> np.n
         grid[:, None, 0] - vertices[None, :, 0]
     )
     inside = np.all(cross >= -1e-12, axis=1) | np.all(cross <= 1e-12, axis=1)
-    return np.vstack([vertices, grid[inside]])
+    vertex = np.any(np.all(np.abs(grid[:, None] - vertices[None]) < 1e-12, axis=2), axis=1)
+    return np.vstack([vertices, grid[inside & ~vertex]])
+
+
+def escape_scores(
+    tables: KernelTables,
+    firsts: np.ndarray,
+    centres: np.ndarray,
+    velocities: np.ndarray,
+    radii: np.ndarray,
+    *,
+    hold_steps: int = ESCAPE_HOLD_STEPS,
+) -> np.ndarray:
+    """The escape policy's score of each first command [m]: the best, over the commands of ``input_grid`` held for
+    ``hold_steps`` steps of the tables' dt after it (eq. (1), obstacles at constant velocity), of the smallest of
+    the keep-out margins ||p - c|| - R on the way and the worst V at the end.
+
+    Args:
+      firsts: the pose one step after each first command, shape (C, 3).
+      centres: the obstacles' centres at that time, shape (M, 2) [m].
+      velocities: their velocities, shape (M, 2) [m/s].
+      radii: their keep-out radii, shape (M,) [m].
+      hold_steps: how many steps the second command is held.
+
+    Returns:
+      Shape (C,) [m]; the policy sends the first command with the largest (``-inf`` where a value is NaN).
+    """
+    firsts, M = _plain(firsts).reshape(-1, 3), len(np.atleast_1d(radii))
+    centres, velocities = _plain(centres).reshape(M, 2), _plain(velocities).reshape(M, 2)
+    radii = _plain(np.broadcast_to(radii, (M,)))
+    commands = _plain(input_grid(tables.spec))
+    return _escape_scores(
+        tables._lookup, tables.speeds_array, firsts, commands, centres, velocities, radii, tables.spec.dt, hold_steps
+    )
 
 
 def spec_for(limits: RobotLimits, dt: float) -> KernelSpec:
@@ -511,6 +552,31 @@ def _pair_value(lookup, speeds, x, y, theta, cx, cy, vx, vy, radius):
                 w, gx, gy, gt = w_up, gx_up, gy_up, gt_up
     # Back to the world frame: dW/d(x, y) = R(phi) dW/dp; dW/dtheta is unchanged.
     return w - radius, cos * gx - sin * gy, sin * gx + cos * gy, gt, beyond
+
+
+@cache.compiled
+def _escape_scores(lookup, speeds, firsts, commands, centres, velocities, radii, dt, hold):
+    """See ``escape_scores``: per first pose, the best held command's min(margins on the way, worst V at the end)."""
+    C, B, M = firsts.shape[0], commands.shape[0], centres.shape[0]
+    scores = np.full(C, -np.inf)
+    for a in range(C):
+        start = np.inf
+        for m in range(M):
+            start = min(start, np.hypot(firsts[a, 0] - centres[m, 0], firsts[a, 1] - centres[m, 1]) - radii[m])
+        for b in range(B):
+            x, y, theta, v, omega = firsts[a, 0], firsts[a, 1], firsts[a, 2], commands[b, 0], commands[b, 1]
+            worst = start
+            for h in range(1, hold + 1):
+                x, y, theta = x + dt * (v * np.cos(theta)), y + dt * (v * np.sin(theta)), theta + dt * omega
+                for m in range(M):
+                    cx, cy = centres[m, 0] + h * dt * velocities[m, 0], centres[m, 1] + h * dt * velocities[m, 1]
+                    worst = min(worst, np.hypot(x - cx, y - cy) - radii[m])
+            for m in range(M):
+                cx, cy = centres[m, 0] + hold * dt * velocities[m, 0], centres[m, 1] + hold * dt * velocities[m, 1]
+                V = _pair_value(lookup, speeds, x, y, theta, cx, cy, velocities[m, 0], velocities[m, 1], radii[m])[0]
+                worst = min(worst, V) if V == V else -np.inf  # NaN: no score
+            scores[a] = max(scores[a], worst)
+    return scores
 
 
 @cache.compiled
