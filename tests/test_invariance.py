@@ -104,6 +104,8 @@ KERNEL_KEYS = [
     "viability_infeasible_samples",
     "violations",
     "violations_inside_kernel",
+    "inside_then_outside",
+    "inside_then_not_inside",
     "unexplained_violations",
     "viability_condition_violations",
     "rollouts_lidar",

@@ -146,6 +146,8 @@ def test_verify_tells_unavoidable_violations_from_the_controllers():
     kernel = report.kernel
     assert kernel.samples.inside + kernel.samples.outside + kernel.samples.undecided == 300
     assert kernel.violations_inside_kernel == 0 and kernel.unexplained_violations == 0
+    assert kernel.inside_then_outside == 0  # the command sent never takes a state inside the kernel out of it
+    assert kernel.inside_then_not_inside <= kernel.samples.inside
     by_cause = kernel.violations
     total = sum(dc.astuple(by_cause.infeasible)) + sum(dc.astuple(by_cause.feasible))
     assert total == report.violations

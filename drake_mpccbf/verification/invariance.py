@@ -323,6 +323,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray, *, hidden: np.ndarray
         h0 = keep_out_barrier(z[:2], centres[0], radii)
         h1 = keep_out_barrier(z1[:2], centres[1], radii)
         where, V0 = kernel_class(tables, z, at_start, radii)
+        where_next, _ = kernel_class(tables, z1, true_obstacles(scenario.obstacles, start + c.dt), radii)
         judged = truth
         if turtlebot3:  # its lag lets through the mean velocity (1 - w) u + w s from its velocity s at the arrival
             judged = dc.replace(truth, response=CommandResponse(velocity, scenario.plant.wheel_lag_s))
@@ -342,6 +343,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray, *, hidden: np.ndarray
                 h_next=float(np.min(h1, initial=np.inf)),
                 one_step_infeasible=inside_at_arrival or not one_step_feasible(judged, z),
                 kernel=where,
+                kernel_next=where_next,
                 v_margin=v_margin,
                 viability_infeasible=v_infeasible,
                 hidden=[float(v) for v in hidden[i]] if turtlebot3 else [],
@@ -596,6 +598,8 @@ def _kernel_report(
         viability_infeasible_samples=sum(r.viability_infeasible for r in one_step) if viability else None,
         violations=by_cause,
         violations_inside_kernel=sum(r.any_violation and r.kernel == INSIDE for r in one_step),
+        inside_then_outside=sum(r.kernel == INSIDE and r.kernel_next == OUTSIDE for r in one_step),
+        inside_then_not_inside=sum(r.kernel == INSIDE and r.kernel_next != INSIDE for r in one_step),
         unexplained_violations=by_cause.feasible.inside + by_cause.feasible.undecided,
         viability_condition_violations=sum(r.v_violation for r in one_step) if viability else None,
         rollouts_lidar=started_inside(closed) if scenario.perception == "lidar" else None,

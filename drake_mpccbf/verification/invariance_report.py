@@ -31,6 +31,7 @@ class OneStepResult:
     h_next: float  # min over obstacles of h(z1) [m^2]
     one_step_infeasible: bool = False  # no admissible command meets the distance condition (closed form)
     kernel: str = UNDECIDED  # inside (min V >= eps + delta), outside (min V <= -eps) or undecided
+    kernel_next: str = UNDECIDED  # the same of the state one step later, under the command sent
     v_margin: float = float("inf")  # min over obstacles of V(z1) - (1 - gamma) V(z0) [m] (viability barrier)
     viability_infeasible: bool = False  # no command of the dense grid meets (19) on V and h (viability barrier)
     hidden: list[float] = dc.field(default_factory=list)  # the turtlebot3 plant's (sample_hidden_states); [] ideal
@@ -145,6 +146,8 @@ class KernelReport:
     viability_infeasible_samples: int | None  # None unless controller.barrier is viability
     violations: ViolationsByCause
     violations_inside_kernel: int
+    inside_then_outside: int  # inside the kernel, and outside it one step later under the command sent
+    inside_then_not_inside: int  # inside, and outside or undecided one step later
     unexplained_violations: int  # feasible, and inside the kernel or undecided: the controller's fault
     viability_condition_violations: int | None  # of (19) on V; None unless controller.barrier is viability
     rollouts_lidar: RolloutsByKernel | None  # None unless perception is lidar
