@@ -13,9 +13,10 @@ robust margin and tube. V >= 0 is the viability kernel: the states from which so
 robot out of the keep-out circle forever. V <= ||p|| - R everywhere (the kernel lies inside the safe set).
 
 What a table says is bounded by three measured numbers, stored with it: ``interpolation_error`` (eps, the
-largest |V_grid - V_fine| against a grid twice as fine), ``discrete_margin`` (delta, the shrink that makes the
-kernel invariant for the discrete plant ``unicycle_step`` with dt, found by sampling) and ``residual`` (the last
-change of W over one more second of horizon). "Inside the kernel" means V >= eps + delta.
+largest |V_grid - V_fine| against a grid 1.5 times as fine), ``discrete_margin`` (delta: from V >= delta no
+sampled rollout of the discrete plant ``unicycle_step`` with dt under the escape policy entered the keep-out
+circle) and ``residual`` (the last change of W over one more second of horizon). "Inside the kernel" means
+V >= eps + delta. All three are measured, not proven.
 
 Speeds between two tables take the smaller W of the two (the conservative neighbour; the build samples the
 speeds between tables to check it). Above the top speed there is no table: the query takes the top table's W less
@@ -100,7 +101,7 @@ class KernelTables:
       residual: per speed, max |W(T + 1 s) - W(T)| at the last horizon T [m].
       horizon_s: per speed, the horizon T at which W stopped changing [s].
       interpolation_error: eps, the bound on |V_grid - V_fine| [m] (all speeds).
-      discrete_margin: delta, the shrink that makes the kernel hold for the discrete plant [m].
+      discrete_margin: delta, the margin from which the escape policy kept the sampled discrete plant out [m].
       build: the settings the build used (JSON-ready; ``viability.build.build_settings``), stored with the file.
     """
 
