@@ -44,6 +44,7 @@ from drake_mpccbf.viability.kernel import (
     KernelSpec,
     KernelTables,
     _escape_scores,
+    _euler_step,
     input_grid,
     pair_values,
 )
@@ -349,9 +350,7 @@ def _escape_rollouts(lookup, speeds, z, centres, velocities, radii, commands, dt
         firsts, centre = np.empty((C, 3)), np.empty((1, 2))
         for _ in range(steps):
             for a in range(C):
-                v, omega = commands[a, 0], commands[a, 1]
-                firsts[a, 0], firsts[a, 1] = x + dt * (v * np.cos(theta)), y + dt * (v * np.sin(theta))
-                firsts[a, 2] = theta + dt * omega
+                firsts[a, 0], firsts[a, 1], firsts[a, 2] = _euler_step(x, y, theta, commands[a, 0], commands[a, 1], dt)
             cx, cy = cx + dt * vx, cy + dt * vy
             centre[0, 0], centre[0, 1] = cx, cy
             scores = _escape_scores(

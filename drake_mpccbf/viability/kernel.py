@@ -556,6 +556,12 @@ def _pair_value(lookup, speeds, x, y, theta, cx, cy, vx, vy, radius):
 
 
 @cache.compiled
+def _euler_step(x, y, theta, v, omega, dt):
+    """``robot.kinematics.unicycle_step`` (eq. (1)) of one pose, in compiled code: the same operations."""
+    return x + dt * (v * np.cos(theta)), y + dt * (v * np.sin(theta)), theta + dt * omega
+
+
+@cache.compiled
 def _escape_scores(lookup, speeds, firsts, commands, centres, velocities, radii, dt, hold):
     """See ``escape_scores``: per first pose, the best held command's min(margins on the way, worst V at the end)."""
     C, B, M = firsts.shape[0], commands.shape[0], centres.shape[0]
@@ -568,7 +574,7 @@ def _escape_scores(lookup, speeds, firsts, commands, centres, velocities, radii,
             x, y, theta, v, omega = firsts[a, 0], firsts[a, 1], firsts[a, 2], commands[b, 0], commands[b, 1]
             worst = start
             for h in range(1, hold + 1):
-                x, y, theta = x + dt * (v * np.cos(theta)), y + dt * (v * np.sin(theta)), theta + dt * omega
+                x, y, theta = _euler_step(x, y, theta, v, omega, dt)
                 for m in range(M):
                     cx, cy = centres[m, 0] + h * dt * velocities[m, 0], centres[m, 1] + h * dt * velocities[m, 1]
                     worst = min(worst, np.hypot(x - cx, y - cy) - radii[m])
