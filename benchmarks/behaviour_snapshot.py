@@ -2,7 +2,7 @@
 
 For a change that must not change behaviour (a move of files, a refactor): snapshot before and after, then
 compare. A snapshot holds the summaries and signals of the shipped paper scenarios and crowded (LiDAR and
-oracle, with and without a room, on the ideal plant and on the Burger with ``BURGER_COMPENSATED``), the
+oracle, with and without a room, on the ideal plant and on the Burger profile, ``--robot burger``), the
 closed-loop target matrix, ``verify`` at its defaults and a small ``compare`` campaign; about 4 minutes on
 2 cores. To snapshot an older commit, check it out with
 ``git worktree add /tmp/base REV`` and run this file with ``PYTHONPATH=/tmp/base``.
@@ -22,11 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from drake_mpccbf.cli import main as cli
-from drake_mpccbf.config import BURGER_COMPENSATED
 from drake_mpccbf.verification.target_matrix import default_matrix, run_matrix
 
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded", "paper-dynamic-walled")
-BURGER_SCENARIOS = ("paper-static", "paper-dynamic", "crowded")  # with BURGER_COMPENSATED
+BURGER_SCENARIOS = ("paper-static", "paper-dynamic", "crowded")  # with --robot burger
 TIMING = ("time_ms", "time_per_scan", "solve_time", "estimator_time")  # wall-clock fields differ
 
 
@@ -38,7 +37,7 @@ def snapshot(out: Path) -> None:
                 ["simulate", "--scenario", name, "--set", f"perception={perception}", "--no-figures", "--quiet"]
                 + ["--out", str(out / f"sim-{name}-{perception}")]
             )
-    burger = [arg for override in BURGER_COMPENSATED for arg in ("--set", override)]
+    burger = ["--robot", "burger"]
     for name in BURGER_SCENARIOS:
         for perception in ("lidar", "oracle"):
             print(f"simulate {name} ({perception}, Burger compensated)", flush=True)

@@ -66,7 +66,14 @@ def main() -> None:
         for scenario in SCENARIOS:
             started = time.perf_counter()
             r = verify_configuration(
-                scenario, overrides, samples=args.samples, rollouts=0, rollout_s=1.0, seed=0, workers=2, progress=False
+                scenario,
+                ["mismatch_study=true", *overrides],  # the configurations that model the plant wrongly are the point
+                samples=args.samples,
+                rollouts=0,
+                rollout_s=1.0,
+                seed=0,
+                workers=2,
+                progress=False,
             )
             reports[f"{name} / {scenario}"] = r.to_json()
             infeasible = r.kernel.one_step_infeasible_samples if isinstance(r.kernel, KernelReport) else "-"

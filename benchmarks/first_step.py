@@ -22,7 +22,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-from drake_mpccbf.config import BURGER_COMPENSATED
 from drake_mpccbf.runs.provenance import results_header
 
 SOLVING = ["controller.accept_feasible_reference=false"]  # every step solves: the first step is a solving one
@@ -30,9 +29,9 @@ CASES = {
     "paper-static, IPOPT, viability": ("paper-static", SOLVING),
     "paper-static, sqp, viability": ("paper-static", [*SOLVING, "controller.solver=sqp"]),
     "paper-static, CBVF-QP": ("paper-static", [*SOLVING, "controller.kind=cbf_qp"]),
-    "paper-static, Burger compensated": ("paper-static", [*SOLVING, *BURGER_COMPENSATED]),
+    "paper-static, Burger compensated": ("paper-static", [*SOLVING, "robot_profile=burger"]),
     "crowded, shipped (shortcut on)": ("crowded", []),
-    "paper-static, LiDAR, Burger compensated": ("paper-static", ["perception=lidar", *SOLVING, *BURGER_COMPENSATED]),
+    "paper-static, LiDAR, Burger compensated": ("paper-static", ["perception=lidar", *SOLVING, "robot_profile=burger"]),
 }
 
 ONE_PROCESS = """

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 import drake_mpccbf.hardware
-from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.hardware.bag import odometry_track
 from drake_mpccbf.hardware.hil import HilSummary
 from drake_mpccbf.run_values import RunSummary
@@ -34,7 +34,7 @@ from drake_mpccbf.simulation import simulate
 
 LOOPBACK = Path(drake_mpccbf.hardware.__file__).with_name("cyclonedds-loopback.xml")
 CLI = f"{sys.executable} -m drake_mpccbf.cli"
-BURGER = list(BURGER_COMPENSATED)  # the turtlebot3 plant at its defaults, with the full compensation
+BURGER = ["robot_profile=burger"]  # the turtlebot3 plant at its defaults, with the full compensation
 PLANTS = {"burger": BURGER, "ideal": []}
 SCENARIOS = ("paper-static", "paper-dynamic")
 PERCEPTION = ("oracle", "lidar")

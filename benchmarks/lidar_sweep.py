@@ -5,7 +5,7 @@ python benchmarks/lidar_sweep.py [--out docs/results/plant/lidar_sweep.json]
 The LDS-02 takes one scan over 0.2 s while the robot drives and turns (up to 2.6 rad/s on the Burger: a third
 of a turn within one scan). The turtlebot3 plant models it (``plant.lidar_sweep``, ``plant.scan_latency_s``);
 the estimator places each beam with the pose its history gives for that beam's time (``estimator.undistort``).
-Every run is the Burger with the controller's full compensation (``config.BURGER_COMPENSATED``) and LiDAR
+Every run is the Burger profile (``robot_profile=burger``: the controller's full compensation) and LiDAR
 perception, on the paper scenarios and ``crowded``, in the open and in a room (whose walls the sensor-health check
 expects); the figures are by ground truth: the estimates' centre and
 velocity RMSE against the true obstacles at the estimates' stamps, false tracks, the closed loop's outcome. Also
@@ -26,7 +26,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario  # noqa: E402
+from drake_mpccbf.config import load_scenario  # noqa: E402
 from drake_mpccbf.perception.lidar import Sweep  # noqa: E402
 from drake_mpccbf.perception.pose_history import PoseHistory  # noqa: E402
 from drake_mpccbf.perception.raycast import wall_segments  # noqa: E402
@@ -55,7 +55,7 @@ VARIANTS = {  # name -> overrides on top of the compensated Burger
 def one_run(job: tuple[str, str]) -> dict:
     """Simulate (scenario, variant) with the LiDAR; the ground-truth figures."""
     name, variant = job
-    scenario = load_scenario(name, overrides=[*BURGER_COMPENSATED, "perception=lidar", *VARIANTS[variant]])
+    scenario = load_scenario(name, overrides=["robot_profile=burger", "perception=lidar", *VARIANTS[variant]])
     started = time.perf_counter()
     summary = simulate(scenario, name=name).summary
     return {

@@ -26,7 +26,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario  # noqa: E402
+from drake_mpccbf.config import load_scenario  # noqa: E402
 from drake_mpccbf.robot import limits  # noqa: E402
 from drake_mpccbf.robot.kinematics import WHEEL_SEPARATION_M  # noqa: E402
 from drake_mpccbf.robot.model import wheel_limit_speed, within_wheel_limits  # noqa: E402
@@ -36,6 +36,7 @@ from drake_mpccbf.simulation import simulate  # noqa: E402
 SCENARIOS = ("paper-static", "paper-dynamic", "crowded")
 ENTRY_TOLERANCE = 1e-6  # [m^2] h below -this is a keep-out entry: the solver tolerance, as in `compare`
 PERCEPTION = ("oracle", "lidar")
+STUDY = ["mismatch_study=true"]  # the variants that model the plant wrongly are the point
 VARIANTS = {  # name -> scenario overrides
     "ideal": [],
     "turtlebot3": ["plant.model=turtlebot3"],
@@ -54,9 +55,9 @@ VARIANTS = {  # name -> scenario overrides
         "controller.response.latency_s=0.055",
     ],
     # The third: it keeps the first step's condition for every pose within the derived bound of its prediction.
-    "turtlebot3, polygon, predicted, bounded": list(BURGER_COMPENSATED),
-    "the same, goal tolerance 0.05": [*BURGER_COMPENSATED, "goal_tolerance=0.05"],
-    "the same (tolerance 0.05), solver sqp": [*BURGER_COMPENSATED, "goal_tolerance=0.05", "controller.solver=sqp"],
+    "turtlebot3, polygon, predicted, bounded": ["robot_profile=burger"],
+    "the same, goal tolerance 0.05": ["robot_profile=burger", "goal_tolerance=0.05"],
+    "the same (tolerance 0.05), solver sqp": ["robot_profile=burger", "goal_tolerance=0.05", "controller.solver=sqp"],
 }
 FULL = VARIANTS["the same, goal tolerance 0.05"]
 DRIFT = {  # odometry errors (assumptions: plant.wheel_slip, plant.gyro_bias_rad_s), with the full compensation
@@ -75,7 +76,7 @@ VARIANTS |= {f"drift: {k}": v for k, v in DRIFT.items()}
 def one_run(job: tuple[str, str, str]) -> dict:
     """Simulate (scenario, perception, variant); the summary's ground-truth figures."""
     name, perception, variant = job
-    scenario = load_scenario(name, overrides=[f"perception={perception}", *VARIANTS[variant]])
+    scenario = load_scenario(name, overrides=[*STUDY, f"perception={perception}", *VARIANTS[variant]])
     summary = simulate(scenario, name=name).summary
     return {
         "scenario": name,

@@ -149,6 +149,8 @@ class RunSummary:
     max_abs_v: float  # [m/s]
     max_abs_omega: float  # [rad/s]
     plant: str  # the simulated plant's model
+    robot_profile: str  # the robot the scenario drives (config/robots.yaml): ideal or burger
+    mismatch_study: bool  # the controller was let model another robot than the plant
     commands_outside_wheel_limits: int  # commands a real Burger would not apply as sent
     min_dcbf_margin: float | None  # the smallest DCBF residual of a command sent; None for a run of one sample
     solve_time_ms: SolveTimes

@@ -1,10 +1,12 @@
 """A ROS 2 node (rclpy) that runs the controller stack on a TurtleBot3: /odom and /scan in, /cmd_vel out.
 
     source /opt/ros/humble/setup.bash     # a ROS 2 install provides rclpy
-    python examples/ros2_node.py --scenario paper-static-walled
+    python examples/ros2_node.py --scenario paper-static-walled     # --robot burger, the default
 
 The node samples at controller.dt (10 Hz) on its own clock: the newest odometry pose, the newest sweep if
 one arrived since the last sample (stamped on arrival, as ``hil`` does), one ``Navigator.step``, one Twist.
+It drives the Burger profile unless told otherwise: the controller plans within the wheel limits and predicts the
+robot's lag, and /scan is read as the LDS-02's driver (``ld08``) sends it.
 Malformed odometry is dropped; a malformed /scan is refused (``LaserScan.refusal``): the robot stands still,
 blind, with the reason in ``diagnostics.fallback_reason``, and the node keeps running.
 ``drake-mpccbf hil`` does the same without ROS 2 installed (Cyclone DDS), with a watchdog and a bag.
@@ -47,10 +49,17 @@ class NavigatorNode:
         if self.pose is None:
             return  # no odometry yet: nothing is sent, the robot stays still
         t = self.samples * self.dt
-        scan, lidar = NO_SCAN, self.scenario.lidar
+        scan, lidar, plant = NO_SCAN, self.scenario.lidar, self.scenario.plant
         if self.sweep is not None:
             try:
-                scan = scan_of(self.sweep, t, range_min=lidar.range_min, range_max=lidar.range_max)
+                scan = scan_of(
+                    self.sweep,
+                    t,
+                    range_min=lidar.range_min,
+                    range_max=lidar.range_max,
+                    driver=plant.scan_driver(),
+                    delay_s=plant.lidar_stamp_delay_s,
+                )
             except ValueError as error:  # a malformed /scan: the robot goes blind and says why; the node lives on
                 scan = LaserScan.refusal(t, str(error))
                 self.refused_scans += 1
@@ -60,16 +69,21 @@ class NavigatorNode:
         self.publisher.publish(to_ros(twist_message(quantise_command(command, self.scenario.robot), False, t)))
 
 
-def main() -> None:
+def arguments(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="paper-static-walled", help="a shipped scenario name or a YAML path")
-    args = parser.parse_args()
+    parser.add_argument("--robot", default="burger", help="the robot profile: burger (default) or ideal")
+    return parser.parse_args(argv)
+
+
+def main() -> None:
+    args = arguments()
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
 
     rclpy.init()
     node = rclpy.create_node("drake_mpccbf_navigator")
-    navigator = NavigatorNode(node, load_scenario(args.scenario), sensor_qos=qos_profile_sensor_data)
+    navigator = NavigatorNode(node, load_scenario(args.scenario, robot=args.robot), sensor_qos=qos_profile_sensor_data)
     try:
         rclpy.spin(node)
     finally:

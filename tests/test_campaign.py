@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.cli import main
-from drake_mpccbf.config import BURGER_COMPENSATED
 from drake_mpccbf.verification.campaign import (
     CONTROLLERS,
     FAMILIES,
@@ -90,8 +89,8 @@ def test_compare_cli_writes_tables_and_figures(tmp_path, capsys):
     assert (tmp_path / "comparison.csv").read_text().count("\n") == 5  # header + 4 controllers (N = 20: fast, mixed)
     page = (tmp_path / "comparison.md").read_text()
     assert "| head_on | oracle | mpc_cbf | 1 |" in page
-    title, blank, date, commit, machine, command, blank_after = page.splitlines()[:7]
-    assert (title, blank, blank_after) == ("# MPC-CBF vs CBF-QP: 4 runs", "", "")
+    title, blank, date, commit, machine, command, robot, blank_after = page.splitlines()[:8]
+    assert (title, blank, robot, blank_after) == ("# MPC-CBF vs CBF-QP: 4 runs", "", "- robot: ideal (ideal plant)", "")
     assert date.startswith("- date: ") and date.endswith(" UTC") and commit.startswith("- commit: ")
     assert machine.startswith("- machine: ") and "cores, Python" in machine
     assert command == f"- command: `drake-mpccbf {' '.join(args)} --perception oracle --workers 1 --quiet`"
@@ -113,12 +112,12 @@ def test_mixed_24_on_the_burger_with_lidar_is_not_driven_into_a_mover_by_a_phant
     # A tentative track (a fit across two statics, r 0.58 m) coasted hidden for 3 s would grow its keep-out by
     # 3 sigma at 1.5 m/s until it held the robot, and the kernel fallback would flee it into a real mover
     # (min h -0.145, a collision). A hidden tentative track dies at its second scan without a detection.
-    row = run_spec(RunSpec("mixed", 24, "lidar", "mpc_cbf_viability", overrides=BURGER_COMPENSATED))
+    row = run_spec(RunSpec("mixed", 24, "lidar", "mpc_cbf_viability", overrides=("robot_profile=burger",)))
     assert not row.collision and row.min_h >= 0.0 and row.reached
 
 
 def test_a_campaign_on_another_plant_draws_the_same_scenarios():
-    overrides = ("plant.model=turtlebot3", "robot.wheel_speed_max=0.2097")
+    overrides = ("robot_profile=burger",)
     default, burger = (
         campaign_scenario("mixed", 7, "oracle"),
         campaign_scenario("mixed", 7, "oracle", seed=0, overrides=overrides),
@@ -135,8 +134,7 @@ def test_a_drifting_run_that_stops_at_the_goal_by_its_odometry_is_no_timeout():
     """The robot can only stop where its odometry says the goal is: that run arrived (by ground truth it missed
     by the drift, which ``reached`` still says): neither a timeout nor, where it stands, a deadlock."""
     drift = (
-        "plant.model=turtlebot3",
-        "robot.wheel_speed_max=0.2097",
+        "robot_profile=burger",
         "plant.wheel_slip=[0.03, 0.0]",
         "plant.gyro_bias_rad_s=0.004",
         "goal_tolerance=0.05",

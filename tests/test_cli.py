@@ -276,7 +276,12 @@ def test_invariance_report_is_strict_json(tmp_path):
         overrides=(),
         seed=0,
         plant=PlantReport(
-            one_step="ideal", rollouts="ideal", hidden_state="none", controller_response=ResponseConfig()
+            robot_profile="ideal",
+            mismatch_study=False,
+            one_step="ideal",
+            rollouts="ideal",
+            hidden_state="none",
+            controller_response=ResponseConfig(),
         ),
         samples=1,
         near_boundary_samples=0,
@@ -531,12 +536,7 @@ def test_argparse_errors_are_one_line_without_usage(capsys):
     [
         (["controller.response.latency_s=0.2"], "'controller.response.latency_s' must be in [0, controller.dt"),
         (
-            [
-                "plant.model=turtlebot3",
-                "controller.response.lag_s=0.1",
-                "controller.response.latency_s=0.055",
-                "controller.response.bound_error=true",
-            ],
+            ["robot_profile=burger", "robot.wheel_speed_max=.inf"],  # the Burger planned in the ideal box
             "'robot.wheel_speed_max' must be at most the motors' 0.2097 m/s",
         ),
     ],
@@ -666,7 +666,7 @@ def _bag(path, stamped: bool = False, seconds: float = 3.0):
     from drake_mpccbf.hardware.ros2_conversions import odometry_message, twist_message
     from drake_mpccbf.simulation import simulate
 
-    run = simulate(load_scenario("paper-static", overrides=["plant.model=turtlebot3", f"time_limit_s={seconds}"]))
+    run = simulate(load_scenario("paper-static", overrides=["robot_profile=burger", f"time_limit_s={seconds}"]))
     s, recorder = run.signals, BagRecorder(path, stamped=stamped)
     for k, t in enumerate(s["t"]):
         recorder.write("/odom", odometry_message(s["pose"][k], s["velocity"][k], t), log_time_s=t)
@@ -735,7 +735,7 @@ def test_fit_plant_reads_a_jazzy_bag(tmp_path, capsys, bag_bytes):
 def test_summary_names_the_scenario_that_ran(tmp_path, scenario):
     out = tmp_path / "run"
     args = ["simulate", "--scenario", scenario, "--out", str(out), "--quiet", "--no-figures"]
-    main(args + ["--set", "time_limit_s=0.5", "--set", "plant.model=turtlebot3"])  # odometry, velocity recorded
+    main(args + ["--set", "time_limit_s=0.5", "--robot", "burger"])  # odometry, velocity recorded
     assert strict_loads((out / "summary.json").read_text())["scenario"] == scenario  # its name, not a signal
 
 

@@ -307,9 +307,9 @@ def test_the_emulated_burger_sends_each_sweep_after_it_ends_stamped_at_its_first
     from drake_mpccbf.config import load_scenario
     from drake_mpccbf.hardware.emulator import TurtleBot3Emulator
 
-    for model in ("turtlebot3", "ideal"):
+    for model, robot in (("turtlebot3", ["robot_profile=burger", "plant.lidar_driver=ros"]), ("ideal", [])):
         wire = _Wire()
-        scenario = load_scenario("paper-static", overrides=[f"plant.model={model}", "lidar.vary_beam_count=false"])
+        scenario = load_scenario("paper-static", overrides=[*robot, "lidar.vary_beam_count=false"])
         emulator = TurtleBot3Emulator(scenario, wire)
         emulator.run(duration_s=0.75)
         scans = wire.sent["/scan"]

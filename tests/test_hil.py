@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import drake_mpccbf.hardware
-from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.hardware.bag import odometry_track, read_bag
 from drake_mpccbf.runs.folder import HIL_ARTEFACTS
 from drake_mpccbf.runs.metrics import path_deviation
@@ -69,9 +69,12 @@ kill -TERM $EMU 2>/dev/null; wait $EMU; echo $? > {tmp_path}/emulator.code
 
 
 def test_paper_static_scenario_over_dds_reaches_the_goal_safely_and_is_bagged(tmp_path):
+    """The emulator and hil on their defaults, the LiDAR and the Burger profile, with no setting given."""
     result = run_in_netns(tmp_path, "--scenario paper-static", "--scenario paper-static")
     s = result["summary"]
     assert result["hil_code"] == 0, result["hil_err"]
+    assert (s["robot_profile"], s["plant"], s["perception"]) == ("burger", "turtlebot3", "lidar")
+    assert s["commands_outside_wheel_limits"] == 0
     assert s["reached"] and s["min_h_static"] > 0 and s["fallback_steps"] == 0
     # The same recorder as simulate: its ground-truth metrics and signals (the emulator moves the obstacles).
     assert s["stop_reason"] == "goal reached" and not s["collided"] and s["keep_out_entries_by_own_motion"] == 0
@@ -182,7 +185,7 @@ def test_per_beam_dropout_in_a_room_stops_the_robot_and_names_the_reason(tmp_pat
     assert any(r.startswith("LiDAR unhealthy") for r in reasons)
 
 
-BURGER = list(BURGER_COMPENSATED)  # the turtlebot3 plant at its defaults, with the full compensation
+BURGER = ["robot_profile=burger"]  # the turtlebot3 plant at its defaults, with the full compensation
 
 
 def test_hil_on_the_burger_follows_the_simulated_path_on_one_clock(tmp_path):

@@ -6,7 +6,7 @@ from scipy.stats import binom, kstest
 
 from drake_mpccbf.barriers import keep_out_barrier
 from drake_mpccbf.cli import main
-from drake_mpccbf.config import BURGER_COMPENSATED, load_scenario
+from drake_mpccbf.config import load_scenario
 from drake_mpccbf.control.policy import keep_out_radii
 from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.verification.invariance import (
@@ -119,7 +119,14 @@ def test_verify_cli_writes_report_and_counterexamples_replay(tmp_path, capsys):
     assert main(args) == 0
     report = json.loads((tmp_path / "invariance.json").read_text())["paper-static"]
     assert list(report) == REPORT_KEYS and list(report["kernel"]) == KERNEL_KEYS
-    assert list(report["plant"]) == ["one_step", "rollouts", "hidden_state", "controller_response"]
+    assert list(report["plant"]) == [
+        "robot_profile",
+        "mismatch_study",
+        "one_step",
+        "rollouts",
+        "hidden_state",
+        "controller_response",
+    ]
     assert list(report["stability"]) == ["samples", "cost_decrease_fraction", "goal_distance_decrease_fraction"]
     assert report["samples"] == 20 and report["violations_when_feasible"] == 0
     assert report["closed_loop"]["rollouts"] == 2
@@ -142,8 +149,10 @@ def test_verify_on_the_burger_samples_its_hidden_state_and_the_compensated_contr
     from drake_mpccbf.verification.invariance import verify_configuration
 
     sizes = {"samples": 300, "rollouts": 0, "rollout_s": 1.0, "seed": 0, "workers": 1, "progress": False}
-    plain = verify_configuration("paper-dynamic", BURGER_COMPENSATED[:2], **sizes)
-    compensated = verify_configuration("paper-dynamic", BURGER_COMPENSATED, **sizes)
+    plain = verify_configuration(
+        "paper-dynamic", ("mismatch_study=true", "plant.model=turtlebot3", "robot.wheel_speed_max=0.2097"), **sizes
+    )
+    compensated = verify_configuration("paper-dynamic", ("robot_profile=burger",), **sizes)
     assert compensated.plant.one_step == "turtlebot3" and "sampled" in compensated.plant.hidden_state
     assert compensated.plant.controller_response.bound_error is True
     # The controller planning for the ideal robot breaks its one-step promise on the Burger; predicting the lag
@@ -153,6 +162,6 @@ def test_verify_on_the_burger_samples_its_hidden_state_and_the_compensated_contr
 
 
 def test_the_burgers_one_step_check_needs_its_hidden_state():
-    scenario = load_scenario("paper-dynamic", overrides=BURGER_COMPENSATED)
+    scenario = load_scenario("paper-dynamic", overrides=("robot_profile=burger",))
     with pytest.raises(ValueError, match="needs a hidden state per sample"):
         check_one_step(scenario, np.array([[0.0, 0.0, 0.0]]))

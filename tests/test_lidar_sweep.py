@@ -8,7 +8,7 @@ import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from drake_mpccbf.config import BURGER_COMPENSATED, EstimatorConfig, LidarConfig, ScenarioError, load_scenario
+from drake_mpccbf.config import EstimatorConfig, LidarConfig, ScenarioError, load_scenario
 from drake_mpccbf.perception.lidar import Sweep, simulate_scan
 from drake_mpccbf.perception.pose_history import PoseHistory
 from drake_mpccbf.perception.raycast import ray_circle_distances, ray_segment_distances
@@ -195,25 +195,28 @@ def test_a_failing_sensor_loses_the_sweep_it_is_taking(fail_after_s, last_stamp)
     assert scan.stamp == pytest.approx(last_stamp)
 
 
+ROS_DRIVEN_BURGER = ["robot_profile=burger", "plant.lidar_driver=ros"]  # its scans in sensor_msgs' convention
+
+
 def test_the_sweep_settings_are_checked():
     with pytest.raises(ScenarioError, match="plant.scan_latency_s.*must be in \\[0, 1.0\\]"):
-        load_scenario("paper-static", overrides=["plant.model=turtlebot3", "plant.scan_latency_s=-0.01"])
+        load_scenario("paper-static", overrides=[*ROS_DRIVEN_BURGER, "plant.scan_latency_s=-0.01"])
     with pytest.raises(ScenarioError, match="lidar.period.*multiple of the turtlebot3 plant's 0.01 s tick"):
-        load_scenario("paper-static", overrides=["plant.model=turtlebot3", "lidar.period=0.205"])
+        load_scenario("paper-static", overrides=[*ROS_DRIVEN_BURGER, "lidar.period=0.205"])
     load_scenario("paper-static", overrides=["lidar.period=0.205"])  # the ideal plant's scan is taken at once
     with pytest.raises(ScenarioError, match=r"max_age_s.*\+ plant.scan_latency_s \(0.5 s\)"):
         # blind every scan
-        load_scenario("paper-static", overrides=["plant.model=turtlebot3", "plant.scan_latency_s=0.2"])
-    instant = ["plant.model=turtlebot3", "plant.lidar_sweep=false", "plant.scan_latency_s=0", "lidar.period=0.205"]
+        load_scenario("paper-static", overrides=[*ROS_DRIVEN_BURGER, "plant.scan_latency_s=0.2"])
+    instant = [*ROS_DRIVEN_BURGER, "plant.lidar_sweep=false", "plant.scan_latency_s=0", "lidar.period=0.205"]
     load_scenario("paper-static", overrides=instant)  # nor the Burger's, when it neither sweeps nor arrives late
     with pytest.raises(ScenarioError, match=r"lidar_stamp_delay_s.*\[0, plant.scan_latency_s \(0.03 s\)\]"):
         load_scenario(
             "paper-static",
-            overrides=["plant.model=turtlebot3", "plant.lidar_driver=ld08", "plant.lidar_stamp_delay_s=0.05"],
+            overrides=["robot_profile=burger", "plant.lidar_stamp_delay_s=0.05"],
         )
 
 
-BURGER = list(BURGER_COMPENSATED)
+BURGER = ["robot_profile=burger"]
 
 
 def test_undistortion_halves_the_estimators_error_on_the_burger():
@@ -268,8 +271,8 @@ def test_a_run_records_each_scan_with_its_timing_and_its_bag_logs_it_on_arrival(
     from drake_mpccbf.hardware.bag import read_bag, write_run_bag
     from drake_mpccbf.simulation import simulate
 
-    for plant, lag in (("turtlebot3", 0.23), ("ideal", 0.0)):
-        result = simulate(load_scenario("paper-static", overrides=[f"plant.model={plant}", "time_limit_s=2"]))
+    for plant, robot, lag in (("turtlebot3", ROS_DRIVEN_BURGER, 0.23), ("ideal", [], 0.0)):
+        result = simulate(load_scenario("paper-static", overrides=[*robot, "time_limit_s=2"]))
         s = result.signals
         np.testing.assert_allclose(s["scan_arrival_s"] - s["scan_stamp"], lag, atol=1e-9)
         scans = result.scans()

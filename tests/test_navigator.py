@@ -109,11 +109,13 @@ def test_example_runs_and_reaches_the_goal_safely(example):
     assert done.stdout.startswith("t = ")
 
 
-def test_the_ros2_node_example_drives_a_robot_up_to_rclpy(rosidl_stand_ins):
+@pytest.mark.parametrize("robot", ["burger", "ideal"])
+def test_the_ros2_node_example_drives_a_robot_up_to_rclpy(rosidl_stand_ins, robot):
     """NavigatorNode on a stand-in node (rclpy is not installable here), with rosidl-shaped messages: odometry
-    and sweeps in through its callbacks, Twists out through its publisher, a unicycle as the robot."""
+    and sweeps in through its callbacks (as the profile's LiDAR driver sends them: the Burger's LDS-02 driver
+    stamps a sweep when it publishes), Twists out through its publisher, a unicycle as the robot."""
     from drake_mpccbf.hardware.rclpy_transport import from_ros, to_ros
-    from drake_mpccbf.hardware.ros2_conversions import odometry_message, scan_message
+    from drake_mpccbf.hardware.ros2_conversions import driver_stamp, odometry_message, scan_message
 
     spec = importlib.util.spec_from_file_location("ros2_node", EXAMPLES / "ros2_node.py")
     example = importlib.util.module_from_spec(spec)
@@ -134,8 +136,9 @@ def test_the_ros2_node_example_drives_a_robot_up_to_rclpy(rosidl_stand_ins):
             assert period == pytest.approx(0.1)
             self.timer = callback
 
-    scenario = load_scenario("paper-static-walled")
-    node, pose = Node(), scenario.start.as_array()
+    assert example.arguments([]).robot == "burger"  # the node drives a real robot: the Burger unless told
+    scenario = load_scenario("paper-static-walled", robot=robot)
+    node, pose, driver = Node(), scenario.start.as_array(), scenario.plant.scan_driver()
     example.NavigatorNode(node, scenario)
     walls = wall_segments(scenario.all_walls())
     node.timer()
@@ -146,7 +149,8 @@ def test_the_ros2_node_example_drives_a_robot_up_to_rclpy(rosidl_stand_ins):
             sweep = simulate_scan(
                 pose, true_obstacles(scenario.obstacles, 0.1 * k), walls, config=scenario.lidar, stamp=0.1 * k
             )
-            node.callbacks["/scan"](to_ros(scan_message(sweep, 0.1 * k)))
+            message = scan_message(sweep, driver_stamp(sweep, scenario.plant), driver=driver)
+            node.callbacks["/scan"](to_ros(message))
         node.timer()
         twist = from_ros(node.published[-1], wire.Twist)
         pose = unicycle_step(pose, np.array([twist.linear.x, twist.angular.z]), 0.1)

@@ -7,7 +7,6 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from drake_mpccbf.config import (
-    BURGER_COMPENSATED,
     PlantConfig,
     RobotLimits,
     ScenarioError,
@@ -141,7 +140,7 @@ def test_the_ideal_robot_refuses_odometry_errors_and_a_lidar_driver_it_does_not_
     with pytest.raises(ScenarioError, match="gyro_bias_rad_s' does nothing with plant.odometry_heading: wheels"):
         load_scenario(
             "paper-static",
-            overrides=["plant.model=turtlebot3", "plant.gyro_bias_rad_s=0.001", "plant.odometry_heading=wheels"],
+            overrides=["robot_profile=burger", "plant.gyro_bias_rad_s=0.001", "plant.odometry_heading=wheels"],
         )
 
 
@@ -183,7 +182,9 @@ def test_the_odometry_counts_what_the_wheels_turn_and_takes_the_imus_drifting_he
 def test_a_controller_period_off_the_plants_tick_is_refused():
     for dt in ("0.105", "1.0e-12"):
         with pytest.raises(ScenarioError, match=r"controller\.dt.*0\.01 s tick"):
-            load_scenario("paper-static", overrides=["plant.model=turtlebot3", f"controller.dt={dt}"])
+            load_scenario(
+                "paper-static", overrides=["mismatch_study=true", "plant.model=turtlebot3", f"controller.dt={dt}"]
+            )
     load_scenario("paper-static", overrides=["controller.dt=0.105"])  # the ideal plant takes any dt
     with pytest.raises(ValueError, match="not a positive multiple"):
         plant.turtlebot3_hold(plant.initial_state(BURGER, np.zeros(3)), np.zeros(2), BURGER, 0.015)
@@ -207,7 +208,8 @@ def test_the_emulator_ticks_the_scenarios_plant(model):
     from drake_mpccbf.hardware.emulator import TurtleBot3Emulator
 
     drift = ["plant.wheel_slip=[0.03, 0.0]", "plant.gyro_bias_rad_s=0.01"] if "drifting" in model else []
-    scenario = load_scenario("paper-static", overrides=[f"plant.model={model.split()[0]}", "start.theta=0.3", *drift])
+    robot = model.split()[0].replace("turtlebot3", "burger")
+    scenario = load_scenario("paper-static", robot=robot, overrides=["start.theta=0.3", *drift])
     emulator = TurtleBot3Emulator(scenario, _Loopback())
     commands = [np.array([0.15, 0.6])] * 30 + [np.array([np.nan, 0.2])] * 5
     for command in commands:
@@ -260,7 +262,12 @@ def test_fit_plant_recovers_the_latency_and_lag_of_a_recorded_run(tmp_path):
     fit = fit_recorded_run(read_recorded_run(_recorded_run(tmp_path / "run.mcap", truth)), BURGER)
     assert fit.command_latency_s == pytest.approx(0.07) and fit.wheel_lag_s == pytest.approx(0.12, abs=0.005)
     assert fit.rms_wheel_speed_m_s < 1e-9 < 0.01 < fit.rms_without_lag_m_s  # noiseless: the plant itself
-    assert fit.overrides() == ["plant.command_latency_s=0.07", "plant.wheel_lag_s=0.12"]
+    assert fit.overrides() == [
+        "plant.command_latency_s=0.07",
+        "plant.wheel_lag_s=0.12",
+        "controller.response.latency_s=0.075",  # the controller's model follows the fitted plant
+        "controller.response.lag_s=0.12",
+    ]
 
 
 def test_fit_plant_recovers_the_plant_of_a_simulated_runs_bag(tmp_path):
@@ -270,8 +277,10 @@ def test_fit_plant_recovers_the_plant_of_a_simulated_runs_bag(tmp_path):
     from drake_mpccbf.hardware.plant_fit import fit_recorded_run, read_recorded_run
     from drake_mpccbf.simulation import simulate
 
-    truth = ["plant.model=turtlebot3", "plant.command_latency_s=0.07", "plant.wheel_lag_s=0.12", "time_limit_s=10"]
-    result = simulate(load_scenario("paper-dynamic", overrides=truth))
+    truth = ["plant.command_latency_s=0.07", "plant.wheel_lag_s=0.12", "time_limit_s=10"]
+    result = simulate(
+        load_scenario("paper-dynamic", overrides=["mismatch_study=true", "plant.model=turtlebot3", *truth])
+    )
     fit = fit_recorded_run(read_recorded_run(write_run_bag(result, tmp_path / "run.mcap")), BURGER)
     assert (fit.command_latency_s, fit.wheel_lag_s) == pytest.approx((0.07, 0.12)) and fit.rms_wheel_speed_m_s < 1e-9
 
@@ -283,7 +292,9 @@ def test_fit_plant_cli_prints_the_overrides_and_names_a_missing_topic(tmp_path, 
 
     run = _recorded_run(tmp_path / "run.mcap", dc.replace(BURGER, command_latency_s=0.0, wheel_lag_s=0.05), 8.0)
     assert main(["fit-plant", str(run)]) == 0
-    assert "--set plant.command_latency_s=0 --set plant.wheel_lag_s=0.05" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "--set plant.command_latency_s=0 --set plant.wheel_lag_s=0.05" in printed
+    assert "--set controller.response.latency_s=0.005 --set controller.response.lag_s=0.05" in printed
     commands_only = BagRecorder(tmp_path / "commands.mcap")
     commands_only.write("/cmd_vel", twist_message(np.array([0.1, 0.0]), False, 0.0), log_time_s=0.0)
     commands_only.close()
@@ -388,7 +399,8 @@ def test_planning_within_the_wheel_limit_drives_the_burger_to_the_goal_with_ever
     command refused or clamped when the controller plans within the wheel limit."""
     from drake_mpccbf.simulation import simulate
 
-    scenario = load_scenario("paper-dynamic", overrides=["plant.model=turtlebot3", "robot.wheel_speed_max=0.2097"])
+    planned_in_the_polygon = ["mismatch_study=true", "plant.model=turtlebot3", "robot.wheel_speed_max=0.2097"]
+    scenario = load_scenario("paper-dynamic", overrides=planned_in_the_polygon)  # no lag predicted
     summary = simulate(scenario).summary
     assert summary.reached and summary.min_h > 0 and summary.commands_outside_wheel_limits == 0
 
@@ -400,7 +412,7 @@ def test_a_drifting_burger_stops_where_its_odometry_says_and_is_judged_by_the_tr
     from drake_mpccbf.simulation import simulate
 
     overrides = [
-        *BURGER_COMPENSATED,
+        "robot_profile=burger",
         "goal_tolerance=0.05",
         "plant.wheel_slip=[0.02, 0.0]",
         "plant.gyro_bias_rad_s=0.003",
@@ -424,7 +436,7 @@ def test_a_drifting_robots_lidar_tracks_are_in_its_odometry_frame_and_its_bag_re
     from drake_mpccbf.simulation import simulate
     from drake_mpccbf.systems.odometry_frame import in_odometry_frame
 
-    overrides = ["plant.model=turtlebot3", "perception=lidar", "plant.gyro_bias_rad_s=0.02", "time_limit_s=12"]
+    overrides = ["robot_profile=burger", "perception=lidar", "plant.gyro_bias_rad_s=0.02", "time_limit_s=12"]
     result = simulate(load_scenario("paper-static", overrides=overrides))
     s = result.signals
     k = int(np.searchsorted(s["t"], s["estimate_stamp"][-1]))  # the sample of the last estimate

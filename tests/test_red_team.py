@@ -900,7 +900,11 @@ SCENARIO_ACCEPTED = [  # (id, overrides, (key, value) applied)
     ),
     case("wheel_lag zero", ["plant.wheel_lag_s=0.0"], ("plant.wheel_lag_s", 0.0)),
     case("wheel_lag at its bound", ["plant.wheel_lag_s=2.0"], ("plant.wheel_lag_s", 2.0)),
-    case("command_latency at its bound", ["plant.model=turtlebot3", f"{LATENCY}=1.0"], (LATENCY, 1.0)),
+    case(
+        "command_latency at its bound",
+        ["mismatch_study=true", "plant.model=turtlebot3", f"{LATENCY}=1.0"],
+        (LATENCY, 1.0),
+    ),
     case("command_latency zero", [f"{LATENCY}=0.0"], (LATENCY, 0.0)),
     case("fail_after +inf", ["lidar.fail_after_s=.inf"], ("lidar.fail_after_s", INF)),
     case("no wheel limit", ["robot.wheel_speed_max=.inf"], ("robot.wheel_speed_max", INF)),

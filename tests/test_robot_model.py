@@ -16,7 +16,8 @@ from drake_mpccbf.robot.model import CommandResponse, error_model, predict_arriv
 from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.verification.invariance import sample_input_set
 
-BURGER = [
+BURGER = [  # the bound's own conditions are under test: the scenario may break them (a mismatch study)
+    "mismatch_study=true",
     "plant.model=turtlebot3",
     "robot.wheel_speed_max=0.2097",
     "controller.response.lag_s=0.1",
@@ -52,8 +53,7 @@ def test_the_burger_stays_within_the_derived_bound_of_the_prediction(seed, phase
     scenario = load_scenario(
         "paper-static",
         overrides=[
-            "plant.model=turtlebot3",
-            "robot.wheel_speed_max=0.2097",
+            "robot_profile=burger",
             f"plant.wheel_lag_s={lag}",
             f"controller.response.lag_s={lag}",
             f"controller.response.latency_s={latency}",
@@ -110,7 +110,7 @@ def test_the_bound_is_refused_where_it_does_not_hold():
         other = load_scenario("paper-static", overrides=[*BURGER, *overrides])
         with pytest.raises(ScenarioError, match=message):
             error_model(other.plant, other.controller.response, other.robot, dt=other.controller.dt)
-    ideal = load_scenario("paper-static", overrides=["controller.response.lag_s=0.1"])
+    ideal = load_scenario("paper-static", overrides=["mismatch_study=true", "controller.response.lag_s=0.1"])
     with pytest.raises(ScenarioError, match="the ideal plant answers at once"):
         error_model(ideal.plant, ideal.controller.response, ideal.robot, dt=ideal.controller.dt)
     exact = load_scenario("paper-static", overrides=[])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin
-from drake_mpccbf.config import BURGER_COMPENSATED, ScenarioError, load_scenario, validate_scenario
+from drake_mpccbf.config import ScenarioError, load_scenario, validate_scenario
 from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
@@ -123,7 +123,7 @@ def test_cold_sqp_converges_to_the_ipopt_solution(qp_solver):
 def test_cold_sqp_converges_to_the_ipopt_solution_with_the_burgers_lag_and_error_bound(barrier):
     """The same program with the response lag's velocities S and the first rows' margins: the sqp mode took
     neither before (validate_scenario refused them)."""
-    overrides = [*BURGER_COMPENSATED, "controller.max_obstacles=2", f"controller.barrier={barrier}"]
+    overrides = ["robot_profile=burger", "controller.max_obstacles=2", f"controller.barrier={barrier}"]
     scenario = load_scenario("paper-dynamic", overrides=overrides)
     z, velocity = np.array([0.8, 0.8, np.pi / 4]), np.array([0.12, -0.6])  # moving and turning as u_0 arrives
     obstacles = ObstacleList(
@@ -155,7 +155,7 @@ def test_the_sqp_first_row_keeps_its_model_error_margin():
     """With a model error the first command keeps (19) by the margin ``robust_dcbf_margin`` asks (the lag's
     rollout from the arrival velocity), as the NLP's does."""
     scenario = load_scenario(
-        "paper-static", overrides=[*BURGER_COMPENSATED, "controller.solver=sqp", "controller.barrier=distance"]
+        "paper-static", overrides=["robot_profile=burger", "controller.solver=sqp", "controller.barrier=distance"]
     )
     c = scenario.controller
     obstacle = Obstacle(np.array([0.55, 0.02]), 0.15, np.zeros(2))
@@ -334,7 +334,8 @@ def test_the_sqp_mode_drives_the_compensated_burger_as_ipopt_does():
     runs = {
         solver: simulate(
             load_scenario(
-                "paper-dynamic", overrides=[*BURGER_COMPENSATED, "goal_tolerance=0.05", f"controller.solver={solver}"]
+                "paper-dynamic",
+                overrides=["robot_profile=burger", "goal_tolerance=0.05", f"controller.solver={solver}"],
             )
         )
         for solver in ("ipopt", "sqp")

@@ -30,6 +30,8 @@ KEYS = [  # docs/guide/run-folder.md
     "max_abs_v",
     "max_abs_omega",
     "plant",
+    "robot_profile",
+    "mismatch_study",
     "commands_outside_wheel_limits",
     "min_dcbf_margin",
     "solve_time_ms",

@@ -20,6 +20,7 @@ import sys
 from drake_mpccbf.cli import hardware, kernels, run, verification
 from drake_mpccbf.cli.arguments import Parser
 from drake_mpccbf.cli.messages import PROG, UsageError, fail, warnings_as_lines
+from drake_mpccbf.config.loading import with_robot
 from drake_mpccbf.errors import ScenarioError
 from drake_mpccbf.runs.folder import OutputFolderError
 
@@ -47,6 +48,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def parse_arguments(argv: list[str]) -> argparse.Namespace:
+    """The parsed command line: ``command_line`` as typed (the header of the results pages a command writes), and a
+    ``--robot`` put first in ``set`` as ``robot_profile=NAME``, so the overrides every command records name it."""
+    args = build_parser().parse_args(argv)
+    args.command_line = [PROG, *argv]
+    if getattr(args, "robot", None) is not None:
+        args.set = with_robot(args.robot, args.set)
+    return args
+
+
 def main(argv: list[str] | None = None, *, dry_run: bool = False) -> int:
     """Entry point; returns the process exit code.
 
@@ -54,8 +65,7 @@ def main(argv: list[str] | None = None, *, dry_run: bool = False) -> int:
     inputs and prepares the output folder, deleting a previous run's outputs with ``--force``); 0 if they pass.
     """
     argv = sys.argv[1:] if argv is None else argv
-    args = build_parser().parse_args(argv)
-    args.command_line = [PROG, *argv]  # as typed: the header of the results pages a command writes
+    args = parse_arguments(argv)
     with warnings_as_lines(args.command):
         try:
             work = args.prepare(args)

@@ -8,6 +8,7 @@ import os
 from collections.abc import Callable
 
 from drake_mpccbf.cli.messages import one_line
+from drake_mpccbf.config.robots import robot_profiles
 
 WORKERS_PER_CPU = 4  # local processes beyond this many per CPU only share the CPUs, each with its own memory
 
@@ -26,6 +27,26 @@ def add_force_option(command: argparse.ArgumentParser) -> None:
         action="store_true",
         help="--out holds a previous run: delete its outputs first (only the files this command writes)",
     )
+
+
+def add_scenario_overrides(
+    command: argparse.ArgumentParser,
+    *,
+    robot: str | None = None,
+    set_help: str = "override a key, e.g. controller.horizon=20",
+) -> None:
+    """``--robot NAME`` (a robot profile, default ``robot``; None: the scenario's own) and ``--set KEY=VALUE``
+    (repeatable). ``main`` puts ``robot_profile=NAME`` first in ``args.set``, so the overrides, which every
+    command records, say which robot ran."""
+    profiles = robot_profiles()
+    default = f"default: {robot}" if robot else "default: the scenario's robot_profile, ideal unless it says"
+    command.add_argument(
+        "--robot",
+        choices=list(profiles),
+        default=robot,
+        help=f"the robot: {'; '.join(f'{p.name}: {p.about}' for p in profiles.values())} ({default})",
+    )
+    command.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=set_help)
 
 
 def int_at_least(low: int, high: int | None = None) -> Callable[[str], int]:

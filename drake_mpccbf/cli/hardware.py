@@ -12,6 +12,7 @@ import sys
 
 from drake_mpccbf.cli.arguments import (
     add_force_option,
+    add_scenario_overrides,
     dds_name,
     non_negative_float,
     positive_float,
@@ -34,7 +35,7 @@ from drake_mpccbf.runs.folder import (
 
 def _add_robot_link_options(command: argparse.ArgumentParser) -> None:
     command.add_argument("--scenario", required=True, type=single_line, help="a shipped scenario name or a YAML path")
-    command.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    add_scenario_overrides(command, robot="burger")  # a robot on the wire: the Burger unless told
     command.add_argument("--jazzy", action="store_true", help="/cmd_vel is TwistStamped (ROS 2 Jazzy)")
     command.add_argument(
         "--interface", type=dds_name, help="network interface for DDS (lo: loopback only); default: Cyclone's"
@@ -113,7 +114,7 @@ def add_fit_plant(verbs: argparse._SubParsersAction) -> None:
     fit.add_argument(
         "--scenario", type=single_line, default="paper-static", help="whose plant.over_limit and velocity_limit apply"
     )
-    fit.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    add_scenario_overrides(fit, robot="burger")
     fit.set_defaults(prepare=prepare_fit_plant)
 
 

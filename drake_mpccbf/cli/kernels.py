@@ -7,7 +7,7 @@ import dataclasses as dc
 
 import numpy as np
 
-from drake_mpccbf.cli.arguments import add_force_option, int_at_least, single_line
+from drake_mpccbf.cli.arguments import add_force_option, add_scenario_overrides, int_at_least, single_line
 from drake_mpccbf.cli.checks import Work, load_checked_scenario, require_extra
 from drake_mpccbf.cli.messages import UsageError
 from drake_mpccbf.runs.folder import KERNEL_ARTEFACTS, prepare_output_folder, write_json
@@ -20,7 +20,7 @@ def add_kernels(verbs: argparse._SubParsersAction) -> None:
         "kernels", help="build the viability-kernel tables (JAX), measure eps and delta; writes kernels.json"
     )
     kernels.add_argument("--scenario", default="paper-static", type=single_line, help="its robot limits and dt")
-    kernels.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    add_scenario_overrides(kernels)
     kernels.add_argument("--out", required=True, help="folder for kernels.json and kernel_slices.png")
     kernels.add_argument(
         "--shape",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from drake_mpccbf.cli.arguments import add_force_option, single_line
+from drake_mpccbf.cli.arguments import add_force_option, add_scenario_overrides, single_line
 from drake_mpccbf.cli.checks import Work, load_checked_scenario, require_extra
 from drake_mpccbf.cli.live_view import add_live_view_options, check_meshcat_port, start_meshcat
 from drake_mpccbf.config.loading import load_scenario, shipped_scenarios
@@ -18,9 +18,7 @@ def add_simulate(verbs: argparse._SubParsersAction) -> None:
     run = verbs.add_parser("simulate", help="simulate a scenario and write a run folder")
     run.add_argument("--scenario", required=True, type=single_line, help="a shipped scenario name or a YAML path")
     run.add_argument("--out", required=True, help="run folder to write")
-    run.add_argument(
-        "--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. controller.horizon=20"
-    )
+    add_scenario_overrides(run)
     run.add_argument(
         "--no-figures", action="store_true", help="skip the figures, animation, replay and report (data only)"
     )
@@ -84,7 +82,7 @@ def add_show_scenario(verbs: argparse._SubParsersAction) -> None:
     """``show-scenario``: a scenario's full YAML, each key explained."""
     show = verbs.add_parser("show-scenario", help="print the full YAML of a scenario, each key explained")
     show.add_argument("scenario", type=single_line, help="a shipped scenario name or a YAML path")
-    show.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    add_scenario_overrides(show)
     show.set_defaults(prepare=prepare_show_scenario)
 
 

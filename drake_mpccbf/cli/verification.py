@@ -5,7 +5,14 @@ from __future__ import annotations
 
 import argparse
 
-from drake_mpccbf.cli.arguments import add_force_option, int_at_least, positive_float, single_line, worker_count
+from drake_mpccbf.cli.arguments import (
+    add_force_option,
+    add_scenario_overrides,
+    int_at_least,
+    positive_float,
+    single_line,
+    worker_count,
+)
 from drake_mpccbf.cli.checks import Work, load_checked_scenario, require_extra, with_kernel_tables
 from drake_mpccbf.cli.messages import UsageError, fail
 from drake_mpccbf.config.validation import validate_scenario
@@ -27,7 +34,7 @@ def add_verify(verbs: argparse._SubParsersAction) -> None:
         "--scenario", action="append", type=single_line, help="obstacle configurations (default: both paper scenarios)"
     )
     verify.add_argument("--out", required=True, help="output folder")
-    verify.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    add_scenario_overrides(verify)
     verify.add_argument(
         "--samples", type=int_at_least(1, MAX_SAMPLES), default=10_000, help="one-step samples per configuration"
     )
@@ -149,13 +156,7 @@ def add_compare(verbs: argparse._SubParsersAction) -> None:
         "--perception", nargs="+", default=["oracle", "lidar"], choices=["oracle", "lidar"], help="perception modes"
     )
     compare.add_argument("--seed", type=int_at_least(0), default=0)
-    compare.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override the paper-static scenario every campaign scenario is built on (e.g. plant.model=turtlebot3)",
-    )
+    add_scenario_overrides(compare, set_help="override the paper-static scenario every campaign scenario is built on")
     compare.add_argument("--workers", type=worker_count, default=2, help="local processes (at most 4 per CPU)")
     compare.add_argument(
         "--scheduler", type=single_line, help="a Dask scheduler address (tcp://host:port); runs there instead"

@@ -1,13 +1,14 @@
 """A scenario's configuration: its schema, loading (shipped names, YAML files, ``--set`` overrides), validation."""
 
 from drake_mpccbf.config.loading import (
-    BURGER_COMPENSATED,
     dump_scenario,
     load_scenario,
     parse_scenario,
     scenario_text,
     shipped_scenarios,
+    with_robot,
 )
+from drake_mpccbf.config.robots import RobotProfile, robot_profile, robot_profiles
 from drake_mpccbf.config.schema import (
     CbfQpConfig,
     ControllerConfig,
@@ -29,7 +30,6 @@ from drake_mpccbf.robot.model import ResponseConfig
 from drake_mpccbf.robot.plant_config import PlantConfig
 
 __all__ = [
-    "BURGER_COMPENSATED",
     "CbfQpConfig",
     "ControllerConfig",
     "EstimatorConfig",
@@ -39,6 +39,7 @@ __all__ = [
     "PlantConfig",
     "Pose",
     "ResponseConfig",
+    "RobotProfile",
     "RobotLimits",
     "Scenario",
     "ScenarioError",
@@ -49,7 +50,10 @@ __all__ = [
     "dump_scenario",
     "load_scenario",
     "parse_scenario",
+    "robot_profile",
+    "robot_profiles",
     "scenario_text",
     "shipped_scenarios",
     "validate_scenario",
+    "with_robot",
 ]

@@ -6,6 +6,9 @@ user's is a YAML file. ``yaml_load_typed(schema=Scenario, data=delta, defaults=s
 keys it sets replace the ones below, a list whole, and the others stay. A ``dotted.key=value`` override is a
 delta of one key, laid on the same way. Each delta is checked against the schema first (unknown keys and wrong
 types are errors that name the key), the result last (``validate_scenario``).
+
+Below every delta lies the scenario's robot profile (config/robots.py), chosen by its ``robot_profile`` key or
+an override of it: defaults, then the profile, then the scenario's delta, then the overrides.
 """
 
 import copy
@@ -19,20 +22,10 @@ from pathlib import Path
 import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
+from drake_mpccbf.config.robots import DEFAULT_PROFILE, robot_profile
 from drake_mpccbf.config.schema import Scenario, Workspace, check_schema, field_types, list_item_type, shown, type_name
 from drake_mpccbf.config.validation import validate_scenario
 from drake_mpccbf.errors import ScenarioError
-
-BURGER_COMPENSATED = (
-    "plant.model=turtlebot3",  # the Burger: firmware, motors, latency, odometry, a sweeping LiDAR
-    "robot.wheel_speed_max=0.2097",  # plan within its wheel-limit polygon
-    "controller.response.lag_s=0.1",  # predict the wheels' lag
-    "controller.response.latency_s=0.055",  # and the command's latency
-    "controller.response.bound_error=true",  # keep the first step's condition within the prediction's bound
-)
-"""Overrides: the turtlebot3 plant at its defaults, with the controller's full compensation for it
-(docs/design/robot.md); ``load_scenario(name, overrides=[*BURGER_COMPENSATED, ...])``, or ``--set`` each on the
-command line."""
 
 WALLED_SUFFIX = "-walled"  # every shipped scenario has a variant in a room: NAME-walled
 _REQUIRED = ("start", "goal")  # their defaults coincide: a document cut short would "arrive" at once
@@ -77,19 +70,26 @@ def scenario_text(name_or_path: str) -> str:
     return yaml.safe_dump(_shipped_delta(name_or_path), sort_keys=False, width=1_000_000)
 
 
-def load_scenario(name_or_path: str, *, overrides: typing.Sequence[str] = ()) -> Scenario:
+def load_scenario(name_or_path: str, *, robot: str | None = None, overrides: typing.Sequence[str] = ()) -> Scenario:
     """Load a scenario, lay the overrides on it, and validate it.
 
     Args:
       name_or_path: a shipped scenario name (see ``shipped_scenarios``) or a YAML file's path: its delta on the
         schema's defaults.
+      robot: a robot profile (``ideal``, ``burger``; config/robots.yaml) in place of the scenario's own
+        ``robot_profile``; None: the scenario's.
       overrides: ``"dotted.key=value"`` strings, each a delta of one key laid on in order; the value is parsed
         as YAML, list entries are addressed by index (``obstacles.0.radius=0.2``).
 
     Returns:
       The validated scenario.
     """
-    return parse_scenario(scenario_text(name_or_path), overrides=overrides)
+    return parse_scenario(scenario_text(name_or_path), overrides=with_robot(robot, overrides))
+
+
+def with_robot(robot: str | None, overrides: typing.Sequence[str]) -> list[str]:
+    """``overrides`` with ``robot_profile=ROBOT`` first (the later ones still win); unchanged for None."""
+    return list(overrides) if robot is None else [f"robot_profile={robot}", *overrides]
 
 
 def parse_scenario(text: str, *, overrides: typing.Sequence[str] = ()) -> Scenario:
@@ -113,13 +113,29 @@ def parse_scenario(text: str, *, overrides: typing.Sequence[str] = ()) -> Scenar
         raise ScenarioError(
             f"'{missing[0]}' is missing: a scenario sets both the start and the goal (a truncated file?)"
         )
-    scenario = _laid(delta, Scenario())
+    profile = robot_profile(_chosen_profile(delta, overrides))
+    scenario = _laid({**profile.keys, "robot_profile": profile.name}, Scenario())
+    scenario = _laid(delta, scenario)
     for override in overrides:
         delta = _override_delta(override, scenario)
         check_schema(delta, Scenario, "")
         scenario = _laid(delta, scenario)
     validate_scenario(scenario)
     return scenario
+
+
+def _chosen_profile(delta: dict, overrides: typing.Sequence[str]) -> typing.Any:
+    """The robot profile's name that the delta and the overrides choose, the last one winning (a value that is
+    not valid YAML is left for the override's own check to name)."""
+    chosen = delta.get("robot_profile", DEFAULT_PROFILE)
+    for override in overrides:
+        key, sep, value_text = override.partition("=")
+        if sep and key == "robot_profile":
+            try:
+                chosen = yaml.safe_load(value_text)
+            except _YAML_FAILURES:
+                pass
+    return chosen
 
 
 def _laid(delta: dict, scenario: Scenario) -> Scenario:

@@ -352,6 +352,12 @@ class Scenario:
     """Everything one closed-loop run depends on."""
 
     description: str = ""  # what the scenario is, in one line
+    # A profile of drake_mpccbf/config/robots.yaml, laid on before the scenario's own keys: ideal (the paper's
+    # robot of eq. (1)) or burger (a TurtleBot3 Burger with an LDS-02). The command line's --robot sets it.
+    robot_profile: str = "ideal"  # the robot: its plant, input set, predicted response and LiDAR driver together
+    # The plant and the controller's model of it must be one robot (drake_mpccbf/config/robots.py); true lets
+    # them differ, to measure what a mismatch costs. Summaries and reports record it.
+    mismatch_study: bool = False  # let the controller model another robot than the plant it drives
     robot: RobotLimits = dc.field(default_factory=RobotLimits)
     plant: PlantConfig = dc.field(default_factory=PlantConfig)
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)

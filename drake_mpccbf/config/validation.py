@@ -16,6 +16,7 @@ import typing
 
 import numpy as np
 
+from drake_mpccbf.config.robots import check_robot_matches
 from drake_mpccbf.config.schema import (
     PERCEPTION_MODES,
     Scenario,
@@ -206,7 +207,8 @@ def validate_scenario(scenario: Scenario) -> None:
 
     Each section checks its own fields (its ``check``, beside them in the schema); the rules here tie sections
     together: the plant's tick with the controller's period and the LiDAR's, the start and goal with the
-    workspace and the obstacles, the estimates' age with the LiDAR, and a LiDAR that detects every obstacle in time.
+    workspace and the obstacles, the estimates' age with the LiDAR, the controller's model of the robot with the
+    plant, and a LiDAR that detects every obstacle in time.
     """
     s = scenario
     if not isinstance(s, Scenario):
@@ -280,5 +282,6 @@ def validate_scenario(scenario: Scenario) -> None:
             f"the age of every estimate at its oldest, or a working LiDAR leaves the robot blind; got {h.max_age_s}",
         )
     require(s.time_limit_s > 0, "time_limit_s", f"must be > 0, got {s.time_limit_s}")
+    check_robot_matches(s)
     _check_lidar_noise(s)
     _check_lidar_detection(s)

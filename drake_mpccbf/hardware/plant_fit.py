@@ -25,6 +25,7 @@ from drake_mpccbf.hardware.ros2_conversions import command_of
 from drake_mpccbf.robot import plant
 from drake_mpccbf.robot.clock import PLANT_TICK_S
 from drake_mpccbf.robot.kinematics import WHEEL_SEPARATION_M
+from drake_mpccbf.robot.model import matched_response
 from drake_mpccbf.robot.plant_config import PlantConfig
 
 MAX_LATENCY_S = 0.3
@@ -49,8 +50,16 @@ class PlantFit:
     samples: int  # odometry messages compared
 
     def overrides(self) -> list[str]:
-        """The scenario overrides that set the fit."""
-        return [f"plant.command_latency_s={self.command_latency_s:g}", f"plant.wheel_lag_s={self.wheel_lag_s:g}"]
+        """The scenario overrides that set the fit: the plant's latency and lag, and the controller's response
+        model matched to them (``model.matched_response``), so the scenario stays one robot."""
+        fitted = PlantConfig(model="turtlebot3", command_latency_s=self.command_latency_s, wheel_lag_s=self.wheel_lag_s)
+        response = matched_response(fitted)
+        return [
+            f"plant.command_latency_s={self.command_latency_s:g}",
+            f"plant.wheel_lag_s={self.wheel_lag_s:g}",
+            f"controller.response.latency_s={response.latency_s:g}",
+            f"controller.response.lag_s={response.lag_s:g}",
+        ]
 
 
 def fit_plant(

@@ -226,6 +226,18 @@ def predict_arrival(
     return unicycle_step(np.asarray(z, dtype=float), mean, latency_s), arrival
 
 
+def matched_response(plant: PlantConfig) -> ResponseConfig:
+    """The response model that predicts ``plant`` and that ``error_model`` covers: the plant's lag, its latency
+    plus half the firmware's wait for its loop (the middle of the span the bound allows), the error bounded; the
+    ideal plant's is eq. (1), zeros."""
+    if plant.model != "turtlebot3":
+        return ResponseConfig()
+    half_wait = 0.5 * (FIRMWARE_PERIOD_TICKS - 1) * PLANT_TICK_S
+    return ResponseConfig(
+        latency_s=round(plant.command_latency_s + half_wait, 9), lag_s=plant.wheel_lag_s, bound_error=True
+    )
+
+
 def wheel_limit_speed(config: PlantConfig) -> float:
     """The largest wheel speed [m/s] the motors accept: |v| + (L / 2) |omega| must stay under it."""
     return config.velocity_limit / UNITS_PER_M_S

@@ -259,6 +259,8 @@ def run_summary(
         max_abs_v=float(np.abs(command[:, 0]).max()),
         max_abs_omega=float(np.abs(command[:, 1]).max()),
         plant=scenario.plant.model,
+        robot_profile=scenario.robot_profile,
+        mismatch_study=scenario.mismatch_study,
         # What the real Burger would not apply as sent (model.within_wheel_limits), whatever the plant simulated.
         commands_outside_wheel_limits=int(np.sum(~within_wheel_limits(command, scenario.plant))),
         min_dcbf_margin=float(np.nanmin(signals["dcbf_margin"])) if len(t) > 1 else None,

@@ -241,6 +241,8 @@ def _run_row(spec: RunSpec) -> CampaignRow:
     return CampaignRow(
         spec=spec,
         plant=scenario.plant.model,
+        robot_profile=scenario.robot_profile,
+        mismatch_study=scenario.mismatch_study,
         obstacles=len(scenario.obstacles),
         max_obstacle_speed=float(max(np.linalg.norm(o.velocity) for o in scenario.obstacles)),
         start_in_kernel=start_in_kernel(scenario),
@@ -492,8 +494,13 @@ def write_comparison(
     for entry in table:
         cells = [f"{v:.3f}" if isinstance(v, float) else str(v) for v in entry.values()]
         lines.append("| " + " | ".join(cells) + " |")
+    robots = sorted({(r.robot_profile, r.plant, r.mismatch_study) for r in rows})
+    robot_lines = "".join(
+        f"- robot: {profile} ({plant} plant{', a mismatch study' if study else ''})\n"
+        for profile, plant, study in robots
+    )
     (out / "comparison.md").write_text(
-        f"# MPC-CBF vs CBF-QP: {len(rows)} runs\n\n{results_header(argv=argv)}\n"
+        f"# MPC-CBF vs CBF-QP: {len(rows)} runs\n\n{results_header(argv=argv)}{robot_lines}\n"
         f"success: reached with h >= -{DCBF_TOLERANCE:g} m^2 (the solver tolerance) throughout; "
         f"collision: the robot's footprint (radius {FOOTPRINT_RADIUS_M} m) touched an obstacle; "
         "violation: the keep-out circle was entered; "

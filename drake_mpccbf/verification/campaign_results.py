@@ -28,6 +28,8 @@ class CampaignRow:
 
     spec: RunSpec  # its columns first: family, index, perception, controller, seed, overrides
     plant: str
+    robot_profile: str  # the robot the scenario drives (config/robots.yaml)
+    mismatch_study: bool  # the controller was let model another robot than the plant
     obstacles: int
     max_obstacle_speed: float  # [m/s]
     start_in_kernel: bool  # the start lies inside the kernel of every obstacle

@@ -520,6 +520,8 @@ def verify_configuration(
         seed=seed,
         # Both the one-step check and the rollouts run the scenario's plant (drake_mpccbf.robot.plant).
         plant=PlantReport(
+            robot_profile=scenario.robot_profile,
+            mismatch_study=scenario.mismatch_study,
             one_step=scenario.plant.model,
             rollouts=scenario.plant.model,
             hidden_state=(

@@ -59,6 +59,8 @@ class OneStepResult:
 class PlantReport:
     """The plant the checks ran and what the controller was told of it."""
 
+    robot_profile: str  # the robot the scenario drives (config/robots.yaml)
+    mismatch_study: bool  # the controller was let model another robot than the plant
     one_step: str  # the plant model of the one-step check
     rollouts: str  # the plant model of the closed-loop rollouts
     hidden_state: str  # how the plant's state beside the pose was sampled

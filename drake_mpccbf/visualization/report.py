@@ -60,7 +60,13 @@ def write_run_report(summary: RunSummary, out_dir: Path | str) -> Path:
     touched = " <span class=bad>The robot's footprint touched an obstacle.</span>" if summary.collided else ""
     blind = f", {summary.blind_steps} blind" if summary.blind_steps else ""
     warning = summary.sensor.warning if summary.sensor is not None else ""
+    study = (
+        ", <span class=bad>a mismatch study</span> (the controller models another robot)"
+        if summary.mismatch_study
+        else ""
+    )
     verdict = (
+        f"<p>Robot: {html.escape(summary.robot_profile)} ({html.escape(summary.plant)} plant){study}.</p>"
         f"<p>{reached}; "
         f"{'h &ge; 0 throughout' if safe else '<span class=bad>entered a keep-out circle</span>'}; "
         f"{summary.fallback_steps} fallback steps{blind}.{touched}</p>"
