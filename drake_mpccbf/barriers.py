@@ -87,6 +87,22 @@ def robust_dcbf_margin(
     )
 
 
+def robust_dcbf_margin_rates(
+    distance_now: np.ndarray,
+    relative_motion: np.ndarray,
+    distance_next: np.ndarray,
+    gamma: float,
+    *,
+    step_error_max: np.ndarray | float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(c_0, c_step) with ``robust_dcbf_margin(..., arrival_error=e_0, step_error=e_step) <= c_0 e_0 + c_step
+    e_step`` for every e_step <= ``step_error_max``: the margin linear in the misses (its one product, 2 e_0
+    e_step, bounded by 2 e_0 step_error_max), for a solver whose first command sets the misses. Shapes broadcast.
+    """
+    c_0 = 2.0 * (gamma * np.asarray(distance_now) + np.asarray(relative_motion) + np.asarray(step_error_max))
+    return c_0, 2.0 * np.asarray(distance_next)
+
+
 def clearance(p: np.ndarray, c: np.ndarray, r: np.ndarray | float) -> np.ndarray:
     """Signed distance [m] from p to the keep-out circle: ||p - c|| - r."""
     return np.linalg.norm(np.asarray(p, dtype=float) - np.asarray(c, dtype=float), axis=-1) - np.asarray(r)

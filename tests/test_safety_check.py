@@ -67,7 +67,7 @@ def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
         limits=scenario.robot,
     )
 
-    def failing_solve(z0, reference, obstacles, radii, *, warm_start=None, velocity=None, error=None):
+    def failing_solve(z0, reference, obstacles, radii, *, warm_start=None, velocity=None, misses=None):
         return MpcSolution(
             False,
             "kInfeasibleConstraints",

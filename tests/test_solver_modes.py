@@ -7,7 +7,7 @@ import pytest
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin
 from drake_mpccbf.config import ScenarioError, load_scenario, validate_scenario
-from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem
+from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem, model_error
 from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import dcbf_can_bind
@@ -15,7 +15,7 @@ from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem, _raise_eigenvalues
 from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.robot.kinematics import rollout, unicycle_step
-from drake_mpccbf.robot.model import CommandResponse, ModelError, rollout_with_response
+from drake_mpccbf.robot.model import CommandResponse, FirstStepMisses, ModelError, rollout_with_response
 from drake_mpccbf.simulation import simulate
 from drake_mpccbf.verification.solver_sweep import sweep_obstacles, sweep_scenario
 from drake_mpccbf.verification.target_matrix import target_failures
@@ -138,9 +138,11 @@ def test_cold_sqp_converges_to_the_ipopt_solution_with_the_burgers_lag_and_error
     error = ModelError(0.004, 0.01, 0.006, 0.02)
     c, limits, workspace = scenario.controller, scenario.robot, scenario.workspace
     nlp = MpcCbfProblem(c, limits, workspace, bound_error=True).solve(
-        z, reference, obstacles, radii, velocity=velocity, error=error
+        z, reference, obstacles, radii, velocity=velocity, misses=FirstStepMisses.fixed(error)
     )
-    sqp = MpcCbfSqpProblem(c, limits, workspace).solve(z, reference, obstacles, radii, velocity=velocity, error=error)
+    sqp = MpcCbfSqpProblem(c, limits, workspace).solve(
+        z, reference, obstacles, radii, velocity=velocity, misses=FirstStepMisses.fixed(error)
+    )
     assert nlp.success and sqp.success, (nlp.status, sqp.status)
     tolerance = 5e-3 if barrier == "distance" else 2e-2  # V's rows are linearised about different plans
     np.testing.assert_allclose(sqp.inputs, nlp.inputs, atol=tolerance)
@@ -151,21 +153,31 @@ def test_cold_sqp_converges_to_the_ipopt_solution_with_the_burgers_lag_and_error
     assert np.max(np.abs(rollout(z, sqp.inputs, c.dt) - lagged)) > 1e-2
 
 
-def test_the_sqp_first_row_keeps_its_model_error_margin():
-    """With a model error the first command keeps (19) by the margin ``robust_dcbf_margin`` asks (the lag's
-    rollout from the arrival velocity), as the NLP's does."""
+@pytest.mark.parametrize(
+    ("solver", "misses"),
+    [
+        ("sqp", FirstStepMisses.fixed(ModelError(0.01, 0.02, 0.01, 0.03))),
+        ("ipopt", FirstStepMisses.fixed(ModelError(0.01, 0.02, 0.01, 0.03))),
+        # The Burger's own misses, growing with u_0's change from the command in flight (0.2, 0): the NLP takes
+        # the change as a variable and keeps the margin of the change it makes.
+        ("ipopt", model_error(load_scenario("paper-static", robot="burger")).first_step(np.zeros(2), [0.2, 0.0])),
+    ],
+)
+def test_the_first_row_keeps_its_model_error_margin(solver, misses):
+    """With a model error the first command keeps (19) by the margin ``robust_dcbf_margin`` asks for its own
+    change (the lag's rollout from the arrival velocity), in both solver modes."""
     scenario = load_scenario(
-        "paper-static", overrides=["robot_profile=burger", "controller.solver=sqp", "controller.barrier=distance"]
+        "paper-static", overrides=["robot_profile=burger", f"controller.solver={solver}", "controller.barrier=distance"]
     )
     c = scenario.controller
     obstacle = Obstacle(np.array([0.55, 0.02]), 0.15, np.zeros(2))
     obstacles = ObstacleList(0.0, (obstacle,))
     z, velocity = np.zeros(3), np.array([0.2, 0.0])
-    error = ModelError(0.01, 0.02, 0.01, 0.03)
     solution = make_mpc_problem(scenario).solve(
-        z, _step(scenario, z, obstacles), obstacles, _radii(scenario, obstacles), velocity=velocity, error=error
+        z, _step(scenario, z, obstacles), obstacles, _radii(scenario, obstacles), velocity=velocity, misses=misses
     )
     assert solution.success, solution.status
+    error = misses.at(solution.inputs[0] - misses.in_flight)
     r = float(_radii(scenario, obstacles)[0])
     z1 = rollout_with_response(z, CommandResponse(velocity, c.response.lag_s), solution.inputs[:1], c.dt)[0][1]
     distance, later = np.linalg.norm(obstacle.p_WO - z[:2]), np.linalg.norm(obstacle.p_WO - z1[:2])

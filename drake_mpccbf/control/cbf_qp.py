@@ -37,11 +37,11 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from drake_mpccbf.barriers import keep_out_barrier, keep_out_barrier_gradient, robust_dcbf_margin
+from drake_mpccbf.barriers import keep_out_barrier, keep_out_barrier_gradient, robust_dcbf_margin_rates
 from drake_mpccbf.config.schema import ControllerConfig
 from drake_mpccbf.control.safety_check import SafetyContext, lookahead_point
 from drake_mpccbf.robot.limits import RobotLimits
-from drake_mpccbf.robot.model import ModelError, mean_weight
+from drake_mpccbf.robot.model import FirstStepMisses, mean_weight
 from drake_mpccbf.viability.kernel import viability_values
 
 
@@ -83,51 +83,77 @@ def linearised_dcbf_rows(context: SafetyContext, z: np.ndarray) -> tuple[np.ndar
     return A, b
 
 
-def _robust_margins(context: SafetyContext, z: np.ndarray, error: ModelError) -> np.ndarray:
-    """What each row's right side grows by to keep (19) for every pose within the model's misses ``error``:
-    ``barriers.robust_dcbf_margin`` at the look-ahead point, with upper bounds on the step's relative motion
-    and the next distance, or V's spread (the CBVF-QP); shape (M,)."""
+def _robust_margins(context: SafetyContext, z: np.ndarray, misses: FirstStepMisses) -> tuple[np.ndarray, np.ndarray]:
+    """What each row's right side grows by to keep (19) for every pose within the model's misses, holding the
+    command in flight (M,), and how that grows per unit |dv| and |d omega| of the command's change (M, 2):
+    ``barriers.robust_dcbf_margin_rates`` at the look-ahead point, with upper bounds on the step's relative
+    motion and the next distance, or V's spread (the CBVF-QP)."""
+    base, per = misses.base, misses.per_change
+    M = len(context.radii)
     if context.kernel is not None:
-        return np.full(len(context.radii), float(error.viability_margin(context.kernel.lipschitz, context.gamma)))
+        lipschitz, gamma = context.kernel.lipschitz, context.gamma
+        return np.full(M, float(base.viability_margin(lipschitz, gamma))), np.tile(
+            per.viability_margin(lipschitz, gamma), (M, 1)
+        )
     lookahead, limits = context.lookahead, context.limits
     centres_now = context.obstacles.predicted_centres(np.array([context.t, context.t + context.dt]))[0]
     distance = np.linalg.norm(centres_now - lookahead_point(z, lookahead), axis=-1)
     speeds = np.linalg.norm(context.obstacles.velocities(), axis=-1)
     motion = context.dt * (limits.speed_max() + lookahead * limits.omega_max + speeds)
-    arrival_error, step_error = error.at_lookahead(lookahead)
-    return robust_dcbf_margin(
-        distance, motion, distance + motion, context.gamma, arrival_error=arrival_error, step_error=step_error
+    rate_0, rate_step = robust_dcbf_margin_rates(
+        distance, motion, distance + motion, context.gamma, step_error_max=misses.worst().at_lookahead(lookahead)[1]
     )
+    (arrival, step), (arrival_per, step_per) = base.at_lookahead(lookahead), per.at_lookahead(lookahead)
+    return rate_0 * arrival + rate_step * step, np.outer(rate_0, arrival_per) + np.outer(rate_step, step_per)
 
 
 class CbfQpProblem:
-    """The QP above for up to ``max_obstacles`` obstacles, set up once."""
+    """The QP above for up to ``max_obstacles`` obstacles, set up once.
+
+    With ``controller.response.bound_error`` its variables are [u, D]: D (2,) >= |u - the command in flight|,
+    which the rows' margins grow with (``robot.model.FirstStepMisses``), so holding the command costs only its
+    own misses.
+    """
 
     def __init__(self, controller: ControllerConfig, limits: RobotLimits):
         self.limits = limits
         M = controller.max_obstacles
         self._M = M
         self._W = np.asarray(controller.cbf_qp.weights, dtype=float)
-        # A = [DCBF rows (M, 2); I (2, 2); the wheel limit G (W, 2)] in CSC with every entry stored, so the
-        # pattern never changes when values do.
+        self._changes = controller.response.bound_error
         G, g = limits.wheel_rows()
-        W = len(g)
-        wheel = M + 2 + np.arange(W)
-        rows = np.r_[np.arange(M), M, wheel, np.arange(M), M + 1, wheel]
-        indptr = np.array([0, M + 1 + W, 2 * (M + 1 + W)])
-        self._A_data = np.r_[np.zeros(M), 1.0, G[:, 0], np.zeros(M), 1.0, G[:, 1]]
-        self._omega_column = M + 1 + W  # where column omega's entries start in the data
-        A = sp.csc_matrix((self._A_data.copy(), rows, indptr), shape=(M + 2 + W, 2))
-        P = sp.csc_matrix(2.0 * np.diag(self._W))
+        # A = [DCBF rows (M, n); I on u (2); the wheel limit G on u (W); with D: D -+ u (4)], every entry of the
+        # DCBF rows stored, so the CSC pattern (``_pattern``) never changes when values do.
+        n = 4 if self._changes else 2
+        template = np.zeros((M + 2 + len(g) + (4 if self._changes else 0), n))
+        template[M : M + 2, :2] = np.eye(2)
+        template[M + 2 : M + 2 + len(g), :2] = G
+        if self._changes:
+            template[M + 2 + len(g) :] = [
+                [-1.0, 0.0, 1.0, 0.0],
+                [1.0, 0.0, 1.0, 0.0],
+                [0.0, -1.0, 0.0, 1.0],
+                [0.0, 1.0, 0.0, 1.0],
+            ]
+        self._pattern = template != 0.0
+        self._pattern[:M] = True
+        self._template = template
+        A = sp.csc_matrix(self._pattern.astype(float))
+        A.data = self._values(template)
+        P = sp.csc_matrix(np.diag(np.r_[2.0 * self._W, np.zeros(n - 2)]))
         self._u_max = np.array([limits.v_max, limits.omega_max])
-        self._lower = np.r_[np.full(M, -np.inf), -self._u_max, np.full(W, -np.inf)]
-        self._upper = np.r_[np.full(M, np.inf), self._u_max, g]
+        self._lower = np.r_[np.full(M, -np.inf), -self._u_max, np.full(len(g), -np.inf), np.zeros(2 * n - 4)]
+        self._upper = np.r_[np.full(M, np.inf), self._u_max, g, np.full(2 * n - 4, np.inf)]
         self._solver = osqp.OSQP()
         options = dict(verbose=False, eps_abs=1e-7, eps_rel=1e-7, polishing=False, warm_starting=True)
-        self._solver.setup(P, np.zeros(2), A, self._lower, self._upper, **options)
+        self._solver.setup(P, np.zeros(n), A, self._lower, self._upper, **options)
+
+    def _values(self, dense: np.ndarray) -> np.ndarray:
+        """The CSC data of A for its dense values: the pattern's entries, column by column."""
+        return dense.T[self._pattern.T]
 
     def solve(
-        self, context: SafetyContext, z: np.ndarray, u_nominal: np.ndarray, *, error: ModelError | None = None
+        self, context: SafetyContext, z: np.ndarray, u_nominal: np.ndarray, *, misses: FirstStepMisses | None = None
     ) -> QpSolution:
         """The filtered command: the nearest ``controller.max_obstacles`` obstacles' rows, constraining with
         ``context.response`` (the velocity s as the command takes over, and the lag) the mean velocity the lag
@@ -138,7 +164,8 @@ class CbfQpProblem:
             response.
           z: the pose at ``context.t``, shape (3,).
           u_nominal: the input to filter, shape (2,) [m/s, rad/s].
-          error: the model's misses for any command: the rows then keep (19) for every pose within them.
+          misses: the model's misses, growing with the command's change from the one in flight: the rows then
+            keep (19) for every pose within them (for the largest change without ``bound_error``'s D).
 
         Returns:
           The solve's outcome and command.
@@ -148,19 +175,25 @@ class CbfQpProblem:
         if near.response is not None:
             weight = mean_weight(near.response.lag_s, near.dt)
             A_rows, b = (1.0 - weight) * A_rows, b - weight * A_rows @ near.response.velocity
-        if error is not None:
-            b = b + _robust_margins(near, z, error)
         rows = len(b)
-        data = self._A_data.copy()
-        data[:rows] = A_rows[:, 0]
-        data[self._omega_column : self._omega_column + rows] = A_rows[:, 1]
+        dense = self._template.copy()
+        dense[:rows, :2] = A_rows
         lower = self._lower.copy()
+        if misses is not None:
+            base, slopes = _robust_margins(near, z, misses)
+            if self._changes:
+                dense[:rows, 2:] = -slopes
+                lower[len(lower) - 4 :] = np.repeat(misses.in_flight, 2) * [-1.0, 1.0, -1.0, 1.0]
+                b = b + base
+            else:
+                b = b + base + slopes @ misses.span
         lower[:rows] = b
         start = time.perf_counter()
-        self._solver.update(q=-2.0 * self._W * u_nominal, Ax=data, l=lower, u=self._upper)
+        q = np.r_[-2.0 * self._W * u_nominal, np.zeros(len(self._template[0]) - 2)]
+        self._solver.update(q=q, Ax=self._values(dense), l=lower, u=self._upper)
         result = self._solver.solve(raise_error=False)  # a failed QP is handled by the fallback
         elapsed = time.perf_counter() - start
         status = str(result.info.status)
         success = status.startswith("solved") and "inaccurate" not in status
-        command = self.limits.clip(result.x) if success else np.full(2, np.nan)
+        command = self.limits.clip(result.x[:2]) if success else np.full(2, np.nan)
         return QpSolution(success, status, command, elapsed)

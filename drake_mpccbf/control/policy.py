@@ -26,6 +26,7 @@ from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import (
     CommandResponse,
     ErrorModel,
+    FirstStepMisses,
     ModelError,
     error_model,
     predict_arrival,
@@ -84,7 +85,8 @@ class Arrival:
       reference: the planner's reference rolled out from there (its times shifted by the latency).
       response: the robot's velocity then and its lag (None: eq. (1), the command at once).
       error_of: the model's misses for candidate commands (C, 2) (``ErrorModel.bounds``), or None (exact).
-      worst_error: the misses for any command of the input set (the solvers' first rows), or None.
+      first_step: the misses as they grow with the command's change from the one in flight (the solvers' first
+        rows; ``first_step.worst()`` for any command of the input set), or None.
       in_flight: the previous command, which the robot answers until this one arrives, shape (2,).
       pending_error: the earlier changes' velocity-error integral still to come [m, rad], shape (2,).
     """
@@ -94,7 +96,7 @@ class Arrival:
     reference: ReferenceTrajectory
     response: CommandResponse | None = None
     error_of: typing.Callable[[np.ndarray], ModelError] | None = None
-    worst_error: ModelError | None = None
+    first_step: FirstStepMisses | None = None
     in_flight: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
     pending_error: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
 
@@ -151,20 +153,20 @@ class SafePolicy:
         c = self.controller
         latency, lag = c.response.latency_s, c.response.lag_s
         command, velocity, pending = memory.command, memory.arrival_velocity, memory.pending_error
-        error_of = worst = None
+        error_of = first_step = None
         if self.error_model is not None:
             model = self.error_model
 
             def error_of(commands: np.ndarray) -> ModelError:
                 return model.bounds(pending, np.asarray(commands) - command)
 
-            worst = model.bounds(pending, model.span)
+            first_step = model.first_step(pending, command)
         if latency == 0 and lag == 0:
-            return Arrival(t, z, reference, None, error_of, worst, command, pending)
+            return Arrival(t, z, reference, None, error_of, first_step, command, pending)
         pose, response = predict_arrival(z, command, velocity, lag_s=lag, latency_s=latency, dt=c.dt)
         states = rollout_with_response(pose, response, reference.inputs, c.dt)[0]
         shifted = ReferenceTrajectory(reference.times + latency, states, reference.inputs)
-        return Arrival(t + latency, pose, shifted, response, error_of, worst, command, pending)
+        return Arrival(t + latency, pose, shifted, response, error_of, first_step, command, pending)
 
     def step(
         self,
@@ -385,7 +387,7 @@ class MpcCbfPolicy(SafePolicy):
             safety.radii,
             warm_start=warm_start,
             velocity=velocity,
-            error=arrival.worst_error,
+            misses=arrival.first_step,
         )
         return Proposal(
             command=solution.inputs[0] if solution.success else None,
@@ -410,7 +412,7 @@ class CbfQpPolicy(SafePolicy):
         self.lookahead = self.controller.cbf_qp.lookahead
 
     def propose(self, arrival: Arrival, safety: SafetyContext, memory: ControllerMemory) -> Proposal:
-        solution = self.problem.solve(safety, arrival.z, arrival.reference.inputs[0], error=arrival.worst_error)
+        solution = self.problem.solve(safety, arrival.z, arrival.reference.inputs[0], misses=arrival.first_step)
         return Proposal(
             command=solution.command if solution.success else None,
             solver_status=solution.status,

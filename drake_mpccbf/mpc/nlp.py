@@ -15,6 +15,9 @@ The program is built once; each step only updates
 - the coefficients of the quadratic cost toward the planner's reference
   (eq. 4-5, 20),
 - with the viability barrier, V's linearised rows (``problem.viability_rows``),
+- with a model error bound, the first rows' margins, affine in u_0's change from the command in flight: a
+  variable D (2,) >= |u_0 - u_in_flight| enters the first rows' bounds with their slopes
+  (``problem.MpcStepData.first_row_slopes``), so holding the command costs only its own misses,
 
 then warm-starts from the shifted previous solution and solves with IPOPT (with the viability barrier, once
 more where V's rows made the program infeasible: see ``solve``).
@@ -61,7 +64,7 @@ from drake_mpccbf.mpc.problem import (
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.limits import RobotLimits
-from drake_mpccbf.robot.model import CommandResponse, ModelError, decay, mean_weight, rollout_with_response
+from drake_mpccbf.robot.model import CommandResponse, FirstStepMisses, decay, mean_weight, rollout_with_response
 from drake_mpccbf.viability.kernel import barrier_tables
 
 # IPOPT stops at the first iterate that is feasible to 1e-8 with complementarity 1e-7 and an optimality
@@ -106,12 +109,14 @@ class MpcCbfProblem:
         self._decisions = np.concatenate([Z.ravel(), U.ravel()])
         self._lag = controller.response.lag_s
         S = prog.NewContinuousVariables(N + 1, 2, "s") if self._lag > 0 else np.zeros((0, 2))
-        # With a model error bound, a parameter per slot: the lower bound of its first DCBF row (it enters the row
-        # as -beta, since a QuadraticConstraint's bounds cannot be updated).
+        # With a model error bound, a variable per slot: the lower bound of its first DCBF row, tied to u_0's change
+        # below (it enters the row as -beta, since a QuadraticConstraint's bounds cannot be updated).
         beta = prog.NewContinuousVariables(M, "beta") if bound_error else np.zeros(0)
-        # Position in the program's variable vector of [Z, U, C, rho, beta, S] in row-major order.
+        # And D >= |u_0 - the command in flight|, the change the first rows' margins grow with.
+        D = prog.NewContinuousVariables(2, "change") if bound_error else np.zeros(0)
+        # Position in the program's variable vector of [Z, U, C, rho, beta, D, S] in row-major order.
         self._guess_order = prog.FindDecisionVariableIndices(
-            np.concatenate([self._decisions, C.ravel(), rho, beta, S.ravel()])
+            np.concatenate([self._decisions, C.ravel(), rho, beta, D, S.ravel()])
         )
 
         self._initial_state = prog.AddBoundingBoxConstraint(np.zeros(3), np.zeros(3), Z[0])
@@ -125,7 +130,18 @@ class MpcCbfProblem:
         self._centres = prog.AddBoundingBoxConstraint(np.zeros(C.size), np.zeros(C.size), C.ravel())
         self._radii_squared = prog.AddBoundingBoxConstraint(np.zeros(M), np.zeros(M), rho)
         if bound_error:
-            self._first_row_bounds = prog.AddBoundingBoxConstraint(np.zeros(M), np.zeros(M), beta)
+            # beta_j = base_j + slope_j . D, and D >= +-(u_0 - u_in_flight): coefficients and bounds set each solve.
+            self._first_row_bounds = [
+                prog.AddLinearEqualityConstraint(np.array([[1.0, 0.0, 0.0]]), [0.0], np.concatenate([[beta[j]], D]))
+                for j in range(M)
+            ]
+            eye = np.eye(2)
+            self._change_above = prog.AddLinearConstraint(
+                np.hstack([eye, -eye]), np.full(2, -np.inf), np.zeros(2), np.concatenate([U[0], D])
+            )
+            self._change_below = prog.AddLinearConstraint(
+                np.hstack([eye, eye]), np.zeros(2), np.full(2, np.inf), np.concatenate([U[0], D])
+            )
         u_max = np.tile([limits.v_max, limits.omega_max], N)
         prog.AddBoundingBoxConstraint(-u_max, u_max, U.ravel())
         G, g = limits.wheel_rows()  # the wheel limit G u_k <= g (no rows: the box alone)
@@ -165,10 +181,14 @@ class MpcCbfProblem:
         self._viability_slots_on = 0  # slots whose V rows are on (the rest are 0 >= -inf)
         if self._kernel is not None:
             for _ in range(M):
+                # Row 0 also reads D (its margin's growth with u_0's change) when the error is bounded.
                 self._viability_rows.append(
                     [
                         prog.AddLinearConstraint(
-                            np.zeros((1, 6)), [-np.inf], [np.inf], np.concatenate([Z[k], Z[k + 1]])
+                            np.zeros((1, 6 + (2 if k == 0 else 0) * bound_error)),
+                            [-np.inf],
+                            [np.inf],
+                            np.concatenate([Z[k], Z[k + 1], D if k == 0 else []]),
                         )
                         for k in range(N)
                     ]
@@ -203,10 +223,10 @@ class MpcCbfProblem:
         *,
         warm_start: tuple[np.ndarray, np.ndarray] | None = None,
         velocity: np.ndarray | None = None,
-        error: ModelError | None = None,
+        misses: FirstStepMisses | None = None,
     ) -> MpcSolution:
         """Solve from pose z0 (3,) toward ``reference`` around ``obstacles``: the arguments and the result of
-        ``problem.MpcProblem.solve``. ``velocity`` pins S_0 with a response lag; ``error`` needs ``bound_error``."""
+        ``problem.MpcProblem.solve``. ``velocity`` pins S_0 with a response lag; ``misses`` needs ``bound_error``."""
         started = time.perf_counter()
         data = mpc_step_data(
             z0,
@@ -216,7 +236,7 @@ class MpcCbfProblem:
             config=self.config,
             limits=self.limits,
             velocity=velocity,
-            error=error,
+            misses=misses,
             kernel=self._kernel,
         )
         shortcut = reference_shortcut(
@@ -270,13 +290,20 @@ class MpcCbfProblem:
         if self._lag > 0:
             response = CommandResponse(data.velocity, self._lag)
             velocities = rollout_with_response(data.z0, response, inputs, self.config.dt)[2].ravel()
+        margins = np.zeros(0)
+        if self._bound_error:  # beta and D where the plan's u_0 puts them
+            change = np.abs(inputs[0] - data.in_flight)
+            beta = np.zeros(self._M)
+            beta[: len(data.slots)] = data.first_row_bounds + data.first_row_slopes @ change
+            margins = np.concatenate([beta, change])
         guess = np.empty(len(self._guess_order))
-        guess[self._guess_order] = np.concatenate([states.ravel(), inputs.ravel(), parameters, velocities])
+        guess[self._guess_order] = np.concatenate([states.ravel(), inputs.ravel(), parameters, margins, velocities])
         return guess
 
     def _set_obstacles(self, data: MpcStepData) -> np.ndarray:
         """Pin the first K slots' parameters to the step's obstacles, with only the DCBF rows that can bind in
-        the program (``data.distance_rows``); [C, rho] (flat), and beta with a model error bound."""
+        the program (``data.distance_rows``), and with a model error bound tie the first rows' margins to u_0's
+        change; [C, rho] (flat)."""
         K = len(data.slots)
         for j, rows in enumerate(self._slot_rows):
             wanted = j < K and bool(data.distance_rows[j])
@@ -290,12 +317,13 @@ class MpcCbfProblem:
         radii_squared[:K] = data.radii_squared
         self._centres.evaluator().set_bounds(centres.ravel(), centres.ravel())
         self._radii_squared.evaluator().set_bounds(radii_squared, radii_squared)
-        if not self._bound_error:
-            return np.concatenate([centres.ravel(), radii_squared])
-        first_row_bounds = np.zeros(self._M)
-        first_row_bounds[:K] = data.first_row_bounds
-        self._first_row_bounds.evaluator().set_bounds(first_row_bounds, first_row_bounds)
-        return np.concatenate([centres.ravel(), radii_squared, first_row_bounds])
+        if self._bound_error:
+            for j, tie in enumerate(self._first_row_bounds):
+                base, slope = (data.first_row_bounds[j], data.first_row_slopes[j]) if j < K else (0.0, np.zeros(2))
+                tie.evaluator().UpdateCoefficients(np.concatenate([[1.0], -slope])[None], [base])
+            self._change_above.evaluator().set_bounds(np.full(2, -np.inf), data.in_flight)
+            self._change_below.evaluator().set_bounds(data.in_flight, np.full(2, np.inf))
+        return np.concatenate([centres.ravel(), radii_squared])
 
     def _set_viability_rows(self, data: MpcStepData, states: np.ndarray) -> None:
         """The first K slots' V rows linearised about ``states`` (N + 1, 3) (z_0 set to the pose); the rest off."""
@@ -303,12 +331,15 @@ class MpcCbfProblem:
         states[0] = data.z0
         A, lower = viability_rows(data, self._kernel, states, self.config.gamma)
         K = len(data.slots)
+        change = [-data.first_row_slope_V] if self._bound_error else []  # row 0's margin grows with D
         for j in range(K):
             for k, row in enumerate(self._viability_rows[j]):
-                row.evaluator().UpdateCoefficients(A[j, k][None], [lower[j, k]], [np.inf])
+                coefficients = np.concatenate([A[j, k], *change]) if k == 0 else A[j, k]
+                row.evaluator().UpdateCoefficients(coefficients[None], [lower[j, k]], [np.inf])
         for j in range(K, self._viability_slots_on):  # slots used last step, free now
             for row in self._viability_rows[j]:
-                row.evaluator().UpdateCoefficients(np.zeros((1, 6)), [-np.inf], [np.inf])
+                width = row.evaluator().num_vars()
+                row.evaluator().UpdateCoefficients(np.zeros((1, width)), [-np.inf], [np.inf])
         self._viability_slots_on = K
 
 

@@ -17,12 +17,12 @@ import typing
 
 import numpy as np
 
-from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin
+from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin_rates
 from drake_mpccbf.config.schema import ControllerConfig, Workspace
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.robot.kinematics import unicycle_step, wrap_angle
 from drake_mpccbf.robot.limits import RobotLimits
-from drake_mpccbf.robot.model import CommandResponse, ModelError, rollout_with_response
+from drake_mpccbf.robot.model import CommandResponse, FirstStepMisses, rollout_with_response
 from drake_mpccbf.viability.kernel import KernelTables, viability_values
 
 REFERENCE_FEASIBLE = "reference feasible"  # the status of a step that sent the planner's reference without a solve
@@ -76,8 +76,13 @@ class MpcStepData:
       velocity: the robot's body velocity [v, omega] as u_0 takes over, shape (2,) [m/s, rad/s]; it matters
         only with ``controller.response.lag_s`` > 0 (drake_mpccbf.robot.model).
       first_row_bounds: the lower bounds of each obstacle's first DCBF row on h, shape (K,) [m^2]: 0, or with a
-        model error bound what keeps (19) for every pose within it (``barriers.robust_dcbf_margin``).
-      first_row_bound_V: the same for the first rows on V [m] (viability barrier).
+        model error bound what keeps (19) for every pose within it (``barriers.robust_dcbf_margin``) when u_0
+        holds the command in flight.
+      first_row_slopes: how those bounds grow with u_0's change from the command in flight, per unit |dv| and
+        |d omega|, shape (K, 2) [m^2 s/m, m^2 s/rad] (``robot.model.FirstStepMisses``; zeros without a bound).
+      first_row_bound_V, first_row_slope_V: the same for the first rows on V: [m], and (2,) [s, m s/rad].
+      in_flight: the command in flight, shape (2,): u_0's change is taken from it.
+      change_span: the largest change u_0 can make, shape (2,): the bounds at it hold for any u_0.
     """
 
     z0: np.ndarray
@@ -91,6 +96,34 @@ class MpcStepData:
     velocity: np.ndarray
     first_row_bounds: np.ndarray
     first_row_bound_V: float = 0.0
+    first_row_slopes: np.ndarray | None = None
+    first_row_slope_V: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+    in_flight: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+    change_span: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+
+    def __post_init__(self):
+        if self.first_row_slopes is None:
+            object.__setattr__(self, "first_row_slopes", np.zeros((len(self.first_row_bounds), 2)))
+
+    def first_row_margins(self, u0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """The first rows' lower bounds on h (K,) [m^2] and on V [m] for first input u0 (2,); None: for any."""
+        change = self.change_span if u0 is None else np.abs(np.asarray(u0, dtype=float) - self.in_flight)
+        return (
+            self.first_row_bounds + self.first_row_slopes @ change,
+            self.first_row_bound_V + self.first_row_slope_V @ change,
+        )
+
+    def with_margins_for_any_first_input(self) -> MpcStepData:
+        """These data with the first rows' bounds those of any u_0 (the largest change), and no slopes: for a
+        solver that does not take u_0's change as a variable."""
+        h, V = self.first_row_margins()
+        return dc.replace(
+            self,
+            first_row_bounds=h,
+            first_row_bound_V=float(V),
+            first_row_slopes=np.zeros_like(self.first_row_slopes),
+            first_row_slope_V=np.zeros(2),
+        )
 
     @property
     def target(self) -> np.ndarray:
@@ -107,7 +140,7 @@ def mpc_step_data(
     config: ControllerConfig,
     limits: RobotLimits,
     velocity: np.ndarray | None = None,
-    error: ModelError | None = None,
+    misses: FirstStepMisses | None = None,
     kernel: KernelTables | None = None,
 ) -> MpcStepData:
     """The targets and the obstacles one solve constrains.
@@ -125,8 +158,9 @@ def mpc_step_data(
       config: the controller's settings (horizon, dt, gamma, max_obstacles, drop_inactive_obstacles, barrier).
       limits: the input set.
       velocity: the robot's body velocity [v, omega] as u_0 takes over, shape (2,) (None: at rest).
-      error: the model's misses for any command: the first rows' lower bounds then keep (19) for every pose
-        within them (``barriers.robust_dcbf_margin``).
+      misses: the first command's misses as they grow with its change from the command in flight: the first
+        rows' lower bounds, affine in that change, then keep (19) for every pose within them
+        (``barriers.robust_dcbf_margin_rates``, ``ModelError.viability_margin``).
       kernel: the viability barrier's tables, for the first rows' bound on V.
 
     Returns:
@@ -141,22 +175,24 @@ def mpc_step_data(
     slots = obstacles.nearest(z0, radii, config.max_obstacles)
     centres = obstacles.predicted_centres(reference.times)[:, slots]
     speeds = np.linalg.norm(obstacles.velocities()[slots], axis=1)
-    first_row_bounds, first_row_bound_V = np.zeros(len(slots)), 0.0
-    if error is not None:
-        # Upper bounds on what robust_dcbf_margin takes: the step's motion relative to each obstacle, and the
-        # distance one step later.
+    first_row_bounds, first_row_slopes = np.zeros(len(slots)), np.zeros((len(slots), 2))
+    first_row_bound_V, first_row_slope_V = 0.0, np.zeros(2)
+    if misses is not None:
+        # Upper bounds on what the margin takes: the step's motion relative to each obstacle, and the distance
+        # one step later. The margin is linear in the misses, which are affine in u_0's change.
         distance = np.linalg.norm(centres[0] - z0[:2], axis=-1)
         motion = config.dt * (limits.speed_max() + speeds)
-        first_row_bounds = robust_dcbf_margin(
-            distance,
-            motion,
-            distance + motion,
-            config.gamma,
-            arrival_error=error.arrival_position,
-            step_error=error.step_position,
+        rate_0, rate_step = robust_dcbf_margin_rates(
+            distance, motion, distance + motion, config.gamma, step_error_max=misses.worst().step_position
         )
+        base, per = misses.base, misses.per_change
+        first_row_bounds = rate_0 * base.arrival_position + rate_step * base.step_position
+        first_row_slopes = np.outer(rate_0, per.arrival_position) + np.outer(rate_step, per.step_position)
         if kernel is not None:
-            first_row_bound_V = float(error.viability_margin(kernel.lipschitz, config.gamma))
+            first_row_bound_V = float(base.viability_margin(kernel.lipschitz, config.gamma))
+            first_row_slope_V = np.asarray(per.viability_margin(kernel.lipschitz, config.gamma))
+    in_flight = np.zeros(2) if misses is None else misses.in_flight
+    span = np.zeros(2) if misses is None else misses.span
     binding = np.ones(len(slots), dtype=bool)
     if config.drop_inactive_obstacles and len(slots):
         binding = dcbf_can_bind(
@@ -167,15 +203,16 @@ def mpc_step_data(
             dt=config.dt,
             v_max=limits.v_max,
             gamma=config.gamma,
-            first_row_bounds=first_row_bounds,
+            first_row_bounds=first_row_bounds + first_row_slopes @ span,  # for any u_0
         )
         if config.barrier == "distance":
             keep = binding
-            slots, centres, binding, first_row_bounds = (
+            slots, centres, binding, first_row_bounds, first_row_slopes = (
                 slots[keep],
                 centres[:, keep],
                 keep[keep],
                 first_row_bounds[keep],
+                first_row_slopes[keep],
             )
     return MpcStepData(
         z0=z0,
@@ -189,6 +226,10 @@ def mpc_step_data(
         velocity=np.zeros(2) if velocity is None else np.asarray(velocity, dtype=float),
         first_row_bounds=first_row_bounds,
         first_row_bound_V=first_row_bound_V,
+        first_row_slopes=first_row_slopes,
+        first_row_slope_V=first_row_slope_V,
+        in_flight=in_flight,
+        change_span=span,
     )
 
 
@@ -284,6 +325,7 @@ def reference_is_feasible(
         _, means, _ = rollout_with_response(data.z0, CommandResponse(data.velocity, lag_s), inputs, dt)
     p = states[1:, :2].ravel()
     lower, upper = workspace_bounds(workspace, data.z0, len(inputs))
+    first_bounds, first_bound_V = data.first_row_margins(inputs[0])
     h = keep_out_barrier(states[:, None, :2], data.centres, np.sqrt(data.radii_squared))  # (N + 1, K)
     feasible = bool(
         np.max(np.abs(states[0] - data.z0)) <= 1e-12
@@ -292,13 +334,13 @@ def reference_is_feasible(
         and np.all(p <= upper)
         and np.max(np.abs(states[1:] - unicycle_step(states[:-1], means, dt))) <= 1e-9
         and np.all(dcbf_residual(h[:-1], h[1:], gamma) >= 0.0)
-        and np.all(dcbf_residual(h[0], h[1], gamma) >= data.first_row_bounds)
+        and np.all(dcbf_residual(h[0], h[1], gamma) >= first_bounds)
     )
     if kernel is None or not feasible:
         return feasible
     V = viability_values(kernel, states, data.centres, data.velocities, np.sqrt(data.radii_squared)).V  # (N + 1, K)
     residual = dcbf_residual(V[:-1], V[1:], gamma)
-    return bool(np.all(residual >= 0.0) and np.all(residual[0] >= data.first_row_bound_V))
+    return bool(np.all(residual >= 0.0) and np.all(residual[0] >= first_bound_V))
 
 
 def reference_shortcut(
@@ -384,7 +426,7 @@ class MpcProblem(typing.Protocol):
         *,
         warm_start: tuple[np.ndarray, np.ndarray] | None = None,
         velocity: np.ndarray | None = None,
-        error: ModelError | None = None,
+        misses: FirstStepMisses | None = None,
     ) -> MpcSolution:
         """Solve from pose z0 toward ``reference`` around ``obstacles``.
 
@@ -397,7 +439,8 @@ class MpcProblem(typing.Protocol):
             previous solution; None: the reference is the guess.
           velocity: the robot's body velocity [v, omega] as u_0 takes over, shape (2,) (None: at rest), used
             with a response lag.
-          error: the model's misses for any first command, which the first DCBF rows then keep (19) within.
+          misses: the first command's misses, growing with its change from the command in flight, which the
+            first DCBF rows then keep (19) within.
 
         Returns:
           The solution.

@@ -64,7 +64,7 @@ from drake_mpccbf.mpc.problem import (
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.robot.kinematics import unicycle_step, unicycle_step_jacobians
 from drake_mpccbf.robot.limits import RobotLimits
-from drake_mpccbf.robot.model import CommandResponse, ModelError, decay, mean_weight, rollout_with_response
+from drake_mpccbf.robot.model import CommandResponse, FirstStepMisses, decay, mean_weight, rollout_with_response
 from drake_mpccbf.viability.kernel import barrier_tables
 
 _ROW0_BACKOFF = 1e-4  # [m^2] row 0 is tightened by this, above the QP solver's feasibility tolerance
@@ -222,11 +222,11 @@ class MpcCbfSqpProblem:
         *,
         warm_start: tuple[np.ndarray, np.ndarray] | None = None,
         velocity: np.ndarray | None = None,
-        error: ModelError | None = None,
+        misses: FirstStepMisses | None = None,
     ) -> MpcSolution:
         """Solve from pose z0 (3,) toward ``reference`` around ``obstacles``: the arguments and the result of
-        ``problem.MpcProblem.solve``. ``velocity`` pins S_0 with a response lag; ``error`` raises the first rows'
-        bounds."""
+        ``problem.MpcProblem.solve``. ``velocity`` pins S_0 with a response lag; ``misses`` raises the first rows'
+        bounds, to what any u_0 needs (the QP keeps u_0's change out of its variables)."""
         started = time.perf_counter()
         data = mpc_step_data(
             z0,
@@ -236,9 +236,9 @@ class MpcCbfSqpProblem:
             config=self.config,
             limits=self.limits,
             velocity=velocity,
-            error=error,
+            misses=misses,
             kernel=self._kernel,
-        )
+        ).with_margins_for_any_first_input()
         ids = [obstacles.obstacles[i].track_id for i in data.slots]
         shortcut = reference_shortcut(
             data, self.config, limits=self.limits, workspace=self.workspace, started=started, kernel=self._kernel

@@ -122,6 +122,46 @@ class ModelError:
 
 
 @dc.dataclass(frozen=True)
+class FirstStepMisses:
+    """The first command's misses as they grow with its change from the command in flight, for a solver that
+    chooses the command: ``base`` (no change) plus ``per_change`` times |change| (``ErrorModel.bounds`` is affine
+    in it, so this is exact), for changes up to ``span``.
+
+    Attributes:
+      in_flight: the command in flight, shape (2,) [m/s, rad/s].
+      base: the misses of holding it (``ModelError``, float fields).
+      per_change: their growth per unit |dv| and per unit |d omega|: a ``ModelError`` with fields (2,) [per m/s,
+        per rad/s].
+      span: the largest change the input set allows, [dv, d omega] (2,).
+    """
+
+    in_flight: np.ndarray
+    base: ModelError
+    per_change: ModelError
+    span: np.ndarray
+
+    @classmethod
+    def fixed(cls, error: ModelError) -> "FirstStepMisses":
+        """The same misses ``error`` (float fields) whatever the first command."""
+        none = ModelError(*(np.zeros(2),) * 4)
+        return cls(np.zeros(2), error, none, np.zeros(2))
+
+    def at(self, change: np.ndarray) -> ModelError:
+        """The misses for a change (2,) from the command in flight (its absolute value is taken)."""
+        change = np.abs(np.asarray(change, dtype=float))
+        return ModelError(
+            *(
+                getattr(self.base, name) + float(np.dot(getattr(self.per_change, name), change))
+                for name in ("arrival_position", "arrival_heading", "step_position", "next_heading")
+            )
+        )
+
+    def worst(self) -> ModelError:
+        """The misses of the largest change: those of any command of the input set."""
+        return self.at(self.span)
+
+
+@dc.dataclass(frozen=True)
 class ErrorModel:
     """The terms of the bound on what the controller's model leaves out (``error_model`` builds it from the
     plant and the controller's model; docs/design/robot.md derives it).
@@ -156,6 +196,15 @@ class ErrorModel:
         """The velocity-error integral [m, rad] (2,) still pending at the next sample: what is left of
         ``pending`` (2,) and of this command's ``change`` from the previous one (2,) [m/s, rad/s]."""
         return self.carry * np.asarray(pending, dtype=float) + self.fresh * self.timing * np.abs(change)
+
+    def first_step(self, pending: np.ndarray, in_flight: np.ndarray) -> "FirstStepMisses":
+        """The misses of the next command as an affine function of its change from ``in_flight`` (2,), with
+        ``pending`` (2,) of the earlier changes still to come (``bounds``)."""
+        at = self.bounds(pending, np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]))
+        names = ("arrival_position", "arrival_heading", "step_position", "next_heading")
+        base = ModelError(*(float(getattr(at, name)[0]) for name in names))
+        per_change = ModelError(*(np.asarray(getattr(at, name)[1:]) - getattr(at, name)[0] for name in names))
+        return FirstStepMisses(np.asarray(in_flight, dtype=float), base, per_change, self.span)
 
     def bounds(self, pending: np.ndarray, change: np.ndarray) -> ModelError:
         """The misses for a command that changes the previous one by ``change`` ((2,) or (C, 2)), with ``pending``
