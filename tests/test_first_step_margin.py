@@ -77,3 +77,19 @@ def test_a_burger_at_rest_near_an_obstacle_gets_a_plan(controller):
         command, diagnostics = navigator.step(0.1 * k, STOOD, obstacles=ObstacleList(0.1 * k, seen))
         assert diagnostics.mode in ("mpc", "qp"), (k, diagnostics.mode, diagnostics.fallback_reason)
     assert np.any(command != 0.0)
+
+
+def test_a_plan_that_misses_the_exact_first_rows_on_v_is_solved_again():
+    """V's rows are linear about the plan; at the start of campaign mixed 4 (the Burger, the true obstacles) the
+    solved z_1 missed them on the exact V by 5.5e-6 and 1.5e-6 m, and the check refused both commands. Solved again
+    linearised about the solution, the MPC's command passes."""
+    import dataclasses as dc
+
+    from drake_mpccbf.simulation import simulate
+
+    scenario = with_controller(
+        campaign_scenario("mixed", 4, "oracle", overrides=["robot_profile=burger"]), "mpc_cbf_viability"
+    )
+    signals = simulate(dc.replace(scenario, time_limit_s=1.0)).signals
+    refused = [str(reason) for reason in signals["reason"] if "fails the DCBF check" in str(reason)]
+    assert refused == [] and list(signals["mode"][1:10]).count("mpc") == 9

@@ -20,7 +20,8 @@ The program is built once; each step only updates
   (``problem.MpcStepData.first_row_slopes``), so holding the command costs only its own misses,
 
 then warm-starts from the shifted previous solution and solves with IPOPT (with the viability barrier, once
-more where V's rows made the program infeasible: see ``solve``).
+more where V's rows made the program infeasible, or where the solution misses the first rows on the exact V:
+see ``solve``).
 The dynamics (eq. 21) are symbolic expressions built by
 ``kinematics.unicycle_step``; every DCBF row (eq. 26) is a QuadraticConstraint
 with the constant coefficients of ``barriers.dcbf_quadratic_form``. Both are
@@ -51,7 +52,7 @@ from pydrake.solvers import (
     SolverOptions,
 )
 
-from drake_mpccbf.barriers import dcbf_quadratic_form
+from drake_mpccbf.barriers import dcbf_quadratic_form, dcbf_residual
 from drake_mpccbf.config.schema import ControllerConfig, Workspace
 from drake_mpccbf.mpc.problem import (
     MpcSolution,
@@ -65,7 +66,7 @@ from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import CommandResponse, FirstStepMisses, decay, mean_weight, rollout_with_response
-from drake_mpccbf.viability.kernel import barrier_tables
+from drake_mpccbf.viability.kernel import barrier_tables, viability_values
 
 # IPOPT stops at the first iterate that is feasible to 1e-8 with complementarity 1e-7 and an optimality
 # (dual) error of 1e-3: the plan is as safe as a tight solve, and the closed loop the same (tests/test_solver_modes.py).
@@ -269,6 +270,14 @@ class MpcCbfProblem:
             stopped = (np.tile(data.z0, (self.config.horizon + 1, 1)), np.zeros((self.config.horizon, 2)))
             self._set_viability_rows(data, stopped[0])
             result = self._solver.Solve(self._prog, self._guess(data, stopped, parameters), self._options)
+        elif result.is_success() and self._kernel is not None and not self._first_rows_hold(data, result):
+            # V's first rows are linear about the plan: the exact V at the solved z_1 can miss them by up to
+            # ~1e-3 m where the table's slope changes, and the safety check would refuse the command. Once more,
+            # linearised about the solution.
+            solved = (result.GetSolution(self._Z), result.GetSolution(self._U))
+            self._set_viability_rows(data, solved[0])
+            again = self._solver.Solve(self._prog, self._guess(data, solved, parameters), self._options)
+            result = again if again.is_success() else result
         elapsed = time.perf_counter() - start
 
         return MpcSolution(
@@ -280,6 +289,14 @@ class MpcCbfProblem:
             solve_time_s=elapsed,
             obstacle_slots=data.slots,
         )
+
+    def _first_rows_hold(self, data: MpcStepData, result) -> bool:
+        """Whether the solved z_1 meets the first rows on the exact V (19), with their bound for the solved u_0."""
+        if not len(data.slots):
+            return True
+        states, u0 = result.GetSolution(self._Z)[:2], result.GetSolution(self._U)[0]
+        V = viability_values(self._kernel, states, data.centres[:2], data.velocities, np.sqrt(data.radii_squared)).V
+        return bool(np.all(dcbf_residual(V[0], V[1], self.config.gamma) >= data.first_row_margins(u0)[1]))
 
     def _guess(self, data: MpcStepData, plan: tuple[np.ndarray, np.ndarray], parameters: np.ndarray) -> np.ndarray:
         """The program's initial guess from a plan (states (N + 1, 3), inputs (N, 2)) starting at z0; with a
