@@ -16,7 +16,7 @@ from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.errors import ScenarioError, require
 from drake_mpccbf.robot.model import error_model
 
-DEFAULT_PROFILE = "ideal"  # the schema's defaults are the paper's robot
+DEFAULT_PROFILE = Scenario.robot_profile  # the schema's default: the paper's robot
 MISMATCH_HINT = "or set mismatch_study: true to study a controller on a robot it does not model"
 
 

@@ -121,6 +121,9 @@ class ModelError:
         return later + (1.0 - gamma) * now
 
 
+_MISSES = tuple(field.name for field in dc.fields(ModelError))  # its four bounds, by name
+
+
 @dc.dataclass(frozen=True)
 class FirstStepMisses:
     """The first command's misses as they grow with its change from the command in flight, for a solver that
@@ -150,10 +153,7 @@ class FirstStepMisses:
         """The misses for a change (2,) from the command in flight (its absolute value is taken)."""
         change = np.abs(np.asarray(change, dtype=float))
         return ModelError(
-            *(
-                getattr(self.base, name) + float(np.dot(getattr(self.per_change, name), change))
-                for name in ("arrival_position", "arrival_heading", "step_position", "next_heading")
-            )
+            *(getattr(self.base, name) + float(np.dot(getattr(self.per_change, name), change)) for name in _MISSES)
         )
 
     def worst(self) -> ModelError:
@@ -201,9 +201,8 @@ class ErrorModel:
         """The misses of the next command as an affine function of its change from ``in_flight`` (2,), with
         ``pending`` (2,) of the earlier changes still to come (``bounds``)."""
         at = self.bounds(pending, np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]))
-        names = ("arrival_position", "arrival_heading", "step_position", "next_heading")
-        base = ModelError(*(float(getattr(at, name)[0]) for name in names))
-        per_change = ModelError(*(np.asarray(getattr(at, name)[1:]) - getattr(at, name)[0] for name in names))
+        base = ModelError(*(float(getattr(at, name)[0]) for name in _MISSES))
+        per_change = ModelError(*(np.asarray(getattr(at, name)[1:]) - getattr(at, name)[0] for name in _MISSES))
         return FirstStepMisses(np.asarray(in_flight, dtype=float), base, per_change, self.span)
 
     def bounds(self, pending: np.ndarray, change: np.ndarray) -> ModelError:
