@@ -103,6 +103,30 @@ def robust_dcbf_margin_rates(
     return c_0, 2.0 * np.asarray(distance_next)
 
 
+def robust_dcbf_margin_affine(
+    distance_now: np.ndarray,
+    relative_motion: np.ndarray,
+    distance_next: np.ndarray,
+    gamma: float,
+    *,
+    arrival_error: tuple[float, np.ndarray],
+    step_error: tuple[float, np.ndarray],
+    step_error_max: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """An upper bound on ``robust_dcbf_margin`` affine in the first command's change |du| (2,), for misses that
+    are: e_0 = a + b . |du| and e_step = c + d . |du|, given as (a, b) and (c, d), with e_step at most
+    ``step_error_max`` (``robust_dcbf_margin_rates``). Distances (M,).
+
+    Returns:
+      The margin at no change (M,) [m^2] and its growth per unit |dv|, |d omega| (M, 2).
+    """
+    rate_0, rate_step = robust_dcbf_margin_rates(
+        distance_now, relative_motion, distance_next, gamma, step_error_max=step_error_max
+    )
+    (arrival, arrival_rate), (step, step_rate) = arrival_error, step_error
+    return rate_0 * arrival + rate_step * step, np.outer(rate_0, arrival_rate) + np.outer(rate_step, step_rate)
+
+
 def clearance(p: np.ndarray, c: np.ndarray, r: np.ndarray | float) -> np.ndarray:
     """Signed distance [m] from p to the keep-out circle: ||p - c|| - r."""
     return np.linalg.norm(np.asarray(p, dtype=float) - np.asarray(c, dtype=float), axis=-1) - np.asarray(r)

@@ -36,8 +36,8 @@ def add_scenario_overrides(
     set_help: str = "override a key, e.g. controller.horizon=20",
 ) -> None:
     """``--robot NAME`` (a robot profile, default ``robot``; None: the scenario's own) and ``--set KEY=VALUE``
-    (repeatable). ``main`` puts ``robot_profile=NAME`` first in ``args.set``, so the overrides, which every
-    command records, say which robot ran."""
+    (repeatable). ``cli.parse_arguments`` puts ``robot_profile=NAME`` first in ``args.set``, so the overrides,
+    which every command records, say which robot ran."""
     profiles = robot_profiles()
     default = f"default: {robot}" if robot else "default: the scenario's robot_profile, ideal unless it says"
     command.add_argument(

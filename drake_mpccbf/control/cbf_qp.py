@@ -37,7 +37,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from drake_mpccbf.barriers import keep_out_barrier, keep_out_barrier_gradient, robust_dcbf_margin_rates
+from drake_mpccbf.barriers import keep_out_barrier, keep_out_barrier_gradient, robust_dcbf_margin_affine
 from drake_mpccbf.config.schema import ControllerConfig
 from drake_mpccbf.control.safety_check import SafetyContext, lookahead_point
 from drake_mpccbf.robot.limits import RobotLimits
@@ -86,7 +86,7 @@ def linearised_dcbf_rows(context: SafetyContext, z: np.ndarray) -> tuple[np.ndar
 def _robust_margins(context: SafetyContext, z: np.ndarray, misses: FirstStepMisses) -> tuple[np.ndarray, np.ndarray]:
     """What each row's right side grows by to keep (19) for every pose within the model's misses, holding the
     command in flight (M,), and how that grows per unit |dv| and |d omega| of the command's change (M, 2):
-    ``barriers.robust_dcbf_margin_rates`` at the look-ahead point, with upper bounds on the step's relative
+    ``barriers.robust_dcbf_margin_affine`` at the look-ahead point, with upper bounds on the step's relative
     motion and the next distance, or V's spread (the CBVF-QP)."""
     base, per = misses.base, misses.per_change
     M = len(context.radii)
@@ -100,11 +100,16 @@ def _robust_margins(context: SafetyContext, z: np.ndarray, misses: FirstStepMiss
     distance = np.linalg.norm(centres_now - lookahead_point(z, lookahead), axis=-1)
     speeds = np.linalg.norm(context.obstacles.velocities(), axis=-1)
     motion = context.dt * (limits.speed_max() + lookahead * limits.omega_max + speeds)
-    rate_0, rate_step = robust_dcbf_margin_rates(
-        distance, motion, distance + motion, context.gamma, step_error_max=misses.worst().at_lookahead(lookahead)[1]
+    (arrival, step), (arrival_rate, step_rate) = base.at_lookahead(lookahead), per.at_lookahead(lookahead)
+    return robust_dcbf_margin_affine(
+        distance,
+        motion,
+        distance + motion,
+        context.gamma,
+        arrival_error=(arrival, arrival_rate),
+        step_error=(step, step_rate),
+        step_error_max=misses.worst().at_lookahead(lookahead)[1],
     )
-    (arrival, step), (arrival_per, step_per) = base.at_lookahead(lookahead), per.at_lookahead(lookahead)
-    return rate_0 * arrival + rate_step * step, np.outer(rate_0, arrival_per) + np.outer(rate_step, step_per)
 
 
 class CbfQpProblem:
@@ -189,7 +194,7 @@ class CbfQpProblem:
                 b = b + base + slopes @ misses.span
         lower[:rows] = b
         start = time.perf_counter()
-        q = np.r_[-2.0 * self._W * u_nominal, np.zeros(len(self._template[0]) - 2)]
+        q = np.r_[-2.0 * self._W * u_nominal, np.zeros(self._template.shape[1] - 2)]
         self._solver.update(q=q, Ax=self._values(dense), l=lower, u=self._upper)
         result = self._solver.solve(raise_error=False)  # a failed QP is handled by the fallback
         elapsed = time.perf_counter() - start

@@ -52,13 +52,14 @@ from pydrake.solvers import (
     SolverOptions,
 )
 
-from drake_mpccbf.barriers import dcbf_quadratic_form, dcbf_residual
+from drake_mpccbf.barriers import dcbf_quadratic_form
 from drake_mpccbf.config.schema import ControllerConfig, Workspace
 from drake_mpccbf.mpc.problem import (
     MpcSolution,
     MpcStepData,
     mpc_step_data,
     reference_shortcut,
+    viability_residuals,
     viability_rows,
     workspace_bounds,
 )
@@ -66,7 +67,7 @@ from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import CommandResponse, FirstStepMisses, decay, mean_weight, rollout_with_response
-from drake_mpccbf.viability.kernel import barrier_tables, viability_values
+from drake_mpccbf.viability.kernel import barrier_tables
 
 # IPOPT stops at the first iterate that is feasible to 1e-8 with complementarity 1e-7 and an optimality
 # (dual) error of 1e-3: the plan is as safe as a tight solve, and the closed loop the same (tests/test_solver_modes.py).
@@ -295,8 +296,8 @@ class MpcCbfProblem:
         if not len(data.slots):
             return True
         states, u0 = result.GetSolution(self._Z)[:2], result.GetSolution(self._U)[0]
-        V = viability_values(self._kernel, states, data.centres[:2], data.velocities, np.sqrt(data.radii_squared)).V
-        return bool(np.all(dcbf_residual(V[0], V[1], self.config.gamma) >= data.first_row_margins(u0)[1]))
+        residual = viability_residuals(data, self._kernel, states, self.config.gamma)[0]
+        return bool(np.all(residual >= data.first_row_margins(u0)[1]))
 
     def _guess(self, data: MpcStepData, plan: tuple[np.ndarray, np.ndarray], parameters: np.ndarray) -> np.ndarray:
         """The program's initial guess from a plan (states (N + 1, 3), inputs (N, 2)) starting at z0; with a

@@ -17,7 +17,7 @@ import typing
 
 import numpy as np
 
-from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin_rates
+from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin_affine
 from drake_mpccbf.config.schema import ControllerConfig, Workspace
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.robot.kinematics import unicycle_step, wrap_angle
@@ -160,7 +160,7 @@ def mpc_step_data(
       velocity: the robot's body velocity [v, omega] as u_0 takes over, shape (2,) (None: at rest).
       misses: the first command's misses as they grow with its change from the command in flight: the first
         rows' lower bounds, affine in that change, then keep (19) for every pose within them
-        (``barriers.robust_dcbf_margin_rates``, ``ModelError.viability_margin``).
+        (``barriers.robust_dcbf_margin_affine``, ``ModelError.viability_margin``).
       kernel: the viability barrier's tables, for the first rows' bound on V.
 
     Returns:
@@ -182,12 +182,16 @@ def mpc_step_data(
         # one step later. The margin is linear in the misses, which are affine in u_0's change.
         distance = np.linalg.norm(centres[0] - z0[:2], axis=-1)
         motion = config.dt * (limits.speed_max() + speeds)
-        rate_0, rate_step = robust_dcbf_margin_rates(
-            distance, motion, distance + motion, config.gamma, step_error_max=misses.worst().step_position
-        )
         base, per = misses.base, misses.per_change
-        first_row_bounds = rate_0 * base.arrival_position + rate_step * base.step_position
-        first_row_slopes = np.outer(rate_0, per.arrival_position) + np.outer(rate_step, per.step_position)
+        first_row_bounds, first_row_slopes = robust_dcbf_margin_affine(
+            distance,
+            motion,
+            distance + motion,
+            config.gamma,
+            arrival_error=(base.arrival_position, per.arrival_position),
+            step_error=(base.step_position, per.step_position),
+            step_error_max=misses.worst().step_position,
+        )
         if kernel is not None:
             first_row_bound_V = float(base.viability_margin(kernel.lipschitz, config.gamma))
             first_row_slope_V = np.asarray(per.viability_margin(kernel.lipschitz, config.gamma))
@@ -338,9 +342,16 @@ def reference_is_feasible(
     )
     if kernel is None or not feasible:
         return feasible
-    V = viability_values(kernel, states, data.centres, data.velocities, np.sqrt(data.radii_squared)).V  # (N + 1, K)
-    residual = dcbf_residual(V[:-1], V[1:], gamma)
+    residual = viability_residuals(data, kernel, states, gamma)
     return bool(np.all(residual >= 0.0) and np.all(residual[0] >= first_bound_V))
+
+
+def viability_residuals(data: MpcStepData, kernel: KernelTables, states: np.ndarray, gamma: float) -> np.ndarray:
+    """(19) on the exact V along the first P of a plan's poses ``states`` (P, 3), against the step's obstacles:
+    V(z_{k+1}) - (1 - gamma) V(z_k), shape (P - 1, K) [m]."""
+    centres = data.centres[: len(states)]
+    V = viability_values(kernel, states, centres, data.velocities, np.sqrt(data.radii_squared)).V  # (P, K)
+    return dcbf_residual(V[:-1], V[1:], gamma)
 
 
 def reference_shortcut(
