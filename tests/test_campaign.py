@@ -183,9 +183,22 @@ def test_a_campaign_says_once_how_many_runs_met_an_obstacle_beyond_the_tables(mo
     from drake_mpccbf.viability.kernel import BeyondTablesWarning
 
     monkeypatch.setattr(campaign, "ProcessPoolExecutor", ThreadPoolExecutor)
-    monkeypatch.setattr(campaign, "run_spec", lambda spec: SimpleNamespace(spec=spec, beyond_tables_steps=spec.index))
+    monkeypatch.setattr(
+        campaign, "run_spec", lambda spec: SimpleNamespace(spec=spec, beyond_tables_steps=spec.index, success=True)
+    )
     with pytest.warns(BeyondTablesWarning) as caught:
         rows = run_campaign([RunSpec("fast", i, "lidar", "cbvf_qp") for i in range(4)], workers=2, progress=False)
     said = [str(w.message) for w in caught if issubclass(w.category, BeyondTablesWarning)]
     assert len(said) == 1 and "in 3 of 4 runs, at 6 steps in all" in said[0], said
     assert [row.spec.index for row in rows] == [0, 1, 2, 3]
+
+
+def test_a_failed_scenario_is_searched_once_for_a_way_through_and_its_rows_say_none_was_found():
+    # at 0.05 m/s the 2.35 m to the goal's tolerance take 47 s: no robot gets there in the 40 s limit
+    slow = ("robot.v_max=0.05",)
+    specs = [RunSpec("static", 0, perception, "cbf_qp", overrides=slow) for perception in ("oracle", "lidar")]
+    rows = run_campaign(specs + [RunSpec("static", 0, "oracle", "cbf_qp")], workers=2, progress=False)
+    assert [(r.success, r.way_through) for r in rows] == [(False, False), (False, False), (True, None)]
+    for group in aggregate(rows[:2]):  # one run each, with the LiDAR and with the oracle
+        assert (group.no_way_through, group.controller_failures, group.success_rate) == (1, 0, 0.0)
+        assert np.isnan(group.passable_success_rate)

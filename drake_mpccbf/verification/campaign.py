@@ -261,6 +261,7 @@ def _run_row(spec: RunSpec) -> CampaignRow:
         fallback_steps=s.fallback_steps,
         beyond_tables_steps=s.beyond_tables_steps,
         escape_found=_escape_before_entry(scenario, signals) if s.min_h < -DCBF_TOLERANCE else None,
+        way_through=None,  # run_campaign searches the failed runs' scenarios, once each
         steps=s.steps,
         solve_time_median_ms=s.solve_time_ms.median,
         solve_time_p95_ms=s.solve_time_ms.p95,
@@ -366,55 +367,82 @@ def _dask_identity(address: str, timeout_s: float) -> dict:
 def run_campaign(
     specs: list[RunSpec], *, workers: int = 2, scheduler: str | None = None, progress: bool = True
 ) -> list[CampaignRow]:
-    """Run every spec on local processes, or on the Dask scheduler at ``scheduler``; rows in spec order.
+    """Run every spec on local processes, or on the Dask scheduler at ``scheduler``; rows in spec order. Then
+    each failed run's scenario is searched once for a way through (``way_through_of``), and its rows say what
+    the search found.
 
     Raises SchedulerError, before any run, when no scheduler answers at ``scheduler``. Warns
     ``BeyondTablesWarning`` once if an obstacle was beyond the kernel tables in any run (its row's
     ``beyond_tables_steps``)."""
-    rows: dict[int, CampaignRow] = {}
-    if scheduler is None:
-        bar = _bar(len(specs), progress)
-        with ProcessPoolExecutor(workers) as pool:
-            futures = {pool.submit(run_spec, spec): i for i, spec in enumerate(specs)}
-            for future in as_completed(futures):
-                rows[futures[future]] = future.result()
-                bar.update()
-    else:
-        from distributed import Client
-        from distributed import as_completed as dask_completed
-
+    if scheduler is not None:
         check_scheduler(scheduler)
-        try:
-            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
-        except OSError as error:  # the port accepts, but no Dask scheduler answers there
-            raise SchedulerError(f"no Dask scheduler answered at {scheduler!r}: {error}") from error
-        bar = _bar(len(specs), progress)
-        with client:
-            futures = client.map(run_spec, specs, pure=False)
-            index = {future.key: i for i, future in enumerate(futures)}
-            for future in dask_completed(futures):
-                rows[index[future.key]] = future.result()
-                bar.update()
-    bar.close()
-    ordered = [rows[i] for i in range(len(specs))]
-    beyond = [row.beyond_tables_steps for row in ordered if row.beyond_tables_steps]
+    rows = _map(run_spec, specs, workers=workers, scheduler=scheduler, progress=progress, desc="campaign")
+    failed = sorted({_scenario_of(row.spec) for row in rows if not row.success}, key=str)
+    found = _map(way_through_of, failed, workers=workers, scheduler=scheduler, progress=progress, desc="way through")
+    verdicts = dict(zip(failed, found, strict=True))
+    rows = [row if row.success else dc.replace(row, way_through=verdicts[_scenario_of(row.spec)]) for row in rows]
+    beyond = [row.beyond_tables_steps for row in rows if row.beyond_tables_steps]
     if beyond:
         from drake_mpccbf.viability.kernel import BeyondTablesWarning
 
         warnings.warn(
-            f"an obstacle was beyond the kernel tables' top speed in {len(beyond)} of {len(ordered)} runs, at "
+            f"an obstacle was beyond the kernel tables' top speed in {len(beyond)} of {len(rows)} runs, at "
             f"{sum(beyond)} steps in all (comparison.csv: beyond_tables_steps): there its barrier was the top "
             "table's V less a penalty for the excess speed, not a kernel",
             BeyondTablesWarning,
             stacklevel=2,
         )
-    return ordered
+    return rows
 
 
-def _bar(total: int, enabled: bool):
+def _scenario_of(spec: RunSpec) -> RunSpec:
+    """The part of a spec that draws its scenario (every controller and perception of it share the scenario)."""
+    return dc.replace(spec, perception="oracle", controller="")
+
+
+def way_through_of(scenario_spec: RunSpec) -> bool:
+    """Whether the scenario of a spec had a way to the goal in time (``verification.way_through``)."""
+    from drake_mpccbf.verification.way_through import way_through
+
+    spec = scenario_spec
+    scenario = campaign_scenario(spec.family, spec.index, spec.perception, seed=spec.seed, overrides=spec.overrides)
+    return way_through(scenario).found
+
+
+def _map(function, items: list, *, workers: int, scheduler: str | None, progress: bool, desc: str) -> list:
+    """``function`` of every item, in order, on ``workers`` local processes or on the Dask scheduler."""
+    if not items:
+        return []
+    results: dict[int, object] = {}
+    bar = _bar(len(items), progress, desc)
+    if scheduler is None:
+        with ProcessPoolExecutor(workers) as pool:
+            futures = {pool.submit(function, item): i for i, item in enumerate(items)}
+            for future in as_completed(futures):
+                results[futures[future]] = future.result()
+                bar.update()
+    else:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except OSError as error:  # the port accepts, but no Dask scheduler answers there
+            raise SchedulerError(f"no Dask scheduler answered at {scheduler!r}: {error}") from error
+        with client:
+            futures = client.map(function, items, pure=False)
+            index = {future.key: i for i, future in enumerate(futures)}
+            for future in dask_completed(futures):
+                results[index[future.key]] = future.result()
+                bar.update()
+    bar.close()
+    return [results[i] for i in range(len(items))]
+
+
+def _bar(total: int, enabled: bool, desc: str):
     from tqdm import tqdm
 
-    return tqdm(total=total, desc="campaign", unit="run", disable=not enabled)
+    return tqdm(total=total, desc=desc, unit="run", disable=not enabled)
 
 
 def aggregate(rows: list[CampaignRow]) -> list[CampaignGroup]:
@@ -447,6 +475,10 @@ def aggregate(rows: list[CampaignRow]) -> list[CampaignGroup]:
                 one_mover_entries_in_kernel=int(sum(_one_mover_in_kernel(r) and r.violation for r in group)),
                 multi_obstacle_entries=int(sum(r.escape_found is not None for r in group)),
                 entries_with_an_escape=int(sum(r.escape_found is True for r in group)),
+                no_way_through=int(sum(r.way_through is False for r in group)),
+                controller_failures=int(sum(r.way_through is True for r in group)),
+                passable_success_rate=_rate([r.success for r in group if r.way_through is not False]),
+                passable_deadlocks=int(sum(r.deadlock for r in group if r.way_through is not False)),
                 median_step_ms=_median([r.solve_time_median_ms for r in group]),
             )
         )
@@ -454,7 +486,8 @@ def aggregate(rows: list[CampaignRow]) -> list[CampaignGroup]:
 
 
 def _rate(flags: list[bool]) -> float:
-    return float(np.mean(flags))
+    """The fraction that is True; NaN of none."""
+    return float(np.mean(flags)) if flags else float("nan")
 
 
 def _median(values: list[float | None]) -> float:
@@ -504,7 +537,10 @@ def write_comparison(
         f"success: reached with h >= -{DCBF_TOLERANCE:g} m^2 (the solver tolerance) throughout; "
         f"collision: the robot's footprint (radius {FOOTPRINT_RADIUS_M} m) touched an obstacle; "
         "violation: the keep-out circle was entered; "
-        "deadlock: not reached and moved < 5 cm in the last 5 s. Clearance: to the keep-out circle [m]. "
+        "deadlock: not reached and moved < 5 cm in the last 5 s. "
+        "no_way_through: failed, and the offline search over the true obstacle paths (verification/way_through.py) "
+        "found no way to the goal in time; controller_failures: failed where it found one; passable: every run but "
+        "the no_way_through ones. Clearance: to the keep-out circle [m]. "
         "Step time: per-step controller solve [ms].\n\n" + "\n".join(lines) + "\n"
     )
     if figures:

@@ -48,6 +48,8 @@ class CampaignRow:
     fallback_steps: int
     beyond_tables_steps: int  # steps with an obstacle beyond the kernel tables' top speed
     escape_found: bool | None  # after an entry among several obstacles, a joint escape existed; None otherwise
+    way_through: bool | None  # a failed run's scenario had a way to the goal in time (verification/way_through.py);
+    # None: the run succeeded, and was not searched
     steps: int
     solve_time_median_ms: float  # wall clock
     solve_time_p95_ms: float
@@ -82,6 +84,10 @@ class CampaignGroup:
     one_mover_entries_in_kernel: int
     multi_obstacle_entries: int  # entries among several obstacles
     entries_with_an_escape: int  # of those, the ones after which the escape search found a joint escape
+    no_way_through: int  # failed runs whose scenario had no way to the goal in time, as far as the search found
+    controller_failures: int  # failed runs whose scenario had a way through
+    passable_success_rate: float  # success among the runs that had a way through (succeeded, or a way was found)
+    passable_deadlocks: int  # deadlocks among those
     median_step_ms: float  # per-step controller solve, wall clock
 
     def to_json(self) -> dict:
