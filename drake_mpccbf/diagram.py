@@ -71,7 +71,14 @@ def add_autonomy(
       The planner, the controller, the estimator (None without a scan) and the obstacle port they read.
     """
     planner = builder.AddNamedSystem(
-        "planner", ReferencePlanner(scenario.planner, scenario.robot, scenario.controller, goal=scenario.goal)
+        "planner",
+        ReferencePlanner(
+            scenario.planner,
+            scenario.robot,
+            scenario.controller,
+            goal=scenario.goal,
+            goal_tolerance=scenario.goal_tolerance,
+        ),
     )
     controller = builder.AddNamedSystem("controller", make_controller(scenario, policy=policy))
     builder.Connect(pose, planner.GetInputPort("pose"))

@@ -118,3 +118,28 @@ def test_a_command_the_burger_would_truncate_to_nothing_turns_to_the_goal_headin
         RobotLimits(wheel_speed_max=0.2097),
     )
     assert u[0] == 0.0 and u[1] > 1.0  # turns toward the goal heading
+
+
+def test_within_half_the_goal_tolerance_the_law_only_turns_to_the_goal_heading():
+    from drake_mpccbf.config import PlannerConfig, RobotLimits
+    from drake_mpccbf.planning.reference import go_to_pose_command, turn_in_place_radius
+
+    near, goal = np.array([2.44, -0.06, 1.03]), np.array([2.5, 0.0, 0.0])  # 8.5 cm off, 1.03 rad off its heading
+    limits = RobotLimits(wheel_speed_max=0.2097)
+    law = go_to_pose_command(near, goal, PlannerConfig(), limits)
+    assert law[0] > 0.0  # the law alone creeps on, curling in
+    turning = PlannerConfig(turn_in_place=True)
+    assert turn_in_place_radius(turning, 0.15) == pytest.approx(0.075)
+    assert turn_in_place_radius(turning, 0.05) == pytest.approx(0.025)
+    assert turn_in_place_radius(PlannerConfig(), 0.15) == 0.0  # the paper's law alone
+    turned = go_to_pose_command(near, goal, PlannerConfig(), limits, turn_within=0.09)
+    assert turned[0] == 0.0 and turned[1] < -1.0  # turns toward heading 0 at once
+    assert np.array_equal(go_to_pose_command(near, goal, PlannerConfig(), limits, turn_within=0.08), law)
+
+
+def test_a_burger_near_the_goal_with_its_heading_off_turns_in_place_and_arrives_in_time():
+    # Campaign mixed #112 on the Burger with the oracle: within 0.15 m of the goal position at 35.8 s, the law's
+    # speed k_rho e faded while the heading was 0.7-1.4 rad off; it curled in for the last 4 s and timed out 2.7 cm
+    # from the goal position, 0.67 rad off its heading. Turning in place within 7.5 cm it arrives at 38.4 s.
+    row = run_spec(RunSpec("mixed", 112, "oracle", "mpc_cbf_viability", overrides=("robot_profile=burger",)))
+    assert row.success and row.time_to_goal_s < 40.0

@@ -24,6 +24,7 @@ def test_the_burger_profile_sets_every_part_of_the_robot():
     assert burger.plant.lidar_driver == "ld08"  # an LDS-02 read the ros way never places a scan
     assert burger.robot.wheel_speed_max == pytest.approx(wheel_limit_speed(burger.plant), abs=5e-5)
     assert burger.controller.response == matched_response(burger.plant)  # robots.yaml agrees with the model
+    assert burger.planner.turn_in_place and not ideal.planner.turn_in_place  # the ideal robot keeps the paper's law
     # Everything else is the scenario's.
     assert burger.obstacles == ideal.obstacles and burger.goal == ideal.goal and burger.controller.horizon == 8
 

@@ -68,7 +68,13 @@ def test_obstacle_field_moves_at_constant_velocity():
 
 
 def test_planner_reference_is_time_indexed_and_feasible(scenario):
-    planner = ReferencePlanner(scenario.planner, scenario.robot, scenario.controller, goal=scenario.goal)
+    planner = ReferencePlanner(
+        scenario.planner,
+        scenario.robot,
+        scenario.controller,
+        goal=scenario.goal,
+        goal_tolerance=scenario.goal_tolerance,
+    )
     context = planner.CreateDefaultContext()
     context.SetTime(2.0)
     planner.GetInputPort("pose").FixValue(context, [0.0, 0.0, 0.0])

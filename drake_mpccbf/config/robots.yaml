@@ -20,3 +20,5 @@ burger:
         lag_s: 0.1  # the plant's wheel lag
         latency_s: 0.055  # the plant's 0.05 s latency plus half the firmware's 10 ms wait for its loop
         bound_error: true  # keep (19) for every pose within the bound of what the model leaves out
+    planner:
+      turn_in_place: true  # the slower Burger's law curls in for seconds near the goal: turn there instead

@@ -64,10 +64,24 @@ _HEAD_ON = 0.35  # |tangential| / |flow| (about sin 20 deg) below which the side
 _SIDE_LOOKAHEAD_M = 0.2  # [m] ahead of the robot along its heading
 _GOAL_CLEARANCE_M = 0.05  # [m] a guard circle ends at least this short of the goal
 _GUARD_GROWTH_MAX_M = 0.3  # [m] cap on the guard's growth: a fast obstacle's huge guard circle only diverts the robot
+TURN_IN_PLACE_FRACTION = 0.5  # of the goal tolerance: within it of the goal position, the law only turns
 
 
-def go_to_pose_command(z: np.ndarray, goal: np.ndarray, gains: PlannerConfig, limits: RobotLimits) -> np.ndarray:
-    """The go-to-pose law at pose z (3,) toward goal (3,) -> [v, omega] (2,)."""
+def turn_in_place_radius(gains: PlannerConfig, goal_tolerance: float) -> float:
+    """How near the goal position [m] the planner stops driving and only turns to the goal heading, with
+    ``gains.turn_in_place`` (else 0: the paper's law alone). The final pose error is then at most this distance
+    and a heading error that turning removes at up to omega_max, inside ``goal_tolerance`` [m, rad] once
+    |heading error| < sqrt(tolerance^2 - distance^2). The law alone curls in: its speed k_rho e fades with the
+    distance while the heading error is still large (on the Burger, 5-8 s for the last 0.1 m and 0.3-1.3 rad in
+    the campaign's late runs)."""
+    return TURN_IN_PLACE_FRACTION * goal_tolerance if gains.turn_in_place else 0.0
+
+
+def go_to_pose_command(
+    z: np.ndarray, goal: np.ndarray, gains: PlannerConfig, limits: RobotLimits, *, turn_within: float = 0.0
+) -> np.ndarray:
+    """The go-to-pose law at pose z (3,) toward goal (3,) -> [v, omega] (2,); within ``turn_within`` [m] of the
+    goal position it only turns to the goal heading (``turn_in_place_radius``)."""
     # Scalar math (not numpy) on purpose: this runs N times per control step.
     dx, dy = float(goal[0] - z[0]), float(goal[1] - z[1])
     distance = math.hypot(dx, dy)
@@ -79,7 +93,7 @@ def go_to_pose_command(z: np.ndarray, goal: np.ndarray, gains: PlannerConfig, li
     def heading_only() -> np.ndarray:
         return _scale_into_limits(np.array([0.0, -gains.k_alpha * wrap_angle(z[2] - goal[2])]), limits)
 
-    if gains.k_rho * distance < COMMAND_RESOLUTION:
+    if gains.k_rho * distance < COMMAND_RESOLUTION or distance < turn_within:
         return heading_only()
     bearing = math.atan2(dy, dx)
     alpha = float(wrap_angle(bearing - z[2]))
@@ -173,6 +187,7 @@ def reference_command(
     gains: PlannerConfig,
     limits: RobotLimits,
     waypoint: Callable[[], np.ndarray] | None = None,
+    turn_within: float = 0.0,
 ) -> np.ndarray:
     """The planner's command at pose ``z``: the go-to-pose law, blended near obstacles with the guidance flow.
 
@@ -185,11 +200,12 @@ def reference_command(
       limits: the input set the command is scaled into.
       waypoint: near obstacles the flow heads for ``waypoint()`` (2,) [m] (routing.py), called only there;
         default: the goal.
+      turn_within: the law only turns within this distance of the goal [m] (``turn_in_place_radius``).
 
     Returns:
       The command [v, omega] (2,) [m/s, rad/s].
     """
-    u_goal = go_to_pose_command(z, goal, gains, limits)
+    u_goal = go_to_pose_command(z, goal, gains, limits, turn_within=turn_within)
     weight = _avoidance_weight(z[:2], goal[:2], centres, guard_radii, gains.guard_distance)
     if weight == 0.0:
         return u_goal
@@ -255,6 +271,7 @@ def plan_reference(
     horizon: int,
     gains: PlannerConfig,
     limits: RobotLimits,
+    turn_within: float = 0.0,
 ) -> ReferenceTrajectory:
     """Roll the planner out for ``horizon`` steps of ``dt`` from pose ``z0`` at time ``t0``.
 
@@ -273,6 +290,8 @@ def plan_reference(
       horizon: the number of steps N.
       gains: the planner's gains.
       limits: the input set the commands are scaled into.
+      turn_within: within this distance of the goal position [m] the law only turns to the goal heading
+        (``turn_in_place_radius`` of the goal tolerance; 0: the law alone).
 
     Returns:
       The reference at t0 + k dt, k = 0..N: states (N + 1, 3), inputs (N, 2).
@@ -319,7 +338,14 @@ def plan_reference(
                 max_lead_s=gains.meeting_lead_max_s,
             )
         inputs[k] = reference_command(
-            states[k], goal, meeting, guard_radii, gains=gains, limits=limits, waypoint=waypoint
+            states[k],
+            goal,
+            meeting,
+            guard_radii,
+            gains=gains,
+            limits=limits,
+            waypoint=waypoint,
+            turn_within=turn_within,
         )
         states[k + 1] = unicycle_step(states[k], inputs[k], dt)
     return ReferenceTrajectory(times=times, states=states, inputs=inputs)

@@ -8,7 +8,7 @@ from pydrake.systems.framework import Context, LeafSystem
 
 from drake_mpccbf.config.schema import ControllerConfig, PlannerConfig, Pose
 from drake_mpccbf.control.policy import keep_out_radii
-from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.planning.reference import plan_reference, turn_in_place_radius
 from drake_mpccbf.port_values import NOT_OBSERVED, ReferenceTrajectory
 from drake_mpccbf.robot.limits import RobotLimits
 
@@ -27,12 +27,22 @@ class ReferencePlanner(LeafSystem):
     time, evaluated when the controller samples it.
     """
 
-    def __init__(self, gains: PlannerConfig, limits: RobotLimits, controller: ControllerConfig, *, goal: Pose):
+    def __init__(
+        self,
+        gains: PlannerConfig,
+        limits: RobotLimits,
+        controller: ControllerConfig,
+        *,
+        goal: Pose,
+        goal_tolerance: float,
+    ):
         """``gains``: the planning law's; ``limits``: the input set it plans in; ``controller``: whose dt and
-        horizon N the reference spans and whose keep-out circles (``control.policy.keep_out_radii``) it guards."""
+        horizon N the reference spans and whose keep-out circles (``control.policy.keep_out_radii``) it guards;
+        ``goal_tolerance``: the run's [m, rad], within half of which the law only turns with ``gains.turn_in_place``."""
         super().__init__()
         self._gains, self._limits, self._controller = gains, limits, controller
         self._goal = goal.as_array()
+        self._turn_within = turn_in_place_radius(gains, goal_tolerance)
         self._pose_port = self.DeclareVectorInputPort("pose", 3)
         self._obstacles_port = self.DeclareAbstractInputPort("obstacles_W", AbstractValue.Make(NOT_OBSERVED))
         empty = ReferenceTrajectory(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 2)))
@@ -52,5 +62,6 @@ class ReferencePlanner(LeafSystem):
                 horizon=c.horizon,
                 gains=self._gains,
                 limits=self._limits,
+                turn_within=self._turn_within,
             )
         )

@@ -53,7 +53,7 @@ from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import keep_out_radii, make_policy
 from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.controller_values import ControllerMemory, Mode
-from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.planning.reference import plan_reference, turn_in_place_radius
 from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.robot import plant
 from drake_mpccbf.robot.kinematics import unicycle_step
@@ -316,6 +316,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray, *, hidden: np.ndarray
             horizon=c.horizon,
             gains=scenario.planner,
             limits=scenario.robot,
+            turn_within=turn_in_place_radius(scenario.planner, scenario.goal_tolerance),
         )
         memory = known_history(scenario, hidden[i]) if turtlebot3 else ControllerMemory()  # each sample on its own
         decision, _ = policy.step(0.0, z_sample, reference, obstacles, memory=memory)
@@ -373,7 +374,16 @@ def check_cost_decrease(scenario: Scenario, states: np.ndarray) -> CostDecrease:
 
     def decide(t: float, pose: np.ndarray):
         reference = plan_reference(
-            pose, goal, t, obstacles, np.zeros(0), dt=c.dt, horizon=c.horizon, gains=clear.planner, limits=clear.robot
+            pose,
+            goal,
+            t,
+            obstacles,
+            np.zeros(0),
+            dt=c.dt,
+            horizon=c.horizon,
+            gains=clear.planner,
+            limits=clear.robot,
+            turn_within=turn_in_place_radius(clear.planner, clear.goal_tolerance),
         )
         return policy.step(t, pose, reference, obstacles, memory=ControllerMemory())[0]
 
