@@ -13,25 +13,21 @@ from __future__ import annotations
 import argparse
 import ast
 import csv
+import dataclasses as dc
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from tqdm import tqdm
 
 from drake_mpccbf.runs.provenance import results_header
+from drake_mpccbf.verification.campaign import scenario_of, way_through_of
 from drake_mpccbf.verification.campaign_results import RunSpec
-from drake_mpccbf.verification.way_through import WayThrough
 
 
 def _scenario_spec(row: dict) -> RunSpec:
-    return RunSpec(row["family"], int(row["index"]), "oracle", "", int(row["seed"]), ast.literal_eval(row["overrides"]))
-
-
-def _search(spec: RunSpec) -> WayThrough:
-    from drake_mpccbf.verification.campaign import campaign_scenario
-    from drake_mpccbf.verification.way_through import way_through
-
-    return way_through(campaign_scenario(spec.family, spec.index, "oracle", seed=spec.seed, overrides=spec.overrides))
+    """The scenario's spec of a comparison.csv row (``campaign.scenario_of``)."""
+    spec = RunSpec(row["family"], int(row["index"]), row["perception"], row["controller"], int(row["seed"]))
+    return scenario_of(dc.replace(spec, overrides=ast.literal_eval(row["overrides"])))
 
 
 def main() -> None:
@@ -43,7 +39,8 @@ def main() -> None:
     rows = [row for folder in args.folders for row in csv.DictReader(open(folder / "comparison.csv"))]
     failed = sorted({_scenario_spec(r) for r in rows if r["success"] != "True"}, key=str)
     with ProcessPoolExecutor(args.workers) as pool:
-        found = dict(zip(failed, tqdm(pool.map(_search, failed), total=len(failed), desc="way through"), strict=True))
+        searched = tqdm(pool.map(way_through_of, failed), total=len(failed), desc="way through")
+        found = dict(zip(failed, searched, strict=True))
     groups: dict[tuple, list[dict]] = {}
     for row in rows:
         groups.setdefault((row["family"], row["perception"], row["controller"]), []).append(row)

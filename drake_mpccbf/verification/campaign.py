@@ -37,6 +37,7 @@ import warnings
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -50,6 +51,9 @@ from drake_mpccbf.robot.kinematics import FOOTPRINT_RADIUS_M
 from drake_mpccbf.runs.provenance import results_header
 from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.verification.campaign_results import CampaignGroup, CampaignRow, RunSpec
+
+if TYPE_CHECKING:
+    from drake_mpccbf.verification.way_through import WayThrough
 
 FAMILIES = ("static", "crossing", "head_on", "fast", "mixed")
 # name -> (controller.kind, controller.barrier, horizon N or None for the scenario's)
@@ -377,10 +381,10 @@ def run_campaign(
     if scheduler is not None:
         check_scheduler(scheduler)
     rows = _map(run_spec, specs, workers=workers, scheduler=scheduler, progress=progress, desc="campaign")
-    failed = sorted({_scenario_of(row.spec) for row in rows if not row.success}, key=str)
+    failed = sorted({scenario_of(row.spec) for row in rows if not row.success}, key=str)
     found = _map(way_through_of, failed, workers=workers, scheduler=scheduler, progress=progress, desc="way through")
     verdicts = dict(zip(failed, found, strict=True))
-    rows = [row if row.success else dc.replace(row, way_through=verdicts[_scenario_of(row.spec)]) for row in rows]
+    rows = [row if row.success else dc.replace(row, way_through=verdicts[scenario_of(row.spec)].found) for row in rows]
     beyond = [row.beyond_tables_steps for row in rows if row.beyond_tables_steps]
     if beyond:
         from drake_mpccbf.viability.kernel import BeyondTablesWarning
@@ -395,18 +399,16 @@ def run_campaign(
     return rows
 
 
-def _scenario_of(spec: RunSpec) -> RunSpec:
+def scenario_of(spec: RunSpec) -> RunSpec:
     """The part of a spec that draws its scenario (every controller and perception of it share the scenario)."""
     return dc.replace(spec, perception="oracle", controller="")
 
 
-def way_through_of(scenario_spec: RunSpec) -> bool:
-    """Whether the scenario of a spec had a way to the goal in time (``verification.way_through``)."""
+def way_through_of(spec: RunSpec) -> WayThrough:
+    """What the search for a way to the goal in time found in the scenario of a spec (``verification.way_through``)."""
     from drake_mpccbf.verification.way_through import way_through
 
-    spec = scenario_spec
-    scenario = campaign_scenario(spec.family, spec.index, spec.perception, seed=spec.seed, overrides=spec.overrides)
-    return way_through(scenario).found
+    return way_through(campaign_scenario(spec.family, spec.index, "oracle", seed=spec.seed, overrides=spec.overrides))
 
 
 def _map(function, items: list, *, workers: int, scheduler: str | None, progress: bool, desc: str) -> list:
