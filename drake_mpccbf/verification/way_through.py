@@ -6,7 +6,7 @@ none, the scenario had no way through (as far as the search can tell).
 
 The search:
 
-- **Model.** Eq. (1), stepped with ``unicycle_step`` at the controller's dt, from the scenario's start at t = 0;
+- **Model.** Eq. (1) at the controller's dt (``unicycle_step``'s operations, compiled), from the start at t = 0;
   each command is held for ``segment_s``. The Burger's lag and latency are left out: its velocity is always a
   mix of commands of the same convex input set, so leaving them out only adds motions, and the search can
   only call more runs passable.
