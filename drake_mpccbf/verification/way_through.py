@@ -116,7 +116,7 @@ def _next_layer(states, commands, centres, radii, bounds, goal, tolerance, step,
     for k in range(K):
         for c in range(C):
             x, y, theta = states[k, 0], states[k, 1], states[k, 2]
-            safe = True
+            safe, distance = True, np.inf
             for j in range(1, held + 1):
                 x, y, theta = _euler_step(x, y, theta, commands[c, 0], commands[c, 1], dt)
                 if x < bounds[0] or y < bounds[1] or x > bounds[2] or y > bounds[3]:
@@ -129,12 +129,11 @@ def _next_layer(states, commands, centres, radii, bounds, goal, tolerance, step,
                 if not safe:
                     break
                 heading_error = (theta - goal[2] + np.pi) % (2 * np.pi) - np.pi
-                if np.sqrt((x - goal[0]) ** 2 + (y - goal[1]) ** 2 + heading_error**2) < tolerance:
+                distance = np.sqrt((x - goal[0]) ** 2 + (y - goal[1]) ** 2 + heading_error**2)  # to the goal pose
+                if distance < tolerance:
                     return kept[:count, :3], step + j
             if not safe:
                 continue
-            heading_error = (theta - goal[2] + np.pi) % (2 * np.pi) - np.pi
-            distance = np.sqrt((x - goal[0]) ** 2 + (y - goal[1]) ** 2 + heading_error**2)
             i = int((x - bounds[0]) // cell)
             n = int((y - bounds[1]) // cell)
             h = int((theta % (2 * np.pi)) // (2 * np.pi / headings)) % headings
