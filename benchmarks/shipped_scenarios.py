@@ -59,8 +59,9 @@ def main() -> None:
         "# The Burger profile on the shipped scenarios\n\n"
         + results_header()
         + "\nTime to goal by ground truth at goal tolerances 0.05 and 0.15 (the shipped one). The Burger profile turns"
-        " in place within half the tolerance of the goal (`planner.turn_in_place`); the ideal robot keeps the paper's"
-        " law.\n\n"
+        " in place within half the tolerance of the goal (`planner.turn_in_place`) and passes movers behind"
+        " (`planner.pass_behind_movers`); the ideal robot keeps the paper's law and the flow around obstacles where"
+        " they are.\n\n"
         + f"| scenario | perception | {head} | Burger at 0.05: keep-out entries, commands outside the wheel limits, "
         "fallback steps |\n|---|---|---|---|---|---|---|---|---|\n" + "\n".join(lines) + "\n"
     )

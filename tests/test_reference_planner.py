@@ -143,3 +143,48 @@ def test_a_burger_near_the_goal_with_its_heading_off_turns_in_place_and_arrives_
     # from the goal position, 0.67 rad off its heading. Turning in place within 7.5 cm it arrives at 38.4 s.
     row = run_spec(RunSpec("mixed", 112, "oracle", "mpc_cbf_viability", overrides=("robot_profile=burger",)))
     assert row.success and row.time_to_goal_s < 40.0
+
+
+MOVER_CENTRE, MOVER_GUARD, MOVER_UP = np.array([[0.0, 0.0]]), np.array([0.6]), np.array([[0.0, 0.18]])
+
+
+@pytest.mark.parametrize("p, heading", [((-0.3, 0.6), 1.1), ((-0.35, 0.52), 1.1), ((0.3, 0.6), -2.0)])
+def test_a_mover_coming_at_the_robot_is_passed_behind_not_fled_ahead_of(p, heading):
+    # Campaign mixed #34, #53 and #124 on the Burger: a mover at 0.18 m/s comes up at the robot, the goal beyond
+    # it. Modulated where it is, its guard circle's tangent takes the robot across its front, up with it, and the
+    # robot ran ahead of it out of the workspace (to y = 3.4-3.7 m) until the time limit. Relative to it, and
+    # behind it, the flow steps off its path and against its motion.
+    p = np.array(p)
+    goal = np.array([1.5 if p[0] < 0 else -1.5, -2.5])
+    where_it_is = guidance_flow(p, goal, MOVER_CENTRE, MOVER_GUARD, heading=heading)
+    relative = guidance_flow(
+        p, goal, MOVER_CENTRE, MOVER_GUARD, heading=heading, velocities=MOVER_UP, speed=limits_speed()
+    )
+    assert relative @ MOVER_UP[0] < 0.0  # not along its path
+    assert where_it_is @ MOVER_UP[0] > 0.0 or where_it_is[0] * p[0] < 0.0  # ahead of it, or across its front
+    assert relative[0] * p[0] > 0.0  # stays on its own side of the mover's path
+    assert np.linalg.norm(relative) == pytest.approx(1.0)
+
+
+def limits_speed() -> float:
+    from drake_mpccbf.config import RobotLimits
+
+    return RobotLimits(wheel_speed_max=0.2097).speed_max()
+
+
+def test_a_static_circle_given_zero_velocity_bends_the_flow_as_without_velocities():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        p, goal = rng.uniform(-2, 2, 2), rng.uniform(-3, 3, 2)
+        centres, guard = rng.uniform(-2, 2, (3, 2)), rng.uniform(0.2, 0.8, 3)
+        heading = float(rng.uniform(-np.pi, np.pi))
+        plain = guidance_flow(p, goal, centres, guard, heading=heading)
+        still = guidance_flow(p, goal, centres, guard, heading=heading, velocities=np.zeros((3, 2)), speed=0.21)
+        assert np.array_equal(plain, still)
+
+
+def test_a_burger_meeting_a_mover_from_ahead_passes_behind_it_and_arrives():
+    # Campaign mixed #34 on the Burger with the LiDAR, N = 20: planning around the mover where it is, the robot ran
+    # ahead of it under the fallback, out of the workspace to y = 3.36 m, and timed out.
+    row = run_spec(RunSpec("mixed", 34, "lidar", "mpc_cbf_viability_n20", overrides=("robot_profile=burger",)))
+    assert row.success and row.time_to_goal_s < 40.0

@@ -124,7 +124,8 @@ def test_cold_sqp_converges_to_the_ipopt_solution_with_the_burgers_lag_and_error
     """The same program with the response lag's velocities S and the first rows' margins: the sqp mode took
     neither before (validate_scenario refused them)."""
     overrides = ["robot_profile=burger", "controller.max_obstacles=2", f"controller.barrier={barrier}"]
-    scenario = load_scenario("paper-dynamic", overrides=overrides)
+    # The reference the program tracks stays the one round the mover where it is: the solvers are compared here.
+    scenario = load_scenario("paper-dynamic", overrides=[*overrides, "planner.pass_behind_movers=false"])
     z, velocity = np.array([0.8, 0.8, np.pi / 4]), np.array([0.12, -0.6])  # moving and turning as u_0 arrives
     obstacles = ObstacleList(
         1.0,

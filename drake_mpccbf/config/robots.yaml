@@ -22,3 +22,4 @@ burger:
         bound_error: true  # keep (19) for every pose within the bound of what the model leaves out
     planner:
       turn_in_place: true  # the slower Burger's law curls in for seconds near the goal: turn there instead
+      pass_behind_movers: true  # a mover nearly as fast as the Burger pushes it ahead of itself, out of the way

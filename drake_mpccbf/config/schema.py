@@ -335,6 +335,7 @@ class PlannerConfig:
     guard_growth_s: float = 2.0  # a moving obstacle's guard grows by what it covers in this, 0.3 m at most [s]
     meeting_lead_max_s: float = 3.0  # a moving obstacle is avoided where the robot would meet it, this far ahead [s]
     turn_in_place: bool = False  # within half the goal tolerance, only turn to the goal heading; off: the paper's law
+    pass_behind_movers: bool = False  # the flow passes a moving obstacle relative to it, behind it; off: where it is
 
     def check(self, key: str) -> None:
         """Raise ScenarioError naming ``key``.field for a gain or distance that is not positive, or a negative

@@ -37,6 +37,13 @@ the gap to its guard circle at the robot's top speed plus the obstacle's
 approach speed (capped at ``meeting_lead_max_s``). Without the lead, an
 oncoming obstacle is avoided where it is, too late to pass it.
 
+With ``pass_behind_movers`` a moving circle modulates the flow relative to it
+(the robot's top speed along the flow, less the circle's velocity; its
+velocity added back after), and near head-on it is passed behind, against its
+motion. Modulated where it is, a mover nearly as fast as the robot that comes
+at it from the goal's side has its guard circle's tangent lead the robot
+across its front and ahead of it, for as long as it keeps coming.
+
 The flow heads for the goal only where the way there is free of static guard
 circles; otherwise for the first waypoint of the shortest route around them
 (routing.py), computed once per plan from the point ``_SIDE_LOOKAHEAD_M``
@@ -62,6 +69,7 @@ from drake_mpccbf.robot.limits import RobotLimits
 _STATIC_SPEED = 0.03  # [m/s] obstacles slower than this are routed around (routing.py); above LiDAR velocity noise
 _HEAD_ON = 0.35  # |tangential| / |flow| (about sin 20 deg) below which the side is chosen from ahead
 _SIDE_LOOKAHEAD_M = 0.2  # [m] ahead of the robot along its heading
+_BEHIND = 0.2  # near head-on, a moving circle is passed behind once this much of its velocity crosses the tangent
 _GOAL_CLEARANCE_M = 0.05  # [m] a guard circle ends at least this short of the goal
 _GUARD_GROWTH_MAX_M = 0.3  # [m] cap on the guard's growth: a fast obstacle's huge guard circle only diverts the robot
 TURN_IN_PLACE_FRACTION = 0.5  # of the goal tolerance: within it of the goal position, the law only turns
@@ -111,11 +119,23 @@ def _scale_into_limits(u: np.ndarray, limits: RobotLimits) -> np.ndarray:
 
 
 def guidance_flow(
-    p: np.ndarray, goal_xy: np.ndarray, centres: np.ndarray, guard_radii: np.ndarray, *, heading: float | None = None
+    p: np.ndarray,
+    goal_xy: np.ndarray,
+    centres: np.ndarray,
+    guard_radii: np.ndarray,
+    *,
+    heading: float | None = None,
+    velocities: np.ndarray | None = None,
+    speed: float = 0.0,
 ) -> np.ndarray:
     """Unit direction (2,) from p (2,) toward goal_xy, modulated around circles (M, 2), (M,) [m].
 
     ``heading`` [rad] places the point whose side of a near head-on obstacle is taken (none: the robot's own).
+    ``velocities`` (M, 2) [m/s] of moving circles, with the robot's ``speed`` [m/s]: a moving circle modulates
+    the flow relative to it, speed times the direction less its velocity (direction turned, size kept), and its
+    velocity is added back (Khansari-Zadeh and Billard 2012, moving obstacles). Near head-on it is passed behind
+    once ``_BEHIND`` of its velocity crosses the tangent. Where it is, a circle coming at the robot leads it across
+    its front and ahead of itself; relative to it the robot steps off its path and lets it pass.
     """
     # Scalar math (not numpy) on purpose, as in go_to_pose_command: this runs N times per control step, per
     # obstacle. The sums and square roots are numpy's 2-vector norm and dot product, bit for bit.
@@ -126,29 +146,51 @@ def guidance_flow(
         return np.zeros(2)
     fx, fy = fx / norm, fy / norm
     centres = np.asarray(centres, dtype=float)
-    circles = list(zip(range(len(centres)), centres.tolist(), np.asarray(guard_radii).tolist(), strict=True))
+    moving = np.zeros((len(centres), 2)) if velocities is None else np.asarray(velocities, dtype=float)
+    circles = list(
+        zip(range(len(centres)), centres.tolist(), np.asarray(guard_radii).tolist(), moving.tolist(), strict=True)
+    )
     # Nearest guard circle last: each modulation bends the flow of the ones before it, so the one the robot is
     # on must have the last word (tangent there). In index order a farther circle ahead could bend the flow back
     # into a nearer one, and the robot would stand on that circle for good (crowded, tests/test_reference_planner.py).
     circles.sort(key=lambda c: math.hypot(px - c[1][0], py - c[1][1]) - c[2], reverse=True)
-    for j, (cx, cy), radius in circles:
+    for j, (cx, cy), radius, (vx, vy) in circles:
         ox, oy = px - cx, py - cy
         distance = max(math.sqrt(ox * ox + oy * oy), 1e-9)
         nx, ny = ox / distance, oy / distance  # the normal; the tangent is (-ny, nx)
+        relative = (vx != 0.0 or vy != 0.0) and speed > 0.0
+        if relative:  # the velocity relative to the circle: its direction is modulated, its size kept
+            rx, ry = speed * fx - vx, speed * fy - vy
+            relative_speed = math.sqrt(rx * rx + ry * ry)
+            if relative_speed < 1e-9:
+                continue  # keeping pace with it
+            fx, fy = rx / relative_speed, ry / relative_speed
         along_normal, along_tangent = fx * nx + fy * ny, fx * -ny + fy * nx
-        if along_normal >= 0.0:
-            continue  # moving away: no modulation (no "tail" behind the obstacle)
+        if along_normal >= 0.0:  # moving away: no modulation (no "tail" behind the obstacle)
+            if relative:
+                fx, fy = _unit_flow(relative_speed * fx + vx, relative_speed * fy + vy)
+            continue
         inverse_ratio = min(radius / distance, 1.0)  # 1/G, saturated on and inside the guard circle
         if abs(along_tangent) < _HEAD_ON:
             side = float(np.sign(along_tangent))
             if heading is not None:
                 side = _side_of(_point_ahead(p, heading), goal_xy, centres[j])
+            crossing = -ny * vx + nx * vy  # the circle's velocity along the tangent
+            if relative and abs(crossing) > _BEHIND * math.hypot(vx, vy):
+                side = -math.copysign(1.0, crossing)  # behind it, not across its front
             along_tangent = (side if side != 0.0 else 1.0) * max(abs(along_tangent), 0.05)  # exact head-on: CCW
         normal_part, tangent_part = (1.0 - inverse_ratio) * along_normal, (1.0 + inverse_ratio) * along_tangent
         fx, fy = normal_part * nx + tangent_part * -ny, normal_part * ny + tangent_part * nx
-        norm = max(math.sqrt(fx * fx + fy * fy), 1e-12)
-        fx, fy = fx / norm, fy / norm
+        fx, fy = _unit_flow(fx, fy)
+        if relative:
+            fx, fy = _unit_flow(relative_speed * fx + vx, relative_speed * fy + vy)
     return np.array([fx, fy])
+
+
+def _unit_flow(fx: float, fy: float) -> tuple[float, float]:
+    """(fx, fy) scaled to unit length (a zero flow stays put)."""
+    norm = max(math.sqrt(fx * fx + fy * fy), 1e-12)
+    return fx / norm, fy / norm
 
 
 def _point_ahead(p: np.ndarray, heading: float) -> np.ndarray:
@@ -188,6 +230,7 @@ def reference_command(
     limits: RobotLimits,
     waypoint: Callable[[], np.ndarray] | None = None,
     turn_within: float = 0.0,
+    velocities: np.ndarray | None = None,
 ) -> np.ndarray:
     """The planner's command at pose ``z``: the go-to-pose law, blended near obstacles with the guidance flow.
 
@@ -201,6 +244,8 @@ def reference_command(
       waypoint: near obstacles the flow heads for ``waypoint()`` (2,) [m] (routing.py), called only there;
         default: the goal.
       turn_within: the law only turns within this distance of the goal [m] (``turn_in_place_radius``).
+      velocities: the obstacles' velocities (M, 2) [m/s]: the flow passes a moving one relative to it
+        (``guidance_flow``); None: all static.
 
     Returns:
       The command [v, omega] (2,) [m/s, rad/s].
@@ -210,7 +255,9 @@ def reference_command(
     if weight == 0.0:
         return u_goal
     target = goal[:2] if waypoint is None else waypoint()
-    flow = guidance_flow(z[:2], target, centres, guard_radii, heading=z[2])
+    flow = guidance_flow(
+        z[:2], target, centres, guard_radii, heading=z[2], velocities=velocities, speed=limits.speed_max()
+    )
     heading_error = wrap_angle(np.arctan2(flow[1], flow[0]) - z[2])
     u_flow = _scale_into_limits(
         np.array([limits.v_max * max(np.cos(heading_error), 0.0), gains.k_alpha * heading_error]), limits
@@ -276,7 +323,8 @@ def plan_reference(
     """Roll the planner out for ``horizon`` steps of ``dt`` from pose ``z0`` at time ``t0``.
 
     The guard circles are the keep-out circles grown by ``gains.guard_margin`` and, for a moving obstacle, by the
-    distance it covers in ``gains.guard_growth_s``.
+    distance it covers in ``gains.guard_growth_s``. With ``gains.pass_behind_movers`` the flow passes a moving one
+    relative to it, behind it (``guidance_flow``).
 
     Args:
       z0: the pose [x, y, theta] (3,) [m, m, rad] at ``t0``.
@@ -346,6 +394,7 @@ def plan_reference(
             limits=limits,
             waypoint=waypoint,
             turn_within=turn_within,
+            velocities=velocities if moving and gains.pass_behind_movers else None,
         )
         states[k + 1] = unicycle_step(states[k], inputs[k], dt)
     return ReferenceTrajectory(times=times, states=states, inputs=inputs)
