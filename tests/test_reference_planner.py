@@ -158,7 +158,7 @@ def test_a_mover_coming_at_the_robot_is_passed_behind_not_fled_ahead_of(p, headi
     goal = np.array([1.5 if p[0] < 0 else -1.5, -2.5])
     where_it_is = guidance_flow(p, goal, MOVER_CENTRE, MOVER_GUARD, heading=heading)
     relative = guidance_flow(
-        p, goal, MOVER_CENTRE, MOVER_GUARD, heading=heading, velocities=MOVER_UP, speed=limits_speed()
+        p, goal, MOVER_CENTRE, MOVER_GUARD, heading=heading, velocities=MOVER_UP, speed=_burger_top_speed()
     )
     assert relative @ MOVER_UP[0] < 0.0  # not along its path
     assert where_it_is @ MOVER_UP[0] > 0.0 or where_it_is[0] * p[0] < 0.0  # ahead of it, or across its front
@@ -166,7 +166,8 @@ def test_a_mover_coming_at_the_robot_is_passed_behind_not_fled_ahead_of(p, headi
     assert np.linalg.norm(relative) == pytest.approx(1.0)
 
 
-def limits_speed() -> float:
+def _burger_top_speed() -> float:
+    """The Burger's top speed in its wheel-limit polygon [m/s]."""
     from drake_mpccbf.config import RobotLimits
 
     return RobotLimits(wheel_speed_max=0.2097).speed_max()
