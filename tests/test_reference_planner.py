@@ -145,6 +145,25 @@ def test_a_burger_near_the_goal_with_its_heading_off_turns_in_place_and_arrives_
     assert row.success and row.time_to_goal_s < 40.0
 
 
+@pytest.mark.parametrize("off", [np.pi - 0.3, np.pi - 0.05, -np.pi + 0.05, -np.pi + 0.3])
+def test_a_heading_about_pi_off_is_turned_one_way_on_both_sides_of_pi(off):
+    # Campaign head_on #10 and #39 on the Burger, oracle: at the goal position facing away, the wrapped heading
+    # error flipped sign across pi, the lagging robot overshot it each step and was sent back: a 2-cycle that
+    # deadlocked 2 cm from the goal.
+    from drake_mpccbf.config import PlannerConfig, RobotLimits
+    from drake_mpccbf.planning.reference import go_to_pose_command
+
+    goal = np.array([2.5, 0.0, 0.4])
+    z = np.array([2.5, 0.0, 0.4 + off])
+    u = go_to_pose_command(z, goal, PlannerConfig(), RobotLimits(wheel_speed_max=0.2097), turn_within=0.075)
+    assert u[0] == 0.0 and u[1] > 1.0  # counter-clockwise, at speed
+
+
+def test_a_burger_facing_away_at_the_goal_turns_round_and_arrives():
+    row = run_spec(RunSpec("head_on", 10, "oracle", "mpc_cbf_viability", overrides=("robot_profile=burger",)))
+    assert row.success and row.time_to_goal_s < 40.0
+
+
 MOVER_CENTRE, MOVER_GUARD, MOVER_UP = np.array([[0.0, 0.0]]), np.array([0.6]), np.array([[0.0, 0.18]])
 
 

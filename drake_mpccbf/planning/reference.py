@@ -72,6 +72,10 @@ _SIDE_LOOKAHEAD_M = 0.2  # [m] ahead of the robot along its heading
 _BEHIND = 0.2  # near head-on, a moving circle is passed behind once this much of its velocity crosses the tangent
 _GOAL_CLEARANCE_M = 0.05  # [m] a guard circle ends at least this short of the goal
 _GUARD_GROWTH_MAX_M = 0.3  # [m] cap on the guard's growth: a fast obstacle's huge guard circle only diverts the robot
+# [rad] A heading about pi off is turned counter-clockwise within this band of pi: the wrapped error flips sign
+# across pi, and a robot with a lagging response (the Burger's 0.155 s) that overshoots it is sent back each step,
+# a 2-cycle that never turns (campaign head_on #10 and #39 on the Burger, oracle: deadlocked at the goal position).
+_TURN_SIDE_BAND = 0.5
 TURN_IN_PLACE_FRACTION = 0.5  # of the goal tolerance: within it of the goal position, the law only turns
 
 
@@ -99,7 +103,10 @@ def go_to_pose_command(
     # of the goal, heading off (campaign head_on #6 on the turtlebot3 plant: 2 cm from the goal, 1.7 rad off,
     # commanded (0.0095, -0.0009) for good).
     def heading_only() -> np.ndarray:
-        return _scale_into_limits(np.array([0.0, -gains.k_alpha * wrap_angle(z[2] - goal[2])]), limits)
+        error = float(wrap_angle(z[2] - goal[2]))
+        if error > math.pi - _TURN_SIDE_BAND:  # near +-pi, always turn counter-clockwise
+            error -= 2.0 * math.pi
+        return _scale_into_limits(np.array([0.0, -gains.k_alpha * error]), limits)
 
     if gains.k_rho * distance < COMMAND_RESOLUTION or distance < turn_within:
         return heading_only()
