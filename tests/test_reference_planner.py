@@ -192,6 +192,42 @@ def _burger_top_speed() -> float:
     return RobotLimits(wheel_speed_max=0.2097).speed_max()
 
 
+def test_a_fast_mover_far_off_does_not_turn_the_flow_round():
+    # Campaign mixed #42 on the Burger, LiDAR, N = 20, at 5.5 s: a mover at 0.28 m/s (faster than the Burger) on a
+    # path 2 m to the robot's side, 1.2 m outside its guard circle. Its velocity counted in full, the flow pointed
+    # back (-2.78 rad against 1.29 without velocities) and the robot spun in place for 5 s.
+    p, waypoint = np.array([0.09, 0.39]), np.array([0.93, 0.72])
+    centres = np.array([[0.71, -0.25], [1.28, 0.12], [0.24, -0.42], [2.2, -0.01], [1.74, -0.04]])
+    guard = np.array([0.65, 0.68, 0.61, 0.94, 0.94])
+    velocities = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [-0.001, 0.282], [0.0, 0.036]])
+    plain = guidance_flow(p, waypoint, centres, guard, heading=1.82)
+    kwargs = {"heading": 1.82, "velocities": velocities, "speed": _burger_top_speed()}
+    reached = guidance_flow(p, waypoint, centres, guard, **kwargs, velocity_reach=0.6)
+    everywhere = guidance_flow(p, waypoint, centres, guard, **kwargs)
+    assert abs(np.arctan2(reached[1], reached[0]) - np.arctan2(plain[1], plain[0])) < 0.1
+    assert everywhere @ plain < 0.0  # the velocity at any distance turns it round
+    near = guidance_flow(
+        np.array([1.5, -0.01]),
+        waypoint,
+        centres[3:4],
+        guard[3:4],
+        velocities=velocities[3:4],
+        speed=_burger_top_speed(),
+        velocity_reach=0.6,
+    )
+    assert np.array_equal(
+        near,
+        guidance_flow(
+            np.array([1.5, -0.01]),
+            waypoint,
+            centres[3:4],
+            guard[3:4],
+            velocities=velocities[3:4],
+            speed=_burger_top_speed(),
+        ),
+    )  # on its guard
+
+
 def test_a_static_circle_given_zero_velocity_bends_the_flow_as_without_velocities():
     rng = np.random.default_rng(3)
     for _ in range(200):

@@ -134,6 +134,7 @@ def guidance_flow(
     heading: float | None = None,
     velocities: np.ndarray | None = None,
     speed: float = 0.0,
+    velocity_reach: float = math.inf,
 ) -> np.ndarray:
     """Unit direction (2,) from p (2,) toward goal_xy, modulated around circles (M, 2), (M,) [m].
 
@@ -142,7 +143,10 @@ def guidance_flow(
     the flow relative to it, speed times the direction less its velocity (direction turned, size kept), and its
     velocity is added back (Khansari-Zadeh and Billard 2012, moving obstacles). Near head-on it is passed behind
     once ``_BEHIND`` of its velocity crosses the tangent. Where it is, a circle coming at the robot leads it across
-    its front and ahead of itself; relative to it the robot steps off its path and lets it pass.
+    its front and ahead of itself; relative to it the robot steps off its path and lets it pass. Its velocity counts
+    in full on its guard circle and fades linearly to nothing ``velocity_reach`` [m] outside it: far off, a mover
+    faster than the robot would otherwise turn the flow round (campaign mixed #42 on the Burger: a mover 1.2 m
+    outside its guard circle, on a path 2 m to the side, made the robot spin in place for 5 s).
     """
     # Scalar math (not numpy) on purpose, as in go_to_pose_command: this runs N times per control step, per
     # obstacle. The sums and square roots are numpy's 2-vector norm and dot product, bit for bit.
@@ -165,6 +169,8 @@ def guidance_flow(
         ox, oy = px - cx, py - cy
         distance = max(math.sqrt(ox * ox + oy * oy), 1e-9)
         nx, ny = ox / distance, oy / distance  # the normal; the tangent is (-ny, nx)
+        reach = min(max(1.0 - (distance - radius) / velocity_reach, 0.0), 1.0)
+        vx, vy = reach * vx, reach * vy
         relative = (vx != 0.0 or vy != 0.0) and speed > 0.0
         if relative:  # the velocity relative to the circle: its direction is modulated, its size kept
             rx, ry = speed * fx - vx, speed * fy - vy
@@ -263,7 +269,14 @@ def reference_command(
         return u_goal
     target = goal[:2] if waypoint is None else waypoint()
     flow = guidance_flow(
-        z[:2], target, centres, guard_radii, heading=z[2], velocities=velocities, speed=limits.speed_max()
+        z[:2],
+        target,
+        centres,
+        guard_radii,
+        heading=z[2],
+        velocities=velocities,
+        speed=limits.speed_max(),
+        velocity_reach=gains.guard_distance,
     )
     heading_error = wrap_angle(np.arctan2(flow[1], flow[0]) - z[2])
     u_flow = _scale_into_limits(
