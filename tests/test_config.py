@@ -131,6 +131,7 @@ BASE = scenario_text("paper-static")
         (["start.x=1.4", "start.y=1.4"], "'start' lies inside the keep-out circle of obstacles.0"),
         (["start.x=9"], "'start' (9.0, 0.0) lies outside the workspace"),
         (["goal_tolerance=0"], "'goal_tolerance' must be > 0"),
+        (["planner.approach_speed_min=-0.05"], "'planner.approach_speed_min' must be >= 0"),
         (["robot=5"], "'robot' must be a mapping of RobotLimits keys"),
     ],
 )

@@ -145,6 +145,24 @@ def test_a_burger_near_the_goal_with_its_heading_off_turns_in_place_and_arrives_
     assert row.success and row.time_to_goal_s < 40.0
 
 
+def test_the_approach_speed_floor_keeps_the_laws_path_and_drives_it_sooner():
+    from drake_mpccbf.config import PlannerConfig, RobotLimits
+    from drake_mpccbf.planning.reference import go_to_pose_command
+
+    limits, goal = RobotLimits(wheel_speed_max=0.2097), np.array([2.5, 0.0, 0.0])
+    near, far = np.array([2.44, -0.03, 0.5]), np.array([1.5, -0.4, 0.5])  # 6.7 cm and 1.08 m from the goal
+    floored = PlannerConfig(approach_speed_min=0.05)
+    law, sooner = (
+        go_to_pose_command(near, goal, PlannerConfig(), limits),
+        go_to_pose_command(near, goal, floored, limits),
+    )
+    assert law[0] < 0.05 and sooner[0] == pytest.approx(0.05 * np.cos(np.arctan2(0.03, 0.06) - 0.5))
+    assert sooner[1] / sooner[0] == pytest.approx(law[1] / law[0])  # the same curvature: the same path
+    assert np.array_equal(
+        go_to_pose_command(far, goal, floored, limits), go_to_pose_command(far, goal, PlannerConfig(), limits)
+    )
+
+
 @pytest.mark.parametrize("off", [np.pi - 0.3, np.pi - 0.05, -np.pi + 0.05, -np.pi + 0.3])
 def test_a_heading_about_pi_off_is_turned_one_way_on_both_sides_of_pi(off):
     # Campaign head_on #10 and #39 on the Burger, oracle: at the goal position facing away, the wrapped heading

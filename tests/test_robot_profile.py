@@ -26,6 +26,7 @@ def test_the_burger_profile_sets_every_part_of_the_robot():
     assert burger.controller.response == matched_response(burger.plant)  # robots.yaml agrees with the model
     assert burger.planner.turn_in_place and not ideal.planner.turn_in_place  # the ideal robot keeps the paper's law
     assert burger.planner.pass_behind_movers and not ideal.planner.pass_behind_movers
+    assert burger.planner.approach_speed_min == 0.05 and ideal.planner.approach_speed_min == 0.0
     # Everything else is the scenario's.
     assert burger.obstacles == ideal.obstacles and burger.goal == ideal.goal and burger.controller.horizon == 8
 

@@ -23,3 +23,4 @@ burger:
     planner:
       turn_in_place: true  # the slower Burger's law curls in for seconds near the goal: turn there instead
       pass_behind_movers: true  # a mover nearly as fast as the Burger pushes it ahead of itself, out of the way
+      approach_speed_min: 0.05  # the law's last 10 cm take 3.5 s at k_rho e; at 0.05 m/s the lag overshoots 8 mm

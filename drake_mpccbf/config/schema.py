@@ -336,13 +336,14 @@ class PlannerConfig:
     meeting_lead_max_s: float = 3.0  # a moving obstacle is avoided where the robot would meet it, this far ahead [s]
     turn_in_place: bool = False  # within half the goal tolerance, only turn to the goal heading; off: the paper's law
     pass_behind_movers: bool = False  # the flow passes a moving obstacle relative to it, behind it; off: where it is
+    approach_speed_min: float = 0.0  # the law's speed k_rho e is kept at least this near the goal, same path [m/s]
 
     def check(self, key: str) -> None:
         """Raise ScenarioError naming ``key``.field for a gain or distance that is not positive, or a negative
         margin or time."""
         for name in ("k_rho", "k_alpha", "k_beta", "guard_distance"):
             require(getattr(self, name) > 0, f"{key}.{name}", f"must be > 0, got {getattr(self, name)}")
-        for name in ("guard_margin", "guard_growth_s", "meeting_lead_max_s"):
+        for name in ("guard_margin", "guard_growth_s", "meeting_lead_max_s", "approach_speed_min"):
             require(getattr(self, name) >= 0, f"{key}.{name}", f"must be >= 0, got {getattr(self, name)}")
 
 

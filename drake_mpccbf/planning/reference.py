@@ -116,6 +116,10 @@ def go_to_pose_command(
     sinc = math.sin(alpha) / alpha if alpha != 0.0 else 1.0  # sin(alpha) / alpha
     v = gains.k_rho * distance * math.cos(alpha)
     omega = gains.k_alpha * alpha + gains.k_rho * math.cos(alpha) * sinc * (alpha + gains.k_beta * beta)
+    # Both inputs scaled by one factor only rescale time: the law's path, which converges, is kept.
+    speedup = gains.approach_speed_min / (gains.k_rho * distance)
+    if speedup > 1.0:
+        v, omega = speedup * v, speedup * omega
     if abs(v) < COMMAND_RESOLUTION and abs(omega) < COMMAND_RESOLUTION:
         return heading_only()
     return _scale_into_limits(np.array([v, omega]), limits)
