@@ -224,26 +224,17 @@ def test_a_fast_mover_far_off_does_not_turn_the_flow_round():
     everywhere = guidance_flow(p, waypoint, centres, guard, **kwargs)
     assert abs(np.arctan2(reached[1], reached[0]) - np.arctan2(plain[1], plain[0])) < 0.1
     assert everywhere @ plain < 0.0  # the velocity at any distance turns it round
-    near = guidance_flow(
-        np.array([1.5, -0.01]),
-        waypoint,
-        centres[3:4],
-        guard[3:4],
-        velocities=velocities[3:4],
-        speed=_burger_top_speed(),
-        velocity_reach=0.6,
-    )
-    assert np.array_equal(
-        near,
-        guidance_flow(
-            np.array([1.5, -0.01]),
-            waypoint,
-            centres[3:4],
-            guard[3:4],
-            velocities=velocities[3:4],
-            speed=_burger_top_speed(),
-        ),
-    )  # on its guard
+    speed = _burger_top_speed()
+
+    def alone(j, q, **reach):
+        return guidance_flow(
+            q, waypoint, centres[j : j + 1], guard[j : j + 1], velocities=velocities[j : j + 1], speed=speed, **reach
+        )
+
+    near = np.array([1.5, -0.01])  # inside the fast mover's guard circle: its velocity in full
+    assert np.array_equal(alone(3, near, velocity_reach=0.6), alone(3, near))
+    assert np.array_equal(alone(4, p, velocity_reach=0.6), alone(4, p))  # a mover slower than the robot: in full
+    assert not np.array_equal(alone(3, p, velocity_reach=0.6), alone(3, p))
 
 
 def test_a_static_circle_given_zero_velocity_bends_the_flow_as_without_velocities():

@@ -147,10 +147,12 @@ def guidance_flow(
     the flow relative to it, speed times the direction less its velocity (direction turned, size kept), and its
     velocity is added back (Khansari-Zadeh and Billard 2012, moving obstacles). Near head-on it is passed behind
     once ``_BEHIND`` of its velocity crosses the tangent. Where it is, a circle coming at the robot leads it across
-    its front and ahead of itself; relative to it the robot steps off its path and lets it pass. Its velocity counts
-    in full on its guard circle and fades linearly to nothing ``velocity_reach`` [m] outside it: far off, a mover
-    faster than the robot would otherwise turn the flow round (campaign mixed #42 on the Burger: a mover 1.2 m
-    outside its guard circle, on a path 2 m to the side, made the robot spin in place for 5 s).
+    its front and ahead of itself; relative to it the robot steps off its path and lets it pass.
+
+    The velocity of a circle faster than the robot counts in full on its guard circle and fades linearly to nothing
+    ``velocity_reach`` [m] outside it: the relative flow is then mostly its velocity reversed, and from far off it
+    turned the flow round (campaign mixed #42 on the Burger: a mover 1.2 m outside its guard circle, on a path 2 m
+    to the side, made the robot spin in place for 5 s). A slower circle's velocity counts at any distance.
     """
     # Scalar math (not numpy) on purpose, as in go_to_pose_command: this runs N times per control step, per
     # obstacle. The sums and square roots are numpy's 2-vector norm and dot product, bit for bit.
@@ -173,8 +175,9 @@ def guidance_flow(
         ox, oy = px - cx, py - cy
         distance = max(math.sqrt(ox * ox + oy * oy), 1e-9)
         nx, ny = ox / distance, oy / distance  # the normal; the tangent is (-ny, nx)
-        reach = min(max(1.0 - (distance - radius) / velocity_reach, 0.0), 1.0)
-        vx, vy = reach * vx, reach * vy
+        if math.hypot(vx, vy) > speed:
+            reach = min(max(1.0 - (distance - radius) / velocity_reach, 0.0), 1.0)
+            vx, vy = reach * vx, reach * vy
         relative = (vx != 0.0 or vy != 0.0) and speed > 0.0
         if relative:  # the velocity relative to the circle: its direction is modulated, its size kept
             rx, ry = speed * fx - vx, speed * fy - vy
