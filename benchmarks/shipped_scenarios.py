@@ -59,7 +59,8 @@ def main() -> None:
         "# The Burger profile on the shipped scenarios\n\n"
         + results_header()
         + "\nTime to goal by ground truth at goal tolerances 0.05 and 0.15 (the shipped one). The Burger profile turns"
-        " in place within half the tolerance of the goal (`planner.turn_in_place`) and passes movers behind"
+        " in place within half the tolerance of the goal (`planner.turn_in_place`), keeps its approach speed at"
+        " 0.05 m/s or more near the goal (`planner.approach_speed_min`) and passes movers behind"
         " (`planner.pass_behind_movers`); the ideal robot keeps the paper's law and the flow around obstacles where"
         " they are.\n\n"
         + f"| scenario | perception | {head} | Burger at 0.05: keep-out entries, commands outside the wheel limits, "
