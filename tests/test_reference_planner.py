@@ -218,13 +218,13 @@ def test_a_fast_mover_far_off_does_not_turn_the_flow_round():
     centres = np.array([[0.71, -0.25], [1.28, 0.12], [0.24, -0.42], [2.2, -0.01], [1.74, -0.04]])
     guard = np.array([0.65, 0.68, 0.61, 0.94, 0.94])
     velocities = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [-0.001, 0.282], [0.0, 0.036]])
+    speed = _burger_top_speed()
     plain = guidance_flow(p, waypoint, centres, guard, heading=1.82)
-    kwargs = {"heading": 1.82, "velocities": velocities, "speed": _burger_top_speed()}
+    kwargs = {"heading": 1.82, "velocities": velocities, "speed": speed}
     reached = guidance_flow(p, waypoint, centres, guard, **kwargs, velocity_reach=0.6)
     everywhere = guidance_flow(p, waypoint, centres, guard, **kwargs)
     assert abs(np.arctan2(reached[1], reached[0]) - np.arctan2(plain[1], plain[0])) < 0.1
     assert everywhere @ plain < 0.0  # the velocity at any distance turns it round
-    speed = _burger_top_speed()
 
     def alone(j, q, **reach):
         return guidance_flow(
