@@ -25,8 +25,11 @@ from drake_mpccbf.config import load_scenario
 from drake_mpccbf.viability import kernel
 tables = kernel.load_tables(kernel.spec_for(load_scenario("paper-static").robot, 0.1))
 kernel.pair_values(tables, np.zeros((1, 3)), np.ones((1, 2)), np.zeros((1, 2)), np.full(1, 0.3))
+kernel.proven_values(tables, np.zeros((1, 3)), np.ones((1, 2)), np.zeros((1, 2)), np.full(1, 0.3))
 tables.w_and_gradient(np.ones((1, 2)), np.zeros(1), np.zeros(1, dtype=int))
-functions = (kernel._trilinear, kernel._pair_value, kernel._w_and_gradient, kernel._pair_loop)
+inner = (kernel._trilinear, kernel._pair_value, kernel._table_of, kernel._obstacle_frame, kernel._proven_pair,
+    kernel._proven_w, kernel._cell_w, kernel._segment_distance)
+functions = inner + (kernel._w_and_gradient, kernel._pair_loop, kernel._proven_loop)
 print(json.dumps([[f.stats.cache_path, sum(f.stats.cache_hits.values())] for f in functions]))
 """
 
@@ -68,9 +71,9 @@ def test_compiled_code_is_cached_in_the_cache_folder_never_in_the_package(tmp_pa
         stats = json.loads(result.stdout.splitlines()[-1])
         for path, _ in stats:
             assert path is not None and Path(path).is_relative_to(tmp_path / "cache" / "numba"), path
-    assert all(hits > 0 for _, hits in stats[2:])  # the two called from Python (the others are compiled into them)
-    assert len(list((tmp_path / "cache" / "numba").rglob("*.nbi"))) == 4
-    assert len(list((tmp_path / "cache" / "numba").rglob("*.nbc"))) >= 4
+    assert all(hits > 0 for _, hits in stats[-3:])  # those called from Python (the others are compiled into them)
+    assert len(list((tmp_path / "cache" / "numba").rglob("*.nbi"))) == len(stats)
+    assert len(list((tmp_path / "cache" / "numba").rglob("*.nbc"))) >= len(stats)
     assert _compiled_files_in_package() == before  # nothing written beside the module
 
 

@@ -222,7 +222,7 @@ def test_artefact_lists_name_what_the_commands_write():
     )
     assert {"trajectory.png", "errors.png", "inputs.png", "barrier.png", "estimator.png"} <= set(RUN_ARTEFACTS)
     assert set(HIL_ARTEFACTS) == {"run.mcap", "summary.json", "signals.npz", "scenario.yaml"}
-    assert set(VERIFY_ARTEFACTS) == {"invariance.json", "counterexamples.json"}
+    assert set(VERIFY_ARTEFACTS) == {"invariance.json", "counterexamples.json", "certificate.json"}
 
 
 # ------------------------------------------------------------------ strict JSON

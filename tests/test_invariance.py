@@ -95,9 +95,8 @@ REPORT_KEYS = [  # an entry of invariance.json
     "kernel",
 ]
 KERNEL_KEYS = [
-    "interpolation_error_m",
-    "discrete_margin_m",
-    "inside_margin_m",
+    "tables_key",
+    "certificate",
     "samples",
     "undecided_fraction",
     "one_step_infeasible_samples",

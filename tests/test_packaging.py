@@ -72,7 +72,6 @@ def test_every_runtime_dependency_is_imported_by_the_package():
         (["fit-plant", "run.mcap"], "hardware"),
         (["simulate", "--scenario", "paper-static", "--out", "{out}", "--bag"], "hardware"),
         (["compare", "--out", "{out}", "--scheduler", "tcp://127.0.0.1:8786"], "cluster"),
-        (["kernels", "--scenario", "paper-static", "--out", "{out}"], "kernels"),
     ],
 )
 def test_a_command_without_its_extra_names_the_extra_before_any_work(argv, extra, tmp_path, monkeypatch, capsys):

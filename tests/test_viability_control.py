@@ -145,7 +145,10 @@ def test_verify_tells_unavoidable_violations_from_the_controllers():
     )
     kernel = report.kernel
     assert kernel.samples.inside + kernel.samples.outside + kernel.samples.undecided == 300
-    assert kernel.violations_inside_kernel == 0 and kernel.unexplained_violations == 0
+    assert kernel.unexplained_violations == 0 and kernel.violations.feasible.inside == 0
+    # (19) on h is not implied by the kernel: where it is infeasible inside, the robot still stays out
+    assert kernel.violations_inside_kernel == kernel.violations.infeasible.inside
+    assert all(r.h_next >= 0.0 for r in report.worst if r.kernel == "inside")
     assert kernel.inside_then_outside == 0  # the command sent never takes a state inside the kernel out of it
     assert kernel.inside_then_not_inside <= kernel.samples.inside
     by_cause = kernel.violations
@@ -262,14 +265,11 @@ def test_with_the_viability_barrier_a_kept_obstacle_whose_distance_rows_cannot_b
     np.testing.assert_allclose(kept.inputs, full.inputs, atol=2e-3 if solver == "ipopt" else 1e-4)
 
 
-def test_viability_one_step_feasibility_is_decided_on_a_dense_command_grid():
-    """A pose 6 mm inside the kernel's edge where no command keeps (19) on V (verify found it in paper-dynamic),
-    and one well clear of the obstacle where every command does."""
-    from drake_mpccbf.verification.invariance import viability_step_feasible
-
+def _paper_dynamic_truth(*, also_distance: bool = False) -> SafetyContext:
+    """The true step at t = 0 of paper-dynamic, judged on the viability kernel."""
     scenario = load_scenario("paper-dynamic")
     obstacles = true_obstacles(scenario.obstacles, 0.0)
-    truth = SafetyContext(
+    return SafetyContext(
         obstacles=obstacles,
         radii=keep_out_radii(obstacles, scenario.controller, obstacles.stamp),
         t=0.0,
@@ -277,24 +277,38 @@ def test_viability_one_step_feasibility_is_decided_on_a_dense_command_grid():
         gamma=scenario.controller.gamma,
         limits=scenario.robot,
         kernel=load_tables(spec_for(scenario.robot, 0.1)),
+        also_distance=also_distance,
     )
+
+
+def test_viability_one_step_feasibility_is_decided_on_a_dense_command_grid():
+    """A pose inside the kernel where no command keeps (19) on V and h together (verify found it in
+    paper-dynamic: h's condition cannot be kept there), and one well clear of the obstacle where every command
+    does."""
+    from drake_mpccbf.verification.invariance import viability_step_feasible
+
+    truth = _paper_dynamic_truth()
 
     def feasible(z):
         return viability_step_feasible(truth, np.array(z))
 
-    assert not feasible([2.559691204749917, 3.1150383055558906, 1.4778656481845829])
+    assert not feasible([2.6246118382085646, 2.706943507024842, -0.9571946764186721])
     assert feasible([0.3, 0.3, 0.0])
 
 
 def test_with_the_viability_barrier_the_mpc_cbf_keeps_the_distance_condition_too():
-    """The check holds the MPC-CBF's commands to (19) on h as well as on V: at this paper-dynamic pose a command
-    meeting V's condition but not h's exists, and so does one meeting both, which the fallback sends."""
-    from drake_mpccbf.verification.invariance import check_one_step
+    """The check holds the MPC-CBF's commands to (19) on h as well as on V (``also_distance``): at this
+    paper-dynamic pose some commands meet V's condition but not h's, and the fallback sends one meeting both."""
+    from drake_mpccbf.control.safety_check import input_grid
 
-    scenario = load_scenario("paper-dynamic", overrides=["controller.barrier=viability"])
-    (result,) = check_one_step(scenario, np.array([[2.789820586331358, 2.560089561390481, -0.33538302021526345]]))
-    assert not result.infeasible and result.mode == "fallback"
-    assert not result.violation and not result.v_violation
+    truth = _paper_dynamic_truth(also_distance=True)
+    scenario = load_scenario("paper-dynamic")
+    z = np.array([2.789820586331358, 2.560089561390481, -0.33538302021526345])
+    check = truth.check(z, input_grid(scenario.robot))
+    assert np.any(check.passes_barrier & ~check.passes)  # V's condition alone would let these through
+    assert np.any(check.passes)
+    choice = truth.fallback(z, shifted_plan=None, reference_input=np.zeros(2))
+    assert truth.check(z, choice.command[None]).passes[0]
 
 
 def test_the_nlp_relinearises_about_standing_still_where_the_plans_rows_exclude_every_plan():

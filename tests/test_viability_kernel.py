@@ -1,4 +1,4 @@
-"""The viability kernel: the build against cases solvable by hand, the numpy query, and its use."""
+"""The viability kernel: the build against cases solvable by hand and the continuous kernel, the queries, the files."""
 
 import dataclasses as dc
 import hashlib
@@ -16,9 +16,10 @@ from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import CommandResponse
+from drake_mpccbf.verification.certificate import certify
 from drake_mpccbf.verification.invariance import kernel_class, one_step_feasible
 from drake_mpccbf.verification.invariance_report import INSIDE, OUTSIDE
-from drake_mpccbf.viability.build import discrete_margin
+from drake_mpccbf.viability.build import build_tables, fallback_rollouts
 from drake_mpccbf.viability.kernel import (
     BEYOND_PENALTY_S,
     SHIPPED,
@@ -30,6 +31,8 @@ from drake_mpccbf.viability.kernel import (
     input_grid,
     load_tables,
     pair_values,
+    proven_pair_values,
+    proven_values,
     spec_for,
     viability_values,
 )
@@ -42,17 +45,16 @@ def _box_spec(v_max: float, omega_max: float) -> KernelSpec:
     return spec_for(RobotLimits(v_max=v_max, omega_max=omega_max), 0.1)
 
 
-BUILD_COARSE = """
+CONTINUOUS = """
 import dataclasses as dc
 import sys
 import numpy as np
-from drake_mpccbf.viability.build import avoid_value
+from drake_mpccbf.viability.build import continuous_avoid_value
 from drake_mpccbf.robot.limits import RobotLimits
-from drake_mpccbf.viability.kernel import KernelSpec, KernelTables, spec_for
-spec = dc.replace(spec_for(RobotLimits(), 0.1), speeds=(0.0, 0.4), box=2.0, shape=(33, 33, 24))
-built = [avoid_value(spec, s) for s in spec.speeds]
-W, residual, horizon = (np.array([b[i] for b in built]) for i in (1, 2, 3))
-KernelTables(spec, *built[0][0], W, residual, horizon, 0.0, 0.0).save(__import__("pathlib").Path(sys.argv[1]))
+from drake_mpccbf.viability.kernel import spec_for
+spec = dc.replace(spec_for(RobotLimits(), 0.1), box=2.0, shape=(41, 41, 36))
+axes, W, residual, _ = continuous_avoid_value(spec, 0.4)
+np.savez(sys.argv[1], x=axes[0], y=axes[1], theta=axes[2], W=W, residual=residual)
 """
 
 
@@ -63,14 +65,16 @@ def _in_a_subprocess(code: str, *args: str, env: dict | None = None) -> subproce
     return result
 
 
+COARSE = dc.replace(spec_for(LIMITS, 0.1), speeds=(0.0, 0.4), box=2.0, shape=(41, 41, 36))
+
+
 @pytest.fixture(scope="module")
 def coarse(tmp_path_factory):
-    """Tables built with JAX on a coarse grid: a static obstacle and one faster than the robot."""
-    path = tmp_path_factory.mktemp("coarse") / "tables.npz"
-    _in_a_subprocess(BUILD_COARSE, str(path))
-    tables = KernelTables.load(path)
-    assert tables.spec.input_vertices == spec_for(LIMITS, 0.1).input_vertices
-    return tables
+    """Tables built on a coarse grid, saved and loaded: a static obstacle and every speed up to 0.4 m/s, faster
+    than the robot."""
+    tables, _ = build_tables(COARSE, progress=False)
+    path = tables.save(tmp_path_factory.mktemp("coarse") / "tables.npz")
+    return KernelTables.load(path, spec=COARSE)
 
 
 @pytest.fixture(scope="module")
@@ -78,33 +82,76 @@ def shipped():
     return load_tables(spec_for(LIMITS, 0.1))
 
 
+def _cell_distances(tables: KernelTables) -> np.ndarray:
+    gx = np.maximum.reduce([tables.x[:-1], np.zeros(len(tables.x) - 1), -tables.x[1:]])
+    gy = np.maximum.reduce([tables.y[:-1], np.zeros(len(tables.y) - 1), -tables.y[1:]])
+    return np.hypot(gx[:, None], gy[None, :])[..., None]
+
+
 def test_static_obstacle_kernel_is_the_safe_set(coarse):
-    """Stopping is always admissible against a static obstacle: W = ||p|| exactly, at once."""
-    distance = np.hypot(*np.meshgrid(coarse.x, coarse.y, indexing="ij"))[..., None]
-    assert np.max(np.abs(coarse.W[0] - distance)) <= W_RESOLUTION  # exact, up to the stored resolution
-    assert coarse.residual[0] < 1e-4 and coarse.horizon_s[0] <= 2
+    """Standing still is always admissible against a static obstacle: each cell keeps its least distance, at
+    once."""
+    np.testing.assert_allclose(
+        coarse.cells[0], np.broadcast_to(_cell_distances(coarse), coarse.cells[0].shape), atol=W_RESOLUTION
+    )
+    assert coarse.sweeps[0] == 1
+    assert np.all(coarse.cells <= _cell_distances(coarse) + 1e-12)  # the kernel lies inside the safe set
 
 
 def test_fast_head_on_obstacle_has_a_non_viable_band_in_front_only(coarse):
     """At 0.4 m/s, faster than the robot's 0.22, states just ahead of the obstacle cannot escape; behind it
     the obstacle runs away, so there V = ||p|| - R."""
     R, theta = 0.45, np.linspace(-np.pi, np.pi, 24, endpoint=False)
-    ahead = np.column_stack([np.full(24, R + 0.05), np.zeros(24)])  # 5 cm outside, on its path
-    behind = -ahead
-    V_ahead, _ = coarse.w_and_gradient(ahead, theta, np.ones(24, dtype=int))
-    V_behind, _ = coarse.w_and_gradient(behind, theta, np.ones(24, dtype=int))
-    assert np.all(V_ahead - R < 0)  # in the safe set, yet doomed whatever the heading
-    np.testing.assert_allclose(V_behind - R, 0.05, atol=0.01)
-    assert coarse.residual[1] < 1e-4  # converged, not stopped at an arbitrary horizon
+    ahead = np.column_stack([np.full(24, R + 0.05), np.zeros(24), theta])  # 5 cm outside, on its path
+    behind = ahead * [-1, 1, 1]
+    velocity = np.tile([0.4, 0.0], (24, 1))
+    V_ahead = proven_pair_values(coarse, ahead, np.zeros((24, 2)), velocity, R)
+    V_behind = proven_pair_values(coarse, behind, np.zeros((24, 2)), velocity, R)
+    assert np.all(V_ahead < 0)  # in the safe set, yet doomed whatever the heading
+    assert np.all((V_behind <= 0.05) & (V_behind > 0.0))  # at most the distance, and inside: it runs away
 
 
-def test_shipped_tables_agree_with_the_hand_cases_and_their_bounds_are_measured(shipped):
+def test_the_kernel_lies_inside_the_continuous_time_kernel(coarse, tmp_path):
+    """The discrete plant holds each command for dt, where the continuous plant may change it at any time: the
+    proven W can be no larger than hj-reachability's continuous W (up to the level-set solve's own error), at the
+    grid's nodes, the speed at the interval's top."""
+    path = tmp_path / "continuous.npz"
+    _in_a_subprocess(CONTINUOUS, str(path))
+    with np.load(path) as data:
+        W = data["W"]
+        assert float(data["residual"]) < 1e-4
+    rng = np.random.default_rng(0)
+    nodes = rng.integers([0, 0, 0], W.shape, (3000, 3))
+    z = np.column_stack([coarse.x[nodes[:, 0]], coarse.y[nodes[:, 1]], coarse.theta[nodes[:, 2]]])
+    near = np.hypot(z[:, 0], z[:, 1]) < 1.5
+    proven = proven_pair_values(coarse, z, np.zeros((3000, 2)), np.tile([0.4, 0.0], (3000, 1)), 0.0)
+    continuous = W[nodes[:, 0], nodes[:, 1], nodes[:, 2]]
+    assert np.all(proven[near] <= continuous[near] + 0.02)
+    assert np.mean(proven[near] >= continuous[near] - 0.2) > 0.9  # and not far below it, mostly (one wide interval)
+
+
+def test_shipped_tables_lie_inside_the_safe_set_and_are_exact_for_a_static_obstacle(shipped):
     assert shipped.spec == spec_for(LIMITS, 0.1)
-    distance = np.hypot(*np.meshgrid(shipped.x, shipped.y, indexing="ij"))[..., None]
-    assert np.max(np.abs(shipped.W[0] - distance)) < 2e-4  # quantised to 0.1 mm
-    assert 0 < shipped.interpolation_error < 0.05 and 0 <= shipped.discrete_margin < 0.1
-    assert np.all(shipped.residual < 1e-4)
-    assert np.all(shipped.W <= distance + 2e-4)  # the kernel lies inside the safe set
+    distance = _cell_distances(shipped)
+    assert np.all(shipped.cells <= distance + 1e-12)
+    np.testing.assert_allclose(shipped.cells[0], np.broadcast_to(distance, shipped.cells[0].shape), atol=W_RESOLUTION)
+
+
+def test_the_smooth_value_is_the_proven_one_at_the_nodes_and_follows_it_between(shipped):
+    rng = np.random.default_rng(2)
+    nodes = rng.integers([0, 0, 0], shipped.nodes.shape[1:], (500, 3))
+    z = np.column_stack([shipped.x[nodes[:, 0]], shipped.y[nodes[:, 1]], shipped.theta[nodes[:, 2]]])
+    velocity = np.tile([0.2, 0.0], (500, 1))  # table 4's top speed: its nodes' own
+    inside = np.abs(z[:, 0]) < shipped.spec.box
+    smooth, _, _ = pair_values(shipped, z, np.zeros((500, 2)), velocity, 0.45)
+    proven = proven_pair_values(shipped, z, np.zeros((500, 2)), velocity, 0.45)
+    np.testing.assert_allclose(smooth[inside], proven[inside], atol=W_RESOLUTION + 1e-9)
+    z = np.column_stack([rng.uniform(-2, 2, 3000), rng.uniform(-2, 2, 3000), rng.uniform(-4, 4, 3000)])
+    velocities = rng.uniform(-0.35, 0.35, (3000, 2))
+    smooth, _, _ = pair_values(shipped, z, np.zeros((3000, 2)), velocities, 0.45)
+    proven = proven_pair_values(shipped, z, np.zeros((3000, 2)), velocities, 0.45)
+    assert np.median(np.abs(smooth - proven)) < 0.01
+    assert abs(np.mean(smooth >= 0) - np.mean(proven >= 0)) < 0.02
 
 
 def test_V_is_W_minus_R_for_every_radius(shipped):
@@ -115,6 +162,9 @@ def test_V_is_W_minus_R_for_every_radius(shipped):
     large, g_large, _ = pair_values(shipped, z, centres, velocities, np.full(200, 0.6))
     np.testing.assert_allclose(small - large, 0.3, atol=1e-12)
     np.testing.assert_array_equal(g_small, g_large)
+    small = proven_pair_values(shipped, z, centres, velocities, np.full(200, 0.3))
+    large = proven_pair_values(shipped, z, centres, velocities, np.full(200, 0.6))
+    np.testing.assert_allclose(small - large, 0.3, atol=1e-12)
 
 
 def test_query_gradient_matches_finite_differences_away_from_kinks(shipped):
@@ -140,19 +190,27 @@ def test_world_frame_query_rotates_with_the_obstacle(shipped):
     turned = np.array([[-0.1, 0.6, 0.4 + np.pi / 2]])
     V_turned = viability_values(shipped, turned, np.zeros((1, 2)), np.array([[0.0, 0.3]]), np.array([0.45])).V
     np.testing.assert_allclose(V, V_turned, atol=1e-9)
+    proven = proven_values(shipped, z, np.zeros((1, 2)), np.array([[0.3, 0.0]]), np.array([0.45]))
+    turned = proven_values(shipped, turned, np.zeros((1, 2)), np.array([[0.0, 0.3]]), np.array([0.45]))
+    np.testing.assert_allclose(proven, turned, atol=1e-9)
 
 
-def test_between_speeds_the_query_takes_the_smaller_value_and_above_the_top_the_top_table_less_a_penalty(shipped):
+def test_each_table_serves_its_speed_interval_and_above_the_top_the_top_table_less_a_penalty(shipped):
+    """A table covers every speed in (speeds[t - 1], speeds[t]]: one table from 0.3 exclusive to 0.35, the next
+    from there; above the top speed the top table less the penalty, never safer."""
     z = np.array([[0.7, 0.0, np.pi]])
-    values = {
-        s: pair_values(shipped, z, np.zeros((1, 2)), np.array([[s, 0.0]]), np.array([0.45]))[0][0]
-        for s in (0.3, 0.325, 0.35)
-    }
-    assert values[0.325] == pytest.approx(min(values[0.3], values[0.35]))
+
+    def smooth(s: float) -> float:
+        return pair_values(shipped, z, np.zeros((1, 2)), np.array([[s, 0.0]]), np.array([0.45]))[0][0]
+
+    assert smooth(0.301) == smooth(0.325) == smooth(0.35) != smooth(0.30)
     with pytest.warns(BeyondTablesWarning, match="faster than the kernel tables' top speed"):
         V, _, beyond = pair_values(shipped, z, np.zeros((1, 2)), np.array([[0.9, 0.0]]), np.array([0.45]))
-    top = pair_values(shipped, z, np.zeros((1, 2)), np.array([[0.5, 0.0]]), np.array([0.45]))[0][0]
-    assert beyond[0] and V[0] == pytest.approx(top - BEYOND_PENALTY_S * 0.4)
+    assert beyond[0] and V[0] == pytest.approx(smooth(0.5) - BEYOND_PENALTY_S * 0.4)
+    top = proven_pair_values(shipped, z, np.zeros((1, 2)), np.array([[0.5, 0.0]]), 0.45)[0]
+    with pytest.warns(BeyondTablesWarning):
+        above = proven_pair_values(shipped, z, np.zeros((1, 2)), np.array([[0.5 + 1e-7, 0.0]]), 0.45)[0]
+    assert above <= top + 1e-9  # no jump at the top speed
 
 
 def test_V_is_continuous_at_the_edge_of_the_grid(shipped):
@@ -170,11 +228,34 @@ def test_missing_tables_say_how_to_build_them():
         load_tables(spec)
 
 
-def test_discrete_check_passes_inside_and_catches_rollouts_started_outside(coarse):
-    tables = dc.replace(coarse, interpolation_error=0.02)
-    delta, report = discrete_margin(tables, samples=400, duration_s=8.0)
-    assert np.isfinite(delta)
-    assert report["started_outside"] > 0 and report["started_outside_and_left"] > 0  # not vacuous
+def test_the_escape_policy_keeps_every_inside_state_out_and_the_check_is_not_vacuous(coarse):
+    """Rollouts of the discrete plant under the kernel's escape policy for 20 s: none started inside enters the
+    keep-out circle; started outside, some do."""
+    rng = np.random.default_rng(4)
+    n = 400
+    R = rng.uniform(0.25, 0.8, n)
+    distance, bearing = R + rng.uniform(0.0, 0.6, n), rng.uniform(-np.pi, np.pi, n)
+    z = np.column_stack([distance * np.cos(bearing), distance * np.sin(bearing), rng.uniform(-np.pi, np.pi, n)])
+    speed = rng.choice([0.0, 0.1, 0.25, 0.4], n)
+    heading = rng.uniform(-np.pi, np.pi, n)
+    velocities = speed[:, None] * np.column_stack([np.cos(heading), np.sin(heading)])
+    V = proven_pair_values(coarse, z, np.zeros((n, 2)), velocities, R)
+    worst = fallback_rollouts(coarse, z, velocities, R, duration_s=20.0)
+    inside = V >= 0
+    assert inside.sum() > 100 and not np.any(worst[inside] < 0)
+    assert np.any(worst[~inside] < 0)
+
+
+def test_certificate_proves_every_cell_of_built_tables_and_lists_a_cell_built_to_be_unprovable(coarse):
+    certificate = certify(coarse)
+    assert certificate.unproven_count == 0 and certificate.proven_fraction == 1.0
+    assert all(t.cells == t.proven for t in certificate.tables)
+    cells = coarse.cells.copy()
+    cells[1, 30, 20, 5] = cells[1, 30, 20, 5] + 0.1  # more than any command can keep from there
+    tampered = certify(dc.replace(coarse, cells=cells))
+    assert tampered.unproven_count == 1
+    (cell,) = tampered.unproven
+    assert (cell.table, cell.cell) == (1, (30, 20, 5)) and cell.best_m < cell.W_m
 
 
 def test_input_grid_keeps_a_polygon_inside_itself():
@@ -212,21 +293,22 @@ def test_kernel_class_of_states(shipped):
     assert kernel_class(shipped, np.zeros(3), charging, np.array([0.45]))[0] == OUTSIDE
 
 
-def test_kernels_command_builds_caches_and_reports(tmp_path):
+def test_kernels_command_builds_caches_certifies_and_reports(tmp_path):
     env = dict(os.environ, DRAKE_MPCCBF_CACHE=str(tmp_path / "cache"))
     out = tmp_path / "out"
     cli = "import sys; from drake_mpccbf.cli import main; sys.exit(main(sys.argv[1:]))"
-    argv = ["kernels", "--out", str(out), "--shape", "17", "17", "12", "--rollouts", "60", "--quiet"]
+    argv = ["kernels", "--out", str(out), "--shape", "17", "17", "12", "--quiet"]
     run = _in_a_subprocess(cli, *argv, env=env)
     report = json.loads((out / "kernels.json").read_text())
     spec = dc.replace(spec_for(LIMITS, 0.1), shape=(17, 17, 12))
     assert report["key"] == spec.key() and (tmp_path / "cache" / "kernels" / f"{spec.key()}.npz").exists()
-    assert len(report["speeds"]) == 11 and all(s["residual_m"] < 1e-4 for s in report["speeds"])
-    assert report["interpolation_error_m"] > 0 and (out / "kernel_slices.png").stat().st_size > 10_000
+    assert len(report["tables"]) == 11 and all(t["sweeps"] >= 1 for t in report["tables"])
+    assert (out / "kernel_slices.png").stat().st_size > 10_000
+    certificate = json.loads((out / "certificate.json").read_text())
+    assert certificate["key"] == spec.key() and certificate["unproven_count"] == 0
     tables = KernelTables.load(tmp_path / "cache" / "kernels" / f"{spec.key()}.npz", spec=spec)
-    assert tables.W.shape == (11, 17, 17, 12) and tables.inside_margin == pytest.approx(report["inside_margin_m"])
-    assert tables.build == report["build"] and tables.build["discrete_margin"]["rollouts"] == 60
-    assert "inside the kernel means V >=" in run.stdout
+    assert tables.cells.shape == (11, 16, 16, 12) and tables.build == report["build"]
+    assert "0 of 33792 cells unproven" in run.stdout
 
 
 def test_no_jax_in_the_controllers_path():
@@ -285,24 +367,22 @@ def test_inconsistent_shapes_are_refused_and_bad_numbers_give_nan(shipped):
 
 # ---------------------------------------------------------------- table files: they prove what they are
 
-SHIPPED_W_SHA256 = {  # of W as stored (uint16) in the shipped files, as built
-    "af7334c5a1013123": "845ee419396d37cca46692c57cbe7836d469047499ab681b98fa2d0ef31dcfdd",
-    "ae4f158cae061038": "15879c55e86c711b72bf89c6ef7134648eb9028f52abd4dfcc4d1b60952b8db0",
+SHIPPED_SHA256 = {  # of the cells as stored (uint16) in the shipped files, as built
+    "4e46ad114ab8e98b": "0a7c9f2af2493035d37fec5f7f5217d9646d7c5b74085c1c47bd3a5ea28658a8",
+    "545dcf1b9547d887": "e5ec8327a9ff4f02c4fb3abaa6287a39f1a290cac7afbc4e0be9553abf10986f",
 }
 
 
 def test_shipped_tables_carry_their_spec_build_settings_and_a_checksum_that_verifies():
     files = sorted(SHIPPED.glob("*.npz"))
-    assert sorted(f.stem for f in files) == sorted(SHIPPED_W_SHA256)
+    assert sorted(f.stem for f in files) == sorted(SHIPPED_SHA256)
     for path in files:
         with np.load(path) as data:
             assert {"spec", "build", "sha256"} <= set(data.files)
-            assert hashlib.sha256(data["W"].tobytes()).hexdigest() == SHIPPED_W_SHA256[path.stem]  # W unchanged
+            assert hashlib.sha256(data["cells"].tobytes()).hexdigest() == SHIPPED_SHA256[path.stem]  # unchanged
         tables = KernelTables.load(path)  # checks the checksum
         assert tables.spec.key() == path.stem and load_tables(tables.spec).spec == tables.spec
-        assert tables.build["solver"]["tolerance_m"] == 1e-4 and tables.build["discrete_margin"]["rollouts"] == 8000
-        assert tables.build["discrete_margin"]["policy"] == "escape"  # delta is the fallback's
-        assert tables.build["interpolation_error"]["speeds"] == [0.2, 0.4]
+        assert tables.build["rounding"] == "down" and "fixed point" in tables.build["method"]
 
 
 def _cached_table(monkeypatch, tmp_path, spec: KernelSpec, content: bytes):
@@ -326,12 +406,12 @@ def _one_clear_error(path, spec: KernelSpec, what: str) -> str:
 def test_a_table_copied_under_a_slower_robots_key_is_refused(tmp_path, monkeypatch):
     """The Burger's box table (0.22 m/s) named as a 0.15 m/s robot's: a larger kernel than that robot has."""
     slower = _box_spec(0.15, 2.0)
-    path = _cached_table(monkeypatch, tmp_path, slower, (SHIPPED / "af7334c5a1013123.npz").read_bytes())
+    path = _cached_table(monkeypatch, tmp_path, slower, (SHIPPED / "4e46ad114ab8e98b.npz").read_bytes())
     _one_clear_error(path, slower, "built for another spec")
 
 
 def test_a_damaged_table_file_is_one_clear_error(tmp_path, monkeypatch):
-    shipped = (SHIPPED / "af7334c5a1013123.npz").read_bytes()
+    shipped = (SHIPPED / "4e46ad114ab8e98b.npz").read_bytes()
     flipped = bytearray(shipped)
     flipped[len(shipped) // 2] ^= 0xFF
     cases = {
@@ -346,11 +426,11 @@ def test_a_damaged_table_file_is_one_clear_error(tmp_path, monkeypatch):
 
 
 def test_an_edited_table_is_caught_by_its_checksum(tmp_path, monkeypatch):
-    """A well-formed file whose W was changed after it was written: only the checksum can tell."""
+    """A well-formed file whose cells were changed after it was written: only the checksum can tell."""
     spec = _box_spec(0.15, 1.9)
-    with np.load(SHIPPED / "af7334c5a1013123.npz") as data:
+    with np.load(SHIPPED / "4e46ad114ab8e98b.npz") as data:
         entries = {name: data[name] for name in data.files}
-    entries["W"] = entries["W"] + np.uint16(500)  # 5 cm more kernel everywhere
+    entries["cells"] = entries["cells"] + np.uint16(500)  # 5 cm more kernel everywhere
     entries["spec"] = np.asarray(json.dumps(dc.asdict(spec)))  # and the name's spec
     path = _cached_table(monkeypatch, tmp_path, spec, b"")
     np.savez_compressed(path, **entries)
@@ -360,7 +440,7 @@ def test_an_edited_table_is_caught_by_its_checksum(tmp_path, monkeypatch):
 def test_simulate_with_a_damaged_table_is_a_one_line_error(tmp_path, monkeypatch, capsys):
     scenario = load_scenario("paper-static", overrides=["robot.v_max=0.2"])
     spec = spec_for(scenario.robot, scenario.controller.dt)
-    path = _cached_table(monkeypatch, tmp_path, spec, (SHIPPED / "af7334c5a1013123.npz").read_bytes()[:1000])
+    path = _cached_table(monkeypatch, tmp_path, spec, (SHIPPED / "4e46ad114ab8e98b.npz").read_bytes()[:1000])
     argv = ["simulate", "--scenario", "paper-static", "--set", "robot.v_max=0.2", "--out", str(tmp_path / "out")]
     assert main(argv) == 2
     error = capsys.readouterr().err

@@ -21,7 +21,6 @@ Work = Callable[[], int]  # the command's work; returns the process exit code
 EXTRAS = {
     "hardware": ("cyclonedds", "mcap", "mcap_ros2"),  # hil, turtlebot3-emulator, fit-plant, simulate --bag
     "cluster": ("distributed",),  # compare --scheduler (Dask)
-    "kernels": ("hj_reachability", "jax"),  # kernels (the JAX level-set solve)
 }
 # What loading a user's scenario text and overrides can raise besides ScenarioError (YAML the schema check
 # does not catch, pydrake's typed loader): all of it is a problem of that input.

@@ -52,6 +52,11 @@ def add_verify(verbs: argparse._SubParsersAction) -> None:
     )
     verify.add_argument("--seed", type=int_at_least(0), default=0)
     verify.add_argument("--workers", type=worker_count, default=2, help="local processes (at most 4 per CPU)")
+    verify.add_argument(
+        "--certify",
+        action="store_true",
+        help="also check every cell of the robot's kernel tables (certificate.json; its counts in invariance.json)",
+    )
     verify.add_argument("--quiet", action="store_true")
     add_force_option(verify)
     verify.set_defaults(prepare=prepare_verify)
@@ -67,6 +72,7 @@ def prepare_verify(args: argparse.Namespace) -> Work:
     def work() -> int:
         from drake_mpccbf.verification.invariance import verify_configuration, write_invariance_report
 
+        certificate = _certificate(names[0], args, out) if args.certify else None
         reports = []
         for name in names:
             c = verify_configuration(
@@ -79,6 +85,7 @@ def prepare_verify(args: argparse.Namespace) -> Work:
                 workers=args.workers,
                 progress=not args.quiet,
                 stability_samples=args.stability_samples,
+                certificate=certificate,
             )
             reports.append(c)
             print(
@@ -94,6 +101,22 @@ def prepare_verify(args: argparse.Namespace) -> Work:
         return 0 if all(c.violations_when_feasible == 0 for c in reports) else 1
 
     return work
+
+
+def _certificate(name: str, args: argparse.Namespace, out):
+    """The certificate of the kernel tables scenario ``name``'s robot uses, written to certificate.json."""
+    from drake_mpccbf.config.loading import load_scenario
+    from drake_mpccbf.runs.folder import write_json
+    from drake_mpccbf.verification.certificate import certify
+    from drake_mpccbf.viability.kernel import load_tables, spec_for
+
+    scenario = load_scenario(name, overrides=args.set)
+    tables = load_tables(spec_for(scenario.robot, scenario.controller.dt))
+    print(f"certifying the kernel tables {tables.spec.key()} ...", flush=True)
+    certificate = certify(tables, progress=not args.quiet)
+    write_json(out / "certificate.json", certificate.to_json())
+    print(f"certificate: {certificate.unproven_count} cells unproven; {out / 'certificate.json'}", flush=True)
+    return certificate
 
 
 def add_replay(verbs: argparse._SubParsersAction) -> None:

@@ -90,11 +90,12 @@ def _robust_margins(context: SafetyContext, z: np.ndarray, misses: FirstStepMiss
     motion and the next distance, or V's spread (the CBVF-QP)."""
     base, per = misses.base, misses.per_change
     M = len(context.radii)
-    if context.kernel is not None:
-        lipschitz, gamma = context.kernel.lipschitz, context.gamma
-        return np.full(M, float(base.viability_margin(lipschitz, gamma))), np.tile(
-            per.viability_margin(lipschitz, gamma), (M, 1)
-        )
+    if context.kernel is not None:  # per obstacle, its table's slopes
+        slopes = [tuple(s) for s in context.kernel.slopes_for(context.obstacles.velocities())]
+        gamma = context.gamma
+        return np.array([float(base.viability_margin(s, gamma)) for s in slopes]), np.array(
+            [per.viability_margin(s, gamma) for s in slopes]
+        ).reshape(M, 2)
     lookahead, limits = context.lookahead, context.limits
     centres_now = context.obstacles.predicted_centres(np.array([context.t, context.t + context.dt]))[0]
     distance = np.linalg.norm(centres_now - lookahead_point(z, lookahead), axis=-1)

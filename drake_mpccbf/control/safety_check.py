@@ -17,10 +17,12 @@ obstacle that cannot be satisfied (a spurious track around the robot, say)
 push the robot into another.
 
 With ``controller.barrier: viability`` (``kernel`` given) the barrier is the
-viability kernel's V = W - R [m] (viability/kernel.py) instead of
+viability kernel's proven V [m] (``viability.kernel.proven_values``) instead of
 h = ||p - c||^2 - R^2 [m^2]: the same check (19) on V, and when nothing passes
-the kernel's escape policy (``kernel_escape``), the policy its margin delta is
-measured with. A
+the kernel's escape policy (``kernel_escape``). With one obstacle and eq. (1)
+both keep V >= 0 for good: some command of the kernel's grid never lowers V
+(docs/design/viability.md), so (19) on V, with any gamma, always has a command
+that meets it inside the kernel, and the escape sends one. A
 controller that keeps the distance rows beside V's (the MPC-CBF) checks (19)
 on h as well (``also_distance``): its command then keeps both promises, the
 distance barrier's and the kernel's, wherever some candidate can.
@@ -44,8 +46,7 @@ from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import CommandResponse, ModelError
-from drake_mpccbf.viability.kernel import KernelTables, escape_scores, viability_values
-from drake_mpccbf.viability.kernel import input_grid as kernel_input_grid
+from drake_mpccbf.viability.kernel import KernelTables, proven_values
 
 DCBF_TOLERANCE = 1e-6  # [m^2]; absorbs the solver's constraint tolerance
 _GRID_V = 5  # fallback grid size along v
@@ -262,9 +263,9 @@ class SafetyContext:
         return FallbackChoice(commands[i], FallbackSource.LEAST_UNSAFE, float(margins[i]))
 
     def kernel_escape(self, z: np.ndarray) -> FallbackChoice:
-        """The viability kernel's escape policy at pose z (``viability.kernel.escape_scores``): among the kernel's
-        own input grid, the command whose best continuation keeps the largest margin; its first step as
-        ``check`` predicts it (``response``), the continuation on eq. (1).
+        """The viability kernel's escape policy at pose z: among the kernel's own commands, the one whose next
+        pose (as ``check`` predicts it: ``response``) has the largest proven V against its worst obstacle. With one
+        obstacle and eq. (1) it never lowers V (the kernel's witness is among the commands).
 
         Args:
           z: the pose at ``t``, shape (3,).
@@ -272,10 +273,11 @@ class SafetyContext:
         Returns:
           The command, ``KERNEL_ESCAPE``, and its worst one-step residual.
         """
-        commands = kernel_input_grid(self.kernel.spec)
+        commands = self.kernel.commands
         firsts = held_command_poses(z, commands, self.dt, 1, response=self.response)[1]
         centres = self.obstacles.predicted_centres(np.array([self.t + self.dt]))[0]
-        scores = escape_scores(self.kernel, firsts, centres, self.obstacles.velocities(), self.radii)
+        V = proven_values(self.kernel, firsts, centres, self.obstacles.velocities(), self.radii)
+        scores = np.where(np.isnan(V).any(axis=1), -np.inf, worst_margin(V))
         i = int(np.argmax(scores))
         return FallbackChoice(
             commands[i], FallbackSource.KERNEL_ESCAPE, float(self.check(z, commands[i : i + 1]).margins[0])
@@ -378,7 +380,7 @@ class SafetyContext:
 
         def barrier(states: np.ndarray, k: int) -> np.ndarray:
             if kernel is not None:
-                return viability_values(kernel, states, centres[k], velocities, self.radii).V
+                return proven_values(kernel, states, centres[k], velocities, self.radii)
             point = lookahead_point(states, self.lookahead)[:, None]
             return keep_out_barrier(point, centres[k][None], self.radii + self.lookahead)
 
@@ -395,9 +397,10 @@ class SafetyContext:
         and one step later and the centres (2, M, 2) then: ``barriers.robust_dcbf_margin`` at the barrier's
         point (the look-ahead point misses by l times the heading's miss more), or with ``kernel`` V's spread."""
         shape = (poses.shape[1], centres.shape[1])
-        if kernel is not None:
-            margin = np.asarray(error.viability_margin(kernel.lipschitz, self.gamma), dtype=float)
-            return np.broadcast_to(margin.reshape(-1, 1) if margin.ndim else margin, shape)
+        if kernel is not None:  # per obstacle, its table's slopes
+            slopes = kernel.slopes_for(self.obstacles.velocities())
+            columns = [np.asarray(error.viability_margin(tuple(s), self.gamma), dtype=float) for s in slopes]
+            return np.stack([np.broadcast_to(c.reshape(-1), shape[:1]) for c in columns], axis=1).reshape(shape)
         now, later = (lookahead_point(poses[k], self.lookahead)[:, None] for k in (0, 1))  # (C, 1, 2)
         arrival, step = (np.reshape(miss, (-1, 1)) for miss in error.at_lookahead(self.lookahead))
         return robust_dcbf_margin(

@@ -349,8 +349,8 @@ class MpcCbfProblem:
         states[0] = data.z0
         A, lower = viability_rows(data, self._kernel, states, self.config.gamma)
         K = len(data.slots)
-        change = [-data.first_row_slope_V] if self._bound_error else []  # row 0's margin grows with D
         for j in range(K):
+            change = [-data.first_row_slope_V[j]] if self._bound_error else []  # row 0's margin grows with D
             for k, row in enumerate(self._viability_rows[j]):
                 coefficients = np.concatenate([A[j, k], *change]) if k == 0 else A[j, k]
                 row.evaluator().UpdateCoefficients(coefficients[None], [lower[j, k]], [np.inf])

@@ -80,7 +80,8 @@ class MpcStepData:
         holds the command in flight.
       first_row_slopes: how those bounds grow with u_0's change from the command in flight, per unit |dv| and
         |d omega|, shape (K, 2) [m^2 s/m, m^2 s/rad] (``robot.model.FirstStepMisses``; zeros without a bound).
-      first_row_bound_V, first_row_slope_V: the same for the first rows on V: [m], and (2,) [s, m s/rad].
+      first_row_bound_V, first_row_slope_V: the same for the first rows on V, per obstacle: (K,) [m], and (K, 2)
+        [s, m s/rad].
       in_flight: the command in flight, shape (2,): u_0's change is taken from it.
       change_span: the largest change u_0 can make, shape (2,): the bounds at it hold for any u_0.
     """
@@ -95,18 +96,20 @@ class MpcStepData:
     distance_rows: np.ndarray
     velocity: np.ndarray
     first_row_bounds: np.ndarray
-    first_row_bound_V: float = 0.0
+    first_row_bound_V: np.ndarray | None = None
     first_row_slopes: np.ndarray | None = None
-    first_row_slope_V: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
+    first_row_slope_V: np.ndarray | None = None
     in_flight: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
     change_span: np.ndarray = dc.field(default_factory=lambda: np.zeros(2))
 
     def __post_init__(self):
-        if self.first_row_slopes is None:
-            object.__setattr__(self, "first_row_slopes", np.zeros((len(self.first_row_bounds), 2)))
+        K = len(self.first_row_bounds)
+        for name, shape in (("first_row_slopes", (K, 2)), ("first_row_bound_V", (K,)), ("first_row_slope_V", (K, 2))):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.zeros(shape))
 
-    def first_row_margins(self, u0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-        """The first rows' lower bounds on h (K,) [m^2] and on V [m] for first input u0 (2,); None: for any."""
+    def first_row_margins(self, u0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The first rows' lower bounds on h (K,) [m^2] and on V (K,) [m] for first input u0 (2,); None: for any."""
         change = self.change_span if u0 is None else np.abs(np.asarray(u0, dtype=float) - self.in_flight)
         return (
             self.first_row_bounds + self.first_row_slopes @ change,
@@ -120,9 +123,9 @@ class MpcStepData:
         return dc.replace(
             self,
             first_row_bounds=h,
-            first_row_bound_V=float(V),
+            first_row_bound_V=V,
             first_row_slopes=np.zeros_like(self.first_row_slopes),
-            first_row_slope_V=np.zeros(2),
+            first_row_slope_V=np.zeros_like(self.first_row_slope_V),
         )
 
     @property
@@ -176,7 +179,7 @@ def mpc_step_data(
     centres = obstacles.predicted_centres(reference.times)[:, slots]
     speeds = np.linalg.norm(obstacles.velocities()[slots], axis=1)
     first_row_bounds, first_row_slopes = np.zeros(len(slots)), np.zeros((len(slots), 2))
-    first_row_bound_V, first_row_slope_V = 0.0, np.zeros(2)
+    first_row_bound_V, first_row_slope_V = np.zeros(len(slots)), np.zeros((len(slots), 2))
     if misses is not None:
         # Upper bounds on what the margin takes: the step's motion relative to each obstacle, and the distance
         # one step later. The margin is linear in the misses, which are affine in u_0's change.
@@ -192,9 +195,10 @@ def mpc_step_data(
             step_error=(base.step_position, per.step_position),
             step_error_max=misses.worst().step_position,
         )
-        if kernel is not None:
-            first_row_bound_V = float(base.viability_margin(kernel.lipschitz, config.gamma))
-            first_row_slope_V = np.asarray(per.viability_margin(kernel.lipschitz, config.gamma))
+        if kernel is not None:  # per obstacle, its table's slopes
+            slopes = [tuple(s) for s in kernel.slopes_for(obstacles.velocities()[slots])]
+            first_row_bound_V = np.array([float(base.viability_margin(s, config.gamma)) for s in slopes])
+            first_row_slope_V = np.array([per.viability_margin(s, config.gamma) for s in slopes]).reshape(-1, 2)
     in_flight = np.zeros(2) if misses is None else misses.in_flight
     span = np.zeros(2) if misses is None else misses.span
     binding = np.ones(len(slots), dtype=bool)
@@ -211,12 +215,14 @@ def mpc_step_data(
         )
         if config.barrier == "distance":
             keep = binding
-            slots, centres, binding, first_row_bounds, first_row_slopes = (
+            slots, centres, binding, first_row_bounds, first_row_slopes, first_row_bound_V, first_row_slope_V = (
                 slots[keep],
                 centres[:, keep],
                 keep[keep],
                 first_row_bounds[keep],
                 first_row_slopes[keep],
+                first_row_bound_V[keep],
+                first_row_slope_V[keep],
             )
     return MpcStepData(
         z0=z0,

@@ -113,8 +113,8 @@ class ModelError:
 
     def viability_margin(self, lipschitz: tuple[float, float], gamma: float) -> float | np.ndarray:
         """What (19) on V [m] must hold by at the prediction to hold for every pose within the misses, for V with
-        Lipschitz constants (position [1], heading [m/rad]) (``KernelTables.lipschitz``): V one dt later may be
-        lower, and V at the arrival higher, by their spread."""
+        Lipschitz constants (position [1], heading [m/rad]) (one obstacle's ``KernelTables.slopes_for``): V one dt
+        later may be lower, and V at the arrival higher, by their spread."""
         position, heading = lipschitz
         later = position * self.next_position + heading * self.next_heading
         now = position * self.arrival_position + heading * self.arrival_heading

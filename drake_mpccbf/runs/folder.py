@@ -36,7 +36,7 @@ RUN_ARTEFACTS = (  # simulate: write_run_folder, visualization.plots.save_run_fi
     "report.html",
     "run.mcap",
 )
-VERIFY_ARTEFACTS = ("invariance.json", "counterexamples.json")  # invariance.write_invariance_report
+VERIFY_ARTEFACTS = ("invariance.json", "counterexamples.json", "certificate.json")  # cli verify
 COMPARE_ARTEFACTS = (  # campaign.write_comparison, and campaign.JOURNAL as the runs finish
     "runs.jsonl",
     "comparison.csv",
@@ -46,7 +46,7 @@ COMPARE_ARTEFACTS = (  # campaign.write_comparison, and campaign.JOURNAL as the 
     "report.html",
 )
 HIL_ARTEFACTS = ("run.mcap", "summary.json", "signals.npz", "scenario.yaml")  # hil.run_hil
-KERNEL_ARTEFACTS = ("kernels.json", "kernel_slices.png")  # cli kernels
+KERNEL_ARTEFACTS = ("kernels.json", "kernel_slices.png", "certificate.json")  # cli kernels
 
 
 class OutputFolderError(ValueError):

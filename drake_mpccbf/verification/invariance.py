@@ -17,14 +17,15 @@ is about 3 / n.
 
 Each sample is also classified (viability/kernel.py): one-step infeasible (no
 admissible command meets the condition, decided in closed form by
-``one_step_feasible``), and inside the viability kernel (min V >= eps + delta),
-outside it (min V <= -eps) or undecided. With ``controller.barrier: viability``
-a violation is one of (19) on h or on V, and the state is one-step infeasible
-also where no command of a dense grid over the input set meets both
-(``viability_step_feasible``: sampled, as V is a table). A violation outside the
-kernel or at a one-step infeasible state was unavoidable for any controller of
-this plant (up to the kernel's grid and constant-velocity obstacles); one inside
-the kernel is the controller's fault.
+``one_step_feasible``), and inside the proven viability kernel (min of the
+proven V >= 0), outside it (< 0: not proven viable, which a state may still be),
+or undecided (an obstacle beyond the tables' top speed). With
+``controller.barrier: viability`` a violation is one of (19) on h or on V, and
+the state is one-step infeasible also where no command of a dense grid over the
+input set meets both (``viability_step_feasible``). A violation at a one-step
+infeasible state was unavoidable for any controller of this plant; one inside
+the kernel is the controller's fault (with one obstacle and eq. (1) the kernel
+always has a command that keeps V, so none may be inside).
 
 What it does not prove: invariance for every state (it is not a
 reachability or SOS certificate); anything about states or obstacle
@@ -59,6 +60,7 @@ from drake_mpccbf.robot import plant
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.model import CommandResponse, decay, mean_weight
 from drake_mpccbf.truth import true_obstacles
+from drake_mpccbf.verification.certificate import Certificate
 from drake_mpccbf.verification.invariance_report import (
     INSIDE,
     OUTSIDE,
@@ -75,7 +77,7 @@ from drake_mpccbf.verification.invariance_report import (
     RolloutsByKernel,
     ViolationsByCause,
 )
-from drake_mpccbf.viability.kernel import KernelTables, find_tables, input_grid, spec_for, viability_values
+from drake_mpccbf.viability.kernel import KernelTables, find_tables, input_grid, proven_values, spec_for
 
 COUNTEREXAMPLES_KEPT = 10
 
@@ -231,7 +233,7 @@ FEASIBILITY_GRID = (41, 41)  # commands along v and omega over the input set, fo
 
 def viability_step_feasible(truth: SafetyContext, z: np.ndarray) -> bool:
     """Whether some command of a dense grid over the kernel tables' input set (``FEASIBILITY_GRID`` and the
-    polygon's vertices) meets (19) on V and on h at pose z against every obstacle. Sampled: V is a table.
+    polygon's vertices) meets (19) on the proven V and on h at pose z against every obstacle.
 
     Args:
       truth: the step judged, with ``truth.kernel`` the tables: the true obstacles at ``truth.t`` and one dt
@@ -251,8 +253,8 @@ def viability_step_feasible(truth: SafetyContext, z: np.ndarray) -> bool:
     centres_now, centres_next = truth.obstacles.predicted_centres(np.array([truth.t, truth.t + dt]))
     velocities = truth.obstacles.velocities()
     z1 = unicycle_step(np.broadcast_to(z, (len(commands), 3)), applied, dt)
-    V0 = viability_values(tables, z[None], centres_now, velocities, radii).V  # (1, M)
-    V1 = viability_values(tables, z1, centres_next, velocities, radii).V  # (C, M)
+    V0 = proven_values(tables, z[None], centres_now, velocities, radii)  # (1, M)
+    V1 = proven_values(tables, z1, centres_next, velocities, radii)  # (C, M)
     h0 = keep_out_barrier(z[:2], centres_now, radii)
     h1 = keep_out_barrier(z1[:, None, :2], centres_next[None], radii)
     meets = (dcbf_residual(V0, V1, gamma) >= -TOLERANCE) & (dcbf_residual(h0[None], h1, gamma) >= -TOLERANCE)
@@ -262,19 +264,17 @@ def viability_step_feasible(truth: SafetyContext, z: np.ndarray) -> bool:
 def kernel_class(
     tables: KernelTables, z: np.ndarray, obstacles: ObstacleList, radii: np.ndarray
 ) -> tuple[str, np.ndarray]:
-    """Where pose z (3,) lies against the kernels of ``obstacles`` (min over them), and V (M,) [m].
+    """Where pose z (3,) lies against the proven kernels of ``obstacles`` (min over them), and V (M,) [m].
 
-    Undecided, with V NaN, where no tables were built for the robot's limits and dt (``tables`` None)."""
+    Undecided where an obstacle is faster than the tables' top speed, and, with V NaN, where no tables were built
+    for the robot's limits and dt (``tables`` None)."""
     if tables is None:
         return UNDECIDED, np.full(len(obstacles), np.nan)
-    values = viability_values(tables, z[None], obstacles.centres(), obstacles.velocities(), radii)
-    V = values.V[0]
-    if values.beyond_tables.any():
+    velocities = obstacles.velocities()
+    V = proven_values(tables, z[None], obstacles.centres(), velocities, radii)[0]
+    if np.any(np.linalg.norm(velocities, axis=-1) > tables.top_speed):
         return UNDECIDED, V
-    worst = float(np.min(V, initial=np.inf))
-    if worst >= tables.inside_margin:
-        return INSIDE, V
-    return (OUTSIDE if worst <= -tables.interpolation_error else UNDECIDED), V
+    return (INSIDE if float(np.min(V, initial=np.inf)) >= 0.0 else OUTSIDE), V
 
 
 def check_one_step(scenario: Scenario, states: np.ndarray, *, hidden: np.ndarray | None = None) -> list[OneStepResult]:
@@ -330,7 +330,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray, *, hidden: np.ndarray
             judged = dc.replace(truth, response=CommandResponse(velocity, scenario.plant.wheel_lag_s))
         v_margin, v_infeasible = float("inf"), False
         if c.barrier == "viability" and len(obstacles):
-            V1 = viability_values(tables, z1[None], centres[1], obstacles.velocities(), radii).V[0]
+            V1 = proven_values(tables, z1[None], centres[1], obstacles.velocities(), radii)[0]
             v_margin = float(np.min(dcbf_residual(V0, V1, c.gamma)))
             v_infeasible = not viability_step_feasible(judged, z)
         # On the turtlebot3 plant the arrival comes after the previous command's last motion: a sample already
@@ -461,6 +461,7 @@ def verify_configuration(
     workers: int,
     progress: bool = True,
     stability_samples: int = 0,
+    certificate: Certificate | None = None,
 ) -> InvarianceReport:
     """The one-step and closed-loop checks of one scenario (obstacle configuration).
 
@@ -474,6 +475,8 @@ def verify_configuration(
         workers: local processes.
         progress: show progress bars.
         stability_samples: samples of the cost-decrease check away from obstacles (0: none).
+        certificate: the kernel tables' certificate (``verification.certificate.certify``), whose counts the
+          report carries; None: not certified in this run.
     """
     scenario = load_scenario(name, overrides=overrides)
     text = dump_scenario(scenario)
@@ -563,13 +566,18 @@ def verify_configuration(
             blind_steps=int(sum(r.blind_steps for r in closed)),
         ),
         stability=stability,
-        kernel=_kernel_report(tables, one_step, closed, oracle, scenario),
+        kernel=_kernel_report(tables, one_step, closed, oracle, scenario, certificate),
         worst=tuple(worst),
     )
 
 
 def _kernel_report(
-    tables, one_step: list[OneStepResult], closed: list[Rollout], oracle: list[Rollout], scenario: Scenario
+    tables,
+    one_step: list[OneStepResult],
+    closed: list[Rollout],
+    oracle: list[Rollout],
+    scenario: Scenario,
+    certificate: Certificate | None,
 ) -> KernelReport | KernelUnavailable:
     """The samples and violations by cause: one-step infeasible or not, inside, outside or undecided."""
     if tables is None:
@@ -600,10 +608,17 @@ def _kernel_report(
         )
 
     viability = scenario.controller.barrier == "viability"
+    counts = None
+    if certificate is not None and certificate.key == tables.spec.key():
+        counts = {
+            "cells": sum(t.cells for t in certificate.tables),
+            "proven": sum(t.proven for t in certificate.tables),
+            "unproven": certificate.unproven_count,
+            "proven_fraction": certificate.proven_fraction,
+        }
     return KernelReport(
-        interpolation_error_m=tables.interpolation_error,
-        discrete_margin_m=tables.discrete_margin,
-        inside_margin_m=tables.inside_margin,
+        tables_key=tables.spec.key(),
+        certificate=counts,
         samples=by_class(lambda r, where: r.kernel == where),
         undecided_fraction=sum(r.kernel == UNDECIDED for r in one_step) / max(len(one_step), 1),
         one_step_infeasible_samples=sum(r.infeasible for r in one_step),

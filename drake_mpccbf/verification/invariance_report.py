@@ -137,11 +137,11 @@ class RolloutsByKernel:
 
 @dc.dataclass(frozen=True, kw_only=True)
 class KernelReport:
-    """The samples and violations by cause: one-step infeasible or not; inside the kernel, outside, undecided."""
+    """The samples and violations by cause: one-step infeasible or not; inside the proven kernel, outside (not
+    proven viable), undecided (an obstacle beyond the tables)."""
 
-    interpolation_error_m: float  # eps of the tables [m]
-    discrete_margin_m: float  # delta [m]
-    inside_margin_m: float  # inside the kernel: min V >= this [m]
+    tables_key: str  # the tables' file key (viability.kernel.KernelSpec.key)
+    certificate: dict | None  # the tables' certificate counts (cells, proven, unproven); None: not certified here
     samples: KernelCounts
     undecided_fraction: float
     one_step_infeasible_samples: int

@@ -1,37 +1,33 @@
-"""The viability kernel of one moving obstacle: tables of W, and V, dV/dz queried without JAX (numpy, numba).
+"""The viability kernel of one moving obstacle: tables of proven cell values W, and the queries the controller
+makes of them (numpy, numba).
 
 For a robot z = (x, y, theta) and one circular obstacle moving at constant velocity, take the obstacle's frame
 with its velocity along +x: relative position p (2,) [m] and relative heading theta - phi, where phi is the
-direction of motion (0 for a static obstacle). W(p, theta; s) is the largest distance the robot can keep from
-the obstacle's centre for all future time, whatever it must do to keep it: the avoid value of h0 = ||p||,
-computed by Hamilton-Jacobi reachability (viability/build.py). For a keep-out radius R,
+direction of motion (0 for a static obstacle). W is the distance from the obstacle's centre the robot can keep for
+good on the discrete plant (eq. (1), commands of ``input_grid`` held for dt), whatever the obstacle's speed within a
+table's interval. viability/discrete.py computes it per cell of a grid, by a fixed point that proves it (its
+docstring states the argument); for a keep-out radius R, V = W - R >= 0 is the kernel, one table per speed interval
+serving every radius, robust margin and tube.
 
-    V = W - R  [m]
+Two queries, one proven and one smooth:
 
-is the value of the avoid problem with h0 = ||p|| - R, so one table per obstacle speed s serves every radius,
-robust margin and tube. V >= 0 is the viability kernel: the states from which some admissible input keeps the
-robot out of the keep-out circle forever. V <= ||p|| - R everywhere (the kernel lies inside the safe set).
+- ``proven_values``: V_cert(z) = max over the grid's commands u and m <= max hold of min(the clearance of the path
+  holding u for m steps, W of the cell reached) - R. Its witness's first command never lowers it (docs/design/
+  viability.md): {V_cert >= 0} is invariant, and the escape policy (``SafetyContext.kernel_escape``) and the check
+  keep it. Pairwise: with several obstacles nothing is proven.
+- ``viability_values``: a trilinear interpolant of V_cert at the grid's nodes (stored with the tables), smooth
+  enough to linearise: the MPC's rows and the CBVF-QP use it and its gradient. It proves nothing: between nodes it
+  may exceed V_cert, and the check that every command passes judges V_cert.
 
-What a table says is bounded by three measured numbers, stored with it: ``interpolation_error`` (eps, the
-largest |V_grid - V_fine| against a grid 1.5 times as fine), ``discrete_margin`` (delta: from V >= delta no
-sampled rollout of the discrete plant ``unicycle_step`` with dt under the escape policy entered the keep-out
-circle) and ``residual`` (the last change of W over one more second of horizon). "Inside the kernel" means
-V >= eps + delta. All three are measured, not proven.
+Speeds: table 0 is the static obstacle (speed 0), table t >= 1 every speed in (speeds[t - 1], speeds[t]]. Above the
+top speed there is no table: the query takes the top table's W less ``BEYOND_PENALTY_S`` per m/s of excess speed
+(a stated rule, not a kernel: continuous at the top speed, and a faster obstacle never makes a state look safer),
+flags it (``beyond_tables``) and warns once. Outside the grid's box: behind the obstacle W is ||p||, beside it |y|
+(proven: standing still keeps them); more than the box ahead of it, the nearest cell's W, which is not proven (the
+obstacle is then at least (box - R) / s away in time). A static obstacle needs no table: W = ||p|| exactly.
 
-Speeds between two tables take the smaller W of the two (the conservative neighbour; the build samples the
-speeds between tables to check it). Above the top speed there is no table: the query takes the top table's W less
-``BEYOND_PENALTY_S`` per m/s of excess speed (a stated rule, not a kernel: continuous at the top speed, and a faster
-obstacle never makes a state look safer), flags it (``beyond_tables``) and warns once. Outside the grid's box W is
-taken at the nearest point of the box (continuous at the edge).
-
-The escape policy (``escape_scores``) is the fallback's when no command passes the one-step check, and the policy
-delta is measured with: it sends the first command whose best continuation (one command held for
-``ESCAPE_HOLD_STEPS`` steps) keeps the largest of min(keep-out margin on the way, V at the end). The one-step greedy
-choice (the largest V one step later) is myopic where the tables are coarse: dead ahead of an obstacle faster than
-the robot it flees straight, losing V every step, where turning first would escape.
-
-Over 500 lines: the tables' file (saved, checked, loaded), where they are found, and their compiled query, which
-must agree on the grid's layout, stay in one module.
+Over 500 lines: the tables' file (saved, checked, loaded), where they are found, and their compiled queries,
+which must agree on the grid's layout, stay in one module.
 """
 
 from __future__ import annotations
@@ -40,7 +36,6 @@ import dataclasses as dc
 import functools
 import hashlib
 import json
-import math
 import os
 import typing
 import warnings
@@ -56,14 +51,15 @@ if typing.TYPE_CHECKING:
     from drake_mpccbf.config.schema import ControllerConfig
     from drake_mpccbf.robot.limits import RobotLimits
 
-TABLE_VERSION = 2  # bump when the meaning of a table changes: old files are then rebuilt, never reused
-FILE_FORMAT = 2  # a table file's layout: its spec, build settings and the sha256 of both and of its arrays
+TABLE_VERSION = 3  # bump when the meaning of a table changes: old files are then rebuilt, never reused
+FILE_FORMAT = 3  # a table file's layout: its spec, build settings and the sha256 of both and of its arrays
 SHIPPED = Path(__file__).with_name("tables")  # the default tables, built by `drake-mpccbf kernels`
-W_RESOLUTION = 1e-4  # [m] W is stored as uint16 multiples of this (W >= 0, at most the box's diagonal)
-INPUT_GRID = (5, 9)  # candidate inputs of the escape policy: grid points in v and omega (``input_grid``)
-ESCAPE_HOLD_STEPS = 5  # the escape policy looks this many steps past its first command, one command held
+W_RESOLUTION = 1e-4  # [m] W is stored as uint16 multiples of this, rounded down (at most the box's diagonal)
 BEYOND_PENALTY_S = 2.0  # [s] above the top table's speed, W loses this much per m/s of excess speed
-_ARRAYS = ("x", "y", "theta", "W", "residual", "horizon_s", "interpolation_error", "discrete_margin")
+TOP_SLACK = 1e-9  # [m/s] a speed this little above the top one counts as the top (a velocity's norm rounds)
+EDGE_NODES = 2  # the slope bounds leave out this many nodes along the box's edge (``lipschitz``)
+ON_EDGE = 1e-9  # [cells] a point this near a cell's face takes the smaller W of the cells on both sides
+_ARRAYS = ("x", "y", "theta", "cells", "nodes", "sweeps")
 
 
 @dc.dataclass(frozen=True)
@@ -71,18 +67,25 @@ class KernelSpec:
     """Everything a set of tables depends on: it names the file they are cached in.
 
     Attributes:
-      input_vertices: the admissible inputs [v, omega] as a convex polygon, shape (P, 2) [m/s, rad/s].
-      dt: the discrete plant's sample period the tables are checked against [s].
-      speeds: obstacle speeds with a table, increasing from 0 [m/s].
+      input_vertices: the admissible inputs [v, omega] as a convex polygon, shape (P, 2) [m/s, rad/s]; it must
+        contain v = 0 (standing still: what makes W outside the box proven).
+      dt: the discrete plant's sample period [s].
+      speeds: the speed intervals' ends, increasing from 0 [m/s]: table 0 is speed 0, table t >= 1 covers
+        (speeds[t - 1], speeds[t]].
       box: the grid's half width in x and y [m].
-      shape: grid points in x, y and theta.
+      shape: grid nodes in x, y and theta (cells: one fewer in x and y; theta periodic).
+      holds: how many steps a command may be held, per move of the fixed point (a move shorter than a cell
+        lets the abstraction's uncertainty stall every escape).
+      input_grid: grid points in v and omega of the commands (``input_grid``).
     """
 
     input_vertices: tuple[tuple[float, float], ...]
     dt: float = 0.1
     speeds: tuple[float, ...] = tuple(round(0.05 * i, 2) for i in range(11))
     box: float = 3.0
-    shape: tuple[int, int, int] = (61, 61, 41)
+    shape: tuple[int, int, int] = (121, 121, 72)
+    holds: tuple[int, ...] = (1, 4, 8)
+    input_grid: tuple[int, int] = (5, 9)
 
     def key(self) -> str:
         """A short hash of the spec and the table version."""
@@ -92,16 +95,16 @@ class KernelSpec:
 
 @dc.dataclass(frozen=True)
 class KernelTables:
-    """W on a grid per obstacle speed, with the measured bounds of what it says.
+    """The proven W of each grid cell per speed interval (viability/discrete.py), and the grid.
 
     Attributes:
       spec: what the tables were built for.
-      x, y: grid coordinates, shape (nx,), (ny,) [m]; theta: shape (nt,) [rad], periodic over 2 pi.
-      W: the avoid value of ||p|| per speed, shape (S, nx, ny, nt) [m].
-      residual: per speed, max |W(T + 1 s) - W(T)| at the last horizon T [m].
-      horizon_s: per speed, the horizon T at which W stopped changing [s].
-      interpolation_error: eps, the bound on |V_grid - V_fine| [m] (all speeds).
-      discrete_margin: delta, the margin from which the escape policy kept the sampled discrete plant out [m].
+      x, y: node coordinates, shape (nx,), (ny,) [m]; theta: shape (nt,) [rad], periodic over 2 pi. Cell (i, j, k)
+        is [x_i, x_i+1) x [y_j, y_j+1) x [theta_k, theta_k+1).
+      cells: W per speed interval and cell, shape (S, nx - 1, ny - 1, nt) [m].
+      nodes: the proven W (``proven_values``) at each node, at the interval's top speed, shape (S, nx, ny, nt) [m]:
+        what the smooth query interpolates.
+      sweeps: per table, the sweeps the fixed point took, shape (S,).
       build: the settings the build used (JSON-ready; ``viability.build.build_settings``), stored with the file.
     """
 
@@ -109,17 +112,10 @@ class KernelTables:
     x: np.ndarray
     y: np.ndarray
     theta: np.ndarray
-    W: np.ndarray
-    residual: np.ndarray
-    horizon_s: np.ndarray
-    interpolation_error: float
-    discrete_margin: float
+    cells: np.ndarray
+    nodes: np.ndarray
+    sweeps: np.ndarray
     build: Mapping = dc.field(default_factory=dict)
-
-    @property
-    def inside_margin(self) -> float:
-        """V at or above this is inside the kernel: eps + delta [m]."""
-        return self.interpolation_error + self.discrete_margin
 
     @property
     def top_speed(self) -> float:
@@ -129,12 +125,23 @@ class KernelTables:
     def speeds_array(self) -> np.ndarray:
         return np.asarray(self.spec.speeds, dtype=float)
 
+    @functools.cached_property
+    def commands(self) -> np.ndarray:
+        """The commands the proof holds, shape (C, 2) [m/s, rad/s] (``input_grid``)."""
+        return input_grid(self.spec)
+
+    def speed_interval(self, table: int) -> tuple[float, float]:
+        """The speeds table ``table`` covers [m/s]: (0, 0) for table 0, else (speeds[t - 1], speeds[t])."""
+        speeds = self.spec.speeds
+        return (0.0, 0.0) if table == 0 else (speeds[table - 1], speeds[table])
+
     def save(self, path: Path) -> Path:
-        """Write the tables as one compressed .npz, W quantised to ``W_RESOLUTION`` (0.1 mm, far below eps), with
-        the spec, the build settings and a sha256 of all of it, which ``load`` checks. The file appears whole or
-        not at all (written beside it, then renamed)."""
+        """Write the tables as one compressed .npz, W rounded down to ``W_RESOLUTION`` (0.1 mm: rounding down keeps
+        the fixed point's inequalities, which ``verification.certificate`` checks on the stored values), with the
+        spec, the build settings and a sha256 of all of it, which ``load`` checks. The file appears whole or not at
+        all (written beside it, then renamed)."""
         path = Path(path)
-        top = float(np.max(self.W, initial=0.0))
+        top = float(np.max(self.cells, initial=0.0))
         if not top <= np.iinfo(np.uint16).max * W_RESOLUTION:
             raise ValueError(
                 f"W must be finite and at most {np.iinfo(np.uint16).max * W_RESOLUTION:.4f} m to be "
@@ -148,11 +155,9 @@ class KernelTables:
             "x": self.x,
             "y": self.y,
             "theta": self.theta,
-            "W": np.round(np.clip(self.W, 0.0, None) / W_RESOLUTION).astype(np.uint16),
-            "residual": self.residual,
-            "horizon_s": self.horizon_s,
-            "interpolation_error": float(self.interpolation_error),
-            "discrete_margin": float(self.discrete_margin),
+            "cells": quantised(self.cells),
+            "nodes": quantised(self.nodes),
+            "sweeps": self.sweeps,
         }
         entries = {name: np.asarray(value) for name, value in entries.items()}
         entries["sha256"] = np.asarray(_checksum(entries))
@@ -175,10 +180,8 @@ class KernelTables:
         stored = _read_table_file(path)
         try:
             stored_spec, build = _checked(path, stored)
-            x, y, theta, residual, horizon_s = (
-                stored[n].astype(float) for n in ("x", "y", "theta", "residual", "horizon_s")
-            )
-            eps, delta = float(stored["interpolation_error"]), float(stored["discrete_margin"])
+            x, y, theta = (stored[n].astype(float) for n in ("x", "y", "theta"))
+            sweeps = stored["sweeps"].astype(np.int64)
         except KernelTablesInvalid:
             raise
         except (ValueError, TypeError, KeyError) as error:  # entries of the wrong kind in a well-formed archive
@@ -190,41 +193,83 @@ class KernelTables:
                 if getattr(stored_spec, f.name) != getattr(spec, f.name)
             )
             raise _invalid(path, f"it was built for another spec, not the one its name stands for: {differences}")
-        W = stored["W"] * W_RESOLUTION
-        return KernelTables(stored_spec, x, y, theta, W, residual, horizon_s, eps, delta, build)
+        cells, nodes = (stored[name] * W_RESOLUTION for name in ("cells", "nodes"))
+        return KernelTables(stored_spec, x, y, theta, cells, nodes, sweeps, build)
 
     @functools.cached_property
+    def slopes(self) -> np.ndarray:
+        """Per table, bounds on how fast the smooth interpolant (``viability_values``) changes: with the robot's
+        position [1] and heading [m/rad], shape (S, 2). Trilinear interpolation's slope along an axis is a blend
+        of the grid's differences along it, so the largest difference over the spacing bounds it; the position's
+        is the norm of the x and y ones. Taken over the nodes at least ``EDGE_NODES`` inside the box's edge, where
+        the proof's outside rules (standing still beside or behind, the nearest cell ahead) leave steps that are
+        not the kernel's. The static table's are exact: W = ||p||."""
+        inner = self.nodes[:, EDGE_NODES:-EDGE_NODES, EDGE_NODES:-EDGE_NODES]
+        spacing = self.x[1] - self.x[0], self.y[1] - self.y[0], 2.0 * np.pi / self.nodes.shape[3]
+        periodic = np.concatenate([inner, inner[..., :1]], axis=3)
+        x, y, theta = (np.abs(np.diff(periodic, axis=a + 1)).max(axis=(1, 2, 3)) / h for a, h in enumerate(spacing))
+        slopes = np.column_stack([np.hypot(x, y), theta])
+        slopes[0] = (1.0, 0.0)
+        return slopes
+
+    @property
     def lipschitz(self) -> tuple[float, float]:
-        """Bounds on how fast the interpolated W (so V) changes: with the robot's position [1] and heading
-        [m/rad]. Trilinear interpolation's slope along an axis is a blend of the grid's differences along it,
-        so the largest difference over the spacing bounds it; the position's is the norm of the x and y ones."""
-        spacing = self.x[1] - self.x[0], self.y[1] - self.y[0], 2.0 * np.pi / self.W.shape[3]
-        periodic = np.concatenate([self.W, self.W[..., :1]], axis=3)
-        slope = [float(np.abs(np.diff(periodic, axis=a + 1)).max() / h) for a, h in enumerate(spacing)]
-        return math.hypot(slope[0], slope[1]), slope[2]
+        """The largest of ``slopes`` over the tables: (position [1], heading [m/rad])."""
+        return tuple(float(a) for a in self.slopes.max(axis=0))
+
+    def slopes_for(self, velocities: np.ndarray) -> np.ndarray:
+        """The ``slopes`` of the table each obstacle's velocity (M, 2) [m/s] picks (above the top speed: the top
+        table's), shape (M, 2)."""
+        speeds = np.minimum(np.linalg.norm(np.reshape(velocities, (-1, 2)), axis=1), self.top_speed)
+        tables = np.where(speeds <= 0.0, 0, np.clip(np.searchsorted(self.speeds_array, speeds), 1, None))
+        return self.slopes[np.minimum(tables, len(self.spec.speeds) - 1)]
 
     @functools.cached_property
     def _lookup(self) -> tuple:
-        """The arguments of ``_trilinear`` that describe the grid: W flat with theta's first slice repeated at its
-        end (no wrap-around in the lookup), the grid's shape, origin and spacing."""
-        padded = np.ascontiguousarray(np.concatenate([self.W, self.W[..., :1]], axis=3)).reshape(-1)
-        nx, ny, nt = self.W.shape[1:]
+        """The arguments of ``_trilinear`` that describe the grid: the node values flat with theta's first slice
+        repeated at its end (no wrap-around in the lookup), the grid's shape, origin and spacing."""
+        padded = np.ascontiguousarray(np.concatenate([self.nodes, self.nodes[..., :1]], axis=3)).reshape(-1)
+        nx, ny, nt = self.nodes.shape[1:]
         spacing = (self.x[1] - self.x[0], self.y[1] - self.y[0], 2.0 * np.pi / nt)
         return padded, nx, ny, nt, *(float(a) for a in (self.x[0], self.y[0], self.theta[0], *spacing))
 
-    def w_and_gradient(self, p: np.ndarray, theta: np.ndarray, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Trilinear W of table indices (P,) at p (P, 2) [m], theta (P,) [rad]; its gradient (P, 3).
+    @functools.cached_property
+    def _proof(self) -> tuple:
+        """The arguments of the proven query (``_proven_w``): the cells, the grid's origin and spacing, the box,
+        the commands, the longest hold and dt."""
+        spacing = (self.x[1] - self.x[0], self.y[1] - self.y[0], 2.0 * np.pi / self.cells.shape[3])
+        return (
+            np.ascontiguousarray(self.cells),
+            *(float(a) for a in (self.x[0], self.y[0], self.theta[0], *spacing)),
+            float(self.spec.box),
+            np.ascontiguousarray(self.commands),
+            int(max(self.spec.holds)),
+            float(self.spec.dt),
+        )
 
-        Outside the box, W at the nearest point of the box: continuous at its edge, and conservative where W
-        grows with the distance from the obstacle, as it does here (the robot has longer to get out of the way).
-        The gradient is the interpolant's own (exact between grid points).
+    def w_and_gradient(self, p: np.ndarray, theta: np.ndarray, table: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The smooth interpolant's W of table indices (P,) at p (P, 2) [m], theta (P,) [rad]; its gradient (P, 3).
+
+        Outside the box, W at the nearest point of the box (continuous at its edge). The gradient is the
+        interpolant's own (exact between grid points).
         """
         return _w_and_gradient(self._lookup, _plain(p), _plain(theta), _plain(table, np.int64))
 
 
-def input_grid(spec: KernelSpec, *, count: tuple[int, int] = INPUT_GRID) -> np.ndarray:
-    """Candidate inputs (C, 2): the polygon's vertices and the points of a grid over its bounding box inside it
-    (a vertex on the grid once)."""
+def quantised(W: np.ndarray) -> np.ndarray:
+    """W [m] as uint16 multiples of ``W_RESOLUTION``, rounded down: the stored value never exceeds W."""
+    W = np.clip(W, 0.0, None)
+    steps = np.floor(W / W_RESOLUTION)
+    steps += (steps + 1) * W_RESOLUTION <= W  # the quotient rounded down a step: a stored value is stored again
+    steps -= steps * W_RESOLUTION > W  # the product rounds up past W
+    return steps.astype(np.uint16)
+
+
+def input_grid(spec: KernelSpec, *, count: tuple[int, int] | None = None) -> np.ndarray:
+    """Commands (C, 2): the polygon's vertices and the points of a grid over its bounding box inside it (a vertex on
+    the grid once); the grid's points in v and omega are ``count``, by default ``spec.input_grid``: the commands
+    the proof holds."""
+    count = spec.input_grid if count is None else count
     vertices = np.asarray(spec.input_vertices, dtype=float)
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
     v, w = np.meshgrid(np.linspace(lo[0], hi[0], count[0]), np.linspace(lo[1], hi[1], count[1]), indexing="ij")
@@ -236,38 +281,6 @@ def input_grid(spec: KernelSpec, *, count: tuple[int, int] = INPUT_GRID) -> np.n
     inside = np.all(cross >= -1e-12, axis=1) | np.all(cross <= 1e-12, axis=1)
     vertex = np.any(np.all(np.abs(grid[:, None] - vertices[None]) < 1e-12, axis=2), axis=1)
     return np.vstack([vertices, grid[inside & ~vertex]])
-
-
-def escape_scores(
-    tables: KernelTables,
-    firsts: np.ndarray,
-    centres: np.ndarray,
-    velocities: np.ndarray,
-    radii: np.ndarray,
-    *,
-    hold_steps: int = ESCAPE_HOLD_STEPS,
-) -> np.ndarray:
-    """The escape policy's score of each first command [m]: the best, over the commands of ``input_grid`` held for
-    ``hold_steps`` steps of the tables' dt after it (eq. (1), obstacles at constant velocity), of the smallest of
-    the keep-out margins ||p - c|| - R on the way and the worst V at the end.
-
-    Args:
-      firsts: the pose one step after each first command, shape (C, 3).
-      centres: the obstacles' centres at that time, shape (M, 2) [m].
-      velocities: their velocities, shape (M, 2) [m/s].
-      radii: their keep-out radii, shape (M,) [m].
-      hold_steps: how many steps the second command is held.
-
-    Returns:
-      Shape (C,) [m]; the policy sends the first command with the largest (``-inf`` where a value is NaN).
-    """
-    firsts, M = _plain(firsts).reshape(-1, 3), len(np.atleast_1d(radii))
-    centres, velocities = _plain(centres).reshape(M, 2), _plain(velocities).reshape(M, 2)
-    radii = _plain(np.broadcast_to(radii, (M,)))
-    commands = _plain(input_grid(tables.spec))
-    return _escape_scores(
-        tables._lookup, tables.speeds_array, firsts, commands, centres, velocities, radii, tables.spec.dt, hold_steps
-    )
 
 
 def spec_for(limits: RobotLimits, dt: float) -> KernelSpec:
@@ -315,7 +328,7 @@ def load_tables(spec: KernelSpec) -> KernelTables:
             return _ready(KernelTables.load(folder / name, spec=spec))
     raise KernelTablesMissing(
         f"no viability kernel tables for inputs {spec.input_vertices}, dt {spec.dt} s (key {spec.key()}): "
-        "build them with `drake-mpccbf kernels` (needs the 'kernels' extra: pip install '.[kernels]' in a checkout)"
+        "build them with `drake-mpccbf kernels --scenario ... --out DIR` (a minute or a few per input set)"
     )
 
 
@@ -325,7 +338,8 @@ def _ready(tables: KernelTables) -> KernelTables:
     (``lipschitz``) computed, so that the control loop's first step pays for none of them (0.25 s with a warm
     cache, 2.5 s without, on a 2-core x86 machine; the slopes 0.06 s)."""
     _values(tables, np.zeros((1, 3)), np.full((1, 1, 2), 1.0), np.zeros((1, 1, 2)), np.full((1, 1), 0.5))
-    _ = tables.lipschitz  # a cached property: computed here, once
+    proven_values(tables, np.zeros((1, 3)), np.full((1, 2), 1.0), np.zeros((1, 2)), np.full(1, 0.5))
+    _ = tables.slopes  # a cached property: computed here, once
     return tables
 
 
@@ -392,24 +406,24 @@ def _checked(path: Path, stored: Mapping[str, np.ndarray]) -> tuple[KernelSpec, 
         speeds=tuple(float(s) for s in raw["speeds"]),
         box=float(raw["box"]),
         shape=tuple(int(n) for n in raw["shape"]),
+        holds=tuple(int(n) for n in raw["holds"]),
+        input_grid=tuple(int(n) for n in raw["input_grid"]),
     )
     S, (nx, ny, nt) = len(spec.speeds), spec.shape
     expected = {
         "x": (nx,),
         "y": (ny,),
         "theta": (nt,),
-        "W": (S, nx, ny, nt),
-        "residual": (S,),
-        "horizon_s": (S,),
-        "interpolation_error": (),
-        "discrete_margin": (),
+        "cells": (S, nx - 1, ny - 1, nt),
+        "nodes": (S, nx, ny, nt),
+        "sweeps": (S,),
     }
     wrong = [
         f"{name} {stored[name].shape} (its spec: {shape})"
         for name, shape in expected.items()
         if stored[name].shape != shape
     ]
-    if wrong or stored["W"].dtype != np.uint16:
+    if wrong or stored["cells"].dtype != np.uint16 or stored["nodes"].dtype != np.uint16:
         raise _invalid(path, f"its arrays do not fit its spec: {', '.join(wrong) or 'W is not uint16'}")
     return spec, build
 
@@ -419,25 +433,55 @@ class ViabilityValues:
     """V and dV/dz of a robot against each obstacle.
 
     Attributes:
-      V: W - R, shape (K, M) [m]; >= ``inside_margin`` is inside the kernel.
+      V: the smooth interpolant's W - R, shape (K, M) [m]; ``proven_values``' V at the nodes, interpolated.
       gradient: dV/dz with respect to the robot's (x, y, theta), shape (K, M, 3) [1, 1, m/rad].
       beyond_tables: obstacles faster than the top table (V is then the top table's, less a penalty), shape (M,).
-      inside_margin: eps + delta of the tables [m].
     """
 
     V: np.ndarray
     gradient: np.ndarray
     beyond_tables: np.ndarray
-    inside_margin: float
 
 
 def viability_values(
     tables: KernelTables, z: np.ndarray, centres: np.ndarray, velocities: np.ndarray, radii: np.ndarray
 ) -> ViabilityValues:
-    """V and dV/dz of robot poses z (K, 3) against M obstacles.
+    """The smooth V and dV/dz of robot poses z (K, 3) against M obstacles, for optimisation.
 
     centres (K, M, 2) or (M, 2) [m] at the poses' times, velocities (M, 2) [m/s], keep-out radii (M,) [m].
     """
+    z, centres, velocities, radii = _shaped(z, centres, velocities, radii)
+    V, gradient, beyond = _values(tables, z, centres, velocities, radii)
+    return ViabilityValues(V, gradient, beyond.any(axis=0))
+
+
+def proven_values(
+    tables: KernelTables, z: np.ndarray, centres: np.ndarray, velocities: np.ndarray, radii: np.ndarray
+) -> np.ndarray:
+    """The proven V (K, M) [m] of robot poses z (K, 3) against M obstacles (see the module docstring): >= 0 is
+    inside the kernel, and some command of ``input_grid`` does not lower it one step later.
+
+    centres (K, M, 2) or (M, 2) [m] at the poses' times, velocities (M, 2) [m/s], keep-out radii (M,) [m].
+    """
+    z, centres, velocities, radii = _shaped(z, centres, velocities, radii)
+    V, beyond = _proven_loop(tables._proof, tables.speeds_array, z, centres, velocities, radii)
+    _warn_beyond(tables, beyond)
+    return V
+
+
+def proven_pair_values(
+    tables: KernelTables, z: np.ndarray, centres: np.ndarray, velocities: np.ndarray, radii: np.ndarray
+) -> np.ndarray:
+    """The proven V (P,) [m] of P (pose, obstacle) pairs: z (P, 3), centres (P, 2) [m], velocities (P, 2) [m/s],
+    radii (P,) [m]."""
+    z, centres, velocities, radii = _pairs(z, centres, velocities, radii)
+    V, beyond = _proven_loop(tables._proof, tables.speeds_array, z, centres, velocities, radii)
+    _warn_beyond(tables, beyond)
+    return V[:, 0]
+
+
+def _shaped(z, centres, velocities, radii) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """z (K, 3), centres (1 or K, M, 2), velocities (1, M, 2), radii (1, M), checked."""
     z, velocities = _plain(z).reshape(-1, 3), _plain(velocities).reshape(1, -1, 2)
     centres, (K, M) = _plain(centres), (len(z), velocities.shape[1])
     radii = _plain(np.broadcast_to(radii, (M,)))
@@ -446,8 +490,18 @@ def viability_values(
         raise ValueError(
             f"centres must be (M, 2) or (K, M, 2) for K = {K} poses, M = {M} obstacles; got {np.shape(centres)}"
         )
-    V, gradient, beyond = _values(tables, z, centres, velocities, radii.reshape(1, M))
-    return ViabilityValues(V, gradient, beyond.any(axis=0), tables.inside_margin)
+    return z, centres, velocities, radii.reshape(1, M)
+
+
+def _pairs(z, centres, velocities, radii) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """P pairs as K = P poses against one obstacle each: z (P, 3), centres (P, 1, 2), velocities (P, 1, 2),
+    radii (P, 1)."""
+    z = _plain(z).reshape(-1, 3)
+    P = len(z)
+    centres, velocities, radii = (
+        _plain(np.broadcast_to(a, shape)) for a, shape in ((centres, (P, 2)), (velocities, (P, 2)), (radii, (P,)))
+    )  # one per pair: a mismatch raises numpy's broadcast error here, never reaches the compiled loop
+    return z, centres.reshape(P, 1, 2), velocities.reshape(P, 1, 2), radii.reshape(P, 1)
 
 
 def pair_values(
@@ -457,12 +511,7 @@ def pair_values(
 
     z (P, 3), centres (P, 2) [m], velocities (P, 2) [m/s], radii (P,) [m].
     """
-    z = _plain(z).reshape(-1, 3)
-    P = len(z)
-    centres, velocities, radii = (
-        _plain(np.broadcast_to(a, shape)) for a, shape in ((centres, (P, 2)), (velocities, (P, 2)), (radii, (P,)))
-    )  # one per pair: a mismatch raises numpy's broadcast error here, never reaches the compiled loop
-    V, gradient, beyond = _values(tables, z, centres.reshape(P, 1, 2), velocities.reshape(P, 1, 2), radii.reshape(P, 1))
+    V, gradient, beyond = _values(tables, *_pairs(z, centres, velocities, radii))
     return V[:, 0], gradient[:, 0], beyond[:, 0]
 
 
@@ -472,15 +521,19 @@ def _values(
     """V (K, M), dV/dz (K, M, 3) and the beyond flags (K, M) of z (K, 3) against centres (1 or K, M, 2),
     velocities (1 or K, M, 2) and radii (1 or K, M); a leading 1 serves every pose."""
     V, gradient, beyond = _pair_loop(tables._lookup, tables.speeds_array, z, centres, velocities, radii)
+    _warn_beyond(tables, beyond)
+    return V, gradient, beyond
+
+
+def _warn_beyond(tables: KernelTables, beyond: np.ndarray) -> None:
     if beyond.any():
         warnings.warn(  # one text, so Python shows it once per place, however many speeds
             f"an obstacle is faster than the kernel tables' top speed ({tables.top_speed:.2f} m/s): its barrier "
             f"is the top table's V less {BEYOND_PENALTY_S:g} m per m/s above it, not a kernel (with the LiDAR: a "
             "fresh track's velocity, often)",
             BeyondTablesWarning,
-            stacklevel=3,
+            stacklevel=4,
         )
-    return V, gradient, beyond
 
 
 def _plain(a, dtype: type = np.float64) -> np.ndarray:
@@ -529,28 +582,38 @@ def _w_and_gradient(lookup, p, theta, table):
 
 
 @cache.compiled
-def _pair_value(lookup, speeds, x, y, theta, cx, cy, vx, vy, radius):
-    """V = W - R of one robot pose (x, y, theta) against one obstacle (centre, velocity, keep-out radius), its
-    world-frame gradient (dV/dx, dV/dy, dV/dtheta) and whether the obstacle is beyond the top table."""
-    inputs = (vx, vy, radius, x, y, theta, cx, cy)
-    if not np.all(np.isfinite(np.array(inputs))):
-        return np.nan, np.nan, np.nan, np.nan, False  # a bad input gives NaN, never a table read at an arbitrary index
+def _table_of(speeds, speed):
+    """The table of an obstacle speed s [m/s] at most the top: 0 at rest, else t with speeds[t - 1] < s <= speeds[t]."""
+    if speed <= 0.0:
+        return 0
+    return min(max(np.searchsorted(speeds, speed), 1), len(speeds) - 1)
+
+
+@cache.compiled
+def _obstacle_frame(x, y, theta, cx, cy, vx, vy):
+    """A robot pose in the obstacle's frame: (px, py, theta - phi, speed, cos phi, sin phi)."""
     speed, phi = np.hypot(vx, vy), np.arctan2(vy, vx)  # phi = 0 for a static obstacle
     cos, sin = np.cos(phi), np.sin(phi)
     dx, dy = x - cx, y - cy  # world frame
-    px, py, rel = cos * dx + sin * dy, cos * dy - sin * dx, theta - phi  # the obstacle's frame
-    beyond = speed > speeds[-1] + 1e-9
+    return cos * dx + sin * dy, cos * dy - sin * dx, theta - phi, speed, cos, sin
+
+
+@cache.compiled
+def _pair_value(lookup, speeds, x, y, theta, cx, cy, vx, vy, radius):
+    """The smooth V = W - R of one robot pose (x, y, theta) against one obstacle (centre, velocity, keep-out
+    radius), its world-frame gradient (dV/dx, dV/dy, dV/dtheta) and whether the obstacle is beyond the top table."""
+    inputs = (vx, vy, radius, x, y, theta, cx, cy)
+    if not np.all(np.isfinite(np.array(inputs))):
+        return np.nan, np.nan, np.nan, np.nan, False  # a bad input gives NaN, never a table read at an arbitrary index
+    px, py, rel, speed, cos, sin = _obstacle_frame(x, y, theta, cx, cy, vx, vy)
+    beyond = speed > speeds[-1] + TOP_SLACK
+    if speed <= 0.0:  # a static obstacle: W = ||p||, exactly (standing still keeps it)
+        w = np.hypot(px, py)
+        gx, gy = (px / w, py / w) if w > 0.0 else (0.0, 0.0)
+        return w - radius, cos * gx - sin * gy, sin * gx + cos * gy, 0.0, False
+    w, gx, gy, gt = _trilinear(lookup, px, py, rel, _table_of(speeds, min(speed, speeds[-1])))
     if beyond:  # the top table, less BEYOND_PENALTY_S per m/s above it: never safer than at the top speed
-        w, gx, gy, gt = _trilinear(lookup, px, py, rel, len(speeds) - 1)
         w -= BEYOND_PENALTY_S * (speed - speeds[-1])
-    else:
-        upper = min(np.searchsorted(speeds, speed - 1e-9), len(speeds) - 1)
-        lower = max(upper - 1, 0) if speeds[upper] > speed + 1e-9 else upper
-        w, gx, gy, gt = _trilinear(lookup, px, py, rel, lower)
-        if upper != lower:  # off a table's speed: the smaller W of the two neighbours (conservative)
-            w_up, gx_up, gy_up, gt_up = _trilinear(lookup, px, py, rel, upper)
-            if w_up < w:
-                w, gx, gy, gt = w_up, gx_up, gy_up, gt_up
     # Back to the world frame: dW/d(x, y) = R(phi) dW/dp; dW/dtheta is unchanged.
     return w - radius, cos * gx - sin * gy, sin * gx + cos * gy, gt, beyond
 
@@ -562,28 +625,106 @@ def _euler_step(x, y, theta, v, omega, dt):
 
 
 @cache.compiled
-def _escape_scores(lookup, speeds, firsts, commands, centres, velocities, radii, dt, hold):
-    """See ``escape_scores``: per first pose, the best held command's min(margins on the way, worst V at the end)."""
-    C, B, M = firsts.shape[0], commands.shape[0], centres.shape[0]
-    scores = np.full(C, -np.inf)
-    for a in range(C):
-        start = np.inf
+def _segment_distance(ax, ay, bx, by):
+    """The least ||p|| over the segment from (ax, ay) to (bx, by) [m]."""
+    ex, ey = bx - ax, by - ay
+    length = ex * ex + ey * ey
+    t = 0.0 if length == 0.0 else min(max(-(ax * ex + ay * ey) / length, 0.0), 1.0)
+    return np.hypot(ax + t * ex, ay + t * ey)
+
+
+@cache.compiled
+def _cell_w(proof, px, py, rel, table, in_proof):
+    """W of the cell a relative state lies in, the least of the cells within ``ON_EDGE`` of it. Behind the box:
+    ||p||; beside it: |y| (standing still keeps them). Ahead of it: -inf within a proof (``in_proof``), else the
+    nearest cell's."""
+    cells, x0, y0, t0, dx, dy, dtheta, box = proof[:8]
+    _, nx, ny, nt = cells.shape
+    fx, fy, ft = (px - x0) / dx, (py - y0) / dy, ((rel - t0) % (2.0 * np.pi)) / dtheta
+    i, j, k = int(np.floor(fx)), int(np.floor(fy)), int(np.floor(ft))
+    i_lo, i_hi = (i - 1 if fx - i < ON_EDGE else i), (i + 1 if i + 1 - fx < ON_EDGE else i)
+    j_lo, j_hi = (j - 1 if fy - j < ON_EDGE else j), (j + 1 if j + 1 - fy < ON_EDGE else j)
+    k_lo, k_hi = (k - 1 if ft - k < ON_EDGE else k), (k + 1 if k + 1 - ft < ON_EDGE else k)
+    worst = np.inf
+    for a in range(i_lo, i_hi + 1):
+        for b in range(j_lo, j_hi + 1):
+            if a < 0:
+                worst = min(worst, np.hypot(px, py))  # behind: standing still keeps ||p|| from falling
+                continue
+            if b < 0 or b >= ny:
+                worst = min(worst, abs(py))  # beside: standing still keeps |y|
+                continue
+            if a >= nx:
+                if in_proof:
+                    return -np.inf
+                a = nx - 1  # ahead, outside the box: the nearest cell's W (not proven)
+            for c in range(k_lo, k_hi + 1):
+                worst = min(worst, cells[table, a, b, c % nt])
+    return worst
+
+
+@cache.compiled
+def _proven_w(proof, px, py, rel, speed, table):
+    """The proven W of a relative state: the best, over the commands held for 1 .. the longest hold steps, of the
+    least of the path's clearance (straight segments between samples) and W of the cell it ends in."""
+    box, commands, hold, dt = proof[7], proof[8], proof[9], proof[10]
+    here = np.hypot(px, py)
+    if speed <= 0.0:
+        return here  # a static obstacle: standing still keeps ||p||, and nothing keeps more
+    if px >= box and abs(py) < box:
+        return _cell_w(proof, px, py, rel, table, False)  # outside the proof: see the module docstring
+    best = -np.inf
+    for c in range(commands.shape[0]):
+        v, omega = commands[c, 0], commands[c, 1]
+        x, y, theta, clear = px, py, rel, here
+        for _ in range(hold):
+            x1 = x + dt * (v * np.cos(theta)) - dt * speed
+            y1 = y + dt * (v * np.sin(theta))
+            clear = min(clear, _segment_distance(x, y, x1, y1))
+            x, y, theta = x1, y1, theta + dt * omega
+            if clear <= best:
+                break  # the clearance only falls from here
+            best = max(best, min(clear, _cell_w(proof, x, y, theta, table, True)))
+        if best >= here:
+            break  # nothing beats the distance now
+    return best
+
+
+@cache.compiled
+def _proven_pair(proof, speeds, x, y, theta, cx, cy, vx, vy, radius):
+    """The proven V = W - R of one pose against one obstacle, and whether the obstacle is beyond the top table."""
+    inputs = (vx, vy, radius, x, y, theta, cx, cy)
+    if not np.all(np.isfinite(np.array(inputs))):
+        return np.nan, False
+    px, py, rel, speed, _, _ = _obstacle_frame(x, y, theta, cx, cy, vx, vy)
+    beyond = speed > speeds[-1] + TOP_SLACK
+    w = _proven_w(proof, px, py, rel, speed, _table_of(speeds, min(speed, speeds[-1])))
+    if beyond:
+        w -= BEYOND_PENALTY_S * (speed - speeds[-1])
+    return w - radius, beyond
+
+
+@cache.compiled
+def _proven_loop(proof, speeds, z, centres, velocities, radii):
+    """The proven V for every (pose k, obstacle m); see ``proven_values``."""
+    K, M = z.shape[0], centres.shape[1]
+    V, beyond = np.empty((K, M)), np.zeros((K, M), dtype=np.bool_)
+    for k in range(K):
         for m in range(M):
-            start = min(start, np.hypot(firsts[a, 0] - centres[m, 0], firsts[a, 1] - centres[m, 1]) - radii[m])
-        for b in range(B):
-            x, y, theta, v, omega = firsts[a, 0], firsts[a, 1], firsts[a, 2], commands[b, 0], commands[b, 1]
-            worst = start
-            for h in range(1, hold + 1):
-                x, y, theta = _euler_step(x, y, theta, v, omega, dt)
-                for m in range(M):
-                    cx, cy = centres[m, 0] + h * dt * velocities[m, 0], centres[m, 1] + h * dt * velocities[m, 1]
-                    worst = min(worst, np.hypot(x - cx, y - cy) - radii[m])
-            for m in range(M):
-                cx, cy = centres[m, 0] + hold * dt * velocities[m, 0], centres[m, 1] + hold * dt * velocities[m, 1]
-                V = _pair_value(lookup, speeds, x, y, theta, cx, cy, velocities[m, 0], velocities[m, 1], radii[m])[0]
-                worst = min(worst, V) if V == V else -np.inf  # NaN: no score
-            scores[a] = max(scores[a], worst)
-    return scores
+            kc, kv, kr = min(k, centres.shape[0] - 1), min(k, velocities.shape[0] - 1), min(k, radii.shape[0] - 1)
+            V[k, m], beyond[k, m] = _proven_pair(
+                proof,
+                speeds,
+                z[k, 0],
+                z[k, 1],
+                z[k, 2],
+                centres[kc, m, 0],
+                centres[kc, m, 1],
+                velocities[kv, m, 0],
+                velocities[kv, m, 1],
+                radii[kr, m],
+            )
+    return V, beyond
 
 
 @cache.compiled

@@ -1,4 +1,4 @@
-"""The viability kernel drawn: slices of V at several relative headings and obstacle speeds."""
+"""The viability kernel drawn: slices of the proven V at several relative headings and obstacle speeds."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drake_mpccbf.viability.kernel import KernelTables, pair_values  # noqa: E402
+from drake_mpccbf.viability.kernel import KernelTables, proven_pair_values  # noqa: E402
 
 HEADINGS = (0.0, np.pi / 2, np.pi)  # robot heading relative to the obstacle's velocity [rad]
 
@@ -18,7 +18,7 @@ HEADINGS = (0.0, np.pi / 2, np.pi)  # robot heading relative to the obstacle's v
 def plot_kernel_slices(
     tables: KernelTables, path: Path, *, radius: float = 0.45, speeds: tuple[float, ...] = (0.0, 0.2, 0.3, 0.4)
 ) -> Path:
-    """kernel_slices.png: V = W - R on the (x, y) plane of the obstacle's frame (obstacle at the origin,
+    """kernel_slices.png: the proven V on the (x, y) plane of the obstacle's frame (obstacle at the origin,
     moving along +x), one panel per speed and heading; V = 0 (the kernel's edge) in black, the distance
     barrier's zero level (the keep-out circle, radius R [m]) dashed."""
     speeds = [s for s in speeds if s <= tables.top_speed]
@@ -35,7 +35,7 @@ def plot_kernel_slices(
             ax = axes[row, col]
             z = np.column_stack([p, np.full(len(p), heading)])
             velocity = np.tile([speed, 0.0], (len(p), 1))
-            V, _, _ = pair_values(tables, z, np.zeros_like(p), velocity, np.full(len(p), radius))
+            V = proven_pair_values(tables, z, np.zeros_like(p), velocity, np.full(len(p), radius))
             V = V.reshape(x.shape)
             filled = ax.contourf(x, y, np.clip(V, levels[0], levels[-1]), levels=levels, cmap="RdYlGn")
             ax.contour(x, y, V, levels=[0.0], colors="k", linewidths=1.5)
@@ -48,9 +48,9 @@ def plot_kernel_slices(
                 ax.set_xlabel("x [m] (obstacle moves +x)")
             if col == 0:
                 ax.set_ylabel("y [m]")
-    fig.colorbar(filled, ax=axes, shrink=0.6, label="V = W - R [m]")
+    fig.colorbar(filled, ax=axes, shrink=0.6, label="proven V [m]")
     fig.suptitle(
-        f"Viability kernel (V = 0, solid) and keep-out circle (R = {radius} m, dashed); robot heading: blue arrow",
+        f"Proven viability kernel (V = 0, solid), keep-out circle (R = {radius} m, dashed); robot heading: blue arrow",
         fontsize=10,
     )
     fig.savefig(path, dpi=110)
