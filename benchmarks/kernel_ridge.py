@@ -2,12 +2,12 @@
 
     python benchmarks/kernel_ridge.py [--states 10000] [--out docs/results/viability/ridge.md]
 
-For each shipped table set (the ideal box and the Burger's wheel-limit polygon) and each tabulated speed above 0,
-``--states`` states inside the kernel (V in [eps + delta, eps + delta + 0.05] m) on the ridge ahead of the obstacle
+For each shipped table set (the ideal box and the Burger's wheel-limit polygon) and each speed interval's ends and
+middle above 0, ``--states`` states inside the proven kernel (V in [0, 0.05] m) on the ridge ahead of the obstacle
 (``viability.build.ridge_states``) are rolled out for 40 s on the discrete plant (eq. (1), dt = 0.1 s, commands
-held) under two policies: the kernel's escape policy (the fallback's, one command held 0.5 s after the first) and
-the one-step greedy policy (the largest V one step later). Each row counts the rollouts that entered the keep-out
-circle and the deepest entry. Writes the page and a JSON of the same numbers beside it.
+held) under the kernel's escape policy, the fallback's (``viability.build.fallback_rollouts``). Each row counts the
+rollouts that entered the keep-out circle and the deepest entry. The proof says none may; this is its check by
+sampling. Writes the page and a JSON of the same numbers beside it.
 """
 
 from __future__ import annotations
@@ -21,28 +21,34 @@ import numpy as np
 
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.runs.provenance import results_header
-from drake_mpccbf.viability.build import escape_rollouts, ridge_states
-from drake_mpccbf.viability.kernel import ESCAPE_HOLD_STEPS, KernelTables, load_tables, spec_for
+from drake_mpccbf.viability.build import fallback_rollouts, ridge_states
+from drake_mpccbf.viability.kernel import KernelTables, load_tables, spec_for
 
 TABLE_SETS = {"box (ideal)": RobotLimits(), "polygon (Burger)": RobotLimits(wheel_speed_max=0.2097)}  # dt 0.1 s
-POLICIES = {"escape": ESCAPE_HOLD_STEPS, "greedy": 0}
 DURATION_S = 40.0
 BAND_M = 0.05
 
 
 def search(tables: KernelTables, speed: float, *, states: int, seed: int) -> dict:
-    """Entries into the keep-out circle per policy from ``states`` inside ridge states at one speed [m/s]."""
-    inside = tables.inside_margin
-    ridge = ridge_states(tables, samples=states, seed=seed, speeds=np.array([speed]), band=(inside, inside + BAND_M))
+    """Entries into the keep-out circle under the fallback from ``states`` inside ridge states at one speed [m/s]."""
+    ridge = ridge_states(tables, samples=states, seed=seed, speeds=np.array([speed]), band=(0.0, BAND_M))
     z, radii = ridge[:, :3], ridge[:, 3]
     velocity = np.column_stack([ridge[:, 4], np.zeros(len(ridge))])
-    row = {"speed_mps": speed, "states": len(ridge)}
-    for name, hold in POLICIES.items():
-        worst = escape_rollouts(
-            tables, z, np.zeros((len(z), 2)), velocity, radii, duration_s=DURATION_S, hold_steps=hold
-        )
-        row[name] = {"entries": int(np.sum(worst < 0.0)), "deepest_m": float(min(0.0, worst.min()))}
-    return row
+    worst = fallback_rollouts(tables, z, velocity, radii, duration_s=DURATION_S)
+    return {
+        "speed_mps": speed,
+        "states": len(ridge),
+        "entries": int(np.sum(worst < 0.0)),
+        "deepest_m": float(min(0.0, worst.min(initial=0.0))),
+        "closest_m": float(worst.min(initial=np.inf)),
+    }
+
+
+def speeds_of(tables: KernelTables) -> list[float]:
+    """Each speed interval's ends and middle, above 0 [m/s]."""
+    edges = tables.spec.speeds
+    middles = [0.5 * (a + b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    return sorted(s for s in {*edges, *middles} if s > 0)
 
 
 def main() -> None:
@@ -55,30 +61,28 @@ def main() -> None:
     for label, limits in TABLE_SETS.items():
         tables = load_tables(spec_for(limits, 0.1))
         rows = []
-        for i, speed in enumerate(s for s in tables.spec.speeds if s > 0):
+        for i, speed in enumerate(speeds_of(tables)):
             started = time.perf_counter()
             rows.append(search(tables, speed, states=args.states, seed=i))
             print(f"{label} {speed:.2f} m/s: {rows[-1]} ({time.perf_counter() - started:.0f} s)", flush=True)
-        results[label] = {"inside_margin_m": tables.inside_margin, "rows": rows}
+        results[label] = {"key": tables.spec.key(), "rows": rows}
     lines = [
         "# The ridge ahead of a moving obstacle: entries into the keep-out circle from inside the kernel",
         "",
         results_header(),
-        f"Per table set and speed, {args.states} states inside the kernel (V in [eps + delta, eps + delta + "
-        f"{BAND_M}] m), 0-1 m ahead of the obstacle's keep-out circle and near its path, any heading, R in "
-        f"[0.25, 0.8] m; rolled out {DURATION_S:.0f} s on eq. (1) (dt 0.1 s, commands held), or until the obstacle "
-        "has passed. *escape*: the kernel's escape policy, the fallback's; *greedy*: the largest V one step later.",
+        f"Per table set and speed, up to {args.states} states inside the proven kernel (V in [0, {BAND_M}] m), 0-1 m "
+        "ahead of the obstacle's keep-out circle and near its path, any heading, R in [0.25, 0.8] m; rolled out "
+        f"{DURATION_S:.0f} s on eq. (1) (dt 0.1 s, commands held) under the kernel's escape policy (the fallback's), "
+        "or until the obstacle has passed. *closest*: the smallest distance to the keep-out circle over all of them.",
         "",
-        "| table set | eps + delta [m] | speed [m/s] | states | escape: entries | escape: deepest [m] "
-        "| greedy: entries | greedy: deepest [m] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| table set | speed [m/s] | states | entries | deepest [m] | closest [m] |",
+        "|---|---|---|---|---|---|",
     ]
     for label, result in results.items():
         for row in result["rows"]:
             lines.append(
-                f"| {label} | {result['inside_margin_m']:.4f} | {row['speed_mps']:.2f} | {row['states']} "
-                f"| {row['escape']['entries']} | {row['escape']['deepest_m']:.4f} "
-                f"| {row['greedy']['entries']} | {row['greedy']['deepest_m']:.4f} |"
+                f"| {label} | {row['speed_mps']:.3f} | {row['states']} | {row['entries']} "
+                f"| {row['deepest_m']:.4f} | {row['closest_m']:.4f} |"
             )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
