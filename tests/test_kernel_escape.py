@@ -18,6 +18,7 @@ from drake_mpccbf.viability.build import fallback_rollouts
 from drake_mpccbf.viability.kernel import (
     BEYOND_PENALTY_S,
     BeyondTablesWarning,
+    escape_scores,
     load_tables,
     proven_pair_values,
     proven_values,
@@ -152,3 +153,26 @@ def test_dead_ahead_of_a_faster_obstacle_the_escape_policy_turns_first():
     assert fallback_rollouts(tables_of(POLYGON), *arrays, duration_s=40.0)[0] >= 0.0
     worst, _ = fallback_closed_loop(POLYGON, **case)
     assert worst >= 0.0, worst
+
+
+def test_the_escape_score_is_the_proven_value_with_one_obstacle_and_one_continuation_for_several():
+    tables = tables_of(BOX)
+    rng = np.random.default_rng(5)
+    firsts = rng.uniform(-1, 1, (45, 3))
+    centres, velocities, radii = np.array([[0.3, 0.2], [-0.4, 0.5]]), np.array([[0.25, -0.1], [0.0, 0.12]]), 0.45
+    alone = [escape_scores(tables, firsts, centres[m : m + 1], velocities[m : m + 1], radii) for m in range(2)]
+    for m in range(2):
+        proven = proven_values(tables, firsts, centres[m : m + 1], velocities[m : m + 1], radii)[:, 0]
+        np.testing.assert_allclose(alone[m], proven, atol=1e-12)
+    together = escape_scores(tables, firsts, centres, velocities, np.full(2, radii))
+    assert np.all(together <= np.minimum(*alone) + 1e-12)  # one continuation must serve both
+
+
+def test_between_two_movers_the_escape_keeps_one_continuation_for_both():
+    """Campaign mixed #12 on the ideal robot with the LiDAR: two movers close in on the robot together. Scored one
+    obstacle at a time (the best next V of each, then the worst), the escape entered both keep-out circles 0.11 m
+    deep; scored with one continuation for both it stays out."""
+    from drake_mpccbf.verification.campaign import RunSpec, run_spec
+
+    row = run_spec(RunSpec("mixed", 12, "lidar", "mpc_cbf_viability"))
+    assert not row.violation and row.min_clearance_m > 0.0, row.min_clearance_m

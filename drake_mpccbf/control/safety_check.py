@@ -46,7 +46,7 @@ from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import CommandResponse, ModelError
-from drake_mpccbf.viability.kernel import KernelTables, proven_values
+from drake_mpccbf.viability.kernel import KernelTables, escape_scores, proven_values
 
 DCBF_TOLERANCE = 1e-6  # [m^2]; absorbs the solver's constraint tolerance
 _GRID_V = 5  # fallback grid size along v
@@ -264,8 +264,9 @@ class SafetyContext:
 
     def kernel_escape(self, z: np.ndarray) -> FallbackChoice:
         """The viability kernel's escape policy at pose z: among the kernel's own commands, the one whose next
-        pose (as ``check`` predicts it: ``response``) has the largest proven V against its worst obstacle. With one
-        obstacle and eq. (1) it never lowers V (the kernel's witness is among the commands).
+        pose (as ``check`` predicts it: ``response``) scores best (``viability.kernel.escape_scores``: one
+        continuation for every obstacle). With one obstacle the score is the proven V one step later, and with
+        eq. (1) the command sent never lowers it (the kernel's witness is among the commands).
 
         Args:
           z: the pose at ``t``, shape (3,).
@@ -276,8 +277,7 @@ class SafetyContext:
         commands = self.kernel.commands
         firsts = held_command_poses(z, commands, self.dt, 1, response=self.response)[1]
         centres = self.obstacles.predicted_centres(np.array([self.t + self.dt]))[0]
-        V = proven_values(self.kernel, firsts, centres, self.obstacles.velocities(), self.radii)
-        scores = np.where(np.isnan(V).any(axis=1), -np.inf, worst_margin(V))
+        scores = escape_scores(self.kernel, firsts, centres, self.obstacles.velocities(), self.radii)
         i = int(np.argmax(scores))
         return FallbackChoice(
             commands[i], FallbackSource.KERNEL_ESCAPE, float(self.check(z, commands[i : i + 1]).margins[0])

@@ -480,6 +480,32 @@ def proven_pair_values(
     return V[:, 0]
 
 
+def escape_scores(
+    tables: KernelTables, firsts: np.ndarray, centres: np.ndarray, velocities: np.ndarray, radii: np.ndarray
+) -> np.ndarray:
+    """The kernel escape's score of each first command [m]: from the pose one step after it, the best over the
+    grid's commands held 1 .. the longest hold steps of the worst, over the obstacles, of min(the path's clearance,
+    W where it ends) - R. With one obstacle it is the proven V one step later; with several the same continuation
+    must serve them all (the pairwise kernels do not: two obstacles can close a gap each leaves open).
+
+    Args:
+      firsts: the pose one step after each first command, shape (C, 3).
+      centres: the obstacles' centres at that time, shape (M, 2) [m].
+      velocities: their velocities, shape (M, 2) [m/s].
+      radii: their keep-out radii, shape (M,) [m].
+
+    Returns:
+      Shape (C,) [m]; -inf where an input is not finite; +inf with no obstacle.
+    """
+    firsts, M = _plain(firsts).reshape(-1, 3), len(np.atleast_1d(radii))
+    centres, velocities = _plain(centres).reshape(M, 2), _plain(velocities).reshape(M, 2)
+    radii = _plain(np.broadcast_to(radii, (M,)))
+    if not (np.all(np.isfinite(centres)) and np.all(np.isfinite(velocities)) and np.all(np.isfinite(radii))):
+        return np.full(len(firsts), -np.inf)
+    scores = _escape_scores(tables._proof, tables.speeds_array, firsts, centres, velocities, radii)
+    return np.where(np.all(np.isfinite(firsts), axis=1), scores, -np.inf)
+
+
 def _shaped(z, centres, velocities, radii) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """z (K, 3), centres (1 or K, M, 2), velocities (1, M, 2), radii (1, M), checked."""
     z, velocities = _plain(z).reshape(-1, 3), _plain(velocities).reshape(1, -1, 2)
@@ -725,6 +751,60 @@ def _proven_loop(proof, speeds, z, centres, velocities, radii):
                 radii[kr, m],
             )
     return V, beyond
+
+
+@cache.compiled
+def _end_value(proof, speeds, x, y, theta, cx, cy, vx, vy, radius):
+    """W - R where a path ends, against one obstacle: ||p|| for a static one, else its table's cell (the top
+    table's less the penalty above the top speed)."""
+    px, py, rel, speed, _, _ = _obstacle_frame(x, y, theta, cx, cy, vx, vy)
+    if speed <= 0.0:
+        return np.hypot(px, py) - radius
+    w = _cell_w(proof, px, py, rel, _table_of(speeds, min(speed, speeds[-1])), True)
+    if speed > speeds[-1] + TOP_SLACK:
+        w -= BEYOND_PENALTY_S * (speed - speeds[-1])
+    return w - radius
+
+
+@cache.compiled
+def _escape_scores(proof, speeds, firsts, centres, velocities, radii):
+    """See ``escape_scores``; the paths in the world frame, each step's relative motion straight."""
+    commands, hold, dt = proof[8], proof[9], proof[10]
+    C, M = firsts.shape[0], centres.shape[0]
+    scores = np.full(C, -np.inf if M else np.inf)
+    for a in range(C):
+        if M == 0:
+            continue
+        start = np.inf
+        for m in range(M):
+            start = min(start, np.hypot(firsts[a, 0] - centres[m, 0], firsts[a, 1] - centres[m, 1]) - radii[m])
+        for c in range(commands.shape[0]):
+            v, omega = commands[c, 0], commands[c, 1]
+            x, y, theta, clear = firsts[a, 0], firsts[a, 1], firsts[a, 2], start
+            for h in range(1, hold + 1):
+                x1, y1, theta1 = _euler_step(x, y, theta, v, omega, dt)
+                for m in range(M):
+                    ax, ay = (
+                        x - centres[m, 0] - (h - 1) * dt * velocities[m, 0],
+                        y - centres[m, 1] - (h - 1) * dt * velocities[m, 1],
+                    )
+                    bx, by = (
+                        x1 - centres[m, 0] - h * dt * velocities[m, 0],
+                        y1 - centres[m, 1] - h * dt * velocities[m, 1],
+                    )
+                    clear = min(clear, _segment_distance(ax, ay, bx, by) - radii[m])
+                x, y, theta = x1, y1, theta1
+                if clear <= scores[a]:
+                    break  # the clearance only falls from here
+                value = clear
+                for m in range(M):
+                    cx, cy = centres[m, 0] + h * dt * velocities[m, 0], centres[m, 1] + h * dt * velocities[m, 1]
+                    value = min(
+                        value,
+                        _end_value(proof, speeds, x, y, theta, cx, cy, velocities[m, 0], velocities[m, 1], radii[m]),
+                    )
+                scores[a] = max(scores[a], value)
+    return scores
 
 
 @cache.compiled
