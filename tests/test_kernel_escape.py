@@ -6,6 +6,8 @@ fallback (``SafetyContext.fallback``, the MPC failing at every step) in closed l
 constant velocity, for 40 s. The kernel is proven now (viability/discrete.py): these are its checks by sampling.
 """
 
+from dataclasses import replace as dc_replace
+
 import numpy as np
 import pytest
 
@@ -176,3 +178,32 @@ def test_between_two_movers_the_escape_keeps_one_continuation_for_both():
 
     row = run_spec(RunSpec("mixed", 12, "lidar", "mpc_cbf_viability"))
     assert not row.violation and row.min_clearance_m > 0.0, row.min_clearance_m
+
+
+def test_the_error_bound_margin_on_v_is_each_obstacles_own_and_none_without_obstacles():
+    """The Burger's error bound widens (19) on V by each obstacle's table's slopes; with nothing in view the
+    check still judges (the margins are empty), where stacking no obstacle's margin raised."""
+    from drake_mpccbf.robot.model import ModelError
+
+    error = ModelError(0.004, 0.01, 0.006, 0.02)
+    tables = tables_of(POLYGON)
+    empty = SafetyContext(
+        obstacles=ObstacleList(0.0, ()),
+        radii=np.zeros(0),
+        t=0.0,
+        dt=DT,
+        gamma=0.2,
+        limits=POLYGON,
+        kernel=tables,
+        error_of=lambda commands: error,
+    )
+    assert np.all(empty.check(np.zeros(3), np.zeros((3, 2))).passes)
+    slow, fast = np.array([0.04, 0.0]), np.array([0.48, 0.0])
+    obstacles = ObstacleList(
+        0.0, (Obstacle(np.array([1.5, 0.0]), 0.1, slow), Obstacle(np.array([0.0, 1.5]), 0.1, fast))
+    )
+    two = dc_replace(empty, obstacles=obstacles, radii=np.full(2, 0.3))
+    margins = two._robust_margins(np.zeros((2, 3, 3)), np.zeros((2, 2, 2)), error, tables)
+    expected = [error.viability_margin(tuple(s), 0.2) for s in tables.slopes_for(np.array([slow, fast]))]
+    np.testing.assert_allclose(margins, np.tile(expected, (3, 1)))
+    assert expected[1] > expected[0]  # the fast obstacle's table is steeper in heading

@@ -400,7 +400,10 @@ class SafetyContext:
         if kernel is not None:  # per obstacle, its table's slopes
             slopes = kernel.slopes_for(self.obstacles.velocities())
             columns = [np.asarray(error.viability_margin(tuple(s), self.gamma), dtype=float) for s in slopes]
-            return np.stack([np.broadcast_to(c.reshape(-1), shape[:1]) for c in columns], axis=1).reshape(shape)
+            margins = np.zeros(shape)
+            for m, column in enumerate(columns):
+                margins[:, m] = column.reshape(-1) if column.ndim else column
+            return margins
         now, later = (lookahead_point(poses[k], self.lookahead)[:, None] for k in (0, 1))  # (C, 1, 2)
         arrival, step = (np.reshape(miss, (-1, 1)) for miss in error.at_lookahead(self.lookahead))
         return robust_dcbf_margin(
