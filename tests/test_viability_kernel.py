@@ -7,6 +7,8 @@ import os
 import subprocess
 import sys
 
+import hypothesis
+import hypothesis.strategies as st
 import numpy as np
 import pytest
 
@@ -20,6 +22,7 @@ from drake_mpccbf.verification.certificate import certify
 from drake_mpccbf.verification.invariance import kernel_class, one_step_feasible
 from drake_mpccbf.verification.invariance_report import INSIDE, OUTSIDE
 from drake_mpccbf.viability.build import build_tables, fallback_rollouts
+from drake_mpccbf.viability.discrete import cell_distances
 from drake_mpccbf.viability.kernel import (
     BEYOND_PENALTY_S,
     SHIPPED,
@@ -83,9 +86,7 @@ def shipped():
 
 
 def _cell_distances(tables: KernelTables) -> np.ndarray:
-    gx = np.maximum.reduce([tables.x[:-1], np.zeros(len(tables.x) - 1), -tables.x[1:]])
-    gy = np.maximum.reduce([tables.y[:-1], np.zeros(len(tables.y) - 1), -tables.y[1:]])
-    return np.hypot(gx[:, None], gy[None, :])[..., None]
+    return cell_distances(tables.x, tables.y, 1)
 
 
 def test_static_obstacle_kernel_is_the_safe_set(coarse):
@@ -453,3 +454,20 @@ def test_kernels_refuses_a_grid_too_large_for_the_machine_before_any_work(tmp_pa
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and "--shape 100000 100000 100000" in error and "GiB" in error, error
     assert not out.exists()  # refused before the output folder was made
+
+
+@hypothesis.settings(max_examples=300, deadline=None)
+@hypothesis.given(lo=st.floats(-10.0, 10.0), width=st.floats(0.0, 3.0))
+def test_the_interval_bounds_of_cos_and_sin_hold_and_are_tight(lo, width):
+    """The build's and the certificate's bounds of cos and sin over [lo, lo + width] (their own code each)
+    contain every value there and reach its extremes."""
+    from drake_mpccbf.verification.certificate import _cos_sin_bounds
+    from drake_mpccbf.viability.discrete import cos_sin_ranges
+
+    angles = np.linspace(lo, lo + width, 2001)
+    for bounds in (cos_sin_ranges(lo, lo + width), _cos_sin_bounds(lo, lo + width)):
+        c_min, c_max, s_min, s_max = bounds
+        assert c_min <= np.cos(angles).min() and np.cos(angles).max() <= c_max
+        assert s_min <= np.sin(angles).min() and np.sin(angles).max() <= s_max
+        assert np.cos(angles).min() - c_min < 1e-5 and c_max - np.cos(angles).max() < 1e-5
+        assert np.sin(angles).min() - s_min < 1e-5 and s_max - np.sin(angles).max() < 1e-5
