@@ -1,1 +1,1 @@
-"""The viability kernel of a moving obstacle: tables built ahead of time (build.py, JAX), queried with numpy."""
+"""The viability kernel of a moving obstacle: tables proven ahead of time (discrete.py, build.py), read with numpy."""
