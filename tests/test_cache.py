@@ -27,8 +27,8 @@ tables = kernel.load_tables(kernel.spec_for(load_scenario("paper-static").robot,
 kernel.pair_values(tables, np.zeros((1, 3)), np.ones((1, 2)), np.zeros((1, 2)), np.full(1, 0.3))
 kernel.proven_values(tables, np.zeros((1, 3)), np.ones((1, 2)), np.zeros((1, 2)), np.full(1, 0.3))
 tables.w_and_gradient(np.ones((1, 2)), np.zeros(1), np.zeros(1, dtype=int))
-inner = (kernel._trilinear, kernel._pair_value, kernel._table_of, kernel._obstacle_frame, kernel._proven_pair,
-    kernel._proven_w, kernel._cell_w, kernel._segment_distance)
+inner = (kernel._trilinear, kernel._pair_value, kernel._table_of, kernel._speed_table, kernel._obstacle_frame,
+    kernel._proven_pair, kernel._proven_w, kernel._cell_w, kernel._segment_distance)
 functions = inner + (kernel._w_and_gradient, kernel._pair_loop, kernel._proven_loop)
 print(json.dumps([[f.stats.cache_path, sum(f.stats.cache_hits.values())] for f in functions]))
 """

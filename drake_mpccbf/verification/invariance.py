@@ -272,7 +272,7 @@ def kernel_class(
         return UNDECIDED, np.full(len(obstacles), np.nan)
     velocities = obstacles.velocities()
     V = proven_values(tables, z[None], obstacles.centres(), velocities, radii)[0]
-    if np.any(np.linalg.norm(velocities, axis=-1) > tables.top_speed):
+    if np.any(tables.tables_for(velocities)[1]):
         return UNDECIDED, V
     return (INSIDE if float(np.min(V, initial=np.inf)) >= 0.0 else OUTSIDE), V
 

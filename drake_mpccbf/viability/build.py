@@ -64,9 +64,9 @@ def build_settings() -> dict:
     }
 
 
-def theta_edges(tables_or_spec: KernelTables | KernelSpec) -> np.ndarray:
+def theta_edges(spec: KernelSpec) -> np.ndarray:
     """The cells' edges along theta, shape (nt + 1,) [rad]: -pi, then every 2 pi / nt."""
-    nt = (tables_or_spec.spec if isinstance(tables_or_spec, KernelTables) else tables_or_spec).shape[2]
+    nt = spec.shape[2]
     return -np.pi + 2.0 * np.pi / nt * np.arange(nt + 1)
 
 

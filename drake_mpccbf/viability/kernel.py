@@ -57,7 +57,7 @@ SHIPPED = Path(__file__).with_name("tables")  # the default tables, built by `dr
 W_RESOLUTION = 1e-4  # [m] W is stored as uint16 multiples of this, rounded down (at most the box's diagonal)
 BEYOND_PENALTY_S = 2.0  # [s] above the top table's speed, W loses this much per m/s of excess speed
 TOP_SLACK = 1e-9  # [m/s] a speed this little above the top one counts as the top (a velocity's norm rounds)
-EDGE_NODES = 2  # the slope bounds leave out this many nodes along the box's edge (``lipschitz``)
+EDGE_NODES = 2  # the slope bounds leave out this many nodes along the box's edge (``KernelTables.slopes``)
 ON_EDGE = 1e-9  # [cells] a point this near a cell's face takes the smaller W of the cells on both sides
 _ARRAYS = ("x", "y", "theta", "cells", "nodes", "sweeps")
 
@@ -212,17 +212,18 @@ class KernelTables:
         slopes[0] = (1.0, 0.0)
         return slopes
 
-    @property
-    def lipschitz(self) -> tuple[float, float]:
-        """The largest of ``slopes`` over the tables: (position [1], heading [m/rad])."""
-        return tuple(float(a) for a in self.slopes.max(axis=0))
+    def tables_for(self, velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The table each obstacle's velocity (M, 2) [m/s] picks, shape (M,) (above the top speed: the top one), and
+        whether it is beyond the top speed, shape (M,): the queries' own rule (``_speed_table``)."""
+        picked = [
+            _speed_table(self.speeds_array, float(s)) for s in np.linalg.norm(np.reshape(velocities, (-1, 2)), axis=1)
+        ]
+        tables = np.array([t for t, _ in picked], dtype=np.int64)
+        return tables, np.array([excess > 0.0 for _, excess in picked], dtype=bool)
 
     def slopes_for(self, velocities: np.ndarray) -> np.ndarray:
-        """The ``slopes`` of the table each obstacle's velocity (M, 2) [m/s] picks (above the top speed: the top
-        table's), shape (M, 2)."""
-        speeds = np.minimum(np.linalg.norm(np.reshape(velocities, (-1, 2)), axis=1), self.top_speed)
-        tables = np.where(speeds <= 0.0, 0, np.clip(np.searchsorted(self.speeds_array, speeds), 1, None))
-        return self.slopes[np.minimum(tables, len(self.spec.speeds) - 1)]
+        """The ``slopes`` of the table each obstacle's velocity (M, 2) [m/s] picks, shape (M, 2)."""
+        return self.slopes[self.tables_for(velocities)[0]]
 
     @functools.cached_property
     def _lookup(self) -> tuple:
@@ -335,7 +336,7 @@ def load_tables(spec: KernelSpec) -> KernelTables:
 def _ready(tables: KernelTables) -> KernelTables:
     """``tables`` with their first query done: the compiled query loaded from the cache (compiled, once per machine,
     where it is not there yet: seconds), the lookup grid built and the slope bounds the error bound uses
-    (``lipschitz``) computed, so that the control loop's first step pays for none of them (0.25 s with a warm
+    (``slopes``) computed, so that the control loop's first step pays for none of them (0.25 s with a warm
     cache, 2.5 s without, on a 2-core x86 machine; the slopes 0.06 s)."""
     _values(tables, np.zeros((1, 3)), np.full((1, 1, 2), 1.0), np.zeros((1, 1, 2)), np.full((1, 1), 0.5))
     proven_values(tables, np.zeros((1, 3)), np.full((1, 2), 1.0), np.zeros((1, 2)), np.full(1, 0.5))
@@ -616,6 +617,14 @@ def _table_of(speeds, speed):
 
 
 @cache.compiled
+def _speed_table(speeds, speed):
+    """The table of any obstacle speed [m/s] (above the top speed: the top one), and the excess over the top speed
+    that the penalty rule charges (0 up to ``TOP_SLACK`` above it)."""
+    excess = speed - speeds[-1] if speed > speeds[-1] + TOP_SLACK else 0.0
+    return _table_of(speeds, min(speed, speeds[-1])), excess
+
+
+@cache.compiled
 def _obstacle_frame(x, y, theta, cx, cy, vx, vy):
     """A robot pose in the obstacle's frame: (px, py, theta - phi, speed, cos phi, sin phi)."""
     speed, phi = np.hypot(vx, vy), np.arctan2(vy, vx)  # phi = 0 for a static obstacle
@@ -632,14 +641,14 @@ def _pair_value(lookup, speeds, x, y, theta, cx, cy, vx, vy, radius):
     if not np.all(np.isfinite(np.array(inputs))):
         return np.nan, np.nan, np.nan, np.nan, False  # a bad input gives NaN, never a table read at an arbitrary index
     px, py, rel, speed, cos, sin = _obstacle_frame(x, y, theta, cx, cy, vx, vy)
-    beyond = speed > speeds[-1] + TOP_SLACK
     if speed <= 0.0:  # a static obstacle: W = ||p||, exactly (standing still keeps it)
         w = np.hypot(px, py)
         gx, gy = (px / w, py / w) if w > 0.0 else (0.0, 0.0)
         return w - radius, cos * gx - sin * gy, sin * gx + cos * gy, 0.0, False
-    w, gx, gy, gt = _trilinear(lookup, px, py, rel, _table_of(speeds, min(speed, speeds[-1])))
-    if beyond:  # the top table, less BEYOND_PENALTY_S per m/s above it: never safer than at the top speed
-        w -= BEYOND_PENALTY_S * (speed - speeds[-1])
+    table, excess = _speed_table(speeds, speed)
+    w, gx, gy, gt = _trilinear(lookup, px, py, rel, table)
+    w -= BEYOND_PENALTY_S * excess  # above the top speed the top table, less the penalty: never safer
+    beyond = excess > 0.0
     # Back to the world frame: dW/d(x, y) = R(phi) dW/dp; dW/dtheta is unchanged.
     return w - radius, cos * gx - sin * gy, sin * gx + cos * gy, gt, beyond
 
@@ -723,11 +732,8 @@ def _proven_pair(proof, speeds, x, y, theta, cx, cy, vx, vy, radius):
     if not np.all(np.isfinite(np.array(inputs))):
         return np.nan, False
     px, py, rel, speed, _, _ = _obstacle_frame(x, y, theta, cx, cy, vx, vy)
-    beyond = speed > speeds[-1] + TOP_SLACK
-    w = _proven_w(proof, px, py, rel, speed, _table_of(speeds, min(speed, speeds[-1])))
-    if beyond:
-        w -= BEYOND_PENALTY_S * (speed - speeds[-1])
-    return w - radius, beyond
+    table, excess = _speed_table(speeds, speed)
+    return _proven_w(proof, px, py, rel, speed, table) - BEYOND_PENALTY_S * excess - radius, excess > 0.0
 
 
 @cache.compiled
@@ -760,10 +766,8 @@ def _end_value(proof, speeds, x, y, theta, cx, cy, vx, vy, radius):
     px, py, rel, speed, _, _ = _obstacle_frame(x, y, theta, cx, cy, vx, vy)
     if speed <= 0.0:
         return np.hypot(px, py) - radius
-    w = _cell_w(proof, px, py, rel, _table_of(speeds, min(speed, speeds[-1])), True)
-    if speed > speeds[-1] + TOP_SLACK:
-        w -= BEYOND_PENALTY_S * (speed - speeds[-1])
-    return w - radius
+    table, excess = _speed_table(speeds, speed)
+    return _cell_w(proof, px, py, rel, table, True) - BEYOND_PENALTY_S * excess - radius
 
 
 @cache.compiled
