@@ -16,10 +16,10 @@ from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.simulation import simulate
 from drake_mpccbf.truth import true_obstacles
-from drake_mpccbf.verification.campaign import CONTROLLERS, campaign_scenario, campaign_specs
+from drake_mpccbf.verification.campaign import CONTROLLERS, campaign_scenario, campaign_specs, with_controller
 from drake_mpccbf.verification.escape import joint_escape_exists
 from drake_mpccbf.verification.invariance import verify_configuration
-from drake_mpccbf.viability.kernel import load_tables, spec_for, viability_values
+from drake_mpccbf.viability.kernel import decay_from, load_tables, spec_for, viability_values
 
 OVERLAPPING = """
 description: two static obstacles whose keep-out circles overlap by 5 mm across the straight path
@@ -332,3 +332,30 @@ def test_the_nlp_relinearises_about_standing_still_where_the_plans_rows_exclude_
     )
     solution = make_mpc_problem(scenario).solve(z, reference, obstacles, radii)
     assert solution.success, solution.status
+
+
+def test_the_check_lets_the_proven_v_step_down_as_far_as_the_smooth_v_decays():
+    # mixed #96 (oracle), t = 12.3 s: the MPC-CBF's command keeps (19) on the smooth V it plans with against the
+    # mover, but the proven V falls a cell's step (0.124 -> 0.089 m), more than gamma = 0.2 lets it. Judged from
+    # the smooth V now (0.111 m) it passes, and the robot stays inside the kernel; three runs of the family timed
+    # out on such refusals.
+    scenario = with_controller(campaign_scenario("mixed", 96, "oracle"), "mpc_cbf_viability")
+    t, z, u = 12.3, np.array([1.5626368679441094, 1.6578865352214165, 0.9126943514096464]), np.array([[0.22, 0.47251]])
+    obstacles = true_obstacles(scenario.obstacles, t)
+    radii = keep_out_radii(obstacles, scenario.controller, t)
+    tables = load_tables(spec_for(scenario.robot, scenario.controller.dt))
+    safety = SafetyContext(
+        obstacles=obstacles, radii=radii, t=t, dt=0.1, gamma=0.2, limits=scenario.robot, kernel=tables
+    )
+    check = safety.check(z, u)
+    V_now, V_next = check.barrier[0, 0, 4], check.barrier[1, 0, 4]
+    assert V_next - 0.8 * V_now < -0.005  # (19) from the proven V now fails
+    assert check.passes[0] and V_next > 0.0
+
+
+def test_decay_from_never_lets_a_state_inside_the_kernel_leave_it():
+    proven = np.array([0.12, 0.05, 0.05, -0.02, 0.0])
+    smooth = np.array([0.10, 0.08, -0.03, 0.04, -0.01])
+    np.testing.assert_allclose(decay_from(proven, smooth), [0.10, 0.05, 0.0, -0.02, 0.0])
+    # so (19) from it asks V_next >= 0 wherever the proven V now is >= 0
+    assert np.all(dcbf_residual(decay_from(proven, smooth), np.zeros(5), 0.2)[proven >= 0] <= 0.0)

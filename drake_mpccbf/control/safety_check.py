@@ -18,7 +18,9 @@ push the robot into another.
 
 With ``controller.barrier: viability`` (``kernel`` given) the barrier is the
 viability kernel's proven V [m] (``viability.kernel.proven_values``) instead of
-h = ||p - c||^2 - R^2 [m^2]: the same check (19) on V, and when nothing passes
+h = ||p - c||^2 - R^2 [m^2]: the same check (19) on V, decaying from the smaller of
+the proven and the smooth V now (``viability.kernel.decay_from``: the proven V falls
+in cell steps where the MPC's smooth V falls gradually), and when nothing passes
 the kernel's escape policy (``kernel_escape``). With one obstacle and eq. (1)
 both keep V >= 0 for good: some command of the kernel's grid never lowers V
 (docs/design/viability.md), so (19) on V, with any gamma, always has a command
@@ -46,7 +48,7 @@ from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import CommandResponse, ModelError
-from drake_mpccbf.viability.kernel import KernelTables, escape_scores, proven_values
+from drake_mpccbf.viability.kernel import KernelTables, decay_from, escape_scores, proven_values, viability_values
 
 DCBF_TOLERANCE = 1e-6  # [m^2]; absorbs the solver's constraint tolerance
 _GRID_V = 5  # fallback grid size along v
@@ -419,9 +421,14 @@ class SafetyContext:
         self, poses: np.ndarray, centres: np.ndarray, error: ModelError | None, kernel: KernelTables | None
     ) -> tuple[np.ndarray, np.ndarray]:
         """The barrier (2, C, M) and (19)'s residual (C, M), less ``_robust_margins`` with ``error``, for the
-        poses (2, C, 3) and centres (2, M, 2) now and one step later; on V with ``kernel``, else on h."""
+        poses (2, C, 3) and centres (2, M, 2) now and one step later; on h, or with ``kernel`` on the proven V,
+        decaying from ``kernel.decay_from`` of the proven and the smooth V now."""
         barrier = self._barriers(poses, centres, kernel)
-        residual = dcbf_residual(barrier[0], barrier[1], self.gamma)
+        now = barrier[0]
+        if kernel is not None:  # every candidate starts at the one pose
+            smooth = viability_values(kernel, poses[0][:1], centres[0], self.obstacles.velocities(), self.radii).V
+            now = decay_from(now, smooth)
+        residual = dcbf_residual(now, barrier[1], self.gamma)
         if error is not None:
             residual = residual - self._robust_margins(poses, centres, error, kernel)
         return barrier, residual

@@ -481,6 +481,20 @@ def proven_pair_values(
     return V[:, 0]
 
 
+def decay_from(proven: np.ndarray, smooth: np.ndarray) -> np.ndarray:
+    """The value now that the one-step condition (19) on the proven V decays from [m], elementwise: the smaller
+    of the proven and the smooth V, and 0 where the proven V is >= 0 and the smooth one is not; the proven V
+    outside the kernel.
+
+    The proven V is a maximum of cell values, so it falls in steps where the smooth V the MPC plans with falls
+    gradually; (19) from the smooth value asks a step of the proven V no more than the plan's own rows do. Where
+    the proven V now is >= 0 the value is >= 0, so a command meeting (19) keeps the proven V >= 0: the kernel stays
+    invariant, and the witness, which never lowers the proven V, still meets it.
+    """
+    proven = np.asarray(proven, dtype=float)
+    return np.where(proven >= 0.0, np.maximum(np.minimum(proven, smooth), 0.0), proven)
+
+
 def escape_scores(
     tables: KernelTables, firsts: np.ndarray, centres: np.ndarray, velocities: np.ndarray, radii: np.ndarray
 ) -> np.ndarray:
