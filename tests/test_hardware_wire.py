@@ -341,3 +341,49 @@ def test_the_adapter_moves_the_odometry_on_to_now_with_its_twist():
         assert adapter.odometry_taken_as_it_came == 1
     finally:
         adapter.stop()
+
+
+def test_a_signal_during_a_send_sends_zero_without_deadlock():
+    """hil's SIGTERM handler runs on the main thread between two bytecodes, maybe inside the adapter's send with
+    its lock held: a send of its own there waited for ever (a hung run, the robot left on its last command)."""
+    import threading
+
+    from drake_mpccbf.config import load_scenario
+    from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
+
+    class SignalledMidWrite(_RecordingParticipant):
+        def writer(self, topic, message_type, qos):
+            inner = super().writer(topic, message_type, qos)
+            participant = self
+
+            class Writer:
+                def write(self, message):
+                    inner.write(message)
+                    if len(participant.written) == 1:  # the signal comes while the first command is written
+                        adapter.send_zero_from_signal("signal SIGTERM")
+
+                def get_matched_subscriptions(self):
+                    return []
+
+            return Writer()
+
+    participant = SignalledMidWrite()
+    adapter = TurtleBot3Adapter(load_scenario("paper-static"), participant)
+    sending = threading.Thread(target=adapter.send, args=(np.array([0.1, 0.5]),), daemon=True)
+    try:
+        adapter.odometry.put(np.zeros(3))  # fresh data: the watchdog sends nothing of its own
+        adapter.scans.put(
+            scan_message(LaserScan(stamp=0.0, angle_min=0.0, angle_increment=0.1, ranges=np.ones(4)), 0.0)
+        )
+        sending.start()
+        sending.join(timeout=3.0)
+        assert not sending.is_alive(), "the handler's send waited for the lock its own thread held"
+        deadline = time.monotonic() + 3.0
+        while len(participant.written) < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        first, zero = participant.written[:2]
+        assert (first.linear.x, first.angular.z) == pytest.approx((0.1, 0.5))
+        assert (zero.linear.x, zero.angular.z) == (0.0, 0.0) and adapter.zero_reasons == {"signal SIGTERM": 1}
+    finally:
+        if not sending.is_alive():  # a deadlocked send holds the lock stop() takes
+            adapter.stop()

@@ -57,7 +57,11 @@ EMU=$!
 kill -TERM $EMU 2>/dev/null; wait $EMU; echo $? > {tmp_path}/emulator.code
 """
     )
-    subprocess.run(["unshare", "-n", "sh", str(script)], timeout=150, check=True)
+    try:
+        subprocess.run(["unshare", "-n", "sh", str(script)], timeout=150, check=True)
+    except subprocess.TimeoutExpired as error:  # say where it hung: the logs' last lines
+        logs = {name: _tail(tmp_path / name) for name in ("hil.log", "hil.err", "emulator.log")}
+        raise AssertionError(f"the HIL script hung: {logs}") from error
     out = {}
     if hil_args is not None:
         out = {"hil_code": int((tmp_path / "hil.code").read_text()), "hil_err": (tmp_path / "hil.err").read_text()}
@@ -66,6 +70,10 @@ kill -TERM $EMU 2>/dev/null; wait $EMU; echo $? > {tmp_path}/emulator.code
     summary = tmp_path / "run" / "summary.json"
     out["summary"] = json.loads(summary.read_text()) if summary.exists() else None
     return out
+
+
+def _tail(path: Path, lines: int = 15) -> str:
+    return "\n".join(path.read_text().splitlines()[-lines:]) if path.exists() else "(none)"
 
 
 def test_paper_static_scenario_over_dds_reaches_the_goal_safely_and_is_bagged(tmp_path):

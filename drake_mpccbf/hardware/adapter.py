@@ -82,6 +82,7 @@ class TurtleBot3Adapter(LeafSystem):
         self._last_send = time.monotonic()
         self.zero_reasons: dict[str, int] = {}  # why zero was sent, counted by cause
         self._stop = threading.Event()
+        self._signal_senders: list[threading.Thread] = []
         self._epoch = time.monotonic()
 
         self._command_port = self.DeclareVectorInputPort("command", 2)
@@ -187,6 +188,13 @@ class TurtleBot3Adapter(LeafSystem):
             self._recorder.write("/cmd_vel", message)
         return command
 
+    def send_zero_from_signal(self, reason: str) -> None:
+        """Send zero from a signal handler. On a thread of its own: the handler runs on the main thread, maybe
+        inside ``send`` with its locks held, where a send of its own would wait for ever."""
+        sender = threading.Thread(target=self.send, args=(np.zeros(2),), kwargs={"reason": reason}, daemon=True)
+        self._signal_senders.append(sender)
+        sender.start()
+
     def _send(self, context: Context) -> EventStatus:
         if self._stop.is_set():
             return EventStatus.Succeeded()
@@ -212,5 +220,7 @@ class TurtleBot3Adapter(LeafSystem):
         if not self._stop.is_set():
             self._stop.set()
             self._watchdog.join(timeout=1.0)
+            for sender in self._signal_senders:
+                sender.join(timeout=1.0)
             self.send(np.zeros(2), reason="stopped")
             acknowledged(self._writer, STALE_AFTER_S)  # the last zero is delivered before the writer goes

@@ -193,7 +193,7 @@ def _run_with(participant, scenario: Scenario, out: Path, options: HilOptions) -
 
     def on_signal(number, _frame):
         interrupted.append(number)
-        adapter.send(np.zeros(2), reason=f"signal {signal.Signals(number).name}")
+        adapter.send_zero_from_signal(f"signal {signal.Signals(number).name}")
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
