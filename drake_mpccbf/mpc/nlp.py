@@ -21,7 +21,8 @@ The program is built once; each step only updates
 
 then warm-starts from the shifted previous solution and solves with IPOPT (with the viability barrier, once
 more where V's rows made the program infeasible, or where the solution misses the first rows on the exact V:
-see ``solve``).
+see ``solve``; and not at all where a linear program proves V's first rows exclude every command:
+``first_step.FirstRowsCertificate``).
 The dynamics (eq. 21) are symbolic expressions built by
 ``kinematics.unicycle_step``; every DCBF row (eq. 26) is a QuadraticConstraint
 with the constant coefficients of ``barriers.dcbf_quadratic_form``. Both are
@@ -54,6 +55,7 @@ from pydrake.solvers import (
 
 from drake_mpccbf.barriers import dcbf_quadratic_form
 from drake_mpccbf.config.schema import ControllerConfig, Workspace
+from drake_mpccbf.mpc.first_step import FirstRowsCertificate
 from drake_mpccbf.mpc.problem import (
     MpcSolution,
     MpcStepData,
@@ -76,6 +78,8 @@ IPOPT_SETTINGS = {
     "sb": "yes",
     "tol": 1e-5,
     "acceptable_tol": 1e-3,
+    # IPOPT's default, stated: the certificate of mpc/first_step.py reads it (a success misses no row by more).
+    "constr_viol_tol": 1e-4,
     "acceptable_iter": 1,
     "acceptable_constr_viol_tol": 1e-8,
     "acceptable_compl_inf_tol": 1e-7,
@@ -210,6 +214,13 @@ class MpcCbfProblem:
 
         self._prog = prog
         self._solver, self._options = _nlp_solver(controller)
+        self._certificate = None
+        if self._kernel is not None:
+            b = mean_weight(self._lag, controller.dt) if self._lag > 0 else 0.0
+            tolerance = IPOPT_SETTINGS["constr_viol_tol"]
+            self._certificate = FirstRowsCertificate(
+                limits, dt=controller.dt, mean_weight=b, slots=M, tolerance=tolerance
+            )
 
     @property
     def horizon(self) -> int:
@@ -257,20 +268,16 @@ class MpcCbfProblem:
         parameters = self._set_obstacles(data)
 
         plan = warm_start or (data.target_states, data.target_inputs)
-        if self._kernel is not None:
-            self._set_viability_rows(data, plan[0])
-        guess = self._guess(data, plan, parameters)
         start = time.perf_counter()
-        result = self._solver.Solve(self._prog, guess, self._options)
-        infeasible = result.get_solution_result() == SolutionResult.kInfeasibleConstraints
+        result = self._solve_about(data, plan, parameters)
+        infeasible = result is None or result.get_solution_result() == SolutionResult.kInfeasibleConstraints
         if infeasible and self._kernel is not None and len(data.slots):
             # V's rows, linearised about a plan that runs into a kink, can exclude every plan where the exact
             # conditions do not (a robot pinched between two obstacles, tests/test_viability_control.py).
             # Linearised about standing still, holding the pose meets the row of every static obstacle with
             # V(z0) >= 0. Only on infeasibility: a solve that ran out of time is not given a second one.
-            stopped = (np.tile(data.z0, (self.config.horizon + 1, 1)), np.zeros((self.config.horizon, 2)))
-            self._set_viability_rows(data, stopped[0])
-            result = self._solver.Solve(self._prog, self._guess(data, stopped, parameters), self._options)
+            plan = (np.tile(data.z0, (self.config.horizon + 1, 1)), np.zeros((self.config.horizon, 2)))
+            result = self._solve_about(data, plan, parameters)
         elif result.is_success() and self._kernel is not None and not self._first_rows_hold(data, result):
             # V's first rows are linear about the plan: the exact V at the solved z_1 can miss them by up to
             # ~1e-3 m where the table's slope changes, and the safety check would refuse the command. Once more,
@@ -280,7 +287,16 @@ class MpcCbfProblem:
             again = self._solver.Solve(self._prog, self._guess(data, solved, parameters), self._options)
             result = again if again.is_success() else result
         elapsed = time.perf_counter() - start
-
+        if result is None:  # proven infeasible at its first rows, not solved
+            return MpcSolution(
+                success=False,
+                status=SolutionResult.kInfeasibleConstraints.name,
+                states=np.asarray(plan[0], dtype=float),
+                inputs=np.asarray(plan[1], dtype=float),
+                cost=float("nan"),
+                solve_time_s=elapsed,
+                obstacle_slots=data.slots,
+            )
         return MpcSolution(
             success=result.is_success(),
             status=result.get_solution_result().name,
@@ -290,6 +306,17 @@ class MpcCbfProblem:
             solve_time_s=elapsed,
             obstacle_slots=data.slots,
         )
+
+    def _solve_about(self, data: MpcStepData, plan: tuple[np.ndarray, np.ndarray], parameters: np.ndarray):
+        """The program solved from ``plan`` (states (N + 1, 3), inputs (N, 2)), with the viability barrier V's rows
+        linearised about it; None, unsolved, where those rows' first step excludes every command
+        (``first_step.FirstRowsCertificate``)."""
+        if self._kernel is not None:
+            A, lower = self._set_viability_rows(data, plan[0])
+            slopes = data.first_row_slope_V if self._bound_error else np.zeros((len(data.slots), 2))
+            if self._certificate.excludes_every_command(data, A[:, 0], lower[:, 0], slopes):
+                return None
+        return self._solver.Solve(self._prog, self._guess(data, plan, parameters), self._options)
 
     def _first_rows_hold(self, data: MpcStepData, result) -> bool:
         """Whether the solved z_1 meets the first rows on the exact V (19), with their bound for the solved u_0."""
@@ -343,8 +370,9 @@ class MpcCbfProblem:
             self._change_below.evaluator().set_bounds(data.in_flight, np.full(2, np.inf))
         return np.concatenate([centres.ravel(), radii_squared])
 
-    def _set_viability_rows(self, data: MpcStepData, states: np.ndarray) -> None:
-        """The first K slots' V rows linearised about ``states`` (N + 1, 3) (z_0 set to the pose); the rest off."""
+    def _set_viability_rows(self, data: MpcStepData, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The first K slots' V rows linearised about ``states`` (N + 1, 3) (z_0 set to the pose); the rest off.
+        Returns ``problem.viability_rows``' A (K, N, 6) and lower (K, N)."""
         states = np.array(states, dtype=float)
         states[0] = data.z0
         A, lower = viability_rows(data, self._kernel, states, self.config.gamma)
@@ -359,6 +387,7 @@ class MpcCbfProblem:
                 width = row.evaluator().num_vars()
                 row.evaluator().UpdateCoefficients(np.zeros((1, width)), [-np.inf], [np.inf])
         self._viability_slots_on = K
+        return A, lower
 
 
 def _nlp_solver(config: ControllerConfig) -> tuple[IpoptSolver | SnoptSolver, SolverOptions]:
