@@ -9,12 +9,14 @@ and the estimator's updates in it (``runs.metrics.step_work_s``). Drake's own pa
 and port evaluation for those systems, is measured apart: the same scenarios driven through ``Navigator`` from an
 outside loop (the ideal robot's plant and sensor, a sweep every ``lidar.period``), each step's wall time less the
 controller's sample and the estimator's update in it. Every figure is the median over the repetitions of that
-repetition's percentile.
+repetition's percentile. Each repetition also runs the closed loops without the first-rows certificate
+(``mpc/first_step.py``: every step IPOPT alone), back to back.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import time
 import warnings
@@ -23,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_mpccbf import Navigator, load_scenario
+from drake_mpccbf.mpc.first_step import FirstRowsCertificate
 from drake_mpccbf.navigator import NO_SCAN
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
@@ -79,6 +82,20 @@ def framework_overhead(name: str) -> np.ndarray:
     return np.array(overhead)
 
 
+@contextlib.contextmanager
+def certificate(on: bool):
+    """The first-rows certificate as shipped, or (``on`` False) proving nothing: every step solved by IPOPT."""
+    if on:
+        yield
+        return
+    proven = FirstRowsCertificate.excludes_every_command
+    FirstRowsCertificate.excludes_every_command = lambda *args: False
+    try:
+        yield
+    finally:
+        FirstRowsCertificate.excludes_every_command = proven
+
+
 def percentiles_ms(seconds: np.ndarray) -> list[float]:
     return [float(1e3 * np.percentile(seconds, q)) for q in PERCENTILES]
 
@@ -89,20 +106,23 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     warnings.simplefilter("ignore")  # the runs' sensor warnings: not what is measured here
-    by_part: dict[str, list[list[float]]] = {}
+    variants = {"shipped": True, "without the first-rows certificate": False}
+    by_part: dict[str, dict[str, list[list[float]]]] = {variant: {} for variant in variants}
     overheads, periods = [], 0
     for repeat in range(args.repeats):
-        pooled: dict[str, list[np.ndarray]] = {}
-        for name in SCENARIOS:
-            print(f"repetition {repeat + 1} of {args.repeats}: {name}, closed loop", flush=True)
-            for part, values in closed_loop_parts(name).items():
-                pooled.setdefault(part, []).append(values)
-        for part, values in pooled.items():
-            by_part.setdefault(part, []).append(percentiles_ms(np.concatenate(values)))
-        periods = len(np.concatenate(pooled["whole period"]))
+        for variant, on in variants.items():
+            pooled: dict[str, list[np.ndarray]] = {}
+            for name in SCENARIOS:
+                print(f"repetition {repeat + 1} of {args.repeats}: {name}, closed loop, {variant}", flush=True)
+                with certificate(on):
+                    for part, values in closed_loop_parts(name).items():
+                        pooled.setdefault(part, []).append(values)
+            for part, values in pooled.items():
+                by_part[variant].setdefault(part, []).append(percentiles_ms(np.concatenate(values)))
+            periods = len(np.concatenate(pooled["whole period"]))
         print(f"repetition {repeat + 1} of {args.repeats}: Navigator", flush=True)
         overheads.append(percentiles_ms(np.concatenate([framework_overhead(name) for name in SCENARIOS])))
-    by_part["Drake's framework (Navigator)"] = overheads
+    by_part["shipped"]["Drake's framework (Navigator)"] = overheads
 
     lines = [
         "# The whole control step on the Burger profile",
@@ -111,13 +131,12 @@ def main() -> None:
         f"{', '.join(SCENARIOS)} on the Burger profile with the LiDAR: the {periods} control periods of a repetition",
         "after the first that solved, pooled. Each figure is the median over "
         f"{args.repeats} repetitions of that repetition's percentile [ms].",
-        "",
-        "| part | p50 | p99 | p99.9 | max |",
-        "|---|---|---|---|---|",
     ]
-    for part, rows in by_part.items():
-        medians = [statistics.median(row[i] for row in rows) for i in range(len(PERCENTILES))]
-        lines.append(f"| {part} | " + " | ".join(f"{value:.2f}" for value in medians) + " |")
+    for variant, parts in by_part.items():
+        lines += ["", f"**{variant}**", "", "| part | p50 | p99 | p99.9 | max |", "|---|---|---|---|---|"]
+        for part, rows in parts.items():
+            medians = [statistics.median(row[i] for row in rows) for i in range(len(PERCENTILES))]
+            lines.append(f"| {part} | " + " | ".join(f"{value:.2f}" for value in medians) + " |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")
     print(f"wrote {args.out}")
