@@ -30,6 +30,7 @@ from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.config.validation import validate_scenario
 from drake_mpccbf.controller_values import ControllerDiagnostics
 from drake_mpccbf.diagram import add_autonomy
+from drake_mpccbf.heap import freeze_heap
 from drake_mpccbf.port_values import (
     NOT_OBSERVED,
     EstimatorDiagnostics,
@@ -123,6 +124,7 @@ class Navigator:
         self._samples = 0
         self._newest_scan = -math.inf
         self._warned: set[str] = set()  # the kinds of SensorWarning shown
+        freeze_heap()  # a full collection of what is alive now took 85 ms: never inside a step (heap.py)
 
     def step(
         self,

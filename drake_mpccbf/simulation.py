@@ -17,6 +17,7 @@ from pydrake.systems.framework import EventStatus
 from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import SafePolicy
 from drake_mpccbf.diagram import build_closed_loop
+from drake_mpccbf.heap import frozen_heap
 from drake_mpccbf.robot.kinematics import pose_error
 from drake_mpccbf.run_values import RunResult
 from drake_mpccbf.runs.recorder import LoopRecorder
@@ -71,7 +72,7 @@ def simulate(
         return EventStatus.Succeeded()
 
     simulator.set_monitor(monitor)
-    with recorder.counting_beyond_tables():
+    with recorder.counting_beyond_tables(), frozen_heap():
         simulator.Initialize()
         simulator.AdvanceTo(scenario.time_limit_s)
     message = recorder.beyond_tables_warning(name=name)

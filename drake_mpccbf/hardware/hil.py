@@ -33,6 +33,7 @@ from drake_mpccbf.hardware import ros2_messages as msg
 from drake_mpccbf.hardware.adapter import TurtleBot3Adapter
 from drake_mpccbf.hardware.bag import BagRecorder
 from drake_mpccbf.hardware.dds import RELIABLE, Ros2Participant, acknowledged
+from drake_mpccbf.heap import frozen_heap
 from drake_mpccbf.navigator import Navigator
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
@@ -351,7 +352,7 @@ def _run_loop(scenario, adapter, recorder, *, writers, options, interrupted, out
     # The emulator starts its clock at its next 10 ms tick: start the Diagram's after it, so that the /odom of
     # time t_k (every 50 ms on its clock) has arrived when the controller samples at t_k, not 50 ms before.
     time.sleep(max(0.0, sent + START_LEAD_S - time.monotonic()))  # the acknowledgement's wait included
-    with loop.counting_beyond_tables():
+    with loop.counting_beyond_tables(), frozen_heap():
         simulator.Initialize()  # the realtime pacing starts here
         simulator.AdvanceTo(scenario.time_limit_s)
     if message := loop.beyond_tables_warning(name=scenario.description):
