@@ -17,8 +17,11 @@ tests/test_casadi_peers.py runs it).
 - ``NlpsolIpopt``: an SX ``nlpsol`` built once with parameters, IPOPT,
   primal and dual warm start.
 - ``Fatrop``: the same SX NLP, solved by fatrop with structure detection.
+- ``OptiIpoptDefaults``: the same Opti code on IPOPT's own defaults (the others get the package's
+  ``IPOPT_SETTINGS``).
 - ``RtiHpipm``: one SQP iteration per step (real-time iteration),
   ``sqpmethod`` with the exact Hessian made convex, on hpipm.
+- ``RtiHpipmJit``: the same, its functions generated as C and compiled (``jit``, gcc -O3).
 
 casadi is a benchmark-only dependency: ``pip install -e '.[bench]'``.
 """
@@ -249,6 +252,11 @@ class OptiIpopt(_CasadiPeer):
     """Opti + IPOPT, multiple shooting, shifted primal warm start: the paper's kind of code."""
 
     name = "casadi Opti + IPOPT"
+    ipopt_options: dict | None = None  # None: the package's IPOPT settings
+
+    @staticmethod
+    def _package_options(controller) -> dict:
+        return dict(IPOPT_OPTIONS, max_cpu_time=controller.max_solve_time_s)
 
     def __init__(self, controller, limits, workspace):
         super().__init__(controller, limits)
@@ -278,7 +286,7 @@ class OptiIpopt(_CasadiPeer):
         opti.subject_to(opti.bounded(-limits.omega_max, U[1, :], limits.omega_max))
         opti.subject_to(opti.bounded(workspace.x_min, Z[0, 1:], workspace.x_max))
         opti.subject_to(opti.bounded(workspace.y_min, Z[1, 1:], workspace.y_max))
-        opti.solver("ipopt", {"print_time": False}, dict(IPOPT_OPTIONS, max_cpu_time=controller.max_solve_time_s))
+        opti.solver("ipopt", {"print_time": False}, self.ipopt_options or self._package_options(controller))
         self._opti, self._Z, self._U = opti, Z, U
 
     def solve(self, z0, reference, obstacles, radii, *, warm_start=None, velocity=None, error=None) -> MpcSolution:
@@ -313,7 +321,31 @@ class OptiIpopt(_CasadiPeer):
         )
 
 
-PEERS = {"opti_ipopt": OptiIpopt, "nlpsol_ipopt": NlpsolIpopt, "fatrop": Fatrop, "rti_hpipm": RtiHpipm}
+class RtiHpipmJit(RtiHpipm):
+    """The RTI with its functions (the NLP's, the Hessian's, the Jacobian's) generated as C and compiled at -O3."""
+
+    name = "casadi RTI (sqpmethod + hpipm), code-generated"
+
+    def _options(self, controller):
+        jit = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O3"], "verbose": False}}
+        return dict(super()._options(controller), **jit)
+
+
+class OptiIpoptDefaults(OptiIpopt):
+    """Opti + IPOPT on CasADi's and IPOPT's own defaults (output off): what a CasADi user runs."""
+
+    name = "casadi Opti + IPOPT, defaults"
+    ipopt_options = {"print_level": 0, "sb": "yes"}
+
+
+PEERS = {
+    "opti_ipopt": OptiIpopt,
+    "opti_ipopt_defaults": OptiIpoptDefaults,
+    "nlpsol_ipopt": NlpsolIpopt,
+    "fatrop": Fatrop,
+    "rti_hpipm": RtiHpipm,
+    "rti_hpipm_jit": RtiHpipmJit,
+}
 
 
 def _refuse_response(velocity, error) -> None:
@@ -374,7 +406,7 @@ def check_peers() -> list[str]:
     for name, peer in sorted(PEERS.items()):
         problem = peer(config, scenario.robot, scenario.workspace)
         theirs = problem.solve(z0, reference, obstacles, radii)
-        if name == "rti_hpipm":  # one QP per call: iterate it to convergence
+        if name.startswith("rti_hpipm"):  # one QP per call: iterate it to convergence
             for _ in range(15):
                 theirs = problem.solve(z0, reference, obstacles, radii, warm_start=(theirs.states, theirs.inputs))
         if not (ours.success and theirs.success):
