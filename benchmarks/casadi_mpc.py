@@ -184,8 +184,8 @@ class NlpsolIpopt(_CasadiMpc):
     def _options(self, controller):
         return {"print_time": False, "ipopt": dict(IPOPT_OPTIONS, max_cpu_time=controller.max_solve_time_s)}
 
-    def solve(self, z0, reference, obstacles, radii, *, warm_start=None, velocity=None, error=None) -> MpcSolution:
-        _refuse_response(velocity, error)
+    def solve(self, z0, reference, obstacles, radii, *, warm_start=None, velocity=None, misses=None) -> MpcSolution:
+        _refuse_response(velocity, misses)
         p, data = self._parameter_vector(z0, reference, obstacles, radii)
         x0 = self._stage_vector(*self._guess(data, warm_start))
         duals = {} if self._duals is None or warm_start is None else self._duals
@@ -240,8 +240,8 @@ class RtiHpipm(NlpsolIpopt):
             "qpsol_options": dict(self.stages, print_time=False, error_on_fail=False),  # a failed QP: fallback
         }
 
-    def solve(self, z0, reference, obstacles, radii, *, warm_start=None, velocity=None, error=None) -> MpcSolution:
-        _refuse_response(velocity, error)
+    def solve(self, z0, reference, obstacles, radii, *, warm_start=None, velocity=None, misses=None) -> MpcSolution:
+        _refuse_response(velocity, misses)
         solution = super().solve(z0, reference, obstacles, radii, warm_start=warm_start)
         # One iteration ends at max_iter: success means the QP solved.
         ok = solution.status in ("Maximum_Iterations_Exceeded", "Solve_Succeeded")
@@ -289,8 +289,8 @@ class OptiIpopt(_CasadiPeer):
         opti.solver("ipopt", {"print_time": False}, self.ipopt_options or self._package_options(controller))
         self._opti, self._Z, self._U = opti, Z, U
 
-    def solve(self, z0, reference, obstacles, radii, *, warm_start=None, velocity=None, error=None) -> MpcSolution:
-        _refuse_response(velocity, error)
+    def solve(self, z0, reference, obstacles, radii, *, warm_start=None, velocity=None, misses=None) -> MpcSolution:
+        _refuse_response(velocity, misses)
         data, centres, rho = self._step(z0, reference, obstacles, radii)
         opti = self._opti
         start = time.perf_counter()
@@ -348,9 +348,9 @@ PEERS = {
 }
 
 
-def _refuse_response(velocity, error) -> None:
+def _refuse_response(velocity, misses) -> None:
     """The CasADi peers are eq. (1) only: no response lag, no model error bound."""
-    if (velocity is not None and np.any(velocity)) or error is not None:
+    if (velocity is not None and np.any(velocity)) or misses is not None:
         raise ValueError("the CasADi peers model neither a response lag nor a model error bound")
 
 
