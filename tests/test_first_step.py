@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+from references import reference_at
 
 from drake_mpccbf.config import load_scenario
-from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem, model_error
+from drake_mpccbf.control.policy import make_mpc_problem, model_error
 from drake_mpccbf.mpc.first_step import FirstRowsCertificate
-from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
 
 
@@ -16,22 +16,10 @@ def _scenario(robot: str):
 
 def _solve(problem, scenario, z, obstacles, in_flight):
     """One step from pose z (3,) with ``in_flight`` (2,) the command in flight (the Burger: also the velocity)."""
-    c = scenario.controller
-    radii = keep_out_radii(obstacles, c, obstacles.stamp)
-    reference = plan_reference(
-        z,
-        scenario.goal.as_array(),
-        0.0,
-        obstacles,
-        radii,
-        dt=c.dt,
-        horizon=c.horizon,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    reference, radii = reference_at(scenario, z, obstacles)
     error = model_error(scenario)
     misses = None if error is None else error.first_step(in_flight, in_flight)
-    velocity = in_flight if c.response.lag_s > 0 else None
+    velocity = in_flight if scenario.controller.response.lag_s > 0 else None
     return problem.solve(z, reference, obstacles, radii, velocity=velocity, misses=misses)
 
 

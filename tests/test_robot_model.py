@@ -6,6 +6,7 @@ import hypothesis
 import numpy as np
 import pytest
 from hypothesis import strategies as st
+from references import reference_at
 
 from drake_mpccbf.config import RobotLimits, ScenarioError, load_scenario
 from drake_mpccbf.control.policy import make_policy
@@ -134,24 +135,10 @@ def test_the_policy_predicts_from_the_arrival_and_carries_the_robots_state():
     )
     policy = make_policy(scenario)
     c = scenario.controller
-    from drake_mpccbf.control.policy import keep_out_radii
-    from drake_mpccbf.planning.reference import plan_reference
-
     obstacles = true_obstacles(scenario.obstacles, 0.0)
-    radii = keep_out_radii(obstacles, c, obstacles.stamp)
     z = scenario.start.as_array()
     previous = ControllerMemory(command=np.array([0.15, 0.3]), arrival_velocity=np.array([0.1, 0.0]))
-    reference = plan_reference(
-        z,
-        scenario.goal.as_array(),
-        0.0,
-        obstacles,
-        radii,
-        dt=c.dt,
-        horizon=c.horizon,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    reference, _ = reference_at(scenario, z, obstacles)
     decision, memory = policy.step(0.0, z, reference, obstacles, memory=previous)
     pose, response = predict_arrival(
         z, previous.command, previous.arrival_velocity, lag_s=0.1, latency_s=0.055, dt=c.dt

@@ -4,6 +4,7 @@ import dataclasses as dc
 
 import numpy as np
 import pytest
+from references import reference_at
 
 from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier, robust_dcbf_margin
 from drake_mpccbf.config import ScenarioError, load_scenario, validate_scenario
@@ -12,7 +13,6 @@ from drake_mpccbf.control.safety_check import DCBF_TOLERANCE
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import dcbf_can_bind
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem, _raise_eigenvalues
-from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.robot.kinematics import rollout, unicycle_step
 from drake_mpccbf.robot.model import CommandResponse, FirstStepMisses, ModelError, rollout_with_response
@@ -79,19 +79,7 @@ def _radii(scenario, obstacles):
 
 
 def _step(scenario, z, obstacles, t=0.0):
-    radii = keep_out_radii(obstacles, scenario.controller, obstacles.stamp)
-    c = scenario.controller
-    return plan_reference(
-        z,
-        scenario.goal.as_array(),
-        t,
-        obstacles,
-        radii,
-        dt=c.dt,
-        horizon=c.horizon,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    return reference_at(scenario, z, obstacles, t=t)[0]
 
 
 @pytest.mark.parametrize("qp_solver", ["osqp", "clarabel"])  # a persistent OSQP workspace; Clarabel via Drake
@@ -329,21 +317,11 @@ def test_a_robot_outside_the_workspace_box_is_brought_back_not_left_infeasible(s
     the robot's position, and the plan heads back; a box that bounded p_1 would leave every solve from there
     infeasible, and the robot standing until time ran out."""
     scenario = _with_solver(load_scenario("paper-static"), solver)
-    c, w = scenario.controller, scenario.workspace
+    w = scenario.workspace
     z0 = np.array([1.0, w.y_min - 0.45, np.pi / 2])
     obstacles = ObstacleList(0.0)  # seen at t = 0: no obstacle
-    reference = plan_reference(
-        z0,
-        scenario.goal.as_array(),
-        0.0,
-        obstacles,
-        np.zeros(0),
-        dt=c.dt,
-        horizon=c.horizon,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
-    solution = make_mpc_problem(scenario).solve(z0, reference, obstacles, np.zeros(0))
+    reference, radii = reference_at(scenario, z0, obstacles)
+    solution = make_mpc_problem(scenario).solve(z0, reference, obstacles, radii)
     assert solution.success, solution.status
     assert np.all(solution.states[:, 1] >= z0[1] - 1e-6) and solution.states[-1, 1] > z0[1]
 

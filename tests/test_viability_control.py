@@ -5,13 +5,13 @@ import dataclasses as dc
 
 import numpy as np
 import pytest
+from references import reference_at
 
 from drake_mpccbf.barriers import dcbf_residual
 from drake_mpccbf.config import ScenarioError, load_scenario, parse_scenario
 from drake_mpccbf.control.cbf_qp import linearised_dcbf_rows
 from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem
 from drake_mpccbf.control.safety_check import SafetyContext
-from drake_mpccbf.planning.reference import plan_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.simulation import simulate
@@ -61,18 +61,7 @@ def test_every_solver_mode_keeps_the_viability_condition_on_its_first_step(solve
     c = scenario.controller
     z = np.array([0.6, 0.0, 0.0])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.0, -0.6]), 0.15, np.array([0.0, 0.3])),))  # crossing
-    radii = keep_out_radii(obstacles, c, obstacles.stamp)
-    reference = plan_reference(
-        z,
-        scenario.goal.as_array(),
-        0.0,
-        obstacles,
-        radii,
-        dt=c.dt,
-        horizon=c.horizon,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    reference, radii = reference_at(scenario, z, obstacles)
     solution = make_mpc_problem(scenario).solve(z, reference, obstacles, radii)
     assert solution.success, solution.status
     tables = load_tables(spec_for(scenario.robot, c.dt))
@@ -205,19 +194,8 @@ def test_with_the_viability_barrier_no_nearby_obstacle_is_dropped():
 
     scenario = load_scenario("paper-static")
     obstacles = ObstacleList(0.0, (Obstacle(np.array([-1.7, 0.0]), 0.2, np.array([0.5, 0.0])),))
-    radii = keep_out_radii(obstacles, scenario.controller, obstacles.stamp)
     c = scenario.controller
-    reference = plan_reference(
-        np.zeros(3),
-        scenario.goal.as_array(),
-        0.0,
-        obstacles,
-        radii,
-        dt=c.dt,
-        horizon=c.horizon,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    reference, radii = reference_at(scenario, np.zeros(3), obstacles)
     for barrier, kept in (("distance", 0), ("viability", 1)):
         config = dc.replace(c, barrier=barrier)
         data = mpc_step_data(np.zeros(3), reference, obstacles, radii, config=config, limits=scenario.robot)
@@ -238,18 +216,7 @@ def test_with_the_viability_barrier_a_kept_obstacle_whose_distance_rows_cannot_b
     c = scenario.controller
     z = np.array([0.3, 0.0, 0.0])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.6, 0.1]), 0.2, np.array([-0.3, 0.0])),))  # 1.3 m ahead
-    radii = keep_out_radii(obstacles, c, obstacles.stamp)
-    reference = plan_reference(
-        z,
-        scenario.goal.as_array(),
-        0.0,
-        obstacles,
-        radii,
-        dt=c.dt,
-        horizon=c.horizon,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    reference, radii = reference_at(scenario, z, obstacles)
     data = mpc_step_data(z, reference, obstacles, radii, config=c, limits=scenario.robot)
     assert data.slots.tolist() == [0] and data.distance_rows.tolist() == [False]
     dropping = make_mpc_problem(scenario)
@@ -316,20 +283,9 @@ def test_the_nlp_relinearises_about_standing_still_where_the_plans_rows_exclude_
     the reference (into the closed gap) leave IPOPT no feasible plan, though holding the pose keeps every exact
     condition; kept so, the robot would be in fallback for 336 of 400 steps."""
     scenario = _with_barrier(campaign_scenario("mixed", 105, "oracle"), "viability")
-    c, z = scenario.controller, np.array([0.46234938, -0.26864828, 0.39792252])
+    z = np.array([0.46234938, -0.26864828, 0.39792252])
     obstacles = true_obstacles(scenario.obstacles, 39.9)
-    radii = keep_out_radii(obstacles, c, obstacles.stamp)
-    reference = plan_reference(
-        z,
-        scenario.goal.as_array(),
-        39.9,
-        obstacles,
-        radii,
-        dt=c.dt,
-        horizon=c.horizon,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    reference, radii = reference_at(scenario, z, obstacles, t=39.9)
     solution = make_mpc_problem(scenario).solve(z, reference, obstacles, radii)
     assert solution.success, solution.status
 
