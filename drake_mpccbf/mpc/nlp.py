@@ -215,11 +215,13 @@ class MpcCbfProblem:
         self._prog = prog
         self._solver, self._options = _nlp_solver(controller)
         self._certificate = None
-        if self._kernel is not None:
-            b = mean_weight(self._lag, controller.dt) if self._lag > 0 else 0.0
-            tolerance = IPOPT_SETTINGS["constr_viol_tol"]
+        if self._kernel is not None:  # mean_weight is 0 without a lag
             self._certificate = FirstRowsCertificate(
-                limits, dt=controller.dt, mean_weight=b, slots=M, tolerance=tolerance
+                limits,
+                dt=controller.dt,
+                mean_weight=mean_weight(self._lag, controller.dt),
+                slots=M,
+                tolerance=IPOPT_SETTINGS["constr_viol_tol"],
             )
 
     @property
