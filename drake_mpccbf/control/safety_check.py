@@ -48,7 +48,7 @@ from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.robot.kinematics import unicycle_step
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import CommandResponse, ModelError
-from drake_mpccbf.viability.kernel import KernelTables, decay_from, escape_scores, proven_values, viability_values
+from drake_mpccbf.viability.kernel import KernelTables, decay_start, escape_scores, proven_values
 
 DCBF_TOLERANCE = 1e-6  # [m^2]; absorbs the solver's constraint tolerance
 _GRID_V = 5  # fallback grid size along v
@@ -422,12 +422,11 @@ class SafetyContext:
     ) -> tuple[np.ndarray, np.ndarray]:
         """The barrier (2, C, M) and (19)'s residual (C, M), less ``_robust_margins`` with ``error``, for the
         poses (2, C, 3) and centres (2, M, 2) now and one step later; on h, or with ``kernel`` on the proven V,
-        decaying from ``kernel.decay_from`` of the proven and the smooth V now."""
+        decaying from ``kernel.decay_start``: the smaller of the proven and the smooth V now."""
         barrier = self._barriers(poses, centres, kernel)
         now = barrier[0]
         if kernel is not None:  # every candidate starts at the one pose
-            smooth = viability_values(kernel, poses[0][:1], centres[0], self.obstacles.velocities(), self.radii).V
-            now = decay_from(now, smooth)
+            now = decay_start(kernel, now, poses[0][0], centres[0], self.obstacles.velocities(), self.radii)
         residual = dcbf_residual(now, barrier[1], self.gamma)
         if error is not None:
             residual = residual - self._robust_margins(poses, centres, error, kernel)

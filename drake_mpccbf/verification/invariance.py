@@ -79,12 +79,11 @@ from drake_mpccbf.verification.invariance_report import (
 )
 from drake_mpccbf.viability.kernel import (
     KernelTables,
-    decay_from,
+    decay_start,
     find_tables,
     input_grid,
     proven_values,
     spec_for,
-    viability_values,
 )
 
 COUNTEREXAMPLES_KEPT = 10
@@ -261,8 +260,9 @@ def viability_step_feasible(truth: SafetyContext, z: np.ndarray) -> bool:
     centres_now, centres_next = truth.obstacles.predicted_centres(np.array([truth.t, truth.t + dt]))
     velocities = truth.obstacles.velocities()
     z1 = unicycle_step(np.broadcast_to(z, (len(commands), 3)), applied, dt)
-    V0 = proven_values(tables, z[None], centres_now, velocities, radii)  # (1, M)
-    V0 = decay_from(V0, viability_values(tables, z[None], centres_now, velocities, radii).V)
+    V0 = decay_start(
+        tables, proven_values(tables, z[None], centres_now, velocities, radii), z, centres_now, velocities, radii
+    )
     V1 = proven_values(tables, z1, centres_next, velocities, radii)  # (C, M)
     h0 = keep_out_barrier(z[:2], centres_now, radii)
     h1 = keep_out_barrier(z1[:, None, :2], centres_next[None], radii)
@@ -340,8 +340,8 @@ def check_one_step(scenario: Scenario, states: np.ndarray, *, hidden: np.ndarray
         v_margin, v_infeasible = float("inf"), False
         if c.barrier == "viability" and len(obstacles):
             V1 = proven_values(tables, z1[None], centres[1], obstacles.velocities(), radii)[0]
-            smooth = viability_values(tables, z[None], centres[0], obstacles.velocities(), radii).V[0]
-            v_margin = float(np.min(dcbf_residual(decay_from(V0, smooth), V1, c.gamma)))
+            start_value = decay_start(tables, V0, z, centres[0], obstacles.velocities(), radii)
+            v_margin = float(np.min(dcbf_residual(start_value, V1, c.gamma)))
             v_infeasible = not viability_step_feasible(judged, z)
         # On the turtlebot3 plant the arrival comes after the previous command's last motion: a sample already
         # inside a keep-out circle then is beyond any command now.

@@ -495,6 +495,20 @@ def decay_from(proven: np.ndarray, smooth: np.ndarray) -> np.ndarray:
     return np.where(proven >= 0.0, np.maximum(np.minimum(proven, smooth), 0.0), proven)
 
 
+def decay_start(
+    tables: KernelTables,
+    proven: np.ndarray,
+    z: np.ndarray,
+    centres: np.ndarray,
+    velocities: np.ndarray,
+    radii: np.ndarray,
+) -> np.ndarray:
+    """``decay_from`` at pose z (3,): the proven V there, ``proven`` (..., M) [m], and the smooth V it takes against
+    centres (M, 2) moving at velocities (M, 2) with keep-out radii (M,) [m]; shape of ``proven``."""
+    smooth = viability_values(tables, np.asarray(z, dtype=float)[None], centres, velocities, radii).V[0]
+    return decay_from(proven, smooth)
+
+
 def escape_scores(
     tables: KernelTables, firsts: np.ndarray, centres: np.ndarray, velocities: np.ndarray, radii: np.ndarray
 ) -> np.ndarray:
