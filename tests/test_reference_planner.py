@@ -270,7 +270,8 @@ def _burger_top_speed() -> float:
 def test_a_fast_mover_far_off_does_not_turn_the_flow_round():
     # Campaign mixed #42 on the Burger, LiDAR, N = 20, at 5.5 s: a mover at 0.28 m/s (faster than the Burger) on a
     # path 2 m to the robot's side, 1.2 m outside its guard circle. Its velocity counted in full, the flow pointed
-    # back (-2.78 rad against 1.29 without velocities) and the robot spun in place for 5 s.
+    # back (-2.78 rad against 1.29 without velocities, the slow mover then passed behind too) and the robot spun in
+    # place for 5 s.
     p, waypoint = np.array([0.09, 0.39]), np.array([0.93, 0.72])
     centres = np.array([[0.71, -0.25], [1.28, 0.12], [0.24, -0.42], [2.2, -0.01], [1.74, -0.04]])
     guard = np.array([0.65, 0.68, 0.61, 0.94, 0.94])
@@ -281,7 +282,8 @@ def test_a_fast_mover_far_off_does_not_turn_the_flow_round():
     reached = guidance_flow(p, waypoint, centres, guard, **kwargs, velocity_reach=0.6)
     everywhere = guidance_flow(p, waypoint, centres, guard, **kwargs)
     assert abs(np.arctan2(reached[1], reached[0]) - np.arctan2(plain[1], plain[0])) < 0.1
-    assert everywhere @ plain < 0.0  # the velocity at any distance turns it round
+    angle = np.arctan2(plain[1], plain[0])
+    assert abs(np.arctan2(everywhere[1], everywhere[0]) - angle) > 0.2  # the velocity at any distance bends it
 
     def alone(j, q, **reach):
         return guidance_flow(
@@ -310,3 +312,32 @@ def test_a_burger_meeting_a_mover_from_ahead_passes_behind_it_and_arrives():
     # ahead of it under the fallback, out of the workspace to y = 3.36 m, and timed out.
     row = run_spec(RunSpec("mixed", 34, "lidar", "mpc_cbf_viability_n20", overrides=("robot_profile=burger",)))
     assert row.success and row.time_to_goal_s < 40.0
+
+
+def test_lidar_velocity_noise_does_not_choose_the_side_of_a_static_circle():
+    # Campaign mixed #42 on the Burger, LiDAR, at 17.1 s: on the guard circle of a static obstacle (index 1) whose
+    # track had 1.7 mm/s of velocity noise, that noise passed it "behind" and turned the flow round (-2.47 rad),
+    # while at 17.0 s, the same place, it did not: the robot spun in place between the two for 10 s.
+    p, heading, waypoint = np.array([0.8774, 0.6431]), 1.5538, np.array([1.2845, 0.8026])
+    centres = np.array([[0.7084, -0.2518], [1.2845, 0.1068], [0.2783, -0.4227], [2.1721, 3.0533], [1.7463, 0.5635]])
+    guard = np.array([0.6461, 0.6715, 0.619, 0.9331, 0.7316])
+    noisy = np.array([[0.0029, 0.0031], [-0.0006, 0.0016], [0.0092, -0.0021], [-0.0027, 0.2682], [-0.0047, 0.0524]])
+    still = noisy.copy()
+    still[:3] = 0.0
+    kwargs = {"heading": heading, "speed": _burger_top_speed()}
+    flow = guidance_flow(p, waypoint, centres, guard, velocities=noisy, **kwargs)
+    clean = guidance_flow(p, waypoint, centres, guard, velocities=still, **kwargs)
+    assert flow @ clean > np.cos(0.1)
+    assert flow @ (waypoint - p) > 0.0  # toward the route's waypoint, not round
+
+
+@pytest.mark.parametrize("heading", [0.3, -0.3])
+def test_a_slow_mover_head_on_is_passed_on_the_side_ahead_a_fast_one_behind(heading):
+    # A mover crossing upward head-on: below half the robot's speed its side follows the heading, as a static
+    # circle's (passing behind it meant waiting for it: campaign mixed #10, #97 on the Burger); faster, behind it.
+    speed = _burger_top_speed()
+    for mover_speed, behind in ((0.05, False), (0.6 * speed, True)):
+        velocity = np.array([[0.0, mover_speed]])
+        flow = guidance_flow(np.zeros(2), GOAL, CENTRE, GUARD, heading=heading, velocities=velocity, speed=speed)
+        expected = -1.0 if behind else np.sign(heading)  # behind an upward mover is below it
+        assert np.sign(flow[1]) == expected, (mover_speed, flow)

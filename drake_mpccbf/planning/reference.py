@@ -39,10 +39,11 @@ oncoming obstacle is avoided where it is, too late to pass it.
 
 With ``pass_behind_movers`` a moving circle modulates the flow relative to it
 (the robot's top speed along the flow, less the circle's velocity; its
-velocity added back after), and near head-on it is passed behind, against its
-motion. Modulated where it is, a mover nearly as fast as the robot that comes
-at it from the goal's side has its guard circle's tangent lead the robot
-across its front and ahead of it, for as long as it keeps coming.
+velocity added back after), and near head-on one at least half the robot's
+speed is passed behind, against its motion. Modulated where it is, a mover
+nearly as fast as the robot that comes at it from the goal's side has its guard
+circle's tangent lead the robot across its front and ahead of it, for as long
+as it keeps coming.
 
 The flow heads for the goal only where the way there is free of static guard
 circles; otherwise for the first waypoint of the shortest route around them
@@ -70,6 +71,12 @@ _STATIC_SPEED = 0.03  # [m/s] obstacles slower than this are routed around (rout
 _HEAD_ON = 0.35  # |tangential| / |flow| (about sin 20 deg) below which the side is chosen from ahead
 _SIDE_LOOKAHEAD_M = 0.2  # [m] ahead of the robot along its heading
 _BEHIND = 0.2  # near head-on, a moving circle is passed behind once this much of its velocity crosses the tangent
+# A circle slower than this fraction of the robot's top speed is not passed behind: its side is chosen as a static
+# one's. Passing behind a slow mover means waiting seconds for it, and the side switches where the head-on band
+# ends (the natural side is often its front): the robot dithered on the line for 10-15 s (campaign mixed #10,
+# #42, #97 on the Burger, LiDAR: movers at 0.055-0.081 m/s, and a static obstacle whose 3 mm/s of LiDAR velocity
+# noise chose its side).
+_BEHIND_SPEED_FRACTION = 0.5
 _GOAL_CLEARANCE_M = 0.05  # [m] a guard circle ends at least this short of the goal
 _GUARD_GROWTH_MAX_M = 0.3  # [m] cap on the guard's growth: a fast obstacle's huge guard circle only diverts the robot
 # [rad] A heading about pi off is turned the way the robot already turns within this band of pi (counter-clockwise
@@ -163,8 +170,9 @@ def guidance_flow(
     ``velocities`` (M, 2) [m/s] of moving circles, with the robot's ``speed`` [m/s]: a moving circle modulates
     the flow relative to it, speed times the direction less its velocity (direction turned, size kept), and its
     velocity is added back (Khansari-Zadeh and Billard 2012, moving obstacles). Near head-on it is passed behind
-    once ``_BEHIND`` of its velocity crosses the tangent. Where it is, a circle coming at the robot leads it across
-    its front and ahead of itself; relative to it the robot steps off its path and lets it pass.
+    once ``_BEHIND`` of its velocity crosses the tangent, if it moves at ``_BEHIND_SPEED_FRACTION`` of the robot's
+    speed or more. Where it is, a circle coming at the robot leads it across its front and ahead of itself;
+    relative to it the robot steps off its path and lets it pass.
 
     The velocity of a circle faster than the robot counts in full on its guard circle and fades linearly to nothing
     ``velocity_reach`` [m] outside it: the relative flow is then mostly its velocity reversed, and from far off it
@@ -213,7 +221,8 @@ def guidance_flow(
             if heading is not None:
                 side = _side_of(_point_ahead(p, heading), goal_xy, centres[j])
             crossing = -ny * vx + nx * vy  # the circle's velocity along the tangent
-            if relative and abs(crossing) > _BEHIND * math.hypot(vx, vy):
+            passed_behind = relative and math.hypot(vx, vy) >= _BEHIND_SPEED_FRACTION * speed
+            if passed_behind and abs(crossing) > _BEHIND * math.hypot(vx, vy):
                 side = -math.copysign(1.0, crossing)  # behind it, not across its front
             along_tangent = (side if side != 0.0 else 1.0) * max(abs(along_tangent), 0.05)  # exact head-on: CCW
         normal_part, tangent_part = (1.0 - inverse_ratio) * along_normal, (1.0 + inverse_ratio) * along_tangent
