@@ -360,7 +360,7 @@ def check_peers() -> list[str]:
     from drake_mpccbf.barriers import dcbf_residual, keep_out_barrier
     from drake_mpccbf.config import load_scenario
     from drake_mpccbf.mpc.nlp import MpcCbfProblem
-    from drake_mpccbf.planning.reference import plan_reference
+    from drake_mpccbf.planning.reference import scenario_reference
     from drake_mpccbf.port_values import Obstacle, ObstacleList
     from drake_mpccbf.robot.kinematics import unicycle_step
 
@@ -391,17 +391,7 @@ def check_peers() -> list[str]:
     radii = obstacles.keep_out_radii(
         config.safety_margin, uncertainty_sigmas=config.uncertainty_sigmas, at=obstacles.stamp
     )
-    reference = plan_reference(
-        z0,
-        scenario.goal.as_array(),
-        1.0,
-        obstacles,
-        radii,
-        dt=config.dt,
-        horizon=config.horizon,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    reference = scenario_reference(scenario, z0, 1.0, obstacles, radii)
     ours = MpcCbfProblem(config, scenario.robot, scenario.workspace).solve(z0, reference, obstacles, radii)
     for name, peer in sorted(PEERS.items()):
         problem = peer(config, scenario.robot, scenario.workspace)

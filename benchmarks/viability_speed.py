@@ -26,7 +26,7 @@ import numpy as np
 from drake_mpccbf.config import load_scenario
 from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem, make_policy
 from drake_mpccbf.mpc.problem import shifted_plan
-from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.planning.reference import scenario_reference
 from drake_mpccbf.simulation import simulate
 from drake_mpccbf.truth import true_obstacles
 from drake_mpccbf.verification.campaign import campaign_scenario
@@ -104,17 +104,7 @@ def same_states(scenarios: int) -> dict:
             for z, t in zip(poses[:-1], stamps[:-1], strict=True):
                 obstacles = true_obstacles(scenario.obstacles, t)
                 radii = keep_out_radii(obstacles, c, obstacles.stamp)
-                reference = plan_reference(
-                    z,
-                    scenario.goal.as_array(),
-                    t,
-                    obstacles,
-                    radii,
-                    dt=c.dt,
-                    horizon=c.horizon,
-                    gains=scenario.planner,
-                    limits=scenario.robot,
-                )
+                reference = scenario_reference(scenario, z, t, obstacles, radii)
                 solution = problem.solve(z, reference, obstacles, radii, warm_start=warm)
                 times[barrier].append(solution.solve_time_s)
                 warm = shifted_plan(solution.states, solution.inputs, c.dt) if solution.success else None

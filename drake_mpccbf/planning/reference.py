@@ -61,7 +61,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from drake_mpccbf.config.schema import PlannerConfig
+from drake_mpccbf.config.schema import PlannerConfig, Scenario
 from drake_mpccbf.planning.routing import first_waypoint
 from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.robot.kinematics import COMMAND_RESOLUTION, unicycle_step, wrap_angle
@@ -458,3 +458,23 @@ def plan_reference(
         )
         states[k + 1] = unicycle_step(states[k], inputs[k], dt)
     return ReferenceTrajectory(times=times, states=states, inputs=inputs)
+
+
+def scenario_reference(
+    scenario: Scenario, z0: np.ndarray, t0: float, obstacles: ObstacleList, keep_out_radii: np.ndarray
+) -> ReferenceTrajectory:
+    """``plan_reference`` from pose z0 (3,) at t0 [s] with the scenario's goal, controller step and horizon, planner
+    gains, limits and turn-in-place band, as from rest; ``keep_out_radii`` (M,) [m] of ``obstacles``."""
+    c = scenario.controller
+    return plan_reference(
+        z0,
+        scenario.goal.as_array(),
+        t0,
+        obstacles,
+        keep_out_radii,
+        dt=c.dt,
+        horizon=c.horizon,
+        gains=scenario.planner,
+        limits=scenario.robot,
+        turn_within=turn_in_place_radius(scenario.planner, scenario.goal_tolerance),
+    )

@@ -54,7 +54,7 @@ from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.control.policy import keep_out_radii, make_policy
 from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.controller_values import ControllerMemory, Mode
-from drake_mpccbf.planning.reference import plan_reference, turn_in_place_radius
+from drake_mpccbf.planning.reference import scenario_reference
 from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.robot import plant
 from drake_mpccbf.robot.kinematics import unicycle_step
@@ -315,18 +315,7 @@ def check_one_step(scenario: Scenario, states: np.ndarray, *, hidden: np.ndarray
     )
     results = []
     for i, z_sample in enumerate(states):
-        reference = plan_reference(
-            z_sample,
-            scenario.goal.as_array(),
-            0.0,
-            obstacles,
-            radii,
-            dt=c.dt,
-            horizon=c.horizon,
-            gains=scenario.planner,
-            limits=scenario.robot,
-            turn_within=turn_in_place_radius(scenario.planner, scenario.goal_tolerance),
-        )
+        reference = scenario_reference(scenario, z_sample, 0.0, obstacles, radii)
         memory = known_history(scenario, hidden[i]) if turtlebot3 else ControllerMemory()  # each sample on its own
         decision, _ = policy.step(0.0, z_sample, reference, obstacles, memory=memory)
         z, z1, velocity = plant_one_step(scenario, z_sample, hidden[i] if turtlebot3 else None, decision.command)
@@ -383,18 +372,7 @@ def check_cost_decrease(scenario: Scenario, states: np.ndarray) -> CostDecrease:
     obstacles = true_obstacles([], 0.0)
 
     def decide(t: float, pose: np.ndarray):
-        reference = plan_reference(
-            pose,
-            goal,
-            t,
-            obstacles,
-            np.zeros(0),
-            dt=c.dt,
-            horizon=c.horizon,
-            gains=clear.planner,
-            limits=clear.robot,
-            turn_within=turn_in_place_radius(clear.planner, clear.goal_tolerance),
-        )
+        reference = scenario_reference(clear, pose, t, obstacles, np.zeros(0))
         return policy.step(t, pose, reference, obstacles, memory=ControllerMemory())[0]
 
     cost_ok = value_ok = 0
