@@ -34,8 +34,8 @@ from drake_mpccbf.simulation import simulate
 
 LOOPBACK = Path(drake_mpccbf.hardware.__file__).with_name("cyclonedds-loopback.xml")
 CLI = f"{sys.executable} -m drake_mpccbf.cli"
-BURGER = ["robot_profile=burger"]  # the turtlebot3 plant at its defaults, with the full compensation
-PLANTS = {"burger": BURGER, "ideal": []}
+# Named on both sides: `simulate` defaults to the ideal robot, `hil` and the emulator to the Burger.
+PLANTS = {"burger": ["robot_profile=burger"], "ideal": ["robot_profile=ideal"]}
 SCENARIOS = ("paper-static", "paper-dynamic")
 PERCEPTION = ("oracle", "lidar")
 TARGET_M = 0.05

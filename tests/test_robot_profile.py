@@ -2,7 +2,9 @@
 in, the response it predicts and the LiDAR driver together; a scenario whose controller models another robot than
 its plant is refused before any work starts, unless it is a mismatch study."""
 
+import importlib.util
 import json
+from pathlib import Path
 
 import pytest
 
@@ -89,6 +91,24 @@ def test_the_hardware_verbs_drive_the_burger_unless_told(tmp_path):
     # simulate, verify and compare run the scenario's robot, the paper's unless the scenario says otherwise.
     assert parse_arguments(["simulate", "--scenario", "paper-static", "--out", "x"]).set == []
     assert parse_arguments(["compare", "--out", "x", "--robot", "burger"]).set == ["robot_profile=burger"]
+
+
+def test_hil_vs_sim_runs_one_robot_on_both_sides(tmp_path):
+    # benchmarks/hil_vs_sim.py gives simulate, the emulator and hil the same --set overrides per plant. Its
+    # "ideal" plant passed none, so simulate ran the ideal robot and hil and the emulator their default, the
+    # Burger: 58-96 cm of "deviation" that was two robots.
+    spec = importlib.util.spec_from_file_location("hil_vs_sim", Path(__file__).parents[1] / "benchmarks/hil_vs_sim.py")
+    benchmark = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(benchmark)
+    for plant, overrides in benchmark.PLANTS.items():
+        sets = [word for o in overrides for word in ("--set", o)]
+        simulated = load_scenario("paper-static", overrides=overrides)
+        for argv in (
+            ["hil", "--scenario", "paper-static", "--out", str(tmp_path)],
+            ["turtlebot3-emulator", "--scenario", "paper-static"],
+        ):
+            wired = load_scenario("paper-static", overrides=parse_arguments([*argv, *sets]).set)
+            assert (wired.robot_profile, wired.plant.model) == (simulated.robot_profile, simulated.plant.model), plant
 
 
 def test_a_mismatch_on_the_command_line_exits_before_any_work(tmp_path, capsys):
