@@ -93,19 +93,10 @@ def test_baseline_command_is_checked_with_its_own_barrier(scenario):
     policy = make_policy(scenario)
     z = np.array([1.0, 1.0, np.pi / 4])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.6, 1.6]), 0.15, np.array([-0.07, -0.07])),))
-    from drake_mpccbf.planning.reference import plan_reference
+    from drake_mpccbf.planning.reference import scenario_reference
 
-    reference = plan_reference(  # a reference that ignores the obstacle, on purpose
-        z,
-        scenario.goal.as_array(),
-        0.0,
-        ObstacleList(0.0),
-        np.zeros(0),
-        dt=0.1,
-        horizon=8,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    # a reference that ignores the obstacle, on purpose
+    reference = scenario_reference(scenario, z, 0.0, ObstacleList(0.0), np.zeros(0))
     d, _ = policy.step(0.0, z, reference, obstacles, memory=ControllerMemory())
     assert d.mode in ("qp", "fallback")
     radii = obstacles.keep_out_radii(0.3, uncertainty_sigmas=3.0, at=obstacles.stamp)

@@ -18,7 +18,7 @@ from drake_mpccbf.navigator import NO_SCAN, Navigator, SensorWarning
 from drake_mpccbf.perception.lidar import simulate_scan
 from drake_mpccbf.perception.raycast import wall_segments
 from drake_mpccbf.perception.tracker import ObstacleTracker
-from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.planning.reference import scenario_reference
 from drake_mpccbf.port_values import LaserScan, Obstacle, ObstacleList
 from drake_mpccbf.truth import true_obstacles
 
@@ -100,16 +100,8 @@ def test_a_policy_stands_still_on_a_non_finite_pose_and_never_solves():
     policy.propose = lambda *args: pytest.fail("a non-finite pose reached the solver")
     c = scenario.controller
     obstacles = true_obstacles(scenario.obstacles, 0.0)
-    reference = plan_reference(
-        np.zeros(3),
-        scenario.goal.as_array(),
-        0.0,
-        obstacles,
-        obstacles.keep_out_radii(c.safety_margin, at=0.0),
-        dt=c.dt,
-        horizon=c.horizon,
-        gains=scenario.planner,
-        limits=scenario.robot,
+    reference = scenario_reference(
+        scenario, np.zeros(3), 0.0, obstacles, obstacles.keep_out_radii(c.safety_margin, at=0.0)
     )
     decision, _ = policy.step(0.0, np.array([0.0, math.nan, 0.0]), reference, obstacles, memory=ControllerMemory())
     assert decision.mode == "blind" and not decision.command.any()

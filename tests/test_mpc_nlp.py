@@ -9,7 +9,7 @@ from drake_mpccbf.control.policy import keep_out_radii
 from drake_mpccbf.mpc.nlp import MpcCbfProblem
 from drake_mpccbf.mpc.problem import REFERENCE_FEASIBLE
 from drake_mpccbf.mpc.sqp import MpcCbfSqpProblem
-from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.planning.reference import scenario_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
 from drake_mpccbf.robot.kinematics import unicycle_step
 
@@ -27,17 +27,8 @@ def scenario():
 
 
 def _solve(problem, scenario, z, obstacles, t=0.0):
-    reference = plan_reference(  # a reference that ignores the obstacles, on purpose
-        z,
-        scenario.goal.as_array(),
-        t,
-        ObstacleList(0.0),
-        np.zeros(0),
-        dt=0.1,
-        horizon=scenario.controller.horizon,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    # a reference that ignores the obstacles, on purpose
+    reference = scenario_reference(scenario, z, t, ObstacleList(0.0), np.zeros(0))
     return problem.solve(
         z, reference, obstacles, keep_out_radii(obstacles, scenario.controller, obstacles.stamp)
     ), reference

@@ -328,24 +328,14 @@ def test_the_input_set_is_the_box_cut_by_the_wheel_limit():
 
 def _solve_toward_a_hard_turn(overrides):
     from drake_mpccbf.control.policy import keep_out_radii, make_mpc_problem
-    from drake_mpccbf.planning.reference import plan_reference
+    from drake_mpccbf.planning.reference import scenario_reference
     from drake_mpccbf.port_values import ObstacleList
 
     scenario = load_scenario("paper-static", overrides=["robot.wheel_speed_max=0.2097", *overrides])
     c = scenario.controller
     z = np.array([0.0, 0.0, 1.2])  # the goal (3, 3) 0.4 rad to the right: the box's optimum is fast and turning
     none = ObstacleList(0.0, ())
-    reference = plan_reference(
-        z,
-        scenario.goal.as_array(),
-        0.0,
-        none,
-        np.zeros(0),
-        dt=c.dt,
-        horizon=c.horizon,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    reference = scenario_reference(scenario, z, 0.0, none, np.zeros(0))
     reference = dc.replace(reference, inputs=np.tile([0.22, -1.5], (c.horizon, 1)))  # a reference outside the set
     return make_mpc_problem(scenario).solve(z, reference, none, keep_out_radii(none, c, none.stamp))
 

@@ -8,7 +8,7 @@ from drake_mpccbf.control.policy import make_policy
 from drake_mpccbf.control.safety_check import SafetyContext
 from drake_mpccbf.controller_values import ControllerMemory
 from drake_mpccbf.mpc.problem import MpcSolution
-from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.planning.reference import scenario_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList
 
 LIMITS = RobotLimits()
@@ -55,17 +55,8 @@ def test_policy_never_sends_an_unchecked_command_when_the_solver_fails():
     policy = make_policy(scenario)
     z = np.array([1.0, 1.0, np.pi / 4])  # 0.56 m from the obstacle centre, heading at it
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15, np.zeros(2)),))
-    reference = plan_reference(  # a reference that ignores the obstacle, on purpose
-        z,
-        scenario.goal.as_array(),
-        0.0,
-        ObstacleList(0.0),
-        np.zeros(0),
-        dt=0.1,
-        horizon=8,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    # a reference that ignores the obstacle, on purpose
+    reference = scenario_reference(scenario, z, 0.0, ObstacleList(0.0), np.zeros(0))
 
     def failing_solve(z0, reference, obstacles, radii, *, warm_start=None, velocity=None, misses=None):
         return MpcSolution(
@@ -92,17 +83,8 @@ def test_fallback_prefers_the_shifted_previous_plan_and_keeps_shifting_it():
     policy = make_policy(scenario)
     z = np.array([0.0, 0.0, 0.0])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15, np.zeros(2)),))
-    reference = plan_reference(  # a reference that ignores the obstacle, on purpose
-        z,
-        scenario.goal.as_array(),
-        0.0,
-        ObstacleList(0.0),
-        np.zeros(0),
-        dt=0.1,
-        horizon=8,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    # a reference that ignores the obstacle, on purpose
+    reference = scenario_reference(scenario, z, 0.0, ObstacleList(0.0), np.zeros(0))
     first, memory = policy.step(0.0, z, reference, obstacles, memory=ControllerMemory())
     plan = memory.planned_inputs
     assert first.mode == memory.plan_mode == "mpc" and plan.shape == (8, 2)

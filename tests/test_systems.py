@@ -8,7 +8,7 @@ from drake_mpccbf.config import load_scenario
 from drake_mpccbf.control.policy import CbfQpPolicy, MpcCbfPolicy
 from drake_mpccbf.controller_values import ControllerDiagnostics, ControllerMemory
 from drake_mpccbf.mpc.problem import REFERENCE_FEASIBLE
-from drake_mpccbf.planning.reference import plan_reference
+from drake_mpccbf.planning.reference import scenario_reference
 from drake_mpccbf.port_values import Obstacle, ObstacleList, ReferenceTrajectory
 from drake_mpccbf.systems import DifferentialDriveRobot, ObstacleField, ReferencePlanner, make_controller
 
@@ -95,17 +95,7 @@ def test_controller_ports_and_first_command(scenario):
     context = controller.CreateDefaultContext()
     z = np.array([0.0, 0.0, 0.0])
     obstacles = ObstacleList(0.0, (Obstacle(np.array([1.5, 1.5]), 0.15, np.zeros(2)),))
-    reference = plan_reference(
-        z,
-        scenario.goal.as_array(),
-        0.0,
-        ObstacleList(0.0),
-        np.zeros(0),
-        dt=0.1,
-        horizon=8,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    reference = scenario_reference(scenario, z, 0.0, ObstacleList(0.0), np.zeros(0))
     controller.GetInputPort("pose").FixValue(context, z)
     controller.GetInputPort("reference").FixValue(context, reference)
     controller.GetInputPort("obstacles_W").FixValue(context, obstacles)
@@ -129,17 +119,7 @@ def test_the_controller_keeps_its_memory_in_a_state_of_its_own(scenario):
     controller = make_controller(scenario)
     context = controller.CreateDefaultContext()
     z = np.array([0.0, 0.0, 0.0])
-    reference = plan_reference(
-        z,
-        scenario.goal.as_array(),
-        0.0,
-        ObstacleList(0.0),
-        np.zeros(0),
-        dt=0.1,
-        horizon=8,
-        gains=scenario.planner,
-        limits=scenario.robot,
-    )
+    reference = scenario_reference(scenario, z, 0.0, ObstacleList(0.0), np.zeros(0))
     controller.GetInputPort("pose").FixValue(context, z)
     controller.GetInputPort("reference").FixValue(context, reference)
     controller.GetInputPort("obstacles_W").FixValue(context, ObstacleList(0.0))
