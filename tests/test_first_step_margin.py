@@ -93,3 +93,19 @@ def test_a_plan_that_misses_the_exact_first_rows_on_v_is_solved_again():
     signals = simulate(dc.replace(scenario, time_limit_s=1.0)).signals
     refused = [str(reason) for reason in signals["reason"] if "fails the DCBF check" in str(reason)]
     assert refused == [] and list(signals["mode"][1:10]).count("mpc") == 9
+
+
+def test_a_solution_on_a_binding_first_row_on_v_passes_the_check():
+    """A solution IPOPT calls feasible may miss a row by its constr_viol_tol (1e-4, and through the dynamics rows
+    more); the check holds the command to V's first rows within 1e-6. Untightened, at the start of campaign mixed
+    36 (the Burger, the LiDAR) the check refused 11 commands by 9e-6 to 2.2e-4 m and the robot fell back instead."""
+    import dataclasses as dc
+
+    from drake_mpccbf.simulation import simulate
+
+    scenario = with_controller(
+        campaign_scenario("mixed", 36, "lidar", overrides=["robot_profile=burger"]), "mpc_cbf_viability"
+    )
+    signals = simulate(dc.replace(scenario, time_limit_s=3.5)).signals
+    refused = [str(reason) for reason in signals["reason"] if "fails the DCBF check" in str(reason)]
+    assert refused == [] and list(signals["mode"]).count("mpc") >= 20

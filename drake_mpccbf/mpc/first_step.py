@@ -28,6 +28,13 @@ from drake_mpccbf.robot.limits import RobotLimits
 _MARGIN = 2.0  # t above this proves the rows exclude every command: twice the solver's tolerance
 
 
+def tolerance_misses(A: np.ndarray, slopes: np.ndarray, tolerance: float) -> np.ndarray:
+    """The most a point the solver calls feasible can miss each of V's first rows by, (K,) [m]: ``tolerance`` on the
+    row itself, on the three dynamics rows through z_1 and on D's two rows, times their weights in the row
+    (A (K, 6) . [z_0, z_1] - slopes (K, 2) . D >= lower)."""
+    return tolerance * (1.0 + np.abs(A[:, 3:]).sum(axis=1) + np.abs(slopes).sum(axis=1))
+
+
 class FirstRowsCertificate:
     """The program above, built once for ``slots`` obstacle slots; ``excludes_every_command`` updates and solves it.
 
@@ -67,12 +74,12 @@ class FirstRowsCertificate:
         z0 = data.z0
         B = (1.0 - self._b) * unicycle_step_jacobians(z0, np.zeros(2), self._dt)[1]  # dz_1 / du_0 (3, 2)
         z1 = unicycle_step(z0, self._b * data.velocity, self._dt)  # z_1 at u_0 = 0
+        weights = tolerance_misses(A, slopes, self._tolerance)
         for j, row in enumerate(self._rows):
             if j >= K:
                 row.evaluator().UpdateCoefficients(np.zeros((1, 5)), [-np.inf], [np.inf])
                 continue
-            weight = self._tolerance * (1.0 + np.abs(A[j, 3:]).sum() + np.abs(slopes[j]).sum())
-            coefficients = np.concatenate([A[j, 3:] @ B, -slopes[j], [weight]])
+            coefficients = np.concatenate([A[j, 3:] @ B, -slopes[j], [weights[j]]])
             row.evaluator().UpdateCoefficients(
                 coefficients[None], [lower[j] - A[j] @ np.concatenate([z0, z1])], [np.inf]
             )

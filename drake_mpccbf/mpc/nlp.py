@@ -55,11 +55,12 @@ from pydrake.solvers import (
 
 from drake_mpccbf.barriers import dcbf_quadratic_form
 from drake_mpccbf.config.schema import ControllerConfig, Workspace
-from drake_mpccbf.mpc.first_step import FirstRowsCertificate
+from drake_mpccbf.mpc.first_step import FirstRowsCertificate, tolerance_misses
 from drake_mpccbf.mpc.problem import (
     MpcSolution,
     MpcStepData,
     mpc_step_data,
+    proven_first_residuals,
     reference_shortcut,
     viability_residuals,
     viability_rows,
@@ -90,6 +91,15 @@ IPOPT_SETTINGS = {
     # docs/results/performance.md).
     "mu_oracle": "probing",
 }
+
+
+# Where a solution misses V's first rows on the exact V, the solve once more tightens them by this many times what a
+# point within IPOPT's constr_viol_tol can miss them by (first_step.tolerance_misses, about 3e-4 m): the one-step
+# check holds the command to them within 1e-6. Untightened, a solution on a binding row 0 missed it by 1e-5 to 3e-4 m
+# and was refused: on the Burger profile 35 of the 73 fallback steps of campaign mixed #36 (LiDAR, N = 20). Only
+# there: tightened always, a robot pinched a few mm from two kernels' edges (tests/test_viability_control.py) has
+# no plan, since holding the pose keeps row 0 by only gamma V.
+_ROW0_BACKOFF = 2.0
 
 
 class MpcCbfProblem:
@@ -282,10 +292,10 @@ class MpcCbfProblem:
             result = self._solve_about(data, plan, parameters)
         elif result.is_success() and self._kernel is not None and not self._first_rows_hold(data, result):
             # V's first rows are linear about the plan: the exact V at the solved z_1 can miss them by up to
-            # ~1e-3 m where the table's slope changes, and the safety check would refuse the command. Once more,
-            # linearised about the solution.
+            # ~1e-3 m where the table's slope changes, or by IPOPT's tolerance where row 0 binds, and the safety
+            # check would refuse the command. Once more, linearised about the solution, row 0 tightened.
             solved = (result.GetSolution(self._Z), result.GetSolution(self._U))
-            self._set_viability_rows(data, solved[0])
+            self._set_viability_rows(data, solved[0], tightened=True)
             again = self._solver.Solve(self._prog, self._guess(data, solved, parameters), self._options)
             result = again if again.is_success() else result
         elapsed = time.perf_counter() - start
@@ -321,12 +331,15 @@ class MpcCbfProblem:
         return self._solver.Solve(self._prog, self._guess(data, plan, parameters), self._options)
 
     def _first_rows_hold(self, data: MpcStepData, result) -> bool:
-        """Whether the solved z_1 meets the first rows on the exact V (19), with their bound for the solved u_0."""
+        """Whether the solved z_1 meets the first rows (19) with their bound for the solved u_0, on the exact smooth
+        V the rows plan with and on the proven V the one-step check judges."""
         if not len(data.slots):
             return True
         states, u0 = result.GetSolution(self._Z)[:2], result.GetSolution(self._U)[0]
-        residual = viability_residuals(data, self._kernel, states, self.config.gamma)[0]
-        return bool(np.all(residual >= data.first_row_margins(u0)[1]))
+        gamma = self.config.gamma
+        smooth = viability_residuals(data, self._kernel, states, gamma)[0]
+        proven = proven_first_residuals(data, self._kernel, states, gamma)
+        return bool(np.all(np.minimum(smooth, proven) >= data.first_row_margins(u0)[1]))
 
     def _guess(self, data: MpcStepData, plan: tuple[np.ndarray, np.ndarray], parameters: np.ndarray) -> np.ndarray:
         """The program's initial guess from a plan (states (N + 1, 3), inputs (N, 2)) starting at z0; with a
@@ -372,13 +385,19 @@ class MpcCbfProblem:
             self._change_below.evaluator().set_bounds(data.in_flight, np.full(2, np.inf))
         return np.concatenate([centres.ravel(), radii_squared])
 
-    def _set_viability_rows(self, data: MpcStepData, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The first K slots' V rows linearised about ``states`` (N + 1, 3) (z_0 set to the pose); the rest off.
-        Returns ``problem.viability_rows``' A (K, N, 6) and lower (K, N)."""
+    def _set_viability_rows(
+        self, data: MpcStepData, states: np.ndarray, *, tightened: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The first K slots' V rows linearised about ``states`` (N + 1, 3) (z_0 set to the pose), ``tightened``: row
+        0 by ``_ROW0_BACKOFF`` times what IPOPT's tolerance lets a solution miss it by; the rest off.
+        Returns ``problem.viability_rows``' A (K, N, 6) and lower (K, N), as set."""
         states = np.array(states, dtype=float)
         states[0] = data.z0
         A, lower = viability_rows(data, self._kernel, states, self.config.gamma)
         K = len(data.slots)
+        if tightened:
+            slopes = data.first_row_slope_V if self._bound_error else np.zeros((K, 2))
+            lower[:, 0] += _ROW0_BACKOFF * tolerance_misses(A[:, 0], slopes, IPOPT_SETTINGS["constr_viol_tol"])
         for j in range(K):
             change = [-data.first_row_slope_V[j]] if self._bound_error else []  # row 0's margin grows with D
             for k, row in enumerate(self._viability_rows[j]):
