@@ -91,10 +91,10 @@ def test_compare_cli_writes_tables_and_figures(tmp_path, capsys):
     assert (tmp_path / "comparison.csv").read_text().count("\n") == 5  # header + 4 controllers (N = 20: fast, mixed)
     page = (tmp_path / "comparison.md").read_text()
     assert "| head_on | oracle | mpc_cbf | 1 |" in page
-    title, blank, date, commit, machine, command, robot, blank_after = page.splitlines()[:8]
+    title, blank, date, commit, machine, libraries, command, robot, blank_after = page.splitlines()[:9]
     assert (title, blank, robot, blank_after) == ("# MPC-CBF vs CBF-QP: 4 runs", "", "- robot: ideal (ideal plant)", "")
     assert date.startswith("- date: ") and date.endswith(" UTC") and commit.startswith("- commit: ")
-    assert machine.startswith("- machine: ") and "cores, Python" in machine
+    assert machine.startswith("- machine: ") and "cores, Python" in machine and libraries.startswith("- libraries: ")
     assert command == f"- command: `drake-mpccbf {' '.join(args)} --perception oracle --workers 1 --quiet`"
     for figure in ("success_vs_speed.png", "clearance.png"):
         assert (tmp_path / figure).read_bytes()[:4] == b"\x89PNG"

@@ -1,8 +1,9 @@
-"""The header every results page carries: when, at which commit, on which machine, by which command."""
+"""The header every results page carries: when, at which commit, on which machine and libraries, by which command."""
 
 from __future__ import annotations
 
 import datetime
+import importlib.metadata
 import os
 import platform
 import shlex
@@ -45,8 +46,24 @@ def source_commit() -> str:
     return commit
 
 
+# The libraries whose versions a result can hang on: the solvers, the compiled kernels, the numerics.
+_LIBRARIES = ("drake", "numpy", "scipy", "numba", "osqp")
+
+
+def library_versions() -> str:
+    """``drake 1.51.1, numpy 2.4.6, ...`` for the libraries in ``_LIBRARIES`` ("not installed" where absent)."""
+
+    def version(name: str) -> str:
+        try:
+            return importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            return "not installed"
+
+    return ", ".join(f"{name} {version(name)}" for name in _LIBRARIES)
+
+
 def results_header(*, argv: Sequence[str] | None = None) -> str:
-    """A Markdown list: date (UTC), commit, machine, command; each line ends with a newline.
+    """A Markdown list: date (UTC), commit, machine, libraries, command; each line ends with a newline.
 
     Args:
         argv: the command's words, as a reader would type them (default: ``python`` and this process's
@@ -56,5 +73,6 @@ def results_header(*, argv: Sequence[str] | None = None) -> str:
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     return (
         f"- date: {now}\n- commit: {source_commit()}\n"
-        f"- machine: {cpu_name()}, Python {platform.python_version()}\n- command: `{command}`\n"
+        f"- machine: {cpu_name()}, Python {platform.python_version()}\n- libraries: {library_versions()}\n"
+        f"- command: `{command}`\n"
     )
