@@ -120,7 +120,7 @@ def test_emulator_killed_mid_run_zero_is_sent_and_the_run_ends_with_a_message(tm
 
 
 def test_controller_sigterm_leaves_the_robot_with_a_zero_twist(tmp_path):
-    between = "sleep 8; kill -TERM $HIL"
+    between = "sleep 12; kill -TERM $HIL"  # driving by then even on a loaded machine (at 8 s: 5-10 commands sent)
     result = run_in_netns(tmp_path, "--scenario paper-static", "--scenario paper-static", between)
     assert result["hil_code"] == 130 and "SIGTERM" in result["hil_err"]
     assert result["emulator"]["commands_received"] > 10
@@ -273,7 +273,8 @@ def test_the_lds02_drivers_scans_are_undistorted_only_when_read_as_it_sends_them
     sensor, estimator = summary["sensor"], summary["estimator"]
     assert summary["scans_stamped_by_arrival"] == 0  # every header believed, on one clock
     if read_as == "ld08":
-        assert sensor["scans_judged"] > 30 and sensor["unplaced_scans"] <= 1, sensor  # 1: taken before the run
+        # at most 2: taken before the run (2 where the run's start lags the emulator's on a loaded machine)
+        assert sensor["scans_judged"] > 30 and sensor["unplaced_scans"] <= 2, sensor
         assert estimator["position_rmse_m"] < 0.02, estimator  # 1.1 cm; a 30 ms stamp error gave 2.9 cm
     else:
         assert sensor["scans_judged"] == 0 and "waiting for a first obstacle estimate" in summary["stop_reason"]
