@@ -23,7 +23,7 @@ from drake_mpccbf.port_values import ObstacleList, ReferenceTrajectory
 from drake_mpccbf.robot.kinematics import unicycle_step, wrap_angle
 from drake_mpccbf.robot.limits import RobotLimits
 from drake_mpccbf.robot.model import CommandResponse, FirstStepMisses, rollout_with_response
-from drake_mpccbf.viability.kernel import KernelTables, decay_start, proven_values, viability_values
+from drake_mpccbf.viability.kernel import KernelTables, proven_step_residuals, viability_values
 
 REFERENCE_FEASIBLE = "reference feasible"  # the status of a step that sent the planner's reference without a solve
 
@@ -363,11 +363,9 @@ def viability_residuals(data: MpcStepData, kernel: KernelTables, states: np.ndar
 def proven_first_residuals(data: MpcStepData, kernel: KernelTables, states: np.ndarray, gamma: float) -> np.ndarray:
     """(19) on the proven V from pose ``states[0]`` to ``states[1]`` (states (P >= 2, 3)), decaying from
     ``kernel.decay_start``, as the one-step check judges a command: shape (K,) [m]."""
+    states = np.asarray(states, dtype=float)
     radii = np.sqrt(data.radii_squared)
-    z0, z1 = np.asarray(states[0], dtype=float), np.asarray(states[1], dtype=float)
-    now = proven_values(kernel, z0[None], data.centres[0], data.velocities, radii)[0]
-    now = decay_start(kernel, now, z0, data.centres[0], data.velocities, radii)
-    return dcbf_residual(now, proven_values(kernel, z1[None], data.centres[1], data.velocities, radii)[0], gamma)
+    return proven_step_residuals(kernel, states[0], states[1:2], data.centres[:2], data.velocities, radii, gamma)[0]
 
 
 def reference_shortcut(

@@ -82,6 +82,7 @@ from drake_mpccbf.viability.kernel import (
     decay_start,
     find_tables,
     input_grid,
+    proven_step_residuals,
     proven_values,
     spec_for,
 )
@@ -260,13 +261,10 @@ def viability_step_feasible(truth: SafetyContext, z: np.ndarray) -> bool:
     centres_now, centres_next = truth.obstacles.predicted_centres(np.array([truth.t, truth.t + dt]))
     velocities = truth.obstacles.velocities()
     z1 = unicycle_step(np.broadcast_to(z, (len(commands), 3)), applied, dt)
-    V0 = decay_start(
-        tables, proven_values(tables, z[None], centres_now, velocities, radii), z, centres_now, velocities, radii
-    )
-    V1 = proven_values(tables, z1, centres_next, velocities, radii)  # (C, M)
+    on_V = proven_step_residuals(tables, z, z1, (centres_now, centres_next), velocities, radii, gamma)  # (C, M)
     h0 = keep_out_barrier(z[:2], centres_now, radii)
     h1 = keep_out_barrier(z1[:, None, :2], centres_next[None], radii)
-    meets = (dcbf_residual(V0, V1, gamma) >= -TOLERANCE) & (dcbf_residual(h0[None], h1, gamma) >= -TOLERANCE)
+    meets = (on_V >= -TOLERANCE) & (dcbf_residual(h0[None], h1, gamma) >= -TOLERANCE)
     return bool(np.any(np.all(meets, axis=1)))
 
 

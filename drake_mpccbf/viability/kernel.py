@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_mpccbf import cache
+from drake_mpccbf.barriers import dcbf_residual
 
 if typing.TYPE_CHECKING:
     from drake_mpccbf.config.schema import ControllerConfig
@@ -507,6 +508,23 @@ def decay_start(
     centres (M, 2) moving at velocities (M, 2) with keep-out radii (M,) [m]; shape of ``proven``."""
     smooth = viability_values(tables, np.asarray(z, dtype=float)[None], centres, velocities, radii).V[0]
     return decay_from(proven, smooth)
+
+
+def proven_step_residuals(
+    tables: KernelTables,
+    z: np.ndarray,
+    next_poses: np.ndarray,
+    centres: np.ndarray,
+    velocities: np.ndarray,
+    radii: np.ndarray,
+    gamma: float,
+) -> np.ndarray:
+    """(19) on the proven V, decaying from ``decay_start``, from pose z (3,) to each of ``next_poses`` (C, 3) one
+    step later: shape (C, M) [m]. centres (2, M, 2) [m] now and then, velocities (M, 2) [m/s], keep-out radii (M,)."""
+    z = np.asarray(z, dtype=float)
+    now = proven_values(tables, z[None], centres[0], velocities, radii)
+    now = decay_start(tables, now, z, centres[0], velocities, radii)
+    return dcbf_residual(now, proven_values(tables, next_poses, centres[1], velocities, radii), gamma)
 
 
 def escape_scores(
