@@ -207,3 +207,80 @@ def test_the_error_bound_margin_on_v_is_each_obstacles_own_and_none_without_obst
     expected = [error.viability_margin(tuple(s), 0.2) for s in tables.slopes_for(np.array([slow, fast]))]
     np.testing.assert_allclose(margins, np.tile(expected, (3, 1)))
     assert expected[1] > expected[0]  # the fast obstacle's table is steeper in heading
+
+
+def _mixed_53_at_18_8_s():
+    """Campaign mixed 53 (the Burger, the LiDAR, N = 8, before the escape's band) at 18.86 s: driving at 0.19 m/s
+    past a static obstacle, 9 cm outside its keep-out, a mover 0.5 m beyond it; every candidate failed the check
+    there (the values here are rounded).
+    Returns the context, the pose where the command takes over and the planner's input."""
+    from drake_mpccbf.config.loading import load_scenario
+    from drake_mpccbf.control.policy import model_error
+    from drake_mpccbf.robot.model import CommandResponse
+
+    scenario = load_scenario("paper-static", overrides=["robot_profile=burger"])
+    model, limits = model_error(scenario), scenario.robot
+    in_flight, pending = np.array([0.194, -0.194]), np.array([1.3e-5, 1.7e-4])
+    obstacles = ObstacleList(
+        18.8,
+        (
+            Obstacle(np.array([1.151, 0.7286]), 0.169, np.zeros(2)),
+            Obstacle(np.array([1.665, 1.693]), 0.119, np.array([-0.0074, 0.1886])),
+        ),
+    )
+    safety = SafetyContext(
+        obstacles=obstacles,
+        radii=np.array([0.542, 0.473]),
+        t=18.8,
+        dt=DT,
+        gamma=scenario.controller.gamma,
+        limits=limits,
+        kernel=tables_of(limits),
+        response=CommandResponse(np.array([0.1935, -0.2029]), 0.1),
+        error_of=lambda commands: model.bounds(pending, np.asarray(commands) - in_flight),
+    )
+    return safety, np.array([0.9534, 1.3250, -0.0653]), np.array([0.1976, -0.1514])
+
+
+def test_with_a_model_error_scores_within_its_miss_rank_nothing_and_the_reference_breaks_the_tie():
+    """Ranked by score alone the escape reverses at full speed, 1.4 mm of V ahead of stopping: a change of command
+    the model may miss by 1-2 cm, which the next step's (19) must cover again. Within the band (the smallest
+    margin the check asks) the command nearest the planner's input that meets (19) as predicted is sent."""
+    safety, z, reference = _mixed_53_at_18_8_s()
+    commands = safety.kernel.commands
+    exact = dc_replace(safety, error_of=None)
+
+    reverse = exact.kernel_escape(z).command
+    assert np.array_equal(reverse, [commands[:, 0].min(), 0.0])
+    assert np.array_equal(safety.kernel_escape(z).command, reverse)  # no reference input: the best score
+
+    chosen = safety.kernel_escape(z, reference_input=reference).command
+    scores = safety.kernel_escape_scores(z)
+    nominal, robust = dc_replace(exact, also_distance=False).check(z, commands), safety.check(z, commands)
+    band = np.min(np.max(nominal.residuals - robust.residuals, axis=1))
+    assert 0.005 < band < 0.02  # [m]: the model's miss, not a rounding
+    i = int(np.flatnonzero(np.all(commands == chosen, axis=1))[0])
+    assert scores[i] >= scores.max() - band and nominal.passes[i]
+    assert chosen[0] > 0  # on past the obstacle, as the planner asks
+    admitted = np.flatnonzero(nominal.passes & (scores >= scores.max() - band))
+    distance = np.linalg.norm((commands[admitted] - reference) / [safety.limits.v_max, safety.limits.omega_max], axis=1)
+    assert np.array_equal(commands[admitted[np.argmin(distance)]], chosen)
+
+
+def test_without_a_model_error_the_reference_changes_no_escape():
+    """The ideal robot's escape is the kernel's policy, whose witness never lowers V: no band, the best score."""
+    safety, z, reference = _mixed_53_at_18_8_s()
+    exact = dc_replace(safety, error_of=None, response=None)
+    assert np.array_equal(exact.kernel_escape(z, reference_input=reference).command, exact.kernel_escape(z).command)
+
+
+@pytest.mark.parametrize("index", [53, 31])
+def test_a_burger_that_falls_back_beside_an_obstacle_gets_past_it(index):
+    """Campaign mixed runs on the Burger (the LiDAR, N = 8). #53: ranked by score alone, every escape beside the
+    static obstacle at (1.15, 0.73) reversed at full speed, the MPC and the escape took turns from 18.8 s to 26 s
+    and it timed out 0.07 m off the goal. #31 starts 4 cm outside a keep-out, outside the kernel: ranked by the
+    worst score after the model's miss, standing still won by 0.9 mm every step and it never moved."""
+    from drake_mpccbf.verification.campaign import RunSpec, run_spec
+
+    row = run_spec(RunSpec("mixed", index, "lidar", "mpc_cbf_viability", overrides=("robot_profile=burger",)))
+    assert row.success and not row.violation and not row.deadlock, (row.final_distance_m, row.fallback_steps)
