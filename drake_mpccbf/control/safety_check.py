@@ -247,7 +247,8 @@ class SafetyContext:
         if shifted_plan is not None:
             named.insert(0, (FallbackSource.SHIFTED_PLAN, limits.clip(shifted_plan)))
         grid = input_grid(limits)
-        grid = grid[np.argsort(self._input_distance(grid, reference_input), kind="stable")]
+        scale = np.array([limits.v_max, limits.omega_max])
+        grid = grid[np.argsort(np.linalg.norm((grid - reference_input) / scale, axis=1), kind="stable")]
         commands = np.vstack([u for _, u in named] + [grid])
         sources = [name for name, _ in named] + [FallbackSource.GRID] * len(grid)
         check = self.check(z, commands)
@@ -257,56 +258,32 @@ class SafetyContext:
             i = int(safe[0])
             return FallbackChoice(commands[i], sources[i], float(margins[i]))
         if self.kernel is not None:
-            return self.kernel_escape(z, reference_input=reference_input)
+            return self.kernel_escape(z)
         depth = self.escape_penetration(z, commands)
         violation = np.sum(np.maximum(-check.residuals, 0.0), axis=1)
         i = int(np.lexsort((violation, depth))[0])
         return FallbackChoice(commands[i], FallbackSource.LEAST_UNSAFE, float(margins[i]))
 
-    def kernel_escape(self, z: np.ndarray, *, reference_input: np.ndarray | None = None) -> FallbackChoice:
+    def kernel_escape(self, z: np.ndarray) -> FallbackChoice:
         """The viability kernel's escape policy at pose z: among the kernel's own commands, the one whose next
         pose (as ``check`` predicts it: ``response``) scores best (``viability.kernel.escape_scores``: one
         continuation for every obstacle). With one obstacle the score is the proven V one step later, and with
         eq. (1) the command sent never lowers it (the kernel's witness is among the commands).
 
-        With a model error bound (``error_of``: the Burger) the proof does not hold, and scores closer than the
-        model's miss rank nothing: the band below the best score as wide as the smallest margin the check's
-        (19) asks of any command (what the model may miss even the command in flight by). Among the commands in
-        that band that meet (19) on V as the model predicts them (no margin), the one nearest
-        ``reference_input`` is sent; if none does, the best. Without the band the argmax falls on
-        millimetre differences: full reverse beside a static obstacle at speed, the change of command the next
-        step's margin must cover again, so the MPC and the escape take turns. Without (19) the band would let
-        the reference walk V down to the edge a margin a step.
-
         Args:
           z: the pose at ``t``, shape (3,).
-          reference_input: the planner's input, shape (2,) (None: the best score).
 
         Returns:
           The command, ``KERNEL_ESCAPE``, and its worst one-step residual.
         """
-        commands, scores = self.kernel.commands, self.kernel_escape_scores(z)
-        i = int(np.argmax(scores))
-        robust = self.check(z, commands)
-        if self.error_of is not None and reference_input is not None:
-            exact = dc.replace(self, error_of=None, also_distance=False).check(z, commands)
-            band = np.min(np.max(exact.residuals - robust.residuals, axis=1, initial=0.0))
-            tied = np.flatnonzero(exact.passes & (scores >= scores[i] - band))
-            if len(tied):
-                i = int(tied[np.argmin(self._input_distance(commands[tied], reference_input))])
-        return FallbackChoice(commands[i], FallbackSource.KERNEL_ESCAPE, float(robust.margins[i]))
-
-    def kernel_escape_scores(self, z: np.ndarray) -> np.ndarray:
-        """``viability.kernel.escape_scores`` of each of the kernel's commands from pose z (3,), its next pose as
-        ``check`` predicts it: shape (C,) [m]."""
-        firsts = held_command_poses(z, self.kernel.commands, self.dt, 1, response=self.response)[1]
+        commands = self.kernel.commands
+        firsts = held_command_poses(z, commands, self.dt, 1, response=self.response)[1]
         centres = self.obstacles.predicted_centres(np.array([self.t + self.dt]))[0]
-        return escape_scores(self.kernel, firsts, centres, self.obstacles.velocities(), self.radii)
-
-    def _input_distance(self, commands: np.ndarray, reference_input: np.ndarray) -> np.ndarray:
-        """How far each command is from the reference input, each axis scaled by its limit, shape (C,)."""
-        scale = np.array([self.limits.v_max, self.limits.omega_max])
-        return np.linalg.norm((commands - reference_input) / scale, axis=1)
+        scores = escape_scores(self.kernel, firsts, centres, self.obstacles.velocities(), self.radii)
+        i = int(np.argmax(scores))
+        return FallbackChoice(
+            commands[i], FallbackSource.KERNEL_ESCAPE, float(self.check(z, commands[i : i + 1]).margins[0])
+        )
 
     def blind_command(
         self,
