@@ -1,8 +1,25 @@
 description: 'Paper Sec. 3.4: obstacle from (3, 3) at 0.1 m/s heading -3pi/4, head-on
   toward the robot.'
+robot_profile: ideal
+mismatch_study: false
 robot:
   v_max: 0.22
   omega_max: 2.84
+  wheel_speed_max: .inf
+  wheel_separation: 0.16
+plant:
+  model: ideal
+  command_latency_s: 0.05
+  wheel_lag_s: 0.1
+  over_limit: reject
+  velocity_limit: 265
+  wheel_slip: [0.0, 0.0]
+  gyro_bias_rad_s: 0.0
+  odometry_heading: imu
+  lidar_sweep: true
+  scan_latency_s: 0.03
+  lidar_driver: ros
+  lidar_stamp_delay_s: 0.005
 controller:
   dt: 0.1
   horizon: 8
@@ -24,9 +41,14 @@ controller:
     hessian_floor: 1.0e-06
   max_solve_time_s: 0.5
   kind: mpc_cbf
+  barrier: viability
   cbf_qp:
     lookahead: 0.1
     weights: [1.0, 0.02]
+  response:
+    latency_s: 0.0
+    lag_s: 0.0
+    bound_error: false
 planner:
   k_rho: 0.5
   k_alpha: 1.5
@@ -35,6 +57,9 @@ planner:
   guard_distance: 0.6
   guard_growth_s: 2.0
   meeting_lead_max_s: 3.0
+  turn_in_place: false
+  pass_behind_movers: false
+  approach_speed_min: 0.0
 workspace:
   x_min: -1.0
   x_max: 4.0
@@ -59,6 +84,7 @@ lidar:
   dropout_probability: 0.0
   fail_after_s: .inf
   seed: 0
+  fault_injection: false
 estimator:
   cluster_gap: 0.1
   min_points: 4
@@ -69,6 +95,7 @@ estimator:
   max_misses: 4
   acceleration_std: 0.05
   measurement_std: 0.01
+  undistort: true
 sensor_health:
   min_return_fraction: 0.7
   min_expected_beams: 5
