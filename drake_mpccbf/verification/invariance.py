@@ -79,7 +79,6 @@ from drake_mpccbf.verification.invariance_report import (
 )
 from drake_mpccbf.viability.kernel import (
     KernelTables,
-    decay_start,
     find_tables,
     input_grid,
     proven_step_residuals,
@@ -319,16 +318,15 @@ def check_one_step(scenario: Scenario, states: np.ndarray, *, hidden: np.ndarray
         z, z1, velocity = plant_one_step(scenario, z_sample, hidden[i] if turtlebot3 else None, decision.command)
         h0 = keep_out_barrier(z[:2], centres[0], radii)
         h1 = keep_out_barrier(z1[:2], centres[1], radii)
-        where, V0 = kernel_class(tables, z, at_start, radii)
+        where, _ = kernel_class(tables, z, at_start, radii)
         where_next, _ = kernel_class(tables, z1, true_obstacles(scenario.obstacles, start + c.dt), radii)
         judged = truth
         if turtlebot3:  # its lag lets through the mean velocity (1 - w) u + w s from its velocity s at the arrival
             judged = dc.replace(truth, response=CommandResponse(velocity, scenario.plant.wheel_lag_s))
         v_margin, v_infeasible = float("inf"), False
         if c.barrier == "viability" and len(obstacles):
-            V1 = proven_values(tables, z1[None], centres[1], obstacles.velocities(), radii)[0]
-            start_value = decay_start(tables, V0, z, centres[0], obstacles.velocities(), radii)
-            v_margin = float(np.min(dcbf_residual(start_value, V1, c.gamma)))
+            on_V = proven_step_residuals(tables, z, z1[None], centres, obstacles.velocities(), radii, c.gamma)
+            v_margin = float(np.min(on_V))
             v_infeasible = not viability_step_feasible(judged, z)
         # On the turtlebot3 plant the arrival comes after the previous command's last motion: a sample already
         # inside a keep-out circle then is beyond any command now.
