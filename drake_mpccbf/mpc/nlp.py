@@ -93,6 +93,11 @@ IPOPT_SETTINGS = {
 }
 
 
+# Drake's IPOPT factors with SPRAL, whose defaults suit large problems. Its supernode amalgamation (nemin 32) merges
+# this program's small fronts into dense blocks: nemin 8 takes 13-38 % off the median solve at N = 8-50, with the
+# same closed loops (docs/results/performance/spral-nemin.md). It changes the factorisation's rounding, not the program.
+SPRAL_SETTINGS = {"spral_scaling": "none", "spral_nemin": 8}
+
 # Where a solution misses V's first rows on the exact V, the solve once more tightens them by this many times what a
 # point within IPOPT's constr_viol_tol can miss them by (first_step.tolerance_misses, about 3e-4 m): the one-step
 # check holds the command to them within 1e-6. Untightened, a solution on a binding row 0 missed it by 1e-5 to 3e-4 m
@@ -424,7 +429,7 @@ def _nlp_solver(config: ControllerConfig) -> tuple[IpoptSolver | SnoptSolver, So
         }
     else:
         solver = IpoptSolver()
-        settings = dict(IPOPT_SETTINGS, max_cpu_time=config.max_solve_time_s, spral_scaling="none")
+        settings = dict(IPOPT_SETTINGS, max_cpu_time=config.max_solve_time_s, **SPRAL_SETTINGS)
     for name, value in settings.items():
         options.SetOption(solver.solver_id(), name, value)
     return solver, options
