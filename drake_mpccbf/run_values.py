@@ -177,6 +177,9 @@ class RunSummary:
     estimator: EstimatorAccuracy | None  # only with the LiDAR
     sensor: SensorSummary | None  # only with the LiDAR
     beyond_tables_steps: int  # steps with an obstacle faster than the viability kernel tables' top speed
+    # Steps whose solve IPOPT stopped at its CPU cap (controller.max_solve_time_s): from the first one on, the run
+    # depends on the machine's speed, not on its inputs alone.
+    time_capped_steps: int
 
     @property
     def arrived(self) -> bool:

@@ -186,13 +186,49 @@ def test_a_campaign_says_once_how_many_runs_met_an_obstacle_beyond_the_tables(mo
 
     monkeypatch.setattr(campaign, "ProcessPoolExecutor", ThreadPoolExecutor)
     monkeypatch.setattr(
-        campaign, "run_spec", lambda spec: SimpleNamespace(spec=spec, beyond_tables_steps=spec.index, success=True)
+        campaign,
+        "run_spec",
+        lambda spec: SimpleNamespace(spec=spec, beyond_tables_steps=spec.index, time_capped_steps=0, success=True),
     )
     with pytest.warns(BeyondTablesWarning) as caught:
         rows = run_campaign([RunSpec("fast", i, "lidar", "cbvf_qp") for i in range(4)], workers=2, progress=False)
     said = [str(w.message) for w in caught if issubclass(w.category, BeyondTablesWarning)]
     assert len(said) == 1 and "in 3 of 4 runs, at 6 steps in all" in said[0], said
     assert [row.spec.index for row in rows] == [0, 1, 2, 3]
+
+
+def test_a_run_counts_the_steps_whose_solve_stopped_at_the_cpu_cap(monkeypatch):
+    from drake_mpccbf.config import load_scenario
+    from drake_mpccbf.mpc.problem import CPU_TIME_CAP
+    from drake_mpccbf.simulation import simulate
+    from drake_mpccbf.verification import campaign
+
+    keys = ["perception=oracle", "controller.accept_feasible_reference=false", "time_limit_s=1"]
+    capped = simulate(load_scenario("paper-static", overrides=[*keys, "controller.max_solve_time_s=0.000001"]))
+    # Every step solves, and no IPOPT solve of this program ends within a microsecond of CPU time.
+    assert capped.summary.time_capped_steps == capped.summary.steps == 10
+    assert CPU_TIME_CAP in capped.signals["reason"][0]  # the fallback says why
+    assert simulate(load_scenario("paper-static", overrides=keys)).summary.time_capped_steps == 0
+
+    monkeypatch.setattr(campaign, "campaign_scenario", lambda *args, **kwargs: capped.scenario)
+    assert run_spec(RunSpec("static", 0, "oracle", "mpc_cbf")).time_capped_steps == 10  # the campaign's row says it
+
+
+def test_a_campaign_says_once_how_many_runs_had_a_solve_stopped_at_the_cpu_cap(monkeypatch):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from drake_mpccbf.verification import campaign
+
+    monkeypatch.setattr(campaign, "ProcessPoolExecutor", ThreadPoolExecutor)
+    monkeypatch.setattr(
+        campaign,
+        "run_spec",
+        lambda spec: SimpleNamespace(spec=spec, beyond_tables_steps=0, time_capped_steps=2 * spec.index, success=True),
+    )
+    with pytest.warns(campaign.TimeCapWarning) as caught:
+        run_campaign([RunSpec("mixed", i, "oracle", "mpc_cbf") for i in range(3)], workers=2, progress=False)
+    said = [str(w.message) for w in caught if issubclass(w.category, campaign.TimeCapWarning)]
+    assert len(said) == 1 and "in 2 of 3 runs, at 6 steps in all" in said[0], said
 
 
 def test_a_failed_scenario_is_searched_once_for_a_way_through_and_its_rows_say_none_was_found():

@@ -82,21 +82,21 @@ def _written(data: dict) -> dict:
 
 def test_summary_json_keys_in_order(run_scenario):
     oracle = run_scenario("paper-static", "perception=oracle").summary.to_json()
-    assert list(oracle) == [*KEYS, "beyond_tables_steps"]
+    assert list(oracle) == [*KEYS, "beyond_tables_steps", "time_capped_steps"]
     assert list(oracle["final_error"]) == ["x", "y", "theta"] and list(oracle["solve_time_ms"]) == [
         "median",
         "p95",
         "max",
     ]
     lidar = run_scenario("paper-dynamic", "lidar.noise_std=0.01").summary.to_json()
-    assert list(lidar) == [*KEYS, "estimator", "sensor", "beyond_tables_steps"]
+    assert list(lidar) == [*KEYS, "estimator", "sensor", "beyond_tables_steps", "time_capped_steps"]
     assert list(lidar["estimator"]) == ESTIMATOR_KEYS and list(lidar["sensor"]) == SENSOR_KEYS
     assert lidar["estimator"]["first_detection_s"] == [0.4] and list(lidar["estimator"]["time_per_scan_ms"]) == [
         "median",
         "p95",
     ]
     drifting = dc.replace(run_scenario("paper-static", "perception=oracle").summary, odometry=DRIFT).to_json()
-    assert list(drifting) == [*KEYS, "odometry", "beyond_tables_steps"]
+    assert list(drifting) == [*KEYS, "odometry", "beyond_tables_steps", "time_capped_steps"]
     assert drifting["odometry"]["final_error"] == {"x": 0.01, "y": 0.02, "theta": 0.03}
 
 
@@ -159,7 +159,7 @@ def test_a_hil_summary_is_the_run_summary_and_the_link(run_scenario):
         "zero_commands",
         "bag",
     ]
-    run_keys = [*KEYS[1:], "estimator", "sensor", "beyond_tables_steps"]
+    run_keys = [*KEYS[1:], "estimator", "sensor", "beyond_tables_steps", "time_capped_steps"]
     assert list(data) == ["scenario", "domain_id", "stamped", *run_keys, *link]
     assert data["min_h_static"] == run.min_h and data["bag"] == {"path": "run/run.mcap", "messages": {"/cmd_vel": 277}}
     assert HilSummary.from_json(_written(data)) == hil

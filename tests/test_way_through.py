@@ -73,7 +73,8 @@ def _row(**outcome) -> CampaignRow:
         start_in_kernel=True, moving_obstacles=0, reached=False, success=False, violation=False, collision=False,
         timeout=True, deadlock=False, min_h=1.0, min_clearance_m=1.0, time_to_goal_s=None, final_distance_m=0.5,
         path_length_m=1.0,
-        control_effort=1.0, fallback_steps=0, beyond_tables_steps=0, escape_found=None, way_through=None, steps=400,
+        control_effort=1.0, fallback_steps=0, beyond_tables_steps=0, time_capped_steps=0, escape_found=None,
+        way_through=None, steps=400,
         solve_time_median_ms=1.0, solve_time_p95_ms=1.0,
     )  # fmt: skip
     return CampaignRow(spec=RunSpec("static", 0, "oracle", "mpc_cbf"), **{**defaults, **outcome})

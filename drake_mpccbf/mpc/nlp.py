@@ -57,6 +57,7 @@ from drake_mpccbf.barriers import dcbf_quadratic_form
 from drake_mpccbf.config.schema import ControllerConfig, Workspace
 from drake_mpccbf.mpc.first_step import FirstRowsCertificate, tolerance_misses
 from drake_mpccbf.mpc.problem import (
+    CPU_TIME_CAP,
     MpcSolution,
     MpcStepData,
     mpc_step_data,
@@ -316,7 +317,7 @@ class MpcCbfProblem:
             )
         return MpcSolution(
             success=result.is_success(),
-            status=result.get_solution_result().name,
+            status=_status(result),
             states=result.GetSolution(self._Z),
             inputs=result.GetSolution(self._U),
             cost=float(result.get_optimal_cost()),
@@ -414,6 +415,18 @@ class MpcCbfProblem:
                 row.evaluator().UpdateCoefficients(np.zeros((1, width)), [-np.inf], [np.inf])
         self._viability_slots_on = K
         return A, lower
+
+
+# IPOPT's SolverReturn for a solve stopped at max_cpu_time (Ipopt's IpAlgTypes.hpp: CPUTIME_EXCEEDED), which Drake
+# reports as kSolverSpecificError.
+_IPOPT_CPU_TIME_EXCEEDED = 2
+
+
+def _status(result) -> str:
+    """The solution's status: its SolutionResult's name, or ``CPU_TIME_CAP`` where IPOPT stopped at its CPU cap."""
+    if result.get_solver_id() == IpoptSolver.id() and result.get_solver_details().status == _IPOPT_CPU_TIME_EXCEEDED:
+        return CPU_TIME_CAP
+    return result.get_solution_result().name
 
 
 def _nlp_solver(config: ControllerConfig) -> tuple[IpoptSolver | SnoptSolver, SolverOptions]:

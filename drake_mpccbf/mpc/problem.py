@@ -26,6 +26,9 @@ from drake_mpccbf.robot.model import CommandResponse, FirstStepMisses, rollout_w
 from drake_mpccbf.viability.kernel import KernelTables, proven_step_residuals, viability_values
 
 REFERENCE_FEASIBLE = "reference feasible"  # the status of a step that sent the planner's reference without a solve
+# The status of a solve IPOPT stopped at its CPU cap (controller.max_solve_time_s): the iterate it stopped at depends
+# on the machine's speed, so the closed loop after it does too (docs/results/campaign-time.md).
+CPU_TIME_CAP = "CPU time cap"
 
 
 @dc.dataclass(frozen=True)

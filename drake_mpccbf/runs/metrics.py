@@ -242,6 +242,7 @@ def run_summary(
     *,
     sensor: SensorSummary | None = None,
     beyond_tables_steps: int = 0,
+    time_capped_steps: int = 0,
 ) -> RunSummary:
     """The summary of a run from its signals (``runs.recorder``), judged by ground truth.
 
@@ -251,6 +252,7 @@ def run_summary(
         signals: the run's signals.
         sensor: the LiDAR's health over the run (``sensor_summary``); None without the LiDAR.
         beyond_tables_steps: steps at which an obstacle was beyond the viability kernel's tables.
+        time_capped_steps: steps whose solve IPOPT stopped at its CPU cap (``mpc.problem.CPU_TIME_CAP``).
     """
     t, pose, command = signals["t"], signals["pose"], signals["command"]
     error = pose_error(pose[-1], scenario.goal.as_array())
@@ -303,6 +305,7 @@ def run_summary(
         estimator=estimator,
         sensor=sensor,
         beyond_tables_steps=beyond_tables_steps,
+        time_capped_steps=time_capped_steps,
     )
 
 

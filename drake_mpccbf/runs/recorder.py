@@ -25,6 +25,7 @@ from pydrake.systems.framework import Context, LeafSystem, OutputPort
 
 from drake_mpccbf.config.schema import Scenario
 from drake_mpccbf.controller_values import ControllerDiagnostics, Mode
+from drake_mpccbf.mpc.problem import CPU_TIME_CAP
 from drake_mpccbf.port_values import ObstacleList
 from drake_mpccbf.run_values import RunResult
 from drake_mpccbf.runs.metrics import ESTIMATE_FIELDS, barrier_history, run_summary, sensor_summary
@@ -123,7 +124,15 @@ class LoopRecorder:
         signals.update(_perception_signals(self._scans, self._estimates))
         signals.update(_health_signals(self._reports))
         sensor = sensor_summary(signals, self._reports, self._ages) if "scan" in self._ports else None
-        summary = run_summary(self.scenario, name, signals, sensor=sensor, beyond_tables_steps=len(self._beyond_tables))
+        capped = sum(d.solver_status == CPU_TIME_CAP for d in self._diagnostics.values())
+        summary = run_summary(
+            self.scenario,
+            name,
+            signals,
+            sensor=sensor,
+            beyond_tables_steps=len(self._beyond_tables),
+            time_capped_steps=capped,
+        )
         return RunResult(self.scenario, signals, summary)
 
     @contextlib.contextmanager

@@ -82,6 +82,10 @@ class SchedulerError(OSError):
     """No Dask scheduler can be reached at the address given; the message names it and says why."""
 
 
+class TimeCapWarning(UserWarning):
+    """Some run of a campaign had a solve stopped by its CPU cap: its outcome depends on the machine's speed."""
+
+
 def campaign_scenario(
     family: str, index: int, perception: str, *, seed: int = 0, overrides: Iterable[str] = ()
 ) -> Scenario:
@@ -267,6 +271,7 @@ def _run_row(spec: RunSpec) -> CampaignRow:
         control_effort=float(np.sum((command / limits) ** 2) * dt),  # integral of normalised ||u||^2 [s]
         fallback_steps=s.fallback_steps,
         beyond_tables_steps=s.beyond_tables_steps,
+        time_capped_steps=s.time_capped_steps,
         escape_found=_escape_before_entry(scenario, signals) if s.min_h < -DCBF_TOLERANCE else None,
         way_through=None,  # run_campaign searches the failed runs' scenarios, once each
         steps=s.steps,
@@ -430,6 +435,15 @@ def run_campaign(
             f"{sum(beyond)} steps in all (comparison.csv: beyond_tables_steps): there its barrier was the top "
             "table's V less a penalty for the excess speed, not a kernel",
             BeyondTablesWarning,
+            stacklevel=2,
+        )
+    capped = [row.time_capped_steps for row in rows if row.time_capped_steps]
+    if capped:
+        warnings.warn(
+            f"IPOPT stopped at its CPU cap (controller.max_solve_time_s) in {len(capped)} of {len(rows)} runs, at "
+            f"{sum(capped)} steps in all (comparison.csv: time_capped_steps): those runs may end otherwise on another "
+            "machine or under another load",
+            TimeCapWarning,
             stacklevel=2,
         )
     return rows

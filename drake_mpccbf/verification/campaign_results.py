@@ -48,6 +48,7 @@ class CampaignRow:
     control_effort: float  # integral of the normalised ||u||^2 [s]
     fallback_steps: int
     beyond_tables_steps: int  # steps with an obstacle beyond the kernel tables' top speed
+    time_capped_steps: int  # steps whose IPOPT solve stopped at its CPU cap: the row may differ on another machine
     escape_found: bool | None  # after an entry among several obstacles, a joint escape existed; None otherwise
     way_through: bool | None  # a failed run's scenario had a way to the goal in time (verification/way_through.py);
     # None: the run succeeded, and was not searched
