@@ -426,27 +426,35 @@ def run_campaign(
     found = _map(way_through_of, failed, workers=workers, scheduler=scheduler, progress=progress, desc="way through")
     verdicts = dict(zip(failed, found, strict=True))
     rows = [row if row.success else dc.replace(row, way_through=verdicts[scenario_of(row.spec)].found) for row in rows]
-    beyond = [row.beyond_tables_steps for row in rows if row.beyond_tables_steps]
-    if beyond:
-        from drake_mpccbf.viability.kernel import BeyondTablesWarning
+    from drake_mpccbf.viability.kernel import BeyondTablesWarning
 
-        warnings.warn(
-            f"an obstacle was beyond the kernel tables' top speed in {len(beyond)} of {len(rows)} runs, at "
-            f"{sum(beyond)} steps in all (comparison.csv: beyond_tables_steps): there its barrier was the top "
-            "table's V less a penalty for the excess speed, not a kernel",
-            BeyondTablesWarning,
-            stacklevel=2,
-        )
-    capped = [row.time_capped_steps for row in rows if row.time_capped_steps]
-    if capped:
-        warnings.warn(
-            f"IPOPT stopped at its CPU cap (controller.max_solve_time_s) in {len(capped)} of {len(rows)} runs, at "
-            f"{sum(capped)} steps in all (comparison.csv: time_capped_steps): those runs may end otherwise on another "
-            "machine or under another load",
-            TimeCapWarning,
-            stacklevel=2,
-        )
+    _say_once(
+        rows,
+        "beyond_tables_steps",
+        BeyondTablesWarning,
+        "an obstacle was beyond the kernel tables' top speed",
+        "there its barrier was the top table's V less a penalty for the excess speed, not a kernel",
+    )
+    _say_once(
+        rows,
+        "time_capped_steps",
+        TimeCapWarning,
+        "IPOPT stopped at its CPU cap (controller.max_solve_time_s)",
+        "those runs may end otherwise on another machine or under another load",
+    )
     return rows
+
+
+def _say_once(rows: list[CampaignRow], field: str, category: type[Warning], what: str, meaning: str) -> None:
+    """One warning for the runs whose rows count steps in ``field``: how many runs and steps, and what it means."""
+    counts = [getattr(row, field) for row in rows if getattr(row, field)]
+    if counts:
+        warnings.warn(
+            f"{what} in {len(counts)} of {len(rows)} runs, at {sum(counts)} steps in all (comparison.csv: {field}): "
+            f"{meaning}",
+            category,
+            stacklevel=3,
+        )
 
 
 def read_journal(path: Path) -> dict[RunSpec, CampaignRow]:
