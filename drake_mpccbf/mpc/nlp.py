@@ -47,6 +47,7 @@ import numpy as np
 from pydrake.solvers import (
     IpoptSolver,
     MathematicalProgram,
+    MathematicalProgramResult,
     QuadraticConstraint,
     SnoptSolver,
     SolutionResult,
@@ -422,7 +423,7 @@ class MpcCbfProblem:
 _IPOPT_CPU_TIME_EXCEEDED = 2
 
 
-def _status(result) -> str:
+def _status(result: MathematicalProgramResult) -> str:
     """The solution's status: its SolutionResult's name, or ``CPU_TIME_CAP`` where IPOPT stopped at its CPU cap."""
     if result.get_solver_id() == IpoptSolver.id() and result.get_solver_details().status == _IPOPT_CPU_TIME_EXCEEDED:
         return CPU_TIME_CAP
