@@ -274,7 +274,7 @@ class ControllerConfig:
     # per warm step on the exact Hessian (docs/design/control.md).
     solver: str = "ipopt"  # ipopt, snopt (the same program) or sqp (docs/results/performance.md)
     sqp: SqpConfig = dc.field(default_factory=SqpConfig)
-    max_solve_time_s: float = 0.5  # the solver's CPU-time cap: a slower solve falls back (time_capped_steps) [s]
+    max_solve_time_s: float = 0.5  # the solver's time cap: a slower solve falls back (IPOPT's: time_capped_steps) [s]
     kind: str = "mpc_cbf"  # mpc_cbf, or cbf_qp: the CBF-QP baseline (the same planner and checks)
     # viability: the viability kernel's V = W - R (docs/design/viability.md); its tables ship for the Burger's box
     # and wheel-limit polygon at dt = 0.1 s, others are built with `drake-mpccbf kernels`.
